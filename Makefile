@@ -1,0 +1,32 @@
+# Two entry points: `make test` and `make demo`. Both create or reuse .venv from
+# pyproject.toml, so a fresh clone needs nothing but python3 (>= 3.11).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+MAVPROXY_VERSION := 1.8.75
+
+.PHONY: test demo bench lint clean-venv
+
+$(STAMP): pyproject.toml Makefile
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet --no-deps mavproxy==$(MAVPROXY_VERSION)
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m pytest
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+demo: $(STAMP)
+	$(PY) -m sitl
+
+bench: $(STAMP)
+	$(PY) bench/bench_physics.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,230 @@
+"""Frames, rotations and geodesy: the one place where conventions are converted.
+
+Conventions used everywhere in this project:
+
+- World frame ENU (the paper's frame): x East, y North, z Up; gravity is [0, 0, -g].
+- Body frame FLU: x Forward, y Left, z Up (the paper's thrust is +z body).
+- MAVLink uses NED for local positions and FRD for body axes. Conversions to and from
+  MAVLink happen only through the functions of this module.
+- Quaternions are numpy arrays [w, x, y, z] (Hamilton convention) that rotate a
+  body vector into the world frame: v_world = R(q) @ v_body.
+
+The quaternion helpers avoid Python objects and keyword arguments so that the SITL
+can compile them with numba unchanged (``numba.njit(quat_multiply)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymap3d
+
+# ENU <-> NED is a symmetric permutation with a sign: n = y, e = x, d = -z.
+ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+# FLU <-> FRD: x stays, y and z flip.
+FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+# --- quaternion algebra (numba-compatible) -------------------------------------------
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of two [w, x, y, z] quaternions."""
+    out = np.empty(4)
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    return out
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """Inverse rotation of a unit quaternion."""
+    out = np.empty(4)
+    out[0] = q[0]
+    out[1] = -q[1]
+    out[2] = -q[2]
+    out[3] = -q[3]
+    return out
+
+
+def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix R (3x3) with v_world = R @ v_body, for a unit quaternion."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r = np.empty((3, 3))
+    r[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    r[0, 1] = 2.0 * (x * y - w * z)
+    r[0, 2] = 2.0 * (x * z + w * y)
+    r[1, 0] = 2.0 * (x * y + w * z)
+    r[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    r[1, 2] = 2.0 * (y * z - w * x)
+    r[2, 0] = 2.0 * (x * z - w * y)
+    r[2, 1] = 2.0 * (y * z + w * x)
+    r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return r
+
+
+def rotmat_to_quat(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] (w >= 0) of a rotation matrix (Shepperd's method)."""
+    out = np.empty(4)
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        out[0] = 0.25 * s
+        out[1] = (r[2, 1] - r[1, 2]) / s
+        out[2] = (r[0, 2] - r[2, 0]) / s
+        out[3] = (r[1, 0] - r[0, 1]) / s
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        out[0] = (r[2, 1] - r[1, 2]) / s
+        out[1] = 0.25 * s
+        out[2] = (r[0, 1] + r[1, 0]) / s
+        out[3] = (r[0, 2] + r[2, 0]) / s
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        out[0] = (r[0, 2] - r[2, 0]) / s
+        out[1] = (r[0, 1] + r[1, 0]) / s
+        out[2] = 0.25 * s
+        out[3] = (r[1, 2] + r[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        out[0] = (r[1, 0] - r[0, 1]) / s
+        out[1] = (r[0, 2] + r[2, 0]) / s
+        out[2] = (r[1, 2] + r[2, 1]) / s
+        out[3] = 0.25 * s
+    if out[0] < 0.0:
+        out = -out
+    return out / math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
+
+
+def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """Quaternion of intrinsic Z-Y-X (yaw, then pitch, then roll) Euler angles."""
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    out = np.empty(4)
+    out[0] = cr * cp * cy + sr * sp * sy
+    out[1] = sr * cp * cy - cr * sp * sy
+    out[2] = cr * sp * cy + sr * cp * sy
+    out[3] = cr * cp * sy - sr * sp * cy
+    return out
+
+
+def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
+    """Z-Y-X Euler angles (roll_rad, pitch_rad, yaw_rad) of a unit quaternion."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    sin_pitch = 2.0 * (w * y - z * x)
+    pitch = math.asin(min(1.0, max(-1.0, sin_pitch)))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def quat_from_axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
+    """Quaternion rotating by angle_rad about a (not necessarily unit) axis."""
+    norm = math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+    out = np.zeros(4)
+    out[0] = 1.0
+    if norm < 1e-12:
+        return out
+    s = math.sin(0.5 * angle_rad) / norm
+    out[0] = math.cos(0.5 * angle_rad)
+    out[1] = axis[0] * s
+    out[2] = axis[1] * s
+    out[3] = axis[2] * s
+    return out
+
+
+# --- ENU/FLU (inside) <-> NED/FRD (MAVLink) -------------------------------------------
+
+
+def enu_to_ned(v_enu: np.ndarray) -> np.ndarray:
+    """Vector (or N x 3 array) from world ENU to local NED."""
+    v = np.asarray(v_enu, dtype=float)
+    return v[..., [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+
+
+def ned_to_enu(v_ned: np.ndarray) -> np.ndarray:
+    """Vector (or N x 3 array) from local NED to world ENU (the same permutation)."""
+    return enu_to_ned(v_ned)
+
+
+def flu_to_frd(v_flu: np.ndarray) -> np.ndarray:
+    """Body vector from FLU to FRD (also the inverse)."""
+    v = np.asarray(v_flu, dtype=float)
+    return v * np.array([1.0, -1.0, -1.0])
+
+
+frd_to_flu = flu_to_frd
+
+
+def quat_enu_flu_to_ned_frd(q_enu_flu: np.ndarray) -> np.ndarray:
+    """Attitude as MAVLink wants it (FRD body to NED world) from ours (FLU to ENU)."""
+    r = ENU_TO_NED @ quat_to_rotmat(np.asarray(q_enu_flu, dtype=float)) @ FLU_TO_FRD
+    return rotmat_to_quat(r)
+
+
+def quat_ned_frd_to_enu_flu(q_ned_frd: np.ndarray) -> np.ndarray:
+    """Attitude from MAVLink (FRD body to NED world) to ours (FLU body to ENU world)."""
+    r = ENU_TO_NED @ quat_to_rotmat(np.asarray(q_ned_frd, dtype=float)) @ FLU_TO_FRD
+    return rotmat_to_quat(r)
+
+
+def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
+    """Heading: ENU yaw is counter-clockwise from East, NED yaw clockwise from North."""
+    return wrap_pi(0.5 * math.pi - yaw_enu_rad)
+
+
+yaw_ned_to_enu = yaw_enu_to_ned
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# --- geodesy --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GeodeticOrigin:
+    """WGS84 position of the world frame's origin (ENU (0, 0, 0))."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # above mean sea level (WGS84 ellipsoid height, as PX4's SITL)
+
+    def __post_init__(self) -> None:
+        if not (-90.0 <= self.lat_deg <= 90.0) or not (-180.0 <= self.lon_deg <= 180.0):
+            raise ValueError(f"origin out of range: lat {self.lat_deg}, lon {self.lon_deg}")
+        if not all(math.isfinite(v) for v in (self.lat_deg, self.lon_deg, self.alt_m)):
+            raise ValueError("origin must be finite")
+
+    @classmethod
+    def parse(cls, text: str) -> GeodeticOrigin:
+        """From 'lat,lon,alt' (degrees, degrees, metres)."""
+        parts = text.split(",")
+        if len(parts) != 3:
+            raise ValueError(f"expected lat,lon,alt, got {text!r}")
+        return cls(*(float(p) for p in parts))
+
+    def enu_to_geodetic(self, enu_m: np.ndarray) -> tuple[float, float, float]:
+        """(lat_deg, lon_deg, alt_m) of a world ENU position."""
+        lat, lon, alt = pymap3d.enu2geodetic(
+            float(enu_m[0]), float(enu_m[1]), float(enu_m[2]),
+            self.lat_deg, self.lon_deg, self.alt_m,
+        )
+        return float(lat), float(lon), float(alt)
+
+    def geodetic_to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        """World ENU position (m) of a WGS84 position."""
+        e, n, u = pymap3d.geodetic2enu(
+            lat_deg, lon_deg, alt_m, self.lat_deg, self.lon_deg, self.alt_m
+        )
+        return np.array([float(e), float(n), float(u)])
+
+
+#: PX4's SITL default home (Zurich); used when no --home is given.
+DEFAULT_ORIGIN = GeodeticOrigin(47.397742, 8.545594, 488.0)
