@@ -137,6 +137,37 @@ def quat_from_axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     return out
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross is ~50x slower on tiny arrays)."""
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+def quat_from_thrust_axis_and_yaw(z_axis: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """Attitude whose body z points along z_axis and whose heading is yaw_rad (ENU).
+
+    The attitude setpoint of a multirotor: thrust along body z, heading free. Body x
+    is the heading direction projected onto the plane normal to z_axis (PX4's
+    construction), so the yaw is exact for any tilt below 90 degrees.
+    """
+    norm = math.sqrt(z_axis[0] ** 2 + z_axis[1] ** 2 + z_axis[2] ** 2)
+    zb = np.array([0.0, 0.0, 1.0]) if norm < 1e-9 else np.asarray(z_axis, dtype=float) / norm
+    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    yb = cross3(zb, heading)
+    yb_norm = math.sqrt(yb[0] ** 2 + yb[1] ** 2 + yb[2] ** 2)
+    if yb_norm < 1e-9:  # thrust horizontal along the heading: any y is valid
+        yb = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+    else:
+        yb = yb / yb_norm
+    xb = cross3(yb, zb)
+    r = np.empty((3, 3))
+    r[:, 0], r[:, 1], r[:, 2] = xb, yb, zb
+    return rotmat_to_quat(r)
+
+
 # --- ENU/FLU (inside) <-> NED/FRD (MAVLink) -------------------------------------------
 
 

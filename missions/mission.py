@@ -9,7 +9,7 @@ content of a MISSION_ITEM_INT message, and the two convert into one another.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from enum import IntEnum
 from typing import NamedTuple
 
@@ -52,7 +52,16 @@ NAV_COMMANDS = frozenset({Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME, Command
 
 
 class MissionError(ValueError):
-    """An invalid mission; the message names the item and field."""
+    """An invalid mission; the message names the item and field.
+
+    ``field`` is the item field at fault ("command", "frame", "param1".."param4", "x",
+    "y", "z"), when there is one, so that the mission protocol can answer with the
+    matching MAV_MISSION_RESULT.
+    """
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 class WireItem(NamedTuple):
@@ -73,7 +82,19 @@ class WireItem(NamedTuple):
     mission_type: int = 0
 
 
-@dataclass(frozen=True)
+#: MISSION_ITEM_INT carries x, y as integers; QGC's float frames map to their _INT twins.
+_INT_FRAME = {Frame.GLOBAL: Frame.GLOBAL_INT,
+              Frame.GLOBAL_RELATIVE_ALT: Frame.GLOBAL_RELATIVE_ALT_INT}
+
+
+def _same(a: object, b: object) -> bool:
+    """Equality where NaN equals NaN ("unset" parameters compare equal)."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+@dataclass(frozen=True, eq=False)
 class MissionItem:
     """One mission item in natural units.
 
@@ -93,6 +114,15 @@ class MissionItem:
     z: float = 0.0
     autocontinue: bool = True
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MissionItem):
+            return NotImplemented
+        return all(_same(getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
+
+    def __hash__(self) -> int:
+        return hash(tuple(None if isinstance(v, float) and math.isnan(v) else v
+                          for v in (getattr(self, f.name) for f in fields(self))))
+
     @property
     def is_global(self) -> bool:
         return self.frame in GLOBAL_FRAMES
@@ -105,7 +135,8 @@ class MissionItem:
         """MISSION_ITEM_INT fields for this item at position ``seq``."""
         scale = 1e7 if self.is_global else 1e4
         return WireItem(
-            seq=seq, frame=int(self.frame), command=int(self.command), current=int(current),
+            seq=seq, frame=int(_INT_FRAME.get(self.frame, self.frame)), command=int(self.command),
+            current=int(current),
             autocontinue=int(self.autocontinue), param1=self.param1, param2=self.param2,
             param3=self.param3, param4=self.param4, x=_scaled_int(self.x, scale),
             y=_scaled_int(self.y, scale), z=self.z, mission_type=mission_type,

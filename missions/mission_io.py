@@ -63,16 +63,17 @@ def validate_mission(mission: Mission, *, max_speed_m_s: float | None = None) ->
         if speed is not None:
             _check_speed(f"mission {name}", speed, max_speed_m_s)
     for index, item in enumerate(mission.items):
-        _validate_item(index, item, max_speed_m_s)
+        validate_item(index, item, max_speed_m_s=max_speed_m_s)
 
 
-def _validate_item(index: int, item: MissionItem, max_speed_m_s: float | None) -> None:
+def validate_item(index: int, item: MissionItem, *, max_speed_m_s: float | None = None) -> None:
+    """Raise MissionError (with ``field`` set) unless this one item can fly."""
     try:
         command = Command(item.command)
     except ValueError:
         supported = ", ".join(f"{c.value} {c.name}" for c in Command)
         raise MissionError(f"item {index}: command: {item.command} is not supported "
-                           f"(supported: {supported})") from None
+                           f"(supported: {supported})", field="command") from None
     where = f"item {index} ({command.name})"
     if command in NAV_COMMANDS:
         allowed = POSITION_FRAMES
@@ -83,32 +84,36 @@ def _validate_item(index: int, item: MissionItem, max_speed_m_s: float | None) -
     if item.frame not in allowed:
         names = ", ".join(f"{f} {Frame(f).name}" for f in sorted(allowed))
         raise MissionError(f"{where}: frame: {item.frame} is not supported for this command "
-                           f"(supported: {names})")
+                           f"(supported: {names})", field="frame")
     if command in NAV_COMMANDS:
         _check_lat_lon_alt(where, item.x, item.y, item.z)
     if command == Command.NAV_LOITER_TIME and not (math.isfinite(item.param1)
                                                    and item.param1 >= 0):
-        raise MissionError(f"{where}: param1 (hold time, s): expected >= 0, got {item.param1}")
+        raise MissionError(f"{where}: param1 (hold time, s): expected >= 0, got {item.param1}",
+                           field="param1")
     if command == Command.DO_CHANGE_SPEED:
         if item.param1 not in SPEED_TYPES:
             raise MissionError(f"{where}: param1 (speed type): expected one of "
-                               f"{sorted(SPEED_TYPES)}, got {item.param1}")
-        _check_speed(f"{where}: param2 (speed, m/s)", item.param2, max_speed_m_s)
+                               f"{sorted(SPEED_TYPES)}, got {item.param1}", field="param1")
+        _check_speed(f"{where}: param2 (speed, m/s)", item.param2, max_speed_m_s, field="param2")
 
 
 def _check_lat_lon_alt(where: str, lat: float, lon: float, alt: float) -> None:
-    for name, value in (("x (latitude)", lat), ("y (longitude)", lon), ("z (altitude)", alt)):
+    for field, name, value in (("x", "x (latitude)", lat), ("y", "y (longitude)", lon),
+                               ("z", "z (altitude)", alt)):
         if not math.isfinite(value):
-            raise MissionError(f"{where}: {name}: not a finite number: {value}")
+            raise MissionError(f"{where}: {name}: not a finite number: {value}", field=field)
     if not -90.0 <= lat <= 90.0:
-        raise MissionError(f"{where}: x (latitude): {lat} is out of range [-90, 90]")
+        raise MissionError(f"{where}: x (latitude): {lat} is out of range [-90, 90]", field="x")
     if not -180.0 <= lon <= 180.0:
-        raise MissionError(f"{where}: y (longitude): {lon} is out of range [-180, 180]")
+        raise MissionError(f"{where}: y (longitude): {lon} is out of range [-180, 180]",
+                           field="y")
 
 
-def _check_speed(where: str, speed: float, max_speed_m_s: float | None) -> None:
+def _check_speed(where: str, speed: float, max_speed_m_s: float | None,
+                 field: str | None = None) -> None:
     if not (math.isfinite(speed) and speed > 0):
-        raise MissionError(f"{where}: expected a positive speed, got {speed}")
+        raise MissionError(f"{where}: expected a positive speed, got {speed}", field=field)
     if max_speed_m_s is not None and speed >= max_speed_m_s:
         raise MissionError(f"{where}: {speed} m/s is at or above the limit "
-                           f"of {max_speed_m_s} m/s")
+                           f"of {max_speed_m_s} m/s", field=field)

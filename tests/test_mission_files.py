@@ -112,11 +112,11 @@ def test_parsed_nan_params_equal_the_model_defaults() -> None:
     assert parse_wpl(dump_wpl(mission)) == mission
 
 
-@pytest.mark.xfail(strict=True, reason="MissionItem's generated __eq__ is not NaN-aware: "
-                   "items holding distinct NaN objects compare unequal")
 def test_model_equality_with_other_nan_objects() -> None:
     a = MissionItem(command=16, param2=float("nan"))
     assert a == MissionItem(command=16, param2=float("nan"))
+    assert hash(a) == hash(MissionItem(command=16, param2=float("nan")))
+    assert a != MissionItem(command=16, param2=1.0)
 
 
 # --- .plan ---------------------------------------------------------------------------

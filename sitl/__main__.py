@@ -1,0 +1,138 @@
+"""``python -m sitl``: the simulated quadrotor as a PX4-like MAVLink autopilot."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+from pathlib import Path
+
+from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin
+from sitl.autopilot import Autopilot
+from sitl.params import SPECS, ParamStore, load_param_file
+from sitl.server import Ports, SitlServer
+from sitl.vehicle import warm_up
+
+
+def _param_assignment(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    if name not in SPECS:
+        raise argparse.ArgumentTypeError(f"unknown parameter {name!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: not a number: {value!r}") from None
+
+
+def _origin(text: str) -> GeodeticOrigin:
+    try:
+        return GeodeticOrigin.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _spawn(text: str) -> tuple[float, float, float, float]:
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected x,y,z[,yaw_deg], got {text!r}") from None
+    if len(values) not in (3, 4) or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected x,y,z[,yaw_deg], got {text!r}")
+    return (*values[:3], values[3] if len(values) == 4 else 0.0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ports = Ports()
+    parser = argparse.ArgumentParser(
+        prog="python -m sitl",
+        description="Simulated quadrotor (the paper's 1.5 kg '+' quad) behaving like a PX4 "
+                    "autopilot over MAVLink 2. Connect QGroundControl or MAVProxy to the "
+                    "TCP port, MAVSDK or the companion to the offboard UDP port.",
+        epilog="Every port gets +100 per --instance, so several vehicles run side by side. "
+               "All timestamps on the wire are simulated time.")
+    parser.add_argument("--instance", type=int, default=0,
+                        help="instance number N: every port + 100*N (default 0)")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address to bind and send to (default 127.0.0.1; anything else "
+                             "exposes the vehicle to the network)")
+    parser.add_argument("--home", type=_origin, default=DEFAULT_ORIGIN, metavar="LAT,LON,ALT",
+                        help="WGS84 position of the world origin (deg, deg, m AMSL); default "
+                             f"{DEFAULT_ORIGIN.lat_deg},{DEFAULT_ORIGIN.lon_deg},"
+                             f"{DEFAULT_ORIGIN.alt_m}")
+    parser.add_argument("--spawn", type=_spawn, default=None, metavar="X,Y,Z[,YAW]",
+                        help="start position in the world frame (ENU m) and yaw (deg, ENU); "
+                             "default: the world's spawn point, else the origin")
+    parser.add_argument("--speedup", type=float, default=1.0,
+                        help="run K times faster than wall-clock time (default 1)")
+    parser.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
+                        help="physics and attitude-loop rate (default 1000 Hz)")
+    parser.add_argument("--world", type=Path, default=None,
+                        help="world file (pylons, conductors, objects, pads, camera conditions)")
+    parser.add_argument("--params", type=Path, default=None,
+                        help="parameter file ('NAME VALUE' lines or QGC's .params format)")
+    parser.add_argument("--param", type=_param_assignment, action="append", default=[],
+                        metavar="NAME=VALUE", help="set one parameter (repeatable; after "
+                                                  "--params)")
+    parser.add_argument("--list-params", action="store_true",
+                        help="print every parameter with unit, range and meaning, then exit")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.set_defaults(ports=ports)
+    return parser
+
+
+def _list_params() -> None:
+    for _, spec, value in ParamStore():
+        unit = f" [{spec.unit}]" if spec.unit else ""
+        print(f"{spec.name:<16} {value:<10g} {spec.min:g}..{spec.max:g}{unit}  "
+              f"{spec.description}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    if args.list_params:
+        _list_params()
+        return 0
+    try:
+        overrides = load_param_file(args.params) if args.params else {}
+        overrides.update(dict(args.param))
+        params = ParamStore(overrides)
+        ports = Ports.for_instance(args.instance)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return 2
+    warm_up()
+    spawn = args.spawn or (0.0, 0.0, 0.0, 0.0)
+    autopilot = Autopilot(params, origin=args.home, spawn_enu_m=spawn[:3],
+                          spawn_yaw_rad=math.radians(spawn[3]), physics_rate_hz=args.rate)
+    try:
+        server = SitlServer(autopilot, host=args.host, ports=ports, speedup=args.speedup,
+                            system_id=int(params["MAV_SYS_ID"]))
+    except OSError as exc:
+        print(f"sitl: cannot open ports for instance {args.instance}: {exc}", file=sys.stderr)
+        return 2
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"sitl: WARNING: listening on {args.host}, reachable from the network",
+              file=sys.stderr)
+    print(f"sitl: instance {args.instance}, speedup {args.speedup:g}, physics {args.rate:g} Hz")
+    for line in server.describe():
+        print(f"sitl: {line}")
+    sys.stdout.flush()
+    signal.signal(signal.SIGTERM, lambda *_: server.stop())
+    signal.signal(signal.SIGINT, lambda *_: server.stop())
+    try:
+        server.run()
+    finally:
+        server.close()
+    print("sitl: stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""Inner attitude loop with the paper's gains β1 = 7.58, β2 = 3.24 (section 4.2).
+
+The paper gives two gains for a "high-bandwidth controller (e.g. PID or sliding mode)"
+and no law. We read them as the cascade PX4 flies, a proportional attitude loop over a
+proportional body-rate loop, with the rate loop expressed as angular acceleration:
+
+    e      = rotation vector of q⁻¹ ⊗ q_sp            (body FLU, rad)
+    ω_sp   = β1 · e + ω_ff                             (clamped to the rate limits)
+    ω̇_cmd = β1·β2 · (ω_sp − ω) + ∫ k_I (ω_sp − ω) dt
+    τ      = J ω̇_cmd + ω × J ω
+
+β1 (1/s) is the attitude gain, the role of PX4's MC_ROLL_P (default 6.5); β2 is the
+ratio of rate-loop to angle-loop bandwidth. For small angles each axis closes as
+s² + β1β2 s + β1²β2 = 0, i.e. ωn = β1·√β2 = 13.6 rad/s and ζ = √β2 / 2 = 0.90: well
+damped and about eight times faster than the paper's position loop (α1 = 2.89,
+ωn ≈ 1.7 rad/s). The integral (MC_RATE_I) is 0 by default, which is the paper's law;
+it only matters under a motor fault. Its state is frozen while on the ground.
+
+The functions are pure and compiled with numba; the lockstep kernel in
+``sitl.vehicle`` calls them at the physics rate (1 kHz by default).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from sitl.dynamics import P_JXX, P_JYY, P_JZZ, quat_conjugate, quat_multiply
+from sitl.params import ParamStore
+
+# Layout of the attitude-loop gain vector handed to the compiled functions.
+G_BETA1, G_BETA2, G_RATE_I, G_RATE_MAX, G_YAWRATE_MAX = 0, 1, 2, 3, 4
+GAIN_LEN = 5
+
+_jit = numba.njit(cache=True)
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    beta1_1_s: float = 7.58
+    beta2: float = 3.24
+    rate_i_1_s2: float = 0.0
+    rate_max_rad_s: float = math.radians(220.0)
+    yawrate_max_rad_s: float = math.radians(90.0)
+
+    @classmethod
+    def from_params(cls, params: ParamStore) -> AttitudeGains:
+        return cls(
+            beta1_1_s=params["MC_ATT_BETA1"], beta2=params["MC_ATT_BETA2"],
+            rate_i_1_s2=params["MC_RATE_I"],
+            rate_max_rad_s=math.radians(params["MC_RATE_MAX"]),
+            yawrate_max_rad_s=math.radians(params["MC_YAWRATE_MAX"]),
+        )
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.beta1_1_s, self.beta2, self.rate_i_1_s2, self.rate_max_rad_s,
+                         self.yawrate_max_rad_s])
+
+    @property
+    def natural_frequency_rad_s(self) -> float:
+        return self.beta1_1_s * math.sqrt(self.beta2)
+
+    @property
+    def damping_ratio(self) -> float:
+        return 0.5 * math.sqrt(self.beta2)
+
+
+@_jit
+def attitude_error(q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
+    """Rotation vector (body frame, rad) that takes attitude q to q_sp, shortest way."""
+    qe = quat_multiply(quat_conjugate(q), q_sp)
+    if qe[0] < 0.0:
+        qe = -qe
+    vec_norm = math.sqrt(qe[1] ** 2 + qe[2] ** 2 + qe[3] ** 2)
+    if vec_norm < 1e-12:
+        return 2.0 * qe[1:4]
+    angle = 2.0 * math.atan2(vec_norm, qe[0])
+    return qe[1:4] * (angle / vec_norm)
+
+
+@_jit
+def rate_setpoint(
+    q: np.ndarray, q_sp: np.ndarray, rate_ff_rad_s: np.ndarray, gains: np.ndarray
+) -> np.ndarray:
+    """Body-rate setpoint of the attitude loop: ω_sp = β1 e + ω_ff, clamped."""
+    out = gains[G_BETA1] * attitude_error(q, q_sp) + rate_ff_rad_s
+    return clamp_rates(out, gains)
+
+
+@_jit
+def clamp_rates(rate_rad_s: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    out = rate_rad_s.copy()
+    for i in range(2):
+        out[i] = min(max(out[i], -gains[G_RATE_MAX]), gains[G_RATE_MAX])
+    out[2] = min(max(out[2], -gains[G_YAWRATE_MAX]), gains[G_YAWRATE_MAX])
+    return out
+
+
+@_jit
+def rate_control_torque(
+    rate_rad_s: np.ndarray, rate_sp_rad_s: np.ndarray, integral: np.ndarray,
+    gains: np.ndarray, vehicle: np.ndarray,
+) -> np.ndarray:
+    """Torque (N m) of the rate loop: τ = J (β1β2 (ω_sp − ω) + i) + ω × J ω."""
+    k_rate = gains[G_BETA1] * gains[G_BETA2]
+    j = np.array([vehicle[P_JXX], vehicle[P_JYY], vehicle[P_JZZ]])
+    alpha = k_rate * (rate_sp_rad_s - rate_rad_s) + integral
+    return j * alpha + np.cross(rate_rad_s, j * rate_rad_s)

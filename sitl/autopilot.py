@@ -1,0 +1,497 @@
+"""The autopilot: arming, flight modes, failsafes and the control loop, without transport.
+
+It behaves like PX4's commander + navigator + multicopter position controller, as far
+as a MAVLink peer can tell: modes OFFBOARD, HOLD (AUTO.LOITER), POSCTL, AUTO.TAKEOFF,
+AUTO.LAND, AUTO.RTL and AUTO.MISSION; pre-arm checks with reasons; auto-disarm after
+landing; offboard-loss, link-loss and battery failsafes announced by status text.
+``sitl.mavlink_endpoint`` translates MAVLink into calls of this class.
+
+The control loop runs at ``tick_hz`` (250 Hz by default, like PX4's attitude setpoint
+rate) and steps the vehicle, whose attitude loop and physics run at 1 kHz.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+
+import numpy as np
+
+from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
+from missions.mission import MissionItem
+from sitl import navigator as nav
+from sitl.params import ParamStore
+from sitl.position_control import PositionController, PositionGains, PositionSetpoint
+from sitl.sensors import StateEstimator
+from sitl.vehicle import Vehicle, attitude_setpoint_vector
+
+OFFBOARD_MIN_RATE_HZ = 2.0  # PX4: offboard needs setpoints faster than this
+_LIFTOFF_CONFIRM_S = 0.1
+
+
+class FlightMode(Enum):
+    POSCTL = "POSCTL"
+    HOLD = "HOLD"
+    TAKEOFF = "TAKEOFF"
+    LAND = "LAND"
+    RTL = "RTL"
+    MISSION = "MISSION"
+    OFFBOARD = "OFFBOARD"
+
+
+class LandedState(IntEnum):
+    """MAV_LANDED_STATE values."""
+
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class Result(IntEnum):
+    """MAV_RESULT values."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+class Severity(IntEnum):
+    """MAV_SEVERITY values used here."""
+
+    CRITICAL = 2
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+
+
+@dataclass(frozen=True)
+class StatusText:
+    severity: Severity
+    text: str
+
+
+@dataclass(frozen=True)
+class AttitudeTarget:
+    """An offboard attitude/rate + thrust target (FLU body, ENU world, thrust 0..1)."""
+
+    q_wxyz: np.ndarray | None
+    thrust: float
+    body_rate_rad_s: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Outcome:
+    result: Result
+    reason: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.result == Result.ACCEPTED
+
+
+ACCEPTED = Outcome(Result.ACCEPTED)
+
+
+class Autopilot:
+    def __init__(
+        self, params: ParamStore, *, origin: GeodeticOrigin,
+        spawn_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0), spawn_yaw_rad: float = 0.0,
+        ground_height_m: Callable[[float, float], float] | None = None,
+        physics_rate_hz: float = 1000.0, tick_hz: float = 250.0,
+    ) -> None:
+        self.params = params
+        self.origin = origin
+        self.tick_s = 1.0 / tick_hz
+        self.vehicle = Vehicle(params, physics_rate_hz=physics_rate_hz, spawn_enu_m=spawn_enu_m,
+                               spawn_yaw_rad=spawn_yaw_rad, ground_height_m=ground_height_m)
+        self.estimator = StateEstimator(params)
+        self.time_s = 0.0
+        self.est = self.estimator.estimate(self.vehicle.truth(), 0.0, self.tick_s)
+        self.armed = False
+        self.mode = FlightMode.HOLD
+        self.on_ground = True
+        self.home_enu_m = self.est.pos_enu_m.copy()
+        self.mission: list[MissionItem] = []
+        self.mission_current = 0
+        self.battery_remaining = 1.0
+        self.texts: deque[StatusText] = deque(maxlen=64)
+        self.mission_events: deque[tuple[str, int]] = deque(maxlen=256)
+        self.attitude_sp_q = self.est.q_wxyz.copy()
+        self.thrust_sp = 0.0  # normalised, 0..1
+        self.position_sp: PositionSetpoint | None = None
+        self._pos_ctrl = PositionController(PositionGains.from_params(params))
+        self._gains_version = params.version
+        self._behaviour: nav.Behaviour | None = None
+        self._offboard_att: AttitudeTarget | None = None
+        self._offboard_pos: PositionSetpoint | None = None
+        self._offboard_times: deque[float] = deque(maxlen=3)
+        self._failsafe: str | None = None
+        self._failsafe_since_s = 0.0
+        self._armed_since_s = 0.0
+        self._took_off = False
+        self._contact_since_s: float | None = 0.0
+        self._airborne_since_s: float | None = None
+        self._last_gcs_s: float | None = None
+        self._battery_warned = False
+        self._takeoff_alt_enu_m: float | None = None
+
+    # --- queries ------------------------------------------------------------------
+
+    @property
+    def yaw_rad(self) -> float:
+        return quat_to_euler(self.est.q_wxyz)[2]
+
+    @property
+    def landed_state(self) -> LandedState:
+        if self.on_ground:
+            return LandedState.ON_GROUND
+        if self.mode == FlightMode.TAKEOFF and self._behaviour and not self._behaviour.done:
+            return LandedState.TAKEOFF
+        if isinstance(self._behaviour, nav.Land) or (
+                isinstance(self._behaviour, nav.MissionRunner) and self._behaviour.landing):
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    @property
+    def failsafe_active(self) -> bool:
+        return self._failsafe is not None
+
+    @property
+    def home_alt_amsl_m(self) -> float:
+        return self.origin.alt_m + float(self.home_enu_m[2])
+
+    def offboard_signal_ok(self) -> bool:
+        """Setpoints arriving faster than 2 Hz (the last two within 0.5 s of now)."""
+        if len(self._offboard_times) < 2:
+            return False
+        window = 1.0 / OFFBOARD_MIN_RATE_HZ
+        return self.time_s - self._offboard_times[-2] <= window
+
+    def prearm_failures(self) -> list[str]:
+        """Reasons arming would be refused now (empty list: ready to arm)."""
+        reasons = []
+        if not self.on_ground:
+            reasons.append("vehicle not landed")
+        if self.battery_remaining <= self.params["BAT_CRIT_THR"]:
+            reasons.append("battery critically low")
+        if self.mode in (FlightMode.LAND, FlightMode.RTL):
+            reasons.append(f"mode {self.mode.value} cannot take off")
+        if self.mode == FlightMode.MISSION and not self.mission:
+            reasons.append("no valid mission")
+        if self.mode == FlightMode.OFFBOARD and not self.offboard_signal_ok():
+            reasons.append("no offboard setpoints")
+        tilt = math.degrees(math.acos(min(1.0, max(-1.0, 1 - 2 * (
+            self.est.q_wxyz[1] ** 2 + self.est.q_wxyz[2] ** 2)))))
+        if tilt > 30.0:
+            reasons.append(f"tilted {tilt:.0f} deg")
+        return reasons
+
+    # --- commands -------------------------------------------------------------------
+
+    def say(self, text: str, severity: Severity = Severity.INFO) -> None:
+        self.texts.append(StatusText(severity, text))
+
+    def arm(self, *, force: bool = False) -> Outcome:
+        if self.armed:
+            return ACCEPTED
+        failures = [] if force else self.prearm_failures()
+        if failures:
+            reason = "Arming denied: " + failures[0]
+            self.say(reason, Severity.CRITICAL)
+            return Outcome(Result.DENIED, reason)
+        self.armed = True
+        self._armed_since_s = self.time_s
+        self._took_off = not self.on_ground
+        if self.on_ground:
+            self.home_enu_m = self.est.pos_enu_m.copy()  # PX4 sets home at arming
+        self._pos_ctrl.reset()
+        self._enter_mode(self.mode)
+        self.say("Armed by external command")
+        return ACCEPTED
+
+    def disarm(self, *, force: bool = False, reason: str = "external command") -> Outcome:
+        if not self.armed:
+            return ACCEPTED
+        if not self.on_ground and not force:
+            text = "Disarming denied: not landed"
+            self.say(text, Severity.CRITICAL)
+            return Outcome(Result.DENIED, text)
+        self.armed = False
+        self._failsafe = None
+        self._behaviour = None
+        self.say(f"Disarmed by {reason}")
+        return ACCEPTED
+
+    def terminate(self) -> Outcome:
+        """Flight termination: motors off at once, wherever the vehicle is."""
+        self.say("Flight termination active", Severity.CRITICAL)
+        return self.disarm(force=True, reason="flight termination")
+
+    def set_mode(self, mode: FlightMode) -> Outcome:
+        if mode == FlightMode.OFFBOARD and not self.offboard_signal_ok():
+            text = "Switching to Offboard denied: no setpoints"
+            self.say(text, Severity.CRITICAL)
+            return Outcome(Result.DENIED, text)
+        if mode == FlightMode.MISSION and not self.mission:
+            text = "Switching to Mission denied: no mission"
+            self.say(text, Severity.CRITICAL)
+            return Outcome(Result.DENIED, text)
+        self._failsafe = None
+        if mode != self.mode:
+            self.say(f"Mode: {mode.value}")
+        self._enter_mode(mode)
+        return ACCEPTED
+
+    def takeoff(self, altitude_amsl_m: float | None = None) -> Outcome:
+        if altitude_amsl_m is not None and not math.isfinite(altitude_amsl_m):
+            altitude_amsl_m = None
+        if altitude_amsl_m is not None and altitude_amsl_m - self.home_alt_amsl_m < 0.2:
+            return Outcome(Result.DENIED, "Takeoff denied: altitude below home")
+        self._takeoff_alt_enu_m = None if altitude_amsl_m is None else \
+            altitude_amsl_m - self.origin.alt_m
+        return self.set_mode(FlightMode.TAKEOFF)
+
+    def start_mission(self, first_seq: int = 0) -> Outcome:
+        if not self.mission:
+            return self.set_mode(FlightMode.MISSION)  # denied with the reason
+        if not 0 <= first_seq < len(self.mission):
+            return Outcome(Result.DENIED, f"Mission start denied: no item {first_seq}")
+        self.mission_current = first_seq
+        return self.set_mode(FlightMode.MISSION)
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """Replace the mission (already validated by the mission protocol)."""
+        self.mission = list(items)
+        self.mission_current = 0
+        if self.mode == FlightMode.MISSION and self.armed:
+            self.say("Mission changed in flight: holding", Severity.WARNING)
+            self.set_mode(FlightMode.HOLD)
+
+    def set_mission_current(self, seq: int) -> Outcome:
+        if not 0 <= seq < max(1, len(self.mission)):
+            return Outcome(Result.DENIED, f"no mission item {seq}")
+        self.mission_current = seq
+        self.mission_events.append(("current", seq))
+        if self.mode == FlightMode.MISSION and self.armed:
+            self._enter_mode(FlightMode.MISSION)
+        return ACCEPTED
+
+    def reposition(self, target_enu_m: np.ndarray) -> Outcome:
+        """Fly to a point and hold there (MAV_CMD_DO_REPOSITION)."""
+        if not self.armed or self.on_ground:
+            return Outcome(Result.DENIED, "Reposition denied: not flying")
+        self.mode = FlightMode.HOLD
+        self._failsafe = None
+        ctx = self._nav_context()
+        self._behaviour = nav.line_to(self._current_target(), target_enu_m, ctx, self.time_s,
+                                      self.yaw_rad)
+        return ACCEPTED
+
+    def set_home(self, home_enu_m: np.ndarray) -> Outcome:
+        self.home_enu_m = np.asarray(home_enu_m, dtype=float).copy()
+        self.say("Home position set")
+        return ACCEPTED
+
+    def offboard_attitude(self, target: AttitudeTarget) -> None:
+        self._offboard_att, self._offboard_pos = target, None
+        self._offboard_times.append(self.time_s)
+
+    def offboard_position(self, target: PositionSetpoint) -> None:
+        self._offboard_att, self._offboard_pos = None, target
+        self._offboard_times.append(self.time_s)
+
+    def note_gcs_heartbeat(self) -> None:
+        self._last_gcs_s = self.time_s
+
+    # --- the loop ---------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """One control period: failsafes, navigation, control, physics, estimation."""
+        dt = self.tick_s
+        if self._gains_version != self.params.version:
+            self._pos_ctrl.gains = PositionGains.from_params(self.params)
+            self._gains_version = self.params.version
+        self._check_failsafes()
+        sp = self._control(dt)
+        max_thrust_n = self.vehicle.model.max_thrust_n
+        self.vehicle.advance(
+            attitude_setpoint_vector(sp[0], self.thrust_sp * max_thrust_n, sp[1],
+                                     use_attitude=sp[2]),
+            dt, armed=self.armed)
+        self.time_s += dt
+        self.est = self.estimator.estimate(self.vehicle.truth(), self.time_s, dt)
+        self._update_land_detector()
+        self._update_battery(dt)
+
+    def _idle(self) -> tuple[np.ndarray, np.ndarray | None, bool]:
+        self.thrust_sp = 0.0
+        self.attitude_sp_q = quat_from_euler(0.0, 0.0, self.yaw_rad)
+        self.position_sp = None
+        return self.attitude_sp_q, None, True
+
+    def _control(self, dt: float) -> tuple[np.ndarray, np.ndarray | None, bool]:
+        if not self.armed:
+            return self._idle()
+        if self.mode == FlightMode.OFFBOARD and self._offboard_att is not None:
+            target = self._offboard_att
+            self.thrust_sp = min(max(target.thrust, 0.0), 1.0)
+            self.position_sp = None
+            if target.q_wxyz is None:
+                return self.attitude_sp_q, target.body_rate_rad_s, False
+            self.attitude_sp_q = target.q_wxyz
+            return target.q_wxyz, target.body_rate_rad_s, True
+        if self.mode == FlightMode.OFFBOARD:
+            sp = self._offboard_pos
+        else:
+            if self._behaviour is None:
+                self._enter_mode(self.mode)
+            sp = self._behaviour.setpoint(self.est, self._nav_context()) \
+                if self._behaviour else None
+            self._after_behaviour()
+        if sp is None:
+            return self._idle()
+        self.position_sp = sp
+        rate_ff = None if sp.yaw_rate_rad_s == 0.0 else np.array([0.0, 0.0, sp.yaw_rate_rad_s])
+        q, thrust = self._pos_ctrl.update(sp, self.est.pos_enu_m, self.est.vel_enu_m_s,
+                                         self.yaw_rad, dt, integrate=not self.on_ground)
+        self.attitude_sp_q, self.thrust_sp = q, thrust
+        return q, rate_ff, True
+
+    def _nav_context(self) -> nav.NavContext:
+        return nav.NavContext(self.params, self.origin, self.home_enu_m, landed=self.on_ground)
+
+    def _current_target(self) -> np.ndarray:
+        sp = self.position_sp
+        if sp is not None and sp.pos_enu_m is not None and np.all(np.isfinite(sp.pos_enu_m)):
+            return sp.pos_enu_m.copy()
+        return self.est.pos_enu_m.copy()
+
+    def _enter_mode(self, mode: FlightMode) -> None:
+        self.mode = mode
+        est, ctx, yaw = self.est, self._nav_context(), self.yaw_rad
+        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+            self._behaviour = nav.Hold(self._current_target() if not self.on_ground
+                                       else est.pos_enu_m, yaw, on_ground=self.on_ground)
+        elif mode == FlightMode.TAKEOFF:
+            alt = self._takeoff_alt_enu_m
+            if alt is None:
+                alt = self.home_enu_m[2] + self.params["MIS_TAKEOFF_ALT"]
+            self._behaviour = nav.takeoff(est, ctx, alt, yaw) if self.armed else None
+        elif mode == FlightMode.LAND:
+            self._behaviour = nav.Land(est.pos_enu_m, yaw)
+        elif mode == FlightMode.RTL:
+            self._behaviour = nav.return_to_launch(est, ctx, yaw)
+        elif mode == FlightMode.MISSION:
+            self._behaviour = nav.MissionRunner(
+                self.mission, self.mission_current, est, ctx, yaw,
+                on_current=self._on_mission_current, on_reached=self._on_mission_reached,
+            ) if self.armed else None
+        else:
+            self._behaviour = None
+        if not self.armed and mode != FlightMode.HOLD:
+            self._behaviour = None
+
+    def _after_behaviour(self) -> None:
+        b = self._behaviour
+        if b is None or not b.done:
+            return
+        if self.mode == FlightMode.TAKEOFF:
+            self.say("Takeoff complete")
+            self._takeoff_alt_enu_m = None
+            self._enter_mode(FlightMode.HOLD)
+        elif self.mode == FlightMode.MISSION and not self.on_ground:
+            self.say("Mission finished, loitering")
+            self._enter_mode(FlightMode.HOLD)
+
+    def _on_mission_current(self, seq: int) -> None:
+        self.mission_current = seq
+        self.mission_events.append(("current", seq))
+
+    def _on_mission_reached(self, seq: int) -> None:
+        self.mission_events.append(("reached", seq))
+
+    # --- land detector, failsafes, battery -------------------------------------------
+
+    def _update_land_detector(self) -> None:
+        contact = self.vehicle.on_ground
+        t = self.time_s
+        if contact:
+            self._airborne_since_s = None
+            if self._contact_since_s is None:
+                self._contact_since_s = t
+        else:
+            self._contact_since_s = None
+            if self._airborne_since_s is None:
+                self._airborne_since_s = t
+        if self.on_ground:
+            if self._airborne_since_s is not None and \
+                    t - self._airborne_since_s >= _LIFTOFF_CONFIRM_S:
+                self.on_ground = False
+                self._took_off = True
+            elif self.armed and not self._took_off and \
+                    self.params["COM_DISARM_PRFLT"] > 0 and \
+                    t - self._armed_since_s > self.params["COM_DISARM_PRFLT"]:
+                self.disarm(reason="auto preflight disarming")
+            elif self.armed and self._took_off and self.params["COM_DISARM_LAND"] > 0 and \
+                    self._contact_since_s is not None and \
+                    t - self._contact_since_s > self.params["COM_DISARM_LAND"]:
+                self.disarm(reason="auto disarm on land")
+            return
+        if self._contact_since_s is not None and \
+                t - self._contact_since_s >= self.params["LNDMC_TRIG_T"] and \
+                abs(self.est.vel_enu_m_s[2]) < self.params["LNDMC_Z_VEL_MAX"]:
+            self.on_ground = True
+            self._pos_ctrl.reset()
+            self.say("Landing detected")
+
+    def _check_failsafes(self) -> None:
+        if not self.armed:
+            return
+        p, t = self.params, self.time_s
+        if self.mode == FlightMode.OFFBOARD and (
+                not self._offboard_times or t - self._offboard_times[-1] > p["COM_OF_LOSS_T"]):
+            action = int(p["COM_OBL_ACT"])
+            self.say("Failsafe: offboard setpoints lost", Severity.CRITICAL)
+            if action == 1:
+                self._start_failsafe("offboard", FlightMode.HOLD, "holding")
+            else:
+                self._start_failsafe(
+                    "offboard", FlightMode.RTL if action == 2 else FlightMode.LAND,
+                    "returning" if action == 2 else "landing")
+        elif self._failsafe == "offboard" and self.mode == FlightMode.HOLD and \
+                t - self._failsafe_since_s > p["COM_OBL_LAND_T"]:
+            self._start_failsafe("offboard-land", FlightMode.LAND, "hold timed out, landing")
+        if int(p["NAV_DLL_ACT"]) and self._last_gcs_s is not None and not self.on_ground and \
+                self._failsafe is None and t - self._last_gcs_s > p["COM_DL_LOSS_T"]:
+            self.say("Failsafe: GCS link lost", Severity.CRITICAL)
+            if int(p["NAV_DLL_ACT"]) == 1:
+                self._start_failsafe("link", FlightMode.HOLD, "holding")
+            else:
+                self._start_failsafe("link", FlightMode.RTL, "returning")
+
+    def _start_failsafe(self, kind: str, mode: FlightMode, what: str) -> None:
+        self.say(f"Failsafe: {what}", Severity.CRITICAL)
+        self._enter_mode(mode)
+        self._failsafe = kind
+        self._failsafe_since_s = self.time_s
+
+    def _update_battery(self, dt: float) -> None:
+        if not self.armed:
+            return
+        hover = self.params["MPC_THR_HOVER"]
+        load = max(self.thrust_sp, 0.05) / hover
+        self.battery_remaining = max(0.0, self.battery_remaining -
+                                     load * dt / self.params["SIM_BAT_TIME"])
+        if not self._battery_warned and self.battery_remaining < self.params["BAT_LOW_THR"]:
+            self._battery_warned = True
+            self.say("Low battery, return advised", Severity.WARNING)
+        if self.battery_remaining < self.params["BAT_CRIT_THR"] and not self.on_ground and \
+                self._failsafe != "battery":
+            self.say("Failsafe: battery critical", Severity.CRITICAL)
+            self._start_failsafe("battery", FlightMode.RTL, "returning")

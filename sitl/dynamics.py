@@ -1,0 +1,257 @@
+"""The paper's quadrotor (section 2) as pure functions: state, inputs, params -> next state.
+
+World frame ENU, body frame FLU, SI units. The state is one float64 vector:
+
+==========  =====  ==============================================
+index       size   meaning
+==========  =====  ==============================================
+I_POS       3      position, world ENU (m)
+I_VEL       3      velocity, world ENU (m/s)
+I_QUAT      4      attitude [w, x, y, z], body FLU -> world ENU
+I_RATE      3      body angular rate FLU (rad/s)
+I_ROTOR     4      rotor speeds (rad/s)
+==========  =====  ==============================================
+
+Translational dynamics: m ξ̈ = R [0, 0, T]ᵀ + m [0, 0, -g]ᵀ + F_drag(ξ̇ - wind).
+Rotational dynamics: J ω̇ + ω × J ω = τ_B - k_ω ω.
+Rotors: first-order lag ω̇_i = (ω_cmd,i - ω_i) / τ_m, commands clamped to the limits.
+
+The "+" mixer is the paper's matrix, rows [T, τφ, τθ, τψ] over columns ω_i²::
+
+    [ kF     kF     kF     kF   ]
+    [ 0     -kF l   0      kF l ]
+    [ kF l   0     -kF l   0    ]
+    [-kM     kM    -kM     kM   ]
+
+In the FLU body frame (τ = r × F) this places rotor 1 on the -x arm (rear), 2 on -y
+(right), 3 on +x (front), 4 on +y (left); rotors 1 and 3 turn counter-clockwise seen
+from above (their drag torque is -z), 2 and 4 clockwise.
+
+These functions are compiled with numba (``cache=True``) so that the SITL and the
+lockstep runner can integrate at 1 kHz far faster than real time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from missions import frames
+from sitl.params import ParamStore
+
+I_POS, I_VEL, I_QUAT, I_RATE, I_ROTOR = 0, 3, 6, 10, 13
+STATE_LEN = 17
+
+# Layout of the parameter vector handed to the compiled functions.
+P_MASS, P_ARM, P_JXX, P_JYY, P_JZZ, P_KF, P_KM, P_TAU = 0, 1, 2, 3, 4, 5, 6, 7
+P_ROT_MIN, P_ROT_MAX, P_KDV, P_KDV2, P_KDW, P_G = 8, 9, 10, 11, 12, 13
+PARAM_LEN = 14
+
+GRAVITY_M_S2 = 9.80665
+
+_jit = numba.njit(cache=True, fastmath=False)
+quat_multiply = _jit(frames.quat_multiply)
+quat_conjugate = _jit(frames.quat_conjugate)
+quat_to_rotmat = _jit(frames.quat_to_rotmat)
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical constants of the airframe (defaults: the paper's Table 1, see params.py)."""
+
+    mass_kg: float
+    arm_length_m: float
+    inertia_kg_m2: tuple[float, float, float]
+    kf_n_s2: float
+    km_n_m_s2: float
+    motor_tau_s: float
+    rotor_min_rad_s: float
+    rotor_max_rad_s: float
+    drag_lin_n_s_m: float
+    drag_quad_n_s2_m2: float
+    drag_rot_n_m_s: float
+    gravity_m_s2: float = GRAVITY_M_S2
+
+    @classmethod
+    def from_params(cls, params: ParamStore) -> VehicleParams:
+        return cls(
+            mass_kg=params["SIH_MASS"], arm_length_m=params["SIH_ARM_L"],
+            inertia_kg_m2=(params["SIH_IXX"], params["SIH_IYY"], params["SIH_IZZ"]),
+            kf_n_s2=params["SIH_KF"], km_n_m_s2=params["SIH_KM"],
+            motor_tau_s=params["SIH_MOT_TAU"], rotor_min_rad_s=params["SIH_ROT_MIN"],
+            rotor_max_rad_s=params["SIH_ROT_MAX"], drag_lin_n_s_m=params["SIH_KDV"],
+            drag_quad_n_s2_m2=params["SIH_KDV2"], drag_rot_n_m_s=params["SIH_KDW"],
+        )
+
+    @classmethod
+    def default(cls) -> VehicleParams:
+        return cls.from_params(ParamStore())
+
+    def as_array(self) -> np.ndarray:
+        p = np.zeros(PARAM_LEN)
+        p[P_MASS], p[P_ARM] = self.mass_kg, self.arm_length_m
+        p[P_JXX], p[P_JYY], p[P_JZZ] = self.inertia_kg_m2
+        p[P_KF], p[P_KM], p[P_TAU] = self.kf_n_s2, self.km_n_m_s2, self.motor_tau_s
+        p[P_ROT_MIN], p[P_ROT_MAX] = self.rotor_min_rad_s, self.rotor_max_rad_s
+        p[P_KDV], p[P_KDV2], p[P_KDW] = (
+            self.drag_lin_n_s_m, self.drag_quad_n_s2_m2, self.drag_rot_n_m_s)
+        p[P_G] = self.gravity_m_s2
+        return p
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * self.gravity_m_s2
+
+    @property
+    def max_thrust_n(self) -> float:
+        return 4.0 * self.kf_n_s2 * self.rotor_max_rad_s**2
+
+    @property
+    def hover_rotor_rad_s(self) -> float:
+        return math.sqrt(self.weight_n / (4.0 * self.kf_n_s2))
+
+    def mixer_matrix(self) -> np.ndarray:
+        return mixer_matrix(self.kf_n_s2, self.km_n_m_s2, self.arm_length_m)
+
+
+def initial_state(
+    pos_enu_m: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0
+) -> np.ndarray:
+    """Vehicle at rest at a position, level, heading yaw_rad (ENU), rotors stopped."""
+    x = np.zeros(STATE_LEN)
+    x[I_POS:I_POS + 3] = pos_enu_m
+    x[I_QUAT:I_QUAT + 4] = frames.quat_from_euler(0.0, 0.0, yaw_rad)
+    return x
+
+
+@_jit
+def mixer_matrix(kf: float, km: float, arm_m: float) -> np.ndarray:
+    """The paper's "+" mixer: [T, τφ, τθ, τψ] = M @ ω²."""
+    m = np.zeros((4, 4))
+    m[0, :] = kf
+    m[1, 1], m[1, 3] = -kf * arm_m, kf * arm_m
+    m[2, 0], m[2, 2] = kf * arm_m, -kf * arm_m
+    m[3, 0], m[3, 1], m[3, 2], m[3, 3] = -km, km, -km, km
+    return m
+
+
+@_jit
+def thrust_torque(rotor_rad_s: np.ndarray, efficiency: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """[T (N), τφ, τθ, τψ (N m)] produced by the rotors (efficiency scales each rotor)."""
+    kf, km, arm = p[P_KF], p[P_KM], p[P_ARM]
+    s = efficiency * rotor_rad_s * rotor_rad_s
+    out = np.empty(4)
+    out[0] = kf * (s[0] + s[1] + s[2] + s[3])
+    out[1] = kf * arm * (s[3] - s[1])
+    out[2] = kf * arm * (s[0] - s[2])
+    out[3] = km * (-s[0] + s[1] - s[2] + s[3])
+    return out
+
+
+@_jit
+def _scale_into_box(base: np.ndarray, delta: np.ndarray, lo: float, hi: float) -> float:
+    """Largest k in [0, 1] with lo <= base + k * delta <= hi elementwise."""
+    k = 1.0
+    for i in range(4):
+        if delta[i] > 1e-12:
+            k = min(k, (hi - base[i]) / delta[i])
+        elif delta[i] < -1e-12:
+            k = min(k, (lo - base[i]) / delta[i])
+    return max(0.0, k)
+
+
+@_jit
+def mix(thrust_n: float, torque_nm: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Rotor speed commands (rad/s) for a thrust and torque, saturating with priority.
+
+    Inverse of the paper's mixer. When the rotor limits cannot deliver everything,
+    thrust is kept first (clamped only to what four rotors can give), then roll and
+    pitch torque are scaled down together, and yaw torque gets what margin is left.
+    """
+    kf, km, arm = p[P_KF], p[P_KM], p[P_ARM]
+    s_lo, s_hi = p[P_ROT_MIN] ** 2, p[P_ROT_MAX] ** 2
+    s_thrust = min(max(thrust_n / (4.0 * kf), s_lo), s_hi)
+    base = np.full(4, s_thrust)
+    b = torque_nm[0] / (kf * arm)
+    c = torque_nm[1] / (kf * arm)
+    d = torque_nm[2] / km
+    roll_pitch = np.array([0.5 * c, -0.5 * b, -0.5 * c, 0.5 * b])
+    base += _scale_into_box(base, roll_pitch, s_lo, s_hi) * roll_pitch
+    yaw = np.array([-0.25 * d, 0.25 * d, -0.25 * d, 0.25 * d])
+    base += _scale_into_box(base, yaw, s_lo, s_hi) * yaw
+    return np.sqrt(np.maximum(base, 0.0))
+
+
+@_jit
+def state_derivative(
+    x: np.ndarray, rotor_cmd_rad_s: np.ndarray, wind_enu_m_s: np.ndarray,
+    efficiency: np.ndarray, p: np.ndarray,
+) -> np.ndarray:
+    """dx/dt of the rigid body with motors, for rotor commands held constant."""
+    dx = np.zeros(STATE_LEN)
+    q = x[I_QUAT:I_QUAT + 4]
+    rate = x[I_RATE:I_RATE + 3]
+    rotor = x[I_ROTOR:I_ROTOR + 4]
+    ft = thrust_torque(rotor, efficiency, p)
+    r = quat_to_rotmat(q)
+    v_rel = x[I_VEL:I_VEL + 3] - wind_enu_m_s
+    speed = math.sqrt(v_rel[0] ** 2 + v_rel[1] ** 2 + v_rel[2] ** 2)
+    drag = -(p[P_KDV] + p[P_KDV2] * speed) * v_rel
+    inv_m = 1.0 / p[P_MASS]
+    dx[I_POS:I_POS + 3] = x[I_VEL:I_VEL + 3]
+    for i in range(3):
+        dx[I_VEL + i] = (r[i, 2] * ft[0] + drag[i]) * inv_m
+    dx[I_VEL + 2] -= p[P_G]
+    omega_quat = np.array([0.0, rate[0], rate[1], rate[2]])
+    dx[I_QUAT:I_QUAT + 4] = 0.5 * quat_multiply(q, omega_quat)
+    j = np.array([p[P_JXX], p[P_JYY], p[P_JZZ]])
+    gyro = np.cross(rate, j * rate)
+    for i in range(3):
+        dx[I_RATE + i] = (ft[1 + i] - gyro[i] - p[P_KDW] * rate[i]) / j[i]
+    for i in range(4):
+        cmd = min(max(rotor_cmd_rad_s[i], 0.0), p[P_ROT_MAX])
+        dx[I_ROTOR + i] = (cmd - rotor[i]) / p[P_TAU]
+    return dx
+
+
+@_jit
+def rk4_step(
+    x: np.ndarray, rotor_cmd_rad_s: np.ndarray, wind_enu_m_s: np.ndarray,
+    efficiency: np.ndarray, p: np.ndarray, dt_s: float,
+) -> np.ndarray:
+    """One classical Runge-Kutta step; the quaternion is renormalised afterwards."""
+    k1 = state_derivative(x, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
+    k2 = state_derivative(x + 0.5 * dt_s * k1, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
+    k3 = state_derivative(x + 0.5 * dt_s * k2, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
+    k4 = state_derivative(x + dt_s * k3, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
+    out = x + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    q = out[I_QUAT:I_QUAT + 4]
+    out[I_QUAT:I_QUAT + 4] = q / math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    return out
+
+
+@_jit
+def apply_ground_contact(x: np.ndarray, ground_z_m: float) -> bool:
+    """Keep the vehicle on or above the ground; True while it rests on it.
+
+    The landing gear is rigid and does not bounce: at contact the vehicle stops sinking,
+    skids to rest (friction) and stands level, keeping its heading. It lifts off by
+    itself as soon as thrust exceeds weight, because nothing then pulls it below.
+    """
+    if x[I_POS + 2] > ground_z_m:
+        return False
+    x[I_POS + 2] = ground_z_m
+    x[I_VEL] = 0.0
+    x[I_VEL + 1] = 0.0
+    x[I_VEL + 2] = max(x[I_VEL + 2], 0.0)
+    w, qx, qy, qz = x[I_QUAT], x[I_QUAT + 1], x[I_QUAT + 2], x[I_QUAT + 3]
+    yaw = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    x[I_QUAT] = math.cos(0.5 * yaw)
+    x[I_QUAT + 1] = 0.0
+    x[I_QUAT + 2] = 0.0
+    x[I_QUAT + 3] = math.sin(0.5 * yaw)
+    x[I_RATE:I_RATE + 3] = 0.0
+    return True

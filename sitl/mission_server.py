@@ -1,0 +1,219 @@
+"""MAVLink mission protocol (the _INT messages) with atomic upload, PX4 behaviour.
+
+Upload: MISSION_COUNT -> MISSION_REQUEST_INT(seq) ... -> MISSION_ACK. Items arrive
+into a staging list; only a complete, valid upload replaces the stored plan, so an
+error, a timeout or a cancelled transfer leaves the previous mission untouched.
+Download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT -> MISSION_ITEM_INT.
+Legacy MISSION_REQUEST / MISSION_ITEM (float) are answered too, as PX4 does.
+
+Protocol timeouts use the wall clock (``time.monotonic``), not simulated time: they are
+about how fast the peer answers, which does not speed up with ``--speedup``.
+The mission spec's values: 1.5 s for the first item, 0.25 s per item after that, five
+retries of each request, then MAV_MISSION_OPERATION_CANCELLED.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from missions.mission import MissionError, MissionItem, WireItem
+from missions.mission_io import validate_item
+
+M = mavlink2
+MAX_ITEMS = 500
+FIRST_ITEM_TIMEOUT_S = 1.5
+ITEM_TIMEOUT_S = 0.25
+RETRIES = 5
+_SUPPORTED_TYPES = (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE,
+                    M.MAV_MISSION_TYPE_RALLY)
+_FIELD_RESULT = {
+    "command": M.MAV_MISSION_UNSUPPORTED, "frame": M.MAV_MISSION_UNSUPPORTED_FRAME,
+    "param1": M.MAV_MISSION_INVALID_PARAM1, "param2": M.MAV_MISSION_INVALID_PARAM2,
+    "param3": M.MAV_MISSION_INVALID_PARAM3, "param4": M.MAV_MISSION_INVALID_PARAM4,
+    "x": M.MAV_MISSION_INVALID_PARAM5_X, "y": M.MAV_MISSION_INVALID_PARAM6_Y,
+    "z": M.MAV_MISSION_INVALID_PARAM7,
+}
+
+Reply = tuple[object, mavlink2.MAVLink_message]  # (link, message)
+
+
+@dataclass
+class _Upload:
+    link: object
+    partner: tuple[int, int]
+    mission_type: int
+    count: int
+    items: list[WireItem] = field(default_factory=list)
+    last_request_s: float = 0.0
+    retries: int = 0
+    int_items: bool = True
+
+    @property
+    def next_seq(self) -> int:
+        return len(self.items)
+
+
+def wire_item_from_message(msg: mavlink2.MAVLink_message) -> WireItem:
+    """WireItem from MISSION_ITEM_INT, or from legacy MISSION_ITEM (float lat/lon)."""
+    x, y = msg.x, msg.y
+    if msg.get_type() == "MISSION_ITEM":
+        scale = 1e7 if msg.frame in (0, 3, 5, 6) else 1e4
+        x = round(x * scale) if math.isfinite(x) else 0
+        y = round(y * scale) if math.isfinite(y) else 0
+    return WireItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
+                    msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z,
+                    getattr(msg, "mission_type", 0))
+
+
+class MissionServer:
+    """Mission storage per mission type and the transfer state machines."""
+
+    def __init__(self, *, on_mission: Callable[[list[MissionItem]], None],
+                 say: Callable[[str], None], system_id: int = 1) -> None:
+        self.plans: dict[int, list[WireItem]] = {t: [] for t in _SUPPORTED_TYPES}
+        self.on_mission = on_mission
+        self.say = say
+        self.system_id = system_id
+        self._upload: _Upload | None = None
+
+    # --- helpers ------------------------------------------------------------------
+
+    @staticmethod
+    def _ack(msg: mavlink2.MAVLink_message, result: int,
+             mission_type: int) -> mavlink2.MAVLink_message:
+        return M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                             result, mission_type)
+
+    def _request(self, up: _Upload) -> Reply:
+        up.last_request_s = time.monotonic()
+        sysid, compid = up.partner
+        if up.int_items:
+            req = M.MAVLink_mission_request_int_message(sysid, compid, up.next_seq,
+                                                        up.mission_type)
+        else:
+            req = M.MAVLink_mission_request_message(sysid, compid, up.next_seq, up.mission_type)
+        return up.link, req
+
+    def _cancel(self, reason: str, result: int) -> list[Reply]:
+        up = self._upload
+        self._upload = None
+        self.say(f"Mission upload failed: {reason}"[:50])
+        if up is None:
+            return []
+        sysid, compid = up.partner
+        return [(up.link, M.MAVLink_mission_ack_message(sysid, compid, result, up.mission_type))]
+
+    # --- message handling -----------------------------------------------------------
+
+    def handle(self, msg: mavlink2.MAVLink_message, link: object) -> list[Reply]:
+        kind = msg.get_type()
+        mission_type = getattr(msg, "mission_type", 0)
+        if kind in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL") and \
+                mission_type not in _SUPPORTED_TYPES:
+            return [(link, self._ack(msg, M.MAV_MISSION_UNSUPPORTED, mission_type))]
+        if kind == "MISSION_COUNT":
+            return self._on_count(msg, link)
+        if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            return self._on_item(msg, link)
+        if kind == "MISSION_REQUEST_LIST":
+            plan = self.plans[mission_type]
+            return [(link, M.MAVLink_mission_count_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), len(plan), mission_type))]
+        if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            return self._on_request(msg, link)
+        if kind == "MISSION_CLEAR_ALL":
+            if self._upload is not None:
+                self._upload = None
+            self.plans[mission_type] = []
+            if mission_type == M.MAV_MISSION_TYPE_MISSION:
+                self.on_mission([])
+            return [(link, self._ack(msg, M.MAV_MISSION_ACCEPTED, mission_type))]
+        if kind == "MISSION_ACK":
+            return []  # end of a download; nothing to do
+        return []
+
+    def _on_count(self, msg: mavlink2.MAVLink_message, link: object) -> list[Reply]:
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._upload is not None and self._upload.partner != partner:
+            return [(link, self._ack(msg, M.MAV_MISSION_DENIED, msg.mission_type))]
+        self._upload = None  # a new count from the same partner restarts its upload
+        if msg.count > MAX_ITEMS:
+            self.say(f"Mission rejected: {msg.count} items > {MAX_ITEMS}")
+            return [(link, self._ack(msg, M.MAV_MISSION_NO_SPACE, msg.mission_type))]
+        if msg.count == 0:
+            self._store(msg.mission_type, [])
+            return [(link, self._ack(msg, M.MAV_MISSION_ACCEPTED, msg.mission_type))]
+        self._upload = _Upload(link, partner, msg.mission_type, msg.count)
+        return [self._request(self._upload)]
+
+    def _on_item(self, msg: mavlink2.MAVLink_message, link: object) -> list[Reply]:
+        up = self._upload
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        mission_type = getattr(msg, "mission_type", 0)
+        if up is None or up.partner != partner:
+            self.say("Mission item received without upload")
+            return [(link, self._ack(msg, M.MAV_MISSION_DENIED, mission_type))]
+        if msg.get_type() == "MISSION_ITEM":
+            up.int_items = False  # the peer speaks legacy float items: request those
+        if msg.seq == up.next_seq - 1:
+            return []  # duplicate of the previous item (our request crossed it)
+        if msg.seq != up.next_seq or mission_type != up.mission_type:
+            return self._cancel(f"item {msg.seq}, expected {up.next_seq}",
+                                M.MAV_MISSION_INVALID_SEQUENCE)
+        wire = wire_item_from_message(msg)
+        if up.mission_type == M.MAV_MISSION_TYPE_MISSION:
+            try:
+                validate_item(msg.seq, MissionItem.from_wire(wire))
+            except MissionError as exc:
+                result = _FIELD_RESULT.get(exc.field or "", M.MAV_MISSION_ERROR)
+                return self._cancel(str(exc), result)
+        up.items.append(wire._replace(current=int(msg.seq == 0)))
+        up.retries = 0
+        if up.next_seq < up.count:
+            return [self._request(up)]
+        self._upload = None
+        self._store(up.mission_type, up.items)
+        return [(link, self._ack(msg, M.MAV_MISSION_ACCEPTED, up.mission_type))]
+
+    def _store(self, mission_type: int, items: list[WireItem]) -> None:
+        self.plans[mission_type] = list(items)
+        if mission_type == M.MAV_MISSION_TYPE_MISSION:
+            self.on_mission([MissionItem.from_wire(w) for w in items])
+            self.say(f"Mission accepted: {len(items)} items")
+
+    def _on_request(self, msg: mavlink2.MAVLink_message, link: object) -> list[Reply]:
+        mission_type = getattr(msg, "mission_type", 0)
+        plan = self.plans.get(mission_type, [])
+        if not 0 <= msg.seq < len(plan):
+            return [(link, self._ack(msg, M.MAV_MISSION_INVALID_SEQUENCE, mission_type))]
+        w = plan[msg.seq]
+        dst = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.get_type() == "MISSION_REQUEST_INT":
+            item = M.MAVLink_mission_item_int_message(
+                *dst, w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2,
+                w.param3, w.param4, w.x, w.y, w.z, mission_type)
+        else:
+            scale = 1e7 if w.frame in (0, 3, 5, 6) else 1e4
+            item = M.MAVLink_mission_item_message(
+                *dst, w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2,
+                w.param3, w.param4, w.x / scale, w.y / scale, w.z, mission_type)
+        return [(link, item)]
+
+    def poll_timeouts(self) -> list[Reply]:
+        """Re-send a lost request, or give up after RETRIES (old mission kept)."""
+        up = self._upload
+        if up is None:
+            return []
+        timeout = FIRST_ITEM_TIMEOUT_S if up.next_seq == 0 else ITEM_TIMEOUT_S
+        if time.monotonic() - up.last_request_s < timeout:
+            return []
+        if up.retries >= RETRIES:
+            return self._cancel(f"timeout waiting for item {up.next_seq}",
+                                M.MAV_MISSION_OPERATION_CANCELLED)
+        up.retries += 1
+        return [self._request(up)]

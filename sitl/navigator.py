@@ -1,0 +1,245 @@
+"""What each auto mode asks the position controller for: hold, take-off, land, return, mission.
+
+A behaviour is started at a time from the current estimate and is asked for a
+``PositionSetpoint`` every control period; ``None`` means "stay idle on the ground".
+Behaviours never touch the vehicle: the autopilot owns arming, modes and failsafes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from missions.frames import GeodeticOrigin
+from missions.mission import Command, MissionItem, item_position_enu
+from sitl.auto_trajectory import LineProfile, segment_speed_m_s
+from sitl.params import ParamStore
+from sitl.position_control import PositionSetpoint
+from sitl.sensors import EstimatedState
+
+
+@dataclass
+class NavContext:
+    """What behaviours may read: parameters, the estimate, home, landed flag."""
+
+    params: ParamStore
+    origin: GeodeticOrigin
+    home_enu_m: np.ndarray
+    landed: bool = True
+
+
+class Behaviour:
+    done: bool = False
+
+    def setpoint(self, est: EstimatedState, ctx: NavContext) -> PositionSetpoint | None:
+        raise NotImplementedError
+
+
+class Hold(Behaviour):
+    """Hold a position and heading; idle if started on the ground."""
+
+    def __init__(self, pos_enu_m: np.ndarray, yaw_rad: float, *, on_ground: bool) -> None:
+        self.pos = pos_enu_m.copy()
+        self.yaw = yaw_rad
+        self.on_ground = on_ground
+
+    def setpoint(self, est: EstimatedState, ctx: NavContext) -> PositionSetpoint | None:
+        if self.on_ground and ctx.landed:
+            return None
+        self.on_ground = False
+        return PositionSetpoint(self.pos, yaw_rad=self.yaw)
+
+
+class FollowLine(Behaviour):
+    """Fly a straight rest-to-rest segment, then hold its end (done when within radius)."""
+
+    def __init__(self, profile: LineProfile, start_time_s: float, yaw_rad: float,
+                 acceptance_m: float) -> None:
+        self.profile = profile
+        self.t0 = start_time_s
+        self.yaw = yaw_rad
+        self.acceptance_m = acceptance_m
+
+    def setpoint(self, est: EstimatedState, ctx: NavContext) -> PositionSetpoint:
+        t = est.time_s - self.t0
+        pos, vel, acc = self.profile.sample(t)
+        if t >= self.profile.duration_s and \
+                np.linalg.norm(est.pos_enu_m - self.profile.end_enu_m) <= self.acceptance_m:
+            self.done = True
+        return PositionSetpoint(pos, vel, acc, yaw_rad=self.yaw)
+
+
+class Land(Behaviour):
+    """Descend at MPC_LAND_SPEED over a fixed point until the land detector triggers."""
+
+    def __init__(self, xy_enu_m: np.ndarray, yaw_rad: float) -> None:
+        self.xy = xy_enu_m[:2].copy()
+        self.yaw = yaw_rad
+
+    def setpoint(self, est: EstimatedState, ctx: NavContext) -> PositionSetpoint | None:
+        if ctx.landed:
+            self.done = True
+            return None
+        speed = ctx.params["MPC_LAND_SPEED"]
+        # xy held by position, z flown by velocity (NaN: that axis has no position target)
+        pos = np.array([self.xy[0], self.xy[1], math.nan])
+        return PositionSetpoint(pos, np.array([0.0, 0.0, -speed]), yaw_rad=self.yaw)
+
+
+def line_to(
+    start: np.ndarray, end: np.ndarray, ctx: NavContext, now_s: float, yaw_rad: float,
+    *, horizontal_m_s: float | None = None, vertical_m_s: float | None = None,
+) -> FollowLine:
+    """A FollowLine at the mission speeds (or the given ones), limited by MPC_* maxima."""
+    p = ctx.params
+    horizontal = min(horizontal_m_s or p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"])
+    up = min(vertical_m_s or p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"])
+    down = min(vertical_m_s or p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"])
+    speed = segment_speed_m_s(start, end, horizontal_m_s=horizontal, up_m_s=up, down_m_s=down)
+    delta = end - start
+    accel = p["MPC_ACC_HOR"] if math.hypot(delta[0], delta[1]) > abs(delta[2]) \
+        else p["MPC_ACC_VERT"]
+    profile = LineProfile(start.copy(), end.copy(), speed, accel)
+    return FollowLine(profile, now_s, yaw_rad, p["NAV_ACC_RAD"])
+
+
+def takeoff(est: EstimatedState, ctx: NavContext, altitude_enu_m: float,
+            yaw_rad: float) -> FollowLine:
+    start = est.pos_enu_m.copy()
+    end = np.array([start[0], start[1], altitude_enu_m])
+    return line_to(start, end, ctx, est.time_s, yaw_rad,
+                   vertical_m_s=ctx.params["MPC_TKO_SPEED"])
+
+
+class Sequence(Behaviour):
+    """Behaviours one after another, each built when the previous one is done."""
+
+    def __init__(self, steps: list[Callable[[EstimatedState], Behaviour]]) -> None:
+        self._steps = list(steps)
+        self._current: Behaviour | None = None
+        self._last_sp: PositionSetpoint | None = None
+
+    def setpoint(self, est: EstimatedState, ctx: NavContext) -> PositionSetpoint | None:
+        while self._current is None or self._current.done:
+            if not self._steps:
+                self.done = True
+                return self._last_sp
+            self._current = self._steps.pop(0)(est)
+        self._last_sp = self._current.setpoint(est, ctx)
+        return self._last_sp
+
+
+def return_to_launch(est: EstimatedState, ctx: NavContext, yaw_rad: float) -> Sequence:
+    """Climb to RTL_RETURN_ALT above home (if lower), fly home, land."""
+    home = ctx.home_enu_m
+    return_z = max(est.pos_enu_m[2], home[2] + ctx.params["RTL_RETURN_ALT"])
+
+    def climb(e: EstimatedState) -> Behaviour:
+        end = np.array([e.pos_enu_m[0], e.pos_enu_m[1], return_z])
+        return line_to(e.pos_enu_m, end, ctx, e.time_s, yaw_rad)
+
+    def fly_home(e: EstimatedState) -> Behaviour:
+        end = np.array([home[0], home[1], return_z])
+        return line_to(e.pos_enu_m, end, ctx, e.time_s, yaw_rad)
+
+    return Sequence([climb, fly_home, lambda e: Land(home, yaw_rad)])
+
+
+class MissionRunner(Behaviour):
+    """Flies mission items in order, reporting the current item and the reached ones."""
+
+    def __init__(
+        self, items: list[MissionItem], first_seq: int, est: EstimatedState, ctx: NavContext,
+        yaw_rad: float, *, on_current: Callable[[int], None],
+        on_reached: Callable[[int], None],
+    ) -> None:
+        self.items = items
+        self.seq = first_seq
+        self.yaw = yaw_rad
+        self.on_current = on_current
+        self.on_reached = on_reached
+        self.horizontal_m_s: float | None = None
+        self.target_sp: PositionSetpoint | None = None
+        self._behaviour: Behaviour | None = None
+        self._loiter_until_s: float | None = None
+        self._start_item(est, ctx)
+
+    @property
+    def landing(self) -> bool:
+        return isinstance(self._behaviour, Land)
+
+    def _position_of(self, item: MissionItem, est: EstimatedState, ctx: NavContext) -> np.ndarray:
+        pos = item_position_enu(item, ctx.origin, ctx.origin.alt_m + ctx.home_enu_m[2])
+        if pos is None or not np.all(np.isfinite(pos)):
+            return est.pos_enu_m.copy()
+        if item.is_global and item.x == 0.0 and item.y == 0.0:  # "here", as QGC writes it
+            pos[:2] = est.pos_enu_m[:2]
+        return pos
+
+    def _start_item(self, est: EstimatedState, ctx: NavContext) -> None:
+        while self.seq < len(self.items):
+            item = self.items[self.seq]
+            self.on_current(self.seq)
+            if item.command == Command.DO_CHANGE_SPEED:
+                if item.param2 > 0:
+                    self.horizontal_m_s = item.param2
+                self._advance_silently()
+                continue
+            start = self._behaviour_start(est)
+            target = self._position_of(item, est, ctx)
+            if item.command == Command.NAV_TAKEOFF:
+                self._behaviour = takeoff(est, ctx, target[2], self.yaw)
+            elif ctx.landed and item.command != Command.NAV_LAND:
+                # PX4 without a take-off item: climb first, then fly to the item.
+                altitude = max(target[2], ctx.home_enu_m[2] + ctx.params["MIS_TAKEOFF_ALT"])
+                climb = takeoff(est, ctx, altitude, self.yaw)
+                self._behaviour = Sequence([
+                    lambda e, climb=climb: climb,
+                    lambda e, target=target: line_to(e.pos_enu_m, target, ctx, e.time_s,
+                                                     self.yaw, horizontal_m_s=self.horizontal_m_s)])
+            elif item.command == Command.NAV_LAND:
+                end = np.array([target[0], target[1], start[2]])
+                approach = line_to(start, end, ctx, est.time_s, self.yaw,
+                                   horizontal_m_s=self.horizontal_m_s)
+                self._behaviour = Sequence([lambda e, approach=approach: approach,
+                                            lambda e, end=end: Land(end, self.yaw)])
+            elif item.command == Command.NAV_RETURN_TO_LAUNCH:
+                self._behaviour = return_to_launch(est, ctx, self.yaw)
+            else:  # waypoint or loiter-time
+                self._behaviour = line_to(start, target, ctx, est.time_s, self.yaw,
+                                          horizontal_m_s=self.horizontal_m_s)
+            self._loiter_until_s = None
+            return
+        self.done = True
+
+    def _behaviour_start(self, est: EstimatedState) -> np.ndarray:
+        sp = self.target_sp
+        if sp is not None and sp.pos_enu_m is not None and np.all(np.isfinite(sp.pos_enu_m)):
+            return sp.pos_enu_m.copy()
+        return est.pos_enu_m.copy()
+
+    def _advance_silently(self) -> None:
+        self.on_reached(self.seq)
+        self.seq += 1
+
+    def setpoint(self, est: EstimatedState, ctx: NavContext) -> PositionSetpoint | None:
+        if self.done or self._behaviour is None:
+            return self.target_sp
+        sp = self._behaviour.setpoint(est, ctx)
+        if sp is not None:
+            self.target_sp = sp
+        if self._behaviour.done:
+            item = self.items[self.seq]
+            if item.command == Command.NAV_LOITER_TIME:
+                if self._loiter_until_s is None:
+                    self._loiter_until_s = est.time_s + max(item.param1, 0.0)
+                if est.time_s < self._loiter_until_s:
+                    return sp
+            self.on_reached(self.seq)
+            self.seq += 1
+            self._behaviour = None
+            self._start_item(est, ctx)
+        return sp

@@ -1,0 +1,54 @@
+"""The vehicle's state estimate: the true state plus GPS-like and attitude noise.
+
+With every SIM_*_NOISE parameter at 0 (the default) the estimate is the truth. Position
+noise has a white part and a slowly wandering part (Gauss-Markov, 10 s correlation), as
+GNSS receivers show; velocity and attitude noise are white. Everything the autopilot
+reports over MAVLink and its own position controller uses comes from here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from missions.frames import quat_from_axis_angle, quat_multiply
+from sitl.params import ParamStore
+from sitl.vehicle import VehicleTruth
+
+_DRIFT_CORRELATION_S = 10.0
+
+
+@dataclass(frozen=True)
+class EstimatedState:
+    time_s: float
+    pos_enu_m: np.ndarray
+    vel_enu_m_s: np.ndarray
+    q_wxyz: np.ndarray
+    rate_flu_rad_s: np.ndarray
+
+
+class StateEstimator:
+    def __init__(self, params: ParamStore) -> None:
+        self._params = params
+        self._rng = np.random.default_rng(int(params["SIM_SEED"]) + 1)
+        self._drift = np.zeros(3)
+
+    def estimate(self, truth: VehicleTruth, time_s: float, dt_s: float) -> EstimatedState:
+        p = self._params
+        pos, vel, q = truth.pos_enu_m, truth.vel_enu_m_s, truth.q_wxyz
+        drift_std = p["SIM_GPS_DRIFT"]
+        if drift_std > 0.0:
+            a = math.exp(-dt_s / _DRIFT_CORRELATION_S)
+            self._drift = a * self._drift + drift_std * math.sqrt(1 - a * a) * \
+                self._rng.standard_normal(3)
+            pos = pos + self._drift
+        if p["SIM_GPS_NOISE"] > 0.0:
+            pos = pos + p["SIM_GPS_NOISE"] * self._rng.standard_normal(3)
+        if p["SIM_VEL_NOISE"] > 0.0:
+            vel = vel + p["SIM_VEL_NOISE"] * self._rng.standard_normal(3)
+        if p["SIM_ATT_NOISE"] > 0.0:
+            rot = p["SIM_ATT_NOISE"] * self._rng.standard_normal(3)
+            q = quat_multiply(q, quat_from_axis_angle(rot, float(np.linalg.norm(rot))))
+        return EstimatedState(time_s, pos, vel, q, truth.rate_flu_rad_s)

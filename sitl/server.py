@@ -1,0 +1,141 @@
+"""The SITL process: sockets, the simulated clock, and the loop that ties them together.
+
+The simulation owns the clock. Each pass of the loop runs as many autopilot ticks as
+the wall clock (times ``speedup``) allows, then waits on the sockets until the next
+tick is due. Messages are handled at the simulated time at which they arrive. When the
+machine cannot keep up, simulated time slows down rather than stepping unevenly, and
+this is announced once.
+"""
+
+from __future__ import annotations
+
+import logging
+import selectors
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from sitl.autopilot import Autopilot
+from sitl.links import Link, TcpClientLink, TcpServer, UdpLink
+from sitl.mavlink_endpoint import Endpoint
+
+log = logging.getLogger("sitl")
+_MAX_TICKS_PER_PASS = 25
+_MAX_LAG_S = 0.25  # simulated seconds behind the wall clock before we rebase
+
+
+@dataclass(frozen=True)
+class Ports:
+    """Every port of one instance: PX4's SITL layout, offset by 100 per instance."""
+
+    gcs_remote: int = 14550
+    gcs_local: int = 18570
+    offboard_remote: int = 14540
+    offboard_local: int = 14580
+    tcp: int = 5760
+    camera: int = 5600
+
+    @classmethod
+    def for_instance(cls, instance: int) -> Ports:
+        if not 0 <= instance <= 99:
+            raise ValueError(f"instance {instance} outside 0..99")
+        base = cls()
+        return cls(**{name: getattr(base, name) + 100 * instance
+                      for name in cls.__dataclass_fields__})
+
+
+class SitlServer:
+    def __init__(self, autopilot: Autopilot, *, host: str, ports: Ports, speedup: float = 1.0,
+                 system_id: int = 1, on_tick: Callable[[Autopilot], None] | None = None) -> None:
+        if not 0.01 <= speedup <= 1000.0:
+            raise ValueError(f"speedup {speedup} outside [0.01, 1000]")
+        self.ap = autopilot
+        self.speedup = speedup
+        self.on_tick = on_tick
+        self.endpoint = Endpoint(autopilot, system_id=system_id,
+                                 unix_epoch_us=int(time.time() * 1e6))
+        self.selector = selectors.DefaultSelector()
+        self.gcs = UdpLink("udp gcs", bind=(host, ports.gcs_local),
+                           remote=(host, ports.gcs_remote), system_id=system_id)
+        self.offboard = UdpLink("udp offboard", bind=(host, ports.offboard_local),
+                                remote=(host, ports.offboard_remote), system_id=system_id)
+        self.tcp = TcpServer((host, ports.tcp), system_id=system_id)
+        for link, kind in ((self.gcs, "gcs"), (self.offboard, "onboard")):
+            self.endpoint.add_link(link, kind)
+            self.selector.register(link, selectors.EVENT_READ)
+        self.selector.register(self.tcp, selectors.EVENT_READ)
+        self.ports = ports
+        self.host = host
+        self._running = False
+        self._warned_slow = False
+
+    def describe(self) -> list[str]:
+        p, h = self.ports, self.host
+        return [
+            f"MAVLink UDP  -> {h}:{p.gcs_remote} (GCS; from {h}:{p.gcs_local})",
+            f"MAVLink UDP  -> {h}:{p.offboard_remote} (offboard API / companion; "
+            f"from {h}:{p.offboard_local})",
+            f"MAVLink TCP  server on {h}:{p.tcp} (MAVProxy, QGroundControl)",
+        ]
+
+    def stop(self) -> None:
+        self._running = False
+
+    def _accept(self) -> None:
+        client = self.tcp.accept()
+        if client is not None:
+            self.endpoint.add_link(client, "gcs")
+            self.selector.register(client, selectors.EVENT_READ)
+            log.info("TCP client connected: %s", client.name)
+
+    def _drop(self, link: Link) -> None:
+        self.selector.unregister(link)
+        self.endpoint.remove_link(link)
+        log.info("link closed: %s", link.name)
+
+    def _poll(self, timeout_s: float) -> None:
+        for key, _ in self.selector.select(max(timeout_s, 0.0)):
+            obj = key.fileobj
+            if obj is self.tcp:
+                self._accept()
+                continue
+            self.endpoint.receive(obj)
+        for link in list(self.endpoint.links):
+            if isinstance(link, TcpClientLink):
+                link.flush()
+            if link.closed:
+                self._drop(link)
+
+    def run(self, *, duration_s: float | None = None) -> None:
+        """Run until stop() (or until duration_s of simulated time has passed)."""
+        self._running = True
+        tick = self.ap.tick_s
+        wall0 = time.monotonic()
+        sim0 = start = self.ap.time_s
+        while self._running:
+            if duration_s is not None and self.ap.time_s - start >= duration_s:
+                break
+            target = sim0 + (time.monotonic() - wall0) * self.speedup
+            ticks = 0
+            while self.ap.time_s + tick <= target and ticks < _MAX_TICKS_PER_PASS:
+                self.ap.tick()
+                if self.on_tick is not None:
+                    self.on_tick(self.ap)
+                self.endpoint.after_tick()
+                ticks += 1
+            lag = target - self.ap.time_s
+            if lag > _MAX_LAG_S:  # cannot keep up: slow simulated time down, evenly
+                if not self._warned_slow:
+                    log.warning("cannot keep up with --speedup %g; simulated time slows down",
+                                self.speedup)
+                    self._warned_slow = True
+                wall0 = time.monotonic()
+                sim0 = self.ap.time_s
+                lag = 0.0
+            self._poll((tick - lag) / self.speedup if lag < tick else 0.0)
+
+    def close(self) -> None:
+        for link in list(self.endpoint.links):
+            link.close()
+        self.tcp.close()
+        self.selector.close()
