@@ -13,8 +13,10 @@ proportional body-rate loop, with the rate loop expressed as angular acceleratio
 ratio of rate-loop to angle-loop bandwidth. For small angles each axis closes as
 s² + β1β2 s + β1²β2 = 0, i.e. ωn = β1·√β2 = 13.6 rad/s and ζ = √β2 / 2 = 0.90: well
 damped and about eight times faster than the paper's position loop (α1 = 2.89,
-ωn ≈ 1.7 rad/s). The integral (MC_RATE_I) is 0 by default, which is the paper's law;
-it only matters under a motor fault. Its state is frozen while on the ground.
+ωn ≈ 1.7 rad/s). Large yaw errors are braked with a square-root limit (see
+``rate_setpoint``) because yaw torque is small. The integral (MC_RATE_I) is 0 by
+default, which is the paper's law; it only matters under a motor fault. Its state is
+frozen while on the ground.
 
 The functions are pure and compiled with numba; the lockstep kernel in
 ``sitl.vehicle`` calls them at the physics rate (1 kHz by default).
@@ -32,8 +34,8 @@ from sitl.dynamics import P_JXX, P_JYY, P_JZZ, quat_conjugate, quat_multiply
 from sitl.params import ParamStore
 
 # Layout of the attitude-loop gain vector handed to the compiled functions.
-G_BETA1, G_BETA2, G_RATE_I, G_RATE_MAX, G_YAWRATE_MAX = 0, 1, 2, 3, 4
-GAIN_LEN = 5
+G_BETA1, G_BETA2, G_RATE_I, G_RATE_MAX, G_YAWRATE_MAX, G_YAW_ACC = 0, 1, 2, 3, 4, 5
+GAIN_LEN = 6
 
 _jit = numba.njit(cache=True)
 
@@ -45,6 +47,7 @@ class AttitudeGains:
     rate_i_1_s2: float = 0.0
     rate_max_rad_s: float = math.radians(220.0)
     yawrate_max_rad_s: float = math.radians(90.0)
+    yaw_acc_max_rad_s2: float = 2.5
 
     @classmethod
     def from_params(cls, params: ParamStore) -> AttitudeGains:
@@ -53,11 +56,12 @@ class AttitudeGains:
             rate_i_1_s2=params["MC_RATE_I"],
             rate_max_rad_s=math.radians(params["MC_RATE_MAX"]),
             yawrate_max_rad_s=math.radians(params["MC_YAWRATE_MAX"]),
+            yaw_acc_max_rad_s2=params["MC_YAW_ACC_MAX"],
         )
 
     def as_array(self) -> np.ndarray:
         return np.array([self.beta1_1_s, self.beta2, self.rate_i_1_s2, self.rate_max_rad_s,
-                         self.yawrate_max_rad_s])
+                         self.yawrate_max_rad_s, self.yaw_acc_max_rad_s2])
 
     @property
     def natural_frequency_rad_s(self) -> float:
@@ -85,8 +89,18 @@ def attitude_error(q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
 def rate_setpoint(
     q: np.ndarray, q_sp: np.ndarray, rate_ff_rad_s: np.ndarray, gains: np.ndarray
 ) -> np.ndarray:
-    """Body-rate setpoint of the attitude loop: ω_sp = β1 e + ω_ff, clamped."""
-    out = gains[G_BETA1] * attitude_error(q, q_sp) + rate_ff_rad_s
+    """Body-rate setpoint of the attitude loop: ω_sp = β1 e + ω_ff, clamped.
+
+    Yaw torque comes only from rotor drag and is an order of magnitude weaker than roll
+    and pitch torque, so the yaw rate setpoint is also kept below √(2 a e): the rate from
+    which the vehicle can still stop within the remaining error e at the yaw
+    acceleration a (MC_YAW_ACC_MAX). Without it a large yaw step overshoots.
+    """
+    err = attitude_error(q, q_sp)
+    out = gains[G_BETA1] * err + rate_ff_rad_s
+    brake = math.sqrt(2.0 * gains[G_YAW_ACC] * abs(err[2]))
+    if abs(out[2] - rate_ff_rad_s[2]) > brake:
+        out[2] = rate_ff_rad_s[2] + math.copysign(brake, err[2])
     return clamp_rates(out, gains)
 
 

@@ -55,7 +55,6 @@ GRAVITY_M_S2 = 9.80665
 _jit = numba.njit(cache=True, fastmath=False)
 quat_multiply = _jit(frames.quat_multiply)
 quat_conjugate = _jit(frames.quat_conjugate)
-quat_to_rotmat = _jit(frames.quat_to_rotmat)
 
 
 @dataclass(frozen=True)
@@ -186,35 +185,95 @@ def mix(thrust_n: float, torque_nm: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 @_jit
+def derivative_into(
+    x: np.ndarray, rotor_cmd_rad_s: np.ndarray, wind_enu_m_s: np.ndarray,
+    efficiency: np.ndarray, p: np.ndarray, out: np.ndarray,
+) -> None:
+    """dx/dt of the rigid body with motors, written into ``out`` (no allocation).
+
+    Scalar code on purpose: this runs four times per physics step.
+    """
+    kf, km, arm, mass = p[P_KF], p[P_KM], p[P_ARM], p[P_MASS]
+    w, qx, qy, qz = x[I_QUAT], x[I_QUAT + 1], x[I_QUAT + 2], x[I_QUAT + 3]
+    wx, wy, wz = x[I_RATE], x[I_RATE + 1], x[I_RATE + 2]
+    s0 = efficiency[0] * x[I_ROTOR] ** 2
+    s1 = efficiency[1] * x[I_ROTOR + 1] ** 2
+    s2 = efficiency[2] * x[I_ROTOR + 2] ** 2
+    s3 = efficiency[3] * x[I_ROTOR + 3] ** 2
+    thrust = kf * (s0 + s1 + s2 + s3)
+    tau_x = kf * arm * (s3 - s1)
+    tau_y = kf * arm * (s0 - s2)
+    tau_z = km * (-s0 + s1 - s2 + s3)
+    # third column of R(q): the body z axis in the world frame
+    zx = 2.0 * (qx * qz + w * qy)
+    zy = 2.0 * (qy * qz - w * qx)
+    zz = 1.0 - 2.0 * (qx * qx + qy * qy)
+    vx = x[I_VEL] - wind_enu_m_s[0]
+    vy = x[I_VEL + 1] - wind_enu_m_s[1]
+    vz = x[I_VEL + 2] - wind_enu_m_s[2]
+    drag = p[P_KDV] + p[P_KDV2] * math.sqrt(vx * vx + vy * vy + vz * vz)
+    out[I_POS] = x[I_VEL]
+    out[I_POS + 1] = x[I_VEL + 1]
+    out[I_POS + 2] = x[I_VEL + 2]
+    out[I_VEL] = (zx * thrust - drag * vx) / mass
+    out[I_VEL + 1] = (zy * thrust - drag * vy) / mass
+    out[I_VEL + 2] = (zz * thrust - drag * vz) / mass - p[P_G]
+    # q̇ = ½ q ⊗ [0, ω]
+    out[I_QUAT] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[I_QUAT + 1] = 0.5 * (w * wx + qy * wz - qz * wy)
+    out[I_QUAT + 2] = 0.5 * (w * wy - qx * wz + qz * wx)
+    out[I_QUAT + 3] = 0.5 * (w * wz + qx * wy - qy * wx)
+    # J ω̇ = τ − ω × J ω − k_ω ω
+    jx, jy, jz = p[P_JXX], p[P_JYY], p[P_JZZ]
+    kw = p[P_KDW]
+    out[I_RATE] = (tau_x - (wy * jz * wz - wz * jy * wy) - kw * wx) / jx
+    out[I_RATE + 1] = (tau_y - (wz * jx * wx - wx * jz * wz) - kw * wy) / jy
+    out[I_RATE + 2] = (tau_z - (wx * jy * wy - wy * jx * wx) - kw * wz) / jz
+    inv_tau = 1.0 / p[P_TAU]
+    for i in range(4):
+        cmd = min(max(rotor_cmd_rad_s[i], 0.0), p[P_ROT_MAX])
+        out[I_ROTOR + i] = (cmd - x[I_ROTOR + i]) * inv_tau
+
+
+@_jit
 def state_derivative(
     x: np.ndarray, rotor_cmd_rad_s: np.ndarray, wind_enu_m_s: np.ndarray,
     efficiency: np.ndarray, p: np.ndarray,
 ) -> np.ndarray:
     """dx/dt of the rigid body with motors, for rotor commands held constant."""
-    dx = np.zeros(STATE_LEN)
-    q = x[I_QUAT:I_QUAT + 4]
-    rate = x[I_RATE:I_RATE + 3]
-    rotor = x[I_ROTOR:I_ROTOR + 4]
-    ft = thrust_torque(rotor, efficiency, p)
-    r = quat_to_rotmat(q)
-    v_rel = x[I_VEL:I_VEL + 3] - wind_enu_m_s
-    speed = math.sqrt(v_rel[0] ** 2 + v_rel[1] ** 2 + v_rel[2] ** 2)
-    drag = -(p[P_KDV] + p[P_KDV2] * speed) * v_rel
-    inv_m = 1.0 / p[P_MASS]
-    dx[I_POS:I_POS + 3] = x[I_VEL:I_VEL + 3]
-    for i in range(3):
-        dx[I_VEL + i] = (r[i, 2] * ft[0] + drag[i]) * inv_m
-    dx[I_VEL + 2] -= p[P_G]
-    omega_quat = np.array([0.0, rate[0], rate[1], rate[2]])
-    dx[I_QUAT:I_QUAT + 4] = 0.5 * quat_multiply(q, omega_quat)
-    j = np.array([p[P_JXX], p[P_JYY], p[P_JZZ]])
-    gyro = np.cross(rate, j * rate)
-    for i in range(3):
-        dx[I_RATE + i] = (ft[1 + i] - gyro[i] - p[P_KDW] * rate[i]) / j[i]
+    out = np.empty(STATE_LEN)
+    derivative_into(x, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p, out)
+    return out
+
+
+@_jit
+def rk4_step_into(
+    x: np.ndarray, rotor_cmd_rad_s: np.ndarray, wind_enu_m_s: np.ndarray,
+    efficiency: np.ndarray, p: np.ndarray, dt_s: float, work: np.ndarray,
+) -> None:
+    """One classical Runge-Kutta step of x in place; ``work`` is a (5, STATE_LEN) scratch.
+
+    The rotor commands are held over the step (zero-order hold, as an ESC sees them);
+    the quaternion is renormalised afterwards.
+    """
+    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+    n = x.shape[0]
+    derivative_into(x, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p, k1)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * dt_s * k1[i]
+    derivative_into(tmp, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p, k2)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * dt_s * k2[i]
+    derivative_into(tmp, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p, k3)
+    for i in range(n):
+        tmp[i] = x[i] + dt_s * k3[i]
+    derivative_into(tmp, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p, k4)
+    for i in range(n):
+        x[i] += (dt_s / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    norm = math.sqrt(x[I_QUAT] ** 2 + x[I_QUAT + 1] ** 2 + x[I_QUAT + 2] ** 2 +
+                     x[I_QUAT + 3] ** 2)
     for i in range(4):
-        cmd = min(max(rotor_cmd_rad_s[i], 0.0), p[P_ROT_MAX])
-        dx[I_ROTOR + i] = (cmd - rotor[i]) / p[P_TAU]
-    return dx
+        x[I_QUAT + i] /= norm
 
 
 @_jit
@@ -222,14 +281,10 @@ def rk4_step(
     x: np.ndarray, rotor_cmd_rad_s: np.ndarray, wind_enu_m_s: np.ndarray,
     efficiency: np.ndarray, p: np.ndarray, dt_s: float,
 ) -> np.ndarray:
-    """One classical Runge-Kutta step; the quaternion is renormalised afterwards."""
-    k1 = state_derivative(x, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
-    k2 = state_derivative(x + 0.5 * dt_s * k1, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
-    k3 = state_derivative(x + 0.5 * dt_s * k2, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
-    k4 = state_derivative(x + dt_s * k3, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p)
-    out = x + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    q = out[I_QUAT:I_QUAT + 4]
-    out[I_QUAT:I_QUAT + 4] = q / math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    """One RK4 step: the next state (a new array)."""
+    out = x.copy()
+    rk4_step_into(out, rotor_cmd_rad_s, wind_enu_m_s, efficiency, p, dt_s,
+                  np.empty((5, STATE_LEN)))
     return out
 
 

@@ -99,6 +99,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("MC_RATE_I", 0.0, "1/s^2", 0.0, 100.0, "Body-rate integral gain (0 = paper's law)"),
     _f("MC_RATE_MAX", 220.0, "deg/s", 10.0, 1000.0, "Body-rate setpoint limit (roll, pitch)"),
     _f("MC_YAWRATE_MAX", 90.0, "deg/s", 5.0, 1000.0, "Yaw-rate setpoint limit"),
+    _f("MC_YAW_ACC_MAX", 2.5, "rad/s^2", 0.1, 100.0, "Yaw acceleration assumed when braking"),
     # --- position controller (PX4 names and structure) ---
     _f("MPC_XY_P", 0.95, "1/s", 0.0, 5.0, "Horizontal position gain"),
     _f("MPC_Z_P", 1.0, "1/s", 0.0, 5.0, "Vertical position gain"),

@@ -28,11 +28,12 @@ from sitl.dynamics import (
     I_RATE,
     I_ROTOR,
     I_VEL,
+    STATE_LEN,
     VehicleParams,
     apply_ground_contact,
     initial_state,
     mix,
-    rk4_step,
+    rk4_step_into,
 )
 from sitl.params import ParamStore
 
@@ -56,6 +57,7 @@ def run_inner_loop(
     """
     contact = False
     stop = np.zeros(4)
+    work = np.empty((5, STATE_LEN))
     for _ in range(n_steps):
         q = x[I_QUAT:I_QUAT + 4]
         rate = x[I_RATE:I_RATE + 3]
@@ -75,7 +77,7 @@ def run_inner_loop(
         else:
             cmd = stop
             integral[:] = 0.0
-        x[:] = rk4_step(x, cmd, wind_enu_m_s, efficiency, vehicle, dt_s)
+        rk4_step_into(x, cmd, wind_enu_m_s, efficiency, vehicle, dt_s, work)
         contact = apply_ground_contact(x, ground_z_m)
     return contact
 

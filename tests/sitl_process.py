@@ -1,0 +1,104 @@
+"""Start real SITL processes on loopback for integration tests, on free ports."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sitl.server import Ports
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _tcp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance() -> int:
+    """An --instance number whose every port (and the peers' ports) is free now."""
+    candidates = list(range(1, 100))
+    random.shuffle(candidates)
+    for n in candidates:
+        p = Ports.for_instance(n)
+        udp = (p.gcs_remote, p.gcs_local, p.offboard_remote, p.offboard_local, p.camera,
+               p.camera + 1)
+        if all(_udp_free(port) for port in udp) and _tcp_free(p.tcp):
+            return n
+    raise RuntimeError("no free SITL instance")
+
+
+@dataclass
+class SitlProcess:
+    """A running ``python -m sitl``; stop() ends it with SIGTERM (then SIGKILL)."""
+
+    instance: int
+    args: list[str] = field(default_factory=list)
+    proc: subprocess.Popen | None = None
+    output: list[str] = field(default_factory=list)
+
+    @property
+    def ports(self) -> Ports:
+        return Ports.for_instance(self.instance)
+
+    def start(self, timeout_s: float = 60.0) -> SitlProcess:
+        cmd = [sys.executable, "-m", "sitl", "--instance", str(self.instance), *self.args]
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, env=env)
+        deadline = time.monotonic() + timeout_s
+        assert self.proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            self.output.append(line.rstrip())
+            if "MAVLink TCP" in line:
+                # keep draining, or a chatty SITL blocks on a full pipe
+                threading.Thread(target=self._drain, daemon=True).start()
+                return self
+        self.stop()
+        raise RuntimeError("SITL did not start:\n" + "\n".join(self.output))
+
+    def _drain(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.output.append(line.rstrip())
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self) -> int | None:
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode

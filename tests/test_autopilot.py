@@ -1,0 +1,157 @@
+"""Autopilot behaviour without transport: modes, arming, failsafes, missions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from missions.frames import DEFAULT_ORIGIN
+from missions.plan_file import load_plan
+from missions.scenarios import PATH, scenario_path
+from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode, LandedState, Result
+from sitl.params import ParamStore
+from sitl.position_control import PositionSetpoint
+
+
+def make(**params: float) -> Autopilot:
+    return Autopilot(ParamStore(params), origin=DEFAULT_ORIGIN)
+
+
+def fly(ap: Autopilot, seconds: float, until=None) -> None:
+    for _ in range(round(seconds / ap.tick_s)):
+        ap.tick()
+        if until is not None and until(ap):
+            return
+
+
+def texts(ap: Autopilot) -> list[str]:
+    return [t.text for t in ap.texts]
+
+
+def test_takeoff_hold_land_disarm() -> None:
+    ap = make()
+    assert ap.arm().ok
+    assert ap.takeoff().ok
+    fly(ap, 12.0)
+    assert ap.mode == FlightMode.HOLD  # PX4: take-off ends in loiter
+    assert ap.landed_state == LandedState.IN_AIR
+    assert ap.est.pos_enu_m[2] == pytest.approx(1.5, abs=0.01)  # MIS_TAKEOFF_ALT
+    heights = []
+    for _ in range(250 * 3):
+        ap.tick()
+        heights.append(ap.est.pos_enu_m.copy())
+    assert np.abs(np.array(heights) - [0.0, 0.0, 1.5]).max() < 0.05
+    assert ap.set_mode(FlightMode.LAND).ok
+    fly(ap, 20.0, until=lambda a: not a.armed)
+    assert not ap.armed
+    assert ap.est.pos_enu_m[2] == pytest.approx(0.0, abs=1e-9)
+    assert "Landing detected" in texts(ap)
+    assert "Disarmed by auto disarm on land" in texts(ap)
+
+
+def test_climb_speed_respects_the_takeoff_speed() -> None:
+    ap = make()
+    ap.arm()
+    ap.takeoff()
+    vz = []
+    for _ in range(250 * 8):
+        ap.tick()
+        vz.append(ap.vehicle.state[5])
+    assert max(vz) < ap.params["MPC_TKO_SPEED"] * 1.1
+
+
+def test_arming_refused_with_reasons() -> None:
+    ap = make()
+    assert ap.set_mode(FlightMode.MISSION).result == Result.DENIED  # no mission
+    ap.set_mode(FlightMode.LAND)
+    outcome = ap.arm()
+    assert outcome.result == Result.DENIED
+    assert "LAND" in outcome.reason
+    assert ap.arm(force=True).ok  # 21196 skips the checks
+
+
+def test_disarm_refused_in_flight_unless_forced() -> None:
+    ap = make()
+    ap.arm()
+    ap.takeoff()
+    fly(ap, 6.0)
+    assert ap.disarm().result == Result.DENIED
+    assert ap.armed
+    assert ap.disarm(force=True).ok
+
+
+def test_auto_disarm_without_takeoff() -> None:
+    ap = make(COM_DISARM_PRFLT=2.0)
+    ap.arm()
+    fly(ap, 3.0)
+    assert not ap.armed
+
+
+def stream_hover(ap: Autopilot, seconds: float) -> None:
+    target = AttitudeTarget(np.array([1.0, 0.0, 0.0, 0.0]), ap.params["MPC_THR_HOVER"] * 1.05)
+    for i in range(round(seconds / ap.tick_s)):
+        if i % 5 == 0:  # 50 Hz
+            ap.offboard_attitude(target)
+        ap.tick()
+
+
+def test_offboard_needs_a_stream_then_fails_safe_to_hold_then_land() -> None:
+    ap = make(COM_OBL_LAND_T=2.0)
+    assert ap.set_mode(FlightMode.OFFBOARD).result == Result.DENIED
+    stream_hover(ap, 0.2)
+    assert ap.set_mode(FlightMode.OFFBOARD).ok
+    assert ap.arm().ok
+    stream_hover(ap, 3.0)
+    assert ap.est.pos_enu_m[2] > 0.1  # climbing on 105 % hover thrust
+    fly(ap, 1.5)  # setpoints stop
+    assert ap.mode == FlightMode.HOLD
+    assert "Failsafe: offboard setpoints lost" in texts(ap)
+    fly(ap, 2.0)
+    assert ap.mode == FlightMode.LAND
+    assert "Failsafe: hold timed out, landing" in texts(ap)
+
+
+def test_offboard_position_target() -> None:
+    ap = make()
+    target = PositionSetpoint(np.array([0.5, -0.5, 1.0]), yaw_rad=0.3)
+    for _ in range(3):
+        ap.offboard_position(target)
+        ap.tick()
+    assert ap.set_mode(FlightMode.OFFBOARD).ok
+    ap.arm()
+    for i in range(250 * 15):
+        if i % 5 == 0:
+            ap.offboard_position(target)
+        ap.tick()
+    assert np.allclose(ap.est.pos_enu_m, target.pos_enu_m, atol=0.01)
+
+
+def pad_height(x: float, y: float) -> float:
+    return PATH.pad_height_m if abs(x - 1.2) < 0.3 and abs(y) < 0.3 else 0.0
+
+
+def test_scenario1_flown_by_auto_mission() -> None:
+    """The paper's Scenario 1 flown by the autopilot's own cascade (the baseline)."""
+    ap = Autopilot(ParamStore(), origin=DEFAULT_ORIGIN, spawn_enu_m=PATH.takeoff_start_enu_m,
+                   ground_height_m=pad_height)
+    ap.set_mission(list(load_plan(scenario_path("scenario1")).items))
+    assert ap.set_mode(FlightMode.MISSION).ok
+    assert ap.arm().ok
+    track = []
+    reached = []
+    for _ in range(250 * 40):
+        ap.tick()
+        track.append(ap.est.pos_enu_m.copy())
+        reached += [seq for kind, seq in ap.mission_events if kind == "reached"]
+        ap.mission_events.clear()
+        if not ap.armed:
+            break
+    track = np.array(track)
+    assert not ap.armed  # landed and disarmed by itself
+    assert reached == [0, 1, 2, 3, 4]
+    assert np.allclose(track[-1], PATH.landing_enu_m, atol=0.02)
+    # while inspecting, the vehicle stays on the line x = 1.2 at z = 1.5
+    inspecting = (track[:, 1] > 0.1) & (track[:, 1] < 1.4)
+    assert np.abs(track[inspecting, 0] - 1.2).max() < 0.01
+    assert np.abs(track[inspecting, 2] - 1.5).max() < 0.02
+    assert track[:, 2].min() >= 0.0
