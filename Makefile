@@ -23,7 +23,7 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 
 demo: $(STAMP)
-	$(PY) -m sitl
+	$(PY) tools/demo.py
 
 bench: $(STAMP)
 	$(PY) bench/bench_physics.py

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -13,41 +11,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sitl.server import Ports
+from sitl.server import Ports, free_instance
+
+__all__ = ["REPO", "SitlProcess", "free_instance"]
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instance() -> int:
-    """An --instance number whose every port (and the peers' ports) is free now."""
-    candidates = list(range(1, 100))
-    random.shuffle(candidates)
-    for n in candidates:
-        p = Ports.for_instance(n)
-        udp = (p.gcs_remote, p.gcs_local, p.offboard_remote, p.offboard_local, p.camera,
-               p.camera + 1)
-        if all(_udp_free(port) for port in udp) and _tcp_free(p.tcp):
-            return n
-    raise RuntimeError("no free SITL instance")
 
 
 @dataclass
