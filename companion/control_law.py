@@ -1,0 +1,405 @@
+"""The paper's finite-time outer-loop law with velocity constraints (section 3.2).
+
+Per axis i in {x, y, z} (world ENU), with e = r - xi and e_dot = r_dot - xi_dot:
+
+    u_i = r_ddot_i + alpha1 sig^gamma1(e_i)
+                   + alpha2 (M_i^2 - r_dot_i^2) / |M_i^2 - v_i^2| sig^gamma2(e_dot_i)
+
+u is the commanded acceleration of the centre of mass (xi_ddot = u for the point mass;
+``attitude_setpoint`` turns it into thrust and attitude). With xi_ddot = u the reference
+terms cancel and each axis obeys the error dynamics
+
+    e_ddot = -alpha1 sig^gamma1(e) - alpha2 k(t) sig^gamma2(e_dot),   k = gain >= 0,
+
+whatever r(t) is; only the gain k depends on the reference (through r_dot) and the state.
+
+Singularity at |v_i| = M_i. The paper's gain grows without bound as |v_i| -> M_i, which is
+what keeps |v_i| < M_i (the damping term then brakes arbitrarily hard), but a finite
+computer, a discrete loop and a vehicle pushed past M by wind need a bounded gain. The
+denominator used here is
+
+    d_i = max(M_i^2 - v_i^2, eps M_i^2),      eps = FiniteTimeGains.denominator_floor,
+
+equal to the paper's |M_i^2 - v_i^2| while M_i^2 - v_i^2 >= eps M_i^2, i.e. for
+|v_i| <= M_i sqrt(1 - eps). Beyond that, and for any |v_i| >= M_i, the gain stays at its
+maximum (M_i^2 - r_dot_i^2) / (eps M_i^2) instead of falling again as |M_i^2 - v_i^2|
+grows (the paper's absolute value would make the gain *decrease* once |v_i| > M_i sqrt 2).
+While |v_i| >= M_i > |r_dot_i| the sign of e_dot_i = r_dot_i - v_i is -sign(v_i), so the
+damping term can only brake. References with |r_dot_i| >= M_i make the numerator <= 0
+(negative damping) and are rejected with ValueError; ``trajectory`` never produces them.
+
+Default gamma2. The paper states the condition gamma2 = 2 gamma1 / (1 + gamma1) (0.8764
+for gamma1 = 0.78) but its simulation printed gamma2 = 0.86. The default here is the
+condition (``FiniteTimeGains.paper_formula()``), because that is what makes the error
+dynamics homogeneous (Bhat & Bernstein 2005) and so what the finite-time proof, and the
+bound of ``settling_time_bound_s``, need. ``paper_printed()`` gives 0.86: the energy
+argument below still gives asymptotic stability; near the origin the damping then
+dominates (gamma1 > gamma2 / (2 - gamma2)), solutions slide along e_dot ~ -sig^{g1/g2}(e)
+with g1/g2 < 1, which suggests finite time as well, but no bound is claimed for it.
+
+Finite-time bound (``settling_time_bound_s``), for the error dynamics above with any
+measurable gain k(t) in [k_lo, k_hi], k_lo > 0, and gamma2 = 2 gamma1 / (1 + gamma1).
+Write a = alpha1, b = alpha2, g1 = gamma1, g2 = gamma2, x1 = e, x2 = e_dot.
+
+1. Energy V0 = a/(1+g1) |x1|^(1+g1) + x2^2/2 has V0_dot = -b k |x2|^(1+g2) <= 0, so the
+   solution stays in {V0 <= V0(0)}. At a state with velocity error x2 the speed is
+   |v| in [max(0, |r_dot| - |x2|), |r_dot| + |x2|], which bounds the gain between
+   k_lo(|x2|) and k_hi(|x2|), in closed form over all |r_dot| <= max|r_dot| (both move
+   monotonically with |r_dot|, see ``_gain_range``); k_lo > 0 needs max|r_dot| < M.
+2. The vector field is homogeneous of degree kappa = (g1 - 1)/2 < 0 for the dilation
+   (x1, x2) -> (lam x1, lam^r x2), r = (1 + g1)/2, for any fixed k (the condition on
+   gamma2 is exactly what puts the spring and damping terms at the same degree).
+   V0 has degree 2r.
+3. Strict Lyapunov function Vs = V0^q + beta x1 x2 with q = (1 + r)/(2r) > 1, which is
+   C^1 and homogeneous of degree 1 + r. Along solutions
+       Vs_dot = k A(x) + B(x),
+       A = -q V0^(q-1) b |x2|^(1+g2) - beta b x1 sig^g2(x2),
+       B = beta x2^2 - beta a |x1|^(1+g1),
+   affine in k, so the worst case over the gain interval is at one of its ends. For a
+   fixed interval, -Vs_dot / Vs^theta with theta = 2r/(1 + r) is homogeneous of degree
+   0 (both have degree 2r); along a dilation ray |x2| grows outward, so the interval only
+   widens. Hence c = inf of the worst-case ratio over {V0 <= V0(0)} is its minimum over
+   the closed curve V0 = 1 with, at each point, the gain interval of the outer end of
+   its ray (|x2| scaled by sqrt(V0(0))): a one-parameter set evaluated in closed form,
+   no simulation. beta is chosen on a grid to maximise c keeping Vs > 0; c is taken on a
+   fine grid (20001 points) of the curve and reduced by a 10 % margin for the sampling.
+4. Vs_dot <= -c Vs^theta with 0 < theta < 1 gives (Bhat & Bernstein 2000, Thm 4.2)
+       T <= Vs(0)^(1 - theta) / (c (1 - theta)),   1 - theta = (1 - r)/(1 + r),
+   after which e = e_dot = 0 for good (Vs is non-increasing and positive definite).
+
+The exponent 1 - theta = (1 - g1)/(3 + g1) is only 0.058 for g1 = 0.78: the bound grows
+very slowly with the initial error and shrinks very slowly to zero, so in practice the
+law looks almost exponential until the last few orders of magnitude of the error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+_AXES = ("x", "y", "z")
+
+
+def sig(a: ArrayLike, k: float) -> np.ndarray:
+    """Signed power |a|^k sign(a), element-wise; sig(0, k) = 0 for every k >= 0."""
+    if not (math.isfinite(k) and k >= 0.0):
+        raise ValueError(f"sig exponent k must be finite and >= 0, got {k}")
+    x = np.asarray(a, dtype=float)
+    return np.sign(x) * np.abs(x) ** k
+
+
+def homogeneous_gamma2(gamma1: float) -> float:
+    """The exponent 2 gamma1 / (1 + gamma1) that makes the law homogeneous."""
+    return 2.0 * gamma1 / (1.0 + gamma1)
+
+
+_GAMMA1 = 0.78
+
+
+@dataclass(frozen=True)
+class FiniteTimeGains:
+    """Gains of the outer-loop law; defaults are the paper's (section 4.2).
+
+    gamma2 defaults to the paper's condition 2 gamma1/(1 + gamma1) = 0.8764, not to the
+    0.86 printed with its simulation: only the former makes the closed loop homogeneous,
+    which the finite-time proof and ``settling_time_bound_s`` rely on (module docstring).
+
+    ``denominator_floor`` is eps in d_i = max(M_i^2 - v_i^2, eps M_i^2): the gain is at
+    most (M_i^2 - r_dot_i^2)/(eps M_i^2) <= 1/eps (1000 by default), reached from
+    |v_i| = M_i sqrt(1 - eps) on (0.9995 M_i for eps = 1e-3). The floor keeps the
+    barrier as long as the braking there beats the rest of u, roughly
+    alpha2 (M^2 - r_dot^2)/(eps M^2) (M - |r_dot|)^gamma2 > alpha1 |e|^gamma1 + |r_ddot|:
+    with M = 0.5 m/s and eps = 1e-3 that is |e| < 19 m at |r_dot| = 0.45 m/s and
+    < 970 m at 0.2 m/s (eps = 0.01 would fail from |e| = 0.95 m at 0.45 m/s). Smaller
+    eps means a harder barrier but a stiffer law near the limit: a discrete loop then
+    brakes in bursts that only the acceleration saturation bounds.
+    """
+
+    alpha1: float = 2.89
+    alpha2: float = 2.11
+    gamma1: float = _GAMMA1
+    gamma2: float = 2.0 * _GAMMA1 / (1.0 + _GAMMA1)
+    speed_limit_m_s: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    denominator_floor: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("alpha1", "alpha2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        for name in ("gamma1", "gamma2"):
+            value = getattr(self, name)
+            if not (0.0 < value < 1.0):
+                raise ValueError(f"{name} must be in (0, 1), got {value}")
+        limits = tuple(float(m) for m in self.speed_limit_m_s)
+        if len(limits) != 3 or not all(math.isfinite(m) and m > 0.0 for m in limits):
+            raise ValueError(f"speed_limit_m_s must be 3 finite values > 0, got {limits}")
+        object.__setattr__(self, "speed_limit_m_s", limits)
+        if not (0.0 < self.denominator_floor < 1.0):
+            raise ValueError(f"denominator_floor must be in (0, 1), got {self.denominator_floor}")
+
+    @classmethod
+    def paper_formula(cls) -> FiniteTimeGains:
+        """The paper's gains with gamma2 = 2 gamma1/(1 + gamma1) = 0.8764 (the default)."""
+        return cls()
+
+    @classmethod
+    def paper_printed(cls) -> FiniteTimeGains:
+        """The paper's gains with gamma2 = 0.86 as printed in section 4.2."""
+        return cls(gamma2=0.86)
+
+    @property
+    def is_homogeneous(self) -> bool:
+        """True when gamma2 = 2 gamma1/(1 + gamma1) (to 1e-9)."""
+        return abs(self.gamma2 - homogeneous_gamma2(self.gamma1)) < 1e-9
+
+    @property
+    def speed_limit(self) -> np.ndarray:
+        return np.asarray(self.speed_limit_m_s, dtype=float)
+
+    @property
+    def speed_limit_sq(self) -> np.ndarray:
+        """M_i^2 (a fresh array: callers may not modify the gains through it)."""
+        return np.square(self.speed_limit_m_s)
+
+
+DEFAULT_GAINS = FiniteTimeGains()
+
+
+@dataclass(frozen=True, eq=False)
+class VirtualControlTerms:
+    """u and the quantities it was made of (arrays of the inputs' broadcast shape)."""
+
+    u_m_s2: np.ndarray
+    e_m: np.ndarray
+    e_dot_m_s: np.ndarray
+    gain: np.ndarray  # (M^2 - r_dot^2) / d, the velocity-dependent damping factor
+    gain_at_max: np.ndarray  # bool: the denominator floor is active (|v| near or past M)
+
+
+def _finite(name: str, value: ArrayLike) -> np.ndarray:
+    x = np.asarray(value, dtype=float)
+    if not np.isfinite(x).all():
+        raise ValueError(f"{name} must be finite, got {x}")
+    return x
+
+
+def _axis_name(index: tuple[int, ...]) -> str:
+    return _AXES[index[-1]] if index and index[-1] < 3 else str(index)
+
+
+def virtual_control_terms(
+    r: ArrayLike,
+    r_dot: ArrayLike,
+    r_ddot: ArrayLike,
+    xi: ArrayLike,
+    xi_dot: ArrayLike,
+    gains: FiniteTimeGains = DEFAULT_GAINS,
+) -> VirtualControlTerms:
+    """The law of the module docstring, with its intermediate terms.
+
+    Arrays broadcast against the speed limit (shape (3,)): pass (3,) for one vehicle or
+    (n, 3) for n states at once. Raises ValueError for non-finite inputs and for a
+    reference speed |r_dot_i| >= M_i.
+    """
+    inputs = {"r": r, "r_dot": r_dot, "r_ddot": r_ddot, "xi": xi, "xi_dot": xi_dot}
+    r_a, r_dot_a, r_ddot_a, xi_a, xi_dot_a = (np.asarray(v, dtype=float) for v in inputs.values())
+    m2 = gains.speed_limit_sq
+    too_fast = r_dot_a * r_dot_a >= m2
+    if too_fast.any():
+        where = tuple(int(i) for i in np.argwhere(too_fast)[0])
+        raise ValueError(
+            f"reference speed |r_dot| = {abs(float(r_dot_a[where]))} m/s reaches the limit "
+            f"M on axis {_axis_name(where)}: the law needs |r_dot| < M"
+        )
+    e = r_a - xi_a
+    e_dot = r_dot_a - xi_dot_a
+    floor = gains.denominator_floor * m2
+    raw = m2 - xi_dot_a * xi_dot_a
+    gain = (m2 - r_dot_a * r_dot_a) / np.maximum(raw, floor)
+    # copysign(|a|^k, a) is sig^k(a) (zero at a = 0), inlined: this runs in the loop.
+    u = (
+        r_ddot_a
+        + gains.alpha1 * np.copysign(np.abs(e) ** gains.gamma1, e)
+        + gains.alpha2 * gain * np.copysign(np.abs(e_dot) ** gains.gamma2, e_dot)
+    )
+    if not np.isfinite(u).all():
+        # Every non-finite input reaches u; name the first one (slow path only).
+        for name, value in inputs.items():
+            _finite(name, value)
+        raise ValueError(f"u is not finite ({u}) for finite inputs: overflow")
+    return VirtualControlTerms(
+        u_m_s2=u, e_m=e, e_dot_m_s=e_dot, gain=gain, gain_at_max=raw <= floor
+    )
+
+
+def virtual_control(
+    r: ArrayLike,
+    r_dot: ArrayLike,
+    r_ddot: ArrayLike,
+    xi: ArrayLike,
+    xi_dot: ArrayLike,
+    gains: FiniteTimeGains = DEFAULT_GAINS,
+) -> np.ndarray:
+    """Commanded acceleration u (m/s^2, world ENU) of the paper's law; see the module doc."""
+    return virtual_control_terms(r, r_dot, r_ddot, xi, xi_dot, gains).u_m_s2
+
+
+def saturate_acceleration(
+    u_m_s2: ArrayLike,
+    *,
+    max_tilt_rad: float,
+    min_thrust_n: float,
+    max_thrust_n: float,
+    mass_kg: float,
+    g: float = 9.81,
+) -> np.ndarray:
+    """The feasible acceleration closest to u with vertical priority.
+
+    The specific thrust f = u + g e3 is what the rotors must produce. Its vertical part
+    is clipped first to [min_thrust_n, max_thrust_n] / mass_kg (so f stays upright and
+    altitude is held whenever that is feasible); then the horizontal part is scaled down,
+    keeping its direction, until the tilt of f from vertical is <= max_tilt_rad and
+    |f| <= max_thrust_n / mass_kg. Returns f - g e3.
+    """
+    if not (0.0 < max_tilt_rad < 0.5 * math.pi):
+        raise ValueError(f"max_tilt_rad must be in (0, pi/2), got {max_tilt_rad}")
+    if not (mass_kg > 0.0 and g > 0.0):
+        raise ValueError(f"mass_kg and g must be > 0, got {mass_kg}, {g}")
+    if not (0.0 <= min_thrust_n < max_thrust_n and math.isfinite(max_thrust_n)):
+        raise ValueError(
+            f"need 0 <= min_thrust_n < max_thrust_n, got {min_thrust_n}, {max_thrust_n}"
+        )
+    u = _finite("u_m_s2", u_m_s2)
+    if u.shape != (3,):
+        raise ValueError(f"u_m_s2 must have shape (3,), got {u.shape}")
+    f_min, f_max = min_thrust_n / mass_kg, max_thrust_n / mass_kg
+    fz = u[2] + g
+    uz = u[2]
+    if not (f_min <= fz <= f_max):
+        fz = min(max(fz, f_min), f_max)
+        uz = fz - g
+    horizontal = u[:2]
+    norm_h = math.hypot(horizontal[0], horizontal[1])
+    limit_h = min(fz * math.tan(max_tilt_rad), math.sqrt(max(f_max * f_max - fz * fz, 0.0)))
+    if norm_h > limit_h:
+        horizontal = horizontal * (limit_h / norm_h)
+    return np.array([horizontal[0], horizontal[1], uz])
+
+
+# --- finite-time bound -------------------------------------------------------------------
+
+_CURVE_POINTS = 20001
+_BETA_GRID = 48
+_GRID_MARGIN = 0.9
+
+
+def _unit_curve(alpha1: float, gamma1: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points of V0 = 1 for phi in [0, pi) (V, Vs and their rates are even in (x1, x2))."""
+    phi = np.linspace(0.0, math.pi, n, endpoint=False)
+    c = np.cos(phi)
+    x1 = np.sign(c) * ((1.0 + gamma1) / alpha1 * c * c) ** (1.0 / (1.0 + gamma1))
+    x2 = math.sqrt(2.0) * np.sin(phi)
+    return x1, x2
+
+
+def _decay_rate(gains: FiniteTimeGains, beta: float, k_lo: np.ndarray, k_hi: np.ndarray,
+                x1: np.ndarray, x2: np.ndarray) -> float:
+    """min over the points of -max_k Vs_dot / Vs^theta (0 if Vs is not positive there)."""
+    a, b, g1, g2 = gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2
+    r = 0.5 * (1.0 + g1)
+    q = (1.0 + r) / (2.0 * r)
+    theta = 2.0 * r / (1.0 + r)
+    vs = 1.0 + beta * x1 * x2
+    if np.min(vs) <= 0.0:
+        return 0.0
+    damping = -q * b * np.abs(x2) ** (1.0 + g2) - beta * b * x1 * sig(x2, g2)
+    rest = beta * x2 * x2 - beta * a * np.abs(x1) ** (1.0 + g1)
+    worst = np.maximum(k_lo * damping + rest, k_hi * damping + rest)
+    return float(np.min(-worst / vs**theta))
+
+
+def _gain_range(speed_err: np.ndarray, m: float, ref_speed_max: float,
+                eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of k = (M^2 - r_dot^2)/max(M^2 - v^2, eps M^2) over |r_dot| <= ref_speed_max
+    and |v - r_dot| <= speed_err, in closed form.
+
+    Lower: k decreases in |r_dot| for a fixed |e_dot|, so r_dot = ref_speed_max, |v| as
+    small as allowed. Upper: increasing in |r_dot| until the floor takes over, where it
+    decreases, so the maximum is at the |r_dot| where the floor starts (or the end).
+    """
+    m2, floor = m * m, eps * m * m
+    v_min = np.maximum(ref_speed_max - speed_err, 0.0)
+    k_lo = (m2 - ref_speed_max**2) / np.maximum(m2 - v_min**2, floor)
+    r_star = np.clip(m * math.sqrt(1.0 - eps) - speed_err, 0.0, ref_speed_max)
+    k_hi = (m2 - r_star**2) / np.maximum(m2 - (r_star + speed_err) ** 2, floor)
+    return k_lo, k_hi
+
+
+def _certified_rate(gains: FiniteTimeGains, level: float, m: float,
+                    ref_speed_max: float) -> tuple[float, float]:
+    """(c, beta) with Vs_dot <= -c Vs^theta on the set V0 <= level of one axis.
+
+    On the ray through a point x of the curve V0 = 1 the gain interval is widest at the
+    outer end (|e_dot| = sqrt(level) |x2| is largest there), and the rate is homogeneous
+    of degree 0 for a fixed interval, so the curve carries the whole bound.
+    """
+
+    def rate(beta: float, n: int) -> float:
+        x1, x2 = _unit_curve(gains.alpha1, gains.gamma1, n)
+        k_lo, k_hi = _gain_range(math.sqrt(level) * np.abs(x2), m, ref_speed_max,
+                                 gains.denominator_floor)
+        return _decay_rate(gains, beta, k_lo, k_hi, x1, x2)
+
+    x1, x2 = _unit_curve(gains.alpha1, gains.gamma1, 2001)
+    beta_max = 1.0 / float(np.max(np.abs(x1 * x2)))
+    betas = beta_max * np.geomspace(1e-4, 0.999, _BETA_GRID)
+    rates = [rate(float(beta), 2001) for beta in betas]
+    best = int(np.argmax(rates))
+    if rates[best] <= 0.0:
+        raise ValueError(f"no Lyapunov certificate found for level {level}")
+    beta = float(betas[best])
+    return _GRID_MARGIN * rate(beta, _CURVE_POINTS), beta
+
+
+def settling_time_bound_s(
+    e0: ArrayLike,
+    edot0: ArrayLike,
+    gains: FiniteTimeGains = DEFAULT_GAINS,
+    *,
+    ref_speed_max_m_s: ArrayLike = 0.0,
+) -> np.ndarray:
+    """Per-axis time (s) after which e = e_dot = 0 for good, from e(0) = e0, e_dot(0) = edot0.
+
+    Valid for xi_ddot = u exactly (no saturation, no disturbance), any reference with
+    |r_dot_i(t)| <= ref_speed_max_m_s[i] < M_i, and homogeneous gains; derivation in the
+    module docstring. Inputs broadcast to shape (3,). Raises ValueError for gamma2 other
+    than 2 gamma1/(1 + gamma1), where the proof does not apply.
+    """
+    if not gains.is_homogeneous:
+        raise ValueError(
+            f"settling_time_bound_s needs gamma2 = 2 gamma1/(1 + gamma1) = "
+            f"{homogeneous_gamma2(gains.gamma1):.6f}, got gamma2 = {gains.gamma2}"
+        )
+    e = np.broadcast_to(_finite("e0", e0), (3,))
+    ed = np.broadcast_to(_finite("edot0", edot0), (3,))
+    rs = np.broadcast_to(np.abs(_finite("ref_speed_max_m_s", ref_speed_max_m_s)), (3,))
+    m = gains.speed_limit
+    if np.any(rs >= m):
+        raise ValueError(f"ref_speed_max_m_s {rs} must be below the speed limit {m}")
+    g1 = gains.gamma1
+    r = 0.5 * (1.0 + g1)
+    q = (1.0 + r) / (2.0 * r)
+    one_minus_theta = (1.0 - r) / (1.0 + r)
+    bounds = np.zeros(3)
+    for i in range(3):
+        v0 = gains.alpha1 / (1.0 + g1) * abs(e[i]) ** (1.0 + g1) + 0.5 * ed[i] ** 2
+        if v0 == 0.0:
+            continue
+        c, beta = _certified_rate(gains, v0, float(m[i]), float(rs[i]))
+        vs0 = v0**q + beta * e[i] * ed[i]
+        bounds[i] = vs0**one_minus_theta / (c * one_minus_theta)
+    return bounds

@@ -1,0 +1,336 @@
+"""The finite-time law: sig, the law itself, its singularity handling, convergence, limits."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from companion.control_law import (
+    FiniteTimeGains,
+    homogeneous_gamma2,
+    saturate_acceleration,
+    settling_time_bound_s,
+    sig,
+    virtual_control,
+    virtual_control_terms,
+)
+
+G = 9.81
+MASS = 1.5
+
+# --- sig ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("k", [0.0, 0.5, 0.78, 0.8764, 1.0, 2.0])
+@pytest.mark.parametrize("a", [1e-9, 0.3, 1.0, 2.5, 1e3])
+def test_sig_sign_and_odd_symmetry(a: float, k: float) -> None:
+    assert sig(a, k) > 0.0
+    assert sig(-a, k) == -sig(a, k)
+    assert sig(a, k) == pytest.approx(a**k, rel=1e-15)
+
+
+@pytest.mark.parametrize("k", [0.0, 0.78, 1.0, 3.0])
+def test_sig_of_zero_is_zero(k: float) -> None:
+    assert sig(0.0, k) == 0.0
+    assert sig(-0.0, k) == 0.0
+
+
+def test_sig_k1_is_identity_and_vectorised() -> None:
+    a = np.linspace(-3.0, 3.0, 61).reshape(61, 1) * np.ones((1, 3))
+    np.testing.assert_array_equal(sig(a, 1.0), a)
+    assert sig(a, 0.5).shape == a.shape
+
+
+def test_sig_rejects_negative_exponent() -> None:
+    with pytest.raises(ValueError, match="exponent"):
+        sig(1.0, -0.5)
+
+
+# --- gains ---------------------------------------------------------------------------------
+
+
+def test_gain_variants() -> None:
+    formula, printed = FiniteTimeGains.paper_formula(), FiniteTimeGains.paper_printed()
+    assert FiniteTimeGains() == formula
+    assert formula.gamma2 == pytest.approx(2 * 0.78 / 1.78)
+    assert round(formula.gamma2, 4) == 0.8764
+    assert printed.gamma2 == 0.86
+    assert formula.is_homogeneous and not printed.is_homogeneous
+    for g in (formula, printed):
+        assert (g.alpha1, g.alpha2, g.gamma1) == (2.89, 2.11, 0.78)
+        assert g.speed_limit_m_s == (0.5, 0.5, 0.5)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"alpha1": 0.0}, {"alpha2": -1.0}, {"gamma1": 1.0}, {"gamma2": 0.0},
+     {"speed_limit_m_s": (0.5, 0.0, 0.5)}, {"speed_limit_m_s": (0.5, 0.5)},
+     {"denominator_floor": 0.0}, {"denominator_floor": 1.0}],
+)
+def test_gain_validation(kwargs: dict) -> None:
+    with pytest.raises(ValueError):
+        FiniteTimeGains(**kwargs)
+
+
+# --- the law per axis ---------------------------------------------------------------------
+
+
+def _hand_law(r, rd, rdd, x, v, m, a1, a2, g1, g2) -> float:
+    """The paper's formula for one axis, written out with math (no numpy)."""
+    e, ed = r - x, rd - v
+    s1 = math.copysign(abs(e) ** g1, e) if e != 0 else 0.0
+    s2 = math.copysign(abs(ed) ** g2, ed) if ed != 0 else 0.0
+    return rdd + a1 * s1 + a2 * (m * m - rd * rd) / abs(m * m - v * v) * s2
+
+
+@pytest.mark.parametrize("gains", [FiniteTimeGains.paper_formula(),
+                                   FiniteTimeGains.paper_printed(),
+                                   FiniteTimeGains(speed_limit_m_s=(0.5, 0.8, 0.3))])
+@pytest.mark.parametrize(
+    "state",
+    [  # r, r_dot, r_ddot, xi, xi_dot: one row per axis
+        ((1.0, 2.0, 1.5), (0.2, 0.0, -0.1), (0.0, 0.3, -0.2), (0.9, 2.3, 1.5), (0.1, -0.2, 0.25)),
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+        ((-3.0, 0.5, 10.0), (-0.1, 0.29, 0.05), (1.0, 0.0, 0.0), (-1.0, 0.0, 12.0),
+         (-0.2, 0.1, -0.2)),
+    ],
+)
+def test_law_matches_hand_computation(gains: FiniteTimeGains, state: tuple) -> None:
+    r, rd, rdd, x, v = (np.array(s) for s in state)
+    u = virtual_control(r, rd, rdd, x, v, gains)
+    for i in range(3):
+        expected = _hand_law(r[i], rd[i], rdd[i], x[i], v[i], gains.speed_limit_m_s[i],
+                             gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2)
+        assert u[i] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+def test_law_broadcasts_over_many_states() -> None:
+    rng = np.random.default_rng(1)
+    x, v = rng.uniform(-1, 1, (50, 3)), rng.uniform(-0.4, 0.4, (50, 3))
+    zeros = np.zeros(3)
+    many = virtual_control(zeros, zeros, zeros, x, v)
+    for k in range(50):
+        np.testing.assert_allclose(many[k], virtual_control(zeros, zeros, zeros, x[k], v[k]))
+
+
+@pytest.mark.parametrize("r_dot", [0.0, 0.2, -0.45])
+def test_gain_saturates_at_the_limit_and_only_brakes(r_dot: float) -> None:
+    gains = FiniteTimeGains()
+    m, eps = 0.5, gains.denominator_floor
+    speeds = np.linspace(0.0, 3.0 * m, 3001)
+    gains_seen = []
+    for sign in (1.0, -1.0):
+        v = sign * speeds
+        terms = virtual_control_terms(
+            np.zeros((len(v), 3)), np.full((len(v), 3), r_dot), np.zeros((len(v), 3)),
+            np.zeros((len(v), 3)), np.stack([v, v, v], axis=1), gains,
+        )
+        gain = terms.gain[:, 0]
+        gains_seen.append(gain)
+        # Non-decreasing in |v|, equal to the maximum from |v| = M sqrt(1 - eps) on.
+        assert np.all(np.diff(gain) >= -1e-12)
+        g_max = (m * m - r_dot * r_dot) / (eps * m * m)
+        past = speeds >= m * math.sqrt(1.0 - eps)
+        np.testing.assert_allclose(gain[past], g_max)
+        assert np.all(terms.gain_at_max[past, 0]) and not np.any(terms.gain_at_max[~past, 0])
+        # At or beyond the limit the damping term opposes the velocity.
+        beyond = np.abs(v) >= m
+        damping = gains.alpha2 * gain * sig(terms.e_dot_m_s[:, 0], gains.gamma2)
+        assert np.all(damping[beyond] * v[beyond] < 0.0)
+    # Inside the limits the paper's formula holds exactly.
+    inside = speeds < m * math.sqrt(1.0 - eps)
+    np.testing.assert_allclose(
+        gains_seen[0][inside], (m * m - r_dot**2) / np.abs(m * m - speeds[inside] ** 2)
+    )
+
+
+@pytest.mark.parametrize("r_dot", [(0.5, 0.0, 0.0), (0.0, -0.7, 0.0), (0.0, 0.0, 0.5000001)])
+def test_reference_at_the_speed_limit_is_rejected(r_dot: tuple) -> None:
+    z = np.zeros(3)
+    with pytest.raises(ValueError, match=r"axis [xyz]"):
+        virtual_control(z, np.array(r_dot), z, z, z)
+
+
+@pytest.mark.parametrize("bad", ["r", "r_dot", "r_ddot", "xi", "xi_dot"])
+def test_non_finite_input_is_named(bad: str) -> None:
+    args = {name: np.zeros(3) for name in ("r", "r_dot", "r_ddot", "xi", "xi_dot")}
+    args[bad] = np.array([0.0, math.nan, 0.0])
+    with pytest.raises(ValueError, match=f"^{bad} must be finite"):
+        virtual_control(**args)
+
+
+# --- closed loop on the double integrator -------------------------------------------------
+
+Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+# Per axis: x still, y constant velocity, z sinusoid of this peak speed.
+_REF_SPEEDS = {"slow": (0.0, 0.2, 0.3), "reverse": (0.0, -0.3, 0.15), "fast": (0.0, -0.45, 0.45)}
+
+
+def _reference(kind: str, n: int) -> tuple[Reference, np.ndarray]:
+    """A reference for n rows x 3 axes: x still, y constant speed, z sinusoid.
+
+    Returns the function and the per-axis maximum reference speed.
+    """
+    speed = _REF_SPEEDS[kind]
+    omega = 0.8
+
+    def ref(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r = np.array([1.0, speed[1] * t, speed[2] / omega * math.sin(omega * t)])
+        rd = np.array([0.0, speed[1], speed[2] * math.cos(omega * t)])
+        rdd = np.array([0.0, 0.0, -speed[2] * omega * math.sin(omega * t)])
+        return (np.broadcast_to(r, (n, 3)), np.broadcast_to(rd, (n, 3)),
+                np.broadcast_to(rdd, (n, 3)))
+
+    return ref, np.abs(np.array(speed))
+
+
+def _fly_double_integrator(
+    ref: Reference, e0: np.ndarray, edot0: np.ndarray, gains: FiniteTimeGains,
+    t_end: float, dt: float, *, settled_for_s: float = math.inf,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RK4 of xi_ddot = u (the continuous-time law). Returns times, errors, velocities.
+
+    Stops early once every |e| has stayed below 1e-9 for settled_for_s seconds.
+    """
+    r, rd, _ = ref(0.0)
+    x, v = r - e0, rd - edot0
+
+    def acc(t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        r, rd, rdd = ref(t)
+        return virtual_control(r, rd, rdd, x, v, gains)
+
+    steps = round(t_end / dt)
+    errors, speeds = [e0], [v]
+    settled_since = math.inf
+    for k in range(steps):
+        t = k * dt
+        a1 = acc(t, x, v)
+        x2, v2 = x + 0.5 * dt * v, v + 0.5 * dt * a1
+        a2 = acc(t + 0.5 * dt, x2, v2)
+        x3, v3 = x + 0.5 * dt * v2, v + 0.5 * dt * a2
+        a3 = acc(t + 0.5 * dt, x3, v3)
+        x4, v4 = x + dt * v3, v + dt * a3
+        a4 = acc(t + dt, x4, v4)
+        x = x + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        v = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        error = ref(t + dt)[0] - x
+        errors.append(error)
+        speeds.append(v)
+        if np.abs(error).max() < 1e-9:
+            settled_since = min(settled_since, t + dt)
+            if t + dt - settled_since >= settled_for_s:
+                break
+        else:
+            settled_since = math.inf
+    return np.arange(len(errors)) * dt, np.array(errors), np.array(speeds)
+
+
+# Initial (e, e_dot) per row; e_dot keeps |v(0)| = |r_dot(0) - e_dot| < M on every axis.
+_INITIAL = np.array([[0.6, 0.0], [-0.6, 0.04], [0.3, -0.04], [0.05, 0.02], [-0.2, 0.0]])
+
+
+@pytest.mark.parametrize("kind", ["slow", "reverse"])
+def test_finite_time_convergence_within_the_bound(kind: str) -> None:
+    gains = FiniteTimeGains()
+    n = len(_INITIAL)
+    ref, speed_max = _reference(kind, n)
+    e0 = np.repeat(_INITIAL[:, :1], 3, axis=1)
+    edot0 = np.repeat(_INITIAL[:, 1:], 3, axis=1)
+    bounds = np.array([settling_time_bound_s(e0[k], edot0[k], gains,
+                                             ref_speed_max_m_s=speed_max) for k in range(n)])
+    assert np.all(np.isfinite(bounds)) and np.all(bounds > 0.0)
+    # Fly until the bound, or until every error has been below 1e-9 for 3 s (from there
+    # on the state sits on the equilibrium of an autonomous error system).
+    times, errors, _ = _fly_double_integrator(ref, e0, edot0, gains, bounds.max(), 2e-3,
+                                              settled_for_s=3.0)
+    big = np.abs(errors) >= 1e-6
+    assert not big[-1].any()
+    # Last time each (row, axis) error was >= 1e-6: after it, it stays below until the end.
+    last = times[big.shape[0] - 1 - np.argmax(big[::-1], axis=0)]
+    assert np.all(last < bounds), (last, bounds)
+    # A genuine zero, not a slow decay: far below 1e-6 at the end.
+    assert np.abs(errors[-1]).max() < 1e-9
+
+
+def test_settling_bound_properties() -> None:
+    gains = FiniteTimeGains()
+    assert np.all(settling_time_bound_s(0.0, 0.0, gains) == 0.0)
+    small, large = settling_time_bound_s(0.01, 0.0, gains), settling_time_bound_s(1.0, 0.0, gains)
+    assert np.all(small < large)
+    np.testing.assert_allclose(settling_time_bound_s(1.0, 0.1), settling_time_bound_s(-1.0, -0.1))
+    with pytest.raises(ValueError, match="gamma2"):
+        settling_time_bound_s(1.0, 0.0, FiniteTimeGains.paper_printed())
+    with pytest.raises(ValueError, match="limit"):
+        settling_time_bound_s(1.0, 0.0, gains, ref_speed_max_m_s=0.5)
+    assert homogeneous_gamma2(0.78) == gains.gamma2
+
+
+_E0_GRID = np.array([-2.0, -0.5, 0.0, 0.5, 2.0])
+_V0_GRID = np.array([-0.49, -0.25, 0.0, 0.25, 0.49])
+
+
+@pytest.mark.parametrize(
+    ("gains", "kind"),
+    [(FiniteTimeGains.paper_formula(), "slow"), (FiniteTimeGains.paper_formula(), "fast"),
+     (FiniteTimeGains.paper_printed(), "fast")],
+)
+def test_velocity_constraint_never_crossed(gains: FiniteTimeGains, kind: str) -> None:
+    ref, _ = _reference(kind, len(_E0_GRID) * len(_V0_GRID))
+    _, rd0, _ = ref(0.0)
+    e0 = np.repeat(np.repeat(_E0_GRID, len(_V0_GRID))[:, None], 3, axis=1)
+    v0 = np.repeat(np.tile(_V0_GRID, len(_E0_GRID))[:, None], 3, axis=1)
+    _, _, speeds = _fly_double_integrator(ref, e0, rd0 - v0, gains, 8.0, 1e-3)
+    assert np.all(np.abs(speeds) < np.asarray(gains.speed_limit_m_s))
+    if kind == "fast":
+        # 2 m behind a 0.45 m/s reference: the vehicle rides the barrier, above |v(0)|.
+        assert np.abs(speeds[1:]).max() > 0.495
+
+
+# --- saturation ---------------------------------------------------------------------------
+
+_SAT = {"max_tilt_rad": math.radians(35.0), "min_thrust_n": 0.1 * MASS * G,
+        "max_thrust_n": 2.0 * MASS * G, "mass_kg": MASS, "g": G}
+
+
+def _tilt_and_thrust(u: np.ndarray) -> tuple[float, float]:
+    f = u + np.array([0.0, 0.0, G])
+    return math.atan2(math.hypot(f[0], f[1]), f[2]), MASS * float(np.linalg.norm(f))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_saturation_respects_tilt_and_thrust(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for u in rng.normal(0.0, 15.0, (200, 3)):
+        out = saturate_acceleration(u, **_SAT)
+        tilt, thrust = _tilt_and_thrust(out)
+        assert tilt <= _SAT["max_tilt_rad"] + 1e-12
+        assert _SAT["min_thrust_n"] - 1e-9 <= thrust <= _SAT["max_thrust_n"] + 1e-9
+        h_in, h_out = u[:2], out[:2]
+        if np.linalg.norm(h_out) > 1e-9:  # direction of the horizontal part is kept
+            cos = h_in @ h_out / (np.linalg.norm(h_in) * np.linalg.norm(h_out))
+            assert cos == pytest.approx(1.0)
+        fz = u[2] + G
+        if _SAT["min_thrust_n"] / MASS <= fz <= _SAT["max_thrust_n"] / MASS:
+            assert out[2] == u[2]  # vertical priority: altitude command untouched
+
+
+@pytest.mark.parametrize("u", [(0.0, 0.0, 0.0), (1.0, -2.0, 0.5), (-3.0, 0.0, -1.0)])
+def test_feasible_acceleration_is_unchanged(u: tuple) -> None:
+    np.testing.assert_array_equal(saturate_acceleration(np.array(u), **_SAT), np.array(u))
+
+
+def test_tilt_saturation_holds_altitude() -> None:
+    out = saturate_acceleration(np.array([30.0, 40.0, 0.0]), **_SAT)
+    assert out[2] == 0.0
+    assert _tilt_and_thrust(out)[0] == pytest.approx(_SAT["max_tilt_rad"])
+    assert out[1] / out[0] == pytest.approx(40.0 / 30.0)
+
+
+@pytest.mark.parametrize("bad", [{"max_tilt_rad": 0.0}, {"max_tilt_rad": math.pi / 2},
+                                 {"min_thrust_n": 40.0}, {"mass_kg": 0.0}])
+def test_saturation_validation(bad: dict) -> None:
+    with pytest.raises(ValueError):
+        saturate_acceleration(np.zeros(3), **{**_SAT, **bad})
