@@ -1,0 +1,126 @@
+"""Thrust and attitude setpoint from the outer loop's commanded acceleration u.
+
+Translational dynamics in world ENU (z up): xi_ddot = (T/m) R e3 - g e3. The paper writes
+u = [0, 0, g] - (T/m) R[:, 3], a sign slip for a z-up frame; solving the dynamics above
+for a commanded xi_ddot = u gives the specific thrust f = u + g e3, so
+
+    T = m |f|,   body z_b = f / |f|   (FLU body: thrust along +z_b).
+
+The rotation about z_b is fixed by the desired yaw psi (ENU: counter-clockwise from
+East). With y_c = [-sin psi, cos psi, 0] the body axes are x_b = y_c x z_b / |.| and
+y_b = z_b x x_b. This is PX4's construction (``bodyzToAttitude``): x_b is orthogonal to
+y_c, so the Z-Y-X Euler yaw of R_d (the yaw MAVLink's ATTITUDE reports and PX4 tracks)
+is exactly psi. The Mellinger-Kumar variant (y_b = z_b x x_c, x_c = [cos psi, sin psi,
+0]) has the same z_b and thrust but makes the Z-X-Y yaw exact instead, so its Z-Y-X yaw
+drifts from psi by a term of second order in the tilt.
+
+Thrust for SET_ATTITUDE_TARGET is normalised (0..1): ``normalized_thrust`` maps
+T = m g to the autopilot's hover thrust (PX4 parameter MPC_THR_HOVER) and scales
+linearly. The SITL maps normalised thrust linearly to total thrust, so this is exact
+there; on a real vehicle the map is only approximately linear and hover_thrust should be
+PX4's own hover-thrust estimate (MPC_THR_HOVER, or the hover thrust estimator's value).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from missions.frames import quat_to_euler, quat_to_rotmat, rotmat_to_quat
+
+STANDARD_GRAVITY_M_S2 = 9.81
+_E3 = np.array([0.0, 0.0, 1.0])
+# Below this specific thrust (m/s^2) the thrust direction is meaningless: keep level.
+_MIN_SPECIFIC_THRUST = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class AttitudeSetpoint:
+    """Total thrust and attitude (FLU body -> ENU world) for the inner loop."""
+
+    thrust_n: float
+    q_wxyz: np.ndarray
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float  # Z-Y-X Euler yaw of q_wxyz; equals the requested yaw (wrapped)
+
+
+def _check_mass_g(mass_kg: float, g: float) -> None:
+    if not (math.isfinite(mass_kg) and mass_kg > 0.0):
+        raise ValueError(f"mass_kg must be finite and > 0, got {mass_kg}")
+    if not (math.isfinite(g) and g > 0.0):
+        raise ValueError(f"g must be finite and > 0, got {g}")
+
+
+def desired_rotation(z_b: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """R_d = [x_b y_b z_b] with the given unit body z and Z-Y-X yaw (see module doc)."""
+    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+    x_b = np.cross(y_c, z_b)
+    norm = float(np.linalg.norm(x_b))
+    if norm < 1e-9:
+        # z_b along +-y_c (a 90 degree roll): yaw is undefined, keep x_b along x_c.
+        x_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+        x_b = x_c - float(x_c @ z_b) * z_b
+        norm = float(np.linalg.norm(x_b))
+    x_b = x_b / norm
+    if z_b[2] < 0.0:
+        x_b = -x_b  # inverted: keep the nose at psi, as PX4 does
+    y_b = np.cross(z_b, x_b)
+    return np.column_stack((x_b, y_b, z_b))
+
+
+def thrust_and_attitude(
+    u_m_s2: ArrayLike, yaw_rad: float, *, mass_kg: float, g: float = STANDARD_GRAVITY_M_S2
+) -> AttitudeSetpoint:
+    """Thrust and attitude that produce the acceleration u (world ENU) at yaw yaw_rad.
+
+    Saturate u first (``control_law.saturate_acceleration``): this function inverts the
+    dynamics for any u, including ones that need the vehicle tilted past 90 degrees.
+    A specific thrust of (almost) zero gives zero thrust and a level attitude.
+    """
+    _check_mass_g(mass_kg, g)
+    u = np.asarray(u_m_s2, dtype=float)
+    if u.shape != (3,) or not np.all(np.isfinite(u)) or not math.isfinite(yaw_rad):
+        raise ValueError(f"u_m_s2 must be 3 finite values and yaw finite, got {u}, {yaw_rad}")
+    f = u + g * _E3
+    f_norm = float(np.linalg.norm(f))
+    if f_norm < _MIN_SPECIFIC_THRUST:
+        z_b, f_norm = _E3.copy(), 0.0
+    else:
+        z_b = f / f_norm
+    q = rotmat_to_quat(desired_rotation(z_b, yaw_rad))
+    roll, pitch, yaw = quat_to_euler(q)
+    return AttitudeSetpoint(
+        thrust_n=mass_kg * f_norm, q_wxyz=q, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw
+    )
+
+
+def acceleration_from_attitude(
+    thrust_n: float, q_wxyz: ArrayLike, *, mass_kg: float, g: float = STANDARD_GRAVITY_M_S2
+) -> np.ndarray:
+    """xi_ddot = (T/m) R(q) e3 - g e3 (world ENU), the inverse of thrust_and_attitude."""
+    _check_mass_g(mass_kg, g)
+    q = np.asarray(q_wxyz, dtype=float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or not math.isfinite(thrust_n):
+        raise ValueError(f"thrust_n and q_wxyz (4 values) must be finite, got {thrust_n}, {q}")
+    q = q / float(np.linalg.norm(q))
+    return thrust_n / mass_kg * quat_to_rotmat(q)[:, 2] - g * _E3
+
+
+def normalized_thrust(
+    thrust_n: float, *, mass_kg: float, hover_thrust: float, g: float = STANDARD_GRAVITY_M_S2
+) -> float:
+    """SET_ATTITUDE_TARGET thrust: hover_thrust T / (m g), clipped to [0, 1].
+
+    hover_thrust is the normalised thrust that holds the vehicle in hover (PX4:
+    MPC_THR_HOVER); see the module docstring for when the linear map is exact.
+    """
+    _check_mass_g(mass_kg, g)
+    if not (0.0 < hover_thrust <= 1.0):
+        raise ValueError(f"hover_thrust must be in (0, 1], got {hover_thrust}")
+    if not math.isfinite(thrust_n):
+        raise ValueError(f"thrust_n must be finite, got {thrust_n}")
+    return min(max(hover_thrust * thrust_n / (mass_kg * g), 0.0), 1.0)
