@@ -1,0 +1,160 @@
+"""Renders the downward camera's view of a world from the vehicle pose.
+
+``Renderer(world, camera).render(pos_enu, q_wxyz, frame_id=..., time_s=...)`` returns a
+QVGA (by default) BGR uint8 image and the frame's ground truth: each conductor's visible
+segment in pixels and each foreign object's box.
+
+Per frame: one cv2.warpPerspective of the precomputed ground texture (mip level picked
+from the ground footprint of the central pixel), the sky if the horizon is in view,
+then pads and pylons (as shaded boxes), conductors (3D polylines, pixel width
+f·diameter/depth, anti-aliased, at least 1 px: thinner wires are drawn 1 px wide with a
+proportionally fainter contrast), foreign objects, and finally glare, motion blur and
+sensor noise. Exposure and gamma are baked into the texture and colours.
+
+Deterministic: the same world, camera, seed, pose and frame id give a bit-identical
+image (the noise of a frame is chosen by hashing seed and frame id; nothing depends on
+the wall clock or on call order).
+
+The camera never goes below the surface under it: its height is clamped to
+``options.min_clearance_m`` above the ground or pad (a landed vehicle's centre of mass
+can sit on the surface in the SITL); the truth reports the pose actually rendered.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from missions.camera import CameraModel
+from missions.frames import quat_to_rotmat, rotmat_to_quat
+from missions.world import World
+from sitl.render_effects import ImageEffects, tone_bgr, tone_lut
+from sitl.render_ground import build_ground_texture, build_pyramid, ground_view, sky_polygon
+from sitl.render_scene import ConductorTruth, ObjectTruth, Scene
+
+__all__ = ["ConductorTruth", "FrameTruth", "ObjectTruth", "RenderOptions", "RenderedFrame",
+           "Renderer"]
+
+_FILTERS = ("auto", "linear", "nearest")
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """Quality/speed knobs of the renderer.
+
+    ``ground_filter``: "auto" samples the ground texture bilinearly when magnifying
+    (camera low over the ground) and nearest-texel from the mip level matching the
+    pixel footprint otherwise (4x cheaper, visually equivalent for noise textures);
+    "linear" or "nearest" force one.
+    """
+
+    ground_filter: str = "auto"
+    min_clearance_m: float = 0.02
+    conductor_points: int = 17
+
+    def __post_init__(self) -> None:
+        if self.ground_filter not in _FILTERS:
+            raise ValueError(f"ground_filter must be one of {_FILTERS}, got "
+                             f"{self.ground_filter!r}")
+        if not self.conductor_points >= 2:
+            raise ValueError("conductor_points must be >= 2")
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    """Ground truth of one rendered frame."""
+
+    frame_id: int
+    time_s: float
+    camera_pos_enu: tuple[float, float, float]
+    camera_q_wxyz: tuple[float, float, float, float]  # camera (OpenCV axes) -> ENU
+    conductors: tuple[ConductorTruth, ...]
+    objects: tuple[ObjectTruth, ...]
+
+    def to_dict(self) -> dict:
+        return {"frame_id": self.frame_id, "time_s": self.time_s,
+                "camera_pos_enu": list(self.camera_pos_enu),
+                "camera_q_wxyz": list(self.camera_q_wxyz),
+                "conductors": [c.to_dict() for c in self.conductors],
+                "objects": [o.to_dict() for o in self.objects]}
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    image: np.ndarray  # H x W x 3, uint8, BGR
+    truth: FrameTruth | None
+
+
+class Renderer:
+    """Renders one world through one camera model; build once, render many frames."""
+
+    def __init__(self, world: World, camera: CameraModel | None = None, *,
+                 seed: int | None = None, options: RenderOptions | None = None) -> None:
+        self.world = world
+        self.camera = camera if camera is not None else CameraModel()
+        self.seed = world.seed if seed is None else int(seed)
+        self.options = options if options is not None else RenderOptions()
+        cam = self.camera
+        self.size = (cam.width_px, cam.height_px)
+        lut = tone_lut(world.lighting)
+        texture = build_ground_texture(world, self.seed)
+        if not np.array_equal(lut, np.arange(256)):
+            texture = cv2.LUT(texture, lut)
+        self.levels = build_pyramid(texture)
+        self.scene = Scene(world, cam, lut, self.seed,
+                           conductor_points=self.options.conductor_points)
+        self.effects = ImageEffects(world.lighting, cam.width_px, cam.height_px, self.seed)
+        self.sky_bgr = tone_bgr(lut, world.lighting.sky_rgb)
+        self.k_inv = np.linalg.inv(cam.intrinsics())
+        self.r_bc = cam.mount_rotmat()
+        self.offset_b = np.asarray(cam.mount_offset_m, dtype=float)
+
+    def camera_pose(self, pos_enu: np.ndarray,
+                    q_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Optical centre and R_world_cam that a frame is rendered from (clamped)."""
+        pos = np.asarray(pos_enu, dtype=float).reshape(3)
+        q = np.asarray(q_wxyz, dtype=float).reshape(4)
+        norm = math.sqrt(float(q @ q))
+        if not (np.all(np.isfinite(pos)) and math.isfinite(norm) and norm > 1e-9):
+            raise ValueError(f"pose must be finite with a non-zero quaternion, got "
+                             f"{pos.tolist()} {q.tolist()}")
+        r_wb = quat_to_rotmat(q / norm)
+        centre = pos + r_wb @ self.offset_b
+        floor = self.world.ground_height_m(centre[0], centre[1]) + self.options.min_clearance_m
+        if centre[2] < floor:
+            centre[2] = floor
+        return centre, r_wb @ self.r_bc
+
+    def render(self, pos_enu: np.ndarray, q_wxyz: np.ndarray, *, frame_id: int,
+               time_s: float = 0.0, with_truth: bool = True) -> RenderedFrame:
+        """Image (and ground truth) seen from the vehicle pose (body FLU -> ENU)."""
+        centre, r_wc = self.camera_pose(pos_enu, q_wxyz)
+        w, h = self.size
+        view = ground_view(centre, r_wc, self.k_inv, self.world.ground, len(self.levels),
+                           self.options.ground_filter, w, h)
+        flags = (cv2.INTER_LINEAR if view.linear else cv2.INTER_NEAREST) | cv2.WARP_INVERSE_MAP
+        img = cv2.warpPerspective(self.levels[view.level], view.matrix, (w, h), flags=flags,
+                                  borderMode=cv2.BORDER_REFLECT_101)
+        if view.sky_line is not None:
+            poly = sky_polygon(view.sky_line, w, h)
+            if poly is not None:
+                cv2.fillConvexPoly(img, np.round(poly * 16).astype(np.int32), self.sky_bgr,
+                                   cv2.LINE_AA, 4)
+        pc, uv = self.scene.to_camera(centre, r_wc)
+        wires = self.scene.wire_views(pc)
+        self.scene.draw(img, pc, uv, centre, wires)
+        if self.effects.active:
+            self.effects.apply(img, frame_id)
+        truth = None
+        if with_truth:
+            q = rotmat_to_quat(r_wc)
+            truth = FrameTruth(
+                frame_id=frame_id, time_s=float(time_s),
+                camera_pos_enu=(float(centre[0]), float(centre[1]), float(centre[2])),
+                camera_q_wxyz=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+                conductors=tuple(self.scene.conductor_truth(wires)),
+                objects=tuple(self.scene.object_truth(pc, uv)))
+        return RenderedFrame(image=img, truth=truth)
