@@ -7,12 +7,12 @@ for a commanded xi_ddot = u gives the specific thrust f = u + g e3, so
     T = m |f|,   body z_b = f / |f|   (FLU body: thrust along +z_b).
 
 The rotation about z_b is fixed by the desired yaw psi (ENU: counter-clockwise from
-East). With y_c = [-sin psi, cos psi, 0] the body axes are x_b = y_c x z_b / |.| and
-y_b = z_b x x_b. This is PX4's construction (``bodyzToAttitude``): x_b is orthogonal to
-y_c, so the Z-Y-X Euler yaw of R_d (the yaw MAVLink's ATTITUDE reports and PX4 tracks)
-is exactly psi. The Mellinger-Kumar variant (y_b = z_b x x_c, x_c = [cos psi, sin psi,
-0]) has the same z_b and thrust but makes the Z-X-Y yaw exact instead, so its Z-Y-X yaw
-drifts from psi by a term of second order in the tilt.
+East) with PX4's construction, ``missions.frames.rotation_from_thrust_axis_and_yaw``
+(shared with the SITL's position controller): its Z-Y-X Euler yaw (the yaw MAVLink's
+ATTITUDE reports and PX4 tracks) is exactly psi. The Mellinger-Kumar variant (y_b =
+z_b x x_c, x_c = [cos psi, sin psi, 0]) has the same z_b and thrust but makes the
+Z-X-Y yaw exact instead, so its Z-Y-X yaw drifts from psi by a term of second order in
+the tilt.
 
 Thrust for SET_ATTITUDE_TARGET is normalised (0..1): ``normalized_thrust`` maps
 T = m g to the autopilot's hover thrust (PX4 parameter MPC_THR_HOVER) and scales
@@ -29,9 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from missions.frames import quat_to_euler, quat_to_rotmat, rotmat_to_quat
+from missions.frames import (
+    STANDARD_GRAVITY_M_S2,
+    quat_to_euler,
+    quat_to_rotmat,
+    rotation_from_thrust_axis_and_yaw,
+    rotmat_to_quat,
+)
 
-STANDARD_GRAVITY_M_S2 = 9.81
 _E3 = np.array([0.0, 0.0, 1.0])
 # Below this specific thrust (m/s^2) the thrust direction is meaningless: keep level.
 _MIN_SPECIFIC_THRUST = 1e-9
@@ -55,23 +60,6 @@ def _check_mass_g(mass_kg: float, g: float) -> None:
         raise ValueError(f"g must be finite and > 0, got {g}")
 
 
-def desired_rotation(z_b: np.ndarray, yaw_rad: float) -> np.ndarray:
-    """R_d = [x_b y_b z_b] with the given unit body z and Z-Y-X yaw (see module doc)."""
-    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    x_b = np.cross(y_c, z_b)
-    norm = float(np.linalg.norm(x_b))
-    if norm < 1e-9:
-        # z_b along +-y_c (a 90 degree roll): yaw is undefined, keep x_b along x_c.
-        x_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-        x_b = x_c - float(x_c @ z_b) * z_b
-        norm = float(np.linalg.norm(x_b))
-    x_b = x_b / norm
-    if z_b[2] < 0.0:
-        x_b = -x_b  # inverted: keep the nose at psi, as PX4 does
-    y_b = np.cross(z_b, x_b)
-    return np.column_stack((x_b, y_b, z_b))
-
-
 def thrust_and_attitude(
     u_m_s2: ArrayLike, yaw_rad: float, *, mass_kg: float, g: float = STANDARD_GRAVITY_M_S2
 ) -> AttitudeSetpoint:
@@ -91,7 +79,7 @@ def thrust_and_attitude(
         z_b, f_norm = _E3.copy(), 0.0
     else:
         z_b = f / f_norm
-    q = rotmat_to_quat(desired_rotation(z_b, yaw_rad))
+    q = rotmat_to_quat(rotation_from_thrust_axis_and_yaw(z_b, yaw_rad))
     roll, pitch, yaw = quat_to_euler(q)
     return AttitudeSetpoint(
         thrust_n=mass_kg * f_norm, q_wxyz=q, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw

@@ -80,6 +80,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from missions.frames import STANDARD_GRAVITY_M_S2
+
 _AXES = ("x", "y", "z")
 
 
@@ -255,7 +257,7 @@ def saturate_acceleration(
     min_thrust_n: float,
     max_thrust_n: float,
     mass_kg: float,
-    g: float = 9.81,
+    g: float = STANDARD_GRAVITY_M_S2,
 ) -> np.ndarray:
     """The feasible acceleration closest to u with vertical priority.
 

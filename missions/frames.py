@@ -21,6 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
+#: Standard gravity (m/s²), used by the vehicle model and every controller alike.
+STANDARD_GRAVITY_M_S2 = 9.80665
+
 # ENU <-> NED is a symmetric permutation with a sign: n = y, e = x, d = -z.
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 # FLU <-> FRD: x stays, y and z flip.
@@ -146,26 +149,38 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def quat_from_thrust_axis_and_yaw(z_axis: np.ndarray, yaw_rad: float) -> np.ndarray:
-    """Attitude whose body z points along z_axis and whose heading is yaw_rad (ENU).
+def rotation_from_thrust_axis_and_yaw(z_b: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """R = [x_b y_b z_b] whose body z is the unit vector z_b and whose Z-Y-X yaw is yaw_rad.
 
-    The attitude setpoint of a multirotor: thrust along body z, heading free. Body x
-    is the heading direction projected onto the plane normal to z_axis (PX4's
-    construction), so the yaw is exact for any tilt below 90 degrees.
+    The attitude setpoint of a multirotor: thrust along body z, heading free. PX4's
+    construction (``bodyzToAttitude``): with y_c = [-sin ψ, cos ψ, 0], x_b = y_c × z_b
+    normalised and y_b = z_b × x_b, so x_b is orthogonal to y_c and the Z-Y-X yaw (the
+    one MAVLink's ATTITUDE reports) is exactly ψ at any tilt. Inverted, the nose stays
+    at ψ, as PX4 keeps it.
     """
-    norm = math.sqrt(z_axis[0] ** 2 + z_axis[1] ** 2 + z_axis[2] ** 2)
-    zb = np.array([0.0, 0.0, 1.0]) if norm < 1e-9 else np.asarray(z_axis, dtype=float) / norm
-    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    yb = cross3(zb, heading)
-    yb_norm = math.sqrt(yb[0] ** 2 + yb[1] ** 2 + yb[2] ** 2)
-    if yb_norm < 1e-9:  # thrust horizontal along the heading: any y is valid
-        yb = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    else:
-        yb = yb / yb_norm
-    xb = cross3(yb, zb)
+    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+    x_b = cross3(y_c, z_b)
+    norm = math.sqrt(x_b[0] ** 2 + x_b[1] ** 2 + x_b[2] ** 2)
+    if norm < 1e-9:
+        # z_b along ±y_c (a 90 degree roll): yaw is undefined, keep x_b along x_c.
+        x_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+        x_b = x_c - (x_c[0] * z_b[0] + x_c[1] * z_b[1] + x_c[2] * z_b[2]) * z_b
+        norm = math.sqrt(x_b[0] ** 2 + x_b[1] ** 2 + x_b[2] ** 2)
+    x_b = x_b / norm
+    if z_b[2] < 0.0:
+        x_b = -x_b
+    y_b = cross3(z_b, x_b)
     r = np.empty((3, 3))
-    r[:, 0], r[:, 1], r[:, 2] = xb, yb, zb
-    return rotmat_to_quat(r)
+    r[:, 0], r[:, 1], r[:, 2] = x_b, y_b, z_b
+    return r
+
+
+def quat_from_thrust_axis_and_yaw(z_axis: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """Quaternion of ``rotation_from_thrust_axis_and_yaw`` for any non-zero thrust axis."""
+    z = np.asarray(z_axis, dtype=float)
+    norm = math.sqrt(z[0] ** 2 + z[1] ** 2 + z[2] ** 2)
+    z_b = np.array([0.0, 0.0, 1.0]) if norm < 1e-9 else z / norm
+    return rotmat_to_quat(rotation_from_thrust_axis_and_yaw(z_b, yaw_rad))
 
 
 # --- ENU/FLU (inside) <-> NED/FRD (MAVLink) -------------------------------------------

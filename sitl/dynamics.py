@@ -50,7 +50,7 @@ P_MASS, P_ARM, P_JXX, P_JYY, P_JZZ, P_KF, P_KM, P_TAU = 0, 1, 2, 3, 4, 5, 6, 7
 P_ROT_MIN, P_ROT_MAX, P_KDV, P_KDV2, P_KDW, P_G = 8, 9, 10, 11, 12, 13
 PARAM_LEN = 14
 
-GRAVITY_M_S2 = 9.80665
+GRAVITY_M_S2 = frames.STANDARD_GRAVITY_M_S2
 
 _jit = numba.njit(cache=True, fastmath=False)
 quat_multiply = _jit(frames.quat_multiply)

@@ -9,14 +9,20 @@ import pytest
 
 from companion.attitude_setpoint import (
     acceleration_from_attitude,
-    desired_rotation,
     normalized_thrust,
     thrust_and_attitude,
 )
 from companion.control_law import saturate_acceleration
-from missions.frames import quat_from_euler, quat_to_euler, quat_to_rotmat, wrap_pi
+from missions.frames import (
+    STANDARD_GRAVITY_M_S2,
+    quat_from_euler,
+    quat_to_euler,
+    quat_to_rotmat,
+    rotation_from_thrust_axis_and_yaw,
+    wrap_pi,
+)
 
-G = 9.81
+G = STANDARD_GRAVITY_M_S2
 MASS = 1.5
 
 
@@ -85,11 +91,11 @@ def test_free_fall_gives_zero_thrust_level_attitude() -> None:
 def test_degenerate_and_inverted_thrust_directions(yaw: float) -> None:
     # Body z along the yaw's y_c axis: a 90 degree roll, still a proper rotation.
     y_c = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    r = desired_rotation(y_c, yaw)
+    r = rotation_from_thrust_axis_and_yaw(y_c, yaw)
     np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(r[:, 2], y_c, atol=1e-12)
     # Inverted: the nose still points at the yaw.
-    r = desired_rotation(np.array([0.0, 0.0, -1.0]), yaw)
+    r = rotation_from_thrust_axis_and_yaw(np.array([0.0, 0.0, -1.0]), yaw)
     assert np.linalg.det(r) == pytest.approx(1.0)
     np.testing.assert_allclose(r[:, 0], [math.cos(yaw), math.sin(yaw), 0.0], atol=1e-12)
 

@@ -16,8 +16,9 @@ import pytest
 from companion.attitude_setpoint import acceleration_from_attitude, thrust_and_attitude
 from companion.control_law import FiniteTimeGains, saturate_acceleration, virtual_control
 from companion.trajectory import Leg, Trajectory
+from missions.frames import STANDARD_GRAVITY_M_S2
 
-G = 9.81
+G = STANDARD_GRAVITY_M_S2
 MASS = 1.5
 LIMITS = {"max_tilt_rad": math.radians(35.0), "min_thrust_n": 0.1 * MASS * G,
           "max_thrust_n": 2.0 * MASS * G, "mass_kg": MASS, "g": G}

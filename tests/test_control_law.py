@@ -17,8 +17,9 @@ from companion.control_law import (
     virtual_control,
     virtual_control_terms,
 )
+from missions.frames import STANDARD_GRAVITY_M_S2
 
-G = 9.81
+G = STANDARD_GRAVITY_M_S2
 MASS = 1.5
 
 # --- sig ---------------------------------------------------------------------------------
