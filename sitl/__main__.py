@@ -7,11 +7,15 @@ import logging
 import math
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin
+from missions.world import World, WorldError, load_world, world_path
 from sitl.autopilot import Autopilot
+from sitl.frame_streamer import FrameStreamer
 from sitl.params import SPECS, ParamStore, load_param_file
+from sitl.render import Renderer
 from sitl.server import Ports, SitlServer
 from sitl.vehicle import warm_up
 
@@ -46,6 +50,20 @@ def _spawn(text: str) -> tuple[float, float, float, float]:
     return (*values[:3], values[3] if len(values) == 4 else 0.0)
 
 
+def _load_world(text: str) -> World:
+    """A world file, or a bundled world by name."""
+    path = Path(text)
+    return load_world(path if path.suffix or path.exists() else world_path(text))
+
+
+def _camera_tick(streamer: FrameStreamer) -> Callable[[Autopilot], None]:
+    """The camera sees the true pose (the estimate is what telemetry reports)."""
+    def tick(ap: Autopilot) -> None:
+        truth = ap.vehicle.truth()
+        streamer.maybe_send(ap.time_s, truth.pos_enu_m, truth.q_wxyz)
+    return tick
+
+
 def build_parser() -> argparse.ArgumentParser:
     ports = Ports()
     parser = argparse.ArgumentParser(
@@ -71,8 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="run K times faster than wall-clock time (default 1)")
     parser.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
                         help="physics and attitude-loop rate (default 1000 Hz)")
-    parser.add_argument("--world", type=Path, default=None,
-                        help="world file (pylons, conductors, objects, pads, camera conditions)")
+    parser.add_argument("--world", default=None, metavar="FILE|NAME",
+                        help="world file (pylons, conductors, objects, pads, camera "
+                             "conditions) or the name of a bundled one (scenario1, "
+                             "scenario2, ...); enables the camera stream")
+    parser.add_argument("--no-camera", action="store_true",
+                        help="do not render or stream camera frames")
     parser.add_argument("--params", type=Path, default=None,
                         help="parameter file ('NAME VALUE' lines or QGC's .params format)")
     parser.add_argument("--param", type=_param_assignment, action="append", default=[],
@@ -108,12 +130,27 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: {exc}", file=sys.stderr)
         return 2
     warm_up()
-    spawn = args.spawn or (0.0, 0.0, 0.0, 0.0)
-    autopilot = Autopilot(params, origin=args.home, spawn_enu_m=spawn[:3],
-                          spawn_yaw_rad=math.radians(spawn[3]), physics_rate_hz=args.rate)
+    try:
+        world = _load_world(args.world) if args.world else None
+    except WorldError as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return 2
+    if args.spawn:
+        spawn, yaw = args.spawn[:3], math.radians(args.spawn[3])
+    elif world:
+        spawn, yaw = world.spawn.position_m, world.spawn.yaw_rad
+    else:
+        spawn, yaw = (0.0, 0.0, 0.0), 0.0
+    autopilot = Autopilot(params, origin=args.home, spawn_enu_m=spawn, spawn_yaw_rad=yaw,
+                          physics_rate_hz=args.rate,
+                          ground_height_m=world.ground_height_m if world else None)
+    streamer = None
+    if world and not args.no_camera:
+        streamer = FrameStreamer(Renderer(world), host=args.host, port=ports.camera)
     try:
         server = SitlServer(autopilot, host=args.host, ports=ports, speedup=args.speedup,
-                            system_id=int(params["MAV_SYS_ID"]))
+                            system_id=int(params["MAV_SYS_ID"]),
+                            on_tick=_camera_tick(streamer) if streamer else None)
     except OSError as exc:
         print(f"sitl: cannot open ports for instance {args.instance}: {exc}", file=sys.stderr)
         return 2
@@ -121,6 +158,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: WARNING: listening on {args.host}, reachable from the network",
               file=sys.stderr)
     print(f"sitl: instance {args.instance}, speedup {args.speedup:g}, physics {args.rate:g} Hz")
+    if world:
+        print(f"sitl: world {world.name!r}, spawn {tuple(round(v, 3) for v in spawn)}")
+    if streamer:
+        print(f"sitl: camera  UDP  -> {args.host}:{ports.camera} "
+              f"({streamer.renderer.camera.width_px}x{streamer.renderer.camera.height_px} "
+              f"JPEG at {streamer.fps:g} fps simulated)")
     for line in server.describe():
         print(f"sitl: {line}")
     sys.stdout.flush()

@@ -1,0 +1,69 @@
+"""``python -m companion``: fly the mission on the autopilot with the paper's finite-time law."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from companion.app import Companion, Options
+from companion.connection import parse_url
+from companion.control_law import FiniteTimeGains
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m companion",
+        description="Offboard companion: downloads the mission from a PX4 or ArduPilot "
+                    "autopilot and flies it with the finite-time position law, streaming "
+                    "attitude + thrust setpoints over MAVLink.",
+        epilog="Safety on a real vehicle: props off for the first run, a geofence, a kill "
+               "switch, and the RC in hand to take over (any mode change stops the "
+               "companion). See docs/real-autopilot.md.")
+    parser.add_argument("--connect", default="udpin://127.0.0.1:14540", metavar="URL",
+                        help="udpin://HOST:PORT (default udpin://127.0.0.1:14540), "
+                             "udp://, udpout://, tcp://HOST:PORT or a serial device")
+    parser.add_argument("--baud", type=int, default=921600, help="serial baud rate")
+    parser.add_argument("--start", action="store_true",
+                        help="start at once instead of waiting for MAV_CMD_MISSION_START "
+                             "to component 191")
+    parser.add_argument("--arm", action="store_true",
+                        help="arm the vehicle (otherwise wait for the operator to arm)")
+    parser.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+                        help="setpoint rate (default 50 Hz), also the position telemetry "
+                             "rate asked of the autopilot")
+    parser.add_argument("--gamma2", choices=("formula", "printed"), default="formula",
+                        help="gamma2 = 2 gamma1/(gamma1+1) = 0.876 (default, what the "
+                             "finite-time proof needs) or the paper's printed 0.86")
+    parser.add_argument("--max-tilt", type=float, default=30.0, metavar="DEG")
+    parser.add_argument("--runs", type=Path, default=Path("runs"),
+                        help="folder for the run evidence (default ./runs)")
+    parser.add_argument("--run-id", default=None, help="name of this run's folder")
+    parser.add_argument("--timeout", type=float, default=60.0, metavar="S",
+                        help="wall seconds each waiting step may take (default 60)")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s companion %(levelname)s: %(message)s")
+    try:
+        parse_url(args.connect)
+    except ValueError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+    gains = FiniteTimeGains.paper_formula() if args.gamma2 == "formula" \
+        else FiniteTimeGains.paper_printed()
+    options = Options(url=args.connect, baud=args.baud, start=args.start, arm=args.arm,
+                      rate_hz=args.rate, runs_dir=args.runs, run_id=args.run_id, gains=gains,
+                      max_tilt_deg=args.max_tilt, timeout_s=args.timeout)
+    companion = Companion(options)
+    print(f"companion: run folder {companion.run.directory}", flush=True)
+    return companion.execute()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,488 @@
+"""The companion over MAVLink: connect, check, download, wait for start, fly, land.
+
+Sequence (each step announced by STATUSTEXT from component 191 and written to
+``runs/<id>/events.jsonl``):
+
+1. Wait for an autopilot heartbeat; detect PX4 or ArduPilot; ask for the telemetry it
+   needs (SET_MESSAGE_INTERVAL; LOCAL_POSITION_NED at the control rate).
+2. Wait for health: SYS_STATUS GPS present and healthy, the pre-arm bit, a home position.
+3. Read the hover thrust parameter, download the mission, plan it. A mission that cannot
+   be flown (no items, NaN coordinates, a speed at or above M) is refused here, before
+   anything is armed, with the reason.
+4. Wait for MAV_CMD_MISSION_START addressed to component 191 (from the GCS), or start
+   at once with ``--start``. Commands to 191 are acknowledged.
+5. Stream setpoints, then switch to OFFBOARD (PX4) / GUIDED (ArduPilot) and confirm it
+   in the heartbeat; arm if ``--arm`` was given, else wait for the operator to arm.
+6. Fly the finite-time law on every LOCAL_POSITION_NED (the vehicle's clock, so the
+   same at any ``--speedup``); tracking errors go out as NAMED_VALUE_FLOAT.
+   If anybody else changes the mode, stop commanding at once.
+7. After touchdown send zero thrust until the autopilot disarms (it does after landing);
+   if it does not, ask for its LAND mode. Write summary.json.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.ardupilot import ArduPilot
+from companion.connection import COMPANION_COMPONENT_ID, Connection
+from companion.control_law import FiniteTimeGains
+from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
+from companion.dialect import Dialect, Px4
+from companion.metrics import tracking_metrics
+from companion.mission_flight import FlightPlan, MissionFlight, plan_flight
+from companion.run_log import RunLog, read_telemetry, telemetry_row
+from companion.trajectory import Trajectory
+from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu, quat_to_euler
+from missions.mission import Mission, MissionError, WireItem
+
+M = mavlink2
+log = logging.getLogger("companion")
+WATCHDOG_S = 3.0  # wall seconds without vehicle telemetry: link lost
+
+
+def dialect_for(heartbeat: mavlink2.MAVLink_heartbeat_message) -> Dialect:
+    """The dialect of the autopilot that sent this heartbeat."""
+    if heartbeat.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return ArduPilot()
+    if heartbeat.autopilot == M.MAV_AUTOPILOT_PX4:
+        return Px4()
+    raise ValueError(f"autopilot type {heartbeat.autopilot} is neither PX4 (12) nor "
+                     "ArduPilot (3)")
+
+
+class CompanionError(RuntimeError):
+    """A step of the sequence that cannot go on; the message says why."""
+
+
+@dataclass
+class Options:
+    url: str = "udpin://127.0.0.1:14540"
+    baud: int = 921600
+    start: bool = False
+    arm: bool = False
+    rate_hz: float = 50.0
+    runs_dir: Path = Path("runs")
+    run_id: str | None = None
+    gains: FiniteTimeGains = field(default_factory=FiniteTimeGains.paper_formula)
+    max_tilt_deg: float = 30.0
+    timeout_s: float = 60.0  # wall seconds for each waiting step before giving up
+
+
+@dataclass
+class VehicleView:
+    """The latest of what the autopilot tells us."""
+
+    heartbeat: mavlink2.MAVLink_heartbeat_message | None = None
+    state: VehicleState | None = None
+    q_wxyz: np.ndarray | None = None
+    home: mavlink2.MAVLink_home_position_message | None = None
+    sys_status: mavlink2.MAVLink_sys_status_message | None = None
+    landed_state: int = 0
+    time_boot_ms: int = 0
+    last_rx_wall_s: float = 0.0
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.heartbeat and self.heartbeat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def healthy(self) -> tuple[bool, str]:
+        s = self.sys_status
+        if s is None:
+            return False, "no SYS_STATUS yet"
+        gps = M.MAV_SYS_STATUS_SENSOR_GPS
+        if not (s.onboard_control_sensors_present & gps and
+                s.onboard_control_sensors_health & gps):
+            return False, "GPS not healthy"
+        if not s.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK:
+            return False, "pre-arm checks failing"
+        if self.home is None:
+            return False, "no home position"
+        if self.state is None:
+            return False, "no local position"
+        return True, "ok"
+
+
+class Companion:
+    def __init__(self, options: Options) -> None:
+        self.opt = options
+        self.run = RunLog.create(options.runs_dir, options.run_id)
+        self.conn = Connection(options.url, baud=options.baud, tlog=self.run.tlog_path)
+        self.view = VehicleView()
+        self.dialect: Dialect | None = None
+        self.start_requested = options.start
+        self.params: dict[str, float] = {}
+        self.mission_wire: dict[int, WireItem] = {}
+        self.mission_count: int | None = None
+        self.acks: dict[int, int] = {}
+        self.on_state: Callable[[VehicleState], None] | None = None
+        self.plan: FlightPlan | None = None
+        self.plan_error: str | None = None
+        self._last_heartbeat_wall = 0.0
+        self._last_error_report_s = -math.inf
+
+    # --- messaging ----------------------------------------------------------------------
+
+    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO, **data: object) -> None:
+        """STATUSTEXT to the GCS, a log line and an event."""
+        log.info(text)
+        self.conn.statustext(text, severity)
+        self.run.event(self.vehicle_time_s, "status", text=text, **data)
+
+    @property
+    def vehicle_time_s(self) -> float:
+        return self.view.time_boot_ms / 1000.0
+
+    def pump(self, timeout_s: float = 0.05) -> None:
+        """Receive and dispatch one message (or time out); keep our heartbeat going."""
+        now = time.monotonic()
+        if now - self._last_heartbeat_wall >= 1.0:
+            self._last_heartbeat_wall = now
+            self.conn.heartbeat()
+        msg = self.conn.recv(timeout_s)
+        if msg is None:
+            return
+        try:
+            self._dispatch(msg)
+        except (ValueError, ArithmeticError) as exc:  # malformed content: count, go on
+            self.conn.bad_messages += 1
+            log.warning("ignored %s: %s", msg.get_type(), exc)
+
+    def _from_autopilot(self, msg: mavlink2.MAVLink_message) -> bool:
+        if self.dialect is None:
+            return False
+        return (msg.get_srcSystem(), msg.get_srcComponent()) == (
+            self.conn.target_system, self.conn.target_component)
+
+    def _dispatch(self, msg: mavlink2.MAVLink_message) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if self.dialect is None and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1 \
+                    and msg.autopilot != M.MAV_AUTOPILOT_INVALID:
+                self.dialect = dialect_for(msg)
+                self.conn.set_target(msg.get_srcSystem(), msg.get_srcComponent())
+            if self._from_autopilot(msg):
+                self.view.heartbeat = msg
+                self.view.last_rx_wall_s = time.monotonic()
+            return
+        if kind in ("COMMAND_LONG", "COMMAND_INT") and \
+                msg.target_component == COMPANION_COMPONENT_ID:
+            self._on_command(msg)
+            return
+        if not self._from_autopilot(msg):
+            return
+        self.view.last_rx_wall_s = time.monotonic()
+        if kind == "LOCAL_POSITION_NED":
+            self._on_local_position(msg)
+        elif kind == "ATTITUDE_QUATERNION":
+            self.view.q_wxyz = quat_ned_frd_to_enu_flu(np.array([msg.q1, msg.q2, msg.q3,
+                                                                 msg.q4]))
+        elif kind == "HOME_POSITION":
+            self.view.home = msg
+        elif kind == "SYS_STATUS":
+            self.view.sys_status = msg
+        elif kind == "EXTENDED_SYS_STATE":
+            self.view.landed_state = msg.landed_state
+        elif kind == "COMMAND_ACK":
+            self.acks[msg.command] = msg.result
+        elif kind == "PARAM_VALUE":
+            self.params[msg.param_id] = msg.param_value
+        elif kind == "MISSION_COUNT":
+            self.mission_count = msg.count
+        elif kind == "MISSION_ITEM_INT":
+            self.mission_wire[msg.seq] = WireItem(
+                msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
+                msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z, msg.mission_type)
+        elif kind == "STATUSTEXT":
+            self.run.event(self.vehicle_time_s, "autopilot_status", text=msg.text,
+                           severity=msg.severity)
+
+    def _on_local_position(self, msg: mavlink2.MAVLink_local_position_ned_message) -> None:
+        pos = ned_to_enu(np.array([msg.x, msg.y, msg.z]))
+        vel = ned_to_enu(np.array([msg.vx, msg.vy, msg.vz]))
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+            raise ValueError("non-finite local position")
+        self.view.time_boot_ms = msg.time_boot_ms
+        self.view.state = VehicleState(msg.time_boot_ms / 1000.0, pos, vel,
+                                       self.view.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
+        if self.on_state is not None:
+            self.on_state(self.view.state)
+
+    def _on_command(self, msg: mavlink2.MAVLink_message) -> None:
+        if msg.command == M.MAV_CMD_MISSION_START:
+            if self.plan is None:
+                result = M.MAV_RESULT_TEMPORARILY_REJECTED if self.plan_error is None \
+                    else M.MAV_RESULT_DENIED
+                reason = self.plan_error or "not ready"
+                self.say(f"Start refused: {reason}"[:50], M.MAV_SEVERITY_WARNING)
+            else:
+                result = M.MAV_RESULT_ACCEPTED
+                self.start_requested = True
+        else:
+            result = M.MAV_RESULT_UNSUPPORTED
+        self.conn.send(M.MAVLink_command_ack_message(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    # --- waiting helpers ------------------------------------------------------------------
+
+    def wait_for(self, what: str, predicate: Callable[[], bool], timeout_s: float | None = None,
+                 detail: Callable[[], str] | None = None) -> None:
+        deadline = time.monotonic() + (timeout_s or self.opt.timeout_s)
+        while not predicate():
+            if time.monotonic() > deadline:
+                extra = f" ({detail()})" if detail else ""
+                raise CompanionError(f"timed out waiting for {what}{extra}")
+            self.pump()
+
+    def command(self, command: int, *params: float, retries: int = 3) -> int:
+        """COMMAND_LONG to the autopilot; its MAV_RESULT (or -1 after the retries)."""
+        values = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(retries):
+            self.acks.pop(command, None)
+            self.conn.send(M.MAVLink_command_long_message(
+                self.conn.target_system, self.conn.target_component, command, attempt, *values))
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline and command not in self.acks:
+                self.pump()
+            if command in self.acks:
+                return self.acks[command]
+        return -1
+
+    def read_param(self, name: str) -> float | None:
+        for _ in range(3):
+            self.conn.send(M.MAVLink_param_request_read_message(
+                self.conn.target_system, self.conn.target_component, name.encode(), -1))
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline and name not in self.params:
+                self.pump()
+            if name in self.params:
+                return self.params[name]
+        return None
+
+    # --- steps ------------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        self.say(f"Companion: waiting for an autopilot on {self.opt.url}")
+        self.wait_for("an autopilot heartbeat", lambda: self.view.heartbeat is not None)
+        assert self.dialect is not None
+        self.say(f"Autopilot: {self.dialect.name}, system {self.conn.target_system}")
+        for msg_id, rate in self.dialect.streams.items():
+            if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                rate = self.opt.rate_hz
+            self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate, retries=1)
+
+    def check_health(self) -> None:
+        self.say("Waiting for vehicle health")
+        self.wait_for("vehicle health", lambda: self.view.healthy[0],
+                      detail=lambda: self.view.healthy[1])
+        self.say("Vehicle healthy")
+
+    def controller_config(self) -> ControllerConfig:
+        assert self.dialect is not None
+        hover = self.read_param(self.dialect.hover_thrust_param)
+        if isinstance(self.dialect, ArduPilot):
+            self.dialect.configure(self.read_param("GUID_OPTIONS"))
+        if hover is None or not 0.05 < hover < 0.95:
+            raise CompanionError(f"hover thrust {self.dialect.hover_thrust_param} unreadable "
+                                 f"or implausible: {hover}")
+        return ControllerConfig(gains=self.opt.gains, hover_thrust=float(hover),
+                                max_tilt_rad=math.radians(self.opt.max_tilt_deg),
+                                control_rate_hz=self.opt.rate_hz)
+
+    def download_mission(self) -> Mission:
+        self.mission_count = None
+        self.mission_wire.clear()
+        for _ in range(3):
+            self.conn.send(M.MAVLink_mission_request_list_message(
+                self.conn.target_system, self.conn.target_component, 0))
+            deadline = time.monotonic() + 1.5
+            while time.monotonic() < deadline and self.mission_count is None:
+                self.pump()
+            if self.mission_count is not None:
+                break
+        if self.mission_count is None:
+            raise CompanionError("no answer to the mission download")
+        for seq in range(self.mission_count):
+            for _ in range(5):
+                self.conn.send(M.MAVLink_mission_request_int_message(
+                    self.conn.target_system, self.conn.target_component, seq, 0))
+                deadline = time.monotonic() + 0.5
+                while time.monotonic() < deadline and seq not in self.mission_wire:
+                    self.pump()
+                if seq in self.mission_wire:
+                    break
+            else:
+                raise CompanionError(f"mission item {seq} never arrived")
+        self.conn.send(M.MAVLink_mission_ack_message(
+            self.conn.target_system, self.conn.target_component, M.MAV_MISSION_ACCEPTED, 0))
+        assert self.dialect is not None
+        items = self.dialect.mission_items([self.mission_wire[s]
+                                            for s in range(self.mission_count)])
+        return Mission.from_wire(items)
+
+    def home(self) -> tuple[GeodeticOrigin, np.ndarray, float]:
+        """World origin (of the local frame), home ENU and home altitude AMSL."""
+        h = self.view.home
+        assert h is not None
+        home_enu = ned_to_enu(np.array([h.x, h.y, h.z]))
+        home_geo = GeodeticOrigin(h.latitude * 1e-7, h.longitude * 1e-7, h.altitude * 1e-3)
+        lat, lon, alt = home_geo.enu_to_geodetic(-home_enu)  # the local origin, from home
+        return GeodeticOrigin(lat, lon, alt), home_enu, home_geo.alt_m
+
+    def prepare(self, config: ControllerConfig) -> FlightPlan:
+        mission = self.download_mission()
+        self.say(f"Mission downloaded: {len(mission)} items")
+        origin, home_enu, home_alt = self.home()
+        assert self.view.state is not None
+        try:
+            plan = plan_flight(mission, origin=origin, home_alt_amsl_m=home_alt,
+                               home_enu_m=home_enu, start_enu_m=self.view.state.pos_enu_m,
+                               config=config)
+        except MissionError as exc:
+            self.plan_error = str(exc)
+            raise CompanionError(f"mission refused: {exc}") from None
+        self.plan = plan
+        return plan
+
+    def enter_offboard(self, config: ControllerConfig, yaw_rad: float) -> None:
+        """Stream a hold-here setpoint (PX4 wants a stream first), then switch mode."""
+        assert self.dialect is not None and self.view.state is not None
+        hold = Trajectory.from_waypoints(self.view.state.pos_enu_m, [],
+                                         t0_s=self.view.state.time_s)
+        self.on_state = lambda s: self._send(control_step(s, hold, yaw_rad, config))
+        start = self.vehicle_time_s
+        self.wait_for("setpoints to stream", lambda: self.vehicle_time_s - start >= 1.0)
+        mode = self.dialect.offboard_mode()
+        result = self.command(M.MAV_CMD_DO_SET_MODE, mode.base_mode, mode.custom_main,
+                              mode.custom_sub)
+        if result != M.MAV_RESULT_ACCEPTED:
+            raise CompanionError(f"{self.dialect.name} refused the offboard mode "
+                                 f"(result {result})")
+        self.wait_for("the offboard mode in the heartbeat",
+                      lambda: self.dialect.is_offboard(self.view.heartbeat))
+        self.say(f"Mode {self.dialect.mode_name(self.view.heartbeat)}: companion in control")
+
+    def arm(self) -> None:
+        if self.view.armed:
+            return
+        if self.opt.arm:
+            result = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            self.say(f"Arm request: {'accepted' if result == 0 else f'refused ({result})'}")
+            if result != M.MAV_RESULT_ACCEPTED:
+                raise CompanionError(f"arming refused (result {result})")
+        else:
+            self.say("Waiting for the operator to arm")
+        self.wait_for("arming", lambda: self.view.armed)
+
+    def _send(self, out: ControlOutput) -> None:
+        assert self.dialect is not None
+        if not (np.all(np.isfinite(out.setpoint.q_wxyz)) and math.isfinite(out.thrust)):
+            self.say("Setpoint not finite: not sent", M.MAV_SEVERITY_CRITICAL)
+            return
+        self.conn.send(self.dialect.setpoint(
+            out, time_boot_ms=self.view.time_boot_ms, target_system=self.conn.target_system,
+            target_component=self.conn.target_component))
+
+    def fly(self, flight: MissionFlight) -> bool:
+        """Fly until landed and disarmed; False if someone else took control."""
+        assert self.dialect is not None and self.view.state is not None
+        flight.start(self.view.state)
+        last_errors_s = -math.inf
+        taken_over = False
+
+        def step(state: VehicleState) -> None:
+            nonlocal last_errors_s, taken_over
+            if taken_over:
+                return
+            if not self.dialect.is_offboard(self.view.heartbeat):
+                taken_over = True
+                self.say(f"Mode changed to {self.dialect.mode_name(self.view.heartbeat)}: "
+                         "companion stops", M.MAV_SEVERITY_WARNING)
+                return
+            out = flight.step(state)
+            self._send(out)
+            self.run.row(telemetry_row(state, out, phase=flight.phase,
+                                       mode=self.dialect.mode_name(self.view.heartbeat),
+                                       armed=self.view.armed))
+            for event in flight.events:
+                self.say(event.text, phase=event.phase)
+            flight.events.clear()
+            if state.time_s - last_errors_s >= 0.1:
+                last_errors_s = state.time_s
+                for axis, value in zip("xyz", out.error_m, strict=True):
+                    self.conn.send(M.MAVLink_named_value_float_message(
+                        self.view.time_boot_ms, f"err_{axis}".encode(), float(value)))
+
+        self.on_state = step
+        landed_at: float | None = None
+        asked_land = False
+        while self.view.armed and not taken_over:
+            self.pump()
+            if time.monotonic() - self.view.last_rx_wall_s > WATCHDOG_S:
+                self.say("Vehicle telemetry lost", M.MAV_SEVERITY_CRITICAL)
+                self.wait_for("vehicle telemetry", lambda: time.monotonic() -
+                              self.view.last_rx_wall_s < 1.0, timeout_s=3600.0)
+            if flight.landed and landed_at is None:
+                landed_at = self.vehicle_time_s
+            if landed_at is not None and not asked_land and self.vehicle_time_s - landed_at > 5.0:
+                mode = self.dialect.land_mode()
+                self.say("Still armed after touchdown: asking for LAND")
+                self.command(M.MAV_CMD_DO_SET_MODE, mode.base_mode, mode.custom_main,
+                             mode.custom_sub)
+                asked_land = True
+        self.on_state = None
+        if not taken_over:
+            self.say("Disarmed: mission complete")
+        return not taken_over
+
+    def summary(self, config: ControllerConfig, *, completed: bool) -> dict:
+        self.run.close()
+        columns = read_telemetry(self.run.directory / "telemetry.csv")
+        metrics = tracking_metrics(columns, speed_limit_m_s=tuple(config.gains.speed_limit))
+        summary = {"pilot": "finite-time", "transport": "mavlink", "url": self.opt.url,
+                   "autopilot": self.dialect.name if self.dialect else None,
+                   "completed": completed, "landed": completed, "disarmed": not self.view.armed,
+                   "rate_hz": self.opt.rate_hz, "gamma2": config.gains.gamma2,
+                   "metrics": metrics, "bad_messages": self.conn.bad_messages}
+        self.run.summary(summary)
+        return summary
+
+    def execute(self) -> int:
+        """The whole sequence; exit status 0 on a completed mission."""
+        config = None
+        try:
+            self.connect()
+            self.check_health()
+            config = self.controller_config()
+            plan = self.prepare(config)
+            self.say(f"Ready: {len(plan.legs)} legs; waiting for start")
+            self.wait_for("the start command", lambda: self.start_requested, timeout_s=1e9)
+            self.say("Start")
+            flight = MissionFlight(plan, config, yaw_rad=self._yaw())
+            self.enter_offboard(config, flight.yaw_rad)
+            self.arm()
+            completed = self.fly(flight) and flight.landed
+            self.summary(config, completed=completed)
+            return 0 if completed else 3
+        except CompanionError as exc:
+            self.say(f"Companion stopped: {exc}"[:50], M.MAV_SEVERITY_ERROR)
+            log.error("%s", exc)
+            if config is not None:
+                self.summary(config, completed=False)
+            return 2
+        finally:
+            self.run.close()
+            self.conn.close()
+
+    def _yaw(self) -> float:
+        q = self.view.q_wxyz
+        return quat_to_euler(q)[2] if q is not None else 0.5 * math.pi

@@ -1,0 +1,130 @@
+"""The companion's MAVLink connection: URL parsing, heartbeat as an onboard computer,
+sending and receiving with a .tlog of both directions.
+
+Connection URLs (MAVSDK's spelling, plus pymavlink's):
+
+==========================  ============================================================
+``udpin://127.0.0.1:14540``  listen on UDP (the SITL and PX4 SITL send here)
+``udp://127.0.0.1:14540``    the same (MAVSDK's older spelling of udpin)
+``udpout://10.0.0.2:14550``  send to a UDP peer that listens
+``tcp://127.0.0.1:5760``     TCP client (``tcp:HOST:PORT`` also accepted)
+``serial:///dev/ttyACM0:921600`` or ``/dev/ttyACM0`` with ``--baud``: a serial port
+==========================  ============================================================
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+M = mavlink2
+COMPANION_COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    device: str  # pymavlink device string
+    baud: int = 115200
+
+
+def parse_url(url: str, *, baud: int = 921600) -> Endpoint:
+    """pymavlink device string for a connection URL; ValueError names what is wrong."""
+    text = url.strip()
+    for scheme, kind in (("udpin://", "udpin"), ("udp://", "udpin"), ("udpout://", "udpout"),
+                         ("tcp://", "tcp"), ("tcpin://", "tcpin")):
+        if text.startswith(scheme):
+            return Endpoint(f"{kind}:{_host_port(text[len(scheme):], url)}")
+    if text.startswith(("tcp:", "udpin:", "udpout:", "udp:")):
+        kind, _, rest = text.partition(":")
+        return Endpoint(f"{'udpin' if kind == 'udp' else kind}:{_host_port(rest, url)}")
+    if text.startswith("serial://"):
+        path, _, rate = text[len("serial://"):].partition(":")
+        return Endpoint(path, int(rate) if rate else baud)
+    if text.startswith("/dev/") or text.upper().startswith("COM"):
+        return Endpoint(text, baud)
+    raise ValueError(f"connection {url!r}: expected udpin://HOST:PORT, udp://, udpout://, "
+                     "tcp://HOST:PORT or a serial device")
+
+
+def _host_port(rest: str, url: str) -> str:
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"connection {url!r}: expected HOST:PORT")
+    return f"{host or '0.0.0.0'}:{port}"
+
+
+class Tlog:
+    """A .tlog: each message prefixed by its 64-bit big-endian time in microseconds."""
+
+    def __init__(self, path: Path) -> None:
+        self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115
+
+    def write(self, data: bytes) -> None:
+        self._file.write(struct.pack(">Q", int(time.time() * 1e6)) + data)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class Connection:
+    """A pymavlink connection that speaks as component 191 of the vehicle's system."""
+
+    def __init__(self, url: str, *, baud: int = 921600, tlog: Path | None = None) -> None:
+        endpoint = parse_url(url, baud=baud)
+        os.environ.setdefault("MAVLINK20", "1")
+        self.url = url
+        self.mav_conn = mavutil.mavlink_connection(
+            endpoint.device, baud=endpoint.baud, source_system=1,
+            source_component=COMPANION_COMPONENT_ID, dialect="common", autoreconnect=True)
+        self.mav: mavlink2.MAVLink = self.mav_conn.mav
+        self.tlog = Tlog(tlog) if tlog else None
+        self.target_system = 1
+        self.target_component = 1
+        self.bad_messages = 0
+
+    def set_target(self, system_id: int, component_id: int) -> None:
+        """Address the autopilot, and speak as part of its system (as companions do)."""
+        self.target_system, self.target_component = system_id, component_id
+        self.mav.srcSystem = system_id
+
+    def send(self, msg: mavlink2.MAVLink_message) -> None:
+        try:
+            self.mav.send(msg)
+        except OSError:
+            return  # the link is down; the watchdog reports it, the caller goes on
+        if self.tlog:
+            self.tlog.write(msg.get_msgbuf())
+
+    def recv(self, timeout_s: float) -> mavlink2.MAVLink_message | None:
+        try:
+            msg = self.mav_conn.recv_match(blocking=True, timeout=timeout_s)
+        except (OSError, struct.error, mavutil.mavlink.MAVError):
+            self.bad_messages += 1
+            return None
+        if msg is None:
+            return None
+        if msg.get_type() == "BAD_DATA":
+            self.bad_messages += 1
+            return None
+        if self.tlog:
+            self.tlog.write(msg.get_msgbuf())
+        return msg
+
+    def heartbeat(self) -> None:
+        self.send(M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3))
+
+    def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        self.send(M.MAVLink_statustext_message(severity, text[:50].encode()))
+
+    def close(self) -> None:
+        self.mav_conn.close()
+        if self.tlog:
+            self.tlog.close()

@@ -1,0 +1,100 @@
+"""What differs between autopilots, behind one interface; PX4 here, ArduPilot in ardupilot.py.
+
+The companion detects the dialect from HEARTBEAT.autopilot (12 PX4, 3 ArduPilot):
+``companion.app.dialect_for``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.controller import ControlOutput
+from missions.frames import quat_enu_flu_to_ned_frd
+from missions.mission import WireItem
+
+M = mavlink2
+_IGNORE_RATES = (M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE |
+                 M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE |
+                 M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+
+
+@dataclass(frozen=True)
+class ModeCommand:
+    """MAV_CMD_DO_SET_MODE parameters."""
+
+    base_mode: int
+    custom_main: int
+    custom_sub: int = 0
+
+
+class Dialect:
+    name = "generic"
+    hover_thrust_param = ""
+    # Messages the companion needs, with rates (Hz); the control-rate one is overridden.
+    streams: ClassVar[dict[int, float]] = {
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20.0,
+        M.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+        M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+        M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    }
+
+    def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
+        raise NotImplementedError
+
+    def is_offboard(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> bool:
+        raise NotImplementedError
+
+    def offboard_mode(self) -> ModeCommand:
+        raise NotImplementedError
+
+    def land_mode(self) -> ModeCommand:
+        raise NotImplementedError
+
+    def setpoint(self, out: ControlOutput, *, time_boot_ms: int, target_system: int,
+                 target_component: int) -> mavlink2.MAVLink_message:
+        """Attitude + normalised thrust as SET_ATTITUDE_TARGET (quaternion FRD -> NED)."""
+        q = quat_enu_flu_to_ned_frd(out.setpoint.q_wxyz)
+        return M.MAVLink_set_attitude_target_message(
+            time_boot_ms, target_system, target_component, _IGNORE_RATES,
+            [float(v) for v in q], 0.0, 0.0, 0.0, float(np.clip(out.thrust, 0.0, 1.0)))
+
+    def mission_items(self, items: list[WireItem]) -> list[WireItem]:
+        """The mission as flown, from the items the autopilot returns on download."""
+        return items
+
+
+class Px4(Dialect):
+    """PX4: OFFBOARD (main mode 6) entered while setpoints already stream."""
+
+    name = "PX4"
+    hover_thrust_param = "MPC_THR_HOVER"
+    _MAIN: ClassVar[dict[int, str]] = {
+        1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+        7: "STABILIZED", 8: "RATTITUDE"}
+    _AUTO: ClassVar[dict[int, str]] = {
+        1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
+        8: "FOLLOW_TARGET", 9: "PRECLAND"}
+    OFFBOARD_MAIN = 6
+    AUTO_MAIN, LAND_SUB = 4, 6
+
+    def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
+        main = (heartbeat.custom_mode >> 16) & 0xFF
+        sub = (heartbeat.custom_mode >> 24) & 0xFF
+        name = self._MAIN.get(main, f"MAIN{main}")
+        return f"AUTO.{self._AUTO.get(sub, sub)}" if main == self.AUTO_MAIN else name
+
+    def is_offboard(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> bool:
+        return (heartbeat.custom_mode >> 16) & 0xFF == self.OFFBOARD_MAIN
+
+    def offboard_mode(self) -> ModeCommand:
+        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.OFFBOARD_MAIN)
+
+    def land_mode(self) -> ModeCommand:
+        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.AUTO_MAIN, self.LAND_SUB)

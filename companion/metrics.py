@@ -1,0 +1,60 @@
+"""Table 2's metrics from a run's telemetry: RMSE, max and mean absolute error per axis over
+the horizontal (inspection) phase, and the largest |v| per axis against the limit M."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+AXES = "xyz"
+
+
+def tracking_metrics(columns: dict[str, np.ndarray], *, phase: str = "inspect",
+                     speed_limit_m_s: tuple[float, float, float] = (0.5, 0.5, 0.5),
+                     ) -> dict[str, Any]:
+    """Metrics over the rows of one phase (and |v| over the whole armed flight)."""
+    rows = columns["phase"] == phase
+    out: dict[str, Any] = {"phase": phase, "samples": int(rows.sum())}
+    if rows.any():
+        t = columns["time_s"][rows]
+        out["duration_s"] = float(t[-1] - t[0])
+    for axis in AXES:
+        err = columns[f"err_{axis}"][rows]
+        err = err[np.isfinite(err)]
+        out[axis] = {
+            "rmse_m": float(np.sqrt(np.mean(err**2))) if err.size else None,
+            "max_abs_m": float(np.max(np.abs(err))) if err.size else None,
+            "mean_abs_m": float(np.mean(np.abs(err))) if err.size else None,
+        }
+    flying = columns["armed"] > 0.5
+    for i, axis in enumerate(AXES):
+        v = np.abs(columns[f"vel_{axis}"][flying])
+        out[axis]["max_abs_speed_m_s"] = float(v.max()) if v.size else 0.0
+        out[axis]["speed_limit_m_s"] = speed_limit_m_s[i]
+    out["speed_limit_respected"] = all(
+        out[a]["max_abs_speed_m_s"] < speed_limit_m_s[i] for i, a in enumerate(AXES))
+    return out
+
+
+def format_table2(metrics: dict[str, Any], *, title: str = "Tracking (horizontal phase)",
+                  reference: dict[str, dict[str, float]] | None = None) -> str:
+    """Markdown table in the paper's layout, optionally with the paper's figures beside."""
+    head = "| Axis | RMSE (m) | Max abs error (m) | Mean abs error (m) | max abs v (m/s) |"
+    if reference:
+        head += " paper RMSE | paper max | paper mean |"
+    lines = [f"**{title}** ({metrics['samples']} samples)", "", head,
+             "|" + "---|" * (head.count("|") - 1)]
+    for axis in AXES:
+        m = metrics[axis]
+        line = (f"| {axis} | {_f(m['rmse_m'])} | {_f(m['max_abs_m'])} | {_f(m['mean_abs_m'])} "
+                f"| {m['max_abs_speed_m_s']:.3f} < {m['speed_limit_m_s']:g} |")
+        if reference:
+            r = reference[axis]
+            line += f" {r['rmse_m']:.3f} | {r['max_abs_m']:.3f} | {r['mean_abs_m']:.3f} |"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def _f(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4f}"

@@ -1,0 +1,122 @@
+"""Evidence of a run: ``runs/<id>/`` with telemetry.csv, events.jsonl, flight.tlog, summary.json.
+
+One schema for the MAVLink companion and the lockstep runner, so that every report,
+table and plot is produced the same way from either.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from companion.controller import ControlOutput, VehicleState
+
+TELEMETRY_COLUMNS = (
+    "time_s", "phase", "mode", "armed",
+    "ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz",
+    "pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "vel_z",
+    "err_x", "err_y", "err_z", "u_x", "u_y", "u_z",
+    "thrust", "sp_qw", "sp_qx", "sp_qy", "sp_qz", "sp_roll", "sp_pitch", "sp_yaw",
+)
+
+
+def new_run_id(prefix: str = "run") -> str:
+    return f"{prefix}-{time.strftime('%Y%m%d-%H%M%S')}-{int(time.time() * 1e3) % 1000:03d}"
+
+
+def telemetry_row(state: VehicleState, out: ControlOutput | None, *, phase: str, mode: str,
+                  armed: bool) -> dict[str, Any]:
+    row: dict[str, Any] = {"time_s": round(state.time_s, 6), "phase": phase, "mode": mode,
+                           "armed": int(armed)}
+    for i, axis in enumerate("xyz"):
+        row[f"pos_{axis}"] = float(state.pos_enu_m[i])
+        row[f"vel_{axis}"] = float(state.vel_enu_m_s[i])
+    if out is not None:
+        for i, axis in enumerate("xyz"):
+            row[f"ref_{axis}"] = float(out.ref.pos_m[i])
+            row[f"ref_v{axis}"] = float(out.ref.vel_m_s[i])
+            row[f"err_{axis}"] = float(out.error_m[i])
+            row[f"u_{axis}"] = float(out.u_m_s2[i])
+        row["thrust"] = out.thrust
+        for name, value in zip(("sp_qw", "sp_qx", "sp_qy", "sp_qz"), out.setpoint.q_wxyz,
+                               strict=True):
+            row[name] = float(value)
+        row["sp_roll"] = out.setpoint.roll_rad
+        row["sp_pitch"] = out.setpoint.pitch_rad
+        row["sp_yaw"] = out.setpoint.yaw_rad
+    return row
+
+
+@dataclass
+class RunLog:
+    """Writes a run folder incrementally (a crash still leaves what was flown)."""
+
+    directory: Path
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    _csv: IO[str] | None = None
+    _writer: csv.DictWriter | None = None
+    _events: IO[str] | None = None
+
+    @classmethod
+    def create(cls, root: Path, run_id: str | None = None) -> RunLog:
+        directory = Path(root) / (run_id or new_run_id())
+        directory.mkdir(parents=True, exist_ok=False)
+        log = cls(directory)
+        log._csv = open(directory / "telemetry.csv", "w", newline="")  # noqa: SIM115
+        log._writer = csv.DictWriter(log._csv, fieldnames=TELEMETRY_COLUMNS, restval="")
+        log._writer.writeheader()
+        log._events = open(directory / "events.jsonl", "w")  # noqa: SIM115
+        return log
+
+    @property
+    def tlog_path(self) -> Path:
+        return self.directory / "flight.tlog"
+
+    def row(self, row: dict[str, Any]) -> None:
+        self.rows.append(row)
+        if self._writer is not None:
+            self._writer.writerow(row)
+
+    def event(self, time_s: float, kind: str, **data: Any) -> None:
+        if self._events is not None:
+            self._events.write(json.dumps({"time_s": round(time_s, 6), "event": kind, **data},
+                                          default=_jsonable) + "\n")
+            self._events.flush()
+
+    def summary(self, summary: dict[str, Any]) -> None:
+        (self.directory / "summary.json").write_text(
+            json.dumps(summary, indent=2, default=_jsonable) + "\n")
+
+    def close(self) -> None:
+        for f in (self._csv, self._events):
+            if f is not None:
+                f.close()
+        self._csv = self._events = None
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value)}")
+
+
+def read_telemetry(path: Path) -> dict[str, np.ndarray]:
+    """telemetry.csv as columns (numbers as float arrays, text columns as str arrays)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    out: dict[str, np.ndarray] = {}
+    for name in TELEMETRY_COLUMNS:
+        values = [r.get(name, "") for r in rows]
+        if name in ("phase", "mode"):
+            out[name] = np.array(values, dtype=str)
+        else:
+            out[name] = np.array([float(v) if v not in ("", None) else np.nan for v in values])
+    return out

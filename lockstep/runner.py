@@ -1,0 +1,169 @@
+"""The lockstep runner: the SITL vehicle and the companion core in one process, no sockets.
+
+The same objects as the multi-process stack (``sitl.autopilot.Autopilot`` with its
+vehicle, attitude loop and estimator; ``companion.mission_flight.MissionFlight`` with
+the finite-time law), wired directly: the companion reads the autopilot's estimate
+(what LOCAL_POSITION_NED would carry) after each control period and its attitude
+setpoint is flown from the next tick on, the one-tick latency of the real link.
+Deterministic for a seed (SIM_SEED). The engine for tests, campaigns and benchmarks.
+
+Two pilots fly the same mission: ``fly_finite_time`` (the paper's law, offboard) and
+``fly_auto_mission`` (the autopilot's own PX4-style cascade in AUTO.MISSION), so that
+they can be compared on the same vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.controller import ControllerConfig, VehicleState
+from companion.metrics import tracking_metrics
+from companion.mission_flight import MissionFlight, plan_flight
+from companion.run_log import RunLog, telemetry_row
+from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
+from missions.mission import Command, Mission
+from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
+from sitl.params import ParamStore
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Where the vehicle starts and what the ground looks like (until worlds are wired)."""
+
+    spawn_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spawn_yaw_rad: float = 0.5 * math.pi
+    ground_height_m: Callable[[float, float], float] | None = None
+    origin: GeodeticOrigin = DEFAULT_ORIGIN
+
+
+@dataclass
+class RunResult:
+    rows: list[dict[str, Any]]
+    metrics: dict[str, Any]
+    landed: bool
+    disarmed: bool
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+    def column(self, name: str) -> np.ndarray:
+        return np.array([r.get(name, np.nan) for r in self.rows], dtype=float)
+
+
+def _state(ap: Autopilot) -> VehicleState:
+    return VehicleState(ap.time_s, ap.est.pos_enu_m.copy(), ap.est.vel_enu_m_s.copy(),
+                        ap.on_ground)
+
+
+def fly_finite_time(
+    mission: Mission, scene: Scene, *, params: dict[str, float] | None = None,
+    config: ControllerConfig | None = None, max_time_s: float = 120.0,
+    run_dir: Path | None = None, settle_s: float = 1.0,
+) -> RunResult:
+    """Fly a mission with the companion's finite-time law in OFFBOARD, until disarmed."""
+    ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
+                   spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
+    config = config or ControllerConfig(hover_thrust=ap.params["MPC_THR_HOVER"])
+    ticks_per_control = max(1, round(1.0 / (config.control_rate_hz * ap.tick_s)))
+    plan = plan_flight(mission, origin=scene.origin, home_alt_amsl_m=ap.home_alt_amsl_m,
+                       home_enu_m=ap.home_enu_m, start_enu_m=ap.est.pos_enu_m, config=config)
+    flight = MissionFlight(plan, config, yaw_rad=quat_to_euler(ap.est.q_wxyz)[2])
+    log = RunLog.create(run_dir.parent, run_dir.name) if run_dir else None
+    rows: list[dict[str, Any]] = []
+    events: list[tuple[float, str]] = []
+
+    def send(out) -> None:
+        ap.offboard_attitude(AttitudeTarget(out.setpoint.q_wxyz, out.thrust))
+
+    # PX4's order: stream setpoints, then switch to OFFBOARD, then arm.
+    hold = MissionFlight(plan, config, yaw_rad=flight.yaw_rad)
+    hold.start(_state(ap))
+    for _ in range(round(settle_s / ap.tick_s)):
+        if ap.time_s == 0.0 or round(ap.time_s / ap.tick_s) % ticks_per_control == 0:
+            send(hold.step(_state(ap)))
+        ap.tick()
+    if not ap.set_mode(FlightMode.OFFBOARD).ok or not ap.arm().ok:
+        raise RuntimeError(f"offboard/arm refused: {[t.text for t in ap.texts]}")
+    flight.start(_state(ap))
+    n = 0
+    while ap.time_s < max_time_s and ap.armed:
+        if n % ticks_per_control == 0:
+            state = _state(ap)
+            out = flight.step(state)
+            send(out)
+            row = telemetry_row(state, out, phase=flight.phase, mode=ap.mode.value,
+                                armed=ap.armed)
+            rows.append(row)
+            if log:
+                log.row(row)
+        ap.tick()
+        n += 1
+        for event in flight.events:
+            events.append((event.time_s, event.text))
+            if log:
+                log.event(event.time_s, "phase", phase=event.phase)
+        flight.events.clear()
+    return _finish(rows, events, flight.landed, not ap.armed, config, log)
+
+
+def _finish(rows: list[dict[str, Any]], events: list[tuple[float, str]], landed: bool,
+            disarmed: bool, config: ControllerConfig, log: RunLog | None) -> RunResult:
+    columns = {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]} if rows else {}
+    columns["phase"] = np.array([r["phase"] for r in rows], dtype=str)
+    metrics = tracking_metrics(columns, speed_limit_m_s=tuple(config.gains.speed_limit))
+    result = RunResult(rows, metrics, landed, disarmed, events)
+    if log:
+        log.summary({"metrics": metrics, "landed": landed, "disarmed": disarmed,
+                     "pilot": "finite-time" if "err_x" in rows[0] else "cascade"})
+        log.close()
+    return result
+
+
+def fly_auto_mission(
+    mission: Mission, scene: Scene, *, params: dict[str, float] | None = None,
+    max_time_s: float = 120.0, control_rate_hz: float = 50.0, run_dir: Path | None = None,
+) -> RunResult:
+    """Fly the same mission with the autopilot's own cascade (AUTO.MISSION), logged alike.
+
+    The reference of each sample is the cascade's own position setpoint (its
+    trajectory generator's output), so the errors measure tracking, as for the
+    finite-time law; the horizontal phase is the leg between the two inspection
+    waypoints (the two NAV_WAYPOINT items).
+    """
+    ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
+                   spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
+    ap.set_mission(list(mission.items))
+    if not ap.set_mode(FlightMode.MISSION).ok or not ap.arm().ok:
+        raise RuntimeError(f"mission/arm refused: {[t.text for t in ap.texts]}")
+    waypoints = [i for i, it in enumerate(mission.items) if it.command == Command.NAV_WAYPOINT]
+    inspect_seq = waypoints[-1] if len(waypoints) >= 2 else None
+    ticks_per_sample = max(1, round(1.0 / (control_rate_hz * ap.tick_s)))
+    log = RunLog.create(run_dir.parent, run_dir.name) if run_dir else None
+    rows: list[dict[str, Any]] = []
+    n = 0
+    landed_once = False
+    while ap.time_s < max_time_s and ap.armed:
+        ap.tick()
+        n += 1
+        landed_once |= ap.on_ground and n > 250
+        if n % ticks_per_sample:
+            continue
+        state = _state(ap)
+        phase = "inspect" if ap.mission_current == inspect_seq else f"item{ap.mission_current}"
+        row = telemetry_row(state, None, phase=phase, mode=ap.mode.value, armed=ap.armed)
+        sp = ap.position_sp
+        if sp is not None and sp.pos_enu_m is not None:
+            for i, axis in enumerate("xyz"):
+                ref = float(sp.pos_enu_m[i])
+                if math.isfinite(ref):
+                    row[f"ref_{axis}"] = ref
+                    row[f"err_{axis}"] = ref - float(state.pos_enu_m[i])
+        rows.append(row)
+        if log:
+            log.row(row)
+    config = ControllerConfig()
+    return _finish(rows, [], landed_once, not ap.armed, config, log)
