@@ -111,18 +111,20 @@ class Renderer:
         self.k_inv = np.linalg.inv(cam.intrinsics())
         self.r_bc = cam.mount_rotmat()
         self.offset_b = np.asarray(cam.mount_offset_m, dtype=float)
+        self.has_offset = bool(np.any(self.offset_b != 0.0))
 
     def camera_pose(self, pos_enu: np.ndarray,
                     q_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Optical centre and R_world_cam that a frame is rendered from (clamped)."""
         pos = np.asarray(pos_enu, dtype=float).reshape(3)
         q = np.asarray(q_wxyz, dtype=float).reshape(4)
-        norm = math.sqrt(float(q @ q))
-        if not (np.all(np.isfinite(pos)) and math.isfinite(norm) and norm > 1e-9):
+        values = pos.tolist() + q.tolist()
+        norm = math.sqrt(sum(v * v for v in values[3:]))
+        if not (all(map(math.isfinite, values)) and norm > 1e-9):
             raise ValueError(f"pose must be finite with a non-zero quaternion, got "
                              f"{pos.tolist()} {q.tolist()}")
         r_wb = quat_to_rotmat(q / norm)
-        centre = pos + r_wb @ self.offset_b
+        centre = pos + r_wb @ self.offset_b if self.has_offset else pos.copy()
         floor = self.world.ground_height_m(centre[0], centre[1]) + self.options.min_clearance_m
         if centre[2] < floor:
             centre[2] = floor

@@ -107,6 +107,7 @@ class _Object:
     centre: int
     parts: list[_Part] = field(default_factory=list)
     silhouette: slice = field(default_factory=lambda: slice(0, 0))  # points of all parts
+    max_line_m: float = 0.0
 
 
 @dataclass
@@ -221,6 +222,7 @@ class Scene:
                 entry.parts.append(_Part(add(pts), tone_bgr(lut, obj.colour_rgb, gain),
                                          line * obj.size_m))
             entry.silhouette = slice(first_part, n)
+            entry.max_line_m = max(p.line_m for p in entry.parts)
             self.objects.append(entry)
         self.points = np.concatenate(chunks) if chunks else np.zeros((0, 3))
         self.box_centres = [[0.5 * (lo + hi) for lo, hi in zip(b.lo, b.hi, strict=True)]
@@ -418,19 +420,19 @@ class Scene:
 
     def object_truth(self, pc: np.ndarray, uv: np.ndarray) -> list[ObjectTruth]:
         out = []
+        lo_u, lo_v, hi_u, hi_v = -0.5, -0.5, self.width - 0.5, self.height - 0.5
         for o in self.objects:
-            z = pc[o.extent, 2]
             kind, on_line = o.obj.kind, o.obj.on_line
-            if z.min() <= NEAR_M:
+            if pc[o.extent, 2].min() <= NEAR_M:
                 out.append(ObjectTruth(o.index, kind, on_line, visible=False))
                 continue
             corners = uv[o.extent]
             u0, v0 = corners.min(axis=0).tolist()
             u1, v1 = corners.max(axis=0).tolist()
-            lo_u, lo_v, hi_u, hi_v = -0.5, -0.5, self.width - 0.5, self.height - 0.5
             visible = u1 > lo_u and u0 < hi_u and v1 > lo_v and v0 < hi_v
             cu, cv = uv[o.centre].tolist()
-            dist = float(np.linalg.norm(pc[o.centre]))
+            x, y, z = pc[o.centre].tolist()
+            dist = math.sqrt(x * x + y * y + z * z)
             if not visible:
                 out.append(ObjectTruth(o.index, kind, on_line, False, centre_px=(cu, cv),
                                        distance_m=dist))
@@ -438,10 +440,9 @@ class Scene:
             box = (max(u0, lo_u), max(v0, lo_v), min(u1, hi_u), min(v1, hi_v))
             inside = u0 >= lo_u and v0 >= lo_v and u1 <= hi_u and v1 <= hi_v
             sil = uv[o.silhouette]
-            # Line parts are drawn with a width: grow by half of it.
-            grow = max([0.5 * self.f * p.line_m / float(pc[o.centre, 2]) for p in o.parts]
-                       + [0.0])
-            (su0, sv0), (su1, sv1) = sil.min(axis=0).tolist(), sil.max(axis=0).tolist()
+            su0, sv0 = sil.min(axis=0).tolist()
+            su1, sv1 = sil.max(axis=0).tolist()
+            grow = 0.5 * self.f * o.max_line_m / z  # line parts are drawn with a width
             tight = (max(su0 - grow, lo_u), max(sv0 - grow, lo_v), min(su1 + grow, hi_u),
                      min(sv1 + grow, hi_v))
             out.append(ObjectTruth(o.index, kind, on_line, True, box, (cu, cv), inside, dist,

@@ -1,0 +1,124 @@
+"""Camera renderer throughput at QVGA on one core, with and without adverse conditions.
+
+The vehicle flies Scenario 2's inspection leg (y from 0 to 1.5 m at 1.5 m, with a
+small attitude wobble, the object in view for part of it). Reported per configuration:
+the median over several runs of frames rendered per second, and the ratio against a
+baseline measured in the same run: one bare cv2.warpPerspective (bilinear) of the
+ground texture for the same poses, i.e. the cost of the ground alone. Target (tracker
+issue 3): >= 1500 frames/s with and without adverse conditions. OpenCV is limited to
+one thread.
+
+    .venv/bin/python bench/bench_render.py [--runs 7] [--frames 1500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import cv2
+import numpy as np
+
+from missions.frames import quat_from_euler
+from missions.world import Glare, Lighting, ShadowBand, World, load_world, world_path
+from sitl.render import Renderer, RenderOptions
+from sitl.render_ground import ground_view
+
+
+def poses(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    out = []
+    for i in range(n):
+        s = i / max(1, n - 1)
+        pos = np.array([1.2 + 0.02 * math.sin(7 * s), 1.5 * s, 1.5 + 0.01 * math.cos(5 * s)])
+        q = quat_from_euler(0.03 * math.sin(11 * s), -0.03 * math.cos(13 * s),
+                            math.pi / 2 + 0.05 * math.sin(3 * s))
+        out.append((pos, q))
+    return out
+
+
+def time_frames(fn: Callable[[int], object], n: int) -> float:
+    start = time.perf_counter()
+    for i in range(n):
+        fn(i)
+    return n / (time.perf_counter() - start)
+
+
+def baseline(world: World, path: list[tuple[np.ndarray, np.ndarray]]) -> Callable[[int], object]:
+    """A bare bilinear warp of the full-resolution ground texture per frame."""
+    r = Renderer(world)
+    views = []
+    for pos, q in path:
+        centre, r_wc = r.camera_pose(pos, q)
+        views.append(ground_view(centre, r_wc, r.k_inv, world.ground, 1, "linear", 320, 240)
+                     .matrix)
+    tex = r.levels[0]
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    return lambda i: cv2.warpPerspective(tex, views[i], (320, 240), flags=flags,
+                                         borderMode=cv2.BORDER_REFLECT_101)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--frames", type=int, default=1500)
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    path = poses(args.frames)
+    s2 = load_world(world_path("scenario2"))
+    clean = replace(s2, lighting=Lighting(noise_std=0.0))
+    all_adverse = replace(load_world(world_path("scenario2_low_light")), lighting=replace(
+        load_world(world_path("scenario2_low_light")).lighting,
+        glare=Glare(centre_frac=(0.7, 0.3), radius_frac=0.2, strength=60.0),
+        shadow_bands=(ShadowBand(centre_xy_m=(1.2, 0.5), angle_rad=0.3, width_m=0.4,
+                                 darkness=0.5),)))
+
+    def renderer(world: World, *, truth: bool = True,
+                 options: RenderOptions | None = None) -> Callable[[int], object]:
+        r = Renderer(world, options=options)
+        return lambda i: r.render(*path[i], frame_id=i, time_s=i / 30.0, with_truth=truth)
+
+    configs: list[tuple[str, Callable[[int], object]]] = [
+        ("baseline: bare warpPerspective (bilinear)", baseline(s2, path)),
+        ("clean (no noise, nominal exposure)", renderer(clean)),
+        ("clean, without truth", renderer(clean, truth=False)),
+        ("scenario2 as bundled (noise 2)", renderer(s2)),
+        ("low light: exposure 0.3, gamma 1.2, noise 7, blur 2 px",
+         renderer(load_world(world_path("scenario2_low_light")))),
+        ("all adverse: low light + glare + shadow band", renderer(all_adverse)),
+        ("clean, ground_filter=linear", renderer(clean, options=RenderOptions(
+            ground_filter="linear"))),
+        ("low light, ground_filter=linear", renderer(
+            load_world(world_path("scenario2_low_light")),
+            options=RenderOptions(ground_filter="linear"))),
+    ]
+    for _, fn in configs:  # warm up caches and allocations
+        time_frames(fn, 50)
+    results: dict[str, list[float]] = {name: [] for name, _ in configs}
+    for _ in range(args.runs):  # interleaved, so that machine load hits all alike
+        for name, fn in configs:
+            results[name].append(time_frames(fn, args.frames))
+    base = statistics.median(results[configs[0][0]])
+    print(f"QVGA 320x240, one OpenCV thread, {args.frames} frames x {args.runs} runs, median")
+    print(f"{'configuration':58s} {'frames/s':>9s} {'us/frame':>9s} {'vs base':>8s}")
+    for name, _ in configs:
+        fps = statistics.median(results[name])
+        print(f"{name:58s} {fps:9.0f} {1e6 / fps:9.1f} {fps / base:8.2f}")
+    # Where the adverse conditions' time goes: the per-frame effects alone, on one image.
+    low = Renderer(load_world(world_path("scenario2_low_light")))
+    img = low.render(*path[0], frame_id=0).image
+    parts = [("  effects alone (low light: blur 2 px, noise 7)",
+              lambda i: low.effects.apply(img.copy(), i)),
+             ("  of which cv2.blur 1x2", lambda i: cv2.blur(img, (1, 2))),
+             ("  image copy (reference)", lambda i: img.copy())]
+    for name, fn in parts:
+        us = statistics.median(1e6 / time_frames(fn, args.frames) for _ in range(args.runs))
+        print(f"{name:58s} {'':9s} {us:9.1f}")
+    print("target: >= 1500 frames/s with and without adverse conditions")
+
+
+if __name__ == "__main__":
+    main()
