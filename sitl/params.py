@@ -120,7 +120,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("MPC_ACC_HOR", 0.5, "m/s^2", 0.05, 15.0, "Horizontal acceleration of auto trajectories"),
     _f("MPC_ACC_VERT", 0.5, "m/s^2", 0.05, 15.0, "Vertical acceleration of auto trajectories"),
     _f("MPC_TILTMAX_AIR", 35.0, "deg", 5.0, 89.0, "Maximum tilt"),
-    _f("MPC_THR_HOVER", 0.358, "", 0.05, 0.95, "Normalised hover thrust (thrust is linear)"),
+    _f("MPC_THR_HOVER", 0.3576, "", 0.05, 0.95, "Normalised hover thrust (thrust is linear)"),
     _f("MPC_THR_MIN", 0.05, "", 0.0, 0.5, "Minimum normalised thrust in flight"),
     _f("MPC_THR_MAX", 1.0, "", 0.5, 1.0, "Maximum normalised thrust"),
     _f("NAV_ACC_RAD", 0.05, "m", 0.01, 50.0, "Waypoint acceptance radius"),
