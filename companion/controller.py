@@ -90,7 +90,9 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     """The paper's law for one control period (pure)."""
     ref = trajectory.sample(state.time_s)
     lead = config.feedforward_lead_s
-    acc_ff = np.array([trajectory.sample(state.time_s + lead[i]).acc_m_s2[i] for i in range(3)])
+    acc_ff = trajectory.sample(state.time_s + lead[0]).acc_m_s2  # x and y share a lead
+    if lead[2] != lead[0]:
+        acc_ff[2] = trajectory.sample(state.time_s + lead[2]).acc_m_s2[2]
     terms = virtual_control_terms(ref.pos_m, ref.vel_m_s, acc_ff, state.pos_enu_m,
                                   state.vel_enu_m_s, config.gains)
     u = saturate_acceleration(terms.u_m_s2, max_tilt_rad=config.max_tilt_rad,
@@ -99,8 +101,9 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     sp = thrust_and_attitude(u, yaw_rad, mass_kg=config.mass_kg)
     thrust = normalized_thrust(sp.thrust_n, mass_kg=config.mass_kg,
                                hover_thrust=config.hover_thrust)
-    return ControlOutput(state.time_s, ref, terms.e_m, u, sp, thrust,
-                         saturated=not np.allclose(u, terms.u_m_s2), gain=terms.gain)
+    saturated = bool(np.any(u != terms.u_m_s2))
+    return ControlOutput(state.time_s, ref, terms.e_m, u, sp, thrust, saturated=saturated,
+                         gain=terms.gain)
 
 
 def idle_output(state: VehicleState, trajectory: Trajectory, yaw_rad: float) -> ControlOutput:
