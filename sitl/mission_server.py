@@ -58,8 +58,25 @@ class _Upload:
         return len(self.items)
 
 
+def item_from_message(msg: mavlink2.MAVLink_message) -> MissionItem:
+    """The item in natural units, for validation.
+
+    Legacy MISSION_ITEM carries latitude and longitude as floats, which can be NaN or
+    infinite: they are checked as sent, not after the conversion to the wire's
+    integers (which has no NaN).
+    """
+    if msg.get_type() == "MISSION_ITEM":
+        return MissionItem(command=msg.command, frame=msg.frame, param1=msg.param1,
+                           param2=msg.param2, param3=msg.param3, param4=msg.param4, x=msg.x,
+                           y=msg.y, z=msg.z, autocontinue=bool(msg.autocontinue))
+    return MissionItem.from_wire(wire_item_from_message(msg))
+
+
 def wire_item_from_message(msg: mavlink2.MAVLink_message) -> WireItem:
-    """WireItem from MISSION_ITEM_INT, or from legacy MISSION_ITEM (float lat/lon)."""
+    """WireItem from MISSION_ITEM_INT, or from legacy MISSION_ITEM (float lat/lon).
+
+    A non-finite legacy x/y becomes 0: only positionless items get that far.
+    """
     x, y = msg.x, msg.y
     if msg.get_type() == "MISSION_ITEM":
         scale = 1e7 if msg.frame in (0, 3, 5, 6) else 1e4
@@ -168,7 +185,7 @@ class MissionServer:
         wire = wire_item_from_message(msg)
         if up.mission_type == M.MAV_MISSION_TYPE_MISSION:
             try:
-                validate_item(msg.seq, MissionItem.from_wire(wire))
+                validate_item(msg.seq, item_from_message(msg))
             except MissionError as exc:
                 result = _FIELD_RESULT.get(exc.field or "", M.MAV_MISSION_ERROR)
                 return self._cancel(str(exc), result)
