@@ -2,19 +2,24 @@
 
 Each link has its own pymavlink codec (own sequence numbers and parser state) and its
 own telemetry stream schedule, as each PX4 mavlink instance does. Bad bytes are
-counted and dropped by the parser (robust parsing); a socket error never propagates.
+counted and dropped by the parser (robust parsing); a socket error never propagates,
+and neither does a message that cannot be encoded (a value out of its field's range):
+it is counted, logged once per message type, and not sent.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import logging
 import socket
+import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 _RECV_BYTES = 65535
+log = logging.getLogger("sitl.links")
 
 
 @dataclass
@@ -23,6 +28,7 @@ class LinkStats:
     rx_bad: int = 0
     tx_messages: int = 0
     tx_errors: int = 0
+    encode_errors: int = 0
     handler_errors: int = 0
 
 
@@ -35,6 +41,7 @@ class Link:
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self.closed = False
+        self._unencodable: set[str] = set()
 
     def fileno(self) -> int:
         raise NotImplementedError
@@ -47,7 +54,14 @@ class Link:
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
         """Encode with this link's sequence number and send."""
-        buf = msg.pack(self.mav)
+        try:
+            buf = msg.pack(self.mav)
+        except (struct.error, ValueError, OverflowError) as exc:
+            self.stats.encode_errors += 1
+            if msg.get_type() not in self._unencodable:
+                self._unencodable.add(msg.get_type())
+                log.error("%s: cannot encode %s, not sent: %s", self.name, msg.get_type(), exc)
+            return
         self.mav.seq = (self.mav.seq + 1) % 256
         self.send_raw(buf)
 

@@ -30,6 +30,8 @@ M = mavlink2
 log = logging.getLogger("sitl.mavlink")
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force arm/disarm
 _NO_TARGET = -1
+# Altitudes a command may ask for (AMSL): from the shore of the Dead Sea to space.
+_MIN_ALT_AMSL_M, _MAX_ALT_AMSL_M = -1000.0, 100_000.0
 # A command handler's answer: the outcome to ACK, optionally a message sent after the ACK.
 CommandReply = Outcome | tuple[Outcome, mavlink2.MAVLink_message]
 
@@ -235,6 +237,11 @@ class Endpoint:
                 reply = handler(msg, link)
             except (ValueError, OverflowError) as exc:
                 reply = Outcome(Result.DENIED, f"bad parameter: {exc}")
+            except Exception:  # a handler bug: still exactly one ack, and the vehicle flies on
+                self.handler_errors += 1
+                link.stats.handler_errors += 1
+                log.exception("command %d failed", msg.command)
+                reply = Outcome(Result.FAILED, "internal error")
             outcome, follow_up = reply if isinstance(reply, tuple) else (reply, None)
         link.send(M.MAVLink_command_ack_message(
             msg.command, int(outcome.result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
@@ -244,7 +251,8 @@ class Endpoint:
             link.send(follow_up)
 
     def _cmd_arm(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
-        force = round(msg.param2) == FORCE_MAGIC
+        # MAVSDK and others send NaN for unused parameters
+        force = math.isfinite(msg.param2) and round(msg.param2) == FORCE_MAGIC
         if msg.param1 == 1.0:
             return self.ap.arm(force=force)
         if msg.param1 == 0.0:
@@ -267,8 +275,12 @@ class Endpoint:
         first = 0 if math.isnan(msg.param1) else int(msg.param1)
         return self.ap.start_mission(max(first, 0))
 
-    def _command_position(self, msg: mavlink2.MAVLink_message) -> np.ndarray | None:
-        """ENU position from a command's lat/lon/alt (COMMAND_INT: x, y, z; LONG: 5, 6, 7)."""
+    def _command_position(self, msg: mavlink2.MAVLink_message) -> np.ndarray:
+        """ENU position from a command's lat/lon/alt (COMMAND_INT: x, y, z; LONG: 5, 6, 7).
+
+        ValueError (acked DENIED) unless finite, on the globe, and at an altitude that
+        telemetry can carry (an absurd home altitude would overflow GLOBAL_POSITION_INT).
+        """
         if msg.get_type() == "COMMAND_INT":
             lat, lon, alt = msg.x * 1e-7, msg.y * 1e-7, msg.z
             relative = msg.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -276,24 +288,23 @@ class Endpoint:
         else:
             lat, lon, alt, relative = msg.param5, msg.param6, msg.param7, False
         if not all(math.isfinite(v) for v in (lat, lon, alt)):
-            return None
+            raise ValueError(f"needs latitude, longitude and altitude, got {lat}, {lon}, {alt}")
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise ValueError(f"latitude {lat}, longitude {lon} out of range")
         if relative:
             alt += self.ap.home_alt_amsl_m
+        if not _MIN_ALT_AMSL_M <= alt <= _MAX_ALT_AMSL_M:
+            raise ValueError(f"altitude {alt:g} m outside [{_MIN_ALT_AMSL_M:g}, "
+                             f"{_MAX_ALT_AMSL_M:g}] m AMSL")
         return self.ap.origin.geodetic_to_enu(lat, lon, alt)
 
     def _cmd_reposition(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
-        target = self._command_position(msg)
-        if target is None:
-            return Outcome(Result.DENIED, "reposition needs latitude, longitude and altitude")
-        return self.ap.reposition(target)
+        return self.ap.reposition(self._command_position(msg))
 
     def _cmd_set_home(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         if msg.param1 == 1.0:
             return self.ap.set_home(self.ap.est.pos_enu_m)
-        target = self._command_position(msg)
-        if target is None:
-            return Outcome(Result.DENIED, "home needs latitude, longitude and altitude")
-        return self.ap.set_home(target)
+        return self.ap.set_home(self._command_position(msg))
 
     def _cmd_change_speed(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         speed = msg.param2
