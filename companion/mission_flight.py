@@ -103,9 +103,11 @@ class MissionFlight:
     @property
     def finished(self) -> bool:
         """Reference complete (landed, or hovering at the end of a mission without land)."""
-        return self.phase in ("landed", "done")
+        return self.phase in ("landed", "hold")
 
     def _set_phase(self, time_s: float, phase: str) -> None:
+        if phase == "done":  # the reference is complete and holds its end point
+            phase = "hold"
         if phase != self.phase:
             self.phase = phase
             self.events.append(PhaseEvent(time_s, phase, f"Phase: {phase}"))

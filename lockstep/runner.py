@@ -22,10 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from companion.controller import ControllerConfig, VehicleState
+from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
+from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.metrics import tracking_metrics
 from companion.mission_flight import MissionFlight, plan_flight
 from companion.run_log import RunLog, telemetry_row
+from companion.trajectory import Trajectory
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
 from missions.mission import Command, Mission
 from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
@@ -49,6 +51,7 @@ class RunResult:
     landed: bool
     disarmed: bool
     events: list[tuple[float, str]] = field(default_factory=list)
+    inspection: InspectionFlight | None = None  # with perception: the protocol's record
 
     def column(self, name: str) -> np.ndarray:
         return np.array([r.get(name, np.nan) for r in self.rows], dtype=float)
@@ -59,55 +62,86 @@ def _state(ap: Autopilot) -> VehicleState:
                         ap.on_ground)
 
 
+PerceptionFn = Callable[[Autopilot], Perception | None]
+
+
 def fly_finite_time(
     mission: Mission, scene: Scene, *, params: dict[str, float] | None = None,
     config: ControllerConfig | None = None, max_time_s: float = 120.0,
     run_dir: Path | None = None, settle_s: float = 1.0,
+    perception: PerceptionFn | None = None, perception_rate_hz: float = 30.0,
+    protocol: InspectionConfig | None = None,
 ) -> RunResult:
-    """Fly a mission with the companion's finite-time law in OFFBOARD, until disarmed."""
+    """Fly a mission with the companion's finite-time law in OFFBOARD, until disarmed.
+
+    With ``perception`` (called at ``perception_rate_hz`` of simulated time, e.g. camera
+    + vision), the interruption protocol flies it (``companion.inspection``).
+    """
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
                    spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
     config = config or ControllerConfig(hover_thrust=ap.params["MPC_THR_HOVER"])
     ticks_per_control = max(1, round(1.0 / (config.control_rate_hz * ap.tick_s)))
     plan = plan_flight(mission, origin=scene.origin, home_alt_amsl_m=ap.home_alt_amsl_m,
                        home_enu_m=ap.home_enu_m, start_enu_m=ap.est.pos_enu_m, config=config)
-    flight = MissionFlight(plan, config, yaw_rad=quat_to_euler(ap.est.q_wxyz)[2])
+    yaw = quat_to_euler(ap.est.q_wxyz)[2]
+    inspection = InspectionFlight(plan, config, protocol, yaw_rad=yaw) if perception else None
+    mission_flight = inspection.mission if inspection else MissionFlight(plan, config,
+                                                                         yaw_rad=yaw)
     log = RunLog.create(run_dir.parent, run_dir.name) if run_dir else None
     rows: list[dict[str, Any]] = []
     events: list[tuple[float, str]] = []
 
-    def send(out) -> None:
+    def send(out: ControlOutput) -> None:
         ap.offboard_attitude(AttitudeTarget(out.setpoint.q_wxyz, out.thrust))
 
     # PX4's order: stream setpoints, then switch to OFFBOARD, then arm.
-    hold = MissionFlight(plan, config, yaw_rad=flight.yaw_rad)
-    hold.start(_state(ap))
-    for _ in range(round(settle_s / ap.tick_s)):
-        if ap.time_s == 0.0 or round(ap.time_s / ap.tick_s) % ticks_per_control == 0:
-            send(hold.step(_state(ap)))
+    hold = Trajectory.from_waypoints(ap.est.pos_enu_m, [], t0_s=ap.time_s)
+    for i in range(round(settle_s / ap.tick_s)):
+        if i % ticks_per_control == 0:
+            send(control_step(_state(ap), hold, yaw, config))
         ap.tick()
     if not ap.set_mode(FlightMode.OFFBOARD).ok or not ap.arm().ok:
         raise RuntimeError(f"offboard/arm refused: {[t.text for t in ap.texts]}")
-    flight.start(_state(ap))
+    if inspection:
+        inspection.start(_state(ap))
+    else:
+        mission_flight.start(_state(ap))
+    ticks_per_frame = max(1, round(1.0 / (perception_rate_hz * ap.tick_s)))
+    seen: Perception | None = None
     n = 0
     while ap.time_s < max_time_s and ap.armed:
+        if perception is not None and n % ticks_per_frame == 0:
+            seen = perception(ap)
         if n % ticks_per_control == 0:
             state = _state(ap)
-            out = flight.step(state)
+            out = inspection.step(state, seen) if inspection else mission_flight.step(state)
+            seen = None  # each perception is used once, as a frame would be
             send(out)
-            row = telemetry_row(state, out, phase=flight.phase, mode=ap.mode.value,
-                                armed=ap.armed)
+            phase = inspection.phase if inspection else mission_flight.phase
+            row = telemetry_row(state, out, phase=phase, mode=ap.mode.value, armed=ap.armed)
             rows.append(row)
             if log:
                 log.row(row)
         ap.tick()
         n += 1
-        for event in flight.events:
-            events.append((event.time_s, event.text))
-            if log:
-                log.event(event.time_s, "phase", phase=event.phase)
-        flight.events.clear()
-    return _finish(rows, events, flight.landed, not ap.armed, config, log)
+        _collect(mission_flight.events, events, log, "phase")
+        if inspection:
+            _collect(inspection.events, events, log, "protocol")
+    result = _finish(rows, events, mission_flight.landed, not ap.armed, config, log)
+    if inspection:
+        result.inspection = inspection
+    return result
+
+
+def _collect(source: list, events: list[tuple[float, str]], log: RunLog | None,
+             kind: str) -> None:
+    for event in source:
+        events.append((event.time_s, event.text))
+        if log:
+            data = {"phase": event.phase} if kind == "phase" else \
+                {"state": event.state, **event.data}
+            log.event(event.time_s, kind, text=event.text, **data)
+    source.clear()
 
 
 def _finish(rows: list[dict[str, Any]], events: list[tuple[float, str]], landed: bool,

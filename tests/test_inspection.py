@@ -1,0 +1,132 @@
+"""The interruption protocol's state machine, flown on the simulated vehicle in lockstep.
+
+Perception here is the world's ground truth (lockstep.oracle), altered per test to
+produce each edge: object on / off the line, object lost during the approach, line
+lost and found, line lost for good, a line seen beside the planned path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.inspection import InspectionConfig, Perception
+from lockstep.oracle import oracle_perception
+from lockstep.runner import RunResult, fly_finite_time
+from lockstep.scenes import bundled_scene
+from missions.plan_file import load_plan
+from missions.scenarios import scenario_path
+from missions.world import load_world, world_path
+
+MISSION = load_plan(scenario_path("scenario2"))
+FAST = InspectionConfig(dwell_s=0.3, search_timeout_s=3.0, object_lost_timeout_s=1.0)
+
+
+def fly(world_name: str, alter=None, protocol: InspectionConfig = FAST) -> RunResult:
+    world = load_world(world_path(world_name))
+    perceive = oracle_perception(world)
+
+    def perception(ap):
+        seen = perceive(ap)
+        return alter(ap, seen) if alter else seen
+
+    return fly_finite_time(MISSION, bundled_scene(world_name), perception=perception,
+                           protocol=protocol, max_time_s=90.0)
+
+
+def states(result: RunResult) -> list[str]:
+    return [text for _, text in result.events if not text.startswith("Phase:")]
+
+
+def test_object_on_the_line_approach_inspect_resume_land() -> None:
+    world = load_world(world_path("scenario2"))
+    result = fly("scenario2")
+    assert states(result) == [
+        "State: TRACK", "Object 1 on the line: APPROACH", "State: INSPECT at the hover point",
+        "State: RESUME past the object", "State: TRACK", "State: LANDED"]
+    assert result.landed and result.disarmed
+    inspection = result.inspection
+    target = np.array(world.objects[0].position_m) + np.array(FAST.hover_offset_m)
+    hover = np.array([p for _, p in inspection.hover_log])
+    assert np.linalg.norm(hover.mean(axis=0) - target) < 0.01
+    assert np.abs(hover - target).max() < 0.02
+    yaws = [math.degrees(c.yaw_rad) for c in inspection.captures]
+    assert yaws == pytest.approx([90.0, 50.0, 130.0, 90.0], abs=1e-6)
+    assert {c.object_id for c in inspection.captures} == {1}
+    # the velocity limit holds in every phase, the detours included
+    for axis in "xyz":
+        assert max(abs(r[f"vel_{axis}"]) for r in result.rows) < 0.5
+    # the reference is continuous through the replanning (no jumps between samples)
+    ref = np.array([[r["ref_x"], r["ref_y"], r["ref_z"]] for r in result.rows])
+    assert np.abs(np.diff(ref, axis=0)).max() < 0.5 * 0.02  # < M * control period
+
+
+def test_object_off_the_line_is_logged_and_flight_goes_on() -> None:
+    result = fly("scenario2_off_line")
+    assert "Object 1 off the line: logged" in states(result)
+    assert not any("APPROACH" in s for s in states(result))
+    assert result.landed
+    assert not result.inspection.captures
+
+
+def test_object_lost_during_approach_resumes_the_mission() -> None:
+    def hide_after_first_sighting(ap, seen: Perception) -> Perception:
+        if seen.objects and ap.time_s > hide_after_first_sighting.first + 0.5:
+            return dataclasses.replace(seen, objects=())
+        if seen.objects and hide_after_first_sighting.first == math.inf:
+            hide_after_first_sighting.first = ap.time_s
+        return seen
+    hide_after_first_sighting.first = math.inf
+
+    result = fly("scenario2", hide_after_first_sighting)
+    assert "Object 1 lost during approach: resuming" in states(result)
+    assert not any("INSPECT" in s for s in states(result))
+    assert result.landed
+
+
+def line_hidden_between(t_from: float, t_to: float):
+    def alter(ap, seen: Perception) -> Perception:
+        if t_from <= ap.time_s < t_to:
+            return dataclasses.replace(seen, line_visible=False, line_point_enu_m=None,
+                                       objects=())
+        return seen
+    return alter
+
+
+def test_line_lost_then_found() -> None:
+    result = fly("scenario1", line_hidden_between(9.0, 11.0))
+    assert states(result)[:3] == ["State: TRACK", "Line lost: holding and searching",
+                                  "Line found again: resuming"]
+    assert result.landed
+    end = result.rows[-1]
+    assert (end["pos_x"], end["pos_y"]) == pytest.approx((1.2, 1.5), abs=0.02)
+
+
+def test_line_lost_for_good_lands_where_it_is() -> None:
+    result = fly("scenario1", line_hidden_between(9.0, math.inf))
+    assert "Line not found: landing here" in states(result)
+    assert result.landed and result.disarmed
+    end = result.rows[-1]
+    assert 0.1 < end["pos_y"] < 1.0  # short of the end of the line
+    assert end["pos_z"] == pytest.approx(0.0, abs=0.02)
+
+
+@pytest.mark.parametrize("shift_m, expected_m", [(0.05, 0.05), (0.5, 0.15)])
+def test_vision_corrects_the_reference_within_limits(shift_m: float, expected_m: float) -> None:
+    """A line seen beside the mission path pulls the reference toward it, clamped."""
+    def shifted(ap, seen: Perception) -> Perception:
+        if seen.line_point_enu_m is None:
+            return seen
+        return dataclasses.replace(seen, line_point_enu_m=seen.line_point_enu_m +
+                                   np.array([shift_m, 0.0, 0.0]))
+
+    result = fly("scenario1", shifted)
+    # along the line the reference's x is 1.2; the flown x moves toward the seen line.
+    # The line runs North (+y): its left-hand normal is -x, so a line seen at +x is a
+    # negative correction along the normal; what matters is the flown position.
+    late = [r for r in result.rows if r["phase"] == "inspect" and r["pos_y"] > 1.2]
+    assert late
+    assert np.mean([r["pos_x"] for r in late]) == pytest.approx(1.2 + expected_m, abs=0.01)
