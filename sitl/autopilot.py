@@ -23,7 +23,7 @@ import numpy as np
 from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
 from missions.mission import MissionItem
 from sitl import navigator as nav
-from sitl.params import ParamStore
+from sitl.params import SPECS, ParamStore
 from sitl.position_control import PositionController, PositionGains, PositionSetpoint
 from sitl.sensors import StateEstimator
 from sitl.vehicle import Vehicle, attitude_setpoint_vector
@@ -251,8 +251,12 @@ class Autopilot:
     def takeoff(self, altitude_amsl_m: float | None = None) -> Outcome:
         if altitude_amsl_m is not None and not math.isfinite(altitude_amsl_m):
             altitude_amsl_m = None
-        if altitude_amsl_m is not None and altitude_amsl_m - self.home_alt_amsl_m < 0.2:
-            return Outcome(Result.DENIED, "Takeoff denied: altitude below home")
+        if altitude_amsl_m is not None:
+            above_home = altitude_amsl_m - self.home_alt_amsl_m
+            highest = SPECS["MIS_TAKEOFF_ALT"].max
+            if not 0.2 <= above_home <= highest:
+                return Outcome(Result.DENIED, f"Takeoff denied: {above_home:.1f} m above "
+                               f"home is outside [0.2, {highest:g}] m")
         self._takeoff_alt_enu_m = None if altitude_amsl_m is None else \
             altitude_amsl_m - self.origin.alt_m
         return self.set_mode(FlightMode.TAKEOFF)

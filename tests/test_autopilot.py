@@ -155,3 +155,13 @@ def test_scenario1_flown_by_auto_mission() -> None:
     assert np.abs(track[inspecting, 0] - 1.2).max() < 0.01
     assert np.abs(track[inspecting, 2] - 1.5).max() < 0.02
     assert track[:, 2].min() >= 0.0
+
+
+@pytest.mark.parametrize("above_home_m", [0.1, 150.0, 1e30])
+def test_takeoff_altitude_out_of_range_is_denied(above_home_m: float) -> None:
+    ap = make()
+    ap.arm()
+    outcome = ap.takeoff(ap.home_alt_amsl_m + above_home_m)
+    assert outcome.result == Result.DENIED
+    assert "outside" in outcome.reason
+    assert ap.mode != FlightMode.TAKEOFF
