@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import logging
 import math
 import signal
@@ -100,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param", type=_param_assignment, action="append", default=[],
                         metavar="NAME=VALUE", help="set one parameter (repeatable; after "
                                                   "--params)")
+    parser.add_argument("--signing-passphrase", default=None, metavar="TEXT",
+                        help="MAVLink 2 signing on every link, key = SHA-256 of TEXT (as "
+                             "MAVProxy's 'signing setup TEXT'); unsigned input is ignored")
     parser.add_argument("--list-params", action="store_true",
                         help="print every parameter with unit, range and meaning, then exit")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -148,16 +152,20 @@ def main(argv: list[str] | None = None) -> int:
     if world and not args.no_camera:
         streamer = FrameStreamer(Renderer(world), host=args.host, port=ports.camera)
     try:
+        key = hashlib.sha256(args.signing_passphrase.encode()).digest() \
+            if args.signing_passphrase else None
         server = SitlServer(autopilot, host=args.host, ports=ports, speedup=args.speedup,
                             system_id=int(params["MAV_SYS_ID"]),
-                            on_tick=_camera_tick(streamer) if streamer else None)
+                            on_tick=_camera_tick(streamer) if streamer else None,
+                            signing_key=key)
     except OSError as exc:
         print(f"sitl: cannot open ports for instance {args.instance}: {exc}", file=sys.stderr)
         return 2
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"sitl: WARNING: listening on {args.host}, reachable from the network",
               file=sys.stderr)
-    print(f"sitl: instance {args.instance}, speedup {args.speedup:g}, physics {args.rate:g} Hz")
+    print(f"sitl: instance {args.instance}, speedup {args.speedup:g}, physics {args.rate:g} Hz"
+          + (", MAVLink signing on" if args.signing_passphrase else ""))
     if world:
         print(f"sitl: world {world.name!r}, spawn {tuple(round(v, 3) for v in spawn)}")
     if streamer:

@@ -14,6 +14,7 @@ import errno
 import logging
 import socket
 import struct
+import time
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -42,6 +43,21 @@ class Link:
         self.stats = LinkStats()
         self.closed = False
         self._unencodable: set[str] = set()
+
+    def enable_signing(self, secret_key: bytes, link_id: int) -> None:
+        """MAVLink 2 signing: sign everything sent, accept only correctly signed input.
+
+        Timestamps are pymavlink's (wall clock since 2015, 10 us units): replay
+        protection needs real time, whatever the simulation's speed-up.
+        """
+        if len(secret_key) != 32:
+            raise ValueError("a MAVLink signing key is 32 bytes")
+        epoch_2015 = 1420070400
+        self.mav.signing.secret_key = secret_key
+        self.mav.signing.sign_outgoing = True
+        self.mav.signing.link_id = link_id
+        self.mav.signing.allow_unsigned_callback = None
+        self.mav.signing.timestamp = int((time.time() - epoch_2015) * 1e5)
 
     def fileno(self) -> int:
         raise NotImplementedError

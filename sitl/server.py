@@ -81,7 +81,8 @@ def free_instance(host: str = "127.0.0.1", *, candidates: list[int] | None = Non
 
 class SitlServer:
     def __init__(self, autopilot: Autopilot, *, host: str, ports: Ports, speedup: float = 1.0,
-                 system_id: int = 1, on_tick: Callable[[Autopilot], None] | None = None) -> None:
+                 system_id: int = 1, on_tick: Callable[[Autopilot], None] | None = None,
+                 signing_key: bytes | None = None) -> None:
         if not 0.01 <= speedup <= 1000.0:
             raise ValueError(f"speedup {speedup} outside [0.01, 1000]")
         self.ap = autopilot
@@ -95,7 +96,10 @@ class SitlServer:
         self.offboard = UdpLink("udp offboard", bind=(host, ports.offboard_local),
                                 remote=(host, ports.offboard_remote), system_id=system_id)
         self.tcp = TcpServer((host, ports.tcp), system_id=system_id)
+        self.signing_key = signing_key
+        self._next_link_id = 0
         for link, kind in ((self.gcs, "gcs"), (self.offboard, "onboard")):
+            self._sign(link)
             self.endpoint.add_link(link, kind)
             self.selector.register(link, selectors.EVENT_READ)
         self.selector.register(self.tcp, selectors.EVENT_READ)
@@ -113,12 +117,18 @@ class SitlServer:
             f"MAVLink TCP  server on {h}:{p.tcp} (MAVProxy, QGroundControl)",
         ]
 
+    def _sign(self, link: Link) -> None:
+        if self.signing_key is not None:
+            link.enable_signing(self.signing_key, self._next_link_id % 256)
+            self._next_link_id += 1
+
     def stop(self) -> None:
         self._running = False
 
     def _accept(self) -> None:
         client = self.tcp.accept()
         if client is not None:
+            self._sign(client)
             self.endpoint.add_link(client, "gcs")
             self.selector.register(client, selectors.EVENT_READ)
             log.info("TCP client connected: %s", client.name)

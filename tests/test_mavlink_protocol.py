@@ -10,6 +10,7 @@ wall clock, in the SITL and here.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import statistics
 import struct
@@ -641,3 +642,24 @@ def test_gcs_and_companion_talk_through_the_vehicle(gcs, api):
     gcs.wait_param("MIS_TAKEOFF_ALT", since=gcs_since)
     gcs.wait_sim(0.5)
     assert not api.received("PARAM_REQUEST_READ", since=api_since)
+
+
+@pytest.mark.integration
+def test_signing_accepts_only_signed_peers(start_sitl) -> None:
+    """--signing-passphrase: signed peers are answered, unsigned ones are ignored."""
+    sitl = start_sitl("--speedup", "4", "--signing-passphrase", "inspection")
+    key = hashlib.sha256(b"inspection").digest()
+    with MavPeer.udp(bind_port=sitl.ports.gcs_remote, sitl_port=sitl.ports.gcs_local) as peer:
+        peer.heartbeat()
+        beat = peer.heartbeat_of_autopilot(timeout_s=20)
+        assert beat.get_msgbuf()[2] & M.MAVLINK_IFLAG_SIGNED  # incompat_flags: signed
+        unsigned = peer.mark()
+        peer.command_long(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        time.sleep(1.0)
+        assert not peer.received("COMMAND_ACK", since=unsigned)
+        peer.mav.signing.secret_key = key
+        peer.mav.signing.sign_outgoing = True
+        peer.mav.signing.link_id = 7
+        peer.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        ack = peer.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
