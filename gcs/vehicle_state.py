@@ -1,0 +1,481 @@
+"""The ground station's model of the vehicle, fed by MAVLink messages from the link thread.
+
+Every message goes through ``VehicleState.handle`` (any thread); the page reads a
+consistent copy with ``snapshot()`` at its own fixed rate, so a fast ``--speedup`` only
+makes the model change faster, never the page redraw more often.
+
+What is listened to, and what it means here:
+
+- HEARTBEAT from component 1 (the autopilot): mode (PX4 / ArduPilot names), armed, the
+  heartbeat age; from component 191 (MAV_TYPE_ONBOARD_CONTROLLER): the companion is up.
+- GLOBAL_POSITION_INT: the vehicle position, turned into world ENU through the scene's
+  geodetic origin (so it is right for the SITL and for a real vehicle alike);
+  ATTITUDE_QUATERNION (NED/FRD) its attitude; LOCAL_POSITION_NED is used only to learn
+  where the autopilot's local frame sits in the world (for detections, below).
+- SYS_STATUS / BATTERY_STATUS (battery), GPS_RAW_INT (fix, satellites), HOME_POSITION,
+  EXTENDED_SYS_STATE (landed state), MISSION_CURRENT (active item).
+- STATUSTEXT from anyone: the log. From the companion, ``"Phase: <name>"`` sets the
+  companion phase.
+- NAMED_VALUE_FLOAT ``err_x`` / ``err_y`` / ``err_z`` (m, reference minus position, world
+  ENU axes, stamped with the vehicle's time_boot_ms): the tracking-error plot, and the
+  reference trail (position + error).
+
+Detections and captures, for the companion to send (standard common-dialect messages):
+
+- Foreign-object detection: DEBUG_VECT with ``name`` = ``"obj<N>"`` (N = the detection's
+  id, 0..999999; re-sending the same id moves that detection), ``x, y, z`` = the object's
+  estimated position in the autopilot's local NED frame (m, the frame of
+  LOCAL_POSITION_NED), ``time_usec`` = the vehicle's time. Its label comes from a
+  STATUSTEXT ``"Detected obj<N>: <label>"`` (e.g. ``"Detected obj1: vegetation on
+  line"``), before or after the DEBUG_VECT; without one the label is ``obj<N>``.
+- Inspection capture: CAMERA_IMAGE_CAPTURED with lat / lon (degE7), alt (mm AMSL),
+  image_index, capture_result (1 = success) and optionally file_url; its time_boot_ms is
+  the vehicle's time. The thumbnail is the camera frame nearest in time (see
+  ``camera_feed``).
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import math
+import re
+import threading
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs.modes import ARMED_FLAG, AUTOPILOT_PX4, mode_name
+from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu
+
+M = mavlink2
+AUTOPILOT_COMPONENT = 1
+COMPANION_COMPONENT = 191
+LINK_TIMEOUT_S = 3.0  # no heartbeat for this long: the vehicle is lost (MAVSDK uses 3 s)
+TRAIL_STEP_M = 0.02  # a new trail point once the vehicle moved this far
+MAX_TRAIL_POINTS = 20_000
+MAX_ERROR_ROWS = 6_000
+MAX_LOG_LINES = 200
+RESTART_BACKSTEP_S = 2.0  # time_boot_ms going back this far: the vehicle restarted
+
+_PHASE = re.compile(r"^\s*phase\s*:\s*(.+?)\s*$", re.IGNORECASE)
+_DETECTION_LABEL = re.compile(r"detected\s+(obj\d{1,6})\s*:\s*(.+?)\s*$", re.IGNORECASE)
+_DETECTION_NAME = re.compile(r"^obj(\d{1,6})$")
+SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
+                  "DEBUG")
+
+
+def text_of(raw: str | bytes) -> str:
+    """A MAVLink char[] field as text (NUL-terminated, possibly not UTF-8)."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("utf-8", errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+@dataclass(frozen=True)
+class LogLine:
+    wall_s: float  # time.time()
+    sim_s: float | None
+    component: int
+    severity: int
+    text: str
+
+    @property
+    def severity_name(self) -> str:
+        return SEVERITY_NAMES[self.severity] if 0 <= self.severity < 8 else str(self.severity)
+
+
+@dataclass(frozen=True)
+class Detection:
+    ident: str  # "obj<N>"
+    label: str
+    position_enu: tuple[float, float, float] | None
+    sim_s: float | None
+
+
+@dataclass(frozen=True)
+class Capture:
+    index: int
+    position_enu: tuple[float, float, float]
+    sim_s: float
+    success: bool
+    file_url: str
+
+
+@dataclass(frozen=True)
+class StateView:
+    """A consistent copy of the model at one instant (what the page draws)."""
+
+    now_wall_s: float
+    link_messages: int
+    last_message_wall_s: float | None
+    last_heartbeat_wall_s: float | None
+    autopilot: int | None
+    mode: str
+    armed: bool
+    system_status: int | None
+    landed_state: int | None
+    battery_v: float | None
+    battery_pct: int | None
+    battery_a: float | None
+    gps_fix: int | None
+    gps_sats: int | None
+    gps_eph_m: float | None
+    position_enu: tuple[float, float, float] | None
+    q_wxyz: tuple[float, float, float, float] | None
+    home_enu: tuple[float, float, float] | None
+    home_alt_amsl_m: float | None
+    sim_s: float | None
+    companion_heartbeat_wall_s: float | None
+    companion_phase: str
+    companion_text: str
+    mission_seq: int | None
+    mission_total: int | None
+    restarts: int
+    trail_len: int
+    reference_len: int
+    detections: tuple[Detection, ...]
+    captures: tuple[Capture, ...]
+    log: tuple[LogLine, ...]
+    error_rows: int
+
+    @property
+    def heartbeat_age_s(self) -> float | None:
+        if self.last_heartbeat_wall_s is None:
+            return None
+        return self.now_wall_s - self.last_heartbeat_wall_s
+
+    @property
+    def connected(self) -> bool:
+        age = self.heartbeat_age_s
+        return age is not None and age < LINK_TIMEOUT_S
+
+    @property
+    def companion_age_s(self) -> float | None:
+        if self.companion_heartbeat_wall_s is None:
+            return None
+        return self.now_wall_s - self.companion_heartbeat_wall_s
+
+    @property
+    def in_air(self) -> bool:
+        """Armed and not known to be on the ground (what makes a disarm dangerous)."""
+        return self.armed and self.landed_state != M.MAV_LANDED_STATE_ON_GROUND
+
+
+@dataclass
+class _Mutable:
+    link_messages: int = 0
+    last_message_wall_s: float | None = None
+    last_heartbeat_wall_s: float | None = None
+    autopilot: int | None = None
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int | None = None
+    landed_state: int | None = None
+    battery_v: float | None = None
+    battery_pct: int | None = None
+    battery_a: float | None = None
+    gps_fix: int | None = None
+    gps_sats: int | None = None
+    gps_eph_m: float | None = None
+    position_enu: tuple[float, float, float] | None = None
+    position_boot_ms: int | None = None
+    q_wxyz: tuple[float, float, float, float] | None = None
+    home_enu: tuple[float, float, float] | None = None
+    home_alt_amsl_m: float | None = None
+    boot_ms: int | None = None
+    companion_heartbeat_wall_s: float | None = None
+    companion_phase: str = ""
+    companion_text: str = ""
+    mission_seq: int | None = None
+    mission_total: int | None = None
+    restarts: int = 0
+    local_offset_enu: np.ndarray | None = None  # world ENU of the local frame's origin
+    detections: dict[str, Detection] = field(default_factory=dict)
+    captures: list[Capture] = field(default_factory=list)
+
+
+class VehicleState:
+    """Thread-safe model of one vehicle (system ``system_id``) and its companion."""
+
+    def __init__(self, origin: GeodeticOrigin, *, system_id: int = 1) -> None:
+        self.origin = origin
+        self.system_id = system_id
+        self._lock = threading.Lock()
+        self._m = _Mutable()
+        self._trail: list[tuple[float, float, float]] = []
+        self._reference: list[tuple[float, float, float]] = []
+        self._errors: collections.deque[tuple[float, float, float, float]] = \
+            collections.deque(maxlen=MAX_ERROR_ROWS)
+        self._pending_error: tuple[int, list[float]] | None = None
+        self._log: collections.deque[LogLine] = collections.deque(maxlen=MAX_LOG_LINES)
+        self._labels: dict[str, str] = {}
+        self.trail_generation = 0  # bumped when the trail is cleared (new flight, restart)
+
+    # --- input ------------------------------------------------------------------------
+
+    def handle(self, msg: mavlink2.MAVLink_message, *, wall_s: float | None = None) -> None:
+        """Update the model from one received message (ignores other systems)."""
+        if msg.get_srcSystem() != self.system_id and msg.get_type() != "HEARTBEAT":
+            return
+        now = time.time() if wall_s is None else wall_s
+        kind = msg.get_type()
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        with self._lock:
+            self._m.link_messages += 1
+            self._m.last_message_wall_s = now
+            if handler is not None:
+                # A malformed field never takes the ground station down.
+                with contextlib.suppress(ValueError, ArithmeticError, TypeError, IndexError):
+                    handler(msg, now)
+
+    def _time(self, boot_ms: int) -> None:
+        previous = self._m.boot_ms
+        if previous is not None and boot_ms < previous - RESTART_BACKSTEP_S * 1000:
+            self._m.restarts += 1
+            self._clear_flight()
+            self._log.append(LogLine(time.time(), boot_ms / 1000, 0, 5,
+                                     "GCS: vehicle clock went back: vehicle restarted"))
+            self._m.detections.clear()
+            self._m.captures.clear()
+            self._m.companion_phase = ""
+        self._m.boot_ms = boot_ms
+
+    def _clear_flight(self) -> None:
+        self._trail = []
+        self._reference = []
+        self._errors.clear()
+        self._pending_error = None
+        self.trail_generation += 1
+
+    def _on_heartbeat(self, msg: mavlink2.MAVLink_heartbeat_message, now: float) -> None:
+        if msg.get_srcSystem() != self.system_id:
+            return
+        comp = msg.get_srcComponent()
+        if comp == AUTOPILOT_COMPONENT and msg.autopilot != M.MAV_AUTOPILOT_INVALID:
+            was_armed = bool(self._m.base_mode & ARMED_FLAG)
+            self._m.last_heartbeat_wall_s = now
+            self._m.autopilot = msg.autopilot
+            self._m.base_mode = msg.base_mode
+            self._m.custom_mode = msg.custom_mode
+            self._m.system_status = msg.system_status
+            if msg.base_mode & ARMED_FLAG and not was_armed:
+                self._clear_flight()  # each flight draws its own trail
+        elif comp == COMPANION_COMPONENT or msg.type == M.MAV_TYPE_ONBOARD_CONTROLLER:
+            self._m.companion_heartbeat_wall_s = now
+
+    def _on_global_position_int(self, msg: mavlink2.MAVLink_global_position_int_message,
+                                now: float) -> None:
+        if msg.get_srcComponent() != AUTOPILOT_COMPONENT:
+            return
+        if msg.lat == 0 and msg.lon == 0:
+            return  # no position yet
+        self._time(msg.time_boot_ms)
+        enu = self.origin.geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        if not np.all(np.isfinite(enu)):
+            return
+        pos = (float(enu[0]), float(enu[1]), float(enu[2]))
+        self._m.position_enu = pos
+        self._m.position_boot_ms = msg.time_boot_ms
+        if not self._trail or math.dist(self._trail[-1], pos) >= TRAIL_STEP_M:
+            self._trail.append(pos)
+            if len(self._trail) > MAX_TRAIL_POINTS:
+                self._trail = self._trail[::2]  # keep the whole flight, coarser
+
+    def _on_local_position_ned(self, msg: mavlink2.MAVLink_local_position_ned_message,
+                               now: float) -> None:
+        if msg.get_srcComponent() != AUTOPILOT_COMPONENT or self._m.position_enu is None:
+            return
+        if self._m.position_boot_ms is None or \
+                abs(msg.time_boot_ms - self._m.position_boot_ms) > 150:
+            return
+        local = ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float))
+        offset = np.asarray(self._m.position_enu) - local
+        if not np.all(np.isfinite(offset)):
+            return
+        previous = self._m.local_offset_enu
+        if previous is None or np.linalg.norm(offset - previous) > 1.0:
+            self._m.local_offset_enu = offset  # first estimate, or the origin moved
+        else:
+            self._m.local_offset_enu = previous + 0.05 * (offset - previous)  # GPS rounding
+
+    def _on_attitude_quaternion(self, msg: mavlink2.MAVLink_attitude_quaternion_message,
+                                now: float) -> None:
+        if msg.get_srcComponent() != AUTOPILOT_COMPONENT:
+            return
+        q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+        n = float(np.linalg.norm(q))
+        if not math.isfinite(n) or n < 0.5:
+            return
+        q = quat_ned_frd_to_enu_flu(q / n)
+        self._m.q_wxyz = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+    def _on_sys_status(self, msg: mavlink2.MAVLink_sys_status_message, now: float) -> None:
+        if msg.get_srcComponent() != AUTOPILOT_COMPONENT:
+            return
+        if msg.voltage_battery not in (0, 65535):
+            self._m.battery_v = msg.voltage_battery / 1000
+        if msg.battery_remaining >= 0:
+            self._m.battery_pct = msg.battery_remaining
+        if msg.current_battery >= 0:
+            self._m.battery_a = msg.current_battery / 100
+
+    def _on_battery_status(self, msg: mavlink2.MAVLink_battery_status_message,
+                           now: float) -> None:
+        cells = [v for v in msg.voltages if v not in (0, 65535)]
+        if cells:
+            self._m.battery_v = sum(cells) / 1000
+        if msg.battery_remaining >= 0:
+            self._m.battery_pct = msg.battery_remaining
+        if msg.current_battery >= 0:
+            self._m.battery_a = msg.current_battery / 100
+
+    def _on_gps_raw_int(self, msg: mavlink2.MAVLink_gps_raw_int_message, now: float) -> None:
+        self._m.gps_fix = msg.fix_type
+        self._m.gps_sats = None if msg.satellites_visible == 255 else msg.satellites_visible
+        self._m.gps_eph_m = None if msg.eph == 65535 else msg.eph / 100
+
+    def _on_home_position(self, msg: mavlink2.MAVLink_home_position_message,
+                          now: float) -> None:
+        alt = msg.altitude * 1e-3
+        enu = self.origin.geodetic_to_enu(msg.latitude * 1e-7, msg.longitude * 1e-7, alt)
+        self._m.home_enu = (float(enu[0]), float(enu[1]), float(enu[2]))
+        self._m.home_alt_amsl_m = alt
+
+    def _on_extended_sys_state(self, msg: mavlink2.MAVLink_extended_sys_state_message,
+                               now: float) -> None:
+        self._m.landed_state = msg.landed_state
+
+    def _on_mission_current(self, msg: mavlink2.MAVLink_mission_current_message,
+                            now: float) -> None:
+        self._m.mission_seq = msg.seq
+        total = getattr(msg, "total", 0)
+        self._m.mission_total = None if total in (0, 65535) else total
+
+    def _on_statustext(self, msg: mavlink2.MAVLink_statustext_message, now: float) -> None:
+        text = text_of(msg.text)
+        comp = msg.get_srcComponent()
+        sim = None if self._m.boot_ms is None else self._m.boot_ms / 1000
+        self._log.append(LogLine(now, sim, comp, msg.severity, text))
+        if comp == COMPANION_COMPONENT:
+            self._m.companion_text = text
+            phase = _PHASE.match(text)
+            if phase:
+                self._m.companion_phase = phase.group(1)
+        label = _DETECTION_LABEL.search(text)
+        if label:
+            ident = label.group(1).lower()
+            self._labels[ident] = label.group(2)
+            old = self._m.detections.get(ident)
+            if old is not None:
+                self._m.detections[ident] = replace(old, label=label.group(2))
+            else:
+                self._m.detections[ident] = Detection(ident, label.group(2), None, sim)
+
+    def _on_named_value_float(self, msg: mavlink2.MAVLink_named_value_float_message,
+                              now: float) -> None:
+        name = text_of(msg.name)
+        if name not in ("err_x", "err_y", "err_z") or not math.isfinite(msg.value):
+            return
+        axis = "xyz".index(name[-1])
+        pending = self._pending_error
+        if pending is not None and pending[0] != msg.time_boot_ms:
+            self._flush_error()
+            pending = None
+        if pending is None:
+            pending = (msg.time_boot_ms, [math.nan, math.nan, math.nan])
+            self._pending_error = pending
+        pending[1][axis] = float(msg.value)
+        if all(math.isfinite(v) for v in pending[1]):
+            self._flush_error()
+
+    def _flush_error(self) -> None:
+        if self._pending_error is None:
+            return
+        boot_ms, (ex, ey, ez) = self._pending_error
+        self._pending_error = None
+        self._errors.append((boot_ms / 1000, ex, ey, ez))
+        pos = self._m.position_enu
+        if pos is not None and all(math.isfinite(v) for v in (ex, ey, ez)):
+            ref = (pos[0] + ex, pos[1] + ey, pos[2] + ez)
+            if not self._reference or math.dist(self._reference[-1], ref) >= TRAIL_STEP_M:
+                self._reference.append(ref)
+                if len(self._reference) > MAX_TRAIL_POINTS:
+                    self._reference = self._reference[::2]
+
+    def _on_debug_vect(self, msg: mavlink2.MAVLink_debug_vect_message, now: float) -> None:
+        name = text_of(msg.name)
+        match = _DETECTION_NAME.match(name)
+        if not match:
+            return
+        local = np.array([msg.x, msg.y, msg.z], dtype=float)
+        if not np.all(np.isfinite(local)):
+            return
+        offset = self._m.local_offset_enu
+        enu = ned_to_enu(local) + (offset if offset is not None else 0.0)
+        self._m.detections[name] = Detection(
+            name, self._labels.get(name, name), (float(enu[0]), float(enu[1]), float(enu[2])),
+            None if self._m.boot_ms is None else self._m.boot_ms / 1000)
+
+    def _on_camera_image_captured(self, msg: mavlink2.MAVLink_camera_image_captured_message,
+                                  now: float) -> None:
+        if msg.lat == 0 and msg.lon == 0:
+            return
+        enu = self.origin.geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        if not np.all(np.isfinite(enu)):
+            return
+        captures = [c for c in self._m.captures if c.index != msg.image_index]
+        captures.append(Capture(msg.image_index, (float(enu[0]), float(enu[1]), float(enu[2])),
+                                msg.time_boot_ms / 1000, msg.capture_result == 1,
+                                text_of(msg.file_url)))
+        self._m.captures = captures[-200:]
+
+    def _on_mission_item_reached(self, msg: mavlink2.MAVLink_message, now: float) -> None:
+        self._m.mission_seq = msg.seq
+
+    # --- output -----------------------------------------------------------------------
+
+    def snapshot(self, *, now_wall_s: float | None = None) -> StateView:
+        now = time.time() if now_wall_s is None else now_wall_s
+        with self._lock:
+            m = self._m
+            autopilot = m.autopilot if m.autopilot is not None else AUTOPILOT_PX4
+            mode = mode_name(autopilot, m.base_mode, m.custom_mode) \
+                if m.last_heartbeat_wall_s is not None else "unknown"
+            return StateView(
+                now_wall_s=now, link_messages=m.link_messages,
+                last_message_wall_s=m.last_message_wall_s,
+                last_heartbeat_wall_s=m.last_heartbeat_wall_s, autopilot=m.autopilot,
+                mode=mode, armed=bool(m.base_mode & ARMED_FLAG), system_status=m.system_status,
+                landed_state=m.landed_state, battery_v=m.battery_v, battery_pct=m.battery_pct,
+                battery_a=m.battery_a, gps_fix=m.gps_fix, gps_sats=m.gps_sats,
+                gps_eph_m=m.gps_eph_m, position_enu=m.position_enu, q_wxyz=m.q_wxyz,
+                home_enu=m.home_enu, home_alt_amsl_m=m.home_alt_amsl_m,
+                sim_s=None if m.boot_ms is None else m.boot_ms / 1000,
+                companion_heartbeat_wall_s=m.companion_heartbeat_wall_s,
+                companion_phase=m.companion_phase,
+                companion_text=m.companion_text, mission_seq=m.mission_seq,
+                mission_total=m.mission_total, restarts=m.restarts,
+                trail_len=len(self._trail), reference_len=len(self._reference),
+                detections=tuple(m.detections.values()), captures=tuple(m.captures),
+                log=tuple(self._log), error_rows=len(self._errors))
+
+    def trail(self) -> tuple[int, np.ndarray]:
+        """(generation, N x 3 ENU points of the actual path of this flight)."""
+        with self._lock:
+            return self.trail_generation, np.array(self._trail, dtype=float).reshape(-1, 3)
+
+    def reference_trail(self) -> np.ndarray:
+        """N x 3 ENU points of the companion's reference (position + tracking error)."""
+        with self._lock:
+            return np.array(self._reference, dtype=float).reshape(-1, 3)
+
+    def errors(self, *, window_s: float | None = None) -> np.ndarray:
+        """N x 4 rows (sim time s, err_x, err_y, err_z), the last ``window_s`` seconds."""
+        with self._lock:
+            rows = np.array(self._errors, dtype=float).reshape(-1, 4)
+        if window_s is not None and len(rows):
+            rows = rows[rows[:, 0] >= rows[-1, 0] - window_s]
+        return rows
