@@ -83,7 +83,10 @@ class InspectionConfig:
     hover_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.9)  # from the object
     inspect_yaws_rad: tuple[float, ...] = tuple(math.radians(a) for a in (0, -40, 40, 0))
     dwell_s: float = 1.0
-    yaw_rate_rad_s: float = 0.5
+    # Turned at 50 Hz in steps, yaw makes the attitude loop ask for a jittering rotor
+    # differential; through thrust ∝ ω² that costs mean thrust: 0.5 rad/s sagged 4 mm
+    # while turning, 0.25 rad/s 0.6 mm.
+    yaw_rate_rad_s: float = 0.25
     hover_tolerance_m: float = 0.03
     approach_speed_m_s: float = 0.2
     resume_margin_m: float = 0.3  # past the object before TRACK again
@@ -180,13 +183,21 @@ class InspectionFlight:
     # --- geometry and replanning -------------------------------------------------------
 
     def _direction(self) -> np.ndarray:
-        """Unit direction of the (first) horizontal inspection leg of the plan."""
+        """Unit direction of the plan's longest horizontal leg: the inspected line.
+
+        The longest, not the first: the climb starts where the vehicle stands, a few
+        millimetres off the waypoint, which leaves a tiny horizontal leg after it.
+        """
         targets = [np.array(leg.target_m) for leg in self.plan.legs]
+        best, best_length = None, 0.0
         for a, b in itertools.pairwise(targets):
             d = b - a
-            if math.hypot(d[0], d[1]) > 1e-6 and abs(d[2]) < 1e-6:
-                return d / np.linalg.norm(d)
-        return np.array([math.cos(self.base_yaw), math.sin(self.base_yaw), 0.0])
+            length = math.hypot(d[0], d[1])
+            if length > best_length and abs(d[2]) < 1e-6:
+                best, best_length = d / np.linalg.norm(d), length
+        if best is None:
+            return np.array([math.cos(self.base_yaw), math.sin(self.base_yaw), 0.0])
+        return best
 
     def _along(self, delta: np.ndarray) -> float:
         return float(np.dot(delta, self._direction()))

@@ -207,7 +207,12 @@ def _vector(name: str, value: ArrayLike) -> np.ndarray:
 
 
 def _line_phase(delta: np.ndarray) -> Phase:
-    if math.hypot(delta[0], delta[1]) > _VERTICAL_TOL_M:
+    """Mostly vertical legs climb or descend; the others inspect.
+
+    By the dominant direction, so that a climb started a few millimetres off the
+    waypoint's vertical (position noise at the take-off) is still a take-off.
+    """
+    if math.hypot(delta[0], delta[1]) > max(abs(delta[2]), _VERTICAL_TOL_M):
         return "inspect"
     return "takeoff" if delta[2] > 0.0 else "descend"
 
