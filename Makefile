@@ -26,7 +26,7 @@ demo: $(STAMP)
 	$(PY) tools/demo.py
 
 bench: $(STAMP)
-	$(PY) bench/bench_physics.py
+	for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
 
 clean-venv:
 	rm -rf $(VENV)
