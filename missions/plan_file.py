@@ -38,8 +38,8 @@ from missions.mission import (
     MissionError,
     MissionItem,
 )
+from missions.textfile import DEFAULT_MAX_BYTES, atomic_write_text, read_limited_text
 
-DEFAULT_MAX_BYTES = 1_000_000
 PLAN_FILE_VERSION = 1
 MISSION_VERSION = 2
 FIRMWARE_PX4 = 12
@@ -65,19 +65,8 @@ class PlanFileError(MissionError):
 
 def load_plan(path: str | os.PathLike[str], *, max_bytes: int = DEFAULT_MAX_BYTES) -> Mission:
     """Read a QGroundControl .plan file."""
-    source = str(path)
-    try:
-        with open(path, "rb") as f:
-            data = f.read(max_bytes + 1)
-    except OSError as exc:
-        raise PlanFileError(f"{source}: cannot read: {exc.strerror or exc}") from exc
-    if len(data) > max_bytes:
-        raise PlanFileError(f"{source}: file larger than the {max_bytes} byte limit")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise PlanFileError(f"{source}: not UTF-8 text (byte {exc.start})") from exc
-    return parse_plan(text, source=source, max_bytes=max_bytes)
+    text = read_limited_text(path, max_bytes=max_bytes, error=PlanFileError)
+    return parse_plan(text, source=str(path), max_bytes=max_bytes)
 
 
 def parse_plan(text: str, *, source: str = "<string>",
@@ -193,17 +182,6 @@ def _altitude_keys_agree(item: MissionItem, keys: dict[str, Any]) -> bool:
 def _check_writable(name: str, values: tuple[float, ...]) -> None:
     if not all(math.isfinite(v) for v in values):
         raise PlanFileError(f"cannot write plan: {name} is not finite: {values}")
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write through a temporary file and a rename, so a reader never sees half a file."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise MissionError(f"{path}: cannot write: {exc.strerror or exc}") from exc
 
 
 # --- reading -------------------------------------------------------------------------

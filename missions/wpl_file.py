@@ -22,7 +22,8 @@ import os
 from pathlib import Path
 
 from missions.mission import GLOBAL_FRAMES, Command, Frame, Mission, MissionError, MissionItem
-from missions.plan_file import DEFAULT_MAX_BYTES, NAN, atomic_write_text
+from missions.plan_file import NAN
+from missions.textfile import DEFAULT_MAX_BYTES, atomic_write_text, read_limited_text
 
 HEADER = "QGC WPL 110"
 COLUMNS = ("INDEX", "CURRENT_WP", "COORD_FRAME", "COMMAND", "PARAM1", "PARAM2", "PARAM3",
@@ -36,19 +37,8 @@ class WplFileError(MissionError):
 
 def load_wpl(path: str | os.PathLike[str], *, max_bytes: int = DEFAULT_MAX_BYTES) -> Mission:
     """Read a ``QGC WPL 110`` file."""
-    source = str(path)
-    try:
-        with open(path, "rb") as f:
-            data = f.read(max_bytes + 1)
-    except OSError as exc:
-        raise WplFileError(f"{source}: cannot read: {exc.strerror or exc}") from exc
-    if len(data) > max_bytes:
-        raise WplFileError(f"{source}: file larger than the {max_bytes} byte limit")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise WplFileError(f"{source}: not UTF-8 text (byte {exc.start})") from exc
-    return parse_wpl(text, source=source, max_bytes=max_bytes)
+    text = read_limited_text(path, max_bytes=max_bytes, error=WplFileError)
+    return parse_wpl(text, source=str(path), max_bytes=max_bytes)
 
 
 def parse_wpl(text: str, *, source: str = "<string>",
