@@ -1,0 +1,72 @@
+"""Companion vision: the conductor and foreign objects in the downward camera's frames.
+
+Pure functions and frozen results (tracker issue 5, "Vision"); no import of ``sitl``,
+``gcs`` or ``lockstep``. The pipeline follows the paper's section 4.4:
+
+    det = detect(image_bgr)                       # any resolution, no intrinsics
+    det.lines[0]                                  # best conductor: x1, y1, x2, y2,
+                                                  # rho_px, theta_rad, confidence
+    det.objects                                   # x, y, w, h, on_line, confidence
+
+    est = line_geometry(det.lines[0].line, camera, pos_enu, q_wxyz, line_height_m=0.6)
+    est.lateral_offset_m, est.heading_error_rad   # signed, see geometry.py
+    obj = object_geometry(det.objects[0], camera, pos_enu, q_wxyz, line=est)
+
+    tracker = LineTracker()                       # temporal filter, "lost" after N
+    track = tracker.update(detect(image, prior=tracker.prior))
+    debouncer = ObjectDebouncer()                 # confirmed after K of N frames
+    confirmed = debouncer.update([obj, ...])
+
+Modules: ``imageline`` (normal form, clipping), ``params`` (VisionParams), ``lines``
+(Hough candidates, scoring, ranking), ``profiles`` (cross-profile ridge test and line
+fit), ``objects`` (foreign objects in a band along the line), ``pipeline``
+(``detect``), ``geometry`` (world quantities from a pose), ``tracking`` (LineTracker,
+ObjectDebouncer), ``overlay`` (annotated frames), ``sources`` (SITL stream and
+cv2.VideoCapture frame sources), ``__main__`` (CLI), ``score`` (against the
+renderer's truth; a script that imports the SITL).
+"""
+
+from companion.vision.geometry import (
+    DEFAULT_LINE_HEIGHT_M,
+    LineEstimate,
+    ObjectEstimate,
+    line_geometry,
+    object_geometry,
+)
+from companion.vision.imageline import ImageLine
+from companion.vision.lines import DetectedLine
+from companion.vision.objects import DetectedObject
+from companion.vision.params import VisionParams
+from companion.vision.pipeline import FrameDetections, detect
+from companion.vision.tracking import (
+    DebounceParams,
+    LineTrack,
+    LineTracker,
+    ObjectDebouncer,
+    ObjectTrack,
+    TrackerParams,
+    debounce_step,
+    update_line_track,
+)
+
+__all__ = [
+    "DEFAULT_LINE_HEIGHT_M",
+    "DebounceParams",
+    "DetectedLine",
+    "DetectedObject",
+    "FrameDetections",
+    "ImageLine",
+    "LineEstimate",
+    "LineTrack",
+    "LineTracker",
+    "ObjectDebouncer",
+    "ObjectEstimate",
+    "ObjectTrack",
+    "TrackerParams",
+    "VisionParams",
+    "debounce_step",
+    "detect",
+    "line_geometry",
+    "object_geometry",
+    "update_line_track",
+]

@@ -1,0 +1,308 @@
+"""Conductor lines: Hough candidates, cross-profile scoring, confidence and ranking.
+
+Candidates (the paper's section 4.4 pipeline, on the work image, i.e. the frame
+downscaled by an integer factor to about ``VisionParams.work_width_px``): grayscale,
+Gaussian blur, Canny edges, standard Hough transform. Before the Hough, the Canny
+edges are gated by a thin-ridge map (white and black morphological top-hat): only
+edges with a thin ridge next to them survive, i.e. the two close parallel edges of a
+wire. This discards most texture and every isolated step edge, and makes the Hough
+cheap. Hough peaks are grouped (the two edges of one wire are one conductor).
+
+Scoring: ``profiles.measure_lines`` refines each candidate on the full-resolution
+image and measures its cross profile. The confidence in [0, 1] is a product of
+saturating terms:
+
+- ridge signal-to-noise (contrast against both sides over the flank noise),
+- coverage (the ridge is present along the whole visible line: wires span the frame),
+- straightness (RMS of the ridge centres about the fitted line),
+- thinness (a core as wide as the widest width searched is a band, not a wire),
+- not a shadow: a DARK line whose colour is its background's darkened by the same
+  factor in every channel (chromaticity kept) is a cast shadow; the conductor is
+  grey metal whose colour differs from the ground's. The shadow stays in
+  ``candidates`` with ``shadow_score`` near 1 and a low confidence; it is not reported
+  as a line. On grayscale input this test is off (score 0).
+- parallel: lines not parallel to the best one are penalised (the conductors of one
+  span are nearly parallel).
+
+Ranking: confidence minus ``centre_weight`` times the line's distance from the image
+centre over the half diagonal. With two conductors of equal confidence the one under
+the vehicle (nearest the image centre) ranks first.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.vision.imageline import (
+    ImageLine,
+    angle_difference_rad,
+    centred_form,
+    from_centred,
+    line_difference,
+)
+from companion.vision.params import VisionParams
+from companion.vision.profiles import ProfileFit, measure_lines
+
+
+@dataclass(frozen=True)
+class DetectedLine:
+    """A conductor candidate in the image, with its measurements and confidence.
+
+    Pixel coordinates as ``ImageLine``; ``width_px`` and ``contrast`` (grey levels)
+    from the cross profile; ``polarity`` +1 brighter than the ground, -1 darker.
+    """
+
+    line: ImageLine
+    confidence: float
+    rank_score: float
+    polarity: int
+    width_px: float
+    contrast: float
+    snr: float
+    coverage: float
+    residual_px: float
+    shadow_score: float
+    votes: int
+    fit: ProfileFit
+
+    @property
+    def x1(self) -> float:
+        return self.line.x1
+
+    @property
+    def y1(self) -> float:
+        return self.line.y1
+
+    @property
+    def x2(self) -> float:
+        return self.line.x2
+
+    @property
+    def y2(self) -> float:
+        return self.line.y2
+
+    @property
+    def rho_px(self) -> float:
+        return self.line.rho_px
+
+    @property
+    def theta_rad(self) -> float:
+        return self.line.theta_rad
+
+    @property
+    def angle_rad(self) -> float:
+        return self.line.angle_rad
+
+    def to_dict(self) -> dict:
+        return {"x1": self.x1, "y1": self.y1, "x2": self.x2, "y2": self.y2,
+                "confidence": self.confidence}
+
+
+@dataclass(frozen=True)
+class WorkImage:
+    """The frame prepared once: full-resolution BGR, the downscaled grey work image."""
+
+    bgr: np.ndarray
+    small_bgr: np.ndarray  # work resolution
+    grey_blur: np.ndarray  # work resolution, grey, blurred
+    factor: int
+    colour: bool
+
+
+def prepare(image_bgr: np.ndarray, params: VisionParams) -> WorkImage:
+    """Validate the frame and build the work image (grayscale, downscale, blur)."""
+    img = np.asarray(image_bgr)
+    if not isinstance(image_bgr, np.ndarray) or img.dtype != np.uint8:
+        raise ValueError(f"image must be a uint8 numpy array, got "
+                         f"{getattr(img, 'dtype', type(image_bgr))}")
+    colour = True
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        colour = False
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    elif img.ndim == 3 and img.shape[2] == 1:
+        img = cv2.cvtColor(img[:, :, 0], cv2.COLOR_GRAY2BGR)
+        colour = False
+    elif not (img.ndim == 3 and img.shape[2] == 3):
+        raise ValueError(f"image must be H x W (grey) or H x W x 3 (BGR), got shape {img.shape}")
+    h, w = img.shape[:2]
+    if h < 16 or w < 16:
+        raise ValueError(f"image must be at least 16 x 16 px, got {w} x {h}")
+    f = params.downscale(w)
+    small = img if f == 1 else cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA)
+    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+    k = params.blur_ksize
+    blur = cv2.GaussianBlur(grey, (k, k), 0) if k > 1 else grey
+    return WorkImage(bgr=np.ascontiguousarray(img), small_bgr=small, grey_blur=blur, factor=f,
+                     colour=colour)
+
+
+def ridge_map(grey: np.ndarray, kernel_px: int) -> np.ndarray:
+    """Thin-ridge strength: max of the white and black top-hat (uint8)."""
+    k = cv2.getStructuringElement(cv2.MORPH_RECT, (kernel_px, kernel_px))
+    return cv2.max(cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, k),
+                   cv2.morphologyEx(grey, cv2.MORPH_BLACKHAT, k))
+
+
+def gated_edges(grey: np.ndarray, params: VisionParams) -> np.ndarray:
+    """Canny edges next to a thin ridge (the two edges of a wire), uint8 0/255."""
+    ridge = ridge_map(grey, params.ridge_kernel_px)
+    mean, std = cv2.meanStdDev(ridge)
+    thr = max(params.ridge_min_grey, float(mean[0, 0] + params.ridge_k_std * std[0, 0]))
+    _, mask = cv2.threshold(ridge, thr, 255, cv2.THRESH_BINARY)
+    # Canny's gradient on a 3x3 Sobel is about twice the step in grey levels once blurred.
+    edges = cv2.Canny(grey, thr, 2.0 * thr, L2gradient=False)
+    near = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3)))
+    return cv2.bitwise_and(edges, near)
+
+
+def hough_candidates(edges: np.ndarray, factor: int, width: int, height: int,
+                     params: VisionParams, *, theta_range: tuple[float, float] | None = None,
+                     offset_uv: tuple[float, float] = (0.0, 0.0),
+                     rotation_rad: float = 0.0,
+                     votes: int | None = None) -> list[tuple[ImageLine, int]]:
+    """Standard Hough on the work-image edges; peaks grouped; lines in full-res pixels.
+
+    ``theta_range`` limits the Hough's normal angles (radians, within [0, pi]).
+    ``offset_uv``/``rotation_rad`` map a rectified strip's coordinates back to the
+    work image: p_work = R(rotation) @ p_strip + offset.
+    """
+    h_w, w_w = edges.shape[:2]
+    if votes is None:
+        votes = max(8, int(params.hough_votes_frac * min(h_w, w_w)))
+    step = math.radians(params.hough_theta_deg)
+    if theta_range is None:
+        res = cv2.HoughLinesWithAccumulator(edges, 1, step, votes)
+    else:
+        res = cv2.HoughLinesWithAccumulator(edges, 1, step, votes, min_theta=theta_range[0],
+                                            max_theta=theta_range[1])
+    if res is None:
+        return []
+    peaks = res.reshape(-1, 3)[: params.max_hough_peaks]
+    # Work pixel centre (i, j) covers full-res pixels [f i, f i + f): centre f i + (f-1)/2.
+    f = float(factor)
+    half = 0.5 * (f - 1.0)
+    groups: list[list[float]] = []  # [sum_w, sum_w*rho_c, sum_w*theta, ref_rho, ref_theta, votes]
+    for rho_s, theta_s, n in peaks.tolist():
+        # Back to the work image: normal rotates, rho shifts by the offset.
+        theta_w = theta_s + rotation_rad
+        rho_w = rho_s + offset_uv[0] * math.cos(theta_w) + offset_uv[1] * math.sin(theta_w)
+        # Work -> full resolution: u_full = f u_work + half.
+        rho = f * rho_w + half * (math.cos(theta_w) + math.sin(theta_w))
+        line = (rho, theta_w)
+        for g in groups:
+            dth, drho = line_difference((g[3], g[4]), line, width, height)
+            if abs(dth) <= math.radians(3.0) and abs(drho) <= max(3.0 * f, 0.02 * width):
+                rc, tc = centred_form(g[3], g[4], width, height)
+                g[0] += n
+                g[1] += n * (rc + drho)
+                g[2] += n * (tc + dth)
+                g[5] += n
+                break
+        else:
+            rc, tc = centred_form(rho, theta_w, width, height)
+            groups.append([float(n), n * rc, n * tc, rho, theta_w, float(n)])
+        if len(groups) >= params.max_candidates:
+            break
+    out = []
+    for g in groups:
+        rho, theta = from_centred(g[1] / g[0], g[2] / g[0], width, height)
+        ln = ImageLine.from_normal(rho, theta, width, height)
+        if ln is not None:
+            out.append((ln, int(g[5])))
+    return out
+
+
+def _ramp(x: float, lo: float, hi: float) -> float:
+    if hi == lo:
+        return 1.0 if x >= hi else 0.0
+    return min(1.0, max(0.0, (x - lo) / (hi - lo)))
+
+
+def shadow_score(fit: ProfileFit, params: VisionParams) -> float:
+    """1 for a dark line with the background's chromaticity (a cast shadow), else ~0."""
+    if fit.polarity > 0:
+        return 0.0
+    core = np.array(fit.core_bgr)
+    flank = np.array(fit.flank_bgr)
+    if not (np.all(np.isfinite(core)) and np.all(np.isfinite(flank))):
+        return 0.0
+    # Channels near black carry little chromaticity (and sensor noise clipped at 0
+    # biases them): judge on the channels at least 0.6 times as bright as the brightest.
+    use = flank >= max(8.0, 0.6 * float(flank.max()))
+    if np.count_nonzero(use) < 2:
+        return 0.0
+    ratio = (core[use] + 0.5) / (flank[use] + 0.5)
+    mean = float(ratio.mean())
+    if mean > params.shadow_max_ratio:
+        return 0.0
+    spread = float((ratio.max() - ratio.min()) / max(mean, 1e-6))
+    return 1.0 - _ramp(spread, params.shadow_spread_lo, params.shadow_spread_hi)
+
+
+def score_fit(fit: ProfileFit, width: int, params: VisionParams) -> tuple[float, float]:
+    """(confidence before the parallelism term, shadow score) of a measured candidate."""
+    sc = params.scale(width)
+    snr = _ramp(fit.snr, params.snr_lo, params.snr_hi)
+    cov = _ramp(fit.coverage, params.coverage_lo, params.coverage_hi)
+    straight = 1.0 - _ramp(fit.residual_px, params.residual_hi_px * sc,
+                           params.residual_lo_px * sc)
+    max_w = max(3, round(params.profile_max_width_px * sc))
+    thin = 1.0 if fit.width_px < max_w else 0.3
+    shadow = shadow_score(fit, params)
+    conf = snr * cov * (0.3 + 0.7 * straight) * thin * (1.0 - params.shadow_penalty * shadow)
+    return conf, shadow
+
+
+def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
+                *, colour: bool = True) -> list[DetectedLine]:
+    """Measure, score, de-duplicate and rank candidates (all of them, best first)."""
+    h, w = bgr.shape[:2]
+    fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour)
+    scored: list[DetectedLine] = []
+    for (_, votes), fit in zip(candidates, fits, strict=True):
+        if fit is None:
+            continue
+        conf, shadow = score_fit(fit, w, params)
+        scored.append(DetectedLine(
+            line=fit.line, confidence=conf, rank_score=conf, polarity=fit.polarity,
+            width_px=fit.width_px, contrast=fit.contrast, snr=fit.snr, coverage=fit.coverage,
+            residual_px=fit.residual_px, shadow_score=shadow, votes=votes, fit=fit))
+    scored.sort(key=lambda d: -d.confidence)
+    # Candidates that converged onto the same ridge: keep the most confident.
+    sc = params.scale(w)
+    kept: list[DetectedLine] = []
+    for d in scored:
+        dup = False
+        for k in kept:
+            dth, drho = line_difference((k.rho_px, k.theta_rad), (d.rho_px, d.theta_rad), w, h)
+            if abs(dth) < math.radians(2.0) and abs(drho) < max(2.0 * sc, k.width_px):
+                dup = True
+                break
+        if not dup:
+            kept.append(d)
+    if not kept:
+        return []
+    ref = kept[0].angle_rad
+    half_diag = 0.5 * math.hypot(w, h)
+    cx, cy = 0.5 * (w - 1), 0.5 * (h - 1)
+    out = []
+    for d in kept:
+        conf = d.confidence
+        if abs(angle_difference_rad(ref, d.angle_rad)) > math.radians(params.parallel_tol_deg):
+            conf *= params.nonparallel_factor
+        dist = abs(d.line.signed_distance_px(cx, cy)) / half_diag
+        out.append(_replace_scores(d, conf, conf - params.centre_weight * dist))
+    out.sort(key=lambda d: -d.rank_score)
+    return out
+
+
+def _replace_scores(d: DetectedLine, conf: float, rank: float) -> DetectedLine:
+    from dataclasses import replace
+
+    return replace(d, confidence=float(min(1.0, max(0.0, conf))), rank_score=float(rank))

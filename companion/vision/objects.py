@@ -1,0 +1,279 @@
+"""Foreign objects near the conductor: colour anomalies in a band along the line.
+
+The band (``VisionParams.object_band_frac`` of the image width either side of the best
+line) is resampled from the work image so that the line is its centre column. Along a
+power line everything else under the camera runs parallel to it: the conductor, its
+shadow, tracks, field edges, crop rows. So each column of the band has one background
+colour, its median along the line, and an object is a compact blob whose colour
+differs from its column's background by more than ``object_k_mad`` times that column's
+median deviation (texture level). Blobs are cleaned (opening, closing), labelled and
+kept if their size is within limits relative to the image, compact (fill ratio,
+elongation) and not a structure across the whole band (a pad, a crossing track).
+
+On the line: the blob overlaps the conductor's column AND the conductor is hidden
+under it (its ridge contrast drops below half its median along the line over at least
+``min_occlusion`` of the blob's length). Something lying on the ground under the
+conductor does not hide it, so it is reported off the line.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.vision.imageline import ImageLine
+from companion.vision.params import VisionParams
+
+
+@dataclass(frozen=True)
+class DetectedObject:
+    """A foreign-object candidate in image pixels (full resolution).
+
+    ``x, y, w, h``: axis-aligned box (top-left corner, size); ``along_px``/``across_px``
+    its extent along and across the line (independent of the line's image angle);
+    ``occlusion`` the fraction of its length over which the conductor is hidden;
+    ``contrast`` its mean colour distance over the detection threshold.
+    """
+
+    x: int
+    y: int
+    w: int
+    h: int
+    on_line: bool
+    confidence: float
+    centre_px: tuple[float, float]
+    along_px: float
+    across_px: float
+    offset_px: float  # signed distance of the centre from the line (along its normal)
+    occlusion: float
+    contrast: float
+    area_px: int
+
+    def to_dict(self) -> dict:
+        return {"x": self.x, "y": self.y, "w": self.w, "h": self.h, "on_line": self.on_line,
+                "confidence": self.confidence}
+
+
+@dataclass(frozen=True)
+class LineRidge:
+    """What the object test needs to know of the conductor: where and how it looks."""
+
+    line: ImageLine
+    polarity: int
+    width_px: float
+
+
+@dataclass(frozen=True)
+class ObjectScan:
+    """Objects found in the band, and whether the band could be checked at all
+    (False: too much of it is anomalous for the along-line background model, e.g. the
+    take-off pad fills it; no object is reported then)."""
+
+    objects: tuple[DetectedObject, ...]
+    checked: bool
+
+
+def _band_transform(line: ImageLine, factor: int, half_cols: int) -> np.ndarray:
+    """2x3 map band (col, row) -> work image (u, v): rows along the line from (x1, y1)."""
+    f = float(factor)
+    half = 0.5 * (f - 1.0)
+    length = max(line.length_px, 1e-9)
+    dx, dy = (line.x2 - line.x1) / length, (line.y2 - line.y1) / length
+    nx, ny = line.normal
+    p1 = ((line.x1 - half) / f, (line.y1 - half) / f)
+    return np.array([[nx, dx, p1[0] - half_cols * nx],
+                     [ny, dy, p1[1] - half_cols * ny]], dtype=np.float64)
+
+
+def _ramp(x: float, lo: float, hi: float) -> float:
+    return min(1.0, max(0.0, (x - lo) / (hi - lo)))
+
+
+def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int],
+                   ridge: LineRidge, params: VisionParams) -> ObjectScan:
+    """Objects in the band along ``ridge.line``; ``small_bgr`` is the work image."""
+    width, height = full_size
+    f = factor
+    half_cols = max(4, round(params.object_band_frac * width / f))
+    rows = int(ridge.line.length_px / f)
+    cols = 2 * half_cols + 1
+    if rows < 8:
+        return ObjectScan(objects=(), checked=False)
+    m = _band_transform(ridge.line, f, half_cols)
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    band = cv2.warpAffine(small_bgr, m, (cols, rows), flags=flags,
+                          borderMode=cv2.BORDER_REPLICATE)
+    band = cv2.GaussianBlur(band, (3, 3), 0)
+    inside = cv2.warpAffine(np.full(small_bgr.shape[:2], 255, np.uint8), m, (cols, rows),
+                            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    valid = inside > 0
+    # Two passes: the second recomputes each column's background without what the
+    # first found anomalous (a pad or an object covering much of a column biases its
+    # median toward the grass's tail and inflates its texture level).
+    tol = params.object_column_tol_px
+    dist, scale, _ = _column_stats(band, ~valid, tol)
+    first = dist > params.object_k_mad * np.minimum(scale, float(np.quantile(scale, 0.25)))[None, :]
+    first = cv2.dilate(first.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    dist, scale, bright = _column_stats(band, first | ~valid, tol)
+    # Floor: a difference of less than object_min_rel of the background's brightness
+    # (Weber contrast) or object_min_diff grey levels is never an object.
+    floor = np.maximum(params.object_min_diff, params.object_min_rel * bright)
+    scale = np.maximum(scale, floor / params.object_k_mad)
+    # Seeds above k times the column's texture level, grown by a few pixels into what
+    # is above a lower threshold (completes the object's outline without letting it
+    # leak into textured ground).
+    seeds = (dist > (params.object_k_mad * scale)[None, :]) & valid
+    low = (dist > (params.object_k_mad_low * scale)[None, :]) & valid
+    seeds_u8 = seeds.astype(np.uint8)
+    near = cv2.dilate(seeds_u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) > 0
+    mask = (seeds | (low & near)).astype(np.uint8)
+    # The conductor's own columns are background even where a blob covers both sides
+    # of it: bridge them so that such a blob stays one piece.
+    hw = max(0, round(0.5 * ridge.width_px / f - 0.5))
+    c0 = half_cols
+    lo_c, hi_c = max(0, c0 - hw - 2), min(cols - 1, c0 + hw + 2)
+    bridge = mask[:, lo_c] & mask[:, hi_c]
+    mask[:, lo_c + 1:hi_c] |= bridge[:, None]
+    # Opening: speckle and thin lines along the band (a shadow or wire that breaks
+    # its column's model somewhere) narrower than the smallest object go.
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(
+        cv2.MORPH_RECT, (5, 3)))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(
+        cv2.MORPH_ELLIPSE, (5, 5)))
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return ObjectScan(objects=(), checked=True)
+    n_seeds = np.bincount(labels[seeds], minlength=n)
+    # Coarse grouping for the size test: pieces of one big region cut apart by thin
+    # structures (the conductor and its shadow over a pad) are one region here.
+    k_big = 2 * max(2, round(params.object_merge_frac * min(width, height) / f)) + 1
+    coarse = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(
+        cv2.MORPH_ELLIPSE, (k_big, k_big)))
+    _, coarse_lab, coarse_stats, _ = cv2.connectedComponentsWithStats(coarse, connectivity=8)
+
+    short = min(width, height)
+    min_side = params.object_min_frac * short / f
+    max_side = params.object_max_frac * short / f
+    # Conductor ridge per band row (for the occlusion test).
+    grey = cv2.cvtColor(band, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    fl = hw + 2
+    core = grey[:, c0 - hw:c0 + hw + 1].mean(axis=1)
+    left = grey[:, c0 - fl - 1:c0 - fl + 1].mean(axis=1)
+    right = grey[:, c0 + fl:c0 + fl + 2].mean(axis=1)
+    pol = float(ridge.polarity)
+    ridge_c = np.minimum(pol * (core - left), pol * (core - right))
+    ridge_med = float(np.median(ridge_c))
+    hidden = ridge_c < 0.5 * ridge_med if ridge_med > 0 else np.zeros(rows, bool)
+    margin = params.on_line_margin_frac * width / f + 0.5 * ridge.width_px / f
+
+    out: list[DetectedObject] = []
+    for i in range(1, n):
+        bx, by, bw, bh, area = (int(v) for v in stats[i])
+        if n_seeds[i] < params.object_min_seed_frac * area:
+            continue
+        if min(bw, bh) < min_side or max(bw, bh) > max_side:
+            continue
+        ys, xs = np.nonzero(labels[by:by + bh, bx:bx + bw] == i)
+        cl = int(coarse_lab[by + ys[0], bx + xs[0]])
+        if max(int(coarse_stats[cl, 2]), int(coarse_stats[cl, 3])) > max_side:
+            continue  # part of a region too big to be a foreign object
+        if bx == 0 and bx + bw == cols:
+            continue  # spans the whole band: a structure across the line, not an object
+        if area < params.object_min_fill * bw * bh:
+            continue
+        if max(bw, bh) > params.object_max_elongation * min(bw, bh):
+            continue
+        sel = labels[by:by + bh, bx:bx + bw] == i
+        mean_dist = float(dist[by:by + bh, bx:bx + bw][sel].mean())
+        # Colour distance over the texture level of its columns (a z-score of sorts).
+        contrast = mean_dist / float(np.broadcast_to(scale[bx:bx + bw], (bh, bw))[sel].mean())
+        overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
+        occl = float(hidden[by:by + bh].mean()) if overlaps else 0.0
+        on_line = overlaps and occl >= params.min_occlusion
+        k = params.object_k_mad
+        # Two independent pieces of evidence: the colour anomaly, and the conductor
+        # disappearing under the blob (something on the line interrupts it).
+        colour_conf = _ramp(contrast, k, 1.5 * k)
+        occl_conf = _ramp(occl, params.min_occlusion, 0.8) if on_line else 0.0
+        conf = 1.0 - (1.0 - colour_conf) * (1.0 - occl_conf)
+        conf *= _ramp(area / (bw * bh), params.object_min_fill, 0.6)
+        conf *= _ramp(min(bw, bh), min_side, 2.0 * min_side)
+        if conf < params.object_min_confidence:
+            continue
+        # Band box corners -> full-resolution image box.
+        corners = np.array([[bx - 0.5, by - 0.5], [bx + bw - 0.5, by - 0.5],
+                            [bx - 0.5, by + bh - 0.5], [bx + bw - 0.5, by + bh - 0.5]])
+        uv_w = corners @ m[:, :2].T + m[:, 2]
+        uv = (uv_w + 0.5) * f - 0.5
+        u0 = max(0.0, float(uv[:, 0].min()))
+        v0 = max(0.0, float(uv[:, 1].min()))
+        u1 = min(width - 1.0, float(uv[:, 0].max()))
+        v1 = min(height - 1.0, float(uv[:, 1].max()))
+        cx, cy = cents[i]
+        cw = np.array([cx, cy]) @ m[:, :2].T + m[:, 2]
+        cu, cv = (float(cw[0]) + 0.5) * f - 0.5, (float(cw[1]) + 0.5) * f - 0.5
+        x0, y0 = math.floor(u0 + 0.5), math.floor(v0 + 0.5)
+        out.append(DetectedObject(
+            x=x0, y=y0, w=max(1, math.floor(u1 + 0.5) - x0 + 1),
+            h=max(1, math.floor(v1 + 0.5) - y0 + 1), on_line=bool(on_line),
+            confidence=float(conf), centre_px=(cu, cv), along_px=float(bh * f),
+            across_px=float(bw * f), offset_px=float((cx - c0) * f), occlusion=occl,
+            contrast=float(contrast), area_px=int(area * f * f)))
+    out.sort(key=lambda o: -o.confidence)
+    return ObjectScan(objects=tuple(out), checked=True)
+
+
+_Q, _Q_SIGMA = 0.2, 0.253  # quantile of |x| and its value for a unit normal
+
+
+def _column_stats(band: np.ndarray, exclude: np.ndarray,
+                  tol: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-column background and texture level of the band, ignoring ``exclude``.
+
+    Returns (distance of each pixel's colour to its column's background colour, summed
+    over the channels, uint8 saturating; per-column texture level on the MAD scale,
+    float; the background's brightness, sum of its channels). The level comes from
+    the 20th percentile of the distances (0.253 sigma for a normal, against 0.674 for
+    the median), robust to what the exclusion missed. Columns with fewer than a
+    quarter of their rows left use all rows.
+    """
+    rows, cols = band.shape[:2]
+    n_ok = rows - exclude.sum(axis=0)
+    few = n_ok < max(4, rows // 4)
+    ex = exclude & ~few[None, :]
+    n_ok = np.where(few, rows, n_ok)
+    flat = band.reshape(rows, cols * 3)
+    ex3 = np.repeat(ex, 3, axis=1)
+    srt = cv2.sort(np.where(ex3, np.uint8(255), flat), cv2.SORT_EVERY_COLUMN)
+    # Location: the middle of the shortest window holding half of the column's values
+    # (the "shorth"): unlike the median it stays on the majority's mode when up to
+    # half of the rows are something else (the pad under the line at take-off).
+    n3 = np.repeat(n_ok, 3)
+    half = n3 // 2 + 1
+    start = np.arange(rows)[:, None]
+    top = start + half[None, :] - 1
+    ok = top < n3[None, :]
+    top = np.minimum(top, rows - 1)
+    cidx = np.arange(cols * 3)[None, :]
+    width = srt[top, cidx].astype(np.int16) - srt[start, cidx]
+    width[~ok] = 32767
+    i0 = np.argmin(width, axis=0)
+    bg = srt[i0 + half // 2, np.arange(cols * 3)].reshape(cols, 3)
+    # Distance to the nearest background among the columns within +-tol: a structure
+    # not exactly parallel to the line (perspective, a sagging conductor's shadow) then
+    # still matches its own background a column or two away.
+    ones = np.ones((1, 3), np.float32)
+    dist = None
+    for shift in range(-tol, tol + 1):
+        b = bg[np.clip(np.arange(cols) + shift, 0, cols - 1)].reshape(1, -1)
+        diff = cv2.absdiff(flat, cv2.repeat(b, rows, 1))
+        d = cv2.transform(diff.reshape(rows, cols, 3), ones)
+        dist = d if dist is None else cv2.min(dist, d)
+    assert dist is not None
+    srt_d = cv2.sort(np.where(ex, np.uint8(255), dist), cv2.SORT_EVERY_COLUMN)
+    q = srt_d[(_Q * (n_ok - 1)).astype(np.int64), np.arange(cols)].astype(np.float32)
+    return dist, q * np.float32(0.674 / _Q_SIGMA), bg.sum(axis=1).astype(np.float32)

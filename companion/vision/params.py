@@ -1,0 +1,123 @@
+"""Tuning of the vision pipeline. Every size is relative to the image, so that one set of
+parameters works at any resolution without intrinsics."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class VisionParams:
+    """Knobs of ``companion.vision.detect``; the defaults are tuned on QVGA renders and
+    scale with the image (``ref_width_px`` is the width the pixel sizes below refer to).
+
+    Line candidates (the paper's pipeline, on the image downscaled to about
+    ``work_width_px``): grayscale, Gaussian blur, a thin-ridge map (morphological
+    top-hat and black-hat), Canny edges kept only next to a ridge (the two edges of a
+    wire), standard Hough transform, peaks grouped into lines. Each candidate is then
+    measured on the full-resolution image by its cross profile (``profile_*``).
+    """
+
+    work_width_px: int = 160
+    blur_ksize: int = 3
+    #: Top-hat kernel side in work pixels: ridges narrower than this respond fully.
+    ridge_kernel_px: int = 7
+    #: Ridge threshold: mean + k * std of the ridge map, at least this many grey levels.
+    ridge_k_std: float = 2.0
+    ridge_min_grey: float = 3.0
+    hough_theta_deg: float = 1.0
+    #: Hough votes needed, as a fraction of the work image's shorter side.
+    hough_votes_frac: float = 0.3
+    max_hough_peaks: int = 40
+    max_candidates: int = 8
+
+    # Cross profile, in pixels of a ``ref_width_px`` wide image (scaled with the width).
+    ref_width_px: int = 320
+    profile_stations: int = 24
+    profile_half_range_px: float = 14.0
+    profile_max_width_px: float = 11.0
+    profile_gap_px: float = 1.0
+    profile_flank_px: float = 3.0
+
+    # Confidence terms (see lines.py): saturating ramps lo..hi.
+    snr_lo: float = 2.5
+    snr_hi: float = 7.0
+    coverage_lo: float = 0.35
+    coverage_hi: float = 0.75
+    #: RMS residual of the ridge centres about the fitted line (px at ref width).
+    residual_hi_px: float = 1.0
+    residual_lo_px: float = 3.0
+    #: A dark line whose colour is the background's darkened uniformly (chromaticity
+    #: kept) is a shadow: spread of the per-channel core/background ratios below
+    #: shadow_spread_lo is fully shadow-like, above shadow_spread_hi not at all.
+    shadow_spread_lo: float = 0.12
+    shadow_spread_hi: float = 0.35
+    shadow_max_ratio: float = 0.9
+    shadow_penalty: float = 0.85
+    #: Lines more than this far from the best line's direction are not a conductor of
+    #: the same span (conductors are nearly parallel).
+    parallel_tol_deg: float = 8.0
+    nonparallel_factor: float = 0.6
+    #: Ranking: confidence minus this times the line's distance from the image centre
+    #: (as a fraction of the half diagonal): the vehicle flies over its conductor.
+    centre_weight: float = 0.25
+    min_confidence: float = 0.3
+    max_lines: int = 4
+
+    # Tracking prior: search this far (fraction of image width) either side of it.
+    prior_half_width_frac: float = 0.1
+    prior_theta_deg: float = 8.0
+
+    # Foreign objects, in a band along the best line.
+    objects: bool = True
+    #: Band half width as a fraction of the image width.
+    object_band_frac: float = 0.28
+    #: A pixel is a seed above k times its column's texture level (at least
+    #: max(min_diff, min_rel * background brightness)) of colour distance (sum over the
+    #: channels) to its column's background colour (everything parallel to the line).
+    object_k_mad: float = 4.5
+    object_min_diff: float = 12.0
+    object_min_rel: float = 0.18
+    #: A pixel matches the background of any column within this many work pixels.
+    object_column_tol_px: int = 2
+    #: Blob extent: above this times the band's median texture level (hysteresis low).
+    object_k_mad_low: float = 2.5
+    #: A blob needs this fraction of its pixels above the seed threshold.
+    object_min_seed_frac: float = 0.25
+    #: Object size limits as fractions of the image's shorter side.
+    object_min_frac: float = 0.04
+    object_max_frac: float = 0.4
+    object_min_fill: float = 0.3
+    #: Pieces closer than this (fraction of the shorter side) count as one region for
+    #: the maximum-size test.
+    object_merge_frac: float = 0.02
+    object_max_elongation: float = 4.0
+    object_min_confidence: float = 0.6
+    #: On the line: bbox within this (fraction of width) of the line, and the conductor
+    #: hidden under the object over at least ``min_occlusion`` of the object's length.
+    on_line_margin_frac: float = 0.01
+    min_occlusion: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("work_width_px", "ridge_kernel_px", "profile_stations", "max_lines",
+                     "max_candidates", "max_hough_peaks", "ref_width_px"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"VisionParams.{name} must be a positive integer, got {v!r}")
+        if self.blur_ksize < 1 or self.blur_ksize % 2 == 0:
+            raise ValueError(f"VisionParams.blur_ksize must be odd, got {self.blur_ksize}")
+        for name, value in vars(self).items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"VisionParams.{name} must be finite, got {value}")
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError(f"VisionParams.min_confidence must be in [0, 1], got "
+                             f"{self.min_confidence}")
+
+    def scale(self, width_px: int) -> float:
+        """Pixel sizes above are multiplied by this for an image ``width_px`` wide."""
+        return width_px / self.ref_width_px
+
+    def downscale(self, width_px: int) -> int:
+        """Integer factor from the image to the work image."""
+        return max(1, round(width_px / self.work_width_px))

@@ -1,0 +1,129 @@
+"""``detect``: one frame in, conductor lines and foreign objects out (pure, no camera).
+
+With a ``prior`` line (the tracker's), the Hough search runs only in a strip around it
+(``VisionParams.prior_half_width_frac`` either side, normal angles within
+``prior_theta_deg``), which is several times cheaper; if that finds no conductor the
+whole frame is searched as without a prior.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.vision.imageline import ImageLine
+from companion.vision.lines import (
+    DetectedLine,
+    WorkImage,
+    gated_edges,
+    hough_candidates,
+    prepare,
+    score_lines,
+)
+from companion.vision.objects import DetectedObject, LineRidge, detect_objects
+from companion.vision.params import VisionParams
+
+DEFAULT_PARAMS = VisionParams()
+
+
+@dataclass(frozen=True)
+class FrameDetections:
+    """Result of one frame.
+
+    ``lines``: conductors with confidence >= ``min_confidence``, best ranked first (at
+    most ``max_lines``); ``objects``: foreign objects near the best line, most
+    confident first; ``candidates``: every measured line candidate including the
+    rejected ones (shadows, edges), for overlays and diagnostics. ``objects_checked``
+    is False when no object search could be made (no line, or the band along it is
+    mostly covered by something the background model cannot explain, such as the
+    take-off pad): "no object" then means "not checked", not "clear".
+    """
+
+    width: int
+    height: int
+    lines: tuple[DetectedLine, ...]
+    objects: tuple[DetectedObject, ...]
+    candidates: tuple[DetectedLine, ...]
+    used_prior: bool
+    objects_checked: bool = False
+
+    @property
+    def best(self) -> DetectedLine | None:
+        return self.lines[0] if self.lines else None
+
+    def to_dict(self) -> dict:
+        """The CLI's JSON object (pixels): width, height, lines, objects."""
+        return {"width": self.width, "height": self.height,
+                "lines": [ln.to_dict() for ln in self.lines],
+                "objects": [o.to_dict() for o in self.objects]}
+
+
+def _strip_candidates(work: WorkImage, prior: ImageLine, width: int, height: int,
+                      params: VisionParams) -> list[tuple[ImageLine, int]]:
+    """Hough candidates in a strip of the work image around the prior line."""
+    f = work.factor
+    h_w, w_w = work.grey_blur.shape
+    half = 0.5 * (f - 1.0)
+    theta = prior.theta_rad
+    # Strip axes: x along d = (sin, -cos) of the normal angle, y along the normal:
+    # p_work = R(theta - pi/2) @ p_strip + origin (a rotation, so Hough angles shift).
+    dx, dy = math.sin(theta), -math.cos(theta)
+    nx, ny = math.cos(theta), math.sin(theta)
+    ends = [((prior.x1 - half) / f, (prior.y1 - half) / f),
+            ((prior.x2 - half) / f, (prior.y2 - half) / f)]
+    start = min(ends, key=lambda p: p[0] * dx + p[1] * dy)
+    length = math.ceil(prior.length_px / f) + 1
+    r = max(4, round(params.prior_half_width_frac * width / f))
+    origin = (start[0] - r * nx, start[1] - r * ny)
+    m = np.array([[dx, nx, origin[0]], [dy, ny, origin[1]]], dtype=np.float64)
+    strip = cv2.warpAffine(work.grey_blur, m, (length, 2 * r + 1),
+                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                           borderMode=cv2.BORDER_REPLICATE)
+    edges = gated_edges(strip, params)
+    # Keep only the part of the strip that lies inside the work image.
+    inside = cv2.warpAffine(np.full((h_w, w_w), 255, np.uint8), m, (length, 2 * r + 1),
+                            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    edges = cv2.bitwise_and(edges, inside)
+    tr = math.radians(params.prior_theta_deg)
+    votes = max(8, int(params.hough_votes_frac * min(h_w, w_w)))
+    return hough_candidates(edges, f, width, height, params,
+                            theta_range=(0.5 * math.pi - tr, 0.5 * math.pi + tr),
+                            offset_uv=origin, rotation_rad=theta - 0.5 * math.pi, votes=votes)
+
+
+def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
+           prior: ImageLine | None = None) -> FrameDetections:
+    """Conductor lines and foreign objects in one BGR (or grey) uint8 frame.
+
+    Raises ValueError on an image that is not uint8 H x W (x 3). Thresholds scale with
+    the image size; no intrinsics are needed.
+    """
+    work = prepare(image_bgr, params)
+    h, w = work.bgr.shape[:2]
+    scored: list[DetectedLine] = []
+    used_prior = False
+    if prior is not None:
+        cands = [*_strip_candidates(work, prior, w, h, params), (prior, 0)]
+        scored = score_lines(work.bgr, cands, params, colour=work.colour)
+        used_prior = True
+        if not scored or scored[0].confidence < params.min_confidence:
+            scored, used_prior = [], False
+    if not scored:
+        edges = gated_edges(work.grey_blur, params)
+        cands = hough_candidates(edges, work.factor, w, h, params)
+        scored = score_lines(work.bgr, cands, params, colour=work.colour)
+    lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
+    objects: tuple[DetectedObject, ...] = ()
+    checked = False
+    if params.objects and lines:
+        best = lines[0]
+        ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px)
+        scan = detect_objects(work.small_bgr, work.factor, (w, h), ridge, params)
+        objects, checked = scan.objects, scan.checked
+    return FrameDetections(width=w, height=h, lines=lines, objects=objects,
+                           candidates=tuple(scored), used_prior=used_prior,
+                           objects_checked=checked)

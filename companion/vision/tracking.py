@@ -1,0 +1,299 @@
+"""Temporal filtering: the tracked conductor line and debounced foreign objects.
+
+Both are pure step functions on frozen states (``update_line_track``,
+``debounce_step``) with thin stateful wrappers for a flight loop (``LineTracker``,
+``ObjectDebouncer``).
+
+Line track: the first good detection (confidence >= ``min_confidence``, best ranked)
+starts a track; afterwards the detection nearest the track (inside a gate on the
+centred rho and the angle) updates it by exponential smoothing, whatever its rank,
+so a second conductor or a shadow never steals the track. Without a good associated
+detection the track coasts (its confidence decays) and after ``lost_after`` frames it
+is declared lost; the next good detection starts a new one.
+
+Objects: an estimate joins the nearest track within a 3D gate; a track is confirmed
+(and given an id) once seen in ``k`` of the last ``n`` frames at consistent positions
+(the spread of its recent positions stays within the gate); it is dropped when not
+seen for ``n`` frames. Reported values are medians of the recent positions and sizes
+and the majority of the on-line votes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from companion.vision.geometry import ObjectEstimate, Vec3
+from companion.vision.imageline import ImageLine, aligned_centred, from_centred
+from companion.vision.lines import DetectedLine
+from companion.vision.pipeline import FrameDetections
+
+SEARCHING, TRACKING, COASTING, LOST = "searching", "tracking", "coasting", "lost"
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    gain: float = 0.6  # weight of a new measurement (rho and theta)
+    gate_frac: float = 0.08  # |centred rho difference| / image width
+    gate_angle_deg: float = 10.0
+    min_confidence: float = 0.4
+    lost_after: int = 10  # consecutive frames without a good detection
+    confidence_decay: float = 0.8  # per missed frame
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gain <= 1.0:
+            raise ValueError(f"TrackerParams.gain must be in (0, 1], got {self.gain}")
+        if not (isinstance(self.lost_after, int) and self.lost_after >= 1):
+            raise ValueError(f"TrackerParams.lost_after must be an integer >= 1, got "
+                             f"{self.lost_after}")
+
+
+@dataclass(frozen=True)
+class LineTrack:
+    """State of the tracked line after a frame.
+
+    ``status``: "searching" (no track yet), "tracking" (updated this frame),
+    "coasting" (kept without a measurement), "lost" (``lost_after`` misses; no line).
+    """
+
+    status: str = SEARCHING
+    line: ImageLine | None = None
+    confidence: float = 0.0
+    misses: int = 0
+    hits: int = 0
+    frames: int = 0
+    width: int = 0
+    height: int = 0
+    measurement: DetectedLine | None = None
+
+    @property
+    def lost(self) -> bool:
+        return self.status == LOST
+
+    @property
+    def valid(self) -> bool:
+        return self.status in (TRACKING, COASTING)
+
+
+def _associate(track: LineTrack, det: FrameDetections,
+               params: TrackerParams) -> DetectedLine | None:
+    good = [d for d in det.lines if d.confidence >= params.min_confidence]
+    if not good:
+        return None
+    if track.line is None:
+        return good[0]
+    gate_px = params.gate_frac * det.width
+    gate_th = math.radians(params.gate_angle_deg)
+    ref = (track.line.rho_px, track.line.theta_rad)
+    best, best_cost = None, math.inf
+    rc, tc = aligned_centred(ref, ref, det.width, det.height)
+    for d in good:
+        r, t = aligned_centred(ref, (d.rho_px, d.theta_rad), det.width, det.height)
+        dr, dt = abs(r - rc), abs(t - tc)
+        if dr > gate_px or dt > gate_th:
+            continue
+        cost = dr / gate_px + dt / gate_th
+        if cost < best_cost:
+            best, best_cost = d, cost
+    return best
+
+
+def update_line_track(track: LineTrack, det: FrameDetections,
+                      params: TrackerParams = TrackerParams()) -> LineTrack:
+    """One frame of the line tracker (pure)."""
+    if track.line is not None and (det.width, det.height) != (track.width, track.height):
+        track = LineTrack(frames=track.frames)  # the image size changed: start over
+    meas = _associate(track, det, params)
+    frames = track.frames + 1
+    if meas is not None:
+        if track.line is None:
+            return LineTrack(status=TRACKING, line=meas.line, confidence=meas.confidence,
+                             hits=1, frames=frames, width=det.width, height=det.height,
+                             measurement=meas)
+        ref = (track.line.rho_px, track.line.theta_rad)
+        rc, tc = aligned_centred(ref, ref, det.width, det.height)
+        rm, tm = aligned_centred(ref, (meas.rho_px, meas.theta_rad), det.width, det.height)
+        g = params.gain
+        rho, theta = from_centred(rc + g * (rm - rc), tc + g * (tm - tc), det.width, det.height)
+        line = ImageLine.from_normal(rho, theta, det.width, det.height) or meas.line
+        conf = (1.0 - g) * track.confidence + g * meas.confidence
+        return LineTrack(status=TRACKING, line=line, confidence=conf, misses=0,
+                         hits=track.hits + 1, frames=frames, width=det.width,
+                         height=det.height, measurement=meas)
+    if track.line is None:
+        status = LOST if track.status == LOST else SEARCHING
+        return LineTrack(status=status, frames=frames, width=det.width, height=det.height)
+    misses = track.misses + 1
+    if misses >= params.lost_after:
+        return LineTrack(status=LOST, misses=misses, frames=frames, width=det.width,
+                         height=det.height)
+    return replace(track, status=COASTING, confidence=track.confidence * params.confidence_decay,
+                   misses=misses, frames=frames, measurement=None)
+
+
+class LineTracker:
+    """Stateful wrapper: ``update(detections) -> LineTrack``; ``prior`` for ``detect``."""
+
+    def __init__(self, params: TrackerParams | None = None) -> None:
+        self.params = params if params is not None else TrackerParams()
+        self.track = LineTrack()
+
+    def update(self, det: FrameDetections) -> LineTrack:
+        self.track = update_line_track(self.track, det, self.params)
+        return self.track
+
+    @property
+    def prior(self) -> ImageLine | None:
+        """The line to search around in the next frame (None: search the whole frame)."""
+        return self.track.line if self.track.valid else None
+
+    def reset(self) -> None:
+        self.track = LineTrack()
+
+
+# --- objects ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DebounceParams:
+    k: int = 3  # seen in k ...
+    n: int = 5  # ... of the last n frames
+    gate_m: float = 0.15  # association and consistency gate (3D distance)
+    min_confidence: float = 0.3
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.k, int) and isinstance(self.n, int) and 1 <= self.k <= self.n):
+            raise ValueError(f"DebounceParams needs integers 1 <= k <= n, got k={self.k} "
+                             f"n={self.n}")
+        if not self.gate_m > 0.0:
+            raise ValueError(f"DebounceParams.gate_m must be > 0, got {self.gate_m}")
+
+
+@dataclass(frozen=True)
+class ObjectTrack:
+    """A foreign object followed across frames (confirmed once it has an id)."""
+
+    id: int | None
+    position_enu: Vec3  # median of the recent positions
+    size_m: float
+    on_line: bool
+    confidence: float
+    seen: tuple[bool, ...]  # the last n frames, newest last
+    positions: tuple[Vec3, ...]  # recent measured positions (at most n)
+    sizes: tuple[float, ...]
+    on_line_votes: tuple[bool, ...]
+    first_frame: int
+    last_seen_frame: int
+
+    @property
+    def confirmed(self) -> bool:
+        return self.id is not None
+
+
+@dataclass(frozen=True)
+class DebounceState:
+    tracks: tuple[ObjectTrack, ...] = ()
+    next_id: int = 1
+    frame: int = 0
+
+    @property
+    def confirmed(self) -> tuple[ObjectTrack, ...]:
+        return tuple(t for t in self.tracks if t.confirmed)
+
+
+def _summarise(track: ObjectTrack) -> ObjectTrack:
+    p = np.median(np.array(track.positions), axis=0)
+    votes = track.on_line_votes
+    return replace(track, position_enu=(float(p[0]), float(p[1]), float(p[2])),
+                   size_m=float(np.median(track.sizes)),
+                   on_line=sum(votes) * 2 > len(votes))
+
+
+def _consistent(positions: Sequence[Vec3], gate_m: float) -> bool:
+    p = np.array(positions)
+    med = np.median(p, axis=0)
+    return bool(np.all(np.linalg.norm(p - med, axis=1) <= gate_m))
+
+
+def debounce_step(state: DebounceState, estimates: Sequence[ObjectEstimate],
+                  params: DebounceParams = DebounceParams()) -> DebounceState:
+    """One frame of the object debouncer (pure)."""
+    frame = state.frame + 1
+    ests = [e for e in estimates if e.confidence >= params.min_confidence
+            and all(map(math.isfinite, e.position_enu))]
+    tracks = list(state.tracks)
+    taken: set[int] = set()
+    matched: dict[int, ObjectEstimate] = {}
+    # Greedy nearest-first association.
+    pairs = []
+    for ti, t in enumerate(tracks):
+        for ei, e in enumerate(ests):
+            d = float(np.linalg.norm(np.subtract(e.position_enu, t.position_enu)))
+            if d <= max(params.gate_m, 0.5 * t.size_m):
+                pairs.append((d, ti, ei))
+    for _d, ti, ei in sorted(pairs):
+        if ti in matched or ei in taken:
+            continue
+        matched[ti] = ests[ei]
+        taken.add(ei)
+    next_id = state.next_id
+    out: list[ObjectTrack] = []
+    for ti, t in enumerate(tracks):
+        e = matched.get(ti)
+        seen = (*t.seen, e is not None)[-params.n:]
+        if e is None:
+            if not any(seen):
+                continue  # not seen for n frames
+            if t.id is None and sum(seen) + (params.n - len(seen)) < params.k:
+                continue
+            out.append(replace(t, seen=seen))
+            continue
+        t2 = replace(t, seen=seen, positions=(*t.positions, e.position_enu)[-params.n:],
+                     sizes=(*t.sizes, e.size_m)[-params.n:],
+                     on_line_votes=(*t.on_line_votes, e.on_line)[-params.n:],
+                     confidence=max(t.confidence * 0.5 + e.confidence * 0.5, 0.0),
+                     last_seen_frame=frame)
+        t2 = _summarise(t2)
+        if not _consistent(t2.positions, max(params.gate_m, 0.5 * t2.size_m)):
+            # Inconsistent history: keep only the newest sighting.
+            t2 = _summarise(replace(t2, positions=t2.positions[-1:], sizes=t2.sizes[-1:],
+                                    on_line_votes=t2.on_line_votes[-1:],
+                                    seen=(True,) if t2.id is None else t2.seen))
+        if t2.id is None and sum(t2.seen) >= params.k:
+            t2 = replace(t2, id=next_id)
+            next_id += 1
+        out.append(t2)
+    for ei, e in enumerate(ests):
+        if ei in taken:
+            continue
+        t = ObjectTrack(id=None, position_enu=e.position_enu, size_m=e.size_m,
+                        on_line=e.on_line, confidence=e.confidence, seen=(True,),
+                        positions=(e.position_enu,), sizes=(e.size_m,),
+                        on_line_votes=(e.on_line,), first_frame=frame, last_seen_frame=frame)
+        if params.k == 1:
+            t = replace(t, id=next_id)
+            next_id += 1
+        out.append(t)
+    return DebounceState(tracks=tuple(out), next_id=next_id, frame=frame)
+
+
+@dataclass
+class ObjectDebouncer:
+    """Stateful wrapper: ``update(estimates)`` returns the confirmed objects."""
+
+    params: DebounceParams = field(default_factory=DebounceParams)
+    state: DebounceState = field(default_factory=DebounceState)
+
+    def update(self, estimates: Sequence[ObjectEstimate]) -> tuple[ObjectTrack, ...]:
+        self.state = debounce_step(self.state, estimates, self.params)
+        return self.state.confirmed
+
+    @property
+    def tracks(self) -> tuple[ObjectTrack, ...]:
+        return self.state.tracks
+
+    def reset(self) -> None:
+        self.state = DebounceState()
