@@ -52,6 +52,13 @@ class Options:
     upload_initial: bool = False
 
 
+def _announce_transfer(status: TransferStatus) -> None:
+    """A finished transfer in the log (``make demo`` waits for the upload line)."""
+    if not status.running and status.state != "idle":
+        log.info("mission %s %s: %s (%d items)", status.kind, status.state, status.result,
+                 status.total)
+
+
 class GroundStation:
     def __init__(self, options: Options) -> None:
         self.options = options
@@ -64,6 +71,7 @@ class GroundStation:
         for subscriber in (self.state.handle, self.missions.handle, self.commands.handle):
             self.link.subscribe(subscriber)
         self.link.on_tick(self.missions.tick)
+        self.missions.on_change = _announce_transfer
         self.link.on_tick(self.commands.tick)
         self.camera = CameraFeed(options.camera_port)
         self.editor = MissionEditor(options.origin)

@@ -47,6 +47,16 @@ class Actions:
     save_plan: Callable[[viser.ClientHandle], None]
 
 
+def placeholder(text: str, *, size: tuple[int, int] = (320, 240)) -> np.ndarray:
+    """A grey frame with a line of text, shown until the first camera frame."""
+    import cv2
+
+    image = np.full((size[1], size[0], 3), 48, dtype=np.uint8)
+    cv2.putText(image, text, (12, size[1] // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                (210, 210, 210), 1, cv2.LINE_AA)
+    return image
+
+
 def _age(seconds: float | None) -> str:
     if seconds is None:
         return "never"
@@ -116,19 +126,19 @@ class Panels:
         server.gui.main_panel.dock_left()
         server.gui.main_panel.set_width(380)
 
-        with gui.add_folder("Vehicle"):
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Flight", viser.Icon.DRONE):
             self.status = gui.add_markdown("Starting...")
-        with gui.add_folder("Commands"):
             self._command_buttons()
             self.command_result = gui.add_markdown("No command sent yet.")
-        with gui.add_folder("Mission"):
+        with tabs.add_tab("Mission", viser.Icon.ROUTE):
             self._mission_controls()
 
         self.right = gui.add_panel()
         with self.right.add_tab("Live", viser.Icon.CAMERA):
             self.camera_status = gui.add_markdown("Camera: off")
-            self.camera = gui.add_image(np.full((240, 320, 3), 40, dtype=np.uint8),
-                                        label=None, format="jpeg")
+            self.camera = gui.add_image(placeholder("No camera frames yet"), label=None,
+                                        format="jpeg")
             self.plot = gui.add_uplot(
                 (np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1)),
                 ({"label": "vehicle time (s)"},
@@ -311,6 +321,8 @@ class Panels:
     def show_camera(self, rgb: np.ndarray | None, status: str) -> None:
         if self._changed("camera_status", status):
             self.camera_status.content = f"Camera: {html.escape(status)}"
+            if rgb is None:
+                self.camera.image = placeholder(status.split(" (")[0][:44])
         if rgb is not None:
             self.camera.image = rgb
 

@@ -22,7 +22,7 @@ from missions.world import World, conductor_points_enu
 
 PLAN_RGB = (255, 140, 0)
 VEHICLE_MISSION_RGB = (40, 110, 230)
-TRAIL_RGB = (20, 60, 200)
+TRAIL_RGB = (0, 90, 255)
 REFERENCE_RGB = (30, 170, 60)
 DETECTION_RGB = (230, 30, 30)
 CAPTURE_RGB = (250, 250, 250)
@@ -164,7 +164,7 @@ class Scene:
             self._path_node = None
         if len(line) >= 2:
             self._path_node = self.scene.add_line_segments(
-                "/plan/path", _segments(line), PLAN_RGB, thickness=3.0,
+                "/plan/path", _segments(line), PLAN_RGB, thickness=2.0,
                 thickness_units="screen")
 
     def set_vehicle_mission(self, line: np.ndarray | None) -> None:
@@ -238,7 +238,7 @@ class Scene:
             if len(chunk) < 2:
                 continue
             node = self.scene.add_line_segments(f"/trail/chunk_{k}", _segments(chunk),
-                                                TRAIL_RGB, thickness=3.0,
+                                                TRAIL_RGB, thickness=4.0,
                                                 thickness_units="screen")
             if k < len(self._trail_nodes):
                 self._trail_nodes[k] = node

@@ -1,0 +1,234 @@
+"""The ground station in a real browser (Debian's chromium, headless, software WebGL)
+against a live SITL, a GCS process and the companion, all on free loopback ports.
+
+Flow: open the page; upload a bad .plan (refused in the page, nothing sent), then the
+Scenario 2 .plan through the file input; press "Upload to vehicle"; a second MAVLink
+peer on the SITL's TCP port checks that the vehicle holds exactly that mission; start
+the companion; press Arm (confirm) and Start inspection; watch the trail grow through
+the page's status table; a second tab sees the same state; download the mission back.
+Screenshots go to test-artifacts/.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from missions.mission_io import load_mission
+from missions.scenarios import scenario_path
+from tests.mavlink_peer import MavPeer, item_fields
+from tests.sitl_process import REPO
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARTIFACTS = REPO / "test-artifacts"
+BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's /usr/bin/chromium"),
+]
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Process:
+    """A child process whose output is kept (and drained, so it never blocks)."""
+
+    def __init__(self, *args: str) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen([sys.executable, *args], cwd=REPO, env=env, text=True,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        self.lines: list[str] = []
+        self._seen = threading.Condition()
+        threading.Thread(target=self._drain, daemon=True).start()
+
+    def _drain(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            with self._seen:
+                self.lines.append(line.rstrip())
+                self._seen.notify_all()
+
+    def wait_line(self, pattern: str, timeout_s: float = 30.0) -> re.Match[str]:
+        deadline = time.monotonic() + timeout_s
+        with self._seen:
+            while True:
+                for line in self.lines:
+                    if m := re.search(pattern, line):
+                        return m
+                if time.monotonic() > deadline or self.proc.poll() is not None:
+                    raise AssertionError(f"no {pattern!r} in output:\n" + "\n".join(self.lines))
+                self._seen.wait(0.2)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture
+def processes() -> Iterator[list[Process]]:
+    started: list[Process] = []
+    yield started
+    for p in reversed(started):
+        p.stop()
+
+
+def status_value(page, row: str) -> str:
+    """Text of a row of the page's Vehicle status table ("" while it is not shown)."""
+    text = page.inner_text("body", timeout=10000)
+    m = re.search(rf"^{row}\t(.*?)(?=\n[^\n\t]+\t|\Z)", text, re.MULTILINE | re.DOTALL)
+    return m.group(1) if m else ""
+
+
+def trail_points(page) -> int:
+    m = re.match(r"(\d+) points", status_value(page, "Trail"))
+    return int(m.group(1)) if m else -1
+
+
+def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.5) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def close_notices(page) -> None:
+    """Close the expected "software WebGL" notice, so that screenshots show the scene."""
+    for button in page.locator(".mantine-Notification-closeButton").all():
+        button.dispatch_event("click")
+
+
+def as_float32(fields: tuple) -> tuple:
+    """Fields as MAVLink carries them: floats in single precision."""
+    return tuple(float(np.float32(v)) if isinstance(v, float) else v for v in fields)
+
+
+def press(page, locator, timeout_s: float = 30.0) -> None:
+    """Click with the mouse where the element is. Playwright's own click waits for
+    animation frames, which software WebGL makes very slow."""
+    locator.wait_for(timeout=timeout_s * 1000)
+    box = locator.bounding_box(timeout=timeout_s * 1000)
+    assert box is not None
+    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+
+
+def button(page, name: str):
+    return page.get_by_role("button", name=name, exact=True)
+
+
+def open_file(page, path: Path) -> None:
+    with page.expect_file_chooser(timeout=60000) as chooser:
+        press(page, button(page, "Open .plan / .waypoints file"))
+    chooser.value.set_files(str(path))
+
+
+def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path) -> None:
+    from playwright.sync_api import sync_playwright
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    sitl = start_sitl("--world", "scenario2", "--speedup", "2")
+    ports = sitl.ports
+    gcs = Process("-m", "gcs", "--instance", str(sitl.instance), "--world", "scenario2",
+                  "--port", str(free_tcp_port()))
+    processes.append(gcs)
+    url = gcs.wait_line(r"gcs: open (http://127\.0\.0\.1:\d+)").group(1)
+    plan = scenario_path("scenario2")
+    expected = load_mission(plan).to_wire()
+    bad = tmp_path / "broken.plan"
+    doc = json.loads(plan.read_text())
+    doc["mission"]["version"] = 3
+    bad.write_text(json.dumps(doc))
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
+                                     args=BROWSER_ARGS)
+        page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        page.goto(url)
+        wait_until(lambda: "connected" in status_value(page, "Link"), 30, "the vehicle link")
+        close_notices(page)
+
+        press(page, page.get_by_role("tab", name="Mission"))
+        open_file(page, bad)
+        page.get_by_text(re.compile(r"Refused broken\.plan: .*mission\.version")).wait_for(
+            timeout=15000)
+        press(page, button(page, "Upload to vehicle"))
+        page.get_by_text("Nothing to upload").wait_for(timeout=10000)
+        with MavPeer.tcp(ports.tcp) as peer:
+            assert peer.download_mission() == []  # nothing reached the vehicle
+
+        open_file(page, plan)
+        page.get_by_text("Loaded scenario2.plan: 5 items.").wait_for(timeout=15000)
+        press(page, button(page, "Upload to vehicle"))
+        page.get_by_text(re.compile("Upload done: vehicle answered MAV_MISSION_ACCEPTED")
+                         ).wait_for(timeout=20000)
+        with MavPeer.tcp(ports.tcp) as peer:
+            held = peer.download_mission()
+        assert [item_fields(m) for m in held] == [as_float32(item_fields(w)) for w in expected]
+        page.screenshot(path=str(ARTIFACTS / "gcs_mission_uploaded.png"))
+        press(page, page.get_by_role("tab", name="Flight"))
+
+        companion = Process("-m", "companion", "--connect",
+                            f"udpin://127.0.0.1:{ports.offboard_remote}", "--arm",
+                            "--runs", str(tmp_path / "runs"))
+        processes.append(companion)
+        wait_until(lambda: "waiting for start" in status_value(page, "Companion"), 60,
+                   "the companion to be ready")
+        press(page, button(page, "Arm"))
+        press(page, button(page, "Yes, arm"))
+        page.get_by_text(re.compile(r"Arm: MAV_RESULT_ACCEPTED")).wait_for(timeout=15000)
+        press(page, button(page, "Start inspection"))
+        page.get_by_text("Start inspection: MAV_RESULT_ACCEPTED").wait_for(timeout=15000)
+
+        wait_until(lambda: "inspect" in status_value(page, "Companion")
+                   and trail_points(page) > 20, 60, "the inspection leg", poll_s=0.2)
+        first = trail_points(page)
+        time.sleep(2.0)
+        assert trail_points(page) > first  # the trail grows while flying
+        close_notices(page)
+        page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_inspect.png"))
+
+        wait_until(lambda: "landed" in status_value(page, "Companion"), 90, "touchdown")
+        landed_trail = trail_points(page)
+        assert landed_trail > 100
+        page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_landed.png"))
+
+        # A second tab (its own browser context) sees the same state.
+        other = browser.new_context(viewport={"width": 1600, "height": 1000}).new_page()
+        other.goto(url)
+        other.bring_to_front()
+        other.locator("td", has_text=re.compile("^Trail$")).wait_for(timeout=60000)
+        assert trail_points(other) == landed_trail
+        mode = status_value(other, "Mode")
+        other.close()
+        page.bring_to_front()
+        assert trail_points(page) == landed_trail and status_value(page, "Mode") == mode
+
+        press(page, page.get_by_role("tab", name="Mission"))
+        press(page, button(page, "Download from vehicle"))
+        page.get_by_text(re.compile(r"Download done: MAV_MISSION_ACCEPTED, 5 items")).wait_for(
+            timeout=20000)
+        browser.close()
