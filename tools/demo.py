@@ -91,12 +91,17 @@ def main() -> int:
     gcs = children[-1]
     url = None
     companion_started = False
+    companion_reported = False
     try:
         while not stopping.is_set():
-            if not all(c.alive for c in children):
-                dead = [c.name for c in children if not c.alive]
+            dead = [c.name for c in children[:2] if not c.alive]
+            if dead:
                 print(f"demo: {', '.join(dead)} exited; stopping", flush=True)
                 return 1
+            if companion_started and not companion_reported and not children[2].alive:
+                companion_reported = True  # after a flight it is done; the rest stays up
+                print(f"demo: companion exited ({children[2].proc.returncode}); the SITL "
+                      "and the page stay up until Ctrl-C", flush=True)
             if url is None and (m := gcs.find(r"gcs: open (http://\S+)")):
                 url = m.group(1)
             if not companion_started and gcs.find(r"mission upload done"):
