@@ -277,8 +277,10 @@ class Scene:
                     node.remove()
             base = f"/detections/{d.ident}"
             nodes = (
-                self.scene.add_icosphere(base, radius=0.06, color=DETECTION_RGB,
-                                         position=d.position_enu, opacity=0.6),
+                # A wireframe shell: the detected object itself stays visible inside.
+                self.scene.add_icosphere(base, radius=0.12, color=DETECTION_RGB,
+                                         position=d.position_enu, wireframe=True,
+                                         subdivisions=2),
                 self.scene.add_label(f"{base}_label", f"{d.ident}: {d.label}",
                                      position=np.add(d.position_enu, (0.0, 0.0, 0.1)),
                                      anchor="bottom-center", font_screen_scale=0.8),
