@@ -37,6 +37,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="gamma2 = 2 gamma1/(gamma1+1) = 0.876 (default, what the "
                              "finite-time proof needs) or the paper's printed 0.86")
     parser.add_argument("--max-tilt", type=float, default=30.0, metavar="DEG")
+    parser.add_argument("--camera", type=int, default=None, metavar="PORT",
+                        help="UDP port of the camera stream (the SITL sends to 5600+100N): "
+                             "enables vision and the interruption protocol")
+    parser.add_argument("--annotated", type=int, default=None, metavar="PORT",
+                        help="send annotated frames to this UDP port (the GCS: 5601+100N)")
+    parser.add_argument("--line-height", type=float, default=0.6, metavar="M",
+                        help="height of the conductor above the ground (default 0.6 m, the "
+                             "bundled worlds)")
     parser.add_argument("--runs", type=Path, default=Path("runs"),
                         help="folder for the run evidence (default ./runs)")
     parser.add_argument("--run-id", default=None, help="name of this run's folder")
@@ -59,7 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         else FiniteTimeGains.paper_printed()
     options = Options(url=args.connect, baud=args.baud, start=args.start, arm=args.arm,
                       rate_hz=args.rate, runs_dir=args.runs, run_id=args.run_id, gains=gains,
-                      max_tilt_deg=args.max_tilt, timeout_s=args.timeout)
+                      max_tilt_deg=args.max_tilt, timeout_s=args.timeout,
+                      camera_port=args.camera, annotated_port=args.annotated,
+                      line_height_m=args.line_height)
     companion = Companion(options)
     print(f"companion: run folder {companion.run.directory}", flush=True)
     return companion.execute()

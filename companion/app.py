@@ -37,10 +37,15 @@ from companion.connection import COMPANION_COMPONENT_ID, Connection
 from companion.control_law import FiniteTimeGains
 from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
 from companion.dialect import Dialect, Px4
-from companion.metrics import tracking_metrics
+from companion.inspection import InspectionConfig, InspectionFlight, Perception
+from companion.inspection_io import InspectionIO, StreamSource
+from companion.metrics import inspection_summary, tracking_metrics
 from companion.mission_flight import FlightPlan, MissionFlight, plan_flight
+from companion.perception import PerceptionConfig, PerceptionPipeline
 from companion.run_log import RunLog, read_telemetry, telemetry_row
 from companion.trajectory import Trajectory
+from companion.vision import DEFAULT_LINE_HEIGHT_M
+from missions.camera_stream import FrameSender
 from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu, quat_to_euler
 from missions.mission import Mission, MissionError, WireItem
 
@@ -75,6 +80,10 @@ class Options:
     gains: FiniteTimeGains = field(default_factory=FiniteTimeGains.paper_formula)
     max_tilt_deg: float = 30.0
     timeout_s: float = 60.0  # wall seconds for each waiting step before giving up
+    camera_port: int | None = None  # SITL camera stream: enables the inspection protocol
+    annotated_port: int | None = None  # annotated frames to the GCS
+    line_height_m: float = DEFAULT_LINE_HEIGHT_M
+    protocol: InspectionConfig = field(default_factory=InspectionConfig)
 
 
 @dataclass
@@ -142,20 +151,27 @@ class Companion:
     def vehicle_time_s(self) -> float:
         return self.view.time_boot_ms / 1000.0
 
-    def pump(self, timeout_s: float = 0.05) -> None:
-        """Receive and dispatch one message (or time out); keep our heartbeat going."""
+    def pump(self, timeout_s: float = 0.05, *, max_messages: int = 200) -> None:
+        """Receive and dispatch what has arrived (waiting up to timeout_s for the first).
+
+        Everything queued is handled before returning, so that the state the control
+        law sees is never older than the newest telemetry.
+        """
         now = time.monotonic()
         if now - self._last_heartbeat_wall >= 1.0:
             self._last_heartbeat_wall = now
             self.conn.heartbeat()
-        msg = self.conn.recv(timeout_s)
-        if msg is None:
-            return
-        try:
-            self._dispatch(msg)
-        except (ValueError, ArithmeticError) as exc:  # malformed content: count, go on
-            self.conn.bad_messages += 1
-            log.warning("ignored %s: %s", msg.get_type(), exc)
+        wait = timeout_s
+        for _ in range(max_messages):
+            msg = self.conn.recv(wait)
+            if msg is None:
+                return
+            wait = 0.0
+            try:
+                self._dispatch(msg)
+            except (ValueError, ArithmeticError) as exc:  # malformed content: count, go on
+                self.conn.bad_messages += 1
+                log.warning("ignored %s: %s", msg.get_type(), exc)
 
     def _from_autopilot(self, msg: mavlink2.MAVLink_message) -> bool:
         if self.dialect is None:
@@ -392,12 +408,20 @@ class Companion:
             out, time_boot_ms=self.view.time_boot_ms, target_system=self.conn.target_system,
             target_component=self.conn.target_component))
 
-    def fly(self, flight: MissionFlight) -> bool:
-        """Fly until landed and disarmed; False if someone else took control."""
+    def fly(self, flight: MissionFlight | InspectionFlight,
+            io: InspectionIO | None = None) -> bool:
+        """Fly until landed and disarmed; False if someone else took control.
+
+        With ``io`` (a camera) the flight is an InspectionFlight: each new frame's
+        perception goes to the next control step, captures are saved and announced.
+        """
         assert self.dialect is not None and self.view.state is not None
         flight.start(self.view.state)
         last_errors_s = -math.inf
         taken_over = False
+        inspection = flight if isinstance(flight, InspectionFlight) else None
+        mission = inspection.mission if inspection else flight
+        perception: Perception | None = None
 
         def step(state: VehicleState) -> None:
             nonlocal last_errors_s, taken_over
@@ -408,14 +432,25 @@ class Companion:
                 self.say(f"Mode changed to {self.dialect.mode_name(self.view.heartbeat)}: "
                          "companion stops", M.MAV_SEVERITY_WARNING)
                 return
-            out = flight.step(state)
+            nonlocal perception
+            if inspection is not None:
+                out = inspection.step(state, perception)
+                perception = None  # each frame's perception is used once
+            else:
+                out = mission.step(state)
             self._send(out)
             self.run.row(telemetry_row(state, out, phase=flight.phase,
                                        mode=self.dialect.mode_name(self.view.heartbeat),
                                        armed=self.view.armed))
-            for event in flight.events:
+            for event in mission.events:
                 self.say(event.text, phase=event.phase)
-            flight.events.clear()
+            mission.events.clear()
+            if inspection is not None:
+                for event in inspection.events:
+                    self.say(event.text, state=event.state, **event.data)
+                inspection.events.clear()
+                if io is not None:
+                    io.captures(inspection, time_boot_ms=self.view.time_boot_ms)
             if state.time_s - last_errors_s >= 0.1:
                 last_errors_s = state.time_s
                 for axis, value in zip("xyz", out.error_m, strict=True):
@@ -427,11 +462,14 @@ class Companion:
         asked_land = False
         while self.view.armed and not taken_over:
             self.pump()
+            if io is not None and inspection is not None:
+                io.state_text = f"{inspection.state.value} {inspection.phase}"
+                perception = io.take(self.vehicle_time_s) or perception
             if time.monotonic() - self.view.last_rx_wall_s > WATCHDOG_S:
                 self.say("Vehicle telemetry lost", M.MAV_SEVERITY_CRITICAL)
                 self.wait_for("vehicle telemetry", lambda: time.monotonic() -
                               self.view.last_rx_wall_s < 1.0, timeout_s=3600.0)
-            if flight.landed and landed_at is None:
+            if mission.landed and landed_at is None:
                 landed_at = self.vehicle_time_s
             if landed_at is not None and not asked_land and self.vehicle_time_s - landed_at > 5.0:
                 mode = self.dialect.land_mode()
@@ -444,15 +482,21 @@ class Companion:
             self.say("Disarmed: mission complete")
         return not taken_over
 
-    def summary(self, config: ControllerConfig, *, completed: bool) -> dict:
+    def summary(self, config: ControllerConfig, *, completed: bool,
+                inspection: InspectionFlight | None = None,
+                io: InspectionIO | None = None) -> dict:
         self.run.close()
         columns = read_telemetry(self.run.directory / "telemetry.csv")
-        metrics = tracking_metrics(columns, speed_limit_m_s=tuple(config.gains.speed_limit))
+        limit = tuple(config.gains.speed_limit)
+        metrics = tracking_metrics(columns, speed_limit_m_s=limit)
         summary = {"pilot": "finite-time", "transport": "mavlink", "url": self.opt.url,
                    "autopilot": self.dialect.name if self.dialect else None,
                    "completed": completed, "landed": completed, "disarmed": not self.view.armed,
                    "rate_hz": self.opt.rate_hz, "gamma2": config.gains.gamma2,
                    "metrics": metrics, "bad_messages": self.conn.bad_messages}
+        if inspection is not None:
+            summary["inspection"] = inspection_summary(inspection, columns, limit)
+            summary["inspection"]["frames"] = io.frames if io else 0
         self.run.summary(summary)
         return summary
 
@@ -467,11 +511,17 @@ class Companion:
             self.say(f"Ready: {len(plan.legs)} legs; waiting for start")
             self.wait_for("the start command", lambda: self.start_requested, timeout_s=1e9)
             self.say("Start")
-            flight = MissionFlight(plan, config, yaw_rad=self._yaw())
-            self.enter_offboard(config, flight.yaw_rad)
+            yaw = self._yaw()
+            io = self._inspection_io(plan) if self.opt.camera_port is not None else None
+            flight = InspectionFlight(plan, config, self.opt.protocol, yaw_rad=yaw) if io \
+                else MissionFlight(plan, config, yaw_rad=yaw)
+            self.enter_offboard(config, yaw)
             self.arm()
-            completed = self.fly(flight) and flight.landed
-            self.summary(config, completed=completed)
+            completed = self.fly(flight, io) and flight.landed
+            self.summary(config, completed=completed,
+                         inspection=flight if io else None, io=io)
+            if io is not None:
+                io.close()
             return 0 if completed else 3
         except CompanionError as exc:
             self.say(f"Companion stopped: {exc}"[:50], M.MAV_SEVERITY_ERROR)
@@ -482,6 +532,26 @@ class Companion:
         finally:
             self.run.close()
             self.conn.close()
+
+    def _inspection_io(self, plan: FlightPlan) -> InspectionIO:
+        origin, home_enu, _ = self.home()
+        source = StreamSource(self.opt.camera_port)
+        annotated = FrameSender(port=self.opt.annotated_port) \
+            if self.opt.annotated_port is not None else None
+        pipeline = PerceptionPipeline(PerceptionConfig(line_height_m=self.opt.line_height_m,
+                                                       ground_z_m=plan.ground_z_m))
+        self.say(f"Camera: UDP {self.opt.camera_port}, line at {self.opt.line_height_m} m")
+        io = InspectionIO(self.conn, self.run.directory, source, pipeline, origin,
+                          self._pose, annotated=annotated, home_z_m=float(home_enu[2]))
+        io.start()
+        return io
+
+    def _pose(self) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """The newest estimate (read by the vision thread: references, no copies)."""
+        state, q = self.view.state, self.view.q_wxyz
+        if state is None or q is None:
+            return None
+        return state.time_s, state.pos_enu_m, q
 
     def _yaw(self) -> float:
         q = self.view.q_wxyz

@@ -103,8 +103,12 @@ class Connection:
             self.tlog.write(msg.get_msgbuf())
 
     def recv(self, timeout_s: float) -> mavlink2.MAVLink_message | None:
+        """The next message, waiting up to timeout_s (0: only what has arrived)."""
         try:
-            msg = self.mav_conn.recv_match(blocking=True, timeout=timeout_s)
+            if timeout_s <= 0.0:  # mavutil's timeout=0 returns before reading anything
+                msg = self.mav_conn.recv_match(blocking=False)
+            else:
+                msg = self.mav_conn.recv_match(blocking=True, timeout=timeout_s)
         except (OSError, struct.error, mavutil.mavlink.MAVError):
             self.bad_messages += 1
             return None

@@ -132,7 +132,8 @@ class InspectionFlight:
         self.mission = MissionFlight(plan, config, yaw_rad=yaw_rad)
         self.base_yaw = yaw_rad
         self.state = State.TRACK
-        self.events: list[InspectionEvent] = []
+        self.events: list[InspectionEvent] = []  # new events; the caller drains it
+        self.history: list[InspectionEvent] = []  # every event, kept
         self.captures: list[CaptureRequest] = []
         self.inspected: set[int] = set()
         self.logged_off_line: set[int] = set()
@@ -170,15 +171,19 @@ class InspectionFlight:
     def landed(self) -> bool:
         return self.mission.landed
 
+    def _emit(self, event: InspectionEvent) -> None:
+        self.events.append(event)
+        self.history.append(event)
+
     def _go(self, t: float, state: State, text: str, **data: object) -> None:
         self.state = state
-        self.events.append(InspectionEvent(t, state.value, text, dict(data)))
+        self._emit(InspectionEvent(t, state.value, text, dict(data)))
 
     def start(self, state: VehicleState) -> None:
         self.mission.start(state)
         self._line_seen_s = state.time_s
         self._last_t = state.time_s
-        self.events.append(InspectionEvent(state.time_s, State.TRACK.value, "State: TRACK"))
+        self._emit(InspectionEvent(state.time_s, State.TRACK.value, "State: TRACK"))
 
     # --- geometry and replanning -------------------------------------------------------
 
@@ -264,7 +269,7 @@ class InspectionFlight:
         if obj.object_id in self.logged_off_line:
             return
         self.logged_off_line.add(obj.object_id)
-        self.events.append(InspectionEvent(
+        self._emit(InspectionEvent(
             state.time_s, self.state.value, f"Object {obj.object_id} off the line: logged",
             {"object_id": obj.object_id, "pos_enu_m": obj.pos_enu_m.tolist(),
              "size_m": obj.size_m, "on_line": False}))

@@ -7,14 +7,21 @@ from typing import Any
 
 import numpy as np
 
+from companion.inspection import InspectionFlight
+
 AXES = "xyz"
 
 
 def tracking_metrics(columns: dict[str, np.ndarray], *, phase: str = "inspect",
                      speed_limit_m_s: tuple[float, float, float] = (0.5, 0.5, 0.5),
-                     ) -> dict[str, Any]:
-    """Metrics over the rows of one phase (and |v| over the whole armed flight)."""
+                     after_s: float | None = None) -> dict[str, Any]:
+    """Metrics over the rows of one phase (and |v| over the whole armed flight).
+
+    ``after_s``: only rows from that time on (e.g. the inspection leg after an object).
+    """
     rows = columns["phase"] == phase
+    if after_s is not None:
+        rows &= columns["time_s"] >= after_s
     out: dict[str, Any] = {"phase": phase, "samples": int(rows.sum())}
     if rows.any():
         t = columns["time_s"][rows]
@@ -58,3 +65,38 @@ def format_table2(metrics: dict[str, Any], *, title: str = "Tracking (horizontal
 
 def _f(value: float | None) -> str:
     return "-" if value is None else f"{value:.4f}"
+
+
+def inspection_summary(inspection: InspectionFlight, columns: dict[str, np.ndarray],
+                       speed_limit_m_s: tuple[float, float, float]) -> dict[str, Any]:
+    """What the interruption protocol did: objects, hover, captures, tracking after."""
+    history = inspection.history
+    approaches = [e.data for e in history if e.state == "APPROACH"]
+    off_line = [e.data for e in history if e.data.get("on_line") is False]
+    back = back_on_track_s([(e.time_s, e.text) for e in history])
+    out: dict[str, Any] = {
+        "states": [e.text for e in history], "approached": approaches, "off_line": off_line,
+        "captures": [{"object_id": c.object_id, "index": c.index, "yaw_rad": c.yaw_rad,
+                      "pos_enu_m": c.pos_enu_m.tolist()} for c in inspection.captures],
+    }
+    if inspection.hover_log:
+        hover = np.array([p for _, p in inspection.hover_log])
+        out["hover_mean_enu_m"] = hover.mean(axis=0).tolist()
+        out["hover_std_enu_m"] = hover.std(axis=0).tolist()
+        out["hover_target_enu_m"] = None if inspection.hover_target is None else \
+            inspection.hover_target.tolist()
+    if back is not None:
+        out["after_object"] = tracking_metrics(columns, speed_limit_m_s=speed_limit_m_s,
+                                               after_s=back)
+    return out
+
+
+def back_on_track_s(events: list[tuple[float, str]]) -> float | None:
+    """When the protocol was back on TRACK after inspecting an object (first time)."""
+    resumed = False
+    for time_s, text in events:
+        if text == "State: RESUME past the object":
+            resumed = True
+        elif resumed and text == "State: TRACK":
+            return time_s
+    return None

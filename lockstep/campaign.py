@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from companion.inspection import InspectionConfig
+from companion.metrics import back_on_track_s
 from lockstep.runner import RunResult, fly_finite_time
 from lockstep.scenes import scene_from_world
 from missions.plan_file import load_plan
@@ -131,19 +132,14 @@ def run_row(spec: RunSpec, result: RunResult, world: World,
         hover = np.mean([p for _, p in inspection.hover_log], axis=0)
         row.update({"hover_x": hover[0], "hover_y": hover[1], "hover_z": hover[2],
                     "hover_error_m": float(np.linalg.norm(hover - target))})
-    after = _rows_after_resume(result)
+    back = back_on_track_s(result.events)
+    after = [r for r in result.rows if back is not None and r["time_s"] >= back and
+             r["phase"] == "inspect"]
     if after:
-        err = np.array([[r["err_x"], r["err_y"], r["err_z"]] for r in after])
-        row["rmse_after_object_m"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        for axis in "xyz":
+            err = np.array([r[f"err_{axis}"] for r in after])
+            row[f"rmse_after_object_{axis}_m"] = float(np.sqrt(np.mean(err**2)))
     return row
-
-
-def _rows_after_resume(result: RunResult) -> list[dict[str, Any]]:
-    """Inspection-leg rows after the vehicle is back on TRACK beyond the object."""
-    back = [t for t, text in result.events if text == "State: TRACK"]
-    if len(back) < 2:
-        return []
-    return [r for r in result.rows if r["time_s"] >= back[1] and r["phase"] == "inspect"]
 
 
 # --- worker, campaign, table 3 -------------------------------------------------------------

@@ -1,0 +1,77 @@
+"""From camera frames to what the interruption protocol needs: the line and the objects.
+
+One frame at a time: ``detect`` (image only), the line tracker, the world geometry from
+the vehicle's pose at the frame's time (its estimate, from telemetry: never the
+simulator's truth), and the object debouncer. The result carries the protocol's
+``Perception`` and everything an overlay or a log wants.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.inspection import ObjectFix, Perception
+from companion.vision import (
+    DEFAULT_LINE_HEIGHT_M,
+    DebounceParams,
+    FrameDetections,
+    LineEstimate,
+    LineTrack,
+    LineTracker,
+    ObjectDebouncer,
+    ObjectTrack,
+    TrackerParams,
+    VisionParams,
+    detect,
+    line_geometry,
+    object_geometry,
+)
+from missions.camera import CameraModel
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    camera: CameraModel = field(default_factory=CameraModel)
+    line_height_m: float = DEFAULT_LINE_HEIGHT_M  # the surveyed conductor height
+    ground_z_m: float = 0.0
+    vision: VisionParams = field(default_factory=VisionParams)
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+    debounce: DebounceParams = field(default_factory=DebounceParams)
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    perception: Perception
+    detections: FrameDetections
+    track: LineTrack
+    line: LineEstimate | None
+    objects: tuple[ObjectTrack, ...]  # confirmed
+
+
+class PerceptionPipeline:
+    def __init__(self, config: PerceptionConfig | None = None) -> None:
+        self.config = config or PerceptionConfig()
+        self.tracker = LineTracker(self.config.tracker)
+        self.debouncer = ObjectDebouncer(self.config.debounce)
+
+    def process(self, image_bgr: np.ndarray, time_s: float, pos_enu_m: np.ndarray,
+                q_wxyz: np.ndarray) -> FrameResult:
+        c = self.config
+        det = detect(image_bgr, c.vision, prior=self.tracker.prior)
+        track = self.tracker.update(det)
+        line = None
+        if track.valid and track.line is not None:
+            line = line_geometry(track.line, c.camera, pos_enu_m, q_wxyz,
+                                 line_height_m=c.line_height_m)
+        estimates = [e for e in (object_geometry(o, c.camera, pos_enu_m, q_wxyz, line=line,
+                                                 line_height_m=c.line_height_m,
+                                                 ground_z_m=c.ground_z_m)
+                                 for o in det.objects) if e is not None]
+        confirmed = tuple(t for t in self.debouncer.update(estimates) if t.confirmed)
+        fixes = tuple(ObjectFix(t.id, np.array(t.position_enu), t.size_m, t.on_line,
+                                t.confidence) for t in confirmed if t.id is not None)
+        point = np.array(line.closest_point_enu) if line is not None else None
+        perception = Perception(time_s, line is not None, point, fixes)
+        return FrameResult(perception, det, track, line, confirmed)

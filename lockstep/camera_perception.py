@@ -1,0 +1,38 @@
+"""Perception for the lockstep runner: render the camera, run the companion's vision.
+
+The frame is rendered from the vehicle's TRUE pose (the camera sees the world as it
+is), the vision's geometry uses the autopilot's ESTIMATE (what telemetry would carry),
+exactly as in the multi-process stack; only the JPEG and the sockets are left out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from companion.inspection import Perception
+from companion.perception import FrameResult, PerceptionConfig, PerceptionPipeline
+from missions.world import World
+from sitl.autopilot import Autopilot
+from sitl.render import Renderer
+
+
+def camera_perception(world: World, *, config: PerceptionConfig | None = None,
+                      on_frame: Callable[[int, FrameResult], None] | None = None,
+                      ) -> Callable[[Autopilot], Perception]:
+    config = config or PerceptionConfig(ground_z_m=0.0)
+    renderer = Renderer(world, config.camera)
+    pipeline = PerceptionPipeline(config)
+    frame_id = 0
+
+    def perceive(ap: Autopilot) -> Perception:
+        nonlocal frame_id
+        truth = ap.vehicle.truth()
+        frame = renderer.render(truth.pos_enu_m, truth.q_wxyz, frame_id=frame_id,
+                                time_s=ap.time_s, with_truth=False)
+        result = pipeline.process(frame.image, ap.time_s, ap.est.pos_enu_m, ap.est.q_wxyz)
+        if on_frame is not None:
+            on_frame(frame_id, result)
+        frame_id += 1
+        return result.perception
+
+    return perceive
