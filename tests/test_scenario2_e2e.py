@@ -1,0 +1,72 @@
+"""Scenario 2 end to end over MAVLink: SITL (with its camera stream) and companion processes.
+
+The object must be detected by the companion's vision on the SITL's JPEG frames, the
+hover point reached (error against the world file's truth), the captures saved and
+announced, tracking resumed beyond the object, and the vehicle landed and disarmed.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from missions.plan_file import load_plan
+from missions.scenarios import scenario_path
+from missions.world import load_world, world_path
+from tests.mavlink_peer import MavPeer
+from tests.sitl_process import REPO
+
+M = mavlink2
+
+
+@pytest.mark.integration
+def test_scenario2_over_mavlink(start_sitl, tmp_path) -> None:
+    world = load_world(world_path("scenario2"))
+    sitl = start_sitl("--world", "scenario2", "--speedup", "1.5")
+    wire = load_plan(scenario_path("scenario2")).to_wire()
+    with MavPeer.udp(bind_port=sitl.ports.gcs_remote, sitl_port=sitl.ports.gcs_local) as gcs:
+        gcs.heartbeat()
+        gcs.heartbeat_of_autopilot(timeout_s=20)
+        items = [M.MAVLink_mission_item_int_message(1, 1, *w) for w in wire]
+        assert gcs.upload_mission(items) == M.MAV_MISSION_ACCEPTED
+    proc = subprocess.run(
+        [sys.executable, "-W", "ignore", "-m", "companion", "--connect",
+         f"udpin://127.0.0.1:{sitl.ports.offboard_remote}", "--start", "--arm",
+         "--camera", str(sitl.ports.camera), "--runs", str(tmp_path), "--run-id", "s2",
+         "--timeout", "30"],
+        cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run = tmp_path / "s2"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["completed"] and summary["landed"] and summary["disarmed"]
+    inspection = summary["inspection"]
+    approaches = [s for s in inspection["states"] if s.endswith(": APPROACH")]
+    assert len(approaches) == 1  # detected once, on the line
+    # hover error against the truth: object position from the world + the hover offset
+    target = np.array(world.objects[0].position_m) + np.array([0.0, 0.0, 0.9])
+    hover = np.array(inspection["hover_mean_enu_m"])
+    assert np.linalg.norm(hover - target) <= 0.05  # the paper reaches 0.131 m
+    # captures: four yaw angles, saved with their pose, announced on MAVLink
+    assert len(inspection["captures"]) == 4
+    for c in inspection["captures"]:
+        stem = run / "captures" / f"obj{c['object_id']}_{c['index']}"
+        assert stem.with_suffix(".png").stat().st_size > 1000
+        assert json.loads(stem.with_suffix(".json").read_text())["object_id"] == c["object_id"]
+    tlog = mavutil.mavlink_connection(str(run / "flight.tlog"))
+    kinds: dict[str, int] = {}
+    while (msg := tlog.recv_match()) is not None:
+        kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
+    assert kinds.get("CAMERA_IMAGE_CAPTURED", 0) == 4
+    assert kinds.get("DEBUG_VECT", 0) >= 1
+    # tracking resumed beyond the object
+    after = inspection["after_object"]
+    assert after["samples"] > 20
+    for axis in "xyz":
+        assert after[axis]["rmse_m"] < 0.01  # the paper: under 0.02 m
+    assert summary["metrics"]["speed_limit_respected"]
