@@ -118,7 +118,8 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     dist, scale, _ = _column_stats(band, ~valid, tol)
     first = dist > params.object_k_mad * np.minimum(scale, float(np.quantile(scale, 0.25)))[None, :]
     first = cv2.dilate(first.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    dist, scale, bright = _column_stats(band, first | ~valid, tol)
+    dist, scale, bg = _column_stats(band, first | ~valid, tol)
+    bright = bg.sum(axis=1).astype(np.float32)
     # Floor: a difference of less than object_min_rel of the background's brightness
     # (Weber contrast) or object_min_diff grey levels is never an object.
     floor = np.maximum(params.object_min_diff, params.object_min_rel * bright)
@@ -135,7 +136,8 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     # of it: bridge them so that such a blob stays one piece.
     hw = max(0, round(0.5 * ridge.width_px / f - 0.5))
     c0 = half_cols
-    lo_c, hi_c = max(0, c0 - hw - 2), min(cols - 1, c0 + hw + 2)
+    reach = hw + 2 + params.object_column_tol_px
+    lo_c, hi_c = max(0, c0 - reach), min(cols - 1, c0 + reach)
     bridge = mask[:, lo_c] & mask[:, hi_c]
     mask[:, lo_c + 1:hi_c] |= bridge[:, None]
     # Opening: speckle and thin lines along the band (a shadow or wire that breaks
@@ -191,6 +193,17 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         mean_dist = float(dist[by:by + bh, bx:bx + bw][sel].mean())
         # Colour distance over the texture level of its columns (a z-score of sorts).
         contrast = mean_dist / float(np.broadcast_to(scale[bx:bx + bw], (bh, bw))[sel].mean())
+        # Where a big region (the pad) holds most of a column, that column's background
+        # is the region and the ground beside it turns "anomalous": a blob whose colour
+        # is the background of the columns around it is ground, not an object.
+        reach_n = max(3, bw // 2)
+        nb_cols = np.r_[max(0, bx - reach_n):bx, bx + bw:min(cols, bx + bw + reach_n)]
+        if nb_cols.size:
+            blob_bgr = band[by:by + bh, bx:bx + bw][sel].mean(axis=0)
+            around = np.median(bg[nb_cols].astype(np.float32), axis=0)
+            z_around = float(np.abs(blob_bgr - around).sum()) / float(np.median(scale[nb_cols]))
+            if z_around < params.object_k_mad:
+                continue
         overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
         occl = float(hidden[by:by + bh].mean()) if overlaps else 0.0
         on_line = overlaps and occl >= params.min_occlusion
@@ -228,6 +241,7 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
 
 
 _Q, _Q_SIGMA = 0.2, 0.253  # quantile of |x| and its value for a unit normal
+_STAT_ROWS = 40  # rows sampled for the per-column statistics
 
 
 def _column_stats(band: np.ndarray, exclude: np.ndarray,
@@ -236,28 +250,32 @@ def _column_stats(band: np.ndarray, exclude: np.ndarray,
 
     Returns (distance of each pixel's colour to its column's background colour, summed
     over the channels, uint8 saturating; per-column texture level on the MAD scale,
-    float; the background's brightness, sum of its channels). The level comes from
+    float; the background colour per column, (cols, 3) uint8). The level comes from
     the 20th percentile of the distances (0.253 sigma for a normal, against 0.674 for
     the median), robust to what the exclusion missed. Columns with fewer than a
     quarter of their rows left use all rows.
     """
     rows, cols = band.shape[:2]
-    n_ok = rows - exclude.sum(axis=0)
-    few = n_ok < max(4, rows // 4)
-    ex = exclude & ~few[None, :]
-    n_ok = np.where(few, rows, n_ok)
+    # Statistics from every step-th row only (sorting dominates the cost).
+    step = max(1, rows // _STAT_ROWS)
+    ex = exclude[::step]
+    r_s = ex.shape[0]
+    n_ok = r_s - ex.sum(axis=0)
+    few = n_ok < max(4, r_s // 4)
+    ex = ex & ~few[None, :]
+    n_ok = np.where(few, r_s, n_ok)
     flat = band.reshape(rows, cols * 3)
     ex3 = np.repeat(ex, 3, axis=1)
-    srt = cv2.sort(np.where(ex3, np.uint8(255), flat), cv2.SORT_EVERY_COLUMN)
+    srt = np.sort(np.where(ex3, np.uint8(255), flat[::step]), axis=0, kind="stable")
     # Location: the middle of the shortest window holding half of the column's values
     # (the "shorth"): unlike the median it stays on the majority's mode when up to
     # half of the rows are something else (the pad under the line at take-off).
     n3 = np.repeat(n_ok, 3)
     half = n3 // 2 + 1
-    start = np.arange(rows)[:, None]
+    start = np.arange(r_s)[:, None]
     top = start + half[None, :] - 1
     ok = top < n3[None, :]
-    top = np.minimum(top, rows - 1)
+    top = np.minimum(top, r_s - 1)
     cidx = np.arange(cols * 3)[None, :]
     width = srt[top, cidx].astype(np.int16) - srt[start, cidx]
     width[~ok] = 32767
@@ -274,6 +292,6 @@ def _column_stats(band: np.ndarray, exclude: np.ndarray,
         d = cv2.transform(diff.reshape(rows, cols, 3), ones)
         dist = d if dist is None else cv2.min(dist, d)
     assert dist is not None
-    srt_d = cv2.sort(np.where(ex, np.uint8(255), dist), cv2.SORT_EVERY_COLUMN)
+    srt_d = np.sort(np.where(ex, np.uint8(255), dist[::step]), axis=0, kind="stable")
     q = srt_d[(_Q * (n_ok - 1)).astype(np.int64), np.arange(cols)].astype(np.float32)
-    return dist, q * np.float32(0.674 / _Q_SIGMA), bg.sum(axis=1).astype(np.float32)
+    return dist, q * np.float32(0.674 / _Q_SIGMA), bg

@@ -1,0 +1,124 @@
+"""Vision throughput at QVGA on one core, with and without adverse conditions.
+
+Frames are rendered once (Scenario 2's inspection leg at 1.5 m with a small attitude
+wobble, the object in view for part of it; clean, the low-light world, and everything
+adverse: low light, noise, motion blur, glare and a shadow band), then timed:
+
+- ``tracked``: the flight loop's path, ``detect(frame, prior=tracker.prior)`` and
+  ``tracker.update`` (the Hough searches a strip around the tracked line);
+- ``full``: ``detect(frame)`` without a prior (acquisition: the whole frame);
+- ``lines only``: ``detect`` with the object search off, tracked.
+
+Reported: the median over runs of frames per second, and the ratio against a
+baseline measured in the same run on the same frames: grayscale, Gaussian blur,
+``cv2.Canny`` and ``cv2.HoughLinesP`` alone (the paper's pipeline with nothing
+after it). Target (tracker issue 5): >= 2000 frames/s. OpenCV is limited to one
+thread.
+
+    .venv/bin/python bench/bench_vision.py [--runs 7] [--frames 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import cv2
+import numpy as np
+
+from companion.vision import LineTracker, VisionParams, detect
+from missions.frames import quat_from_euler
+from missions.world import Glare, Lighting, ShadowBand, World, load_world, world_path
+from sitl.render import Renderer
+
+TARGET_FPS = 2000.0
+
+
+def poses(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    out = []
+    for i in range(n):
+        s = i / max(1, n - 1)
+        pos = np.array([1.2 + 0.02 * math.sin(7 * s), 1.5 * s, 1.5 + 0.01 * math.cos(5 * s)])
+        q = quat_from_euler(0.03 * math.sin(11 * s), -0.03 * math.cos(13 * s),
+                            math.pi / 2 + 0.05 * math.sin(3 * s))
+        out.append((pos, q))
+    return out
+
+
+def frames(world: World, n: int) -> list[np.ndarray]:
+    r = Renderer(world)
+    return [r.render(p, q, frame_id=i, with_truth=False).image for i, (p, q) in enumerate(poses(n))]
+
+
+def baseline(img: np.ndarray) -> object:
+    g = cv2.GaussianBlur(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), (5, 5), 0)
+    e = cv2.Canny(g, 50, 150)
+    return cv2.HoughLinesP(e, 1, math.pi / 180, 60, minLineLength=80, maxLineGap=10)
+
+
+def run_full(imgs: list[np.ndarray], params: VisionParams) -> None:
+    for img in imgs:
+        detect(img, params)
+
+
+def run_tracked(imgs: list[np.ndarray], params: VisionParams) -> None:
+    tracker = LineTracker()
+    for img in imgs:
+        tracker.update(detect(img, params, prior=tracker.prior))
+
+
+def fps(fn: Callable[[], None], n: int, runs: int) -> float:
+    rates = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        rates.append(n / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--frames", type=int, default=300)
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    s2 = load_world(world_path("scenario2"))
+    low = load_world(world_path("scenario2_low_light"))
+    worlds = {
+        "clean": replace(s2, lighting=Lighting(noise_std=0.0)),
+        "scenario2": s2,
+        "low light": low,
+        "all adverse": replace(low, lighting=replace(
+            low.lighting, glare=Glare(centre_frac=(0.7, 0.3), radius_frac=0.2, strength=60.0),
+            shadow_bands=(ShadowBand(centre_xy_m=(1.2, 0.5), angle_rad=0.3, width_m=0.4,
+                                     darkness=0.5),))),
+    }
+    full = VisionParams()
+    lines_only = replace(full, objects=False)
+    n = args.frames
+    print(f"vision at QVGA, one OpenCV thread, {n} frames x {args.runs} runs (median)\n")
+    print("| frames | baseline fps | tracked fps | ratio | full fps | ratio | lines only fps "
+          "| ratio |")
+    print("|---|---|---|---|---|---|---|---|")
+    worst = math.inf
+    for name, world in worlds.items():
+        imgs = frames(world, n)
+        run_tracked(imgs[:20], full)  # warm-up (imports, caches)
+        base = fps(lambda imgs=imgs: [baseline(i) for i in imgs], n, args.runs)
+        tr = fps(lambda imgs=imgs: run_tracked(imgs, full), n, args.runs)
+        fu = fps(lambda imgs=imgs: run_full(imgs, full), n, args.runs)
+        lo = fps(lambda imgs=imgs: run_tracked(imgs, lines_only), n, args.runs)
+        worst = min(worst, tr)
+        print(f"| {name} | {base:.0f} | {tr:.0f} | {tr / base:.2f} | {fu:.0f} | {fu / base:.2f} "
+              f"| {lo:.0f} | {lo / base:.2f} |")
+    verdict = "meets" if worst >= TARGET_FPS else "misses"
+    print(f"\nslowest tracked configuration: {worst:.0f} frames/s, {verdict} the "
+          f"{TARGET_FPS:.0f} frames/s target")
+
+
+if __name__ == "__main__":
+    main()
