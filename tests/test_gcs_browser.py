@@ -33,6 +33,7 @@ from tests.sitl_process import REPO
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = REPO / "test-artifacts"
+VIEWPORT = {"width": 1280, "height": 800}  # software WebGL: fewer pixels, faster page
 BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 
@@ -166,7 +167,7 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
                                      args=BROWSER_ARGS)
-        page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        page = browser.new_page(viewport=VIEWPORT)
         page.goto(url)
         wait_until(lambda: "connected" in status_value(page, "Link"), 30, "the vehicle link")
         close_notices(page)
@@ -217,7 +218,7 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
         page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_landed.png"))
 
         # A second tab (its own browser context) sees the same state.
-        other = browser.new_context(viewport={"width": 1600, "height": 1000}).new_page()
+        other = browser.new_context(viewport=VIEWPORT).new_page()
         other.goto(url)
         other.bring_to_front()
         other.locator("td", has_text=re.compile("^Trail$")).wait_for(timeout=60000)
