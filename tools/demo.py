@@ -106,8 +106,9 @@ def main() -> int:
                 url = m.group(1)
             if not companion_started and gcs.find(r"mission upload done"):
                 children.append(Child("companion", [
-                    "-m", "companion", "--connect",
-                    f"udpin://127.0.0.1:{ports.offboard_remote}", "--arm"]))
+                    "-W", "ignore::RuntimeWarning", "-m", "companion", "--connect",
+                    f"udpin://127.0.0.1:{ports.offboard_remote}", "--arm",
+                    "--camera", str(ports.camera), "--annotated", str(ports.annotated_camera)]))
                 companion_started = True
                 print(f"""
 demo: instance {instance} running (Ctrl-C stops everything).
