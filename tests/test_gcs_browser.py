@@ -192,8 +192,10 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
         page.screenshot(path=str(ARTIFACTS / "gcs_mission_uploaded.png"))
         press(page, page.get_by_role("tab", name="Flight"))
 
-        companion = Process("-m", "companion", "--connect",
+        companion = Process("-W", "ignore::RuntimeWarning", "-m", "companion", "--connect",
                             f"udpin://127.0.0.1:{ports.offboard_remote}", "--arm",
+                            "--camera", str(ports.camera),
+                            "--annotated", str(ports.annotated_camera),
                             "--runs", str(tmp_path / "runs"))
         processes.append(companion)
         wait_until(lambda: "waiting for start" in status_value(page, "Companion"), 60,
@@ -212,7 +214,12 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
         close_notices(page)
         page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_inspect.png"))
 
-        wait_until(lambda: "landed" in status_value(page, "Companion"), 90, "touchdown")
+        # the companion's vision finds the object on the line: a labelled marker
+        page.get_by_text(re.compile(r"obj\d+.*on line")).first.wait_for(timeout=60000)
+        close_notices(page)
+        page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_detection.png"))
+
+        wait_until(lambda: "landed" in status_value(page, "Companion"), 150, "touchdown")
         landed_trail = trail_points(page)
         assert landed_trail > 100
         page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_landed.png"))
