@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine
+from companion.vision.kernels import column_background
 from companion.vision.params import VisionParams
 
 
@@ -94,9 +95,19 @@ def _ramp(x: float, lo: float, hi: float) -> float:
 
 def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int],
                    ridge: LineRidge, params: VisionParams) -> ObjectScan:
-    """Objects in the band along ``ridge.line``; ``small_bgr`` is the work image."""
+    """Objects in the band along ``ridge.line``; ``small_bgr`` is the work image.
+
+    The band is sampled at about ``object_band_rows`` pixels across the image's
+    shorter side (the work image is downscaled further by an integer factor): objects
+    are tens of pixels wide, and the per-pixel cost of the background model is what
+    matters here.
+    """
     width, height = full_size
-    f = factor
+    d = max(1, int(min(width, height) / params.object_band_rows / factor))
+    if d > 1:
+        small_bgr = cv2.resize(small_bgr, (small_bgr.shape[1] // d, small_bgr.shape[0] // d),
+                               interpolation=cv2.INTER_AREA)
+    f = factor * d
     half_cols = max(4, round(params.object_band_frac * width / f))
     rows = int(ridge.line.length_px / f)
     cols = 2 * half_cols + 1
@@ -107,18 +118,27 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     band = cv2.warpAffine(small_bgr, m, (cols, rows), flags=flags,
                           borderMode=cv2.BORDER_REPLICATE)
     band = cv2.GaussianBlur(band, (3, 3), 0)
-    inside = cv2.warpAffine(np.full(small_bgr.shape[:2], 255, np.uint8), m, (cols, rows),
-                            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    valid = inside > 0
+    h_w, w_w = small_bgr.shape[:2]
+    corners = np.array([[0.0, 0.0, 1.0], [cols - 1.0, 0.0, 1.0], [0.0, rows - 1.0, 1.0],
+                        [cols - 1.0, rows - 1.0, 1.0]]) @ m.T
+    if (corners.min() >= 0.0 and corners[:, 0].max() <= w_w - 1
+            and corners[:, 1].max() <= h_w - 1):
+        valid = np.ones((rows, cols), bool)  # the whole band lies inside the image
+    else:
+        inside = cv2.warpAffine(np.full((h_w, w_w), 255, np.uint8), m, (cols, rows),
+                                flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        valid = inside > 0
     # Two passes: the second recomputes each column's background without what the
     # first found anomalous (a pad or an object covering much of a column biases its
     # median toward the grass's tail and inflates its texture level).
-    tol = params.object_column_tol_px
-    dist, scale, _ = _column_stats(band, ~valid, tol)
+    tol = max(0, round(params.object_column_tol_px * factor / f))
+    step = max(1, rows // _STAT_ROWS)
+    dist, scale, bg = _column_stats(band, ~valid, tol, step)
     first = dist > params.object_k_mad * np.minimum(scale, float(np.quantile(scale, 0.25)))[None, :]
-    first = cv2.dilate(first.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    dist, scale, bg = _column_stats(band, first | ~valid, tol)
+    if np.count_nonzero(first) > 0.01 * first.size:  # else the second pass changes nothing
+        first = cv2.dilate(first.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        dist, scale, bg = _column_stats(band, first | ~valid, tol, step)
     bright = bg.sum(axis=1).astype(np.float32)
     # Floor: a difference of less than object_min_rel of the background's brightness
     # (Weber contrast) or object_min_diff grey levels is never an object.
@@ -130,22 +150,21 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     seeds = (dist > (params.object_k_mad * scale)[None, :]) & valid
     low = (dist > (params.object_k_mad_low * scale)[None, :]) & valid
     seeds_u8 = seeds.astype(np.uint8)
-    near = cv2.dilate(seeds_u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) > 0
+    near = cv2.dilate(seeds_u8, np.ones((3, 3), np.uint8)) > 0
     mask = (seeds | (low & near)).astype(np.uint8)
     # The conductor's own columns are background even where a blob covers both sides
     # of it: bridge them so that such a blob stays one piece.
     hw = max(0, round(0.5 * ridge.width_px / f - 0.5))
     c0 = half_cols
-    reach = hw + 2 + params.object_column_tol_px
+    reach = hw + 2 + tol
     lo_c, hi_c = max(0, c0 - reach), min(cols - 1, c0 + reach)
     bridge = mask[:, lo_c] & mask[:, hi_c]
     mask[:, lo_c + 1:hi_c] |= bridge[:, None]
     # Opening: speckle and thin lines along the band (a shadow or wire that breaks
     # its column's model somewhere) narrower than the smallest object go.
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(
-        cv2.MORPH_RECT, (5, 3)))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((1, 3), np.uint8))
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(
-        cv2.MORPH_ELLIPSE, (5, 5)))
+        cv2.MORPH_ELLIPSE, (3, 3)))
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return ObjectScan(objects=(), checked=True)
@@ -241,57 +260,25 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
 
 
 _Q, _Q_SIGMA = 0.2, 0.253  # quantile of |x| and its value for a unit normal
-_STAT_ROWS = 40  # rows sampled for the per-column statistics
+_STAT_ROWS = 24  # rows sampled for the per-column statistics
 
 
-def _column_stats(band: np.ndarray, exclude: np.ndarray,
-                  tol: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _column_stats(band: np.ndarray, exclude: np.ndarray, tol: int,
+                  step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-column background and texture level of the band, ignoring ``exclude``.
 
     Returns (distance of each pixel's colour to its column's background colour, summed
     over the channels, uint8 saturating; per-column texture level on the MAD scale,
-    float; the background colour per column, (cols, 3) uint8). The level comes from
-    the 20th percentile of the distances (0.253 sigma for a normal, against 0.674 for
-    the median), robust to what the exclusion missed. Columns with fewer than a
-    quarter of their rows left use all rows.
+    float; the background colour per column, (cols, 3) uint8). The background is the
+    "shorth" of the column's values on every step-th row (the middle of the tightest
+    window holding half of them: unlike the median it stays on the majority's mode when
+    up to half of the rows are something else, the pad under the line at take-off).
+    The distance is to the nearest background among the columns within +-tol: a
+    structure not exactly parallel to the line (perspective, a sagging conductor's
+    shadow) still matches its own background a column or two away. The level comes
+    from the 20th percentile of the distances (0.253 sigma for a normal, against 0.674
+    for the median), robust to what the exclusion missed. Columns with fewer than a
+    quarter of their rows left use all rows. (Compiled: ``kernels.column_background``.)
     """
-    rows, cols = band.shape[:2]
-    # Statistics from every step-th row only (sorting dominates the cost).
-    step = max(1, rows // _STAT_ROWS)
-    ex = exclude[::step]
-    r_s = ex.shape[0]
-    n_ok = r_s - ex.sum(axis=0)
-    few = n_ok < max(4, r_s // 4)
-    ex = ex & ~few[None, :]
-    n_ok = np.where(few, r_s, n_ok)
-    flat = band.reshape(rows, cols * 3)
-    ex3 = np.repeat(ex, 3, axis=1)
-    srt = np.sort(np.where(ex3, np.uint8(255), flat[::step]), axis=0, kind="stable")
-    # Location: the middle of the shortest window holding half of the column's values
-    # (the "shorth"): unlike the median it stays on the majority's mode when up to
-    # half of the rows are something else (the pad under the line at take-off).
-    n3 = np.repeat(n_ok, 3)
-    half = n3 // 2 + 1
-    start = np.arange(r_s)[:, None]
-    top = start + half[None, :] - 1
-    ok = top < n3[None, :]
-    top = np.minimum(top, r_s - 1)
-    cidx = np.arange(cols * 3)[None, :]
-    width = srt[top, cidx].astype(np.int16) - srt[start, cidx]
-    width[~ok] = 32767
-    i0 = np.argmin(width, axis=0)
-    bg = srt[i0 + half // 2, np.arange(cols * 3)].reshape(cols, 3)
-    # Distance to the nearest background among the columns within +-tol: a structure
-    # not exactly parallel to the line (perspective, a sagging conductor's shadow) then
-    # still matches its own background a column or two away.
-    ones = np.ones((1, 3), np.float32)
-    dist = None
-    for shift in range(-tol, tol + 1):
-        b = bg[np.clip(np.arange(cols) + shift, 0, cols - 1)].reshape(1, -1)
-        diff = cv2.absdiff(flat, cv2.repeat(b, rows, 1))
-        d = cv2.transform(diff.reshape(rows, cols, 3), ones)
-        dist = d if dist is None else cv2.min(dist, d)
-    assert dist is not None
-    srt_d = np.sort(np.where(ex, np.uint8(255), dist[::step]), axis=0, kind="stable")
-    q = srt_d[(_Q * (n_ok - 1)).astype(np.int64), np.arange(cols)].astype(np.float32)
+    dist, q, bg = column_background(band, exclude, tol, step, _Q)
     return dist, q * np.float32(0.674 / _Q_SIGMA), bg

@@ -71,6 +71,8 @@ class VisionParams:
 
     # Foreign objects, in a band along the best line.
     objects: bool = True
+    #: The band is sampled at about this many pixels across the image's shorter side.
+    object_band_rows: int = 60
     #: Band half width as a fraction of the image width.
     object_band_frac: float = 0.28
     #: A pixel is a seed above k times its column's texture level (at least
@@ -79,7 +81,8 @@ class VisionParams:
     object_k_mad: float = 4.5
     object_min_diff: float = 12.0
     object_min_rel: float = 0.18
-    #: A pixel matches the background of any column within this many work pixels.
+    #: A pixel matches the background of any column within this many work pixels
+    #: (rounded to band pixels).
     object_column_tol_px: int = 2
     #: Blob extent: above this times the band's median texture level (hysteresis low).
     object_k_mad_low: float = 2.5

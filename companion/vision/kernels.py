@@ -1,0 +1,289 @@
+"""Compiled (numba) inner loops of the vision pipeline.
+
+The cross-profile fit and the band's per-column background are loops over a few
+thousand samples with medians and small sorts: as numpy they are a few hundred tiny
+array operations per frame, whose call overhead dominates; compiled they are one call
+each. ``cache=True`` keeps the machine code next to this file; nothing here calls into
+other modules, so numba's own cache invalidation (by this file's timestamp) is enough.
+The numpy-level meaning of each output is documented in ``profiles.py`` and
+``objects.py``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def _median(buf: np.ndarray, n: int) -> float:
+    if n == 0:
+        return np.nan
+    v = np.sort(buf[:n])
+    return 0.5 * (v[(n - 1) // 2] + v[n // 2])
+
+
+@numba.njit(cache=True)
+def _box(cs: np.ndarray, a: int, n: int) -> float:
+    return (cs[a + n] - cs[a]) / n
+
+
+@numba.njit(cache=True)
+def _ridge(cs: np.ndarray, a: int, w: int, pol: int, gap: int, flank: int) -> float:
+    """Ridge contrast of the core [a, a+w) against both flanks (a gap away), signed by
+    the polarity: the smaller of the two differences."""
+    core = _box(cs, a, w)
+    return min(pol * (core - _box(cs, a - gap - flank, flank)),
+               pol * (core - _box(cs, a + w + gap, flank)))
+
+
+@numba.njit(cache=True)
+def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
+    sw = 0.0
+    mx = 0.0
+    my = 0.0
+    for i in range(x.size):
+        sw += w[i]
+        mx += w[i] * x[i]
+        my += w[i] * y[i]
+    if sw < 2.0:
+        return np.nan, np.nan, sw
+    mx /= sw
+    my /= sw
+    sxx = 0.0
+    sxy = 0.0
+    for i in range(x.size):
+        sxx += w[i] * (x[i] - mx) ** 2
+        sxy += w[i] * (x[i] - mx) * (y[i] - my)
+    b = sxy / sxx if sxx > 1e-9 else 0.0
+    return my - b * mx, b, sw
+
+
+@numba.njit(cache=True)
+def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, w_max: int, gap: int,
+              flank: int, rad: int, fit_tol: float):
+    """Cross-profile ridge fit of K candidates (see profiles.measure_lines).
+
+    grey (K, M, S) float32 samples across each line at M stations; valid (K, M);
+    x (K, M) station positions about the middle. Returns per candidate: width,
+    polarity, contrast, noise, alpha, beta, rms, n_fit; per station: good, core start.
+    """
+    k_n, m_n, s_n = grey.shape
+    t = (s_n - 1) // 2
+    best_w = np.ones(k_n, np.int64)
+    best_p = np.ones(k_n, np.int64)
+    contrast = np.zeros(k_n)
+    noise = np.full(k_n, 0.5)
+    alpha = np.full(k_n, np.nan)
+    beta = np.zeros(k_n)
+    rms = np.zeros(k_n)
+    n_fit = np.zeros(k_n)
+    good = np.zeros((k_n, m_n), np.bool_)
+    a_st = np.zeros((k_n, m_n), np.int64)
+    buf = np.empty(m_n)
+    med = np.empty(s_n)
+    cmed = np.zeros(s_n + 1)
+    cs = np.zeros(s_n + 1)
+    c_st = np.zeros(m_n)
+    centre = np.zeros(m_n)
+    dlr = np.zeros(m_n)
+    wf = np.zeros(m_n)
+    for k in range(k_n):
+        # Median profile over the valid stations.
+        n_ok = 0
+        for m in range(m_n):
+            if valid[k, m]:
+                n_ok += 1
+        if n_ok == 0:
+            continue
+        for s in range(s_n):
+            n = 0
+            for m in range(m_n):
+                if valid[k, m]:
+                    buf[n] = grey[k, m, s]
+                    n += 1
+            med[s] = _median(buf, n)
+        for s in range(s_n):
+            cmed[s + 1] = cmed[s] + med[s]
+        # Best (polarity, width, start); ties keep the first (bright, narrow, left).
+        best = -np.inf
+        bw, ba, bp = 1, gap + flank, 1
+        for pol in (1, -1):
+            for w in range(1, w_max + 1):
+                for a in range(gap + flank, s_n - w - gap - flank + 1):
+                    r = _ridge(cmed, a, w, pol, gap, flank)
+                    if r > best:
+                        best, bw, ba, bp = r, w, a, pol
+        best_w[k], best_p[k] = bw, bp
+        lo_a = gap + flank
+        hi_a = s_n - bw - gap - flank
+        a0 = max(lo_a, ba - rad)
+        a1 = min(hi_a, ba + rad)
+        # Per station: the ridge of that width and polarity near the median's centre.
+        for m in range(m_n):
+            for s in range(s_n):
+                cs[s + 1] = cs[s] + grey[k, m, s]
+            rb = -np.inf
+            ja = a0
+            for a in range(a0, a1 + 1):
+                r = _ridge(cs, a, bw, bp, gap, flank)
+                if r > rb:
+                    rb, ja = r, a
+            frac = 0.0
+            if a0 < ja < a1:
+                r_lo = _ridge(cs, ja - 1, bw, bp, gap, flank)
+                r_hi = _ridge(cs, ja + 1, bw, bp, gap, flank)
+                den = r_lo - 2.0 * rb + r_hi
+                if den < -1e-6:
+                    frac = min(0.5, max(-0.5, 0.5 * (r_lo - r_hi) / den))
+            c_st[m] = rb
+            a_st[k, m] = ja
+            centre[m] = ja + frac + 0.5 * (bw - 1) - t
+            dlr[m] = _box(cs, ja - gap - flank, flank) - _box(cs, ja + bw + gap, flank)
+        n = 0
+        for m in range(m_n):
+            if valid[k, m]:
+                buf[n] = c_st[m]
+                n += 1
+        con = _median(buf, n)
+        n = 0
+        for m in range(m_n):
+            if valid[k, m]:
+                buf[n] = dlr[m]
+                n += 1
+        mid = _median(buf, n)
+        n = 0
+        for m in range(m_n):
+            if valid[k, m]:
+                buf[n] = abs(dlr[m] - mid)
+                n += 1
+        mad = _median(buf, n)
+        nz = max(1.4826 * mad / np.sqrt(2.0), 0.5)
+        contrast[k], noise[k] = con, nz
+        thr = max(3.0 * nz, 0.4 * con, 1.5)
+        for m in range(m_n):
+            good[k, m] = valid[k, m] and c_st[m] >= thr
+            wf[m] = 1.0 if good[k, m] else 0.0
+        # Robust line fit of the centres: t = alpha + beta * x, one outlier pass.
+        al, be, sw = _wls(x[k], centre, wf)
+        if np.isnan(al):
+            continue
+        tol = max(fit_tol, 0.5 * bw)
+        for m in range(m_n):
+            if abs(centre[m] - (al + be * x[k, m])) > tol:
+                wf[m] = 0.0
+        al, be, sw = _wls(x[k], centre, wf)
+        if np.isnan(al):
+            continue
+        ss = 0.0
+        for m in range(m_n):
+            ss += wf[m] * (centre[m] - (al + be * x[k, m])) ** 2
+        alpha[k], beta[k], n_fit[k] = al, be, sw
+        rms[k] = np.sqrt(ss / max(sw, 1.0))
+    return best_w, best_p, contrast, noise, alpha, beta, rms, n_fit, good, a_st
+
+
+@numba.njit(cache=True)
+def ridge_colours(samples: np.ndarray, a_st: np.ndarray, best_w: np.ndarray,
+                  good: np.ndarray, gap: int, flank: int):
+    """Median colour (BGR) of the ridge core and of its flanks over the good stations."""
+    k_n, m_n, s_n, _ = samples.shape
+    core = np.full((k_n, 3), np.nan)
+    side = np.full((k_n, 3), np.nan)
+    bc = np.empty(m_n)
+    bs = np.empty(m_n)
+    cs = np.zeros(s_n + 1)
+    for k in range(k_n):
+        w = best_w[k]
+        for ch in range(3):
+            n = 0
+            for m in range(m_n):
+                if not good[k, m]:
+                    continue
+                for s in range(s_n):
+                    cs[s + 1] = cs[s] + samples[k, m, s, ch]
+                a = a_st[k, m]
+                bc[n] = _box(cs, a, w)
+                bs[n] = 0.5 * (_box(cs, a - gap - flank, flank) + _box(cs, a + w + gap, flank))
+                n += 1
+            if n > 0:
+                core[k, ch] = _median(bc, n)
+                side[k, ch] = _median(bs, n)
+    return core, side
+
+
+@numba.njit(cache=True)
+def _insertion_sort(v: np.ndarray, n: int) -> None:
+    """Sort v[:n] in place (n is a few tens: faster than np.sort and no allocation)."""
+    for i in range(1, n):
+        x = v[i]
+        j = i - 1
+        while j >= 0 and v[j] > x:
+            v[j + 1] = v[j]
+            j -= 1
+        v[j + 1] = x
+
+
+@numba.njit(cache=True)
+def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int,
+                      q: float):
+    """Per-column background of a band (rows along the line), see objects.py.
+
+    band (R, C, 3) uint8; exclude (R, C) bool. On every step-th row, per column and
+    channel, the background is the middle of the tightest half of the non-excluded
+    values (a shorth; all sampled rows if fewer than a quarter remain). Returns the
+    distance (R, C) uint8 of each pixel to the nearest background of the columns
+    within +-tol (sum of channel differences, saturating), the q-quantile of that
+    distance per column over the sampled rows, and the background (C, 3) uint8.
+    """
+    r_n, c_n, _ = band.shape
+    r_s = (r_n + step - 1) // step
+    bg = np.zeros((c_n, 3), np.int64)
+    buf = np.empty(r_s, np.int64)
+    use_all = np.zeros(c_n, np.bool_)
+    for c in range(c_n):
+        n_ok = 0
+        for i in range(r_s):
+            if not exclude[i * step, c]:
+                n_ok += 1
+        use_all[c] = n_ok < max(4, r_s // 4)
+        for ch in range(3):
+            n = 0
+            for i in range(r_s):
+                r = i * step
+                if use_all[c] or not exclude[r, c]:
+                    buf[n] = band[r, c, ch]
+                    n += 1
+            _insertion_sort(buf, n)
+            half = n // 2 + 1
+            best = 1 << 30
+            i0 = 0
+            for i in range(n - half + 1):
+                d = buf[i + half - 1] - buf[i]
+                if d < best:
+                    best, i0 = d, i
+            bg[c, ch] = buf[i0 + half // 2]
+    dist = np.empty((r_n, c_n), np.uint8)
+    for r in range(r_n):
+        for c in range(c_n):
+            p0 = np.int64(band[r, c, 0])
+            p1 = np.int64(band[r, c, 1])
+            p2 = np.int64(band[r, c, 2])
+            best = 1 << 30
+            for sh in range(-tol, tol + 1):
+                cc = min(max(c + sh, 0), c_n - 1)
+                d = abs(p0 - bg[cc, 0]) + abs(p1 - bg[cc, 1]) + abs(p2 - bg[cc, 2])
+                if d < best:
+                    best = d
+            dist[r, c] = min(best, 255)
+    level = np.zeros(c_n, np.float32)
+    for c in range(c_n):
+        n = 0
+        for i in range(r_s):
+            r = i * step
+            if use_all[c] or not exclude[r, c]:
+                buf[n] = dist[r, c]
+                n += 1
+        _insertion_sort(buf, n)
+        level[c] = buf[int(q * (n - 1))]
+    return dist, level, bg.astype(np.uint8)
