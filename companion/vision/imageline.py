@@ -76,7 +76,8 @@ class ImageLine:
         if ends is None:
             return None
         a_u, a_v, b_u, b_v = ends
-        if (b_v, b_u) < (a_v, a_u):
+        # Upper end first; for a horizontal line (equal v up to rounding) the left one.
+        if b_v < a_v - 1e-6 or (abs(b_v - a_v) <= 1e-6 and b_u < a_u):
             a_u, a_v, b_u, b_v = b_u, b_v, a_u, a_v
         return ImageLine(rho, theta, a_u, a_v, b_u, b_v)
 

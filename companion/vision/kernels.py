@@ -60,12 +60,13 @@ def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, flo
 
 
 @numba.njit(cache=True)
-def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, w_max: int, gap: int,
-              flank: int, rad: int, fit_tol: float):
+def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, polarity: np.ndarray,
+              w_max: int, gap: int, flank: int, rad: int, fit_tol: float):
     """Cross-profile ridge fit of K candidates (see profiles.measure_lines).
 
     grey (K, M, S) float32 samples across each line at M stations; valid (K, M);
-    x (K, M) station positions about the middle. Returns per candidate: width,
+    x (K, M) station positions about the middle; polarity (K,) 0 (either), +1 (bright
+    ridges only) or -1 (dark only). Returns per candidate: width,
     polarity, contrast, noise, alpha, beta, rms, n_fit; per station: good, core start.
     """
     k_n, m_n, s_n = grey.shape
@@ -107,8 +108,10 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, w_max: int, ga
             cmed[s + 1] = cmed[s] + med[s]
         # Best (polarity, width, start); ties keep the first (bright, narrow, left).
         best = -np.inf
-        bw, ba, bp = 1, gap + flank, 1
+        bw, ba, bp = 1, gap + flank, (polarity[k] if polarity[k] != 0 else 1)
         for pol in (1, -1):
+            if polarity[k] != 0 and pol != polarity[k]:
+                continue
             for w in range(1, w_max + 1):
                 for a in range(gap + flank, s_n - w - gap - flank + 1):
                     r = _ridge(cmed, a, w, pol, gap, flank)

@@ -23,6 +23,17 @@ saturating terms:
   as a line. On grayscale input this test is off (score 0).
 - parallel: lines not parallel to the best one are penalised (the conductors of one
   span are nearly parallel).
+- shadow partner: a DARK line parallel to a confident BRIGHT one is penalised
+  (``shadow_partner_factor``): a cast shadow is always dark, and the conductors of one
+  span are the same cable, so they share their polarity. This catches the shadows the
+  colour test misses (on a field edge, in low light, on grayscale input).
+
+- width: a line much narrower or wider than the best one (ratio outside
+  ``width_ratio_lo``..1/``width_ratio_lo``) is penalised: the conductors of one span
+  are one cable at about one distance from a downward camera.
+
+Each Hough candidate is measured twice, as a bright and as a dark ridge, so that a
+conductor and its shadow a few pixels apart are both measured.
 
 Ranking: confidence minus ``centre_weight`` times the line's distance from the image
 centre over the half diagonal. With two conductors of equal confidence the one under
@@ -263,9 +274,11 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
                 *, colour: bool = True) -> list[DetectedLine]:
     """Measure, score, de-duplicate and rank candidates (all of them, best first)."""
     h, w = bgr.shape[:2]
-    fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour)
+    fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,
+                         both_polarities=True)
+    votes_each = [v for _, v in candidates for _ in (0, 1)]
     scored: list[DetectedLine] = []
-    for (_, votes), fit in zip(candidates, fits, strict=True):
+    for votes, fit in zip(votes_each, fits, strict=True):
         if fit is None:
             continue
         conf, shadow = score_fit(fit, w, params)
@@ -280,6 +293,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     for d in scored:
         dup = False
         for k in kept:
+            if k.polarity != d.polarity:
+                continue
             dth, drho = line_difference((k.rho_px, k.theta_rad), (d.rho_px, d.theta_rad), w, h)
             if abs(dth) < math.radians(2.0) and abs(drho) < max(2.0 * sc, k.width_px):
                 dup = True
@@ -291,11 +306,23 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     ref = kept[0].angle_rad
     half_diag = 0.5 * math.hypot(w, h)
     cx, cy = 0.5 * (w - 1), 0.5 * (h - 1)
+    par = math.radians(params.parallel_tol_deg)
+    bright = [d for d in kept if d.polarity > 0 and d.confidence >= params.min_confidence]
     out = []
     for d in kept:
         conf = d.confidence
-        if abs(angle_difference_rad(ref, d.angle_rad)) > math.radians(params.parallel_tol_deg):
+        if abs(angle_difference_rad(ref, d.angle_rad)) > par:
             conf *= params.nonparallel_factor
+        # Shadows are dark, conductors of one span share their material: a dark line
+        # parallel to a bright conductor is taken for a shadow (or a marking).
+        if d.polarity < 0 and any(abs(angle_difference_rad(b.angle_rad, d.angle_rad)) <= par
+                                  for b in bright):
+            conf *= params.shadow_partner_factor
+        # The conductors of one span are one cable at about one distance from a
+        # downward camera: their image widths agree.
+        ratio = d.width_px / max(kept[0].width_px, 1e-6)
+        if d is not kept[0] and not (params.width_ratio_lo <= ratio <= 1.0 / params.width_ratio_lo):
+            conf *= params.width_mismatch_factor
         dist = abs(d.line.signed_distance_px(cx, cy)) / half_diag
         out.append(_replace_scores(d, conf, conf - params.centre_weight * dist))
     out.sort(key=lambda d: -d.rank_score)

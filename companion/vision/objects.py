@@ -158,8 +158,10 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     c0 = half_cols
     reach = hw + 2 + tol
     lo_c, hi_c = max(0, c0 - reach), min(cols - 1, c0 + reach)
-    bridge = mask[:, lo_c] & mask[:, hi_c]
-    mask[:, lo_c + 1:hi_c] |= bridge[:, None]
+    win = 2  # look this many columns further out for the blob on either side
+    left = mask[:, max(0, lo_c - win):lo_c + 1].any(axis=1)
+    right = mask[:, hi_c:hi_c + win + 1].any(axis=1)
+    mask[:, lo_c:hi_c + 1] |= (left & right)[:, None].astype(np.uint8)
     # Opening: speckle and thin lines along the band (a shadow or wire that breaks
     # its column's model somewhere) narrower than the smallest object go.
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((1, 3), np.uint8))
@@ -214,15 +216,13 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         contrast = mean_dist / float(np.broadcast_to(scale[bx:bx + bw], (bh, bw))[sel].mean())
         # Where a big region (the pad) holds most of a column, that column's background
         # is the region and the ground beside it turns "anomalous": a blob whose colour
-        # is the background of the columns around it is ground, not an object.
-        reach_n = max(3, bw // 2)
-        nb_cols = np.r_[max(0, bx - reach_n):bx, bx + bw:min(cols, bx + bw + reach_n)]
-        if nb_cols.size:
-            blob_bgr = band[by:by + bh, bx:bx + bw][sel].mean(axis=0)
-            around = np.median(bg[nb_cols].astype(np.float32), axis=0)
-            z_around = float(np.abs(blob_bgr - around).sum()) / float(np.median(scale[nb_cols]))
-            if z_around < params.object_k_mad:
-                continue
+        # is the background of a run of columns elsewhere in the band is ground seen
+        # where the column model picked something else, not a foreign object. (Runs of
+        # a few columns: a thin shadow's background does not count.)
+        blob_bgr = band[by:by + bh, bx:bx + bw][sel].mean(axis=0)
+        z_cols = np.abs(bg.astype(np.float32) - blob_bgr).sum(axis=1) / scale
+        if _longest_run(z_cols < params.object_k_mad_low) >= max(3, round(0.15 * cols)):
+            continue
         overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
         occl = float(hidden[by:by + bh].mean()) if overlaps else 0.0
         on_line = overlaps and occl >= params.min_occlusion
@@ -282,3 +282,15 @@ def _column_stats(band: np.ndarray, exclude: np.ndarray, tol: int,
     """
     dist, q, bg = column_background(band, exclude, tol, step, _Q)
     return dist, q * np.float32(0.674 / _Q_SIGMA), bg
+
+
+def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:
+    """Length of the longest run of True in a 1-D boolean array, bridging gaps of up to
+    ``max_gap`` (the conductor and its shadow cut a run of ground columns)."""
+    if not flags.any():
+        return 0
+    idx = np.flatnonzero(flags)
+    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
+    starts = np.concatenate(([idx[0]], idx[breaks + 1]))
+    ends = np.concatenate((idx[breaks], [idx[-1]]))
+    return int((ends - starts + 1).max())

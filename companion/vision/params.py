@@ -55,6 +55,12 @@ class VisionParams:
     shadow_spread_hi: float = 0.35
     shadow_max_ratio: float = 0.9
     shadow_penalty: float = 0.85
+    #: Factor on a dark line parallel to a confident bright one (a shadow's partner):
+    #: below min_confidence, so that such a line is never reported on its own merit.
+    shadow_partner_factor: float = 0.25
+    #: Factor on a line whose width is off the best line's by more than 1/lo..lo.
+    width_ratio_lo: float = 0.4
+    width_mismatch_factor: float = 0.5
     #: Lines more than this far from the best line's direction are not a conductor of
     #: the same span (conductors are nearly parallel).
     parallel_tol_deg: float = 8.0

@@ -83,8 +83,15 @@ def _stations(lines: list[ImageLine], m: int, t: int, margin: float, width: int,
 
 
 def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionParams,
-                  *, colour: bool = True) -> list[ProfileFit | None]:
-    """Cross-profile fit of each candidate line (None where no ridge can be measured)."""
+                  *, colour: bool = True,
+                  both_polarities: bool = False) -> list[ProfileFit | None]:
+    """Cross-profile fit of each candidate line (None where no ridge can be measured).
+
+    With ``both_polarities`` each line is measured twice from the same samples, as a
+    bright and as a dark ridge (results [line0 bright, line0 dark, line1 bright, ...]):
+    a conductor and its shadow a few pixels apart (parallax over a field edge) would
+    otherwise give one candidate whose fit takes the stronger of the two.
+    """
     if not lines:
         return []
     height, width = image_bgr.shape[:2]
@@ -106,11 +113,19 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
     samples = samples.reshape(k, m, s_len, 3)
     grey = samples @ _BGR_TO_GREY  # (K, M, S)
     valid = geo.valid
-    n_valid = valid.sum(axis=1)
     x = geo.s - 0.5 * (geo.s[:, :1] + geo.s[:, -1:])
+    base_pts, normals = geo.base, geo.normal
+    if both_polarities:
+        grey, samples, valid, x = (np.repeat(a, 2, axis=0) for a in (grey, samples, valid, x))
+        base_pts, normals = np.repeat(base_pts, 2, axis=0), np.repeat(normals, 2, axis=0)
+        pol_in = np.tile(np.array([1, -1], np.int64), k)
+        k = 2 * k
+    else:
+        pol_in = np.zeros(k, np.int64)
+    n_valid = valid.sum(axis=1)
     rad = max(2, round(3.0 * sc))
     (best_w, best_p, contrast, noise, alpha, beta, rms, n_fit, good,
-     a_st) = ridge_fit(np.ascontiguousarray(grey), valid, x, w_max, gap, flank, rad,
+     a_st) = ridge_fit(np.ascontiguousarray(grey), valid, x, pol_in, w_max, gap, flank, rad,
                        1.5 * sc)
     if colour:
         core_bgr, flank_bgr = ridge_colours(samples, a_st, best_w, good, gap, flank)
@@ -123,17 +138,17 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
         if n_valid[i] < min_valid or n_fit[i] < 3 or not math.isfinite(float(alpha[i])):
             out.append(None)
             continue
-        nx, ny = geo.normal[i]
+        nx, ny = normals[i]
         q = []
         for jx in (0, m - 1):
             off = float(alpha[i] + beta[i] * x[i, jx])
-            q.append((float(geo.base[i, jx, 0] + off * nx), float(geo.base[i, jx, 1] + off * ny)))
+            q.append((float(base_pts[i, jx, 0] + off * nx), float(base_pts[i, jx, 1] + off * ny)))
         fitted = ImageLine.from_points(q[0], q[1], width, height)
         if fitted is None:
             out.append(None)
             continue
         # Station positions along the fitted line, measured from its (x1, y1).
-        st = geo.base[i] - np.array([fitted.x1, fitted.y1])
+        st = base_pts[i] - np.array([fitted.x1, fitted.y1])
         d = np.array([fitted.x2 - fitted.x1, fitted.y2 - fitted.y1]) / max(fitted.length_px, 1e-9)
         cov = float(good[i].sum() / max(n_valid[i], 1))
         cb = core_bgr[i] if np.all(np.isfinite(core_bgr[i])) else np.full(3, np.nan)
