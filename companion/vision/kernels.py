@@ -16,11 +16,24 @@ import numpy as np
 
 
 @numba.njit(cache=True)
+def _insertion_sort(v: np.ndarray, n: int) -> None:
+    """Sort v[:n] in place (n is a few tens: faster than np.sort and no allocation)."""
+    for i in range(1, n):
+        x = v[i]
+        j = i - 1
+        while j >= 0 and v[j] > x:
+            v[j + 1] = v[j]
+            j -= 1
+        v[j + 1] = x
+
+
+@numba.njit(cache=True)
 def _median(buf: np.ndarray, n: int) -> float:
+    """Median of buf[:n] (sorts it in place)."""
     if n == 0:
         return np.nan
-    v = np.sort(buf[:n])
-    return 0.5 * (v[(n - 1) // 2] + v[n // 2])
+    _insertion_sort(buf, n)
+    return 0.5 * (buf[(n - 1) // 2] + buf[n // 2])
 
 
 @numba.njit(cache=True)
@@ -213,18 +226,6 @@ def ridge_colours(samples: np.ndarray, a_st: np.ndarray, best_w: np.ndarray,
                 core[k, ch] = _median(bc, n)
                 side[k, ch] = _median(bs, n)
     return core, side
-
-
-@numba.njit(cache=True)
-def _insertion_sort(v: np.ndarray, n: int) -> None:
-    """Sort v[:n] in place (n is a few tens: faster than np.sort and no allocation)."""
-    for i in range(1, n):
-        x = v[i]
-        j = i - 1
-        while j >= 0 and v[j] > x:
-            v[j + 1] = v[j]
-            j -= 1
-        v[j + 1] = x
 
 
 @numba.njit(cache=True)

@@ -208,7 +208,7 @@ def hough_candidates(edges: np.ndarray, factor: int, width: int, height: int,
         line = (rho, theta_w)
         for g in groups:
             dth, drho = line_difference((g[3], g[4]), line, width, height)
-            if abs(dth) <= math.radians(3.0) and abs(drho) <= max(3.0 * f, 0.02 * width):
+            if abs(dth) <= math.radians(3.0) and abs(drho) <= max(4.0 * f, 0.03 * width):
                 rc, tc = centred_form(g[3], g[4], width, height)
                 g[0] += n
                 g[1] += n * (rc + drho)
@@ -295,8 +295,10 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
         for k in kept:
             if k.polarity != d.polarity:
                 continue
-            dth, drho = line_difference((k.rho_px, k.theta_rad), (d.rho_px, d.theta_rad), w, h)
-            if abs(dth) < math.radians(2.0) and abs(drho) < max(2.0 * sc, k.width_px):
+            # Within the kept ridge's width of it over the whole visible part.
+            gap = max(abs(k.line.signed_distance_px(d.x1, d.y1)),
+                      abs(k.line.signed_distance_px(d.x2, d.y2)))
+            if gap < max(2.0 * sc, k.width_px):
                 dup = True
                 break
         if not dup:

@@ -135,7 +135,8 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     tol = max(0, round(params.object_column_tol_px * factor / f))
     step = max(1, rows // _STAT_ROWS)
     dist, scale, bg = _column_stats(band, ~valid, tol, step)
-    first = dist > params.object_k_mad * np.minimum(scale, float(np.quantile(scale, 0.25)))[None, :]
+    q25 = float(np.sort(scale)[scale.size // 4])
+    first = dist > params.object_k_mad * np.minimum(scale, q25)[None, :]
     if np.count_nonzero(first) > 0.01 * first.size:  # else the second pass changes nothing
         first = cv2.dilate(first.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         dist, scale, bg = _column_stats(band, first | ~valid, tol, step)
@@ -170,17 +171,26 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return ObjectScan(objects=(), checked=True)
+    short = min(width, height)
+    min_side = params.object_min_frac * short / f
+    max_side = params.object_max_frac * short / f
+    # Cheap tests on every component at once; the rest only for the few that pass.
     n_seeds = np.bincount(labels[seeds], minlength=n)
+    bw_a, bh_a, area_a = stats[:, 2], stats[:, 3], stats[:, 4]
+    lo_side, hi_side = np.minimum(bw_a, bh_a), np.maximum(bw_a, bh_a)
+    keep = ((n_seeds >= params.object_min_seed_frac * area_a) & (lo_side >= min_side)
+            & (hi_side <= max_side) & (area_a >= params.object_min_fill * bw_a * bh_a)
+            & (hi_side <= params.object_max_elongation * lo_side) & (bw_a < cols))
+    keep[0] = False
+    todo = np.flatnonzero(keep)
+    if todo.size == 0:
+        return ObjectScan(objects=(), checked=True)
     # Coarse grouping for the size test: pieces of one big region cut apart by thin
     # structures (the conductor and its shadow over a pad) are one region here.
     k_big = 2 * max(2, round(params.object_merge_frac * min(width, height) / f)) + 1
     coarse = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(
         cv2.MORPH_ELLIPSE, (k_big, k_big)))
     _, coarse_lab, coarse_stats, _ = cv2.connectedComponentsWithStats(coarse, connectivity=8)
-
-    short = min(width, height)
-    min_side = params.object_min_frac * short / f
-    max_side = params.object_max_frac * short / f
     # Conductor ridge per band row (for the occlusion test).
     grey = cv2.cvtColor(band, cv2.COLOR_BGR2GRAY).astype(np.float32)
     fl = hw + 2
@@ -194,23 +204,13 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     margin = params.on_line_margin_frac * width / f + 0.5 * ridge.width_px / f
 
     out: list[DetectedObject] = []
-    for i in range(1, n):
+    for i in todo.tolist():
         bx, by, bw, bh, area = (int(v) for v in stats[i])
-        if n_seeds[i] < params.object_min_seed_frac * area:
-            continue
-        if min(bw, bh) < min_side or max(bw, bh) > max_side:
-            continue
-        ys, xs = np.nonzero(labels[by:by + bh, bx:bx + bw] == i)
+        sel = labels[by:by + bh, bx:bx + bw] == i
+        ys, xs = np.nonzero(sel)
         cl = int(coarse_lab[by + ys[0], bx + xs[0]])
         if max(int(coarse_stats[cl, 2]), int(coarse_stats[cl, 3])) > max_side:
             continue  # part of a region too big to be a foreign object
-        if bx == 0 and bx + bw == cols:
-            continue  # spans the whole band: a structure across the line, not an object
-        if area < params.object_min_fill * bw * bh:
-            continue
-        if max(bw, bh) > params.object_max_elongation * min(bw, bh):
-            continue
-        sel = labels[by:by + bh, bx:bx + bw] == i
         mean_dist = float(dist[by:by + bh, bx:bx + bw][sel].mean())
         # Colour distance over the texture level of its columns (a z-score of sorts).
         contrast = mean_dist / float(np.broadcast_to(scale[bx:bx + bw], (bh, bw))[sel].mean())

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from companion.vision.imageline import ImageLine
+from companion.vision.imageline import ImageLine, line_difference
 from companion.vision.lines import (
     DetectedLine,
     WorkImage,
@@ -95,6 +95,11 @@ def _strip_candidates(work: WorkImage, prior: ImageLine, width: int, height: int
                             offset_uv=origin, rotation_rad=theta - 0.5 * math.pi, votes=votes)
 
 
+def _close(a: ImageLine, b: ImageLine, width: int, height: int) -> bool:
+    dth, drho = line_difference((a.rho_px, a.theta_rad), (b.rho_px, b.theta_rad), width, height)
+    return abs(dth) < math.radians(1.0) and abs(drho) < 0.01 * width
+
+
 def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
            prior: ImageLine | None = None) -> FrameDetections:
     """Conductor lines and foreign objects in one BGR (or grey) uint8 frame.
@@ -107,7 +112,10 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     scored: list[DetectedLine] = []
     used_prior = False
     if prior is not None:
-        cands = [*_strip_candidates(work, prior, w, h, params), (prior, 0)]
+        cands = _strip_candidates(work, prior, w, h, params)
+        # The prior itself too, unless a strip candidate already lies on it.
+        if not any(_close(c, prior, w, h) for c, _ in cands):
+            cands.append((prior, 0))
         scored = score_lines(work.bgr, cands, params, colour=work.colour)
         used_prior = True
         if not scored or scored[0].confidence < params.min_confidence:
