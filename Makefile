@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 MAVPROXY_VERSION := 1.8.75
 
-.PHONY: test demo bench lint clean-venv
+.PHONY: test demo bench results lint clean-venv
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,6 +18,9 @@ $(STAMP): pyproject.toml Makefile
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest
+
+results: $(STAMP)
+	$(PY) tools/make_results.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

@@ -503,16 +503,17 @@ class Companion:
     def execute(self) -> int:
         """The whole sequence; exit status 0 on a completed mission."""
         config = None
+        io: InspectionIO | None = None
         try:
             self.connect()
             self.check_health()
             config = self.controller_config()
             plan = self.prepare(config)
+            io = self._inspection_io(plan) if self.opt.camera_port is not None else None
             self.say(f"Ready: {len(plan.legs)} legs; waiting for start")
             self.wait_for("the start command", lambda: self.start_requested, timeout_s=1e9)
             self.say("Start")
             yaw = self._yaw()
-            io = self._inspection_io(plan) if self.opt.camera_port is not None else None
             flight = InspectionFlight(plan, config, self.opt.protocol, yaw_rad=yaw) if io \
                 else MissionFlight(plan, config, yaw_rad=yaw)
             self.enter_offboard(config, yaw)
@@ -520,8 +521,6 @@ class Companion:
             completed = self.fly(flight, io) and flight.landed
             self.summary(config, completed=completed,
                          inspection=flight if io else None, io=io)
-            if io is not None:
-                io.close()
             return 0 if completed else 3
         except CompanionError as exc:
             self.say(f"Companion stopped: {exc}"[:50], M.MAV_SEVERITY_ERROR)
@@ -530,6 +529,8 @@ class Companion:
                 self.summary(config, completed=False)
             return 2
         finally:
+            if io is not None:
+                io.close()
             self.run.close()
             self.conn.close()
 
@@ -540,6 +541,7 @@ class Companion:
             if self.opt.annotated_port is not None else None
         pipeline = PerceptionPipeline(PerceptionConfig(line_height_m=self.opt.line_height_m,
                                                        ground_z_m=plan.ground_z_m))
+        pipeline.warm_up()
         self.say(f"Camera: UDP {self.opt.camera_port}, line at {self.opt.line_height_m} m")
         io = InspectionIO(self.conn, self.run.directory, source, pipeline, origin,
                           self._pose, annotated=annotated, home_z_m=float(home_enu[2]))

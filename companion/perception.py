@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from companion.inspection import ObjectFix, Perception
@@ -55,6 +56,26 @@ class PerceptionPipeline:
         self.config = config or PerceptionConfig()
         self.tracker = LineTracker(self.config.tracker)
         self.debouncer = ObjectDebouncer(self.config.debounce)
+
+    def warm_up(self) -> None:
+        """Run every code path once on a synthetic frame (a wire with a blob on it).
+
+        The vision's numba kernels compile (or load from their cache) on first use; in
+        flight that would stall the process for seconds, so the companion does it before
+        it reports ready. The trackers are reset afterwards.
+        """
+        c = self.config
+        h, w = c.camera.height_px, c.camera.width_px
+        rng = np.random.default_rng(0)
+        image = np.clip(rng.normal(110, 12, (h, w, 3)), 0, 255).astype(np.uint8)
+        cv2.line(image, (w // 2, 0), (w // 2, h - 1), (200, 200, 200), 5, cv2.LINE_AA)
+        cv2.circle(image, (w // 2, h // 2), 12, (40, 90, 30), -1)
+        level_north = np.array([0.7071068, 0.0, 0.0, 0.7071068])
+        for i in range(3):
+            self.process(image, 0.1 * i, np.array([0.0, 0.0, c.line_height_m + 0.9]),
+                         level_north)
+        self.tracker = LineTracker(c.tracker)
+        self.debouncer = ObjectDebouncer(c.debounce)
 
     def process(self, image_bgr: np.ndarray, time_s: float, pos_enu_m: np.ndarray,
                 q_wxyz: np.ndarray) -> FrameResult:
