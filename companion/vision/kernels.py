@@ -291,3 +291,131 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
         _insertion_sort(buf, n)
         level[c] = buf[int(q * (n - 1))]
     return dist, level, bg.astype(np.uint8)
+
+
+@numba.njit(cache=True)
+def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: float,
+                q_sigma: float, k_seed: float, k_low: float, min_diff: float, min_rel: float,
+                c0: int, reach: int, win: int):
+    """Anomaly mask of a band (see objects.detect_objects), before the morphology.
+
+    Two passes of ``column_background`` (the second without what the first found
+    strongly anomalous, dilated by one pixel, when that is over 1 % of the band);
+    texture level floored by max(min_diff, min_rel * background brightness); seeds
+    above k_seed levels, grown by one pixel into pixels above k_low levels; the
+    conductor's columns c0 +- reach bridged where the mask lies within win columns on
+    both sides. Returns (mask uint8 0/1, seeds bool, dist, level, background).
+    """
+    r_n, c_n, _ = band.shape
+    exclude = np.empty((r_n, c_n), np.bool_)
+    for r in range(r_n):
+        for c in range(c_n):
+            exclude[r, c] = not valid[r, c]
+    dist, level, bg = column_background(band, exclude, tol, step, q)
+    scale = level * (0.674 / q_sigma)
+    srt = np.sort(scale)
+    q25 = srt[c_n // 4]
+    strong = 0
+    first = np.zeros((r_n, c_n), np.bool_)
+    for r in range(r_n):
+        for c in range(c_n):
+            if dist[r, c] > k_seed * min(scale[c], q25):
+                first[r, c] = True
+                strong += 1
+    if strong > 0.01 * r_n * c_n:
+        for r in range(r_n):
+            for c in range(c_n):
+                ex = not valid[r, c]
+                if not ex:
+                    for dr in range(-1, 2):
+                        for dc in range(-1, 2):
+                            rr, cc = r + dr, c + dc
+                            if 0 <= rr < r_n and 0 <= cc < c_n and first[rr, cc]:
+                                ex = True
+                exclude[r, c] = ex
+        dist, level, bg = column_background(band, exclude, tol, step, q)
+        scale = level * (0.674 / q_sigma)
+    for c in range(c_n):
+        bright = float(bg[c, 0]) + float(bg[c, 1]) + float(bg[c, 2])
+        scale[c] = max(scale[c], max(min_diff, min_rel * bright) / k_seed)
+    seeds = np.zeros((r_n, c_n), np.bool_)
+    for r in range(r_n):
+        for c in range(c_n):
+            seeds[r, c] = valid[r, c] and dist[r, c] > k_seed * scale[c]
+    mask = np.zeros((r_n, c_n), np.uint8)
+    for r in range(r_n):
+        for c in range(c_n):
+            if seeds[r, c]:
+                mask[r, c] = 1
+            elif valid[r, c] and dist[r, c] > k_low * scale[c]:
+                for dr in range(-1, 2):
+                    for dc in range(-1, 2):
+                        rr, cc = r + dr, c + dc
+                        if 0 <= rr < r_n and 0 <= cc < c_n and seeds[rr, cc]:
+                            mask[r, c] = 1
+    lo_c = max(0, c0 - reach)
+    hi_c = min(c_n - 1, c0 + reach)
+    for r in range(r_n):
+        left = False
+        for c in range(max(0, lo_c - win), lo_c + 1):
+            left = left or mask[r, c] == 1
+        right = False
+        for c in range(hi_c, min(c_n, hi_c + win + 1)):
+            right = right or mask[r, c] == 1
+        if left and right:
+            for c in range(lo_c, hi_c + 1):
+                mask[r, c] = 1
+    return mask, seeds, dist, scale.astype(np.float32), bg
+
+
+@numba.njit(cache=True)
+def blob_stats(labels: np.ndarray, box: np.ndarray, label: int, band: np.ndarray,
+               dist: np.ndarray, scale: np.ndarray, coarse: np.ndarray):
+    """Of one connected component (label, bounding box bx, by, bw, bh): mean colour
+    distance, mean texture level of its pixels' columns, mean colour (BGR), and the
+    coarse label of one of its pixels."""
+    bx, by, bw, bh = box[0], box[1], box[2], box[3]
+    n = 0
+    sd = 0.0
+    ss = 0.0
+    col = np.zeros(3)
+    cl = 0
+    for r in range(by, by + bh):
+        for c in range(bx, bx + bw):
+            if labels[r, c] == label:
+                if n == 0:
+                    cl = coarse[r, c]
+                n += 1
+                sd += dist[r, c]
+                ss += scale[c]
+                for ch in range(3):
+                    col[ch] += band[r, c, ch]
+    if n == 0:
+        return 0.0, 1.0, col, cl
+    return sd / n, ss / n, col / n, cl
+
+
+@numba.njit(cache=True)
+def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int) -> np.ndarray:
+    """Per band row: is the conductor (centre column c0, half width hw, polarity) hidden,
+    i.e. its ridge contrast below half its median along the band?"""
+    r_n, c_n, _ = band.shape
+    fl = hw + 2
+    ridge = np.empty(r_n)
+    for r in range(r_n):
+        g = np.empty(c_n)
+        for c in range(max(0, c0 - fl - 1), min(c_n, c0 + fl + 2)):
+            g[c] = 0.114 * band[r, c, 0] + 0.587 * band[r, c, 1] + 0.299 * band[r, c, 2]
+        core = 0.0
+        for c in range(c0 - hw, c0 + hw + 1):
+            core += g[c]
+        core /= 2 * hw + 1
+        left = 0.5 * (g[c0 - fl - 1] + g[c0 - fl])
+        right = 0.5 * (g[c0 + fl] + g[c0 + fl + 1])
+        ridge[r] = min(polarity * (core - left), polarity * (core - right))
+    med = np.median(ridge)
+    hidden = np.zeros(r_n, np.bool_)
+    if med > 0:
+        for r in range(r_n):
+            hidden[r] = ridge[r] < 0.5 * med
+    return hidden

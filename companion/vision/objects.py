@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine
-from companion.vision.kernels import column_background
+from companion.vision.kernels import blob_stats, conductor_hidden, object_mask
 from companion.vision.params import VisionParams
 
 
@@ -129,40 +129,20 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
                                 flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         valid = inside > 0
-    # Two passes: the second recomputes each column's background without what the
-    # first found anomalous (a pad or an object covering much of a column biases its
-    # median toward the grass's tail and inflates its texture level).
+    # Background model, seeds and mask in one compiled pass (kernels.object_mask): two
+    # passes of the per-column background (the second without what the first found
+    # anomalous: a pad or an object covering much of a column would bias it), a floor
+    # on the texture level (a difference under object_min_rel of the background's
+    # brightness, Weber contrast, or object_min_diff grey levels is never an object),
+    # seeds above k levels grown by a pixel into what is above a lower threshold, and
+    # the conductor's own columns bridged where a blob covers both sides of it.
     tol = max(0, round(params.object_column_tol_px * factor / f))
     step = max(1, rows // _STAT_ROWS)
-    dist, scale, bg = _column_stats(band, ~valid, tol, step)
-    q25 = float(np.sort(scale)[scale.size // 4])
-    first = dist > params.object_k_mad * np.minimum(scale, q25)[None, :]
-    if np.count_nonzero(first) > 0.01 * first.size:  # else the second pass changes nothing
-        first = cv2.dilate(first.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        dist, scale, bg = _column_stats(band, first | ~valid, tol, step)
-    bright = bg.sum(axis=1).astype(np.float32)
-    # Floor: a difference of less than object_min_rel of the background's brightness
-    # (Weber contrast) or object_min_diff grey levels is never an object.
-    floor = np.maximum(params.object_min_diff, params.object_min_rel * bright)
-    scale = np.maximum(scale, floor / params.object_k_mad)
-    # Seeds above k times the column's texture level, grown by a few pixels into what
-    # is above a lower threshold (completes the object's outline without letting it
-    # leak into textured ground).
-    seeds = (dist > (params.object_k_mad * scale)[None, :]) & valid
-    low = (dist > (params.object_k_mad_low * scale)[None, :]) & valid
-    seeds_u8 = seeds.astype(np.uint8)
-    near = cv2.dilate(seeds_u8, np.ones((3, 3), np.uint8)) > 0
-    mask = (seeds | (low & near)).astype(np.uint8)
-    # The conductor's own columns are background even where a blob covers both sides
-    # of it: bridge them so that such a blob stays one piece.
     hw = max(0, round(0.5 * ridge.width_px / f - 0.5))
     c0 = half_cols
-    reach = hw + 2 + tol
-    lo_c, hi_c = max(0, c0 - reach), min(cols - 1, c0 + reach)
-    win = 2  # look this many columns further out for the blob on either side
-    left = mask[:, max(0, lo_c - win):lo_c + 1].any(axis=1)
-    right = mask[:, hi_c:hi_c + win + 1].any(axis=1)
-    mask[:, lo_c:hi_c + 1] |= (left & right)[:, None].astype(np.uint8)
+    mask, seeds, dist, scale, bg = object_mask(
+        band, valid, tol, step, _Q, _Q_SIGMA, params.object_k_mad, params.object_k_mad_low,
+        params.object_min_diff, params.object_min_rel, c0, hw + 2 + tol, 2)
     # Opening: speckle and thin lines along the band (a shadow or wire that breaks
     # its column's model somewhere) narrower than the smallest object go.
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((1, 3), np.uint8))
@@ -192,34 +172,23 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         cv2.MORPH_ELLIPSE, (k_big, k_big)))
     _, coarse_lab, coarse_stats, _ = cv2.connectedComponentsWithStats(coarse, connectivity=8)
     # Conductor ridge per band row (for the occlusion test).
-    grey = cv2.cvtColor(band, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    fl = hw + 2
-    core = grey[:, c0 - hw:c0 + hw + 1].mean(axis=1)
-    left = grey[:, c0 - fl - 1:c0 - fl + 1].mean(axis=1)
-    right = grey[:, c0 + fl:c0 + fl + 2].mean(axis=1)
-    pol = float(ridge.polarity)
-    ridge_c = np.minimum(pol * (core - left), pol * (core - right))
-    ridge_med = float(np.median(ridge_c))
-    hidden = ridge_c < 0.5 * ridge_med if ridge_med > 0 else np.zeros(rows, bool)
+    hidden = conductor_hidden(band, c0, hw, int(ridge.polarity))
     margin = params.on_line_margin_frac * width / f + 0.5 * ridge.width_px / f
 
     out: list[DetectedObject] = []
     for i in todo.tolist():
         bx, by, bw, bh, area = (int(v) for v in stats[i])
-        sel = labels[by:by + bh, bx:bx + bw] == i
-        ys, xs = np.nonzero(sel)
-        cl = int(coarse_lab[by + ys[0], bx + xs[0]])
+        mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
+                                                         scale, coarse_lab)
         if max(int(coarse_stats[cl, 2]), int(coarse_stats[cl, 3])) > max_side:
             continue  # part of a region too big to be a foreign object
-        mean_dist = float(dist[by:by + bh, bx:bx + bw][sel].mean())
         # Colour distance over the texture level of its columns (a z-score of sorts).
-        contrast = mean_dist / float(np.broadcast_to(scale[bx:bx + bw], (bh, bw))[sel].mean())
+        contrast = mean_dist / max(mean_scale, 1e-6)
         # Where a big region (the pad) holds most of a column, that column's background
         # is the region and the ground beside it turns "anomalous": a blob whose colour
         # is the background of a run of columns elsewhere in the band is ground seen
         # where the column model picked something else, not a foreign object. (Runs of
         # a few columns: a thin shadow's background does not count.)
-        blob_bgr = band[by:by + bh, bx:bx + bw][sel].mean(axis=0)
         z_cols = np.abs(bg.astype(np.float32) - blob_bgr).sum(axis=1) / scale
         if _longest_run(z_cols < params.object_k_mad_low) >= max(3, round(0.15 * cols)):
             continue
@@ -261,27 +230,6 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
 
 _Q, _Q_SIGMA = 0.2, 0.253  # quantile of |x| and its value for a unit normal
 _STAT_ROWS = 24  # rows sampled for the per-column statistics
-
-
-def _column_stats(band: np.ndarray, exclude: np.ndarray, tol: int,
-                  step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-column background and texture level of the band, ignoring ``exclude``.
-
-    Returns (distance of each pixel's colour to its column's background colour, summed
-    over the channels, uint8 saturating; per-column texture level on the MAD scale,
-    float; the background colour per column, (cols, 3) uint8). The background is the
-    "shorth" of the column's values on every step-th row (the middle of the tightest
-    window holding half of them: unlike the median it stays on the majority's mode when
-    up to half of the rows are something else, the pad under the line at take-off).
-    The distance is to the nearest background among the columns within +-tol: a
-    structure not exactly parallel to the line (perspective, a sagging conductor's
-    shadow) still matches its own background a column or two away. The level comes
-    from the 20th percentile of the distances (0.253 sigma for a normal, against 0.674
-    for the median), robust to what the exclusion missed. Columns with fewer than a
-    quarter of their rows left use all rows. (Compiled: ``kernels.column_background``.)
-    """
-    dist, q, bg = column_background(band, exclude, tol, step, _Q)
-    return dist, q * np.float32(0.674 / _Q_SIGMA), bg
 
 
 def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:

@@ -71,6 +71,8 @@ class VisionParams:
     min_confidence: float = 0.3
     max_lines: int = 4
 
+    #: A prior whose own fit reaches this confidence is taken without a Hough search.
+    prior_accept_confidence: float = 0.7
     # Tracking prior: search this far (fraction of image width) either side of it.
     prior_half_width_frac: float = 0.1
     prior_theta_deg: float = 8.0

@@ -1,9 +1,13 @@
 """``detect``: one frame in, conductor lines and foreign objects out (pure, no camera).
 
-With a ``prior`` line (the tracker's), the Hough search runs only in a strip around it
+With a ``prior`` line (the tracker's), the prior is first measured directly by its
+cross-profile fit (which searches a few pixels either side and refits the line); if
+that is a confident conductor (``prior_accept_confidence``) it is the frame's line and
+no Hough is run. Otherwise the Hough search runs in a strip around the prior
 (``VisionParams.prior_half_width_frac`` either side, normal angles within
-``prior_theta_deg``), which is several times cheaper; if that finds no conductor the
-whole frame is searched as without a prior.
+``prior_theta_deg``), and if that finds no conductor either, in the whole frame as
+without a prior. Lines far from the prior (another conductor) are therefore only
+reported when searching without one.
 """
 
 from __future__ import annotations
@@ -112,12 +116,16 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     scored: list[DetectedLine] = []
     used_prior = False
     if prior is not None:
-        cands = _strip_candidates(work, prior, w, h, params)
-        # The prior itself too, unless a strip candidate already lies on it.
-        if not any(_close(c, prior, w, h) for c, _ in cands):
-            cands.append((prior, 0))
-        scored = score_lines(work.bgr, cands, params, colour=work.colour)
+        # First the prior alone: its cross-profile fit searches +-profile_half_range_px
+        # around it and refits the line. A confident fit is the tracked conductor.
+        scored = score_lines(work.bgr, [(prior, 0)], params, colour=work.colour)
         used_prior = True
+        if not scored or scored[0].confidence < params.prior_accept_confidence:
+            cands = _strip_candidates(work, prior, w, h, params)
+            # The prior itself too, unless a strip candidate already lies on it.
+            if not any(_close(c, prior, w, h) for c, _ in cands):
+                cands.append((prior, 0))
+            scored = score_lines(work.bgr, cands, params, colour=work.colour)
         if not scored or scored[0].confidence < params.min_confidence:
             scored, used_prior = [], False
     if not scored:
