@@ -230,19 +230,21 @@ def ridge_colours(samples: np.ndarray, a_st: np.ndarray, best_w: np.ndarray,
 
 @numba.njit(cache=True)
 def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int,
-                      q: float):
-    """Per-column background of a band (rows along the line), see objects.py.
+                      q: float, todo: np.ndarray, dist: np.ndarray, level: np.ndarray,
+                      bg: np.ndarray) -> None:
+    """Per-column background of a band (rows along the line), see objects.py; updates
+    ``dist``, ``level`` and ``bg`` in place for the columns in ``todo`` (and the
+    distances of their neighbours within tol).
 
     band (R, C, 3) uint8; exclude (R, C) bool. On every step-th row, per column and
     channel, the background is the middle of the tightest half of the non-excluded
-    values (a shorth; all sampled rows if fewer than a quarter remain). Returns the
-    distance (R, C) uint8 of each pixel to the nearest background of the columns
-    within +-tol (sum of channel differences, saturating), the q-quantile of that
-    distance per column over the sampled rows, and the background (C, 3) uint8.
+    values (a shorth; all sampled rows if fewer than a quarter remain). dist (R, C)
+    uint8: distance of each pixel to the nearest background of the columns within
+    +-tol (sum of channel differences, saturating); level (C,): the q-quantile of that
+    distance per column over the sampled rows; bg (C, 3) int64.
     """
     r_n, c_n, _ = band.shape
     r_s = (r_n + step - 1) // step
-    bg = np.zeros((c_n, 3), np.int64)
     buf = np.empty(r_s, np.int64)
     use_all = np.zeros(c_n, np.bool_)
     for c in range(c_n):
@@ -251,6 +253,8 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
             if not exclude[i * step, c]:
                 n_ok += 1
         use_all[c] = n_ok < max(4, r_s // 4)
+        if not todo[c]:
+            continue
         for ch in range(3):
             n = 0
             for i in range(r_s):
@@ -267,9 +271,15 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
                 if d < best:
                     best, i0 = d, i
             bg[c, ch] = buf[i0 + half // 2]
-    dist = np.empty((r_n, c_n), np.uint8)
+    near = np.zeros(c_n, np.bool_)
+    for c in range(c_n):
+        if todo[c]:
+            for sh in range(-tol, tol + 1):
+                near[min(max(c + sh, 0), c_n - 1)] = True
     for r in range(r_n):
         for c in range(c_n):
+            if not near[c]:
+                continue
             p0 = np.int64(band[r, c, 0])
             p1 = np.int64(band[r, c, 1])
             p2 = np.int64(band[r, c, 2])
@@ -280,8 +290,9 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
                 if d < best:
                     best = d
             dist[r, c] = min(best, 255)
-    level = np.zeros(c_n, np.float32)
     for c in range(c_n):
+        if not near[c]:
+            continue
         n = 0
         for i in range(r_s):
             r = i * step
@@ -290,7 +301,6 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
                 n += 1
         _insertion_sort(buf, n)
         level[c] = buf[int(q * (n - 1))]
-    return dist, level, bg.astype(np.uint8)
 
 
 @numba.njit(cache=True)
@@ -311,7 +321,11 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
     for r in range(r_n):
         for c in range(c_n):
             exclude[r, c] = not valid[r, c]
-    dist, level, bg = column_background(band, exclude, tol, step, q)
+    dist = np.zeros((r_n, c_n), np.uint8)
+    level = np.zeros(c_n, np.float32)
+    bg = np.zeros((c_n, 3), np.int64)
+    todo = np.ones(c_n, np.bool_)
+    column_background(band, exclude, tol, step, q, todo, dist, level, bg)
     scale = level * (0.674 / q_sigma)
     srt = np.sort(scale)
     q25 = srt[c_n // 4]
@@ -323,6 +337,9 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
                 first[r, c] = True
                 strong += 1
     if strong > 0.01 * r_n * c_n:
+        # Second pass, only for the columns where enough rows are now excluded to
+        # move their background (the others would come out the same).
+        n_ex = np.zeros(c_n, np.int64)
         for r in range(r_n):
             for c in range(c_n):
                 ex = not valid[r, c]
@@ -332,8 +349,12 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
                             rr, cc = r + dr, c + dc
                             if 0 <= rr < r_n and 0 <= cc < c_n and first[rr, cc]:
                                 ex = True
+                    if ex:
+                        n_ex[c] += 1
                 exclude[r, c] = ex
-        dist, level, bg = column_background(band, exclude, tol, step, q)
+        for c in range(c_n):
+            todo[c] = n_ex[c] > 0.02 * r_n
+        column_background(band, exclude, tol, step, q, todo, dist, level, bg)
         scale = level * (0.674 / q_sigma)
     for c in range(c_n):
         bright = float(bg[c, 0]) + float(bg[c, 1]) + float(bg[c, 2])
@@ -365,7 +386,7 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
         if left and right:
             for c in range(lo_c, hi_c + 1):
                 mask[r, c] = 1
-    return mask, seeds, dist, scale.astype(np.float32), bg
+    return mask, seeds, dist, scale.astype(np.float32), bg.astype(np.uint8)
 
 
 @numba.njit(cache=True)
