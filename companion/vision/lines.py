@@ -35,9 +35,10 @@ saturating terms:
 Each Hough candidate is measured twice, as a bright and as a dark ridge, so that a
 conductor and its shadow a few pixels apart are both measured.
 
-Ranking: confidence minus ``centre_weight`` times the line's distance from the image
-centre over the half diagonal. With two conductors of equal confidence the one under
-the vehicle (nearest the image centre) ranks first.
+Ranking: confidence (capped at ``rank_confidence_cap``: above it a line is a conductor
+either way) minus ``centre_weight`` times the line's distance from the image centre
+over the half diagonal. With two confident conductors the one under the vehicle
+(nearest the image centre) ranks first; the tracker then keeps whichever it tracks.
 """
 
 from __future__ import annotations
@@ -326,7 +327,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
         if d is not kept[0] and not (params.width_ratio_lo <= ratio <= 1.0 / params.width_ratio_lo):
             conf *= params.width_mismatch_factor
         dist = abs(d.line.signed_distance_px(cx, cy)) / half_diag
-        out.append(_replace_scores(d, conf, conf - params.centre_weight * dist))
+        rank = min(conf, params.rank_confidence_cap) - params.centre_weight * dist
+        out.append(_replace_scores(d, conf, rank))
     out.sort(key=lambda d: -d.rank_score)
     return out
 

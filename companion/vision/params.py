@@ -42,7 +42,7 @@ class VisionParams:
 
     # Confidence terms (see lines.py): saturating ramps lo..hi.
     snr_lo: float = 2.5
-    snr_hi: float = 7.0
+    snr_hi: float = 6.0
     coverage_lo: float = 0.35
     coverage_hi: float = 0.75
     #: RMS residual of the ridge centres about the fitted line (px at ref width).
@@ -60,7 +60,7 @@ class VisionParams:
     shadow_partner_factor: float = 0.25
     #: Factor on a line whose width is off the best line's by more than 1/lo..lo.
     width_ratio_lo: float = 0.4
-    width_mismatch_factor: float = 0.5
+    width_mismatch_factor: float = 0.4
     #: Lines more than this far from the best line's direction are not a conductor of
     #: the same span (conductors are nearly parallel).
     parallel_tol_deg: float = 8.0
@@ -68,6 +68,8 @@ class VisionParams:
     #: Ranking: confidence minus this times the line's distance from the image centre
     #: (as a fraction of the half diagonal): the vehicle flies over its conductor.
     centre_weight: float = 0.25
+    #: Confidences above this rank alike (then the more central line first).
+    rank_confidence_cap: float = 0.8
     min_confidence: float = 0.3
     max_lines: int = 4
 
