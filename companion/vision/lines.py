@@ -306,11 +306,14 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             kept.append(d)
     if not kept:
         return []
-    ref = kept[0].angle_rad
     half_diag = 0.5 * math.hypot(w, h)
     cx, cy = 0.5 * (w - 1), 0.5 * (h - 1)
     par = math.radians(params.parallel_tol_deg)
     bright = [d for d in kept if d.polarity > 0 and d.confidence >= params.min_confidence]
+    # The reference conductor (direction, width): the best bright line if there is one
+    # (a dark line next to it is taken for its shadow below), else the best line.
+    best = bright[0] if bright else kept[0]
+    ref = best.angle_rad
     out = []
     for d in kept:
         conf = d.confidence
@@ -323,8 +326,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             conf *= params.shadow_partner_factor
         # The conductors of one span are one cable at about one distance from a
         # downward camera: their image widths agree.
-        ratio = d.width_px / max(kept[0].width_px, 1e-6)
-        if d is not kept[0] and not (params.width_ratio_lo <= ratio <= 1.0 / params.width_ratio_lo):
+        ratio = d.width_px / max(best.width_px, 1e-6)
+        if d is not best and not (params.width_ratio_lo <= ratio <= 1.0 / params.width_ratio_lo):
             conf *= params.width_mismatch_factor
         dist = abs(d.line.signed_distance_px(cx, cy)) / half_diag
         rank = min(conf, params.rank_confidence_cap) - params.centre_weight * dist
