@@ -20,7 +20,9 @@ Pure functions and frozen results (tracker issue 5, "Vision"); no import of ``si
 Modules: ``imageline`` (normal form, clipping), ``params`` (VisionParams), ``lines``
 (Hough candidates, scoring, ranking), ``profiles`` (cross-profile ridge test and line
 fit), ``objects`` (foreign objects in a band along the line), ``pipeline``
-(``detect``), ``geometry`` (world quantities from a pose), ``tracking`` (LineTracker,
+(``detect``), ``kernels`` (the compiled inner loops: cross-profile fit, band background;
+numba, cached next to the source), ``geometry`` (world quantities from a pose),
+``tracking`` (LineTracker,
 ObjectDebouncer), ``overlay`` (annotated frames), ``sources`` (SITL stream and
 cv2.VideoCapture frame sources), ``__main__`` (CLI), ``score`` (against the
 renderer's truth; a script that imports the SITL).
