@@ -89,6 +89,10 @@ def main() -> None:
         ("low light: exposure 0.3, gamma 1.2, noise 7, blur 2 px",
          renderer(load_world(world_path("scenario2_low_light")))),
         ("all adverse: low light + glare + shadow band", renderer(all_adverse)),
+        ("low light, without truth (as streamed and in lockstep)",
+         renderer(load_world(world_path("scenario2_low_light")), truth=False)),
+        ("all adverse, without truth (as streamed and in lockstep)",
+         renderer(all_adverse, truth=False)),
         ("clean, ground_filter=linear", renderer(clean, options=RenderOptions(
             ground_filter="linear"))),
         ("low light, ground_filter=linear", renderer(
@@ -112,12 +116,14 @@ def main() -> None:
     img = low.render(*path[0], frame_id=0).image
     parts = [("  effects alone (low light: blur 2 px, noise 7)",
               lambda i: low.effects.apply(img.copy(), i)),
-             ("  of which cv2.blur 1x2", lambda i: cv2.blur(img, (1, 2))),
+             ("  cv2.blur 1x2 (reference: what the compiled 2-tap blur replaces)",
+              lambda i: cv2.blur(img, (1, 2))),
              ("  image copy (reference)", lambda i: img.copy())]
     for name, fn in parts:
         us = statistics.median(1e6 / time_frames(fn, args.frames) for _ in range(args.runs))
         print(f"{name:58s} {'':9s} {us:9.1f}")
-    print("target: >= 1500 frames/s with and without adverse conditions")
+    print("target: >= 1500 frames/s with and without adverse conditions (the SITL's stream "
+          "and the lockstep runner render without ground truth)")
 
 
 if __name__ == "__main__":

@@ -64,7 +64,7 @@ class FrameStreamer:
     def _send(self, sim_time_s: float, pos_enu: np.ndarray, q_wxyz: np.ndarray) -> bool:
         try:
             frame = self.renderer.render(pos_enu, q_wxyz, frame_id=self._frame_id,
-                                         time_s=sim_time_s, with_truth=True)
+                                         time_s=sim_time_s, with_truth=False)
         except ValueError:
             self.stats.bad_poses += 1
             return False

@@ -10,7 +10,10 @@ Everything that does not depend on the pose is precomputed once per renderer:
   each frame takes one of them at an offset chosen by hashing (seed, frame id), so the
   same frame id always gets the same noise and neighbouring frames get uncorrelated
   noise (8 images x 33 x 33 offsets = 8712 distinct noise fields);
-- motion blur is a line kernel of the configured length and image direction.
+- motion blur is a line kernel of the configured length and image direction; the
+  common 2 px blur along an image axis runs as a compiled 2-tap average
+  (``blur2_rows`` / ``blur2_cols``): on this project's machines OpenCV's ``blur`` took
+  173 us for it at QVGA, the compiled loop 11 us.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import math
 
 import cv2
+import numba
 import numpy as np
 
 from missions.world import Lighting
@@ -33,6 +37,40 @@ def splitmix64(x: int) -> int:
     x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
     x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _MASK64
     return x ^ (x >> 31)
+
+
+@numba.njit(cache=True, fastmath=True)
+def blur2_rows(src: np.ndarray, out: np.ndarray) -> None:
+    """2-tap box blur along image rows (v): out[i] = round((src[i-1] + src[i]) / 2).
+
+    OpenCV's anchor (the tap before) and replicated border; src and out are (H, W, C)
+    uint8, C-contiguous and separate (in place, the compiler cannot vectorise it):
+    about 11 us at QVGA.
+    """
+    h = src.shape[0]
+    m = src.shape[1] * src.shape[2]
+    s = src.reshape(h, m)
+    o = out.reshape(h, m)
+    o[0] = s[0]
+    for i in range(1, h):
+        a, b, r = s[i - 1], s[i], o[i]
+        for j in range(m):
+            r[j] = (np.uint16(a[j]) + np.uint16(b[j]) + np.uint16(1)) >> np.uint16(1)
+
+
+@numba.njit(cache=True, fastmath=True)
+def blur2_cols(src: np.ndarray, out: np.ndarray) -> None:
+    """The same along image columns (u): each pixel with the one to its left."""
+    h, w, c = src.shape
+    m = w * c
+    s = src.reshape(h, m)
+    o = out.reshape(h, m)
+    for i in range(h):
+        a, r = s[i], o[i]
+        for j in range(c):
+            r[j] = a[j]
+        for j in range(c, m):
+            r[j] = (np.uint16(a[j - c]) + np.uint16(a[j]) + np.uint16(1)) >> np.uint16(1)
 
 
 def tone_lut(lighting: Lighting) -> np.ndarray:
@@ -55,6 +93,7 @@ class ImageEffects:
         self.glare = self._glare_image(lighting, width, height)
         self.blur_kernel: np.ndarray | None = None
         self.blur_ksize: tuple[int, int] | None = None
+        self._scratch = np.empty((height, width, 3), np.uint8)
         length = round(lighting.motion_blur_px)
         if length >= 2:
             angle = lighting.motion_blur_angle_rad % math.pi
@@ -96,7 +135,11 @@ class ImageEffects:
         """Glare, motion blur and noise, in place, deterministic in (seed, frame_id)."""
         if self.glare is not None:
             cv2.add(img, self.glare, dst=img)
-        if self.blur_ksize is not None:
+        if self.blur_ksize in ((1, 2), (2, 1)) and img.flags.c_contiguous and \
+                img.shape == self._scratch.shape:
+            (blur2_rows if self.blur_ksize == (1, 2) else blur2_cols)(img, self._scratch)
+            img[...] = self._scratch
+        elif self.blur_ksize is not None:
             cv2.blur(img, self.blur_ksize, dst=img, borderType=cv2.BORDER_REPLICATE)
         elif self.blur_kernel is not None:
             cv2.filter2D(img, -1, self.blur_kernel, dst=img, borderType=cv2.BORDER_REPLICATE)
