@@ -88,6 +88,7 @@ class InspectionConfig:
     # while turning, 0.25 rad/s 0.6 mm.
     yaw_rate_rad_s: float = 0.25
     hover_tolerance_m: float = 0.03
+    refine_m: float = 0.01  # move the hover point when the estimate moves more than this
     approach_speed_m_s: float = 0.2
     resume_margin_m: float = 0.3  # past the object before TRACK again
     object_lost_timeout_s: float = 3.0
@@ -303,9 +304,11 @@ class InspectionFlight:
         p = self.protocol
         target = self.target_object
         assert target is not None and self.hover_target is not None
-        if perception is not None and any(o.object_id == target.object_id
-                                           for o in perception.objects):
+        seen = [o for o in perception.objects if o.object_id == target.object_id] \
+            if perception is not None else []
+        if seen:
             self._object_seen_s = state.time_s
+            self._refine_hover_point(state, seen[0])
         if state.time_s - self._object_seen_s > p.object_lost_timeout_s:
             self.inspected.add(target.object_id)  # do not chase it again
             self._replan(state, self._remaining_legs(state.pos_enu_m))
@@ -321,6 +324,21 @@ class InspectionFlight:
             self._dwell_until = None
             self._go(state.time_s, State.INSPECT, "State: INSPECT at the hover point",
                      object_id=target.object_id, hover_enu_m=self.hover_target.tolist())
+
+    def _refine_hover_point(self, state: VehicleState, obj: ObjectFix) -> None:
+        """Closer, the camera sees the object better: move the hover point with it.
+
+        Only near the end of the approach leg (no zig-zag on the way), and only for a
+        change above ``refine_m``; the reference stays continuous (replanned from it).
+        """
+        p = self.protocol
+        self.target_object = obj
+        wanted = obj.pos_enu_m + np.array(p.hover_offset_m)
+        assert self.mission.trajectory is not None and self.hover_target is not None
+        near_end = state.time_s >= self.mission.trajectory.end_time_s - 1.0
+        if near_end and np.linalg.norm(wanted - self.hover_target) > p.refine_m:
+            self.hover_target = wanted
+            self._replan(state, [Leg(tuple(wanted), p.approach_speed_m_s, label="hover point")])
 
     def _inspect(self, state: VehicleState, perception: Perception | None, dt: float) -> None:
         p = self.protocol
