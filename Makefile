@@ -29,7 +29,8 @@ demo: $(STAMP)
 	$(PY) tools/demo.py
 
 bench: $(STAMP)
-	for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
+	for script in bench/bench_*.py; do name=$$(basename $$script .py); echo "== $$name"; \
+	    $(PY) -m bench.$$name || exit 1; done
 
 clean-venv:
 	rm -rf $(VENV)

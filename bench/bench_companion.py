@@ -7,7 +7,7 @@
   (vehicle at 1 kHz, autopilot at 250 Hz, companion at 50 Hz), no camera; median of
   runs, as simulated seconds per wall second.
 
-    .venv/bin/python bench/bench_companion.py [--runs 5]
+    .venv/bin/python -m bench.bench_companion [--runs 5]
 """
 
 from __future__ import annotations

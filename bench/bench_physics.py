@@ -7,7 +7,7 @@ per second and real-time factor, and the ratio against a baseline measured in th
 run: the same kernel's interpreted Python version (numba's ``py_func``), i.e. how much
 compiling buys on this machine. Target (tracker issue 2): real-time factor >= 200.
 
-    .venv/bin/python bench/bench_physics.py [--runs 7] [--seconds 20]
+    .venv/bin/python -m bench.bench_physics [--runs 7] [--seconds 20]
 """
 
 from __future__ import annotations

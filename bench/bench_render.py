@@ -8,43 +8,23 @@ ground texture for the same poses, i.e. the cost of the ground alone. Target (tr
 issue 3): >= 1500 frames/s with and without adverse conditions. OpenCV is limited to
 one thread.
 
-    .venv/bin/python bench/bench_render.py [--runs 7] [--frames 1500]
+    .venv/bin/python -m bench.bench_render [--runs 7] [--frames 1500]
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
-import time
 from collections.abc import Callable
 from dataclasses import replace
 
 import cv2
 import numpy as np
 
-from missions.frames import quat_from_euler
+from bench.common import poses, time_frames
 from missions.world import Glare, Lighting, ShadowBand, World, load_world, world_path
 from sitl.render import Renderer, RenderOptions
 from sitl.render_ground import ground_view
-
-
-def poses(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    out = []
-    for i in range(n):
-        s = i / max(1, n - 1)
-        pos = np.array([1.2 + 0.02 * math.sin(7 * s), 1.5 * s, 1.5 + 0.01 * math.cos(5 * s)])
-        q = quat_from_euler(0.03 * math.sin(11 * s), -0.03 * math.cos(13 * s),
-                            math.pi / 2 + 0.05 * math.sin(3 * s))
-        out.append((pos, q))
-    return out
-
-
-def time_frames(fn: Callable[[int], object], n: int) -> float:
-    start = time.perf_counter()
-    for i in range(n):
-        fn(i)
-    return n / (time.perf_counter() - start)
 
 
 def baseline(world: World, path: list[tuple[np.ndarray, np.ndarray]]) -> Callable[[int], object]:

@@ -15,7 +15,7 @@ baseline measured in the same run on the same frames: grayscale, Gaussian blur,
 after it). Target (tracker issue 5): >= 2000 frames/s. OpenCV is limited to one
 thread.
 
-    .venv/bin/python bench/bench_vision.py [--runs 7] [--frames 300]
+    .venv/bin/python -m bench.bench_vision [--runs 7] [--frames 300]
 """
 
 from __future__ import annotations
@@ -30,23 +30,12 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
+from bench.common import poses
 from companion.vision import LineTracker, VisionParams, detect
-from missions.frames import quat_from_euler
 from missions.world import Glare, Lighting, ShadowBand, World, load_world, world_path
 from sitl.render import Renderer
 
 TARGET_FPS = 2000.0
-
-
-def poses(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    out = []
-    for i in range(n):
-        s = i / max(1, n - 1)
-        pos = np.array([1.2 + 0.02 * math.sin(7 * s), 1.5 * s, 1.5 + 0.01 * math.cos(5 * s)])
-        q = quat_from_euler(0.03 * math.sin(11 * s), -0.03 * math.cos(13 * s),
-                            math.pi / 2 + 0.05 * math.sin(3 * s))
-        out.append((pos, q))
-    return out
 
 
 def frames(world: World, n: int) -> list[np.ndarray]:

@@ -8,11 +8,12 @@ else") and on simulated time (telemetry timestamps) rather than on the wall cloc
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -282,6 +283,15 @@ class MavPeer:
                                    where=lambda m, seq=seq: m.seq == seq))
         self.send(M.MAVLink_mission_ack_message(1, 1, M.MAV_MISSION_ACCEPTED, mission_type))
         return items
+
+
+@contextlib.contextmanager
+def gcs_peer(ports, *, timeout_s: float = 30.0) -> Iterator[MavPeer]:
+    """A GCS on a SITL's UDP GCS port (``ports``: sitl.server.Ports), heard by the vehicle."""
+    with MavPeer.udp(bind_port=ports.gcs_remote, sitl_port=ports.gcs_local) as peer:
+        peer.heartbeat()
+        peer.heartbeat_of_autopilot(timeout_s=timeout_s)
+        yield peer
 
 
 def mission_item(seq: int, lat_deg: float, lon_deg: float, rel_alt_m: float, *,

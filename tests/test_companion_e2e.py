@@ -24,7 +24,7 @@ from lockstep.runner import fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
 from missions.scenarios import PATH, TABLE2, scenario_path
-from tests.mavlink_peer import MavPeer
+from tests.mavlink_peer import gcs_peer
 from tests.sitl_process import REPO
 
 M = mavlink2
@@ -50,9 +50,7 @@ def check_tracking(metrics: dict) -> None:
 @pytest.mark.integration
 def test_scenario1_over_mavlink_matches_lockstep(start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")
-    with MavPeer.udp(bind_port=sitl.ports.gcs_remote, sitl_port=sitl.ports.gcs_local) as gcs:
-        gcs.heartbeat()
-        gcs.heartbeat_of_autopilot(timeout_s=20)
+    with gcs_peer(sitl.ports) as gcs:
         assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
     proc = subprocess.run(
         [sys.executable, "-m", "companion", "--connect",

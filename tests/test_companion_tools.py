@@ -13,7 +13,7 @@ from lockstep.runner import fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
-from tests.mavlink_peer import MavPeer
+from tests.mavlink_peer import gcs_peer
 from tests.sitl_process import REPO
 
 M = mavlink2
@@ -50,9 +50,7 @@ def test_compare_prints_both_pilots_beside_the_paper() -> None:
 def test_companion_stops_commanding_when_the_operator_takes_over(start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "2", "--no-camera")
     wire = load_plan(scenario_path("scenario1")).to_wire()
-    with MavPeer.udp(bind_port=sitl.ports.gcs_remote, sitl_port=sitl.ports.gcs_local) as gcs:
-        gcs.heartbeat()
-        gcs.heartbeat_of_autopilot(timeout_s=20)
+    with gcs_peer(sitl.ports) as gcs:
         assert gcs.upload_mission([M.MAVLink_mission_item_int_message(1, 1, *w)
                                    for w in wire]) == M.MAV_MISSION_ACCEPTED
         companion = subprocess.Popen(

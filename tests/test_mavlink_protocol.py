@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.frames import DEFAULT_ORIGIN
 from sitl.params import PARAMS
-from tests.mavlink_peer import MavPeer, item_fields, mission_item
+from tests.mavlink_peer import MavPeer, gcs_peer, item_fields, mission_item
 
 M = mavlink2
 pytestmark = pytest.mark.integration
@@ -62,9 +62,7 @@ def sitl(start_sitl):
 
 @pytest.fixture
 def gcs(sitl) -> Iterator[MavPeer]:
-    with MavPeer.udp(bind_port=sitl.ports.gcs_remote, sitl_port=sitl.ports.gcs_local) as peer:
-        peer.heartbeat()
-        peer.heartbeat_of_autopilot(timeout_s=30)
+    with gcs_peer(sitl.ports) as peer:
         yield peer
 
 

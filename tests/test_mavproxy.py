@@ -31,7 +31,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.params import ParamStore
-from tests.mavlink_peer import MavPeer
+from tests.mavlink_peer import MavPeer, gcs_peer
 
 M = mavlink2
 pytestmark = pytest.mark.integration
@@ -114,9 +114,7 @@ def sitl(start_sitl):
 
 @pytest.fixture
 def gcs(sitl) -> Iterator[MavPeer]:
-    with MavPeer.udp(bind_port=sitl.ports.gcs_remote, sitl_port=sitl.ports.gcs_local) as peer:
-        peer.heartbeat()
-        peer.heartbeat_of_autopilot(timeout_s=30)
+    with gcs_peer(sitl.ports) as peer:
         yield peer
 
 

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
 from missions.world import load_world, world_path
-from tests.mavlink_peer import MavPeer
+from tests.mavlink_peer import gcs_peer
 from tests.sitl_process import REPO
 
 M = mavlink2
@@ -30,9 +30,7 @@ def test_scenario2_over_mavlink(start_sitl, tmp_path) -> None:
     world = load_world(world_path("scenario2"))
     sitl = start_sitl("--world", "scenario2", "--speedup", "1.5")
     wire = load_plan(scenario_path("scenario2")).to_wire()
-    with MavPeer.udp(bind_port=sitl.ports.gcs_remote, sitl_port=sitl.ports.gcs_local) as gcs:
-        gcs.heartbeat()
-        gcs.heartbeat_of_autopilot(timeout_s=20)
+    with gcs_peer(sitl.ports) as gcs:
         items = [M.MAVLink_mission_item_int_message(1, 1, *w) for w in wire]
         assert gcs.upload_mission(items) == M.MAV_MISSION_ACCEPTED
     proc = subprocess.run(
