@@ -37,13 +37,13 @@ from companion.vision import (
 )
 from companion.vision.imageline import angle_difference_rad, line_difference
 from companion.vision.overlay import draw_overlay
-from companion.vision.score import iou, line_errors, path_poses, truth_line_pose
 from companion.vision.sources import (
     FrameSource,
     SitlStreamSource,
     VideoCaptureSource,
     open_source,
 )
+from lockstep.vision_score import iou, line_errors, path_poses, truth_line_pose
 from missions.camera import CameraModel
 from missions.camera_stream import FrameSender, encode_frame
 from missions.frames import quat_from_euler

@@ -24,8 +24,8 @@ fit), ``objects`` (foreign objects in a band along the line), ``pipeline``
 numba, cached next to the source), ``geometry`` (world quantities from a pose),
 ``tracking`` (LineTracker,
 ObjectDebouncer), ``overlay`` (annotated frames), ``sources`` (SITL stream and
-cv2.VideoCapture frame sources), ``__main__`` (CLI), ``score`` (against the
-renderer's truth; a script that imports the SITL).
+cv2.VideoCapture frame sources), ``__main__`` (CLI). Scoring against the renderer's
+truth needs the SITL, so it lives outside: ``lockstep.vision_score``.
 """
 
 from companion.vision.geometry import (

@@ -1,6 +1,6 @@
 """Score the vision pipeline against the renderer's ground truth.
 
-    .venv/bin/python -m companion.vision.score [--frames N] [--out scores.csv]
+    .venv/bin/python -m lockstep.vision_score [--frames N] [--out scores.csv]
 
 For each bundled world and pose set, renders N frames along the inspection path
 (y from 0 to 1.5 m at 1.5 m; "level": over the line, level, facing +y; "perturbed":
@@ -249,7 +249,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m companion.vision.score",
+    parser = argparse.ArgumentParser(prog="python -m lockstep.vision_score",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60, help="frames per condition")
     parser.add_argument("--worlds", nargs="*", default=list(WORLDS))
