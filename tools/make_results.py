@@ -6,7 +6,9 @@ Runs, in order, and keeps every run folder under ``runs/results/``:
 2. the paper's Table 3: ten Scenario 2 runs with the camera and the companion's vision,
    run 3 in low light (``lockstep.campaign --table3``);
 3. a randomised campaign (``--objects`` / ``--clean`` runs; the issue's full size is
-   200 + 200, which takes a while: see ``--help``).
+   200 + 200, which takes a while: see ``--help``);
+4. the vision scored against the renderer's ground truth per world and condition
+   (``lockstep.vision_score``).
 The Markdown is assembled from the files those steps wrote.
 """
 
@@ -44,6 +46,8 @@ def main() -> int:
     campaign_out = run("-m", "lockstep.campaign", "--seed", "2026", "--objects", str(args.objects),
                        "--clean", str(args.clean), "--out", str(runs),
                        "--workers", str(args.workers))
+    scores = run("-m", "lockstep.vision_score", "--frames", "60",
+                 "--out", str(runs / "vision_scores.csv"))
     table3 = (runs / "table3-vision" / "table3.md").read_text()
     campaign_dir = runs / f"campaign-2026-{args.objects}-{args.clean}-vision"
     summary = (campaign_dir / "summary.md").read_text()
@@ -77,6 +81,13 @@ in `lockstep/campaign.py` (`python -m lockstep.campaign --objects {args.objects}
 {args.clean}`); per-run rows in `{campaign_dir.relative_to(REPO)}/runs.csv`.
 
 {summary}
+
+## Vision against the renderer's ground truth
+
+Per world and pose set (`python -m lockstep.vision_score --frames 60`; rows also in
+`runs/results/vision_scores.csv`).
+
+{scores}
 """
     args.out.write_text(text)
     print(f"wrote {args.out}")
