@@ -100,11 +100,6 @@ class MissionFlight:
     def landed(self) -> bool:
         return self.phase == "landed"
 
-    @property
-    def finished(self) -> bool:
-        """Reference complete (landed, or hovering at the end of a mission without land)."""
-        return self.phase in ("landed", "hold")
-
     def _set_phase(self, time_s: float, phase: str) -> None:
         if phase == "done":  # the reference is complete and holds its end point
             phase = "hold"
