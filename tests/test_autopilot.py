@@ -165,3 +165,26 @@ def test_takeoff_altitude_out_of_range_is_denied(above_home_m: float) -> None:
     assert outcome.result == Result.DENIED
     assert "outside" in outcome.reason
     assert ap.mode != FlightMode.TAKEOFF
+
+
+@pytest.mark.parametrize("action, mode", [(1, FlightMode.HOLD), (2, FlightMode.RTL)])
+def test_gcs_link_loss_failsafe(action: int, mode: FlightMode) -> None:
+    ap = make(NAV_DLL_ACT=action, COM_DL_LOSS_T=2.0)
+    ap.arm()
+    ap.takeoff()
+    for _ in range(250 * 10):  # the GCS talks through the take-off and a second of hold...
+        ap.note_gcs_heartbeat()
+        ap.tick()
+    assert ap.mode == FlightMode.HOLD and not ap.failsafe_active
+    fly(ap, 2.5)  # ...then goes silent
+    assert ap.mode == mode
+    assert "Failsafe: GCS link lost" in texts(ap)
+
+
+def test_gcs_link_loss_is_ignored_when_disabled() -> None:
+    ap = make(COM_DL_LOSS_T=1.0)  # NAV_DLL_ACT 0, PX4's default
+    ap.note_gcs_heartbeat()
+    ap.arm()
+    ap.takeoff()
+    fly(ap, 12.0)
+    assert ap.mode == FlightMode.HOLD and not ap.failsafe_active
