@@ -43,6 +43,7 @@ from companion.vision.sources import (
     VideoCaptureSource,
     open_source,
 )
+from lockstep.campaign import RunSpec, build_world
 from lockstep.vision_score import iou, line_errors, path_poses, truth_line_pose
 from missions.camera import CameraModel
 from missions.camera_stream import FrameSender, encode_frame
@@ -272,6 +273,42 @@ def test_no_object_on_clean_worlds_along_the_whole_path(world: str, pose_set: st
     for k, (pos, q) in enumerate(path_poses(60, pose_set, seed=5)):
         det = detect(r.render(pos, q, frame_id=k).image)
         assert det.objects == (), f"frame {k} at y={pos[1]:.2f}: {det.objects}"
+
+
+# Campaign runs (``lockstep.campaign``, seed 2026) the vision once missed, rebuilt from
+# their drawn conditions: (kind, size m, y m, brightness, noise std, blur px).
+CAMPAIGN_CASES = {
+    # White bags over the light conductor: a small bright blob's own blurred outline
+    # forms a ridge where the wire runs, so the ridge-contrast test saw the wire.
+    2026197: ("plastic_bag", 0.0955, 1.0304, 0.7365, 0.07, 0.38),
+    2026017: ("plastic_bag", 0.1209, 1.0188, 0.6605, 0.26, 1.45),
+}
+
+
+@functools.cache
+def _campaign_renderer(seed: int) -> Renderer:
+    kind, size, y, brightness, noise, blur = CAMPAIGN_CASES[seed]
+    spec = RunSpec(seed=seed, object_kind=kind, object_size_m=size, object_y_m=y,
+                   brightness=brightness, noise_std=noise, blur_px=blur)
+    return Renderer(build_world(spec), CameraModel())
+
+
+@pytest.mark.parametrize("ahead_m", [0.35, 0.3, 0.25, 0.2])
+@pytest.mark.parametrize("seed", list(CAMPAIGN_CASES))
+def test_campaign_objects_are_found_on_the_line(seed: int, ahead_m: float) -> None:
+    """From where the protocol must confirm them (at least 0.2 m ahead), level over the
+    line at 1.5 m: found, on the line, where the truth is."""
+    y = CAMPAIGN_CASES[seed][2]
+    pos, q = np.array([1.2, y - ahead_m, 1.5]), quat_from_euler(0.0, 0.0, math.pi / 2)
+    fr = _campaign_renderer(seed).render(pos, q, frame_id=3)
+    o = fr.truth.objects[0]
+    assert o.visible and o.fully_in_image
+    det = detect(fr.image)
+    assert len(det.objects) == 1, det.objects
+    d = det.objects[0]
+    box = (d.x - 0.5, d.y - 0.5, d.x + d.w - 0.5, d.y + d.h - 0.5)
+    assert iou(box, o.silhouette_bbox_px) >= 0.3
+    assert d.on_line, f"occlusion {d.occlusion:.2f}"
 
 
 def test_objects_need_a_line_and_can_be_switched_off() -> None:

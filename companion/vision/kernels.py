@@ -417,26 +417,74 @@ def blob_stats(labels: np.ndarray, box: np.ndarray, label: int, band: np.ndarray
 
 
 @numba.njit(cache=True)
-def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int) -> np.ndarray:
-    """Per band row: is the conductor (centre column c0, half width hw, polarity) hidden,
-    i.e. its ridge contrast below half its median along the band?"""
-    r_n, c_n, _ = band.shape
+def _grey(band: np.ndarray, r: int, c: int) -> float:
+    return 0.114 * band[r, c, 0] + 0.587 * band[r, c, 1] + 0.299 * band[r, c, 2]
+
+
+@numba.njit(cache=True)
+def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int,
+                     wire_bgr: np.ndarray, residual_frac: float) -> np.ndarray:
+    """Per band row: is the conductor (centre column c0, half width hw, polarity) hidden?
+
+    Hidden where its ridge contrast is below half its median along the band, or where
+    the core's colour is not the wire's: the band's core column is a blend of the wire
+    (``wire_bgr``, its colour at full resolution; NaN: test off) and what lies beside
+    it, core = a * wire + (1 - a) * flanks, with the blend a measured along the band
+    (median). A residual from that blend above ``residual_frac`` of the median ridge
+    contrast (or far above its own median along the band) means something else covers
+    the wire's column, e.g. a small bright object whose own blurred outline forms a
+    ridge where the wire runs.
+    """
+    r_n = band.shape[0]
     fl = hw + 2
     ridge = np.empty(r_n)
+    core = np.zeros((r_n, 3))
+    flank = np.zeros((r_n, 3))
     for r in range(r_n):
-        g = np.empty(c_n)
-        for c in range(max(0, c0 - fl - 1), min(c_n, c0 + fl + 2)):
-            g[c] = 0.114 * band[r, c, 0] + 0.587 * band[r, c, 1] + 0.299 * band[r, c, 2]
-        core = 0.0
-        for c in range(c0 - hw, c0 + hw + 1):
-            core += g[c]
-        core /= 2 * hw + 1
-        left = 0.5 * (g[c0 - fl - 1] + g[c0 - fl])
-        right = 0.5 * (g[c0 + fl] + g[c0 + fl + 1])
-        ridge[r] = min(polarity * (core - left), polarity * (core - right))
+        for ch in range(3):
+            s = 0.0
+            for c in range(c0 - hw, c0 + hw + 1):
+                s += band[r, c, ch]
+            core[r, ch] = s / (2 * hw + 1)
+            flank[r, ch] = 0.25 * (float(band[r, c0 - fl - 1, ch]) + band[r, c0 - fl, ch]
+                                   + band[r, c0 + fl, ch] + band[r, c0 + fl + 1, ch])
+        gc = 0.114 * core[r, 0] + 0.587 * core[r, 1] + 0.299 * core[r, 2]
+        gl = 0.5 * (_grey(band, r, c0 - fl - 1) + _grey(band, r, c0 - fl))
+        gr = 0.5 * (_grey(band, r, c0 + fl) + _grey(band, r, c0 + fl + 1))
+        ridge[r] = min(polarity * (gc - gl), polarity * (gc - gr))
     med = np.median(ridge)
     hidden = np.zeros(r_n, np.bool_)
-    if med > 0:
-        for r in range(r_n):
-            hidden[r] = ridge[r] < 0.5 * med
+    if not med > 0:
+        return hidden
+    for r in range(r_n):
+        hidden[r] = ridge[r] < 0.5 * med
+    if not (np.isfinite(wire_bgr[0]) and np.isfinite(wire_bgr[1]) and np.isfinite(wire_bgr[2])):
+        return hidden
+    wg = 0.114 * wire_bgr[0] + 0.587 * wire_bgr[1] + 0.299 * wire_bgr[2]
+    buf = np.empty(r_n)
+    n = 0
+    for r in range(r_n):
+        fg = 0.114 * flank[r, 0] + 0.587 * flank[r, 1] + 0.299 * flank[r, 2]
+        if abs(wg - fg) >= 0.5 * med:
+            buf[n] = (0.114 * core[r, 0] + 0.587 * core[r, 1] + 0.299 * core[r, 2] - fg) / (wg - fg)
+            n += 1
+    if n < max(4, r_n // 4):
+        return hidden
+    a = min(1.0, max(0.05, _median(buf, n)))
+    res = np.empty(r_n)
+    for r in range(r_n):
+        d = 0.0
+        for ch in range(3):
+            d += abs(core[r, ch] - (a * wire_bgr[ch] + (1.0 - a) * flank[r, ch]))
+        res[r] = d / 3.0
+    for r in range(r_n):
+        buf[r] = res[r]
+    mid = _median(buf, r_n)
+    for r in range(r_n):
+        buf[r] = abs(res[r] - mid)
+    mad = _median(buf, r_n)
+    thr = max(residual_frac * med, mid + 6.0 * 1.4826 * mad)
+    for r in range(r_n):
+        hidden[r] = hidden[r] or res[r] > thr
     return hidden
+

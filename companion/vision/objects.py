@@ -11,9 +11,13 @@ kept if their size is within limits relative to the image, compact (fill ratio,
 elongation) and not a structure across the whole band (a pad, a crossing track).
 
 On the line: the blob overlaps the conductor's column AND the conductor is hidden
-under it (its ridge contrast drops below half its median along the line over at least
-``min_occlusion`` of the blob's length). Something lying on the ground under the
-conductor does not hide it, so it is reported off the line.
+under it over at least ``min_occlusion`` of the blob's length: its ridge contrast
+drops below half its median along the line, or the core's colour is no longer the
+blend of the wire's and its flanks' colours seen elsewhere along the line (a small
+white bag over a light wire: its blurred outline is a ridge of its own, but of the
+bag's colour). Something lying on the ground under the conductor does not hide it
+(the wire is drawn over it, blended with it as with the ground), so it is reported
+off the line.
 """
 
 from __future__ import annotations
@@ -65,6 +69,8 @@ class LineRidge:
     line: ImageLine
     polarity: int
     width_px: float
+    #: The wire's colour at full resolution (NaN: unknown, e.g. a grey image).
+    core_bgr: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
 
 @dataclass(frozen=True)
@@ -172,7 +178,9 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         cv2.MORPH_ELLIPSE, (k_big, k_big)))
     _, coarse_lab, coarse_stats, _ = cv2.connectedComponentsWithStats(coarse, connectivity=8)
     # Conductor ridge per band row (for the occlusion test).
-    hidden = conductor_hidden(band, c0, hw, int(ridge.polarity))
+    hidden = conductor_hidden(band, c0, hw, int(ridge.polarity),
+                              np.array(ridge.core_bgr, np.float64),
+                              params.occlusion_residual_frac)
     margin = params.on_line_margin_frac * width / f + 0.5 * ridge.width_px / f
 
     out: list[DetectedObject] = []

@@ -111,6 +111,9 @@ class VisionParams:
     #: hidden under the object over at least ``min_occlusion`` of the object's length.
     on_line_margin_frac: float = 0.01
     min_occlusion: float = 0.3
+    #: The conductor is also hidden where its core's colour departs from the blend of
+    #: the wire's and its flanks' colours by more than this fraction of its contrast.
+    occlusion_residual_frac: float = 0.35
 
     def __post_init__(self) -> None:
         for name in ("work_width_px", "ridge_kernel_px", "profile_stations", "max_lines",

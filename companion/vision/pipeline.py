@@ -137,7 +137,8 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     checked = False
     if params.objects and lines:
         best = lines[0]
-        ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px)
+        ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px,
+                          core_bgr=best.fit.core_bgr)
         scan = detect_objects(work.small_bgr, work.factor, (w, h), ridge, params)
         objects, checked = scan.objects, scan.checked
     return FrameDetections(width=w, height=h, lines=lines, objects=objects,
