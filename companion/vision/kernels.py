@@ -229,16 +229,23 @@ def ridge_colours(samples: np.ndarray, a_st: np.ndarray, best_w: np.ndarray,
 
 
 @numba.njit(cache=True)
-def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int,
-                      q: float, todo: np.ndarray, dist: np.ndarray, level: np.ndarray,
-                      bg: np.ndarray) -> None:
+def _usable(mode: int, excluded: bool, valid: bool) -> bool:
+    return (mode == 0 and not excluded) or (mode == 1 and valid) or mode == 2
+
+
+@numba.njit(cache=True)
+def column_background(band: np.ndarray, exclude: np.ndarray, valid: np.ndarray, tol: int,
+                      step: int, q: float, todo: np.ndarray, dist: np.ndarray,
+                      level: np.ndarray, bg: np.ndarray) -> None:
     """Per-column background of a band (rows along the line), see objects.py; updates
     ``dist``, ``level`` and ``bg`` in place for the columns in ``todo`` (and the
     distances of their neighbours within tol).
 
-    band (R, C, 3) uint8; exclude (R, C) bool. On every step-th row, per column and
-    channel, the background is the middle of the tightest half of the non-excluded
-    values (a shorth; all sampled rows if fewer than a quarter remain). dist (R, C)
+    band (R, C, 3) uint8; exclude, valid (R, C) bool. On every step-th row, per column,
+    the background is the middle of the tightest half of the non-excluded values (a
+    shorth; the valid rows if fewer than a quarter remain, all sampled rows if fewer
+    than a quarter are valid) in the channel with the largest range, and the medians of
+    the other channels over that half. dist (R, C)
     uint8: distance of each pixel to the nearest background of the columns within
     +-tol (sum of channel differences, saturating); level (C,): the q-quantile of that
     distance per column over the sampled rows; bg (C, 3) int64.
@@ -246,31 +253,57 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
     r_n, c_n, _ = band.shape
     r_s = (r_n + step - 1) // step
     buf = np.empty(r_s, np.int64)
-    use_all = np.zeros(c_n, np.bool_)
+    rows = np.empty(r_s, np.int64)
+    sel = np.empty(r_s, np.int64)
+    # Per column, which sampled rows it is modelled on: 0 the non-excluded, 1 the
+    # valid, 2 all of them.
+    mode = np.zeros(c_n, np.int64)
+    enough = max(4, r_s // 4)
     for c in range(c_n):
         n_ok = 0
+        n_valid = 0
         for i in range(r_s):
-            if not exclude[i * step, c]:
-                n_ok += 1
-        use_all[c] = n_ok < max(4, r_s // 4)
+            n_ok += not exclude[i * step, c]
+            n_valid += valid[i * step, c]
+        mode[c] = 0 if n_ok >= enough else (1 if n_valid >= enough else 2)
         if not todo[c]:
             continue
+        n = 0
+        for i in range(r_s):
+            r = i * step
+            if _usable(mode[c], exclude[r, c], valid[r, c]):
+                rows[n] = r
+                n += 1
+        # The shorth in the channel that varies most: the others are the medians over
+        # the same rows, so that a column holding two colours (the pad and the ground,
+        # half of it each) gets one of them, not a mix of channels from both.
+        spread = -1
+        key = 0
         for ch in range(3):
-            n = 0
-            for i in range(r_s):
-                r = i * step
-                if use_all[c] or not exclude[r, c]:
-                    buf[n] = band[r, c, ch]
-                    n += 1
-            _insertion_sort(buf, n)
-            half = n // 2 + 1
-            best = 1 << 30
-            i0 = 0
-            for i in range(n - half + 1):
-                d = buf[i + half - 1] - buf[i]
-                if d < best:
-                    best, i0 = d, i
-            bg[c, ch] = buf[i0 + half // 2]
+            lo, hi = 255, 0
+            for i in range(n):
+                v = np.int64(band[rows[i], c, ch])
+                lo, hi = min(lo, v), max(hi, v)
+            if hi - lo > spread:
+                spread, key = hi - lo, ch
+        for i in range(n):
+            buf[i] = np.int64(band[rows[i], c, key]) * 256 + i
+        _insertion_sort(buf, n)  # by value, then sample index
+        half = n // 2 + 1
+        best = 1 << 30
+        i0 = 0
+        for i in range(n - half + 1):
+            d = (buf[i + half - 1] >> 8) - (buf[i] >> 8)
+            if d < best:
+                best, i0 = d, i
+        bg[c, key] = buf[i0 + half // 2] >> 8
+        for ch in range(3):
+            if ch == key:
+                continue
+            for j in range(half):
+                sel[j] = band[rows[buf[i0 + j] & 255], c, ch]
+            _insertion_sort(sel, half)
+            bg[c, ch] = sel[half // 2]
     near = np.zeros(c_n, np.bool_)
     for c in range(c_n):
         if todo[c]:
@@ -296,7 +329,7 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
         n = 0
         for i in range(r_s):
             r = i * step
-            if use_all[c] or not exclude[r, c]:
+            if _usable(mode[c], exclude[r, c], valid[r, c]):
                 buf[n] = dist[r, c]
                 n += 1
         _insertion_sort(buf, n)
@@ -306,7 +339,7 @@ def column_background(band: np.ndarray, exclude: np.ndarray, tol: int, step: int
 @numba.njit(cache=True)
 def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: float,
                 q_sigma: float, k_seed: float, k_low: float, min_diff: float, min_rel: float,
-                c0: int, reach: int, win: int):
+                c0: int, reach: int, win: int, explained: np.ndarray):
     """Anomaly mask of a band (see objects.detect_objects), before the morphology.
 
     Two passes of ``column_background`` (the second without what the first found
@@ -314,7 +347,9 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
     texture level floored by max(min_diff, min_rel * background brightness); seeds
     above k_seed levels, grown by one pixel into pixels above k_low levels; the
     conductor's columns c0 +- reach bridged where the mask lies within win columns on
-    both sides. Returns (mask uint8 0/1, seeds bool, dist, level, background).
+    both sides. ``explained`` (R, C) uint8, if that shape: distances to another model
+    of the band; a pixel is as far from the background as the nearer of the two.
+    Returns (mask uint8 0/1, seeds bool, dist, level, background).
     """
     r_n, c_n, _ = band.shape
     exclude = np.empty((r_n, c_n), np.bool_)
@@ -325,15 +360,30 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
     level = np.zeros(c_n, np.float32)
     bg = np.zeros((c_n, 3), np.int64)
     todo = np.ones(c_n, np.bool_)
-    column_background(band, exclude, tol, step, q, todo, dist, level, bg)
+    column_background(band, exclude, valid, tol, step, q, todo, dist, level, bg)
     scale = level * (0.674 / q_sigma)
-    srt = np.sort(scale)
-    q25 = srt[c_n // 4]
+    # The lower quartile of the texture levels, over the columns modelled on their own
+    # valid pixels (a column without enough of them was modelled on all its rows).
+    r_s = (r_n + step - 1) // step
+    own = np.empty(c_n, np.float32)
+    n_own = 0
+    for c in range(c_n):
+        n_ok = 0
+        for i in range(r_s):
+            if valid[i * step, c]:
+                n_ok += 1
+        if n_ok >= max(4, r_s // 4):
+            own[n_own] = scale[c]
+            n_own += 1
+    if n_own == 0:
+        return (np.zeros((r_n, c_n), np.uint8), np.zeros((r_n, c_n), np.bool_), dist,
+                scale.astype(np.float32), bg.astype(np.uint8))
+    q25 = np.sort(own[:n_own])[n_own // 4]
     strong = 0
     first = np.zeros((r_n, c_n), np.bool_)
     for r in range(r_n):
         for c in range(c_n):
-            if dist[r, c] > k_seed * min(scale[c], q25):
+            if valid[r, c] and dist[r, c] > k_seed * min(scale[c], q25):
                 first[r, c] = True
                 strong += 1
     if strong > 0.01 * r_n * c_n:
@@ -354,11 +404,15 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
                 exclude[r, c] = ex
         for c in range(c_n):
             todo[c] = n_ex[c] > 0.02 * r_n
-        column_background(band, exclude, tol, step, q, todo, dist, level, bg)
+        column_background(band, exclude, valid, tol, step, q, todo, dist, level, bg)
         scale = level * (0.674 / q_sigma)
     for c in range(c_n):
         bright = float(bg[c, 0]) + float(bg[c, 1]) + float(bg[c, 2])
         scale[c] = max(scale[c], max(min_diff, min_rel * bright) / k_seed)
+    if explained.shape == dist.shape:
+        for r in range(r_n):
+            for c in range(c_n):
+                dist[r, c] = min(dist[r, c], explained[r, c])
     seeds = np.zeros((r_n, c_n), np.bool_)
     for r in range(r_n):
         for c in range(c_n):

@@ -23,6 +23,7 @@ off the line.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -142,13 +143,72 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     # brightness, Weber contrast, or object_min_diff grey levels is never an object),
     # seeds above k levels grown by a pixel into what is above a lower threshold, and
     # the conductor's own columns bridged where a blob covers both sides of it.
-    tol = max(0, round(params.object_column_tol_px * factor / f))
-    step = max(1, rows // _STAT_ROWS)
-    hw = max(0, round(0.5 * ridge.width_px / f - 0.5))
-    c0 = half_cols
+    g = _BandGeometry(band=band, m=m, f=f, c0=half_cols,
+                      hw=max(0, round(0.5 * ridge.width_px / f - 0.5)),
+                      tol=max(0, round(params.object_column_tol_px * factor / f)),
+                      step=max(1, rows // _STAT_ROWS), width=width, height=height)
+    memo: list[np.ndarray] = []
+
+    def hidden() -> np.ndarray:
+        """Per band row, is the conductor hidden (computed once, when needed)."""
+        if not memo:
+            memo.append(conductor_hidden(band, g.c0, g.hw, int(ridge.polarity),
+                                         np.array(ridge.core_bgr, np.float64),
+                                         params.occlusion_residual_frac))
+        return memo[0]
+
+    out, region, dist = _scan(g, valid, ridge, params, hidden, _NOTHING_EXPLAINED)
+    if region is not None:
+        # A region too big to be an object (the take-off pad) breaks the one-background-
+        # per-column model where it covers a column's rows: in the columns it covers
+        # most, its colour is the background and the ground beside it is anomalous, so
+        # an object on the wire over that ground merges with the region. The region's
+        # inside (away from its outline, and only in the columns it covers over enough
+        # rows for a background of its own) is searched again with its own model; what
+        # the band's model explains (ground in the region's gaps) stays explained. Only
+        # for objects across the conductor: what the protocol needs from such frames
+        # (the region's own edges and shading are the risk elsewhere).
+        k = np.ones((3, 3), np.uint8)
+        inner = cv2.erode(region.astype(np.uint8), k, borderType=cv2.BORDER_REPLICATE) > 0
+        inner &= valid
+        # (As many sampled rows as the background model needs: kernels.column_background.)
+        sampled = max(4, -(-rows // g.step) // 4)
+        min_rows = max(_MIN_REGION_ROWS, round(_MIN_REGION_FRAC * rows))
+        thin = (inner[::g.step].sum(axis=0) < sampled) | (inner.sum(axis=0) < min_rows)
+        inner[:, thin] = False
+        if inner.any():
+            out += _scan(g, inner, ridge, params, hidden, dist, wire_only=True)[0]
+    out.sort(key=lambda o: -o.confidence)
+    return ObjectScan(objects=tuple(out), checked=True)
+
+
+@dataclass(frozen=True)
+class _BandGeometry:
+    band: np.ndarray
+    m: np.ndarray  # band (col, row) -> work image
+    f: int  # band pixel in image pixels
+    c0: int  # the conductor's column
+    hw: int  # its half width in band pixels
+    tol: int
+    step: int
+    width: int
+    height: int
+
+
+def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionParams,
+          hidden_rows: Callable[[], np.ndarray], explained: np.ndarray, *,
+          wire_only: bool = False) -> tuple[list[DetectedObject], np.ndarray | None,
+                                            np.ndarray]:
+    """Objects among the ``valid`` band pixels, with the background modelled on those
+    pixels (and ``explained``, distances to another model, see kernels.object_mask;
+    ``wire_only``: only blobs across the conductor's column); the regions too big to be
+    an object (a mask, None if none); the distances."""
+    band, f, c0, hw = g.band, g.f, g.c0, g.hw
+    cols = band.shape[1]
+    width, height = g.width, g.height
     mask, seeds, dist, scale, bg = object_mask(
-        band, valid, tol, step, _Q, _Q_SIGMA, params.object_k_mad, params.object_k_mad_low,
-        params.object_min_diff, params.object_min_rel, c0, hw + 2 + tol, 2)
+        band, valid, g.tol, g.step, _Q, _Q_SIGMA, params.object_k_mad, params.object_k_mad_low,
+        params.object_min_diff, params.object_min_rel, c0, hw + 2 + g.tol, 2, explained)
     # Opening: speckle and thin lines along the band (a shadow or wire that breaks
     # its column's model somewhere) narrower than the smallest object go.
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((1, 3), np.uint8))
@@ -156,7 +216,7 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         cv2.MORPH_ELLIPSE, (3, 3)))
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
-        return ObjectScan(objects=(), checked=True)
+        return [], None, dist
     short = min(width, height)
     min_side = params.object_min_frac * short / f
     max_side = params.object_max_frac * short / f
@@ -169,26 +229,29 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
             & (hi_side <= params.object_max_elongation * lo_side) & (bw_a < cols))
     keep[0] = False
     todo = np.flatnonzero(keep)
-    if todo.size == 0:
-        return ObjectScan(objects=(), checked=True)
+    if todo.size == 0 and int(area_a[1:].sum()) < 3 * _MIN_REGION_ROWS:
+        return [], None, dist  # nothing to test, too little for a region worth a model
     # Coarse grouping for the size test: pieces of one big region cut apart by thin
     # structures (the conductor and its shadow over a pad) are one region here.
-    k_big = 2 * max(2, round(params.object_merge_frac * min(width, height) / f)) + 1
+    k_big = 2 * max(2, round(params.object_merge_frac * short / f)) + 1
     coarse = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(
         cv2.MORPH_ELLIPSE, (k_big, k_big)))
     _, coarse_lab, coarse_stats, _ = cv2.connectedComponentsWithStats(coarse, connectivity=8)
-    # Conductor ridge per band row (for the occlusion test).
-    hidden = conductor_hidden(band, c0, hw, int(ridge.polarity),
-                              np.array(ridge.core_bgr, np.float64),
-                              params.occlusion_residual_frac)
+    big = np.maximum(coarse_stats[:, 2], coarse_stats[:, 3]) > max_side
+    big[0] = False
+    # (The region's own pixels: not what the closing bridged between them.)
+    region = big[coarse_lab] & (mask > 0) if big.any() else None
+    if todo.size == 0:
+        return [], region, dist
+    hidden = hidden_rows()  # conductor hidden per band row (for the occlusion test)
     margin = params.on_line_margin_frac * width / f + 0.5 * ridge.width_px / f
-
+    m = g.m
     out: list[DetectedObject] = []
     for i in todo.tolist():
         bx, by, bw, bh, area = (int(v) for v in stats[i])
         mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
                                                          scale, coarse_lab)
-        if max(int(coarse_stats[cl, 2]), int(coarse_stats[cl, 3])) > max_side:
+        if big[cl]:
             continue  # part of a region too big to be a foreign object
         # Colour distance over the texture level of its columns (a z-score of sorts).
         contrast = mean_dist / max(mean_scale, 1e-6)
@@ -201,6 +264,8 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         if _longest_run(z_cols < params.object_k_mad_low) >= max(3, round(0.15 * cols)):
             continue
         overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
+        if wire_only and not overlaps:
+            continue
         occl = float(hidden[by:by + bh].mean()) if overlaps else 0.0
         on_line = overlaps and occl >= params.min_occlusion
         k = params.object_k_mad
@@ -232,12 +297,15 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
             confidence=float(conf), centre_px=(cu, cv), along_px=float(bh * f),
             across_px=float(bw * f), offset_px=float((cx - c0) * f), occlusion=occl,
             contrast=float(contrast), area_px=int(area * f * f)))
-    out.sort(key=lambda o: -o.confidence)
-    return ObjectScan(objects=tuple(out), checked=True)
+    return out, region, dist
 
 
 _Q, _Q_SIGMA = 0.2, 0.253  # quantile of |x| and its value for a unit normal
 _STAT_ROWS = 24  # rows sampled for the per-column statistics
+# A column needs this many rows (and this fraction of the band's) of a region to model
+# the region on its own: objects must be a minority of them.
+_MIN_REGION_ROWS, _MIN_REGION_FRAC = 12, 1.0 / 3.0
+_NOTHING_EXPLAINED = np.zeros((0, 0), np.uint8)
 
 
 def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:
