@@ -190,7 +190,8 @@ def test_line_geometry_conventions() -> None:
 
 
 def _object_cases(world: str) -> list[tuple[float, str]]:
-    return [(y, p) for y in (0.55, 0.7, 0.8, 0.9, 1.0, 1.1, 1.25) for p in ("level", "all")]
+    # Every pose sees the whole object (asserted): the frame edge is tested on its own.
+    return [(y, p) for y in (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.25) for p in ("level", "all")]
 
 
 def _truth_box(o) -> tuple[float, float, float, float]:
@@ -201,9 +202,8 @@ def _truth_box(o) -> tuple[float, float, float, float]:
 def test_object_on_the_line_is_found_and_placed(y: float, perturb: str) -> None:
     fr, pos, q = _render("scenario2", y, perturb, frame_id=7)
     o = fr.truth.objects[0]
+    assert o.visible and o.fully_in_image
     det = detect(fr.image)
-    if not (o.visible and o.fully_in_image):
-        pytest.skip("object not fully in view from this pose")
     assert len(det.objects) == 1
     d = det.objects[0]
     box = (d.x - 0.5, d.y - 0.5, d.x + d.w - 0.5, d.y + d.h - 0.5)
@@ -219,14 +219,29 @@ def test_object_on_the_line_is_found_and_placed(y: float, perturb: str) -> None:
     assert est.distance_to_line_m is not None and est.distance_to_line_m < 0.05
 
 
+@pytest.mark.parametrize("perturb", ["level", "all"])
+@pytest.mark.parametrize("y", [0.5, 1.35])
+def test_object_cut_by_the_frame_edge_is_found_where_it_is(y: float, perturb: str) -> None:
+    # Entering (top edge) or leaving (bottom edge) the view: what is visible of it is
+    # the object, on the line; its box is the visible part's, not somewhere else.
+    fr, _, _ = _render("scenario2", y, perturb, frame_id=7)
+    o = fr.truth.objects[0]
+    assert o.visible and not o.fully_in_image
+    det = detect(fr.image)
+    assert len(det.objects) == 1
+    d = det.objects[0]
+    box = (d.x - 0.5, d.y - 0.5, d.x + d.w - 0.5, d.y + d.h - 0.5)
+    assert iou(box, _truth_box(o)) >= 0.3
+    assert d.on_line
+
+
 @pytest.mark.parametrize(("y", "perturb"), _object_cases("scenario2_off_line"))
 def test_object_off_the_line_is_marked_off(y: float, perturb: str) -> None:
     fr, pos, q = _render("scenario2_off_line", y, perturb, frame_id=3)
     det = detect(fr.image)
     assert all(not d.on_line for d in det.objects)
     o = fr.truth.objects[0]
-    if not (o.visible and o.fully_in_image):
-        pytest.skip("object not fully in view from this pose")
+    assert o.visible and o.fully_in_image
     assert len(det.objects) == 1
     d = det.objects[0]
     box = (d.x - 0.5, d.y - 0.5, d.x + d.w - 0.5, d.y + d.h - 0.5)
