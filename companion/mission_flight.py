@@ -25,10 +25,15 @@ from missions.frames import GeodeticOrigin
 from missions.mission import Command, Mission, MissionError, item_position_enu
 from missions.mission_io import validate_mission
 
-# Touchdown, while descending: the autopilot says it is on the ground, or the vehicle is
-# within TOUCHDOWN_HEIGHT_M of the planned ground at below TOUCHDOWN_SPEED_M_S.
+# Touchdown, while descending: the autopilot says it is on the ground, or (an autopilot
+# that does not say) the reference has been at rest on the planned ground for
+# TOUCHDOWN_SETTLE_S and the vehicle is within TOUCHDOWN_HEIGHT_M of it at below
+# TOUCHDOWN_SPEED_M_S. Not on height alone while the reference still descends: with a
+# few mm of position noise the vehicle can be 2-3 cm up, and cutting the thrust there
+# drops it onto the ground at 0.5 m/s.
 TOUCHDOWN_HEIGHT_M = 0.03
 TOUCHDOWN_SPEED_M_S = 0.05
+TOUCHDOWN_SETTLE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -113,11 +118,14 @@ class MissionFlight:
         if self.landed:
             return idle_output(state, self.trajectory, self.yaw_rad)
         ref_phase = self.trajectory.sample(state.time_s).phase
+        settled = state.time_s >= self.trajectory.end_time_s + TOUCHDOWN_SETTLE_S
         on_ground = state.on_ground or (
-            state.pos_enu_m[2] - self.plan.ground_z_m < TOUCHDOWN_HEIGHT_M and
+            settled and state.pos_enu_m[2] - self.plan.ground_z_m < TOUCHDOWN_HEIGHT_M and
             abs(state.vel_enu_m_s[2]) < TOUCHDOWN_SPEED_M_S)
         if self.plan.lands and ref_phase in ("descend", "done") and on_ground:
             self._set_phase(state.time_s, "landed")
             return idle_output(state, self.trajectory, self.yaw_rad)
+        if self.plan.lands and ref_phase == "done":
+            ref_phase = "descend"  # until touchdown (the reference rests under the ground)
         self._set_phase(state.time_s, ref_phase)
         return control_step(state, self.trajectory, self.yaw_rad, self.config)

@@ -65,6 +65,7 @@ _RAMP_ACCEL_PEAK = 30.0 / 16.0  # max of 30 s^2 (1 - s)^2
 _RAMP_JERK_PEAK = 10.0 / math.sqrt(3.0)  # max of |60 s (1 - s)(1 - 2 s)|
 _VERTICAL_TOL_M = 1e-6  # a leg with less horizontal extent is vertical
 _MIN_LENGTH_M = 1e-6  # shorter legs (geodetic round-off) are skipped; their hold is kept
+LAND_BELOW_GROUND_M = 0.05
 _LAND_SNAP_M = 0.01  # a land point this close horizontally lands in place
 
 
@@ -423,7 +424,10 @@ def waypoints_from_mission(
       hover of param1 seconds (the hold / loiter time).
     - NAV_LAND: straight leg at the current altitude to the item's horizontal position
       (unless lat/lon are unset or within 1 cm), then vertical descent at the vertical
-      speed to ground_z_m (ENU z of the ground). Nothing positional may follow.
+      speed to LAND_BELOW_GROUND_M under ground_z_m (ENU z of the ground): as PX4's land
+      phase descends until its land detector fires, the vehicle meets the ground (known
+      to a few cm: survey, estimate) while still sinking slowly, instead of hovering
+      just above it. Nothing positional may follow.
     - DO_CHANGE_SPEED: param1 0/1 (air/ground speed) sets the horizontal speed, 2/3
       (climb/descent) the vertical one; param2 is the speed, -1 or NaN "no change",
       -2 "back to default".
@@ -472,7 +476,7 @@ def waypoints_from_mission(
             if math.hypot(*(target[:2] - current[:2])) > _LAND_SNAP_M:
                 current = np.array([target[0], target[1], current[2]])
                 legs.append(Leg(tuple(current), speeds["horizontal"], label=f"item {index}"))
-            current = np.array([current[0], current[1], ground_z_m])
+            current = np.array([current[0], current[1], ground_z_m - LAND_BELOW_GROUND_M])
             legs.append(Leg(tuple(current), speeds["vertical"], label=f"item {index}"))
             landed = True
         elif command == Command.NAV_RETURN_TO_LAUNCH:

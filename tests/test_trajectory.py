@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.trajectory import Leg, Trajectory, waypoints_from_mission
+from companion.trajectory import LAND_BELOW_GROUND_M, Leg, Trajectory, waypoints_from_mission
 from missions.frames import DEFAULT_ORIGIN
 from missions.mission import Command, Frame, Mission, MissionError, MissionItem
 
@@ -267,13 +267,15 @@ def test_scenario1_from_a_mission(frame: str) -> None:
                                   DEFAULT_ORIGIN.alt_m, START, ground_z_m=0.0)
     targets = [leg.target_m for leg in legs]
     # The first waypoint of the global mission repeats the take-off point: zero length.
-    expected = [(1.2, 0.0, 1.5), (1.2, 0.0, 1.5), (1.2, 1.5, 1.5), (1.2, 1.5, 0.0)]
+    # The descent aims below the ground, to meet it while still sinking.
+    below = -LAND_BELOW_GROUND_M
+    expected = [(1.2, 0.0, 1.5), (1.2, 0.0, 1.5), (1.2, 1.5, 1.5), (1.2, 1.5, below)]
     if frame == "local":
         expected = expected[1:]
     np.testing.assert_allclose(targets, expected, atol=1e-6)
     assert all(leg.speed_m_s == 0.2 for leg in legs)
     tr = Trajectory.from_waypoints(START, legs)
-    reference = Trajectory.from_waypoints(START, SCENARIO1)
+    reference = Trajectory.from_waypoints(START, [*SCENARIO1[:2], Leg((1.2, 1.5, below), 0.2)])
     got, want = tr.phase_intervals(), reference.phase_intervals()
     assert [iv.phase for iv in got] == [iv.phase for iv in want]
     for a, b in zip(got, want, strict=True):  # to the geodetic round-off (curvature)
@@ -300,7 +302,7 @@ def test_mission_speeds_holds_and_horizontal_land() -> None:
         ((0.0, 2.0, 2.0), 0.3, 3.0),   # waypoint hold time
         ((1.0, 2.0, 2.0), 0.3, 2.0),   # -1: no change; loiter time
         ((1.0, 3.0, 2.0), 0.2, 0.0),   # -2: back to the default; fly over the land point
-        ((1.0, 3.0, 0.1), 0.1, 0.0),   # then descend to the ground
+        ((1.0, 3.0, 0.1 - LAND_BELOW_GROUND_M), 0.1, 0.0),  # then descend into the ground
     ]
     tr = Trajectory.from_waypoints((0.0, 0.0, 0.0), legs)
     assert [iv.phase for iv in tr.phase_intervals()] == ["takeoff", "inspect", "descend"]
