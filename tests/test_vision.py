@@ -469,9 +469,32 @@ def test_line_tracker_smooths_a_jump() -> None:
 
 
 def _est(x: float, y: float = 0.9, z: float = 0.6, *, on_line: bool = True,
-         conf: float = 0.9) -> ObjectEstimate:
-    return ObjectEstimate(position_enu=(x, y, z), size_m=0.15, on_line=on_line,
-                          distance_to_line_m=abs(x - 1.2), plane_z_m=z, confidence=conf)
+         conf: float = 0.9, clipped: bool = False, size_m: float = 0.15) -> ObjectEstimate:
+    return ObjectEstimate(position_enu=(x, y, z), size_m=size_m, on_line=on_line,
+                          distance_to_line_m=abs(x - 1.2), plane_z_m=z, confidence=conf,
+                          clipped=clipped)
+
+
+def test_debouncer_places_an_entering_object_by_its_whole_views() -> None:
+    # Entering the view: the boxes cut by the border give the visible part's centre
+    # (behind the object's) and size. They count as sightings but do not confirm, and
+    # once whole views exist the position and size are theirs.
+    deb = ObjectDebouncer(DebounceParams(k=3, n=5))
+    for y in (0.84, 0.86, 0.88, 0.90):
+        assert deb.update([_est(1.2, y, clipped=True, size_m=0.1)]) == ()
+    out = deb.update([_est(1.2, 0.95, size_m=0.24)])
+    assert len(out) == 1
+    assert out[0].position_enu[1] == pytest.approx(0.95)
+    assert out[0].size_m == pytest.approx(0.24)
+    out = deb.update([_est(1.2, 0.90, clipped=True, size_m=0.1)])  # leaving: ignored too
+    assert out[0].position_enu[1] == pytest.approx(0.95)
+
+
+def test_objects_cut_by_the_frame_edge_are_marked_clipped() -> None:
+    for y, clipped in ((0.5, True), (0.9, False), (1.35, True)):
+        fr, _, _ = _render("scenario2", y, frame_id=7)
+        (d,) = detect(fr.image).objects
+        assert d.clipped == clipped, y
 
 
 @pytest.mark.parametrize(("k", "n"), [(1, 1), (2, 3), (3, 5), (4, 6)])

@@ -58,7 +58,8 @@ class ObjectEstimate:
 
     ``plane_z_m`` is the plane it was back-projected onto (the conductor height when
     on the line, else ground + half its size); ``distance_to_line_m`` the horizontal
-    distance of its centre from the 3D line (None without a line).
+    distance of its centre from the 3D line (None without a line); ``clipped``: from a
+    box cut by the image border, so position and size are of the visible part.
     """
 
     position_enu: Vec3
@@ -67,6 +68,7 @@ class ObjectEstimate:
     distance_to_line_m: float | None
     plane_z_m: float
     confidence: float
+    clipped: bool = False
 
 
 def _yaw_of(v: np.ndarray) -> float:
@@ -171,7 +173,8 @@ def object_geometry(obj: DetectedObject, camera: CameraModel, pos_enu: np.ndarra
         if on:
             return ObjectEstimate(position_enu=(float(p[0]), float(p[1]), float(p[2])),
                                   size_m=size, on_line=True, distance_to_line_m=dist,
-                                  plane_z_m=line_height_m, confidence=obj.confidence)
+                                  plane_z_m=line_height_m, confidence=obj.confidence,
+                                  clipped=obj.clipped)
     # On the ground: the centre of a lying object is half its size above the ground.
     z = ground_z_m
     got = on_plane(z)
@@ -186,4 +189,4 @@ def object_geometry(obj: DetectedObject, camera: CameraModel, pos_enu: np.ndarra
     dist = _horizontal_distance(p, line) if line is not None else None
     return ObjectEstimate(position_enu=(float(p[0]), float(p[1]), float(p[2])), size_m=size,
                           on_line=False, distance_to_line_m=dist, plane_z_m=z,
-                          confidence=obj.confidence)
+                          confidence=obj.confidence, clipped=obj.clipped)

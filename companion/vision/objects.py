@@ -41,7 +41,9 @@ class DetectedObject:
     ``x, y, w, h``: axis-aligned box (top-left corner, size); ``along_px``/``across_px``
     its extent along and across the line (independent of the line's image angle);
     ``occlusion`` the fraction of its length over which the conductor is hidden;
-    ``contrast`` its mean colour distance over the detection threshold.
+    ``contrast`` its mean colour distance over the detection threshold; ``clipped``: the
+    box reaches the image border (entering or leaving the view), so its centre and size
+    are those of the visible part only.
     """
 
     x: int
@@ -57,6 +59,7 @@ class DetectedObject:
     occlusion: float
     contrast: float
     area_px: int
+    clipped: bool = False
 
     def to_dict(self) -> dict:
         return {"x": self.x, "y": self.y, "w": self.w, "h": self.h, "on_line": self.on_line,
@@ -291,12 +294,14 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
         cw = np.array([cx, cy]) @ m[:, :2].T + m[:, 2]
         cu, cv = (float(cw[0]) + 0.5) * f - 0.5, (float(cw[1]) + 0.5) * f - 0.5
         x0, y0 = math.floor(u0 + 0.5), math.floor(v0 + 0.5)
+        # Within a band pixel of the border: the blob may continue outside the image.
+        clipped = min(u0, v0) <= f or u1 >= width - 1.0 - f or v1 >= height - 1.0 - f
         out.append(DetectedObject(
             x=x0, y=y0, w=max(1, math.floor(u1 + 0.5) - x0 + 1),
             h=max(1, math.floor(v1 + 0.5) - y0 + 1), on_line=bool(on_line),
             confidence=float(conf), centre_px=(cu, cv), along_px=float(bh * f),
             across_px=float(bw * f), offset_px=float((cx - c0) * f), occlusion=occl,
-            contrast=float(contrast), area_px=int(area * f * f)))
+            contrast=float(contrast), area_px=int(area * f * f), clipped=bool(clipped)))
     return out, region, dist
 
 

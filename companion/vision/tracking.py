@@ -13,9 +13,11 @@ is declared lost; the next good detection starts a new one.
 
 Objects: an estimate joins the nearest track within a 3D gate; a track is confirmed
 (and given an id) once seen in ``k`` of the last ``n`` frames at consistent positions
-(the spread of its recent positions stays within the gate); it is dropped when not
-seen for ``n`` frames. Reported values are medians of the recent positions and sizes
-and the majority of the on-line votes.
+(the spread of its recent positions stays within the gate) and in one of them whole
+(not cut by the image border); it is dropped when not seen for ``n`` frames. Reported
+values are medians of the recent positions and sizes (of the whole views, when there
+are any: a box cut by the border is the visible part's, its centre lags the object's
+as it enters the view) and the majority of the on-line votes.
 """
 
 from __future__ import annotations
@@ -187,6 +189,8 @@ class ObjectTrack:
     on_line_votes: tuple[bool, ...]
     first_frame: int
     last_seen_frame: int
+    #: Per recent position: from a box cut by the image border (see ObjectEstimate).
+    clipped: tuple[bool, ...] = ()
 
     @property
     def confirmed(self) -> bool:
@@ -204,11 +208,19 @@ class DebounceState:
         return tuple(t for t in self.tracks if t.confirmed)
 
 
+def _whole(track: ObjectTrack) -> list[int]:
+    """Indices of the recent sightings with the whole object in view."""
+    return [i for i, c in enumerate(track.clipped) if not c]
+
+
 def _summarise(track: ObjectTrack) -> ObjectTrack:
-    p = np.median(np.array(track.positions), axis=0)
+    # A box cut by the image border has the centre and size of the visible part (behind
+    # the object's centre as it enters the view): the whole views decide, when any.
+    use = _whole(track) or list(range(len(track.positions)))
+    p = np.median(np.array(track.positions)[use], axis=0)
     votes = track.on_line_votes
     return replace(track, position_enu=(float(p[0]), float(p[1]), float(p[2])),
-                   size_m=float(np.median(track.sizes)),
+                   size_m=float(np.median(np.array(track.sizes)[use])),
                    on_line=sum(votes) * 2 > len(votes))
 
 
@@ -253,6 +265,7 @@ def debounce_step(state: DebounceState, estimates: Sequence[ObjectEstimate],
             continue
         t2 = replace(t, seen=seen, positions=(*t.positions, e.position_enu)[-params.n:],
                      sizes=(*t.sizes, e.size_m)[-params.n:],
+                     clipped=(*t.clipped, e.clipped)[-params.n:],
                      on_line_votes=(*t.on_line_votes, e.on_line)[-params.n:],
                      confidence=max(t.confidence * 0.5 + e.confidence * 0.5, 0.0),
                      last_seen_frame=frame)
@@ -260,9 +273,12 @@ def debounce_step(state: DebounceState, estimates: Sequence[ObjectEstimate],
         if not _consistent(t2.positions, max(params.gate_m, 0.5 * t2.size_m)):
             # Inconsistent history: keep only the newest sighting.
             t2 = _summarise(replace(t2, positions=t2.positions[-1:], sizes=t2.sizes[-1:],
+                                    clipped=t2.clipped[-1:],
                                     on_line_votes=t2.on_line_votes[-1:],
                                     seen=(True,) if t2.id is None else t2.seen))
-        if t2.id is None and sum(t2.seen) >= params.k:
+        # Confirmed once seen k times of n, one of them whole (a first position that is
+        # not the visible part's).
+        if t2.id is None and sum(t2.seen) >= params.k and _whole(t2):
             t2 = replace(t2, id=next_id)
             next_id += 1
         out.append(t2)
@@ -272,8 +288,9 @@ def debounce_step(state: DebounceState, estimates: Sequence[ObjectEstimate],
         t = ObjectTrack(id=None, position_enu=e.position_enu, size_m=e.size_m,
                         on_line=e.on_line, confidence=e.confidence, seen=(True,),
                         positions=(e.position_enu,), sizes=(e.size_m,),
-                        on_line_votes=(e.on_line,), first_frame=frame, last_seen_frame=frame)
-        if params.k == 1:
+                        on_line_votes=(e.on_line,), first_frame=frame, last_seen_frame=frame,
+                        clipped=(e.clipped,))
+        if params.k == 1 and not e.clipped:
             t = replace(t, id=next_id)
             next_id += 1
         out.append(t)
