@@ -146,6 +146,8 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     # brightness, Weber contrast, or object_min_diff grey levels is never an object),
     # seeds above k levels grown by a pixel into what is above a lower threshold, and
     # the conductor's own columns bridged where a blob covers both sides of it.
+    bgr_band = band
+    band = saturated_band(band)
     g = _BandGeometry(band=band, m=m, f=f, c0=half_cols,
                       hw=max(0, round(0.5 * ridge.width_px / f - 0.5)),
                       tol=max(0, round(params.object_column_tol_px * factor / f)),
@@ -155,7 +157,7 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
     def hidden() -> np.ndarray:
         """Per band row, is the conductor hidden (computed once, when needed)."""
         if not memo:
-            memo.append(conductor_hidden(band, g.c0, g.hw, int(ridge.polarity),
+            memo.append(conductor_hidden(bgr_band, g.c0, g.hw, int(ridge.polarity),
                                          np.array(ridge.core_bgr, np.float64),
                                          params.occlusion_residual_frac))
         return memo[0]
@@ -306,6 +308,23 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
 
 
 _Q, _Q_SIGMA = 0.2, 0.253  # quantile of |x| and its value for a unit normal
+_SATURATION_GAIN = 1.5
+# Each channel's difference from the pixel's mean brightness times the gain: B' = L +
+# g (B - L) with L = (B + G + R) / 3, so the sum of the channels is kept.
+_SATURATE = (_SATURATION_GAIN * np.eye(3) + (1.0 - _SATURATION_GAIN) / 3.0).astype(np.float32)
+
+
+def saturated_band(band_bgr: np.ndarray) -> np.ndarray:
+    """The band with its colour saturation raised (uint8, saturating).
+
+    Ground texture and shading vary mostly in brightness, while a brown nest or debris
+    on grass differs mostly in hue: in a sum of BGR differences that hue drowns in the
+    grass's texture. Raising the saturation by _SATURATION_GAIN multiplies every hue
+    difference by it and leaves brightness differences (and the brightness the Weber
+    floor refers to) as they were.
+    """
+    out = cv2.transform(band_bgr.astype(np.float32), _SATURATE)
+    return np.clip(out + 0.5, 0.0, 255.0).astype(np.uint8)
 _STAT_ROWS = 24  # rows sampled for the per-column statistics
 # A column needs this many rows (and this fraction of the band's) of a region to model
 # the region on its own: objects must be a minority of them.
