@@ -1,4 +1,4 @@
-"""Companion figures: control step time (µs) and the lockstep real-time factor of Scenario 1.
+"""Companion figures: control step time (µs) and the lockstep real-time factors.
 
 - control step: one ``companion.controller.control_step`` (law, saturation, attitude
   extraction, thrust normalisation) at a state on the inspection leg; median over
@@ -6,6 +6,12 @@
 - lockstep: Scenario 1 flown end to end by the finite-time law in the lockstep runner
   (vehicle at 1 kHz, autopilot at 250 Hz, companion at 50 Hz), no camera; median of
   runs, as simulated seconds per wall second.
+- lockstep Scenario 2 with camera and vision (tracker issue 5, target >= 50x): the
+  camera rendered at 30 Hz from the vehicle's pose and the companion's whole
+  perception (vision, line tracker, object debouncer) feeding the interruption
+  protocol; baseline in the same run: the same flight with ground-truth perception
+  (``lockstep.oracle``), i.e. everything but the camera and the vision. Also the time
+  per frame of the renderer and of the perception alone, from the same run.
 
     .venv/bin/python -m bench.bench_companion [--runs 5]
 """
@@ -15,16 +21,25 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from companion.control_law import virtual_control
 from companion.controller import ControllerConfig, VehicleState, control_step
+from companion.perception import PerceptionPipeline
 from companion.trajectory import Leg, Trajectory
+from lockstep.camera_perception import camera_perception
+from lockstep.oracle import oracle_perception
 from lockstep.runner import fly_finite_time
-from lockstep.scenes import bundled_scene
+from lockstep.scenes import bundled_scene, scene_from_world
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
+from missions.world import load_world, world_path
+from sitl.render import Renderer
+
+TARGET_SCENARIO2_X = 50.0
 
 BATCH = 2000
 
@@ -68,6 +83,52 @@ def main() -> None:
           f"{step_us / law_us:.1f}x)")
     print(f"lockstep Scenario 1, no camera: {statistics.median(factors):.1f}x real time "
           f"(median of {args.runs}; min {min(factors):.1f}x, max {max(factors):.1f}x)")
+    scenario2(args.runs)
+
+
+def _timed(fn: Callable[..., Any]) -> tuple[Callable[..., Any], list[float]]:
+    """fn wrapped to add its wall time to a list (returned alongside)."""
+    spent: list[float] = []
+
+    def wrapped(*a: Any, **k: Any) -> Any:
+        start = time.perf_counter()
+        out = fn(*a, **k)
+        spent.append(time.perf_counter() - start)
+        return out
+    return wrapped, spent
+
+
+def scenario2(runs: int) -> None:
+    mission = load_plan(scenario_path("scenario2"))
+    world = load_world(world_path("scenario2"))
+    scene = scene_from_world(world)
+    fly_finite_time(mission, scene, perception=camera_perception(world))  # warm up
+    vision_x, oracle_x, render_ms, perceive_ms = [], [], [], []
+    for _ in range(runs):
+        start = time.perf_counter()
+        result = fly_finite_time(mission, scene, perception=oracle_perception(world))
+        oracle_x.append(result.rows[-1]["time_s"] / (time.perf_counter() - start))
+        # The renderer's and the perception's share, timed inside the same flight.
+        originals = Renderer.render, PerceptionPipeline.process
+        render, r_spent = _timed(originals[0])
+        process, p_spent = _timed(originals[1])
+        Renderer.render, PerceptionPipeline.process = render, process
+        try:
+            start = time.perf_counter()
+            result = fly_finite_time(mission, scene, perception=camera_perception(world))
+            vision_x.append(result.rows[-1]["time_s"] / (time.perf_counter() - start))
+        finally:
+            Renderer.render, PerceptionPipeline.process = originals
+        render_ms.append(1e3 * statistics.median(r_spent))
+        perceive_ms.append(1e3 * statistics.median(p_spent))
+    x, base = statistics.median(vision_x), statistics.median(oracle_x)
+    print(f"lockstep Scenario 2, camera + vision: {x:.1f}x real time (median of {runs}; "
+          f"min {min(vision_x):.1f}x, max {max(vision_x):.1f}x)")
+    print(f"  baseline, ground-truth perception (same run): {base:.1f}x; ratio {x / base:.2f}")
+    print(f"  per camera frame: render {statistics.median(render_ms):.2f} ms, perception "
+          f"{statistics.median(perceive_ms):.2f} ms (medians)")
+    verdict = "meets" if x >= TARGET_SCENARIO2_X else "misses"
+    print(f"  {verdict} the {TARGET_SCENARIO2_X:.0f}x target")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 A state machine around the mission flight; the finite-time law flies every state:
 
-    TRACK ──(object confirmed ON the line, ahead)──> APPROACH
+    TRACK ──(object confirmed ON the line, not yet dealt with)──> APPROACH
     APPROACH ──(at the hover point)──> INSPECT        (object lost for long: -> TRACK)
     INSPECT ──(every yaw angle captured)──> RESUME
     RESUME ──(past the object by a margin)──> TRACK
@@ -14,6 +14,11 @@ A state machine around the mission flight; the finite-time law flies every state
   line the vision sees (the mission path is the prior, vision the correction), limited
   to ``max_correction_m`` and slewed at ``correction_rate_m_s``.
 - An object OFF the line is logged and the flight goes on.
+- An object ON the line is approached when confirmed ahead of the vehicle or up to
+  ``behind_max_m`` behind it (the vision may confirm it only once the vehicle is over
+  it: the approach then flies back), unless it is within ``same_object_m`` of an object
+  already inspected or given up (the debouncer may lose a track and confirm the same
+  object again under a new id).
 - APPROACH replans from the current state (position, velocity, acceleration: the
   reference stays continuous) to the hover point, object position + ``hover_offset_m``.
 - INSPECT holds there and turns through ``inspect_yaws_rad`` (relative to the
@@ -96,7 +101,8 @@ class InspectionConfig:
     search_timeout_s: float = 10.0
     max_correction_m: float = 0.15
     correction_rate_m_s: float = 0.05
-    ahead_min_m: float = 0.2  # an object must be at least this far ahead to approach
+    behind_max_m: float = 0.3  # an object confirmed this far behind is still approached
+    same_object_m: float = 0.3  # a confirmation this close to one dealt with is that one
 
 
 @dataclass(frozen=True)
@@ -137,6 +143,7 @@ class InspectionFlight:
         self.history: list[InspectionEvent] = []  # every event, kept
         self.captures: list[CaptureRequest] = []
         self.inspected: set[int] = set()
+        self.inspected_at: list[np.ndarray] = []  # where those objects were
         self.logged_off_line: set[int] = set()
         self.correction_m = np.zeros(3)
         self.hover_target: np.ndarray | None = None
@@ -258,13 +265,22 @@ class InspectionFlight:
                     continue
                 if not obj.on_line:
                     self._log_off_line(state, obj)
-                elif self._along(obj.pos_enu_m - state.pos_enu_m) >= p.ahead_min_m:
+                elif (not self._near_inspected(obj) and
+                      self._along(obj.pos_enu_m - state.pos_enu_m) >= -p.behind_max_m):
                     self._start_approach(state, obj)
                     return
         if state.time_s - self._line_seen_s > p.line_lost_timeout_s:
             self._search_since = state.time_s
             self._replan(state, [])  # brake to a hold where we are
             self._go(state.time_s, State.SEARCH, "Line lost: holding and searching")
+
+    def _near_inspected(self, obj: ObjectFix) -> bool:
+        return any(np.linalg.norm(obj.pos_enu_m - at) < self.protocol.same_object_m
+                   for at in self.inspected_at)
+
+    def _done_with(self, obj: ObjectFix) -> None:
+        self.inspected.add(obj.object_id)
+        self.inspected_at.append(obj.pos_enu_m.copy())
 
     def _log_off_line(self, state: VehicleState, obj: ObjectFix) -> None:
         if obj.object_id in self.logged_off_line:
@@ -310,7 +326,7 @@ class InspectionFlight:
             self._object_seen_s = state.time_s
             self._refine_hover_point(state, seen[0])
         if state.time_s - self._object_seen_s > p.object_lost_timeout_s:
-            self.inspected.add(target.object_id)  # do not chase it again
+            self._done_with(target)  # do not chase it again
             self._replan(state, self._remaining_legs(state.pos_enu_m))
             self._go(state.time_s, State.RESUME,
                      f"Object {target.object_id} lost during approach: resuming",
@@ -363,7 +379,7 @@ class InspectionFlight:
         self._inspect_index += 1
         if self._inspect_index < len(p.inspect_yaws_rad):
             return
-        self.inspected.add(target.object_id)
+        self._done_with(target)
         self._replan(state, self._remaining_legs(target.pos_enu_m))
         self._go(state.time_s, State.RESUME, "State: RESUME past the object",
                  object_id=target.object_id, captures=self._inspect_index)

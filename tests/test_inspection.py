@@ -87,6 +87,49 @@ def test_object_lost_during_approach_resumes_the_mission() -> None:
     assert result.landed
 
 
+def test_object_confirmed_behind_the_vehicle_is_approached_by_flying_back() -> None:
+    # The vision may confirm an object only once the vehicle is over it or just past.
+    world = load_world(world_path("scenario2"))
+    object_y = world.objects[0].position_m[1]
+
+    def confirm_late(ap, seen: Perception) -> Perception:
+        if ap.vehicle.truth().pos_enu_m[1] < object_y + 0.15 and not confirm_late.shown:
+            return dataclasses.replace(seen, objects=())
+        confirm_late.shown = True
+        return seen
+    confirm_late.shown = False
+
+    result = fly("scenario2", confirm_late)
+    assert states(result)[:4] == [
+        "State: TRACK", "Object 1 on the line: APPROACH", "State: INSPECT at the hover point",
+        "State: RESUME past the object"]
+    target = np.array(world.objects[0].position_m) + np.array(FAST.hover_offset_m)
+    hover = np.array([p for _, p in result.inspection.hover_log])
+    assert np.linalg.norm(hover.mean(axis=0) - target) < 0.01
+    assert min(r["vel_y"] for r in result.rows) < -0.05  # it did fly back
+    assert max(abs(r[f"vel_{a}"]) for r in result.rows for a in "xyz") < 0.5
+    assert result.landed
+
+
+def test_an_object_confirmed_again_under_a_new_id_is_not_inspected_twice() -> None:
+    # Past the object after the inspection, its track is lost and confirmed anew (id 7)
+    # a little behind the vehicle (back to TRACK 0.1 m past it, within behind_max_m):
+    # the same object, not a new one to fly back to.
+    world = load_world(world_path("scenario2"))
+    object_y = world.objects[0].position_m[1]
+
+    def new_id_once_past(ap, seen: Perception) -> Perception:
+        if ap.vehicle.truth().pos_enu_m[1] > object_y + 0.2:
+            return dataclasses.replace(seen, objects=tuple(
+                dataclasses.replace(o, object_id=7) for o in seen.objects))
+        return seen
+
+    result = fly("scenario2", new_id_once_past, dataclasses.replace(FAST, resume_margin_m=0.1))
+    assert sum("APPROACH" in s for s in states(result)) == 1
+    assert {c.object_id for c in result.inspection.captures} == {1}
+    assert result.landed
+
+
 def line_hidden_between(t_from: float, t_to: float):
     def alter(ap, seen: Perception) -> Perception:
         if t_from <= ap.time_s < t_to:
