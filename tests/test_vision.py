@@ -215,6 +215,7 @@ def test_object_on_the_line_is_found_and_placed(y: float, perturb: str) -> None:
     assert est is not None and est.on_line
     truth = _world("scenario2").objects[0].position_m
     assert np.linalg.norm(np.subtract(est.position_enu, truth)) < 0.05
+    assert est.position_enu[0] == pytest.approx(truth[0], abs=0.01)  # placed on the wire
     assert est.size_m == pytest.approx(0.15, rel=0.3)
     assert est.distance_to_line_m is not None and est.distance_to_line_m < 0.05
 
@@ -324,6 +325,23 @@ def test_campaign_objects_are_found_on_the_line(seed: int, ahead_m: float) -> No
     box = (d.x - 0.5, d.y - 0.5, d.x + d.w - 0.5, d.y + d.h - 0.5)
     assert iou(box, o.silhouette_bbox_px) >= 0.3
     assert d.on_line, f"occlusion {d.occlusion:.2f}"
+
+
+def test_a_lopsided_nest_on_the_line_is_placed_on_the_wire() -> None:
+    # Campaign seed 2026044: the nest's box centre lies 2.8 cm beside the wire from
+    # straight above; on the line, the estimate is put on the 3D line.
+    spec = RunSpec(seed=2026044, object_kind="bird_nest", object_size_m=0.177,
+                   object_y_m=0.5537, brightness=0.73, noise_std=3.7, blur_px=1.2)
+    r = Renderer(build_world(spec), CameraModel())
+    pos, q = np.array([1.2, spec.object_y_m, 1.5]), quat_from_euler(0.0, 0.0, math.pi / 2)
+    det = detect(r.render(pos, q, frame_id=3).image)
+    line = line_geometry(det.lines[0].line, r.camera, pos, q)
+    (d,) = det.objects
+    est = object_geometry(d, r.camera, pos, q, line=line)
+    assert est is not None and est.on_line
+    assert est.position_enu[0] == pytest.approx(1.2, abs=0.005)
+    assert est.position_enu[1] == pytest.approx(spec.object_y_m, abs=0.03)
+    assert est.distance_to_line_m > 0.02  # as measured, before it was put on the line
 
 
 def test_objects_need_a_line_and_can_be_switched_off() -> None:

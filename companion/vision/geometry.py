@@ -137,6 +137,14 @@ def _horizontal_distance(p: np.ndarray, line: LineEstimate) -> float:
     return float(abs(rel[0] * d[1] - rel[1] * d[0]))
 
 
+def _onto_line(p: np.ndarray, line: LineEstimate) -> np.ndarray:
+    """p moved horizontally onto the line (its position along the line kept)."""
+    a = np.array(line.start_enu[:2])
+    d = np.array(line.direction_enu[:2])
+    q = a + d * float((p[:2] - a) @ d)
+    return np.array([q[0], q[1], p[2]])
+
+
 def object_geometry(obj: DetectedObject, camera: CameraModel, pos_enu: np.ndarray,
                     q_wxyz: np.ndarray, *, line: LineEstimate | None = None,
                     line_height_m: float = DEFAULT_LINE_HEIGHT_M, ground_z_m: float = 0.0,
@@ -145,7 +153,9 @@ def object_geometry(obj: DetectedObject, camera: CameraModel, pos_enu: np.ndarra
 
     On the line (the image test said so): back-projected onto the conductor's plane,
     and kept on the line only if within ``max_line_distance_m`` + half its size of the
-    3D line (when ``line`` is given). Off the line: onto the ground plane raised by
+    3D line (when ``line`` is given); then placed on that line (it hangs on the wire,
+    which the vision locates to millimetres; a lopsided nest or a bag's shading moves
+    its box centre sideways by centimetres). Off the line: onto the ground plane raised by
     half its size (a lying object's centre). Size = its larger image extent (along or
     across the line) times depth over focal length.
     """
@@ -171,6 +181,8 @@ def object_geometry(obj: DetectedObject, camera: CameraModel, pos_enu: np.ndarra
         dist = _horizontal_distance(p, line) if line is not None else None
         on = dist is None or dist <= max_line_distance_m + 0.5 * size
         if on:
+            if line is not None:
+                p = _onto_line(p, line)
             return ObjectEstimate(position_enu=(float(p[0]), float(p[1]), float(p[2])),
                                   size_m=size, on_line=True, distance_to_line_m=dist,
                                   plane_z_m=line_height_m, confidence=obj.confidence,
