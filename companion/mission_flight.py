@@ -26,11 +26,11 @@ from missions.mission import Command, Mission, MissionError, item_position_enu
 from missions.mission_io import validate_mission
 
 # Touchdown, while descending: the autopilot says it is on the ground, or (an autopilot
-# that does not say) the reference has been at rest on the planned ground for
-# TOUCHDOWN_SETTLE_S and the vehicle is within TOUCHDOWN_HEIGHT_M of it at below
-# TOUCHDOWN_SPEED_M_S. Not on height alone while the reference still descends: with a
-# few mm of position noise the vehicle can be 2-3 cm up, and cutting the thrust there
-# drops it onto the ground at 0.5 m/s.
+# that does not say) the reference came to rest (under the ground: the descent aims
+# trajectory.LAND_BELOW_GROUND_M below it) TOUCHDOWN_SETTLE_S ago and the vehicle is
+# within TOUCHDOWN_HEIGHT_M of the planned ground at below TOUCHDOWN_SPEED_M_S. Not on
+# height alone while the reference still descends: with a few mm of position noise the
+# vehicle can be 2-3 cm up, and cutting the thrust there drops it at 0.5 m/s.
 TOUCHDOWN_HEIGHT_M = 0.03
 TOUCHDOWN_SPEED_M_S = 0.05
 TOUCHDOWN_SETTLE_S = 1.0
