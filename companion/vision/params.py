@@ -98,8 +98,10 @@ class VisionParams:
     object_k_mad_low: float = 2.5
     #: A blob needs this fraction of its pixels above the seed threshold.
     object_min_seed_frac: float = 0.25
-    #: Object size limits as fractions of the image's shorter side.
-    object_min_frac: float = 0.04
+    #: Object size limits as fractions of the image's shorter side (0.03 of QVGA: 7 px,
+    #: a 5 cm object from 0.9 m; debris drawn at 0.6 of its 8 cm nominal size was missed
+    #: at 0.04).
+    object_min_frac: float = 0.03
     object_max_frac: float = 0.4
     object_min_fill: float = 0.3
     #: Pieces closer than this (fraction of the shorter side) count as one region for
