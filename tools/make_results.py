@@ -15,6 +15,7 @@ The Markdown is assembled from the files those steps wrote.
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
 import sys
 import time
@@ -38,7 +39,9 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "results.md")
     args = parser.parse_args()
     runs = REPO / "runs" / "results"
-    runs.mkdir(parents=True, exist_ok=True)
+    if runs.exists():  # this script's own output: the runs below replace it whole
+        shutil.rmtree(runs)
+    runs.mkdir(parents=True)
     started = time.time()
     compare = run("-m", "lockstep.compare", "--runs", str(runs))
     table3_out = run("-m", "lockstep.campaign", "--table3", "--out", str(runs),
