@@ -8,7 +8,11 @@ colour, its median along the line, and an object is a compact blob whose colour
 differs from its column's background by more than ``object_k_mad`` times that column's
 median deviation (texture level). Blobs are cleaned (opening, closing), labelled and
 kept if their size is within limits relative to the image, compact (fill ratio,
-elongation) and not a structure across the whole band (a pad, a crossing track).
+elongation) and not a structure across the whole band (a pad, a crossing track). The
+colours are compared with the band's saturation raised (``saturated_band``: a brown
+nest on grass differs mostly in hue), and a region too big to be an object (the
+take-off pad) is searched again with a background model of its own, for objects on
+the wire over it. A box reaching the image border is marked ``clipped``.
 
 On the line: the blob overlaps the conductor's column AND the conductor is hidden
 under it over at least ``min_occlusion`` of the blob's length: its ridge contrast
