@@ -8,14 +8,38 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from sitl.server import Ports, free_instance
 
-__all__ = ["REPO", "SitlProcess", "free_instance"]
+__all__ = ["REPO", "SitlProcess", "free_instance", "stop_process", "wait_until"]
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def wait_until(what: str, condition: Callable[[], bool], *, timeout_s: float = 60.0,
+               poll_s: float = 0.1) -> None:
+    """Poll ``condition`` until it holds; AssertionError naming ``what`` after timeout_s."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
+    """End a child process as an operator would: SIGTERM, then SIGKILL after timeout_s."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
 
 
 @dataclass
@@ -62,11 +86,4 @@ class SitlProcess:
     def stop(self) -> int | None:
         if self.proc is None:
             return None
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return self.proc.returncode
+        return stop_process(self.proc)

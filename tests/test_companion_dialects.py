@@ -7,7 +7,6 @@ import math
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -19,7 +18,7 @@ from missions.mission import WireItem
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
 from tests.scripted_autopilot import ScriptedAutopilot
-from tests.sitl_process import REPO
+from tests.sitl_process import REPO, stop_process, wait_until
 
 M = mavlink2
 SCENARIO1 = load_plan(scenario_path("scenario1")).to_wire()
@@ -43,17 +42,8 @@ def companion_against(peer: ScriptedAutopilot, tmp_path, *args: str,
     try:
         yield proc
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=10)
+        stop_process(proc)
         peer.stop()
-
-
-def wait_until(predicate, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.05)
 
 
 def first_index(peer: ScriptedAutopilot, predicate) -> int:
@@ -76,7 +66,9 @@ def test_ardupilot_guided(tmp_path, guid_options: float, setpoint_kind: str) -> 
     peer = ScriptedAutopilot(free_udp_port(), mission=SCENARIO1,
                              params={"MOT_THST_HOVER": 0.35, "GUID_OPTIONS": guid_options})
     with companion_against(peer, tmp_path, "--start", "--arm") as proc:
-        wait_until(lambda: peer.armed and len(peer.sent(setpoint_kind)) > 20)
+        wait_until("armed and streaming setpoints",
+                   lambda: peer.armed and len(peer.sent(setpoint_kind)) > 20,
+                   timeout_s=30, poll_s=0.05)
         assert proc.poll() is None
     mode_cmds = [m for m in peer.received if is_set_mode(m)]
     assert mode_cmds and int(mode_cmds[0].param2) == GUIDED  # Copter GUIDED is 4
@@ -109,7 +101,7 @@ def test_px4_offboard_entry_order(tmp_path) -> None:
                              mission=SCENARIO1, home_at_seq0=False, custom_mode=4 << 16 | 3 << 24,
                              params={"MPC_THR_HOVER": 0.36})
     with companion_against(peer, tmp_path, "--start", "--arm"):
-        wait_until(lambda: peer.armed)
+        wait_until("armed", lambda: peer.armed, timeout_s=30, poll_s=0.05)
     mode_at = first_index(peer, is_set_mode)
     before = [m for m in list(peer.received)[:mode_at] if m.get_type() == "SET_ATTITUDE_TARGET"]
     assert len(before) >= 20  # about a second of setpoints at 50 Hz before asking

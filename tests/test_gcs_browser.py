@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
 import socket
 import subprocess
 import sys
@@ -29,7 +28,7 @@ import pytest
 from missions.mission_io import load_mission
 from missions.scenarios import scenario_path
 from tests.mavlink_peer import MavPeer, item_fields
-from tests.sitl_process import REPO
+from tests.sitl_process import REPO, stop_process, wait_until
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = REPO / "test-artifacts"
@@ -79,13 +78,7 @@ class Process:
                 self._seen.wait(0.2)
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc)
 
 
 @pytest.fixture
@@ -106,15 +99,6 @@ def status_value(page, row: str) -> str:
 def trail_points(page) -> int:
     m = re.match(r"(\d+) points", status_value(page, "Trail"))
     return int(m.group(1)) if m else -1
-
-
-def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.5) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def close_notices(page) -> None:
@@ -169,7 +153,8 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
                                      args=BROWSER_ARGS)
         page = browser.new_page(viewport=VIEWPORT)
         page.goto(url)
-        wait_until(lambda: "connected" in status_value(page, "Link"), 30, "the vehicle link")
+        wait_until("the vehicle link", lambda: "connected" in status_value(page, "Link"),
+                   timeout_s=30, poll_s=0.5)
         close_notices(page)
 
         press(page, page.get_by_role("tab", name="Mission"))
@@ -198,16 +183,17 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
                             "--annotated", str(ports.annotated_camera),
                             "--runs", str(tmp_path / "runs"))
         processes.append(companion)
-        wait_until(lambda: "waiting for start" in status_value(page, "Companion"), 60,
-                   "the companion to be ready")
+        wait_until("the companion to be ready",
+                   lambda: "waiting for start" in status_value(page, "Companion"),
+                   timeout_s=60, poll_s=0.5)
         press(page, button(page, "Arm"))
         press(page, button(page, "Yes, arm"))
         page.get_by_text(re.compile(r"Arm: MAV_RESULT_ACCEPTED")).wait_for(timeout=15000)
         press(page, button(page, "Start inspection"))
         page.get_by_text("Start inspection: MAV_RESULT_ACCEPTED").wait_for(timeout=15000)
 
-        wait_until(lambda: "inspect" in status_value(page, "Companion")
-                   and trail_points(page) > 20, 60, "the inspection leg", poll_s=0.2)
+        wait_until("the inspection leg", lambda: "inspect" in status_value(page, "Companion")
+                   and trail_points(page) > 20, timeout_s=60, poll_s=0.2)
         first = trail_points(page)
         time.sleep(2.0)
         assert trail_points(page) > first  # the trail grows while flying
@@ -219,7 +205,8 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
         close_notices(page)
         page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_detection.png"))
 
-        wait_until(lambda: "landed" in status_value(page, "Companion"), 150, "touchdown")
+        wait_until("touchdown", lambda: "landed" in status_value(page, "Companion"),
+                   timeout_s=150, poll_s=0.5)
         landed_trail = trail_points(page)
         assert landed_trail > 100
         page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_landed.png"))

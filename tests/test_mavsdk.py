@@ -13,8 +13,7 @@ import json
 import math
 import struct
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import pytest
@@ -27,6 +26,8 @@ from mavsdk.plugins.mission_raw import MissionItem, MissionRaw  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
+from tests.sitl_process import wait_until  # noqa: E402
+
 pytestmark = pytest.mark.integration
 
 HOME = (46.948, 7.4474, 540.0)  # not the SITL's default, so that home is really read
@@ -35,16 +36,6 @@ FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_TAKEOFF = 22
 M_PER_DEG_LAT = 111_320.0
-
-
-def wait_until(what: str, condition: Callable[[], bool], *, timeout_s: float = 60.0,
-               poll_s: float = 0.1) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @dataclass
