@@ -37,6 +37,17 @@ def _median(buf: np.ndarray, n: int) -> float:
 
 
 @numba.njit(cache=True)
+def _median_where(values: np.ndarray, mask: np.ndarray, buf: np.ndarray) -> float:
+    """Median of values[mask] (1-D), using buf as scratch."""
+    n = 0
+    for i in range(values.shape[0]):
+        if mask[i]:
+            buf[n] = values[i]
+            n += 1
+    return _median(buf, n)
+
+
+@numba.njit(cache=True)
 def _box(cs: np.ndarray, a: int, n: int) -> float:
     return (cs[a + n] - cs[a]) / n
 
@@ -111,12 +122,7 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, polarity: np.n
         if n_ok == 0:
             continue
         for s in range(s_n):
-            n = 0
-            for m in range(m_n):
-                if valid[k, m]:
-                    buf[n] = grey[k, m, s]
-                    n += 1
-            med[s] = _median(buf, n)
+            med[s] = _median_where(grey[k, :, s], valid[k], buf)
         for s in range(s_n):
             cmed[s + 1] = cmed[s] + med[s]
         # Best (polarity, width, start); ties keep the first (bright, narrow, left).
@@ -156,24 +162,9 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, polarity: np.n
             a_st[k, m] = ja
             centre[m] = ja + frac + 0.5 * (bw - 1) - t
             dlr[m] = _box(cs, ja - gap - flank, flank) - _box(cs, ja + bw + gap, flank)
-        n = 0
-        for m in range(m_n):
-            if valid[k, m]:
-                buf[n] = c_st[m]
-                n += 1
-        con = _median(buf, n)
-        n = 0
-        for m in range(m_n):
-            if valid[k, m]:
-                buf[n] = dlr[m]
-                n += 1
-        mid = _median(buf, n)
-        n = 0
-        for m in range(m_n):
-            if valid[k, m]:
-                buf[n] = abs(dlr[m] - mid)
-                n += 1
-        mad = _median(buf, n)
+        con = _median_where(c_st, valid[k], buf)
+        mid = _median_where(dlr, valid[k], buf)
+        mad = _median_where(np.abs(dlr - mid), valid[k], buf)
         nz = max(1.4826 * mad / np.sqrt(2.0), 0.5)
         contrast[k], noise[k] = con, nz
         thr = max(3.0 * nz, 0.4 * con, 1.5)

@@ -84,8 +84,8 @@ class LineRidge:
 @dataclass(frozen=True)
 class ObjectScan:
     """Objects found in the band, and whether the band could be checked at all
-    (False: too much of it is anomalous for the along-line background model, e.g. the
-    take-off pad fills it; no object is reported then)."""
+    (False: the visible line is too short for a band of its own; no object is
+    reported then)."""
 
     objects: tuple[DetectedObject, ...]
     checked: bool

@@ -41,9 +41,10 @@ class FrameDetections:
     most ``max_lines``); ``objects``: foreign objects near the best line, most
     confident first; ``candidates``: every measured line candidate including the
     rejected ones (shadows, edges), for overlays and diagnostics. ``objects_checked``
-    is False when no object search could be made (no line, or the band along it is
-    mostly covered by something the background model cannot explain, such as the
-    take-off pad): "no object" then means "not checked", not "clear".
+    is False when no object search could be made (no line, or too short a piece of it
+    in view): "no object" then means "not checked", not "clear". A region the
+    background model cannot explain (the take-off pad) is searched with a model of its
+    own (``objects.detect_objects``), so it no longer makes a frame unchecked.
     """
 
     width: int
