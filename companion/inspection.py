@@ -142,8 +142,8 @@ class InspectionFlight:
         self.events: list[InspectionEvent] = []  # new events; the caller drains it
         self.history: list[InspectionEvent] = []  # every event, kept
         self.captures: list[CaptureRequest] = []
-        self.inspected: set[int] = set()
-        self.inspected_at: list[np.ndarray] = []  # where those objects were
+        # Objects inspected or given up: id -> where it was.
+        self.inspected: dict[int, np.ndarray] = {}
         self.logged_off_line: set[int] = set()
         self.correction_m = np.zeros(3)
         self.hover_target: np.ndarray | None = None
@@ -276,11 +276,10 @@ class InspectionFlight:
 
     def _near_inspected(self, obj: ObjectFix) -> bool:
         return any(np.linalg.norm(obj.pos_enu_m - at) < self.protocol.same_object_m
-                   for at in self.inspected_at)
+                   for at in self.inspected.values())
 
     def _done_with(self, obj: ObjectFix) -> None:
-        self.inspected.add(obj.object_id)
-        self.inspected_at.append(obj.pos_enu_m.copy())
+        self.inspected[obj.object_id] = obj.pos_enu_m.copy()
 
     def _log_off_line(self, state: VehicleState, obj: ObjectFix) -> None:
         if obj.object_id in self.logged_off_line:
