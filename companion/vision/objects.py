@@ -26,6 +26,7 @@ off the line.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from companion.vision.components import clean_and_label
 from companion.vision.imageline import ImageLine
 from companion.vision.kernels import blob_stats, conductor_hidden, object_mask
 from companion.vision.params import VisionParams
@@ -219,18 +221,19 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
         band, valid, g.tol, g.step, _Q, _Q_SIGMA, params.object_k_mad, params.object_k_mad_low,
         params.object_min_diff, params.object_min_rel, c0, hw + 2 + g.tol, 2, explained)
     # Opening: speckle and thin lines along the band (a shadow or wire that breaks
-    # its column's model somewhere) narrower than the smallest object go.
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((1, 3), np.uint8))
-    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(
-        cv2.MORPH_ELLIPSE, (3, 3)))
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    # its column's model somewhere) narrower than the smallest object go; a closing
+    # fills pinholes. The coarse grouping, for the size test: pieces of one big region
+    # cut apart by thin structures (the conductor and its shadow over a pad) are one
+    # region there.
+    short = min(width, height)
+    k_big = 2 * max(2, round(params.object_merge_frac * short / f)) + 1
+    (mask, n, labels, stats, cents, n_seeds, coarse_lab,
+     coarse_stats) = clean_and_label(mask, seeds, _OPEN_SE, _CLOSE_SE, _ellipse(k_big))
     if n <= 1:
         return [], None, dist
-    short = min(width, height)
     min_side = params.object_min_frac * short / f
     max_side = params.object_max_frac * short / f
     # Cheap tests on every component at once; the rest only for the few that pass.
-    n_seeds = np.bincount(labels[seeds], minlength=n)
     bw_a, bh_a, area_a = stats[:, 2], stats[:, 3], stats[:, 4]
     lo_side, hi_side = np.minimum(bw_a, bh_a), np.maximum(bw_a, bh_a)
     keep = ((n_seeds >= params.object_min_seed_frac * area_a) & (lo_side >= min_side)
@@ -240,12 +243,6 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
     todo = np.flatnonzero(keep)
     if todo.size == 0 and int(area_a[1:].sum()) < 3 * _MIN_REGION_ROWS:
         return [], None, dist  # nothing to test, too little for a region worth a model
-    # Coarse grouping for the size test: pieces of one big region cut apart by thin
-    # structures (the conductor and its shadow over a pad) are one region here.
-    k_big = 2 * max(2, round(params.object_merge_frac * short / f)) + 1
-    coarse = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(
-        cv2.MORPH_ELLIPSE, (k_big, k_big)))
-    _, coarse_lab, coarse_stats, _ = cv2.connectedComponentsWithStats(coarse, connectivity=8)
     big = np.maximum(coarse_stats[:, 2], coarse_stats[:, 3]) > max_side
     big[0] = False
     # (The region's own pixels: not what the closing bridged between them.)
@@ -334,6 +331,13 @@ _STAT_ROWS = 24  # rows sampled for the per-column statistics
 # the region on its own: objects must be a minority of them.
 _MIN_REGION_ROWS, _MIN_REGION_FRAC = 12, 1.0 / 3.0
 _NOTHING_EXPLAINED = np.zeros((0, 0), np.uint8)
+_OPEN_SE = np.ones((1, 3), np.uint8)
+_CLOSE_SE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+
+
+@functools.cache
+def _ellipse(size: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
 
 
 def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:
