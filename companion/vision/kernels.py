@@ -298,33 +298,64 @@ def column_background(band: np.ndarray, exclude: np.ndarray, valid: np.ndarray, 
     near = np.zeros(c_n, np.bool_)
     for c in range(c_n):
         if todo[c]:
-            for sh in range(-tol, tol + 1):
-                near[min(max(c + sh, 0), c_n - 1)] = True
+            for cc in range(max(c - tol, 0), min(c + tol, c_n - 1) + 1):
+                near[cc] = True
+    # Distances: per shift, one branch-free pass over a row (the background padded by
+    # its edge columns, so that a shift past the band's edge repeats the edge's).
+    bp = np.empty((3, c_n + 2 * tol), np.int32)
+    for i in range(c_n + 2 * tol):
+        for ch in range(3):
+            bp[ch, i] = bg[min(max(i - tol, 0), c_n - 1), ch]
+    px = np.empty((3, c_n), np.int32)
+    best = np.empty(c_n, np.int32)
     for r in range(r_n):
         for c in range(c_n):
-            if not near[c]:
-                continue
-            p0 = np.int64(band[r, c, 0])
-            p1 = np.int64(band[r, c, 1])
-            p2 = np.int64(band[r, c, 2])
-            best = 1 << 30
-            for sh in range(-tol, tol + 1):
-                cc = min(max(c + sh, 0), c_n - 1)
-                d = abs(p0 - bg[cc, 0]) + abs(p1 - bg[cc, 1]) + abs(p2 - bg[cc, 2])
-                if d < best:
-                    best = d
-            dist[r, c] = min(best, 255)
+            px[0, c], px[1, c], px[2, c] = band[r, c, 0], band[r, c, 1], band[r, c, 2]
+            best[c] = 255
+        for sh in range(2 * tol + 1):
+            for c in range(c_n):
+                d = (abs(px[0, c] - bp[0, c + sh]) + abs(px[1, c] - bp[1, c + sh])
+                     + abs(px[2, c] - bp[2, c + sh]))
+                best[c] = min(best[c], d)
+        for c in range(c_n):
+            if near[c]:
+                dist[r, c] = best[c]
+    # Texture level: the k-th smallest sampled distance, k = int(q (n - 1)), counted
+    # from a histogram (distances are 0..255).
+    hist = np.zeros(256, np.int64)
     for c in range(c_n):
         if not near[c]:
             continue
+        hist[:] = 0
         n = 0
         for i in range(r_s):
             r = i * step
             if _usable(mode[c], exclude[r, c], valid[r, c]):
-                buf[n] = dist[r, c]
+                hist[dist[r, c]] += 1
                 n += 1
-        _insertion_sort(buf, n)
-        level[c] = buf[int(q * (n - 1))]
+        k = int(q * (n - 1))
+        v = 0
+        seen = hist[0]
+        while seen <= k:
+            v += 1
+            seen += hist[v]
+        level[c] = v
+
+
+@numba.njit(cache=True)
+def _dilate3(m: np.ndarray) -> np.ndarray:
+    """3x3 dilation of a boolean image (outside counts as False): a row pass, then a
+    column pass, both branch-free."""
+    r_n, c_n = m.shape
+    h = np.zeros((r_n, c_n), np.bool_)
+    for r in range(r_n):
+        for c in range(c_n):
+            h[r, c] = (m[r, max(c - 1, 0)] or m[r, c] or m[r, min(c + 1, c_n - 1)])
+    out = np.zeros((r_n, c_n), np.bool_)
+    for r in range(r_n):
+        for c in range(c_n):
+            out[r, c] = (h[max(r - 1, 0), c] or h[r, c] or h[min(r + 1, r_n - 1), c])
+    return out
 
 
 @numba.njit(cache=True)
@@ -372,26 +403,24 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
     q25 = np.sort(own[:n_own])[n_own // 4]
     strong = 0
     first = np.zeros((r_n, c_n), np.bool_)
+    thr = np.empty(c_n)
+    for c in range(c_n):
+        thr[c] = k_seed * min(scale[c], q25)
     for r in range(r_n):
         for c in range(c_n):
-            if valid[r, c] and dist[r, c] > k_seed * min(scale[c], q25):
-                first[r, c] = True
-                strong += 1
+            first[r, c] = valid[r, c] and dist[r, c] > thr[c]
+            strong += first[r, c]
     if strong > 0.01 * r_n * c_n:
         # Second pass, only for the columns where enough rows are now excluded to
         # move their background (the others would come out the same).
         n_ex = np.zeros(c_n, np.int64)
+        near_first = _dilate3(first)
         for r in range(r_n):
             for c in range(c_n):
                 ex = not valid[r, c]
-                if not ex:
-                    for dr in range(-1, 2):
-                        for dc in range(-1, 2):
-                            rr, cc = r + dr, c + dc
-                            if 0 <= rr < r_n and 0 <= cc < c_n and first[rr, cc]:
-                                ex = True
-                    if ex:
-                        n_ex[c] += 1
+                if not ex and near_first[r, c]:
+                    ex = True
+                    n_ex[c] += 1
                 exclude[r, c] = ex
         for c in range(c_n):
             todo[c] = n_ex[c] > 0.02 * r_n
@@ -405,20 +434,19 @@ def object_mask(band: np.ndarray, valid: np.ndarray, tol: int, step: int, q: flo
             for c in range(c_n):
                 dist[r, c] = min(dist[r, c], explained[r, c])
     seeds = np.zeros((r_n, c_n), np.bool_)
+    thr_low = np.empty(c_n)
+    for c in range(c_n):
+        thr[c] = k_seed * scale[c]
+        thr_low[c] = k_low * scale[c]
     for r in range(r_n):
         for c in range(c_n):
-            seeds[r, c] = valid[r, c] and dist[r, c] > k_seed * scale[c]
+            seeds[r, c] = valid[r, c] and dist[r, c] > thr[c]
+    near_seed = _dilate3(seeds)
     mask = np.zeros((r_n, c_n), np.uint8)
     for r in range(r_n):
         for c in range(c_n):
-            if seeds[r, c]:
-                mask[r, c] = 1
-            elif valid[r, c] and dist[r, c] > k_low * scale[c]:
-                for dr in range(-1, 2):
-                    for dc in range(-1, 2):
-                        rr, cc = r + dr, c + dc
-                        if 0 <= rr < r_n and 0 <= cc < c_n and seeds[rr, cc]:
-                            mask[r, c] = 1
+            mask[r, c] = seeds[r, c] or (valid[r, c] and dist[r, c] > thr_low[c]
+                                         and near_seed[r, c])
     lo_c = max(0, c0 - reach)
     hi_c = min(c_n - 1, c0 + reach)
     for r in range(r_n):
