@@ -84,16 +84,65 @@ def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, flo
 
 
 @numba.njit(cache=True)
-def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, polarity: np.ndarray,
-              w_max: int, gap: int, flank: int, rad: int, fit_tol: float):
+def station_maps(ends: np.ndarray, normals: np.ndarray, m: int, t: int, margin: float,
+                 width: int, height: int):
+    """Where the cross profiles of K lines are sampled (see profiles.measure_lines).
+
+    ends (K, 4) x1, y1, x2, y2; normals (K, 2). M stations spaced evenly along each
+    line, ``margin`` in from its ends; at each, 2t + 1 samples along the normal.
+    Returns x (K, M) station positions along each line about its middle, base
+    (K, M, 2) station points, valid (K, M) profile inside the image, and
+    the remap maps (K M, 2t + 1) float32 of x and y.
+    """
+    k_n = ends.shape[0]
+    s_n = 2 * t + 1
+    s = np.empty((k_n, m))
+    x = np.empty((k_n, m))
+    base = np.empty((k_n, m, 2))
+    valid = np.empty((k_n, m), np.bool_)
+    map_x = np.empty((k_n * m, s_n), np.float32)
+    map_y = np.empty((k_n * m, s_n), np.float32)
+    for k in range(k_n):
+        dx, dy = ends[k, 2] - ends[k, 0], ends[k, 3] - ends[k, 1]
+        length = np.sqrt(dx * dx + dy * dy)
+        den = max(length, 1e-9)
+        dx, dy = dx / den, dy / den
+        pitch = max(length - 2.0 * margin, 1.0) / m
+        nx, ny = normals[k, 0], normals[k, 1]
+        for j in range(m):
+            sj = margin + (j + 0.5) * pitch
+            s[k, j] = sj
+            bx, by = ends[k, 0] + sj * dx, ends[k, 1] + sj * dy
+            base[k, j, 0], base[k, j, 1] = bx, by
+            ok = True
+            for e in (-t, t):
+                ux, uy = bx + e * nx, by + e * ny
+                ok = ok and 0.0 <= ux <= width - 1 and 0.0 <= uy <= height - 1
+            valid[k, j] = ok
+            for i in range(s_n):
+                off = float(i - t)
+                map_x[k * m + j, i] = bx + off * nx
+                map_y[k * m + j, i] = by + off * ny
+        mid = 0.5 * (s[k, 0] + s[k, m - 1])
+        for j in range(m):
+            x[k, j] = s[k, j] - mid
+    return x, base, valid, map_x, map_y
+
+
+@numba.njit(cache=True)
+def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, src: np.ndarray,
+              polarity: np.ndarray, w_max: int, gap: int, flank: int, rad: int,
+              fit_tol: float):
     """Cross-profile ridge fit of K candidates (see profiles.measure_lines).
 
-    grey (K, M, S) float32 samples across each line at M stations; valid (K, M);
-    x (K, M) station positions about the middle; polarity (K,) 0 (either), +1 (bright
-    ridges only) or -1 (dark only). Returns per candidate: width,
+    grey (L, M, S) float32 samples across L lines at M stations; valid (L, M); x (L, M)
+    station positions about the middle; candidate k is line src[k] measured with
+    polarity[k]: 0 (either), +1 (bright ridges only) or -1 (dark only) (a line is
+    measured once per polarity without copying its samples). Returns per candidate: width,
     polarity, contrast, noise, alpha, beta, rms, n_fit; per station: good, core start.
     """
-    k_n, m_n, s_n = grey.shape
+    k_n = src.shape[0]
+    m_n, s_n = grey.shape[1], grey.shape[2]
     t = (s_n - 1) // 2
     best_w = np.ones(k_n, np.int64)
     best_p = np.ones(k_n, np.int64)
@@ -114,15 +163,16 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, polarity: np.n
     dlr = np.zeros(m_n)
     wf = np.zeros(m_n)
     for k in range(k_n):
+        li = src[k]
         # Median profile over the valid stations.
         n_ok = 0
         for m in range(m_n):
-            if valid[k, m]:
+            if valid[li, m]:
                 n_ok += 1
         if n_ok == 0:
             continue
         for s in range(s_n):
-            med[s] = _median_where(grey[k, :, s], valid[k], buf)
+            med[s] = _median_where(grey[li, :, s], valid[li], buf)
         for s in range(s_n):
             cmed[s + 1] = cmed[s] + med[s]
         # Best (polarity, width, start); ties keep the first (bright, narrow, left).
@@ -144,7 +194,7 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, polarity: np.n
         # Per station: the ridge of that width and polarity near the median's centre.
         for m in range(m_n):
             for s in range(s_n):
-                cs[s + 1] = cs[s] + grey[k, m, s]
+                cs[s + 1] = cs[s] + grey[li, m, s]
             rb = -np.inf
             ja = a0
             for a in range(a0, a1 + 1):
@@ -162,39 +212,41 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, polarity: np.n
             a_st[k, m] = ja
             centre[m] = ja + frac + 0.5 * (bw - 1) - t
             dlr[m] = _box(cs, ja - gap - flank, flank) - _box(cs, ja + bw + gap, flank)
-        con = _median_where(c_st, valid[k], buf)
-        mid = _median_where(dlr, valid[k], buf)
-        mad = _median_where(np.abs(dlr - mid), valid[k], buf)
+        con = _median_where(c_st, valid[li], buf)
+        mid = _median_where(dlr, valid[li], buf)
+        mad = _median_where(np.abs(dlr - mid), valid[li], buf)
         nz = max(1.4826 * mad / np.sqrt(2.0), 0.5)
         contrast[k], noise[k] = con, nz
         thr = max(3.0 * nz, 0.4 * con, 1.5)
         for m in range(m_n):
-            good[k, m] = valid[k, m] and c_st[m] >= thr
+            good[k, m] = valid[li, m] and c_st[m] >= thr
             wf[m] = 1.0 if good[k, m] else 0.0
         # Robust line fit of the centres: t = alpha + beta * x, one outlier pass.
-        al, be, sw = _wls(x[k], centre, wf)
+        al, be, sw = _wls(x[li], centre, wf)
         if np.isnan(al):
             continue
         tol = max(fit_tol, 0.5 * bw)
         for m in range(m_n):
-            if abs(centre[m] - (al + be * x[k, m])) > tol:
+            if abs(centre[m] - (al + be * x[li, m])) > tol:
                 wf[m] = 0.0
-        al, be, sw = _wls(x[k], centre, wf)
+        al, be, sw = _wls(x[li], centre, wf)
         if np.isnan(al):
             continue
         ss = 0.0
         for m in range(m_n):
-            ss += wf[m] * (centre[m] - (al + be * x[k, m])) ** 2
+            ss += wf[m] * (centre[m] - (al + be * x[li, m])) ** 2
         alpha[k], beta[k], n_fit[k] = al, be, sw
         rms[k] = np.sqrt(ss / max(sw, 1.0))
     return best_w, best_p, contrast, noise, alpha, beta, rms, n_fit, good, a_st
 
 
 @numba.njit(cache=True)
-def ridge_colours(samples: np.ndarray, a_st: np.ndarray, best_w: np.ndarray,
-                  good: np.ndarray, gap: int, flank: int):
-    """Median colour (BGR) of the ridge core and of its flanks over the good stations."""
-    k_n, m_n, s_n, _ = samples.shape
+def ridge_colours(samples: np.ndarray, src: np.ndarray, a_st: np.ndarray,
+                  best_w: np.ndarray, good: np.ndarray, gap: int, flank: int):
+    """Median colour (BGR) of the ridge core and of its flanks over the good stations
+    (samples (L, M, S, 3) of the lines, candidate k on line src[k], as ridge_fit)."""
+    k_n = src.shape[0]
+    m_n, s_n = samples.shape[1], samples.shape[2]
     core = np.full((k_n, 3), np.nan)
     side = np.full((k_n, 3), np.nan)
     bc = np.empty(m_n)
@@ -208,7 +260,7 @@ def ridge_colours(samples: np.ndarray, a_st: np.ndarray, best_w: np.ndarray,
                 if not good[k, m]:
                     continue
                 for s in range(s_n):
-                    cs[s + 1] = cs[s] + samples[k, m, s, ch]
+                    cs[s + 1] = cs[s] + samples[src[k], m, s, ch]
                 a = a_st[k, m]
                 bc[n] = _box(cs, a, w)
                 bs[n] = 0.5 * (_box(cs, a - gap - flank, flank) + _box(cs, a + w + gap, flank))
