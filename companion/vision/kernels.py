@@ -613,3 +613,43 @@ def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int,
         hidden[r] = hidden[r] or res[r] > thr
     return hidden
 
+
+
+@numba.njit(cache=True)
+def blob_filter(stats: np.ndarray, n_seeds: np.ndarray, min_seed_frac: float,
+                min_side: float, max_side: float, min_fill: float, max_elongation: float,
+                cols: int) -> np.ndarray:
+    """Which components (stats as label8's, background 0 excluded) could be objects:
+    enough seeds, sides within limits, filled and compact enough, narrower than the
+    band."""
+    n = stats.shape[0]
+    keep = np.zeros(n, np.bool_)
+    for i in range(1, n):
+        bw, bh, area = stats[i, 2], stats[i, 3], stats[i, 4]
+        lo, hi = min(bw, bh), max(bw, bh)
+        keep[i] = (n_seeds[i] >= min_seed_frac * area and lo >= min_side and hi <= max_side
+                   and area >= min_fill * bw * bh and hi <= max_elongation * lo
+                   and bw < cols)
+    return keep
+
+
+@numba.njit(cache=True)
+def background_run(bg: np.ndarray, colour: np.ndarray, scale: np.ndarray, k: float,
+                   max_gap: int) -> int:
+    """The longest run of columns whose background (bg (C, 3)) is within k texture
+    levels of ``colour`` (sum of channel differences over the column's level),
+    bridging gaps of up to max_gap columns."""
+    best = 0
+    start = -1
+    last = -1
+    for c in range(bg.shape[0]):
+        d = 0.0
+        for ch in range(3):
+            d += abs(np.float64(np.float32(bg[c, ch])) - colour[ch])
+        if not d / scale[c] < k:
+            continue
+        if start < 0 or c - last > max_gap + 1:
+            start = c
+        last = c
+        best = max(best, last - start + 1)
+    return best

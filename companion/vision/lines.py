@@ -43,6 +43,7 @@ over the half diagonal. With two confident conductors the one under the vehicle
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -116,17 +117,26 @@ class DetectedLine:
 
 @dataclass(frozen=True)
 class WorkImage:
-    """The frame prepared once: full-resolution BGR, the downscaled grey work image."""
+    """The frame prepared once: full-resolution BGR, the downscaled work image, and
+    (on first use: a tracked frame whose prior is confirmed runs no Hough and never
+    needs it) the grey, blurred work image."""
 
     bgr: np.ndarray
     small_bgr: np.ndarray  # work resolution
-    grey_blur: np.ndarray  # work resolution, grey, blurred
     factor: int
     colour: bool
+    blur_ksize: int
+
+    @functools.cached_property
+    def grey_blur(self) -> np.ndarray:
+        """Work resolution, grey, blurred (the Hough's input)."""
+        grey = cv2.cvtColor(self.small_bgr, cv2.COLOR_BGR2GRAY)
+        k = self.blur_ksize
+        return cv2.GaussianBlur(grey, (k, k), 0) if k > 1 else grey
 
 
 def prepare(image_bgr: np.ndarray, params: VisionParams) -> WorkImage:
-    """Validate the frame and build the work image (grayscale, downscale, blur)."""
+    """Validate the frame and build the work image (downscale)."""
     img = np.asarray(image_bgr)
     if not isinstance(image_bgr, np.ndarray) or img.dtype != np.uint8:
         raise ValueError(f"image must be a uint8 numpy array, got "
@@ -147,11 +157,8 @@ def prepare(image_bgr: np.ndarray, params: VisionParams) -> WorkImage:
         raise ValueError(f"image must be at least 16 x 16 px, got {w} x {h}")
     f = params.downscale(w)
     small = img if f == 1 else cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA)
-    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
-    k = params.blur_ksize
-    blur = cv2.GaussianBlur(grey, (k, k), 0) if k > 1 else grey
-    return WorkImage(bgr=np.ascontiguousarray(img), small_bgr=small, grey_blur=blur, factor=f,
-                     colour=colour)
+    return WorkImage(bgr=np.ascontiguousarray(img), small_bgr=small, factor=f, colour=colour,
+                     blur_ksize=params.blur_ksize)
 
 
 def ridge_map(grey: np.ndarray, kernel_px: int) -> np.ndarray:

@@ -36,7 +36,13 @@ import numpy as np
 
 from companion.vision.components import clean_and_label
 from companion.vision.imageline import ImageLine
-from companion.vision.kernels import blob_stats, conductor_hidden, object_mask
+from companion.vision.kernels import (
+    background_run,
+    blob_filter,
+    blob_stats,
+    conductor_hidden,
+    object_mask,
+)
 from companion.vision.params import VisionParams
 
 
@@ -234,26 +240,22 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
     min_side = params.object_min_frac * short / f
     max_side = params.object_max_frac * short / f
     # Cheap tests on every component at once; the rest only for the few that pass.
-    bw_a, bh_a, area_a = stats[:, 2], stats[:, 3], stats[:, 4]
-    lo_side, hi_side = np.minimum(bw_a, bh_a), np.maximum(bw_a, bh_a)
-    keep = ((n_seeds >= params.object_min_seed_frac * area_a) & (lo_side >= min_side)
-            & (hi_side <= max_side) & (area_a >= params.object_min_fill * bw_a * bh_a)
-            & (hi_side <= params.object_max_elongation * lo_side) & (bw_a < cols))
-    keep[0] = False
-    todo = np.flatnonzero(keep)
-    if todo.size == 0 and int(area_a[1:].sum()) < 3 * _MIN_REGION_ROWS:
+    todo = np.flatnonzero(blob_filter(
+        stats, n_seeds, params.object_min_seed_frac, min_side, max_side,
+        params.object_min_fill, params.object_max_elongation, cols)).tolist()
+    if not todo and int(stats[1:, 4].sum()) < 3 * _MIN_REGION_ROWS:
         return [], None, dist  # nothing to test, too little for a region worth a model
     big = np.maximum(coarse_stats[:, 2], coarse_stats[:, 3]) > max_side
     big[0] = False
     # (The region's own pixels: not what the closing bridged between them.)
     region = big[coarse_lab] & (mask > 0) if big.any() else None
-    if todo.size == 0:
+    if not todo:
         return [], region, dist
     hidden = hidden_rows()  # conductor hidden per band row (for the occlusion test)
     margin = params.on_line_margin_frac * width / f + 0.5 * ridge.width_px / f
     m = g.m
     out: list[DetectedObject] = []
-    for i in todo.tolist():
+    for i in todo:
         bx, by, bw, bh, area = (int(v) for v in stats[i])
         mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
                                                          scale, coarse_lab)
@@ -266,8 +268,9 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
         # is the background of a run of columns elsewhere in the band is ground seen
         # where the column model picked something else, not a foreign object. (Runs of
         # a few columns: a thin shadow's background does not count.)
-        z_cols = np.abs(bg.astype(np.float32) - blob_bgr).sum(axis=1) / scale
-        if _longest_run(z_cols < params.object_k_mad_low) >= max(3, round(0.15 * cols)):
+        # (The conductor and its shadow cut a run of ground columns: gaps of 2 bridged.)
+        if (background_run(bg, blob_bgr, scale, params.object_k_mad_low, 2)
+                >= max(3, round(0.15 * cols))):
             continue
         overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
         if wire_only and not overlaps:
@@ -338,15 +341,3 @@ _CLOSE_SE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 @functools.cache
 def _ellipse(size: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-
-
-def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:
-    """Length of the longest run of True in a 1-D boolean array, bridging gaps of up to
-    ``max_gap`` (the conductor and its shadow cut a run of ground columns)."""
-    if not flags.any():
-        return 0
-    idx = np.flatnonzero(flags)
-    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
-    starts = np.concatenate(([idx[0]], idx[breaks + 1]))
-    ends = np.concatenate((idx[breaks], [idx[-1]]))
-    return int((ends - starts + 1).max())
