@@ -277,6 +277,44 @@ def _usable(mode: int, excluded: bool, valid: bool) -> bool:
 
 
 @numba.njit(cache=True)
+def _keyed_counting_sort(vals: np.ndarray, n: int, lo: int, spread: int, hist: np.ndarray,
+                         out: np.ndarray) -> None:
+    """out[:n] = value * 256 + index of vals[:n] (in lo..lo + spread), sorted: by
+    value, then index (a stable counting sort; n < 256)."""
+    for v in range(spread + 1):
+        hist[v] = 0
+    for i in range(n):
+        hist[vals[i] - lo] += 1
+    acc = 0
+    for v in range(spread + 1):
+        cnt = hist[v]
+        hist[v] = acc
+        acc += cnt
+    for i in range(n):
+        v = vals[i] - lo
+        out[hist[v]] = vals[i] * 256 + i
+        hist[v] += 1
+
+
+@numba.njit(cache=True)
+def _kth_smallest(vals: np.ndarray, n: int, k: int, hist: np.ndarray) -> int:
+    """The k-th smallest (from 0) of vals[:n], integers in 0..255, by counting."""
+    lo, hi = 255, 0
+    for i in range(n):
+        lo, hi = min(lo, vals[i]), max(hi, vals[i])
+    for v in range(hi - lo + 1):
+        hist[v] = 0
+    for i in range(n):
+        hist[vals[i] - lo] += 1
+    seen = 0
+    for v in range(hi - lo + 1):
+        seen += hist[v]
+        if seen > k:
+            return lo + v
+    return hi
+
+
+@numba.njit(cache=True)
 def column_background(band: np.ndarray, exclude: np.ndarray, valid: np.ndarray, tol: int,
                       step: int, q: float, todo: np.ndarray, dist: np.ndarray,
                       level: np.ndarray, bg: np.ndarray) -> None:
@@ -298,6 +336,9 @@ def column_background(band: np.ndarray, exclude: np.ndarray, valid: np.ndarray, 
     buf = np.empty(r_s, np.int64)
     rows = np.empty(r_s, np.int64)
     sel = np.empty(r_s, np.int64)
+    vals = np.empty((3, r_s), np.int64)
+    hist = np.empty(256, np.int64)
+    key_lo = 0
     # Per column, which sampled rows it is modelled on: 0 the non-excluded, 1 the
     # valid, 2 all of them.
     mode = np.zeros(c_n, np.int64)
@@ -326,12 +367,12 @@ def column_background(band: np.ndarray, exclude: np.ndarray, valid: np.ndarray, 
             lo, hi = 255, 0
             for i in range(n):
                 v = np.int64(band[rows[i], c, ch])
+                vals[ch, i] = v
                 lo, hi = min(lo, v), max(hi, v)
             if hi - lo > spread:
-                spread, key = hi - lo, ch
-        for i in range(n):
-            buf[i] = np.int64(band[rows[i], c, key]) * 256 + i
-        _insertion_sort(buf, n)  # by value, then sample index
+                spread, key, key_lo = hi - lo, ch, lo
+        # By value, then sample index (a counting sort: values are 0..255).
+        _keyed_counting_sort(vals[key], n, key_lo, spread, hist, buf)
         half = n // 2 + 1
         best = 1 << 30
         i0 = 0
@@ -344,9 +385,8 @@ def column_background(band: np.ndarray, exclude: np.ndarray, valid: np.ndarray, 
             if ch == key:
                 continue
             for j in range(half):
-                sel[j] = band[rows[buf[i0 + j] & 255], c, ch]
-            _insertion_sort(sel, half)
-            bg[c, ch] = sel[half // 2]
+                sel[j] = vals[ch, buf[i0 + j] & 255]
+            bg[c, ch] = _kth_smallest(sel, half, half // 2, hist)
     near = np.zeros(c_n, np.bool_)
     for c in range(c_n):
         if todo[c]:
