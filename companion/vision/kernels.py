@@ -162,6 +162,7 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, src: np.ndarra
     centre = np.zeros(m_n)
     dlr = np.zeros(m_n)
     wf = np.zeros(m_n)
+    med_line = -1  # the line whose median profile med holds
     for k in range(k_n):
         li = src[k]
         # Median profile over the valid stations.
@@ -171,10 +172,12 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, src: np.ndarra
                 n_ok += 1
         if n_ok == 0:
             continue
-        for s in range(s_n):
-            med[s] = _median_where(grey[li, :, s], valid[li], buf)
-        for s in range(s_n):
-            cmed[s + 1] = cmed[s] + med[s]
+        if li != med_line:  # (a line measured once per polarity: its profile is one)
+            for s in range(s_n):
+                med[s] = _median_where(grey[li, :, s], valid[li], buf)
+            for s in range(s_n):
+                cmed[s + 1] = cmed[s] + med[s]
+            med_line = li
         # Best (polarity, width, start); ties keep the first (bright, narrow, left).
         best = -np.inf
         bw, ba, bp = 1, gap + flank, (polarity[k] if polarity[k] != 0 else 1)
@@ -693,3 +696,46 @@ def background_run(bg: np.ndarray, colour: np.ndarray, scale: np.ndarray, k: flo
         last = c
         best = max(best, last - start + 1)
     return best
+
+
+@numba.njit(cache=True)
+def region_inside(region: np.ndarray, valid: np.ndarray, step: int, min_sampled: int,
+                  min_rows: int) -> np.ndarray:
+    """The inside of a region (bool (R, C)): eroded by a 3x3 square (the border
+    replicated), valid, and only in the columns it holds over at least ``min_rows``
+    rows and ``min_sampled`` of the step-th rows."""
+    r_n, c_n = region.shape
+    inner = np.zeros((r_n, c_n), np.bool_)
+    for r in range(r_n):
+        for c in range(c_n):
+            if not valid[r, c]:
+                continue
+            ok = True
+            for dr in range(-1, 2):
+                rr = min(max(r + dr, 0), r_n - 1)
+                for dc in range(-1, 2):
+                    ok = ok and region[rr, min(max(c + dc, 0), c_n - 1)]
+            inner[r, c] = ok
+    for c in range(c_n):
+        n_all = 0
+        n_sampled = 0
+        for r in range(r_n):
+            if inner[r, c]:
+                n_all += 1
+                n_sampled += r % step == 0
+        if n_sampled < min_sampled or n_all < min_rows:
+            for r in range(r_n):
+                inner[r, c] = False
+    return inner
+
+
+@numba.njit(cache=True)
+def round_to_uint8(values: np.ndarray) -> np.ndarray:
+    """float32 (..., 3) -> uint8: v + 0.5 clipped to 0..255, truncated (as numpy's
+    np.clip(v + 0.5, 0, 255).astype(np.uint8) in float32)."""
+    flat = values.reshape(-1)
+    out = np.empty(flat.size, np.uint8)
+    for i in range(flat.size):
+        v = flat[i] + np.float32(0.5)
+        out[i] = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
+    return out.reshape(values.shape)

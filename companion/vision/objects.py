@@ -42,6 +42,8 @@ from companion.vision.kernels import (
     blob_stats,
     conductor_hidden,
     object_mask,
+    region_inside,
+    round_to_uint8,
 )
 from companion.vision.params import VisionParams
 
@@ -185,14 +187,10 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         # the band's model explains (ground in the region's gaps) stays explained. Only
         # for objects across the conductor: what the protocol needs from such frames
         # (the region's own edges and shading are the risk elsewhere).
-        k = np.ones((3, 3), np.uint8)
-        inner = cv2.erode(region.astype(np.uint8), k, borderType=cv2.BORDER_REPLICATE) > 0
-        inner &= valid
         # (As many sampled rows as the background model needs: kernels.column_background.)
         sampled = max(4, -(-rows // g.step) // 4)
         min_rows = max(_MIN_REGION_ROWS, round(_MIN_REGION_FRAC * rows))
-        thin = (inner[::g.step].sum(axis=0) < sampled) | (inner.sum(axis=0) < min_rows)
-        inner[:, thin] = False
+        inner = region_inside(region, valid, g.step, sampled, min_rows)
         if inner.any():
             out += _scan(g, inner, ridge, params, hidden, dist, wire_only=True)[0]
     out.sort(key=lambda o: -o.confidence)
@@ -327,8 +325,7 @@ def saturated_band(band_bgr: np.ndarray) -> np.ndarray:
     difference by it and leaves brightness differences (and the brightness the Weber
     floor refers to) as they were.
     """
-    out = cv2.transform(band_bgr.astype(np.float32), _SATURATE)
-    return np.clip(out + 0.5, 0.0, 255.0).astype(np.uint8)
+    return round_to_uint8(cv2.transform(band_bgr.astype(np.float32), _SATURATE))
 _STAT_ROWS = 24  # rows sampled for the per-column statistics
 # A column needs this many rows (and this fraction of the band's) of a region to model
 # the region on its own: objects must be a minority of them.
