@@ -26,7 +26,7 @@ from sitl import navigator as nav
 from sitl.params import SPECS, ParamStore
 from sitl.position_control import PositionController, PositionGains, PositionSetpoint
 from sitl.sensors import StateEstimator
-from sitl.vehicle import Vehicle, attitude_setpoint_vector
+from sitl.vehicle import Vehicle, attitude_setpoint_vector, fill_attitude_setpoint
 
 OFFBOARD_MIN_RATE_HZ = 2.0  # PX4: offboard needs setpoints faster than this
 _LIFTOFF_CONFIRM_S = 0.1
@@ -98,6 +98,33 @@ class Outcome:
 ACCEPTED = Outcome(Result.ACCEPTED)
 
 
+@dataclass(frozen=True, slots=True)
+class _TickParams:
+    """The parameters read every tick, fetched once per parameter change, not per read."""
+
+    of_loss_t_s: float  # COM_OF_LOSS_T
+    obl_act: int  # COM_OBL_ACT
+    obl_land_t_s: float  # COM_OBL_LAND_T
+    dll_act: int  # NAV_DLL_ACT
+    dl_loss_t_s: float  # COM_DL_LOSS_T
+    hover_thrust: float  # MPC_THR_HOVER
+    bat_time_s: float  # SIM_BAT_TIME
+    bat_low_frac: float  # BAT_LOW_THR
+    bat_crit_frac: float  # BAT_CRIT_THR
+    disarm_prflt_s: float  # COM_DISARM_PRFLT
+    disarm_land_s: float  # COM_DISARM_LAND
+    land_trig_t_s: float  # LNDMC_TRIG_T
+    land_z_vel_max_m_s: float  # LNDMC_Z_VEL_MAX
+
+    @classmethod
+    def from_params(cls, p: ParamStore) -> _TickParams:
+        return cls(p["COM_OF_LOSS_T"], int(p["COM_OBL_ACT"]), p["COM_OBL_LAND_T"],
+                   int(p["NAV_DLL_ACT"]), p["COM_DL_LOSS_T"], p["MPC_THR_HOVER"],
+                   p["SIM_BAT_TIME"], p["BAT_LOW_THR"], p["BAT_CRIT_THR"],
+                   p["COM_DISARM_PRFLT"], p["COM_DISARM_LAND"], p["LNDMC_TRIG_T"],
+                   p["LNDMC_Z_VEL_MAX"])
+
+
 class Autopilot:
     def __init__(
         self, params: ParamStore, *, origin: GeodeticOrigin,
@@ -127,6 +154,9 @@ class Autopilot:
         self.position_sp: PositionSetpoint | None = None
         self._pos_ctrl = PositionController(PositionGains.from_params(params))
         self._gains_version = params.version
+        # Refreshed at the start of a tick when params.version moved (PARAM_SET).
+        self._tp = _TickParams.from_params(params)
+        self._setpoint_buf = attitude_setpoint_vector(self.attitude_sp_q, 0.0)
         self._behaviour: nav.Behaviour | None = None
         self._offboard_att: AttitudeTarget | None = None
         self._offboard_pos: PositionSetpoint | None = None
@@ -320,16 +350,18 @@ class Autopilot:
         dt = self.tick_s
         if self._gains_version != self.params.version:
             self._pos_ctrl.gains = PositionGains.from_params(self.params)
+            self._tp = _TickParams.from_params(self.params)
             self._gains_version = self.params.version
         self._check_failsafes()
         sp = self._control(dt)
-        max_thrust_n = self.vehicle.model.max_thrust_n
-        self.vehicle.advance(
-            attitude_setpoint_vector(sp[0], self.thrust_sp * max_thrust_n, sp[1],
-                                     use_attitude=sp[2]),
+        vehicle = self.vehicle
+        vehicle.advance(
+            fill_attitude_setpoint(self._setpoint_buf, sp[0],
+                                   self.thrust_sp * vehicle.max_thrust_n, sp[1],
+                                   use_attitude=sp[2]),
             dt, armed=self.armed)
         self.time_s += dt
-        self.est = self.estimator.estimate(self.vehicle.truth(), self.time_s, dt)
+        self.est = self.estimator.estimate(vehicle.truth(), self.time_s, dt)
         self._update_land_detector()
         self._update_battery(dt)
 
@@ -439,17 +471,17 @@ class Autopilot:
                 self.on_ground = False
                 self._took_off = True
             elif self.armed and not self._took_off and \
-                    self.params["COM_DISARM_PRFLT"] > 0 and \
-                    t - self._armed_since_s > self.params["COM_DISARM_PRFLT"]:
+                    self._tp.disarm_prflt_s > 0 and \
+                    t - self._armed_since_s > self._tp.disarm_prflt_s:
                 self.disarm(reason="auto preflight disarming")
-            elif self.armed and self._took_off and self.params["COM_DISARM_LAND"] > 0 and \
+            elif self.armed and self._took_off and self._tp.disarm_land_s > 0 and \
                     self._contact_since_s is not None and \
-                    t - self._contact_since_s > self.params["COM_DISARM_LAND"]:
+                    t - self._contact_since_s > self._tp.disarm_land_s:
                 self.disarm(reason="auto disarm on land")
             return
         if self._contact_since_s is not None and \
-                t - self._contact_since_s >= self.params["LNDMC_TRIG_T"] and \
-                abs(self.est.vel_enu_m_s[2]) < self.params["LNDMC_Z_VEL_MAX"]:
+                t - self._contact_since_s >= self._tp.land_trig_t_s and \
+                abs(self.est.vel_enu_m_s[2]) < self._tp.land_z_vel_max_m_s:
             self.on_ground = True
             self._pos_ctrl.reset()
             self.say("Landing detected")
@@ -457,10 +489,10 @@ class Autopilot:
     def _check_failsafes(self) -> None:
         if not self.armed:
             return
-        p, t = self.params, self.time_s
+        p, t = self._tp, self.time_s
         if self.mode == FlightMode.OFFBOARD and (
-                not self._offboard_times or t - self._offboard_times[-1] > p["COM_OF_LOSS_T"]):
-            action = int(p["COM_OBL_ACT"])
+                not self._offboard_times or t - self._offboard_times[-1] > p.of_loss_t_s):
+            action = p.obl_act
             self.say("Failsafe: offboard setpoints lost", Severity.CRITICAL)
             if action == 1:
                 self._start_failsafe("offboard", FlightMode.HOLD, "holding")
@@ -469,12 +501,12 @@ class Autopilot:
                     "offboard", FlightMode.RTL if action == 2 else FlightMode.LAND,
                     "returning" if action == 2 else "landing")
         elif self._failsafe == "offboard" and self.mode == FlightMode.HOLD and \
-                t - self._failsafe_since_s > p["COM_OBL_LAND_T"]:
+                t - self._failsafe_since_s > p.obl_land_t_s:
             self._start_failsafe("offboard-land", FlightMode.LAND, "hold timed out, landing")
-        if int(p["NAV_DLL_ACT"]) and self._last_gcs_s is not None and not self.on_ground and \
-                self._failsafe is None and t - self._last_gcs_s > p["COM_DL_LOSS_T"]:
+        if p.dll_act and self._last_gcs_s is not None and not self.on_ground and \
+                self._failsafe is None and t - self._last_gcs_s > p.dl_loss_t_s:
             self.say("Failsafe: GCS link lost", Severity.CRITICAL)
-            if int(p["NAV_DLL_ACT"]) == 1:
+            if p.dll_act == 1:
                 self._start_failsafe("link", FlightMode.HOLD, "holding")
             else:
                 self._start_failsafe("link", FlightMode.RTL, "returning")
@@ -488,14 +520,14 @@ class Autopilot:
     def _update_battery(self, dt: float) -> None:
         if not self.armed:
             return
-        hover = self.params["MPC_THR_HOVER"]
-        load = max(self.thrust_sp, 0.05) / hover
+        p = self._tp
+        load = max(self.thrust_sp, 0.05) / p.hover_thrust
         self.battery_remaining = max(0.0, self.battery_remaining -
-                                     load * dt / self.params["SIM_BAT_TIME"])
-        if not self._battery_warned and self.battery_remaining < self.params["BAT_LOW_THR"]:
+                                     load * dt / p.bat_time_s)
+        if not self._battery_warned and self.battery_remaining < p.bat_low_frac:
             self._battery_warned = True
             self.say("Low battery, return advised", Severity.WARNING)
-        if self.battery_remaining < self.params["BAT_CRIT_THR"] and not self.on_ground and \
+        if self.battery_remaining < p.bat_crit_frac and not self.on_ground and \
                 self._failsafe != "battery":
             self.say("Failsafe: battery critical", Severity.CRITICAL)
             self._start_failsafe("battery", FlightMode.RTL, "returning")

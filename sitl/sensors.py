@@ -18,6 +18,7 @@ from sitl.params import ParamStore
 from sitl.vehicle import VehicleTruth
 
 _DRIFT_CORRELATION_S = 10.0
+_NOISE_PARAMS = ("SIM_GPS_DRIFT", "SIM_GPS_NOISE", "SIM_VEL_NOISE", "SIM_ATT_NOISE")
 
 
 @dataclass(frozen=True)
@@ -34,9 +35,17 @@ class StateEstimator:
         self._params = params
         self._rng = np.random.default_rng(int(params["SIM_SEED"]) + 1)
         self._drift = np.zeros(3)
+        self._noise_version = -1
+        self._noiseless = True
 
     def estimate(self, truth: VehicleTruth, time_s: float, dt_s: float) -> EstimatedState:
         p = self._params
+        if self._noise_version != p.version:
+            self._noiseless = all(p[name] <= 0.0 for name in _NOISE_PARAMS)
+            self._noise_version = p.version
+        if self._noiseless:  # the default: the estimate is the truth, once per tick
+            return EstimatedState(time_s, truth.pos_enu_m, truth.vel_enu_m_s, truth.q_wxyz,
+                                  truth.rate_flu_rad_s)
         pos, vel, q = truth.pos_enu_m, truth.vel_enu_m_s, truth.q_wxyz
         drift_std = p["SIM_GPS_DRIFT"]
         if drift_std > 0.0:

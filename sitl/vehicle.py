@@ -87,13 +87,23 @@ def attitude_setpoint_vector(
     *, use_attitude: bool = True,
 ) -> np.ndarray:
     """Pack an attitude (or body-rate) + thrust setpoint for ``Vehicle.advance``."""
-    sp = np.zeros(SP_LEN)
-    sp[SP_QUAT:SP_QUAT + 4] = q_wxyz
-    sp[SP_THRUST] = thrust_n
-    if rate_ff_rad_s is not None:
-        sp[SP_RATE:SP_RATE + 3] = rate_ff_rad_s
-    sp[SP_USE_ATTITUDE] = 1.0 if use_attitude else 0.0
-    return sp
+    return fill_attitude_setpoint(np.zeros(SP_LEN), q_wxyz, thrust_n, rate_ff_rad_s,
+                                  use_attitude=use_attitude)
+
+
+def fill_attitude_setpoint(
+    out: np.ndarray, q_wxyz: np.ndarray, thrust_n: float,
+    rate_ff_rad_s: np.ndarray | None = None, *, use_attitude: bool = True,
+) -> np.ndarray:
+    """``attitude_setpoint_vector`` written into ``out`` (SP_LEN,): no allocation per tick."""
+    out[SP_QUAT:SP_QUAT + 4] = q_wxyz
+    out[SP_THRUST] = thrust_n
+    if rate_ff_rad_s is None:
+        out[SP_RATE:SP_RATE + 3] = 0.0
+    else:
+        out[SP_RATE:SP_RATE + 3] = rate_ff_rad_s
+    out[SP_USE_ATTITUDE] = 1.0 if use_attitude else 0.0
+    return out
 
 
 @dataclass
@@ -128,6 +138,7 @@ class Vehicle:
         self.on_ground = True
         self.disturbances = Disturbances(params)
         self._params_version = -1
+        self._steps_for: tuple[float, int] = (0.0, 0)  # (duration_s, n_steps) last asked
         self._refresh_params()
 
     def _refresh_params(self) -> None:
@@ -135,6 +146,7 @@ class Vehicle:
             return
         self.model = VehicleParams.from_params(self.params)
         self.gains = AttitudeGains.from_params(self.params)
+        self.max_thrust_n = self.model.max_thrust_n  # read every autopilot tick
         self._model_array = self.model.as_array()
         self._gains_array = self.gains.as_array()
         self.disturbances.configure(self.params)
@@ -142,24 +154,27 @@ class Vehicle:
 
     def advance(self, setpoint: np.ndarray, duration_s: float, *, armed: bool) -> None:
         """Fly the setpoint (see ``attitude_setpoint_vector``) for duration_s."""
-        self._refresh_params()
-        n_steps = max(1, round(duration_s / self.dt_s))
-        pos = self.state[I_POS:I_POS + 3]
+        if self._params_version != self.params.version:
+            self._refresh_params()
+        # The autopilot asks for the same period every tick: skip the division then.
+        last_duration_s, n_steps = self._steps_for
+        if duration_s != last_duration_s:
+            n_steps = max(1, round(duration_s / self.dt_s))
+            self._steps_for = (duration_s, n_steps)
+        x = self.state
         wind = self.disturbances.wind_enu_m_s(self.time_s, n_steps * self.dt_s)
         self.on_ground = run_inner_loop(
-            self.state, self.integral, setpoint, n_steps, self.dt_s, self._model_array,
+            x, self.integral, setpoint, n_steps, self.dt_s, self._model_array,
             self._gains_array, wind, self.disturbances.motor_efficiency,
-            float(self.ground_height_m(pos[0], pos[1])), armed,
+            float(self.ground_height_m(float(x[I_POS]), float(x[I_POS + 1]))), armed,
         )
         self.time_s += n_steps * self.dt_s
 
     def truth(self) -> VehicleTruth:
-        x = self.state
-        return VehicleTruth(
-            pos_enu_m=x[I_POS:I_POS + 3].copy(), vel_enu_m_s=x[I_VEL:I_VEL + 3].copy(),
-            q_wxyz=x[I_QUAT:I_QUAT + 4].copy(), rate_flu_rad_s=x[I_RATE:I_RATE + 3].copy(),
-            rotor_rad_s=x[I_ROTOR:I_ROTOR + 4].copy(), on_ground=self.on_ground,
-        )
+        # One copy of the state, then views of it: the fields are still a snapshot.
+        x = self.state[:I_ROTOR + 4].copy()
+        return VehicleTruth(x[I_POS:I_POS + 3], x[I_VEL:I_VEL + 3], x[I_QUAT:I_QUAT + 4],
+                            x[I_RATE:I_RATE + 3], x[I_ROTOR:I_ROTOR + 4], self.on_ground)
 
 
 def warm_up() -> None:

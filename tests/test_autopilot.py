@@ -87,6 +87,44 @@ def test_auto_disarm_without_takeoff() -> None:
     assert not ap.armed
 
 
+def test_parameters_set_between_ticks_apply_at_the_next_tick() -> None:
+    """The autopilot reads its per-tick parameters once per change (PARAM_SET ends in
+    ParamStore.set): a value set between ticks must still be the one flown."""
+    ap = make(COM_DISARM_PRFLT=10.0)
+    ap.arm()
+    fly(ap, 1.0)
+    assert ap.armed
+    ap.params.set("COM_DISARM_PRFLT", 0.5)  # already exceeded: disarms at the next tick
+    ap.tick()
+    assert not ap.armed
+    ap = make(SIM_BAT_TIME=36000.0)
+    ap.arm()
+    ap.tick()
+    ap.params.set("SIM_BAT_TIME", 10.0)
+    ap.params.set("MPC_THR_HOVER", 0.5)
+    before = ap.battery_remaining
+    ap.tick()  # on the ground the thrust setpoint is the 0.05 floor of the load
+    assert before - ap.battery_remaining == pytest.approx(0.05 / 0.5 * ap.tick_s / 10.0)
+    assert "Low battery, return advised" not in texts(ap)
+    ap.params.set("BAT_LOW_THR", 0.5)
+    ap.params.set("BAT_CRIT_THR", 0.3)
+    ap.battery_remaining = 0.4
+    ap.tick()
+    assert "Low battery, return advised" in texts(ap)
+
+
+def test_noise_parameters_set_between_ticks_apply_at_the_next_tick() -> None:
+    ap = make()
+    ap.tick()
+    assert np.array_equal(ap.est.pos_enu_m, ap.vehicle.state[0:3])
+    ap.params.set("SIM_GPS_NOISE", 0.5)
+    ap.tick()
+    assert not np.array_equal(ap.est.pos_enu_m, ap.vehicle.state[0:3])
+    ap.params.set("SIM_GPS_NOISE", 0.0)
+    ap.tick()
+    assert np.array_equal(ap.est.pos_enu_m, ap.vehicle.state[0:3])
+
+
 def stream_hover(ap: Autopilot, seconds: float) -> None:
     target = AttitudeTarget(np.array([1.0, 0.0, 0.0, 0.0]), ap.params["MPC_THR_HOVER"] * 1.05)
     for i in range(round(seconds / ap.tick_s)):
