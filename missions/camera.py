@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -98,6 +99,20 @@ class CameraModel:
         return quat_to_rotmat(np.asarray(self.mount_q_wxyz, dtype=float))
 
 
+@lru_cache(maxsize=16)
+def _mount(mount_q_wxyz: tuple[float, float, float, float],
+           mount_offset_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """(R_body_cam, offset) of a mount, computed once per mount, not per projected frame.
+
+    Read-only: the arrays are shared by every caller.
+    """
+    r_bc = quat_to_rotmat(np.asarray(mount_q_wxyz, dtype=float))
+    offset = np.asarray(mount_offset_m, dtype=float)
+    r_bc.setflags(write=False)
+    offset.setflags(write=False)
+    return r_bc, offset
+
+
 def _unit_quat(q_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(q_wxyz, dtype=float)
     n = float(np.linalg.norm(q))
@@ -111,10 +126,11 @@ def camera_pose_enu(vehicle_pos_enu: np.ndarray, vehicle_q_wxyz: np.ndarray,
     """Optical centre (3,) in ENU and R_world_cam (v_world = R @ v_cam)."""
     r_wb = quat_to_rotmat(_unit_quat(vehicle_q_wxyz))
     pos = np.asarray(vehicle_pos_enu, dtype=float).reshape(3)
-    if not np.all(np.isfinite(pos)):
+    if not np.isfinite(pos).all():
         raise ValueError(f"vehicle position must be finite, got {vehicle_pos_enu}")
-    centre = pos + r_wb @ np.asarray(camera.mount_offset_m, dtype=float)
-    return centre, r_wb @ camera.mount_rotmat()
+    r_bc, offset = _mount(camera.mount_q_wxyz, camera.mount_offset_m)
+    centre = pos + r_wb @ offset
+    return centre, r_wb @ r_bc
 
 
 def camera_q_wxyz(vehicle_q_wxyz: np.ndarray, camera: CameraModel) -> np.ndarray:
@@ -148,13 +164,28 @@ def project_points(points_enu: np.ndarray, vehicle_pos_enu: np.ndarray,
     Pixels of points not in front (depth <= NEAR_M) are NaN. Points in front but
     outside the image still get their (out-of-range) pixel coordinates.
     """
-    pc = world_to_camera(points_enu, vehicle_pos_enu, vehicle_q_wxyz, camera)
-    in_front = pc[:, 2] > NEAR_M
+    centre, r_wc = camera_pose_enu(vehicle_pos_enu, vehicle_q_wxyz, camera)
+    return project_points_from_pose(points_enu, centre, r_wc, camera)
+
+
+def project_points_from_pose(points_enu: np.ndarray, centre_enu_m: np.ndarray,
+                             r_world_cam: np.ndarray,
+                             camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """``project_points`` for a camera pose already computed (``camera_pose_enu``).
+
+    For callers that project several point sets from the same pose in one frame.
+    """
+    pts = np.asarray(points_enu, dtype=float).reshape(-1, 3)
+    pc = (pts - centre_enu_m) @ r_world_cam  # row-wise R_cw @ (p - c)
+    depth = pc[:, 2]
+    in_front = depth > NEAR_M
     f = camera.focal_px
     cx, cy = camera.principal_point_px
+    pixels = np.empty((len(pc), 2))
     with np.errstate(divide="ignore", invalid="ignore"):
-        z = np.where(in_front, pc[:, 2], np.nan)
-        pixels = np.stack([f * pc[:, 0] / z + cx, f * pc[:, 1] / z + cy], axis=1)
+        z = np.where(in_front, depth, np.nan)
+        pixels[:, 0] = f * pc[:, 0] / z + cx
+        pixels[:, 1] = f * pc[:, 1] / z + cy
     return pixels, in_front
 
 
