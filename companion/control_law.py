@@ -76,6 +76,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -167,6 +168,15 @@ class FiniteTimeGains:
         """M_i^2 (a fresh array: callers may not modify the gains through it)."""
         return np.square(self.speed_limit_m_s)
 
+    @cached_property
+    def _law_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M^2, eps M^2), read-only: computed once per gains, not every control step."""
+        m2 = self.speed_limit_sq
+        floor = self.denominator_floor * m2
+        m2.setflags(write=False)
+        floor.setflags(write=False)
+        return m2, floor
+
 
 DEFAULT_GAINS = FiniteTimeGains()
 
@@ -207,10 +217,12 @@ def virtual_control_terms(
     (n, 3) for n states at once. Raises ValueError for non-finite inputs and for a
     reference speed |r_dot_i| >= M_i.
     """
-    inputs = {"r": r, "r_dot": r_dot, "r_ddot": r_ddot, "xi": xi, "xi_dot": xi_dot}
-    r_a, r_dot_a, r_ddot_a, xi_a, xi_dot_a = (np.asarray(v, dtype=float) for v in inputs.values())
-    m2 = gains.speed_limit_sq
-    too_fast = r_dot_a * r_dot_a >= m2
+    r_a, r_dot_a, r_ddot_a = np.asarray(r, float), np.asarray(r_dot, float), \
+        np.asarray(r_ddot, float)
+    xi_a, xi_dot_a = np.asarray(xi, float), np.asarray(xi_dot, float)
+    m2, floor = gains._law_constants
+    r_dot_sq = r_dot_a * r_dot_a
+    too_fast = r_dot_sq >= m2
     if too_fast.any():
         where = tuple(int(i) for i in np.argwhere(too_fast)[0])
         raise ValueError(
@@ -219,9 +231,8 @@ def virtual_control_terms(
         )
     e = r_a - xi_a
     e_dot = r_dot_a - xi_dot_a
-    floor = gains.denominator_floor * m2
     raw = m2 - xi_dot_a * xi_dot_a
-    gain = (m2 - r_dot_a * r_dot_a) / np.maximum(raw, floor)
+    gain = (m2 - r_dot_sq) / np.maximum(raw, floor)
     # copysign(|a|^k, a) is sig^k(a) (zero at a = 0), inlined: this runs in the loop.
     u = (
         r_ddot_a
@@ -230,6 +241,7 @@ def virtual_control_terms(
     )
     if not np.isfinite(u).all():
         # Every non-finite input reaches u; name the first one (slow path only).
+        inputs = {"r": r, "r_dot": r_dot, "r_ddot": r_ddot, "xi": xi, "xi_dot": xi_dot}
         for name, value in inputs.items():
             _finite(name, value)
         raise ValueError(f"u is not finite ({u}) for finite inputs: overflow")
@@ -278,18 +290,18 @@ def saturate_acceleration(
     u = _finite("u_m_s2", u_m_s2)
     if u.shape != (3,):
         raise ValueError(f"u_m_s2 must have shape (3,), got {u.shape}")
+    ux, uy, uz = u.tolist()  # Python floats: the scalar arithmetic below is the hot part
     f_min, f_max = min_thrust_n / mass_kg, max_thrust_n / mass_kg
-    fz = u[2] + g
-    uz = u[2]
+    fz = uz + g
     if not (f_min <= fz <= f_max):
         fz = min(max(fz, f_min), f_max)
         uz = fz - g
-    horizontal = u[:2]
-    norm_h = math.hypot(horizontal[0], horizontal[1])
+    norm_h = math.hypot(ux, uy)
     limit_h = min(fz * math.tan(max_tilt_rad), math.sqrt(max(f_max * f_max - fz * fz, 0.0)))
     if norm_h > limit_h:
-        horizontal = horizontal * (limit_h / norm_h)
-    return np.array([horizontal[0], horizontal[1], uz])
+        scale = limit_h / norm_h
+        ux, uy = ux * scale, uy * scale
+    return np.array([ux, uy, uz])
 
 
 # --- finite-time bound -------------------------------------------------------------------

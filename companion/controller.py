@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -59,9 +60,18 @@ class ControllerConfig:
     @property
     def feedforward_lead_s(self) -> np.ndarray:
         """How far ahead r̈ is sampled per axis (x, y, z), see the module docstring."""
+        return np.array(self._leads_s)
+
+    @cached_property
+    def _leads_s(self) -> tuple[float, float, float]:
+        """``feedforward_lead_s`` as floats, computed once per config (read every step)."""
         half = 0.5 / self.control_rate_hz
-        return np.array([half + self.tilt_delay_s, half + self.tilt_delay_s,
-                         half + self.thrust_delay_s])
+        return (half + self.tilt_delay_s, half + self.tilt_delay_s, half + self.thrust_delay_s)
+
+    @cached_property
+    def _thrust_limits_n(self) -> tuple[float, float]:
+        """(min_thrust_n, max_thrust_n), computed once per config."""
+        return self.min_thrust_n, self.max_thrust_n
 
     @property
     def max_thrust_n(self) -> float:
@@ -89,19 +99,20 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
                  config: ControllerConfig) -> ControlOutput:
     """The paper's law for one control period (pure)."""
     ref = trajectory.sample(state.time_s)
-    lead = config.feedforward_lead_s
-    acc_ff = trajectory.sample(state.time_s + lead[0]).acc_m_s2  # x and y share a lead
-    if lead[2] != lead[0]:
-        acc_ff[2] = trajectory.sample(state.time_s + lead[2]).acc_m_s2[2]
+    lead_xy_s, _, lead_z_s = config._leads_s
+    acc_ff = trajectory.sample(state.time_s + lead_xy_s).acc_m_s2  # x and y share a lead
+    if lead_z_s != lead_xy_s:
+        acc_ff[2] = trajectory.sample(state.time_s + lead_z_s).acc_m_s2[2]
     terms = virtual_control_terms(ref.pos_m, ref.vel_m_s, acc_ff, state.pos_enu_m,
                                   state.vel_enu_m_s, config.gains)
+    min_thrust_n, max_thrust_n = config._thrust_limits_n
     u = saturate_acceleration(terms.u_m_s2, max_tilt_rad=config.max_tilt_rad,
-                              min_thrust_n=config.min_thrust_n,
-                              max_thrust_n=config.max_thrust_n, mass_kg=config.mass_kg)
+                              min_thrust_n=min_thrust_n, max_thrust_n=max_thrust_n,
+                              mass_kg=config.mass_kg)
     sp = thrust_and_attitude(u, yaw_rad, mass_kg=config.mass_kg)
     thrust = normalized_thrust(sp.thrust_n, mass_kg=config.mass_kg,
                                hover_thrust=config.hover_thrust)
-    saturated = bool(np.any(u != terms.u_m_s2))
+    saturated = bool((u != terms.u_m_s2).any())
     return ControlOutput(state.time_s, ref, terms.e_m, u, sp, thrust, saturated=saturated,
                          gain=terms.gain)
 

@@ -39,6 +39,7 @@ import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -321,9 +322,15 @@ class Trajectory:
     def duration_s(self) -> float:
         return sum(s.duration_s for s in self.segments)
 
-    @property
+    @cached_property
     def end_time_s(self) -> float:
+        # Cached: the segments are an immutable tuple, and every control step asks.
         return self.t0_s + self.duration_s
+
+    @cached_property
+    def _starts_s(self) -> list[float]:
+        """Segment start times, for the bisection in ``sample``."""
+        return [s.t_start_s for s in self.segments]
 
     @property
     def end_pos_m(self) -> np.ndarray:
@@ -345,8 +352,7 @@ class Trajectory:
             last = self.segments[-1]
             zero = np.zeros(3)
             return RefSample(last.end_pos_m, zero, zero.copy(), len(self.segments) - 1, "done")
-        starts = [s.t_start_s for s in self.segments]
-        index = max(bisect.bisect_right(starts, t_s) - 1, 0)
+        index = max(bisect.bisect_right(self._starts_s, t_s) - 1, 0)
         segment = self.segments[index]
         pos, vel, acc = segment.state(t_s - segment.t_start_s)
         return RefSample(pos, vel, acc, index, segment.phase)
