@@ -31,10 +31,10 @@ from numpy.typing import ArrayLike
 
 from missions.frames import (
     STANDARD_GRAVITY_M_S2,
-    quat_to_euler,
+    quat_to_euler_scalars,
     quat_to_rotmat,
-    rotation_from_thrust_axis_and_yaw,
-    rotmat_to_quat,
+    rotmat_to_quat_scalars,
+    thrust_axis_yaw_xy_scalars,
 )
 
 _E3 = np.array([0.0, 0.0, 1.0])
@@ -71,18 +71,24 @@ def thrust_and_attitude(
     """
     _check_mass_g(mass_kg, g)
     u = np.asarray(u_m_s2, dtype=float)
-    if u.shape != (3,) or not np.all(np.isfinite(u)) or not math.isfinite(yaw_rad):
+    if u.shape != (3,) or not np.isfinite(u).all() or not math.isfinite(yaw_rad):
         raise ValueError(f"u_m_s2 must be 3 finite values and yaw finite, got {u}, {yaw_rad}")
     f = u + g * _E3
-    f_norm = float(np.linalg.norm(f))
+    f_norm = math.sqrt(f.dot(f))  # what np.linalg.norm computes for a vector
     if f_norm < _MIN_SPECIFIC_THRUST:
-        z_b, f_norm = _E3.copy(), 0.0
+        z0, z1, z2 = 0.0, 0.0, 1.0
+        f_norm = 0.0
     else:
-        z_b = f / f_norm
-    q = rotmat_to_quat(rotation_from_thrust_axis_and_yaw(z_b, yaw_rad))
-    roll, pitch, yaw = quat_to_euler(q)
+        z0, z1, z2 = (f / f_norm).tolist()
+    # The rotation and quaternion on Python floats (one setpoint per control step):
+    # rotmat_to_quat(rotation_from_thrust_axis_and_yaw(z_b, yaw_rad)), same arithmetic.
+    x_b, y_b = thrust_axis_yaw_xy_scalars(z0, z1, z2, yaw_rad)
+    q_floats = rotmat_to_quat_scalars(x_b[0], y_b[0], z0, x_b[1], y_b[1], z1,
+                                      x_b[2], y_b[2], z2)
+    roll, pitch, yaw = quat_to_euler_scalars(*q_floats)
     return AttitudeSetpoint(
-        thrust_n=mass_kg * f_norm, q_wxyz=q, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw
+        thrust_n=mass_kg * f_norm, q_wxyz=np.array(q_floats), roll_rad=roll, pitch_rad=pitch,
+        yaw_rad=yaw,
     )
 
 

@@ -71,35 +71,32 @@ def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
 
 def rotmat_to_quat(r: np.ndarray) -> np.ndarray:
     """Unit quaternion [w, x, y, z] (w >= 0) of a rotation matrix (Shepperd's method)."""
-    out = np.empty(4)
-    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    return np.array(rotmat_to_quat_scalars(*np.asarray(r, dtype=float).ravel().tolist()))
+
+
+def rotmat_to_quat_scalars(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float,
+    r20: float, r21: float, r22: float,
+) -> tuple[float, float, float, float]:
+    """``rotmat_to_quat`` on the nine entries (row-major) as Python floats: scalar
+    arithmetic on floats is several times cheaper than on numpy elements."""
+    trace = r00 + r11 + r22
     if trace > 0.0:
         s = 2.0 * math.sqrt(trace + 1.0)
-        out[0] = 0.25 * s
-        out[1] = (r[2, 1] - r[1, 2]) / s
-        out[2] = (r[0, 2] - r[2, 0]) / s
-        out[3] = (r[1, 0] - r[0, 1]) / s
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        out[0] = (r[2, 1] - r[1, 2]) / s
-        out[1] = 0.25 * s
-        out[2] = (r[0, 1] + r[1, 0]) / s
-        out[3] = (r[0, 2] + r[2, 0]) / s
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        out[0] = (r[0, 2] - r[2, 0]) / s
-        out[1] = (r[0, 1] + r[1, 0]) / s
-        out[2] = 0.25 * s
-        out[3] = (r[1, 2] + r[2, 1]) / s
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
     else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        out[0] = (r[1, 0] - r[0, 1]) / s
-        out[1] = (r[0, 2] + r[2, 0]) / s
-        out[2] = (r[1, 2] + r[2, 1]) / s
-        out[3] = 0.25 * s
-    if out[0] < 0.0:
-        out = -out
-    return out / math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    norm = math.sqrt(w ** 2 + x ** 2 + y ** 2 + z ** 2)
+    return w / norm, x / norm, y / norm, z / norm
 
 
 def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
@@ -117,7 +114,11 @@ def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.nda
 
 def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
     """Z-Y-X Euler angles (roll_rad, pitch_rad, yaw_rad) of a unit quaternion."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
+    return quat_to_euler_scalars(q[0], q[1], q[2], q[3])
+
+
+def quat_to_euler_scalars(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``quat_to_euler`` on the four components."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     sin_pitch = 2.0 * (w * y - z * x)
     pitch = math.asin(min(1.0, max(-1.0, sin_pitch)))
@@ -158,21 +159,34 @@ def rotation_from_thrust_axis_and_yaw(z_b: np.ndarray, yaw_rad: float) -> np.nda
     one MAVLink's ATTITUDE reports) is exactly ψ at any tilt. Inverted, the nose stays
     at ψ, as PX4 keeps it.
     """
-    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    x_b = cross3(y_c, z_b)
-    norm = math.sqrt(x_b[0] ** 2 + x_b[1] ** 2 + x_b[2] ** 2)
+    z0, z1, z2 = np.asarray(z_b, dtype=float).tolist()
+    x_b, y_b = thrust_axis_yaw_xy_scalars(z0, z1, z2, yaw_rad)
+    return np.array([[x_b[0], y_b[0], z0], [x_b[1], y_b[1], z1], [x_b[2], y_b[2], z2]])
+
+
+Vec3 = tuple[float, float, float]
+
+
+def thrust_axis_yaw_xy_scalars(z0: float, z1: float, z2: float,
+                               yaw_rad: float) -> tuple[Vec3, Vec3]:
+    """Body x and y axes of ``rotation_from_thrust_axis_and_yaw`` for a unit body z,
+    on Python floats (the companion computes one attitude setpoint per control step)."""
+    yc0, yc1, yc2 = -math.sin(yaw_rad), math.cos(yaw_rad), 0.0
+    # x_b = y_c × z_b (cross3's arithmetic)
+    x0, x1, x2 = yc1 * z2 - yc2 * z1, yc2 * z0 - yc0 * z2, yc0 * z1 - yc1 * z0
+    norm = math.sqrt(x0 ** 2 + x1 ** 2 + x2 ** 2)
     if norm < 1e-9:
         # z_b along ±y_c (a 90 degree roll): yaw is undefined, keep x_b along x_c.
-        x_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-        x_b = x_c - (x_c[0] * z_b[0] + x_c[1] * z_b[1] + x_c[2] * z_b[2]) * z_b
-        norm = math.sqrt(x_b[0] ** 2 + x_b[1] ** 2 + x_b[2] ** 2)
-    x_b = x_b / norm
-    if z_b[2] < 0.0:
-        x_b = -x_b
-    y_b = cross3(z_b, x_b)
-    r = np.empty((3, 3))
-    r[:, 0], r[:, 1], r[:, 2] = x_b, y_b, z_b
-    return r
+        xc0, xc1, xc2 = math.cos(yaw_rad), math.sin(yaw_rad), 0.0
+        dot = xc0 * z0 + xc1 * z1 + xc2 * z2
+        x0, x1, x2 = xc0 - dot * z0, xc1 - dot * z1, xc2 - dot * z2
+        norm = math.sqrt(x0 ** 2 + x1 ** 2 + x2 ** 2)
+    x0, x1, x2 = x0 / norm, x1 / norm, x2 / norm
+    if z2 < 0.0:
+        x0, x1, x2 = -x0, -x1, -x2
+    # y_b = z_b × x_b
+    y_b = (z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0)
+    return (x0, x1, x2), y_b
 
 
 def quat_from_thrust_axis_and_yaw(z_axis: np.ndarray, yaw_rad: float) -> np.ndarray:
