@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -155,6 +156,7 @@ class InspectionFlight:
         self._line_seen_s = 0.0
         self._search_since = 0.0
         self._last_t: float | None = None
+        self._line_direction: tuple[FlightPlan, np.ndarray] | None = None  # (for plan, d)
 
     @property
     def yaw(self) -> float:
@@ -201,6 +203,12 @@ class InspectionFlight:
         The longest, not the first: the climb starts where the vehicle stands, a few
         millimetres off the waypoint, which leaves a tiny horizontal leg after it.
         """
+        cached = self._line_direction
+        if cached is None or cached[0] is not self.plan:  # asked every camera frame
+            self._line_direction = cached = (self.plan, self._longest_leg_direction())
+        return cached[1].copy()
+
+    def _longest_leg_direction(self) -> np.ndarray:
         targets = [np.array(leg.target_m) for leg in self.plan.legs]
         best, best_length = None, 0.0
         for a, b in itertools.pairwise(targets):
@@ -243,10 +251,9 @@ class InspectionFlight:
         if perception is not None and perception.line_visible:
             self._line_seen_s = state.time_s
         if not self.mission.landed:
-            {State.TRACK: self._track, State.APPROACH: self._approach,
-             State.INSPECT: self._inspect, State.RESUME: self._resume,
-             State.SEARCH: self._search, State.LAND: lambda *_: None,
-             State.LANDED: lambda *_: None}[self.state](state, perception, dt)
+            handler = _HANDLERS[self.state]
+            if handler is not None:
+                handler(self, state, perception, dt)
         shifted = VehicleState(state.time_s, state.pos_enu_m - self.correction_m,
                                state.vel_enu_m_s, state.on_ground)
         out = self.mission.step(shifted)
@@ -402,3 +409,12 @@ class InspectionFlight:
                       self.plan.ground_z_m)
             self._replan(state, [Leg(ground, 0.2, label="abort landing")])
             self._go(state.time_s, State.LAND, "Line not found: landing here")
+
+
+# What ``InspectionFlight.step`` does in each state (None: the mission flight alone).
+_HANDLERS: dict[State, Callable[[InspectionFlight, VehicleState, Perception | None, float],
+                                None] | None] = {
+    State.TRACK: InspectionFlight._track, State.APPROACH: InspectionFlight._approach,
+    State.INSPECT: InspectionFlight._inspect, State.RESUME: InspectionFlight._resume,
+    State.SEARCH: InspectionFlight._search, State.LAND: None, State.LANDED: None,
+}

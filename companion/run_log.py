@@ -32,24 +32,25 @@ def new_run_id(prefix: str = "run") -> str:
 
 def telemetry_row(state: VehicleState, out: ControlOutput | None, *, phase: str, mode: str,
                   armed: bool) -> dict[str, Any]:
+    # One literal per group (tolist() gives the floats): a row is built every control
+    # step. The key order is the historical one (pos/vel interleaved per axis).
+    px, py, pz = np.asarray(state.pos_enu_m, dtype=float).tolist()
+    vx, vy, vz = np.asarray(state.vel_enu_m_s, dtype=float).tolist()
     row: dict[str, Any] = {"time_s": round(state.time_s, 6), "phase": phase, "mode": mode,
-                           "armed": int(armed)}
-    for i, axis in enumerate("xyz"):
-        row[f"pos_{axis}"] = float(state.pos_enu_m[i])
-        row[f"vel_{axis}"] = float(state.vel_enu_m_s[i])
+                           "armed": int(armed), "pos_x": px, "vel_x": vx, "pos_y": py,
+                           "vel_y": vy, "pos_z": pz, "vel_z": vz}
     if out is not None:
-        for i, axis in enumerate("xyz"):
-            row[f"ref_{axis}"] = float(out.ref.pos_m[i])
-            row[f"ref_v{axis}"] = float(out.ref.vel_m_s[i])
-            row[f"err_{axis}"] = float(out.error_m[i])
-            row[f"u_{axis}"] = float(out.u_m_s2[i])
-        row["thrust"] = out.thrust
-        for name, value in zip(("sp_qw", "sp_qx", "sp_qy", "sp_qz"), out.setpoint.q_wxyz,
-                               strict=True):
-            row[name] = float(value)
-        row["sp_roll"] = out.setpoint.roll_rad
-        row["sp_pitch"] = out.setpoint.pitch_rad
-        row["sp_yaw"] = out.setpoint.yaw_rad
+        rx, ry, rz = out.ref.pos_m.tolist()
+        rvx, rvy, rvz = out.ref.vel_m_s.tolist()
+        ex, ey, ez = out.error_m.tolist()
+        ux, uy, uz = out.u_m_s2.tolist()
+        qw, qx, qy, qz = out.setpoint.q_wxyz.tolist()
+        sp = out.setpoint
+        row.update({"ref_x": rx, "ref_vx": rvx, "err_x": ex, "u_x": ux,
+                    "ref_y": ry, "ref_vy": rvy, "err_y": ey, "u_y": uy,
+                    "ref_z": rz, "ref_vz": rvz, "err_z": ez, "u_z": uz,
+                    "thrust": out.thrust, "sp_qw": qw, "sp_qx": qx, "sp_qy": qy, "sp_qz": qz,
+                    "sp_roll": sp.roll_rad, "sp_pitch": sp.pitch_rad, "sp_yaw": sp.yaw_rad})
     return row
 
 

@@ -161,8 +161,15 @@ class LineSegment(Segment):
         else:
             s, s_dot, s_ddot = _ramp(self.duration_s - tau, v, t_r)
             s, s_ddot = self.length_m - s, -s_ddot
-        d = self.direction
-        return self.start_m + s * d, s_dot * d, s_ddot * d
+        # start + s d, s_dot d, s_ddot d per component, on floats (3 small arrays out).
+        (p0, p1, p2), (d0, d1, d2) = self._start_and_direction
+        return (np.array([p0 + s * d0, p1 + s * d1, p2 + s * d2]),
+                np.array([s_dot * d0, s_dot * d1, s_dot * d2]),
+                np.array([s_ddot * d0, s_ddot * d1, s_ddot * d2]))
+
+    @cached_property
+    def _start_and_direction(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        return tuple(self.start_m.tolist()), tuple(self.direction.tolist())
 
     @property
     def max_jerk_m_s3(self) -> float:

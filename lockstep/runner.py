@@ -124,8 +124,9 @@ def fly_finite_time(
                 log.row(row)
         ap.tick()
         n += 1
-        _collect(mission_flight.events, events, log, "phase")
-        if inspection:
+        if mission_flight.events:  # rare: skip the call on the other ticks
+            _collect(mission_flight.events, events, log, "phase")
+        if inspection and inspection.events:
             _collect(inspection.events, events, log, "protocol")
     result = _finish(rows, events, mission_flight.landed, not ap.armed, config, log)
     if inspection:
