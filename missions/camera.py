@@ -193,12 +193,18 @@ def pixel_ray_enu(pixels: np.ndarray, vehicle_pos_enu: np.ndarray, vehicle_q_wxy
                   camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     """Viewing rays of pixels (N, 2): (optical centre (3,), unit directions (N, 3))."""
     centre, r_wc = camera_pose_enu(vehicle_pos_enu, vehicle_q_wxyz, camera)
+    return centre, pixel_rays_from_pose(pixels, r_wc, camera)
+
+
+def pixel_rays_from_pose(pixels: np.ndarray, r_world_cam: np.ndarray,
+                         camera: CameraModel) -> np.ndarray:
+    """Unit viewing directions (N, 3) of pixels (N, 2), for a pose already computed."""
     px = np.asarray(pixels, dtype=float).reshape(-1, 2)
     f = camera.focal_px
     cx, cy = camera.principal_point_px
     d_cam = np.stack([(px[:, 0] - cx) / f, (px[:, 1] - cy) / f, np.ones(len(px))], axis=1)
-    d = d_cam @ r_wc.T
-    return centre, d / np.linalg.norm(d, axis=1, keepdims=True)
+    d = d_cam @ r_world_cam.T
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
 def back_project_to_plane(pixels: np.ndarray, vehicle_pos_enu: np.ndarray,
@@ -208,7 +214,17 @@ def back_project_to_plane(pixels: np.ndarray, vehicle_pos_enu: np.ndarray,
 
     Rows are NaN where the ray is parallel to the plane or meets it behind the camera.
     """
-    centre, d = pixel_ray_enu(pixels, vehicle_pos_enu, vehicle_q_wxyz, camera)
+    centre, r_wc = camera_pose_enu(vehicle_pos_enu, vehicle_q_wxyz, camera)
+    return back_project_from_pose(pixels, centre, r_wc, camera, plane_z_m)
+
+
+def back_project_from_pose(pixels: np.ndarray, centre_enu_m: np.ndarray,
+                           r_world_cam: np.ndarray, camera: CameraModel,
+                           plane_z_m: float) -> np.ndarray:
+    """``back_project_to_plane`` for a camera pose already computed (``camera_pose_enu``):
+    for callers that back-project several times from one frame's pose."""
+    centre = centre_enu_m
+    d = pixel_rays_from_pose(pixels, r_world_cam, camera)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (plane_z_m - centre[2]) / d[:, 2]
     t = np.where(np.isfinite(t) & (t > 0.0), t, np.nan)

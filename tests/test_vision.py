@@ -682,3 +682,20 @@ def test_open_source_specs() -> None:
     src = open_source(f"udp:{port}")
     assert isinstance(src, SitlStreamSource) and src.port == port
     src.close()
+
+
+def test_debouncer_medians_match_numpy() -> None:
+    """The debouncer's small-sample median and consistency test are numpy's, exactly."""
+    from companion.vision.tracking import _consistent, _median, _median_position
+    rng = np.random.default_rng(3)
+    for n in range(1, 7):
+        for _ in range(200):
+            p = rng.normal(0.0, 0.1, (n, 3))
+            positions = [tuple(row) for row in p.tolist()]
+            assert _median_position(positions) == tuple(np.median(p, axis=0).tolist())
+            assert _median(p[:, 0].tolist()) == float(np.median(p[:, 0]))
+            gate = float(rng.uniform(0.0, 0.2))
+            med = np.median(p, axis=0)
+            expected = bool(np.all(np.linalg.norm(p - med, axis=1) <= gate))
+            assert _consistent(positions, gate) == expected
+    assert math.isnan(_median([0.1, math.nan, 0.2]))

@@ -28,7 +28,7 @@ import numpy as np
 
 from companion.vision.imageline import ImageLine
 from companion.vision.objects import DetectedObject
-from missions.camera import CameraModel, back_project_to_plane, camera_pose_enu
+from missions.camera import CameraModel, back_project_from_pose, camera_pose_enu
 from missions.frames import quat_to_rotmat
 
 DEFAULT_LINE_HEIGHT_M = 0.6
@@ -96,20 +96,20 @@ def line_geometry(line: ImageLine, camera: CameraModel, pos_enu: np.ndarray,
     otherwise).
     """
     pos = np.asarray(pos_enu, dtype=float).reshape(3)
-    centre, _ = camera_pose_enu(pos, np.asarray(q_wxyz, dtype=float), camera)
+    q = np.asarray(q_wxyz, dtype=float)
+    centre, r_wc = camera_pose_enu(pos, q, camera)  # once: both ends share the pose
     if not centre[2] > line_height_m + 1e-3:
         return None
-    ends = back_project_to_plane(np.array([[line.x1, line.y1], [line.x2, line.y2]]), pos,
-                                 np.asarray(q_wxyz, dtype=float), camera, line_height_m)
-    if not np.all(np.isfinite(ends)):
+    ends = back_project_from_pose(np.array([[line.x1, line.y1], [line.x2, line.y2]]),
+                                  centre, r_wc, camera, line_height_m)
+    if not np.isfinite(ends).all():
         return None
     d = ends[1, :2] - ends[0, :2]
     n = float(np.linalg.norm(d))
     if n < 1e-6:
         return None
     d = d / n
-    forward = quat_to_rotmat(np.asarray(q_wxyz, dtype=float) /
-                             np.linalg.norm(q_wxyz))[:, 0][:2]
+    forward = quat_to_rotmat(q / np.linalg.norm(q_wxyz))[:, 0][:2]
     if float(np.dot(d, forward)) < 0.0:
         d = -d
     right = np.array([d[1], -d[0]])  # d x z
@@ -167,8 +167,8 @@ def object_geometry(obj: DetectedObject, camera: CameraModel, pos_enu: np.ndarra
     f = camera.focal_px
 
     def on_plane(z: float) -> tuple[np.ndarray, float] | None:
-        p = back_project_to_plane(px, pos, q, camera, z)[0]
-        if not np.all(np.isfinite(p)):
+        p = back_project_from_pose(px, centre, r_wc, camera, z)[0]  # the pose computed once
+        if not np.isfinite(p).all():
             return None
         depth = float((p - centre) @ r_wc[:, 2])  # along the optical axis
         return p, extent_px * depth / f

@@ -213,21 +213,39 @@ def _whole(track: ObjectTrack) -> list[int]:
     return [i for i, c in enumerate(track.clipped) if not c]
 
 
+def _median(values: Sequence[float]) -> float:
+    """np.median of a few floats (at most DebounceParams.n), without numpy's overhead:
+    the middle value, or the mean of the two middle ones; NaN if any is NaN."""
+    ordered = sorted(values)
+    n = len(ordered)
+    if n == 0 or any(math.isnan(v) for v in ordered):
+        return math.nan
+    mid = n // 2
+    return ordered[mid] if n % 2 else (ordered[mid - 1] + ordered[mid]) / 2.0
+
+
+def _median_position(positions: Sequence[Vec3]) -> Vec3:
+    """Per-axis median, as np.median(positions, axis=0)."""
+    return (_median([p[0] for p in positions]), _median([p[1] for p in positions]),
+            _median([p[2] for p in positions]))
+
+
 def _summarise(track: ObjectTrack) -> ObjectTrack:
     # A box cut by the image border has the centre and size of the visible part (behind
     # the object's centre as it enters the view): the whole views decide, when any.
     use = _whole(track) or list(range(len(track.positions)))
-    p = np.median(np.array(track.positions)[use], axis=0)
+    p = _median_position([track.positions[i] for i in use])
     votes = track.on_line_votes
     return replace(track, position_enu=(float(p[0]), float(p[1]), float(p[2])),
-                   size_m=float(np.median(np.array(track.sizes)[use])),
+                   size_m=float(_median([track.sizes[i] for i in use])),
                    on_line=sum(votes) * 2 > len(votes))
 
 
 def _consistent(positions: Sequence[Vec3], gate_m: float) -> bool:
-    p = np.array(positions)
-    med = np.median(p, axis=0)
-    return bool(np.all(np.linalg.norm(p - med, axis=1) <= gate_m))
+    mx, my, mz = _median_position(positions)
+    # |p - median| per position, summed as np.linalg.norm(..., axis=1) does.
+    return all(math.sqrt((x - mx) * (x - mx) + (y - my) * (y - my) + (z - mz) * (z - mz))
+               <= gate_m for x, y, z in positions)
 
 
 def debounce_step(state: DebounceState, estimates: Sequence[ObjectEstimate],
