@@ -115,8 +115,10 @@ def _mount(mount_q_wxyz: tuple[float, float, float, float],
 
 def _unit_quat(q_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(q_wxyz, dtype=float)
-    n = float(np.linalg.norm(q))
-    if q.shape != (4,) or not math.isfinite(n) or n < 1e-9:
+    if q.shape != (4,):
+        raise ValueError(f"vehicle quaternion must be 4 finite numbers, got {q_wxyz}")
+    n = math.sqrt(q.dot(q))  # np.linalg.norm's arithmetic, without its overhead
+    if not math.isfinite(n) or n < 1e-9:
         raise ValueError(f"vehicle quaternion must be 4 finite numbers, got {q_wxyz}")
     return q / n
 
@@ -202,7 +204,10 @@ def pixel_rays_from_pose(pixels: np.ndarray, r_world_cam: np.ndarray,
     px = np.asarray(pixels, dtype=float).reshape(-1, 2)
     f = camera.focal_px
     cx, cy = camera.principal_point_px
-    d_cam = np.stack([(px[:, 0] - cx) / f, (px[:, 1] - cy) / f, np.ones(len(px))], axis=1)
+    d_cam = np.empty((len(px), 3))
+    d_cam[:, 0] = (px[:, 0] - cx) / f
+    d_cam[:, 1] = (px[:, 1] - cy) / f
+    d_cam[:, 2] = 1.0
     d = d_cam @ r_world_cam.T
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 

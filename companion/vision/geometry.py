@@ -105,17 +105,17 @@ def line_geometry(line: ImageLine, camera: CameraModel, pos_enu: np.ndarray,
     if not np.isfinite(ends).all():
         return None
     d = ends[1, :2] - ends[0, :2]
-    n = float(np.linalg.norm(d))
+    n = math.sqrt(d.dot(d))  # np.linalg.norm's arithmetic (here and below)
     if n < 1e-6:
         return None
     d = d / n
-    forward = quat_to_rotmat(q / np.linalg.norm(q_wxyz))[:, 0][:2]
-    if float(np.dot(d, forward)) < 0.0:
+    forward = quat_to_rotmat(q / math.sqrt(q.dot(q)))[:, 0][:2]
+    if float(d.dot(forward)) < 0.0:
         d = -d
     right = np.array([d[1], -d[0]])  # d x z
     rel = pos[:2] - ends[0, :2]
-    offset = float(np.dot(rel, right))
-    closest = ends[0, :2] + float(np.dot(rel, d)) * d
+    offset = float(rel.dot(right))
+    closest = ends[0, :2] + float(rel.dot(d)) * d
     line_yaw = _yaw_of(d)
     heading = _wrap_half_pi(_yaw_of(forward) - line_yaw)
     corr = closest - pos[:2]
