@@ -177,6 +177,12 @@ class FiniteTimeGains:
         floor.setflags(write=False)
         return m2, floor
 
+    @cached_property
+    def _law_constants_floats(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """``_law_constants`` as Python floats, for the one-vehicle path."""
+        m2, floor = self._law_constants
+        return tuple(m2.tolist()), tuple(floor.tolist())
+
 
 DEFAULT_GAINS = FiniteTimeGains()
 
@@ -220,6 +226,10 @@ def virtual_control_terms(
     r_a, r_dot_a, r_ddot_a = np.asarray(r, float), np.asarray(r_dot, float), \
         np.asarray(r_ddot, float)
     xi_a, xi_dot_a = np.asarray(xi, float), np.asarray(xi_dot, float)
+    if r_a.shape == r_dot_a.shape == r_ddot_a.shape == xi_a.shape == xi_dot_a.shape == (3,):
+        terms = _terms_one_vehicle(r_a, r_dot_a, r_ddot_a, xi_a, xi_dot_a, gains)
+        if terms is not None:
+            return terms
     m2, floor = gains._law_constants
     r_dot_sq = r_dot_a * r_dot_a
     too_fast = r_dot_sq >= m2
@@ -248,6 +258,41 @@ def virtual_control_terms(
     return VirtualControlTerms(
         u_m_s2=u, e_m=e, e_dot_m_s=e_dot, gain=gain, gain_at_max=raw <= floor
     )
+
+
+def _terms_one_vehicle(
+    r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray, xi: np.ndarray,
+    xi_dot: np.ndarray, gains: FiniteTimeGains,
+) -> VirtualControlTerms | None:
+    """``virtual_control_terms`` for (3,) inputs on Python floats, the same arithmetic
+    per axis (a dozen numpy calls on 3-vectors cost more than the law itself).
+
+    None when the general path must decide: a reference too fast or a non-finite u
+    (it raises with the full message).
+    """
+    m2s, floors = gains._law_constants_floats
+    a1, a2, g1, g2 = gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2
+    u, e, e_dot, gain, at_max = [], [], [], [], []
+    for r_i, rd_i, rdd_i, xi_i, xid_i, m2, floor in zip(
+            r.tolist(), r_dot.tolist(), r_ddot.tolist(), xi.tolist(), xi_dot.tolist(), m2s,
+            floors, strict=True):
+        rd_sq = rd_i * rd_i
+        if not rd_sq < m2:  # too fast (or NaN): the general path raises
+            return None
+        e_i, ed_i = r_i - xi_i, rd_i - xid_i
+        raw = m2 - xid_i * xid_i
+        k = (m2 - rd_sq) / (raw if raw >= floor or raw != raw else floor)  # np.maximum
+        u_i = rdd_i + a1 * math.copysign(abs(e_i) ** g1, e_i) + \
+            a2 * k * math.copysign(abs(ed_i) ** g2, ed_i)
+        if not math.isfinite(u_i):
+            return None
+        u.append(u_i)
+        e.append(e_i)
+        e_dot.append(ed_i)
+        gain.append(k)
+        at_max.append(raw <= floor)
+    return VirtualControlTerms(u_m_s2=np.array(u), e_m=np.array(e), e_dot_m_s=np.array(e_dot),
+                               gain=np.array(gain), gain_at_max=np.array(at_max))
 
 
 def virtual_control(

@@ -335,3 +335,21 @@ def test_tilt_saturation_holds_altitude() -> None:
 def test_saturation_validation(bad: dict) -> None:
     with pytest.raises(ValueError):
         saturate_acceleration(np.zeros(3), **{**_SAT, **bad})
+
+
+def test_one_vehicle_path_is_the_batch_arithmetic() -> None:
+    """(3,) inputs take a scalar path: it must give the (n, 3) path's values exactly,
+    including the denominator floor (|xi_dot| near and past M) and exact zeros."""
+    rng = np.random.default_rng(5)
+    n = 2000
+    r = rng.normal(0.0, 1.0, (n, 3))
+    r_dot = rng.uniform(-0.45, 0.45, (n, 3))
+    r_ddot = rng.normal(0.0, 0.5, (n, 3))
+    xi = r + rng.normal(0.0, 0.05, (n, 3)) * rng.integers(0, 2, (n, 3))  # some e = 0
+    xi_dot = rng.uniform(-0.6, 0.6, (n, 3))
+    batch = virtual_control_terms(r, r_dot, r_ddot, xi, xi_dot)
+    for i in range(n):
+        one = virtual_control_terms(r[i], r_dot[i], r_ddot[i], xi[i], xi_dot[i])
+        for name in ("u_m_s2", "e_m", "e_dot_m_s", "gain", "gain_at_max"):
+            np.testing.assert_array_equal(getattr(one, name), getattr(batch, name)[i])
+    assert batch.gain_at_max.any() and (batch.e_m == 0.0).any()
