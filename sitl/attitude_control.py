@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from sitl.dynamics import P_JXX, P_JYY, P_JZZ, quat_conjugate, quat_multiply
+from sitl.dynamics import P_JXX, P_JYY, P_JZZ
 from sitl.params import ParamStore
 
 # Layout of the attitude-loop gain vector handed to the compiled functions.
@@ -75,14 +75,29 @@ class AttitudeGains:
 @_jit
 def attitude_error(q: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
     """Rotation vector (body frame, rad) that takes attitude q to q_sp, shortest way."""
-    qe = quat_multiply(quat_conjugate(q), q_sp)
-    if qe[0] < 0.0:
-        qe = -qe
-    vec_norm = math.sqrt(qe[1] ** 2 + qe[2] ** 2 + qe[3] ** 2)
+    e0, e1, e2 = attitude_error_scalars(q, q_sp)
+    return np.array([e0, e1, e2])
+
+
+@_jit
+def attitude_error_scalars(q: np.ndarray, q_sp: np.ndarray) -> tuple[float, float, float]:
+    """``attitude_error`` as three scalars: no array per physics step.
+
+    The Hamilton product q* ⊗ q_sp written out (``frames.quat_multiply``'s arithmetic).
+    """
+    a0, a1, a2, a3 = q[0], -q[1], -q[2], -q[3]  # the conjugate of q
+    b0, b1, b2, b3 = q_sp[0], q_sp[1], q_sp[2], q_sp[3]
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    x = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    y = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    z = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    vec_norm = math.sqrt(x ** 2 + y ** 2 + z ** 2)
     if vec_norm < 1e-12:
-        return 2.0 * qe[1:4]
-    angle = 2.0 * math.atan2(vec_norm, qe[0])
-    return qe[1:4] * (angle / vec_norm)
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    scale = 2.0 * math.atan2(vec_norm, w) / vec_norm
+    return x * scale, y * scale, z * scale
 
 
 @_jit
@@ -96,21 +111,39 @@ def rate_setpoint(
     which the vehicle can still stop within the remaining error e at the yaw
     acceleration a (MC_YAW_ACC_MAX). Without it a large yaw step overshoots.
     """
-    err = attitude_error(q, q_sp)
-    out = gains[G_BETA1] * err + rate_ff_rad_s
+    out = np.empty(3)
+    rate_setpoint_into(q, q_sp, rate_ff_rad_s, gains, out)
+    return out
+
+
+@_jit
+def rate_setpoint_into(
+    q: np.ndarray, q_sp: np.ndarray, rate_ff_rad_s: np.ndarray, gains: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """``rate_setpoint`` written into out (3,)."""
+    err = attitude_error_scalars(q, q_sp)
+    for i in range(3):
+        out[i] = gains[G_BETA1] * err[i] + rate_ff_rad_s[i]
     brake = math.sqrt(2.0 * gains[G_YAW_ACC] * abs(err[2]))
     if abs(out[2] - rate_ff_rad_s[2]) > brake:
         out[2] = rate_ff_rad_s[2] + math.copysign(brake, err[2])
-    return clamp_rates(out, gains)
+    clamp_rates_into(out, gains, out)
 
 
 @_jit
 def clamp_rates(rate_rad_s: np.ndarray, gains: np.ndarray) -> np.ndarray:
-    out = rate_rad_s.copy()
-    for i in range(2):
-        out[i] = min(max(out[i], -gains[G_RATE_MAX]), gains[G_RATE_MAX])
-    out[2] = min(max(out[2], -gains[G_YAWRATE_MAX]), gains[G_YAWRATE_MAX])
+    out = np.empty(3)
+    clamp_rates_into(rate_rad_s, gains, out)
     return out
+
+
+@_jit
+def clamp_rates_into(rate_rad_s: np.ndarray, gains: np.ndarray, out: np.ndarray) -> None:
+    """``clamp_rates`` written into out (3,), which may be rate_rad_s itself."""
+    for i in range(2):
+        out[i] = min(max(rate_rad_s[i], -gains[G_RATE_MAX]), gains[G_RATE_MAX])
+    out[2] = min(max(rate_rad_s[2], -gains[G_YAWRATE_MAX]), gains[G_YAWRATE_MAX])
 
 
 @_jit
@@ -119,7 +152,24 @@ def rate_control_torque(
     gains: np.ndarray, vehicle: np.ndarray,
 ) -> np.ndarray:
     """Torque (N m) of the rate loop: τ = J (β1β2 (ω_sp − ω) + i) + ω × J ω."""
+    tx, ty, tz = rate_control_torque_scalars(rate_rad_s, rate_sp_rad_s, integral, gains,
+                                             vehicle)
+    return np.array([tx, ty, tz])
+
+
+@_jit
+def rate_control_torque_scalars(
+    rate_rad_s: np.ndarray, rate_sp_rad_s: np.ndarray, integral: np.ndarray,
+    gains: np.ndarray, vehicle: np.ndarray,
+) -> tuple[float, float, float]:
+    """``rate_control_torque`` as three scalars (np.cross's arithmetic written out)."""
     k_rate = gains[G_BETA1] * gains[G_BETA2]
-    j = np.array([vehicle[P_JXX], vehicle[P_JYY], vehicle[P_JZZ]])
-    alpha = k_rate * (rate_sp_rad_s - rate_rad_s) + integral
-    return j * alpha + np.cross(rate_rad_s, j * rate_rad_s)
+    j0, j1, j2 = vehicle[P_JXX], vehicle[P_JYY], vehicle[P_JZZ]
+    r0, r1, r2 = rate_rad_s[0], rate_rad_s[1], rate_rad_s[2]
+    alpha0 = k_rate * (rate_sp_rad_s[0] - r0) + integral[0]
+    alpha1 = k_rate * (rate_sp_rad_s[1] - r1) + integral[1]
+    alpha2 = k_rate * (rate_sp_rad_s[2] - r2) + integral[2]
+    jw0, jw1, jw2 = j0 * r0, j1 * r1, j2 * r2
+    return (j0 * alpha0 + (r1 * jw2 - r2 * jw1),
+            j1 * alpha1 + (r2 * jw0 - r0 * jw2),
+            j2 * alpha2 + (r0 * jw1 - r1 * jw0))

@@ -170,18 +170,33 @@ def mix(thrust_n: float, torque_nm: np.ndarray, p: np.ndarray) -> np.ndarray:
     thrust is kept first (clamped only to what four rotors can give), then roll and
     pitch torque are scaled down together, and yaw torque gets what margin is left.
     """
+    out = np.empty(4)
+    mix_into(thrust_n, torque_nm[0], torque_nm[1], torque_nm[2], p, out, np.empty(4))
+    return out
+
+
+@_jit
+def mix_into(thrust_n: float, torque_x_nm: float, torque_y_nm: float, torque_z_nm: float,
+             p: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> None:
+    """``mix`` written into out (4,), with a (4,) scratch: no array per physics step."""
     kf, km, arm = p[P_KF], p[P_KM], p[P_ARM]
     s_lo, s_hi = p[P_ROT_MIN] ** 2, p[P_ROT_MAX] ** 2
     s_thrust = min(max(thrust_n / (4.0 * kf), s_lo), s_hi)
-    base = np.full(4, s_thrust)
-    b = torque_nm[0] / (kf * arm)
-    c = torque_nm[1] / (kf * arm)
-    d = torque_nm[2] / km
-    roll_pitch = np.array([0.5 * c, -0.5 * b, -0.5 * c, 0.5 * b])
-    base += _scale_into_box(base, roll_pitch, s_lo, s_hi) * roll_pitch
-    yaw = np.array([-0.25 * d, 0.25 * d, -0.25 * d, 0.25 * d])
-    base += _scale_into_box(base, yaw, s_lo, s_hi) * yaw
-    return np.sqrt(np.maximum(base, 0.0))
+    base, delta = out, scratch  # out holds the squared speeds until the last line
+    base[:] = s_thrust
+    b = torque_x_nm / (kf * arm)
+    c = torque_y_nm / (kf * arm)
+    d = torque_z_nm / km
+    delta[0], delta[1], delta[2], delta[3] = 0.5 * c, -0.5 * b, -0.5 * c, 0.5 * b
+    k = _scale_into_box(base, delta, s_lo, s_hi)
+    for i in range(4):
+        base[i] += k * delta[i]
+    delta[0], delta[1], delta[2], delta[3] = -0.25 * d, 0.25 * d, -0.25 * d, 0.25 * d
+    k = _scale_into_box(base, delta, s_lo, s_hi)
+    for i in range(4):
+        base[i] += k * delta[i]
+    for i in range(4):  # np.sqrt(np.maximum(base, 0.0)): NaN passes, negatives give 0
+        out[i] = math.sqrt(base[i]) if (base[i] >= 0.0 or math.isnan(base[i])) else 0.0
 
 
 @_jit

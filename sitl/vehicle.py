@@ -17,9 +17,9 @@ import numpy as np
 from sitl.attitude_control import (
     G_RATE_I,
     AttitudeGains,
-    clamp_rates,
-    rate_control_torque,
-    rate_setpoint,
+    clamp_rates_into,
+    rate_control_torque_scalars,
+    rate_setpoint_into,
 )
 from sitl.disturbances import Disturbances
 from sitl.dynamics import (
@@ -32,7 +32,7 @@ from sitl.dynamics import (
     VehicleParams,
     apply_ground_contact,
     initial_state,
-    mix,
+    mix_into,
     rk4_step_into,
 )
 from sitl.params import ParamStore
@@ -56,26 +56,29 @@ def run_inner_loop(
     integrates with RK4. Disarmed, the rotors are commanded to zero.
     """
     contact = False
-    stop = np.zeros(4)
+    # Scratch arrays allocated once per call, not per physics step.
+    cmd = np.zeros(4)
+    mix_scratch = np.empty(4)
+    rate_sp = np.empty(3)
     work = np.empty((5, STATE_LEN))
     for _ in range(n_steps):
         q = x[I_QUAT:I_QUAT + 4]
         rate = x[I_RATE:I_RATE + 3]
         if setpoint[SP_USE_ATTITUDE] > 0.5:
-            rate_sp = rate_setpoint(q, setpoint[SP_QUAT:SP_QUAT + 4],
-                                    setpoint[SP_RATE:SP_RATE + 3], gains)
+            rate_setpoint_into(q, setpoint[SP_QUAT:SP_QUAT + 4],
+                               setpoint[SP_RATE:SP_RATE + 3], gains, rate_sp)
         else:
-            rate_sp = clamp_rates(setpoint[SP_RATE:SP_RATE + 3], gains)
+            clamp_rates_into(setpoint[SP_RATE:SP_RATE + 3], gains, rate_sp)
         if armed:
-            torque = rate_control_torque(rate, rate_sp, integral, gains, vehicle)
-            cmd = mix(setpoint[SP_THRUST], torque, vehicle)
+            tx, ty, tz = rate_control_torque_scalars(rate, rate_sp, integral, gains, vehicle)
+            mix_into(setpoint[SP_THRUST], tx, ty, tz, vehicle, cmd, mix_scratch)
             if not contact:
                 for i in range(3):
                     integral[i] = min(max(
                         integral[i] + gains[G_RATE_I] * (rate_sp[i] - rate[i]) * dt_s,
                         -_INTEGRAL_LIMIT), _INTEGRAL_LIMIT)
         else:
-            cmd = stop
+            cmd[:] = 0.0
             integral[:] = 0.0
         rk4_step_into(x, cmd, wind_enu_m_s, efficiency, vehicle, dt_s, work)
         contact = apply_ground_contact(x, ground_z_m)
