@@ -145,9 +145,15 @@ def _collect(source: list, events: list[tuple[float, str]], log: RunLog | None,
     source.clear()
 
 
+_METRIC_COLUMNS = frozenset(("time_s", "armed", "err_x", "err_y", "err_z", "vel_x", "vel_y",
+                             "vel_z"))  # what companion.metrics.tracking_metrics reads
+
+
 def _finish(rows: list[dict[str, Any]], events: list[tuple[float, str]], landed: bool,
             disarmed: bool, config: ControllerConfig, log: RunLog | None) -> RunResult:
-    columns = {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]} if rows else {}
+    # Only the columns the metrics read (of those the first row has, as before).
+    columns = {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]
+               if k in _METRIC_COLUMNS} if rows else {}
     columns["phase"] = np.array([r["phase"] for r in rows], dtype=str)
     metrics = tracking_metrics(columns, speed_limit_m_s=tuple(config.gains.speed_limit))
     result = RunResult(rows, metrics, landed, disarmed, events)

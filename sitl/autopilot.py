@@ -361,7 +361,7 @@ class Autopilot:
                                    use_attitude=sp[2]),
             dt, armed=self.armed)
         self.time_s += dt
-        self.est = self.estimator.estimate(vehicle.truth(), self.time_s, dt)
+        self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
         self._update_land_detector()
         self._update_battery(dt)
 

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from missions.frames import quat_from_axis_angle, quat_multiply
+from sitl.dynamics import I_POS, I_QUAT, I_RATE, I_VEL
 from sitl.params import ParamStore
-from sitl.vehicle import VehicleTruth
+from sitl.vehicle import Vehicle, VehicleTruth
 
 _DRIFT_CORRELATION_S = 10.0
 _NOISE_PARAMS = ("SIM_GPS_DRIFT", "SIM_GPS_NOISE", "SIM_VEL_NOISE", "SIM_ATT_NOISE")
@@ -37,6 +38,14 @@ class StateEstimator:
         self._drift = np.zeros(3)
         self._noise_version = -1
         self._noiseless = True
+
+    def estimate_vehicle(self, vehicle: Vehicle, time_s: float, dt_s: float) -> EstimatedState:
+        """``estimate(vehicle.truth(), ...)``; noiseless, straight from one state copy."""
+        if self._noise_version == self._params.version and self._noiseless:
+            x = vehicle.state[:I_RATE + 3].copy()
+            return EstimatedState(time_s, x[I_POS:I_POS + 3], x[I_VEL:I_VEL + 3],
+                                  x[I_QUAT:I_QUAT + 4], x[I_RATE:I_RATE + 3])
+        return self.estimate(vehicle.truth(), time_s, dt_s)
 
     def estimate(self, truth: VehicleTruth, time_s: float, dt_s: float) -> EstimatedState:
         p = self._params
