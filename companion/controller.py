@@ -96,9 +96,14 @@ class ControlOutput:
 
 
 def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
-                 config: ControllerConfig) -> ControlOutput:
-    """The paper's law for one control period (pure)."""
-    ref = trajectory.sample(state.time_s)
+                 config: ControllerConfig, *, ref: RefSample | None = None) -> ControlOutput:
+    """The paper's law for one control period (pure).
+
+    ``ref``: ``trajectory.sample(state.time_s)`` when the caller already has it (it is
+    not modified).
+    """
+    if ref is None:
+        ref = trajectory.sample(state.time_s)
     lead_xy_s, _, lead_z_s = config._leads_s
     acc_ff = trajectory.sample(state.time_s + lead_xy_s).acc_m_s2  # x and y share a lead
     if lead_z_s != lead_xy_s:

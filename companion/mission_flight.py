@@ -117,7 +117,8 @@ class MissionFlight:
             raise RuntimeError("MissionFlight.step before start")
         if self.landed:
             return idle_output(state, self.trajectory, self.yaw_rad)
-        ref_phase = self.trajectory.sample(state.time_s).phase
+        ref = self.trajectory.sample(state.time_s)  # also the law's reference below
+        ref_phase = ref.phase
         settled = state.time_s >= self.trajectory.end_time_s + TOUCHDOWN_SETTLE_S
         on_ground = state.on_ground or (
             settled and state.pos_enu_m[2] - self.plan.ground_z_m < TOUCHDOWN_HEIGHT_M and
@@ -128,4 +129,4 @@ class MissionFlight:
         if self.plan.lands and ref_phase == "done":
             ref_phase = "descend"  # until touchdown (the reference rests under the ground)
         self._set_phase(state.time_s, ref_phase)
-        return control_step(state, self.trajectory, self.yaw_rad, self.config)
+        return control_step(state, self.trajectory, self.yaw_rad, self.config, ref=ref)
