@@ -76,6 +76,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -167,6 +168,21 @@ class FiniteTimeGains:
         """M_i^2 (a fresh array: callers may not modify the gains through it)."""
         return np.square(self.speed_limit_m_s)
 
+    @cached_property
+    def _law_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M^2, eps M^2), read-only: computed once per gains, not every control step."""
+        m2 = self.speed_limit_sq
+        floor = self.denominator_floor * m2
+        m2.setflags(write=False)
+        floor.setflags(write=False)
+        return m2, floor
+
+    @cached_property
+    def _law_constants_floats(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """``_law_constants`` as Python floats, for the one-vehicle path."""
+        m2, floor = self._law_constants
+        return tuple(m2.tolist()), tuple(floor.tolist())
+
 
 DEFAULT_GAINS = FiniteTimeGains()
 
@@ -207,10 +223,16 @@ def virtual_control_terms(
     (n, 3) for n states at once. Raises ValueError for non-finite inputs and for a
     reference speed |r_dot_i| >= M_i.
     """
-    inputs = {"r": r, "r_dot": r_dot, "r_ddot": r_ddot, "xi": xi, "xi_dot": xi_dot}
-    r_a, r_dot_a, r_ddot_a, xi_a, xi_dot_a = (np.asarray(v, dtype=float) for v in inputs.values())
-    m2 = gains.speed_limit_sq
-    too_fast = r_dot_a * r_dot_a >= m2
+    r_a, r_dot_a, r_ddot_a = np.asarray(r, float), np.asarray(r_dot, float), \
+        np.asarray(r_ddot, float)
+    xi_a, xi_dot_a = np.asarray(xi, float), np.asarray(xi_dot, float)
+    if r_a.shape == r_dot_a.shape == r_ddot_a.shape == xi_a.shape == xi_dot_a.shape == (3,):
+        terms = _terms_one_vehicle(r_a, r_dot_a, r_ddot_a, xi_a, xi_dot_a, gains)
+        if terms is not None:
+            return terms
+    m2, floor = gains._law_constants
+    r_dot_sq = r_dot_a * r_dot_a
+    too_fast = r_dot_sq >= m2
     if too_fast.any():
         where = tuple(int(i) for i in np.argwhere(too_fast)[0])
         raise ValueError(
@@ -219,9 +241,8 @@ def virtual_control_terms(
         )
     e = r_a - xi_a
     e_dot = r_dot_a - xi_dot_a
-    floor = gains.denominator_floor * m2
     raw = m2 - xi_dot_a * xi_dot_a
-    gain = (m2 - r_dot_a * r_dot_a) / np.maximum(raw, floor)
+    gain = (m2 - r_dot_sq) / np.maximum(raw, floor)
     # copysign(|a|^k, a) is sig^k(a) (zero at a = 0), inlined: this runs in the loop.
     u = (
         r_ddot_a
@@ -230,12 +251,48 @@ def virtual_control_terms(
     )
     if not np.isfinite(u).all():
         # Every non-finite input reaches u; name the first one (slow path only).
+        inputs = {"r": r, "r_dot": r_dot, "r_ddot": r_ddot, "xi": xi, "xi_dot": xi_dot}
         for name, value in inputs.items():
             _finite(name, value)
         raise ValueError(f"u is not finite ({u}) for finite inputs: overflow")
     return VirtualControlTerms(
         u_m_s2=u, e_m=e, e_dot_m_s=e_dot, gain=gain, gain_at_max=raw <= floor
     )
+
+
+def _terms_one_vehicle(
+    r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray, xi: np.ndarray,
+    xi_dot: np.ndarray, gains: FiniteTimeGains,
+) -> VirtualControlTerms | None:
+    """``virtual_control_terms`` for (3,) inputs on Python floats, the same arithmetic
+    per axis (a dozen numpy calls on 3-vectors cost more than the law itself).
+
+    None when the general path must decide: a reference too fast or a non-finite u
+    (it raises with the full message).
+    """
+    m2s, floors = gains._law_constants_floats
+    a1, a2, g1, g2 = gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2
+    u, e, e_dot, gain, at_max = [], [], [], [], []
+    for r_i, rd_i, rdd_i, xi_i, xid_i, m2, floor in zip(
+            r.tolist(), r_dot.tolist(), r_ddot.tolist(), xi.tolist(), xi_dot.tolist(), m2s,
+            floors, strict=True):
+        rd_sq = rd_i * rd_i
+        if not rd_sq < m2:  # too fast (or NaN): the general path raises
+            return None
+        e_i, ed_i = r_i - xi_i, rd_i - xid_i
+        raw = m2 - xid_i * xid_i
+        k = (m2 - rd_sq) / (raw if raw >= floor or raw != raw else floor)  # np.maximum
+        u_i = rdd_i + a1 * math.copysign(abs(e_i) ** g1, e_i) + \
+            a2 * k * math.copysign(abs(ed_i) ** g2, ed_i)
+        if not math.isfinite(u_i):
+            return None
+        u.append(u_i)
+        e.append(e_i)
+        e_dot.append(ed_i)
+        gain.append(k)
+        at_max.append(raw <= floor)
+    return VirtualControlTerms(u_m_s2=np.array(u), e_m=np.array(e), e_dot_m_s=np.array(e_dot),
+                               gain=np.array(gain), gain_at_max=np.array(at_max))
 
 
 def virtual_control(
@@ -278,18 +335,18 @@ def saturate_acceleration(
     u = _finite("u_m_s2", u_m_s2)
     if u.shape != (3,):
         raise ValueError(f"u_m_s2 must have shape (3,), got {u.shape}")
+    ux, uy, uz = u.tolist()  # Python floats: the scalar arithmetic below is the hot part
     f_min, f_max = min_thrust_n / mass_kg, max_thrust_n / mass_kg
-    fz = u[2] + g
-    uz = u[2]
+    fz = uz + g
     if not (f_min <= fz <= f_max):
         fz = min(max(fz, f_min), f_max)
         uz = fz - g
-    horizontal = u[:2]
-    norm_h = math.hypot(horizontal[0], horizontal[1])
+    norm_h = math.hypot(ux, uy)
     limit_h = min(fz * math.tan(max_tilt_rad), math.sqrt(max(f_max * f_max - fz * fz, 0.0)))
     if norm_h > limit_h:
-        horizontal = horizontal * (limit_h / norm_h)
-    return np.array([horizontal[0], horizontal[1], uz])
+        scale = limit_h / norm_h
+        ux, uy = ux * scale, uy * scale
+    return np.array([ux, uy, uz])
 
 
 # --- finite-time bound -------------------------------------------------------------------

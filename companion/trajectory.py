@@ -39,6 +39,7 @@ import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -160,8 +161,15 @@ class LineSegment(Segment):
         else:
             s, s_dot, s_ddot = _ramp(self.duration_s - tau, v, t_r)
             s, s_ddot = self.length_m - s, -s_ddot
-        d = self.direction
-        return self.start_m + s * d, s_dot * d, s_ddot * d
+        # start + s d, s_dot d, s_ddot d per component, on floats (3 small arrays out).
+        (p0, p1, p2), (d0, d1, d2) = self._start_and_direction
+        return (np.array([p0 + s * d0, p1 + s * d1, p2 + s * d2]),
+                np.array([s_dot * d0, s_dot * d1, s_dot * d2]),
+                np.array([s_ddot * d0, s_ddot * d1, s_ddot * d2]))
+
+    @cached_property
+    def _start_and_direction(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        return tuple(self.start_m.tolist()), tuple(self.direction.tolist())
 
     @property
     def max_jerk_m_s3(self) -> float:
@@ -321,9 +329,15 @@ class Trajectory:
     def duration_s(self) -> float:
         return sum(s.duration_s for s in self.segments)
 
-    @property
+    @cached_property
     def end_time_s(self) -> float:
+        # Cached: the segments are an immutable tuple, and every control step asks.
         return self.t0_s + self.duration_s
+
+    @cached_property
+    def _starts_s(self) -> list[float]:
+        """Segment start times, for the bisection in ``sample``."""
+        return [s.t_start_s for s in self.segments]
 
     @property
     def end_pos_m(self) -> np.ndarray:
@@ -345,8 +359,7 @@ class Trajectory:
             last = self.segments[-1]
             zero = np.zeros(3)
             return RefSample(last.end_pos_m, zero, zero.copy(), len(self.segments) - 1, "done")
-        starts = [s.t_start_s for s in self.segments]
-        index = max(bisect.bisect_right(starts, t_s) - 1, 0)
+        index = max(bisect.bisect_right(self._starts_s, t_s) - 1, 0)
         segment = self.segments[index]
         pos, vel, acc = segment.state(t_s - segment.t_start_s)
         return RefSample(pos, vel, acc, index, segment.phase)

@@ -14,10 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from missions.frames import quat_from_axis_angle, quat_multiply
+from sitl.dynamics import I_POS, I_QUAT, I_RATE, I_VEL
 from sitl.params import ParamStore
-from sitl.vehicle import VehicleTruth
+from sitl.vehicle import Vehicle, VehicleTruth
 
 _DRIFT_CORRELATION_S = 10.0
+_NOISE_PARAMS = ("SIM_GPS_DRIFT", "SIM_GPS_NOISE", "SIM_VEL_NOISE", "SIM_ATT_NOISE")
 
 
 @dataclass(frozen=True)
@@ -34,9 +36,25 @@ class StateEstimator:
         self._params = params
         self._rng = np.random.default_rng(int(params["SIM_SEED"]) + 1)
         self._drift = np.zeros(3)
+        self._noise_version = -1
+        self._noiseless = True
+
+    def estimate_vehicle(self, vehicle: Vehicle, time_s: float, dt_s: float) -> EstimatedState:
+        """``estimate(vehicle.truth(), ...)``; noiseless, straight from one state copy."""
+        if self._noise_version == self._params.version and self._noiseless:
+            x = vehicle.state[:I_RATE + 3].copy()
+            return EstimatedState(time_s, x[I_POS:I_POS + 3], x[I_VEL:I_VEL + 3],
+                                  x[I_QUAT:I_QUAT + 4], x[I_RATE:I_RATE + 3])
+        return self.estimate(vehicle.truth(), time_s, dt_s)
 
     def estimate(self, truth: VehicleTruth, time_s: float, dt_s: float) -> EstimatedState:
         p = self._params
+        if self._noise_version != p.version:
+            self._noiseless = all(p[name] <= 0.0 for name in _NOISE_PARAMS)
+            self._noise_version = p.version
+        if self._noiseless:  # the default: the estimate is the truth, once per tick
+            return EstimatedState(time_s, truth.pos_enu_m, truth.vel_enu_m_s, truth.q_wxyz,
+                                  truth.rate_flu_rad_s)
         pos, vel, q = truth.pos_enu_m, truth.vel_enu_m_s, truth.q_wxyz
         drift_std = p["SIM_GPS_DRIFT"]
         if drift_std > 0.0:
