@@ -104,6 +104,9 @@ class Renderer:
         if not np.array_equal(lut, np.arange(256)):
             texture = cv2.LUT(texture, lut)
         self.levels = build_pyramid(texture)
+        # BGRA copies of the levels, made on first bilinear use: OpenCV's bilinear warp
+        # is ~1.6x faster on 4 channels than on 3 and gives the same B, G, R values.
+        self._levels_bgra: dict[int, np.ndarray] = {}
         self.scene = Scene(world, cam, lut, self.seed,
                            conductor_points=self.options.conductor_points)
         self.effects = ImageEffects(world.lighting, cam.width_px, cam.height_px, self.seed)
@@ -112,6 +115,13 @@ class Renderer:
         self.r_bc = cam.mount_rotmat()
         self.offset_b = np.asarray(cam.mount_offset_m, dtype=float)
         self.has_offset = bool(np.any(self.offset_b != 0.0))
+
+    def _level_bgra(self, level: int) -> np.ndarray:
+        out = self._levels_bgra.get(level)
+        if out is None:
+            out = cv2.cvtColor(self.levels[level], cv2.COLOR_BGR2BGRA)
+            self._levels_bgra[level] = out
+        return out
 
     def camera_pose(self, pos_enu: np.ndarray,
                     q_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,9 +147,15 @@ class Renderer:
         w, h = self.size
         view = ground_view(centre, r_wc, self.k_inv, self.world.ground, len(self.levels),
                            self.options.ground_filter, w, h)
-        flags = (cv2.INTER_LINEAR if view.linear else cv2.INTER_NEAREST) | cv2.WARP_INVERSE_MAP
-        img = cv2.warpPerspective(self.levels[view.level], view.matrix, (w, h), flags=flags,
-                                  borderMode=cv2.BORDER_REFLECT_101)
+        if view.linear:
+            img = cv2.cvtColor(cv2.warpPerspective(
+                self._level_bgra(view.level), view.matrix, (w, h),
+                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                borderMode=cv2.BORDER_REFLECT_101), cv2.COLOR_BGRA2BGR)
+        else:
+            img = cv2.warpPerspective(self.levels[view.level], view.matrix, (w, h),
+                                      flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                                      borderMode=cv2.BORDER_REFLECT_101)
         if view.sky_line is not None:
             poly = sky_polygon(view.sky_line, w, h)
             if poly is not None:
