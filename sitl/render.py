@@ -161,9 +161,9 @@ class Renderer:
             if poly is not None:
                 cv2.fillConvexPoly(img, np.round(poly * 16).astype(np.int32), self.sky_bgr,
                                    cv2.LINE_AA, 4)
-        pc, uv = self.scene.to_camera(centre, r_wc)
-        wires = self.scene.wire_views(pc)
-        self.scene.draw(img, pc, uv, centre, wires)
+        proj = self.scene.to_camera(centre, r_wc)
+        wires = self.scene.wire_views(proj.pc)
+        self.scene.draw(img, proj, centre, wires)
         if self.effects.active:
             self.effects.apply(img, frame_id)
         truth = None
@@ -174,5 +174,5 @@ class Renderer:
                 camera_pos_enu=(float(centre[0]), float(centre[1]), float(centre[2])),
                 camera_q_wxyz=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
                 conductors=tuple(self.scene.conductor_truth(wires)),
-                objects=tuple(self.scene.object_truth(pc, uv)))
+                objects=tuple(self.scene.object_truth(proj.pc, proj.uv)))
         return RenderedFrame(image=img, truth=truth)

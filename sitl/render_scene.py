@@ -17,8 +17,10 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import cv2
+import numba
 import numpy as np
 
 from missions.camera import CameraModel
@@ -80,6 +82,16 @@ class ObjectTruth:
                 "visible": self.visible, "bbox_px": self.bbox_px, "centre_px": self.centre_px,
                 "fully_in_image": self.fully_in_image, "distance_m": self.distance_m,
                 "silhouette_bbox_px": self.silhouette_bbox_px}
+
+
+class Projection(NamedTuple):
+    """The scene's points in one frame: camera frame, pixels, cv2 fixed-point pixels, and
+    per box / object group (z_min_m, u_min, u_max, v_min, v_max) in fixed point."""
+
+    pc: np.ndarray
+    uv: np.ndarray
+    fixed: np.ndarray
+    bounds: list[list[float]]
 
 
 @dataclass
@@ -227,7 +239,10 @@ class Scene:
         self.points = np.concatenate(chunks) if chunks else np.zeros((0, 3))
         self.box_centres = [[0.5 * (lo + hi) for lo, hi in zip(b.lo, b.hi, strict=True)]
                             for b in self.boxes]
-        self.box_index = np.array([b.start + k for b in self.boxes for k in range(8)], np.intp)
+        # Groups of 8 points whose per-frame bounds cull boxes and objects cheaply: the
+        # boxes' corners, then the objects' extent cubes.
+        self.group_starts = np.array([b.start for b in self.boxes]
+                                     + [o.extent.start for o in self.objects], np.intp)
 
     def _add_box(self, add, lo, hi, rgb, lut) -> None:
         start = add(_box_corners(lo, hi)).start
@@ -236,12 +251,12 @@ class Scene:
 
     # --- per frame ---------------------------------------------------------------------
 
-    def to_camera(self, centre: np.ndarray, r_wc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Camera-frame points (N, 3) and their pixels (N, 2) (garbage where z <= near)."""
+    def to_camera(self, centre: np.ndarray, r_wc: np.ndarray) -> Projection:
+        """Camera-frame points (N, 3), their pixels (N, 2) (garbage where z <= near), the
+        pixels in cv2's fixed point and the bounds of the box and object groups."""
         pc = (self.points - centre) @ r_wc
-        uv = pc[:, :2] * (self.f / np.maximum(pc[:, 2:], NEAR_M))
-        uv += (self.cx, self.cy)
-        return pc, uv
+        uv, fixed, bounds = _project(pc, self.f, self.cx, self.cy, self.group_starts)
+        return Projection(pc, uv, fixed, bounds.tolist())
 
     def wire_views(self, pc: np.ndarray) -> list[list[tuple[float, ...]]]:
         """Per conductor, its projected sub-segments that reach into the image (plus a
@@ -257,35 +272,31 @@ class Scene:
             out.append(segs)
         return out
 
-    def draw(self, img: np.ndarray, pc: np.ndarray, uv: np.ndarray, centre: np.ndarray,
+    def draw(self, img: np.ndarray, proj: Projection, centre: np.ndarray,
              wires: list[list[tuple[float, ...]]]) -> None:
-        z = pc[:, 2]
-        fixed = np.rint(uv * _SCALE).clip(-2**28, 2**28).astype(np.int32)
+        fixed, bounds = proj.fixed, proj.bounds
         if self.boxes:
-            self._draw_boxes(img, z, fixed, centre)
-        for o in self.objects:
+            self._draw_boxes(img, fixed, bounds, centre)
+        nb = len(self.boxes)
+        for k, o in enumerate(self.objects):
             if not o.obj.on_line:
-                self._draw_object(img, o, z, fixed)
+                self._draw_object(img, o, proj.pc, fixed, bounds[nb + k])
         for w, segs in zip(self.wires, wires, strict=True):
             self._draw_wire(img, w, segs)
-        for o in self.objects:
+        for k, o in enumerate(self.objects):
             if o.obj.on_line:
-                self._draw_object(img, o, z, fixed)
+                self._draw_object(img, o, proj.pc, fixed, bounds[nb + k])
 
-    def _draw_boxes(self, img: np.ndarray, z: np.ndarray, fixed: np.ndarray,
+    def _draw_boxes(self, img: np.ndarray, fixed: np.ndarray, bounds: list[list[float]],
                     centre: np.ndarray) -> None:
         cx, cy, cz = centre.tolist()
-        zs = z[self.box_index].tolist()
-        uv = fixed[self.box_index].tolist()
         w, h = self.width * _SCALE, self.height * _SCALE
         visible = []
         for i in range(len(self.boxes)):
-            k = 8 * i
-            if min(zs[k:k + 8]) <= NEAR_M:
+            z_min, u_min, u_max, v_min, v_max = bounds[i]
+            if z_min <= NEAR_M:
                 continue  # (boxes reaching behind the camera are left out)
-            us = [p[0] for p in uv[k:k + 8]]
-            vs = [p[1] for p in uv[k:k + 8]]
-            if max(us) < 0 or max(vs) < 0 or min(us) >= w or min(vs) >= h:
+            if u_max < 0 or v_max < 0 or u_min >= w or v_min >= h:
                 continue
             m = self.box_centres[i]
             visible.append(((m[0] - cx) ** 2 + (m[1] - cy) ** 2 + (m[2] - cz) ** 2, i))
@@ -307,16 +318,24 @@ class Scene:
             for name, bgr in faces:
                 cv2.fillConvexPoly(img, corners[_BOX_FACES[name]], bgr, cv2.LINE_AA, _SHIFT)
 
-    def _draw_object(self, img: np.ndarray, o: _Object, z: np.ndarray,
-                     fixed: np.ndarray) -> None:
-        if z[o.extent].min() <= NEAR_M:
+    def _draw_object(self, img: np.ndarray, o: _Object, pc: np.ndarray, fixed: np.ndarray,
+                     bounds: list[float]) -> None:
+        z_min, u_min, u_max, v_min, v_max = bounds
+        if z_min <= NEAR_M:
             return
-        depth = float(z[o.centre])
-        for part in o.parts:
+        depth = float(pc[o.centre, 2])
+        thick = [int(min(_MAX_THICKNESS_PX, max(1, round(self.f * part.line_m / depth))))
+                 if part.line_m > 0.0 else 0 for part in o.parts]
+        # Everything drawn lies inside the extent cube's projection, lines grown by their
+        # width and anti-aliasing by a pixel: entirely off the image, nothing to draw.
+        margin = (2 + max(thick)) * _SCALE
+        if (u_max + margin < 0 or v_max + margin < 0 or u_min - margin >= self.width * _SCALE
+                or v_min - margin >= self.height * _SCALE):
+            return
+        for part, t in zip(o.parts, thick, strict=True):
             pts = fixed[part.sl]
             if part.line_m > 0.0:
-                thick = int(min(_MAX_THICKNESS_PX, max(1, round(self.f * part.line_m / depth))))
-                cv2.polylines(img, [pts], False, part.bgr, thick, cv2.LINE_AA, _SHIFT)
+                cv2.polylines(img, [pts], False, part.bgr, t, cv2.LINE_AA, _SHIFT)
             else:
                 cv2.fillPoly(img, [pts], part.bgr, cv2.LINE_AA, _SHIFT)
 
@@ -448,6 +467,46 @@ class Scene:
             out.append(ObjectTruth(o.index, kind, on_line, True, box, (cu, cv), inside, dist,
                                    tight))
         return out
+
+
+@numba.njit(cache=True)
+def _project(pc: np.ndarray, f_px: float, cx_px: float, cy_px: float,
+             group_starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels of camera-frame points (depth floored at NEAR_M), the same in cv2's fixed
+    point (rounded half to even, clipped to +-2^28), and the bounds of each group of 8
+    points (z_min, u_min, u_max, v_min, v_max of the fixed point).
+
+    One compiled pass instead of a dozen numpy calls on ~100 points; the arithmetic is
+    the numpy expressions' own, operation for operation, so the values are identical.
+    """
+    n = pc.shape[0]
+    uv = np.empty((n, 2))
+    fixed = np.empty((n, 2), np.int32)
+    lim = float(2 ** 28)
+    for i in range(n):
+        z = pc[i, 2]
+        s = f_px / (z if z >= NEAR_M else NEAR_M)
+        u = pc[i, 0] * s
+        v = pc[i, 1] * s
+        u += cx_px
+        v += cy_px
+        uv[i, 0] = u
+        uv[i, 1] = v
+        fixed[i, 0] = np.int32(min(max(np.rint(u * _SCALE), -lim), lim))
+        fixed[i, 1] = np.int32(min(max(np.rint(v * _SCALE), -lim), lim))
+    bounds = np.empty((group_starts.shape[0], 5))
+    for k in range(group_starts.shape[0]):
+        a = group_starts[k]
+        bounds[k, 0] = pc[a, 2]
+        bounds[k, 1] = bounds[k, 2] = fixed[a, 0]
+        bounds[k, 3] = bounds[k, 4] = fixed[a, 1]
+        for i in range(a + 1, a + 8):
+            bounds[k, 0] = min(bounds[k, 0], pc[i, 2])
+            bounds[k, 1] = min(bounds[k, 1], fixed[i, 0])
+            bounds[k, 2] = max(bounds[k, 2], fixed[i, 0])
+            bounds[k, 3] = min(bounds[k, 3], fixed[i, 1])
+            bounds[k, 4] = max(bounds[k, 4], fixed[i, 1])
+    return uv, fixed, bounds
 
 
 def _clip_polyline(uv: list[list[float]], inv_z: list[float], width: int, height: int,
