@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from missions.camera import CameraModel
-from missions.frames import quat_to_rotmat, rotmat_to_quat
+from missions.frames import rotmat_to_quat
 from missions.world import World
 from sitl.render_effects import ImageEffects, tone_bgr, tone_lut
 from sitl.render_ground import build_ground_texture, build_pyramid, ground_view, sky_polygon
@@ -88,6 +88,14 @@ class RenderedFrame:
     truth: FrameTruth | None
 
 
+def _rotmat(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """missions.frames.quat_to_rotmat in plain floats (the same operations, so the same
+    matrix): on numpy scalars it costs several microseconds a frame."""
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+                     [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+                     [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]])
+
+
 class Renderer:
     """Renders one world through one camera model; build once, render many frames."""
 
@@ -133,10 +141,11 @@ class Renderer:
         if not (all(map(math.isfinite, values)) and norm > 1e-9):
             raise ValueError(f"pose must be finite with a non-zero quaternion, got "
                              f"{pos.tolist()} {q.tolist()}")
-        r_wb = quat_to_rotmat(q / norm)
+        r_wb = _rotmat(*(v / norm for v in values[3:]))
         centre = pos + r_wb @ self.offset_b if self.has_offset else pos.copy()
-        floor = self.world.ground_height_m(centre[0], centre[1]) + self.options.min_clearance_m
-        if centre[2] < floor:
+        cx, cy, cz = centre.tolist()
+        floor = self.world.ground_height_m(cx, cy) + self.options.min_clearance_m
+        if cz < floor:
             centre[2] = floor
         return centre, r_wb @ self.r_bc
 
@@ -165,7 +174,7 @@ class Renderer:
         wires = self.scene.wire_views(proj.pc)
         self.scene.draw(img, proj, centre, wires)
         if self.effects.active:
-            self.effects.apply(img, frame_id)
+            img = self.effects.apply(img, frame_id)
         truth = None
         if with_truth:
             q = rotmat_to_quat(r_wc)

@@ -93,7 +93,6 @@ class ImageEffects:
         self.glare = self._glare_image(lighting, width, height)
         self.blur_kernel: np.ndarray | None = None
         self.blur_ksize: tuple[int, int] | None = None
-        self._scratch = np.empty((height, width, 3), np.uint8)
         length = round(lighting.motion_blur_px)
         if length >= 2:
             angle = lighting.motion_blur_angle_rad % math.pi
@@ -131,14 +130,17 @@ class ImageEffects:
         return (self.glare is not None or self.blur_ksize is not None
                 or self.blur_kernel is not None or self.noise_pos is not None)
 
-    def apply(self, img: np.ndarray, frame_id: int) -> None:
-        """Glare, motion blur and noise, in place, deterministic in (seed, frame_id)."""
+    def apply(self, img: np.ndarray, frame_id: int) -> np.ndarray:
+        """Glare, motion blur and noise, deterministic in (seed, frame_id): the degraded
+        image, ``img`` itself (changed in place) or, after a 2 px blur, a new array (the
+        blur cannot run in place; writing a fresh image saves copying it back)."""
         if self.glare is not None:
             cv2.add(img, self.glare, dst=img)
         if self.blur_ksize in ((1, 2), (2, 1)) and img.flags.c_contiguous and \
-                img.shape == self._scratch.shape:
-            (blur2_rows if self.blur_ksize == (1, 2) else blur2_cols)(img, self._scratch)
-            img[...] = self._scratch
+                img.shape == (self.height, self.width, 3):
+            out = np.empty_like(img)
+            (blur2_rows if self.blur_ksize == (1, 2) else blur2_cols)(img, out)
+            img = out
         elif self.blur_ksize is not None:
             cv2.blur(img, self.blur_ksize, dst=img, borderType=cv2.BORDER_REPLICATE)
         elif self.blur_kernel is not None:
@@ -151,6 +153,7 @@ class ImageEffects:
             h, w = self.height, self.width
             cv2.add(img, self.noise_pos[i, dy:dy + h, dx:dx + w], dst=img)
             cv2.subtract(img, self.noise_neg[i, dy:dy + h, dx:dx + w], dst=img)
+        return img
 
 
 def _line_kernel(length: int, angle_rad: float) -> np.ndarray:

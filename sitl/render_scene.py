@@ -262,13 +262,17 @@ class Scene:
         """Per conductor, its projected sub-segments that reach into the image (plus a
         margin for the line width): (u0, v0, u1, v1, 1/z0, 1/z1) each."""
         out = []
+        f, cx, cy = self.f, self.cx, self.cy
         for w in self.wires:
             segs: list[tuple[float, ...]] = []
             for piece in self._wire_pieces(pc[w.sl]):
-                inv_z = (1.0 / piece[:, 2]).tolist()
+                # Plain floats on a few points beat numpy's per-call overhead; the same
+                # operations as the numpy form uv = xy * (f / z) + c, so the same values.
+                pts = piece.tolist()
+                inv_z = [1.0 / p[2] for p in pts]
                 margin = 2.0 + self.f * w.diameter_m * max(inv_z)
-                segs += _clip_polyline(self._project(piece).tolist(), inv_z,
-                                       self.width, self.height, margin)
+                uv = [[x * (f / z) + cx, y * (f / z) + cy] for x, y, z in pts]
+                segs += _clip_polyline(uv, inv_z, self.width, self.height, margin)
             out.append(segs)
         return out
 
@@ -361,11 +365,6 @@ class Scene:
         if len(current) >= 2:
             pieces.append(np.array(current))
         return [p for p in pieces if len(p) >= 2]
-
-    def _project(self, pc: np.ndarray) -> np.ndarray:
-        uv = pc[:, :2] * (self.f / pc[:, 2:])
-        uv += (self.cx, self.cy)
-        return uv
 
     def _draw_wire(self, img: np.ndarray, w: _Wire, segs: list[tuple[float, ...]]) -> None:
         k = self.f * w.diameter_m
