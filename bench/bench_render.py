@@ -66,6 +66,7 @@ def main() -> None:
         ("clean (no noise, nominal exposure)", renderer(clean)),
         ("clean, without truth", renderer(clean, truth=False)),
         ("scenario2 as bundled (noise 2)", renderer(s2)),
+        ("scenario2 as bundled, without truth (as in lockstep)", renderer(s2, truth=False)),
         ("low light: exposure 0.3, gamma 1.2, noise 7, blur 2 px",
          renderer(load_world(world_path("scenario2_low_light")))),
         ("all adverse: low light + glare + shadow band", renderer(all_adverse)),

@@ -257,3 +257,54 @@ def test_truth_serialises_to_json() -> None:
     assert d["frame_id"] == 3 and d["time_s"] == 1.25
     assert d["conductors"][0]["angle_deg"] == pytest.approx(90.0)
     assert d["objects"][0]["visible"] is True
+
+
+def _scene_free(world: World) -> World:
+    return replace(world, pads=(), pylons=(), conductors=(), objects=())
+
+
+@pytest.mark.parametrize("z_m", [0.3, 0.6, 1.5])
+def test_bilinear_ground_is_the_3_channel_warp(z_m: float) -> None:
+    # The renderer warps a BGRA copy of the level (faster); B, G, R must be OpenCV's
+    # 3-channel bilinear warp bit for bit.
+    from sitl.render_ground import ground_view
+
+    r = Renderer(_scene_free(_with_lighting(S2)), options=RenderOptions(ground_filter="linear"))
+    q = quat_from_euler(0.2, -0.1, 0.7)
+    pos = np.array([1.0, 0.4, z_m])
+    centre, r_wc = r.camera_pose(pos, q)
+    view = ground_view(centre, r_wc, r.k_inv, r.world.ground, len(r.levels), "linear",
+                       *r.size)
+    direct = cv2.warpPerspective(r.levels[view.level], view.matrix, r.size,
+                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                 borderMode=cv2.BORDER_REFLECT_101)
+    assert np.array_equal(r.render(pos, q, frame_id=0).image, direct)
+
+
+def test_objects_off_the_image_change_nothing() -> None:
+    # Objects entirely outside the view are skipped; near the edge they must still show.
+    with_obj = Renderer(_with_lighting(S2))
+    without = Renderer(_with_lighting(replace(S2, objects=())))
+    obj_y = S2.objects[0].position_m[1]
+    drawn = 0
+    for dy in np.linspace(-1.2, 1.2, 49):
+        pos = np.array([1.2, obj_y + dy, 1.5])
+        a = with_obj.render(pos, NORTH, frame_id=0)
+        b = without.render(pos, NORTH, frame_id=0).image
+        assert a.truth is not None
+        if a.truth.objects[0].visible:
+            drawn += not np.array_equal(a.image, b)
+        else:
+            assert np.array_equal(a.image, b)
+    assert drawn > 0
+
+
+@pytest.mark.parametrize("name", ["scenario2", "scenario2_low_light"])
+def test_frames_do_not_share_buffers(name: str) -> None:
+    # Callers keep frames (lists of images): a later frame must not overwrite them.
+    r = Renderer(load_world(world_path(name)))
+    first = r.render(INSPECT, NORTH, frame_id=0).image
+    kept = first.copy()
+    second = r.render(INSPECT + 0.1, NORTH, frame_id=1).image
+    assert not np.shares_memory(first, second)
+    assert np.array_equal(first, kept)
