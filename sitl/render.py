@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from missions.camera import CameraModel
-from missions.frames import quat_to_rotmat, rotmat_to_quat
+from missions.frames import rotmat_to_quat
 from missions.world import World
 from sitl.render_effects import ImageEffects, tone_bgr, tone_lut
 from sitl.render_ground import build_ground_texture, build_pyramid, ground_view, sky_polygon
@@ -88,6 +88,14 @@ class RenderedFrame:
     truth: FrameTruth | None
 
 
+def _rotmat(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """missions.frames.quat_to_rotmat in plain floats (the same operations, so the same
+    matrix): on numpy scalars it costs several microseconds a frame."""
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+                     [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+                     [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]])
+
+
 class Renderer:
     """Renders one world through one camera model; build once, render many frames."""
 
@@ -104,6 +112,9 @@ class Renderer:
         if not np.array_equal(lut, np.arange(256)):
             texture = cv2.LUT(texture, lut)
         self.levels = build_pyramid(texture)
+        # BGRA copies of the levels, made on first bilinear use: OpenCV's bilinear warp
+        # is ~1.6x faster on 4 channels than on 3 and gives the same B, G, R values.
+        self._levels_bgra: dict[int, np.ndarray] = {}
         self.scene = Scene(world, cam, lut, self.seed,
                            conductor_points=self.options.conductor_points)
         self.effects = ImageEffects(world.lighting, cam.width_px, cam.height_px, self.seed)
@@ -112,6 +123,13 @@ class Renderer:
         self.r_bc = cam.mount_rotmat()
         self.offset_b = np.asarray(cam.mount_offset_m, dtype=float)
         self.has_offset = bool(np.any(self.offset_b != 0.0))
+
+    def _level_bgra(self, level: int) -> np.ndarray:
+        out = self._levels_bgra.get(level)
+        if out is None:
+            out = cv2.cvtColor(self.levels[level], cv2.COLOR_BGR2BGRA)
+            self._levels_bgra[level] = out
+        return out
 
     def camera_pose(self, pos_enu: np.ndarray,
                     q_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,10 +141,11 @@ class Renderer:
         if not (all(map(math.isfinite, values)) and norm > 1e-9):
             raise ValueError(f"pose must be finite with a non-zero quaternion, got "
                              f"{pos.tolist()} {q.tolist()}")
-        r_wb = quat_to_rotmat(q / norm)
+        r_wb = _rotmat(*(v / norm for v in values[3:]))
         centre = pos + r_wb @ self.offset_b if self.has_offset else pos.copy()
-        floor = self.world.ground_height_m(centre[0], centre[1]) + self.options.min_clearance_m
-        if centre[2] < floor:
+        cx, cy, cz = centre.tolist()
+        floor = self.world.ground_height_m(cx, cy) + self.options.min_clearance_m
+        if cz < floor:
             centre[2] = floor
         return centre, r_wb @ self.r_bc
 
@@ -137,19 +156,25 @@ class Renderer:
         w, h = self.size
         view = ground_view(centre, r_wc, self.k_inv, self.world.ground, len(self.levels),
                            self.options.ground_filter, w, h)
-        flags = (cv2.INTER_LINEAR if view.linear else cv2.INTER_NEAREST) | cv2.WARP_INVERSE_MAP
-        img = cv2.warpPerspective(self.levels[view.level], view.matrix, (w, h), flags=flags,
-                                  borderMode=cv2.BORDER_REFLECT_101)
+        if view.linear:
+            img = cv2.cvtColor(cv2.warpPerspective(
+                self._level_bgra(view.level), view.matrix, (w, h),
+                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                borderMode=cv2.BORDER_REFLECT_101), cv2.COLOR_BGRA2BGR)
+        else:
+            img = cv2.warpPerspective(self.levels[view.level], view.matrix, (w, h),
+                                      flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                                      borderMode=cv2.BORDER_REFLECT_101)
         if view.sky_line is not None:
             poly = sky_polygon(view.sky_line, w, h)
             if poly is not None:
                 cv2.fillConvexPoly(img, np.round(poly * 16).astype(np.int32), self.sky_bgr,
                                    cv2.LINE_AA, 4)
-        pc, uv = self.scene.to_camera(centre, r_wc)
-        wires = self.scene.wire_views(pc)
-        self.scene.draw(img, pc, uv, centre, wires)
+        proj = self.scene.to_camera(centre, r_wc)
+        wires = self.scene.wire_views(proj.pc)
+        self.scene.draw(img, proj, centre, wires)
         if self.effects.active:
-            self.effects.apply(img, frame_id)
+            img = self.effects.apply(img, frame_id)
         truth = None
         if with_truth:
             q = rotmat_to_quat(r_wc)
@@ -158,5 +183,5 @@ class Renderer:
                 camera_pos_enu=(float(centre[0]), float(centre[1]), float(centre[2])),
                 camera_q_wxyz=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
                 conductors=tuple(self.scene.conductor_truth(wires)),
-                objects=tuple(self.scene.object_truth(pc, uv)))
+                objects=tuple(self.scene.object_truth(proj.pc, proj.uv)))
         return RenderedFrame(image=img, truth=truth)
