@@ -338,8 +338,10 @@ def test_saturation_validation(bad: dict) -> None:
 
 
 def test_one_vehicle_path_is_the_batch_arithmetic() -> None:
-    """(3,) inputs take a scalar path: it must give the (n, 3) path's values exactly,
-    including the denominator floor (|xi_dot| near and past M) and exact zeros."""
+    """(3,) inputs take a scalar path: it must give the (n, 3) path's values, including
+    the denominator floor (|xi_dot| near and past M) and exact zeros. Exactly, but for
+    u's powers: numpy's array power is SIMD code on CPUs that have it (SVML on AVX-512),
+    Python's is libm's, and the two may differ in the last bit (and u sums them)."""
     rng = np.random.default_rng(5)
     n = 2000
     r = rng.normal(0.0, 1.0, (n, 3))
@@ -350,6 +352,7 @@ def test_one_vehicle_path_is_the_batch_arithmetic() -> None:
     batch = virtual_control_terms(r, r_dot, r_ddot, xi, xi_dot)
     for i in range(n):
         one = virtual_control_terms(r[i], r_dot[i], r_ddot[i], xi[i], xi_dot[i])
-        for name in ("u_m_s2", "e_m", "e_dot_m_s", "gain", "gain_at_max"):
+        np.testing.assert_allclose(one.u_m_s2, batch.u_m_s2[i], rtol=1e-13, atol=1e-12)
+        for name in ("e_m", "e_dot_m_s", "gain", "gain_at_max"):
             np.testing.assert_array_equal(getattr(one, name), getattr(batch, name)[i])
     assert batch.gain_at_max.any() and (batch.e_m == 0.0).any()
