@@ -40,6 +40,7 @@ from missions.world import load_world, world_path
 from sitl.render import Renderer
 
 TARGET_SCENARIO2_X = 50.0
+CAMERA_HZ = 30.0  # the lockstep runner's default perception rate, passed explicitly
 
 BATCH = 2000
 
@@ -102,7 +103,8 @@ def scenario2(runs: int) -> None:
     mission = load_plan(scenario_path("scenario2"))
     world = load_world(world_path("scenario2"))
     scene = scene_from_world(world)
-    fly_finite_time(mission, scene, perception=camera_perception(world))  # warm up
+    fly_finite_time(mission, scene, perception=camera_perception(world),
+                    perception_rate_hz=CAMERA_HZ)  # warm up
     vision_x, oracle_x, render_ms, perceive_ms = [], [], [], []
     for _ in range(runs):
         start = time.perf_counter()
@@ -115,7 +117,8 @@ def scenario2(runs: int) -> None:
         Renderer.render, PerceptionPipeline.process = render, process
         try:
             start = time.perf_counter()
-            result = fly_finite_time(mission, scene, perception=camera_perception(world))
+            result = fly_finite_time(mission, scene, perception=camera_perception(world),
+                                     perception_rate_hz=CAMERA_HZ)
             vision_x.append(result.rows[-1]["time_s"] / (time.perf_counter() - start))
         finally:
             Renderer.render, PerceptionPipeline.process = originals
@@ -125,8 +128,15 @@ def scenario2(runs: int) -> None:
     print(f"lockstep Scenario 2, camera + vision: {x:.1f}x real time (median of {runs}; "
           f"min {min(vision_x):.1f}x, max {max(vision_x):.1f}x)")
     print(f"  baseline, ground-truth perception (same run): {base:.1f}x; ratio {x / base:.2f}")
+    frame_ms = statistics.median(render_ms) + statistics.median(perceive_ms)
     print(f"  per camera frame: render {statistics.median(render_ms):.2f} ms, perception "
           f"{statistics.median(perceive_ms):.2f} ms (medians)")
+    # What the frames alone allow: at N x real time a simulated second has 1000/N ms.
+    print(f"  the camera alone: {CAMERA_HZ:.0f} frames x {frame_ms:.2f} ms = "
+          f"{CAMERA_HZ * frame_ms:.1f} ms per simulated second, a ceiling of "
+          f"{1e3 / (CAMERA_HZ * frame_ms):.1f}x with the rest of the loop free "
+          f"({TARGET_SCENARIO2_X:.0f}x allows {1e3 / TARGET_SCENARIO2_X / CAMERA_HZ:.2f} ms "
+          "per frame)")
     verdict = "meets" if x >= TARGET_SCENARIO2_X else "misses"
     print(f"  {verdict} the {TARGET_SCENARIO2_X:.0f}x target")
 
