@@ -28,23 +28,24 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from companion.vision.components import clean_and_label
-from companion.vision.imageline import ImageLine
-from companion.vision.kernels import (
-    background_run,
-    blob_filter,
-    blob_stats,
-    conductor_hidden,
-    object_mask,
-    region_inside,
-    round_to_uint8,
+from companion.vision.band_scan import (
+    C_AREA,
+    C_BX,
+    C_CONF,
+    C_CONTRAST,
+    C_CX,
+    C_CY,
+    C_OCCL,
+    C_ON_LINE,
+    scan_band,
 )
+from companion.vision.imageline import ImageLine
+from companion.vision.kernels import region_inside, round_to_uint8
 from companion.vision.params import VisionParams
 
 
@@ -113,10 +114,6 @@ def _band_transform(line: ImageLine, factor: int, half_cols: int) -> np.ndarray:
                      [ny, dy, p1[1] - half_cols * ny]], dtype=np.float64)
 
 
-def _ramp(x: float, lo: float, hi: float) -> float:
-    return min(1.0, max(0.0, (x - lo) / (hi - lo)))
-
-
 def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int],
                    ridge: LineRidge, params: VisionParams) -> ObjectScan:
     """Objects in the band along ``ridge.line``; ``small_bgr`` is the work image.
@@ -166,16 +163,10 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
                       hw=max(0, round(0.5 * ridge.width_px / f - 0.5)),
                       tol=max(0, round(params.object_column_tol_px * factor / f)),
                       step=max(1, rows // _STAT_ROWS), width=width, height=height)
-    memo: list[np.ndarray] = []
-
-    def hidden() -> np.ndarray:
-        """Per band row, is the conductor hidden (computed once, when needed)."""
-        if not memo:
-            memo.append(conductor_hidden(bgr_band, g.c0, g.hw, int(ridge.polarity),
-                                         np.array(ridge.core_bgr, np.float64),
-                                         params.occlusion_residual_frac))
-        return memo[0]
-
+    hidden = _Hidden(args=(bgr_band, g.hw, int(ridge.polarity),
+                           np.array(ridge.core_bgr, np.float64),
+                           float(params.occlusion_residual_frac)),
+                     rows=np.zeros(rows, np.bool_), done=np.zeros(1, np.bool_))
     out, region, dist = _scan(g, valid, ridge, params, hidden, _NOTHING_EXPLAINED)
     if region is not None:
         # A region too big to be an object (the take-off pad) breaks the one-background-
@@ -211,80 +202,51 @@ class _BandGeometry:
 
 
 def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionParams,
-          hidden_rows: Callable[[], np.ndarray], explained: np.ndarray, *,
+          hidden: _Hidden, explained: np.ndarray, *,
           wire_only: bool = False) -> tuple[list[DetectedObject], np.ndarray | None,
                                             np.ndarray]:
     """Objects among the ``valid`` band pixels, with the background modelled on those
     pixels (and ``explained``, distances to another model, see kernels.object_mask;
     ``wire_only``: only blobs across the conductor's column); the regions too big to be
-    an object (a mask, None if none); the distances."""
-    band, f, c0, hw = g.band, g.f, g.c0, g.hw
-    cols = band.shape[1]
-    width, height = g.width, g.height
-    mask, seeds, dist, scale, bg = object_mask(
-        band, valid, g.tol, g.step, _Q, _Q_SIGMA, params.object_k_mad, params.object_k_mad_low,
-        params.object_min_diff, params.object_min_rel, c0, hw + 2 + g.tol, 2, explained)
-    # Opening: speckle and thin lines along the band (a shadow or wire that breaks
-    # its column's model somewhere) narrower than the smallest object go; a closing
-    # fills pinholes. The coarse grouping, for the size test: pieces of one big region
-    # cut apart by thin structures (the conductor and its shadow over a pad) are one
-    # region there.
+    an object (a mask, None if none); the distances.
+
+    The mask is opened (speckle and thin lines along the band, a shadow or wire that
+    breaks its column's model somewhere, narrower than the smallest object go) and
+    closed (pinholes); a coarse grouping, for the size test, makes the pieces of one big
+    region cut apart by thin structures (the conductor and its shadow over a pad) one
+    region. Components are tested for seeds, size, fill and elongation, then (the few
+    that pass) for being ground the column model missed: a blob whose colour is the
+    background of a run of columns elsewhere in the band (where a big region, the pad,
+    holds most of a column, that column's background is the region and the ground beside
+    it turns "anomalous"; runs of a few columns, so that a thin shadow's background does
+    not count, gaps of 2 bridged for the conductor and its shadow). Confidence: the
+    colour anomaly and the conductor's disappearance under the blob, two independent
+    pieces of evidence. All of it in one compiled call (band_scan.scan_band).
+    """
+    cols = g.band.shape[1]
+    f, width, height = g.f, g.width, g.height
     short = min(width, height)
     k_big = 2 * max(2, round(params.object_merge_frac * short / f)) + 1
-    (mask, n, labels, stats, cents, n_seeds, coarse_lab,
-     coarse_stats) = clean_and_label(mask, seeds, _OPEN_SE, _CLOSE_SE, _ellipse(k_big))
-    if n <= 1:
-        return [], None, dist
     min_side = params.object_min_frac * short / f
     max_side = params.object_max_frac * short / f
-    # Cheap tests on every component at once; the rest only for the few that pass.
-    todo = np.flatnonzero(blob_filter(
-        stats, n_seeds, params.object_min_seed_frac, min_side, max_side,
-        params.object_min_fill, params.object_max_elongation, cols)).tolist()
-    if not todo and int(stats[1:, 4].sum()) < 3 * _MIN_REGION_ROWS:
-        return [], None, dist  # nothing to test, too little for a region worth a model
-    big = np.maximum(coarse_stats[:, 2], coarse_stats[:, 3]) > max_side
-    big[0] = False
-    # (The region's own pixels: not what the closing bridged between them.)
-    region = big[coarse_lab] & (mask > 0) if big.any() else None
-    if not todo:
-        return [], region, dist
-    hidden = hidden_rows()  # conductor hidden per band row (for the occlusion test)
     margin = params.on_line_margin_frac * width / f + 0.5 * ridge.width_px / f
+    cands, region, has_region, dist = scan_band(
+        g.band, valid, explained,
+        (g.tol, g.step, _Q, _Q_SIGMA, float(params.object_k_mad),
+         float(params.object_k_mad_low), float(params.object_min_diff),
+         float(params.object_min_rel), g.c0, g.hw + 2 + g.tol, 2),
+        (_OPEN_SE, _CLOSE_SE, _ellipse(k_big)),
+        (float(params.object_min_seed_frac), min_side, max_side,
+         float(params.object_min_fill), float(params.object_max_elongation),
+         3 * _MIN_REGION_ROWS),
+        (float(params.object_k_mad_low), max(3, round(0.15 * cols)), margin, wire_only,
+         float(params.min_occlusion), float(params.object_k_mad),
+         float(params.object_min_confidence)),
+        hidden.args, hidden.rows, hidden.done)
     m = g.m
     out: list[DetectedObject] = []
-    for i in todo:
-        bx, by, bw, bh, area = (int(v) for v in stats[i])
-        mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
-                                                         scale, coarse_lab)
-        if big[cl]:
-            continue  # part of a region too big to be a foreign object
-        # Colour distance over the texture level of its columns (a z-score of sorts).
-        contrast = mean_dist / max(mean_scale, 1e-6)
-        # Where a big region (the pad) holds most of a column, that column's background
-        # is the region and the ground beside it turns "anomalous": a blob whose colour
-        # is the background of a run of columns elsewhere in the band is ground seen
-        # where the column model picked something else, not a foreign object. (Runs of
-        # a few columns: a thin shadow's background does not count.)
-        # (The conductor and its shadow cut a run of ground columns: gaps of 2 bridged.)
-        if (background_run(bg, blob_bgr, scale, params.object_k_mad_low, 2)
-                >= max(3, round(0.15 * cols))):
-            continue
-        overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
-        if wire_only and not overlaps:
-            continue
-        occl = float(hidden[by:by + bh].mean()) if overlaps else 0.0
-        on_line = overlaps and occl >= params.min_occlusion
-        k = params.object_k_mad
-        # Two independent pieces of evidence: the colour anomaly, and the conductor
-        # disappearing under the blob (something on the line interrupts it).
-        colour_conf = _ramp(contrast, k, 1.5 * k)
-        occl_conf = _ramp(occl, params.min_occlusion, 0.8) if on_line else 0.0
-        conf = 1.0 - (1.0 - colour_conf) * (1.0 - occl_conf)
-        conf *= _ramp(area / (bw * bh), params.object_min_fill, 0.6)
-        conf *= _ramp(min(bw, bh), min_side, 2.0 * min_side)
-        if conf < params.object_min_confidence:
-            continue
+    for row in cands.tolist():
+        bx, by, bw, bh, area = (int(v) for v in row[C_BX:C_AREA + 1])
         # Band box corners -> full-resolution image box.
         corners = np.array([[bx - 0.5, by - 0.5], [bx + bw - 0.5, by - 0.5],
                             [bx - 0.5, by + bh - 0.5], [bx + bw - 0.5, by + bh - 0.5]])
@@ -294,7 +256,7 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
         v0 = max(0.0, float(uv[:, 1].min()))
         u1 = min(width - 1.0, float(uv[:, 0].max()))
         v1 = min(height - 1.0, float(uv[:, 1].max()))
-        cx, cy = cents[i]
+        cx, cy = row[C_CX], row[C_CY]
         cw = np.array([cx, cy]) @ m[:, :2].T + m[:, 2]
         cu, cv = (float(cw[0]) + 0.5) * f - 0.5, (float(cw[1]) + 0.5) * f - 0.5
         x0, y0 = math.floor(u0 + 0.5), math.floor(v0 + 0.5)
@@ -302,11 +264,22 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
         clipped = min(u0, v0) <= f or u1 >= width - 1.0 - f or v1 >= height - 1.0 - f
         out.append(DetectedObject(
             x=x0, y=y0, w=max(1, math.floor(u1 + 0.5) - x0 + 1),
-            h=max(1, math.floor(v1 + 0.5) - y0 + 1), on_line=bool(on_line),
-            confidence=float(conf), centre_px=(cu, cv), along_px=float(bh * f),
-            across_px=float(bw * f), offset_px=float((cx - c0) * f), occlusion=occl,
-            contrast=float(contrast), area_px=int(area * f * f), clipped=bool(clipped)))
-    return out, region, dist
+            h=max(1, math.floor(v1 + 0.5) - y0 + 1), on_line=bool(row[C_ON_LINE]),
+            confidence=row[C_CONF], centre_px=(cu, cv), along_px=float(bh * f),
+            across_px=float(bw * f), offset_px=float((cx - g.c0) * f),
+            occlusion=row[C_OCCL], contrast=row[C_CONTRAST], area_px=int(area * f * f),
+            clipped=bool(clipped)))
+    return out, (region if has_region else None), dist
+
+
+@dataclass(frozen=True)
+class _Hidden:
+    """Per band row, is the conductor hidden: computed by the first scan that needs it
+    (``rows``, valid once ``done[0]``), from ``args`` (kernels.conductor_hidden's)."""
+
+    args: tuple
+    rows: np.ndarray
+    done: np.ndarray
 
 
 _Q, _Q_SIGMA = 0.2, 0.253  # quantile of |x| and its value for a unit normal

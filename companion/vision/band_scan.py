@@ -1,0 +1,131 @@
+"""One scan of the object band in one compiled call (numba).
+
+What ``objects._scan`` does for one background model of the band: the anomaly mask
+(``kernels.object_mask``), its morphology and labelling (``components.clean_and_label``),
+the tests on each component and the confidence of the ones that pass. In Python these
+were a dozen calls per scan, each converting a handful of small arrays: at QVGA the
+band is a few thousand pixels, and the calls cost more than the work. The arithmetic is
+the Python code's, operation for operation (detections identical).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from companion.vision.components import clean_and_label
+from companion.vision.kernels import (
+    background_run,
+    blob_filter,
+    blob_stats,
+    conductor_hidden,
+    object_mask,
+)
+
+# Columns of the candidate rows scan_band returns.
+C_BX, C_BY, C_BW, C_BH, C_AREA, C_CX, C_CY, C_CONF, C_OCCL, C_CONTRAST, C_ON_LINE = range(11)
+N_COLUMNS = 11
+
+
+@numba.njit(cache=True)
+def _ramp(x: float, lo: float, hi: float) -> float:
+    return min(1.0, max(0.0, (x - lo) / (hi - lo)))
+
+
+@numba.njit(cache=True)
+def scan_band(band: np.ndarray, valid: np.ndarray, explained: np.ndarray,
+              mask_args: tuple, morph: tuple, blob_args: tuple, conf_args: tuple,
+              hidden_args: tuple, hidden: np.ndarray, hidden_done: np.ndarray):
+    """The band scanned with its background modelled on the ``valid`` pixels.
+
+    mask_args: (tol, step, q, q_sigma, k_seed, k_low, min_diff, min_rel, c0, reach, win)
+    as ``object_mask``'s; morph: (open, close, coarse) structuring elements;
+    blob_args: (min_seed_frac, min_side, max_side, min_fill, max_elongation,
+    min_region_px); conf_args: (k_low, run_min, margin, wire_only, min_occlusion, k_mad,
+    min_confidence); hidden_args: (bgr_band, hw, polarity, wire_bgr, residual_frac) for
+    ``conductor_hidden``, computed into ``hidden`` the first time a component needs it
+    (``hidden_done[0]`` says it is there).
+
+    Returns (candidates (K, N_COLUMNS) float64 in label order, the region too big to be
+    an object (bool, the band's shape), whether there is one, the distances).
+    """
+    tol, step, q, q_sigma, k_seed, k_low, min_diff, min_rel, c0, reach, win = mask_args
+    mask, seeds, dist, scale, bg = object_mask(band, valid, tol, step, q, q_sigma, k_seed,
+                                               k_low, min_diff, min_rel, c0, reach, win,
+                                               explained)
+    r_n, c_n = mask.shape
+    none = np.zeros((0, N_COLUMNS))
+    no_region = np.zeros((0, 0), np.bool_)
+    (mask, n, labels, stats, cents, n_seeds, coarse_lab,
+     coarse_stats) = clean_and_label(mask, seeds, morph[0], morph[1], morph[2])
+    if n <= 1:
+        return none, no_region, False, dist
+    min_seed_frac, min_side, max_side, min_fill, max_elongation, min_region_px = blob_args
+    keep = blob_filter(stats, n_seeds, min_seed_frac, min_side, max_side, min_fill,
+                       max_elongation, c_n)
+    n_todo = 0
+    area_sum = 0
+    for i in range(1, n):
+        n_todo += keep[i]
+        area_sum += stats[i, 4]
+    if n_todo == 0 and area_sum < min_region_px:
+        return none, no_region, False, dist  # too little for a region worth a model
+    big = np.zeros(coarse_stats.shape[0], np.bool_)
+    any_big = False
+    for j in range(1, coarse_stats.shape[0]):
+        big[j] = max(coarse_stats[j, 2], coarse_stats[j, 3]) > max_side
+        any_big = any_big or big[j]
+    # (The region's own pixels: not what the closing bridged between them.)
+    region = np.zeros((r_n, c_n), np.bool_) if any_big else no_region
+    if any_big:
+        for r in range(r_n):
+            for c in range(c_n):
+                region[r, c] = big[coarse_lab[r, c]] and mask[r, c] > 0
+    if n_todo == 0:
+        return none, region, any_big, dist
+    if not hidden_done[0]:
+        bgr_band, hw, polarity, wire_bgr, residual_frac = hidden_args
+        hidden[:] = conductor_hidden(bgr_band, c0, hw, polarity, wire_bgr, residual_frac)
+        hidden_done[0] = True
+    k_bg, run_min, margin, wire_only, min_occlusion, k, min_confidence = conf_args
+    out = np.zeros((n_todo, N_COLUMNS))
+    n_out = 0
+    for i in range(1, n):
+        if not keep[i]:
+            continue
+        bx, by, bw, bh, area = stats[i, 0], stats[i, 1], stats[i, 2], stats[i, 3], stats[i, 4]
+        mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
+                                                         scale, coarse_lab)
+        if big[cl]:
+            continue  # part of a region too big to be a foreign object
+        # Colour distance over the texture level of its columns (a z-score of sorts).
+        contrast = mean_dist / max(mean_scale, 1e-6)
+        # Ground seen where the column model picked something else (objects._scan).
+        if background_run(bg, blob_bgr, scale, k_bg, 2) >= run_min:
+            continue
+        overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
+        if wire_only and not overlaps:
+            continue
+        occl = 0.0
+        if overlaps:
+            n_hidden = 0
+            for r in range(by, by + bh):
+                n_hidden += hidden[r]
+            occl = n_hidden / bh
+        on_line = overlaps and occl >= min_occlusion
+        # Two independent pieces of evidence: the colour anomaly, and the conductor
+        # disappearing under the blob (something on the line interrupts it).
+        colour_conf = _ramp(contrast, k, 1.5 * k)
+        occl_conf = _ramp(occl, min_occlusion, 0.8) if on_line else 0.0
+        conf = 1.0 - (1.0 - colour_conf) * (1.0 - occl_conf)
+        conf *= _ramp(area / (bw * bh), min_fill, 0.6)
+        conf *= _ramp(min(bw, bh), min_side, 2.0 * min_side)
+        if conf < min_confidence:
+            continue
+        row = out[n_out]
+        row[C_BX], row[C_BY], row[C_BW], row[C_BH], row[C_AREA] = bx, by, bw, bh, area
+        row[C_CX], row[C_CY] = cents[i, 0], cents[i, 1]
+        row[C_CONF], row[C_OCCL], row[C_CONTRAST] = conf, occl, contrast
+        row[C_ON_LINE] = on_line
+        n_out += 1
+    return out[:n_out], region, any_big, dist
