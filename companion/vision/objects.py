@@ -140,13 +140,14 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
                           borderMode=cv2.BORDER_REPLICATE)
     band = cv2.GaussianBlur(band, (3, 3), 0)
     h_w, w_w = small_bgr.shape[:2]
-    corners = np.array([[0.0, 0.0, 1.0], [cols - 1.0, 0.0, 1.0], [0.0, rows - 1.0, 1.0],
-                        [cols - 1.0, rows - 1.0, 1.0]]) @ m.T
-    if (corners.min() >= 0.0 and corners[:, 0].max() <= w_w - 1
-            and corners[:, 1].max() <= h_w - 1):
+    (m00, m01, m02), (m10, m11, m12) = m.tolist()
+    corner_uv = [(m00 * x + m01 * y + m02, m10 * x + m11 * y + m12)
+                 for x, y in ((0.0, 0.0), (cols - 1.0, 0.0), (0.0, rows - 1.0),
+                              (cols - 1.0, rows - 1.0))]
+    if all(0.0 <= u <= w_w - 1 and 0.0 <= v <= h_w - 1 for u, v in corner_uv):
         valid = np.ones((rows, cols), bool)  # the whole band lies inside the image
     else:
-        inside = cv2.warpAffine(np.full((h_w, w_w), 255, np.uint8), m, (cols, rows),
+        inside = cv2.warpAffine(_opaque(h_w, w_w), m, (cols, rows),
                                 flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         valid = inside > 0
@@ -306,6 +307,14 @@ _MIN_REGION_ROWS, _MIN_REGION_FRAC = 12, 1.0 / 3.0
 _NOTHING_EXPLAINED = np.zeros((0, 0), np.uint8)
 _OPEN_SE = np.ones((1, 3), np.uint8)
 _CLOSE_SE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+
+
+@functools.cache
+def _opaque(height: int, width: int) -> np.ndarray:
+    """An all-255 image (read-only): warped with the band, its zeros are outside."""
+    img = np.full((height, width), 255, np.uint8)
+    img.setflags(write=False)
+    return img
 
 
 @functools.cache
