@@ -21,12 +21,17 @@ Modules: ``imageline`` (normal form, clipping), ``params`` (VisionParams), ``lin
 (Hough candidates, scoring, ranking), ``profiles`` (cross-profile ridge test and line
 fit), ``objects`` (foreign objects in a band along the line), ``pipeline``
 (``detect``), ``kernels`` (the compiled inner loops: cross-profile fit, band background;
-numba, cached next to the source), ``geometry`` (world quantities from a pose),
+numba, cached in missions.numba_cache's directory), ``geometry`` (world quantities from a pose),
 ``tracking`` (LineTracker,
 ObjectDebouncer), ``overlay`` (annotated frames), ``sources`` (SITL stream and
 cv2.VideoCapture frame sources), ``__main__`` (CLI). Scoring against the renderer's
 truth needs the SITL, so it lives outside: ``lockstep.vision_score``.
 """
+
+# ruff: noqa: E402 (the cache directory is set before the imports that load kernels)
+from missions.numba_cache import configure as _configure_numba_cache
+
+_configure_numba_cache()  # see missions.numba_cache
 
 from companion.vision.geometry import (
     DEFAULT_LINE_HEIGHT_M,

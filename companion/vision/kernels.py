@@ -3,8 +3,9 @@
 The cross-profile fit and the band's per-column background are loops over a few
 thousand samples with medians and small sorts: as numpy they are a few hundred tiny
 array operations per frame, whose call overhead dominates; compiled they are one call
-each. ``cache=True`` keeps the machine code next to this file; nothing here calls into
-other modules, so numba's own cache invalidation (by this file's timestamp) is enough.
+each. ``cache=True``: the machine code is kept in ``missions.numba_cache``'s directory,
+keyed by every compiled source, since ``band_scan`` compiles these functions into its
+own (numba alone would only notice edits to band_scan.py).
 The numpy-level meaning of each output is documented in ``profiles.py`` and
 ``objects.py``.
 """
