@@ -91,7 +91,7 @@ def processes() -> Iterator[list[Process]]:
 
 def status_value(page, row: str) -> str:
     """Text of a row of the page's Vehicle status table ("" while it is not shown)."""
-    text = page.inner_text("body", timeout=10000)
+    text = page.inner_text("body", timeout=30000)  # two software-WebGL pages on 2 cores
     m = re.search(rf"^{row}\t(.*?)(?=\n[^\n\t]+\t|\Z)", text, re.MULTILINE | re.DOTALL)
     return m.group(1) if m else ""
 
@@ -135,7 +135,8 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path)
     from playwright.sync_api import sync_playwright
 
     ARTIFACTS.mkdir(exist_ok=True)
-    sitl = start_sitl("--world", "scenario2", "--speedup", "2")
+    sitl = start_sitl("--world", "scenario2")  # real time: the page, the vision and the
+    # SITL share two cores in CI, and at 2x a starved companion trips the offboard failsafe
     ports = sitl.ports
     gcs = Process("-m", "gcs", "--instance", str(sitl.instance), "--world", "scenario2",
                   "--port", str(free_tcp_port()))
