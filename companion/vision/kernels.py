@@ -84,17 +84,16 @@ def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, flo
 
 
 @numba.njit(cache=True)
-def station_maps(ends: np.ndarray, normals: np.ndarray, m: int, t: int, margin: float,
-                 width: int, height: int):
+def station_maps(lines: np.ndarray, m: int, t: int, margin: float, width: int, height: int):
     """Where the cross profiles of K lines are sampled (see profiles.measure_lines).
 
-    ends (K, 4) x1, y1, x2, y2; normals (K, 2). M stations spaced evenly along each
+    lines (K, 6): ends x1, y1, x2, y2 and unit normal nx, ny. M stations spaced evenly along each
     line, ``margin`` in from its ends; at each, 2t + 1 samples along the normal.
     Returns x (K, M) station positions along each line about its middle, base
     (K, M, 2) station points, valid (K, M) profile inside the image, and
     the remap maps (K M, 2t + 1) float32 of x and y.
     """
-    k_n = ends.shape[0]
+    k_n = lines.shape[0]
     s_n = 2 * t + 1
     s = np.empty((k_n, m))
     x = np.empty((k_n, m))
@@ -103,16 +102,16 @@ def station_maps(ends: np.ndarray, normals: np.ndarray, m: int, t: int, margin: 
     map_x = np.empty((k_n * m, s_n), np.float32)
     map_y = np.empty((k_n * m, s_n), np.float32)
     for k in range(k_n):
-        dx, dy = ends[k, 2] - ends[k, 0], ends[k, 3] - ends[k, 1]
+        dx, dy = lines[k, 2] - lines[k, 0], lines[k, 3] - lines[k, 1]
         length = np.sqrt(dx * dx + dy * dy)
         den = max(length, 1e-9)
         dx, dy = dx / den, dy / den
         pitch = max(length - 2.0 * margin, 1.0) / m
-        nx, ny = normals[k, 0], normals[k, 1]
+        nx, ny = lines[k, 4], lines[k, 5]
         for j in range(m):
             sj = margin + (j + 0.5) * pitch
             s[k, j] = sj
-            bx, by = ends[k, 0] + sj * dx, ends[k, 1] + sj * dy
+            bx, by = lines[k, 0] + sj * dx, lines[k, 1] + sj * dy
             base[k, j, 0], base[k, j, 1] = bx, by
             ok = True
             for e in (-t, t):
@@ -130,47 +129,78 @@ def station_maps(ends: np.ndarray, normals: np.ndarray, m: int, t: int, margin: 
 
 
 @numba.njit(cache=True)
-def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, src: np.ndarray,
-              polarity: np.ndarray, w_max: int, gap: int, flank: int, rad: int,
-              fit_tol: float):
-    """Cross-profile ridge fit of K candidates (see profiles.measure_lines).
+def _ridge_colours(samples: np.ndarray, li: int, a_st: np.ndarray, w: int, good: np.ndarray,
+                   gap: int, flank: int, row: np.ndarray, cs: np.ndarray, bc: np.ndarray,
+                   bs: np.ndarray) -> None:
+    """Median colour (BGR) of the ridge core (into row[12:15]) and of its flanks (into
+    row[15:18]) over the good stations of line li, NaN where it cannot be measured."""
+    m_n, s_n = samples.shape[1], samples.shape[2]
+    for ch in range(3):
+        n = 0
+        for m in range(m_n):
+            if not good[m]:
+                continue
+            for s in range(s_n):
+                cs[s + 1] = cs[s] + samples[li, m, s, ch]
+            a = a_st[m]
+            bc[n] = _box(cs, a, w)
+            bs[n] = 0.5 * (_box(cs, a - gap - flank, flank) + _box(cs, a + w + gap, flank))
+            n += 1
+        row[12 + ch] = _median(bc, n)
+        row[15 + ch] = _median(bs, n)
+    # A colour with a channel missing is no colour.
+    for side in (12, 15):
+        if not (np.isfinite(row[side]) and np.isfinite(row[side + 1])
+                and np.isfinite(row[side + 2])):
+            row[side], row[side + 1], row[side + 2] = np.nan, np.nan, np.nan
 
-    grey (L, M, S) float32 samples across L lines at M stations; valid (L, M); x (L, M)
-    station positions about the middle; candidate k is line src[k] measured with
-    polarity[k]: 0 (either), +1 (bright ridges only) or -1 (dark only) (a line is
-    measured once per polarity without copying its samples). Returns per candidate: width,
-    polarity, contrast, noise, alpha, beta, rms, n_fit; per station: good, core start.
+
+@numba.njit(cache=True)
+def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: np.ndarray,
+                   base: np.ndarray, lines: np.ndarray, both_polarities: bool, colour: bool,
+                   w_max: int, gap: int, flank: int, rad: int, fit_tol: float,
+                   min_valid: int) -> np.ndarray:
+    """Cross-profile ridge fit of L lines (see profiles.measure_lines).
+
+    grey (L, M, S) float32 and samples (L, M, S, 3) float32 BGR across L lines at M
+    stations; valid (L, M); x (L, M) station positions about the middle, base (L, M, 2)
+    station points, lines (L, 6) as station_maps. Candidate k is line k measured with
+    either polarity, or with ``both_polarities`` line k // 2 as a bright (k even) and
+    as a dark (k odd) ridge (one line's samples serve both).
+
+    Returns (K, 18) per candidate: measured (1.0, else 0.0: too few valid stations or
+    fitted centres), polarity, width, contrast, noise, snr, coverage, rms residual, the
+    fitted line's ends at the first and last station (u1, v1, u2, v2), core BGR, flank
+    BGR (NaN x 3 without ``colour`` or where not measured).
     """
-    k_n = src.shape[0]
-    m_n, s_n = grey.shape[1], grey.shape[2]
+    l_n, m_n, s_n = grey.shape
+    k_n = 2 * l_n if both_polarities else l_n
     t = (s_n - 1) // 2
-    best_w = np.ones(k_n, np.int64)
-    best_p = np.ones(k_n, np.int64)
-    contrast = np.zeros(k_n)
-    noise = np.full(k_n, 0.5)
-    alpha = np.full(k_n, np.nan)
-    beta = np.zeros(k_n)
-    rms = np.zeros(k_n)
-    n_fit = np.zeros(k_n)
-    good = np.zeros((k_n, m_n), np.bool_)
-    a_st = np.zeros((k_n, m_n), np.int64)
+    out = np.zeros((k_n, 18))
+    out[:, 12:] = np.nan
     buf = np.empty(m_n)
     med = np.empty(s_n)
     cmed = np.zeros(s_n + 1)
     cs = np.zeros(s_n + 1)
     c_st = np.zeros(m_n)
+    a_st = np.zeros(m_n, np.int64)
+    good = np.zeros(m_n, np.bool_)
     centre = np.zeros(m_n)
     dlr = np.zeros(m_n)
     wf = np.zeros(m_n)
+    bc = np.empty(m_n)
+    bs = np.empty(m_n)
     med_line = -1  # the line whose median profile med holds
     for k in range(k_n):
-        li = src[k]
+        li = k // 2 if both_polarities else k
+        pol_in = (1 if k % 2 == 0 else -1) if both_polarities else 0
+        row = out[k]
         # Median profile over the valid stations.
         n_ok = 0
         for m in range(m_n):
             if valid[li, m]:
                 n_ok += 1
-        if n_ok == 0:
+        if n_ok < min_valid:
             continue
         if li != med_line:  # (a line measured once per polarity: its profile is one)
             for s in range(s_n):
@@ -180,16 +210,15 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, src: np.ndarra
             med_line = li
         # Best (polarity, width, start); ties keep the first (bright, narrow, left).
         best = -np.inf
-        bw, ba, bp = 1, gap + flank, (polarity[k] if polarity[k] != 0 else 1)
+        bw, ba, bp = 1, gap + flank, (pol_in if pol_in != 0 else 1)
         for pol in (1, -1):
-            if polarity[k] != 0 and pol != polarity[k]:
+            if pol_in != 0 and pol != pol_in:
                 continue
             for w in range(1, w_max + 1):
                 for a in range(gap + flank, s_n - w - gap - flank + 1):
                     r = _ridge(cmed, a, w, pol, gap, flank)
                     if r > best:
                         best, bw, ba, bp = r, w, a, pol
-        best_w[k], best_p[k] = bw, bp
         lo_a = gap + flank
         hi_a = s_n - bw - gap - flank
         a0 = max(lo_a, ba - rad)
@@ -212,18 +241,20 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, src: np.ndarra
                 if den < -1e-6:
                     frac = min(0.5, max(-0.5, 0.5 * (r_lo - r_hi) / den))
             c_st[m] = rb
-            a_st[k, m] = ja
+            a_st[m] = ja
             centre[m] = ja + frac + 0.5 * (bw - 1) - t
             dlr[m] = _box(cs, ja - gap - flank, flank) - _box(cs, ja + bw + gap, flank)
         con = _median_where(c_st, valid[li], buf)
         mid = _median_where(dlr, valid[li], buf)
         mad = _median_where(np.abs(dlr - mid), valid[li], buf)
         nz = max(1.4826 * mad / np.sqrt(2.0), 0.5)
-        contrast[k], noise[k] = con, nz
         thr = max(3.0 * nz, 0.4 * con, 1.5)
+        n_good = 0
         for m in range(m_n):
-            good[k, m] = valid[li, m] and c_st[m] >= thr
-            wf[m] = 1.0 if good[k, m] else 0.0
+            good[m] = valid[li, m] and c_st[m] >= thr
+            wf[m] = 1.0 if good[m] else 0.0
+            if good[m]:
+                n_good += 1
         # Robust line fit of the centres: t = alpha + beta * x, one outlier pass.
         al, be, sw = _wls(x[li], centre, wf)
         if np.isnan(al):
@@ -233,45 +264,22 @@ def ridge_fit(grey: np.ndarray, valid: np.ndarray, x: np.ndarray, src: np.ndarra
             if abs(centre[m] - (al + be * x[li, m])) > tol:
                 wf[m] = 0.0
         al, be, sw = _wls(x[li], centre, wf)
-        if np.isnan(al):
+        if not (sw >= 3 and np.isfinite(al)):
             continue
         ss = 0.0
         for m in range(m_n):
             ss += wf[m] * (centre[m] - (al + be * x[li, m])) ** 2
-        alpha[k], beta[k], n_fit[k] = al, be, sw
-        rms[k] = np.sqrt(ss / max(sw, 1.0))
-    return best_w, best_p, contrast, noise, alpha, beta, rms, n_fit, good, a_st
-
-
-@numba.njit(cache=True)
-def ridge_colours(samples: np.ndarray, src: np.ndarray, a_st: np.ndarray,
-                  best_w: np.ndarray, good: np.ndarray, gap: int, flank: int):
-    """Median colour (BGR) of the ridge core and of its flanks over the good stations
-    (samples (L, M, S, 3) of the lines, candidate k on line src[k], as ridge_fit)."""
-    k_n = src.shape[0]
-    m_n, s_n = samples.shape[1], samples.shape[2]
-    core = np.full((k_n, 3), np.nan)
-    side = np.full((k_n, 3), np.nan)
-    bc = np.empty(m_n)
-    bs = np.empty(m_n)
-    cs = np.zeros(s_n + 1)
-    for k in range(k_n):
-        w = best_w[k]
-        for ch in range(3):
-            n = 0
-            for m in range(m_n):
-                if not good[k, m]:
-                    continue
-                for s in range(s_n):
-                    cs[s + 1] = cs[s] + samples[src[k], m, s, ch]
-                a = a_st[k, m]
-                bc[n] = _box(cs, a, w)
-                bs[n] = 0.5 * (_box(cs, a - gap - flank, flank) + _box(cs, a + w + gap, flank))
-                n += 1
-            if n > 0:
-                core[k, ch] = _median(bc, n)
-                side[k, ch] = _median(bs, n)
-    return core, side
+        row[0], row[1], row[2] = 1.0, bp, bw
+        row[3], row[4], row[5] = con, nz, con / nz
+        row[6], row[7] = n_good / n_ok, np.sqrt(ss / max(sw, 1.0))
+        # The fitted line: the centre offsets along the normal at the end stations.
+        for j, col in ((0, 8), (m_n - 1, 10)):
+            off = al + be * x[li, j]
+            row[col] = base[li, j, 0] + off * lines[li, 4]
+            row[col + 1] = base[li, j, 1] + off * lines[li, 5]
+        if colour:
+            _ridge_colours(samples, li, a_st, bw, good, gap, flank, row, cs, bc, bs)
+    return out
 
 
 @numba.njit(cache=True)

@@ -17,14 +17,13 @@ the image width (``VisionParams.scale``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine
-from companion.vision.kernels import ridge_colours, ridge_fit, station_maps
+from companion.vision.kernels import ridge_profiles, station_maps
 from companion.vision.params import VisionParams
 
 _BGR_TO_GREY = np.array([0.114, 0.587, 0.299], dtype=np.float32)
@@ -72,56 +71,24 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
     gap = max(1, round(params.profile_gap_px * sc))
     flank = max(2, round(params.profile_flank_px * sc))
     w_max = max(3, min(round(params.profile_max_width_px * sc), 2 * t + 1 - 2 * (gap + flank)))
-    s_len = 2 * t + 1
-    k = len(lines)
-    ends = np.array([(ln.x1, ln.y1, ln.x2, ln.y2) for ln in lines])
-    normals = np.array([ln.normal for ln in lines])
-    x, base_pts, valid, map_x, map_y = station_maps(ends, normals, m, t, 2.0 * sc, width,
-                                                    height)
+    geometry = np.array([(ln.x1, ln.y1, ln.x2, ln.y2, *ln.normal) for ln in lines])
+    x, base_pts, valid, map_x, map_y = station_maps(geometry, m, t, 2.0 * sc, width, height)
     samples = cv2.remap(image_bgr, map_x, map_y, cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-    samples = samples.reshape(k, m, s_len, 3)
-    grey = samples @ _BGR_TO_GREY  # (K, M, S)
-    # Candidate i measures line src[i] (twice per line with both polarities).
-    if both_polarities:
-        src = np.repeat(np.arange(k), 2)
-        pol_in = np.tile(np.array([1, -1], np.int64), k)
-    else:
-        src = np.arange(k)
-        pol_in = np.zeros(k, np.int64)
-    n_valid = valid.sum(axis=1)
-    rad = max(2, round(3.0 * sc))
-    (best_w, best_p, contrast, noise, alpha, beta, rms, n_fit, good,
-     a_st) = ridge_fit(np.ascontiguousarray(grey), valid, x, src, pol_in, w_max, gap, flank,
-                       rad, 1.5 * sc)
-    if colour:
-        core_bgr, flank_bgr = ridge_colours(samples, src, a_st, best_w, good, gap, flank)
-    else:
-        core_bgr = flank_bgr = np.full((src.size, 3), np.nan)
-
+    samples = samples.reshape(len(lines), m, 2 * t + 1, 3)
+    grey = samples @ _BGR_TO_GREY  # (K, M, S); numpy's (BLAS) rounding, kept as it is
+    fits = ridge_profiles(grey, samples, valid, x, base_pts, geometry, both_polarities, colour,
+                          w_max, gap, flank, max(2, round(3.0 * sc)), 1.5 * sc,
+                          max(4, m // 3))
     out: list[ProfileFit | None] = []
-    min_valid = max(4, m // 3)
-    for i, li in enumerate(src.tolist()):
-        if n_valid[li] < min_valid or n_fit[i] < 3 or not math.isfinite(float(alpha[i])):
-            out.append(None)
-            continue
-        nx, ny = float(normals[li, 0]), float(normals[li, 1])
-        q = []
-        for jx in (0, m - 1):
-            off = float(alpha[i] + beta[i] * x[li, jx])
-            q.append((float(base_pts[li, jx, 0] + off * nx), float(base_pts[li, jx, 1] + off * ny)))
-        fitted = ImageLine.from_points(q[0], q[1], width, height)
+    for (measured, polarity, width_px, contrast, noise, snr, coverage, residual_px,
+         u1, v1, u2, v2, *bgr) in fits.tolist():
+        fitted = ImageLine.from_points((u1, v1), (u2, v2), width, height) if measured else None
         if fitted is None:
             out.append(None)
             continue
-        cov = float(good[i].sum() / max(n_valid[li], 1))
-        cb = tuple(core_bgr[i].tolist())
-        fb = tuple(flank_bgr[i].tolist())
-        nan3 = (math.nan, math.nan, math.nan)
         out.append(ProfileFit(
-            line=fitted, polarity=int(best_p[i]), width_px=float(best_w[i]),
-            contrast=float(contrast[i]), noise=float(noise[i]),
-            snr=float(contrast[i] / noise[i]), coverage=cov, residual_px=float(rms[i]),
-            core_bgr=cb if all(map(math.isfinite, cb)) else nan3,
-            flank_bgr=fb if all(map(math.isfinite, fb)) else nan3))
+            line=fitted, polarity=int(polarity), width_px=width_px, contrast=contrast,
+            noise=noise, snr=snr, coverage=coverage, residual_px=residual_px,
+            core_bgr=(bgr[0], bgr[1], bgr[2]), flank_bgr=(bgr[3], bgr[4], bgr[5])))
     return out
