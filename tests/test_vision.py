@@ -36,6 +36,7 @@ from companion.vision import (
     object_geometry,
 )
 from companion.vision.imageline import angle_difference_rad, line_difference
+from companion.vision.kernels import _column_medians, _sort_columns
 from companion.vision.overlay import draw_overlay
 from companion.vision.sources import (
     FrameSource,
@@ -425,6 +426,26 @@ def test_image_line_conventions() -> None:
     assert abs(a.theta_rad - b.theta_rad) > 3.0
     dth, drho = line_difference((a.rho_px, a.theta_rad), (b.rho_px, b.theta_rad), 320, 240)
     assert abs(math.degrees(dth)) < 1.0 and abs(drho) < 1.0
+
+
+def test_column_sort_network_sorts_and_takes_medians() -> None:
+    # The merge network is a sorting network for every n: it sorts all 0/1 inputs (the
+    # 0-1 principle), here exhaustively up to 12 rows, and random columns up to 40.
+    for n in range(13):
+        bits = np.arange(1 << n)
+        work = ((bits[None, :] >> np.arange(n)[:, None]) & 1).astype(float)
+        _sort_columns(work, n)
+        assert np.all(np.diff(work, axis=0) >= 0)
+    rng = np.random.default_rng(3)
+    for n in range(41):
+        work = np.round(rng.normal(100.0, 20.0, (n, 7)), 1)
+        out = np.empty(7)
+        _column_medians(work.copy(), n, out)
+        expect = np.median(work, axis=0) if n else np.full(7, np.nan)
+        np.testing.assert_array_equal(out, expect)
+        expect = np.sort(work, axis=0)
+        _sort_columns(work, n)
+        np.testing.assert_array_equal(work, expect)
 
 
 # --- temporal filters --------------------------------------------------------------------

@@ -37,17 +37,6 @@ def _median(buf: np.ndarray, n: int) -> float:
 
 
 @numba.njit(cache=True)
-def _median_where(values: np.ndarray, mask: np.ndarray, buf: np.ndarray) -> float:
-    """Median of values[mask] (1-D), using buf as scratch."""
-    n = 0
-    for i in range(values.shape[0]):
-        if mask[i]:
-            buf[n] = values[i]
-            n += 1
-    return _median(buf, n)
-
-
-@numba.njit(cache=True)
 def _box(cs: np.ndarray, a: int, n: int) -> float:
     return (cs[a + n] - cs[a]) / n
 
@@ -129,30 +118,77 @@ def station_maps(lines: np.ndarray, m: int, t: int, margin: float, width: int, h
 
 
 @numba.njit(cache=True)
-def _ridge_colours(samples: np.ndarray, li: int, a_st: np.ndarray, w: int, good: np.ndarray,
-                   gap: int, flank: int, row: np.ndarray, cs: np.ndarray, bc: np.ndarray,
-                   bs: np.ndarray) -> None:
-    """Median colour (BGR) of the ridge core (into row[12:15]) and of its flanks (into
-    row[15:18]) over the good stations of line li, NaN where it cannot be measured."""
-    m_n, s_n = samples.shape[1], samples.shape[2]
-    for ch in range(3):
-        n = 0
-        for m in range(m_n):
-            if not good[m]:
-                continue
-            for s in range(s_n):
-                cs[s + 1] = cs[s] + samples[li, m, s, ch]
-            a = a_st[m]
-            bc[n] = _box(cs, a, w)
-            bs[n] = 0.5 * (_box(cs, a - gap - flank, flank) + _box(cs, a + w + gap, flank))
-            n += 1
-        row[12 + ch] = _median(bc, n)
-        row[15 + ch] = _median(bs, n)
+def _sort_columns(work: np.ndarray, n: int) -> None:
+    """Sort the rows work[:n] column by column, in place.
+
+    Batcher's odd-even merge sort: one fixed sequence of compare-exchanges serves every
+    column (one pass sorts them all, vectorised across the columns, without the
+    mispredicted branches of a comparison sort). The sorted values are those of any
+    sort: the inputs here are finite and their zeros all of one sign.
+    """
+    c_n = work.shape[1]
+    p = 1
+    while p < n:
+        block = ~(2 * p - 1)  # i // (2 p) == j // (2 p): same bits outside 2 p - 1
+        k = p
+        while k >= 1:
+            j = k % p
+            while j + k < n:
+                for i in range(min(k, n - j - k)):
+                    lo, hi = i + j, i + j + k
+                    if lo & block == hi & block:
+                        for c in range(c_n):
+                            a, b = work[lo, c], work[hi, c]
+                            work[lo, c] = a if a < b else b
+                            work[hi, c] = b if a < b else a
+                j += 2 * k
+            k //= 2
+        p *= 2
+
+
+@numba.njit(cache=True)
+def _column_medians(work: np.ndarray, n: int, out: np.ndarray) -> None:
+    """out[c] = median of work[:n, c] for each column c (sorts work[:n]); NaN if n == 0."""
+    if n == 0:
+        out[:] = np.nan
+        return
+    _sort_columns(work, n)
+    for c in range(work.shape[1]):
+        out[c] = 0.5 * (work[(n - 1) // 2, c] + work[n // 2, c])
+
+
+@numba.njit(cache=True)
+def _window_mean(px: np.ndarray, ch: int, a: int, n: int) -> float:
+    """Mean of channel ch of px[a:a + n] (integers: the sum is exact, as the difference
+    of cumulative sums that ``_box`` takes)."""
+    acc = 0.0
+    for i in range(a, a + n):
+        acc += px[i, ch]
+    return acc / n
+
+
+@numba.njit(cache=True)
+def _ridge_colours(samples: np.ndarray, a_st: np.ndarray, w: int, good: np.ndarray, gap: int,
+                   flank: int, work: np.ndarray, out: np.ndarray) -> None:
+    """Median colour (BGR) of the ridge core (out[0:3]) and of its flanks (out[3:6]) over
+    the good stations of one line (samples (M, S, 3) uint8), NaN x 3 where a colour
+    cannot be measured."""
+    n = 0
+    for m in range(samples.shape[0]):
+        if not good[m]:
+            continue
+        a, px = a_st[m], samples[m]
+        for ch in range(3):
+            work[n, ch] = _window_mean(px, ch, a, w)
+            work[n, 3 + ch] = 0.5 * (_window_mean(px, ch, a - gap - flank, flank)
+                                     + _window_mean(px, ch, a + w + gap, flank))
+        n += 1
+    _column_medians(work, n, out)
     # A colour with a channel missing is no colour.
-    for side in (12, 15):
-        if not (np.isfinite(row[side]) and np.isfinite(row[side + 1])
-                and np.isfinite(row[side + 2])):
-            row[side], row[side + 1], row[side + 2] = np.nan, np.nan, np.nan
+    for side in (0, 3):
+        if not (np.isfinite(out[side]) and np.isfinite(out[side + 1])
+                and np.isfinite(out[side + 2])):
+            out[side], out[side + 1], out[side + 2] = np.nan, np.nan, np.nan
 
 
 @numba.njit(cache=True)
@@ -162,7 +198,7 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
                    min_valid: int) -> np.ndarray:
     """Cross-profile ridge fit of L lines (see profiles.measure_lines).
 
-    grey (L, M, S) float32 and samples (L, M, S, 3) float32 BGR across L lines at M
+    grey (L, M, S) float32 and samples (L, M, S, 3) uint8 BGR across L lines at M
     stations; valid (L, M); x (L, M) station positions about the middle, base (L, M, 2)
     station points, lines (L, 6) as station_maps. Candidate k is line k measured with
     either polarity, or with ``both_polarities`` line k // 2 as a bright (k even) and
@@ -178,7 +214,8 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
     t = (s_n - 1) // 2
     out = np.zeros((k_n, 18))
     out[:, 12:] = np.nan
-    buf = np.empty(m_n)
+    profiles = np.empty((m_n, s_n))  # the valid stations' profiles, to take medians of
+    per_station = np.empty((m_n, 6))  # the valid or good stations' values, likewise
     med = np.empty(s_n)
     cmed = np.zeros(s_n + 1)
     cs = np.zeros(s_n + 1)
@@ -188,14 +225,12 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
     centre = np.zeros(m_n)
     dlr = np.zeros(m_n)
     wf = np.zeros(m_n)
-    bc = np.empty(m_n)
-    bs = np.empty(m_n)
+    medians = np.empty(2)
     med_line = -1  # the line whose median profile med holds
     for k in range(k_n):
         li = k // 2 if both_polarities else k
         pol_in = (1 if k % 2 == 0 else -1) if both_polarities else 0
         row = out[k]
-        # Median profile over the valid stations.
         n_ok = 0
         for m in range(m_n):
             if valid[li, m]:
@@ -203,8 +238,14 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
         if n_ok < min_valid:
             continue
         if li != med_line:  # (a line measured once per polarity: its profile is one)
-            for s in range(s_n):
-                med[s] = _median_where(grey[li, :, s], valid[li], buf)
+            # Median profile over the valid stations.
+            n = 0
+            for m in range(m_n):
+                if valid[li, m]:
+                    for s in range(s_n):
+                        profiles[n, s] = grey[li, m, s]
+                    n += 1
+            _column_medians(profiles, n, med)
             for s in range(s_n):
                 cmed[s + 1] = cmed[s] + med[s]
             med_line = li
@@ -244,9 +285,21 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
             a_st[m] = ja
             centre[m] = ja + frac + 0.5 * (bw - 1) - t
             dlr[m] = _box(cs, ja - gap - flank, flank) - _box(cs, ja + bw + gap, flank)
-        con = _median_where(c_st, valid[li], buf)
-        mid = _median_where(dlr, valid[li], buf)
-        mad = _median_where(np.abs(dlr - mid), valid[li], buf)
+        # Medians over the valid stations: contrast, flank difference, then its spread.
+        n = 0
+        for m in range(m_n):
+            if valid[li, m]:
+                per_station[n, 0], per_station[n, 1] = c_st[m], dlr[m]
+                n += 1
+        _column_medians(per_station[:, :2], n, medians)
+        con, mid = medians[0], medians[1]
+        n = 0
+        for m in range(m_n):
+            if valid[li, m]:
+                per_station[n, 0] = abs(dlr[m] - mid)
+                n += 1
+        _column_medians(per_station[:, :1], n, medians)
+        mad = medians[0]
         nz = max(1.4826 * mad / np.sqrt(2.0), 0.5)
         thr = max(3.0 * nz, 0.4 * con, 1.5)
         n_good = 0
@@ -278,7 +331,7 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
             row[col] = base[li, j, 0] + off * lines[li, 4]
             row[col + 1] = base[li, j, 1] + off * lines[li, 5]
         if colour:
-            _ridge_colours(samples, li, a_st, bw, good, gap, flank, row, cs, bc, bs)
+            _ridge_colours(samples[li], a_st, bw, good, gap, flank, per_station, row[12:])
     return out
 
 

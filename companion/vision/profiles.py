@@ -74,9 +74,8 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
     geometry = np.array([(ln.x1, ln.y1, ln.x2, ln.y2, *ln.normal) for ln in lines])
     x, base_pts, valid, map_x, map_y = station_maps(geometry, m, t, 2.0 * sc, width, height)
     samples = cv2.remap(image_bgr, map_x, map_y, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-    samples = samples.reshape(len(lines), m, 2 * t + 1, 3)
-    grey = samples @ _BGR_TO_GREY  # (K, M, S); numpy's (BLAS) rounding, kept as it is
+                        borderMode=cv2.BORDER_REPLICATE).reshape(len(lines), m, 2 * t + 1, 3)
+    grey = samples.astype(np.float32) @ _BGR_TO_GREY  # (K, M, S); numpy's (BLAS) rounding
     fits = ridge_profiles(grey, samples, valid, x, base_pts, geometry, both_polarities, colour,
                           w_max, gap, flank, max(2, round(3.0 * sc)), 1.5 * sc,
                           max(4, m // 3))
