@@ -285,50 +285,50 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,
                          both_polarities=True)
     votes_each = [v for _, v in candidates for _ in (0, 1)]
-    scored: list[DetectedLine] = []
+    # (confidence before the parallelism terms, shadow score, votes, fit) per measured
+    # candidate: the DetectedLine is built once, with its final scores.
+    scored: list[tuple[float, float, int, ProfileFit]] = []
     for votes, fit in zip(votes_each, fits, strict=True):
-        if fit is None:
-            continue
-        conf, shadow = score_fit(fit, w, params)
-        scored.append(DetectedLine(
-            line=fit.line, confidence=conf, rank_score=conf, polarity=fit.polarity,
-            width_px=fit.width_px, contrast=fit.contrast, snr=fit.snr, coverage=fit.coverage,
-            residual_px=fit.residual_px, shadow_score=shadow, votes=votes, fit=fit))
-    scored.sort(key=lambda d: -d.confidence)
+        if fit is not None:
+            conf, shadow = score_fit(fit, w, params)
+            scored.append((conf, shadow, votes, fit))
+    scored.sort(key=lambda c: -c[0])
     # Candidates that converged onto the same ridge: keep the most confident.
     sc = params.scale(w)
-    kept: list[DetectedLine] = []
-    for d in scored:
+    kept: list[tuple[float, float, int, ProfileFit]] = []
+    for cand in scored:
+        d = cand[3]
         dup = False
-        for k in kept:
+        for other in kept:
+            k = other[3]
             if k.polarity != d.polarity:
                 continue
             # Within the kept ridge's width of it over the whole visible part.
-            gap = max(abs(k.line.signed_distance_px(d.x1, d.y1)),
-                      abs(k.line.signed_distance_px(d.x2, d.y2)))
+            gap = max(abs(k.line.signed_distance_px(d.line.x1, d.line.y1)),
+                      abs(k.line.signed_distance_px(d.line.x2, d.line.y2)))
             if gap < max(2.0 * sc, k.width_px):
                 dup = True
                 break
         if not dup:
-            kept.append(d)
+            kept.append(cand)
     if not kept:
         return []
     half_diag = 0.5 * math.hypot(w, h)
     cx, cy = 0.5 * (w - 1), 0.5 * (h - 1)
     par = math.radians(params.parallel_tol_deg)
-    bright = [d for d in kept if d.polarity > 0 and d.confidence >= params.min_confidence]
+    bright = [c[3] for c in kept if c[3].polarity > 0 and c[0] >= params.min_confidence]
     # The reference conductor (direction, width): the best bright line if there is one
     # (a dark line next to it is taken for its shadow below), else the best line.
-    best = bright[0] if bright else kept[0]
-    ref = best.angle_rad
+    best = bright[0] if bright else kept[0][3]
+    ref = best.line.angle_rad
     out = []
-    for d in kept:
-        conf = d.confidence
-        if abs(angle_difference_rad(ref, d.angle_rad)) > par:
+    for conf, shadow, votes, d in kept:
+        angle = d.line.angle_rad
+        if abs(angle_difference_rad(ref, angle)) > par:
             conf *= params.nonparallel_factor
         # Shadows are dark, conductors of one span share their material: a dark line
         # parallel to a bright conductor is taken for a shadow (or a marking).
-        if d.polarity < 0 and any(abs(angle_difference_rad(b.angle_rad, d.angle_rad)) <= par
+        if d.polarity < 0 and any(abs(angle_difference_rad(b.line.angle_rad, angle)) <= par
                                   for b in bright):
             conf *= params.shadow_partner_factor
         # The conductors of one span are one cable at about one distance from a
@@ -338,12 +338,10 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             conf *= params.width_mismatch_factor
         dist = abs(d.line.signed_distance_px(cx, cy)) / half_diag
         rank = min(conf, params.rank_confidence_cap) - params.centre_weight * dist
-        out.append(_replace_scores(d, conf, rank))
+        out.append(DetectedLine(
+            line=d.line, confidence=float(min(1.0, max(0.0, conf))), rank_score=float(rank),
+            polarity=d.polarity, width_px=d.width_px, contrast=d.contrast, snr=d.snr,
+            coverage=d.coverage, residual_px=d.residual_px, shadow_score=shadow, votes=votes,
+            fit=d))
     out.sort(key=lambda d: -d.rank_score)
     return out
-
-
-def _replace_scores(d: DetectedLine, conf: float, rank: float) -> DetectedLine:
-    from dataclasses import replace
-
-    return replace(d, confidence=float(min(1.0, max(0.0, conf))), rank_score=float(rank))
