@@ -35,16 +35,24 @@ def _clip(rho: float, theta: float, width: int,
     """Ends of the line inside [-0.5, W - 0.5] x [-0.5, H - 0.5] (pixel edges)."""
     c, s = math.cos(theta), math.sin(theta)
     lo_u, hi_u, lo_v, hi_v = -0.5, width - 0.5, -0.5, height - 0.5
-    # Parametrise by the point nearest the origin plus t along the direction (-s, c).
+    # Parametrise by the point nearest the origin plus t along the direction (-s, c);
+    # each axis bounds t to an interval (written out: this runs a few times per frame).
     u0, v0 = rho * c, rho * s
     t_lo, t_hi = -math.inf, math.inf
-    for p0, d, lo, hi in ((u0, -s, lo_u, hi_u), (v0, c, lo_v, hi_v)):
-        if abs(d) < 1e-12:
-            if not lo <= p0 <= hi:
-                return None
-            continue
-        a, b = (lo - p0) / d, (hi - p0) / d
-        t_lo, t_hi = max(t_lo, min(a, b)), min(t_hi, max(a, b))
+    d = -s
+    if abs(d) < 1e-12:
+        if not lo_u <= u0 <= hi_u:
+            return None
+    else:
+        a, b = (lo_u - u0) / d, (hi_u - u0) / d
+        t_lo, t_hi = (b if b < a else a), (b if b > a else a)
+    if abs(c) < 1e-12:
+        if not lo_v <= v0 <= hi_v:
+            return None
+    else:
+        a, b = (lo_v - v0) / c, (hi_v - v0) / c
+        t_lo = max(t_lo, b if b < a else a)
+        t_hi = min(t_hi, b if b > a else a)
     if t_hi - t_lo <= 1e-9:
         return None
     return (u0 - s * t_lo, v0 + c * t_lo, u0 - s * t_hi, v0 + c * t_hi)
