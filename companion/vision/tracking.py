@@ -80,17 +80,23 @@ class LineTrack:
         return self.status in (TRACKING, COASTING)
 
 
+Centred = tuple[float, float]  # (rho_c, theta) aligned on the track, see aligned_centred
+
+
 def _associate(track: LineTrack, det: FrameDetections,
-               params: TrackerParams) -> DetectedLine | None:
+               params: TrackerParams) -> tuple[DetectedLine, Centred, Centred] | None:
+    """The detection that updates the track, with the track's and the detection's
+    centred forms aligned on the track (which the update reuses; (nan, nan) for a track
+    without a line yet)."""
     good = [d for d in det.lines if d.confidence >= params.min_confidence]
     if not good:
         return None
     if track.line is None:
-        return good[0]
+        return good[0], (math.nan, math.nan), (math.nan, math.nan)
     gate_px = params.gate_frac * det.width
     gate_th = math.radians(params.gate_angle_deg)
     ref = (track.line.rho_px, track.line.theta_rad)
-    best, best_cost = None, math.inf
+    best, best_cost, best_centred = None, math.inf, (math.nan, math.nan)
     rc, tc = aligned_centred(ref, ref, det.width, det.height)
     for d in good:
         r, t = aligned_centred(ref, (d.rho_px, d.theta_rad), det.width, det.height)
@@ -99,8 +105,8 @@ def _associate(track: LineTrack, det: FrameDetections,
             continue
         cost = dr / gate_px + dt / gate_th
         if cost < best_cost:
-            best, best_cost = d, cost
-    return best
+            best, best_cost, best_centred = d, cost, (r, t)
+    return None if best is None else (best, (rc, tc), best_centred)
 
 
 def update_line_track(track: LineTrack, det: FrameDetections,
@@ -108,16 +114,14 @@ def update_line_track(track: LineTrack, det: FrameDetections,
     """One frame of the line tracker (pure)."""
     if track.line is not None and (det.width, det.height) != (track.width, track.height):
         track = LineTrack(frames=track.frames)  # the image size changed: start over
-    meas = _associate(track, det, params)
+    assoc = _associate(track, det, params)
     frames = track.frames + 1
-    if meas is not None:
+    if assoc is not None:
+        meas, (rc, tc), (rm, tm) = assoc
         if track.line is None:
             return LineTrack(status=TRACKING, line=meas.line, confidence=meas.confidence,
                              hits=1, frames=frames, width=det.width, height=det.height,
                              measurement=meas)
-        ref = (track.line.rho_px, track.line.theta_rad)
-        rc, tc = aligned_centred(ref, ref, det.width, det.height)
-        rm, tm = aligned_centred(ref, (meas.rho_px, meas.theta_rad), det.width, det.height)
         g = params.gain
         rho, theta = from_centred(rc + g * (rm - rc), tc + g * (tm - tc), det.width, det.height)
         line = ImageLine.from_normal(rho, theta, det.width, det.height) or meas.line
