@@ -21,7 +21,9 @@ Modules: ``imageline`` (normal form, clipping), ``params`` (VisionParams), ``lin
 (Hough candidates, scoring, ranking), ``profiles`` (cross-profile ridge test and line
 fit), ``objects`` (foreign objects in a band along the line), ``pipeline``
 (``detect``), ``kernels`` (the compiled inner loops: cross-profile fit, band background;
-numba, cached in missions.numba_cache's directory), ``geometry`` (world quantities from a pose),
+numba, cached in missions.numba_cache's directory), ``components`` (compiled morphology
+and labelling, OpenCV's results), ``band_scan`` (one compiled scan of the object band),
+``geometry`` (world quantities from a pose),
 ``tracking`` (LineTracker,
 ObjectDebouncer), ``overlay`` (annotated frames), ``sources`` (SITL stream and
 cv2.VideoCapture frame sources), ``__main__`` (CLI). Scoring against the renderer's
