@@ -20,3 +20,14 @@ def start_sitl() -> Iterator[Callable[..., SitlProcess]]:
     yield start
     for proc in started:
         proc.stop()
+
+
+@pytest.fixture(scope="session")
+def vision_compiled() -> None:
+    """The vision's numba kernels compiled into the shared cache (missions.numba_cache)
+    before a test starts a companion with a camera under a readiness timeout: cold, on
+    a clean clone, they take a minute or more to compile on a slow machine, as an
+    install would; the companion process then loads them from the cache."""
+    from companion.perception import PerceptionConfig, PerceptionPipeline
+
+    PerceptionPipeline(PerceptionConfig(ground_z_m=0.0)).warm_up()

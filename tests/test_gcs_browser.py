@@ -131,7 +131,8 @@ def open_file(page, path: Path) -> None:
     chooser.value.set_files(str(path))
 
 
-def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path) -> None:
+def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
+                                                vision_compiled) -> None:
     from playwright.sync_api import sync_playwright
 
     ARTIFACTS.mkdir(exist_ok=True)

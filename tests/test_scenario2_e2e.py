@@ -26,7 +26,7 @@ M = mavlink2
 
 
 @pytest.mark.integration
-def test_scenario2_over_mavlink(start_sitl, tmp_path) -> None:
+def test_scenario2_over_mavlink(start_sitl, tmp_path, vision_compiled) -> None:
     world = load_world(world_path("scenario2"))
     sitl = start_sitl("--world", "scenario2", "--speedup", "1.5")
     wire = load_plan(scenario_path("scenario2")).to_wire()
