@@ -131,6 +131,9 @@ def open_file(page, path: Path) -> None:
     chooser.value.set_files(str(path))
 
 
+# Real time, two software-WebGL pages, and on a clean clone the vision's first compile
+# (vision_compiled): more than the suite's default 300 s on a slow 2-core machine.
+@pytest.mark.timeout(600)
 def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
                                                 vision_compiled) -> None:
     from playwright.sync_api import sync_playwright
