@@ -16,13 +16,12 @@ from __future__ import annotations
 import argparse
 import statistics
 from collections.abc import Callable
-from dataclasses import replace
 
 import cv2
 import numpy as np
 
-from bench.common import poses, time_frames
-from missions.world import Glare, Lighting, ShadowBand, World, load_world, world_path
+from bench.common import condition_worlds, poses, time_frames
+from missions.world import World
 from sitl.render import Renderer, RenderOptions
 from sitl.render_ground import ground_view
 
@@ -48,13 +47,9 @@ def main() -> None:
     args = parser.parse_args()
     cv2.setNumThreads(1)
     path = poses(args.frames)
-    s2 = load_world(world_path("scenario2"))
-    clean = replace(s2, lighting=Lighting(noise_std=0.0))
-    all_adverse = replace(load_world(world_path("scenario2_low_light")), lighting=replace(
-        load_world(world_path("scenario2_low_light")).lighting,
-        glare=Glare(centre_frac=(0.7, 0.3), radius_frac=0.2, strength=60.0),
-        shadow_bands=(ShadowBand(centre_xy_m=(1.2, 0.5), angle_rad=0.3, width_m=0.4,
-                                 darkness=0.5),)))
+    worlds = condition_worlds()
+    s2, clean, low = worlds["scenario2"], worlds["clean"], worlds["low light"]
+    all_adverse = worlds["all adverse"]
 
     def renderer(world: World, *, truth: bool = True,
                  options: RenderOptions | None = None) -> Callable[[int], object]:
@@ -68,20 +63,19 @@ def main() -> None:
         ("scenario2 as bundled (noise 2)", renderer(s2)),
         ("scenario2 as bundled, without truth (as in lockstep)", renderer(s2, truth=False)),
         ("low light: exposure 0.3, gamma 1.2, noise 7, blur 2 px",
-         renderer(load_world(world_path("scenario2_low_light")))),
+         renderer(low)),
         ("all adverse: low light + glare + shadow band", renderer(all_adverse)),
         ("low light, without truth (as streamed and in lockstep)",
-         renderer(load_world(world_path("scenario2_low_light")), truth=False)),
+         renderer(low, truth=False)),
         ("all adverse, without truth (as streamed and in lockstep)",
          renderer(all_adverse, truth=False)),
         ("clean, ground_filter=linear", renderer(clean, options=RenderOptions(
             ground_filter="linear"))),
-        ("low light, ground_filter=linear", renderer(
-            load_world(world_path("scenario2_low_light")),
-            options=RenderOptions(ground_filter="linear"))),
+        ("low light, ground_filter=linear", renderer(low, options=RenderOptions(
+            ground_filter="linear"))),
     ]
     for _, fn in configs:  # warm up caches and allocations
-        time_frames(fn, 50)
+        time_frames(fn, min(50, args.frames))
     results: dict[str, list[float]] = {name: [] for name, _ in configs}
     for _ in range(args.runs):  # interleaved, so that machine load hits all alike
         for name, fn in configs:
@@ -93,10 +87,10 @@ def main() -> None:
         fps = statistics.median(results[name])
         print(f"{name:58s} {fps:9.0f} {1e6 / fps:9.1f} {fps / base:8.2f}")
     # Where the adverse conditions' time goes: the per-frame effects alone, on one image.
-    low = Renderer(load_world(world_path("scenario2_low_light")))
-    img = low.render(*path[0], frame_id=0).image
+    low_renderer = Renderer(low)
+    img = low_renderer.render(*path[0], frame_id=0).image
     parts = [("  effects alone (low light: blur 2 px, noise 7)",
-              lambda i: low.effects.apply(img.copy(), i)),
+              lambda i: low_renderer.effects.apply(img.copy(), i)),
              ("  cv2.blur 1x2 (reference: what the compiled 2-tap blur replaces)",
               lambda i: cv2.blur(img, (1, 2))),
              ("  image copy (reference)", lambda i: img.copy())]

@@ -30,9 +30,9 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from bench.common import poses
+from bench.common import condition_worlds, poses
 from companion.vision import LineTracker, VisionParams, detect
-from missions.world import Glare, Lighting, ShadowBand, World, load_world, world_path
+from missions.world import World
 from sitl.render import Renderer
 
 TARGET_FPS = 2000.0
@@ -75,17 +75,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300)
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    s2 = load_world(world_path("scenario2"))
-    low = load_world(world_path("scenario2_low_light"))
-    worlds = {
-        "clean": replace(s2, lighting=Lighting(noise_std=0.0)),
-        "scenario2": s2,
-        "low light": low,
-        "all adverse": replace(low, lighting=replace(
-            low.lighting, glare=Glare(centre_frac=(0.7, 0.3), radius_frac=0.2, strength=60.0),
-            shadow_bands=(ShadowBand(centre_xy_m=(1.2, 0.5), angle_rad=0.3, width_m=0.4,
-                                     darkness=0.5),))),
-    }
+    worlds = condition_worlds()
     full = VisionParams()
     lines_only = replace(full, objects=False)
     n = args.frames

@@ -19,7 +19,6 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,32 +26,21 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from bench.common import poses  # noqa: E402
+from bench.common import condition_worlds, poses  # noqa: E402
 from companion.vision import LineTracker, VisionParams, detect  # noqa: E402
 from missions.frames import quat_from_euler  # noqa: E402
-from missions.world import Glare, Lighting, ShadowBand, load_world, world_path  # noqa: E402
 from sitl.render import Renderer  # noqa: E402
 
 
 def frame_sets() -> dict[str, list[np.ndarray]]:
-    s2 = load_world(world_path("scenario2"))
-    low = load_world(world_path("scenario2_low_light"))
-    worlds = {
-        "clean": replace(s2, lighting=Lighting(noise_std=0.0)),
-        "scenario2": s2,
-        "low light": low,
-        "all adverse": replace(low, lighting=replace(
-            low.lighting, glare=Glare(centre_frac=(0.7, 0.3), radius_frac=0.2, strength=60.0),
-            shadow_bands=(ShadowBand(centre_xy_m=(1.2, 0.5), angle_rad=0.3, width_m=0.4,
-                                     darkness=0.5),))),
-    }
+    worlds = condition_worlds()
     sets = {}
     for name, world in worlds.items():
         r = Renderer(world)
         sets[name] = [r.render(p, q, frame_id=i, with_truth=False).image
                       for i, (p, q) in enumerate(poses(300))]
     rng = np.random.default_rng(5)
-    r = Renderer(s2)
+    r = Renderer(worlds["scenario2"])
     sweep = []
     for i in range(300):
         pos = np.array([1.2 + rng.uniform(-0.3, 0.3), -0.5 + 8.0 * i / 299,
