@@ -216,15 +216,18 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
         assert landed_trail > 100
         page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_landed.png"))
 
-        # A second tab (its own browser context) sees the same state.
+        # A second tab (its own browser context) sees the same state, and the first,
+        # opened again afterwards, still does. (The first page is parked meanwhile: two
+        # software-WebGL scenes at once starve a 2-core machine.)
+        mode = status_value(page, "Mode")
+        page.goto("about:blank")
         other = browser.new_context(viewport=VIEWPORT).new_page()
         other.goto(url)
-        other.bring_to_front()
         other.locator("td", has_text=re.compile("^Trail$")).wait_for(timeout=60000)
-        assert trail_points(other) == landed_trail
-        mode = status_value(other, "Mode")
+        assert trail_points(other) == landed_trail and status_value(other, "Mode") == mode
         other.close()
-        page.bring_to_front()
+        page.goto(url)
+        page.locator("td", has_text=re.compile("^Trail$")).wait_for(timeout=60000)
         assert trail_points(page) == landed_trail and status_value(page, "Mode") == mode
 
         press(page, page.get_by_role("tab", name="Mission"))
