@@ -1,8 +1,13 @@
-"""Convert a mission between .plan and WPL (.waypoints, .txt) files, validating it.
+"""Convert a mission between .plan, WPL (.waypoints, .txt) and QGC .mission files.
 
-    python -m missions.convert IN OUT [--max-speed M]
+    python -m missions.convert IN OUT [--validate] [--max-speed M]
 
-Prints a one-line summary; exits 2 with the error on bad input.
+Converts every file the readers accept, without flying rules: prints a summary line,
+then one line for each thing the output format cannot hold (``lost: ...``) and for each
+warning from reading (``warning: ...``). ``--validate`` also runs the flight check and
+prints its findings (``skip: ...`` for items the vehicle passes over, ``error: ...`` for
+what it cannot fly); with an error it exits 2 and writes nothing. ``--max-speed``
+implies ``--validate``. Exits 2 with the error on a file that cannot be read or written.
 """
 
 from __future__ import annotations
@@ -12,47 +17,56 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from missions.mission import Command, Mission, MissionError
-from missions.mission_io import WPL_SUFFIXES, load_mission, save_mission, validate_mission
+from missions.mission import Mission, MissionError, command_name
+from missions.mission_io import ERROR, check_mission, load_mission, losses, save_mission
 
 
 def summary(mission: Mission) -> str:
-    """One line: item count by command, and the planned home."""
-    counts = Counter(_command_name(it.command) for it in mission.items)
+    """One line: item count by command, complex items, and the planned home."""
+    counts = Counter(command_name(it.command) for it in mission.items)
     parts = ", ".join(f"{name} {n}" for name, n in counts.items())
+    complex_part = ""
+    if mission.complex_items:
+        kinds = Counter(c.kind for c in mission.complex_items)
+        complex_part = "; complex items: " + ", ".join(f"{k} {n}" for k, n in kinds.items())
     home = ("unknown" if mission.planned_home is None
             else "{:.7f}, {:.7f}, {:.2f} m".format(*mission.planned_home))
-    return f"{len(mission.items)} items ({parts}); home {home}"
-
-
-def _command_name(command: int) -> str:
-    try:
-        return Command(command).name
-    except ValueError:
-        return f"command {command}"
+    return f"{len(mission.items)} items ({parts}){complex_part}; home {home}"
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m missions.convert", description=__doc__
                                      .split("\n")[0])
-    parser.add_argument("input", type=Path, help=".plan, .waypoints or .txt file")
+    parser.add_argument("input", type=Path, help=".plan, .waypoints, .txt or .mission file")
     parser.add_argument("output", type=Path, help=".plan, .waypoints or .txt file")
+    parser.add_argument("--validate", action="store_true",
+                        help="run the flight check; exit 2 (writing nothing) on an error")
     parser.add_argument("--max-speed", type=float, default=None, metavar="M_S",
-                        help="refuse speeds at or above this (m/s)")
+                        help="flight check: refuse speeds at or above this (m/s); "
+                             "implies --validate")
     args = parser.parse_args(argv)
+    validate = args.validate or args.max_speed is not None
     try:
         mission = load_mission(args.input)
-        validate_mission(mission, max_speed_m_s=args.max_speed)
+        findings = check_mission(mission, max_speed_m_s=args.max_speed) if validate else []
+        if any(f.severity == ERROR for f in findings):
+            for f in findings:
+                print(f, file=sys.stderr)
+            print(f"error: {args.input}: the flight check refused it; nothing written",
+                  file=sys.stderr)
+            return 2
+        lost = losses(mission, args.output.suffix)
         save_mission(mission, args.output)
     except (MissionError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    dropped = ""
-    if args.output.suffix.lower() in WPL_SUFFIXES and (
-            mission.notes or mission.extra or mission.cruise_speed_m_s is not None
-            or mission.hover_speed_m_s is not None):
-        dropped = " (notes, speeds and plan extras have no place in WPL: not written)"
-    print(f"{args.input} -> {args.output}: {summary(mission)}{dropped}")
+    print(f"{args.input} -> {args.output}: {summary(mission)}")
+    for line in lost:
+        print(f"lost: {line}")
+    for line in mission.warnings:
+        print(f"warning: {line}")
+    for f in findings:
+        print(f)
     return 0
 
 

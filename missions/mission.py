@@ -11,11 +11,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 from enum import IntEnum
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from missions.frames import GeodeticOrigin
+
+if TYPE_CHECKING:
+    from missions.complex_items import ComplexItem
 
 
 class Frame(IntEnum):
@@ -28,6 +31,8 @@ class Frame(IntEnum):
     LOCAL_ENU = 4
     GLOBAL_INT = 5
     GLOBAL_RELATIVE_ALT_INT = 6
+    GLOBAL_TERRAIN_ALT = 10  # WGS84, altitude above terrain
+    GLOBAL_TERRAIN_ALT_INT = 11
 
 
 class Command(IntEnum):
@@ -41,14 +46,51 @@ class Command(IntEnum):
     DO_CHANGE_SPEED = 178
 
 
+#: MAV_CMD names of the commands that QGroundControl, Mission Planner and MAVSDK write
+#: in the files read here (for messages and summaries; not a list of what flies).
+COMMAND_NAMES: dict[int, str] = {
+    16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 18: "NAV_LOITER_TURNS", 19: "NAV_LOITER_TIME",
+    20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 22: "NAV_TAKEOFF", 31: "NAV_LOITER_TO_ALT",
+    82: "NAV_SPLINE_WAYPOINT", 84: "NAV_VTOL_TAKEOFF", 85: "NAV_VTOL_LAND", 93: "NAV_DELAY",
+    112: "CONDITION_DELAY", 113: "CONDITION_CHANGE_ALT", 114: "CONDITION_DISTANCE",
+    115: "CONDITION_YAW", 177: "DO_JUMP", 178: "DO_CHANGE_SPEED", 179: "DO_SET_HOME",
+    181: "DO_SET_RELAY", 183: "DO_SET_SERVO", 189: "DO_LAND_START", 195: "DO_SET_ROI_LOCATION",
+    196: "DO_SET_ROI_WPNEXT_OFFSET", 197: "DO_SET_ROI_NONE", 201: "DO_SET_ROI",
+    202: "DO_DIGICAM_CONFIGURE", 203: "DO_DIGICAM_CONTROL", 204: "DO_MOUNT_CONFIGURE",
+    205: "DO_MOUNT_CONTROL", 206: "DO_SET_CAM_TRIGG_DIST", 214: "DO_SET_CAM_TRIGG_INTERVAL",
+    530: "SET_CAMERA_MODE", 531: "SET_CAMERA_ZOOM", 532: "SET_CAMERA_FOCUS",
+    1000: "DO_GIMBAL_MANAGER_PITCHYAW", 1001: "DO_GIMBAL_MANAGER_CONFIGURE",
+    2000: "IMAGE_START_CAPTURE", 2001: "IMAGE_STOP_CAPTURE", 2500: "VIDEO_START_CAPTURE",
+    2501: "VIDEO_STOP_CAPTURE", 3000: "DO_VTOL_TRANSITION", 4501: "CONDITION_GATE",
+}
+
+
+def command_name(command: int) -> str:
+    """MAV_CMD name of a command number, or "command N" for one not in COMMAND_NAMES."""
+    return COMMAND_NAMES.get(int(command), f"command {int(command)}")
+
+
 #: Frames whose x, y are latitude and longitude (degrees, scaled by 1e7 on the wire).
+#: Their altitude is AMSL or relative to home (not the terrain frames: see TERRAIN_FRAMES).
 GLOBAL_FRAMES = frozenset({Frame.GLOBAL, Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_INT,
                            Frame.GLOBAL_RELATIVE_ALT_INT})
+#: Frames with latitude/longitude whose altitude is above the terrain under the item: no
+#: ENU position can be given without a terrain model, so none is (item_position_enu).
+TERRAIN_FRAMES = frozenset({Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT})
+#: Frames whose x, y are latitude and longitude.
+LAT_LON_FRAMES = GLOBAL_FRAMES | TERRAIN_FRAMES
 #: Frames whose altitude is relative to home.
 RELATIVE_ALT_FRAMES = frozenset({Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT})
 #: Navigation commands that carry a position.
 NAV_COMMANDS = frozenset({Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME, Command.NAV_LAND,
                           Command.NAV_TAKEOFF})
+#: Commands whose param5/param6 (x, y) are plain parameters, never a position: they travel
+#: as plain integers in MISSION_ITEM_INT whatever the frame. ArduPilot decides by command
+#: (it sends these with frame 0, GLOBAL) and MAVSDK by MAV_FRAME_MISSION; with both rules
+#: DO_DIGICAM_CONTROL's param5 = 1 goes out as x = 1, as MAVSDK sends it.
+NO_POSITION_COMMANDS = frozenset({
+    93, 112, 113, 114, 115, 177, 178, 181, 183, 202, 203, 204, 205, 206, 214, 530, 531, 532,
+    1000, 1001, 2000, 2001, 2500, 2501, 3000})
 
 
 class MissionError(ValueError):
@@ -84,7 +126,8 @@ class WireItem(NamedTuple):
 
 #: MISSION_ITEM_INT carries x, y as integers; QGC's float frames map to their _INT twins.
 _INT_FRAME = {Frame.GLOBAL: Frame.GLOBAL_INT,
-              Frame.GLOBAL_RELATIVE_ALT: Frame.GLOBAL_RELATIVE_ALT_INT}
+              Frame.GLOBAL_RELATIVE_ALT: Frame.GLOBAL_RELATIVE_ALT_INT,
+              Frame.GLOBAL_TERRAIN_ALT: Frame.GLOBAL_TERRAIN_ALT_INT}
 
 
 def _same(a: object, b: object) -> bool:
@@ -132,8 +175,13 @@ class MissionItem:
         return self.command in NAV_COMMANDS
 
     def to_wire(self, seq: int, *, current: bool = False, mission_type: int = 0) -> WireItem:
-        """MISSION_ITEM_INT fields for this item at position ``seq``."""
-        scale = 1e7 if self.is_global else 1e4
+        """MISSION_ITEM_INT fields for this item at position ``seq``.
+
+        x, y are latitude/longitude * 1e7 in global frames and metres * 1e4 in local ones;
+        for MAV_FRAME_MISSION and for commands without a position (NO_POSITION_COMMANDS)
+        they are param5/param6 rounded to integers, unscaled.
+        """
+        scale = wire_xy_scale(self.frame, self.command)
         return WireItem(
             seq=seq, frame=int(_INT_FRAME.get(self.frame, self.frame)), command=int(self.command),
             current=int(current),
@@ -145,12 +193,19 @@ class MissionItem:
     @classmethod
     def from_wire(cls, w: WireItem) -> MissionItem:
         """Natural-units item from MISSION_ITEM_INT fields."""
-        scale = 1e7 if w.frame in GLOBAL_FRAMES else 1e4
+        scale = wire_xy_scale(w.frame, w.command)
         return cls(
             command=w.command, frame=w.frame, param1=w.param1, param2=w.param2,
             param3=w.param3, param4=w.param4, x=w.x / scale, y=w.y / scale, z=w.z,
             autocontinue=bool(w.autocontinue),
         )
+
+
+def wire_xy_scale(frame: int, command: int) -> float:
+    """Factor between x, y in natural units and MISSION_ITEM_INT's integers (1 = unscaled)."""
+    if frame == Frame.MISSION or command in NO_POSITION_COMMANDS:
+        return 1.0
+    return 1e7 if frame in LAT_LON_FRAMES else 1e4
 
 
 def _scaled_int(value: float, scale: float) -> int:
@@ -169,11 +224,18 @@ class Mission:
     hover_speed_m_s: float | None = None
     notes: str = ""
     extra: dict = field(default_factory=dict, compare=False)  # unknown file content, kept
+    #: QGC complex items (survey, corridor scan, structure scan) with their own fields; the
+    #: waypoints each generated are also in ``items`` (``ComplexItem.start`` onwards).
+    complex_items: tuple[ComplexItem, ...] = ()
+    #: What reading the file noticed but did not refuse (e.g. a take-off in WPL row 0).
+    warnings: tuple[str, ...] = field(default=(), compare=False)
 
     def __len__(self) -> int:
         return len(self.items)
 
     def with_items(self, items: list[MissionItem] | tuple[MissionItem, ...]) -> Mission:
+        """The same mission with other items. Complex items stay; one whose waypoints no
+        longer match ``items`` is written as plain waypoints (see ``ComplexItem.intact``)."""
         return replace(self, items=tuple(items))
 
     def to_wire(self, mission_type: int = 0) -> list[WireItem]:
@@ -191,9 +253,10 @@ def item_position_enu(
     """World ENU position (m) of a positional item, or None for items without one.
 
     ``home_alt_m`` (AMSL) resolves relative altitudes. Latitude/longitude of 0/0 with
-    a NaN-like meaning ("current position") are not resolved here.
+    a NaN-like meaning ("current position") are not resolved here. Terrain-frame items
+    give None: their altitude is above ground that no terrain model here knows.
     """
-    if not item.has_position:
+    if not item.has_position or item.frame in TERRAIN_FRAMES:
         return None
     if item.is_global:
         alt_amsl = item.z + home_alt_m if item.frame in RELATIVE_ALT_FRAMES else item.z

@@ -1,15 +1,24 @@
-"""``QGC WPL 110`` waypoint files (QGroundControl, Mission Planner, MAVProxy).
+"""``QGC WPL 110`` and ``QGC WPL 120`` waypoint files (QGroundControl, Mission Planner,
+MAVProxy, Parrot).
 
-A header line ``QGC WPL 110``, then one line per item with 12 tab-separated columns::
+A header line ``QGC WPL 110`` (or ``120``), then one line per item with 12 tab-separated
+columns::
 
     INDEX CURRENT_WP COORD_FRAME COMMAND PARAM1 PARAM2 PARAM3 PARAM4 X Y Z AUTOCONTINUE
 
-By QGroundControl's and Mission Planner's convention the line with index 0 is the home
-position (frame 0, altitude AMSL); it maps to ``Mission.planned_home``, and the mission
-items follow from index 1. A home line of latitude 0 and longitude 0 means "unknown"
-(that is what is written for a mission without a planned home). Floats are written with
-``repr`` so that a file read back gives exactly the same numbers. Columns may be
-separated by tabs or by runs of spaces when reading.
+``QGC WPL 110``: by QGroundControl's and Mission Planner's convention the line with index
+0 is the home position (a NAV_WAYPOINT, frame 0, altitude AMSL); it maps to
+``Mission.planned_home``, and the mission items follow from index 1. A home line of
+latitude 0 and longitude 0 means "unknown" (that is what is written for a mission without
+a planned home). Row 0 with another command (files written for MAVSDK, e.g. a
+NAV_TAKEOFF) is no home line: it is kept as the first mission item, as MAVSDK keeps it,
+the planned home is unknown, and ``Mission.warnings`` says so.
+
+``QGC WPL 120`` (QGroundControl's older files, Parrot's flight plans) has no home line:
+every line from index 0 is a mission item. Files are always written as ``QGC WPL 110``.
+
+Floats are written with ``repr`` so that a file read back gives exactly the same numbers.
+Columns may be separated by tabs or by runs of spaces when reading.
 
 The format has no place for notes, speeds or the extra content of a .plan file; those
 are not written.
@@ -21,11 +30,20 @@ import math
 import os
 from pathlib import Path
 
-from missions.mission import GLOBAL_FRAMES, Command, Frame, Mission, MissionError, MissionItem
+from missions.mission import (
+    LAT_LON_FRAMES,
+    Command,
+    Frame,
+    Mission,
+    MissionError,
+    MissionItem,
+    command_name,
+)
 from missions.plan_file import NAN
 from missions.textfile import DEFAULT_MAX_BYTES, atomic_write_text, read_limited_text
 
 HEADER = "QGC WPL 110"
+HEADER_NO_HOME = "QGC WPL 120"
 COLUMNS = ("INDEX", "CURRENT_WP", "COORD_FRAME", "COMMAND", "PARAM1", "PARAM2", "PARAM3",
            "PARAM4", "X/latitude", "Y/longitude", "Z/altitude", "AUTOCONTINUE")
 _INT_RANGES = {0: (0, 2**31 - 1), 1: (0, 1), 2: (0, 255), 3: (0, 65535), 11: (0, 1)}
@@ -47,11 +65,14 @@ def parse_wpl(text: str, *, source: str = "<string>",
     if len(text.encode("utf-8", "surrogatepass")) > max_bytes:
         raise WplFileError(f"{source}: larger than the {max_bytes} byte limit")
     lines = text.lstrip("\ufeff").splitlines()
-    if not lines or lines[0].strip() != HEADER:
-        got = lines[0].strip()[:40] if lines else ""
-        raise WplFileError(f"{source}:1: expected header {HEADER!r}, got {got!r}")
+    header = " ".join(lines[0].split()) if lines else ""
+    if header not in (HEADER, HEADER_NO_HOME):
+        raise WplFileError(f"{source}:1: expected header {HEADER!r} or {HEADER_NO_HOME!r}, "
+                           f"got {header[:40]!r}")
+    home_row = header == HEADER
     home: tuple[float, float, float] | None = None
     items: list[MissionItem] = []
+    warnings: list[str] = []
     expected_index = 0
     for lineno, line in enumerate(lines[1:], start=2):
         fields = line.split()
@@ -70,14 +91,18 @@ def parse_wpl(text: str, *, source: str = "<string>",
         item = MissionItem(command=ints[3], frame=ints[2], param1=floats[0], param2=floats[1],
                            param3=floats[2], param4=floats[3], x=floats[4], y=floats[5],
                            z=floats[6], autocontinue=bool(ints[11]))
-        if ints[0] == 0:
+        if ints[0] == 0 and home_row and item.command == Command.NAV_WAYPOINT:
             _check_position(item, where, is_global=True)
             home = None if item.x == 0.0 and item.y == 0.0 else (item.x, item.y, item.z)
             continue
+        if ints[0] == 0 and home_row:
+            warnings.append(f"{where}: row 0 is {command_name(item.command)}, not a home "
+                            "waypoint: kept as mission item 0 (as MAVSDK reads it); the "
+                            "planned home is unknown")
         if item.has_position and item.frame != Frame.MISSION:
-            _check_position(item, where, is_global=item.frame in GLOBAL_FRAMES)
+            _check_position(item, where, is_global=item.frame in LAT_LON_FRAMES)
         items.append(item)
-    return Mission(items=tuple(items), planned_home=home)
+    return Mission(items=tuple(items), planned_home=home, warnings=tuple(warnings))
 
 
 def dump_wpl(mission: Mission) -> str:

@@ -215,9 +215,9 @@ BAD_PLANS: list[tuple[str, Callable[[dict[str, Any]], Any], str]] = [
      "mission.items: expected an array"),
     ("survey", lambda d: _items(d).__setitem__(2, {"type": "ComplexItem",
                                                     "complexItemType": "survey"}),
-     'mission.items[2]: ComplexItem "survey" is not supported'),
+     "mission.items[2].TransectStyleComplexItem: missing: QGC saves a survey's settings"),
     ("item type", lambda d: _items(d)[0].__setitem__("type", "Waypoint"),
-     'mission.items[0].type: expected "SimpleItem", got "Waypoint"'),
+     'mission.items[0].type: expected "SimpleItem" or "ComplexItem", got "Waypoint"'),
     ("command text", lambda d: _items(d)[0].__setitem__("command", "16"),
      'mission.items[0].command: expected an integer, got "16"'),
     ("command fraction", lambda d: _items(d)[0].__setitem__("command", 16.5),
@@ -362,8 +362,8 @@ BAD_WPLS: list[tuple[str, str, str]] = [
     ("bad latitude", wpl_with(4, 9, "foo"),
      "mission.waypoints:4: column 9 (X/latitude): not a number: 'foo'"),
     ("header", WPL.replace("QGC WPL 110", "QGC WPL 100"),
-     "mission.waypoints:1: expected header 'QGC WPL 110', got 'QGC WPL 100'"),
-    ("empty", "", "mission.waypoints:1: expected header 'QGC WPL 110', got ''"),
+     "mission.waypoints:1: expected header 'QGC WPL 110' or 'QGC WPL 120', got 'QGC WPL 100'"),
+    ("empty", "", "mission.waypoints:1: expected header 'QGC WPL 110' or 'QGC WPL 120', got ''"),
     ("columns", WPL.replace("\t1\n2", "\n2"),
      "mission.waypoints:3: expected 12 columns (INDEX CURRENT_WP"),
     ("skipped index", wpl_with(4, 1, "4"),
@@ -582,8 +582,13 @@ def test_cli_converts_a_scenario(tmp_path: Path) -> None:
     out = tmp_path / "s1.waypoints"
     done = run_convert(str(scenario_path("scenario1")), str(out))
     assert done.returncode == 0, done.stderr
-    assert len(done.stdout.strip().splitlines()) == 1
-    assert "5 items (NAV_TAKEOFF 1, DO_CHANGE_SPEED 1, NAV_WAYPOINT 2, NAV_LAND 1)" in done.stdout
+    first, *rest = done.stdout.strip().splitlines()
+    assert "5 items (NAV_TAKEOFF 1, DO_CHANGE_SPEED 1, NAV_WAYPOINT 2, NAV_LAND 1)" in first
+    assert rest == ["lost: notes: WPL has no place for them",
+                    "lost: cruise speed 0.2 m/s: WPL has no place for it",
+                    "lost: hover speed 0.2 m/s: WPL has no place for it",
+                    "lost: the powerline section (world coordinates, limits): WPL has no place "
+                    "for it"]
     assert load_wpl(out).items == load_plan(scenario_path("scenario1")).items
 
 
