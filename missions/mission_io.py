@@ -33,6 +33,7 @@ from missions.mission import (
     MissionError,
     MissionItem,
     command_name,
+    wire_xy_scale,
 )
 from missions.plan_file import DEFAULT_MAX_BYTES, load_legacy_mission, load_plan, save_plan
 from missions.wpl_file import load_wpl, save_wpl
@@ -151,6 +152,29 @@ def losses(mission: Mission, suffix: str) -> list[str]:
                        "for it")
         if mission.planned_home is None:
             out.append("planned home unknown: written as row 0 at latitude 0, longitude 0")
+    return out
+
+
+def wire_losses(mission: Mission) -> list[str]:
+    """What an upload (MISSION_ITEM_INT) changes beyond rounding, one line each.
+
+    Always lost, not listed: the file's other content (only items travel), params and z
+    beyond float32, latitude/longitude beyond 1e-7 degree (about 1 cm). Listed: each
+    complex item (only its waypoints travel), and x, y values that travel as plain
+    integers (MAV_FRAME_MISSION, positionless commands) and so lose a fraction, or are
+    NaN outside MAV_FRAME_MISSION (sent as 0).
+    """
+    out = [f"{_describe(c)}: only its waypoints are uploaded" for c in mission.complex_items]
+    for index, item in enumerate(mission.items):
+        if wire_xy_scale(item.frame, item.command) != 1.0:
+            continue
+        for name in ("x", "y"):
+            value = getattr(item, name)
+            unset = math.isnan(value) and item.frame == Frame.MISSION
+            if not unset and not (math.isfinite(value) and value == round(value)):
+                sent = round(value) if math.isfinite(value) else 0
+                out.append(f"item {index} ({command_name(item.command)}): {name} = {value!r} "
+                           f"travels as the integer {sent}")
     return out
 
 

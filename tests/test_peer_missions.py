@@ -29,6 +29,7 @@ from missions.mission_io import (
     save_mission,
     validate_item,
     validate_mission,
+    wire_losses,
 )
 from missions.plan_file import dump_plan, parse_legacy_mission, parse_plan
 from missions.wpl_file import dump_wpl, parse_wpl
@@ -345,6 +346,54 @@ def test_bad_corridor_fields_name_the_path() -> None:
     bad["mission"]["items"][2]["CorridorWidth"] = "wide"
     with pytest.raises(MissionError, match=r"items\[2\]\.CorridorWidth: expected a finite"):
         parse_plan(json.dumps(bad))
+
+
+# --- round trips over every file ---------------------------------------------------------
+
+PEER_FILES = sorted(p for p in DATA.rglob("*") if p.suffix in (".plan", ".waypoints", ".mission")
+                    or p.name == "mission_planner_sample.txt")
+NOT_WPL = {"PX4SITL-PX4-MultiRotor.plan": "item 5: position is not finite",
+           "ArduPilotSITL-ArduCopter.plan": "item 5: position is not finite"}
+
+
+def test_every_peer_file_is_here() -> None:
+    assert len(PEER_FILES) == 10  # 4 from MAVSDK, 5 from QGC, 1 constructed
+
+
+@pytest.mark.parametrize("path", PEER_FILES, ids=[p.name for p in PEER_FILES])
+def test_round_trip_through_plan_and_waypoints(path: Path) -> None:
+    mission = load_mission(path)
+    via_plan = parse_plan(dump_plan(mission))
+    assert_items_equal(via_plan.items, mission.items)
+    assert via_plan.complex_items == mission.complex_items
+    assert via_plan.planned_home == mission.planned_home
+    assert dump_plan(via_plan) == dump_plan(mission)  # stable after one pass
+    if path.name in NOT_WPL:
+        with pytest.raises(MissionError, match=NOT_WPL[path.name]):
+            dump_wpl(mission)
+        return
+    via_wpl = parse_wpl(dump_wpl(mission))
+    assert_items_equal(via_wpl.items, mission.items)
+    home = mission.planned_home
+    assert via_wpl.planned_home == (None if home is not None and home[:2] == (0.0, 0.0)
+                                    else home)  # WPL says "unknown" with 0, 0
+    wire = [MissionItem.from_wire(w) for w in mission.to_wire()]
+    for got, sent in zip(wire, mission.items, strict=True):  # the upload: 1e-7 deg, float32
+        if sent.frame in (Frame.GLOBAL, Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_INT,
+                          Frame.GLOBAL_RELATIVE_ALT_INT) and sent.has_position:
+            assert abs(got.x - sent.x) <= 5e-8 and abs(got.y - sent.y) <= 5e-8
+
+
+def test_wire_losses_name_what_an_upload_changes() -> None:
+    survey = load_mission(MAVSDK / "qgroundcontrol_sample_with_survey.plan")
+    assert wire_losses(survey) == ["survey (complex item at item 1): only its waypoints are "
+                                   "uploaded"]
+    odd = Mission(items=(MissionItem(command=203, frame=Frame.MISSION, x=1.5),
+                         MissionItem(command=178, frame=Frame.GLOBAL, param2=1.0, y=NAN),
+                         MissionItem(command=530, frame=Frame.MISSION, x=NAN)))
+    assert wire_losses(odd) == [
+        "item 0 (DO_DIGICAM_CONTROL): x = 1.5 travels as the integer 2",
+        "item 1 (DO_CHANGE_SPEED): y = nan travels as the integer 0"]
 
 
 # --- the command line --------------------------------------------------------------------
