@@ -61,8 +61,8 @@ class ComplexItem:
 
     @property
     def saves_items(self) -> bool:
-        """Whether QGC saves this kind's generated waypoints in the file."""
-        return self.kind in TRANSECT_KINDS
+        """Whether the file holds this item's waypoints (TransectStyleComplexItem.Items)."""
+        return isinstance(self.fields.get(TRANSECT_KEY), dict) or self.kind in TRANSECT_KINDS
 
     def intact(self, items: tuple[MissionItem, ...] | list[MissionItem]) -> bool:
         """Whether ``items`` (a mission's) still hold exactly this item's waypoints."""
@@ -164,6 +164,36 @@ def insert_complex(mission: Mission, new: ComplexItem) -> Mission:
     if any(c.start < new.start < c.end for c in mission.complex_items):
         raise ValueError(f"item {new.start} is inside another complex item")
     return _splice(mission, new.start, new.start, new, drop=None)
+
+
+def insert_item(mission: Mission, index: int, item: MissionItem) -> Mission:
+    """The mission with ``item`` inserted before ``index``; complex items after it move.
+
+    Inserting inside a complex item's waypoints breaks it (written as plain waypoints).
+    """
+    if not 0 <= index <= len(mission.items):
+        raise IndexError(f"item {index}: the mission has {len(mission.items)} items")
+    return _shifted(mission, index, index, (item,))
+
+
+def delete_item(mission: Mission, index: int) -> Mission:
+    """The mission without item ``index``; complex items after it move (one whose
+    waypoints include it is no longer intact and is written as plain waypoints)."""
+    if not 0 <= index < len(mission.items):
+        raise IndexError(f"item {index}: the mission has {len(mission.items)} items")
+    return _shifted(mission, index, index + 1, ())
+
+
+def _shifted(mission: Mission, lo: int, hi: int, new: tuple[MissionItem, ...]) -> Mission:
+    shift = len(new) - (hi - lo)
+    items = mission.items[:lo] + new + mission.items[hi:]
+    complex_items = tuple(replace(c, start=c.start + shift) if c.start >= hi else c
+                          for c in mission.complex_items)
+    extra = copy.deepcopy(mission.extra)
+    kept = extra.get("plan", {}).get("items")
+    if isinstance(kept, list) and len(kept) == len(mission.items):
+        extra["plan"]["items"] = kept[:lo] + [{} for _ in new] + kept[hi:]
+    return replace(mission, items=items, complex_items=complex_items, extra=extra)
 
 
 def _splice(mission: Mission, lo: int, hi: int, new: ComplexItem, *, drop: int | None) -> Mission:

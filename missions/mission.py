@@ -186,8 +186,8 @@ class MissionItem:
             seq=seq, frame=int(_INT_FRAME.get(self.frame, self.frame)), command=int(self.command),
             current=int(current),
             autocontinue=int(self.autocontinue), param1=self.param1, param2=self.param2,
-            param3=self.param3, param4=self.param4, x=_scaled_int(self.x, scale),
-            y=_scaled_int(self.y, scale), z=self.z, mission_type=mission_type,
+            param3=self.param3, param4=self.param4, x=_scaled_int(self.x, scale, "x"),
+            y=_scaled_int(self.y, scale, "y"), z=self.z, mission_type=mission_type,
         )
 
     @classmethod
@@ -208,10 +208,22 @@ def wire_xy_scale(frame: int, command: int) -> float:
     return 1e7 if frame in LAT_LON_FRAMES else 1e4
 
 
-def _scaled_int(value: float, scale: float) -> int:
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+
+
+def wire_int_fits(value: float, scale: float) -> bool:
+    """Whether ``value`` travels in MISSION_ITEM_INT's int32 x or y at ``scale``."""
+    return not math.isfinite(value) or INT32_MIN <= round(value * scale) <= INT32_MAX
+
+
+def _scaled_int(value: float, scale: float, field: str) -> int:
     if not math.isfinite(value):
         return 0  # MAVLink has no NaN integer; positionless items send 0
-    return round(value * scale)
+    scaled = round(value * scale)
+    if not INT32_MIN <= scaled <= INT32_MAX:
+        raise MissionError(f"{field}: {value} does not fit MISSION_ITEM_INT's int32 "
+                           f"(scaled by {scale:g})", field=field)
+    return scaled
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from missions.mission import (
     MissionError,
     MissionItem,
     command_name,
+    wire_int_fits,
     wire_xy_scale,
 )
 from missions.plan_file import DEFAULT_MAX_BYTES, load_legacy_mission, load_plan, save_plan
@@ -152,6 +153,9 @@ def losses(mission: Mission, suffix: str) -> list[str]:
                        "for it")
         if mission.planned_home is None:
             out.append("planned home unknown: written as row 0 at latitude 0, longitude 0")
+    elif suffix in PLAN_SUFFIXES and mission.planned_home is None:
+        out.append("planned home unknown: written without plannedHomePosition, which "
+                   "QGroundControl needs to open the file")
     return out
 
 
@@ -218,6 +222,11 @@ def check_item(index: int, item: MissionItem, *,
     """The flight check's findings for one item (empty: the vehicle carries it out)."""
     name = command_name(item.command)
     where = f"item {index} ({name})"
+    scale = wire_xy_scale(item.frame, item.command)
+    for field, value in (("x", item.x), ("y", item.y)):
+        if not wire_int_fits(value, scale):
+            return [Finding(index, ERROR, f"{where}: {field}: {value} does not fit the int32 "
+                                          "of MISSION_ITEM_INT", field)]
     if item.command in SKIPPED_COMMANDS:
         return [Finding(index, SKIP, f"{where}: {SKIPPED_COMMANDS[item.command]}")]
     try:

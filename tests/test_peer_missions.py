@@ -18,7 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from missions.complex_items import CORRIDOR_SCAN, STRUCTURE_SCAN, SURVEY
+from missions.complex_items import (
+    CORRIDOR_SCAN,
+    STRUCTURE_SCAN,
+    SURVEY,
+    delete_item,
+    insert_item,
+)
 from missions.mission import Frame, Mission, MissionError, MissionItem, WireItem
 from missions.mission_io import (
     ERROR,
@@ -165,6 +171,15 @@ def test_wire_scaling_by_frame_and_command(frame: int, command: int, x: float,
     assert w.x == wire_x
     back = MissionItem.from_wire(w)
     assert back.x == pytest.approx(x, abs=1e-7)
+
+
+def test_values_that_do_not_fit_int32_are_refused_not_sent() -> None:
+    jump = MissionItem(command=177, frame=Frame.MISSION, x=3e9)  # DO_JUMP, param5 = 3e9
+    with pytest.raises(MissionError, match=r"x: 3000000000\.0 does not fit") as info:
+        jump.to_wire(0)
+    assert info.value.field == "x"
+    (finding,) = check_mission(Mission(items=(jump,)))
+    assert (finding.index, finding.severity, finding.field) == (0, ERROR, "x")
 
 
 def test_ardupilot_do_items_in_frame_0_pass_the_flight_check() -> None:
@@ -335,6 +350,22 @@ def test_corridor_waypoints_edited_one_by_one_are_written_plain() -> None:
     assert_items_equal(parse_plan(dump_plan(edited)).items, edited.items)
 
 
+def test_items_inserted_or_deleted_around_a_corridor_keep_it() -> None:
+    mission = load_mission(DATA / "constructed" / "corridor_scan.plan")
+    shorter = delete_item(mission, 1)  # the SET_CAMERA_MODE before the corridor
+    (corridor,) = shorter.complex_items
+    assert corridor.start == 1 and corridor.intact(shorter.items)
+    assert shorter.extra["plan"]["items"][0]["AltitudeMode"] == 1  # the take-off's keys kept
+    hold = MissionItem(command=19, frame=3, param1=5.0, x=47.3977, y=8.5456, z=15.0)
+    longer = insert_item(shorter, 0, hold)
+    assert longer.complex_items[0].start == 2 and longer.complex_items[0].intact(longer.items)
+    doc = json.loads(dump_plan(longer))
+    assert [it.get("complexItemType") or it["command"] for it in doc["mission"]["items"]] == [
+        19, 22, "CorridorScan", 21]
+    broken = delete_item(mission, 4)  # one of the corridor's own waypoints
+    assert not broken.complex_items[0].intact(broken.items)
+
+
 def test_bad_corridor_fields_name_the_path() -> None:
     doc = as_json(DATA / "constructed" / "corridor_scan.plan")
     bad = copy.deepcopy(doc)
@@ -420,4 +451,5 @@ def test_cli_converts_without_flying_rules_and_validates_on_request(tmp_path: Pa
                        "--validate")
     assert done.returncode == 0, done.stderr
     assert "warning: " in done.stdout and "row 0 is NAV_TAKEOFF" in done.stdout
+    assert "lost: planned home unknown: written without plannedHomePosition" in done.stdout
     assert isinstance(load_mission(tmp_path / "mp.plan"), Mission)
