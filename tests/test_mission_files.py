@@ -18,7 +18,7 @@ import pytest
 from missions.frames import DEFAULT_ORIGIN
 from missions.mission import Command, Frame, Mission, MissionError, MissionItem, item_position_enu
 from missions.mission_io import load_mission, save_mission, validate_mission
-from missions.plan_file import dump_plan, load_plan, parse_plan, save_plan
+from missions.plan_file import dump_plan, load_plan, parse_legacy_mission, parse_plan, save_plan
 from missions.scenarios import PATH, SCENARIOS, TABLE2, TABLE3, scenario_path
 from missions.scenarios_build import build_plan_text
 from missions.scenarios_build import main as build_main
@@ -399,6 +399,36 @@ def test_bad_wpl_names_line_and_column(text: str, message: str) -> None:
     assert message in str(info.value)
 
 
+# Parrot's flight plans (ARMAVLINK, FreeFlight) and QGC's older files: no home row.
+WPL_120 = (
+    "QGC WPL 120\n"
+    "0\t0\t3\t16\t0.000000\t5.000000\t0.000000\t45.000000\t48.800000\t2.300000\t3.000000\t1\n"
+    "1\t0\t3\t178\t1.000000\t2.000000\t-1.000000\t0.000000\t0.000000\t0.000000\t0.000000\t1\n"
+    "2\t0\t3\t21\t0.000000\t0.000000\t0.000000\t0.000000\t48.800100\t2.300000\t0.000000\t1\n"
+)
+
+
+def test_wpl_120_has_no_home_row() -> None:
+    mission = parse_wpl(WPL_120)
+    assert [it.command for it in mission.items] == [16, 178, 21]
+    assert mission.items[0] == MissionItem(command=16, frame=3, param2=5.0, param4=45.0,
+                                           x=48.8, y=2.3, z=3.0)
+    assert mission.planned_home is None and mission.warnings == ()
+    again = parse_wpl(dump_wpl(mission))  # written as 110 with an unknown home row
+    assert dump_wpl(mission).startswith("QGC WPL 110\n0\t1\t0\t16\t0.0")
+    assert again.items == mission.items and again.planned_home is None
+
+
+def test_wpl_110_row_0_takeoff_is_kept_with_a_warning() -> None:
+    text = WPL.replace("0\t1\t0\t16\t0\t0\t0\t0", "0\t1\t3\t22\t0\t0\t0\t0")
+    mission = parse_wpl(text, source="mp.waypoints")
+    assert [it.command for it in mission.items] == [22, 22, 178, 16]
+    assert mission.planned_home is None
+    assert mission.warnings == ("mp.waypoints:2: row 0 is NAV_TAKEOFF, not a home waypoint: "
+                                "kept as mission item 0 (as MAVSDK reads it); the planned home "
+                                "is unknown",)
+
+
 def test_wpl_positionless_item_may_have_nan_position() -> None:
     mission = parse_wpl(wpl_with(4, 9, "nan"))
     assert math.isnan(mission.items[1].x)
@@ -411,6 +441,26 @@ def test_wpl_size_limit(tmp_path: Path) -> None:
     path.write_text(WPL + "\n" * 1_100_000)
     with pytest.raises(MissionError, match="byte limit"):
         load_wpl(path)
+
+
+# --- QGC legacy .mission ----------------------------------------------------------------
+
+
+def test_legacy_mission_variants() -> None:
+    old = REPO / "tests" / "data" / "peer_missions" / "qgroundcontrol" / "OldFileFormat.mission"
+    doc = json.loads(old.read_text(encoding="utf-8"))
+    doc["plannedHomePosition"] = {"coordinate": [47.0, 8.0, 400.0]}  # older QGC layout
+    assert parse_legacy_mission(json.dumps(doc)).planned_home == (47.0, 8.0, 400.0)
+    doc["items"][1]["coordinate"] = [47.0, 8.0]
+    with pytest.raises(MissionError, match=r"items\[1\]\.coordinate: expected \[latitude, "):
+        parse_legacy_mission(json.dumps(doc))
+    doc["complexItems"] = [{"type": "ComplexItem"}]
+    with pytest.raises(MissionError, match="complexItems: QGC's separate complex item list"):
+        parse_legacy_mission(json.dumps(doc))
+    with pytest.raises(MissionError, match=r"m\.mission: items: missing \(neither a \.plan"):
+        parse_legacy_mission('{"version": 2}', source="m.mission")
+    plan = parse_legacy_mission(json.dumps(qgc_plan()))  # a .plan saved as .mission
+    assert_missions_equal(plan, parse_plan(json.dumps(qgc_plan())))
 
 
 # --- conversion and dispatch -------------------------------------------------------------
