@@ -213,17 +213,16 @@ INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
 def wire_int_fits(value: float, scale: float) -> bool:
     """Whether ``value`` travels in MISSION_ITEM_INT's int32 x or y at ``scale``."""
-    return not math.isfinite(value) or INT32_MIN <= round(value * scale) <= INT32_MAX
+    return not math.isfinite(value) or INT32_MIN <= value * scale <= INT32_MAX
 
 
 def _scaled_int(value: float, scale: float, field: str) -> int:
     if not math.isfinite(value):
         return 0  # MAVLink has no NaN integer; positionless items send 0
-    scaled = round(value * scale)
-    if not INT32_MIN <= scaled <= INT32_MAX:
+    if not INT32_MIN <= value * scale <= INT32_MAX:  # also keeps round() off infinity
         raise MissionError(f"{field}: {value} does not fit MISSION_ITEM_INT's int32 "
                            f"(scaled by {scale:g})", field=field)
-    return scaled
+    return round(value * scale)
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,11 @@ round trips through .plan and .waypoints, and the flight check's findings.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import math
+import random
 import subprocess
 import sys
 from dataclasses import replace
@@ -425,6 +427,55 @@ def test_wire_losses_name_what_an_upload_changes() -> None:
     assert wire_losses(odd) == [
         "item 0 (DO_DIGICAM_CONTROL): x = 1.5 travels as the integer 2",
         "item 1 (DO_CHANGE_SPEED): y = nan travels as the integer 0"]
+
+
+# --- untrusted input ---------------------------------------------------------------------
+
+_ODD_VALUES = [None, True, 0, -1, 1e308, "x", [], {}, [1, 2], [[1, 2]], {"a": 1}, 3.5, 2**40,
+               [None] * 7]
+
+
+def _json_paths(doc: object, prefix: tuple = ()) -> list[tuple]:
+    out = [prefix]
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            out += _json_paths(v, (*prefix, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            out += _json_paths(v, (*prefix, i))
+    return out
+
+
+@pytest.mark.parametrize("path", [p for p in PEER_FILES if p.suffix in (".plan", ".mission")],
+                         ids=lambda p: p.name)
+def test_mutated_peer_files_give_mission_errors_only(path: Path) -> None:
+    """Any value anywhere replaced by an odd one: a MissionError or a mission, never a
+    crash, and whatever loads can be checked, converted and sent (or refused in kind)."""
+    rng = random.Random(path.name)
+    base = as_json(path)
+    spots = [p for p in _json_paths(base) if p]
+    parse = parse_legacy_mission if path.suffix == ".mission" else parse_plan
+    for _ in range(150):
+        doc = copy.deepcopy(base)
+        for _ in range(rng.randint(1, 3)):
+            spot = rng.choice(spots)
+            try:
+                parent = doc
+                for key in spot[:-1]:
+                    parent = parent[key]
+                parent[spot[-1]] = copy.deepcopy(rng.choice(_ODD_VALUES))
+            except (KeyError, IndexError, TypeError):
+                pass  # an earlier change removed that spot
+        try:
+            mission = parse(json.dumps(doc))
+        except MissionError:
+            continue
+        check_mission(mission)
+        losses(mission, ".waypoints")
+        wire_losses(mission)
+        for write in (dump_plan, dump_wpl, Mission.to_wire):
+            with contextlib.suppress(MissionError):
+                write(mission)
 
 
 # --- the command line --------------------------------------------------------------------
