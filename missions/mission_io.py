@@ -89,10 +89,15 @@ class Finding:
 class MissionCheckError(MissionError):
     """The flight check found errors; ``findings`` has them all (and the skips)."""
 
+    #: Errors named in the message; the rest are counted (all are in ``findings``).
+    SHOWN = 5
+
     def __init__(self, findings: list[Finding]) -> None:
         errors = [f for f in findings if f.severity == ERROR]
-        more = f" (and {len(errors) - 1} more: see findings)" if len(errors) > 1 else ""
-        super().__init__(errors[0].reason + more, field=errors[0].field)
+        text = "; ".join(f.reason for f in errors[:self.SHOWN])
+        if len(errors) > self.SHOWN:
+            text += f"; and {len(errors) - self.SHOWN} more"
+        super().__init__(text, field=errors[0].field)
         self.findings = findings
 
 

@@ -303,6 +303,10 @@ def test_qgc_ardupilot_plan_with_terrain_frame_and_spline() -> None:
         (4, SKIP, None), (5, ERROR, "z"), (7, ERROR, "frame"), (8, ERROR, "command")]
     assert "altitude above terrain: this vehicle has no terrain data" in findings[2].reason
     assert "NAV_SPLINE_WAYPOINT" in findings[3].reason
+    with pytest.raises(MissionError) as info:  # every error named, the first one's field
+        validate_mission(mission)
+    assert str(info.value) == "; ".join(f.reason for f in findings if f.severity == ERROR)
+    assert info.value.field == "z" and len(info.value.findings) == 4
 
 
 def test_qgc_older_plan_with_coordinates_and_a_gimbal_item() -> None:
