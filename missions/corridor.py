@@ -254,6 +254,26 @@ def regenerate_corridor(corridor: ComplexItem, *, origin: GeodeticOrigin,
         start=corridor.start, template=corridor)
 
 
+# --- for drawing ------------------------------------------------------------------------
+
+
+def corridor_polyline_xy(corridor: ComplexItem, origin: GeodeticOrigin) -> np.ndarray:
+    """(n, 2) world ENU x, y of the corridor's centre line."""
+    if len(corridor.polyline) < 2:
+        raise MissionError(f"{corridor.kind}: no polyline of 2 or more vertices")
+    return np.array([origin.geodetic_to_enu(lat, lon, origin.alt_m)[:2]
+                     for lat, lon in corridor.polyline])
+
+
+def corridor_outline_xy(corridor: ComplexItem, origin: GeodeticOrigin) -> np.ndarray:
+    """(m, 2) world ENU x, y of the covered band, as QGC draws it
+    (CorridorScanComplexItem::_rebuildCorridorPolygon): the line moved half the width to
+    the left, then to the right walked backwards; not closed (repeat row 0 to close)."""
+    line = corridor_polyline_xy(corridor, origin)
+    half = 0.5 * (corridor.corridor_width_m or 0.0)
+    return np.vstack([offset_polyline_xy(line, half), offset_polyline_xy(line, -half)[::-1]])
+
+
 # --- from a world ------------------------------------------------------------------------
 
 

@@ -292,6 +292,15 @@ def skipped_indices(findings: list[Finding]) -> frozenset[int]:
     return frozenset(f.index for f in findings if f.severity == SKIP and f.index is not None)
 
 
+def flown_items(mission: Mission, *, max_speed_m_s: float | None = None) -> list[
+        tuple[int, MissionItem]]:
+    """(index, item) of the items the vehicle carries out, in order, after the flight check
+    (MissionCheckError if it fails): what a flight planner iterates over, the indices
+    being those the autopilot reports (MISSION_CURRENT, MISSION_ITEM_REACHED)."""
+    skipped = skipped_indices(validate_mission(mission, max_speed_m_s=max_speed_m_s))
+    return [(i, item) for i, item in enumerate(mission.items) if i not in skipped]
+
+
 def _lat_lon_alt(index: int | None, where: str, lat: float, lon: float,
                  alt: float) -> list[Finding]:
     for field, name, value in (("x", "x (latitude)", lat), ("y", "y (longitude)", lon),

@@ -12,6 +12,8 @@ import pytest
 from missions.complex_items import CORRIDOR_SCAN, insert_complex, replace_complex
 from missions.corridor import (
     build_corridor_scan,
+    corridor_outline_xy,
+    corridor_polyline_xy,
     corridor_scan_from_conductor,
     corridor_transects_xy,
     inspection_mission,
@@ -20,7 +22,7 @@ from missions.corridor import (
 )
 from missions.frames import DEFAULT_ORIGIN
 from missions.mission import Command, Mission, MissionError, item_position_enu
-from missions.mission_io import SKIP, check_mission, validate_mission
+from missions.mission_io import SKIP, check_mission, flown_items, validate_mission
 from missions.plan_file import dump_plan, parse_plan
 from missions.world import load_world, world_path
 
@@ -138,6 +140,24 @@ def test_scenario2_conductor_corridor_flies_the_papers_segment() -> None:
     assert [(f.index, f.severity) for f in skips] == [(3, SKIP), (5, SKIP)]
     land = item_position_enu(mission.items[-1], ORIGIN, ORIGIN.alt_m + home[2])
     np.testing.assert_allclose(land, (1.2, 1.5, 0.0), atol=1e-6)
+    assert [i for i, _ in flown_items(mission, max_speed_m_s=0.5)] == [0, 1, 2, 4, 6]
+
+
+def test_corridor_drawing_geometry() -> None:
+    world = load_world(world_path("scenario2"))
+    corridor = corridor_scan_from_conductor(world, origin=ORIGIN, home_enu_m=(1.2, 0.0, 0.3),
+                                            clearance_m=0.9, width_m=2.0, spacing_m=1.0)
+    np.testing.assert_allclose(corridor_polyline_xy(corridor, ORIGIN),
+                               [(1.2, -1.75), (1.2, 3.25)], atol=1e-6)  # pylon to pylon
+    np.testing.assert_allclose(corridor_outline_xy(corridor, ORIGIN),
+                               [(0.2, -1.75), (0.2, 3.25), (2.2, 3.25), (2.2, -1.75)], atol=1e-6)
+    xs = sorted({round(float(p[0]), 6) for p in (
+        item_position_enu(it, ORIGIN, ORIGIN.alt_m + 0.3) for it in corridor.items
+        if it.command == WP)})
+    assert xs == [0.7, 1.7]  # two transects, half a spacing either side of the line
+    one = corridor_scan_from_conductor(world, origin=ORIGIN, home_enu_m=(1.2, 0.0, 0.3),
+                                       clearance_m=0.9, width_m=0.4, spacing_m=0.2)
+    assert len(one.items) == 2  # QGC flies one transect below 0.5 m spacing
 
 
 def test_bad_corridor_inputs_are_refused() -> None:
