@@ -87,9 +87,10 @@ NAV_COMMANDS = frozenset({Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME, Command
 #: Commands whose param5/param6 (x, y) are plain parameters, never a position: they travel
 #: as plain integers in MISSION_ITEM_INT whatever the frame. ArduPilot decides by command
 #: (it sends these with frame 0, GLOBAL) and MAVSDK by MAV_FRAME_MISSION; with both rules
-#: DO_DIGICAM_CONTROL's param5 = 1 goes out as x = 1, as MAVSDK sends it.
+#: DO_DIGICAM_CONTROL's param5 = 1 goes out as x = 1, as MAVSDK sends it. (Not
+#: DO_MOUNT_CONTROL: its param5/6 may be a latitude/longitude, so the frame decides.)
 NO_POSITION_COMMANDS = frozenset({
-    93, 112, 113, 114, 115, 177, 178, 181, 183, 202, 203, 204, 205, 206, 214, 530, 531, 532,
+    93, 112, 113, 114, 115, 177, 178, 181, 183, 202, 203, 204, 206, 214, 530, 531, 532,
     1000, 1001, 2000, 2001, 2500, 2501, 3000})
 
 
