@@ -177,3 +177,36 @@ def test_bad_corridor_inputs_are_refused() -> None:
     assert check_mission(insert_complex(Mission(), build_corridor_scan(
         QGC_LINE, origin=ORIGIN, altitude_m=10.0, width_m=0.0, spacing_m=0.0,
         trigger_distance_m=0.0))) == []  # no camera items, nothing skipped
+
+
+def test_scenario2_corridor_flown_by_the_sitls_auto_mission() -> None:
+    """The corridor plan, camera items included, flown by the SITL autopilot's AUTO.MISSION:
+    every item reached in order (the camera items passed over), on the line, landed."""
+    from sitl.autopilot import Autopilot, FlightMode
+    from sitl.params import ParamStore
+
+    world = load_world(world_path("scenario2"))
+    home = (1.2, 0.0, 0.3)
+    corridor = corridor_scan_from_conductor(
+        world, origin=ORIGIN, home_enu_m=home, clearance_m=0.9, start_distance_m=1.75,
+        end_distance_m=3.25, trigger_distance_m=0.5, spacing_m=1.0)
+    mission = inspection_mission(corridor, origin=ORIGIN, home_enu_m=home, speed_m_s=0.2)
+    ap = Autopilot(ParamStore(), origin=ORIGIN, spawn_enu_m=home,
+                   ground_height_m=world.ground_height_m)
+    ap.set_mission(list(mission.items))
+    assert ap.set_mode(FlightMode.MISSION).ok and ap.arm().ok
+    track, reached = [], []
+    for _ in range(250 * 45):
+        ap.tick()
+        track.append(ap.est.pos_enu_m.copy())
+        reached += [seq for kind, seq in ap.mission_events if kind == "reached"]
+        ap.mission_events.clear()
+        if not ap.armed:
+            break
+    track = np.array(track)
+    assert not ap.armed  # landed and disarmed by itself
+    assert reached == list(range(len(mission.items)))
+    np.testing.assert_allclose(track[-1], (1.2, 1.5, 0.0), atol=0.02)
+    inspecting = (track[:, 1] > 0.1) & (track[:, 1] < 1.4)
+    assert np.abs(track[inspecting, 0] - 1.2).max() < 0.01
+    assert np.abs(track[inspecting, 2] - 1.5).max() < 0.02
