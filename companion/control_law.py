@@ -28,6 +28,25 @@ While |v_i| >= M_i > |r_dot_i| the sign of e_dot_i = r_dot_i - v_i is -sign(v_i)
 damping term can only brake. References with |r_dot_i| >= M_i make the numerator <= 0
 (negative damping) and are rejected with ValueError; ``trajectory`` never produces them.
 
+Departure from the paper: a bounded gain, the constraint kept by a speed governor. On a
+real estimate (GPS-grade EKF: 0.15-0.25 m of position error, velocity errors up to
+0.7 m/s, as PX4 SIH shows) the estimated speed crosses M far more often than the true
+one, and each time the gain above jumps by up to 1/eps = 1000: the damping term then
+asks for the tilt limit, the attitude loop (lag ~0.12 s) cannot follow, and the vehicle
+falls into a +-30 degree limit cycle at ~1.3 Hz with the true speed at 2-3 M. A gain the
+attitude loop can hold is bounded: the damping term's incremental gain is
+alpha2 k gamma2 |e_dot|^(gamma2 - 1), about 2.5 k 1/s at |e_dot| ~ 0.05 m/s, and a
+velocity loop with a delay tau stays well damped for gain x tau below ~0.8, so with
+tau ~ 0.15 s (attitude loop, half a control period, the link) k <= 2
+(``FiniteTimeGains.gain_limit``; inf gives the paper's law, ``paper_unbounded()``). For
+|v_i| < M_i sqrt(1 - (M_i^2 - r_dot_i^2)/(k_max M_i^2)) (0.38 m/s at |r_dot| = 0.2 m/s)
+the law is the paper's. The velocity constraint is then not kept by the gain's barrier but by
+``govern_speed`` (applied by the controller after the law, on the filtered and predicted
+velocity): a control-barrier clip of u to [rate (-L - v), rate (L - v)] per axis with
+L = M - margin, which brakes any excess at a bounded rate. The finite-time bound below
+accounts for the cap (the gain interval is capped too); it does not cover the governor,
+which is inactive near the reference.
+
 Default gamma2. The paper states the condition gamma2 = 2 gamma1 / (1 + gamma1) (0.8764
 for gamma1 = 0.78) but its simulation printed gamma2 = 0.86. The default here is the
 condition (``FiniteTimeGains.paper_formula()``), because that is what makes the error
@@ -127,6 +146,7 @@ class FiniteTimeGains:
     gamma2: float = 2.0 * _GAMMA1 / (1.0 + _GAMMA1)
     speed_limit_m_s: tuple[float, float, float] = (0.5, 0.5, 0.5)
     denominator_floor: float = 1e-3
+    gain_limit: float = 2.0  # departure from the paper: k <= gain_limit (module docstring)
 
     def __post_init__(self) -> None:
         for name in ("alpha1", "alpha2"):
@@ -143,6 +163,8 @@ class FiniteTimeGains:
         object.__setattr__(self, "speed_limit_m_s", limits)
         if not (0.0 < self.denominator_floor < 1.0):
             raise ValueError(f"denominator_floor must be in (0, 1), got {self.denominator_floor}")
+        if not self.gain_limit >= 1.0:  # k = 1 at rest on the reference; NaN fails too
+            raise ValueError(f"gain_limit must be >= 1 (or inf), got {self.gain_limit}")
 
     @classmethod
     def paper_formula(cls) -> FiniteTimeGains:
@@ -153,6 +175,12 @@ class FiniteTimeGains:
     def paper_printed(cls) -> FiniteTimeGains:
         """The paper's gains with gamma2 = 0.86 as printed in section 4.2."""
         return cls(gamma2=0.86)
+
+    @classmethod
+    def paper_unbounded(cls) -> FiniteTimeGains:
+        """The paper's law literally: the velocity gain bounded only by the floor (up to
+        1/eps = 1000). For analysis and tests only: unsafe on a noisy estimate."""
+        return cls(gain_limit=math.inf)
 
     @property
     def is_homogeneous(self) -> bool:
@@ -195,7 +223,7 @@ class VirtualControlTerms:
     e_m: np.ndarray
     e_dot_m_s: np.ndarray
     gain: np.ndarray  # (M^2 - r_dot^2) / d, the velocity-dependent damping factor
-    gain_at_max: np.ndarray  # bool: the denominator floor is active (|v| near or past M)
+    gain_at_max: np.ndarray  # bool: the floor or gain_limit bounds the gain
 
 
 def _finite(name: str, value: ArrayLike) -> np.ndarray:
@@ -242,7 +270,7 @@ def virtual_control_terms(
     e = r_a - xi_a
     e_dot = r_dot_a - xi_dot_a
     raw = m2 - xi_dot_a * xi_dot_a
-    gain = (m2 - r_dot_sq) / np.maximum(raw, floor)
+    gain = np.minimum((m2 - r_dot_sq) / np.maximum(raw, floor), gains.gain_limit)
     # copysign(|a|^k, a) is sig^k(a) (zero at a = 0), inlined: this runs in the loop.
     u = (
         r_ddot_a
@@ -256,7 +284,8 @@ def virtual_control_terms(
             _finite(name, value)
         raise ValueError(f"u is not finite ({u}) for finite inputs: overflow")
     return VirtualControlTerms(
-        u_m_s2=u, e_m=e, e_dot_m_s=e_dot, gain=gain, gain_at_max=raw <= floor
+        u_m_s2=u, e_m=e, e_dot_m_s=e_dot, gain=gain,
+        gain_at_max=(raw <= floor) | (gain >= gains.gain_limit),
     )
 
 
@@ -272,6 +301,7 @@ def _terms_one_vehicle(
     """
     m2s, floors = gains._law_constants_floats
     a1, a2, g1, g2 = gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2
+    k_max = gains.gain_limit
     u, e, e_dot, gain, at_max = [], [], [], [], []
     for r_i, rd_i, rdd_i, xi_i, xid_i, m2, floor in zip(
             r.tolist(), r_dot.tolist(), r_ddot.tolist(), xi.tolist(), xi_dot.tolist(), m2s,
@@ -282,6 +312,7 @@ def _terms_one_vehicle(
         e_i, ed_i = r_i - xi_i, rd_i - xid_i
         raw = m2 - xid_i * xid_i
         k = (m2 - rd_sq) / (raw if raw >= floor or raw != raw else floor)  # np.maximum
+        k = k if k <= k_max or k != k else k_max  # np.minimum
         u_i = rdd_i + a1 * math.copysign(abs(e_i) ** g1, e_i) + \
             a2 * k * math.copysign(abs(ed_i) ** g2, ed_i)
         if not math.isfinite(u_i):
@@ -290,7 +321,7 @@ def _terms_one_vehicle(
         e.append(e_i)
         e_dot.append(ed_i)
         gain.append(k)
-        at_max.append(raw <= floor)
+        at_max.append(raw <= floor or k >= k_max)
     return VirtualControlTerms(u_m_s2=np.array(u), e_m=np.array(e), e_dot_m_s=np.array(e_dot),
                                gain=np.array(gain), gain_at_max=np.array(at_max))
 
@@ -382,20 +413,21 @@ def _decay_rate(gains: FiniteTimeGains, beta: float, k_lo: np.ndarray, k_hi: np.
 
 
 def _gain_range(speed_err: np.ndarray, m: float, ref_speed_max: float,
-                eps: float) -> tuple[np.ndarray, np.ndarray]:
+                eps: float, gain_limit: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of k = (M^2 - r_dot^2)/max(M^2 - v^2, eps M^2) over |r_dot| <= ref_speed_max
     and |v - r_dot| <= speed_err, in closed form.
 
     Lower: k decreases in |r_dot| for a fixed |e_dot|, so r_dot = ref_speed_max, |v| as
     small as allowed. Upper: increasing in |r_dot| until the floor takes over, where it
     decreases, so the maximum is at the |r_dot| where the floor starts (or the end).
+    ``gain_limit`` caps both (min with a constant keeps the monotonicity argument).
     """
     m2, floor = m * m, eps * m * m
     v_min = np.maximum(ref_speed_max - speed_err, 0.0)
     k_lo = (m2 - ref_speed_max**2) / np.maximum(m2 - v_min**2, floor)
     r_star = np.clip(m * math.sqrt(1.0 - eps) - speed_err, 0.0, ref_speed_max)
     k_hi = (m2 - r_star**2) / np.maximum(m2 - (r_star + speed_err) ** 2, floor)
-    return k_lo, k_hi
+    return np.minimum(k_lo, gain_limit), np.minimum(k_hi, gain_limit)
 
 
 def _certified_rate(gains: FiniteTimeGains, level: float, m: float,
@@ -410,7 +442,7 @@ def _certified_rate(gains: FiniteTimeGains, level: float, m: float,
     def rate(beta: float, n: int) -> float:
         x1, x2 = _unit_curve(gains.alpha1, gains.gamma1, n)
         k_lo, k_hi = _gain_range(math.sqrt(level) * np.abs(x2), m, ref_speed_max,
-                                 gains.denominator_floor)
+                                 gains.denominator_floor, gains.gain_limit)
         return _decay_rate(gains, beta, k_lo, k_hi, x1, x2)
 
     x1, x2 = _unit_curve(gains.alpha1, gains.gamma1, 2001)
@@ -462,3 +494,23 @@ def settling_time_bound_s(
         vs0 = v0**q + beta * e[i] * ed[i]
         bounds[i] = vs0**one_minus_theta / (c * one_minus_theta)
     return bounds
+
+
+def govern_speed(u_m_s2: ArrayLike, vel_m_s: ArrayLike, *,
+                 limit_m_s: tuple[float, float, float], rate_1_s: float) -> np.ndarray:
+    """u with each axis kept inside [rate (-L_i - v_i), rate (L_i - v_i)].
+
+    The velocity constraint with a bounded gain (a departure from the paper, see the
+    module docstring): whatever the law asks, the commanded acceleration never drives
+    the speed on an axis past L_i, and beyond L_i it brakes at rate_1_s (1/s) times the
+    excess, a velocity loop of bandwidth rate_1_s that the attitude loop can follow.
+    Inside the band it changes nothing; at v_i = 0 it allows +-rate L_i.
+    """
+    if not (math.isfinite(rate_1_s) and rate_1_s > 0.0):
+        raise ValueError(f"rate_1_s must be finite and > 0, got {rate_1_s}")
+    out = []
+    for u_i, v_i, lim in zip(np.asarray(u_m_s2, float).tolist(),
+                             np.asarray(vel_m_s, float).tolist(), limit_m_s, strict=True):
+        upper, lower = rate_1_s * (lim - v_i), rate_1_s * (-lim - v_i)
+        out.append(upper if u_i > upper else lower if u_i < lower else u_i)
+    return np.array(out)

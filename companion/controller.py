@@ -1,11 +1,15 @@
 """One control step of the companion, transport-free: state + reference -> attitude setpoint.
 
-    e = r − ξ, u = law(r, ṙ, r̈, ξ, ξ̇)        (control_law.virtual_control)
+    e = r − ξ, u = law(r, ṙ, r̈, ξ, ξ̇)        (control_law.virtual_control, gain bounded)
+    u ← govern_speed(u, ξ̇)                   (no axis driven past M − margin)
+    u ← u − d̂                               (the disturbance estimate: hover thrust, wind)
     u ← saturate(u)                          (feasible thrust and tilt, vertical first)
     T, q = invert ξ̈ = (T/m) R e3 − g e3      (attitude_setpoint.thrust_and_attitude)
     thrust = MPC_THR_HOVER · T / (m g)        (normalised, for SET_ATTITUDE_TARGET)
 
-The same function runs in the MAVLink companion and in the lockstep runner.
+The same function runs in the MAVLink companion and in the lockstep runner. ξ, ξ̇ are
+what ``state_predictor`` makes of the estimate (filtered velocity, predicted to when the
+setpoint takes effect); without it (``predicted=None``) the measured state itself.
 
 Feed-forward timing. The error terms use the reference at t, where the state was
 measured. The feed-forward r̈ is sampled ahead, per axis, by the time the command takes
@@ -29,6 +33,7 @@ from companion.attitude_setpoint import AttitudeSetpoint, normalized_thrust, thr
 from companion.control_law import (
     DEFAULT_GAINS,
     FiniteTimeGains,
+    govern_speed,
     saturate_acceleration,
     virtual_control_terms,
 )
@@ -56,6 +61,16 @@ class ControllerConfig:
     control_rate_hz: float = 50.0
     tilt_delay_s: float = 0.12  # attitude loop: 2ζ/ωn = 0.13 s analytic, 0.12 s best measured
     thrust_delay_s: float = 0.02  # motor time constant
+    # govern_speed: each axis kept below M − speed_margin_m_s (the estimate's velocity
+    # error and the attitude loop's overshoot take the rest), excess braked at this rate.
+    speed_margin_m_s: float = 0.1
+    speed_governor_rate_1_s: float = 2.0
+
+    @cached_property
+    def governed_speed_m_s(self) -> tuple[float, float, float]:
+        """The per-axis speed govern_speed holds: M − margin (at least half of M)."""
+        return tuple(max(m - self.speed_margin_m_s, 0.5 * m)
+                     for m in self.gains.speed_limit_m_s)  # type: ignore[return-value]
 
     @property
     def feedforward_lead_s(self) -> np.ndarray:
@@ -96,35 +111,56 @@ class ControlOutput:
 
 
 def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
-                 config: ControllerConfig, *, ref: RefSample | None = None) -> ControlOutput:
-    """The paper's law for one control period (pure).
+                 config: ControllerConfig, *, ref: RefSample | None = None,
+                 predicted: VehicleState | None = None,
+                 disturbance_m_s2: np.ndarray | None = None) -> ControlOutput:
+    """The law for one control period (pure); see the module docstring.
 
+    ``state``: the measured state (the output's time and tracking error are its).
     ``ref``: ``trajectory.sample(state.time_s)`` when the caller already has it (it is
-    not modified).
+    not modified). ``predicted``: the state the law acts on (``state_predictor``), with
+    its own time (the reference is sampled there). ``disturbance_m_s2``: d̂, subtracted.
     """
     if ref is None:
         ref = trajectory.sample(state.time_s)
+    law_state = state if predicted is None else predicted
+    law_ref = ref if law_state.time_s == state.time_s else trajectory.sample(law_state.time_s)
     lead_xy_s, _, lead_z_s = config._leads_s
-    acc_ff = trajectory.sample(state.time_s + lead_xy_s).acc_m_s2  # x and y share a lead
+    t_ff = law_state.time_s
+    acc_ff = trajectory.sample(t_ff + lead_xy_s).acc_m_s2  # x and y share a lead
     if lead_z_s != lead_xy_s:
-        acc_ff[2] = trajectory.sample(state.time_s + lead_z_s).acc_m_s2[2]
-    terms = virtual_control_terms(ref.pos_m, ref.vel_m_s, acc_ff, state.pos_enu_m,
-                                  state.vel_enu_m_s, config.gains)
+        acc_ff[2] = trajectory.sample(t_ff + lead_z_s).acc_m_s2[2]
+    terms = virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, acc_ff, law_state.pos_enu_m,
+                                  law_state.vel_enu_m_s, config.gains)
+    wanted = govern_speed(terms.u_m_s2, law_state.vel_enu_m_s,
+                          limit_m_s=config.governed_speed_m_s,
+                          rate_1_s=config.speed_governor_rate_1_s)
+    if disturbance_m_s2 is not None:
+        wanted = wanted - disturbance_m_s2
     min_thrust_n, max_thrust_n = config._thrust_limits_n
-    u = saturate_acceleration(terms.u_m_s2, max_tilt_rad=config.max_tilt_rad,
+    u = saturate_acceleration(wanted, max_tilt_rad=config.max_tilt_rad,
                               min_thrust_n=min_thrust_n, max_thrust_n=max_thrust_n,
                               mass_kg=config.mass_kg)
     sp = thrust_and_attitude(u, yaw_rad, mass_kg=config.mass_kg)
     thrust = normalized_thrust(sp.thrust_n, mass_kg=config.mass_kg,
                                hover_thrust=config.hover_thrust)
-    saturated = bool((u != terms.u_m_s2).any())
-    return ControlOutput(state.time_s, ref, terms.e_m, u, sp, thrust, saturated=saturated,
+    saturated = bool((u != terms.u_m_s2).any()) if disturbance_m_s2 is None else \
+        bool((u != wanted).any())
+    error = terms.e_m if law_state is state else ref.pos_m - state.pos_enu_m
+    return ControlOutput(state.time_s, ref, error, u, sp, thrust, saturated=saturated,
                          gain=terms.gain)
+
+
+def level_output(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
+                 thrust: float) -> ControlOutput:
+    """Level attitude at the given normalised thrust (on the ground, ramping down)."""
+    ref = trajectory.sample(state.time_s)
+    sp = thrust_and_attitude(np.zeros(3), yaw_rad, mass_kg=1.0)
+    level = AttitudeSetpoint(0.0, sp.q_wxyz, 0.0, 0.0, sp.yaw_rad)
+    return ControlOutput(state.time_s, ref, ref.pos_m - state.pos_enu_m, np.zeros(3), level,
+                         thrust)
 
 
 def idle_output(state: VehicleState, trajectory: Trajectory, yaw_rad: float) -> ControlOutput:
     """Zero thrust, level: what to send once landed so the autopilot detects landing."""
-    ref = trajectory.sample(state.time_s)
-    sp = thrust_and_attitude(np.zeros(3), yaw_rad, mass_kg=1.0)
-    level = AttitudeSetpoint(0.0, sp.q_wxyz, 0.0, 0.0, sp.yaw_rad)
-    return ControlOutput(state.time_s, ref, ref.pos_m - state.pos_enu_m, np.zeros(3), level, 0.0)
+    return level_output(state, trajectory, yaw_rad, 0.0)

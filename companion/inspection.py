@@ -45,7 +45,7 @@ import numpy as np
 
 from companion.controller import ControllerConfig, ControlOutput, VehicleState
 from companion.mission_flight import FlightPlan, MissionFlight
-from companion.trajectory import Leg, Trajectory
+from companion.trajectory import LAND_BELOW_GROUND_M, Leg, Trajectory
 from missions.frames import wrap_pi
 
 
@@ -245,7 +245,8 @@ class InspectionFlight:
 
     # --- the step ------------------------------------------------------------------------
 
-    def step(self, state: VehicleState, perception: Perception | None) -> ControlOutput:
+    def step(self, state: VehicleState, perception: Perception | None, *,
+             command_delay_s: float = 0.0) -> ControlOutput:
         dt = 0.0 if self._last_t is None else max(state.time_s - self._last_t, 0.0)
         self._last_t = state.time_s
         if perception is not None and perception.line_visible:
@@ -256,7 +257,7 @@ class InspectionFlight:
                 handler(self, state, perception, dt)
         shifted = VehicleState(state.time_s, state.pos_enu_m - self.correction_m,
                                state.vel_enu_m_s, state.on_ground)
-        out = self.mission.step(shifted)
+        out = self.mission.step(shifted, command_delay_s=command_delay_s)
         if self.mission.landed and self.state != State.LANDED:
             self._go(state.time_s, State.LANDED, "State: LANDED")
         return out
@@ -406,7 +407,7 @@ class InspectionFlight:
             return
         if state.time_s - self._search_since > self.protocol.search_timeout_s:
             ground = (float(state.pos_enu_m[0]), float(state.pos_enu_m[1]),
-                      self.plan.ground_z_m)
+                      self.plan.ground_z_m - LAND_BELOW_GROUND_M)
             self._replan(state, [Leg(ground, 0.2, label="abort landing")])
             self._go(state.time_s, State.LAND, "Line not found: landing here")
 

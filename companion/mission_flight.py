@@ -19,21 +19,36 @@ from companion.controller import (
     VehicleState,
     control_step,
     idle_output,
+    level_output,
 )
-from companion.trajectory import Leg, Trajectory, waypoints_from_mission
-from missions.frames import GeodeticOrigin
-from missions.mission import Command, Mission, MissionError, item_position_enu
+from companion.state_predictor import StatePredictor
+from companion.trajectory import Leg, RefSample, Trajectory, waypoints_from_mission
+from missions.frames import STANDARD_GRAVITY_M_S2, GeodeticOrigin
+from missions.mission import Command, Mission, MissionError
 from missions.mission_io import validate_mission
 
-# Touchdown, while descending: the autopilot says it is on the ground, or (an autopilot
-# that does not say) the reference came to rest (under the ground: the descent aims
-# trajectory.LAND_BELOW_GROUND_M below it) TOUCHDOWN_SETTLE_S ago and the vehicle is
-# within TOUCHDOWN_HEIGHT_M of the planned ground at below TOUCHDOWN_SPEED_M_S. Not on
-# height alone while the reference still descends: with a few mm of position noise the
-# vehicle can be 2-3 cm up, and cutting the thrust there drops it at 0.5 m/s.
-TOUCHDOWN_HEIGHT_M = 0.03
-TOUCHDOWN_SPEED_M_S = 0.05
-TOUCHDOWN_SETTLE_S = 1.0
+# Touchdown. The ground is where the vehicle stood at arming (home, its estimate then), not
+# an item's altitude: PX4 and ArduPilot ignore NAV_LAND's, and the estimate's height
+# drifts by decimetres. The descent aims LAND_BELOW_GROUND_M under it and, if the vehicle
+# still flies when the reference rests, goes on in steps of EXTRA_DESCENT_M (at most
+# MAX_EXTRA_DESCENT_M): the vehicle meets the ground while still sinking. Touchdown is
+# the autopilot's land detector (EXTENDED_SYS_STATE), or the companion's own: asked to
+# sink, the vehicle is at least TOUCHDOWN_LAG_M above the reference and not sinking
+# (|v_z| < TOUCHDOWN_SPEED_M_S) for TOUCHDOWN_CONFIRM_S. Then level (no horizontal
+# command: tilting on the ground tips the vehicle over) and the thrust ramps to zero over
+# TOUCHDOWN_RAMP_S, only while the vehicle is slow (below TOUCHDOWN_SLIDE_M_S
+# horizontally); if it sinks fast instead (no ground after all), the descent resumes.
+TOUCHDOWN_LAG_M = 0.08
+TOUCHDOWN_SPEED_M_S = 0.06
+TOUCHDOWN_CONFIRM_S = 0.5
+TOUCHDOWN_RAMP_S = 1.0
+TOUCHDOWN_SLIDE_M_S = 0.25
+TOUCHDOWN_ABORT_SINK_M_S = 0.3
+# The touchdown tests read the measured velocity, low-passed: the predictor's model
+# expects the commanded acceleration, which the ground's reaction cancels.
+TOUCHDOWN_FILTER_S = 0.15
+EXTRA_DESCENT_M = 0.5
+MAX_EXTRA_DESCENT_M = 2.0
 
 
 @dataclass(frozen=True)
@@ -41,17 +56,6 @@ class FlightPlan:
     legs: tuple[Leg, ...]
     ground_z_m: float
     lands: bool  # the mission ends with NAV_LAND
-
-
-def _ground_z(mission: Mission, origin: GeodeticOrigin, home_alt_amsl_m: float,
-              home_enu_m: np.ndarray) -> tuple[float, bool]:
-    """Ground height at the landing point: NAV_LAND's altitude when set, else home's."""
-    for item in mission.items:
-        if item.command == Command.NAV_LAND:
-            pos = item_position_enu(item, origin, home_alt_amsl_m) if \
-                math.isfinite(item.z) else None
-            return (float(pos[2]) if pos is not None else float(home_enu_m[2])), True
-    return float(home_enu_m[2]), False
 
 
 def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: float,
@@ -64,7 +68,9 @@ def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: fl
     """
     limit = float(np.min(config.gains.speed_limit))
     validate_mission(mission, max_speed_m_s=limit)
-    ground_z, lands = _ground_z(mission, origin, home_alt_amsl_m, home_enu_m)
+    # The expected ground: home's height (see TOUCHDOWN_LAG_M's comment), not NAV_LAND's.
+    ground_z = float(np.asarray(home_enu_m, float)[2])
+    lands = any(item.command == Command.NAV_LAND for item in mission.items)
     legs = waypoints_from_mission(mission, origin, home_alt_amsl_m, start_enu_m,
                                   ground_z_m=ground_z)
     if not legs:
@@ -74,7 +80,29 @@ def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: fl
             config.gains.speed_limit))
     except ValueError as exc:
         raise MissionError(str(exc)) from None
+    _check_governed_speeds(legs, start_enu_m, config)
     return FlightPlan(tuple(legs), ground_z, lands)
+
+
+def _check_governed_speeds(legs: list[Leg], start_enu_m: np.ndarray,
+                           config: ControllerConfig) -> None:
+    """Every leg's per-axis speed within what the governor holds (M - margin): faster
+    legs leave no room for the estimate's velocity error, and the vehicle would lag."""
+    here = np.asarray(start_enu_m, float)
+    for leg in legs:
+        target = np.asarray(leg.target_m, float)
+        length = float(np.linalg.norm(target - here))
+        if length > 0.0:
+            axis_speed = leg.speed_m_s * np.abs(target - here) / length
+            for name, v, limit in zip("xyz", axis_speed, config.governed_speed_m_s,
+                                      strict=True):
+                if v > limit + 1e-9:
+                    raise MissionError(
+                        f"{leg.label or 'leg'}: {v:.3f} m/s along {name} is above the "
+                        f"{limit:.2f} m/s the companion holds (speed limit "
+                        f"{limit + config.speed_margin_m_s:.2f} minus a "
+                        f"{config.speed_margin_m_s:.2f} m/s margin for the estimate)")
+        here = target
 
 
 @dataclass(frozen=True)
@@ -86,7 +114,11 @@ class PhaseEvent:
 
 @dataclass
 class MissionFlight:
-    """The flight of one plan: call ``start`` once, then ``step`` every control period."""
+    """The flight of one plan: call ``start`` once, then ``step`` every control period.
+
+    Phases: takeoff, inspect, descend, hold (the reference rests, no landing),
+    touchdown (on the ground, thrust ramping down), landed (zero thrust until disarmed).
+    """
 
     plan: FlightPlan
     config: ControllerConfig
@@ -94,16 +126,30 @@ class MissionFlight:
     trajectory: Trajectory | None = None
     phase: str = "idle"
     events: list[PhaseEvent] = field(default_factory=list)
+    predictor: StatePredictor = field(default_factory=StatePredictor)
+    _stalled_since_s: float | None = None
+    _touchdown: list[float] | None = None  # [time, thrust] of the last ramp step
+    _extra_descent_m: float = 0.0
+    _last_thrust: float = 0.0
+    _measured_vel_m_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    _measured_time_s: float | None = None  # of _measured_vel_m_s (TOUCHDOWN_FILTER_S)
 
     def start(self, state: VehicleState) -> None:
         self.trajectory = Trajectory.from_waypoints(
             state.pos_enu_m, self.plan.legs, t0_s=state.time_s,
             speed_limit_m_s=tuple(self.config.gains.speed_limit))
+        self.predictor.update(state)
         self._set_phase(state.time_s, self.trajectory.sample(state.time_s).phase)
 
     @property
     def landed(self) -> bool:
         return self.phase == "landed"
+
+    @property
+    def hover_thrust_estimate(self) -> float:
+        """The hover thrust the flight has learned (the configured one corrected by d^_z)."""
+        g = STANDARD_GRAVITY_M_S2
+        return self.config.hover_thrust * g / max(g + self.predictor.disturbance_m_s2[2], 0.1)
 
     def _set_phase(self, time_s: float, phase: str) -> None:
         if phase == "done":  # the reference is complete and holds its end point
@@ -112,21 +158,96 @@ class MissionFlight:
             self.phase = phase
             self.events.append(PhaseEvent(time_s, phase, f"Phase: {phase}"))
 
-    def step(self, state: VehicleState) -> ControlOutput:
+    def step(self, state: VehicleState, *, command_delay_s: float = 0.0) -> ControlOutput:
+        """The setpoint for ``state``; ``command_delay_s``: from the state's time to when
+        the setpoint takes effect (its age plus the uplink), predicted across."""
         if self.trajectory is None:
             raise RuntimeError("MissionFlight.step before start")
         if self.landed:
             return idle_output(state, self.trajectory, self.yaw_rad)
+        self.predictor.update(state)
+        self._filter_measured_velocity(state)
+        if self._touchdown is not None:
+            return self._ramp_down(state, command_delay_s)
         ref = self.trajectory.sample(state.time_s)  # also the law's reference below
         ref_phase = ref.phase
-        settled = state.time_s >= self.trajectory.end_time_s + TOUCHDOWN_SETTLE_S
-        on_ground = state.on_ground or (
-            settled and state.pos_enu_m[2] - self.plan.ground_z_m < TOUCHDOWN_HEIGHT_M and
-            abs(state.vel_enu_m_s[2]) < TOUCHDOWN_SPEED_M_S)
-        if self.plan.lands and ref_phase in ("descend", "done") and on_ground:
+        # A landing: the reference ends under the expected ground (not a hover point the
+        # interruption protocol holds, whose reference is "done" too).
+        landing = self.plan.lands and ref_phase in ("descend", "done") and \
+            float(self.trajectory.end_pos_m[2]) < self.plan.ground_z_m
+        if landing and self._touched_down(state, ref):
+            self._touchdown = [state.time_s, self._last_thrust]
+            self._set_phase(state.time_s, "touchdown")
+            return self._ramp_down(state, command_delay_s)
+        if landing and ref_phase == "done":
+            ref_phase = "descend"  # until touchdown (the reference rests under the ground)
+            self._descend_further(state)
+        self._set_phase(state.time_s, ref_phase)
+        return self._fly(state, ref, command_delay_s)
+
+    def _fly(self, state: VehicleState, ref: RefSample | None,
+             command_delay_s: float) -> ControlOutput:
+        assert self.trajectory is not None
+        pos, vel = self.predictor.predict(command_delay_s)
+        predicted = VehicleState(state.time_s + command_delay_s, pos, vel, state.on_ground)
+        out = control_step(state, self.trajectory, self.yaw_rad, self.config, ref=ref,
+                           predicted=predicted,
+                           disturbance_m_s2=np.array(self.predictor.disturbance_m_s2))
+        self.predictor.command(predicted.time_s, out.u_m_s2)
+        self._last_thrust = out.thrust
+        return out
+
+    def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
+        """The land detector, or the vehicle held up above a sinking reference."""
+        if state.on_ground:
+            return True
+        vz = self._measured_vel_m_s[2]
+        held_up = float(state.pos_enu_m[2]) - float(ref.pos_m[2]) >= TOUCHDOWN_LAG_M and \
+            abs(vz) < TOUCHDOWN_SPEED_M_S
+        if not held_up:
+            self._stalled_since_s = None
+            return False
+        if self._stalled_since_s is None:
+            self._stalled_since_s = state.time_s
+        return state.time_s - self._stalled_since_s >= TOUCHDOWN_CONFIRM_S
+
+    def _filter_measured_velocity(self, state: VehicleState) -> None:
+        vel = np.asarray(state.vel_enu_m_s, float).tolist()
+        last = self._measured_time_s
+        k = 1.0 if last is None else 1.0 - math.exp(-max(state.time_s - last, 0.0) /
+                                                     TOUCHDOWN_FILTER_S)
+        self._measured_vel_m_s = [a + k * (b - a) for a, b in
+                                  zip(self._measured_vel_m_s, vel, strict=True)]
+        self._measured_time_s = state.time_s
+
+    def _descend_further(self, state: VehicleState) -> None:
+        """The reference rests under the expected ground and the vehicle still flies."""
+        assert self.trajectory is not None
+        if self._extra_descent_m >= MAX_EXTRA_DESCENT_M:
+            return  # holds there: the pilot's supervision hands back control
+        self._extra_descent_m += EXTRA_DESCENT_M
+        end = self.trajectory.end_pos_m
+        leg = Leg((float(end[0]), float(end[1]), float(end[2]) - EXTRA_DESCENT_M),
+                  self.plan.legs[-1].speed_m_s, label="descend further")
+        self.trajectory = Trajectory.from_waypoints(
+            end, [leg], t0_s=state.time_s, speed_limit_m_s=tuple(self.config.gains.speed_limit),
+            initial_phase="descend")
+
+    def _ramp_down(self, state: VehicleState, command_delay_s: float) -> ControlOutput:
+        """Level, thrust to zero over TOUCHDOWN_RAMP_S while slow; resume if sinking."""
+        assert self.trajectory is not None and self._touchdown is not None
+        vel = self._measured_vel_m_s
+        if vel[2] < -TOUCHDOWN_ABORT_SINK_M_S and not state.on_ground:
+            self._touchdown = None  # no ground after all: fly the descent again
+            self._stalled_since_s = None
+            self._set_phase(state.time_s, "descend")
+            return self._fly(state, self.trajectory.sample(state.time_s), command_delay_s)
+        last_s, thrust = self._touchdown
+        if math.hypot(vel[0], vel[1]) <= TOUCHDOWN_SLIDE_M_S:  # sliding: hold it, level
+            rate = max(self._last_thrust, 0.05) / TOUCHDOWN_RAMP_S
+            thrust = max(0.0, thrust - rate * max(state.time_s - last_s, 0.0))
+        self._touchdown = [state.time_s, thrust]
+        if thrust == 0.0:
             self._set_phase(state.time_s, "landed")
             return idle_output(state, self.trajectory, self.yaw_rad)
-        if self.plan.lands and ref_phase == "done":
-            ref_phase = "descend"  # until touchdown (the reference rests under the ground)
-        self._set_phase(state.time_s, ref_phase)
-        return control_step(state, self.trajectory, self.yaw_rad, self.config, ref=ref)
+        return level_output(state, self.trajectory, self.yaw_rad, thrust)

@@ -66,7 +66,7 @@ _RAMP_ACCEL_PEAK = 30.0 / 16.0  # max of 30 s^2 (1 - s)^2
 _RAMP_JERK_PEAK = 10.0 / math.sqrt(3.0)  # max of |60 s (1 - s)(1 - 2 s)|
 _VERTICAL_TOL_M = 1e-6  # a leg with less horizontal extent is vertical
 _MIN_LENGTH_M = 1e-6  # shorter legs (geodetic round-off) are skipped; their hold is kept
-LAND_BELOW_GROUND_M = 0.05
+LAND_BELOW_GROUND_M = 0.5  # beyond the estimate's height error (mission_flight)
 _LAND_SNAP_M = 0.01  # a land point this close horizontally lands in place
 
 

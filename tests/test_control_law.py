@@ -10,6 +10,7 @@ import pytest
 
 from companion.control_law import (
     FiniteTimeGains,
+    govern_speed,
     homogeneous_gamma2,
     saturate_acceleration,
     settling_time_bound_s,
@@ -17,6 +18,8 @@ from companion.control_law import (
     virtual_control,
     virtual_control_terms,
 )
+from companion.controller import VehicleState
+from companion.state_predictor import StatePredictor
 from missions.frames import STANDARD_GRAVITY_M_S2
 
 G = STANDARD_GRAVITY_M_S2
@@ -79,17 +82,21 @@ def test_gain_validation(kwargs: dict) -> None:
 # --- the law per axis ---------------------------------------------------------------------
 
 
-def _hand_law(r, rd, rdd, x, v, m, a1, a2, g1, g2) -> float:
-    """The paper's formula for one axis, written out with math (no numpy)."""
+def _hand_law(r, rd, rdd, x, v, m, a1, a2, g1, g2, k_max=math.inf) -> float:
+    """The paper's formula for one axis, written out with math (no numpy), its velocity
+    gain capped at k_max (inf: the paper's)."""
     e, ed = r - x, rd - v
     s1 = math.copysign(abs(e) ** g1, e) if e != 0 else 0.0
     s2 = math.copysign(abs(ed) ** g2, ed) if ed != 0 else 0.0
-    return rdd + a1 * s1 + a2 * (m * m - rd * rd) / abs(m * m - v * v) * s2
+    return rdd + a1 * s1 + a2 * min((m * m - rd * rd) / abs(m * m - v * v), k_max) * s2
 
 
 @pytest.mark.parametrize("gains", [FiniteTimeGains.paper_formula(),
                                    FiniteTimeGains.paper_printed(),
-                                   FiniteTimeGains(speed_limit_m_s=(0.5, 0.8, 0.3))])
+                                   FiniteTimeGains.paper_unbounded(),
+                                   FiniteTimeGains(speed_limit_m_s=(0.5, 0.8, 0.3)),
+                                   FiniteTimeGains(speed_limit_m_s=(0.5, 0.8, 0.3),
+                                                   gain_limit=math.inf)])
 @pytest.mark.parametrize(
     "state",
     [  # r, r_dot, r_ddot, xi, xi_dot: one row per axis
@@ -104,7 +111,8 @@ def test_law_matches_hand_computation(gains: FiniteTimeGains, state: tuple) -> N
     u = virtual_control(r, rd, rdd, x, v, gains)
     for i in range(3):
         expected = _hand_law(r[i], rd[i], rdd[i], x[i], v[i], gains.speed_limit_m_s[i],
-                             gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2)
+                             gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2,
+                             gains.gain_limit)
         assert u[i] == pytest.approx(expected, rel=1e-12, abs=1e-15)
 
 
@@ -119,7 +127,7 @@ def test_law_broadcasts_over_many_states() -> None:
 
 @pytest.mark.parametrize("r_dot", [0.0, 0.2, -0.45])
 def test_gain_saturates_at_the_limit_and_only_brakes(r_dot: float) -> None:
-    gains = FiniteTimeGains()
+    gains = FiniteTimeGains.paper_unbounded()
     m, eps = 0.5, gains.denominator_floor
     speeds = np.linspace(0.0, 3.0 * m, 3001)
     gains_seen = []
@@ -273,12 +281,16 @@ _E0_GRID = np.array([-2.0, -0.5, 0.0, 0.5, 2.0])
 _V0_GRID = np.array([-0.49, -0.25, 0.0, 0.25, 0.49])
 
 
+_UNBOUNDED_PRINTED = FiniteTimeGains(gamma2=0.86, gain_limit=math.inf)
+
+
 @pytest.mark.parametrize(
     ("gains", "kind"),
-    [(FiniteTimeGains.paper_formula(), "slow"), (FiniteTimeGains.paper_formula(), "fast"),
-     (FiniteTimeGains.paper_printed(), "fast")],
+    [(FiniteTimeGains.paper_unbounded(), "slow"), (FiniteTimeGains.paper_unbounded(), "fast"),
+     (_UNBOUNDED_PRINTED, "fast")],
 )
 def test_velocity_constraint_never_crossed(gains: FiniteTimeGains, kind: str) -> None:
+    """The paper's own barrier (unbounded gain) on the ideal double integrator."""
     ref, _ = _reference(kind, len(_E0_GRID) * len(_V0_GRID))
     _, rd0, _ = ref(0.0)
     e0 = np.repeat(np.repeat(_E0_GRID, len(_V0_GRID))[:, None], 3, axis=1)
@@ -288,6 +300,71 @@ def test_velocity_constraint_never_crossed(gains: FiniteTimeGains, kind: str) ->
     if kind == "fast":
         # 2 m behind a 0.45 m/s reference: the vehicle rides the barrier, above |v(0)|.
         assert np.abs(speeds[1:]).max() > 0.495
+
+
+def _fly_lagged_noisy(gains: FiniteTimeGains, *, safe: bool, seed: int,
+                     e0_m: float = 2.0, ref_speed_m_s: float = 0.4, t_end_s: float = 20.0,
+                     noise_m_s: float = 0.2) -> tuple[np.ndarray, np.ndarray, float]:
+    """One axis at 50 Hz: the acceleration follows u through the attitude loop's lag
+    (0.12 s), the velocity is seen with white noise (a GPS-grade estimate), u is clipped
+    to the tilt limit (g tan 30 deg). ``safe``: the companion's chain (velocity filtered
+    by the StatePredictor, speed governor). Returns true speeds, commands, final error."""
+    rng = np.random.default_rng(seed)
+    dt, tau, a_max = 0.02, 0.12, G * math.tan(math.radians(30.0))
+    x, v, a = -e0_m, 0.0, 0.0
+    speeds, commands = [], []
+    predictor = StatePredictor()
+    for k in range(round(t_end_s / dt)):
+        t = k * dt
+        r, rd = ref_speed_m_s * t, ref_speed_m_s
+        v_seen = v + noise_m_s * rng.standard_normal()
+        if safe:
+            predictor.update(VehicleState(t, np.array([x, 0.0, 0.0]),
+                                          np.array([v_seen, 0.0, 0.0])))
+            v_seen = float(predictor.predict(0.0)[1][0])
+        u = float(virtual_control([r, 0, 0], [rd, 0, 0], [0, 0, 0], [x, 0, 0],
+                                  [v_seen, 0, 0], gains)[0])
+        if safe:
+            u = float(govern_speed([u, 0, 0], [v_seen, 0, 0], limit_m_s=(0.4, 0.4, 0.4),
+                                   rate_1_s=2.0)[0])
+        u = min(max(u, -a_max), a_max)
+        predictor.command(t, np.array([u, 0.0, 0.0]))
+        for _ in range(20):  # 1 ms physics
+            a += (u - a) * (1.0 - math.exp(-0.001 / tau))
+            v += a * 0.001
+            x += v * 0.001
+        speeds.append(v)
+        commands.append(u)
+    return np.array(speeds), np.array(commands), ref_speed_m_s * t_end_s - x
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_bounded_gain_and_governor_keep_the_true_speed_on_a_noisy_estimate(seed: int) -> None:
+    # The paper's unbounded gain: the noisy speed crosses M, the gain jumps to 1000 and
+    # the command bangs between the tilt limits; the true speed breaks the constraint.
+    speeds, commands, _ = _fly_lagged_noisy(FiniteTimeGains.paper_unbounded(), safe=False,
+                                            seed=seed)
+    a_max = G * math.tan(math.radians(30.0))
+    assert np.abs(speeds).max() > 0.6 and np.mean(np.abs(commands) > 0.99 * a_max) > 0.2
+    # Bounded gain, filtered velocity, governor: below M all along, no bang-bang, with the
+    # reference at the fastest speed a mission may ask (M - the 0.1 m/s margin).
+    speeds, commands, _ = _fly_lagged_noisy(FiniteTimeGains(), safe=True, seed=seed)
+    assert np.abs(speeds).max() < 0.5
+    assert np.mean(np.abs(commands) > 0.99 * a_max) == 0.0
+    # And it catches up: 2 m behind a 0.2 m/s reference (the scenarios'), within 5 cm in 20 s.
+    speeds, _, error = _fly_lagged_noisy(FiniteTimeGains(), safe=True, seed=seed,
+                                         ref_speed_m_s=0.2)
+    assert np.abs(speeds).max() < 0.5 and abs(error) < 0.05
+
+
+def test_govern_speed_is_a_bounded_clip() -> None:
+    limit = (0.45, 0.45, 0.45)
+    inside = govern_speed([0.1, -0.2, 0.3], [0.2, 0.0, -0.1], limit_m_s=limit, rate_1_s=2.0)
+    np.testing.assert_array_equal(inside, [0.1, -0.2, 0.3])
+    at = govern_speed([5.0, -5.0, 5.0], [0.45, -0.45, 0.6], limit_m_s=limit, rate_1_s=2.0)
+    np.testing.assert_allclose(at, [0.0, 0.0, -0.3])  # no push past L, excess braked
+    with pytest.raises(ValueError, match="rate_1_s"):
+        govern_speed([0, 0, 0], [0, 0, 0], limit_m_s=limit, rate_1_s=0.0)
 
 
 # --- saturation ---------------------------------------------------------------------------

@@ -1,17 +1,31 @@
-"""Touchdown of a mission flight: when the companion stops flying and cuts the thrust."""
+"""Touchdown of a mission flight: when the companion stops flying and how it cuts the thrust."""
 
 from __future__ import annotations
+
+import itertools
+import math
 
 import numpy as np
 import pytest
 
-from companion.controller import ControllerConfig, VehicleState
-from companion.mission_flight import TOUCHDOWN_SETTLE_S, FlightPlan, MissionFlight
+from companion.controller import ControllerConfig, ControlOutput, VehicleState
+from companion.mission_flight import (
+    EXTRA_DESCENT_M,
+    TOUCHDOWN_CONFIRM_S,
+    TOUCHDOWN_RAMP_S,
+    FlightPlan,
+    MissionFlight,
+    plan_flight,
+)
 from companion.trajectory import LAND_BELOW_GROUND_M, Leg
+from missions.frames import DEFAULT_ORIGIN
+from missions.mission import Command, Frame, Mission, MissionItem
+
+DT_S = 0.02
 
 
 def _descending_flight() -> MissionFlight:
-    # From 0.5 m straight down to the planned ground at z = 0.
+    # From 0.5 m straight down to under the expected ground at z = 0.
     plan = FlightPlan(legs=(Leg((0.0, 0.0, -LAND_BELOW_GROUND_M), 0.2),), ground_z_m=0.0,
                       lands=True)
     flight = MissionFlight(plan, ControllerConfig())
@@ -19,33 +33,110 @@ def _descending_flight() -> MissionFlight:
     return flight
 
 
-def _at(time_s: float, z_m: float, vz_m_s: float = 0.0, *,
-        on_ground: bool = False) -> VehicleState:
-    return VehicleState(time_s, np.array([0.0, 0.0, z_m]), np.array([0.0, 0.0, vz_m_s]),
-                        on_ground=on_ground)
+def _level(out: ControlOutput) -> bool:
+    return abs(out.setpoint.roll_rad) < 1e-9 and abs(out.setpoint.pitch_rad) < 1e-9
 
 
-def test_the_descent_aims_under_the_ground() -> None:
+def _fly_onto(flight: MissionFlight, ground_z_m: float, *, until_s: float,
+              on_ground_after_s: float = math.inf,
+              vel_xy_m_s: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, str, float]]:
+    """A vehicle that follows the reference exactly until the ground at ground_z_m holds
+    it; returns (time, phase, thrust) per step."""
+    assert flight.trajectory is not None
+    seen = []
+    t = 0.0
+    while t < until_s:
+        ref = flight.trajectory.sample(t)
+        z, vz = float(ref.pos_m[2]), float(ref.vel_m_s[2])
+        if z <= ground_z_m:
+            z, vz = ground_z_m, 0.0
+        state = VehicleState(t, np.array([0.0, 0.0, z]), np.array([*vel_xy_m_s, vz]),
+                             on_ground=t >= on_ground_after_s)
+        out = flight.step(state)
+        seen.append((t, flight.phase, out.thrust))
+        if flight.phase in ("touchdown", "landed"):
+            assert _level(out), "on the ground the attitude must be level"
+        t = round(t + DT_S, 9)
+    return seen
+
+
+def test_the_descent_aims_well_under_the_expected_ground() -> None:
     flight = _descending_flight()
     assert flight.trajectory is not None
     assert flight.trajectory.end_pos_m[2] == pytest.approx(-LAND_BELOW_GROUND_M)
+    assert LAND_BELOW_GROUND_M >= 0.3  # more than a GPS-grade estimate's height error
 
 
-def test_no_touchdown_on_height_alone_while_the_reference_descends() -> None:
-    # 2 cm up (position noise, a ground a little lower than planned) and slow: cutting
-    # the thrust here would drop the vehicle onto the ground.
+def test_no_touchdown_while_the_vehicle_follows_the_descent() -> None:
+    # Close to the expected ground and still sinking as asked: cutting the thrust here
+    # would drop the vehicle.
     flight = _descending_flight()
-    end = flight.trajectory.end_time_s
-    out = flight.step(_at(end - 0.5, 0.02, -0.03))
-    assert flight.phase == "descend" and out.thrust > 0.1
-    out = flight.step(_at(end + 0.5 * TOUCHDOWN_SETTLE_S, 0.02, 0.0))
-    assert flight.phase == "descend" and out.thrust > 0.1  # the reference rests, not long
+    seen = _fly_onto(flight, -10.0, until_s=3.0)
+    assert all(phase == "descend" for _, phase, _ in seen[1:])
+    assert min(thrust for _, _, thrust in seen[1:]) > 0.2
 
 
-def test_touchdown_when_the_autopilot_says_so_or_the_reference_has_settled() -> None:
+def test_own_touchdown_detection_then_a_level_ramp_to_zero_thrust() -> None:
+    # The ground is 0.2 m higher than expected (the estimate drifted): no land detector.
     flight = _descending_flight()
-    out = flight.step(_at(flight.trajectory.end_time_s - 0.5, 0.01, -0.03, on_ground=True))
-    assert flight.landed and out.thrust == 0.0
+    seen = _fly_onto(flight, 0.2, until_s=6.0)
+    phases = [phase for _, phase, _ in seen]
+    assert "touchdown" in phases and phases[-1] == "landed"
+    t_ground = next(t for t, _, _ in seen if flight.trajectory.sample(t).pos_m[2] <= 0.2)
+    t_touch = next(t for t, phase, _ in seen if phase == "touchdown")
+    assert t_ground + TOUCHDOWN_CONFIRM_S <= t_touch < t_ground + 1.5
+    ramp = [thrust for _, phase, thrust in seen if phase == "touchdown"]
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(ramp))  # only decreasing
+    assert len(ramp) * DT_S == pytest.approx(TOUCHDOWN_RAMP_S, abs=3 * DT_S)
+    assert all(thrust == 0.0 for _, phase, thrust in seen if phase == "landed")
+
+
+def test_touchdown_from_the_land_detector() -> None:
     flight = _descending_flight()
-    out = flight.step(_at(flight.trajectory.end_time_s + TOUCHDOWN_SETTLE_S, 0.02, 0.0))
-    assert flight.landed and out.thrust == 0.0
+    seen = _fly_onto(flight, -10.0, until_s=4.0, on_ground_after_s=1.0)
+    t_touch = next(t for t, phase, _ in seen if phase == "touchdown")
+    assert t_touch == pytest.approx(1.0)
+
+
+def test_the_ramp_waits_while_the_vehicle_slides() -> None:
+    flight = _descending_flight()
+    seen = _fly_onto(flight, 0.2, until_s=6.0, vel_xy_m_s=(0.5, 0.0))
+    ramp = [thrust for _, phase, thrust in seen if phase == "touchdown"]
+    assert ramp and "landed" not in [p for _, p, _ in seen]
+    assert max(ramp) - min(ramp) < 1e-9  # thrust held, attitude level (checked in _fly_onto)
+
+
+def test_a_false_touchdown_resumes_the_descent_when_the_vehicle_sinks() -> None:
+    flight = _descending_flight()
+    _fly_onto(flight, 0.2, until_s=3.0)
+    assert flight.phase == "touchdown"
+    t = 3.0
+    for _ in range(10):  # it was a ledge: the vehicle falls off it
+        flight.step(VehicleState(t, np.array([0.0, 0.0, 0.1]), np.array([0.0, 0.0, -0.6])))
+        t += DT_S
+    assert flight.phase == "descend"
+
+
+def test_the_descent_goes_on_when_the_ground_is_lower_than_expected() -> None:
+    flight = _descending_flight()
+    assert flight.trajectory is not None
+    first_end = float(flight.trajectory.end_pos_m[2])
+    seen = _fly_onto(flight, -0.8, until_s=12.0)
+    assert float(flight.trajectory.end_pos_m[2]) == pytest.approx(first_end - EXTRA_DESCENT_M)
+    assert seen[-1][1] == "landed"
+
+
+def test_nav_land_altitude_is_not_the_ground() -> None:
+    # PX4 and ArduPilot ignore NAV_LAND's altitude; a +1 m there must not end the flight
+    # 1 m up (it cut the thrust at 1.25 m and hit the ground at 4.8 m/s).
+    mission = Mission((
+        MissionItem(Command.NAV_TAKEOFF, Frame.GLOBAL_RELATIVE_ALT, x=DEFAULT_ORIGIN.lat_deg,
+                    y=DEFAULT_ORIGIN.lon_deg, z=1.5),
+        MissionItem(Command.NAV_LAND, Frame.GLOBAL_RELATIVE_ALT, x=DEFAULT_ORIGIN.lat_deg,
+                    y=DEFAULT_ORIGIN.lon_deg, z=1.0),
+    ))
+    home = np.array([0.0, 0.0, 0.0])
+    plan = plan_flight(mission, origin=DEFAULT_ORIGIN, home_alt_amsl_m=DEFAULT_ORIGIN.alt_m,
+                       home_enu_m=home, start_enu_m=home, config=ControllerConfig())
+    assert plan.ground_z_m == 0.0 and plan.lands
+    assert plan.legs[-1].target_m[2] == pytest.approx(-LAND_BELOW_GROUND_M)

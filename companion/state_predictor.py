@@ -1,0 +1,149 @@
+"""What the law is fed: a filtered velocity, a disturbance estimate, the state predicted
+to the time the setpoint takes effect. Per axis, world ENU, vehicle time.
+
+Model. The vehicle's acceleration follows the commanded acceleration u through a first-
+order lag (the attitude loop horizontally, tau ``tilt_lag_s``; the motors vertically,
+``thrust_lag_s``) plus a slowly varying disturbance d (hover-thrust mismatch, wind, drag):
+
+    a' = (u(t) - a) / tau,     v' = a + d,     p' = v.
+
+Observer. On every state measurement (p_m, v_m) at time t the model is run from the
+previous one with the commands that were in effect (``command`` records each with the
+time it takes effect), then corrected by the innovation n = v_m - v^:
+
+    v^ += (1 - exp(-l1 dt)) n,      d^ += l2 dt n   (clipped to +-disturbance_limit).
+
+l1 (``velocity_bandwidth_1_s``) filters the estimate's velocity noise; l2 = lv ld makes
+d^ an integral action of bandwidth ``disturbance_bandwidth_1_s`` (the poles of the
+continuous observer are lv and ld for l1 = lv + ld), which removes the steady z error of a
+wrong MPC_THR_HOVER / MOT_THST_HOVER (5 % off is 0.1 m with the paper's law alone). d^ is
+only learned while airborne and clear of the ground (the ground's reaction is no
+disturbance to compensate). Positions are not filtered: the law tracks the autopilot's
+estimate, as the autopilot's own controller would.
+
+Prediction. ``predict(h)`` runs the model h seconds past the last measurement with the
+commands already sent: the state at the time the next setpoint takes effect, so a link
+delay (the state's age plus the uplink) is compensated instead of closing the loop on
+old data (a Smith predictor). h = 0 returns the measurement with the filtered velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.controller import VehicleState
+
+_STEP_S = 0.005  # integration step of the model (the lags are >= 0.02 s)
+_MAX_GAP_S = 0.5  # a longer gap between measurements restarts the observer
+_HISTORY_S = 2.0  # commands kept (more than any prediction horizon)
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    velocity_bandwidth_1_s: float = 8.0
+    disturbance_bandwidth_1_s: float = 0.5
+    disturbance_limit_m_s2: tuple[float, float, float] = (1.5, 1.5, 3.0)
+    tilt_lag_s: float = 0.12
+    thrust_lag_s: float = 0.02
+    learn_above_start_m: float = 0.15  # d^ is learned only this far above the start
+
+    def __post_init__(self) -> None:
+        for name in ("velocity_bandwidth_1_s", "tilt_lag_s", "thrust_lag_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.disturbance_bandwidth_1_s) and
+                self.disturbance_bandwidth_1_s >= 0.0):
+            raise ValueError("disturbance_bandwidth_1_s must be finite and >= 0")
+
+
+class StatePredictor:
+    """The observer and predictor of the module docstring, for one flight."""
+
+    def __init__(self, config: PredictorConfig | None = None) -> None:
+        self.config = config or PredictorConfig()
+        c = self.config
+        self._taus = (c.tilt_lag_s, c.tilt_lag_s, c.thrust_lag_s)
+        self._l1 = c.velocity_bandwidth_1_s + c.disturbance_bandwidth_1_s
+        self._l2 = c.velocity_bandwidth_1_s * c.disturbance_bandwidth_1_s
+        self._commands: deque[tuple[float, tuple[float, float, float]]] = deque()
+        self._time_s: float | None = None
+        self._pos = [0.0, 0.0, 0.0]
+        self._vel = [0.0, 0.0, 0.0]
+        self._acc = [0.0, 0.0, 0.0]
+        self.disturbance_m_s2 = [0.0, 0.0, 0.0]
+        self._start_z_m: float | None = None
+
+    @property
+    def velocity_m_s(self) -> np.ndarray:
+        return np.array(self._vel)
+
+    def command(self, effective_time_s: float, u_m_s2: np.ndarray) -> None:
+        """Record the acceleration commanded from ``effective_time_s`` on."""
+        ux, uy, uz = np.asarray(u_m_s2, float).tolist()
+        if not all(math.isfinite(x) for x in (effective_time_s, ux, uy, uz)):
+            return
+        self._commands.append((effective_time_s, (ux, uy, uz)))
+        while len(self._commands) > 1 and self._commands[1][0] < effective_time_s - _HISTORY_S:
+            self._commands.popleft()
+
+    def _command_at(self, time_s: float) -> tuple[float, float, float]:
+        for t, u in reversed(self._commands):  # the newest first: usually the first hit
+            if t <= time_s + 1e-9:
+                return u
+        return (0.0, 0.0, 0.0)
+
+    def _run(self, t0: float, t1: float, vel: list[float], acc: list[float],
+             pos: list[float] | None) -> None:
+        """Advance (vel, acc[, pos]) in place from t0 to t1 with the recorded commands."""
+        t = t0
+        d = self.disturbance_m_s2
+        while t < t1 - 1e-12:
+            step = min(_STEP_S, t1 - t)
+            u = self._command_at(t)
+            for i in range(3):
+                a_new = u[i] + (acc[i] - u[i]) * math.exp(-step / self._taus[i])
+                a_mid = 0.5 * (acc[i] + a_new)
+                if pos is not None:
+                    pos[i] += (vel[i] + 0.5 * (a_mid + d[i]) * step) * step
+                vel[i] += (a_mid + d[i]) * step
+                acc[i] = a_new
+            t += step
+
+    def update(self, state: VehicleState) -> None:
+        """Take a measurement: advance the model to it and correct."""
+        t = state.time_s
+        pos = np.asarray(state.pos_enu_m, float).tolist()
+        vel = np.asarray(state.vel_enu_m_s, float).tolist()
+        if self._start_z_m is None:
+            self._start_z_m = pos[2]
+        if self._time_s is None or not (0.0 < t - self._time_s <= _MAX_GAP_S):
+            if self._time_s is not None and t == self._time_s:
+                return  # the same sample again
+            self._time_s, self._pos, self._vel = t, pos, vel
+            return
+        dt = t - self._time_s
+        self._run(self._time_s, t, self._vel, self._acc, None)
+        k1 = 1.0 - math.exp(-self._l1 * dt)
+        learn = not state.on_ground and pos[2] - self._start_z_m > self.config.learn_above_start_m
+        limits = self.config.disturbance_limit_m_s2
+        for i in range(3):
+            innovation = vel[i] - self._vel[i]
+            self._vel[i] += k1 * innovation
+            if learn:
+                d = self.disturbance_m_s2[i] + self._l2 * dt * innovation
+                self.disturbance_m_s2[i] = min(max(d, -limits[i]), limits[i])
+        self._time_s, self._pos = t, pos
+
+    def predict(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) horizon_s after the last measurement."""
+        if self._time_s is None:
+            raise RuntimeError("StatePredictor.predict before the first update")
+        pos, vel, acc = list(self._pos), list(self._vel), list(self._acc)
+        if horizon_s > 0.0:
+            self._run(self._time_s, self._time_s + horizon_s, vel, acc, pos)
+        return np.array(pos), np.array(vel)
