@@ -143,7 +143,9 @@ class MissionFlight:
 
     @property
     def landed(self) -> bool:
-        return self.phase == "landed"
+        """On the ground: touched down (thrust ramping down) or idle; the autopilot may
+        disarm from here on, and the flight then counts as landed."""
+        return self.phase in ("touchdown", "landed")
 
     @property
     def hover_thrust_estimate(self) -> float:
@@ -163,7 +165,7 @@ class MissionFlight:
         the setpoint takes effect (its age plus the uplink), predicted across."""
         if self.trajectory is None:
             raise RuntimeError("MissionFlight.step before start")
-        if self.landed:
+        if self.phase == "landed":
             return idle_output(state, self.trajectory, self.yaw_rad)
         self.predictor.update(state)
         self._filter_measured_velocity(state)

@@ -17,6 +17,7 @@ from sitl.autopilot import Autopilot
 from sitl.frame_streamer import FrameStreamer
 from sitl.params import SPECS, ParamStore, load_param_file
 from sitl.render import Renderer
+from sitl.sensors import ESTIMATOR_PROFILES
 from sitl.server import Ports, SitlServer
 from sitl.vehicle import warm_up
 
@@ -96,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "scenario2, ...); enables the camera stream")
     parser.add_argument("--no-camera", action="store_true",
                         help="do not render or stream camera frames")
+    parser.add_argument("--estimator", choices=sorted(ESTIMATOR_PROFILES), default=None,
+                        help="estimator error profile (SIM_EKF_* set; gps = what PX4's EKF2 "
+                             "shows on a GPS vehicle); --params / --param override it")
     parser.add_argument("--params", type=Path, default=None,
                         help="parameter file ('NAME VALUE' lines or QGC's .params format)")
     parser.add_argument("--param", type=_param_assignment, action="append", default=[],
@@ -126,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         _list_params()
         return 0
     try:
-        overrides = load_param_file(args.params) if args.params else {}
+        overrides = dict(ESTIMATOR_PROFILES[args.estimator]) if args.estimator else {}
+        overrides.update(load_param_file(args.params) if args.params else {})
         overrides.update(dict(args.param))
         params = ParamStore(overrides)
         ports = Ports.for_instance(args.instance)
