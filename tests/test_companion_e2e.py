@@ -71,7 +71,7 @@ def test_scenario1_over_mavlink_matches_lockstep(start_sitl, tmp_path) -> None:
     assert header.startswith("time_s,phase,mode,armed,ref_x")
     events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
     phases = [e["phase"] for e in events if "phase" in e]
-    assert phases == ["takeoff", "inspect", "descend", "landed"]
+    assert phases == ["takeoff", "inspect", "descend", "touchdown", "landed"]
     tlog = mavutil.mavlink_connection(str(run / "flight.tlog"))
     kinds = set()
     while (msg := tlog.recv_match()) is not None:
@@ -102,4 +102,4 @@ def test_lockstep_is_deterministic_and_flies_scenario1() -> None:
     clean = fly_finite_time(mission, scene)
     check_tracking(clean.metrics)
     assert [text for _, text in clean.events] == [
-        "Phase: takeoff", "Phase: inspect", "Phase: descend", "Phase: landed"]
+        "Phase: takeoff", "Phase: inspect", "Phase: descend", "Phase: touchdown", "Phase: landed"]
