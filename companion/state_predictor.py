@@ -7,9 +7,15 @@ order lag (the attitude loop horizontally, tau ``tilt_lag_s``; the motors vertic
 
     a' = (u(t) - a) / tau,     v' = a + d,     p' = v.
 
-Observer. On every state measurement (p_m, v_m) at time t the model is run from the
-previous one with the commands that were in effect (``command`` records each with the
-time it takes effect), then corrected by the innovation n = v_m - v^:
+Observer. On every state measurement at time t the model is run from the previous one
+with the commands that were in effect (``command`` records each with the time it takes
+effect), then corrected by the innovation n = v_m - v^, where v_m is the velocity of the
+estimate's *position* over the last ``velocity_window_s`` (the backward difference, its
+half-window lag taken out with the model's acceleration), not the estimate's velocity
+field: on PX4 SIH the derivative of EKF2's position is 2-3x closer to the true velocity
+than EKF2's own velocity output (0.065 / 0.10 m/s std N / E against 0.15 / 0.29, peaks
+0.3 against 0.9 m/s; bench/px4_estimate_error.py), which wanders for seconds while the
+position is held by GNSS. ``velocity_from_position=False`` uses the velocity field.
 
     v^ += (1 - exp(-l1 dt)) n,      d^ += l2 dt n   (clipped to +-disturbance_limit).
 
@@ -50,6 +56,8 @@ class PredictorConfig:
     tilt_lag_s: float = 0.12
     thrust_lag_s: float = 0.02
     learn_above_start_m: float = 0.15  # d^ is learned only this far above the start
+    velocity_from_position: bool = True
+    velocity_window_s: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("velocity_bandwidth_1_s", "tilt_lag_s", "thrust_lag_s"):
@@ -77,6 +85,7 @@ class StatePredictor:
         self._acc = [0.0, 0.0, 0.0]
         self.disturbance_m_s2 = [0.0, 0.0, 0.0]
         self._start_z_m: float | None = None
+        self._positions: deque[tuple[float, list[float]]] = deque()
 
     @property
     def velocity_m_s(self) -> np.ndarray:
@@ -125,7 +134,10 @@ class StatePredictor:
             if self._time_s is not None and t == self._time_s:
                 return  # the same sample again
             self._time_s, self._pos, self._vel = t, pos, vel
+            self._positions.clear()
+            self._positions.append((t, pos))
             return
+        vel = self._position_velocity(t, pos, vel)
         dt = t - self._time_s
         self._run(self._time_s, t, self._vel, self._acc, None)
         k1 = 1.0 - math.exp(-self._l1 * dt)
@@ -138,6 +150,19 @@ class StatePredictor:
                 d = self.disturbance_m_s2[i] + self._l2 * dt * innovation
                 self.disturbance_m_s2[i] = min(max(d, -limits[i]), limits[i])
         self._time_s, self._pos = t, pos
+
+    def _position_velocity(self, t: float, pos: list[float], vel: list[float]) -> list[float]:
+        """The backward difference of positions over the window (``vel`` until it fills)."""
+        window = self.config.velocity_window_s
+        self._positions.append((t, pos))
+        while len(self._positions) > 2 and self._positions[1][0] <= t - window:
+            self._positions.popleft()
+        t0, p0 = self._positions[0]
+        if not self.config.velocity_from_position or t - t0 < 0.75 * window:
+            return vel
+        half = 0.5 * (t - t0)  # the difference is the velocity at t - half
+        return [(b - a) / (t - t0) + (acc + d) * half for a, b, acc, d in
+                zip(p0, pos, self._acc, self.disturbance_m_s2, strict=True)]
 
     def predict(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) horizon_s after the last measurement."""

@@ -6,14 +6,15 @@ With every noise parameter at 0 (the default) the estimate is the truth. Two mod
   noise with a white part and a slowly wandering part (Gauss-Markov, 10 s correlation),
   as a raw GNSS receiver shows; velocity and attitude noise are white.
 - Estimator-like (SIM_EKF_*): what an EKF's output looks like on a GPS vehicle (PX4's
-  EKF2 under SIH): a smooth velocity error e_v (first-order Gauss-Markov, std and
-  correlation time per axis) that the estimate integrates into its position, pulled
-  back by the GNSS fixes with time constant tau_c (SIM_EKF_POS_TC):
-  e_p' = e_v - e_p / tau_c. The position error then has std
-  sigma_v tau_c sqrt(tau_v / (tau_v + tau_c)) and the estimate stays self-consistent (its
-  position moves as its velocity says), as an EKF's does. White noise at the physics
-  rate is filtered away by any real estimator; a smooth error is what the companion
-  cannot tell from motion. ``ESTIMATOR_PROFILES`` names sets of them.
+  EKF2 under SIH): smooth errors, the position's and the velocity's each a first-order
+  Gauss-Markov process (std and correlation time) smoothed by a first-order lag
+  (SIM_EKF_POS_SMTH, SIM_EKF_VEL_SMTH), its std kept as configured, 0.15 of it on the
+  ground (zero-velocity fusion). The two are independent: on PX4 SIH the derivative of
+  EKF2's position is a 2-3x better velocity than EKF2's own velocity output (0.07 / 0.10
+  m/s std N / E against 0.15 / 0.29, peaks 0.3 against 0.9), its position correcting
+  from GNSS while its velocity wanders. White noise at the physics rate is filtered away
+  by any real estimator; a smooth error is what the companion cannot tell from motion.
+  ``ESTIMATOR_PROFILES`` names sets of them.
 
 Everything the autopilot reports over MAVLink and its own position controller uses
 comes from here.
@@ -32,25 +33,29 @@ from sitl.params import ParamStore
 from sitl.vehicle import Vehicle, VehicleTruth
 
 _DRIFT_CORRELATION_S = 10.0
+_ON_GROUND_ERROR_SCALE = 0.15  # PX4 SIH on the ground: 0.03 m/s against 0.22 in flight
 _NOISE_PARAMS = ("SIM_GPS_DRIFT", "SIM_GPS_NOISE", "SIM_VEL_NOISE", "SIM_ATT_NOISE",
-                 "SIM_EKF_VEL_STD", "SIM_EKF_VZ_STD")
+                 "SIM_EKF_POS_STD", "SIM_EKF_HGT_STD", "SIM_EKF_VEL_STD", "SIM_EKF_VZ_STD")
 
 # Named estimator error sets (``python -m sitl --estimator NAME``; --param overrides).
 # "gps" is PX4's EKF2 under SIH as measured against SIH's ground truth
-# (bench/px4_estimate_error.py, two flights, 168 s and 198 s): velocity error std
-# 0.13-0.18 m/s N / 0.26-0.35 E with ~3 s correlation (peaks 0.9 m/s), 0.09-0.10 m/s
-# vertical with ~1.3 s; position error 0.09-0.14 / 0.17-0.25 / 0.06-0.075 m with 3-4 s
-# (1.5 s vertical); red spectra (95 % of the variance below 0.2 Hz), no steps at GPS
-# fusion. Here one std per horizontal axis (about the mean of N and E), tau_c = 0.8 s
-# giving 0.16 m horizontally and 0.07 m vertically. "rtk" and "mocap" are an order and
-# two orders of magnitude better (typical of RTK GNSS and of motion capture fused
-# through EKF2_EV_*), for the accuracy table in docs/real-autopilot.md.
+# (bench/px4_estimate_error.py, two flights, 168 s and 198 s): position error std
+# 0.09-0.14 m N / 0.17-0.25 m E with 3-4 s correlation, 0.06-0.075 m vertically with
+# 1.5 s; velocity 0.13-0.18 / 0.26-0.35 m/s with ~3 s (peaks 0.9 m/s), 0.09-0.10 m/s
+# vertically with ~1.3 s; red spectra (95 % of the variance below 0.2 Hz), no steps at
+# GPS fusion; the position's derivative off the truth by 0.065 / 0.10 / 0.08 m/s (the
+# smoothing times here give 0.08 / 0.08 / 0.07). One std per horizontal axis: about the
+# mean of N and E. "rtk" and "mocap" are an order and two orders of magnitude better
+# (typical of RTK GNSS and of motion capture fused through EKF2_EV_*).
 ESTIMATOR_PROFILES: dict[str, dict[str, float]] = {
-    "perfect": {"SIM_EKF_VEL_STD": 0.0, "SIM_EKF_VZ_STD": 0.0},
-    "mocap": {"SIM_EKF_VEL_STD": 0.005, "SIM_EKF_VZ_STD": 0.005, "SIM_EKF_VEL_TAU": 0.5,
-              "SIM_EKF_VZ_TAU": 0.5, "SIM_EKF_POS_TC": 0.5},
-    "rtk": {"SIM_EKF_VEL_STD": 0.03, "SIM_EKF_VZ_STD": 0.02},
-    "gps": {"SIM_EKF_VEL_STD": 0.22, "SIM_EKF_VZ_STD": 0.10},
+    "perfect": {"SIM_EKF_POS_STD": 0.0, "SIM_EKF_HGT_STD": 0.0, "SIM_EKF_VEL_STD": 0.0,
+                "SIM_EKF_VZ_STD": 0.0},
+    "mocap": {"SIM_EKF_POS_STD": 0.002, "SIM_EKF_HGT_STD": 0.002, "SIM_EKF_VEL_STD": 0.005,
+              "SIM_EKF_VZ_STD": 0.005},
+    "rtk": {"SIM_EKF_POS_STD": 0.02, "SIM_EKF_HGT_STD": 0.02, "SIM_EKF_VEL_STD": 0.03,
+            "SIM_EKF_VZ_STD": 0.02},
+    "gps": {"SIM_EKF_POS_STD": 0.16, "SIM_EKF_HGT_STD": 0.07, "SIM_EKF_VEL_STD": 0.22,
+            "SIM_EKF_VZ_STD": 0.10},
 }
 
 
@@ -68,8 +73,9 @@ class StateEstimator:
         self._params = params
         self._rng = np.random.default_rng(int(params["SIM_SEED"]) + 1)
         self._drift = np.zeros(3)
-        self._ekf_pos = np.zeros(3)
-        self._ekf_vel = np.zeros(3)
+        # (Gauss-Markov process, its smoothed output) for the position and velocity errors
+        self._ekf_pos = (np.zeros(3), np.zeros(3))
+        self._ekf_vel = (np.zeros(3), np.zeros(3))
         self._noise_version = -1
         self._noiseless = True
 
@@ -100,27 +106,34 @@ class StateEstimator:
             pos = pos + p["SIM_GPS_NOISE"] * self._rng.standard_normal(3)
         if p["SIM_VEL_NOISE"] > 0.0:
             vel = vel + p["SIM_VEL_NOISE"] * self._rng.standard_normal(3)
+        scale = _ON_GROUND_ERROR_SCALE if truth.on_ground else 1.0
+        if p["SIM_EKF_POS_STD"] > 0.0 or p["SIM_EKF_HGT_STD"] > 0.0:
+            self._ekf_pos = self._smooth_gauss_markov(
+                self._ekf_pos, (scale * p["SIM_EKF_POS_STD"], scale * p["SIM_EKF_HGT_STD"]),
+                (p["SIM_EKF_POS_TAU"], p["SIM_EKF_Z_TAU"]), p["SIM_EKF_POS_SMTH"], dt_s)
+            pos = pos + self._ekf_pos[1]
         if p["SIM_EKF_VEL_STD"] > 0.0 or p["SIM_EKF_VZ_STD"] > 0.0:
-            self._ekf_vel = self._gauss_markov(
-                self._ekf_vel, (p["SIM_EKF_VEL_STD"], p["SIM_EKF_VZ_STD"]),
-                (p["SIM_EKF_VEL_TAU"], p["SIM_EKF_VZ_TAU"]), dt_s)
-            # The position error integrates the velocity error, GNSS pulls it back.
-            self._ekf_pos += (self._ekf_vel - self._ekf_pos / p["SIM_EKF_POS_TC"]) * dt_s
-            pos = pos + self._ekf_pos
-            vel = vel + self._ekf_vel
+            self._ekf_vel = self._smooth_gauss_markov(
+                self._ekf_vel, (scale * p["SIM_EKF_VEL_STD"], scale * p["SIM_EKF_VZ_STD"]),
+                (p["SIM_EKF_VEL_TAU"], p["SIM_EKF_Z_TAU"]), p["SIM_EKF_VEL_SMTH"], dt_s)
+            vel = vel + self._ekf_vel[1]
         if p["SIM_ATT_NOISE"] > 0.0:
             rot = p["SIM_ATT_NOISE"] * self._rng.standard_normal(3)
             q = quat_multiply(q, quat_from_axis_angle(rot, float(np.linalg.norm(rot))))
         return EstimatedState(time_s, pos, vel, q, truth.rate_flu_rad_s)
 
-    def _gauss_markov(self, x: np.ndarray, std: tuple[float, float],
-                      tau_s: tuple[float, float], dt_s: float) -> np.ndarray:
-        """One step of first-order Gauss-Markov processes, (horizontal, vertical) std and
-        correlation time, stationary from the start."""
-        out = np.empty(3)
+    def _smooth_gauss_markov(self, state: tuple[np.ndarray, np.ndarray],
+                             std: tuple[float, float], tau_s: tuple[float, float],
+                             smooth_s: float, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """One step of first-order Gauss-Markov processes ((horizontal, vertical) std and
+        correlation time) smoothed by a first-order lag, the output's std as given."""
+        raw, out = state[0].copy(), state[1].copy()
         noise = self._rng.standard_normal(3)
+        k = 1.0 - math.exp(-dt_s / smooth_s)
         for i in range(3):
             s, tau = (std[0], tau_s[0]) if i < 2 else (std[1], tau_s[1])
             a = math.exp(-dt_s / tau)
-            out[i] = a * x[i] + s * math.sqrt(1.0 - a * a) * noise[i]
-        return out
+            s_raw = s * math.sqrt((tau + smooth_s) / tau)  # the lag takes the rest
+            raw[i] = a * raw[i] + s_raw * math.sqrt(1.0 - a * a) * noise[i]
+            out[i] += k * (raw[i] - out[i])
+        return raw, out
