@@ -54,6 +54,7 @@ from missions.mission import (
     MissionItem,
     item_position_enu,
 )
+from missions.mission_io import SKIPPED_COMMANDS
 
 Phase = Literal["takeoff", "inspect", "descend", "done"]
 
@@ -494,6 +495,8 @@ def waypoints_from_mission(
             landed = True
         elif command == Command.NAV_RETURN_TO_LAUNCH:
             raise MissionError(f"item {index}: NAV_RETURN_TO_LAUNCH is the autopilot's job")
+        elif command in SKIPPED_COMMANDS:
+            continue  # camera, gimbal, ROI, DO_JUMP...: reported by the flight check
         else:
             raise MissionError(f"item {index}: command {command} is not supported")
     return legs

@@ -282,6 +282,22 @@ def test_scenario1_from_a_mission(frame: str) -> None:
         assert (a.start_s, a.end_s) == pytest.approx((b.start_s, b.end_s), abs=1e-5)
 
 
+def test_camera_gimbal_and_jump_items_are_flown_past() -> None:
+    # QGC and Mission Planner plans carry them between waypoints; the flight check
+    # reports them per item, the trajectory is the one without them.
+    plain = _scenario1_mission("local")
+    extra = (MissionItem(command=206, frame=Frame.MISSION, param1=0.5),  # trigger distance
+             MissionItem(command=205, frame=Frame.MISSION, param1=-90.0),  # gimbal down
+             MissionItem(command=2000, frame=Frame.MISSION, param3=1.0),  # one image
+             MissionItem(command=177, frame=Frame.MISSION, param1=1.0, param2=2.0))  # jump
+    items = (plain.items[0], *extra, *plain.items[1:])
+    with_extra = waypoints_from_mission(Mission(items=items), DEFAULT_ORIGIN,
+                                        DEFAULT_ORIGIN.alt_m, START, ground_z_m=0.0)
+    without = waypoints_from_mission(plain, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, START,
+                                     ground_z_m=0.0)
+    assert [leg.target_m for leg in with_extra] == [leg.target_m for leg in without]
+
+
 def test_mission_speeds_holds_and_horizontal_land() -> None:
     items = (
         MissionItem(command=Command.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1, param2=0.3),
