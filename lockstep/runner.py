@@ -31,6 +31,7 @@ from companion.trajectory import Trajectory
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
 from missions.mission import Command, Mission
 from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
+from sitl.dynamics import I_VEL
 from sitl.params import ParamStore
 
 
@@ -119,6 +120,7 @@ def fly_finite_time(
             send(out)
             phase = inspection.phase if inspection else mission_flight.phase
             row = telemetry_row(state, out, phase=phase, mode=ap.mode.value, armed=ap.armed)
+            _add_truth(row, ap)
             rows.append(row)
             if log:
                 log.row(row)
@@ -132,6 +134,12 @@ def fly_finite_time(
     if inspection:
         result.inspection = inspection
     return result
+
+
+def _add_truth(row: dict[str, Any], ap: Autopilot) -> None:
+    """The true velocity beside the estimate (what a speed limit is really about)."""
+    tx, ty, tz = ap.vehicle.state[I_VEL:I_VEL + 3].tolist()
+    row["true_vx"], row["true_vy"], row["true_vz"] = tx, ty, tz
 
 
 def _collect(source: list, events: list[tuple[float, str]], log: RunLog | None,
@@ -196,6 +204,7 @@ def fly_auto_mission(
         state = _state(ap)
         phase = "inspect" if ap.mission_current == inspect_seq else f"item{ap.mission_current}"
         row = telemetry_row(state, None, phase=phase, mode=ap.mode.value, armed=ap.armed)
+        _add_truth(row, ap)
         sp = ap.position_sp
         if sp is not None and sp.pos_enu_m is not None:
             for i, axis in enumerate("xyz"):

@@ -43,12 +43,14 @@ def test_gps_grade_estimate_flies_lands_and_keeps_its_speed_limit(seed: int) -> 
     phases = _phases(result)
     assert phases[:4] == ["takeoff", "inspect", "descend", "touchdown"]
     assert phases[4:] in ([], ["landed"])
-    # The limit holds on what the companion can know, the estimate, to within how fast
-    # the estimate's own error moves (braked with the attitude loop's lag); the true
-    # speed differs by that error, which no controller can see (PX4's own controller on
-    # PX4 SIH's estimate: true speed 0.54-0.69 m/s at a 0.2 m/s command).
+    # The true speed: the limit, up to the estimate's own velocity error, which no
+    # controller can see (PX4's own controller on PX4 SIH's estimate reached 0.54-0.69
+    # m/s at a 0.2 m/s command; this estimate's velocity is off by up to ~0.3 m/s).
+    flying = result.column("armed") > 0.5
     for axis in "xyz":
-        assert result.metrics[axis]["max_abs_speed_m_s"] < 0.55, result.metrics
+        true_speed = np.abs(result.column(f"true_v{axis}")[flying])
+        assert true_speed.max() < 0.6, (axis, true_speed.max())
+        assert np.mean(true_speed > 0.5) < 0.01  # rare and brief
     # No limit cycle: the commanded tilt stays far from the 30 degree limit (the paper's
     # unbounded gain drove it to the limit at 1.3 Hz on this estimate).
     assert _max_tilt_deg(result) < 15.0
