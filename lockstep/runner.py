@@ -31,7 +31,7 @@ from companion.trajectory import Trajectory
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
 from missions.mission import Command, Mission
 from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
-from sitl.dynamics import I_VEL
+from sitl.dynamics import I_POS, I_QUAT, I_VEL
 from sitl.params import ParamStore
 
 
@@ -137,9 +137,14 @@ def fly_finite_time(
 
 
 def _add_truth(row: dict[str, Any], ap: Autopilot) -> None:
-    """The true velocity beside the estimate (what a speed limit is really about)."""
-    tx, ty, tz = ap.vehicle.state[I_VEL:I_VEL + 3].tolist()
-    row["true_vx"], row["true_vy"], row["true_vz"] = tx, ty, tz
+    """The true position and velocity beside the estimate (what a conductor nearby and a
+    speed limit are really about)."""
+    x = ap.vehicle.state
+    row["true_x"], row["true_y"], row["true_z"] = x[I_POS:I_POS + 3].tolist()
+    row["true_vx"], row["true_vy"], row["true_vz"] = x[I_VEL:I_VEL + 3].tolist()
+    _, qx, qy, _ = x[I_QUAT:I_QUAT + 4].tolist()
+    row["true_tilt_deg"] = math.degrees(math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (qx * qx +
+                                                                            qy * qy)))))
 
 
 def _collect(source: list, events: list[tuple[float, str]], log: RunLog | None,
