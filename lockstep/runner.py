@@ -1,10 +1,12 @@
 """The lockstep runner: the SITL vehicle and the companion core in one process, no sockets.
 
 The same objects as the multi-process stack (``sitl.autopilot.Autopilot`` with its
-vehicle, attitude loop and estimator; ``companion.mission_flight.MissionFlight`` with
-the finite-time law), wired directly: the companion reads the autopilot's estimate
-(what LOCAL_POSITION_NED would carry) after each control period and its attitude
-setpoint is flown from the next tick on, the one-tick latency of the real link.
+vehicle, attitude loop and estimator; the companion's pilot core ``companion.pilot.Pilot``
+around ``companion.mission_flight.MissionFlight`` and the finite-time law, the very loop
+the MAVLink app runs), wired directly: the pilot reads the autopilot's estimate (what
+LOCAL_POSITION_NED would carry) after each control period, with the simulated time as its
+clock, and its attitude setpoint is flown from the next tick on, the one-tick latency of
+the real link; its requests (hold, LAND, disarm) are asked of the autopilot directly.
 Deterministic for a seed (SIM_SEED). The engine for tests, campaigns and benchmarks.
 
 Two pilots fly the same mission: ``fly_finite_time`` (the paper's law, offboard) and
@@ -22,12 +24,20 @@ from typing import Any
 
 import numpy as np
 
-from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
+from companion.controller import ControllerConfig, VehicleState
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.metrics import tracking_metrics
 from companion.mission_flight import MissionFlight, plan_flight
+from companion.pilot import (
+    EventKind,
+    Landing,
+    Outcome,
+    Pilot,
+    PilotEvent,
+    Supervision,
+    VehicleStatus,
+)
 from companion.run_log import RunLog, telemetry_row
-from companion.trajectory import Trajectory
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
 from missions.mission import Command, Mission
 from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
@@ -52,6 +62,10 @@ class RunResult:
     disarmed: bool
     events: list[tuple[float, str]] = field(default_factory=list)
     inspection: InspectionFlight | None = None  # with perception: the protocol's record
+    completed: bool = False  # landed and disarmed under the companion's control
+    outcome: Outcome | None = None  # the pilot's, with its reason
+    pilot_events: list[PilotEvent] = field(default_factory=list)  # every event, typed
+    final_mode: str = ""
 
     def column(self, name: str) -> np.ndarray:
         return np.array([r.get(name, np.nan) for r in self.rows], dtype=float)
@@ -65,17 +79,37 @@ def _state(ap: Autopilot) -> VehicleState:
 PerceptionFn = Callable[[Autopilot], Perception | None]
 
 
+def _status(ap: Autopilot) -> VehicleStatus:
+    return VehicleStatus(armed=ap.armed, in_companion_mode=ap.mode == FlightMode.OFFBOARD,
+                         mode=ap.mode.value)
+
+
+def _act(ap: Autopilot, event: PilotEvent) -> None:
+    """What the MAVLink app asks of the autopilot for an event, asked directly."""
+    if event.kind is EventKind.HOLD:
+        ap.set_mode(FlightMode.HOLD)
+    elif event.kind is EventKind.LAND_REQUEST:
+        ap.set_mode(FlightMode.LAND)
+    elif event.kind is EventKind.DISARM_REQUEST:
+        ap.disarm()
+
+
 def fly_finite_time(
     mission: Mission, scene: Scene, *, params: dict[str, float] | None = None,
     config: ControllerConfig | None = None, max_time_s: float = 120.0,
     run_dir: Path | None = None, settle_s: float = 1.0,
     perception: PerceptionFn | None = None, perception_rate_hz: float = 30.0,
-    protocol: InspectionConfig | None = None,
+    protocol: InspectionConfig | None = None, supervision: Supervision | None = None,
+    landing: Landing | None = None, disturb: Callable[[Autopilot], None] | None = None,
+    state_of: Callable[[Autopilot], VehicleState | None] | None = None,
 ) -> RunResult:
-    """Fly a mission with the companion's finite-time law in OFFBOARD, until disarmed.
+    """Fly a mission with the companion's pilot core (``companion.pilot``) in OFFBOARD,
+    until the pilot is done (disarmed, holding or taken over) or ``max_time_s``.
 
     With ``perception`` (called at ``perception_rate_hz`` of simulated time, e.g. camera
     + vision), the interruption protocol flies it (``companion.inspection``).
+    ``disturb(ap)`` runs before every control step (a test's operator or fault);
+    ``state_of(ap)`` replaces what the link would carry (None: nothing new arrived).
     """
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
                    spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
@@ -84,65 +118,71 @@ def fly_finite_time(
     plan = plan_flight(mission, origin=scene.origin, home_alt_amsl_m=ap.home_alt_amsl_m,
                        home_enu_m=ap.home_enu_m, start_enu_m=ap.est.pos_enu_m, config=config)
     yaw = quat_to_euler(ap.est.q_wxyz)[2]
-    inspection = InspectionFlight(plan, config, protocol, yaw_rad=yaw) if perception else None
-    mission_flight = inspection.mission if inspection else MissionFlight(plan, config,
-                                                                         yaw_rad=yaw)
+    flight = InspectionFlight(plan, config, protocol, yaw_rad=yaw) if perception \
+        else MissionFlight(plan, config, yaw_rad=yaw)
+    landing = landing or Landing.after_autopilot_disarm(ap.params["COM_DISARM_LAND"])
+    pilot = Pilot(flight, supervision=supervision, landing=landing,
+                  start_enu_m=ap.est.pos_enu_m, start_time_s=ap.time_s)
     log = RunLog.create(run_dir.parent, run_dir.name) if run_dir else None
     rows: list[dict[str, Any]] = []
     events: list[tuple[float, str]] = []
+    record: list[PilotEvent] = []
+    read = state_of or _state
+    last_state: VehicleState | None = None
 
-    def send(out: ControlOutput) -> None:
-        ap.offboard_attitude(AttitudeTarget(out.setpoint.q_wxyz, out.thrust))
+    def control() -> None:
+        nonlocal last_state, seen
+        if disturb is not None:
+            disturb(ap)
+        got = read(ap)
+        last_state = got if got is not None else last_state
+        status = _status(ap)
+        result = pilot.step(last_state, seen, ap.time_s, status)
+        out = result.setpoint
+        if out is not None:
+            ap.offboard_attitude(AttitudeTarget(out.setpoint.q_wxyz, out.thrust))
+            seen = None  # each perception is used once, as a frame would be
+            if result.phase is not None:
+                row = telemetry_row(last_state, out, phase=result.phase, mode=status.mode,
+                                    armed=status.armed)
+                rows.append(row)
+                if log:
+                    log.row(row)
+        for event in result.events:
+            record.append(event)
+            if event.kind in (EventKind.PHASE, EventKind.PROTOCOL):
+                events.append((event.time_s, event.text))
+            if log:
+                log.event(event.time_s, event.kind.value, text=event.text, **event.data)
+            _act(ap, event)
 
     # PX4's order: stream setpoints, then switch to OFFBOARD, then arm.
-    hold = Trajectory.from_waypoints(ap.est.pos_enu_m, [], t0_s=ap.time_s)
+    seen: Perception | None = None
     for i in range(round(settle_s / ap.tick_s)):
         if i % ticks_per_control == 0:
-            send(control_step(_state(ap), hold, yaw, config))
+            control()
         ap.tick()
     if not ap.set_mode(FlightMode.OFFBOARD).ok or not ap.arm().ok:
         raise RuntimeError(f"offboard/arm refused: {[t.text for t in ap.texts]}")
-    if inspection:
-        inspection.start(_state(ap))
-    else:
-        mission_flight.start(_state(ap))
     ticks_per_frame = max(1, round(1.0 / (perception_rate_hz * ap.tick_s)))
-    seen: Perception | None = None
     n = 0
-    while ap.time_s < max_time_s and ap.armed:
+    while ap.time_s < max_time_s and not pilot.done:
         if perception is not None and n % ticks_per_frame == 0:
             seen = perception(ap)
         if n % ticks_per_control == 0:
-            state = _state(ap)
-            out = inspection.step(state, seen) if inspection else mission_flight.step(state)
-            seen = None  # each perception is used once, as a frame would be
-            send(out)
-            phase = inspection.phase if inspection else mission_flight.phase
-            row = telemetry_row(state, out, phase=phase, mode=ap.mode.value, armed=ap.armed)
-            rows.append(row)
-            if log:
-                log.row(row)
+            control()
         ap.tick()
         n += 1
-        if mission_flight.events:  # rare: skip the call on the other ticks
-            _collect(mission_flight.events, events, log, "phase")
-        if inspection and inspection.events:
-            _collect(inspection.events, events, log, "protocol")
-    result = _finish(rows, events, mission_flight.landed, not ap.armed, config, log)
-    if inspection:
-        result.inspection = inspection
+    if not pilot.done:
+        pilot.abandon(f"not finished after {max_time_s:g} s")
+    result = _finish(rows, events, flight.landed, not ap.armed, config, log,
+                     completed=bool(pilot.outcome and pilot.outcome.completed))
+    result.pilot_events = record
+    result.outcome = pilot.outcome
+    result.final_mode = ap.mode.value
+    if isinstance(flight, InspectionFlight):
+        result.inspection = flight
     return result
-
-
-def _collect(source: list, events: list[tuple[float, str]], log: RunLog | None,
-             kind: str) -> None:
-    for event in source:
-        events.append((event.time_s, event.text))
-        if log:
-            data = {"phase": event.phase} if kind == "phase" else \
-                {"state": event.state, **event.data}
-            log.event(event.time_s, kind, text=event.text, **data)
-    source.clear()
 
 
 _METRIC_COLUMNS = frozenset(("time_s", "armed", "err_x", "err_y", "err_z", "vel_x", "vel_y",
@@ -150,16 +190,19 @@ _METRIC_COLUMNS = frozenset(("time_s", "armed", "err_x", "err_y", "err_z", "vel_
 
 
 def _finish(rows: list[dict[str, Any]], events: list[tuple[float, str]], landed: bool,
-            disarmed: bool, config: ControllerConfig, log: RunLog | None) -> RunResult:
+            disarmed: bool, config: ControllerConfig, log: RunLog | None, *,
+            completed: bool | None = None) -> RunResult:
     # Only the columns the metrics read (of those the first row has, as before).
     columns = {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]
                if k in _METRIC_COLUMNS} if rows else {}
     columns["phase"] = np.array([r["phase"] for r in rows], dtype=str)
     metrics = tracking_metrics(columns, speed_limit_m_s=tuple(config.gains.speed_limit))
     result = RunResult(rows, metrics, landed, disarmed, events)
+    result.completed = landed and disarmed if completed is None else completed
     if log:
         log.summary({"metrics": metrics, "landed": landed, "disarmed": disarmed,
-                     "pilot": "finite-time" if "err_x" in rows[0] else "cascade"})
+                     "completed": result.completed,
+                     "pilot": "finite-time" if rows and "err_x" in rows[0] else "cascade"})
         log.close()
     return result
 

@@ -1,0 +1,388 @@
+"""The companion's pilot core: one explicit loop, transport-free.
+
+``Pilot.step(state, perception, now_s, vehicle) -> PilotStep(setpoint, events)`` is the
+whole of the companion's flying. The MAVLink app (``companion.app``) and the lockstep
+runner (``lockstep.runner``) both call it, once per control period, and both turn its
+typed events into actions and words the same way:
+
+- ``state``: the newest vehicle state (LOCAL_POSITION_NED), stamped in vehicle time.
+  The same object again (no new telemetry) is not flown, only supervised.
+- ``now_s``: the companion's own clock mapped to vehicle time (``VehicleClock`` in
+  ``companion.vehicle_link``; the simulated time itself in the lockstep). ``now_s -
+  state.time_s`` is the state's age.
+- ``vehicle``: armed and mode from the heartbeat (``VehicleStatus``).
+- ``setpoint``: the ``ControlOutput`` to send now, or None (send nothing).
+- ``events``: ``PilotEvent`` s of a closed set of kinds (``EventKind``); the caller acts on
+  the requests (HOLD, LAND_REQUEST, DISARM_REQUEST) and says the texts (STATUSTEXT and
+  events.jsonl). The texts are those the GCS parses ("Phase: <name>", ...).
+
+The loop, as states of the pilot::
+
+    PREFLIGHT  hold-here setpoints (PX4 wants a stream before OFFBOARD)
+       | armed and in the companion's mode: the mission's reference starts here
+    FLYING     the mission (or the interruption protocol) flown by the finite-time law,
+       |       supervised: stale, late, future-dated or jumping state, a telemetry rate
+       |       below ``min_rate_hz``, tracking error or speed beyond the bounds -> HOLDING
+       | touchdown (the flight says "landed")
+    LANDED     idle setpoints until the autopilot disarms; ``land_fallback_s`` after
+       |       touchdown still armed: LAND_REQUEST, ``disarm_fallback_s`` later DISARM_REQUEST
+       | disarmed (by whoever)
+    FINISHED   completed when the flight had touched down
+
+    any in-flight state: somebody else changes the mode -> TAKEN_OVER (never for the
+    pilot's own requests); disarmed before touchdown -> FINISHED, not completed.
+    HOLDING: the caller asks for the autopilot's hold mode and hands control back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from enum import Enum, IntEnum
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
+from companion.inspection import InspectionFlight, Perception
+from companion.mission_flight import MissionFlight
+from companion.trajectory import Trajectory
+
+
+class Severity(IntEnum):
+    """MAV_SEVERITY values (the core does not import MAVLink)."""
+
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+
+
+class EventKind(Enum):
+    PHASE = "phase"  # mission phase change; data: phase
+    PROTOCOL = "protocol"  # interruption protocol transition; data: state, ...
+    IN_CONTROL = "in_control"  # armed, in the companion's mode: the mission starts
+    TAKEOVER = "takeover"  # someone else changed the mode: the companion stops
+    HOLD = "hold"  # supervision tripped: ask for the hold mode, hand control back
+    LAND_REQUEST = "land_request"  # still armed long after touchdown: ask for LAND
+    DISARM_REQUEST = "disarm_request"  # still armed after LAND: ask to disarm
+    DISARMED = "disarmed"  # data: completed
+
+
+@dataclass(frozen=True)
+class PilotEvent:
+    kind: EventKind
+    time_s: float  # vehicle time
+    text: str  # what the GCS reads (STATUSTEXT) and events.jsonl keeps
+    severity: Severity = Severity.INFO
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+class PilotState(Enum):
+    PREFLIGHT = "preflight"
+    FLYING = "flying"
+    LANDED = "landed"
+    HOLDING = "holding"
+    TAKEN_OVER = "taken_over"
+    FINISHED = "finished"
+
+
+_DONE = (PilotState.HOLDING, PilotState.TAKEN_OVER, PilotState.FINISHED)
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the heartbeat says."""
+
+    armed: bool
+    in_companion_mode: bool  # PX4 OFFBOARD, ArduPilot GUIDED
+    mode: str  # its name, for words and telemetry
+
+
+class PilotStep(NamedTuple):
+    setpoint: ControlOutput | None
+    events: tuple[PilotEvent, ...]
+    phase: str | None  # the flight's phase after this step; None before the flight
+
+
+@dataclass(frozen=True)
+class Supervision:
+    """When the companion stops flying by itself (holds and hands back). Vehicle time."""
+
+    max_state_age_s: float = 0.5  # now - state time: stale or late
+    max_future_s: float = 0.2  # state time - now: future-dated
+    max_gap_s: float = 0.5  # between consecutive states (jump forward)
+    max_position_jump_m: float = 0.5  # beyond what the velocity explains
+    min_rate_hz: float = 10.0  # new states per second, over rate_window_s
+    rate_window_s: float = 1.0
+    max_error_m: float = 0.5  # |reference - position| on any axis
+    speed_margin_m_s: float = 0.25  # over the law's axis limit M
+    persist_s: float = 0.1  # a divergence must last this long (not one noisy sample)
+
+
+@dataclass(frozen=True)
+class Landing:
+    """Fallbacks after touchdown, longer than the autopilot's own sequence (PX4: land
+    detector ~3 s + COM_DISARM_LAND 2 s; ArduPilot: DISARM_DELAY 10 s)."""
+
+    land_fallback_s: float = 8.0
+    disarm_fallback_s: float = 5.0  # after the LAND request
+
+    @classmethod
+    def after_autopilot_disarm(cls, disarm_delay_s: float, *,
+                               detector_s: float = 3.0, margin_s: float = 3.0) -> Landing:
+        return cls(land_fallback_s=detector_s + max(disarm_delay_s, 0.0) + margin_s)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    completed: bool  # landed and disarmed under the companion's control
+    touched_down: bool
+    reason: str
+
+
+class Pilot:
+    """The loop of the module docstring around one flight (``MissionFlight`` or
+    ``InspectionFlight``). One ``Pilot`` per mission."""
+
+    def __init__(self, flight: MissionFlight | InspectionFlight, *,
+                 supervision: Supervision | None = None, landing: Landing | None = None,
+                 start_enu_m: np.ndarray | None = None, start_time_s: float = 0.0) -> None:
+        self.flight = flight
+        self.inspection = flight if isinstance(flight, InspectionFlight) else None
+        self.mission = flight.mission if isinstance(flight, InspectionFlight) else flight
+        self.config: ControllerConfig = self.mission.config
+        self.supervision = supervision or Supervision()
+        self.landing = landing or Landing()
+        self.state = PilotState.PREFLIGHT
+        self.outcome: Outcome | None = None
+        self.last_state_age_s: float | None = None  # now_s - state.time_s, last flown
+        self._hold: Trajectory | None = None
+        if start_enu_m is not None:
+            self._hold = Trajectory.from_waypoints(np.asarray(start_enu_m, float), [],
+                                                   t0_s=start_time_s)
+        self._last: VehicleState | None = None
+        self._stamps: deque[float] = deque()  # state times within the rate window
+        self._flying_since_s = 0.0
+        self._diverged_since_s: float | None = None
+        self._touchdown_s: float | None = None
+        self._land_asked_s: float | None = None
+        self._disarm_asked = False
+        self._own_mode_request = False  # our LAND request: a mode change is ours
+
+    # --- queries ---------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        return self.state in _DONE
+
+    @property
+    def phase(self) -> str:
+        return self.flight.phase
+
+    @property
+    def yaw_rad(self) -> float:
+        return self.mission.yaw_rad
+
+    # --- the step --------------------------------------------------------------------
+
+    def step(self, state: VehicleState | None, perception: Perception | None, now_s: float,
+             vehicle: VehicleStatus) -> PilotStep:
+        events: list[PilotEvent] = []
+        out = self._step(state, perception, now_s, vehicle, events)
+        in_flight = self.state not in (PilotState.PREFLIGHT,) and out is not None
+        return PilotStep(out, tuple(events), self.flight.phase if in_flight else None)
+
+    def _step(self, state: VehicleState | None, perception: Perception | None, now_s: float,
+              vehicle: VehicleStatus, events: list[PilotEvent]) -> ControlOutput | None:
+        if self.done or state is None:
+            return None
+        new = self._last is None or (state is not self._last and
+                                     state.time_s != self._last.time_s)
+        if self.state is PilotState.PREFLIGHT:
+            return self._preflight(state, new, vehicle, events)
+        if not vehicle.armed:
+            self._finish(now_s, events)
+            return None
+        if not vehicle.in_companion_mode and not self._own_mode_request:
+            if self.state is PilotState.LANDED:  # on the ground: no pulling back, wait
+                self._own_mode_request = True
+                events.append(PilotEvent(EventKind.TAKEOVER, now_s,
+                                         f"Mode changed to {vehicle.mode} after touchdown",
+                                         Severity.NOTICE, {"mode": vehicle.mode}))
+                return None
+            self.state = PilotState.TAKEN_OVER
+            self.outcome = Outcome(False, self.mission.landed, f"mode changed to {vehicle.mode}")
+            events.append(PilotEvent(EventKind.TAKEOVER, now_s,
+                                     f"Mode changed to {vehicle.mode}: companion stops",
+                                     Severity.WARNING, {"mode": vehicle.mode}))
+            return None
+        if self.state is PilotState.LANDED:
+            self._landing_fallbacks(now_s, events)
+        if self.state is PilotState.FLYING:
+            reason = self._state_fault(state, new, now_s)
+            if reason is not None:
+                self._hold_and_hand_back(now_s, reason, events)
+                return None
+        if not new:
+            return None
+        self._accept(state, now_s)
+        if self._own_mode_request:  # the autopilot lands or holds: its mode, not ours
+            return None
+        out = self._fly(state, perception)
+        self._drain(events)
+        if self.state is PilotState.FLYING:
+            reason = self._divergence(state, out)
+            if reason is not None:
+                self._hold_and_hand_back(now_s, reason, events)
+                return None
+            if self.mission.landed:
+                self.state = PilotState.LANDED
+                self._touchdown_s = now_s
+        return out
+
+    def _preflight(self, state: VehicleState, new: bool, vehicle: VehicleStatus,
+                   events: list[PilotEvent]) -> ControlOutput | None:
+        if not new:
+            return None
+        if vehicle.armed and vehicle.in_companion_mode:
+            # The mission's reference starts at this state (hook: "when the motors are live").
+            self.flight.start(state)
+            self.state = PilotState.FLYING
+            self._flying_since_s = state.time_s
+            self._stamps.clear()
+            events.append(PilotEvent(EventKind.IN_CONTROL, state.time_s, "Flying the mission",
+                                     data={"mode": vehicle.mode}))
+            self._accept(state, state.time_s)
+            out = self._fly(state, None)
+            self._drain(events)
+            return out
+        self._last = state
+        if self._hold is None:
+            self._hold = Trajectory.from_waypoints(state.pos_enu_m, [], t0_s=state.time_s)
+        return control_step(state, self._hold, self.yaw_rad, self.config)
+
+    def _fly(self, state: VehicleState, perception: Perception | None) -> ControlOutput:
+        # The one place the law is flown. Latency compensation hooks here: the state's
+        # age at this step is self.last_state_age_s (now_s - state.time_s, vehicle time).
+        if self.inspection is not None:
+            return self.inspection.step(state, perception)
+        return self.mission.step(state)
+
+    def _accept(self, state: VehicleState, now_s: float) -> None:
+        self._last = state
+        self.last_state_age_s = now_s - state.time_s
+        self._stamps.append(state.time_s)
+
+    def _drain(self, events: list[PilotEvent]) -> None:
+        for e in self.mission.events:
+            events.append(PilotEvent(EventKind.PHASE, e.time_s, e.text, data={"phase": e.phase}))
+        self.mission.events.clear()
+        if self.inspection is not None:
+            for e in self.inspection.events:
+                events.append(PilotEvent(EventKind.PROTOCOL, e.time_s, e.text,
+                                         data={"state": e.state, **e.data}))
+            self.inspection.events.clear()
+
+    # --- supervision -------------------------------------------------------------------
+
+    def _state_fault(self, state: VehicleState, new: bool, now_s: float) -> str | None:
+        """Why this state cannot be flown on (None: it can)."""
+        s = self.supervision
+        age = now_s - state.time_s
+        if age > s.max_state_age_s:
+            return f"state {age:.2f} s old (limit {s.max_state_age_s:g} s)"
+        if -age > s.max_future_s:
+            return f"state {-age:.2f} s in the future (limit {s.max_future_s:g} s)"
+        last = self._last
+        if new and last is not None:
+            gap = state.time_s - last.time_s
+            if gap < 0.0:
+                return f"state time went back {-gap:.2f} s"
+            if gap > s.max_gap_s:
+                return f"state time jumped {gap:.2f} s (limit {s.max_gap_s:g} s)"
+            mean_vel = 0.5 * (state.vel_enu_m_s + last.vel_enu_m_s)
+            jump = float(np.linalg.norm(state.pos_enu_m - last.pos_enu_m - mean_vel * gap))
+            if jump > s.max_position_jump_m:
+                return f"position jumped {jump:.2f} m (limit {s.max_position_jump_m:g} m)"
+        window_start = now_s - s.rate_window_s
+        stamps = self._stamps
+        while stamps and stamps[0] < window_start:
+            stamps.popleft()
+        if now_s - self._flying_since_s >= s.rate_window_s:
+            rate = (len(stamps) + (1 if new else 0)) / s.rate_window_s
+            if rate < s.min_rate_hz:
+                return f"telemetry at {rate:.0f} Hz (needs {s.min_rate_hz:g} Hz)"
+        return None
+
+    def _divergence(self, state: VehicleState, out: ControlOutput) -> str | None:
+        s = self.supervision
+        limit = self.config.gains.speed_limit + s.speed_margin_m_s
+        err = np.abs(out.error_m)
+        speed = np.abs(state.vel_enu_m_s)
+        reason = None
+        if not (np.all(np.isfinite(err)) and np.all(np.isfinite(speed))):
+            reason = "state or reference not finite"
+        elif (err > s.max_error_m).any():
+            axis = int(np.argmax(err))
+            reason = (f"tracking error {err[axis]:.2f} m on {'xyz'[axis]} "
+                      f"(limit {s.max_error_m:g} m)")
+        elif (speed > limit).any():
+            axis = int(np.argmax(speed - limit))
+            reason = (f"speed {speed[axis]:.2f} m/s on {'xyz'[axis]} "
+                      f"(limit {limit[axis]:g} m/s)")
+        if reason is None:
+            self._diverged_since_s = None
+            return None
+        if self._diverged_since_s is None:
+            self._diverged_since_s = state.time_s
+        return reason if state.time_s - self._diverged_since_s >= s.persist_s else None
+
+    def _hold_and_hand_back(self, now_s: float, reason: str, events: list[PilotEvent]) -> None:
+        self.state = PilotState.HOLDING
+        self.outcome = Outcome(False, self.mission.landed, reason)
+        events.append(PilotEvent(EventKind.HOLD, now_s, f"Companion holds: {reason}",
+                                 Severity.CRITICAL, {"reason": reason}))
+
+    # --- landing and finishing ------------------------------------------------------------
+
+    def _landing_fallbacks(self, now_s: float, events: list[PilotEvent]) -> None:
+        assert self._touchdown_s is not None
+        if self._land_asked_s is None:
+            if now_s - self._touchdown_s > self.landing.land_fallback_s:
+                self._land_asked_s = now_s
+                self._own_mode_request = True
+                events.append(PilotEvent(EventKind.LAND_REQUEST, now_s,
+                                         "Still armed after touchdown: asking for LAND"))
+        elif not self._disarm_asked and \
+                now_s - self._land_asked_s > self.landing.disarm_fallback_s:
+            self._disarm_asked = True
+            events.append(PilotEvent(EventKind.DISARM_REQUEST, now_s,
+                                     "Still armed after LAND: asking to disarm",
+                                     Severity.WARNING))
+
+    def _finish(self, now_s: float, events: list[PilotEvent]) -> None:
+        touched = self.mission.landed
+        self.state = PilotState.FINISHED
+        if touched:
+            self.outcome = Outcome(True, True, "landed and disarmed")
+            text, severity = "Disarmed: mission complete", Severity.INFO
+        else:
+            self.outcome = Outcome(False, False, "disarmed before touchdown")
+            text, severity = "Disarmed before touchdown: mission not completed", \
+                Severity.CRITICAL
+        events.append(PilotEvent(EventKind.DISARMED, now_s, text, severity,
+                                 {"completed": touched}))
+
+    def abandon(self, reason: str) -> None:
+        """The caller cannot go on (link gone, process stopping): not completed."""
+        if not self.done:
+            self.state = PilotState.HOLDING
+            self.outcome = Outcome(False, self.mission.landed, reason)
+
+
+def finite_setpoint(out: ControlOutput) -> bool:
+    """What a transport may send: a finite attitude and thrust."""
+    return bool(np.all(np.isfinite(out.setpoint.q_wxyz)) and math.isfinite(out.thrust))
