@@ -50,6 +50,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--run-id", default=None, help="name of this run's folder")
     parser.add_argument("--timeout", type=float, default=60.0, metavar="S",
                         help="wall seconds each waiting step may take (default 60)")
+    parser.add_argument("--service", action="store_true",
+                        help="fly mission after mission from this one start: after each "
+                             "landing wait for the next MISSION_START (each flight in its "
+                             "own run folder, <run-id>-2, -3 ...); survives the autopilot "
+                             "rebooting and the link dropping. --start counts for the first "
+                             "mission only")
+    parser.add_argument("--missions", type=int, default=None, metavar="N",
+                        help="with --service: exit after N flights (default: never)")
     parser.add_argument("-v", "--verbose", action="store_true")
     return parser
 
@@ -63,13 +71,18 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"companion: {exc}", file=sys.stderr)
         return 2
+    if args.missions is not None and args.missions < 1:
+        print("companion: --missions must be at least 1", file=sys.stderr)
+        return 2
     gains = FiniteTimeGains.paper_formula() if args.gamma2 == "formula" \
         else FiniteTimeGains.paper_printed()
     options = Options(url=args.connect, baud=args.baud, start=args.start, arm=args.arm,
                       rate_hz=args.rate, runs_dir=args.runs, run_id=args.run_id, gains=gains,
                       max_tilt_deg=args.max_tilt, timeout_s=args.timeout,
                       camera_port=args.camera, annotated_port=args.annotated,
-                      line_height_m=args.line_height)
+                      line_height_m=args.line_height,
+                      service=args.service or args.missions is not None,
+                      missions=args.missions)
     companion = Companion(options)
     print(f"companion: run folder {companion.run.directory}", flush=True)
     return companion.execute()

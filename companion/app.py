@@ -6,18 +6,30 @@ Sequence (each step announced by STATUSTEXT from component 191 and written to
 1. Wait for an autopilot heartbeat; detect PX4 or ArduPilot; ask for the telemetry it
    needs (SET_MESSAGE_INTERVAL; LOCAL_POSITION_NED at the control rate).
 2. Wait for health: SYS_STATUS GPS present and healthy, the pre-arm bit, a home position.
+   Take stock: a vehicle already armed (the companion restarted mid-flight) is not
+   flown; in the companion's mode it is asked to hold, and the companion waits for it
+   to be disarmed, then for a new start (``--start`` does not count then).
 3. Read the hover thrust parameter, download the mission, plan it. A mission that cannot
    be flown (no items, NaN coordinates, a speed at or above M) is refused here, before
    anything is armed, with the reason.
 4. Wait for MAV_CMD_MISSION_START addressed to component 191 (from the GCS), or start
-   at once with ``--start``. Commands to 191 are acknowledged.
-5. Stream setpoints, then switch to OFFBOARD (PX4) / GUIDED (ArduPilot) and confirm it
-   in the heartbeat; arm if ``--arm`` was given, else wait for the operator to arm.
-6. Fly the finite-time law on every LOCAL_POSITION_NED (the vehicle's clock, so the
-   same at any ``--speedup``); tracking errors go out as NAMED_VALUE_FLOAT.
-   If anybody else changes the mode, stop commanding at once.
-7. After touchdown send zero thrust until the autopilot disarms (it does after landing);
-   if it does not, ask for its LAND mode. Write summary.json.
+   at once with ``--start``. Commands to 191 are acknowledged; a start while flying is
+   refused (it never queues the next flight).
+5. Stream setpoints, then ask for OFFBOARD (PX4) / GUIDED (ArduPilot) until the
+   heartbeat shows it (an ACK lost on the link is not a refusal); arm if ``--arm`` was
+   given, else wait for the operator to arm (again: the heartbeat says).
+6. The pilot core (``companion.pilot.Pilot``) flies: on every LOCAL_POSITION_NED (the
+   vehicle's clock, so the same at any ``--speedup``) its step gives the setpoint and
+   typed events; tracking errors go out as NAMED_VALUE_FLOAT. It holds and hands back
+   (the autopilot's hold mode) on stale, late, jumping or too rare state and on
+   divergence; if anybody else changes the mode, it stops commanding at once.
+7. After touchdown zero thrust until the autopilot disarms; long after the autopilot's
+   own sequence, ask for its LAND mode, later for a disarm. Write summary.json:
+   ``completed`` only when the vehicle touched down and was disarmed (by whoever)
+   under the companion's control.
+
+With ``service`` (``--service``), steps 1-7 repeat: mission after mission from one
+process start, each in its own run folder, through autopilot reboots and link losses.
 """
 
 from __future__ import annotations
@@ -25,6 +37,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,17 +45,31 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.ardupilot import ArduPilot
-from companion.connection import Connection
+from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
-from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
+from companion.controller import ControllerConfig, ControlOutput
+from companion.dialect import ModeCommand
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO, StreamSource
 from companion.metrics import inspection_summary, tracking_metrics
 from companion.mission_flight import FlightPlan, MissionFlight, plan_flight
 from companion.perception import PerceptionConfig, PerceptionPipeline
-from companion.run_log import RunLog, read_telemetry, telemetry_row
-from companion.trajectory import Trajectory
-from companion.vehicle_link import CompanionError, VehicleLink
+from companion.pilot import (
+    EventKind,
+    Landing,
+    Pilot,
+    PilotEvent,
+    Supervision,
+    finite_setpoint,
+)
+from companion.run_log import RunLog, new_run_id, read_telemetry, telemetry_row
+from companion.vehicle_link import (
+    CompanionError,
+    LinkLostError,
+    VehicleLink,
+    hold_mode,
+    mode_matches,
+)
 from companion.vision import DEFAULT_LINE_HEIGHT_M
 from missions.camera_stream import FrameSender
 from missions.frames import quat_to_euler
@@ -50,7 +77,9 @@ from missions.mission import MissionError
 
 M = mavlink2
 log = logging.getLogger("companion")
-WATCHDOG_S = 3.0  # wall seconds without vehicle telemetry: link lost
+REQUEST_PERIOD_S = 1.0  # wall seconds between tries of a mode or arming request
+REQUEST_TRIES = 5
+FOREVER_S = 1e9
 
 
 @dataclass
@@ -69,6 +98,23 @@ class Options:
     annotated_port: int | None = None  # annotated frames to the GCS
     line_height_m: float = DEFAULT_LINE_HEIGHT_M
     protocol: InspectionConfig = field(default_factory=InspectionConfig)
+    supervision: Supervision = field(default_factory=Supervision)
+    service: bool = False  # mission after mission from one process start
+    missions: int | None = None  # in service: stop after this many flights (None: never)
+
+
+@dataclass
+class _Request:
+    """A mode or arming change, asked again until the heartbeat shows it."""
+
+    what: str
+    command: int
+    params: tuple[float, ...]
+    confirmed: Callable[[], bool]
+    on_confirmed: Callable[[], None] | None = None
+    tries: int = 0
+    sent_wall_s: float = -math.inf
+    results: list[int] = field(default_factory=list)
 
 
 class Companion(VehicleLink):
@@ -76,30 +122,77 @@ class Companion(VehicleLink):
 
     def __init__(self, options: Options) -> None:
         self.opt = options
-        run = RunLog.create(options.runs_dir, options.run_id)
+        self._base_run_id = options.run_id or new_run_id()
+        self._runs = 0
+        run = self._new_run_log()
         super().__init__(Connection(options.url, baud=options.baud, tlog=run.tlog_path), run,
                          timeout_s=options.timeout_s)
         self.start_requested = options.start
         self.plan: FlightPlan | None = None
         self.plan_error: str | None = None
+        self.flying = False
+        self.requests: list[_Request] = []
+        self._reboots_seen = 0
+
+    def _new_run_log(self) -> RunLog:
+        self._runs += 1
+        run_id = self._base_run_id if self._runs == 1 else f"{self._base_run_id}-{self._runs}"
+        return RunLog.create(self.opt.runs_dir, run_id)
+
+    def _next_run(self) -> None:
+        """A new run folder (service: one per mission), the .tlog with it."""
+        self.run.close()
+        self.run = self._new_run_log()
+        if self.conn.tlog is not None:
+            self.conn.tlog.close()
+        self.conn.tlog = Tlog(self.run.tlog_path)
+        print(f"companion: run folder {self.run.directory}", flush=True)
 
     def handle_command(self, msg: mavlink2.MAVLink_message) -> int:
         """MISSION_START (from the GCS, to component 191) starts the mission."""
         if msg.command != M.MAV_CMD_MISSION_START:
             return M.MAV_RESULT_UNSUPPORTED
+        if self.flying:
+            self.say("Start refused: already flying", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.view.armed and self.view.landed_state != M.MAV_LANDED_STATE_ON_GROUND:
+            self.say("Start refused: vehicle in the air", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
         if self.plan is None:
             reason = self.plan_error or "not ready"
-            self.say(f"Start refused: {reason}"[:50], M.MAV_SEVERITY_WARNING)
+            self.say(f"Start refused: {reason}", M.MAV_SEVERITY_WARNING)
+            if self.plan_error is not None and self.opt.service:
+                self.start_requested = True  # read the mission again, maybe it changed
             return M.MAV_RESULT_TEMPORARILY_REJECTED if self.plan_error is None \
                 else M.MAV_RESULT_DENIED
         self.start_requested = True
         return M.MAV_RESULT_ACCEPTED
 
+    # --- waiting, with the link watched ------------------------------------------------
+
+    def _watch_link(self) -> None:
+        if self.reboots != self._reboots_seen:
+            self._reboots_seen = self.reboots
+            raise LinkLostError("the autopilot rebooted")
+        if self.view.heartbeat is not None and not self.link_alive:
+            raise LinkLostError("autopilot silent")
+
+    def wait(self, what: str, predicate: Callable[[], bool], timeout_s: float | None = None,
+             detail: Callable[[], str] | None = None) -> None:
+        """``wait_for`` that raises LinkLostError when the autopilot goes silent or reboots."""
+        def ready() -> bool:
+            self._watch_link()
+            self._service_requests()
+            return predicate()
+        self.wait_for(what, ready, timeout_s, detail)
+
     # --- steps ------------------------------------------------------------------------------
 
-    def connect(self) -> None:
+    def connect(self, timeout_s: float | None = None) -> None:
         self.say(f"Companion: waiting for an autopilot on {self.opt.url}")
-        self.wait_for("an autopilot heartbeat", lambda: self.view.heartbeat is not None)
+        self.wait_for("an autopilot heartbeat", lambda: self.view.heartbeat is not None and
+                      self.link_alive, timeout_s=timeout_s)
+        self._reboots_seen = self.reboots
         assert self.dialect is not None
         self.say(f"Autopilot: {self.dialect.name}, system {self.conn.target_system}")
         for msg_id, rate in self.dialect.streams.items():
@@ -107,11 +200,29 @@ class Companion(VehicleLink):
                 rate = self.opt.rate_hz
             self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate, retries=1)
 
-    def check_health(self) -> None:
+    def check_health(self, timeout_s: float | None = None) -> None:
         self.say("Waiting for vehicle health")
-        self.wait_for("vehicle health", lambda: self.view.healthy[0],
-                      detail=lambda: self.view.healthy[1])
+        self.wait("vehicle health", lambda: self.view.healthy[0], timeout_s=timeout_s,
+                  detail=lambda: self.view.healthy[1])
         self.say("Vehicle healthy")
+
+    def take_stock(self) -> bool:
+        """After (re)connecting: True if the vehicle is disarmed and may be flown.
+
+        Armed, it is flying (or about to) without this process: a companion restarted
+        mid-mission must not fly it from the start. In the companion's mode it is asked
+        to hold; either way the operator's new start is needed once it is disarmed.
+        """
+        if not self.view.armed:
+            return True
+        assert self.dialect is not None
+        mode = self.dialect.mode_name(self.view.heartbeat)
+        self.start_requested = False  # --start or an old start does not count now
+        self.say(f"Vehicle armed in {mode} at companion start: not flying the mission",
+                 M.MAV_SEVERITY_WARNING)
+        if self.dialect.is_offboard(self.view.heartbeat):
+            self._ask_hold("companion restarted mid-flight")
+        return False
 
     def controller_config(self) -> ControllerConfig:
         assert self.dialect is not None
@@ -125,7 +236,16 @@ class Companion(VehicleLink):
                                 max_tilt_rad=math.radians(self.opt.max_tilt_deg),
                                 control_rate_hz=self.opt.rate_hz)
 
+    def landing(self) -> Landing:
+        """Fallbacks after the autopilot's own landing sequence (its disarm delay read)."""
+        ardupilot = isinstance(self.dialect, ArduPilot)
+        name, default = ("DISARM_DELAY", 10.0) if ardupilot else ("COM_DISARM_LAND", 2.0)
+        value = self.read_param(name, attempts=1)
+        delay = float(value) if value is not None and math.isfinite(value) else default
+        return Landing.after_autopilot_disarm(delay if delay > 0 else default)
+
     def prepare(self, config: ControllerConfig) -> FlightPlan:
+        self.plan, self.plan_error = None, None
         mission = self.download_mission()
         self.say(f"Mission downloaded: {len(mission)} items")
         origin, home_enu, home_alt = self.home()
@@ -140,129 +260,212 @@ class Companion(VehicleLink):
         self.plan = plan
         return plan
 
-    def enter_offboard(self, config: ControllerConfig, yaw_rad: float) -> None:
-        """Stream a hold-here setpoint (PX4 wants a stream first), then switch mode."""
-        assert self.dialect is not None and self.view.state is not None
-        hold = Trajectory.from_waypoints(self.view.state.pos_enu_m, [],
-                                         t0_s=self.view.state.time_s)
-        self.on_state = lambda s: self._send(control_step(s, hold, yaw_rad, config))
-        start = self.vehicle_time_s
-        self.wait_for("setpoints to stream", lambda: self.vehicle_time_s - start >= 1.0)
-        mode = self.dialect.offboard_mode()
-        result = self.command(M.MAV_CMD_DO_SET_MODE, mode.base_mode, mode.custom_main,
-                              mode.custom_sub)
-        if result != M.MAV_RESULT_ACCEPTED:
-            raise CompanionError(f"{self.dialect.name} refused the offboard mode "
-                                 f"(result {result})")
-        self.wait_for("the offboard mode in the heartbeat",
-                      lambda: self.dialect.is_offboard(self.view.heartbeat))
-        self.say(f"Mode {self.dialect.mode_name(self.view.heartbeat)}: companion in control")
+    # --- requests to the autopilot, confirmed by the heartbeat ----------------------------
 
-    def arm(self) -> None:
-        if self.view.armed:
-            return
-        if self.opt.arm:
-            result = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-            self.say(f"Arm request: {'accepted' if result == 0 else f'refused ({result})'}")
-            if result != M.MAV_RESULT_ACCEPTED:
-                raise CompanionError(f"arming refused (result {result})")
-        else:
-            self.say("Waiting for the operator to arm")
-        self.wait_for("arming", lambda: self.view.armed)
+    def _request(self, request: _Request) -> None:
+        self.requests = [r for r in self.requests if r.command != request.command]
+        self.requests.append(request)
+        self._service_requests()
+
+    def _request_mode(self, what: str, mode: ModeCommand, *, moot_disarmed: bool = True,
+                      on_confirmed: Callable[[], None] | None = None) -> _Request:
+        """Ask for a mode until the heartbeat shows it (or, ``moot_disarmed``, the
+        vehicle is disarmed: no hold or landing is needed any more)."""
+        assert self.dialect is not None
+        dialect = self.dialect
+        request = _Request(what, M.MAV_CMD_DO_SET_MODE,
+                           (mode.base_mode, mode.custom_main, mode.custom_sub),
+                           lambda: mode_matches(dialect, self.view.heartbeat, mode) or
+                           (moot_disarmed and not self.view.armed), on_confirmed)
+        self._request(request)
+        return request
+
+    def _service_requests(self) -> None:
+        """Send each pending request again every REQUEST_PERIOD_S until confirmed."""
+        now = time.monotonic()
+        for request in list(self.requests):
+            if request.command in self.acks:
+                request.results.append(self.acks.pop(request.command))
+            if request.confirmed():
+                self.requests.remove(request)
+                if request.on_confirmed is not None:
+                    request.on_confirmed()
+                continue
+            if now - request.sent_wall_s < REQUEST_PERIOD_S:
+                continue
+            if request.tries >= REQUEST_TRIES:
+                self.requests.remove(request)
+                results = ", ".join(str(r) for r in request.results) or "no answer"
+                self.say(f"{request.what}: not confirmed by the heartbeat after "
+                         f"{request.tries} tries (results: {results})", M.MAV_SEVERITY_ERROR)
+                continue
+            request.tries += 1
+            request.sent_wall_s = now
+            values = list(request.params) + [0.0] * (7 - len(request.params))
+            self.conn.send(M.MAVLink_command_long_message(
+                self.conn.target_system, self.conn.target_component, request.command,
+                request.tries - 1, *values))
+
+    def _ask_hold(self, why: str) -> _Request:
+        assert self.dialect is not None
+        dialect = self.dialect
+
+        def handed_back() -> None:
+            what = f"Mode {dialect.mode_name(self.view.heartbeat)}" if self.view.armed \
+                else "Disarmed"
+            self.say(f"{what}: control handed back ({why})", M.MAV_SEVERITY_WARNING)
+        return self._request_mode("Hold request", hold_mode(dialect), on_confirmed=handed_back)
+
+    # --- flying ----------------------------------------------------------------------------
 
     def _send(self, out: ControlOutput) -> None:
         assert self.dialect is not None
-        if not (np.all(np.isfinite(out.setpoint.q_wxyz)) and math.isfinite(out.thrust)):
+        if not finite_setpoint(out):
             self.say("Setpoint not finite: not sent", M.MAV_SEVERITY_CRITICAL)
             return
         self.conn.send(self.dialect.setpoint(
             out, time_boot_ms=self.view.time_boot_ms, target_system=self.conn.target_system,
             target_component=self.conn.target_component))
 
-    def fly(self, flight: MissionFlight | InspectionFlight,
-            io: InspectionIO | None = None) -> bool:
-        """Fly until landed and disarmed; False if someone else took control.
+    def _on_event(self, event: PilotEvent) -> None:
+        """Words and actions for the pilot's events (the lockstep runner acts alike)."""
+        assert self.dialect is not None
+        kind = event.kind
+        if kind is EventKind.IN_CONTROL:
+            self.run.event(event.time_s, kind.value, text=event.text, **event.data)
+            return
+        self.say(event.text, int(event.severity), **event.data)
+        if kind is EventKind.HOLD:
+            self._ask_hold(event.data.get("reason", "supervision"))
+        elif kind is EventKind.LAND_REQUEST:
+            land = self.dialect.land_mode()
+            self._request_mode("LAND request", land)
+        elif kind is EventKind.DISARM_REQUEST:
+            self._request(_Request("Disarm request", M.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,),
+                                   lambda: not self.view.armed))
 
-        With ``io`` (a camera) the flight is an InspectionFlight: each new frame's
-        perception goes to the next control step, captures are saved and announced.
+    def run_pilot(self, pilot: Pilot, until: Callable[[], bool], *, what: str,
+                  timeout_s: float | None = None, io: InspectionIO | None = None) -> None:
+        """The control loop: receive, step the pilot, send, act on its events.
+
+        Runs until ``until()`` (or the pilot is done); raises CompanionError after
+        ``timeout_s`` wall seconds.
         """
-        assert self.dialect is not None and self.view.state is not None
-        flight.start(self.view.state)
-        last_errors_s = -math.inf
-        taken_over = False
-        inspection = flight if isinstance(flight, InspectionFlight) else None
-        mission = inspection.mission if inspection else flight
+        assert self.dialect is not None
+        deadline = time.monotonic() + (timeout_s or self.timeout_s)
+        inspection = pilot.inspection
         perception: Perception | None = None
-
-        def step(state: VehicleState) -> None:
-            nonlocal last_errors_s, taken_over
-            if taken_over:
-                return
-            if not self.dialect.is_offboard(self.view.heartbeat):
-                taken_over = True
-                self.say(f"Mode changed to {self.dialect.mode_name(self.view.heartbeat)}: "
-                         "companion stops", M.MAV_SEVERITY_WARNING)
-                return
-            nonlocal perception
-            if inspection is not None:
-                out = inspection.step(state, perception)
-                perception = None  # each frame's perception is used once
-            else:
-                out = mission.step(state)
-            self._send(out)
-            self.run.row(telemetry_row(state, out, phase=flight.phase,
-                                       mode=self.dialect.mode_name(self.view.heartbeat),
-                                       armed=self.view.armed))
-            for event in mission.events:
-                self.say(event.text, phase=event.phase)
-            mission.events.clear()
-            if inspection is not None:
-                for event in inspection.events:
-                    self.say(event.text, state=event.state, **event.data)
-                inspection.events.clear()
-                if io is not None:
-                    io.captures(inspection, time_boot_ms=self.view.time_boot_ms)
-            if state.time_s - last_errors_s >= 0.1:
-                last_errors_s = state.time_s
-                for axis, value in zip("xyz", out.error_m, strict=True):
-                    self.conn.send(M.MAVLink_named_value_float_message(
-                        self.view.time_boot_ms, f"err_{axis}".encode(), float(value)))
-
-        self.on_state = step
-        landed_at: float | None = None
-        asked_land = False
-        while self.view.armed and not taken_over:
+        while not until() and not pilot.done:
+            if time.monotonic() > deadline:
+                raise CompanionError(f"timed out waiting for {what}")
             self.pump()
             if io is not None and inspection is not None:
                 io.state_text = f"{inspection.state.value} {inspection.phase}"
                 perception = io.take(self.vehicle_time_s) or perception
-            if time.monotonic() - self.view.last_rx_wall_s > WATCHDOG_S:
-                self.say("Vehicle telemetry lost", M.MAV_SEVERITY_CRITICAL)
-                self.wait_for("vehicle telemetry", lambda: time.monotonic() -
-                              self.view.last_rx_wall_s < 1.0, timeout_s=3600.0)
-            if mission.landed and landed_at is None:
-                landed_at = self.vehicle_time_s
-            if landed_at is not None and not asked_land and self.vehicle_time_s - landed_at > 5.0:
-                mode = self.dialect.land_mode()
-                self.say("Still armed after touchdown: asking for LAND")
-                self.command(M.MAV_CMD_DO_SET_MODE, mode.base_mode, mode.custom_main,
-                             mode.custom_sub)
-                asked_land = True
-        self.on_state = None
-        if not taken_over:
-            self.say("Disarmed: mission complete")
-        return not taken_over
+            status = self.vehicle_status()
+            state = self.view.state
+            result = pilot.step(state, perception, self.now_s(), status)
+            out = result.setpoint
+            if out is not None and state is not None:
+                self._send(out)
+                perception = None  # each frame's perception is used once
+                if result.phase is not None:
+                    self.run.row(telemetry_row(state, out, phase=result.phase,
+                                               mode=status.mode, armed=status.armed,
+                                               state_age_s=pilot.last_state_age_s))
+                    self._send_errors(state.time_s, out)
+            for event in result.events:
+                self._on_event(event)
+            if io is not None and inspection is not None and out is not None:
+                io.captures(inspection, time_boot_ms=self.view.time_boot_ms)
+            self._service_requests()
+            if self.reboots != self._reboots_seen:
+                self._reboots_seen = self.reboots
+                pilot.abandon("the autopilot rebooted")
+                raise LinkLostError("the autopilot rebooted")
+
+    def _send_errors(self, time_s: float, out: ControlOutput) -> None:
+        if time_s - self._last_errors_s < 0.1:
+            return
+        self._last_errors_s = time_s
+        for axis, value in zip("xyz", out.error_m, strict=True):
+            self.conn.send(M.MAVLink_named_value_float_message(
+                self.view.time_boot_ms, f"err_{axis}".encode(), float(value)))
+
+    _last_errors_s = -math.inf
+
+    def enter_offboard(self, pilot: Pilot) -> None:
+        """Stream hold-here setpoints (PX4 wants a stream first), then switch mode."""
+        assert self.dialect is not None and self.view.state is not None
+        dialect = self.dialect
+        start = self.vehicle_time_s
+        self.run_pilot(pilot, lambda: self.vehicle_time_s - start >= 1.0,
+                       what="setpoints to stream")
+        request = self._request_mode("Offboard request", dialect.offboard_mode(),
+                                     moot_disarmed=False)
+
+        def refused() -> str:
+            results = ", ".join(str(r) for r in request.results) or "no answer"
+            return f"{dialect.name} refused the offboard mode (results {results})"
+        try:
+            self.run_pilot(pilot, lambda: dialect.is_offboard(self.view.heartbeat) or
+                           (request not in self.requests and request.tries >= REQUEST_TRIES),
+                           what="the offboard mode in the heartbeat")
+        except CompanionError:
+            raise CompanionError(refused()) from None
+        if not dialect.is_offboard(self.view.heartbeat):
+            raise CompanionError(refused())
+        self.say(f"Mode {dialect.mode_name(self.view.heartbeat)}: companion in control")
+
+    def arm(self, pilot: Pilot) -> None:
+        if self.view.armed:
+            return
+        if self.opt.arm:
+            request = _Request("Arm request", M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,),
+                               lambda: self.view.armed)
+            self._request(request)
+            self.run_pilot(pilot, lambda: self.view.armed or request not in self.requests,
+                           what="arming")
+            ok = self.view.armed
+            results = ", ".join(str(r) for r in request.results) or "no answer"
+            self.say(f"Arm request: {'accepted' if ok else f'refused ({results})'}")
+            if not ok:
+                raise CompanionError(f"arming refused (results {results})")
+        else:
+            self.say("Waiting for the operator to arm")
+            self.run_pilot(pilot, lambda: self.view.armed, what="arming")
+
+    def fly(self, pilot: Pilot, io: InspectionIO | None = None) -> bool:
+        """Fly until the pilot is done (landed and disarmed, holding, taken over).
+
+        True when the mission completed. A hold request is followed until the heartbeat
+        confirms it (or its tries run out).
+        """
+        self.run_pilot(pilot, lambda: False, what="the end of the flight",
+                       timeout_s=FOREVER_S, io=io)
+        self.follow_requests()
+        return bool(pilot.outcome and pilot.outcome.completed)
+
+    def follow_requests(self) -> None:
+        """Until the pending requests are confirmed or their tries run out."""
+        deadline = time.monotonic() + REQUEST_PERIOD_S * (REQUEST_TRIES + 1)
+        while self.requests and time.monotonic() < deadline:
+            self.pump()
+            self._service_requests()
 
     def summary(self, config: ControllerConfig, *, completed: bool,
-                inspection: InspectionFlight | None = None,
+                pilot: Pilot | None = None, inspection: InspectionFlight | None = None,
                 io: InspectionIO | None = None) -> dict:
         self.run.close()
         columns = read_telemetry(self.run.directory / "telemetry.csv")
         limit = tuple(config.gains.speed_limit)
         metrics = tracking_metrics(columns, speed_limit_m_s=limit)
+        outcome = pilot.outcome if pilot is not None else None
+        landed = bool(outcome.touched_down) if outcome else False
         summary = {"pilot": "finite-time", "transport": "mavlink", "url": self.opt.url,
                    "autopilot": self.dialect.name if self.dialect else None,
-                   "completed": completed, "landed": completed, "disarmed": not self.view.armed,
+                   "completed": completed, "landed": landed, "disarmed": not self.view.armed,
+                   "outcome": outcome.reason if outcome else None,
                    "rate_hz": self.opt.rate_hz, "gamma2": config.gains.gamma2,
                    "metrics": metrics, "bad_messages": self.conn.bad_messages}
         if inspection is not None:
@@ -271,34 +474,116 @@ class Companion(VehicleLink):
         self.run.summary(summary)
         return summary
 
+    def fly_mission(self, config: ControllerConfig, plan: FlightPlan,
+                    io: InspectionIO | None) -> bool:
+        """From the start command to the end of the flight; writes summary.json."""
+        self.say("Start")
+        yaw = self._yaw()
+        flight = InspectionFlight(plan, config, self.opt.protocol, yaw_rad=yaw) if io \
+            else MissionFlight(plan, config, yaw_rad=yaw)
+        pilot = Pilot(flight, supervision=self.opt.supervision, landing=self.landing())
+        self.flying = True
+        self._last_errors_s = -math.inf
+        try:
+            self.enter_offboard(pilot)
+            self.arm(pilot)
+            completed = self.fly(pilot, io)
+        except CompanionError as exc:
+            pilot.abandon(str(exc))
+            self.summary(config, completed=False, pilot=pilot,
+                         inspection=flight if io else None, io=io)
+            raise
+        finally:
+            self.flying = False
+        self.summary(config, completed=completed, pilot=pilot,
+                     inspection=flight if io else None, io=io)
+        return completed
+
     def execute(self) -> int:
-        """The whole sequence; exit status 0 on a completed mission."""
+        """The whole sequence; exit status 0 on a completed mission.
+
+        In service mode: mission after mission (``serve``).
+        """
+        if self.opt.service:
+            return self.serve()
         config = None
         io: InspectionIO | None = None
         try:
             self.connect()
             self.check_health()
+            if not self.take_stock():
+                self.follow_requests()
+                raise CompanionError("vehicle armed at companion start: not flown")
             config = self.controller_config()
             plan = self.prepare(config)
             io = self._inspection_io(plan) if self.opt.camera_port is not None else None
             self.say(f"Ready: {len(plan.legs)} legs; waiting for start")
-            self.wait_for("the start command", lambda: self.start_requested, timeout_s=1e9)
-            self.say("Start")
-            yaw = self._yaw()
-            flight = InspectionFlight(plan, config, self.opt.protocol, yaw_rad=yaw) if io \
-                else MissionFlight(plan, config, yaw_rad=yaw)
-            self.enter_offboard(config, yaw)
-            self.arm()
-            completed = self.fly(flight, io) and flight.landed
-            self.summary(config, completed=completed,
-                         inspection=flight if io else None, io=io)
-            return 0 if completed else 3
+            self.wait_for("the start command", lambda: self.start_requested,
+                          timeout_s=FOREVER_S)
+            return 0 if self.fly_mission(config, plan, io) else 3
         except CompanionError as exc:
-            self.say(f"Companion stopped: {exc}"[:50], M.MAV_SEVERITY_ERROR)
+            self.say(f"Companion stopped: {exc}", M.MAV_SEVERITY_ERROR)
             log.error("%s", exc)
-            if config is not None:
+            if config is not None and not (self.run.directory / "summary.json").exists():
                 self.summary(config, completed=False)
             return 2
+        finally:
+            if io is not None:
+                io.close()
+            self.run.close()
+            self.conn.close()
+
+    def serve(self) -> int:
+        """Mission after mission from one process start, until ``missions`` flights
+        (or for ever). A start is needed for each; a reboot or a lost link resets."""
+        flights = 0
+        io: InspectionIO | None = None
+        used = False  # the current run folder holds a flight
+        try:
+            while self.opt.missions is None or flights < self.opt.missions:
+                if used:
+                    self._next_run()
+                    used = False
+                try:
+                    self.connect(timeout_s=FOREVER_S)
+                    self.check_health(timeout_s=FOREVER_S)
+                    if not self.take_stock():
+                        self.wait("the vehicle to be disarmed", lambda: not self.view.armed,
+                                  timeout_s=FOREVER_S)
+                        self.start_requested = False  # a start while it was armed is void
+                        self.say("Vehicle disarmed: waiting for a new start")
+                    config = self.controller_config()
+                    try:
+                        plan = self.prepare(config)
+                    except CompanionError as exc:
+                        self.say(f"Companion stopped: {exc}", M.MAV_SEVERITY_ERROR)
+                        self.start_requested = False
+                        self.wait("a start to read the mission again",
+                                  lambda: self.start_requested, timeout_s=FOREVER_S)
+                        self.start_requested = False
+                        continue
+                    if io is None and self.opt.camera_port is not None:
+                        io = self._inspection_io(plan)
+                    elif io is not None:
+                        io.new_flight(self.run.directory)
+                    self.say(f"Ready: {len(plan.legs)} legs; waiting for start")
+                    self.wait("the start command", lambda: self.start_requested,
+                              timeout_s=FOREVER_S)
+                    self.start_requested = False
+                    used = True
+                    self.fly_mission(config, plan, io)
+                    flights += 1
+                except LinkLostError as exc:
+                    self.say(f"Link: {exc}; waiting for the autopilot again",
+                             M.MAV_SEVERITY_WARNING)
+                    self.reset_view()
+                    self.requests.clear()
+                    self.start_requested = False
+                except CompanionError as exc:
+                    self.say(f"Companion stopped: {exc}", M.MAV_SEVERITY_ERROR)
+                    log.error("%s", exc)
+                    self.start_requested = False
+            return 0
         finally:
             if io is not None:
                 io.close()
@@ -329,3 +614,4 @@ class Companion(VehicleLink):
     def _yaw(self) -> float:
         q = self.view.q_wxyz
         return quat_to_euler(q)[2] if q is not None else 0.5 * math.pi
+

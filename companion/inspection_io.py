@@ -149,6 +149,12 @@ class InspectionIO:
             self.annotated.send(encode_frame(overlay, frame_id=self.frames,
                                              sim_time_us=int(time_s * 1e6)))
 
+    def new_flight(self, run_dir: Path) -> None:
+        """The next mission (service mode): its run folder, its captures from the first."""
+        self.run_dir = run_dir
+        self._captures_done = 0
+        self._announced.clear()
+
     def captures(self, inspection: InspectionFlight, *, time_boot_ms: int) -> list[Path]:
         """Save and announce the captures the protocol asked for since the last call."""
         saved = []

@@ -23,6 +23,7 @@ TELEMETRY_COLUMNS = (
     "pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "vel_z",
     "err_x", "err_y", "err_z", "u_x", "u_y", "u_z",
     "thrust", "sp_qw", "sp_qx", "sp_qy", "sp_qz", "sp_roll", "sp_pitch", "sp_yaw",
+    "state_age_s",  # now - state time when the setpoint was computed (vehicle time)
 )
 
 
@@ -31,7 +32,7 @@ def new_run_id(prefix: str = "run") -> str:
 
 
 def telemetry_row(state: VehicleState, out: ControlOutput | None, *, phase: str, mode: str,
-                  armed: bool) -> dict[str, Any]:
+                  armed: bool, state_age_s: float | None = None) -> dict[str, Any]:
     # One literal per group (tolist() gives the floats): a row is built every control
     # step. The key order is the historical one (pos/vel interleaved per axis).
     px, py, pz = np.asarray(state.pos_enu_m, dtype=float).tolist()
@@ -51,6 +52,8 @@ def telemetry_row(state: VehicleState, out: ControlOutput | None, *, phase: str,
                     "ref_z": rz, "ref_vz": rvz, "err_z": ez, "u_z": uz,
                     "thrust": out.thrust, "sp_qw": qw, "sp_qx": qx, "sp_qy": qy, "sp_qz": qz,
                     "sp_roll": sp.roll_rad, "sp_pitch": sp.pitch_rad, "sp_yaw": sp.yaw_rad})
+    if state_age_s is not None:
+        row["state_age_s"] = round(state_age_s, 6)
     return row
 
 

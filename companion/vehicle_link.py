@@ -4,12 +4,20 @@
 PX4 or ArduPilot from the heartbeat, answers commands addressed to component 191, and
 provides the waits and requests (command with retries, parameter read, mission
 download) that the companion's sequence (``companion.app``) is written with.
+
+``VehicleClock`` maps the companion's monotonic clock to the vehicle's time from TIMESYNC
+round trips (the autopilot answers with its time since boot, simulated time in the
+SITL, so the mapping holds at any ``--speedup``): the pilot core's ``now_s``, against
+which a state's age is measured. An autopilot that does not answer TIMESYNC gets the
+same mapping from the telemetry's own stamps (then only staleness, not a constant
+latency, can be seen).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,7 +27,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.ardupilot import ArduPilot
 from companion.connection import COMPANION_COMPONENT_ID, Connection
 from companion.controller import VehicleState
-from companion.dialect import Dialect, Px4
+from companion.dialect import Dialect, ModeCommand, Px4
+from companion.pilot import VehicleStatus
 from companion.run_log import RunLog
 from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu
 from missions.mission import Mission, WireItem
@@ -40,6 +49,86 @@ def dialect_for(heartbeat: mavlink2.MAVLink_heartbeat_message) -> Dialect:
 
 class CompanionError(RuntimeError):
     """A step of the sequence that cannot go on; the message says why."""
+
+
+class LinkLostError(CompanionError):
+    """The autopilot went silent or rebooted: whatever was under way is void."""
+
+
+LINK_LOST_S = 3.0  # wall seconds without a message from the autopilot
+REBOOT_BACK_S = 1.0  # vehicle time going back this much: the autopilot rebooted
+STATUSTEXT_CHARS = 50
+
+
+def hold_mode(dialect: Dialect) -> ModeCommand:
+    """The autopilot's position hold: PX4 AUTO.LOITER, ArduPilot LOITER."""
+    own = getattr(dialect, "hold_mode", None)
+    if callable(own):
+        return own()
+    if isinstance(dialect, ArduPilot):
+        from companion.ardupilot import LOITER
+        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER)
+    return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Px4.AUTO_MAIN, 3)  # AUTO.LOITER
+
+
+def mode_matches(dialect: Dialect, heartbeat: mavlink2.MAVLink_heartbeat_message | None,
+                 mode: ModeCommand) -> bool:
+    """The heartbeat shows the mode that ``mode`` asks for."""
+    if heartbeat is None:
+        return False
+    if isinstance(dialect, ArduPilot):
+        return heartbeat.custom_mode == mode.custom_main
+    main = (heartbeat.custom_mode >> 16) & 0xFF
+    sub = (heartbeat.custom_mode >> 24) & 0xFF
+    return main == mode.custom_main and (mode.custom_sub == 0 or sub == mode.custom_sub)
+
+
+class VehicleClock:
+    """The companion's monotonic clock mapped to vehicle time.
+
+    Samples are (wall time, vehicle time, round trip). The rate is fitted over the last
+    ``window_s`` (the SITL's simulated time runs ``--speedup`` times faster, and slower
+    when it cannot keep up); the offset is taken from the newest sample whose round trip
+    is near the shortest seen (a delayed answer says little about when it was stamped).
+    """
+
+    def __init__(self, window_s: float = 5.0, min_span_s: float = 0.5) -> None:
+        self.window_s = window_s
+        self.min_span_s = min_span_s
+        self.samples: deque[tuple[float, float, float]] = deque()
+        self._rate = 1.0
+
+    def reset(self) -> None:
+        self.samples.clear()
+
+    def add(self, wall_s: float, vehicle_s: float, rtt_s: float = 0.0) -> None:
+        if self.samples and vehicle_s < self.samples[-1][1] - REBOOT_BACK_S:
+            self.samples.clear()  # the vehicle's clock restarted
+        self.samples.append((wall_s, vehicle_s, rtt_s))
+        while self.samples and self.samples[0][0] < wall_s - self.window_s:
+            self.samples.popleft()
+        good = self._good()
+        if len(good) >= 2 and good[-1][0] - good[0][0] >= self.min_span_s:
+            w = np.array([g[0] for g in good])
+            v = np.array([g[1] for g in good])
+            self._rate = float(np.polyfit(w - w[0], v, 1)[0])
+
+    def _good(self) -> list[tuple[float, float, float]]:
+        best = min(s[2] for s in self.samples)
+        limit = max(2.0 * best, best + 0.005)
+        return [s for s in self.samples if s[2] <= limit]
+
+    @property
+    def ready(self) -> bool:
+        return len(self.samples) >= 2 and \
+            self.samples[-1][0] - self.samples[0][0] >= self.min_span_s
+
+    def now(self, wall_s: float) -> float | None:
+        """Vehicle time at wall_s (None until the rate is known)."""
+        if not self.ready:
+            return None
+        w, v, _ = self._good()[-1]
+        return v + self._rate * (wall_s - w)
 
 
 @dataclass
@@ -97,14 +186,54 @@ class VehicleLink:
         self.mission_count: int | None = None
         self.acks: dict[int, int] = {}
         self.on_state: Callable[[VehicleState], None] | None = None
+        self.clock = VehicleClock()  # from TIMESYNC
+        self.telemetry_clock = VehicleClock()  # from the telemetry's stamps (fallback)
+        self.reboots = 0
         self._last_heartbeat_wall = 0.0
+        self._last_timesync_wall = 0.0
+        self._timesync_period_s = 0.25
+
+    def reset_view(self) -> None:
+        """Forget what the autopilot said (it rebooted or the link dropped)."""
+        self.view = VehicleView()
+        self.params.clear()
+        self.clock.reset()
+        self.telemetry_clock.reset()
+
+    def now_s(self) -> float:
+        """The companion's clock as vehicle time (the pilot core's ``now_s``)."""
+        wall = time.monotonic()
+        for clock in (self.clock, self.telemetry_clock):
+            t = clock.now(wall)
+            if t is not None:
+                return t
+        return self.vehicle_time_s
+
+    def vehicle_status(self) -> VehicleStatus:
+        beat = self.view.heartbeat
+        if self.dialect is None or beat is None:
+            return VehicleStatus(armed=False, in_companion_mode=False, mode="?")
+        return VehicleStatus(armed=self.view.armed,
+                             in_companion_mode=self.dialect.is_offboard(beat),
+                             mode=self.dialect.mode_name(beat))
+
+    @property
+    def link_alive(self) -> bool:
+        return time.monotonic() - self.view.last_rx_wall_s < LINK_LOST_S
 
     # --- messaging ----------------------------------------------------------------------
 
     def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO, **data: object) -> None:
-        """STATUSTEXT to the GCS, a log line and an event."""
+        """STATUSTEXT to the GCS (in chunks when longer than one), a log line and an
+        event with the whole text."""
         log.info(text)
-        self.conn.statustext(text, severity)
+        if len(text) <= STATUSTEXT_CHARS:
+            self.conn.statustext(text, severity)
+        else:  # MAVLink 2 chunks: one id, chunk_seq 0.., the last one shorter or padded
+            self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+            for seq, at in enumerate(range(0, len(text), STATUSTEXT_CHARS)):
+                self.conn.send(M.MAVLink_statustext_message(
+                    severity, text[at:at + STATUSTEXT_CHARS].encode(), self._text_id, seq))
         self.run.event(self.vehicle_time_s, "status", text=text, **data)
 
     @property
@@ -121,6 +250,10 @@ class VehicleLink:
         if now - self._last_heartbeat_wall >= 1.0:
             self._last_heartbeat_wall = now
             self.conn.heartbeat()
+        if self.dialect is not None and \
+                now - self._last_timesync_wall >= self._timesync_period_s:
+            self._last_timesync_wall = now
+            self.conn.send(M.MAVLink_timesync_message(0, time.monotonic_ns()))
         wait = timeout_s
         for _ in range(max_messages):
             msg = self.conn.recv(wait)
@@ -168,6 +301,8 @@ class VehicleLink:
             self.view.sys_status = msg
         elif kind == "EXTENDED_SYS_STATE":
             self.view.landed_state = msg.landed_state
+        elif kind == "TIMESYNC":
+            self._on_timesync(msg)
         elif kind == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
         elif kind == "PARAM_VALUE":
@@ -182,12 +317,29 @@ class VehicleLink:
             self.run.event(self.vehicle_time_s, "autopilot_status", text=msg.text,
                            severity=msg.severity)
 
+    def _on_timesync(self, msg: mavlink2.MAVLink_timesync_message) -> None:
+        if msg.tc1 == 0:  # the autopilot's own request: not a time for us
+            return
+        now_ns = time.monotonic_ns()
+        rtt_ns = now_ns - msg.ts1
+        if not 0 <= rtt_ns < 5_000_000_000:
+            return  # not an answer to one of ours
+        mid_s = (msg.ts1 + 0.5 * rtt_ns) * 1e-9
+        self.clock.add(mid_s, msg.tc1 * 1e-9, rtt_ns * 1e-9)
+
     def _on_local_position(self, msg: mavlink2.MAVLink_local_position_ned_message) -> None:
         pos = ned_to_enu(np.array([msg.x, msg.y, msg.z]))
         vel = ned_to_enu(np.array([msg.vx, msg.vy, msg.vz]))
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
             raise ValueError("non-finite local position")
+        if self.view.time_boot_ms - msg.time_boot_ms > REBOOT_BACK_S * 1000:
+            self.reboots += 1  # the autopilot's clock restarted: it rebooted
+            log.warning("vehicle time went back %.1f s: the autopilot rebooted",
+                        (self.view.time_boot_ms - msg.time_boot_ms) / 1000)
+            self.clock.reset()
+            self.telemetry_clock.reset()
         self.view.time_boot_ms = msg.time_boot_ms
+        self.telemetry_clock.add(time.monotonic(), msg.time_boot_ms / 1000.0)
         self.view.state = VehicleState(msg.time_boot_ms / 1000.0, pos, vel,
                                        self.view.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
         if self.on_state is not None:
@@ -227,8 +379,8 @@ class VehicleLink:
                 return self.acks[command]
         return -1
 
-    def read_param(self, name: str) -> float | None:
-        for _ in range(3):
+    def read_param(self, name: str, *, attempts: int = 3) -> float | None:
+        for _ in range(attempts):
             self.conn.send(M.MAVLink_param_request_read_message(
                 self.conn.target_system, self.conn.target_component, name.encode(), -1))
             deadline = time.monotonic() + 1.0
