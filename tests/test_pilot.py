@@ -1,0 +1,179 @@
+"""The pilot core's supervision, landing and finishing, flown in lockstep (simulated time).
+
+Each fault is made on the real vehicle model in one process (``lockstep.runner``): the
+state the pilot reads is delayed, thinned, frozen or falsified, the mode is changed
+under it, the vehicle is disarmed in flight. The pilot must hold and hand back (the
+autopilot's HOLD) with its reason, never report such a flight as completed, and still
+complete a flight whose landing needs its own LAND and disarm requests.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from companion.controller import VehicleState
+from companion.pilot import EventKind, Landing, Supervision
+from companion.vehicle_link import VehicleClock
+from lockstep.runner import RunResult, _state, fly_finite_time
+from lockstep.scenes import bundled_scene
+from missions.plan_file import load_plan
+from missions.scenarios import scenario_path
+from sitl.autopilot import Autopilot, FlightMode
+
+MISSION = load_plan(scenario_path("scenario1"))
+SCENE = bundled_scene("scenario1")
+INSPECTING_S = 9.0  # Scenario 1: on the inspection leg (7.8 s to 16 s)
+
+
+def fly(*, max_time_s: float = 60.0, **kwargs) -> RunResult:
+    return fly_finite_time(MISSION, SCENE, max_time_s=max_time_s, **kwargs)
+
+
+def kinds(result: RunResult) -> list[EventKind]:
+    return [e.kind for e in result.pilot_events]
+
+
+def max_speed_m_s(result: RunResult) -> float:
+    return float(max(np.nanmax(np.abs(result.column(f"vel_{a}"))) for a in "xyz"))
+
+
+def delayed(delay_s: float) -> Callable[[Autopilot], VehicleState]:
+    """The state as a link with a constant one-way delay carries it (stamped when taken)."""
+    queue: collections.deque[VehicleState] = collections.deque()
+
+    def read(ap: Autopilot) -> VehicleState:
+        queue.append(_state(ap))
+        while queue[0].time_s < ap.time_s - delay_s - 1e-9:
+            queue.popleft()
+        return queue[0]
+    return read
+
+
+def assert_held(result: RunResult, reason: str) -> None:
+    holds = [e for e in result.pilot_events if e.kind is EventKind.HOLD]
+    assert len(holds) == 1, kinds(result)
+    assert reason in holds[0].text and holds[0].text.startswith("Companion holds: ")
+    assert result.final_mode == FlightMode.HOLD.value  # asked of the autopilot
+    assert result.outcome is not None and not result.outcome.completed
+    assert not result.completed
+    assert EventKind.TAKEOVER not in kinds(result)  # its own hold is not a takeover
+
+
+def test_a_clean_flight_completes_with_its_events() -> None:
+    result = fly()
+    assert result.completed and result.outcome.reason == "landed and disarmed"
+    assert kinds(result)[0] is EventKind.IN_CONTROL
+    assert kinds(result)[-1] is EventKind.DISARMED
+    assert result.pilot_events[-1].text == "Disarmed: mission complete"
+    assert {EventKind.HOLD, EventKind.TAKEOVER, EventKind.LAND_REQUEST}.isdisjoint(
+        kinds(result))
+
+
+def test_a_delay_the_law_cannot_fly_holds_before_it_diverges() -> None:
+    # 0.2 s of latency on the state: without supervision the loop oscillates into
+    # more than 10 m/s (the same run, bounds lifted); supervised it holds on the way.
+    unbounded = Supervision(max_error_m=1e9, speed_margin_m_s=1e9)
+    wild = fly(state_of=delayed(0.2), supervision=unbounded, max_time_s=30.0)
+    assert max_speed_m_s(wild) > 5.0
+    result = fly(state_of=delayed(0.2))
+    assert_held(result, "m/s on")
+    assert max_speed_m_s(result) < 1.5
+    assert not result.outcome.touched_down
+
+
+def _after(t_s: float, change: Callable[[Autopilot, VehicleState], VehicleState | None]):
+    def read(ap: Autopilot) -> VehicleState | None:
+        state = _state(ap)
+        return change(ap, state) if ap.time_s > t_s else state
+    return read
+
+
+def _thinned(rate_hz: float):
+    last = [-1.0]
+
+    def change(ap: Autopilot, state: VehicleState) -> VehicleState | None:
+        if state.time_s - last[0] < 1.0 / rate_hz - 1e-9:
+            return None  # nothing new on the link
+        last[0] = state.time_s
+        return state
+    return change
+
+
+_frozen: dict[str, VehicleState] = {}
+
+
+@pytest.mark.parametrize("change, reason", [
+    (_thinned(4.0), "Hz (needs 10 Hz)"),  # ArduPilot through MAVProxy's stream reset
+    (lambda ap, s: _frozen.setdefault("s", s), "s old"),  # the link froze
+    (lambda ap, s: dataclasses.replace(s, time_s=s.time_s + 1.0), "in the future"),
+    (lambda ap, s: dataclasses.replace(s, time_s=s.time_s - 0.3), "went back"),
+    (lambda ap, s: dataclasses.replace(s, pos_enu_m=s.pos_enu_m + [1.0, 0.0, 0.0]),
+     "position jumped"),
+], ids=["rate-4hz", "stale", "future", "back", "position-jump"])
+def test_bad_state_holds_and_hands_back(change, reason: str) -> None:
+    _frozen.clear()
+    result = fly(state_of=_after(INSPECTING_S, change))
+    assert_held(result, reason)
+    hold = next(e for e in result.pilot_events if e.kind is EventKind.HOLD)
+    assert INSPECTING_S < hold.time_s < INSPECTING_S + 1.5  # at once, not at the end
+
+
+def test_an_operator_mode_change_stops_the_companion() -> None:
+    def operator(ap: Autopilot) -> None:
+        if ap.time_s > INSPECTING_S and ap.mode == FlightMode.OFFBOARD:
+            ap.set_mode(FlightMode.POSCTL)
+    result = fly(disturb=operator)
+    takeovers = [e for e in result.pilot_events if e.kind is EventKind.TAKEOVER]
+    assert [e.text for e in takeovers] == ["Mode changed to POSCTL: companion stops"]
+    assert not result.completed and result.final_mode == FlightMode.POSCTL.value
+
+
+def test_its_own_land_and_disarm_requests_finish_the_flight() -> None:
+    # An autopilot that never disarms by itself (COM_DISARM_LAND 0): after touchdown
+    # the pilot asks for LAND, then to disarm; its LAND is not an operator takeover.
+    result = fly(params={"COM_DISARM_LAND": 0.0},
+                 landing=Landing(land_fallback_s=2.0, disarm_fallback_s=2.0))
+    order = [k for k in kinds(result) if k in (EventKind.LAND_REQUEST,
+                                               EventKind.DISARM_REQUEST, EventKind.DISARMED,
+                                               EventKind.TAKEOVER)]
+    assert order == [EventKind.LAND_REQUEST, EventKind.DISARM_REQUEST, EventKind.DISARMED]
+    assert result.completed and result.disarmed
+
+
+def test_disarmed_in_flight_is_not_a_completed_mission() -> None:
+    def kill(ap: Autopilot) -> None:
+        if ap.time_s > INSPECTING_S and ap.armed:
+            ap.terminate()
+    result = fly(disturb=kill)
+    last = result.pilot_events[-1]
+    assert last.kind is EventKind.DISARMED and not last.data["completed"]
+    assert last.text == "Disarmed before touchdown: mission not completed"
+    assert not result.completed
+
+
+def test_default_landing_waits_longer_than_the_autopilot() -> None:
+    # PX4: land detector (~3 s) + COM_DISARM_LAND; ArduPilot: DISARM_DELAY 10 s.
+    assert Landing.after_autopilot_disarm(2.0).land_fallback_s > 3.0 + 2.0
+    assert Landing.after_autopilot_disarm(10.0).land_fallback_s > 10.0
+
+
+def test_vehicle_clock_maps_wall_time_to_vehicle_time() -> None:
+    # A vehicle at 4x, its answers' round trips 2 ms, one in three delayed by 40 ms:
+    # the fit keeps to the fast ones.
+    clock = VehicleClock()
+    assert clock.now(0.0) is None
+    rng = np.random.default_rng(1)
+    for i in range(40):
+        wall = 0.1 * i
+        slow = 0.04 if i % 3 == 0 else 0.0
+        rtt = 0.002 + slow + 0.0005 * rng.random()
+        # stamped at the true mid-point for fast answers, late for delayed ones
+        clock.add(wall, 10.0 + 4.0 * (wall + slow / 2), rtt)
+    assert clock.now(4.0) == pytest.approx(10.0 + 16.0, abs=0.005)
+    clock.add(4.1, 0.5, 0.002)  # the autopilot rebooted: its clock starts again
+    assert clock.now(4.2) is None
