@@ -218,8 +218,8 @@ class Companion(VehicleLink):
         assert self.dialect is not None
         mode = self.dialect.mode_name(self.view.heartbeat)
         self.start_requested = False  # --start or an old start does not count now
-        self.say(f"Vehicle armed in {mode} at companion start: not flying the mission",
-                 M.MAV_SEVERITY_WARNING)
+        self.say("Vehicle armed at start: not flying the mission", M.MAV_SEVERITY_WARNING,
+                 mode=mode)
         if self.dialect.is_offboard(self.view.heartbeat):
             self._ask_hold("companion restarted mid-flight")
         return False

@@ -109,14 +109,22 @@ class PilotStep(NamedTuple):
 
 @dataclass(frozen=True)
 class Supervision:
-    """When the companion stops flying by itself (holds and hands back). Vehicle time."""
+    """When the companion stops flying by itself (holds and hands back). Vehicle time.
 
-    max_state_age_s: float = 0.5  # now - state time: stale or late
+    Staleness and gaps are bounded just under PX4's own offboard-loss timeout
+    (COM_OF_LOSS_T 1 s; setpoints go out on new states only): the companion asks for
+    the hold and says why before the autopilot fails over by itself. Tighter bounds
+    trip on the SITL's scheduling on a loaded machine at --speedup 4 (a 130 ms stall of
+    the process is a 0.52 s gap of simulated time), not on anything the vehicle does.
+    Latency the law cannot fly shows as divergence, which stops it sooner.
+    """
+
+    max_state_age_s: float = 0.8  # now - state time: stale or late
     max_future_s: float = 0.2  # state time - now: future-dated
-    max_gap_s: float = 0.5  # between consecutive states (jump forward)
+    max_gap_s: float = 0.8  # between consecutive states (jump forward)
     max_position_jump_m: float = 0.5  # beyond what the velocity explains
     min_rate_hz: float = 10.0  # new states per second, over rate_window_s
-    rate_window_s: float = 1.0
+    rate_window_s: float = 2.0
     max_error_m: float = 0.5  # |reference - position| on any axis
     speed_margin_m_s: float = 0.25  # over the law's axis limit M
     persist_s: float = 0.1  # a divergence must last this long (not one noisy sample)

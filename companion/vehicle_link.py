@@ -86,49 +86,58 @@ def mode_matches(dialect: Dialect, heartbeat: mavlink2.MAVLink_heartbeat_message
 class VehicleClock:
     """The companion's monotonic clock mapped to vehicle time.
 
-    Samples are (wall time, vehicle time, round trip). The rate is fitted over the last
-    ``window_s`` (the SITL's simulated time runs ``--speedup`` times faster, and slower
-    when it cannot keep up); the offset is taken from the newest sample whose round trip
-    is near the shortest seen (a delayed answer says little about when it was stamped).
+    Samples are (wall time, vehicle time, round trip). A line is fitted over the last
+    ``window_s``, each sample weighted by its round trip (a delayed answer says little
+    about when it was stamped): its slope is the vehicle clock's rate (the SITL's
+    simulated time runs ``--speedup`` times faster, and slower when it cannot keep up).
+    A sample off the line by more than its round trip allows and ``jump_s`` restarts the
+    fit (the SITL rebased its clock); one going back by ``REBOOT_BACK_S``: a reboot.
     """
 
-    def __init__(self, window_s: float = 5.0, min_span_s: float = 0.5) -> None:
+    def __init__(self, window_s: float = 5.0, min_span_s: float = 0.5, *,
+                 jump_s: float = 0.1, min_interval_s: float = 0.0) -> None:
         self.window_s = window_s
         self.min_span_s = min_span_s
+        self.jump_s = jump_s
+        self.min_interval_s = min_interval_s  # fewer samples: the fit stays cheap
         self.samples: deque[tuple[float, float, float]] = deque()
-        self._rate = 1.0
+        self._fit: tuple[float, float, float] | None = None  # (wall0, vehicle at wall0, rate)
 
     def reset(self) -> None:
         self.samples.clear()
+        self._fit = None
 
     def add(self, wall_s: float, vehicle_s: float, rtt_s: float = 0.0) -> None:
         if self.samples and vehicle_s < self.samples[-1][1] - REBOOT_BACK_S:
-            self.samples.clear()  # the vehicle's clock restarted
+            self.reset()  # the vehicle's clock restarted
+        if self.samples and wall_s - self.samples[-1][0] < self.min_interval_s:
+            return
+        predicted = self.now(wall_s)
+        if predicted is not None and \
+                abs(vehicle_s - predicted) > self._fit[2] * 0.5 * rtt_s + self.jump_s:
+            self.reset()
         self.samples.append((wall_s, vehicle_s, rtt_s))
         while self.samples and self.samples[0][0] < wall_s - self.window_s:
             self.samples.popleft()
-        good = self._good()
-        if len(good) >= 2 and good[-1][0] - good[0][0] >= self.min_span_s:
-            w = np.array([g[0] for g in good])
-            v = np.array([g[1] for g in good])
-            self._rate = float(np.polyfit(w - w[0], v, 1)[0])
-
-    def _good(self) -> list[tuple[float, float, float]]:
-        best = min(s[2] for s in self.samples)
-        limit = max(2.0 * best, best + 0.005)
-        return [s for s in self.samples if s[2] <= limit]
+        if len(self.samples) >= 3 and \
+                self.samples[-1][0] - self.samples[0][0] >= self.min_span_s:
+            w = np.array([x[0] for x in self.samples])
+            v = np.array([x[1] for x in self.samples])
+            sigma = np.array([0.5 * x[2] + 0.0005 for x in self.samples])
+            w0 = float(w[-1])
+            rate, at_w0 = np.polyfit(w - w0, v, 1, w=1.0 / sigma)
+            self._fit = (w0, float(at_w0), float(rate))
 
     @property
     def ready(self) -> bool:
-        return len(self.samples) >= 2 and \
-            self.samples[-1][0] - self.samples[0][0] >= self.min_span_s
+        return self._fit is not None
 
     def now(self, wall_s: float) -> float | None:
         """Vehicle time at wall_s (None until the rate is known)."""
-        if not self.ready:
+        if self._fit is None:
             return None
-        w, v, _ = self._good()[-1]
-        return v + self._rate * (wall_s - w)
+        w0, v0, rate = self._fit
+        return v0 + rate * (wall_s - w0)
 
 
 @dataclass
@@ -187,7 +196,8 @@ class VehicleLink:
         self.acks: dict[int, int] = {}
         self.on_state: Callable[[VehicleState], None] | None = None
         self.clock = VehicleClock()  # from TIMESYNC
-        self.telemetry_clock = VehicleClock()  # from the telemetry's stamps (fallback)
+        # from the telemetry's stamps (fallback): one-way, so its jitter is allowed for
+        self.telemetry_clock = VehicleClock(jump_s=0.5, min_interval_s=0.1)
         self.reboots = 0
         self._last_heartbeat_wall = 0.0
         self._last_timesync_wall = 0.0

@@ -128,3 +128,25 @@ def test_bad_missions_refused_before_arming(tmp_path, mission, reason: str) -> N
     assert not any(m.get_type() == "COMMAND_LONG" and
                    m.command == M.MAV_CMD_COMPONENT_ARM_DISARM for m in peer.received)
     assert not peer.sent("SET_ATTITUDE_TARGET")
+
+
+class _AckLosingAutopilot(ScriptedAutopilot):
+    """Does what it is asked but every mode and arming ACK is lost on the link."""
+
+    def _ack(self, msg, result: int = M.MAV_RESULT_ACCEPTED) -> None:
+        if msg.command in (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_COMPONENT_ARM_DISARM):
+            return
+        super()._ack(msg, result)
+
+
+@pytest.mark.integration
+def test_mode_and_arming_from_the_heartbeat_when_acks_are_lost(tmp_path) -> None:
+    peer = _AckLosingAutopilot(free_udp_port(), autopilot=M.MAV_AUTOPILOT_PX4,
+                               mission=SCENARIO1, home_at_seq0=False,
+                               custom_mode=4 << 16 | 3 << 24, params={"MPC_THR_HOVER": 0.36})
+    with companion_against(peer, tmp_path, "--start", "--arm") as proc:
+        wait_until("armed in OFFBOARD", lambda: peer.armed and
+                   (peer.custom_mode >> 16) & 0xFF == 6, timeout_s=30, poll_s=0.05)
+        wait_until("in control", lambda: "Mode OFFBOARD: companion in control" in
+                   [m.text for m in peer.sent("STATUSTEXT")], timeout_s=10, poll_s=0.05)
+        assert proc.poll() is None  # not "refused the offboard mode" for a lost ACK

@@ -120,7 +120,7 @@ def test_bad_state_holds_and_hands_back(change, reason: str) -> None:
     result = fly(state_of=_after(INSPECTING_S, change))
     assert_held(result, reason)
     hold = next(e for e in result.pilot_events if e.kind is EventKind.HOLD)
-    assert INSPECTING_S < hold.time_s < INSPECTING_S + 1.5  # at once, not at the end
+    assert INSPECTING_S < hold.time_s < INSPECTING_S + 2.0  # at once, not at the end
 
 
 def test_an_operator_mode_change_stops_the_companion() -> None:

@@ -1,0 +1,101 @@
+"""The companion as a service against our SITL: mission after mission from one process
+start, each on the operator's start; restarted mid-flight it never flies the mission
+from the start nor arms without a new start."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from tests.mavlink_peer import gcs_peer
+from tests.sitl_process import REPO, stop_process
+from tests.test_companion_e2e import mission_messages
+
+M = mavlink2
+COMPANION = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
+
+
+def companion(sitl, tmp_path, run_id: str, *args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "companion", "--connect",
+         f"udpin://127.0.0.1:{sitl.ports.offboard_remote}", "--runs", str(tmp_path),
+         "--run-id", run_id, "--timeout", "30", *args],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def start(gcs) -> None:
+    ack = gcs.command(M.MAV_CMD_MISSION_START, 0, 0, target=COMPANION)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+
+
+@pytest.mark.integration
+def test_three_missions_from_one_process_start(start_sitl, tmp_path) -> None:
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")
+    with gcs_peer(sitl.ports) as gcs:
+        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
+        mark = gcs.mark()
+        proc = companion(sitl, tmp_path, "svc", "--service", "--missions", "3", "--arm")
+        try:
+            for flight in range(3):
+                gcs.wait_text("waiting for start", since=mark, timeout_s=60)
+                mark = gcs.mark()
+                start(gcs)
+                gcs.wait_text("Phase: inspect", since=mark, timeout_s=60)
+                # a start while flying is refused, and does not queue the next flight
+                ack = gcs.command(M.MAV_CMD_MISSION_START, 0, 0, target=COMPANION)
+                assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED, flight
+                gcs.wait_text("Disarmed: mission complete", since=mark, timeout_s=60)
+            out, _ = proc.communicate(timeout=30)
+        finally:
+            stop_process(proc)
+    assert proc.returncode == 0, out
+    for run_id in ("svc", "svc-2", "svc-3"):
+        summary = json.loads((tmp_path / run_id / "summary.json").read_text())
+        assert summary["completed"] and summary["landed"] and summary["disarmed"], run_id
+        assert summary["metrics"]["samples"] > 300, run_id  # a whole inspection leg each
+        assert summary["metrics"]["speed_limit_respected"], run_id
+        phases = [json.loads(line).get("phase") for line in
+                  (tmp_path / run_id / "events.jsonl").read_text().splitlines()]
+        assert [p for p in phases if p] == ["takeoff", "inspect", "descend", "landed"]
+
+
+@pytest.mark.integration
+def test_restarted_mid_flight_it_holds_and_waits_for_a_new_start(start_sitl, tmp_path) -> None:
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")
+    with gcs_peer(sitl.ports) as gcs:
+        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
+        first = companion(sitl, tmp_path, "first", "--start", "--arm")
+        second = None
+        try:
+            gcs.wait_text("Phase: inspect", timeout_s=60)
+            first.kill()  # the companion dies mid-mission, the vehicle in the air
+            first.wait()
+            mark = gcs.mark()
+            # --start and --arm given again: still no flight from the start in the air
+            second = companion(sitl, tmp_path, "second", "--service", "--missions", "1",
+                               "--start", "--arm")
+            gcs.wait_text("armed at start: not flying the mission", since=mark,
+                          timeout_s=60)
+            # the autopilot's own failsafe lands it; the companion then waits, disarmed
+            gcs.wait_text("waiting for a new start", since=mark, timeout_s=90)
+            gcs.wait_text("legs; waiting for start", since=mark, timeout_s=30)
+            waited = gcs.mark()
+            gcs.wait_sim(5.0)
+            assert not [t for t in gcs.texts(since=mark) if t.startswith("Armed")]
+            assert not [t for t in gcs.texts(since=mark) if t.startswith("Phase:")]
+            beat = gcs.heartbeat_of_autopilot(since=waited)
+            assert not beat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+            start(gcs)  # the operator's start: now it flies, the whole mission
+            gcs.wait_text("Disarmed: mission complete", since=waited, timeout_s=60)
+            out, _ = second.communicate(timeout=30)
+        finally:
+            stop_process(first)
+            if second is not None:
+                stop_process(second)
+    assert second.returncode == 0, out
+    summary = json.loads((tmp_path / "second" / "summary.json").read_text())
+    assert summary["completed"]
