@@ -202,9 +202,19 @@ class Companion(VehicleLink):
 
     def check_health(self, timeout_s: float | None = None) -> None:
         self.say("Waiting for vehicle health")
-        self.wait("vehicle health", lambda: self.view.healthy[0], timeout_s=timeout_s,
+        self.wait("vehicle health", self._healthy, timeout_s=timeout_s,
                   detail=lambda: self.view.healthy[1])
         self.say("Vehicle healthy")
+
+    def _healthy(self) -> bool:
+        ok, why = self.view.healthy
+        if ok:
+            return True
+        # Left in OFFBOARD after a flight, PX4's pre-arm check fails for want of our own
+        # setpoints, which stream again before arming (arming says any other reason).
+        beat = self.view.heartbeat
+        return why == "pre-arm checks failing" and self.dialect is not None and \
+            beat is not None and self.dialect.is_offboard(beat) and not self.view.armed
 
     def take_stock(self) -> bool:
         """After (re)connecting: True if the vehicle is disarmed and may be flown.

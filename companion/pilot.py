@@ -120,7 +120,9 @@ class Supervision:
     """
 
     max_state_age_s: float = 0.8  # now - state time: stale or late
-    max_future_s: float = 0.2  # state time - now: future-dated
+    # state time - now: future-dated (the clock's fit follows a SITL that runs slower
+    # while it starts or cannot keep up: 0.27 s seen after a SITL restart at 4x)
+    max_future_s: float = 0.5
     max_gap_s: float = 0.8  # between consecutive states (jump forward)
     max_position_jump_m: float = 0.5  # beyond what the velocity explains
     min_rate_hz: float = 10.0  # new states per second, over rate_window_s

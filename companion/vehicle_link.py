@@ -94,7 +94,7 @@ class VehicleClock:
     fit (the SITL rebased its clock); one going back by ``REBOOT_BACK_S``: a reboot.
     """
 
-    def __init__(self, window_s: float = 5.0, min_span_s: float = 0.5, *,
+    def __init__(self, window_s: float = 2.0, min_span_s: float = 0.5, *,
                  jump_s: float = 0.1, min_interval_s: float = 0.0) -> None:
         self.window_s = window_s
         self.min_span_s = min_span_s

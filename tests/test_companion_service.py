@@ -1,6 +1,8 @@
 """The companion as a service against our SITL: mission after mission from one process
-start, each on the operator's start; restarted mid-flight it never flies the mission
-from the start nor arms without a new start."""
+start, each on the operator's start, through a reboot of the autopilot; restarted
+mid-flight it never flies the mission from the start nor arms without a new start; on
+an autopilot that does not disarm by itself it finishes the landing with its own LAND
+and disarm requests, and does not take its own LAND for a takeover."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from tests.mavlink_peer import gcs_peer
-from tests.sitl_process import REPO, stop_process
+from tests.sitl_process import REPO, SitlProcess, stop_process
 from tests.test_companion_e2e import mission_messages
 
 M = mavlink2
@@ -35,13 +37,22 @@ def start(gcs) -> None:
 @pytest.mark.integration
 def test_three_missions_from_one_process_start(start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")
+    rebooted: SitlProcess | None = None
     with gcs_peer(sitl.ports) as gcs:
         assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
         mark = gcs.mark()
         proc = companion(sitl, tmp_path, "svc", "--service", "--missions", "3", "--arm")
         try:
             for flight in range(3):
-                gcs.wait_text("waiting for start", since=mark, timeout_s=60)
+                if flight == 2:  # the autopilot reboots (a new process, its clock at 0)
+                    sitl.stop()
+                    rebooted = SitlProcess(sitl.instance, sitl.args).start()
+                    gcs.heartbeat()
+                    gcs.heartbeat_of_autopilot(since=gcs.mark(), timeout_s=30)
+                    assert gcs.upload_mission(mission_messages("scenario1")) == \
+                        M.MAV_MISSION_ACCEPTED
+                    gcs.wait_text("Link: ", since=mark, timeout_s=30)
+                gcs.wait_text("legs; waiting for start", since=mark, timeout_s=60)
                 mark = gcs.mark()
                 start(gcs)
                 gcs.wait_text("Phase: inspect", since=mark, timeout_s=60)
@@ -52,6 +63,8 @@ def test_three_missions_from_one_process_start(start_sitl, tmp_path) -> None:
             out, _ = proc.communicate(timeout=30)
         finally:
             stop_process(proc)
+            if rebooted is not None:
+                rebooted.stop()
     assert proc.returncode == 0, out
     for run_id in ("svc", "svc-2", "svc-3"):
         summary = json.loads((tmp_path / run_id / "summary.json").read_text())
@@ -99,3 +112,26 @@ def test_restarted_mid_flight_it_holds_and_waits_for_a_new_start(start_sitl, tmp
     assert second.returncode == 0, out
     summary = json.loads((tmp_path / "second" / "summary.json").read_text())
     assert summary["completed"]
+
+
+@pytest.mark.integration
+def test_its_own_land_request_is_no_takeover(start_sitl, tmp_path) -> None:
+    # COM_DISARM_LAND 0: this autopilot never disarms by itself after landing.
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera",
+                      "--param", "COM_DISARM_LAND=0")
+    with gcs_peer(sitl.ports) as gcs:
+        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
+        proc = companion(sitl, tmp_path, "land", "--start", "--arm")
+        try:
+            out, _ = proc.communicate(timeout=120)
+        finally:
+            stop_process(proc)
+    assert proc.returncode == 0, out
+    events = [json.loads(line) for line in
+              (tmp_path / "land" / "events.jsonl").read_text().splitlines()]
+    texts = [e["text"] for e in events if e["event"] == "status"]  # the companion's own
+    asked = [t for t in texts if t.startswith(("Still armed", "Disarmed", "Mode changed"))]
+    assert asked == ["Still armed after touchdown: asking for LAND",
+                     "Still armed after LAND: asking to disarm", "Disarmed: mission complete"]
+    summary = json.loads((tmp_path / "land" / "summary.json").read_text())
+    assert summary["completed"] and summary["disarmed"]

@@ -112,7 +112,7 @@ _frozen: dict[str, VehicleState] = {}
     (lambda ap, s: _frozen.setdefault("s", s), "s old"),  # the link froze
     (lambda ap, s: dataclasses.replace(s, time_s=s.time_s + 1.0), "in the future"),
     (lambda ap, s: dataclasses.replace(s, time_s=s.time_s - 0.3), "went back"),
-    (lambda ap, s: dataclasses.replace(s, pos_enu_m=s.pos_enu_m + [1.0, 0.0, 0.0]),
+    (lambda ap, s: dataclasses.replace(s, pos_enu_m=s.pos_enu_m + np.array([1.0, 0.0, 0.0])),
      "position jumped"),
 ], ids=["rate-4hz", "stale", "future", "back", "position-jump"])
 def test_bad_state_holds_and_hands_back(change, reason: str) -> None:
