@@ -131,6 +131,7 @@ class Companion(VehicleLink):
         self.plan: FlightPlan | None = None
         self.plan_error: str | None = None
         self.flying = False
+        self.awaiting_disarm = False  # found armed at (re)start: no start until disarmed
         self.requests: list[_Request] = []
         self._reboots_seen = 0
 
@@ -157,6 +158,10 @@ class Companion(VehicleLink):
             return M.MAV_RESULT_TEMPORARILY_REJECTED
         if self.view.armed and self.view.landed_state != M.MAV_LANDED_STATE_ON_GROUND:
             self.say("Start refused: vehicle in the air", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.awaiting_disarm:
+            self.say("Start refused: waiting for the vehicle to be disarmed",
+                     M.MAV_SEVERITY_WARNING)
             return M.MAV_RESULT_TEMPORARILY_REJECTED
         if self.plan is None:
             reason = self.plan_error or "not ready"
@@ -558,8 +563,12 @@ class Companion(VehicleLink):
                     self.connect(timeout_s=FOREVER_S)
                     self.check_health(timeout_s=FOREVER_S)
                     if not self.take_stock():
-                        self.wait("the vehicle to be disarmed", lambda: not self.view.armed,
-                                  timeout_s=FOREVER_S)
+                        self.awaiting_disarm = True
+                        try:
+                            self.wait("the vehicle to be disarmed",
+                                      lambda: not self.view.armed, timeout_s=FOREVER_S)
+                        finally:
+                            self.awaiting_disarm = False
                         self.start_requested = False  # a start while it was armed is void
                         self.say("Vehicle disarmed: waiting for a new start")
                     config = self.controller_config()

@@ -144,7 +144,7 @@ def fly_finite_time(
             seen = None  # each perception is used once, as a frame would be
             if result.phase is not None:
                 row = telemetry_row(last_state, out, phase=result.phase, mode=status.mode,
-                                    armed=status.armed)
+                                    armed=status.armed, state_age_s=pilot.last_state_age_s)
                 rows.append(row)
                 if log:
                     log.row(row)

@@ -3,6 +3,7 @@ entry order, and missions that must be refused before anything is armed."""
 
 from __future__ import annotations
 
+import json
 import math
 import socket
 import subprocess
@@ -125,6 +126,12 @@ def test_bad_missions_refused_before_arming(tmp_path, mission, reason: str) -> N
         out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert "mission refused" in out and reason in out
+    # events.jsonl keeps the whole reason (only STATUSTEXT is cut into 50-char chunks)
+    run = next(tmp_path.iterdir())
+    stopped = [e["text"] for e in map(json.loads, (run / "events.jsonl").read_text()
+                                      .splitlines()) if e.get("text", "").startswith(
+                                          "Companion stopped: mission refused")]
+    assert len(stopped) == 1 and reason in stopped[0] and stopped[0] in out
     assert not any(m.get_type() == "COMMAND_LONG" and
                    m.command == M.MAV_CMD_COMPONENT_ARM_DISARM for m in peer.received)
     assert not peer.sent("SET_ATTITUDE_TARGET")
