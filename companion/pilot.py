@@ -15,6 +15,12 @@ typed events into actions and words the same way:
 - ``events``: ``PilotEvent`` s of a closed set of kinds (``EventKind``); the caller acts on
   the requests (HOLD, LAND_REQUEST, DISARM_REQUEST) and says the texts (STATUSTEXT and
   events.jsonl). The texts are those the GCS parses ("Phase: <name>", ...).
+- ``phase``: the flight's phase after the step (None before the flight): a telemetry
+  row is written for each step with a setpoint and a phase.
+
+The law's latency compensation: ``Pilot.last_state_age_s`` is the age of the state
+last flown, and a flight whose ``step`` takes the keyword ``state_age_s`` is given it
+(``Pilot._fly``, the one place the law is called).
 
 The loop, as states of the pilot::
 
@@ -36,8 +42,10 @@ The loop, as states of the pilot::
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from typing import Any, NamedTuple
@@ -181,6 +189,8 @@ class Pilot:
         self._land_asked_s: float | None = None
         self._disarm_asked = False
         self._own_mode_request = False  # our LAND request: a mode change is ours
+        self._takes_age = _takes_state_age(self.inspection.step if self.inspection
+                                           else self.mission.step)
 
     # --- queries ---------------------------------------------------------------------
 
@@ -212,7 +222,7 @@ class Pilot:
         new = self._last is None or (state is not self._last and
                                      state.time_s != self._last.time_s)
         if self.state is PilotState.PREFLIGHT:
-            return self._preflight(state, new, vehicle, events)
+            return self._preflight(state, new, now_s, vehicle, events)
         if not vehicle.armed:
             self._finish(now_s, events)
             return None
@@ -253,8 +263,8 @@ class Pilot:
                 self._touchdown_s = now_s
         return out
 
-    def _preflight(self, state: VehicleState, new: bool, vehicle: VehicleStatus,
-                   events: list[PilotEvent]) -> ControlOutput | None:
+    def _preflight(self, state: VehicleState, new: bool, now_s: float,
+                   vehicle: VehicleStatus, events: list[PilotEvent]) -> ControlOutput | None:
         if not new:
             return None
         if vehicle.armed and vehicle.in_companion_mode:
@@ -265,7 +275,7 @@ class Pilot:
             self._stamps.clear()
             events.append(PilotEvent(EventKind.IN_CONTROL, state.time_s, "Flying the mission",
                                      data={"mode": vehicle.mode}))
-            self._accept(state, state.time_s)
+            self._accept(state, now_s)
             out = self._fly(state, None)
             self._drain(events)
             return out
@@ -275,11 +285,13 @@ class Pilot:
         return control_step(state, self._hold, self.yaw_rad, self.config)
 
     def _fly(self, state: VehicleState, perception: Perception | None) -> ControlOutput:
-        # The one place the law is flown. Latency compensation hooks here: the state's
-        # age at this step is self.last_state_age_s (now_s - state.time_s, vehicle time).
+        # The one place the law is flown. Latency compensation: the state's age at this
+        # step (now_s - state.time_s, vehicle time) goes to the flight's step as the
+        # keyword ``state_age_s`` once that step takes it (see _takes_age).
+        extra = {"state_age_s": self.last_state_age_s} if self._takes_age else {}
         if self.inspection is not None:
-            return self.inspection.step(state, perception)
-        return self.mission.step(state)
+            return self.inspection.step(state, perception, **extra)
+        return self.mission.step(state, **extra)
 
     def _accept(self, state: VehicleState, now_s: float) -> None:
         self._last = state
@@ -391,6 +403,14 @@ class Pilot:
         if not self.done:
             self.state = PilotState.HOLDING
             self.outcome = Outcome(False, self.mission.landed, reason)
+
+
+def _takes_state_age(step: Callable[..., ControlOutput]) -> bool:
+    """The flight's step takes ``state_age_s`` (the law's latency compensation)."""
+    try:
+        return "state_age_s" in inspect.signature(step).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def finite_setpoint(out: ControlOutput) -> bool:

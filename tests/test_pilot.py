@@ -177,3 +177,35 @@ def test_vehicle_clock_maps_wall_time_to_vehicle_time() -> None:
     assert clock.now(4.0) == pytest.approx(10.0 + 16.0, abs=0.005)
     clock.add(4.1, 0.5, 0.002)  # the autopilot rebooted: its clock starts again
     assert clock.now(4.2) is None
+
+
+def test_the_flight_step_gets_the_state_age_once_it_takes_it() -> None:
+    # The hook for the law's latency compensation: a flight whose step takes
+    # ``state_age_s`` is given now_s - state.time_s; the others are called as before.
+    from companion.controller import ControllerConfig
+    from companion.mission_flight import FlightPlan, MissionFlight
+    from companion.pilot import Pilot, PilotState, VehicleStatus
+    from companion.trajectory import LAND_BELOW_GROUND_M, Leg
+
+    ages: list[float | None] = []
+
+    class Compensating(MissionFlight):
+        def step(self, state, state_age_s: float | None = None):
+            ages.append(state_age_s)
+            return super().step(state)
+
+    plan = FlightPlan(legs=(Leg((0.0, 0.0, -LAND_BELOW_GROUND_M), 0.2),), ground_z_m=0.0,
+                      lands=True)
+    pilot = Pilot(Compensating(plan, ControllerConfig()))
+    flying = VehicleStatus(armed=True, in_companion_mode=True, mode="OFFBOARD")
+
+    def at(t_s: float) -> VehicleState:
+        return VehicleState(t_s, np.array([0.0, 0.0, 0.5]), np.zeros(3))
+    idle = pilot.step(at(0.0), None, 0.0, VehicleStatus(False, True, "OFFBOARD"))
+    assert idle.setpoint is not None and idle.phase is None and not ages  # preflight
+    first = pilot.step(at(0.02), None, 0.03, flying)
+    assert pilot.state is PilotState.FLYING and first.phase == "descend"
+    assert first.events[0].kind is EventKind.IN_CONTROL
+    pilot.step(at(0.04), None, 0.11, flying)
+    assert ages == pytest.approx([0.01, 0.07])
+    assert pilot.step(at(0.04), None, 0.12, flying).setpoint is None  # nothing new
