@@ -59,6 +59,7 @@ from companion.pilot import (
     Landing,
     Pilot,
     PilotEvent,
+    PilotState,
     Supervision,
     finite_setpoint,
 )
@@ -394,7 +395,9 @@ class Companion(VehicleLink):
             if io is not None and inspection is not None and out is not None:
                 io.captures(inspection, time_boot_ms=self.view.time_boot_ms)
             self._service_requests()
-            if self.reboots != self._reboots_seen:
+            # In flight the pilot sees a reboot itself (its state's time goes back) and
+            # holds; before, nothing is flying yet: start again from the connection.
+            if self.reboots != self._reboots_seen and pilot.state is PilotState.PREFLIGHT:
                 self._reboots_seen = self.reboots
                 pilot.abandon("the autopilot rebooted")
                 raise LinkLostError("the autopilot rebooted")

@@ -194,7 +194,6 @@ class VehicleLink:
         self.mission_wire: dict[int, WireItem] = {}
         self.mission_count: int | None = None
         self.acks: dict[int, int] = {}
-        self.on_state: Callable[[VehicleState], None] | None = None
         self.clock = VehicleClock()  # from TIMESYNC
         # from the telemetry's stamps (fallback): one-way, so its jitter is allowed for
         self.telemetry_clock = VehicleClock(jump_s=0.5, min_interval_s=0.1)
@@ -352,8 +351,6 @@ class VehicleLink:
         self.telemetry_clock.add(time.monotonic(), msg.time_boot_ms / 1000.0)
         self.view.state = VehicleState(msg.time_boot_ms / 1000.0, pos, vel,
                                        self.view.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
-        if self.on_state is not None:
-            self.on_state(self.view.state)
 
     def _on_command(self, msg: mavlink2.MAVLink_message) -> None:
         result = self.handle_command(msg)
