@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from companion.controller import ControllerConfig
-from lockstep.runner import RunResult, fly_finite_time
+from lockstep.runner import Link, RunResult, fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
@@ -75,3 +75,16 @@ def test_a_wrong_hover_thrust_is_learned_in_flight() -> None:
     result = _fly({}, ControllerConfig(hover_thrust=hover))
     assert result.landed and result.disarmed
     assert result.metrics["z"]["rmse_m"] < 0.01, result.metrics
+
+
+@pytest.mark.parametrize(("delay_s", "loss"), [(0.1, 0.3), (0.15, 0.3)])
+def test_a_late_lossy_link_is_flown_by_prediction(delay_s: float, loss: float) -> None:
+    # 100-150 ms each way and 30 % of the messages lost both ways (issue: 100 ms alone
+    # drove the paper's loop into 27 m/s and the ground). The companion predicts the
+    # state to when its setpoint takes effect (the state's age plus the uplink's delay).
+    link = Link.symmetric(delay_s, loss=loss, seed=5)
+    result = fly_finite_time(MISSION, SCENE, link=link, max_time_s=90.0)
+    assert result.completed and result.landed and result.disarmed
+    for axis in "xyz":
+        assert result.metrics[axis]["rmse_m"] < 0.03, result.metrics
+        assert np.abs(result.column(f"true_v{axis}")).max() < 0.5
