@@ -44,6 +44,13 @@ def tracking_metrics(columns: dict[str, np.ndarray], *, phase: str = "inspect",
     return out
 
 
+def _speed_cell(speed_m_s: float, limit_m_s: float) -> str:
+    """'0.209 < 0.5', or '0.888 > 0.5 (EXCEEDED)': never a passing look for a broken limit."""
+    if speed_m_s < limit_m_s:
+        return f"{speed_m_s:.3f} < {limit_m_s:g}"
+    return f"{speed_m_s:.3f} >= {limit_m_s:g} (EXCEEDED)"
+
+
 def format_table2(metrics: dict[str, Any], *, title: str = "Tracking (horizontal phase)",
                   reference: dict[str, dict[str, float]] | None = None) -> str:
     """Markdown table in the paper's layout, optionally with the paper's figures beside."""
@@ -55,7 +62,7 @@ def format_table2(metrics: dict[str, Any], *, title: str = "Tracking (horizontal
     for axis in AXES:
         m = metrics[axis]
         line = (f"| {axis} | {_f(m['rmse_m'])} | {_f(m['max_abs_m'])} | {_f(m['mean_abs_m'])} "
-                f"| {m['max_abs_speed_m_s']:.3f} < {m['speed_limit_m_s']:g} |")
+                f"| {_speed_cell(m['max_abs_speed_m_s'], m['speed_limit_m_s'])} |")
         if reference:
             r = reference[axis]
             line += f" {r['rmse_m']:.3f} | {r['max_abs_m']:.3f} | {r['mean_abs_m']:.3f} |"

@@ -88,3 +88,15 @@ def test_a_late_lossy_link_is_flown_by_prediction(delay_s: float, loss: float) -
     for axis in "xyz":
         assert result.metrics[axis]["rmse_m"] < 0.03, result.metrics
         assert np.abs(result.column(f"true_v{axis}")).max() < 0.5
+
+
+def test_the_report_never_prints_a_broken_speed_limit_as_kept() -> None:
+    # It printed "0.888 < 0.5" for a flight that broke the limit.
+    from companion.metrics import format_table2
+
+    metrics = {"samples": 1, **{a: {"rmse_m": 0.0, "max_abs_m": 0.0, "mean_abs_m": 0.0,
+                                    "max_abs_speed_m_s": 0.888 if a == "x" else 0.2,
+                                    "speed_limit_m_s": 0.5} for a in "xyz"}}
+    table = format_table2(metrics)
+    assert "0.888 >= 0.5 (EXCEEDED)" in table and "0.200 < 0.5" in table
+    assert "0.888 <" not in table
