@@ -51,6 +51,10 @@ def main() -> int:
                        "--workers", str(args.workers))
     scores = run("-m", "lockstep.vision_score", "--frames", "60",
                  "--out", str(runs / "vision_scores.csv"))
+    estimates = run("-m", "lockstep.estimate_study", "--seeds", "5",
+                    "--out", str(runs / "real-estimate.md"))
+    del estimates
+    estimate_table = (runs / "real-estimate.md").read_text().split("\n", 2)[2]
     table3 = (runs / "table3-vision" / "table3.md").read_text()
     campaign_dir = runs / f"campaign-2026-{args.objects}-{args.clean}-vision"
     summary = (campaign_dir / "summary.md").read_text()
@@ -68,6 +72,32 @@ MAVLink two-process run is in `tests/test_companion_e2e.py` (same vehicle and co
 agreement within 2 mm RMSE per axis).
 
 {compare}
+## Departures from the paper's law, and Scenario 1 on a real estimate
+
+The paper's law assumes a perfect state and an instant link. On PX4 SIH's EKF2 estimate
+(GPS-grade: 0.1-0.25 m of position error, velocity errors up to 0.9 m/s) its velocity
+gain jumps to 1000 at every noisy crossing of M and the vehicle falls into a +-30 deg limit
+cycle; 100 ms of link delay makes it diverge. What the companion flies instead, each with
+its reason in the code's docstrings:
+
+- the velocity gain capped at 2 (`companion/control_law.py`, `FiniteTimeGains.gain_limit`),
+  what the attitude loop's lag can hold; the paper's law is unchanged below that;
+- the velocity constraint kept by a speed governor, a control-barrier clip of u to
+  [2/s (-L - v), 2/s (L - v)] with L = M - 0.1 m/s (`govern_speed`), and missions refused
+  above L;
+- the velocity from the estimate's position over 0.1 s, filtered by a model of the
+  commanded acceleration (`companion/state_predictor.py`): on PX4 SIH it is 2-3x closer to
+  the truth than EKF2's velocity field;
+- a disturbance estimate (integral action) that learns a wrong hover thrust or a steady
+  wind; the state predicted to when the setpoint takes effect (state age plus the
+  uplink's delay, from TIMESYNC);
+- touchdown from the land detector or from the vehicle held up above a sinking
+  reference, never from NAV_LAND's altitude; a level thrust ramp on the ground.
+
+Scenario 1 on the SITL's estimator profiles (`python -m lockstep.estimate_study`; gps is
+PX4 SIH's EKF2 as measured against its ground truth):
+
+{estimate_table}
 ## Scenario 2: detection and hover (Table 3)
 
 Ten runs with the camera rendered and the companion's vision in the loop; nominal
