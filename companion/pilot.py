@@ -401,3 +401,8 @@ class Pilot:
         if not self.done:
             self.state = PilotState.HOLDING
             self.outcome = Outcome(False, self.mission.landed, reason)
+
+
+def finite_setpoint(out: ControlOutput) -> bool:
+    """What a transport may send: a finite attitude and thrust."""
+    return bool(np.all(np.isfinite(out.setpoint.q_wxyz)) and math.isfinite(out.thrust))
