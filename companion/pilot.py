@@ -44,6 +44,7 @@ The loop, as states of the pilot::
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
