@@ -486,7 +486,13 @@ class Companion(VehicleLink):
                    "completed": completed, "landed": landed, "disarmed": not self.view.armed,
                    "outcome": outcome.reason if outcome else None,
                    "rate_hz": self.opt.rate_hz, "gamma2": config.gains.gamma2,
-                   "metrics": metrics, "bad_messages": self.conn.bad_messages}
+                   "metrics": metrics, "bad_messages": self.conn.bad_messages,
+                   "reordered_states": self.reordered_states}
+        if pilot is not None:
+            # What the flight learned: a hover thrust far from the parameter's means the
+            # parameter (MPC_THR_HOVER / MOT_THST_HOVER) should be set to it.
+            summary["hover_thrust"] = {"configured": config.hover_thrust,
+                                       "learned": pilot.mission.hover_thrust_estimate}
         if inspection is not None:
             summary["inspection"] = inspection_summary(inspection, columns, limit)
             summary["inspection"]["frames"] = io.frames if io else 0

@@ -24,6 +24,8 @@ TELEMETRY_COLUMNS = (
     "err_x", "err_y", "err_z", "u_x", "u_y", "u_z",
     "thrust", "sp_qw", "sp_qx", "sp_qy", "sp_qz", "sp_roll", "sp_pitch", "sp_yaw",
     "state_age_s",  # now - state time when the setpoint was computed (vehicle time)
+    # the simulator's truth, in lockstep runs only (empty over MAVLink)
+    "true_x", "true_y", "true_z", "true_vx", "true_vy", "true_vz", "true_tilt_deg",
 )
 
 

@@ -71,7 +71,9 @@ def test_scenario1_over_mavlink_matches_lockstep(start_sitl, tmp_path) -> None:
     assert header.startswith("time_s,phase,mode,armed,ref_x")
     events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
     phases = [e["phase"] for e in events if "phase" in e]
-    assert phases == ["takeoff", "inspect", "descend", "touchdown", "landed"]
+    # the autopilot may disarm during the thrust ramp, before the companion's "landed"
+    assert phases[:4] == ["takeoff", "inspect", "descend", "touchdown"], phases
+    assert phases[4:] in ([], ["landed"]), phases
     tlog = mavutil.mavlink_connection(str(run / "flight.tlog"))
     kinds = set()
     while (msg := tlog.recv_match()) is not None:

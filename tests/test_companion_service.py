@@ -73,7 +73,9 @@ def test_three_missions_from_one_process_start(start_sitl, tmp_path) -> None:
         assert summary["metrics"]["speed_limit_respected"], run_id
         phases = [json.loads(line).get("phase") for line in
                   (tmp_path / run_id / "events.jsonl").read_text().splitlines()]
-        assert [p for p in phases if p] == ["takeoff", "inspect", "descend", "landed"]
+        flown = [p for p in phases if p]  # the autopilot may disarm during the thrust ramp
+        assert flown[:4] == ["takeoff", "inspect", "descend", "touchdown"], flown
+        assert flown[4:] in ([], ["landed"]), flown
 
 
 @pytest.mark.integration
