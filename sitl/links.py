@@ -5,6 +5,12 @@ own telemetry stream schedule, as each PX4 mavlink instance does. Bad bytes are
 counted and dropped by the parser (robust parsing); a socket error never propagates,
 and neither does a message that cannot be encoded (a value out of its field's range):
 it is counted, logged once per message type, and not sent.
+
+A link that closes (peer gone, socket error, a client too slow to read) only stops its
+I/O: its descriptor stays open until the server has unregistered it and calls
+``release()``. Otherwise the kernel hands the same descriptor number to the next
+accepted client while the selector still holds the old one (the crash of a client that
+reconnects at once).
 """
 
 from __future__ import annotations
@@ -106,6 +112,11 @@ class Link:
         return good
 
     def close(self) -> None:
+        """Stop all I/O on this link; the descriptor is kept until release()."""
+        self.closed = True
+
+    def release(self) -> None:
+        """Free the OS resources (after the server unregistered the link)."""
         self.closed = True
 
 
@@ -129,12 +140,16 @@ class UdpLink(Link):
         return self.sock.fileno()
 
     def _write(self, data: bytes) -> None:
+        if self.closed:
+            return
         # nobody listening yet is normal for UDP to a GCS that is not running
         with contextlib.suppress(ConnectionRefusedError):
             self.sock.sendto(data, self.remote)
 
     def read(self) -> list[mavlink2.MAVLink_message]:
         out: list[mavlink2.MAVLink_message] = []
+        if self.closed:
+            return out
         for _ in range(64):  # bounded, so one flooding peer cannot starve the loop
             try:
                 data, addr = self.sock.recvfrom(_RECV_BYTES)
@@ -149,8 +164,8 @@ class UdpLink(Link):
             out.extend(msgs)
         return out
 
-    def close(self) -> None:
-        super().close()
+    def release(self) -> None:
+        super().release()
         self.sock.close()
 
 
@@ -177,6 +192,8 @@ class TcpClientLink(Link):
         self.flush()
 
     def flush(self) -> None:
+        if self.closed or not self._pending:
+            return
         try:
             sent = self.sock.send(self._pending)
             del self._pending[:sent]
@@ -187,6 +204,8 @@ class TcpClientLink(Link):
                 self.close()
 
     def read(self) -> list[mavlink2.MAVLink_message]:
+        if self.closed:
+            return []
         try:
             data = self.sock.recv(_RECV_BYTES)
         except (BlockingIOError, InterruptedError):
@@ -202,7 +221,13 @@ class TcpClientLink(Link):
     def close(self) -> None:
         if not self.closed:
             super().close()
-            self.sock.close()
+            self._pending.clear()
+            with contextlib.suppress(OSError):  # tell the peer now; the fd stays reserved
+                self.sock.shutdown(socket.SHUT_RDWR)
+
+    def release(self) -> None:
+        super().release()
+        self.sock.close()
 
 
 class TcpServer:

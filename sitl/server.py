@@ -9,6 +9,7 @@ this is announced once.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import random
 import selectors
@@ -24,6 +25,9 @@ from sitl.mavlink_endpoint import Endpoint
 log = logging.getLogger("sitl")
 _MAX_TICKS_PER_PASS = 25
 _MAX_LAG_S = 0.25  # simulated seconds behind the wall clock before we rebase
+# TCP clients at once (PX4 runs a handful of mavlink instances); more are refused, so a
+# peer opening connections in a loop cannot exhaust descriptors or memory.
+MAX_TCP_CLIENTS = 8
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,7 @@ class SitlServer:
         self.tcp = TcpServer((host, ports.tcp), system_id=system_id)
         self.signing_key = signing_key
         self._next_link_id = 0
+        self.refused_clients = 0
         for link, kind in ((self.gcs, "gcs"), (self.offboard, "onboard")):
             self._sign(link)
             self.endpoint.add_link(link, kind)
@@ -126,30 +131,52 @@ class SitlServer:
         self._running = False
 
     def _accept(self) -> None:
+        self._sweep()
         client = self.tcp.accept()
-        if client is not None:
-            self._sign(client)
-            self.endpoint.add_link(client, "gcs")
+        if client is None:
+            return
+        clients = sum(isinstance(link, TcpClientLink) for link in self.endpoint.links)
+        if clients >= MAX_TCP_CLIENTS:
+            self.refused_clients += 1
+            log.warning("TCP client %s refused: %d clients already", client.name, clients)
+            client.close()
+            client.release()
+            return
+        try:
             self.selector.register(client, selectors.EVENT_READ)
-            log.info("TCP client connected: %s", client.name)
+        except (KeyError, ValueError, OSError) as exc:  # cannot happen while _sweep runs first
+            self.refused_clients += 1
+            log.error("TCP client %s refused: %s", client.name, exc)
+            client.close()
+            client.release()
+            return
+        self._sign(client)
+        self.endpoint.add_link(client, "gcs")
+        log.info("TCP client connected: %s", client.name)
 
     def _drop(self, link: Link) -> None:
-        self.selector.unregister(link)
+        """Forget a closed link everywhere, then free its descriptor (in that order)."""
+        with contextlib.suppress(KeyError, ValueError):
+            self.selector.unregister(link)
         self.endpoint.remove_link(link)
+        link.release()
         log.info("link closed: %s", link.name)
+
+    def _sweep(self) -> None:
+        for link in list(self.endpoint.links):
+            if isinstance(link, TcpClientLink):
+                link.flush()
+            if link.closed:
+                self._drop(link)
 
     def _poll(self, timeout_s: float) -> None:
         for key, _ in self.selector.select(max(timeout_s, 0.0)):
             obj = key.fileobj
             if obj is self.tcp:
                 self._accept()
-                continue
-            self.endpoint.receive(obj)
-        for link in list(self.endpoint.links):
-            if isinstance(link, TcpClientLink):
-                link.flush()
-            if link.closed:
-                self._drop(link)
+            elif obj in self.endpoint.kinds and not obj.closed:  # not dropped in this batch
+                self.endpoint.receive(obj)
+        self._sweep()
 
     def run(self, *, duration_s: float | None = None) -> None:
         """Run until stop() (or until duration_s of simulated time has passed)."""
@@ -182,5 +209,6 @@ class SitlServer:
     def close(self) -> None:
         for link in list(self.endpoint.links):
             link.close()
+            link.release()
         self.tcp.close()
         self.selector.close()
