@@ -55,7 +55,8 @@ class Endpoint:
         self.kinds: dict[Link, str] = {}
         self.schedules: dict[Link, telemetry.StreamSchedule] = {}
         self.routes: dict[tuple[int, int], Link] = {}
-        self.params = ParamServer(autopilot.params, say=self._notice)
+        self.params = ParamServer(autopilot.params, say=self._notice,
+                                  armed=lambda: self.ap.armed)
         self.missions = MissionServer(on_mission=self._on_mission, say=self._notice,
                                       system_id=system_id)
         self.setpoint_errors = 0

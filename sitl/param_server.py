@@ -2,15 +2,19 @@
 
 Integer parameters travel bytewise in the float field (PX4's encoding, announced by
 MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE). A rejected PARAM_SET (unknown name,
-out of range, wrong type) changes nothing, is answered by a STATUSTEXT with the reason
-and, for known names, by a PARAM_VALUE with the unchanged value, which is how the
-protocol tells a sender that its value did not take.
+out of range, wrong type, breaking a relation with other parameters, or a parameter
+that only changes while disarmed: ``sitl.params.Change``) changes nothing, is answered
+by a STATUSTEXT with the reason and, for known names, by a PARAM_VALUE with the
+unchanged value, which is how PX4 tells a sender that its value did not take. Every
+refusal is counted (``refused``, by parameter) and logged.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
+from collections import Counter
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -18,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sitl.params import ParamStore, ParamType
 
 M = mavlink2
+log = logging.getLogger("sitl.params")
 _TYPE = {ParamType.FLOAT: M.MAV_PARAM_TYPE_REAL32, ParamType.INT: M.MAV_PARAM_TYPE_INT32}
 
 
@@ -43,9 +48,12 @@ def _param_id(raw: str | bytes) -> str:
 
 
 class ParamServer:
-    def __init__(self, store: ParamStore, *, say: Callable[[str], None]) -> None:
+    def __init__(self, store: ParamStore, *, say: Callable[[str], None],
+                 armed: Callable[[], bool] = lambda: False) -> None:
         self.store = store
         self.say = say
+        self.armed = armed
+        self.refused: Counter[str] = Counter()
 
     def value_message(self, index: int) -> mavlink2.MAVLink_message:
         spec, value = self.store.by_index(index)
@@ -78,12 +86,19 @@ class ParamServer:
         except KeyError:
             self.say(f"Unknown parameter {name}")
             return []
-        spec, _ = self.store.by_index(index)
+        spec, old = self.store.by_index(index)
         value = decode_value(msg.param_value, msg.param_type, spec.type)
         try:
             if not math.isfinite(value):
                 raise ValueError(f"{name}: value must be finite")
+            refusal = spec.change_refusal(old, spec.check(value), armed=self.armed())
+            if refusal is not None:
+                raise ValueError(refusal)
             self.store.set(name, value)
         except ValueError as exc:
-            self.say(f"Param rejected: {exc}"[:50])
+            self.refused[name] += 1
+            log.warning("PARAM_SET %s = %r from %d/%d refused: %s", name, value,
+                        msg.get_srcSystem(), msg.get_srcComponent(), exc)
+            reason = str(exc) if name in str(exc) else f"{name}: {exc}"
+            self.say(f"Param rejected: {reason}"[:50])  # the name first: it survives the cut
         return [self.value_message(index)]

@@ -7,13 +7,21 @@ paper's 1.5 kg quadrotor flying at 0.2 m/s under a 0.5 m/s axis limit.
 
 The set is fixed and indexed in declaration order, which is what the MAVLink parameter
 protocol needs (PARAM_VALUE carries index and count).
+
+Rules beyond each parameter's range (PX4's, where PX4 has the parameter and its range
+fits a lab-scale vehicle): ``Change`` says when a parameter may change (the vehicle
+model and the hover thrust only while disarmed; speed, acceleration, tilt and rate
+limits may be lowered in flight but raised only while disarmed), and ``cross_check``
+holds the relations between parameters (hover thrust within [MPC_THR_MIN, MPC_THR_MAX],
+auto speeds within their limits, a vehicle that can hover and does not lift off at
+idle). A value that breaks a rule is refused and nothing changes.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -22,6 +30,14 @@ from pathlib import Path
 class ParamType(Enum):
     FLOAT = "float"
     INT = "int"
+
+
+class Change(Enum):
+    """When a PARAM_SET may change a parameter (start-up files and --param: always)."""
+
+    ANY = "any"
+    DISARMED = "disarmed"  # the airframe itself, or what PX4 only reads before take-off
+    LOWER_IN_FLIGHT = "lower in flight"  # a limit: tightened any time, raised only disarmed
 
 
 @dataclass(frozen=True)
@@ -35,6 +51,7 @@ class ParamSpec:
     max: float
     description: str
     type: ParamType = ParamType.FLOAT
+    change: Change = Change.ANY
 
     def check(self, value: float) -> float:
         """The value coerced to this parameter's type, or ValueError saying why not."""
@@ -51,8 +68,23 @@ class ParamSpec:
         return value
 
 
-def _f(name: str, default: float, unit: str, lo: float, hi: float, text: str) -> ParamSpec:
-    return ParamSpec(name, default, unit, lo, hi, text)
+    def change_refusal(self, old: float, new: float, *, armed: bool) -> str | None:
+        """Why a PARAM_SET from old to new is refused now (None: it may change)."""
+        if not armed or new == old:
+            return None
+        if self.change is Change.DISARMED:
+            return f"{self.name} only changes while disarmed"
+        if self.change is Change.LOWER_IN_FLIGHT and new > old:
+            return f"{self.name} only rises while disarmed"
+        return None
+
+
+_DISARMED, _LOWER = Change.DISARMED, Change.LOWER_IN_FLIGHT
+
+
+def _f(name: str, default: float, unit: str, lo: float, hi: float, text: str, *,
+       change: Change = Change.ANY) -> ParamSpec:
+    return ParamSpec(name, default, unit, lo, hi, text, change=change)
 
 
 def _i(name: str, default: int, lo: int, hi: int, text: str) -> ParamSpec:
@@ -65,19 +97,23 @@ def _i(name: str, default: int, lo: int, hi: int, text: str) -> ParamSpec:
 # thrust-to-weight ratio of 2.8. kM / kF = 0.016 m is typical of such propellers.
 PARAMS: tuple[ParamSpec, ...] = (
     # --- vehicle model (paper, Table 1) ---
-    _f("SIH_MASS", 1.5, "kg", 0.1, 20.0, "Total mass"),
-    _f("SIH_ARM_L", 0.1, "m", 0.02, 2.0, "Distance from centre of mass to each rotor axis"),
-    _f("SIH_IXX", 0.03, "kg m^2", 1e-4, 10.0, "Inertia about body x"),
-    _f("SIH_IYY", 0.03, "kg m^2", 1e-4, 10.0, "Inertia about body y"),
-    _f("SIH_IZZ", 0.05, "kg m^2", 1e-4, 10.0, "Inertia about body z"),
-    _f("SIH_KF", 8.5e-6, "N s^2/rad^2", 1e-8, 1e-3, "Rotor thrust coefficient kF"),
-    _f("SIH_KM", 1.36e-7, "N m s^2/rad^2", 1e-10, 1e-4, "Rotor drag-torque coefficient kM"),
-    _f("SIH_MOT_TAU", 0.02, "s", 0.001, 0.5, "Motor first-order time constant"),
-    _f("SIH_ROT_MIN", 100.0, "rad/s", 0.0, 1000.0, "Rotor speed at idle while armed"),
-    _f("SIH_ROT_MAX", 1100.0, "rad/s", 100.0, 10000.0, "Maximum rotor speed"),
-    _f("SIH_KDV", 0.05, "N s/m", 0.0, 10.0, "Linear translational drag"),
-    _f("SIH_KDV2", 0.02, "N s^2/m^2", 0.0, 10.0, "Quadratic translational drag"),
-    _f("SIH_KDW", 0.002, "N m s/rad", 0.0, 1.0, "Rotational drag"),
+    _f("SIH_MASS", 1.5, "kg", 0.1, 20.0, "Total mass", change=_DISARMED),
+    _f("SIH_ARM_L", 0.1, "m", 0.02, 2.0, "Distance from centre of mass to each rotor axis",
+       change=_DISARMED),
+    _f("SIH_IXX", 0.03, "kg m^2", 1e-4, 10.0, "Inertia about body x", change=_DISARMED),
+    _f("SIH_IYY", 0.03, "kg m^2", 1e-4, 10.0, "Inertia about body y", change=_DISARMED),
+    _f("SIH_IZZ", 0.05, "kg m^2", 1e-4, 10.0, "Inertia about body z", change=_DISARMED),
+    _f("SIH_KF", 8.5e-6, "N s^2/rad^2", 1e-8, 1e-3, "Rotor thrust coefficient kF",
+       change=_DISARMED),
+    _f("SIH_KM", 1.36e-7, "N m s^2/rad^2", 1e-10, 1e-4, "Rotor drag-torque coefficient kM",
+       change=_DISARMED),
+    _f("SIH_MOT_TAU", 0.02, "s", 0.001, 0.5, "Motor first-order time constant", change=_DISARMED),
+    _f("SIH_ROT_MIN", 100.0, "rad/s", 0.0, 1000.0, "Rotor speed at idle while armed",
+       change=_DISARMED),
+    _f("SIH_ROT_MAX", 1100.0, "rad/s", 100.0, 10000.0, "Maximum rotor speed", change=_DISARMED),
+    _f("SIH_KDV", 0.05, "N s/m", 0.0, 10.0, "Linear translational drag", change=_DISARMED),
+    _f("SIH_KDV2", 0.02, "N s^2/m^2", 0.0, 10.0, "Quadratic translational drag", change=_DISARMED),
+    _f("SIH_KDW", 0.002, "N m s/rad", 0.0, 1.0, "Rotational drag", change=_DISARMED),
     # --- disturbances (all off by default) ---
     _f("SIM_WIND_E", 0.0, "m/s", -30.0, 30.0, "Constant wind towards East"),
     _f("SIM_WIND_N", 0.0, "m/s", -30.0, 30.0, "Constant wind towards North"),
@@ -97,8 +133,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("MC_ATT_BETA1", 7.58, "1/s", 0.1, 50.0, "Attitude angle gain beta1 (rate sp per rad)"),
     _f("MC_ATT_BETA2", 3.24, "", 0.1, 50.0, "Rate-loop to angle-loop bandwidth ratio beta2"),
     _f("MC_RATE_I", 0.0, "1/s^2", 0.0, 100.0, "Body-rate integral gain (0 = paper's law)"),
-    _f("MC_RATE_MAX", 220.0, "deg/s", 10.0, 1000.0, "Body-rate setpoint limit (roll, pitch)"),
-    _f("MC_YAWRATE_MAX", 90.0, "deg/s", 5.0, 1000.0, "Yaw-rate setpoint limit"),
+    _f("MC_RATE_MAX", 220.0, "deg/s", 10.0, 1000.0, "Body-rate setpoint limit (roll, pitch)",
+       change=_LOWER),
+    _f("MC_YAWRATE_MAX", 90.0, "deg/s", 5.0, 1000.0, "Yaw-rate setpoint limit", change=_LOWER),
     _f("MC_YAW_ACC_MAX", 2.5, "rad/s^2", 0.1, 100.0, "Yaw acceleration assumed when braking"),
     # --- position controller (PX4 names and structure) ---
     _f("MPC_XY_P", 0.95, "1/s", 0.0, 5.0, "Horizontal position gain"),
@@ -109,18 +146,22 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("MPC_Z_VEL_P_ACC", 4.0, "1/s", 0.0, 20.0, "Vertical velocity P gain"),
     _f("MPC_Z_VEL_I_ACC", 2.0, "1/s^2", 0.0, 20.0, "Vertical velocity I gain"),
     _f("MPC_Z_VEL_D_ACC", 0.0, "", 0.0, 5.0, "Vertical velocity D gain"),
-    _f("MPC_XY_VEL_MAX", 0.45, "m/s", 0.05, 20.0, "Horizontal speed limit"),
-    _f("MPC_Z_VEL_MAX_UP", 0.45, "m/s", 0.05, 10.0, "Climb speed limit"),
-    _f("MPC_Z_VEL_MAX_DN", 0.45, "m/s", 0.05, 10.0, "Descent speed limit"),
+    _f("MPC_XY_VEL_MAX", 0.45, "m/s", 0.05, 20.0, "Horizontal speed limit", change=_LOWER),
+    _f("MPC_Z_VEL_MAX_UP", 0.45, "m/s", 0.05, 10.0, "Climb speed limit", change=_LOWER),
+    _f("MPC_Z_VEL_MAX_DN", 0.45, "m/s", 0.05, 10.0, "Descent speed limit", change=_LOWER),
     _f("MPC_XY_CRUISE", 0.2, "m/s", 0.05, 20.0, "Mission horizontal speed"),
     _f("MPC_Z_V_AUTO_UP", 0.2, "m/s", 0.05, 10.0, "Mission climb speed"),
     _f("MPC_Z_V_AUTO_DN", 0.2, "m/s", 0.05, 10.0, "Mission descent speed"),
     _f("MPC_TKO_SPEED", 0.2, "m/s", 0.05, 10.0, "Take-off climb speed"),
     _f("MPC_LAND_SPEED", 0.2, "m/s", 0.05, 10.0, "Landing descent speed"),
-    _f("MPC_ACC_HOR", 0.5, "m/s^2", 0.05, 15.0, "Horizontal acceleration of auto trajectories"),
-    _f("MPC_ACC_VERT", 0.5, "m/s^2", 0.05, 15.0, "Vertical acceleration of auto trajectories"),
-    _f("MPC_TILTMAX_AIR", 35.0, "deg", 5.0, 89.0, "Maximum tilt"),
-    _f("MPC_THR_HOVER", 0.3576, "", 0.05, 0.95, "Normalised hover thrust (thrust is linear)"),
+    _f("MPC_ACC_HOR", 0.5, "m/s^2", 0.05, 15.0, "Horizontal acceleration of auto trajectories",
+       change=_LOWER),
+    _f("MPC_ACC_VERT", 0.5, "m/s^2", 0.05, 15.0, "Vertical acceleration of auto trajectories",
+       change=_LOWER),
+    _f("MPC_TILTMAX_AIR", 35.0, "deg", 5.0, 89.0, "Maximum tilt", change=_LOWER),
+    # PX4's range; PX4 flies its hover-thrust estimate, which this value only seeds
+    _f("MPC_THR_HOVER", 0.3576, "", 0.1, 0.8, "Normalised hover thrust (thrust is linear)",
+       change=_DISARMED),
     _f("MPC_THR_MIN", 0.05, "", 0.0, 0.5, "Minimum normalised thrust in flight"),
     _f("MPC_THR_MAX", 1.0, "", 0.5, 1.0, "Maximum normalised thrust"),
     _f("NAV_ACC_RAD", 0.05, "m", 0.01, 50.0, "Waypoint acceptance radius"),
@@ -144,6 +185,31 @@ PARAMS: tuple[ParamSpec, ...] = (
 SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMS}
 assert all(len(p.name) <= 16 for p in PARAMS), "MAVLink parameter ids are 16 chars"
 
+_G_M_S2 = 9.80665
+# (lower, upper): lower <= upper must hold (PX4 constrains these pairs in
+# mc_pos_control and commander; here a set that breaks one is refused instead)
+_ORDERED: tuple[tuple[str, str], ...] = (
+    ("MPC_THR_MIN", "MPC_THR_HOVER"), ("MPC_THR_HOVER", "MPC_THR_MAX"),
+    ("MPC_XY_CRUISE", "MPC_XY_VEL_MAX"), ("MPC_Z_V_AUTO_UP", "MPC_Z_VEL_MAX_UP"),
+    ("MPC_Z_V_AUTO_DN", "MPC_Z_VEL_MAX_DN"), ("MPC_TKO_SPEED", "MPC_Z_VEL_MAX_UP"),
+    ("MPC_LAND_SPEED", "MPC_Z_VEL_MAX_DN"), ("SIH_ROT_MIN", "SIH_ROT_MAX"),
+    ("BAT_CRIT_THR", "BAT_LOW_THR"),
+)
+
+
+def cross_check(values: Mapping[str, float]) -> list[str]:
+    """What a set of values breaks between parameters (empty: a consistent set)."""
+    problems = [f"{lo} {values[lo]:g} above {hi} {values[hi]:g}"
+                for lo, hi in _ORDERED if values[lo] > values[hi]]
+    weight_n = values["SIH_MASS"] * _G_M_S2
+    idle_n = 4 * values["SIH_KF"] * values["SIH_ROT_MIN"] ** 2
+    full_n = 4 * values["SIH_KF"] * values["SIH_ROT_MAX"] ** 2 * values["MPC_THR_MAX"]
+    if idle_n >= weight_n:
+        problems.append(f"idle {idle_n:.1f} N lifts {weight_n:.1f} N")
+    if full_n <= 1.2 * weight_n:  # no margin left to control attitude while hovering
+        problems.append(f"max {full_n:.1f} N cannot hover {weight_n:.1f} N")
+    return problems
+
 
 class ParamStore:
     """Current values of the declared parameters, validated on every write."""
@@ -152,8 +218,14 @@ class ParamStore:
         self._values: dict[str, float] = {p.name: p.default for p in PARAMS}
         self._index = {p.name: i for i, p in enumerate(PARAMS)}
         self.version = 0  # bumped on every change, so consumers can cache derived objects
-        for name, value in (overrides or {}).items():
-            self.set(name, value)
+        for name, value in (overrides or {}).items():  # a file may change related values in
+            spec = SPECS.get(name)                     # any order: checked together below
+            if spec is None:
+                raise KeyError(f"unknown parameter {name!r}")
+            self._values[name] = spec.check(float(value))
+        problems = cross_check(self._values)
+        if problems:
+            raise ValueError("inconsistent parameters: " + "; ".join(problems))
 
     def __getitem__(self, name: str) -> float:
         return self._values[name]
@@ -173,11 +245,15 @@ class ParamStore:
         return spec, self._values[spec.name]
 
     def set(self, name: str, value: float) -> float:
-        """Set a parameter; KeyError for unknown names, ValueError for bad values."""
+        """Set a parameter; KeyError for unknown names, ValueError for bad values (out
+        of range, or breaking a relation with other parameters: nothing changes)."""
         spec = SPECS.get(name)
         if spec is None:
             raise KeyError(f"unknown parameter {name!r}")
         value = spec.check(float(value))
+        problems = cross_check({**self._values, name: value})
+        if problems:
+            raise ValueError(problems[0])
         if self._values[name] != value:
             self._values[name] = value
             self.version += 1
