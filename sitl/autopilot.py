@@ -23,12 +23,15 @@ import numpy as np
 from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
 from missions.mission import MissionItem
 from sitl import navigator as nav
+from sitl.geofence import Geofence, Zone
 from sitl.params import SPECS, ParamStore
 from sitl.position_control import PositionController, PositionGains, PositionSetpoint
 from sitl.sensors import StateEstimator
 from sitl.vehicle import Vehicle, attitude_setpoint_vector, fill_attitude_setpoint
 
 OFFBOARD_MIN_RATE_HZ = 2.0  # PX4: offboard needs setpoints faster than this
+REPOSITION_CLEARANCE_M = 0.5  # a reposition's path stays this far above the ground
+_FENCE_CHECK_TICKS = 25  # geofence checked at 10 Hz (PX4's geofence runs at 10 Hz too)
 _LIFTOFF_CONFIRM_S = 0.1
 
 
@@ -170,6 +173,10 @@ class Autopilot:
         self._last_gcs_s: float | None = None
         self._battery_warned = False
         self._takeoff_alt_enu_m: float | None = None
+        self.fence_zones: list[Zone] = []
+        self.fence_breaches = 0
+        self._fence_breached = False
+        self._ticks = 0
 
     # --- queries ------------------------------------------------------------------
 
@@ -316,16 +323,73 @@ class Autopilot:
             self._enter_mode(FlightMode.MISSION)
         return ACCEPTED
 
-    def reposition(self, target_enu_m: np.ndarray) -> Outcome:
-        """Fly to a point and hold there (MAV_CMD_DO_REPOSITION)."""
+    def reposition(self, target_enu_m: np.ndarray, *,
+                   ground_speed_m_s: float | None = None) -> Outcome:
+        """Fly to a point and hold there (MAV_CMD_DO_REPOSITION). A NaN component keeps
+        the current one (PX4: NaN altitude keeps the altitude); refused if the target or
+        the straight path to it is within REPOSITION_CLEARANCE_M of the ground, or the
+        target is outside the geofence."""
         if not self.armed or self.on_ground:
             return Outcome(Result.DENIED, "Reposition denied: not flying")
+        start = self._current_target()
+        target = np.where(np.isfinite(target_enu_m), target_enu_m, start)
+        reason = self.fence_violation(target)
+        if reason is None:
+            reason = self._ground_too_close(start, target)
+        if reason is not None:
+            self.say(f"Reposition denied: {reason}", Severity.WARNING)
+            return Outcome(Result.DENIED, f"Reposition denied: {reason}")
         self.mode = FlightMode.HOLD
         self._failsafe = None
-        ctx = self._nav_context()
-        self._behaviour = nav.line_to(self._current_target(), target_enu_m, ctx, self.time_s,
-                                      self.yaw_rad)
+        speed = ground_speed_m_s if ground_speed_m_s and ground_speed_m_s > 0 else None
+        self._behaviour = nav.line_to(start, target, self._nav_context(), self.time_s,
+                                      self.yaw_rad, horizontal_m_s=speed)
         return ACCEPTED
+
+    def _ground_too_close(self, start: np.ndarray, end: np.ndarray) -> str | None:
+        length = float(np.linalg.norm(end - start))
+        for f in np.linspace(0.0, 1.0, max(2, min(200, int(length / 0.25) + 2))):
+            p = start + f * (end - start)
+            ground = float(self.vehicle.ground_height_m(float(p[0]), float(p[1])))
+            if p[2] < ground + REPOSITION_CLEARANCE_M:
+                return f"{p[2] - ground:.1f} m above the ground"
+        return None
+
+    # --- geofence --------------------------------------------------------------------
+
+    @property
+    def geofence(self) -> Geofence:
+        p = self.params
+        return Geofence(self.home_enu_m.copy(), p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"],
+                        self.fence_zones)
+
+    def fence_violation(self, pos_enu_m: np.ndarray) -> str | None:
+        return self.geofence.violation(pos_enu_m)
+
+    def set_fence(self, zones: list[Zone]) -> None:
+        self.fence_zones = list(zones)
+
+    def _check_geofence(self) -> None:
+        """PX4's GF_ACTION on the first tick outside; re-armed once back inside."""
+        if not self.armed or self.on_ground:
+            self._fence_breached = False
+            return
+        reason = self.fence_violation(self.est.pos_enu_m)
+        if reason is None or self._fence_breached:
+            self._fence_breached = reason is not None
+            return
+        self._fence_breached = True
+        self.fence_breaches += 1
+        action = int(self.params["GF_ACTION"])
+        if action == 0:
+            return
+        self.say(f"Geofence breached: {reason}", Severity.CRITICAL)
+        if action == 4:
+            self.terminate()
+        elif action in (2, 3, 5):
+            mode, what = {2: (FlightMode.HOLD, "holding"), 3: (FlightMode.RTL, "returning"),
+                          5: (FlightMode.LAND, "landing")}[action]
+            self._start_failsafe("geofence", mode, what)
 
     def set_home(self, home_enu_m: np.ndarray) -> Outcome:
         self.home_enu_m = np.asarray(home_enu_m, dtype=float).copy()
@@ -353,6 +417,9 @@ class Autopilot:
             self._tp = _TickParams.from_params(self.params)
             self._gains_version = self.params.version
         self._check_failsafes()
+        self._ticks += 1
+        if self._ticks % _FENCE_CHECK_TICKS == 0:
+            self._check_geofence()
         sp = self._control(dt)
         vehicle = self.vehicle
         vehicle.advance(

@@ -19,9 +19,10 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from missions.mission import MissionItem
+from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
 from sitl import offboard_input, px4_modes, telemetry
 from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome, Result
+from sitl.geofence import FenceError, zones_from_plan
 from sitl.links import Link
 from sitl.mission_server import MissionServer
 from sitl.param_server import ParamServer
@@ -30,6 +31,7 @@ M = mavlink2
 log = logging.getLogger("sitl.mavlink")
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force arm/disarm
 _NO_TARGET = -1
+_INT32_MAX = 2**31 - 1
 # Altitudes a command may ask for (AMSL): from the shore of the Dead Sea to space.
 _MIN_ALT_AMSL_M, _MAX_ALT_AMSL_M = -1000.0, 100_000.0
 # A command handler's answer: the outcome to ACK, optionally a message sent after the ACK.
@@ -58,7 +60,8 @@ class Endpoint:
         self.params = ParamServer(autopilot.params, say=self._notice,
                                   armed=lambda: self.ap.armed)
         self.missions = MissionServer(on_mission=self._on_mission, say=self._notice,
-                                      system_id=system_id)
+                                      system_id=system_id, check_item=self._check_item,
+                                      check_plan=self._check_plan, on_fence=self._on_fence)
         self.setpoint_errors = 0
         self.handler_errors = 0
         self._last_setpoint_warning_s = -math.inf
@@ -192,6 +195,42 @@ class Endpoint:
     def _on_mission(self, items: list[MissionItem]) -> None:
         self.ap.set_mission(items)
 
+    def _check_item(self, seq: int, item: MissionItem) -> None:
+        """What this vehicle refuses in a mission item: an altitude outside fixed bounds
+        (z = 1e30 is finite, and was flown), a point outside the geofence, a waypoint
+        below the ground. MissionError names the field (-> MAV_MISSION_INVALID_PARAM*)."""
+        ap = self.ap
+        pos = item_position_enu(item, ap.origin, ap.home_alt_amsl_m)
+        if pos is None:
+            return
+        alt_amsl = float(pos[2]) + ap.origin.alt_m
+        if not (math.isfinite(alt_amsl) and _MIN_ALT_AMSL_M <= alt_amsl <= _MAX_ALT_AMSL_M):
+            raise MissionError(f"item {seq}: z (altitude): {item.z:g} m outside "
+                               f"[{_MIN_ALT_AMSL_M:g}, {_MAX_ALT_AMSL_M:g}] m AMSL", field="z")
+        here = item.is_global and item.x == 0.0 and item.y == 0.0  # QGC: current position
+        if not here:
+            reason = ap.fence_violation(np.array([pos[0], pos[1], ap.home_enu_m[2]]))
+            if reason is not None:
+                raise MissionError(f"item {seq}: outside the geofence: {reason}", field="x")
+        if item.command == Command.NAV_LAND:
+            return  # its altitude is not flown: it descends to the ground
+        reason = ap.fence_violation(np.array([ap.home_enu_m[0], ap.home_enu_m[1], pos[2]]))
+        if reason is not None:
+            raise MissionError(f"item {seq}: outside the geofence: {reason}", field="z")
+        if not here and pos[2] < ap.vehicle.ground_height_m(float(pos[0]), float(pos[1])):
+            raise MissionError(f"item {seq}: z (altitude): below the ground", field="z")
+
+    def _check_plan(self, mission_type: int, items: list[WireItem]) -> None:
+        if mission_type != M.MAV_MISSION_TYPE_FENCE:
+            return
+        try:
+            zones_from_plan(items, self.ap.origin)
+        except FenceError as exc:
+            raise MissionError(str(exc), field=exc.field) from None
+
+    def _on_fence(self, items: list[WireItem]) -> None:
+        self.ap.set_fence(zones_from_plan(items, self.ap.origin))
+
     def _on_mission_set_current(self, link: Link, msg: mavlink2.MAVLink_message) -> None:
         self.ap.set_mission_current(msg.seq)
 
@@ -300,7 +339,35 @@ class Endpoint:
         return self.ap.origin.geodetic_to_enu(lat, lon, alt)
 
     def _cmd_reposition(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
-        return self.ap.reposition(self._command_position(msg))
+        """ENU target with NaN where the command leaves a coordinate unset (PX4: NaN
+        latitude/longitude keep the horizontal position, NaN altitude the altitude;
+        COMMAND_INT's INT32_MAX x/y mean unset)."""
+        if msg.get_type() == "COMMAND_INT":
+            unset = msg.x == _INT32_MAX and msg.y == _INT32_MAX
+            lat, lon = (math.nan, math.nan) if unset else (msg.x * 1e-7, msg.y * 1e-7)
+            alt = msg.z
+            if msg.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                             M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                alt += self.ap.home_alt_amsl_m
+            elif msg.frame not in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
+                return Outcome(Result.UNSUPPORTED, f"frame {msg.frame} unsupported")
+        else:
+            lat, lon, alt = msg.param5, msg.param6, msg.param7
+        if math.isfinite(lat) != math.isfinite(lon) or math.isinf(lat) or math.isinf(lon) \
+                or math.isinf(alt):
+            raise ValueError(f"latitude {lat}, longitude {lon}, altitude {alt}")
+        target = np.full(3, math.nan)
+        if math.isfinite(lat):
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                raise ValueError(f"latitude {lat}, longitude {lon} out of range")
+            target[:2] = self.ap.origin.geodetic_to_enu(lat, lon, self.ap.origin.alt_m)[:2]
+        if math.isfinite(alt):
+            if not _MIN_ALT_AMSL_M <= alt <= _MAX_ALT_AMSL_M:
+                raise ValueError(f"altitude {alt:g} m outside [{_MIN_ALT_AMSL_M:g}, "
+                                 f"{_MAX_ALT_AMSL_M:g}] m AMSL")
+            target[2] = alt - self.ap.origin.alt_m
+        speed = msg.param1 if math.isfinite(msg.param1) and msg.param1 > 0 else None
+        return self.ap.reposition(target, ground_speed_m_s=speed)
 
     def _cmd_set_home(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         if msg.param1 == 1.0:

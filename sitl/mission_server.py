@@ -14,6 +14,7 @@ retries of each request, then MAV_MISSION_OPERATION_CANCELLED.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -25,6 +26,7 @@ from missions.mission import MissionError, MissionItem, WireItem
 from missions.mission_io import validate_item
 
 M = mavlink2
+log = logging.getLogger("sitl.missions")
 MAX_ITEMS = 500
 FIRST_ITEM_TIMEOUT_S = 1.5
 ITEM_TIMEOUT_S = 0.25
@@ -91,11 +93,22 @@ class MissionServer:
     """Mission storage per mission type and the transfer state machines."""
 
     def __init__(self, *, on_mission: Callable[[list[MissionItem]], None],
-                 say: Callable[[str], None], system_id: int = 1) -> None:
+                 say: Callable[[str], None], system_id: int = 1,
+                 check_item: Callable[[int, MissionItem], None] | None = None,
+                 check_plan: Callable[[int, list[WireItem]], None] | None = None,
+                 on_fence: Callable[[list[WireItem]], None] | None = None) -> None:
+        """check_item(seq, item) and check_plan(mission_type, items) raise MissionError
+        (with ``field``) for what the vehicle refuses beyond the item's own validity
+        (the geofence, the ground, fixed altitude bounds); the upload is then cancelled
+        with the matching MAV_MISSION_RESULT and the stored plan kept."""
         self.plans: dict[int, list[WireItem]] = {t: [] for t in _SUPPORTED_TYPES}
         self.on_mission = on_mission
         self.say = say
         self.system_id = system_id
+        self.check_item = check_item
+        self.check_plan = check_plan
+        self.on_fence = on_fence
+        self.refused = 0
         self._upload: _Upload | None = None
 
     # --- helpers ------------------------------------------------------------------
@@ -149,6 +162,8 @@ class MissionServer:
             self.plans[mission_type] = []
             if mission_type == M.MAV_MISSION_TYPE_MISSION:
                 self.on_mission([])
+            elif mission_type == M.MAV_MISSION_TYPE_FENCE and self.on_fence is not None:
+                self.on_fence([])
             return [(link, self._ack(msg, M.MAV_MISSION_ACCEPTED, mission_type))]
         if kind == "MISSION_ACK":
             return []  # end of a download; nothing to do
@@ -183,16 +198,23 @@ class MissionServer:
             return self._cancel(f"item {msg.seq}, expected {up.next_seq}",
                                 M.MAV_MISSION_INVALID_SEQUENCE)
         wire = wire_item_from_message(msg)
-        if up.mission_type == M.MAV_MISSION_TYPE_MISSION:
-            try:
-                validate_item(msg.seq, item_from_message(msg))
-            except MissionError as exc:
-                result = _FIELD_RESULT.get(exc.field or "", M.MAV_MISSION_ERROR)
-                return self._cancel(str(exc), result)
-        up.items.append(wire._replace(current=int(msg.seq == 0)))
-        up.retries = 0
-        if up.next_seq < up.count:
-            return [self._request(up)]
+        try:
+            if up.mission_type == M.MAV_MISSION_TYPE_MISSION:
+                item = item_from_message(msg)
+                validate_item(msg.seq, item)
+                if self.check_item is not None:
+                    self.check_item(msg.seq, item)
+            up.items.append(wire._replace(current=int(msg.seq == 0)))
+            up.retries = 0
+            if up.next_seq < up.count:
+                return [self._request(up)]
+            if self.check_plan is not None:
+                self.check_plan(up.mission_type, up.items)
+        except MissionError as exc:
+            self.refused += 1
+            log.warning("mission upload (type %d) from %d/%d refused: %s", up.mission_type,
+                        *up.partner, exc)
+            return self._cancel(str(exc), _FIELD_RESULT.get(exc.field or "", M.MAV_MISSION_ERROR))
         self._upload = None
         self._store(up.mission_type, up.items)
         return [(link, self._ack(msg, M.MAV_MISSION_ACCEPTED, up.mission_type))]
@@ -202,6 +224,8 @@ class MissionServer:
         if mission_type == M.MAV_MISSION_TYPE_MISSION:
             self.on_mission([MissionItem.from_wire(w) for w in items])
             self.say(f"Mission accepted: {len(items)} items")
+        elif mission_type == M.MAV_MISSION_TYPE_FENCE and self.on_fence is not None:
+            self.on_fence(list(items))
 
     def _on_request(self, msg: mavlink2.MAVLink_message, link: object) -> list[Reply]:
         mission_type = getattr(msg, "mission_type", 0)

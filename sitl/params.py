@@ -87,8 +87,9 @@ def _f(name: str, default: float, unit: str, lo: float, hi: float, text: str, *,
     return ParamSpec(name, default, unit, lo, hi, text, change=change)
 
 
-def _i(name: str, default: int, lo: int, hi: int, text: str) -> ParamSpec:
-    return ParamSpec(name, default, "", lo, hi, text, ParamType.INT)
+def _i(name: str, default: int, lo: int, hi: int, text: str, *,
+       change: Change = Change.ANY) -> ParamSpec:
+    return ParamSpec(name, default, "", lo, hi, text, ParamType.INT, change=change)
 
 
 # kF, kM ("tuned" in the paper's Table 1): a 1.5 kg quadrotor on 0.1 m arms swings
@@ -179,6 +180,15 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("BAT_CRIT_THR", 0.07, "", 0.01, 0.3, "Battery fraction that returns"),
     _f("LNDMC_Z_VEL_MAX", 0.15, "m/s", 0.01, 2.0, "Land detector: vertical speed below"),
     _f("LNDMC_TRIG_T", 0.5, "s", 0.05, 5.0, "Land detector: time the conditions must hold"),
+    # --- geofence (PX4's names, ranges and actions; PX4 ships 0 = off for the distances,
+    # this lab-scale vehicle a fence around its flying room). A peer must not lift the
+    # fence in flight: all of them change only while disarmed.
+    _i("GF_ACTION", 2, 0, 5, "Geofence breach: 0 none, 1 warn, 2 hold, 3 return, 4 terminate, "
+       "5 land", change=_DISARMED),
+    _f("GF_MAX_HOR_DIST", 100.0, "m", 0.0, 10000.0, "Geofence: horizontal distance from home "
+       "(0 = none)", change=_DISARMED),
+    _f("GF_MAX_VER_DIST", 30.0, "m", 0.0, 1000.0, "Geofence: height above home (0 = none)",
+       change=_DISARMED),
     _i("MAV_SYS_ID", 1, 1, 250, "MAVLink system id (applies at restart)"),
 )
 

@@ -118,3 +118,111 @@ def test_in_flight_parameter_sets_that_would_change_the_flight_are_refused(flyin
     v.set_accepted("MPC_XY_VEL_MAX", 0.3)
     assert "MPC_XY_VEL_MAX" in v.set_refused("MPC_XY_VEL_MAX",
                                              SPECS["MPC_XY_VEL_MAX"].default)
+
+
+def _here(v: Flying) -> tuple[float, float, float]:
+    """Latitude, longitude (deg) and altitude AMSL (m) of the vehicle now."""
+    m = v.gcs.wait("GLOBAL_POSITION_INT", since=v.gcs.mark(), where=v.gcs.from_autopilot)
+    return m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3
+
+
+def _north(lat_deg: float, metres: float) -> float:
+    return lat_deg + math.degrees(metres / 6_378_137.0)
+
+
+def _reposition(v: Flying, lat: float, lon: float, alt: float) -> mavlink2.MAVLink_message:
+    return v.gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, alt)
+
+
+def test_reposition_keeps_altitude_when_none_is_given_and_never_targets_the_ground(flying):
+    v = flying
+    lat, lon, alt = _here(v)
+    start = v.position_ned()
+    ack = _reposition(v, _north(lat, 1.0), lon, math.nan)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    positions, speed = v.track(8.0)
+    assert np.abs(positions[:, 2] - start[2]).max() < 0.1  # altitude kept all the way
+    assert speed < 0.35  # at the cruise speed, under the (lowered) MPC_XY_VEL_MAX
+    assert positions[-1, 0] - start[0] == pytest.approx(1.0, abs=0.1)  # 1 m north
+    # a target (or path) below the ground or too near it: refused, nothing moves
+    here = v.position_ned()
+    for target_alt in (alt - TAKEOFF_ALT_M - 5.0, alt - TAKEOFF_ALT_M + 0.2):
+        since = v.gcs.mark()
+        assert _reposition(v, _north(lat, 3.0), lon, target_alt).result == \
+            M.MAV_RESULT_DENIED
+        assert "ground" in v.gcs.wait_text("Reposition denied", since=since)
+    # far away: outside GF_MAX_HOR_DIST
+    since = v.gcs.mark()
+    assert _reposition(v, _north(lat, 500.0), lon, math.nan).result == M.MAV_RESULT_DENIED
+    assert "home" in v.gcs.wait_text("Reposition denied", since=since)
+    positions, _ = v.track(2.0)
+    assert np.abs(positions - here).max() < 0.05
+    # COMMAND_INT with x/y unset (INT32_MAX) and a relative altitude: climbs on the spot
+    since = v.gcs.mark()
+    v.gcs.command_int(M.MAV_CMD_DO_REPOSITION, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                      params=(-1, 0, 0, math.nan), x=2**31 - 1, y=2**31 - 1, z=2.0)
+    assert v.gcs.wait("COMMAND_ACK", since=since, where=lambda m: m.command ==
+                      M.MAV_CMD_DO_REPOSITION).result == M.MAV_RESULT_ACCEPTED
+    positions, _ = v.track(6.0)
+    assert -positions[-1, 2] == pytest.approx(2.0, abs=0.1)
+    assert np.abs(positions[:, :2] - here[:2]).max() < 0.05
+
+
+def _item(seq: int, lat: float, lon: float, z: float,
+          frame: int = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) -> mavlink2.MAVLink_message:
+    return M.MAVLink_mission_item_int_message(1, 1, seq, frame, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                              0, 0, 0, math.nan, round(lat * 1e7),
+                                              round(lon * 1e7), z, M.MAV_MISSION_TYPE_MISSION)
+
+
+def test_absurd_mission_items_are_refused_at_upload_with_the_field_at_fault(flying):
+    v = flying
+    lat, lon, _ = _here(v)
+    good = _item(0, lat, lon, 1.5)
+    cases = [
+        (_item(1, lat, lon, 1e30), M.MAV_MISSION_INVALID_PARAM7),  # was flown: climbed away
+        (_item(1, lat, lon, 45.0), M.MAV_MISSION_INVALID_PARAM7),  # above GF_MAX_VER_DIST
+        (_item(1, _north(lat, 500.0), lon, 1.5), M.MAV_MISSION_INVALID_PARAM5_X),  # fence
+        (_item(1, 95.0, lon, 1.5), M.MAV_MISSION_INVALID_PARAM5_X),
+        (_item(1, lat, lon, -3.0), M.MAV_MISSION_INVALID_PARAM7),  # below the ground
+    ]
+    for bad, result in cases:
+        since = v.gcs.mark()
+        assert v.gcs.upload_mission([good, bad]) == result, (bad, v.gcs.texts(since=since))
+    assert v.gcs.download_mission() == []  # nothing stored
+    assert v.gcs.upload_mission([good, _item(1, _north(lat, 1.0), lon, 1.5)]) == \
+        M.MAV_MISSION_ACCEPTED
+
+
+def _fence_circle(seq: int, lat: float, lon: float, radius_m: float, *,
+                  inclusion: bool) -> mavlink2.MAVLink_message:
+    command = 5003 if inclusion else 5004
+    return M.MAVLink_mission_item_int_message(1, 1, seq, M.MAV_FRAME_GLOBAL, command, 0, 1,
+                                              radius_m, 0, 0, 0, round(lat * 1e7),
+                                              round(lon * 1e7), 0, M.MAV_MISSION_TYPE_FENCE)
+
+
+def test_fence_plan_refuses_repositions_outside_and_a_breach_holds(flying):
+    v = flying
+    lat, lon, _ = _here(v)
+    fence = M.MAV_MISSION_TYPE_FENCE
+    polygon_of_two = [M.MAVLink_mission_item_int_message(
+        1, 1, i, M.MAV_FRAME_GLOBAL, 5001, 0, 1, 2, 0, 0, 0, round(_north(lat, i) * 1e7),
+        round(lon * 1e7), 0, fence) for i in range(2)]
+    assert v.gcs.upload_mission(polygon_of_two, mission_type=fence) == \
+        M.MAV_MISSION_INVALID_PARAM1
+    assert v.gcs.upload_mission([_fence_circle(0, lat, lon, 3.0, inclusion=True)],
+                                mission_type=fence) == M.MAV_MISSION_ACCEPTED
+    since = v.gcs.mark()
+    assert _reposition(v, _north(lat, 5.0), lon, math.nan).result == M.MAV_RESULT_DENIED
+    assert "inclusion" in v.gcs.wait_text("Reposition denied", since=since)
+    # a fence that puts the vehicle outside: GF_ACTION 2 (PX4's default), hold
+    since = v.gcs.mark()
+    assert v.gcs.upload_mission([_fence_circle(0, lat, lon, 1.0, inclusion=False)],
+                                mission_type=fence) == M.MAV_MISSION_ACCEPTED
+    assert "exclusion" in v.gcs.wait_text("Geofence breached", since=since)
+    v.gcs.wait_text("Failsafe: holding", since=since)
+    v.gcs.heartbeat_of_autopilot(since=v.gcs.mark(), where=lambda m: m.custom_mode == HOLD)
+    since = v.gcs.mark()
+    v.gcs.send(M.MAVLink_mission_clear_all_message(1, 1, fence))
+    assert v.gcs.wait("MISSION_ACK", since=since).type == M.MAV_MISSION_ACCEPTED
