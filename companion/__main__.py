@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 
 from companion.app import Companion, Options
-from companion.connection import parse_url
+from companion.connection import configure_signing, parse_url
 from companion.control_law import FiniteTimeGains
+from missions.signing import SigningState, load_key, state_path_for
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--run-id", default=None, help="name of this run's folder")
     parser.add_argument("--timeout", type=float, default=60.0, metavar="S",
                         help="wall seconds each waiting step may take (default 60)")
+    parser.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                        help="MAVLink 2 signing with the 32-byte key in FILE (raw or 64 hex "
+                             "digits); unsigned input is ignored")
     parser.add_argument("-v", "--verbose", action="store_true")
     return parser
 
@@ -60,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s companion %(levelname)s: %(message)s")
     try:
         parse_url(args.connect)
+        if args.signing_key is not None:
+            configure_signing(SigningState(load_key(args.signing_key), state_path=(
+                state_path_for(args.signing_key, "companion"))))
     except ValueError as exc:
         print(f"companion: {exc}", file=sys.stderr)
         return 2

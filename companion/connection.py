@@ -24,8 +24,21 @@ from typing import IO
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from missions.signing import SigningState
+
 M = mavlink2
 COMPANION_COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+# Link id of the companion's signed frames: 1, since mavutil adopts the peer's link id
+# when its own is 0 (missions.signing numbers links; the receiver keys by system too).
+SIGNING_LINK_ID = 1
+_signing: SigningState | None = None
+
+
+def configure_signing(state: SigningState | None) -> None:
+    """MAVLink 2 signing for every Connection this process opens (``--signing-key``):
+    everything sent is signed, and of what arrives only verified frames are returned."""
+    global _signing
+    _signing = state
 
 
 @dataclass(frozen=True)
@@ -88,6 +101,10 @@ class Connection:
         self.target_system = 1
         self.target_component = 1
         self.bad_messages = 0
+        self.unsigned_messages = 0
+        self.signing = _signing
+        if self.signing is not None:
+            self.signing.install(self.mav, SIGNING_LINK_ID)
 
     def set_target(self, system_id: int, component_id: int) -> None:
         """Address the autopilot, and speak as part of its system (as companions do)."""
@@ -103,7 +120,20 @@ class Connection:
             self.tlog.write(msg.get_msgbuf())
 
     def recv(self, timeout_s: float) -> mavlink2.MAVLink_message | None:
-        """The next message, waiting up to timeout_s (0: only what has arrived)."""
+        """The next message, waiting up to timeout_s (0: only what has arrived). With
+        signing on, unsigned frames (the HEARTBEAT and RADIO_STATUS the parser lets
+        through) are counted and skipped: the companion acts on verified frames only."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            msg = self._recv_one(max(deadline - time.monotonic(), 0.0) if timeout_s > 0
+                                 else 0.0)
+            if msg is None or self.signing is None or msg.get_signed():
+                return msg
+            self.unsigned_messages += 1
+            if timeout_s > 0 and time.monotonic() >= deadline:
+                return None
+
+    def _recv_one(self, timeout_s: float) -> mavlink2.MAVLink_message | None:
         try:
             if timeout_s <= 0.0:  # mavutil's timeout=0 returns before reading anything
                 msg = self.mav_conn.recv_match(blocking=False)
@@ -129,6 +159,8 @@ class Connection:
         self.send(M.MAVLink_statustext_message(severity, text[:50].encode()))
 
     def close(self) -> None:
+        if self.signing is not None:
+            self.signing.save()
         self.mav_conn.close()
         if self.tlog:
             self.tlog.close()

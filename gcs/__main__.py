@@ -11,6 +11,7 @@ from pathlib import Path
 from gcs.app import GroundStation, Options
 from gcs.urls import DEFAULT_BAUD, default_url, parse_url
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin
+from missions.signing import SigningState, load_key, state_path_for
 from missions.world import WorldError, resolve_world
 
 ANNOTATED_CAMERA_PORT = 5601
@@ -52,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="bundled scenario to open at start (scenario1, scenario2)")
     parser.add_argument("--upload", action="store_true",
                         help="upload that mission to the vehicle as soon as it is connected")
+    parser.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                        help="MAVLink 2 signing with the 32-byte key in FILE (raw or 64 hex "
+                             "digits); unsigned input is ignored")
     parser.add_argument("-v", "--verbose", action="store_true")
     return parser
 
@@ -68,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         endpoint = parse_url(args.connect or default_url(args.instance), baud=args.baud)
         origin = GeodeticOrigin.parse(args.origin) if args.origin else DEFAULT_ORIGIN
         world = resolve_world(args.world) if args.world else None
+        signing = SigningState(load_key(args.signing_key), state_path=state_path_for(
+            args.signing_key, f"gcs{args.instance}")) if args.signing_key else None
     except (ValueError, WorldError) as exc:
         print(f"gcs: {exc}", file=sys.stderr)
         return 2
@@ -89,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
               "can command the vehicle", file=sys.stderr, flush=True)
     gcs = GroundStation(Options(endpoint=endpoint, origin=origin, host=args.host,
                                 port=args.port, world=world, camera_port=camera_port,
-                                initial_plan=plan, upload_initial=args.upload))
+                                initial_plan=plan, upload_initial=args.upload,
+                                signing=signing))
     gcs.start()
     print(f"gcs: open {gcs.url}  (vehicle link {endpoint.device}; camera "
           f"{gcs.camera.status})", flush=True)

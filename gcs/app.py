@@ -32,6 +32,7 @@ from gcs.vehicle_state import VehicleState
 from missions.frames import GeodeticOrigin
 from missions.mission import Mission
 from missions.plan_file import dump_plan
+from missions.signing import SigningState
 from missions.world import World
 
 M = mavlink2
@@ -50,6 +51,7 @@ class Options:
     camera_port: int | None = None
     initial_plan: Path | None = None
     upload_initial: bool = False
+    signing: SigningState | None = None
 
 
 def _announce_transfer(status: TransferStatus) -> None:
@@ -65,7 +67,7 @@ class GroundStation:
         self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False,
                                         label="Power-line inspection GCS")
         self.state = VehicleState(options.origin)
-        self.link = Link(options.endpoint)
+        self.link = Link(options.endpoint, signing=options.signing)
         self.missions = MissionClient(self.link.send)
         self.commands = CommandClient(self.link.send)
         for subscriber in (self.state.handle, self.missions.handle, self.commands.handle):

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.transport import Transport, open_transport
 from gcs.urls import Endpoint
+from missions.signing import SigningState
 
 M = mavlink2
 log = logging.getLogger("gcs.link")
@@ -47,10 +48,15 @@ class Link:
     """One MAVLink link in a background thread."""
 
     def __init__(self, endpoint: Endpoint, *, system_id: int = GCS_SYSTEM_ID,
-                 component_id: int = GCS_COMPONENT_ID, heartbeat_period_s: float = 1.0) -> None:
+                 component_id: int = GCS_COMPONENT_ID, heartbeat_period_s: float = 1.0,
+                 signing: SigningState | None = None) -> None:
         self.endpoint = endpoint
         self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
+        self.signing = signing
+        if signing is not None:  # link id 1: mavutil-style peers adopt a peer's id for 0
+            signing.install(self.mav, link_id=1)
+        self.unsigned = 0
         self.heartbeat_period_s = heartbeat_period_s
         self._subscribers: list[Subscriber] = []
         self._tickers: list[Callable[[], None]] = []
@@ -78,6 +84,8 @@ class Link:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=3)
+        if self.signing is not None:
+            self.signing.save()
         with self._send_lock:
             if self._transport is not None:
                 self._transport.close()
@@ -186,6 +194,9 @@ class Link:
             if msg.get_type() == "BAD_DATA":
                 self._bad += 1
                 continue
+            if self.signing is not None and not msg.get_signed():
+                self.unsigned += 1  # the spec's unsigned exceptions: shown nowhere, acted on
+                continue            # by nobody (a spoofed HEARTBEAT would be the vehicle's)
             self._received += 1
             for callback in self._subscribers:
                 try:

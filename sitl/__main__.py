@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import logging
 import math
 import signal
@@ -12,6 +11,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin
+from missions.signing import (
+    SigningError,
+    SigningState,
+    key_from_passphrase,
+    load_key,
+    state_path_for,
+)
 from missions.world import World, WorldError, load_world, world_path
 from sitl.autopilot import Autopilot
 from sitl.frame_streamer import FrameStreamer
@@ -65,6 +71,17 @@ def _camera_tick(streamer: FrameStreamer) -> Callable[[Autopilot], None]:
     return tick
 
 
+def _signing(args: argparse.Namespace) -> SigningState | None:
+    if args.signing_key is not None and args.signing_passphrase is not None:
+        raise SigningError("--signing-key and --signing-passphrase are exclusive")
+    if args.signing_key is not None:
+        return SigningState(load_key(args.signing_key), state_path=state_path_for(
+            args.signing_key, f"sitl{args.instance}"))
+    if args.signing_passphrase is not None:
+        return SigningState(key_from_passphrase(args.signing_passphrase))
+    return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     ports = Ports()
     parser = argparse.ArgumentParser(
@@ -101,9 +118,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param", type=_param_assignment, action="append", default=[],
                         metavar="NAME=VALUE", help="set one parameter (repeatable; after "
                                                   "--params)")
+    parser.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                        help="MAVLink 2 signing on every link with the 32-byte key in FILE "
+                             "(raw or 64 hex digits); unsigned input is ignored; timestamps "
+                             "kept in FILE.sitl<N>.timestamps.json across restarts")
     parser.add_argument("--signing-passphrase", default=None, metavar="TEXT",
-                        help="MAVLink 2 signing on every link, key = SHA-256 of TEXT (as "
-                             "MAVProxy's 'signing setup TEXT'); unsigned input is ignored")
+                        help="the same with key = SHA-256 of TEXT (MAVProxy's 'signing "
+                             "setup TEXT'); timestamps are not kept across restarts")
     parser.add_argument("--list-params", action="store_true",
                         help="print every parameter with unit, range and meaning, then exit")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -152,12 +173,15 @@ def main(argv: list[str] | None = None) -> int:
     if world and not args.no_camera:
         streamer = FrameStreamer(Renderer(world), host=args.host, port=ports.camera)
     try:
-        key = hashlib.sha256(args.signing_passphrase.encode()).digest() \
-            if args.signing_passphrase else None
+        signing = _signing(args)
+    except SigningError as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return 2
+    try:
         server = SitlServer(autopilot, host=args.host, ports=ports, speedup=args.speedup,
                             system_id=int(params["MAV_SYS_ID"]),
                             on_tick=_camera_tick(streamer) if streamer else None,
-                            signing_key=key)
+                            signing=signing)
     except OSError as exc:
         print(f"sitl: cannot open ports for instance {args.instance}: {exc}", file=sys.stderr)
         return 2
@@ -165,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: WARNING: listening on {args.host}, reachable from the network",
               file=sys.stderr)
     print(f"sitl: instance {args.instance}, speedup {args.speedup:g}, physics {args.rate:g} Hz"
-          + (", MAVLink signing on" if args.signing_passphrase else ""))
+          + (", MAVLink signing on" if signing else ""))
     if world:
         print(f"sitl: world {world.name!r}, spawn {tuple(round(v, 3) for v in spawn)}")
     if streamer:

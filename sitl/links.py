@@ -20,10 +20,11 @@ import errno
 import logging
 import socket
 import struct
-import time
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from missions.signing import SigningState
 
 _RECV_BYTES = 65535
 log = logging.getLogger("sitl.links")
@@ -33,6 +34,7 @@ log = logging.getLogger("sitl.links")
 class LinkStats:
     rx_messages: int = 0
     rx_bad: int = 0
+    rx_unsigned: int = 0
     tx_messages: int = 0
     tx_errors: int = 0
     encode_errors: int = 0
@@ -48,22 +50,16 @@ class Link:
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self.closed = False
+        self.signing: SigningState | None = None
         self._unencodable: set[str] = set()
 
-    def enable_signing(self, secret_key: bytes, link_id: int) -> None:
-        """MAVLink 2 signing: sign everything sent, accept only correctly signed input.
-
-        Timestamps are pymavlink's (wall clock since 2015, 10 us units): replay
-        protection needs real time, whatever the simulation's speed-up.
-        """
-        if len(secret_key) != 32:
-            raise ValueError("a MAVLink signing key is 32 bytes")
-        epoch_2015 = 1420070400
-        self.mav.signing.secret_key = secret_key
-        self.mav.signing.sign_outgoing = True
-        self.mav.signing.link_id = link_id
-        self.mav.signing.allow_unsigned_callback = None
-        self.mav.signing.timestamp = int((time.time() - epoch_2015) * 1e5)
+    def enable_signing(self, state: SigningState, link_id: int) -> None:
+        """MAVLink 2 signing (``missions.signing``): sign everything sent; of what
+        arrives, act only on frames whose signature verifies. The unsigned HEARTBEAT and
+        RADIO_STATUS the spec lets through the parser are counted and dropped here: an
+        unsigned peer must not teach a route, a UDP reply address or a live GCS."""
+        state.install(self.mav, link_id)
+        self.signing = state
 
     def fileno(self) -> int:
         raise NotImplementedError
@@ -106,6 +102,8 @@ class Link:
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.stats.rx_bad += 1
+            elif self.signing is not None and not m.get_signed():
+                self.stats.rx_unsigned += 1
             else:  # unknown message ids are kept: they are still routed to other links
                 good.append(m)
         self.stats.rx_messages += len(good)

@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from missions.signing import SigningState
 from sitl.autopilot import Autopilot
 from sitl.links import Link, TcpClientLink, TcpServer, UdpLink
 from sitl.mavlink_endpoint import Endpoint
@@ -86,7 +87,7 @@ def free_instance(host: str = "127.0.0.1", *, candidates: list[int] | None = Non
 class SitlServer:
     def __init__(self, autopilot: Autopilot, *, host: str, ports: Ports, speedup: float = 1.0,
                  system_id: int = 1, on_tick: Callable[[Autopilot], None] | None = None,
-                 signing_key: bytes | None = None) -> None:
+                 signing: SigningState | None = None) -> None:
         if not 0.01 <= speedup <= 1000.0:
             raise ValueError(f"speedup {speedup} outside [0.01, 1000]")
         self.ap = autopilot
@@ -100,7 +101,7 @@ class SitlServer:
         self.offboard = UdpLink("udp offboard", bind=(host, ports.offboard_local),
                                 remote=(host, ports.offboard_remote), system_id=system_id)
         self.tcp = TcpServer((host, ports.tcp), system_id=system_id)
-        self.signing_key = signing_key
+        self.signing = signing
         self._next_link_id = 0
         self.refused_clients = 0
         for link, kind in ((self.gcs, "gcs"), (self.offboard, "onboard")):
@@ -123,8 +124,9 @@ class SitlServer:
         ]
 
     def _sign(self, link: Link) -> None:
-        if self.signing_key is not None:
-            link.enable_signing(self.signing_key, self._next_link_id % 256)
+        """Every link its own link id (0, 1, 2, ...), one signing state for all."""
+        if self.signing is not None:
+            link.enable_signing(self.signing, self._next_link_id % 256)
             self._next_link_id += 1
 
     def stop(self) -> None:
@@ -212,3 +214,5 @@ class SitlServer:
             link.release()
         self.tcp.close()
         self.selector.close()
+        if self.signing is not None:
+            self.signing.save()
