@@ -29,8 +29,9 @@ from gcs.panels import ERROR_WINDOW_S, Actions, Panels
 from gcs.scene import Scene, Waypoint
 from gcs.urls import Endpoint
 from gcs.vehicle_state import VehicleState
+from gcs.web_guard import WebGuard
 from missions.frames import GeodeticOrigin
-from missions.mission import Mission
+from missions.mission import Mission, MissionError
 from missions.plan_file import dump_plan
 from missions.signing import SigningState
 from missions.world import World
@@ -66,6 +67,8 @@ class GroundStation:
         self.options = options
         self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False,
                                         label="Power-line inspection GCS")
+        # before any page can connect: only our own origin, only bounded uploads
+        self.web_guard = WebGuard(self.server, extra_hosts=(options.host,))
         self.state = VehicleState(options.origin)
         self.link = Link(options.endpoint, signing=options.signing)
         self.missions = MissionClient(self.link.send)
@@ -134,6 +137,7 @@ class GroundStation:
         tick = 0
         while not self._stop.is_set():
             started = time.monotonic()
+            self.web_guard.expire()
             try:
                 self.draw(tick)
             except Exception:  # a drawing bug must not take the link down with it
@@ -293,7 +297,12 @@ class GroundStation:
         if mission is None:
             self.editor.fail("Nothing to upload: load a mission first.")
             return
-        if not self.missions.upload(mission):
+        try:
+            started = self.missions.upload(mission)
+        except MissionError as exc:  # outside the GCS's fixed envelope
+            self.editor.fail(f"Not uploaded: {exc}")
+            return
+        if not started:
             self.editor.fail("A mission transfer is already running.")
 
     def download(self) -> None:
