@@ -20,7 +20,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
-from sitl import offboard_input, px4_modes, telemetry
+from sitl import ftp_server, offboard_input, px4_modes, telemetry
 from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome, Result
 from sitl.geofence import FenceError, zones_from_plan
 from sitl.links import Link
@@ -77,6 +77,7 @@ class Endpoint:
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_position_target,
             "TIMESYNC": self._on_timesync,
             "MISSION_SET_CURRENT": self._on_mission_set_current,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
         for kind in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
                      "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
@@ -260,6 +261,11 @@ class Endpoint:
             self._setpoint_rejected("Position setpoint", exc)
             return
         self.ap.offboard_position(target)
+
+    def _on_ftp(self, link: Link, msg: mavlink2.MAVLink_message) -> None:
+        answer, what = ftp_server.reply(msg)
+        log.info("%s from %d/%d", what, msg.get_srcSystem(), msg.get_srcComponent())
+        link.send(answer)
 
     def _on_timesync(self, link: Link, msg: mavlink2.MAVLink_message) -> None:
         if msg.tc1 == 0:  # a request: answer with our (simulated) time in ns
