@@ -235,7 +235,7 @@ class TcpServer:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind(bind)
-        self.sock.listen(8)
+        self.sock.listen(32)
         self.sock.setblocking(False)
         self.bind_addr = bind
         self.system_id = system_id

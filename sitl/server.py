@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import random
+import select
 import selectors
 import socket
 import time
@@ -29,6 +30,7 @@ _MAX_LAG_S = 0.25  # simulated seconds behind the wall clock before we rebase
 # TCP clients at once (PX4 runs a handful of mavlink instances); more are refused, so a
 # peer opening connections in a loop cannot exhaust descriptors or memory.
 MAX_TCP_CLIENTS = 8
+_ACCEPTS_PER_PASS = 16
 
 
 @dataclass(frozen=True)
@@ -133,11 +135,26 @@ class SitlServer:
         self._running = False
 
     def _accept(self) -> None:
+        """Every pending connection (bounded per pass): one per pass let a burst of
+        reconnects fill the listen backlog, and the kernel then delays SYNs by seconds."""
         self._sweep()
-        client = self.tcp.accept()
-        if client is None:
-            return
-        clients = sum(isinstance(link, TcpClientLink) for link in self.endpoint.links)
+        for _ in range(_ACCEPTS_PER_PASS):
+            client = self.tcp.accept()
+            if client is None:
+                return
+            self._admit(client)
+
+    def _tcp_clients(self) -> list[TcpClientLink]:
+        return [link for link in self.endpoint.links if isinstance(link, TcpClientLink)]
+
+    def _admit(self, client: TcpClientLink) -> None:
+        clients = len(self._tcp_clients())
+        if clients >= MAX_TCP_CLIENTS:  # first notice clients that have gone meanwhile
+            readable, _, _ = select.select(self._tcp_clients(), [], [], 0.0)
+            for link in readable:
+                self.endpoint.receive(link)
+            self._sweep()
+            clients = len(self._tcp_clients())
         if clients >= MAX_TCP_CLIENTS:
             self.refused_clients += 1
             log.warning("TCP client %s refused: %d clients already", client.name, clients)
