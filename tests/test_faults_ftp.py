@@ -8,13 +8,14 @@ import struct
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.params import PARAMS
 from tests.mavlink_peer import gcs_peer
-from tests.sitl_process import wait_until
+from tests.sitl_process import SitlProcess, free_instance, wait_until
 from tests.test_mavproxy import MAVPROXY
 
 M = mavlink2
@@ -46,8 +47,14 @@ CASES = [
 ]
 
 
-def test_every_ftp_request_is_answered_once_at_once_as_px4_does(start_sitl):
-    sitl = start_sitl("--speedup", "4")
+@pytest.fixture(scope="module")
+def sitl() -> Iterator[SitlProcess]:
+    proc = SitlProcess(free_instance(), ["--speedup", "4"]).start()
+    yield proc
+    proc.stop()
+
+
+def test_every_ftp_request_is_answered_once_at_once_as_px4_does(sitl):
     with gcs_peer(sitl.ports) as gcs:
         for seq, ((opcode, data, size), (reply, error)) in enumerate(CASES, start=40):
             since = gcs.mark()
@@ -65,11 +72,10 @@ def test_every_ftp_request_is_answered_once_at_once_as_px4_does(start_sitl):
     assert sitl.alive
 
 
-def test_mavproxy_falls_back_from_ftp_to_the_parameter_protocol_at_once(start_sitl,
-                                                                        tmp_path):
+def test_mavproxy_falls_back_from_ftp_to_the_parameter_protocol_at_once(sitl, tmp_path):
     if not MAVPROXY.exists():
         pytest.skip("mavproxy.py not installed")
-    sitl = start_sitl("--speedup", "4")
+    start = len(sitl.output)
     # MAVProxy's default: parameters by FTP first (ArduPilot's @PARAM/param.pck)
     proc = subprocess.Popen([sys.executable, str(MAVPROXY), "--master",
                              f"tcp:127.0.0.1:{sitl.ports.tcp}", "--state-basedir",
@@ -89,6 +95,7 @@ def test_mavproxy_falls_back_from_ftp_to_the_parameter_protocol_at_once(start_si
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-    asked = [line for line in sitl.output if "FTP OpenFileRO '@PARAM/param.pck" in line]
+    asked = [line for line in sitl.output[start:]
+             if "FTP OpenFileRO '@PARAM/param.pck" in line]
     assert len(asked) == 1, asked  # one request, answered: no retry after a time-out
     assert "NAK (10,)" in asked[0]

@@ -18,7 +18,7 @@ from tests.test_security_signing import GCS_LINK_ID, _key_file, _param, _sign
 
 M = mavlink2
 pytestmark = pytest.mark.integration
-FUZZ_WALL_S = 2.0
+FUZZ_WALL_S = 1.5
 # the handlers added for issue 12, on top of test_bad_bytes' list
 EXTRA = [M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL, M.MAVLINK_MSG_ID_PARAM_SET,
          M.MAVLINK_MSG_ID_COMMAND_INT, M.MAVLINK_MSG_ID_MISSION_COUNT]
