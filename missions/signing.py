@@ -110,6 +110,7 @@ class SigningState:
         self._lock = threading.Lock()  # the GCS sends from several threads
         self._dirty = False
         self._saved_at = 0.0
+        self._save_failed = False
         self.counts = {"verified": 0, "bad_signature": 0, "replayed": 0, "stale_stream": 0,
                        "unsigned_passed": 0, "unsigned_refused": 0}
         if state_path is not None:
@@ -220,7 +221,10 @@ class SigningState:
             tmp.write_text(json.dumps(doc))
             os.replace(tmp, self.state_path)
         except OSError as exc:
-            log.error("cannot save the signing state to %s: %s", self.state_path, exc)
+            if not self._save_failed:  # once: this runs every second while frames arrive
+                log.error("cannot save the signing state to %s: %s (replays after a "
+                          "restart will not be recognised)", self.state_path, exc)
+            self._save_failed = True
 
 
 class _SharedSigning(M.MAVLinkSigning):
