@@ -24,6 +24,7 @@ from typing import IO
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from missions.mavlink_parse import start_datagram
 from missions.signing import SigningState
 
 M = mavlink2
@@ -103,8 +104,11 @@ class Connection:
         self.bad_messages = 0
         self.unsigned_messages = 0
         self.signing = _signing
+        self._sender: tuple[str, int] | None = None
         if self.signing is not None:
             self.signing.install(self.mav, SIGNING_LINK_ID)
+            if isinstance(self.mav_conn, mavutil.mavudp) and self.mav_conn.udp_server:
+                self.mav_conn.recv = self._udp_recv  # answer verified senders only
 
     def set_target(self, system_id: int, component_id: int) -> None:
         """Address the autopilot, and speak as part of its system (as companions do)."""
@@ -133,6 +137,23 @@ class Connection:
             if timeout_s > 0 and time.monotonic() >= deadline:
                 return None
 
+    def _udp_recv(self, n: int | None = None) -> bytes:
+        """mavutil's udpin recv, except that a sender becomes a destination only once a
+        verified frame came from it (``_recv_one``): mavutil sends to every address that
+        ever sent a datagram, so unsigned strangers would get the setpoints, and each
+        spoofed source address would cost one more send of every message. Each datagram
+        is parsed on its own, so a message is always that of the datagram's sender."""
+        mav = self.mav
+        if mav.buf_len() > 0 and mav.expected_length <= mav.buf_len():
+            return b""  # a whole frame of the last datagram is still to be parsed
+        try:
+            data, sender = self.mav_conn.port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            return b""
+        start_datagram(mav)
+        self._sender = sender
+        return data
+
     def _recv_one(self, timeout_s: float) -> mavlink2.MAVLink_message | None:
         try:
             if timeout_s <= 0.0:  # mavutil's timeout=0 returns before reading anything
@@ -147,6 +168,10 @@ class Connection:
         if msg.get_type() == "BAD_DATA":
             self.bad_messages += 1
             return None
+        if self.signing is not None and msg.get_signed() and self._sender is not None and \
+                isinstance(self.mav_conn, mavutil.mavudp):
+            self.mav_conn.clients.add(self._sender)
+            self.mav_conn.clients_last_alive[self._sender] = time.time()
         if self.tlog:
             self.tlog.write(msg.get_msgbuf())
         return msg

@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.transport import Transport, open_transport
+from gcs.transport import Transport, UdpListen, open_transport
 from gcs.urls import Endpoint
+from missions.mavlink_parse import start_datagram
 from missions.signing import SigningState
 
 M = mavlink2
@@ -171,8 +172,8 @@ class Link:
                         self._broken(str(exc) or type(exc).__name__)
                 next_open = time.monotonic() + REOPEN_INTERVAL_S
                 continue
-            if data:
-                self._dispatch(data)
+            if data and self._dispatch(data, datagram=isinstance(transport, UdpListen)):
+                transport.accept_peer()
             self._tick()
 
     def _tick(self) -> None:
@@ -182,14 +183,19 @@ class Link:
             except Exception:  # a broken timer must not stop the link
                 log.exception("tick callback failed")
 
-    def _dispatch(self, data: bytes) -> None:
+    def _dispatch(self, data: bytes, *, datagram: bool = False) -> bool:
+        """Parse and hand out; True if the data held a valid (with signing: verified)
+        message."""
+        if datagram:
+            start_datagram(self.mav)
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # garbage on the wire: drop the buffer, keep listening
             self._bad += 1
             self.mav.buf = bytearray()
             self.mav.buf_index = 0
-            return
+            return False
+        valid = False
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 self._bad += 1
@@ -198,8 +204,10 @@ class Link:
                 self.unsigned += 1  # the spec's unsigned exceptions: shown nowhere, acted on
                 continue            # by nobody (a spoofed HEARTBEAT would be the vehicle's)
             self._received += 1
+            valid = True
             for callback in self._subscribers:
                 try:
                     callback(msg)
                 except Exception:
                     log.exception("subscriber failed on %s", msg.get_type())
+        return valid

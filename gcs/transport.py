@@ -2,6 +2,9 @@
 
 Each has ``recv(timeout_s) -> bytes`` (b"" when nothing came) and ``send(data)``; they
 raise ``OSError`` when the link is broken, so that the link thread can reopen it.
+``accept_peer()`` is called by the link after the last datagram held a valid message
+(a verified one when signing is on): only then does a UDP listener answer its sender,
+so one stray or hostile datagram cannot take the GCS's commands away from the vehicle.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ class Transport(Protocol):
 
     def recv(self, timeout_s: float) -> bytes: ...
     def send(self, data: bytes) -> None: ...
+    def accept_peer(self) -> None: ...
     def close(self) -> None: ...
 
 
@@ -35,6 +39,7 @@ class UdpListen:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.peer: tuple[str, int] | None = None
+        self._sender: tuple[str, int] | None = None
         self.description = f"UDP listening on {host}:{port}"
 
     def recv(self, timeout_s: float) -> bytes:
@@ -45,8 +50,12 @@ class UdpListen:
             data, addr = self.sock.recvfrom(65535)
         except ConnectionRefusedError:  # ICMP from an earlier send: the peer went away
             return b""
-        self.peer = addr
+        self._sender = addr
         return data
+
+    def accept_peer(self) -> None:
+        if self._sender is not None:
+            self.peer = self._sender
 
     def send(self, data: bytes) -> None:
         if self.peer is not None:
@@ -66,12 +75,11 @@ class UdpSend(UdpListen):
         self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else host, 0))
         self.target = (host, port)
         self.peer = self.target
+        self._sender = None
         self.description = f"UDP to {host}:{port}"
 
-    def recv(self, timeout_s: float) -> bytes:
-        data = super().recv(timeout_s)
-        self.peer = self.target
-        return data
+    def accept_peer(self) -> None:
+        pass  # always the configured target
 
 
 class TcpClient:
@@ -91,6 +99,9 @@ class TcpClient:
 
     def send(self, data: bytes) -> None:
         self.sock.sendall(data)
+
+    def accept_peer(self) -> None:
+        pass
 
     def close(self) -> None:
         self.sock.close()
@@ -117,6 +128,9 @@ class SerialPort:
 
     def send(self, data: bytes) -> None:
         self.port.write(data)
+
+    def accept_peer(self) -> None:
+        pass
 
     def close(self) -> None:
         self.port.close()

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from missions.mavlink_parse import start_datagram
 from missions.signing import SigningState
 
 _RECV_BYTES = 65535
@@ -156,6 +157,7 @@ class UdpLink(Link):
             except OSError:
                 self.stats.rx_bad += 1
                 break
+            start_datagram(self.mav)
             msgs = self._parse(data)
             if msgs:
                 self.remote = addr

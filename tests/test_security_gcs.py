@@ -196,3 +196,57 @@ def test_the_gcs_process_refuses_foreign_origins(tmp_path):
     finally:
         stop_process(proc)
     assert any("refused" in line for line in lines)
+
+
+def test_a_stray_or_unsigned_datagram_does_not_take_the_gcs_udp_link():
+    """The GCS listens on UDP and answers its sender: only after a verified message."""
+    import os
+
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from gcs.link import Link
+    from gcs.urls import parse_url
+    from missions.signing import SigningState
+
+    key = os.urandom(32)
+    port = _free_udp_port()
+    link = Link(parse_url(f"udpin://127.0.0.1:{port}"), signing=SigningState(key)).start()
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for sock in (vehicle, attacker):
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(0.5)
+    try:
+        codec = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        SigningState(key).install(codec, link_id=0)
+        beat = mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
+
+        def heard() -> bool:  # the link binds its port in its own thread: say it again
+            vehicle.sendto(beat.pack(codec), ("127.0.0.1", port))
+            return link.status.received >= 1
+        wait_until("the vehicle heard", heard, timeout_s=10)
+        unsigned = mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(
+            mavlink2.MAVLink(None, srcSystem=1, srcComponent=1))
+        for data in (b"\xfd garbage", unsigned):
+            attacker.sendto(data, ("127.0.0.1", port))
+        wait_until("the attacker's datagrams read", lambda: link.unsigned >= 1, timeout_s=10)
+        for sock in (vehicle, attacker):  # drain the GCS's own heartbeats so far
+            with contextlib.suppress(TimeoutError):
+                while sock.recv(65535):
+                    pass
+        assert link.send(mavlink2.MAVLink_command_long_message(
+            1, 1, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
+        vehicle.settimeout(5.0)
+        assert vehicle.recv(65535)  # the command went to the vehicle
+        with pytest.raises(TimeoutError):
+            attacker.recv(65535)
+    finally:
+        link.stop()
+        vehicle.close()
+        attacker.close()
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

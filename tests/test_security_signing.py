@@ -210,3 +210,46 @@ def test_signed_ground_station_and_companion_fly_a_signed_vehicle(tmp_path):
             stop_process(proc)
         sitl.stop()
     assert not [line for line in sitl.output if "Traceback" in line]
+
+
+def test_the_companion_answers_verified_senders_only():
+    """mavutil's udpin sends to every address that ever sent it a datagram; with
+    signing on, the companion's connection sends only to senders of verified frames."""
+    import companion.connection as connection
+
+    key = os.urandom(32)
+    port = _free_udp_port()
+    connection.configure_signing(SigningState(key))
+    try:
+        conn = connection.Connection(f"udpin://127.0.0.1:{port}")
+    finally:
+        connection.configure_signing(None)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for sock in (vehicle, attacker):
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(0.5)
+    try:
+        beat = M.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
+        signed = _frame(beat, key=key, source=(1, 1))
+        two = signed + _frame(beat, key=key, source=(1, 1))
+        vehicle.sendto(two, ("127.0.0.1", port))  # two frames in one datagram,
+        attacker.sendto(_frame(beat, key=None, source=(1, 1)), ("127.0.0.1", port))
+        attacker.sendto(b"\xfd\x09garbage", ("127.0.0.1", port))  # then a stranger's
+        got = [conn.recv(1.0) for _ in range(4)]
+        assert [m is not None and m.get_signed() for m in got] == [True, True, False, False]
+        assert conn.unsigned_messages == 1
+        conn.heartbeat()
+        assert vehicle.recv(65535)
+        with pytest.raises(TimeoutError):
+            attacker.recv(65535)
+    finally:
+        conn.close()
+        vehicle.close()
+        attacker.close()
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
