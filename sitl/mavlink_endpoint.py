@@ -378,7 +378,13 @@ class Endpoint:
     def _cmd_set_home(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         if msg.param1 == 1.0:
             return self.ap.set_home(self.ap.est.pos_enu_m)
-        return self.ap.set_home(self._command_position(msg))
+        home = self._command_position(msg)
+        # the geofence is drawn around home: a home outside it would move the fence
+        # (and the return point) wherever a peer likes
+        reason = self.ap.fence_violation(home)
+        if reason is not None:
+            return Outcome(Result.DENIED, f"Home outside the geofence: {reason}")
+        return self.ap.set_home(home)
 
     def _cmd_change_speed(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         speed = msg.param2

@@ -151,10 +151,13 @@ def test_reposition_keeps_altitude_when_none_is_given_and_never_targets_the_grou
         assert _reposition(v, _north(lat, 3.0), lon, target_alt).result == \
             M.MAV_RESULT_DENIED
         assert "ground" in v.gcs.wait_text("Reposition denied", since=since)
-    # far away: outside GF_MAX_HOR_DIST
+    # far away: outside GF_MAX_HOR_DIST; nor may home (the fence's centre) move there
     since = v.gcs.mark()
     assert _reposition(v, _north(lat, 500.0), lon, math.nan).result == M.MAV_RESULT_DENIED
     assert "home" in v.gcs.wait_text("Reposition denied", since=since)
+    assert v.gcs.command(M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, _north(lat, 500.0), lon,
+                         alt).result == M.MAV_RESULT_DENIED
+    assert _reposition(v, _north(lat, 500.0), lon, math.nan).result == M.MAV_RESULT_DENIED
     positions, _ = v.track(2.0)
     assert np.abs(positions - here).max() < 0.05
     # COMMAND_INT with x/y unset (INT32_MAX) and a relative altitude: climbs on the spot
