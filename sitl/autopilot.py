@@ -347,12 +347,19 @@ class Autopilot:
         return ACCEPTED
 
     def _ground_too_close(self, start: np.ndarray, end: np.ndarray) -> str | None:
+        """Why the target, or the path to it, is too near the ground (None: clear). The
+        path may stay as low as the start (a vehicle low over a pad may still climb
+        away), never lower."""
+        def clearance(p: np.ndarray) -> float:
+            return float(p[2]) - float(self.vehicle.ground_height_m(float(p[0]), float(p[1])))
+        if clearance(end) < REPOSITION_CLEARANCE_M:
+            return f"target {clearance(end):.1f} m above the ground"
+        floor = min(REPOSITION_CLEARANCE_M, clearance(start))
         length = float(np.linalg.norm(end - start))
         for f in np.linspace(0.0, 1.0, max(2, min(200, int(length / 0.25) + 2))):
-            p = start + f * (end - start)
-            ground = float(self.vehicle.ground_height_m(float(p[0]), float(p[1])))
-            if p[2] < ground + REPOSITION_CLEARANCE_M:
-                return f"{p[2] - ground:.1f} m above the ground"
+            height = clearance(start + f * (end - start))
+            if height < floor - 1e-9:
+                return f"path {height:.1f} m above the ground"
         return None
 
     # --- geofence --------------------------------------------------------------------
