@@ -29,9 +29,11 @@ from gcs.panels import ERROR_WINDOW_S, Actions, Panels
 from gcs.scene import Scene, Waypoint
 from gcs.urls import Endpoint
 from gcs.vehicle_state import VehicleState
+from gcs.web_guard import WebGuard
 from missions.frames import GeodeticOrigin
-from missions.mission import Mission
+from missions.mission import Mission, MissionError
 from missions.plan_file import dump_plan
+from missions.signing import SigningState
 from missions.world import World
 
 M = mavlink2
@@ -50,6 +52,7 @@ class Options:
     camera_port: int | None = None
     initial_plan: Path | None = None
     upload_initial: bool = False
+    signing: SigningState | None = None
 
 
 def _announce_transfer(status: TransferStatus) -> None:
@@ -64,8 +67,10 @@ class GroundStation:
         self.options = options
         self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False,
                                         label="Power-line inspection GCS")
+        # before any page can connect: only our own origin, only bounded uploads
+        self.web_guard = WebGuard(self.server, extra_hosts=(options.host,))
         self.state = VehicleState(options.origin)
-        self.link = Link(options.endpoint)
+        self.link = Link(options.endpoint, signing=options.signing)
         self.missions = MissionClient(self.link.send)
         self.commands = CommandClient(self.link.send)
         for subscriber in (self.state.handle, self.missions.handle, self.commands.handle):
@@ -132,6 +137,7 @@ class GroundStation:
         tick = 0
         while not self._stop.is_set():
             started = time.monotonic()
+            self.web_guard.expire()
             try:
                 self.draw(tick)
             except Exception:  # a drawing bug must not take the link down with it
@@ -291,7 +297,12 @@ class GroundStation:
         if mission is None:
             self.editor.fail("Nothing to upload: load a mission first.")
             return
-        if not self.missions.upload(mission):
+        try:
+            started = self.missions.upload(mission)
+        except MissionError as exc:  # outside the GCS's fixed envelope
+            self.editor.fail(f"Not uploaded: {exc}")
+            return
+        if not started:
             self.editor.fail("A mission transfer is already running.")
 
     def download(self) -> None:

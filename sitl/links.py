@@ -5,6 +5,12 @@ own telemetry stream schedule, as each PX4 mavlink instance does. Bad bytes are
 counted and dropped by the parser (robust parsing); a socket error never propagates,
 and neither does a message that cannot be encoded (a value out of its field's range):
 it is counted, logged once per message type, and not sent.
+
+A link that closes (peer gone, socket error, a client too slow to read) only stops its
+I/O: its descriptor stays open until the server has unregistered it and calls
+``release()``. Otherwise the kernel hands the same descriptor number to the next
+accepted client while the selector still holds the old one (the crash of a client that
+reconnects at once).
 """
 
 from __future__ import annotations
@@ -14,10 +20,12 @@ import errno
 import logging
 import socket
 import struct
-import time
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from missions.mavlink_parse import start_datagram
+from missions.signing import SigningState
 
 _RECV_BYTES = 65535
 log = logging.getLogger("sitl.links")
@@ -27,6 +35,7 @@ log = logging.getLogger("sitl.links")
 class LinkStats:
     rx_messages: int = 0
     rx_bad: int = 0
+    rx_unsigned: int = 0
     tx_messages: int = 0
     tx_errors: int = 0
     encode_errors: int = 0
@@ -42,22 +51,16 @@ class Link:
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self.closed = False
+        self.signing: SigningState | None = None
         self._unencodable: set[str] = set()
 
-    def enable_signing(self, secret_key: bytes, link_id: int) -> None:
-        """MAVLink 2 signing: sign everything sent, accept only correctly signed input.
-
-        Timestamps are pymavlink's (wall clock since 2015, 10 us units): replay
-        protection needs real time, whatever the simulation's speed-up.
-        """
-        if len(secret_key) != 32:
-            raise ValueError("a MAVLink signing key is 32 bytes")
-        epoch_2015 = 1420070400
-        self.mav.signing.secret_key = secret_key
-        self.mav.signing.sign_outgoing = True
-        self.mav.signing.link_id = link_id
-        self.mav.signing.allow_unsigned_callback = None
-        self.mav.signing.timestamp = int((time.time() - epoch_2015) * 1e5)
+    def enable_signing(self, state: SigningState, link_id: int) -> None:
+        """MAVLink 2 signing (``missions.signing``): sign everything sent; of what
+        arrives, act only on frames whose signature verifies. The unsigned HEARTBEAT and
+        RADIO_STATUS the spec lets through the parser are counted and dropped here: an
+        unsigned peer must not teach a route, a UDP reply address or a live GCS."""
+        state.install(self.mav, link_id)
+        self.signing = state
 
     def fileno(self) -> int:
         raise NotImplementedError
@@ -100,12 +103,19 @@ class Link:
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.stats.rx_bad += 1
+            elif self.signing is not None and not m.get_signed():
+                self.stats.rx_unsigned += 1
             else:  # unknown message ids are kept: they are still routed to other links
                 good.append(m)
         self.stats.rx_messages += len(good)
         return good
 
     def close(self) -> None:
+        """Stop all I/O on this link; the descriptor is kept until release()."""
+        self.closed = True
+
+    def release(self) -> None:
+        """Free the OS resources (after the server unregistered the link)."""
         self.closed = True
 
 
@@ -129,12 +139,16 @@ class UdpLink(Link):
         return self.sock.fileno()
 
     def _write(self, data: bytes) -> None:
+        if self.closed:
+            return
         # nobody listening yet is normal for UDP to a GCS that is not running
         with contextlib.suppress(ConnectionRefusedError):
             self.sock.sendto(data, self.remote)
 
     def read(self) -> list[mavlink2.MAVLink_message]:
         out: list[mavlink2.MAVLink_message] = []
+        if self.closed:
+            return out
         for _ in range(64):  # bounded, so one flooding peer cannot starve the loop
             try:
                 data, addr = self.sock.recvfrom(_RECV_BYTES)
@@ -143,14 +157,15 @@ class UdpLink(Link):
             except OSError:
                 self.stats.rx_bad += 1
                 break
+            start_datagram(self.mav)
             msgs = self._parse(data)
             if msgs:
                 self.remote = addr
             out.extend(msgs)
         return out
 
-    def close(self) -> None:
-        super().close()
+    def release(self) -> None:
+        super().release()
         self.sock.close()
 
 
@@ -177,6 +192,8 @@ class TcpClientLink(Link):
         self.flush()
 
     def flush(self) -> None:
+        if self.closed or not self._pending:
+            return
         try:
             sent = self.sock.send(self._pending)
             del self._pending[:sent]
@@ -187,6 +204,8 @@ class TcpClientLink(Link):
                 self.close()
 
     def read(self) -> list[mavlink2.MAVLink_message]:
+        if self.closed:
+            return []
         try:
             data = self.sock.recv(_RECV_BYTES)
         except (BlockingIOError, InterruptedError):
@@ -202,7 +221,13 @@ class TcpClientLink(Link):
     def close(self) -> None:
         if not self.closed:
             super().close()
-            self.sock.close()
+            self._pending.clear()
+            with contextlib.suppress(OSError):  # tell the peer now; the fd stays reserved
+                self.sock.shutdown(socket.SHUT_RDWR)
+
+    def release(self) -> None:
+        super().release()
+        self.sock.close()
 
 
 class TcpServer:
@@ -212,7 +237,7 @@ class TcpServer:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind(bind)
-        self.sock.listen(8)
+        self.sock.listen(32)
         self.sock.setblocking(False)
         self.bind_addr = bind
         self.system_id = system_id
