@@ -1,4 +1,8 @@
-"""Randomised Scenario 2 campaigns through the lockstep runner, and the paper's Table 3.
+"""Seeded flight campaigns through the lockstep runner, and the paper's Table 3.
+
+``python -m lockstep.campaign FILE.toml`` flies a campaign file (scenario, controller,
+randomised quantities; ``lockstep.campaigns``, docs/campaigns.md) on a process pool or
+Dask, resumably, into ``runs/<name>/``. Without a file, the built-in campaign below.
 
 ``python -m lockstep.campaign --objects 200 --clean 200`` flies runs whose object kind,
 size, colour and position, lighting, image noise, wind and GPS noise are drawn from the
@@ -37,6 +41,9 @@ import numpy as np
 
 from companion.inspection import InspectionConfig
 from companion.metrics import back_on_track_s
+from lockstep.campaigns.engines import ENGINES, default_workers
+from lockstep.campaigns.run import replay, run_campaign
+from lockstep.campaigns.spec import CampaignError, load_campaign
 from lockstep.runner import RunResult, fly_finite_time
 from lockstep.scenes import scene_from_world
 from missions.plan_file import load_plan
@@ -244,27 +251,80 @@ def table3(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--objects", type=int, default=200)
-    parser.add_argument("--clean", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=2026)
-    parser.add_argument("--table3", action="store_true", help="the paper's ten runs instead")
-    parser.add_argument("--perception", choices=("vision", "oracle"), default="vision",
-                        help="camera + vision (default), or the world's ground truth")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("runs"))
+    parser = argparse.ArgumentParser(
+        description="Seeded flight campaigns: from a campaign file (see docs/campaigns.md), "
+                    "or the built-in Scenario 2 campaign / the paper's Table 3.")
+    parser.add_argument("file", nargs="?", type=Path,
+                        help="campaign file (TOML); without it, the built-in campaign")
+    parser.add_argument("--out", type=Path, default=Path("runs"),
+                        help="results go to OUT/<campaign name>/ (default runs)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="worker processes (default: all cores)")
+    file_group = parser.add_argument_group("campaign files")
+    file_group.add_argument("--flights", type=int, default=None,
+                            help="number of seeds to fly (overrides the file's flights)")
+    file_group.add_argument("--engine", choices=ENGINES, default="process",
+                            help="process: a local process pool (default); dask: Dask "
+                                 "distributed, a LocalCluster unless --scheduler")
+    file_group.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+                            help="an existing Dask scheduler (with --engine dask)")
+    file_group.add_argument("--replay", type=int, default=None, metavar="SEED",
+                            help="fly this seed again with full telemetry into "
+                                 "OUT/<name>/replay/seed-SEED/")
+    file_group.add_argument("--frames", action="store_true",
+                            help="with --replay: also save the camera frames (PNG)")
+    file_group.add_argument("--quiet", action="store_true", help="no progress line")
+    builtin = parser.add_argument_group("the built-in Scenario 2 campaign (without a file)")
+    builtin.add_argument("--objects", type=int, default=None, help="runs with an object (200)")
+    builtin.add_argument("--clean", type=int, default=None, help="runs without (200)")
+    builtin.add_argument("--seed", type=int, default=2026)
+    builtin.add_argument("--table3", action="store_true", help="the paper's ten runs instead")
+    builtin.add_argument("--perception", choices=("vision", "oracle"), default="vision",
+                         help="camera + vision (default), or the world's ground truth")
     args = parser.parse_args(argv)
-    name = "table3" if args.table3 else f"campaign-{args.seed}-{args.objects}-{args.clean}"
+    if args.workers is not None and args.workers < 1:
+        parser.error("--workers must be at least 1")
+    if args.file is not None:
+        if args.objects is not None or args.clean is not None or args.table3:
+            parser.error("--objects, --clean and --table3 are for the built-in campaign")
+        try:
+            return _file_main(args)
+        except CampaignError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    if args.engine != "process" or args.scheduler or args.replay is not None or args.flights:
+        parser.error("--engine, --scheduler, --replay and --flights need a campaign file")
+    objects = 200 if args.objects is None else args.objects
+    clean = 200 if args.clean is None else args.clean
+    name = "table3" if args.table3 else f"campaign-{args.seed}-{objects}-{clean}"
     out = args.out / f"{name}-{args.perception}"
     out.mkdir(parents=True, exist_ok=True)
-    specs = table3_specs() if args.table3 else draw_specs(args.objects, args.clean, args.seed)
-    rows = fly_all(specs, args.perception, args.workers)
+    specs = table3_specs() if args.table3 else draw_specs(objects, clean, args.seed)
+    rows = fly_all(specs, args.perception, args.workers or default_workers())
     write_csv(rows, out / "runs.csv")
     text = table3(rows) if args.table3 else campaign_summary(rows)
     (out / ("table3.md" if args.table3 else "summary.md")).write_text(text + "\n")
     print(text)
     print(f"\nwrote {out}")
     return 0
+
+
+def _file_main(args: argparse.Namespace) -> int:
+    campaign = load_campaign(args.file)
+    if args.flights is not None:
+        campaign = campaign.with_flights(args.flights)
+    folder = args.out / campaign.name
+    if args.replay is not None:
+        target = replay(campaign, folder, args.replay, frames=args.frames)
+        print(f"wrote {target}")
+        return 0
+    if args.frames:
+        raise CampaignError("--frames goes with --replay SEED")
+    rows = run_campaign(campaign, folder, engine=args.engine, workers=args.workers,
+                        scheduler=args.scheduler, quiet=args.quiet)
+    print((folder / "summary.md").read_text())
+    print(f"wrote {folder} ({len(rows)} rows)")
+    return 0 if len(rows) == campaign.flights else 1
 
 
 if __name__ == "__main__":

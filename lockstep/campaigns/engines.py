@@ -1,0 +1,119 @@
+"""Where flights run: in this process, a local process pool, or a Dask cluster.
+
+Every engine calls ``lockstep.campaigns.flight.fly_seed(campaign, seed)`` and yields the
+rows as flights end (in any order: the store sorts by seed). At most a few flights per
+worker are queued at a time, so a million-flight campaign holds little in memory and a
+kill loses only what was queued or in progress.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import threading
+import time
+from collections.abc import Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from lockstep.campaigns.flight import fly_seed
+from lockstep.campaigns.spec import Campaign
+
+ENGINES = ("process", "dask")
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def run_flights(campaign: Campaign, seeds: Iterable[int], *, engine: str = "process",
+                workers: int | None = None, scheduler: str | None = None,
+                ) -> Iterator[dict[str, Any]]:
+    seeds = list(seeds)
+    if not seeds:
+        return iter(())
+    if engine == "dask":
+        return _dask(campaign, seeds, workers, scheduler)
+    if engine != "process":
+        raise ValueError(f"unknown engine {engine!r}; have {ENGINES}")
+    if scheduler is not None:
+        raise ValueError("--scheduler is for --engine dask")
+    workers = workers or default_workers()
+    if workers == 1:
+        return (fly_seed(campaign, s) for s in seeds)
+    return _pool(campaign, seeds, workers)
+
+
+def _watch_parent(parent_pid: int) -> None:
+    """Pool worker initialiser: exit when the campaign process is gone (even by SIGKILL).
+
+    A pool worker blocks on its task queue, which it holds both ends of, so it would
+    never see the parent die and would stay an orphan, flying on for nobody.
+    """
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
+def _pool(campaign: Campaign, seeds: list[int], workers: int) -> Iterator[dict[str, Any]]:
+    # spawn, not fork: a clean interpreter per worker (no copied threads or locks), and
+    # the same start as a Dask worker's.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                             initializer=_watch_parent, initargs=(os.getpid(),)) as pool:
+        pending: set[Future] = set()
+        queue = iter(seeds)
+        for seed in queue:
+            pending.add(pool.submit(fly_seed, campaign, seed))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
+                seed = next(queue, None)
+                if seed is not None:
+                    pending.add(pool.submit(fly_seed, campaign, seed))
+
+
+def _dask(campaign: Campaign, seeds: list[int], workers: int | None,
+          scheduler: str | None) -> Iterator[dict[str, Any]]:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError as e:
+        raise RuntimeError("--engine dask needs Dask: pip install 'powerline-inspect[dask]' "
+                           "(or 'dask[distributed]')") from e
+    cluster = None
+    if scheduler is None:
+        # Everything on loopback, no dashboard: nothing listens beyond this machine.
+        cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1,
+                               processes=True, host="127.0.0.1", dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        nworkers = max(1, len(client.scheduler_info().get("workers", {})), workers or 0)
+        shared = client.scatter(campaign, broadcast=True)
+        queue = iter(seeds)
+        futures = as_completed()
+        for seed in queue:
+            futures.add(client.submit(fly_seed, shared, seed, pure=False))
+            if futures.count() >= 2 * nworkers:
+                break
+        for future in futures:
+            row = future.result()
+            future.release()
+            yield row
+            seed = next(queue, None)
+            if seed is not None:
+                futures.add(client.submit(fly_seed, shared, seed, pure=False))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,229 @@
+"""One campaign flight from its seed: build the world and parameters, fly, measure one row.
+
+``fly_seed(campaign, seed)`` is what every engine runs (a top-level function of plain
+picklable arguments, so a process pool and a Dask worker run it alike). The row holds
+no wall-clock value except ``duration_s`` (see ``comparable``), so the same seed gives
+the same row whichever engine, process or machine flew it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.inspection import InspectionConfig
+from companion.metrics import back_on_track_s
+from lockstep.campaigns.spec import Campaign
+from lockstep.runner import RunResult, fly_auto_mission, fly_finite_time
+from lockstep.scenes import scene_from_world
+from missions.plan_file import parse_plan
+from missions.world import World, conductor_point_at, conductor_points_enu, parse_world
+
+COLOURS = {"vegetation": (52, 96, 38), "debris": (96, 84, 70), "plastic_bag": (228, 228, 236),
+           "kite": (210, 40, 40), "bird_nest": (120, 92, 60)}
+WALL_CLOCK_COLUMNS = ("duration_s",)  # the only columns allowed to differ between reruns
+STATUSES = ("completed", "incomplete", "error")
+AXES = "xyz"
+
+
+def comparable(row: dict[str, Any]) -> dict[str, Any]:
+    """The row without its wall-clock columns: what must be equal for the same seed."""
+    return {k: v for k, v in row.items() if k not in WALL_CLOCK_COLUMNS}
+
+
+def build_world(campaign: Campaign, seed: int, inputs: dict[str, Any]) -> World:
+    """The campaign's world with this flight's object and image conditions."""
+    world = parse_world(campaign.world_text, source=f"{campaign.name} world")
+    world = dataclasses.replace(world, seed=seed)
+    object_keys = {"object_kind", "object_size_m", "object_along_m"}
+    if object_keys & set(inputs):
+        kind = inputs.get("object_kind")
+        if kind == "none":
+            world = dataclasses.replace(world, objects=())
+        else:
+            on_line = [o for o in world.objects if o.on_line]
+            if not on_line:
+                raise ValueError("object quantities need a world with an object on a conductor "
+                                 "(the template)")
+            template = on_line[0]
+            conductor = world.conductors[template.conductor or 0]
+            along = float(inputs.get("object_along_m", template.distance_m))
+            if not 0.0 <= along <= conductor.horizontal_length_m:
+                raise ValueError(f"object_along_m {along:g} outside the conductor "
+                                 f"[0, {conductor.horizontal_length_m:g}] m")
+            # Keep the template's height above its conductor point at the new distance.
+            rise = template.position_m[2] - conductor_point_at(conductor,
+                                                               template.distance_m)[2]
+            point = conductor_point_at(conductor, along)
+            kind = kind or template.kind
+            obj = dataclasses.replace(
+                template, kind=kind, colour_rgb=COLOURS.get(kind, template.colour_rgb),
+                size_m=float(inputs.get("object_size_m", template.size_m)),
+                position_m=(float(point[0]), float(point[1]), float(point[2] + rise)),
+                distance_m=along)
+            world = dataclasses.replace(world, objects=(obj,))
+    light = {k: float(inputs[q]) for q, k in (("brightness", "brightness"),
+                                               ("noise_std", "noise_std"),
+                                               ("blur_px", "motion_blur_px")) if q in inputs}
+    if light:
+        world = dataclasses.replace(world, lighting=dataclasses.replace(world.lighting, **light))
+    return world
+
+
+def flight_params(campaign: Campaign, seed: int, inputs: dict[str, Any]) -> dict[str, float]:
+    params: dict[str, float] = {"SIM_SEED": seed % (2**31 - 1), **campaign.params}
+    params.update({k: v for k, v in inputs.items() if k.isupper()})  # parameters by name
+    if "wind_speed_m_s" in inputs:
+        speed = float(inputs["wind_speed_m_s"])
+        direction = float(inputs.get("wind_dir_rad", 0.0))
+        params["SIM_WIND_E"] = speed * math.cos(direction)
+        params["SIM_WIND_N"] = speed * math.sin(direction)
+    return params
+
+
+def fly_seed(campaign: Campaign, seed: int, *, replay_dir: Path | None = None,
+             frames: bool = False) -> dict[str, Any]:
+    """Fly one flight and return its row; an exception becomes a row with status 'error'."""
+    started = time.perf_counter()
+    inputs = campaign.inputs(seed)
+    row: dict[str, Any] = {"seed": seed, "status": "error", **inputs}
+    try:
+        row.update(_fly(campaign, seed, inputs, replay_dir, frames))
+    except Exception as e:  # a flight that cannot be flown is recorded, never hidden
+        row["status"] = "error"
+        row["error"] = f"{type(e).__name__}: {e}"
+        if replay_dir is not None:
+            replay_dir.mkdir(parents=True, exist_ok=True)
+            (replay_dir / "error.txt").write_text(traceback.format_exc())
+    row["duration_s"] = round(time.perf_counter() - started, 3)
+    return row
+
+
+def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path | None,
+         frames: bool) -> dict[str, Any]:
+    world = build_world(campaign, seed, inputs)
+    params = flight_params(campaign, seed, inputs)
+    mission = parse_plan(campaign.plan_text, source=f"{campaign.name} plan")
+    scene = scene_from_world(world)
+    run_dir = replay_dir / "telemetry" if replay_dir is not None else None
+    protocol = InspectionConfig()
+    if campaign.controller == "cascade":
+        result = fly_auto_mission(mission, scene, params=params, max_time_s=campaign.max_time_s,
+                                  run_dir=run_dir)
+    else:
+        perception = _perception(campaign.perception, world)
+        if frames and replay_dir is not None:
+            perception = _saving_frames(perception, world, replay_dir / "frames")
+        result = fly_finite_time(mission, scene, params=params, perception=perception,
+                                 protocol=protocol if perception else None,
+                                 max_time_s=campaign.max_time_s, run_dir=run_dir)
+    return measure(result, world, protocol)
+
+
+def _perception(kind: str, world: World) -> Any:
+    if kind == "oracle":
+        from lockstep.oracle import oracle_perception
+        return oracle_perception(world)
+    if kind == "vision":
+        from lockstep.camera_perception import camera_perception
+        return camera_perception(world)
+    return None
+
+
+def _saving_frames(perception: Any, world: World, folder: Path) -> Any:
+    """The same perception, with each frame also rendered (again) and saved as PNG."""
+    import cv2
+
+    from sitl.render import Renderer
+
+    if perception is None:
+        raise ValueError("camera frames need perception 'oracle' or 'vision' (the camera "
+                         "is not in the loop otherwise)")
+    folder.mkdir(parents=True, exist_ok=True)
+    renderer = Renderer(world)
+    frame_id = 0
+
+    def perceive(ap: Any) -> Any:
+        nonlocal frame_id
+        truth = ap.vehicle.truth()
+        image = renderer.render(truth.pos_enu_m, truth.q_wxyz, frame_id=frame_id,
+                                time_s=ap.time_s, with_truth=False).image
+        cv2.imwrite(str(folder / f"{frame_id:06d}.png"), image)
+        frame_id += 1
+        return perception(ap)
+
+    return perceive
+
+
+def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict[str, Any]:
+    """The row's metrics from a flown result, against the world's truth."""
+    m = result.metrics
+    rows = result.rows
+    out: dict[str, Any] = {
+        "status": "completed" if result.landed and result.disarmed else "incomplete",
+        "landed": bool(result.landed), "disarmed": bool(result.disarmed),
+        "flight_time_s": float(rows[-1]["time_s"]) if rows else 0.0,
+        "inspect_samples": int(m.get("samples", 0)),
+    }
+    for axis in AXES:
+        a = m.get(axis, {})
+        out[f"rmse_{axis}_m"] = _num(a.get("rmse_m"))
+        out[f"max_abs_err_{axis}_m"] = _num(a.get("max_abs_m"))
+        out[f"max_abs_v_{axis}_m_s"] = _num(a.get("max_abs_speed_m_s"))
+    out["speed_limit_respected"] = bool(m.get("speed_limit_respected", False))
+    thrust = [r["thrust"] for r in rows if "thrust" in r]
+    out["mean_thrust"] = _num(float(np.mean(thrust)) if thrust else None)
+    out["min_clearance_est_m"] = _num(min_clearance_m(rows, world))
+    inspection = result.inspection
+    if inspection is not None:
+        approached = [text for _, text in result.events if text.endswith(": APPROACH")]
+        out["triggered"] = bool(approached)
+        out["captures"] = len(inspection.captures)
+        out["objects"] = len(world.objects)
+        if world.objects and inspection.hover_log:
+            target = np.array(world.objects[0].position_m) + np.array(protocol.hover_offset_m)
+            hover = np.mean([p for _, p in inspection.hover_log], axis=0)
+            out.update({f"hover_{a}_m": float(hover[i]) for i, a in enumerate(AXES)})
+            out["hover_error_m"] = float(np.linalg.norm(hover - target))
+        back = back_on_track_s(result.events)
+        after = [r for r in rows if back is not None and r["time_s"] >= back and
+                 r["phase"] == "inspect"]
+        for axis in AXES:
+            err = np.array([r[f"err_{axis}"] for r in after])
+            out[f"rmse_after_object_{axis}_m"] = _num(float(np.sqrt(np.mean(err**2)))
+                                                      if err.size else None)
+    return out
+
+
+def min_clearance_m(rows: list[dict[str, Any]], world: World) -> float | None:
+    """Smallest distance of the estimated position (armed rows) to any conductor."""
+    pos = np.array([(r["pos_x"], r["pos_y"], r["pos_z"]) for r in rows if r.get("armed")],
+                   dtype=float).reshape(-1, 3)
+    if not world.conductors or not pos.size:
+        return None
+    best = math.inf
+    for conductor in world.conductors:
+        pts = conductor_points_enu(conductor, 200)
+        a, b = pts[:-1], pts[1:]
+        ab = b - a
+        # Every position against every segment of the sagged polyline, in chunks.
+        for chunk in np.array_split(pos, max(1, len(pos) // 2000)):
+            ap = chunk[:, None, :] - a[None]
+            t = np.clip(np.einsum("psk,sk->ps", ap, ab) / np.einsum("sk,sk->s", ab, ab),
+                        0.0, 1.0)
+            d = np.linalg.norm(ap - t[..., None] * ab[None], axis=2)
+            best = min(best, float(d.min()))
+    return best
+
+
+def _num(x: Any) -> float | None:
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
