@@ -35,6 +35,8 @@ class ResultStore:
     def open(self) -> None:
         """Create the folder, or check that it holds this campaign."""
         self.rows_dir.mkdir(parents=True, exist_ok=True)
+        for stale in self.rows_dir.glob(".*.tmp"):  # a row being written when killed
+            stale.unlink(missing_ok=True)
         identity = json.loads(json.dumps(self.campaign.identity()))
         path = self.folder / "identity.json"
         if path.exists():
