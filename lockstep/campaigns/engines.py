@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import threading
 import time
 from collections.abc import Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
 from typing import Any
 
 from lockstep.campaigns.flight import fly_seed
@@ -82,6 +84,28 @@ def _pool(campaign: Campaign, seeds: list[int], workers: int) -> Iterator[dict[s
                     pending.add(pool.submit(fly_seed, campaign, seed))
 
 
+def code_fingerprint() -> dict[str, str]:
+    """What a flight's row depends on besides its inputs: this code and numpy's version.
+
+    Rows are only comparable between workers that agree on it (a cluster's workers may
+    have been installed from another checkout).
+    """
+    import hashlib
+    import importlib
+
+    import numpy
+
+    digest = hashlib.sha256()
+    for name in ("sitl", "companion", "missions", "lockstep"):
+        root = Path(importlib.import_module(name).__file__).parent
+        for path in sorted(root.rglob("*")):
+            if path.suffix in (".py", ".toml", ".plan") and "__pycache__" not in path.parts:
+                digest.update(str(path.relative_to(root.parent)).encode())
+                digest.update(path.read_bytes())
+    return {"code_sha256": digest.hexdigest(), "numpy": numpy.__version__,
+            "python": sys.version.split()[0]}
+
+
 def _dask(campaign: Campaign, seeds: list[int], workers: int | None,
           scheduler: str | None) -> Iterator[dict[str, Any]]:
     try:
@@ -98,6 +122,12 @@ def _dask(campaign: Campaign, seeds: list[int], workers: int | None,
     else:
         client = Client(scheduler)
     try:
+        mine = code_fingerprint()
+        theirs = client.run(code_fingerprint)
+        differ = {w: f for w, f in theirs.items() if f != mine}
+        if differ:
+            raise RuntimeError(f"Dask workers run other code than this campaign process "
+                               f"(rows would not be comparable): {differ} vs {mine}")
         nworkers = max(1, len(client.scheduler_info().get("workers", {})), workers or 0)
         shared = client.scatter(campaign, broadcast=True)
         queue = iter(seeds)
