@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from lockstep.campaigns.engines import run_flights
-from lockstep.campaigns.flight import fly_seed
+from lockstep.campaigns.flight import comparable, fly_seed
 from lockstep.campaigns.spec import Campaign, CampaignError
 from lockstep.campaigns.store import ResultStore
 from lockstep.campaigns.tables import summary_tables
@@ -93,15 +93,16 @@ def replay(campaign: Campaign, folder: Path, seed: int, *, frames: bool = False)
     if seed not in campaign.seeds:
         sys.stderr.write(f"note: seed {seed} is outside this campaign's seeds "
                          f"{campaign.seeds.start}..{campaign.seeds.stop - 1}\n")
+    store = ResultStore(folder, campaign)
+    store.check_identity()  # the stored row is compared with: it must be this campaign's
     target = folder / "replay" / f"seed-{seed}"
     if target.exists():
         raise CampaignError(f"{target} exists: move it away to replay again")
     row = fly_seed(campaign, seed, replay_dir=target, frames=frames)
     target.mkdir(parents=True, exist_ok=True)
     (target / "row.json").write_text(json.dumps(row, indent=1) + "\n")
-    stored = ResultStore(folder, campaign).read_row(seed)
+    stored = store.read_row(seed)
     if stored is not None:
-        from lockstep.campaigns.flight import comparable
         same = comparable(stored) == comparable(json.loads(json.dumps(row)))
         sys.stderr.write(f"seed {seed}: row {'identical to' if same else 'DIFFERS from'} the "
                          "campaign's stored row\n")

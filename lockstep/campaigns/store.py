@@ -34,24 +34,32 @@ class ResultStore:
 
     def open(self) -> None:
         """Create the folder, or check that it holds this campaign."""
+        known = self.check_identity()
         self.rows_dir.mkdir(parents=True, exist_ok=True)
         for stale in self.rows_dir.glob(".*.tmp"):  # a row being written when killed
             stale.unlink(missing_ok=True)
+        if not known:
+            identity = json.loads(json.dumps(self.campaign.identity()))
+            _atomic_write(self.folder / "campaign.toml", self.campaign.source)
+            _atomic_write(self.folder / "identity.json",
+                          json.dumps(identity, indent=1, sort_keys=True) + "\n")
+
+    def check_identity(self) -> bool:
+        """True if the folder holds this campaign, False if none; CampaignError if another."""
         identity = json.loads(json.dumps(self.campaign.identity()))
         path = self.folder / "identity.json"
-        if path.exists():
-            try:
-                stored = json.loads(path.read_text())
-            except (OSError, ValueError) as e:
-                raise CampaignError(f"{path}: unreadable ({e}); move the folder away") from e
-            if stored != identity:
-                changed = sorted(k for k in identity if stored.get(k) != identity[k])
-                raise CampaignError(
-                    f"{self.folder} holds another campaign (differs in {changed}): "
-                    "give another --out or name, or move that folder away")
-        else:
-            _atomic_write(self.folder / "campaign.toml", self.campaign.source)
-            _atomic_write(path, json.dumps(identity, indent=1, sort_keys=True) + "\n")
+        if not path.exists():
+            return False
+        try:
+            stored = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise CampaignError(f"{path}: unreadable ({e}); move the folder away") from e
+        if stored != identity:
+            changed = sorted(k for k in identity if stored.get(k) != identity[k])
+            raise CampaignError(
+                f"{self.folder} holds another campaign (differs in {changed}): "
+                "give another --out or name, or move that folder away")
+        return True
 
     def _row_path(self, seed: int) -> Path:
         return self.rows_dir / f"{seed}.json"
