@@ -30,6 +30,7 @@ controller = "finite-time"
 flights = 4
 first_seed = 100
 max_time_s = 60.0
+group_by = ["SIM_MOT_FAIL"]
 
 [params]
 SIM_GUST_L = 5.0
@@ -39,7 +40,7 @@ wind_speed_m_s = { uniform = [0.0, 1.5] }
 wind_dir_rad = { uniform = [0.0, 6.283185307179586] }
 SIM_GUST_STD = { uniform = [0.0, 0.3] }
 SIM_GPS_NOISE = { normal = [0.0, 0.002], clip = [0.0, 0.005] }
-SIM_MOT_FAIL = { choice = [0, 2] }
+SIM_MOT_FAIL = { cycle = [0, 2] }
 """
 
 
@@ -80,7 +81,9 @@ def test_draws_depend_on_seed_and_name_only() -> None:
     (("SIM_GUST_L = 5.0", "NOT_A_PARAM = 1.0"), "unknown parameter"),
     (("clip = [0.0, 0.005]", "clip = [0.0, 50.0]"), "outside the parameter's range"),
     ((", clip = [0.0, 0.005]", ""), "give normal a clip"),
-    (("choice = [0, 2]", "uniform = [0, 2]"), "integer parameter"),
+    (("cycle = [0, 2]", "uniform = [0, 2]"), "integer parameter"),
+    (("cycle = [0, 2]", "cycle = [0, 5]"), "outside the parameter's range"),
+    (("group_by = [\"SIM_MOT_FAIL\"]", "group_by = [\"SIM_GUST_STD\"]"), "group_by"),
     (("wind_speed_m_s", "wind_sped_m_s"), "neither a parameter"),
     (("max_time_s = 60.0", "max_time = 60.0"), "unknown keys"),
     (("[random]\n", "[random]\nbrightness = { value = 0.5 }\n"), "image quantities need"),
@@ -186,9 +189,21 @@ def test_tables_from_the_rows(reference) -> None:
     summary = (folder / "summary.md").read_text()
     assert f"{len(completed)} completed" in summary
     with open(folder / "summary.csv") as f:
-        stats = {(r["section"], r["quantity"]): r for r in csv.DictReader(f)}
+        table = list(csv.DictReader(f))
+    stats = {(r["section"], r["quantity"]): r for r in table if r["section"] != "group"}
     rmse = np.array([r["rmse_y_m"] for r in completed])
     assert float(stats["metric", "rmse_y_m"]["mean"]) == pytest.approx(rmse.mean())
     assert float(stats["metric", "rmse_y_m"]["max"]) == pytest.approx(rmse.max())
     assert int(stats["input", "wind_speed_m_s"]["n"]) == 4
     assert f"| rmse_y_m | {len(completed)} | {rmse.mean():.4g} |" in summary
+    # The sweep's groups: seeds 100, 102 have SIM_MOT_FAIL 0, seeds 101, 103 have 2.
+    assert [r["SIM_MOT_FAIL"] for r in rows] == [0, 2, 0, 2]
+    for value in (0, 2):
+        members = [r for r in completed if r["SIM_MOT_FAIL"] == value]
+        group = [r for r in table if r["section"] == "group" and
+                 r["SIM_MOT_FAIL"] == str(value) and r["quantity"] == "rmse_y_m"]
+        assert len(group) == 1
+        assert float(group[0]["mean"]) == pytest.approx(np.mean([r["rmse_y_m"]
+                                                                 for r in members]))
+    for name in ("metrics.png", "sweep_SIM_MOT_FAIL.png"):
+        assert (folder / "plots" / name).read_bytes()[:4] == b"\x89PNG"

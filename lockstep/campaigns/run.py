@@ -10,6 +10,7 @@ from typing import IO, Any
 
 from lockstep.campaigns.engines import run_flights
 from lockstep.campaigns.flight import comparable, fly_seed
+from lockstep.campaigns.plots import write_plots
 from lockstep.campaigns.spec import Campaign, CampaignError
 from lockstep.campaigns.store import ResultStore
 from lockstep.campaigns.tables import summary_tables
@@ -82,6 +83,7 @@ def run_campaign(campaign: Campaign, folder: Path, *, engine: str = "process",
         markdown, table_csv = summary_tables(campaign, rows)
         (folder / "summary.md").write_text(markdown)
         (folder / "summary.csv").write_text(table_csv)
+        write_plots(campaign, rows, folder / "plots")
     return rows
 
 

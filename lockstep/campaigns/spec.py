@@ -13,6 +13,7 @@ A campaign file is TOML (read with the standard library's ``tomllib``)::
     flights = 100                   # seeds first_seed .. first_seed + flights - 1
     first_seed = 1
     max_time_s = 120.0              # simulated time limit of one flight
+    group_by = ["SIM_GUST_STD"]     # optional: summary tables per value of these quantities
 
     [params]                        # fixed autopilot / SITL parameters (sitl.params)
     SIM_GUST_L = 5.0
@@ -21,13 +22,16 @@ A campaign file is TOML (read with the standard library's ``tomllib``)::
     wind_speed_m_s = { uniform = [0.0, 8.0] }
     wind_dir_rad = { uniform = [0.0, 6.283185307179586] }
     SIM_GPS_NOISE = { normal = [0.0, 0.002], clip = [0.0, 0.01] }
-    object_kind = { choice = ["vegetation", "kite", "none"], weights = [2, 1, 1] }
+    SIM_MOT_FAIL = { choice = [0, 2], weights = [3, 1] }
+    SIM_GUST_STD = { cycle = [0.0, 0.5, 1.0] }         # a sweep: seed by seed
 
 Distributions: ``uniform = [lo, hi]``, ``normal = [mean, std]`` (with ``clip = [lo, hi]``,
 required for a parameter so that every draw is inside the parameter's range),
 ``choice = [...]`` (optional ``weights``), ``value = x`` (a constant, recorded like the
-others). A randomised quantity is either a parameter of ``sitl.params`` (SIM_*, MPC_*,
-...) or one of QUANTITIES below.
+others), ``cycle = [...]`` (a sweep: value ``(seed // every) % len`` of the list, optional
+``every = k``, default 1; two cycles of lengths n and m with every = 1 and every = n
+cover their n x m grid in n x m consecutive seeds). A randomised quantity is either a
+parameter of ``sitl.params`` (SIM_*, MPC_*, ...) or one of QUANTITIES below.
 
 Every draw depends on the flight's seed and the quantity's name only (one generator
 per quantity, seeded with both), so a flight is reproduced from its seed alone, and
@@ -67,7 +71,7 @@ QUANTITIES: dict[str, tuple[str, Any, str]] = {
     "blur_px": ("float", (0.0, 10.0), "motion blur, pixels"),
 }
 _TOP_KEYS = {"name", "scenario", "plan", "world", "controller", "perception", "flights",
-             "first_seed", "max_time_s", "params", "random"}
+             "first_seed", "max_time_s", "params", "random", "group_by"}
 MAX_FLIGHTS = 10_000_000
 
 
@@ -78,16 +82,19 @@ class CampaignError(ValueError):
 @dataclass(frozen=True)
 class Distribution:
     name: str
-    kind: str  # uniform, normal, choice, value
+    kind: str  # uniform, normal, choice, value, cycle
     args: tuple[Any, ...]
     clip: tuple[float, float] | None = None
     weights: tuple[float, ...] | None = None
+    every: int = 1  # cycle: seeds per value
 
     def draw(self, seed: int) -> Any:
         # One generator per (seed, quantity): independent of the other quantities.
         rng = np.random.default_rng([seed, zlib.crc32(self.name.encode())])
         if self.kind == "value":
             return self.args[0]
+        if self.kind == "cycle":
+            return self.args[(seed // self.every) % len(self.args)]
         if self.kind == "uniform":
             return float(rng.uniform(self.args[0], self.args[1]))
         if self.kind == "normal":
@@ -126,6 +133,7 @@ class Campaign:
     world_text: str
     params: dict[str, float] = field(default_factory=dict)
     random: tuple[Distribution, ...] = ()
+    group_by: tuple[str, ...] = ()  # summary tables per value of these (not in identity)
     source: str = ""  # the file's text, kept in the results folder
 
     @property
@@ -190,11 +198,17 @@ def parse_campaign(text: str, *, base_dir: Path = Path("."), default_name: str =
         raise CampaignError(f"{source}: {clash} both fixed in [params] and in [random]")
     if perception == "none" and any(d.name in _IMAGE_QUANTITIES for d in random):
         raise CampaignError(f"{source}: image quantities need perception 'oracle' or 'vision'")
+    group_by = data.get("group_by", [])
+    discrete = {d.name for d in random if d.kind in ("choice", "cycle", "value")}
+    if not isinstance(group_by, list) or not all(g in discrete for g in group_by) or \
+            len(set(group_by)) != len(group_by):
+        raise CampaignError(f"{source}: group_by: a list of distinct [random] quantities "
+                            f"drawn by choice, cycle or value (have {sorted(discrete)})")
     return Campaign(name=name, controller=controller, perception=perception,
                     flights=_count(data.get("flights", 10), "flights"),
                     first_seed=_seed(data.get("first_seed", 1)), max_time_s=float(max_time_s),
                     plan_text=plan_text, world_text=world_text, params=params, random=random,
-                    source=text)
+                    group_by=tuple(group_by), source=text)
 
 
 _IMAGE_QUANTITIES = {"object_kind", "object_size_m", "object_along_m", "brightness",
@@ -228,14 +242,18 @@ def _distribution(name: str, spec: Any, source: str) -> Distribution:
                             f"{sorted(QUANTITIES)}")
     if not isinstance(spec, dict):
         raise CampaignError(f"{where}: must be a table such as {{ uniform = [0, 1] }}")
-    kinds = [k for k in ("uniform", "normal", "choice", "value") if k in spec]
-    extra = sorted(set(spec) - {"uniform", "normal", "choice", "value", "clip", "weights"})
+    kinds = [k for k in ("uniform", "normal", "choice", "value", "cycle") if k in spec]
+    extra = sorted(set(spec) - {"uniform", "normal", "choice", "value", "cycle", "clip",
+                                "weights", "every"})
     if len(kinds) != 1 or extra:
-        raise CampaignError(f"{where}: exactly one of uniform, normal, choice, value "
-                            f"(with clip for normal, weights for choice); got {sorted(spec)}")
+        raise CampaignError(f"{where}: exactly one of uniform, normal, choice, value, cycle "
+                            f"(with clip for normal, weights for choice, every for cycle); "
+                            f"got {sorted(spec)}")
     kind = kinds[0]
     raw = spec[kind]
-    args = tuple(raw) if kind in ("uniform", "normal", "choice") else (raw,)
+    if kind in ("uniform", "normal", "choice", "cycle") and not isinstance(raw, list):
+        raise CampaignError(f"{where}: {kind} takes a list, got {raw!r}")
+    args = tuple(raw) if kind in ("uniform", "normal", "choice", "cycle") else (raw,)
     if kind in ("uniform", "normal"):
         if len(args) != 2 or not all(_is_number(a) for a in args):
             raise CampaignError(f"{where}: {kind} takes two numbers, got {raw!r}")
@@ -244,9 +262,13 @@ def _distribution(name: str, spec: Any, source: str) -> Distribution:
             raise CampaignError(f"{where}: uniform needs lo <= hi, got {raw!r}")
         if kind == "normal" and not args[1] >= 0.0:
             raise CampaignError(f"{where}: normal needs std >= 0, got {raw!r}")
-    if kind == "choice" and (not args or not all(isinstance(a, str) or _is_number(a)
-                                                 for a in args)):
-        raise CampaignError(f"{where}: choice takes a non-empty list of numbers or strings")
+    if kind in ("choice", "cycle") and (not args or not all(isinstance(a, str) or _is_number(a)
+                                                            for a in args)):
+        raise CampaignError(f"{where}: {kind} takes a non-empty list of numbers or strings")
+    every = spec.get("every", 1)
+    if "every" in spec and (kind != "cycle" or not isinstance(every, int) or
+                            isinstance(every, bool) or not 1 <= every <= MAX_FLIGHTS):
+        raise CampaignError(f"{where}: every = k (an integer >= 1), for cycle only")
     if kind == "value" and not (isinstance(raw, str) or _is_number(raw)):
         raise CampaignError(f"{where}: value must be a number or a string")
     clip = None
@@ -264,7 +286,7 @@ def _distribution(name: str, spec: Any, source: str) -> Distribution:
             raise CampaignError(f"{where}: weights: one non-negative number per choice, "
                                 "not all zero")
         weights = tuple(float(x) for x in w)
-    d = Distribution(name, kind, args, clip, weights)
+    d = Distribution(name, kind, args, clip, weights, every)
     _check_support(d, where)
     return d
 
@@ -281,7 +303,7 @@ def _check_support(d: Distribution, where: str) -> None:
             raise CampaignError(f"{where}: can draw outside the parameter's range "
                                 f"[{p.min:g}, {p.max:g}] {p.unit}{hint}".rstrip())
         if p.type is ParamType.INT and d.kind in ("uniform", "normal"):
-            raise CampaignError(f"{where}: integer parameter: use choice or value")
+            raise CampaignError(f"{where}: integer parameter: use choice, cycle or value")
         if p.type is ParamType.INT and any(a != int(a) for a in d.args):
             raise CampaignError(f"{where}: integer parameter, got {list(d.args)}")
         return
@@ -289,7 +311,7 @@ def _check_support(d: Distribution, where: str) -> None:
     if kind == "choice":
         bad = [a for a in d.args if a not in allowed]
         if bad or d.kind in ("uniform", "normal"):
-            raise CampaignError(f"{where}: one of {list(allowed)} (choice or value)")
+            raise CampaignError(f"{where}: one of {list(allowed)} (choice, cycle or value)")
         return
     support = d.support()
     if support is None or not (allowed[0] <= support[0] and support[1] <= allowed[1]):

@@ -14,6 +14,10 @@ from lockstep.campaigns.flight import WALL_CLOCK_COLUMNS
 from lockstep.campaigns.spec import Campaign
 
 STAT_COLUMNS = ("quantity", "kind", "n", "mean", "std", "min", "median", "p95", "max")
+# The metrics a group table shows (those a campaign's rows have), in this order.
+HEADLINE = ("rmse_x_m", "rmse_y_m", "rmse_z_m", "max_abs_err_x_m", "max_abs_err_y_m",
+            "max_abs_err_z_m", "speed_limit_respected", "min_clearance_est_m", "triggered",
+            "hover_error_m")
 _NOT_STATS = {"seed", "status", "error", *WALL_CLOCK_COLUMNS}
 
 
@@ -59,6 +63,9 @@ def summary_tables(campaign: Campaign, rows: list[dict[str, Any]]) -> tuple[str,
     for name in choices:
         counts = Counter(str(r.get(name)) for r in rows)
         lines.append(f"{name}: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    if campaign.group_by:
+        lines += ["", f"## By {', '.join(campaign.group_by)} (means over completed flights)",
+                  "", *_group_markdown(campaign.group_by, rows, metrics)]
     failed = [r for r in rows if r.get("status") != "completed"]
     if failed:
         lines += ["", "## Flights not completed", ""]
@@ -67,12 +74,42 @@ def summary_tables(campaign: Campaign, rows: list[dict[str, Any]]) -> tuple[str,
         if len(failed) > 50:
             lines.append(f"- ... and {len(failed) - 50} more (flights.csv)")
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=("section", *STAT_COLUMNS), lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=("section", *campaign.group_by, *STAT_COLUMNS),
+                            lineterminator="\n", restval="")
     writer.writeheader()
     for section, stats in (("metric", metric_stats), ("input", inputs_stats)):
         for s in stats:
             writer.writerow({"section": section, **s})
+    for key, members in groups(campaign.group_by, rows).items():
+        done = [r for r in members if r.get("status") == "completed"]
+        for s in statistics_rows(done, metrics):
+            writer.writerow({"section": "group", **dict(zip(campaign.group_by, key,
+                                                            strict=True)), **s})
     return "\n".join(lines).rstrip() + "\n", buf.getvalue()
+
+
+def groups(names: tuple[str, ...], rows: list[dict[str, Any]]
+           ) -> dict[tuple[Any, ...], list[dict[str, Any]]]:
+    """Rows by their values of ``names``, in sorted order of those values."""
+    out: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in rows:
+        out.setdefault(tuple(r.get(n) for n in names), []).append(r)
+    return dict(sorted(out.items(), key=lambda kv: [(isinstance(v, str), v) for v in kv[0]]))
+
+
+def _group_markdown(names: tuple[str, ...], rows: list[dict[str, Any]],
+                    metrics: list[str]) -> list[str]:
+    shown = [m for m in HEADLINE if m in metrics]
+    out = ["| " + " | ".join((*names, "flights", "completed", *shown)) + " |",
+           "|" + "---|" * (len(names) + 2 + len(shown))]
+    for key, members in groups(names, rows).items():
+        done = [r for r in members if r.get("status") == "completed"]
+        cells = [str(v) for v in key] + [str(len(members)), str(len(done))]
+        for m in shown:
+            values = [float(r[m]) for r in done if r.get(m) is not None]
+            cells.append(_g(float(np.mean(values))) if values else "-")
+        out.append("| " + " | ".join(cells) + " |")
+    return out
 
 
 def _detection(rows: list[dict[str, Any]]) -> list[str]:
