@@ -207,3 +207,24 @@ def test_tables_from_the_rows(reference) -> None:
                                                                  for r in members]))
     for name in ("metrics.png", "sweep_SIM_MOT_FAIL.png"):
         assert (folder / "plots" / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_compare_two_controllers_on_the_same_seeds(reference, tmp_path: Path) -> None:
+    from lockstep.campaigns.compare import compare
+
+    folder, rows = reference
+    cascade = parse_campaign(CAMPAIGN.replace('controller = "finite-time"',
+                                              'controller = "cascade"')).with_flights(2)
+    other = run_campaign(cascade, tmp_path / "cascade", workers=1, quiet=True)
+    assert [r["wind_speed_m_s"] for r in other] == [r["wind_speed_m_s"] for r in rows[:2]]
+    markdown, table = compare(folder, tmp_path / "cascade")
+    both = [s for s in (0, 1) if rows[s]["status"] == other[s]["status"] == "completed"]
+    assert f"2 seeds in both, {len(both)} completed by both" in markdown
+    lines = {r["metric"]: r for r in csv.DictReader(table.splitlines())}
+    if both:
+        diff = np.mean([other[s]["rmse_y_m"] - rows[s]["rmse_y_m"] for s in both])
+        assert float(lines["rmse_y_m"]["mean_b_minus_a"]) == pytest.approx(diff)
+    windier = parse_campaign(CAMPAIGN.replace("uniform = [0.0, 1.5]", "uniform = [0.0, 2.5]"))
+    run_campaign(windier.with_flights(1), tmp_path / "windier", workers=1, quiet=True)
+    with pytest.raises(SystemExit, match="different inputs"):
+        compare(folder, tmp_path / "windier")
