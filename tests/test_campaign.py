@@ -224,7 +224,10 @@ def test_compare_two_controllers_on_the_same_seeds(reference, tmp_path: Path) ->
     if both:
         diff = np.mean([other[s]["rmse_y_m"] - rows[s]["rmse_y_m"] for s in both])
         assert float(lines["rmse_y_m"]["mean_b_minus_a"]) == pytest.approx(diff)
-    windier = parse_campaign(CAMPAIGN.replace("uniform = [0.0, 1.5]", "uniform = [0.0, 2.5]"))
-    run_campaign(windier.with_flights(1), tmp_path / "windier", workers=1, quiet=True)
+    # Another wind for one seed: not the same conditions, refused.
+    jsonl = tmp_path / "cascade" / "flights.jsonl"
+    changed = [json.loads(line) for line in jsonl.read_text().splitlines()]
+    changed[1]["wind_speed_m_s"] += 0.1
+    jsonl.write_text("".join(json.dumps(r) + "\n" for r in changed))
     with pytest.raises(SystemExit, match="different inputs"):
-        compare(folder, tmp_path / "windier")
+        compare(folder, tmp_path / "cascade")
