@@ -273,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
                                  "OUT/<name>/replay/seed-SEED/")
     file_group.add_argument("--frames", action="store_true",
                             help="with --replay: also save the camera frames (PNG)")
+    file_group.add_argument("--frame-every", type=int, default=1, metavar="N",
+                            help="with --frames: every N-th frame only (default 1)")
     file_group.add_argument("--quiet", action="store_true", help="no progress line")
     builtin = parser.add_argument_group("the built-in Scenario 2 campaign (without a file)")
     builtin.add_argument("--objects", type=int, default=None, help="runs with an object (200)")
@@ -314,8 +316,11 @@ def _file_main(args: argparse.Namespace) -> int:
     if args.flights is not None:
         campaign = campaign.with_flights(args.flights)
     folder = args.out / campaign.name
+    if args.frame_every < 1:
+        raise CampaignError("--frame-every N: N >= 1")
     if args.replay is not None:
-        target = replay(campaign, folder, args.replay, frames=args.frames)
+        frames = args.frame_every if args.frames else 0
+        target = replay(campaign, folder, args.replay, frames=frames)
         print(f"wrote {target}")
         return 0
     if args.frames:

@@ -88,8 +88,9 @@ def flight_params(campaign: Campaign, seed: int, inputs: dict[str, Any]) -> dict
 
 
 def fly_seed(campaign: Campaign, seed: int, *, replay_dir: Path | None = None,
-             frames: bool = False) -> dict[str, Any]:
-    """Fly one flight and return its row; an exception becomes a row with status 'error'."""
+             frames: int = 0) -> dict[str, Any]:
+    """``frames`` (with ``replay_dir``): save every ``frames``-th camera frame (0: none)."""
+    # Fly one flight and return its row; an exception becomes a row with status 'error'.
     started = time.perf_counter()
     inputs = campaign.inputs(seed)
     row: dict[str, Any] = {"seed": seed, "status": "error", **inputs}
@@ -106,7 +107,7 @@ def fly_seed(campaign: Campaign, seed: int, *, replay_dir: Path | None = None,
 
 
 def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path | None,
-         frames: bool) -> dict[str, Any]:
+         frames: int) -> dict[str, Any]:
     world = build_world(campaign, seed, inputs)
     params = flight_params(campaign, seed, inputs)
     mission = parse_plan(campaign.plan_text, source=f"{campaign.name} plan")
@@ -119,7 +120,7 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
     else:
         perception = _perception(campaign.perception, world)
         if frames and replay_dir is not None:
-            perception = _saving_frames(perception, world, replay_dir / "frames")
+            perception = _saving_frames(perception, world, replay_dir / "frames", frames)
         result = fly_finite_time(mission, scene, params=params, perception=perception,
                                  protocol=protocol if perception else None,
                                  max_time_s=campaign.max_time_s, run_dir=run_dir)
@@ -136,8 +137,11 @@ def _perception(kind: str, world: World) -> Any:
     return None
 
 
-def _saving_frames(perception: Any, world: World, folder: Path) -> Any:
-    """The same perception, with each frame also rendered (again) and saved as PNG."""
+def _saving_frames(perception: Any, world: World, folder: Path, every: int) -> Any:
+    """The same perception, every ``every``-th frame also rendered (again) and saved as PNG.
+
+    The renderer is deterministic for a world and pose: the saved frame is the one the
+    perception saw, and the flight is unchanged."""
     import cv2
 
     from sitl.render import Renderer
@@ -151,10 +155,11 @@ def _saving_frames(perception: Any, world: World, folder: Path) -> Any:
 
     def perceive(ap: Any) -> Any:
         nonlocal frame_id
-        truth = ap.vehicle.truth()
-        image = renderer.render(truth.pos_enu_m, truth.q_wxyz, frame_id=frame_id,
-                                time_s=ap.time_s, with_truth=False).image
-        cv2.imwrite(str(folder / f"{frame_id:06d}.png"), image)
+        if frame_id % every == 0:
+            truth = ap.vehicle.truth()
+            image = renderer.render(truth.pos_enu_m, truth.q_wxyz, frame_id=frame_id,
+                                    time_s=ap.time_s, with_truth=False).image
+            cv2.imwrite(str(folder / f"{frame_id:06d}.png"), image)
         frame_id += 1
         return perception(ap)
 

@@ -87,8 +87,9 @@ def run_campaign(campaign: Campaign, folder: Path, *, engine: str = "process",
     return rows
 
 
-def replay(campaign: Campaign, folder: Path, seed: int, *, frames: bool = False) -> Path:
-    """Fly one seed again with its full telemetry (and camera frames) in replay/seed-N/.
+def replay(campaign: Campaign, folder: Path, seed: int, *, frames: int = 0) -> Path:
+    """Fly one seed again with its full telemetry (and every ``frames``-th camera frame,
+    0: none) in replay/seed-N/.
 
     The row is compared with the campaign's stored row for that seed when there is one.
     """
