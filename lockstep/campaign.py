@@ -294,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
         except CampaignError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
+        except RuntimeError as e:  # an engine failed (a worker died, Dask refused)
+            print(f"error: {e}", file=sys.stderr)
+            return 1
     if args.engine != "process" or args.scheduler or args.replay is not None or args.flights:
         parser.error("--engine, --scheduler, --replay and --flights need a campaign file")
     objects = 200 if args.objects is None else args.objects

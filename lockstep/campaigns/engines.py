@@ -15,10 +15,11 @@ import threading
 import time
 from collections.abc import Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
-from lockstep.campaigns.flight import fly_seed
+from lockstep.campaigns.flight import error_row, fly_seed
 from lockstep.campaigns.spec import Campaign
 
 ENGINES = ("process", "dask")
@@ -69,19 +70,27 @@ def _pool(campaign: Campaign, seeds: list[int], workers: int) -> Iterator[dict[s
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context,
                              initializer=_watch_parent, initargs=(os.getpid(),)) as pool:
-        pending: set[Future] = set()
+        pending: dict[Future, int] = {}
         queue = iter(seeds)
         for seed in queue:
-            pending.add(pool.submit(fly_seed, campaign, seed))
+            pending[pool.submit(fly_seed, campaign, seed)] = seed
             if len(pending) >= 2 * workers:
                 break
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                yield future.result()
-                seed = next(queue, None)
-                if seed is not None:
-                    pending.add(pool.submit(fly_seed, campaign, seed))
+                seed = pending.pop(future)
+                try:
+                    yield future.result()
+                except BrokenProcessPool as e:
+                    # A worker died (killed, out of memory): this pool is gone. The rows
+                    # flown so far are kept; a rerun flies the rest.
+                    yield error_row(campaign, seed, f"worker died: {e}")
+                    raise RuntimeError("a pool worker died; rerun the same command to fly "
+                                       "the remaining flights") from e
+                following = next(queue, None)
+                if following is not None:
+                    pending[pool.submit(fly_seed, campaign, following)] = following
 
 
 def code_fingerprint() -> dict[str, str]:
@@ -132,17 +141,29 @@ def _dask(campaign: Campaign, seeds: list[int], workers: int | None,
         shared = client.scatter(campaign, broadcast=True)
         queue = iter(seeds)
         futures = as_completed()
+        seed_of: dict[str, int] = {}
+
+        def submit(seed: int) -> None:
+            future = client.submit(fly_seed, shared, seed, pure=False)
+            seed_of[future.key] = seed
+            futures.add(future)
+
         for seed in queue:
-            futures.add(client.submit(fly_seed, shared, seed, pure=False))
+            submit(seed)
             if futures.count() >= 2 * nworkers:
                 break
         for future in futures:
-            row = future.result()
+            try:
+                row = future.result()
+            except Exception as e:  # the worker was lost (Dask retried, then gave up)
+                row = error_row(campaign, seed_of[future.key],
+                                f"{type(e).__name__}: {e}")
+            seed_of.pop(future.key, None)
             future.release()
             yield row
             seed = next(queue, None)
             if seed is not None:
-                futures.add(client.submit(fly_seed, shared, seed, pure=False))
+                submit(seed)
     finally:
         client.close()
         if cluster is not None:

@@ -106,6 +106,12 @@ def fly_seed(campaign: Campaign, seed: int, *, replay_dir: Path | None = None,
     return row
 
 
+def error_row(campaign: Campaign, seed: int, message: str) -> dict[str, Any]:
+    """The row of a flight whose worker failed (died, lost): flown again by a rerun."""
+    return {"seed": seed, "status": "error", **campaign.inputs(seed), "error": message,
+            "duration_s": 0.0}
+
+
 def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path | None,
          frames: int) -> dict[str, Any]:
     world = build_world(campaign, seed, inputs)
