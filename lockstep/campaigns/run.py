@@ -46,7 +46,9 @@ class Progress:
         elapsed = now - self.started
         rate = self.flown / elapsed if elapsed > 0 else 0.0
         left = (self.total - self.already - self.flown) / rate if rate > 0 else float("nan")
-        return (f"{self.name}: {self.already + self.flown}/{self.total} flights "
+        done = (self.already + self.flown) / self.total if self.total else 1.0
+        bar = "#" * int(20 * done) + "-" * (20 - int(20 * done))
+        return (f"{self.name} [{bar}] {self.already + self.flown}/{self.total} flights "
                 f"({self.errors} errors this run), {rate * 60:.1f} flights/min, "
                 f"elapsed {_hms(elapsed)}, ~{_hms(left)} left")
 

@@ -107,6 +107,18 @@ class Distribution:
         value = self.args[int(rng.choice(len(self.args), p=p))]
         return value
 
+    def identity(self) -> dict[str, Any]:
+        """The distribution as the file gave it (defaults left out, so that a new option
+        with a default does not make existing results folders look different)."""
+        out: dict[str, Any] = {"name": self.name, "kind": self.kind, "args": list(self.args)}
+        if self.clip is not None:
+            out["clip"] = list(self.clip)
+        if self.weights is not None:
+            out["weights"] = list(self.weights)
+        if self.every != 1:
+            out["every"] = self.every
+        return out
+
     def support(self) -> tuple[float, float] | None:
         """The smallest interval holding every numeric draw (None for strings)."""
         values = [a for a in self.args if not isinstance(a, str)]
@@ -151,7 +163,7 @@ class Campaign:
         """What must not change between a campaign's runs for its rows to stay comparable."""
         return {"controller": self.controller, "perception": self.perception,
                 "max_time_s": self.max_time_s, "plan": self.plan_text, "world": self.world_text,
-                "params": self.params, "random": [dataclasses.asdict(d) for d in self.random]}
+                "params": self.params, "random": [d.identity() for d in self.random]}
 
 
 def load_campaign(path: str | Path) -> Campaign:

@@ -3,6 +3,7 @@
 Layout of ``OUT/<name>/``::
 
     campaign.toml     the campaign file as first flown (a rerun must match it)
+    code.json         the code that started it (a rerun by other code is warned about)
     identity.json     what a rerun is checked against (controller, plan, world, draws)
     rows/<seed>.json  one row per finished flight, written atomically as the flight ends
     flights.jsonl     every row, sorted by seed      } rewritten at the end of each run
@@ -20,9 +21,11 @@ from __future__ import annotations
 import csv
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
+from lockstep.campaigns.engines import code_fingerprint
 from lockstep.campaigns.spec import Campaign, CampaignError
 
 
@@ -38,11 +41,24 @@ class ResultStore:
         self.rows_dir.mkdir(parents=True, exist_ok=True)
         for stale in self.rows_dir.glob(".*.tmp"):  # a row being written when killed
             stale.unlink(missing_ok=True)
+        code = code_fingerprint()
         if not known:
             identity = json.loads(json.dumps(self.campaign.identity()))
             _atomic_write(self.folder / "campaign.toml", self.campaign.source)
+            _atomic_write(self.folder / "code.json", json.dumps(code, indent=1) + "\n")
             _atomic_write(self.folder / "identity.json",
                           json.dumps(identity, indent=1, sort_keys=True) + "\n")
+        else:
+            try:
+                first = json.loads((self.folder / "code.json").read_text())
+            except (OSError, ValueError):
+                first = None
+            if first != code:
+                # Not refused (development goes on between runs), but said: rows flown
+                # by other code need not equal the ones this code would fly.
+                sys.stderr.write(f"warning: {self.folder} was started by other code "
+                                 f"({first}); this run's rows may not be comparable with "
+                                 "its earlier ones: use a new --out to be sure\n")
 
     def check_identity(self) -> bool:
         """True if the folder holds this campaign, False if none; CampaignError if another."""
