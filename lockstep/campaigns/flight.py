@@ -19,7 +19,7 @@ import numpy as np
 
 from companion.inspection import InspectionConfig
 from companion.metrics import back_on_track_s
-from lockstep.campaigns.spec import Campaign
+from lockstep.campaigns.spec import LINK_QUANTITIES, Campaign
 from lockstep.runner import RunResult, fly_auto_mission, fly_finite_time
 from lockstep.scenes import scene_from_world
 from missions.plan_file import parse_plan
@@ -127,9 +127,16 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
         perception = _perception(campaign.perception, world)
         if frames and replay_dir is not None:
             perception = _saving_frames(perception, world, replay_dir / "frames", frames)
+        extra: dict[str, Any] = {}
+        if any(q in inputs for q in LINK_QUANTITIES):
+            from lockstep.runner import Link  # checked when the campaign file was read
+            extra["link"] = Link.symmetric(float(inputs.get("link_delay_s", 0.0)),
+                                           jitter_s=float(inputs.get("link_jitter_s", 0.0)),
+                                           loss=float(inputs.get("link_loss", 0.0)),
+                                           seed=seed)
         result = fly_finite_time(mission, scene, params=params, perception=perception,
                                  protocol=protocol if perception else None,
-                                 max_time_s=campaign.max_time_s, run_dir=run_dir)
+                                 max_time_s=campaign.max_time_s, run_dir=run_dir, **extra)
     return measure(result, world, protocol)
 
 
@@ -176,8 +183,11 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
     """The row's metrics from a flown result, against the world's truth."""
     m = result.metrics
     rows = result.rows
+    # The runner's own verdict where it gives one (landed and disarmed under the
+    # companion's control), else landed and disarmed.
+    completed = bool(getattr(result, "completed", result.landed and result.disarmed))
     out: dict[str, Any] = {
-        "status": "completed" if result.landed and result.disarmed else "incomplete",
+        "status": "completed" if completed else "incomplete",
         "landed": bool(result.landed), "disarmed": bool(result.disarmed),
         "flight_time_s": float(rows[-1]["time_s"]) if rows else 0.0,
         "inspect_samples": int(m.get("samples", 0)),
@@ -191,6 +201,11 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
     thrust = [r["thrust"] for r in rows if "thrust" in r]
     out["mean_thrust"] = _num(float(np.mean(thrust)) if thrust else None)
     out["min_clearance_est_m"] = _num(min_clearance_m(rows, world))
+    if rows and "true_x" in rows[-1]:  # the runner records the truth: what a wire meets
+        out["min_clearance_true_m"] = _num(min_clearance_m(rows, world, prefix="true_"))
+    outcome = getattr(result, "outcome", None)
+    if outcome is not None:
+        out["outcome"] = str(outcome.reason)
     inspection = result.inspection
     if inspection is not None:
         approached = [text for _, text in result.events if text.endswith(": APPROACH")]
@@ -212,9 +227,12 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
     return out
 
 
-def min_clearance_m(rows: list[dict[str, Any]], world: World) -> float | None:
-    """Smallest distance of the estimated position (armed rows) to any conductor."""
-    pos = np.array([(r["pos_x"], r["pos_y"], r["pos_z"]) for r in rows if r.get("armed")],
+def min_clearance_m(rows: list[dict[str, Any]], world: World, *,
+                    prefix: str = "pos_") -> float | None:
+    """Smallest distance of the position (armed rows) to any conductor: the estimate's
+    (``pos_``) or the truth's (``true_``)."""
+    x, y, z = (f"{prefix}{a}" for a in AXES)
+    pos = np.array([(r[x], r[y], r[z]) for r in rows if r.get("armed") and x in r],
                    dtype=float).reshape(-1, 3)
     if not world.conductors or not pos.size:
         return None

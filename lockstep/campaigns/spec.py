@@ -69,7 +69,12 @@ QUANTITIES: dict[str, tuple[str, Any, str]] = {
     "brightness": ("float", (0.05, 3.0), "image brightness factor"),
     "noise_std": ("float", (0.0, 50.0), "image noise std, grey levels"),
     "blur_px": ("float", (0.0, 10.0), "motion blur, pixels"),
+    # The companion link, each way (lockstep.runner.Link.symmetric): finite-time only.
+    "link_delay_s": ("float", (0.0, 2.0), "companion link delay, each way"),
+    "link_jitter_s": ("float", (0.0, 1.0), "companion link jitter (uniform extra delay)"),
+    "link_loss": ("float", (0.0, 0.9), "companion link loss fraction, each way"),
 }
+LINK_QUANTITIES = ("link_delay_s", "link_jitter_s", "link_loss")
 _TOP_KEYS = {"name", "scenario", "plan", "world", "controller", "perception", "flights",
              "first_seed", "max_time_s", "params", "random", "group_by"}
 MAX_FLIGHTS = 10_000_000
@@ -210,6 +215,14 @@ def parse_campaign(text: str, *, base_dir: Path = Path("."), default_name: str =
         raise CampaignError(f"{source}: {clash} both fixed in [params] and in [random]")
     if perception == "none" and any(d.name in _IMAGE_QUANTITIES for d in random):
         raise CampaignError(f"{source}: image quantities need perception 'oracle' or 'vision'")
+    if any(d.name in LINK_QUANTITIES for d in random):
+        if controller != "finite-time":
+            raise CampaignError(f"{source}: link quantities are the companion's link: "
+                                "controller must be finite-time")
+        import lockstep.runner
+        if not hasattr(lockstep.runner, "Link"):
+            raise CampaignError(f"{source}: this lockstep.runner has no companion-link "
+                                "model (Link)")
     group_by = data.get("group_by", [])
     discrete = {d.name for d in random if d.kind in ("choice", "cycle", "value")}
     if not isinstance(group_by, list) or not all(g in discrete for g in group_by) or \

@@ -16,8 +16,8 @@ from lockstep.campaigns.spec import Campaign
 STAT_COLUMNS = ("quantity", "kind", "n", "mean", "std", "min", "median", "p95", "max")
 # The metrics a group table shows (those a campaign's rows have), in this order.
 HEADLINE = ("rmse_x_m", "rmse_y_m", "rmse_z_m", "max_abs_err_x_m", "max_abs_err_y_m",
-            "max_abs_err_z_m", "speed_limit_respected", "min_clearance_est_m", "triggered",
-            "hover_error_m")
+            "max_abs_err_z_m", "speed_limit_respected", "min_clearance_est_m",
+            "min_clearance_true_m", "triggered", "hover_error_m")
 _NOT_STATS = {"seed", "status", "error", *WALL_CLOCK_COLUMNS}
 
 
@@ -70,7 +70,8 @@ def summary_tables(campaign: Campaign, rows: list[dict[str, Any]]) -> tuple[str,
     if failed:
         lines += ["", "## Flights not completed", ""]
         lines += [f"- seed {r['seed']}: {r.get('status')}"
-                  + (f" ({r['error']})" if r.get("error") else "") for r in failed[:50]]
+                  + (f" ({r.get('error') or r.get('outcome')})"
+                     if r.get("error") or r.get("outcome") else "") for r in failed[:50]]
         if len(failed) > 50:
             lines.append(f"- ... and {len(failed) - 50} more (flights.csv)")
     buf = io.StringIO()
