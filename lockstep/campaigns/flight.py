@@ -118,11 +118,9 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
     params = flight_params(campaign, seed, inputs)
     mission = parse_plan(campaign.plan_text, source=f"{campaign.name} plan")
     scene = scene_from_world(world)
-    run_dir = replay_dir / "telemetry" if replay_dir is not None else None
     protocol = InspectionConfig()
     if campaign.controller == "cascade":
-        result = fly_auto_mission(mission, scene, params=params, max_time_s=campaign.max_time_s,
-                                  run_dir=run_dir)
+        result = fly_auto_mission(mission, scene, params=params, max_time_s=campaign.max_time_s)
     else:
         perception = _perception(campaign.perception, world)
         if frames and replay_dir is not None:
@@ -136,8 +134,44 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
                                            seed=seed)
         result = fly_finite_time(mission, scene, params=params, perception=perception,
                                  protocol=protocol if perception else None,
-                                 max_time_s=campaign.max_time_s, run_dir=run_dir, **extra)
+                                 max_time_s=campaign.max_time_s, **extra)
+    if replay_dir is not None:
+        write_telemetry(result, replay_dir / "telemetry")
     return measure(result, world, protocol)
+
+
+def write_telemetry(result: RunResult, folder: Path) -> None:
+    """Every row the runner recorded (all its columns, e.g. the truth beside the estimate),
+    its events and metrics: telemetry.csv, events.jsonl, summary.json."""
+    import csv
+    import json
+
+    folder.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys(k for r in result.rows for k in r))  # in order of appearance
+    with open(folder / "telemetry.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=names, restval="")
+        writer.writeheader()
+        writer.writerows(result.rows)
+    events = getattr(result, "pilot_events", None)
+    with open(folder / "events.jsonl", "w") as f:
+        if events:
+            for e in events:
+                f.write(json.dumps({"time_s": e.time_s, "event": e.kind.value, "text": e.text,
+                                    **e.data}, default=str) + "\n")
+        else:
+            for time_s, text in result.events:
+                f.write(json.dumps({"time_s": time_s, "text": text}) + "\n")
+    (folder / "summary.json").write_text(json.dumps(
+        {"metrics": result.metrics, "landed": result.landed, "disarmed": result.disarmed},
+        indent=1, default=_plain) + "\n")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
 
 
 def _perception(kind: str, world: World) -> Any:
