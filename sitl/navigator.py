@@ -15,6 +15,7 @@ import numpy as np
 
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, MissionItem, item_position_enu
+from missions.mission_io import SKIPPED_COMMANDS
 from sitl.auto_trajectory import LineProfile, segment_speed_m_s
 from sitl.params import ParamStore
 from sitl.position_control import PositionSetpoint
@@ -186,6 +187,9 @@ class MissionRunner(Behaviour):
             if item.command == Command.DO_CHANGE_SPEED:
                 if item.param2 > 0:
                     self.horizontal_m_s = item.param2
+                self._advance_silently()
+                continue
+            if item.command in SKIPPED_COMMANDS:  # camera, gimbal, ROI, DO_JUMP...: passed
                 self._advance_silently()
                 continue
             start = self._behaviour_start(est)

@@ -48,8 +48,11 @@ def fields(item: object) -> tuple:
 
 @pytest.fixture(scope="module")
 def mission_raw() -> Iterator[MissionRaw]:
-    """One SITL and one MAVSDK for the module: every test uploads a whole mission."""
-    sitl = SitlProcess(free_instance(), ["--speedup", "4"]).start()
+    """One SITL and one MAVSDK for the module: every test uploads a whole mission. The
+    peers' files lie anywhere on Earth: the geofence (100 m around home by default) is
+    off, as a GCS testing its mission protocol would have it."""
+    sitl = SitlProcess(free_instance(), ["--speedup", "4", "--param", "GF_MAX_HOR_DIST=0",
+                                         "--param", "GF_MAX_VER_DIST=0"]).start()
     try:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         with Mavsdk(config) as sdk:
@@ -63,10 +66,12 @@ def mission_raw() -> Iterator[MissionRaw]:
 
 
 #: (file, whether the SITL accepts its upload): the two QGC test plans carry altitudes QGC
-#: never calculated (null, NaN on the wire) and a terrain frame, which the SITL refuses.
+#: never calculated (null, NaN on the wire) and a terrain frame, which the SITL refuses;
+#: Mission Planner's sample flies at 15 m AMSL (frame GLOBAL) under a home at 488 m:
+#: refused as below the ground.
 FILES = [("mavsdk/qgroundcontrol_sample_with_survey.plan", True),
          ("mavsdk/qgroundcontrol_sample_with_digicam_control.plan", True),
-         ("mavsdk/mission_planner_sample.txt", True),
+         ("mavsdk/mission_planner_sample.txt", False),
          ("qgroundcontrol/PX4SITL-PX4-MultiRotor.plan", False),
          ("qgroundcontrol/ArduPilotSITL-ArduCopter.plan", False)]
 
@@ -95,13 +100,21 @@ def test_our_items_equal_mavsdks_and_survive_an_upload(mission_raw: MissionRaw) 
             fields(t) for t in theirs], name
 
 
-@pytest.mark.parametrize("name", ["constructed/corridor_scan.plan",
-                                  "qgroundcontrol/SectionTest.plan"])
-def test_files_mavsdk_refuses_go_up_as_our_items(mission_raw: MissionRaw, name: str) -> None:
+@pytest.mark.parametrize(("name", "accepted"), [("constructed/corridor_scan.plan", True),
+                                              ("qgroundcontrol/SectionTest.plan", False)])
+def test_files_mavsdk_refuses_go_up_as_our_items(mission_raw: MissionRaw, name: str,
+                                                 accepted: bool) -> None:
     # MAVSDK imports only surveys (not corridor scans) and only geofence version 2.
+    # SectionTest lies near Seattle, 8000 km from this vehicle's home: refused (its
+    # altitudes, seen from Zurich, are kilometres under the ground), as a real vehicle
+    # should; the items still go out as ours.
     path = DATA / name
     with pytest.raises(MissionRawError, match="FAILED_TO_PARSE_QGC_PLAN"):
         mission_raw.import_qgroundcontrol_mission(str(path))
     ours = load_mission(path).to_wire()
+    if not accepted:
+        with pytest.raises(MissionRawError):
+            mission_raw.upload_mission([MissionItem(*w) for w in ours])
+        return
     mission_raw.upload_mission([MissionItem(*w) for w in ours])
     assert [fields(d) for d in mission_raw.download_mission()] == [fields(w) for w in ours]
