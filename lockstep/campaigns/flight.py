@@ -237,6 +237,11 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
     out["min_clearance_est_m"] = _num(min_clearance_m(rows, world))
     if rows and "true_x" in rows[-1]:  # the runner records the truth: what a wire meets
         out["min_clearance_true_m"] = _num(min_clearance_m(rows, world, prefix="true_"))
+        # the speed limit is about the true speed; the estimate's is off by its error
+        for axis in AXES:
+            speeds = [abs(r[f"true_v{axis}"]) for r in rows
+                      if r.get("armed") and f"true_v{axis}" in r]
+            out[f"max_true_v_{axis}_m_s"] = _num(max(speeds) if speeds else None)
     outcome = getattr(result, "outcome", None)
     if outcome is not None:
         out["outcome"] = str(outcome.reason)

@@ -16,7 +16,8 @@ from lockstep.campaigns.spec import Campaign
 STAT_COLUMNS = ("quantity", "kind", "n", "mean", "std", "min", "median", "p95", "max")
 # The metrics a group table shows (those a campaign's rows have), in this order.
 HEADLINE = ("rmse_x_m", "rmse_y_m", "rmse_z_m", "max_abs_err_x_m", "max_abs_err_y_m",
-            "max_abs_err_z_m", "speed_limit_respected", "min_clearance_est_m",
+            "max_abs_err_z_m", "speed_limit_respected", "max_true_v_x_m_s",
+            "max_true_v_y_m_s", "max_true_v_z_m_s", "min_clearance_est_m",
             "min_clearance_true_m", "triggered", "hover_error_m")
 _NOT_STATS = {"seed", "status", "error", *WALL_CLOCK_COLUMNS}
 
