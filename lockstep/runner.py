@@ -120,7 +120,7 @@ def fly_finite_time(
     protocol: InspectionConfig | None = None, supervision: Supervision | None = None,
     landing: Landing | None = None, disturb: Callable[[Autopilot], None] | None = None,
     state_of: Callable[[Autopilot], VehicleState | None] | None = None,
-    link: Link | None = None,
+    link: Link | None = None, companion_dies_at_s: float | None = None,
 ) -> RunResult:
     """Fly a mission with the companion's pilot core (``companion.pilot``) in OFFBOARD,
     until the pilot is done (disarmed, holding or taken over) or ``max_time_s``.
@@ -131,7 +131,9 @@ def fly_finite_time(
     ``state_of(ap)`` replaces what the link would carry (None: nothing new arrived).
     ``link``: a late and lossy link both ways (``Link``); the companion is told the
     uplink's delay (as TIMESYNC's round trip tells it over MAVLink) unless
-    ``link.uplink_known`` is False.
+    ``link.uplink_known`` is False. ``companion_dies_at_s``: from then on the companion
+    sends nothing (killed: SIGKILL, a crash, a cut cable) and the autopilot's failsafe
+    has the vehicle; rows go on (phase "companion lost", no setpoint) until it disarms.
     """
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
                    spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
@@ -216,17 +218,25 @@ def fly_finite_time(
         raise RuntimeError(f"offboard/arm refused: {[t.text for t in ap.texts]}")
     ticks_per_frame = max(1, round(1.0 / (perception_rate_hz * ap.tick_s)))
     n = 0
-    while ap.time_s < max_time_s and not pilot.done:
+    dead = False
+    while ap.time_s < max_time_s and not pilot.done and not (dead and not ap.armed):
+        dead = companion_dies_at_s is not None and ap.time_s >= companion_dies_at_s
         if perception is not None and n % ticks_per_frame == 0:
             seen = perception(ap)
         if n % ticks_per_control == 0:
-            control()
+            if not dead:
+                control()
+            else:
+                row = telemetry_row(_state(ap), None, phase="companion lost",
+                                    mode=ap.mode.value, armed=ap.armed)
+                _add_truth(row, ap)
+                rows.append(row)
         if lossy_uplink:
             deliver()
         ap.tick()
         n += 1
     if not pilot.done:
-        pilot.abandon(f"not finished after {max_time_s:g} s")
+        pilot.abandon("the companion died" if dead else f"not finished after {max_time_s:g} s")
     result = _finish(rows, events, flight.landed, not ap.armed, config, log,
                      completed=bool(pilot.outcome and pilot.outcome.completed))
     result.pilot_events = record
