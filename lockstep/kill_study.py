@@ -16,6 +16,7 @@ import argparse
 import random
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -65,18 +66,32 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--moments", type=int, default=100)
     parser.add_argument("--seed", type=int, default=2027)
+    parser.add_argument("--out", type=Path, default=None, help="also write a Markdown table")
     args = parser.parse_args(argv)
     rng = random.Random(args.seed)
     outcomes = [kill_outcome(rng.uniform(1.5, FLIGHT_S)) for _ in range(args.moments)]
     flying = [o for o in outcomes if o.airborne_at_kill]
     holds = [o.hold_after_s for o in flying if o.hold_after_s is not None]
     touch = [o.touchdown_m_s for o in flying if o.touchdown_m_s is not None]
-    print(f"{len(outcomes)} kill moments, {len(flying)} airborne at the kill")
-    print(f"hold after the kill: max {max(holds):.2f} s (median {np.median(holds):.2f} s); "
-          f"{len(flying) - len(holds)} never held")
-    print(f"touchdown: max {max(touch):.2f} m/s (median {np.median(touch):.2f} m/s)")
-    print(f"max true speed after the kill: {max(o.max_true_speed_m_s for o in outcomes):.2f} m/s")
-    print(f"disarmed: {sum(o.disarmed for o in outcomes)}/{len(outcomes)}")
+    lines = [
+        "# The companion killed mid-flight", "",
+        f"`python -m lockstep.kill_study --moments {args.moments} --seed {args.seed}`: Scenario "
+        f"1 in lockstep, the companion silenced at {len(outcomes)} moments drawn over the "
+        f"flight ({len(flying)} with the vehicle in the air), the SITL's offboard-loss "
+        "failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) then has the vehicle; figures from the "
+        "simulator's truth.", "",
+        "| quantity | worst | median | target |", "|---|---|---|---|",
+        f"| hold after the kill (s) | {max(holds):.2f} | {np.median(holds):.2f} | <= 1.5 |",
+        f"| never held (airborne kills) | {len(flying) - len(holds)} | | 0 |",
+        f"| touchdown speed (m/s) | {max(touch):.2f} | {np.median(touch):.2f} | <= 0.3 |",
+        f"| true speed after the kill (m/s) | "
+        f"{max(o.max_true_speed_m_s for o in outcomes):.2f} | | < 0.5 |",
+        f"| disarmed | {sum(o.disarmed for o in outcomes)}/{len(outcomes)} | | all |",
+    ]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        args.out.write_text(text)
     return 0
 
 
