@@ -76,6 +76,7 @@ class StatePredictor:
         self.config = config or PredictorConfig()
         c = self.config
         self._taus = (c.tilt_lag_s, c.tilt_lag_s, c.thrust_lag_s)
+        self._full_step_decay = [math.exp(-_STEP_S / tau) for tau in self._taus]
         self._l1 = c.velocity_bandwidth_1_s + c.disturbance_bandwidth_1_s
         self._l2 = c.velocity_bandwidth_1_s * c.disturbance_bandwidth_1_s
         self._commands: deque[tuple[float, tuple[float, float, float]]] = deque()
@@ -114,8 +115,10 @@ class StatePredictor:
         while t < t1 - 1e-12:
             step = min(_STEP_S, t1 - t)
             u = self._command_at(t)
+            decay = self._full_step_decay if step == _STEP_S else \
+                [math.exp(-step / tau) for tau in self._taus]
             for i in range(3):
-                a_new = u[i] + (acc[i] - u[i]) * math.exp(-step / self._taus[i])
+                a_new = u[i] + (acc[i] - u[i]) * decay[i]
                 a_mid = 0.5 * (acc[i] + a_new)
                 if pos is not None:
                     pos[i] += (vel[i] + 0.5 * (a_mid + d[i]) * step) * step
