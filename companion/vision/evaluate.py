@@ -1,0 +1,342 @@
+"""``python -m companion.vision.evaluate DIR...``: score the line detector on real images.
+
+A folder is one of (detected from what it holds):
+
+- **masks**: images in ``DIR/images/`` (or ``DIR``) and, for each, a wire mask
+  ``DIR/cable_masks/<stem>.png`` (or ``DIR/masks/<stem>.png``): non-zero where a wire is,
+  any size (it is resized to the image's with nearest-neighbour). An all-zero mask is an
+  image without a wire.
+- **presence labels**: ``DIR/labels.csv`` with columns ``file`` and ``has_power_line``
+  (1/0); the images in ``DIR/images/`` (or ``DIR``).
+
+The metric (tracker issue 11):
+
+- A reported line is a segment (x1, y1)-(x2, y2) in image pixels. It is a **hit** when
+  at least 80 % of the points sampled along it (one per pixel of its length, at least
+  2) lie within ``0.0075 x the image diagonal`` of a wire pixel of the mask (Euclidean
+  distance transform of the mask). Only masked images have hits.
+- **top-1 hit rate**: among the images with a wire in their mask, the fraction whose
+  most confident (first reported) line is a hit (no line reported counts as a miss).
+- **any-hit rate**: among the same images, the fraction with at least one hit.
+- **precision**: hits among all the lines reported on the masked images.
+- **presence recall**: among the images with a wire (mask non-empty or label 1), the
+  fraction with at least one line reported; **false-alarm rate**: among the images
+  without one (empty mask or label 0), the fraction with at least one line reported.
+
+Three detectors run side by side on the same images, each given the image as read:
+
+- ``ours``: ``companion.vision.detect`` with its default parameters (objects off), its
+  ``lines`` best first;
+- ``naive``: the paper's pipeline: the image downscaled (INTER_AREA) to at most 640 px
+  wide, grey, 5x5 Gaussian blur, Canny 50/150, ``cv2.HoughLinesP`` (1 px, 1 deg) with
+  the threshold, minimum length and gap of the QVGA benchmark (60 votes, 80 px, 10 px)
+  scaled by width / 320; segments longest first;
+- ``lsd``: OpenCV's line segment detector (``cv2.createLineSegmentDetector()``,
+  default refinement) on the same grey downscaled image, segments at least as long as
+  the naive pipeline's minimum, longest first.
+
+Options: ``--json`` (one JSON object with every figure), ``--overlay DIR`` (our lines
+drawn on each masked image: green a hit, red a miss, the mask in blue), ``--methods``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from companion.vision.params import VisionParams
+from companion.vision.pipeline import detect
+
+#: Hit tolerance as a fraction of the image diagonal, and fraction of points within it.
+HIT_TOL_DIAG_FRAC = 0.0075
+HIT_MIN_FRACTION = 0.8
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+#: Width the baselines work at (larger images are downscaled to it).
+BASELINE_MAX_WIDTH_PX = 640
+
+Segment = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One image to score: a mask (wire pixels) or only a presence label."""
+
+    path: Path
+    has_wire: bool
+    mask_path: Path | None = None
+
+
+def _images_in(folder: Path) -> list[Path]:
+    d = folder / "images" if (folder / "images").is_dir() else folder
+    return sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def load_folder(folder: Path) -> list[Sample]:
+    """The samples of one folder (see the module docstring); ValueError if it has
+    neither masks nor labels."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"{folder}: not a folder")
+    labels = folder / "labels.csv"
+    if labels.is_file():
+        img_dir = folder / "images" if (folder / "images").is_dir() else folder
+        out = []
+        with labels.open(newline="") as f:
+            for i, row in enumerate(csv.DictReader(f), start=2):
+                try:
+                    name, flag = row["file"], row["has_power_line"].strip()
+                except (KeyError, AttributeError) as e:
+                    raise ValueError(f"{labels}:{i}: needs columns file, has_power_line") from e
+                if flag not in ("0", "1"):
+                    raise ValueError(f"{labels}:{i}: has_power_line must be 0 or 1, got {flag!r}")
+                out.append(Sample(path=img_dir / name, has_wire=flag == "1"))
+        return out
+    for mask_dir in (folder / "cable_masks", folder / "masks"):
+        if mask_dir.is_dir():
+            out = []
+            for img in _images_in(folder):
+                m = mask_dir / f"{img.stem}.png"
+                if not m.is_file():
+                    raise ValueError(f"{img}: no mask {m}")
+                mask = cv2.imread(str(m), cv2.IMREAD_GRAYSCALE)
+                if mask is None:
+                    raise ValueError(f"{m}: cannot read mask")
+                out.append(Sample(path=img, has_wire=bool(mask.any()), mask_path=m))
+            return out
+    raise ValueError(f"{folder}: no labels.csv and no cable_masks/ or masks/ folder")
+
+
+def _working(image: np.ndarray) -> tuple[np.ndarray, float]:
+    """Grey image downscaled to at most BASELINE_MAX_WIDTH_PX wide, and the factor
+    from it back to the image."""
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    w = grey.shape[1]
+    if w <= BASELINE_MAX_WIDTH_PX:
+        return grey, 1.0
+    k = BASELINE_MAX_WIDTH_PX / w
+    small = cv2.resize(grey, (BASELINE_MAX_WIDTH_PX, max(1, round(grey.shape[0] * k))),
+                       interpolation=cv2.INTER_AREA)
+    return small, w / BASELINE_MAX_WIDTH_PX
+
+
+def _longest_first(segs: np.ndarray | None, back: float, min_len: float) -> list[Segment]:
+    if segs is None:
+        return []
+    s = segs.reshape(-1, 4).astype(np.float64)
+    length = np.hypot(s[:, 2] - s[:, 0], s[:, 3] - s[:, 1])
+    keep = length >= min_len
+    s, length = s[keep], length[keep]
+    order = np.argsort(-length, kind="stable")
+    # Work pixel centre i covers image pixels [k i, k i + k): centre k i + (k - 1) / 2.
+    half = 0.5 * (back - 1.0)
+    return [tuple(float(v) * back + half for v in s[i]) for i in order]  # type: ignore[misc]
+
+
+def naive_lines(image: np.ndarray) -> list[Segment]:
+    """The paper's pipeline (grey, blur, Canny, HoughLinesP), longest first."""
+    grey, back = _working(image)
+    s = grey.shape[1] / 320.0
+    edges = cv2.Canny(cv2.GaussianBlur(grey, (5, 5), 0), 50, 150)
+    segs = cv2.HoughLinesP(edges, 1, math.pi / 180, max(1, round(60 * s)),
+                           minLineLength=80 * s, maxLineGap=10 * s)
+    return _longest_first(segs, back, 0.0)
+
+
+_LSD: list[cv2.LineSegmentDetector] = []
+
+
+def lsd_lines(image: np.ndarray) -> list[Segment]:
+    """OpenCV's LSD, segments at least the naive pipeline's minimum length, longest first."""
+    if not _LSD:
+        _LSD.append(cv2.createLineSegmentDetector())
+    grey, back = _working(image)
+    segs = _LSD[0].detect(grey)[0]
+    return _longest_first(segs, back, 80.0 * grey.shape[1] / 320.0)
+
+
+def ours_lines(image: np.ndarray, params: VisionParams | None = None) -> list[Segment]:
+    """``detect``'s lines, best first, as the CLI's JSON reports them."""
+    p = replace(params or VisionParams(), objects=False)
+    return [(d["x1"], d["y1"], d["x2"], d["y2"]) for d in detect(image, p).to_dict()["lines"]]
+
+
+METHODS: dict[str, Callable[[np.ndarray], list[Segment]]] = {
+    "ours": ours_lines, "naive": naive_lines, "lsd": lsd_lines}
+
+
+def is_hit(seg: Segment, dist_px: np.ndarray, tol_px: float) -> bool:
+    """At least HIT_MIN_FRACTION of the points along seg within tol_px of a wire pixel
+    (dist_px: distance transform of the mask, same size as the image)."""
+    h, w = dist_px.shape
+    x1, y1, x2, y2 = seg
+    n = max(2, math.ceil(math.hypot(x2 - x1, y2 - y1)) + 1)
+    t = np.linspace(0.0, 1.0, n)
+    u = np.clip(np.rint(x1 + t * (x2 - x1)), 0, w - 1).astype(np.intp)
+    v = np.clip(np.rint(y1 + t * (y2 - y1)), 0, h - 1).astype(np.intp)
+    return float(np.mean(dist_px[v, u] <= tol_px)) >= HIT_MIN_FRACTION
+
+
+@dataclass
+class Score:
+    """Counts of one method over a set of samples."""
+
+    masked_wire: int = 0  # images with a non-empty mask
+    top1_hits: int = 0
+    any_hits: int = 0
+    lines_on_masked: int = 0
+    hits: int = 0
+    positives: int = 0
+    detected_positives: int = 0
+    negatives: int = 0
+    false_alarms: int = 0
+    seconds: float = 0.0
+    images: int = 0
+    per_image: list[dict] = field(default_factory=list)
+
+    @staticmethod
+    def _rate(a: int, b: int) -> float | None:
+        return a / b if b else None
+
+    def figures(self) -> dict[str, float | int | None]:
+        return {
+            "top1_hit_rate": self._rate(self.top1_hits, self.masked_wire),
+            "any_hit_rate": self._rate(self.any_hits, self.masked_wire),
+            "precision": self._rate(self.hits, self.lines_on_masked),
+            "presence_recall": self._rate(self.detected_positives, self.positives),
+            "false_alarm_rate": self._rate(self.false_alarms, self.negatives),
+            "lines_per_image": self._rate(self.lines_on_masked, self.masked_wire),
+            "masked_images": self.masked_wire, "positives": self.positives,
+            "negatives": self.negatives,
+            "ms_per_image": 1000.0 * self.seconds / self.images if self.images else None,
+        }
+
+
+def _mask_distance(sample: Sample, shape: tuple[int, int]) -> np.ndarray:
+    mask = cv2.imread(str(sample.mask_path), cv2.IMREAD_GRAYSCALE)
+    if mask.shape != shape:
+        mask = cv2.resize(mask, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+    return cv2.distanceTransform(np.where(mask > 0, 0, 255).astype(np.uint8), cv2.DIST_L2,
+                                 cv2.DIST_MASK_PRECISE)
+
+
+def evaluate(samples: Sequence[Sample], methods: Sequence[str] = tuple(METHODS), *,
+             params: VisionParams | None = None) -> dict[str, Score]:
+    """Score each method on the samples (see the module docstring)."""
+    scores = {m: Score() for m in methods}
+    for sample in samples:
+        image = cv2.imread(str(sample.path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise ValueError(f"{sample.path}: cannot read image")
+        h, w = image.shape[:2]
+        dist = None
+        if sample.mask_path is not None and sample.has_wire:
+            dist = _mask_distance(sample, (h, w))
+        tol = HIT_TOL_DIAG_FRAC * math.hypot(w, h)
+        for m in methods:
+            sc = scores[m]
+            t0 = time.perf_counter()
+            segs = ours_lines(image, params) if m == "ours" else METHODS[m](image)
+            sc.seconds += time.perf_counter() - t0
+            sc.images += 1
+            hits = [is_hit(s, dist, tol) for s in segs] if dist is not None else []
+            if dist is not None:
+                sc.masked_wire += 1
+                sc.lines_on_masked += len(segs)
+                sc.hits += sum(hits)
+                sc.top1_hits += bool(hits and hits[0])
+                sc.any_hits += any(hits)
+            if sample.has_wire:
+                sc.positives += 1
+                sc.detected_positives += bool(segs)
+            else:
+                sc.negatives += 1
+                sc.false_alarms += bool(segs)
+            sc.per_image.append({"image": sample.path.name, "has_wire": sample.has_wire,
+                                 "lines": [list(s) for s in segs], "hits": hits})
+    return scores
+
+
+def _fmt(v: float | int | None, pct: bool = True) -> str:
+    if v is None:
+        return "–"
+    return f"{v:.2f}" if pct else f"{v:.1f}"
+
+
+def table(name: str, scores: dict[str, Score]) -> str:
+    """A Markdown table of the figures of each method."""
+    rows = [f"{name}", "",
+            "| detector | top-1 hit | any hit | precision | lines/image | presence recall "
+            "| false alarm | ms/image |", "|---|---|---|---|---|---|---|---|"]
+    for m, sc in scores.items():
+        f = sc.figures()
+        rows.append(f"| {m} | {_fmt(f['top1_hit_rate'])} | {_fmt(f['any_hit_rate'])} | "
+                    f"{_fmt(f['precision'])} | {_fmt(f['lines_per_image'], False)} | "
+                    f"{_fmt(f['presence_recall'])} | {_fmt(f['false_alarm_rate'])} | "
+                    f"{_fmt(f['ms_per_image'], False)} |")
+    return "\n".join(rows)
+
+
+def draw_eval_overlay(image: np.ndarray, sample: Sample, record: dict) -> np.ndarray:
+    """Our lines on the image (green hit, red miss, numbered by rank), mask in blue."""
+    out = image.copy()
+    if sample.mask_path is not None:
+        mask = cv2.imread(str(sample.mask_path), cv2.IMREAD_GRAYSCALE)
+        mask = cv2.resize(mask, (out.shape[1], out.shape[0]), interpolation=cv2.INTER_NEAREST)
+        out[mask > 0] = (0.5 * out[mask > 0] + 0.5 * np.array([255, 80, 0])).astype(np.uint8)
+    th = max(1, round(out.shape[1] / 400))
+    hits = record["hits"] or [False] * len(record["lines"])
+    for i, (seg, hit) in enumerate(zip(record["lines"], hits, strict=True), start=1):
+        colour = (0, 220, 0) if hit else (0, 0, 255)
+        p, q = (round(seg[0]), round(seg[1])), (round(seg[2]), round(seg[3]))
+        cv2.line(out, p, q, colour, th, cv2.LINE_AA)
+        cv2.putText(out, str(i), (int(0.5 * (p[0] + q[0])) + 2 * th, int(0.5 * (p[1] + q[1]))),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.4 * th, colour, th, cv2.LINE_AA)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m companion.vision.evaluate",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="+", type=Path, metavar="DIR")
+    parser.add_argument("--methods", nargs="+", choices=tuple(METHODS), default=list(METHODS))
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--overlay", type=Path, metavar="DIR",
+                        help="write our lines over each image into DIR")
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    result = {}
+    for folder in args.folders:
+        try:
+            samples = load_folder(folder)
+            scores = evaluate(samples, args.methods)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        result[str(folder)] = {m: sc.figures() for m, sc in scores.items()}
+        if args.json:
+            continue
+        print(table(f"{folder}: {len(samples)} images", scores))
+        print()
+        if args.overlay is not None and "ours" in scores:
+            args.overlay.mkdir(parents=True, exist_ok=True)
+            for sample, rec in zip(samples, scores["ours"].per_image, strict=True):
+                img = cv2.imread(str(sample.path), cv2.IMREAD_COLOR)
+                cv2.imwrite(str(args.overlay / f"{sample.path.stem}_eval.png"),
+                            draw_eval_overlay(img, sample, rec))
+    if args.json:
+        print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
