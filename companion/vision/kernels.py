@@ -205,15 +205,17 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
     either polarity, or with ``both_polarities`` line k // 2 as a bright (k even) and
     as a dark (k odd) ridge (one line's samples serve both).
 
-    Returns (K, 18) per candidate: measured (1.0, else 0.0: too few valid stations or
+    Returns (K, 22) per candidate: measured (1.0, else 0.0: too few valid stations or
     fitted centres), polarity, width, contrast, noise, snr, coverage, rms residual, the
     fitted line's ends at the first and last station (u1, v1, u2, v2), core BGR, flank
-    BGR (NaN x 3 without ``colour`` or where not measured).
+    BGR (NaN x 3 without ``colour`` or where not measured), and the supported segment
+    (u1, v1, u2, v2: the fitted line from the first to the last station in the fit,
+    half a station pitch beyond each).
     """
     l_n, m_n, s_n = grey.shape
     k_n = 2 * l_n if both_polarities else l_n
     t = (s_n - 1) // 2
-    out = np.zeros((k_n, 18))
+    out = np.zeros((k_n, 22))
     out[:, 12:] = np.nan
     profiles = np.empty((m_n, s_n))  # the valid stations' profiles, to take medians of
     per_station = np.empty((m_n, 6))  # the valid or good stations' values, likewise
@@ -331,8 +333,24 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
             off = al + be * x[li, j]
             row[col] = base[li, j, 0] + off * lines[li, 4]
             row[col + 1] = base[li, j, 1] + off * lines[li, 5]
+        # The supported segment: from the first to the last station whose ridge is in
+        # the fit, on the fitted line, half a station pitch beyond each.
+        j_lo, j_hi = -1, -1
+        for m in range(m_n):
+            if wf[m] > 0.0:
+                if j_lo < 0:
+                    j_lo = m
+                j_hi = m
+        half = 0.5 * (x[li, m_n - 1] - x[li, 0]) / max(m_n - 1, 1)
+        ddx, ddy = lines[li, 2] - lines[li, 0], lines[li, 3] - lines[li, 1]
+        dn = max(np.sqrt(ddx * ddx + ddy * ddy), 1e-9)
+        ddx, ddy = ddx / dn, ddy / dn  # the direction stations advance in
+        for j, col, ext in ((j_lo, 18, -half), (j_hi, 20, half)):
+            off = al + be * (x[li, j] + ext)
+            row[col] = base[li, j, 0] + ext * ddx + off * lines[li, 4]
+            row[col + 1] = base[li, j, 1] + ext * ddy + off * lines[li, 5]
         if colour:
-            _ridge_colours(samples[li], a_st, bw, good, gap, flank, per_station, row[12:])
+            _ridge_colours(samples[li], a_st, bw, good, gap, flank, per_station, row[12:18])
     return out
 
 

@@ -110,9 +110,16 @@ class DetectedLine:
     def angle_rad(self) -> float:
         return self.line.angle_rad
 
+    @property
+    def segment(self) -> tuple[float, float, float, float]:
+        """The part of the line the ridge was found on (u1, v1, u2, v2)."""
+        return self.fit.segment
+
     def to_dict(self) -> dict:
-        return {"x1": self.x1, "y1": self.y1, "x2": self.x2, "y2": self.y2,
-                "confidence": self.confidence}
+        """The CLI's JSON: the supported segment (a wire ending at a pole in view ends
+        there) and the confidence."""
+        x1, y1, x2, y2 = self.fit.segment
+        return {"x1": x1, "y1": y1, "x2": x2, "y2": y2, "confidence": self.confidence}
 
 
 @dataclass(frozen=True)

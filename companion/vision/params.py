@@ -19,6 +19,10 @@ class VisionParams:
     measured on the full-resolution image by its cross profile (``profile_*``).
     """
 
+    #: Wider images are downscaled (INTER_AREA) to this width before anything else and
+    #: the results scaled back: a 4K frame's wires are still a pixel or more at 640
+    #: (and the cost stays that of a VGA frame). Narrower images are used as they are.
+    max_width_px: int = 640
     work_width_px: int = 160
     blur_ksize: int = 3
     #: Top-hat kernel side in work pixels: ridges narrower than this respond fully.
@@ -31,6 +35,17 @@ class VisionParams:
     hough_votes_frac: float = 0.3
     max_hough_peaks: int = 40
     max_candidates: int = 8
+    #: Multi-scale ridge candidates (``ridges``) added to the Hough's without a prior:
+    #: Hessian scales (px at ref width), the strongest fraction of the pixels of each
+    #: polarity vote within +-ridge_vote_tol_deg of their own orientation; a peak
+    #: needs ridge_votes_frac of the shorter side. Off: ``ridge_candidates=False``.
+    ridge_candidates: bool = True
+    ridge_sigmas_px: tuple[float, ...] = (0.8, 1.6, 3.2)
+    ridge_top_frac: float = 0.03
+    ridge_min_strength: float = 0.4
+    ridge_vote_tol_deg: float = 2.0
+    ridge_votes_frac: float = 0.25
+    ridge_max_peaks: int = 8
 
     # Cross profile, in pixels of a ``ref_width_px`` wide image (scaled with the width).
     ref_width_px: int = 320
@@ -55,10 +70,15 @@ class VisionParams:
     shadow_spread_hi: float = 0.35
     shadow_max_ratio: float = 0.9
     shadow_penalty: float = 0.85
+    #: Factor 1 - paint_penalty * paint_score on a line more saturated than the ground
+    #: beside it (a yellow road marking; a conductor is grey metal or black).
+    paint_penalty: float = 0.7
     #: Factor on a dark line parallel to a confident bright one (a shadow's partner):
     #: below min_confidence, so that such a line is never reported on its own merit.
     shadow_partner_factor: float = 0.25
-    #: Factor on a line whose width is off the best line's by more than 1/lo..lo.
+    #: Factor on a band whose both edges are wires of the other polarity (a gap).
+    gap_factor: float = 0.1
+    #: Factor on a line wider than 1/lo times the thinnest confident line.
     width_ratio_lo: float = 0.4
     width_mismatch_factor: float = 0.4
     #: Lines more than this far from the best line's direction are not a conductor of
@@ -118,7 +138,8 @@ class VisionParams:
     occlusion_residual_frac: float = 0.35
 
     def __post_init__(self) -> None:
-        for name in ("work_width_px", "ridge_kernel_px", "profile_stations", "max_lines",
+        for name in ("max_width_px", "work_width_px", "ridge_kernel_px", "ridge_max_peaks",
+                     "profile_stations", "max_lines",
                      "max_candidates", "max_hough_peaks", "ref_width_px"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):

@@ -8,12 +8,19 @@ no Hough is run. Otherwise the Hough search runs in a strip around the prior
 ``prior_theta_deg``), and if that finds no conductor either, in the whole frame as
 without a prior. Lines far from the prior (another conductor) are therefore only
 reported when searching without one.
+
+Without a prior, the Hough's candidates are joined by the multi-scale ridge candidates
+of ``ridges`` (real photographs: foliage, pavement, wires 1 to 12 px wide).
+
+Working resolution: an image wider than ``VisionParams.max_width_px`` (640) is first
+downscaled to that width (INTER_AREA) and everything reported is scaled back to the
+image's pixels (a prior is scaled down likewise); narrower images are used as given.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -29,6 +36,7 @@ from companion.vision.lines import (
 )
 from companion.vision.objects import DetectedObject, LineRidge, detect_objects
 from companion.vision.params import VisionParams
+from companion.vision.ridges import ridge_candidates
 
 DEFAULT_PARAMS = VisionParams()
 
@@ -105,13 +113,71 @@ def _close(a: ImageLine, b: ImageLine, width: int, height: int) -> bool:
     return abs(dth) < math.radians(1.0) and abs(drho) < 0.01 * width
 
 
+def _scale_line(line: ImageLine, k: float, width: int, height: int) -> ImageLine:
+    """A working-image line in the image's pixels (working pixel centre u covers image
+    pixels [k u, k u + k): its centre is k u + (k - 1) / 2)."""
+    half = 0.5 * (k - 1.0)
+    c, s = line.normal
+    out = ImageLine.from_normal(k * line.rho_px + half * (c + s), line.theta_rad, width, height)
+    return out if out is not None else line
+
+
+def _scale_point(u: float, v: float, k: float) -> tuple[float, float]:
+    return k * u + 0.5 * (k - 1.0), k * v + 0.5 * (k - 1.0)
+
+
+def _scale_detected(d: DetectedLine, k: float, width: int, height: int) -> DetectedLine:
+    f = d.fit
+    seg = (*_scale_point(f.segment[0], f.segment[1], k),
+           *_scale_point(f.segment[2], f.segment[3], k))
+    fit = replace(f, line=_scale_line(f.line, k, width, height), width_px=k * f.width_px,
+                  residual_px=k * f.residual_px, segment=seg)
+    return replace(d, line=_scale_line(d.line, k, width, height), width_px=k * d.width_px,
+                   residual_px=k * d.residual_px, fit=fit)
+
+
+def _scale_object(o: DetectedObject, k: float, width: int, height: int) -> DetectedObject:
+    x0, y0 = round(k * o.x), round(k * o.y)
+    x1, y1 = min(width, round(k * (o.x + o.w))), min(height, round(k * (o.y + o.h)))
+    return replace(o, x=x0, y=y0, w=max(1, x1 - x0), h=max(1, y1 - y0),
+                   centre_px=_scale_point(o.centre_px[0], o.centre_px[1], k),
+                   along_px=k * o.along_px, across_px=k * o.across_px,
+                   offset_px=k * o.offset_px, area_px=round(k * k * o.area_px))
+
+
 def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
            prior: ImageLine | None = None) -> FrameDetections:
     """Conductor lines and foreign objects in one BGR (or grey) uint8 frame.
 
     Raises ValueError on an image that is not uint8 H x W (x 3). Thresholds scale with
-    the image size; no intrinsics are needed.
+    the image size; no intrinsics are needed. Images wider than ``max_width_px`` are
+    processed at that width (module docstring).
     """
+    img = np.asarray(image_bgr)
+    if (isinstance(image_bgr, np.ndarray) and img.dtype == np.uint8 and img.ndim in (2, 3)
+            and img.shape[1] > params.max_width_px):
+        h, w = img.shape[:2]
+        k = w / params.max_width_px
+        small = cv2.resize(img, (params.max_width_px, max(16, round(h / k))),
+                           interpolation=cv2.INTER_AREA)
+        if small.ndim == 2 and img.ndim == 3:
+            small = small[:, :, None]
+        kx = w / small.shape[1]
+        small_prior = None
+        if prior is not None:
+            small_prior = _scale_line(prior, 1.0 / kx, small.shape[1], small.shape[0])
+        det = _detect(small, params, prior=small_prior)
+        return FrameDetections(
+            width=w, height=h,
+            lines=tuple(_scale_detected(d, kx, w, h) for d in det.lines),
+            objects=tuple(_scale_object(o, kx, w, h) for o in det.objects),
+            candidates=tuple(_scale_detected(d, kx, w, h) for d in det.candidates),
+            used_prior=det.used_prior, objects_checked=det.objects_checked)
+    return _detect(image_bgr, params, prior=prior)
+
+
+def _detect(image_bgr: np.ndarray, params: VisionParams, *,
+            prior: ImageLine | None) -> FrameDetections:
     work = prepare(image_bgr, params)
     h, w = work.bgr.shape[:2]
     scored: list[DetectedLine] = []
@@ -132,6 +198,8 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     if not scored:
         edges = gated_edges(work.grey_blur, params)
         cands = hough_candidates(edges, work.factor, w, h, params)
+        if params.ridge_candidates:
+            cands += ridge_candidates(work.bgr, params)
         scored = score_lines(work.bgr, cands, params, colour=work.colour)
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
     objects: tuple[DetectedObject, ...] = ()

@@ -50,6 +50,9 @@ class ProfileFit:
     residual_px: float
     core_bgr: tuple[float, float, float]
     flank_bgr: tuple[float, float, float]
+    #: The part of the line where the ridge was found (u1, v1, u2, v2): first to last
+    #: station in the fit. A wire ending at a pole in view ends there.
+    segment: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionParams,
@@ -81,7 +84,8 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
                           max(4, m // 3))
     out: list[ProfileFit | None] = []
     for (measured, polarity, width_px, contrast, noise, snr, coverage, residual_px,
-         u1, v1, u2, v2, *bgr) in fits.tolist():
+         u1, v1, u2, v2, *rest) in fits.tolist():
+        bgr, seg = rest[:6], rest[6:]
         fitted = ImageLine.from_points((u1, v1), (u2, v2), width, height) if measured else None
         if fitted is None:
             out.append(None)
@@ -89,5 +93,7 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
         out.append(ProfileFit(
             line=fitted, polarity=int(polarity), width_px=width_px, contrast=contrast,
             noise=noise, snr=snr, coverage=coverage, residual_px=residual_px,
-            core_bgr=(bgr[0], bgr[1], bgr[2]), flank_bgr=(bgr[3], bgr[4], bgr[5])))
+            core_bgr=(bgr[0], bgr[1], bgr[2]), flank_bgr=(bgr[3], bgr[4], bgr[5]),
+            segment=(min(max(seg[0], 0.0), width - 1.0), min(max(seg[1], 0.0), height - 1.0),
+                     min(max(seg[2], 0.0), width - 1.0), min(max(seg[3], 0.0), height - 1.0))))
     return out
