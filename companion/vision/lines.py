@@ -271,8 +271,25 @@ def shadow_score(fit: ProfileFit, params: VisionParams) -> float:
     return 1.0 - _ramp(spread, params.shadow_spread_lo, params.shadow_spread_hi)
 
 
+def paint_score(fit: ProfileFit) -> float:
+    """1 for a line more saturated in colour than the ground on both sides of it (a
+    yellow road marking), else down to 0. A conductor is bare metal or black
+    insulation: seen over any ground, its core is the ground's colour blended towards
+    grey, never more saturated than it."""
+    core = np.array(fit.core_bgr)
+    flank = np.array(fit.flank_bgr)
+    if not (np.all(np.isfinite(core)) and np.all(np.isfinite(flank))):
+        return 0.0
+
+    def sat(c: np.ndarray) -> float:  # HSV saturation (max - min) / max
+        return float((c.max() - c.min()) / max(float(c.max()), 8.0))
+
+    return _ramp(sat(core) - sat(flank), 0.08, 0.2)
+
+
 def score_fit(fit: ProfileFit, width: int, params: VisionParams) -> tuple[float, float]:
-    """(confidence before the parallelism term, shadow score) of a measured candidate."""
+    """(confidence before the shadow, parallelism and width terms, shadow score) of a
+    measured candidate."""
     sc = params.scale(width)
     snr = _ramp(fit.snr, params.snr_lo, params.snr_hi)
     cov = _ramp(fit.coverage, params.coverage_lo, params.coverage_hi)
@@ -281,7 +298,8 @@ def score_fit(fit: ProfileFit, width: int, params: VisionParams) -> tuple[float,
     max_w = max(3, round(params.profile_max_width_px * sc))
     thin = 1.0 if fit.width_px < max_w else 0.3
     shadow = shadow_score(fit, params)
-    conf = snr * cov * (0.3 + 0.7 * straight) * thin * (1.0 - params.shadow_penalty * shadow)
+    paint = paint_score(fit)
+    conf = snr * cov * (0.3 + 0.7 * straight) * thin * (1.0 - params.paint_penalty * paint)
     return conf, shadow
 
 
@@ -323,6 +341,11 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     half_diag = 0.5 * math.hypot(w, h)
     cx, cy = 0.5 * (w - 1), 0.5 * (h - 1)
     par = math.radians(params.parallel_tol_deg)
+    # A cast shadow needs its caster: a confident line, parallel to it, that is not
+    # shadow-like itself. Without one, a dark line the ground's colour is a dark wire
+    # over grey pavement, not a shadow (real wires metres up cast none that stays
+    # thin: the sun's 0.5 deg blurs it out below about 100 wire diameters of height).
+    casters = [c[3] for c in kept if c[1] < 0.5 and c[0] >= params.min_confidence]
     bright = [c[3] for c in kept if c[3].polarity > 0 and c[0] >= params.min_confidence]
     # The reference conductor (direction, width): the best bright line if there is one
     # (a dark line next to it is taken for its shadow below), else the best line.
@@ -331,6 +354,10 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     out = []
     for conf, shadow, votes, d in kept:
         angle = d.line.angle_rad
+        if shadow > 0.0 and any(
+                c is not d and abs(angle_difference_rad(c.line.angle_rad, angle)) <= par
+                for c in casters):
+            conf *= 1.0 - params.shadow_penalty * shadow
         if abs(angle_difference_rad(ref, angle)) > par:
             conf *= params.nonparallel_factor
         # Shadows are dark, conductors of one span share their material: a dark line

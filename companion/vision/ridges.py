@@ -32,30 +32,41 @@ from companion.vision.imageline import ImageLine
 from companion.vision.params import VisionParams
 
 
-def ridge_strength(grey: np.ndarray, sigmas: tuple[float, ...]) -> tuple[np.ndarray, ...]:
-    """(bright strength, bright normal angle, dark strength, dark normal angle), float32
-    maps; the angle is the ridge's normal in [0, pi)."""
+@numba.njit(cache=True)
+def _hessian_ridges(b: np.ndarray, k: float, best: np.ndarray) -> None:
+    """Fold one scale's ridges into best (6, H, W): bright strength and the winning
+    scale's (dxx - dyy, 2 dxy), then the same for dark ridges (b: the image blurred at
+    that scale, k its sigma^2). Central second differences; the border stays 0."""
+    h, w = b.shape
+    for y in range(1, h - 1):
+        for x in range(1, w - 1):
+            c = b[y, x]
+            dxx = b[y, x + 1] - 2.0 * c + b[y, x - 1]
+            dyy = b[y + 1, x] - 2.0 * c + b[y - 1, x]
+            dxy = 0.25 * (b[y + 1, x + 1] - b[y + 1, x - 1] - b[y - 1, x + 1]
+                          + b[y - 1, x - 1])
+            half_tr = 0.5 * (dxx + dyy)
+            root = np.sqrt(0.25 * (dxx - dyy) ** 2 + dxy * dxy)
+            hi = half_tr + root  # eigenvalues, hi >= lo
+            lo = half_tr - root
+            bright = k * (-lo - abs(hi))  # a bright ridge: lo << 0, hi ~ 0
+            dark = k * (hi - abs(lo))
+            if bright > best[0, y, x]:
+                best[0, y, x], best[1, y, x], best[2, y, x] = bright, dxx - dyy, 2.0 * dxy
+            if dark > best[3, y, x]:
+                best[3, y, x], best[4, y, x], best[5, y, x] = dark, dxx - dyy, 2.0 * dxy
+
+
+def ridge_strength(grey: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
+    """(6, H, W) float32: bright strength sigma^2 (|l1| - |l2|) >= 0 (the maximum over
+    the scales) and its scale's (dxx - dyy, 2 dxy), then the same for dark ridges. The
+    normal of a dark ridge is at 0.5 atan2(2 dxy, dxx - dyy) (the eigenvector of the
+    larger eigenvalue), a bright ridge's at that plus pi/2."""
     g = grey.astype(np.float32)
-    best = [np.zeros_like(g), np.zeros_like(g), np.zeros_like(g), np.zeros_like(g)]
+    best = np.zeros((6, *g.shape), np.float32)
     for s in sigmas:
-        b = cv2.GaussianBlur(g, (0, 0), s)
-        # Sobel's second derivatives at ksize 3 are 4x the unit kernel's.
-        dxx = cv2.Sobel(b, cv2.CV_32F, 2, 0, ksize=3) * 0.25
-        dyy = cv2.Sobel(b, cv2.CV_32F, 0, 2, ksize=3) * 0.25
-        dxy = cv2.Sobel(b, cv2.CV_32F, 1, 1, ksize=3) * 0.25
-        half_tr = 0.5 * (dxx + dyy)
-        root = np.sqrt(0.25 * (dxx - dyy) ** 2 + dxy * dxy)
-        hi, lo = half_tr + root, half_tr - root  # eigenvalues, hi >= lo
-        # Eigenvector of hi: angle 0.5 atan2(2 dxy, dxx - dyy).
-        phi = 0.5 * np.arctan2(2.0 * dxy, dxx - dyy)
-        k = s * s
-        bright = k * np.maximum(-lo - np.abs(hi), 0.0)  # normal along lo's eigenvector
-        dark = k * np.maximum(hi - np.abs(lo), 0.0)  # normal along hi's eigenvector
-        for strength, angle, si, ai in ((bright, phi + 0.5 * math.pi, 0, 1), (dark, phi, 2, 3)):
-            take = strength > best[si]
-            best[si] = np.where(take, strength, best[si])
-            best[ai] = np.where(take, np.mod(angle, math.pi), best[ai])
-    return tuple(best)
+        _hessian_ridges(cv2.GaussianBlur(g, (0, 0), s), float(s * s), best)
+    return best
 
 
 @numba.njit(cache=True)
@@ -115,6 +126,51 @@ def _peaks(acc: np.ndarray, min_votes: int, win_t: int, win_r: int,
     return out
 
 
+@numba.njit(cache=True)
+def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
+               frac: float, min_strength: float, border: int):
+    """The pixels (ys, xs, normal angles) among the strongest ``frac`` of the image
+    inside ``border`` (threshold from a 1024-bin histogram, at least min_strength)."""
+    h, w = strength.shape
+    top = 0.0
+    for y in range(border, h - border):
+        for x in range(border, w - border):
+            top = max(top, strength[y, x])
+    n_bins = 1024
+    hist = np.zeros(n_bins + 1, np.int64)
+    scale = n_bins / top if top > 0.0 else 0.0
+    n = 0
+    for y in range(border, h - border):
+        for x in range(border, w - border):
+            hist[int(strength[y, x] * scale)] += 1
+            n += 1
+    want = max(1, int(frac * h * w))
+    acc = 0
+    thr = top
+    for i in range(n_bins, -1, -1):
+        acc += hist[i]
+        if acc >= want:
+            thr = i / scale if scale > 0.0 else 0.0
+            break
+    thr = max(thr, min_strength)
+    count = 0
+    for y in range(border, h - border):
+        for x in range(border, w - border):
+            if strength[y, x] >= thr and strength[y, x] > 0.0:
+                count += 1
+    ys = np.empty(count)
+    xs = np.empty(count)
+    ang = np.empty(count)
+    i = 0
+    for y in range(border, h - border):
+        for x in range(border, w - border):
+            if strength[y, x] >= thr and strength[y, x] > 0.0:
+                ys[i], xs[i] = y, x
+                ang[i] = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
+                i += 1
+    return ys, xs, ang
+
+
 def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
     """Line candidates (line, votes) from the ridges of both polarities (module doc)."""
     h, w = bgr.shape[:2]
@@ -124,26 +180,18 @@ def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageL
     maps = ridge_strength(grey, sigmas)
     # The image border is a step to the filters' reflected padding: no ridge there.
     b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
-    for m in (maps[0], maps[2]):
-        m[:b, :] = 0.0
-        m[-b:, :] = 0.0
-        m[:, :b] = 0.0
-        m[:, -b:] = 0.0
     n_theta = 180
     rho_max = math.ceil(math.hypot(w, h))
     tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
     min_votes = max(8, round(params.ridge_votes_frac * min(w, h)))
     out: list[tuple[ImageLine, int]] = []
-    for strength, angle in ((maps[0], maps[1]), (maps[2], maps[3])):
-        flat = strength.reshape(-1)
-        k = max(1, int(params.ridge_top_frac * flat.size))
-        thr = float(np.partition(flat, flat.size - k)[flat.size - k])
-        thr = max(thr, params.ridge_min_strength)
-        ys, xs = np.nonzero(strength >= thr)
+    for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
+                                   (maps[3], maps[4], maps[5], 0.0)):
+        ys, xs, angles = _strongest(strength, cx, cy, turn, params.ridge_top_frac,
+                                    params.ridge_min_strength, b)
         if ys.size < min_votes:
             continue
-        acc = _oriented_hough(ys.astype(np.float64), xs.astype(np.float64),
-                              angle[ys, xs].astype(np.float64), n_theta, rho_max, tol)
+        acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
         for t, r, v in _peaks(acc, min_votes, 2, 3, params.ridge_max_peaks).tolist():
             ln = ImageLine.from_normal(float(r - rho_max), t * math.pi / n_theta, w, h)
             if ln is not None:
