@@ -38,9 +38,9 @@ def yetgin() -> dict:
 def test_ttpla_masks_top1_and_precision_not_behind_the_baselines(ttpla: dict) -> None:
     ours, naive = ttpla["ours"], ttpla["naive"]
     assert ours["masked_images"] == 9
-    assert ours["top1_hit_rate"] >= 0.33
-    assert ours["top1_hit_rate"] >= naive["top1_hit_rate"]
-    assert ours["precision"] >= 0.3
+    assert ours["top1_hit_rate"] >= 0.44
+    assert ours["top1_hit_rate"] > naive["top1_hit_rate"]
+    assert ours["precision"] >= 0.4
     assert ours["precision"] > naive["precision"]
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 4 < naive["lines_per_image"]
@@ -50,7 +50,7 @@ def test_ttpla_masks_top1_and_precision_not_behind_the_baselines(ttpla: dict) ->
 def test_yetgin_gerek_presence_at_a_low_false_alarm_rate(yetgin: dict) -> None:
     ours, naive, lsd = yetgin["ours"], yetgin["naive"], yetgin["lsd"]
     assert ours["positives"] == 50 and ours["negatives"] == 50
-    assert ours["presence_recall"] >= 0.25
+    assert ours["presence_recall"] >= 0.3
     assert ours["false_alarm_rate"] <= 0.05
     assert ours["false_alarm_rate"] < lsd["false_alarm_rate"] < naive["false_alarm_rate"]
 

@@ -36,14 +36,16 @@ class VisionParams:
     max_hough_peaks: int = 40
     max_candidates: int = 8
     #: Multi-scale ridge candidates (``ridges``) added to the Hough's without a prior:
-    #: Hessian scales (px at ref width), the strongest fraction of the pixels of each
-    #: polarity vote within +-ridge_vote_tol_deg of their own orientation; a peak
+    #: Hessian scales (px of the processed image, not scaled with it), ridge centre
+    #: pixels (non-maximum suppression across the ridge) among the strongest fraction
+    #: of each polarity vote within +-ridge_vote_tol_deg of their own orientation (a
+    #: 1 px line's Hessian orientation is a few degrees off on its staircase); a peak
     #: needs ridge_votes_frac of the shorter side. Off: ``ridge_candidates=False``.
     ridge_candidates: bool = True
-    ridge_sigmas_px: tuple[float, ...] = (0.8, 1.6, 3.2)
-    ridge_top_frac: float = 0.03
+    ridge_sigmas_px: tuple[float, ...] = (1.0, 2.0, 4.0)
+    ridge_top_frac: float = 0.015
     ridge_min_strength: float = 0.4
-    ridge_vote_tol_deg: float = 2.0
+    ridge_vote_tol_deg: float = 5.0
     ridge_votes_frac: float = 0.25
     ridge_max_peaks: int = 8
 

@@ -7,8 +7,9 @@ keeps either the clutter or nothing. Here a wire is what it is physically: a thi
 ridge (brighter or darker than both sides) of roughly constant orientation along a long
 straight support.
 
-- Ridge strength at scales sigma in ``ridge_sigmas_px`` (pixels of the image as given,
-  scaled with its width like every size in VisionParams): the Hessian's eigenvalues
+- Ridge strength at scales sigma in ``ridge_sigmas_px`` (pixels of the image as
+  processed, NOT scaled with its width: a wire is a few pixels wide in a 128 px frame
+  and in a 640 px one alike): the Hessian's eigenvalues
   l1 (largest magnitude) and l2; a bright ridge has l1 << 0 and l2 ~ 0, a dark one
   l1 >> 0; the strength sigma^2 (|l1| - |l2|) (a blob or a corner has |l2| ~ |l1|),
   the maximum over the scales, per polarity, with the ridge's orientation.
@@ -129,24 +130,37 @@ def _peaks(acc: np.ndarray, min_votes: int, win_t: int, win_r: int,
 @numba.njit(cache=True)
 def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
                frac: float, min_strength: float, border: int):
-    """The pixels (ys, xs, normal angles) among the strongest ``frac`` of the image
-    inside ``border`` (threshold from a 1024-bin histogram, at least min_strength)."""
+    """The ridge centre pixels (ys, xs, normal angles) among the strongest ``frac`` of
+    the image's pixels, inside ``border``, at least min_strength. A centre pixel is
+    at least as strong as its two neighbours along its normal (non-maximum
+    suppression): a wide band gives one line of pixels, not its whole area, so that
+    the pixel budget goes to many ridges, thin or wide."""
     h, w = strength.shape
+    keep = np.zeros((h, w), np.bool_)
+    ang = np.zeros((h, w))
     top = 0.0
-    for y in range(border, h - border):
-        for x in range(border, w - border):
-            top = max(top, strength[y, x])
+    for y in range(max(border, 1), h - max(border, 1)):
+        for x in range(max(border, 1), w - max(border, 1)):
+            v = strength[y, x]
+            if v <= 0.0:
+                continue
+            a = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
+            dx = int(round(np.cos(a)))  # noqa: RUF046 (numba)
+            dy = int(round(np.sin(a)))  # noqa: RUF046 (numba)
+            if v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]:
+                keep[y, x] = True
+                ang[y, x] = a
+                top = max(top, v)
     n_bins = 1024
     hist = np.zeros(n_bins + 1, np.int64)
     scale = n_bins / top if top > 0.0 else 0.0
-    n = 0
-    for y in range(border, h - border):
-        for x in range(border, w - border):
-            hist[int(strength[y, x] * scale)] += 1
-            n += 1
+    for y in range(h):
+        for x in range(w):
+            if keep[y, x]:
+                hist[int(strength[y, x] * scale)] += 1
     want = max(1, int(frac * h * w))
     acc = 0
-    thr = top
+    thr = 0.0
     for i in range(n_bins, -1, -1):
         acc += hist[i]
         if acc >= want:
@@ -154,29 +168,27 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
             break
     thr = max(thr, min_strength)
     count = 0
-    for y in range(border, h - border):
-        for x in range(border, w - border):
-            if strength[y, x] >= thr and strength[y, x] > 0.0:
+    for y in range(h):
+        for x in range(w):
+            if keep[y, x] and strength[y, x] >= thr:
                 count += 1
     ys = np.empty(count)
     xs = np.empty(count)
-    ang = np.empty(count)
+    out = np.empty(count)
     i = 0
-    for y in range(border, h - border):
-        for x in range(border, w - border):
-            if strength[y, x] >= thr and strength[y, x] > 0.0:
-                ys[i], xs[i] = y, x
-                ang[i] = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
+    for y in range(h):
+        for x in range(w):
+            if keep[y, x] and strength[y, x] >= thr:
+                ys[i], xs[i], out[i] = y, x, ang[y, x]
                 i += 1
-    return ys, xs, ang
+    return ys, xs, out
 
 
 def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
     """Line candidates (line, votes) from the ridges of both polarities (module doc)."""
     h, w = bgr.shape[:2]
     grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr
-    sc = params.scale(w)
-    sigmas = tuple(max(0.7, s * sc) for s in params.ridge_sigmas_px)
+    sigmas = params.ridge_sigmas_px
     maps = ridge_strength(grey, sigmas)
     # The image border is a step to the filters' reflected padding: no ridge there.
     b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
