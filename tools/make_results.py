@@ -8,7 +8,9 @@ Runs, in order, and keeps every run folder under ``runs/results/``:
 3. a randomised campaign (``--objects`` / ``--clean`` runs; the issue's full size is
    200 + 200, which takes a while: see ``--help``);
 4. the vision scored against the renderer's ground truth per world and condition
-   (``lockstep.vision_score``).
+   (``lockstep.vision_score``);
+5. the vision on the real photographs in tests/data/real_photos/ against the naive
+   pipeline and LSD (``companion.vision.evaluate --results-md``: its own section).
 The Markdown is assembled from the files those steps wrote.
 """
 
@@ -93,6 +95,8 @@ Per world and pose set (`python -m lockstep.vision_score --frames 60`; rows also
 {scores}
 """
     args.out.write_text(text)
+    run("-m", "companion.vision.evaluate", "tests/data/real_photos/ttpla",
+        "tests/data/real_photos/yetgin_gerek", "--results-md", str(args.out))
     print(f"wrote {args.out}")
     return 0
 
