@@ -198,9 +198,14 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *,
     if not scored:
         edges = gated_edges(work.grey_blur, params)
         cands = hough_candidates(edges, work.factor, w, h, params)
-        if params.ridge_candidates:
-            cands += ridge_candidates(work.bgr, params)
         scored = score_lines(work.bgr, cands, params, colour=work.colour)
+        # The ridge search costs several Hough searches: a tracker that lost its line
+        # (a prior was given) runs it only when the Hough found no line as confident
+        # as a prior taken without a search; acquisition (no prior) always runs it.
+        if params.ridge_candidates and (prior is None or not scored or scored[0].confidence
+                                        < params.prior_accept_confidence):
+            cands += ridge_candidates(work.bgr, params)
+            scored = score_lines(work.bgr, cands, params, colour=work.colour)
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
     objects: tuple[DetectedObject, ...] = ()
     checked = False

@@ -137,19 +137,28 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
     the pixel budget goes to many ridges, thin or wide."""
     h, w = strength.shape
     keep = np.zeros((h, w), np.bool_)
-    ang = np.zeros((h, w))
     top = 0.0
+    bright = turn != 0.0
     for y in range(max(border, 1), h - max(border, 1)):
         for x in range(max(border, 1), w - max(border, 1)):
             v = strength[y, x]
-            if v <= 0.0:
-                continue
-            a = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
-            dx = int(round(np.cos(a)))  # noqa: RUF046 (numba)
-            dy = int(round(np.sin(a)))  # noqa: RUF046 (numba)
+            if v < min_strength or v <= 0.0:
+                continue  # (below the threshold whatever it is)
+            # The normal (cos phi, sin phi) from (cos 2 phi, sin 2 phi) without trig
+            # (half-angle formulas), turned by pi / 2 for a bright ridge, then
+            # quantised to the 8 neighbours (22.5 deg sectors).
+            r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
+            c2 = cx[y, x] / r if r > 0.0 else 1.0
+            nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
+            ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
+            if cy[y, x] < 0.0:
+                ny = -ny
+            if bright:
+                nx, ny = -ny, nx
+            dx = 0 if abs(nx) < 0.3827 else (1 if nx > 0.0 else -1)
+            dy = 0 if abs(ny) < 0.3827 else (1 if ny > 0.0 else -1)
             if v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]:
                 keep[y, x] = True
-                ang[y, x] = a
                 top = max(top, v)
     n_bins = 1024
     hist = np.zeros(n_bins + 1, np.int64)
@@ -179,7 +188,8 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
     for y in range(h):
         for x in range(w):
             if keep[y, x] and strength[y, x] >= thr:
-                ys[i], xs[i], out[i] = y, x, ang[y, x]
+                ys[i], xs[i] = y, x
+                out[i] = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
                 i += 1
     return ys, xs, out
 
