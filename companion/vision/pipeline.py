@@ -9,8 +9,10 @@ no Hough is run. Otherwise the Hough search runs in a strip around the prior
 without a prior. Lines far from the prior (another conductor) are therefore only
 reported when searching without one.
 
-Without a prior, the Hough's candidates are joined by the multi-scale ridge candidates
-of ``ridges`` (real photographs: foliage, pavement, wires 1 to 12 px wide).
+Without a prior (acquisition), the Hough's candidates are joined by the multi-scale
+ridge candidates of ``ridges`` (real photographs: foliage, pavement, wires 1 to 12 px
+wide); a tracked frame whose prior failed keeps to the Hough (the ridge search costs
+several of them).
 
 Working resolution: an image wider than ``VisionParams.max_width_px`` (640) is first
 downscaled to that width (INTER_AREA) and everything reported is scaled back to the
@@ -199,11 +201,10 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *,
         edges = gated_edges(work.grey_blur, params)
         cands = hough_candidates(edges, work.factor, w, h, params)
         scored = score_lines(work.bgr, cands, params, colour=work.colour)
-        # The ridge search costs several Hough searches: a tracker that lost its line
-        # (a prior was given) runs it only when the Hough found no line as confident
-        # as a prior taken without a search; acquisition (no prior) always runs it.
-        if params.ridge_candidates and (prior is None or not scored or scored[0].confidence
-                                        < params.prior_accept_confidence):
+        # The ridge search costs several Hough searches: it is for acquisition (no
+        # prior). A tracker whose line failed this frame (a prior was given) keeps the
+        # Hough's answer; once it declares the line lost it passes no prior.
+        if params.ridge_candidates and prior is None:
             cands += ridge_candidates(work.bgr, params)
             scored = score_lines(work.bgr, cands, params, colour=work.colour)
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
