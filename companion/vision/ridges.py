@@ -1,0 +1,221 @@
+"""Line candidates from thin ridges at several scales (real photographs).
+
+The Canny + top-hat gate of ``lines.gated_edges`` works on the renderer's frames, whose
+conductor is the only thin ridge in a quiet scene; on real photographs (foliage, road
+texture, a wire of 1 px at 128 px or 12 px close to the camera) its global threshold
+keeps either the clutter or nothing. Here a wire is what it is physically: a thin
+ridge (brighter or darker than both sides) of roughly constant orientation along a long
+straight support.
+
+- Ridge strength at scales sigma in ``ridge_sigmas_px`` (pixels of the image as
+  processed, NOT scaled with its width: a wire is a few pixels wide in a 128 px frame
+  and in a 640 px one alike): the Hessian's eigenvalues
+  l1 (largest magnitude) and l2; a bright ridge has l1 << 0 and l2 ~ 0, a dark one
+  l1 >> 0; the strength sigma^2 (|l1| - |l2|) (a blob or a corner has |l2| ~ |l1|),
+  the maximum over the scales, per polarity, with the ridge's orientation.
+- The strongest ``ridge_top_frac`` of the pixels of each polarity vote in a Hough
+  accumulator for lines within ``ridge_vote_tol_deg`` of their own orientation only:
+  foliage and gravel (ridges in every direction) spread their votes, a wire stacks
+  them on one (rho, theta).
+- Accumulator peaks (local maxima) with at least ``ridge_votes_frac`` of the image's
+  shorter side are the candidates; the cross-profile fit of ``profiles`` then decides.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numba
+import numpy as np
+
+from companion.vision.imageline import ImageLine
+from companion.vision.params import VisionParams
+
+
+@numba.njit(cache=True)
+def _hessian_ridges(b: np.ndarray, k: float, best: np.ndarray) -> None:
+    """Fold one scale's ridges into best (6, H, W): bright strength and the winning
+    scale's (dxx - dyy, 2 dxy), then the same for dark ridges (b: the image blurred at
+    that scale, k its sigma^2). Central second differences; the border stays 0."""
+    h, w = b.shape
+    for y in range(1, h - 1):
+        for x in range(1, w - 1):
+            c = b[y, x]
+            dxx = b[y, x + 1] - 2.0 * c + b[y, x - 1]
+            dyy = b[y + 1, x] - 2.0 * c + b[y - 1, x]
+            dxy = 0.25 * (b[y + 1, x + 1] - b[y + 1, x - 1] - b[y - 1, x + 1]
+                          + b[y - 1, x - 1])
+            half_tr = 0.5 * (dxx + dyy)
+            root = np.sqrt(0.25 * (dxx - dyy) ** 2 + dxy * dxy)
+            hi = half_tr + root  # eigenvalues, hi >= lo
+            lo = half_tr - root
+            bright = k * (-lo - abs(hi))  # a bright ridge: lo << 0, hi ~ 0
+            dark = k * (hi - abs(lo))
+            if bright > best[0, y, x]:
+                best[0, y, x], best[1, y, x], best[2, y, x] = bright, dxx - dyy, 2.0 * dxy
+            if dark > best[3, y, x]:
+                best[3, y, x], best[4, y, x], best[5, y, x] = dark, dxx - dyy, 2.0 * dxy
+
+
+def ridge_strength(grey: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
+    """(6, H, W) float32: bright strength sigma^2 (|l1| - |l2|) >= 0 (the maximum over
+    the scales) and its scale's (dxx - dyy, 2 dxy), then the same for dark ridges. The
+    normal of a dark ridge is at 0.5 atan2(2 dxy, dxx - dyy) (the eigenvector of the
+    larger eigenvalue), a bright ridge's at that plus pi/2."""
+    g = grey.astype(np.float32)
+    best = np.zeros((6, *g.shape), np.float32)
+    for s in sigmas:
+        _hessian_ridges(cv2.GaussianBlur(g, (0, 0), s), float(s * s), best)
+    return best
+
+
+@numba.njit(cache=True)
+def _oriented_hough(ys: np.ndarray, xs: np.ndarray, angles: np.ndarray, n_theta: int,
+                    rho_max: int, tol_bins: int) -> np.ndarray:
+    """Votes (n_theta, 2 rho_max + 1): each pixel for the lines through it whose normal
+    is within tol_bins of its own (normal angle theta = i pi / n_theta)."""
+    acc = np.zeros((n_theta, 2 * rho_max + 1), np.int32)
+    cos_t = np.cos(np.arange(n_theta) * np.pi / n_theta)
+    sin_t = np.sin(np.arange(n_theta) * np.pi / n_theta)
+    for i in range(ys.size):
+        c = int(round(angles[i] / np.pi * n_theta))  # noqa: RUF046 (numba)
+        for d in range(-tol_bins, tol_bins + 1):
+            t = c + d
+            if t < 0:
+                t += n_theta
+            elif t >= n_theta:
+                t -= n_theta
+            r = xs[i] * cos_t[t] + ys[i] * sin_t[t]
+            ri = int(round(r)) + rho_max  # noqa: RUF046 (numba)
+            if 0 <= ri < acc.shape[1]:
+                acc[t, ri] += 1
+    return acc
+
+
+@numba.njit(cache=True)
+def _peaks(acc: np.ndarray, min_votes: int, win_t: int, win_r: int,
+           max_peaks: int) -> np.ndarray:
+    """Local maxima (theta index, rho index, votes) of acc, most votes first."""
+    n_t, n_r = acc.shape
+    found = []
+    for t in range(n_t):
+        for r in range(n_r):
+            v = acc[t, r]
+            if v < min_votes:
+                continue
+            ok = True
+            for dt in range(-win_t, win_t + 1):
+                tt = (t + dt) % n_t
+                for dr in range(-win_r, win_r + 1):
+                    rr = r + dr
+                    if 0 <= rr < n_r and (dt != 0 or dr != 0):
+                        w = acc[tt, rr]
+                        # Ties: the first in scan order is the peak.
+                        if w > v or (w == v and (tt * n_r + rr) < (t * n_r + r)):
+                            ok = False
+                            break
+                if not ok:
+                    break
+            if ok:
+                found.append((v, t, r))
+    found.sort(reverse=True)
+    n = min(max_peaks, len(found))
+    out = np.empty((n, 3), np.int64)
+    for i in range(n):
+        out[i, 0], out[i, 1], out[i, 2] = found[i][1], found[i][2], found[i][0]
+    return out
+
+
+@numba.njit(cache=True)
+def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
+               frac: float, min_strength: float, border: int):
+    """The ridge centre pixels (ys, xs, normal angles) among the strongest ``frac`` of
+    the image's pixels, inside ``border``, at least min_strength. A centre pixel is
+    at least as strong as its two neighbours along its normal (non-maximum
+    suppression): a wide band gives one line of pixels, not its whole area, so that
+    the pixel budget goes to many ridges, thin or wide."""
+    h, w = strength.shape
+    keep = np.zeros((h, w), np.bool_)
+    top = 0.0
+    bright = turn != 0.0
+    for y in range(max(border, 1), h - max(border, 1)):
+        for x in range(max(border, 1), w - max(border, 1)):
+            v = strength[y, x]
+            if v < min_strength or v <= 0.0:
+                continue  # (below the threshold whatever it is)
+            # The normal (cos phi, sin phi) from (cos 2 phi, sin 2 phi) without trig
+            # (half-angle formulas), turned by pi / 2 for a bright ridge, then
+            # quantised to the 8 neighbours (22.5 deg sectors).
+            r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
+            c2 = cx[y, x] / r if r > 0.0 else 1.0
+            nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
+            ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
+            if cy[y, x] < 0.0:
+                ny = -ny
+            if bright:
+                nx, ny = -ny, nx
+            dx = 0 if abs(nx) < 0.3827 else (1 if nx > 0.0 else -1)
+            dy = 0 if abs(ny) < 0.3827 else (1 if ny > 0.0 else -1)
+            if v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]:
+                keep[y, x] = True
+                top = max(top, v)
+    n_bins = 1024
+    hist = np.zeros(n_bins + 1, np.int64)
+    scale = n_bins / top if top > 0.0 else 0.0
+    for y in range(h):
+        for x in range(w):
+            if keep[y, x]:
+                hist[int(strength[y, x] * scale)] += 1
+    want = max(1, int(frac * h * w))
+    acc = 0
+    thr = 0.0
+    for i in range(n_bins, -1, -1):
+        acc += hist[i]
+        if acc >= want:
+            thr = i / scale if scale > 0.0 else 0.0
+            break
+    thr = max(thr, min_strength)
+    count = 0
+    for y in range(h):
+        for x in range(w):
+            if keep[y, x] and strength[y, x] >= thr:
+                count += 1
+    ys = np.empty(count)
+    xs = np.empty(count)
+    out = np.empty(count)
+    i = 0
+    for y in range(h):
+        for x in range(w):
+            if keep[y, x] and strength[y, x] >= thr:
+                ys[i], xs[i] = y, x
+                out[i] = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
+                i += 1
+    return ys, xs, out
+
+
+def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
+    """Line candidates (line, votes) from the ridges of both polarities (module doc)."""
+    h, w = bgr.shape[:2]
+    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr
+    sigmas = params.ridge_sigmas_px
+    maps = ridge_strength(grey, sigmas)
+    # The image border is a step to the filters' reflected padding: no ridge there.
+    b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
+    n_theta = 180
+    rho_max = math.ceil(math.hypot(w, h))
+    tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
+    min_votes = max(8, round(params.ridge_votes_frac * min(w, h)))
+    out: list[tuple[ImageLine, int]] = []
+    for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
+                                   (maps[3], maps[4], maps[5], 0.0)):
+        ys, xs, angles = _strongest(strength, cx, cy, turn, params.ridge_top_frac,
+                                    params.ridge_min_strength, b)
+        if ys.size < min_votes:
+            continue
+        acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
+        for t, r, v in _peaks(acc, min_votes, 2, 3, params.ridge_max_peaks).tolist():
+            ln = ImageLine.from_normal(float(r - rho_max), t * math.pi / n_theta, w, h)
+            if ln is not None:
+                out.append((ln, int(v)))
+    return out
