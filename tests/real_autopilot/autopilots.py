@@ -1,0 +1,197 @@
+"""Start and stop the real autopilots (PX4 SIH, ArduCopter SITL) inside a NetNamespace.
+
+Where they are comes from the environment, never from a path in the repository:
+PX4_SITL_DIR (a PX4 SITL build: bin/px4 and etc/) and ARDUPILOT_SITL (the arducopter
+binary, with copter.parm beside it). `.ci/run` sets both when it finds them.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tests.real_autopilot.netns import NetNamespace
+
+# The field the tests fly in (PX4's default SIH location); altitude AMSL in metres.
+HOME_LAT_DEG = 47.397742
+HOME_LON_DEG = 8.545594
+HOME_ALT_M = 488.0
+
+
+def px4_dir() -> Path | None:
+    value = os.environ.get("PX4_SITL_DIR")
+    if not value:
+        return None
+    path = Path(value)
+    return path if (path / "bin" / "px4").is_file() else None
+
+
+def ardupilot_binary() -> Path | None:
+    value = os.environ.get("ARDUPILOT_SITL")
+    if not value:
+        return None
+    path = Path(value)
+    return path if path.is_file() else None
+
+
+def px4_unavailable_reason() -> str | None:
+    if not os.environ.get("PX4_SITL_DIR"):
+        return "PX4_SITL_DIR is not set (a PX4 SITL build with bin/px4 and etc/)"
+    if px4_dir() is None:
+        return f"PX4_SITL_DIR={os.environ['PX4_SITL_DIR']} has no bin/px4"
+    return None
+
+
+def ardupilot_unavailable_reason() -> str | None:
+    if not os.environ.get("ARDUPILOT_SITL"):
+        return "ARDUPILOT_SITL is not set (the arducopter SITL binary)"
+    if ardupilot_binary() is None:
+        return f"ARDUPILOT_SITL={os.environ['ARDUPILOT_SITL']} is not a file"
+    return None
+
+
+class _InstanceLock:
+    """A PX4 instance number no other process on this machine uses.
+
+    The network ports are private to the namespace, but PX4 keeps its command socket at
+    /tmp/px4-sock-N on the shared file system, so N must be unique machine-wide.
+    """
+
+    def __init__(self, first: int = 20, last: int = 99) -> None:
+        self.instance = -1
+        for n in range(first, last + 1):
+            fd = os.open(f"/tmp/powerline-px4-instance-{n}.lock", os.O_CREAT | os.O_RDWR, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            if os.path.exists(f"/tmp/px4-sock-{n}"):
+                # Left by a PX4 killed without shutdown, or in use by someone else's PX4.
+                os.close(fd)
+                continue
+            self._fd = fd
+            self.instance = n
+            return
+        raise RuntimeError("no free PX4 instance number")
+
+    def release(self) -> None:
+        if self.instance >= 0:
+            os.close(self._fd)
+            self.instance = -1
+
+
+@dataclass
+class Px4Ports:
+    """UDP ports (inside the namespace) of one PX4 instance."""
+
+    offboard_remote: int  # PX4's onboard/API link sends here: a companion listens on it
+    offboard_local: int  # ... and PX4 listens here
+    gcs_local: int  # PX4's GCS link listens here (a GCS sends here first)
+    gcs_remote: int
+
+
+def _px4_command_links(root: Path, bin_dir: Path) -> Path:
+    """A bin/ of symbolic links px4, px4-<command> -> PX4's binary.
+
+    PX4's start-up script runs `px4-param`, `px4-mavlink`, ...: links to the one binary,
+    which dispatches on its name. A copy of the build may hold them as plain files with
+    the link's text ("px4") instead, so they are made afresh in the run's own directory.
+    """
+    bin_dir.mkdir(parents=True, exist_ok=True)
+    binary = (root / "bin" / "px4").resolve()
+    for path in [root / "bin" / "px4", *sorted((root / "bin").glob("px4-*"))]:
+        link = bin_dir / path.name
+        if not link.exists():
+            # Scripts (px4-alias.sh) are themselves; everything else is the binary.
+            link.symlink_to(path.resolve() if path.suffix == ".sh" else binary)
+    return bin_dir
+
+
+class Px4Sih:
+    """PX4 SITL with its SIH simulator and EKF2, one instance inside `netns`."""
+
+    def __init__(self, netns: NetNamespace, workdir: Path, log_name: str = "px4.log") -> None:
+        root = px4_dir()
+        if root is None:
+            raise RuntimeError(px4_unavailable_reason() or "PX4 not found")
+        self.root = root
+        self.netns = netns
+        self.workdir = workdir
+        self._lock = _InstanceLock()
+        self.instance = self._lock.instance
+        n = self.instance
+        # rcS: offboard 14580+N -> 14540+N (14549 above N=9), GCS 18570+N -> 14550.
+        self.ports = Px4Ports(
+            offboard_remote=14540 + n if n <= 9 else 14549,
+            offboard_local=14580 + n,
+            gcs_local=18570 + n,
+            gcs_remote=14550,
+        )
+        self.system_id = n + 1
+        workdir.mkdir(parents=True, exist_ok=True)
+        self.log_path = workdir / log_name
+        env = dict(os.environ)
+        env.update(
+            PX4_SIMULATOR="sihsim",
+            PX4_SIM_MODEL="sihsim_quadx",
+            PX4_HOME_LAT=str(HOME_LAT_DEG),
+            PX4_HOME_LON=str(HOME_LON_DEG),
+            PX4_HOME_ALT=str(HOME_ALT_M),
+        )
+        self.bin_dir = _px4_command_links(root, workdir / "bin")
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
+        env["PATH"] = f"{self.bin_dir}:{env.get('PATH', '')}"
+        self.process = netns.popen(
+            [str(self.bin_dir / "px4"), "-i", str(n), "-d", "-w", str(workdir / "rootfs"),
+             str(root / "etc")],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+
+    def log_text(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def wait_log(self, needle: str, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if needle in self.log_text():
+                return True
+            if self.process.poll() is not None:
+                return False
+            time.sleep(0.2)
+        return False
+
+    def shell(self, *args: str, timeout_s: float = 10.0) -> str:
+        """Run a PX4 shell command (e.g. `param set X 1`) through px4's command client."""
+        client = self.bin_dir / f"px4-{args[0]}"
+        out = subprocess.run(
+            [str(client), "--instance", str(self.instance), *args[1:]],
+            capture_output=True, text=True, timeout=timeout_s, check=False,
+        )
+        return out.stdout + out.stderr
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            try:
+                subprocess.run(
+                    [str(self.bin_dir / "px4-shutdown"), "--instance", str(self.instance)],
+                    capture_output=True, timeout=10, check=False,
+                )
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait(timeout=10)
+        sock = Path(f"/tmp/px4-sock-{self.instance}")
+        if sock.exists():
+            sock.unlink()
+        self._log.close()
+        self._lock.release()
