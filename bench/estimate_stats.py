@@ -16,22 +16,8 @@ import math
 
 import numpy as np
 
-EARTH_RADIUS_M = 6371000.0  # PX4's MapProjection sphere
-
-
-def geodetic_to_ned(lat_deg, lon_deg, alt_m, origin) -> np.ndarray:
-    """Azimuthal equidistant projection about origin, as PX4's MapProjection does."""
-    lat0, lon0, alt0 = (math.radians(origin[0]), math.radians(origin[1]), origin[2])
-    lat = np.radians(lat_deg)
-    dlon = np.radians(lon_deg) - lon0
-    cos_c = np.clip(math.sin(lat0) * np.sin(lat) + math.cos(lat0) * np.cos(lat) * np.cos(dlon),
-                    -1.0, 1.0)
-    c = np.arccos(cos_c)
-    k = np.where(c > 1e-12, c / np.sin(np.maximum(c, 1e-12)), 1.0)
-    north = k * (math.cos(lat0) * np.sin(lat) - math.sin(lat0) * np.cos(lat) * np.cos(dlon))
-    east = k * np.cos(lat) * np.sin(dlon)
-    return np.column_stack([north * EARTH_RADIUS_M, east * EARTH_RADIUS_M,
-                            -(np.asarray(alt_m) - alt0)])
+from tests.real_autopilot.truth import px4_geodetic_to_ned as geodetic_to_ned
+from tests.real_autopilot.truth import tilt_deg
 
 
 def correlation_time_s(x: np.ndarray, dt_s: float) -> float:
@@ -68,13 +54,6 @@ def band_fractions(freq, power, edges=(0.0, 0.2, 1.0, 3.0, 10.0, 1e9)) -> list[f
     total = power[1:].sum()
     return [float(power[(freq >= lo) & (freq < hi)][freq[(freq >= lo) & (freq < hi)] > 0].sum()
                   / total) for lo, hi in itertools.pairwise(edges)]
-
-
-def tilt_deg(q: np.ndarray) -> np.ndarray:
-    """Angle of the body z axis from vertical, q = w, x, y, z."""
-    _w, x, y, _z = q.T
-    zz = 1 - 2 * (x * x + y * y)
-    return np.degrees(np.arccos(np.clip(zz, -1, 1)))
 
 
 def roll_pitch_yaw_deg(q: np.ndarray) -> np.ndarray:

@@ -62,7 +62,7 @@ class _InstanceLock:
     /tmp/px4-sock-N on the shared file system, so N must be unique machine-wide.
     """
 
-    def __init__(self, first: int = 20, last: int = 99) -> None:
+    def __init__(self, first: int = 0, last: int = 99) -> None:
         self.instance = -1
         for n in range(first, last + 1):
             fd = os.open(f"/tmp/powerline-px4-instance-{n}.lock", os.O_CREAT | os.O_RDWR, 0o600)
@@ -195,3 +195,92 @@ class Px4Sih:
             sock.unlink()
         self._log.close()
         self._lock.release()
+
+
+@dataclass
+class ArduPilotPorts:
+    """TCP ports (inside the namespace) of one ArduCopter SITL instance."""
+
+    serial0: int  # the GCS / router link; the simulation waits for a client here
+    serial1: int  # TELEM1
+    serial2: int  # TELEM2: the companion's port of its own
+
+
+class ArduCopterSitl:
+    """ArduCopter SITL (its own multicopter physics, EKF3), one instance inside `netns`.
+
+    Run from an empty working directory (it writes eeprom.bin and logs/ there), with
+    ArduPilot's SITL copter defaults (copter.parm beside the binary) plus `params`.
+    Instance 0 is used: every port is private to the namespace.
+    """
+
+    def __init__(self, netns: NetNamespace, workdir: Path, *, speedup: float = 5.0,
+                 params: dict[str, float] | None = None, instance: int = 0,
+                 log_name: str = "arducopter.log") -> None:
+        binary = ardupilot_binary()
+        if binary is None:
+            raise RuntimeError(ardupilot_unavailable_reason() or "ArduCopter not found")
+        self.binary = binary
+        self.netns = netns
+        self.workdir = workdir
+        self.speedup = speedup
+        n = instance
+        self.ports = ArduPilotPorts(5760 + 10 * n, 5762 + 10 * n, 5763 + 10 * n)
+        self.system_id = 1
+        workdir.mkdir(parents=True, exist_ok=True)
+        defaults = [str(binary.parent / "copter.parm")]
+        if params:
+            extra = workdir / "extra.parm"
+            extra.write_text("".join(f"{k} {v:g}\n" for k, v in params.items()))
+            defaults.append(str(extra))
+        self.log_path = workdir / log_name
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
+        self.process = netns.popen(
+            [str(binary), "--model", "+", "--speedup", f"{speedup:g}", "--wipe",
+             "--defaults", ",".join(defaults), "-I", str(n),
+             "--home", f"{HOME_LAT_DEG},{HOME_LON_DEG},{HOME_ALT_M:g},0"],
+            cwd=workdir, stdin=subprocess.DEVNULL, stdout=self._log,
+            stderr=subprocess.STDOUT, start_new_session=True,
+        )
+
+    def log_text(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGTERM)
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait(timeout=10)
+        self._log.close()
+
+
+class MavProxyRouter:
+    """MAVProxy between the autopilot's SERIAL0 and UDP outputs, as docs/real-autopilot.md
+    sets it up (--daemon, no console or map)."""
+
+    def __init__(self, netns: NetNamespace, workdir: Path, *, master: str,
+                 outs: list[str], python: str, log_name: str = "mavproxy.log") -> None:
+        workdir.mkdir(parents=True, exist_ok=True)
+        self.log_path = workdir / log_name
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
+        argv = [python, str(Path(python).with_name("mavproxy.py")), f"--master={master}",
+                "--daemon",
+                "--non-interactive", f"--state-basedir={workdir}"]
+        argv += [f"--out={o}" for o in outs]
+        self.argv = argv
+        self.process = netns.popen(argv, cwd=workdir, stdin=subprocess.DEVNULL,
+                                   stdout=self._log, stderr=subprocess.STDOUT,
+                                   start_new_session=True)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGTERM)
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait(timeout=10)
+        self._log.close()
