@@ -7,11 +7,30 @@
   companion sends the law's acceleration instead, as SET_POSITION_TARGET_LOCAL_NED with
   type_mask 3135 (acceleration only), and ArduPilot's own attitude controller turns it
   into an attitude. Targets are re-sent far inside GUID_TIMEOUT (3 s).
-- Hover thrust: MOT_THST_HOVER. Telemetry streams only when asked (SET_MESSAGE_INTERVAL).
-- A mission download has home at seq 0 and returns frame 6 items as frame 3.
+- Thrust targets: ArduCopter multiplies the thrust it is sent by 1/cos(tilt) (its angle
+  boost, ATC_ANGLE_BOOST, on by default; AC_AttitudeControl_Multi::get_throttle_boosted,
+  cos clamped at 0.1); the law's thrust is already the full thrust along the body axis,
+  so it is sent times cos(tilt of the setpoint) and arrives as asked.
+- Acceleration targets: while landed, GUIDED's acceleration submode stays in ground
+  handling (motors at idle, ModeGuided: is_disarmed_or_landed) and the targets never
+  lift the vehicle; a MAV_CMD_NAV_TAKEOFF after arming does (``takeoff_command``), and
+  the targets take over once it is airborne.
+- Arming: ArduCopter holds the motors ARMING_DELAY_SEC (2 s) after arming, then spools
+  up over MOT_SPOOL_TIME (0.5 s): ``motors_live`` says when thrust is what is asked.
+- Hover thrust: MOT_THST_HOVER. Telemetry streams only when asked (SET_MESSAGE_INTERVAL),
+  per serial port; a router (MAVProxy) re-sends REQUEST_DATA_STREAM and lowers them
+  unless told not to (``--streamrate -1``).
+- A mission download has home at seq 0 (dropped here: the mission starts at seq 1),
+  returns frame 6 (GLOBAL_RELATIVE_ALT_INT) items as frame 3 (GLOBAL_RELATIVE_ALT: in
+  MISSION_ITEM_INT the coordinates are still 1e7-scaled integers), and DO_* items (any
+  command without a position) with frame 0, since ArduPilot does not store their frame:
+  those are read as frame 2 (MISSION), which is what they mean.
 """
 
 from __future__ import annotations
+
+import math
+from typing import ClassVar
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -19,12 +38,15 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.controller import ControlOutput
 from companion.dialect import Dialect, ModeCommand
 from missions.frames import enu_to_ned
-from missions.mission import Frame, WireItem
+from missions.mission import NAV_COMMANDS, Frame, WireItem
 
 M = mavlink2
 GUIDED, LOITER, RTL, LAND = 4, 5, 6, 9
 GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
 TYPE_MASK_ACCELERATION = 3135  # ignore position, velocity, yaw, yaw rate
+ARMING_DELAY_S = 2.0  # ARMING_DELAY_SEC default
+SPOOL_TIME_S = 0.5  # MOT_SPOOL_TIME default
+MIN_BOOST_COS = 0.1  # ArduCopter's clamp of cos(tilt) in the angle boost
 _NAMES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
           6: "RTL", 7: "CIRCLE", 9: "LAND", 16: "POSHOLD", 17: "BRAKE", 20: "GUIDED_NOGPS"}
 
@@ -33,12 +55,47 @@ class ArduPilot(Dialect):
     name = "ArduPilot"
     hover_thrust_param = "MOT_THST_HOVER"
 
+    config_params: ClassVar[dict[str, float | None]] = {
+        "GUID_OPTIONS": None, "ATC_ANGLE_BOOST": 1.0, "ARMING_DELAY_SEC": ARMING_DELAY_S,
+        "MOT_SPOOL_TIME": SPOOL_TIME_S}
+
     def __init__(self) -> None:
         self.thrust_as_thrust = False  # set from GUID_OPTIONS once read
+        self.angle_boost = True  # ATC_ANGLE_BOOST (ArduCopter's default: on)
+        self.arming_delay_s = ARMING_DELAY_S
+        self.spool_time_s = SPOOL_TIME_S
 
-    def configure(self, guid_options: float | None) -> None:
-        self.thrust_as_thrust = guid_options is not None and \
-            int(guid_options) & GUID_OPTIONS_THRUST_AS_THRUST != 0
+    def configure(self, params: dict[str, float | None] | float | None = None) -> None:
+        """From the ``config_params`` values read (None: could not be read, default used).
+
+        A bare number is taken as GUID_OPTIONS (the older call).
+        """
+        if not isinstance(params, dict):
+            params = {"GUID_OPTIONS": params}
+        guid = params.get("GUID_OPTIONS")
+        self.thrust_as_thrust = guid is not None and math.isfinite(guid) and \
+            int(guid) & GUID_OPTIONS_THRUST_AS_THRUST != 0
+        boost = params.get("ATC_ANGLE_BOOST")
+        self.angle_boost = boost is None or not math.isfinite(boost) or boost != 0
+        self.arming_delay_s = _non_negative(params.get("ARMING_DELAY_SEC"), ARMING_DELAY_S)
+        self.spool_time_s = _non_negative(params.get("MOT_SPOOL_TIME"), SPOOL_TIME_S)
+
+    def takeoff_command(self, alt_m: float) -> tuple[int, list[float]] | None:
+        """NAV_TAKEOFF (param7: altitude above home, m) in the acceleration mode only."""
+        if self.thrust_as_thrust:
+            return None
+        return M.MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(alt_m)]
+
+    def motors_live(self, view_time_s: float, armed_at_s: float) -> bool:
+        return view_time_s >= armed_at_s + self.arming_delay_s + self.spool_time_s
+
+    def boosted_thrust(self, thrust: float, q_wxyz: np.ndarray) -> float:
+        """The thrust to send so that ArduCopter's angle boost turns it into ``thrust``."""
+        if not self.angle_boost:
+            return thrust
+        x, y = float(q_wxyz[1]), float(q_wxyz[2])
+        cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # body z against the vertical
+        return thrust * min(max(cos_tilt, MIN_BOOST_COS), 1.0)
 
     def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
         return _NAMES.get(heartbeat.custom_mode, f"MODE{heartbeat.custom_mode}")
@@ -55,9 +112,12 @@ class ArduPilot(Dialect):
     def setpoint(self, out: ControlOutput, *, time_boot_ms: int, target_system: int,
                  target_component: int) -> mavlink2.MAVLink_message:
         if self.thrust_as_thrust:
-            return super().setpoint(out, time_boot_ms=time_boot_ms,
-                                    target_system=target_system,
-                                    target_component=target_component)
+            msg = super().setpoint(out, time_boot_ms=time_boot_ms,
+                                   target_system=target_system,
+                                   target_component=target_component)
+            msg.thrust = float(np.clip(self.boosted_thrust(out.thrust, out.setpoint.q_wxyz),
+                                       0.0, 1.0))
+            return msg
         acc = enu_to_ned(out.u_m_s2)
         nan = float("nan")
         return M.MAVLink_set_position_target_local_ned_message(
@@ -69,7 +129,16 @@ class ArduPilot(Dialect):
         flown = items[1:] if items and items[0].seq == 0 else items  # seq 0 is home
         out = []
         for seq, w in enumerate(flown):
-            frame = Frame.GLOBAL_RELATIVE_ALT_INT if w.frame == Frame.GLOBAL_RELATIVE_ALT \
-                else w.frame
+            frame = w.frame
+            if w.frame == Frame.GLOBAL_RELATIVE_ALT:
+                frame = Frame.GLOBAL_RELATIVE_ALT_INT
+            elif w.command not in NAV_COMMANDS and w.frame == Frame.GLOBAL:
+                frame = Frame.MISSION  # a DO_* item: ArduPilot keeps no frame for it
             out.append(w._replace(seq=seq, frame=int(frame)))
         return out
+
+
+def _non_negative(value: float | None, default: float) -> float:
+    if value is None or not math.isfinite(value) or value < 0:
+        return default
+    return float(value)

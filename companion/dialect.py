@@ -1,7 +1,21 @@
 """What differs between autopilots, behind one interface; PX4 here, ArduPilot in ardupilot.py.
 
 The companion detects the dialect from HEARTBEAT.autopilot (12 PX4, 3 ArduPilot):
-``companion.app.dialect_for``.
+``companion.vehicle_link.dialect_for``.
+
+What a pilot asks of its dialect, in the order of a flight:
+
+1. ``streams`` / ``stream_rates_hz(control_rate_hz)``: SET_MESSAGE_INTERVAL requests to
+   send on connecting (per link: ArduPilot keeps rates per serial port). The same rates,
+   ``required_rates_hz``, are the floor below which the pilot must hold and say so
+   (a router's REQUEST_DATA_STREAM can lower them afterwards).
+2. ``config_params``: parameters to read before flying, passed to ``configure(params)``.
+3. ``takeoff_command(alt_m)``: a COMMAND_LONG to send right after arming, or None.
+4. ``motors_live(view_time_s, armed_at_s)``: False until the autopilot applies the thrust
+   asked (ArduCopter holds its motors ARMING_DELAY_SEC + MOT_SPOOL_TIME after arming);
+   the reference trajectory must start only once this is True.
+5. ``setpoint(out, ...)``: the message carrying one ControlOutput.
+6. ``mission_items(items)``: the downloaded items normalised to the mission as flown.
 """
 
 from __future__ import annotations
@@ -44,6 +58,35 @@ class Dialect:
         M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
         M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
     }
+
+    #: Parameters the dialect reads before flight (name -> value if unreadable, or None).
+    config_params: ClassVar[dict[str, float | None]] = {}
+
+    def configure(self, params: dict[str, float | None]) -> None:
+        """Take the values of ``config_params`` read from the autopilot (None: unread)."""
+
+    def stream_rates_hz(self, control_rate_hz: float) -> dict[int, float]:
+        """Message id -> rate to request; LOCAL_POSITION_NED at the control rate."""
+        rates = dict(self.streams)
+        rates[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED] = control_rate_hz
+        return rates
+
+    def required_rates_hz(self, control_rate_hz: float) -> dict[int, float]:
+        """Message id -> the lowest rate (Hz of vehicle time) the flight may go on with:
+        80 % of what was asked for the state the law runs on; below it, hold."""
+        return {M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.8 * control_rate_hz,
+                M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+                    0.8 * self.streams[M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION]}
+
+    def takeoff_command(self, alt_m: float) -> tuple[int, list[float]] | None:
+        """(MAV_CMD, 7 params) to send once armed so that the setpoints can lift the
+        vehicle, or None when the setpoints alone do (PX4, ArduPilot thrust targets)."""
+        return None
+
+    def motors_live(self, view_time_s: float, armed_at_s: float) -> bool:
+        """Do the motors make the thrust asked, at vehicle time view_time_s, when the
+        vehicle armed at armed_at_s (vehicle time of the accepted arm command)?"""
+        return view_time_s >= armed_at_s
 
     def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
         raise NotImplementedError

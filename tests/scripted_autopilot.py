@@ -126,9 +126,14 @@ class ScriptedAutopilot:
                 self._send(M.MAVLink_mission_item_int_message(255, 190, *w))
 
     def _items(self) -> list[WireItem]:
-        """What ArduPilot returns: home first, then the items, frame 6 reported as 3."""
-        items = [w._replace(seq=w.seq + int(self.home_at_seq0),
-                            frame=3 if w.frame == 6 else w.frame) for w in self.mission]
+        """What ArduPilot returns: home first, then the items, frame 6 reported as 3 and
+        DO_* items (frame 2 uploaded) with frame 0, as ArduCopter 4.7 answers."""
+        def frame(w: WireItem) -> int:
+            if w.frame == 6:
+                return 3
+            return 0 if w.frame == 2 and self.home_at_seq0 else w.frame
+        items = [w._replace(seq=w.seq + int(self.home_at_seq0), frame=frame(w))
+                 for w in self.mission]
         if self.home_at_seq0:
             home = WireItem(0, 0, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, math.nan,
                             473977420, 85455940, 488.0, 0)

@@ -265,7 +265,8 @@ def flight_figures(result: FlightResult) -> dict:
 
 
 def fly_scenario1(netns, peer: AutopilotPeer, argv: list[str], *, autopilot: str,
-                  runs: Path, run_id: str, timeout_s: float) -> FlightResult:
+                  runs: Path, run_id: str, timeout_s: float,
+                  before_truth=None) -> FlightResult:
     code, output = run_companion(netns, argv, timeout_s=timeout_s,
                                  log_path=runs / f"{run_id}.out")
     run_dir = runs / run_id
@@ -273,6 +274,8 @@ def fly_scenario1(netns, peer: AutopilotPeer, argv: list[str], *, autopilot: str
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     telemetry_path = run_dir / "telemetry.csv"
     telemetry = read_telemetry(telemetry_path) if telemetry_path.exists() else {}
+    if before_truth is not None:
+        before_truth()  # e.g. ask for the estimator's origin, set once it had GPS
     # Let the truth cover a second after the companion has gone (touchdown, disarm).
     end = time.monotonic() + 1.0
     while time.monotonic() < end:
