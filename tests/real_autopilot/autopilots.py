@@ -267,7 +267,7 @@ class MavProxyRouter:
         self.log_path = workdir / log_name
         self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
         argv = [python, str(Path(python).with_name("mavproxy.py")), f"--master={master}",
-                "--daemon",
+                "--daemon", "--streamrate=-1",
                 "--non-interactive", f"--state-basedir={workdir}"]
         argv += [f"--out={o}" for o in outs]
         self.argv = argv

@@ -81,7 +81,7 @@ def test_ardupilot_scenario1(netns, tmp_path, kind: str) -> None:
             assert peer.upload(scenario1_items(ardupilot_home=home)) == M.MAV_MISSION_ACCEPTED
             argv = companion_argv(connect, tmp_path, "s1", "--timeout", "60")
             result = fly_scenario1(netns, peer, argv, autopilot="ArduPilot", runs=tmp_path,
-                                   run_id="s1", timeout_s=150,
+                                   run_id="s1", timeout_s=90,
                                    before_truth=lambda: peer.cmd(
                                        M.MAV_CMD_REQUEST_MESSAGE,
                                        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))

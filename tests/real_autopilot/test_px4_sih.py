@@ -9,6 +9,7 @@ on the leg must be no larger than PX4's own (issue 15).
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -52,7 +53,12 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, px4, tmp_path) -
                                run_id="s1", timeout_s=150)
         figures = {"companion": result.figures}
         fig = result.figures
-        if result.summary.get("disarmed") and fig.get("final_tilt_deg", 180) < 10:
+        # PX4 lands and disarms by itself after the companion's touchdown or LAND request.
+        deadline = time.monotonic() + 20
+        while peer.armed() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        upright = peer.truth("PX4").tilt_deg[-1] < 10
+        if not peer.armed() and upright and "inspect" in set(result.telemetry["phase"]):
             yaw = float(np.median(result.telemetry["sp_yaw"][
                 result.telemetry["phase"] == "inspect"]))
             figures["px4_own"] = px4_reference_leg(peer, result.telemetry, yaw_rad=yaw)
