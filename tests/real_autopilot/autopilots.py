@@ -259,16 +259,21 @@ class ArduCopterSitl:
 
 class MavProxyRouter:
     """MAVProxy between the autopilot's SERIAL0 and UDP outputs, as docs/real-autopilot.md
-    sets it up (--daemon, no console or map)."""
+    sets it up (--daemon, no console or map, --streamrate=-1 unless told otherwise)."""
 
     def __init__(self, netns: NetNamespace, workdir: Path, *, master: str,
-                 outs: list[str], python: str, log_name: str = "mavproxy.log") -> None:
+                 outs: list[str], python: str, log_name: str = "mavproxy.log",
+                 streamrate: str | None = "-1") -> None:
         workdir.mkdir(parents=True, exist_ok=True)
         self.log_path = workdir / log_name
         self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
         argv = [python, str(Path(python).with_name("mavproxy.py")), f"--master={master}",
-                "--daemon", "--streamrate=-1",
+                "--daemon",
                 "--non-interactive", f"--state-basedir={workdir}"]
+        if streamrate is not None:
+            # -1: MAVProxy sends no REQUEST_DATA_STREAM of its own, which would otherwise
+            # lower the rates the companion asked for on the same serial port.
+            argv.append(f"--streamrate={streamrate}")
         argv += [f"--out={o}" for o in outs]
         self.argv = argv
         self.process = netns.popen(argv, cwd=workdir, stdin=subprocess.DEVNULL,

@@ -287,7 +287,7 @@ def fly_scenario1(netns, peer: AutopilotPeer, argv: list[str], *, autopilot: str
     return result
 
 
-def check_safe_and_complete(result: FlightResult, peer: AutopilotPeer,
+def check_safe_and_complete(result: FlightResult, *, armed_at_end: bool,
                             max_tilt_deg: float = MAX_TILT_DEG) -> None:
     """Completes, lands upright, disarms, exit 0, completed true, the true speed never
     above the axis limit, the true tilt within the companion's limit."""
@@ -296,7 +296,7 @@ def check_safe_and_complete(result: FlightResult, peer: AutopilotPeer,
     assert result.returncode == 0, f"exit {result.returncode}{context}"
     s = result.summary
     assert s.get("completed") and s.get("landed") and s.get("disarmed"), context
-    assert not peer.armed(), "the autopilot still reports armed" + context
+    assert not armed_at_end, "the autopilot still reports armed" + context
     assert fig["final_tilt_deg"] < UPRIGHT_DEG, "not upright after landing" + context
     limit = PATH.axis_speed_limit_m_s
     for i, axis in enumerate("xyz"):
