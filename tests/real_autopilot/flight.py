@@ -9,6 +9,7 @@ the true tilt within --max-tilt, and the tracking on the inspection leg.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import socket
@@ -276,10 +277,13 @@ def fly_scenario1(netns, peer: AutopilotPeer, argv: list[str], *, autopilot: str
     telemetry = read_telemetry(telemetry_path) if telemetry_path.exists() else {}
     if before_truth is not None:
         before_truth()  # e.g. ask for the estimator's origin, set once it had GPS
-    # Let the truth cover a second after the companion has gone (touchdown, disarm).
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:
-        time.sleep(0.1)
+    # Let the truth cover a second of vehicle time after the companion's last row.
+    if telemetry and len(telemetry["time_s"]):
+        last_s = float(telemetry["time_s"][-1])
+        # (if the autopilot stopped talking, the truth ends where it ends)
+        with contextlib.suppress(AssertionError):
+            wait_until("truth after the flight",
+                       lambda: peer.vehicle_time_s() >= last_s + 1.0, timeout_s=10.0)
     result = FlightResult(code, output, run_dir, summary, telemetry, peer.truth(autopilot))
     if telemetry:
         result.figures = flight_figures(result)
