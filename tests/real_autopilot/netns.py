@@ -38,12 +38,13 @@ class NetNamespace:
     """A network namespace with loopback up, alive until close()."""
 
     def __init__(self) -> None:
-        # `ip link set lo up` first, then a holder that lives until we kill it.
+        # `ip link set lo up` first, then a holder that lives until we kill it or this
+        # process goes away (its stdin is our pipe: `cat` ends when the pipe closes).
         self._holder = subprocess.Popen(
             ["unshare", "-n", "--", "sh", "-c",
-             "ip link set lo up && echo up && exec sleep 1000000"],
+             "ip link set lo up && echo up && exec cat >/dev/null"],
             stdout=subprocess.PIPE,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE,
             text=True,
         )
         assert self._holder.stdout is not None
@@ -90,6 +91,9 @@ class NetNamespace:
         if self._holder.poll() is None:
             self._holder.kill()
             self._holder.wait(timeout=10)
+        for pipe in (self._holder.stdin, self._holder.stdout):
+            if pipe is not None:
+                pipe.close()
 
     def __enter__(self) -> NetNamespace:
         return self
