@@ -24,8 +24,22 @@ from typing import IO
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from missions.mavlink_parse import start_datagram
+from missions.signing import SigningState
+
 M = mavlink2
 COMPANION_COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+# Link id of the companion's signed frames: 1, since mavutil adopts the peer's link id
+# when its own is 0 (missions.signing numbers links; the receiver keys by system too).
+SIGNING_LINK_ID = 1
+_signing: SigningState | None = None
+
+
+def configure_signing(state: SigningState | None) -> None:
+    """MAVLink 2 signing for every Connection this process opens (``--signing-key``):
+    everything sent is signed, and of what arrives only verified frames are returned."""
+    global _signing
+    _signing = state
 
 
 @dataclass(frozen=True)
@@ -88,6 +102,13 @@ class Connection:
         self.target_system = 1
         self.target_component = 1
         self.bad_messages = 0
+        self.unsigned_messages = 0
+        self.signing = _signing
+        self._sender: tuple[str, int] | None = None
+        if self.signing is not None:
+            self.signing.install(self.mav, SIGNING_LINK_ID)
+            if isinstance(self.mav_conn, mavutil.mavudp) and self.mav_conn.udp_server:
+                self.mav_conn.recv = self._udp_recv  # answer verified senders only
 
     def set_target(self, system_id: int, component_id: int) -> None:
         """Address the autopilot, and speak as part of its system (as companions do)."""
@@ -103,7 +124,37 @@ class Connection:
             self.tlog.write(msg.get_msgbuf())
 
     def recv(self, timeout_s: float) -> mavlink2.MAVLink_message | None:
-        """The next message, waiting up to timeout_s (0: only what has arrived)."""
+        """The next message, waiting up to timeout_s (0: only what has arrived). With
+        signing on, unsigned frames (the HEARTBEAT and RADIO_STATUS the parser lets
+        through) are counted and skipped: the companion acts on verified frames only."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            msg = self._recv_one(max(deadline - time.monotonic(), 0.0) if timeout_s > 0
+                                 else 0.0)
+            if msg is None or self.signing is None or msg.get_signed():
+                return msg
+            self.unsigned_messages += 1
+            if timeout_s > 0 and time.monotonic() >= deadline:
+                return None
+
+    def _udp_recv(self, n: int | None = None) -> bytes:
+        """mavutil's udpin recv, except that a sender becomes a destination only once a
+        verified frame came from it (``_recv_one``): mavutil sends to every address that
+        ever sent a datagram, so unsigned strangers would get the setpoints, and each
+        spoofed source address would cost one more send of every message. Each datagram
+        is parsed on its own, so a message is always that of the datagram's sender."""
+        mav = self.mav
+        if mav.buf_len() > 0 and mav.expected_length <= mav.buf_len():
+            return b""  # a whole frame of the last datagram is still to be parsed
+        try:
+            data, sender = self.mav_conn.port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            return b""
+        start_datagram(mav)
+        self._sender = sender
+        return data
+
+    def _recv_one(self, timeout_s: float) -> mavlink2.MAVLink_message | None:
         try:
             if timeout_s <= 0.0:  # mavutil's timeout=0 returns before reading anything
                 msg = self.mav_conn.recv_match(blocking=False)
@@ -117,6 +168,10 @@ class Connection:
         if msg.get_type() == "BAD_DATA":
             self.bad_messages += 1
             return None
+        if self.signing is not None and msg.get_signed() and self._sender is not None and \
+                isinstance(self.mav_conn, mavutil.mavudp):
+            self.mav_conn.clients.add(self._sender)
+            self.mav_conn.clients_last_alive[self._sender] = time.time()
         if self.tlog:
             self.tlog.write(msg.get_msgbuf())
         return msg
@@ -129,6 +184,8 @@ class Connection:
         self.send(M.MAVLink_statustext_message(severity, text[:50].encode()))
 
     def close(self) -> None:
+        if self.signing is not None:
+            self.signing.save()
         self.mav_conn.close()
         if self.tlog:
             self.tlog.close()

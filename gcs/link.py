@@ -20,8 +20,10 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.transport import Transport, open_transport
+from gcs.transport import Transport, UdpListen, open_transport
 from gcs.urls import Endpoint
+from missions.mavlink_parse import start_datagram
+from missions.signing import SigningState
 
 M = mavlink2
 log = logging.getLogger("gcs.link")
@@ -47,10 +49,15 @@ class Link:
     """One MAVLink link in a background thread."""
 
     def __init__(self, endpoint: Endpoint, *, system_id: int = GCS_SYSTEM_ID,
-                 component_id: int = GCS_COMPONENT_ID, heartbeat_period_s: float = 1.0) -> None:
+                 component_id: int = GCS_COMPONENT_ID, heartbeat_period_s: float = 1.0,
+                 signing: SigningState | None = None) -> None:
         self.endpoint = endpoint
         self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
+        self.signing = signing
+        if signing is not None:  # link id 1: mavutil-style peers adopt a peer's id for 0
+            signing.install(self.mav, link_id=1)
+        self.unsigned = 0
         self.heartbeat_period_s = heartbeat_period_s
         self._subscribers: list[Subscriber] = []
         self._tickers: list[Callable[[], None]] = []
@@ -78,6 +85,8 @@ class Link:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=3)
+        if self.signing is not None:
+            self.signing.save()
         with self._send_lock:
             if self._transport is not None:
                 self._transport.close()
@@ -163,8 +172,8 @@ class Link:
                         self._broken(str(exc) or type(exc).__name__)
                 next_open = time.monotonic() + REOPEN_INTERVAL_S
                 continue
-            if data:
-                self._dispatch(data)
+            if data and self._dispatch(data, datagram=isinstance(transport, UdpListen)):
+                transport.accept_peer()
             self._tick()
 
     def _tick(self) -> None:
@@ -174,21 +183,31 @@ class Link:
             except Exception:  # a broken timer must not stop the link
                 log.exception("tick callback failed")
 
-    def _dispatch(self, data: bytes) -> None:
+    def _dispatch(self, data: bytes, *, datagram: bool = False) -> bool:
+        """Parse and hand out; True if the data held a valid (with signing: verified)
+        message."""
+        if datagram:
+            start_datagram(self.mav)
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # garbage on the wire: drop the buffer, keep listening
             self._bad += 1
             self.mav.buf = bytearray()
             self.mav.buf_index = 0
-            return
+            return False
+        valid = False
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 self._bad += 1
                 continue
+            if self.signing is not None and not msg.get_signed():
+                self.unsigned += 1  # the spec's unsigned exceptions: shown nowhere, acted on
+                continue            # by nobody (a spoofed HEARTBEAT would be the vehicle's)
             self._received += 1
+            valid = True
             for callback in self._subscribers:
                 try:
                     callback(msg)
                 except Exception:
                     log.exception("subscriber failed on %s", msg.get_type())
+        return valid

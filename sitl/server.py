@@ -9,14 +9,17 @@ this is announced once.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import random
+import select
 import selectors
 import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from missions.signing import SigningState
 from sitl.autopilot import Autopilot
 from sitl.links import Link, TcpClientLink, TcpServer, UdpLink
 from sitl.mavlink_endpoint import Endpoint
@@ -24,6 +27,10 @@ from sitl.mavlink_endpoint import Endpoint
 log = logging.getLogger("sitl")
 _MAX_TICKS_PER_PASS = 25
 _MAX_LAG_S = 0.25  # simulated seconds behind the wall clock before we rebase
+# TCP clients at once (PX4 runs a handful of mavlink instances); more are refused, so a
+# peer opening connections in a loop cannot exhaust descriptors or memory.
+MAX_TCP_CLIENTS = 8
+_ACCEPTS_PER_PASS = 16
 
 
 @dataclass(frozen=True)
@@ -82,7 +89,7 @@ def free_instance(host: str = "127.0.0.1", *, candidates: list[int] | None = Non
 class SitlServer:
     def __init__(self, autopilot: Autopilot, *, host: str, ports: Ports, speedup: float = 1.0,
                  system_id: int = 1, on_tick: Callable[[Autopilot], None] | None = None,
-                 signing_key: bytes | None = None) -> None:
+                 signing: SigningState | None = None) -> None:
         if not 0.01 <= speedup <= 1000.0:
             raise ValueError(f"speedup {speedup} outside [0.01, 1000]")
         self.ap = autopilot
@@ -96,8 +103,9 @@ class SitlServer:
         self.offboard = UdpLink("udp offboard", bind=(host, ports.offboard_local),
                                 remote=(host, ports.offboard_remote), system_id=system_id)
         self.tcp = TcpServer((host, ports.tcp), system_id=system_id)
-        self.signing_key = signing_key
+        self.signing = signing
         self._next_link_id = 0
+        self.refused_clients = 0
         for link, kind in ((self.gcs, "gcs"), (self.offboard, "onboard")):
             self._sign(link)
             self.endpoint.add_link(link, kind)
@@ -118,38 +126,76 @@ class SitlServer:
         ]
 
     def _sign(self, link: Link) -> None:
-        if self.signing_key is not None:
-            link.enable_signing(self.signing_key, self._next_link_id % 256)
+        """Every link its own link id (0, 1, 2, ...), one signing state for all."""
+        if self.signing is not None:
+            link.enable_signing(self.signing, self._next_link_id % 256)
             self._next_link_id += 1
 
     def stop(self) -> None:
         self._running = False
 
     def _accept(self) -> None:
-        client = self.tcp.accept()
-        if client is not None:
-            self._sign(client)
-            self.endpoint.add_link(client, "gcs")
+        """Every pending connection (bounded per pass): one per pass let a burst of
+        reconnects fill the listen backlog, and the kernel then delays SYNs by seconds."""
+        self._sweep()
+        for _ in range(_ACCEPTS_PER_PASS):
+            client = self.tcp.accept()
+            if client is None:
+                return
+            self._admit(client)
+
+    def _tcp_clients(self) -> list[TcpClientLink]:
+        return [link for link in self.endpoint.links if isinstance(link, TcpClientLink)]
+
+    def _admit(self, client: TcpClientLink) -> None:
+        clients = len(self._tcp_clients())
+        if clients >= MAX_TCP_CLIENTS:  # first notice clients that have gone meanwhile
+            readable, _, _ = select.select(self._tcp_clients(), [], [], 0.0)
+            for link in readable:
+                self.endpoint.receive(link)
+            self._sweep()
+            clients = len(self._tcp_clients())
+        if clients >= MAX_TCP_CLIENTS:
+            self.refused_clients += 1
+            log.warning("TCP client %s refused: %d clients already", client.name, clients)
+            client.close()
+            client.release()
+            return
+        try:
             self.selector.register(client, selectors.EVENT_READ)
-            log.info("TCP client connected: %s", client.name)
+        except (KeyError, ValueError, OSError) as exc:  # cannot happen while _sweep runs first
+            self.refused_clients += 1
+            log.error("TCP client %s refused: %s", client.name, exc)
+            client.close()
+            client.release()
+            return
+        self._sign(client)
+        self.endpoint.add_link(client, "gcs")
+        log.info("TCP client connected: %s", client.name)
 
     def _drop(self, link: Link) -> None:
-        self.selector.unregister(link)
+        """Forget a closed link everywhere, then free its descriptor (in that order)."""
+        with contextlib.suppress(KeyError, ValueError):
+            self.selector.unregister(link)
         self.endpoint.remove_link(link)
+        link.release()
         log.info("link closed: %s", link.name)
+
+    def _sweep(self) -> None:
+        for link in list(self.endpoint.links):
+            if isinstance(link, TcpClientLink):
+                link.flush()
+            if link.closed:
+                self._drop(link)
 
     def _poll(self, timeout_s: float) -> None:
         for key, _ in self.selector.select(max(timeout_s, 0.0)):
             obj = key.fileobj
             if obj is self.tcp:
                 self._accept()
-                continue
-            self.endpoint.receive(obj)
-        for link in list(self.endpoint.links):
-            if isinstance(link, TcpClientLink):
-                link.flush()
-            if link.closed:
-                self._drop(link)
+            elif obj in self.endpoint.kinds and not obj.closed:  # not dropped in this batch
+                self.endpoint.receive(obj)
+        self._sweep()
 
     def run(self, *, duration_s: float | None = None) -> None:
         """Run until stop() (or until duration_s of simulated time has passed)."""
@@ -182,5 +228,8 @@ class SitlServer:
     def close(self) -> None:
         for link in list(self.endpoint.links):
             link.close()
+            link.release()
         self.tcp.close()
         self.selector.close()
+        if self.signing is not None:
+            self.signing.save()

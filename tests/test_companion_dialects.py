@@ -3,6 +3,7 @@ entry order, and missions that must be refused before anything is armed."""
 
 from __future__ import annotations
 
+import json
 import math
 import socket
 import subprocess
@@ -125,6 +126,34 @@ def test_bad_missions_refused_before_arming(tmp_path, mission, reason: str) -> N
         out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert "mission refused" in out and reason in out
+    # events.jsonl keeps the whole reason (only STATUSTEXT is cut into 50-char chunks)
+    run = next(tmp_path.iterdir())
+    stopped = [e["text"] for e in map(json.loads, (run / "events.jsonl").read_text()
+                                      .splitlines()) if e.get("text", "").startswith(
+                                          "Companion stopped: mission refused")]
+    assert len(stopped) == 1 and reason in stopped[0] and stopped[0] in out
     assert not any(m.get_type() == "COMMAND_LONG" and
                    m.command == M.MAV_CMD_COMPONENT_ARM_DISARM for m in peer.received)
     assert not peer.sent("SET_ATTITUDE_TARGET")
+
+
+class _AckLosingAutopilot(ScriptedAutopilot):
+    """Does what it is asked but every mode and arming ACK is lost on the link."""
+
+    def _ack(self, msg, result: int = M.MAV_RESULT_ACCEPTED) -> None:
+        if msg.command in (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_COMPONENT_ARM_DISARM):
+            return
+        super()._ack(msg, result)
+
+
+@pytest.mark.integration
+def test_mode_and_arming_from_the_heartbeat_when_acks_are_lost(tmp_path) -> None:
+    peer = _AckLosingAutopilot(free_udp_port(), autopilot=M.MAV_AUTOPILOT_PX4,
+                               mission=SCENARIO1, home_at_seq0=False,
+                               custom_mode=4 << 16 | 3 << 24, params={"MPC_THR_HOVER": 0.36})
+    with companion_against(peer, tmp_path, "--start", "--arm") as proc:
+        wait_until("armed in OFFBOARD", lambda: peer.armed and
+                   (peer.custom_mode >> 16) & 0xFF == 6, timeout_s=30, poll_s=0.05)
+        wait_until("in control", lambda: "Mode OFFBOARD: companion in control" in
+                   [m.text for m in peer.sent("STATUSTEXT")], timeout_s=10, poll_s=0.05)
+        assert proc.poll() is None  # not "refused the offboard mode" for a lost ACK

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from companion.controller import ControllerConfig
-from lockstep.runner import RunResult, fly_finite_time
+from lockstep.runner import Link, RunResult, fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
@@ -43,12 +43,14 @@ def test_gps_grade_estimate_flies_lands_and_keeps_its_speed_limit(seed: int) -> 
     phases = _phases(result)
     assert phases[:4] == ["takeoff", "inspect", "descend", "touchdown"]
     assert phases[4:] in ([], ["landed"])
-    # The limit holds on what the companion can know, the estimate, to within how fast
-    # the estimate's own error moves (braked with the attitude loop's lag); the true
-    # speed differs by that error, which no controller can see (PX4's own controller on
-    # PX4 SIH's estimate: true speed 0.54-0.69 m/s at a 0.2 m/s command).
+    # The true speed: the limit, up to the estimate's own velocity error, which no
+    # controller can see (PX4's own controller on PX4 SIH's estimate reached 0.54-0.69
+    # m/s at a 0.2 m/s command; this estimate's velocity is off by up to ~0.3 m/s).
+    flying = result.column("armed") > 0.5
     for axis in "xyz":
-        assert result.metrics[axis]["max_abs_speed_m_s"] < 0.55, result.metrics
+        true_speed = np.abs(result.column(f"true_v{axis}")[flying])
+        assert true_speed.max() < 0.6, (axis, true_speed.max())
+        assert np.mean(true_speed > 0.5) < 0.01  # rare and brief
     # No limit cycle: the commanded tilt stays far from the 30 degree limit (the paper's
     # unbounded gain drove it to the limit at 1.3 Hz on this estimate).
     assert _max_tilt_deg(result) < 15.0
@@ -73,3 +75,28 @@ def test_a_wrong_hover_thrust_is_learned_in_flight() -> None:
     result = _fly({}, ControllerConfig(hover_thrust=hover))
     assert result.landed and result.disarmed
     assert result.metrics["z"]["rmse_m"] < 0.01, result.metrics
+
+
+@pytest.mark.parametrize(("delay_s", "loss"), [(0.1, 0.3), (0.15, 0.3)])
+def test_a_late_lossy_link_is_flown_by_prediction(delay_s: float, loss: float) -> None:
+    # 100-150 ms each way and 30 % of the messages lost both ways (issue: 100 ms alone
+    # drove the paper's loop into 27 m/s and the ground). The companion predicts the
+    # state to when its setpoint takes effect (the state's age plus the uplink's delay).
+    link = Link.symmetric(delay_s, loss=loss, seed=5)
+    result = fly_finite_time(MISSION, SCENE, link=link, max_time_s=90.0)
+    assert result.completed and result.landed and result.disarmed
+    for axis in "xyz":
+        assert result.metrics[axis]["rmse_m"] < 0.03, result.metrics
+        assert np.abs(result.column(f"true_v{axis}")).max() < 0.5
+
+
+def test_the_report_never_prints_a_broken_speed_limit_as_kept() -> None:
+    # It printed "0.888 < 0.5" for a flight that broke the limit.
+    from companion.metrics import format_table2
+
+    metrics = {"samples": 1, **{a: {"rmse_m": 0.0, "max_abs_m": 0.0, "mean_abs_m": 0.0,
+                                    "max_abs_speed_m_s": 0.888 if a == "x" else 0.2,
+                                    "speed_limit_m_s": 0.5} for a in "xyz"}}
+    table = format_table2(metrics)
+    assert "0.888 >= 0.5 (EXCEEDED)" in table and "0.200 < 0.5" in table
+    assert "0.888 <" not in table
