@@ -13,7 +13,8 @@ What a pilot asks of its dialect, in the order of a flight:
 3. ``takeoff_command(alt_m)``: a COMMAND_LONG to send right after arming, or None.
 4. ``motors_live(view_time_s, armed_at_s)``: False until the autopilot applies the thrust
    asked (ArduCopter holds its motors ARMING_DELAY_SEC + MOT_SPOOL_TIME after arming);
-   the reference trajectory must start only once this is True.
+   ``ready_to_fly(view_time_s, armed_at_s, landed_state)`` adds "airborne" where a
+   take-off command was needed: the reference trajectory must start only once True.
 5. ``setpoint(out, ...)``: the message carrying one ControlOutput.
 6. ``mission_items(items)``: the downloaded items normalised to the mission as flown.
 """
@@ -87,6 +88,18 @@ class Dialect:
         """Do the motors make the thrust asked, at vehicle time view_time_s, when the
         vehicle armed at armed_at_s (vehicle time of the accepted arm command)?"""
         return view_time_s >= armed_at_s
+
+    def ready_to_fly(self, view_time_s: float, armed_at_s: float, landed_state: int) -> bool:
+        """May the mission's reference start now? (The pilot's "motors are live" hook.)
+
+        The motors are live and, where the dialect needed a take-off command, the vehicle
+        is airborne (EXTENDED_SYS_STATE). Until then the pilot sends what it sends before
+        the flight (and nothing while an autopilot's own take-off runs).
+        """
+        if not self.motors_live(view_time_s, armed_at_s):
+            return False
+        return self.takeoff_command(0.0) is None or \
+            landed_state == M.MAV_LANDED_STATE_IN_AIR
 
     def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
         raise NotImplementedError

@@ -82,3 +82,16 @@ def test_rates_asked_and_required() -> None:
     assert asked[32] == 50.0 and asked[245] > 0  # LOCAL_POSITION_NED, EXTENDED_SYS_STATE
     floor = d.required_rates_hz(50.0)
     assert floor[32] == pytest.approx(40.0) and np.all(np.array(list(floor.values())) > 0)
+
+
+def test_ready_to_fly_waits_for_live_motors_and_the_take_off() -> None:
+    on_ground, in_air = 1, 2  # MAV_LANDED_STATE
+    thrust = ArduPilot()
+    thrust.configure({"GUID_OPTIONS": 8.0})
+    assert not thrust.ready_to_fly(12.4, 10.0, on_ground)
+    assert thrust.ready_to_fly(12.5, 10.0, on_ground)  # its thrust lifts it from here
+    accel = ArduPilot()
+    accel.configure({"GUID_OPTIONS": 0.0})
+    assert not accel.ready_to_fly(20.0, 10.0, on_ground)  # NAV_TAKEOFF not done yet
+    assert accel.ready_to_fly(20.0, 10.0, in_air)
+    assert Px4().ready_to_fly(10.0, 10.0, on_ground)
