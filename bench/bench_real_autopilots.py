@@ -51,6 +51,9 @@ def one_run(target: str) -> dict:
                 "disarmed": s.get("disarmed"), "armed_after": outcome.armed_at_end,
                 "metrics_rmse_m": [s.get("metrics", {}).get(a, {}).get("rmse_m")
                                    for a in "xyz"],
+                # the companion's last words: why it ended (holds, takeover, disarmed)
+                "last_words": [line.split(": ", 1)[-1] for line in
+                               outcome.result.output.strip().splitlines()[-2:]],
                 **outcome.figures}
 
 
