@@ -1,0 +1,32 @@
+"""Scenario 1 on the real PX4 (SIH simulator, EKF2 estimate), inside a network namespace.
+
+The companion runs with the command line of docs/real-autopilot.md; a GCS peer uploads
+the mission and records SIH's ground truth. Then, in the same run, PX4's own position
+controller flies the same leg on the same estimate: the companion's true tracking error
+on the leg must be no larger than PX4's own (issue 15). About 70 s (SIH runs in real time).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.real_autopilot.autopilots import px4_unavailable_reason
+from tests.real_autopilot.flight import check_safe_and_complete
+from tests.real_autopilot.scenarios import px4_scenario1
+
+pytestmark = pytest.mark.integration
+
+
+def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> None:
+    reason = px4_unavailable_reason()
+    if reason:
+        pytest.skip(reason)
+    outcome = px4_scenario1(netns, tmp_path)
+    print(json.dumps(outcome.figures))
+    check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end)
+    assert "px4_own" in outcome.figures, outcome.figures
+    own = outcome.figures["px4_own"]["leg_true_rmse_mm"]
+    for i, axis in enumerate("xyz"):
+        assert outcome.result.figures["leg_true_rmse_mm"][i] <= own[i], (axis, outcome.figures)
