@@ -61,6 +61,7 @@ from companion.pilot import (
     PilotEvent,
     PilotState,
     Supervision,
+    VehicleStatus,
     finite_setpoint,
 )
 from companion.run_log import RunLog, new_run_id, read_telemetry, telemetry_row
@@ -78,6 +79,10 @@ from missions.mission import MissionError
 
 M = mavlink2
 log = logging.getLogger("companion")
+# The dialect's own take-off (ArduCopter, acceleration targets) climbs this far, then the
+# mission's reference starts from where the vehicle is.
+TAKEOFF_HANDOVER_ALT_M = 0.4
+TAKEOFF_HANDOVER_FRACTION = 0.8  # handed over once this much of it is climbed
 REQUEST_PERIOD_S = 1.0  # wall seconds between tries of a mode or arming request
 REQUEST_TRIES = 5
 FOREVER_S = 1e9
@@ -132,6 +137,7 @@ class Companion(VehicleLink):
         self.plan: FlightPlan | None = None
         self.plan_error: str | None = None
         self.flying = False
+        self._takeoff_sent = False  # the dialect's own take-off, this flight
         self.awaiting_disarm = False  # found armed at (re)start: no start until disarmed
         self.requests: list[_Request] = []
         self._reboots_seen = 0
@@ -201,9 +207,7 @@ class Companion(VehicleLink):
         self._reboots_seen = self.reboots
         assert self.dialect is not None
         self.say(f"Autopilot: {self.dialect.name}, system {self.conn.target_system}")
-        for msg_id, rate in self.dialect.streams.items():
-            if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-                rate = self.opt.rate_hz
+        for msg_id, rate in self.dialect.stream_rates_hz(self.opt.rate_hz).items():
             self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate, retries=1)
 
     def check_health(self, timeout_s: float | None = None) -> None:
@@ -243,8 +247,8 @@ class Companion(VehicleLink):
     def controller_config(self) -> ControllerConfig:
         assert self.dialect is not None
         hover = self.read_param(self.dialect.hover_thrust_param)
-        if isinstance(self.dialect, ArduPilot):
-            self.dialect.configure(self.read_param("GUID_OPTIONS"))
+        self.dialect.configure({name: self.read_param(name) for name in
+                                self.dialect.config_params})
         if hover is None or not 0.05 < hover < 0.95:
             raise CompanionError(f"hover thrust {self.dialect.hover_thrust_param} unreadable "
                                  f"or implausible: {hover}")
@@ -383,7 +387,8 @@ class Companion(VehicleLink):
             pilot.uplink_s = self.clock.one_way_s()
             result = pilot.step(state, perception, self.now_s(), status)
             out = result.setpoint
-            if out is not None and state is not None:
+            taking_off = self._autopilot_takeoff(pilot, status)
+            if out is not None and state is not None and not taking_off:
                 self._send(out)
                 perception = None  # each frame's perception is used once
                 if result.phase is not None:
@@ -499,6 +504,39 @@ class Companion(VehicleLink):
         self.run.summary(summary)
         return summary
 
+    def takeoff_done(self) -> bool:
+        assert self.dialect is not None
+        if self.dialect.takeoff_command(TAKEOFF_HANDOVER_ALT_M) is None:
+            return True
+        state, home = self.view.state, self.view.home
+        if not self._takeoff_sent or state is None or home is None:
+            return False
+        return float(state.pos_enu_m[2]) - self.home()[1][2] >= \
+            TAKEOFF_HANDOVER_FRACTION * TAKEOFF_HANDOVER_ALT_M
+
+    def _autopilot_takeoff(self, pilot: Pilot, status: VehicleStatus) -> bool:
+        """The dialect's own take-off (ArduCopter: acceleration targets never lift a landed
+        vehicle, thrust targets meet its lift-off jump): sent once the motors are live;
+        True from arming until the vehicle is airborne, when the companion sends nothing
+        (the pilot then starts the mission from the airborne state)."""
+        assert self.dialect is not None
+        if pilot.state is not PilotState.PREFLIGHT or not (status.armed and
+                                                            status.in_companion_mode):
+            return False
+        command = self.dialect.takeoff_command(TAKEOFF_HANDOVER_ALT_M)
+        if command is None:
+            return False
+        armed_at = self.armed_at_s
+        if armed_at is None or not self.dialect.motors_live(self.vehicle_time_s, armed_at):
+            return True  # armed, motors spooling: no setpoint may lift it before its take-off
+        if not self._takeoff_sent:
+            self._takeoff_sent = True
+            cmd, params = command
+            self.say(f"{self.dialect.name} take-off to {TAKEOFF_HANDOVER_ALT_M:g} m before "
+                     "the mission")
+            self.command(cmd, *params, retries=1)
+        return True
+
     def fly_mission(self, config: ControllerConfig, plan: FlightPlan,
                     io: InspectionIO | None) -> bool:
         """From the start command to the end of the flight; writes summary.json."""
@@ -508,6 +546,7 @@ class Companion(VehicleLink):
             else MissionFlight(plan, config, yaw_rad=yaw)
         pilot = Pilot(flight, supervision=self.opt.supervision, landing=self.landing())
         self.flying = True
+        self._takeoff_sent = False
         self._last_errors_s = -math.inf
         try:
             self.enter_offboard(pilot)

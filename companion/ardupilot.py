@@ -81,7 +81,10 @@ class ArduPilot(Dialect):
         self.spool_time_s = _non_negative(params.get("MOT_SPOOL_TIME"), SPOOL_TIME_S)
 
     def takeoff_command(self, alt_m: float) -> tuple[int, list[float]] | None:
-        """NAV_TAKEOFF (param7: altitude above home, m) in the acceleration mode only."""
+        """NAV_TAKEOFF (param7: altitude above home, m) in the acceleration mode only:
+        acceleration targets never lift a landed ArduCopter; its own take-off does, and
+        the companion takes over in the air. (With GUID_OPTIONS bit 3 the take-off was
+        not flown in GUIDED on ArduCopter SITL: the thrust targets lift it themselves.)"""
         if self.thrust_as_thrust:
             return None
         return M.MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(alt_m)]

@@ -107,6 +107,9 @@ class VehicleStatus:
     armed: bool
     in_companion_mode: bool  # PX4 OFFBOARD, ArduPilot GUIDED
     mode: str  # its name, for words and telemetry
+    # The motors make the thrust asked and, where the autopilot needed its own take-off,
+    # the vehicle is airborne (``Dialect.ready_to_fly``): the mission's reference may start.
+    ready_to_fly: bool = True
 
 
 class PilotStep(NamedTuple):
@@ -266,8 +269,9 @@ class Pilot:
                    vehicle: VehicleStatus, events: list[PilotEvent]) -> ControlOutput | None:
         if not new:
             return None
-        if vehicle.armed and vehicle.in_companion_mode:
-            # The mission's reference starts at this state (hook: "when the motors are live").
+        if vehicle.armed and vehicle.in_companion_mode and vehicle.ready_to_fly:
+            # The mission's reference starts at this state: the motors are live (ArduCopter
+            # holds them ARMING_DELAY_SEC + MOT_SPOOL_TIME after arming).
             self.flight.start(state)
             self.state = PilotState.FLYING
             self._flying_since_s = state.time_s

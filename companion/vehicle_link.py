@@ -207,6 +207,7 @@ class VehicleLink:
         self.telemetry_clock = VehicleClock(jump_s=0.5, min_interval_s=0.1)
         self.reboots = 0
         self.reordered_states = 0  # LOCAL_POSITION_NED older than the last one, dropped
+        self.armed_at_s: float | None = None  # vehicle time the heartbeat first said armed
         self._last_heartbeat_wall = 0.0
         self._last_timesync_wall = 0.0
         self._timesync_period_s = 0.25
@@ -231,9 +232,18 @@ class VehicleLink:
         beat = self.view.heartbeat
         if self.dialect is None or beat is None:
             return VehicleStatus(armed=False, in_companion_mode=False, mode="?")
+        armed_at = self.armed_at_s
+        ready = armed_at is not None and self.dialect.ready_to_fly(
+            self.vehicle_time_s, armed_at, self.view.landed_state) and self.takeoff_done()
         return VehicleStatus(armed=self.view.armed,
                              in_companion_mode=self.dialect.is_offboard(beat),
-                             mode=self.dialect.mode_name(beat))
+                             mode=self.dialect.mode_name(beat), ready_to_fly=ready)
+
+    def takeoff_done(self) -> bool:
+        """Where the dialect flies its own take-off first: the app sent it and the
+        vehicle has climbed most of the way (the companion's own estimate against home);
+        True for a dialect without one."""
+        return True
 
     @property
     def link_alive(self) -> bool:
@@ -298,8 +308,13 @@ class VehicleLink:
                 self.dialect = dialect_for(msg)
                 self.conn.set_target(msg.get_srcSystem(), msg.get_srcComponent())
             if self._from_autopilot(msg):
+                was_armed = self.view.armed
                 self.view.heartbeat = msg
                 self.view.last_rx_wall_s = time.monotonic()
+                if self.view.armed and not was_armed:
+                    self.armed_at_s = self.vehicle_time_s  # (a heartbeat's worth late, at most)
+                elif not self.view.armed:
+                    self.armed_at_s = None
             return
         if kind in ("COMMAND_LONG", "COMMAND_INT") and \
                 msg.target_component == COMPANION_COMPONENT_ID:
