@@ -31,3 +31,9 @@ def vision_compiled() -> None:
     from companion.perception import PerceptionConfig, PerceptionPipeline
 
     PerceptionPipeline(PerceptionConfig(ground_z_m=0.0)).warm_up()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "fresh_sitl: the test changes the vehicle (arms, flies, switches modes) "
+        "and gets a SITL of its own instead of its module's shared one")

@@ -1,11 +1,14 @@
 """The SITL's MAVLink protocol error paths, each with its exact answer (pymavlink peers).
 
-Each test starts its own SITL at --speedup 4 and talks to it from a GCS peer on the GCS
-UDP port (system 255) and, where a companion is needed, from a peer on the offboard UDP
-port. Durations inside the vehicle (offboard loss, hold, streaming rates) are measured
-in simulated time, from the telemetry's own timestamps. The mission protocol's
-timeouts are the exception: they are about how fast the peer answers and run on the
-wall clock, in the SITL and here.
+The tests talk to a SITL at --speedup 4 from a GCS peer on the GCS UDP port (system 255)
+and, where a companion is needed, from a peer on the offboard UDP port. Tests that leave
+the vehicle as they found it (on the ground, disarmed, the same parameters, streams and
+mission, no transfer under way) share one SITL per module and restore what they change;
+those that arm, fly or switch modes are marked ``fresh_sitl`` and get their own. Durations
+inside the vehicle (offboard loss, hold, streaming rates) are measured in simulated
+time, from the telemetry's own timestamps. The mission protocol's timeouts are the
+exception: they are about how fast the peer answers and run on the wall clock, in the
+SITL and here.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from missions.frames import DEFAULT_ORIGIN
 from sitl.params import PARAMS
 from tests.mavlink_peer import MavPeer, gcs_peer, item_fields, mission_item
+from tests.sitl_process import SitlProcess, free_instance
 
 M = mavlink2
 pytestmark = pytest.mark.integration
@@ -55,9 +59,22 @@ def as_float_bytes(value: int) -> float:
 # --- fixtures --------------------------------------------------------------------------
 
 
+@pytest.fixture(scope="module")
+def shared_sitl() -> Iterator[SitlProcess]:
+    """One SITL for the tests that leave it as they found it."""
+    proc = SitlProcess(free_instance(), ["--speedup", SPEEDUP]).start()
+    yield proc
+    proc.stop()
+
+
 @pytest.fixture
-def sitl(start_sitl):
-    return start_sitl("--speedup", SPEEDUP)
+def sitl(request, start_sitl) -> SitlProcess:
+    """The module's shared SITL, or a fresh one for a test marked ``fresh_sitl``."""
+    if request.node.get_closest_marker("fresh_sitl"):
+        return start_sitl("--speedup", SPEEDUP)
+    proc = request.getfixturevalue("shared_sitl")
+    assert proc.alive, "the shared SITL died:\n" + "\n".join(proc.output[-30:])
+    return proc
 
 
 @pytest.fixture
@@ -324,19 +341,26 @@ def test_rejected_parameter_is_answered_with_unchanged_value_and_reason(
     assert len(gcs.received("PARAM_VALUE", since=since)) == 1
 
 
+def set_int_param(gcs: MavPeer, name: str, value: int) -> mavlink2.MAVLink_message:
+    since = gcs.mark()
+    gcs.param_set(name, as_float_bytes(value), M.MAV_PARAM_TYPE_INT32)
+    return gcs.wait_param(name, since=since)
+
+
 def test_int_parameters_travel_bytewise(gcs):
     since = gcs.mark()
     gcs.param_read("COM_OBL_ACT")
     first = gcs.wait_param("COM_OBL_ACT", since=since)
     assert first.param_type == M.MAV_PARAM_TYPE_INT32
     assert as_int32(first.param_value) == 1
-    since = gcs.mark()
-    gcs.param_set("COM_OBL_ACT", as_float_bytes(2), M.MAV_PARAM_TYPE_INT32)
-    echo = gcs.wait_param("COM_OBL_ACT", since=since)
-    assert (echo.param_type, as_int32(echo.param_value)) == (M.MAV_PARAM_TYPE_INT32, 2)
-    since = gcs.mark()
-    gcs.param_read("COM_OBL_ACT")
-    assert as_int32(gcs.wait_param("COM_OBL_ACT", since=since).param_value) == 2
+    try:
+        echo = set_int_param(gcs, "COM_OBL_ACT", 2)
+        assert (echo.param_type, as_int32(echo.param_value)) == (M.MAV_PARAM_TYPE_INT32, 2)
+        since = gcs.mark()
+        gcs.param_read("COM_OBL_ACT")
+        assert as_int32(gcs.wait_param("COM_OBL_ACT", since=since).param_value) == 2
+    finally:  # the SITL is shared: leave the parameter as it was
+        assert as_int32(set_int_param(gcs, "COM_OBL_ACT", 1).param_value) == 1
     since = gcs.mark()
     gcs.send(M.MAVLink_param_request_read_message(1, 1, b"", len(PARAMS) - 1))  # by index
     last = gcs.wait("PARAM_VALUE", since=since)
@@ -389,6 +413,7 @@ COMMANDS = [
 ]
 
 
+@pytest.mark.fresh_sitl
 def test_every_command_is_acked_exactly_once_and_promptly(sitl, gcs):
     latencies = []
     since_all = gcs.mark()
@@ -464,6 +489,7 @@ def test_timesync_is_answered_with_simulated_time(gcs):
 # --- arming and offboard --------------------------------------------------------------
 
 
+@pytest.mark.fresh_sitl
 def test_arming_in_offboard_without_setpoints_is_denied_with_reason(gcs, api):
     with Streamer(api, lambda: [position_target()]):
         gcs.wait_sim(0.5)
@@ -478,6 +504,7 @@ def test_arming_in_offboard_without_setpoints_is_denied_with_reason(gcs, api):
     assert not gcs.heartbeat_of_autopilot().base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
 
 
+@pytest.mark.fresh_sitl
 def test_arming_in_land_mode_is_denied_with_reason(gcs):
     assert gcs.set_mode(4, 6).result == M.MAV_RESULT_ACCEPTED
     since = gcs.mark()
@@ -485,6 +512,7 @@ def test_arming_in_land_mode_is_denied_with_reason(gcs):
     assert "LAND" in gcs.wait_text("Arming denied", since=since)
 
 
+@pytest.mark.fresh_sitl
 def test_offboard_needs_a_setpoint_stream_faster_than_2_hz(gcs, api):
     since = gcs.mark()
     assert gcs.set_mode(6).result == M.MAV_RESULT_DENIED
@@ -500,6 +528,7 @@ def test_offboard_needs_a_setpoint_stream_faster_than_2_hz(gcs, api):
         gcs.heartbeat_of_autopilot(where=lambda m: m.custom_mode == OFFBOARD)
 
 
+@pytest.mark.fresh_sitl
 def test_offboard_loss_holds_then_lands_and_says_so(gcs, api):
     since = gcs.mark()
     gcs.param_set("COM_OBL_LAND_T", 1.0)
@@ -537,6 +566,7 @@ BAD_POSITION = [
 ]
 
 
+@pytest.mark.fresh_sitl
 def test_nan_and_inf_setpoints_never_reach_the_motors(gcs, api):
     bad: list[mavlink2.MAVLink_message] = []
     valid = [position_target(down=-1.0)]
@@ -582,31 +612,34 @@ def rate_hz(peer: MavPeer, kind: str, *, window_s: float = 2.0) -> float:
 
 def test_set_message_interval_changes_the_rate_on_that_link_only(gcs, api):
     att = M.MAVLINK_MSG_ID_ATTITUDE
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
-    assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
+    try:
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
+        assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 200_000).result == \
-        M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(5, abs=1)
-    assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
-    since = gcs.mark()
-    assert gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att).result == M.MAV_RESULT_ACCEPTED
-    answer = gcs.wait("MESSAGE_INTERVAL", since=since)
-    assert (answer.message_id, answer.interval_us) == (att, 200_000)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 200_000).result == \
+            M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(5, abs=1)
+        assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
+        since = gcs.mark()
+        assert gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att).result == M.MAV_RESULT_ACCEPTED
+        answer = gcs.wait("MESSAGE_INTERVAL", since=since)
+        assert (answer.message_id, answer.interval_us) == (att, 200_000)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20_000).result == \
-        M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(50, abs=5)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20_000).result == \
+            M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(50, abs=5)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1).result == M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == 0
-    since = gcs.mark()
-    gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att)
-    assert gcs.wait("MESSAGE_INTERVAL", since=since).interval_us == -1
-    assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1).result == M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == 0
+        since = gcs.mark()
+        gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att)
+        assert gcs.wait("MESSAGE_INTERVAL", since=since).interval_us == -1
+        assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 0).result == M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 0).result == M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
+    finally:  # the SITL is shared: the GCS link back to its default rate
+        gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 0)
 
 
 # --- routing --------------------------------------------------------------------------
