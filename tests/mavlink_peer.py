@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 M = mavlink2
 Predicate = Callable[[mavlink2.MAVLink_message], bool]
+_TELEMETRY = ("ATTITUDE", "GLOBAL_POSITION_INT")  # stamped with the SITL's time_boot_ms
 
 
 @dataclass(frozen=True)
@@ -186,14 +187,50 @@ class MavPeer:
 
     def sim_time_s(self, *, timeout_s: float = 10.0) -> float:
         """Simulated time of the newest telemetry (ATTITUDE or GLOBAL_POSITION_INT)."""
-        return self.wait(("ATTITUDE", "GLOBAL_POSITION_INT"), where=self.from_autopilot,
+        return self.wait(_TELEMETRY, where=self.from_autopilot,
                          timeout_s=timeout_s).time_boot_ms / 1e3
+
+    def latest_sim_s(self, *, before: int | None = None) -> float | None:
+        """Simulated time of the newest telemetry logged (before index ``before``), at once;
+        None while none has arrived."""
+        with self._cond:
+            index = len(self.log) if before is None else min(before, len(self.log))
+            while index > 0:
+                index -= 1
+                msg = self.log[index].msg
+                if msg.get_type() in _TELEMETRY and self.from_autopilot(msg):
+                    return msg.time_boot_ms / 1e3
+        return None
+
+    def wait_within_sim(self, kind: str, *, since: int, within_s: float,
+                        where: Predicate | None = None, timeout_s: float = 10.0,
+                        what: str = "") -> tuple[int, Received]:
+        """(log index, entry) of the first matching message at or after ``since``, which
+        must arrive before the SITL's clock passes ``within_s`` beyond the newest telemetry
+        logged before ``since``: a deadline in simulated time (AssertionError if missed)."""
+        t0 = self.latest_sim_s(before=since)
+        if t0 is None:
+            t0 = self.sim_time_s()
+
+        def wanted(m: mavlink2.MAVLink_message) -> bool:
+            return m.get_type() == kind and (where is None or where(m))
+
+        def late(m: mavlink2.MAVLink_message) -> bool:
+            return m.get_type() in _TELEMETRY and self.from_autopilot(m) and \
+                m.time_boot_ms / 1e3 >= t0 + within_s
+
+        index, entry = self.wait_entry({kind, *_TELEMETRY}, since=since, timeout_s=timeout_s,
+                                       where=lambda m: wanted(m) or late(m), what=what)
+        if not wanted(entry.msg):
+            raise AssertionError(f"no {kind} {what} within {within_s} s of simulated time "
+                                 f"(from {t0:.3f} s; texts: {self.texts(since=since)})")
+        return index, entry
 
     def wait_sim(self, duration_s: float, *, timeout_s: float | None = None) -> float:
         """Wait until the SITL's clock has advanced by duration_s; returns the new time."""
         t0 = self.sim_time_s()
         deadline = timeout_s if timeout_s is not None else 30.0 + 5.0 * duration_s
-        msg = self.wait(("ATTITUDE", "GLOBAL_POSITION_INT"), timeout_s=deadline,
+        msg = self.wait(_TELEMETRY, timeout_s=deadline,
                         where=lambda m: self.from_autopilot(m) and
                         m.time_boot_ms / 1e3 >= t0 + duration_s,
                         what=f"at simulated time >= {t0 + duration_s:.2f} s")

@@ -5,17 +5,17 @@ and, where a companion is needed, from a peer on the offboard UDP port. Tests th
 the vehicle as they found it (on the ground, disarmed, the same parameters, streams and
 mission, no transfer under way) share one SITL per module and restore what they change;
 those that arm, fly or switch modes are marked ``fresh_sitl`` and get their own. Durations
-inside the vehicle (offboard loss, hold, streaming rates) are measured in simulated
-time, from the telemetry's own timestamps. The mission protocol's timeouts are the
-exception: they are about how fast the peer answers and run on the wall clock, in the
-SITL and here.
+inside the vehicle (offboard loss, hold, streaming rates, how promptly a command is
+acknowledged) are measured in simulated time, from the telemetry's own timestamps. The
+mission protocol's timeouts are the exception: they are about how fast the peer answers
+and run on the wall clock, in the SITL and here. Wall-clock latencies are figures, not
+tests: ``python -m bench.bench_mavlink``.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import statistics
 import struct
 import threading
 import time
@@ -413,18 +413,20 @@ COMMANDS = [
 ]
 
 
+# PX4 answers a command within 0.5 s (MAVSDK retries after that): here a deadline on the
+# vehicle's clock, so that a loaded machine, which slows simulated time, cannot fail it.
+ACK_DEADLINE_SIM_S = 0.5
+
+
 @pytest.mark.fresh_sitl
 def test_every_command_is_acked_exactly_once_and_promptly(sitl, gcs):
-    latencies = []
     since_all = gcs.mark()
     for command, params, expected in COMMANDS:
         since = gcs.mark()
-        sent = time.monotonic()
         gcs.command_long(command, *params)
-        _, entry = gcs.wait_entry("COMMAND_ACK", since=since,
-                                  where=lambda m, c=command: m.command == c,
-                                  what=f"for command {command} {params}")
-        latencies.append(entry.wall_s - sent)
+        _, entry = gcs.wait_within_sim("COMMAND_ACK", since=since, within_s=ACK_DEADLINE_SIM_S,
+                                       where=lambda m, c=command: m.command == c,
+                                       what=f"for command {command} {params}")
         assert entry.msg.result == expected, (command, params, gcs.texts(since=since))
         assert gcs.from_autopilot(entry.msg)
     for command, params, expected in (
@@ -435,11 +437,10 @@ def test_every_command_is_acked_exactly_once_and_promptly(sitl, gcs):
                                          frame=M.MAV_FRAME_GLOBAL_INT), M.MAV_RESULT_ACCEPTED),
             (M.MAV_CMD_USER_2, {}, M.MAV_RESULT_UNSUPPORTED)):
         since = gcs.mark()
-        sent = time.monotonic()
         gcs.command_int(command, **params)
-        _, entry = gcs.wait_entry("COMMAND_ACK", since=since,
-                                  where=lambda m, c=command: m.command == c)
-        latencies.append(entry.wall_s - sent)
+        _, entry = gcs.wait_within_sim("COMMAND_ACK", since=since, within_s=ACK_DEADLINE_SIM_S,
+                                       where=lambda m, c=command: m.command == c,
+                                       what=f"for COMMAND_INT {command}")
         assert entry.msg.result == expected, (command, gcs.texts(since=since))
     gcs.wait_sim(1.0)
     acks = gcs.received("COMMAND_ACK", since=since_all)
@@ -447,10 +448,6 @@ def test_every_command_is_acked_exactly_once_and_promptly(sitl, gcs):
     assert sitl.alive
     home = gcs.wait("HOME_POSITION", timeout_s=30)  # still streamed, and sane
     assert (home.latitude, home.longitude) == (round(LAT * 1e7), round(LON * 1e7))
-    # PX4's deadline is 0.5 s (MAVSDK retries after it); the median keeps a loaded
-    # test machine from failing a single slow round trip
-    assert statistics.median(latencies) < 0.5, latencies
-    assert max(latencies) < 2.0, latencies
 
 
 @pytest.mark.parametrize("request_kind", ["REQUEST_MESSAGE", "REQUEST_AUTOPILOT_CAPABILITIES"])
@@ -686,7 +683,7 @@ def test_signing_accepts_only_signed_peers(start_sitl) -> None:
         assert beat.get_msgbuf()[2] & M.MAVLINK_IFLAG_SIGNED  # incompat_flags: signed
         unsigned = peer.mark()
         peer.command_long(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        time.sleep(1.0)
+        peer.wait_sim(1.0)  # a signed SITL answers within a pass: 1 s of its time is ample
         assert not peer.received("COMMAND_ACK", since=unsigned)
         peer.mav.signing.secret_key = key
         peer.mav.signing.sign_outgoing = True
