@@ -1,6 +1,7 @@
 """Garbage on every MAVLink port of a hovering SITL: it must keep flying and talking.
 
-A bounded, seeded run (a few seconds of wall time) sends random bytes and mutated
+A bounded, seeded run (12 s of the vehicle's simulated time, 3 s of wall time at
+--speedup 4 on an idle machine, longer on a loaded one) sends random bytes and mutated
 valid frames (bit flips, truncations, wrong length bytes, MAVLink 1 frames, signed
 frames, splices, and frames with a valid CRC around a random payload) to the GCS UDP
 port, the offboard UDP port and the TCP server, each from the peer that watches it
@@ -29,7 +30,8 @@ M = mavlink2
 pytestmark = pytest.mark.integration
 
 SEED = 20261212
-FUZZ_WALL_S = 3.0
+FUZZ_SIM_S = 12.0  # garbage for this long on the vehicle's clock
+FUZZ_WALL_LIMIT_S = 120.0  # a SITL whose clock stopped ends the run (and fails below)
 TAKEOFF_ALT_M = 1.5
 HOLD = 4 << 16 | 3 << 24
 
@@ -170,8 +172,9 @@ def test_garbage_on_every_port_leaves_the_vehicle_flying_and_talking(start_sitl)
 
         garbage = Garbage(SEED)
         sent = 0
-        deadline = time.monotonic() + FUZZ_WALL_S
-        while time.monotonic() < deadline:
+        wall_limit = time.monotonic() + FUZZ_WALL_LIMIT_S
+        while (gcs.latest_sim_s() or 0.0) < sim_before + FUZZ_SIM_S and \
+                time.monotonic() < wall_limit:
             for peer in peers.values():
                 peer.send_raw(garbage.chunk())
                 sent += 1
@@ -204,7 +207,7 @@ def test_garbage_on_every_port_leaves_the_vehicle_flying_and_talking(start_sitl)
         attitudes = gcs.received("ATTITUDE", since=before, where=gcs.from_autopilot)
         beats_during = gcs.received("HEARTBEAT", since=before, until=during,
                                     where=gcs.from_autopilot)
-    assert sim_after - sim_before > 1.0, "simulated time kept running"
+    assert sim_after - sim_before >= FUZZ_SIM_S, "simulated time kept running"
     assert len(beats_during) >= int(sim_after - sim_before) - 1
     assert sent > 300
     alts = [m.relative_alt / 1e3 for m in positions]
