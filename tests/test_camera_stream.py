@@ -210,6 +210,19 @@ def test_udp_round_trip_on_loopback() -> None:
             sender.close()
 
 
+def _wait_for_frame(rx: FrameReceiver, frame_id: int, *, timeout_s: float = 10.0):
+    """Poll until frame ``frame_id`` is complete (loopback delivers at once; the timeout
+    only bounds a failure)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        frame = rx.poll()
+        if frame is not None:
+            assert frame.frame_id == frame_id, (frame.frame_id, frame_id)
+            return frame
+        time.sleep(0.001)
+    raise AssertionError(f"frame {frame_id} never arrived ({rx.stats})")
+
+
 def test_frame_streamer_follows_simulated_time() -> None:
     world = load_world(world_path("scenario2"))
     q = quat_from_euler(0.0, 0.0, math.pi / 2)
@@ -221,18 +234,14 @@ def test_frame_streamer_follows_simulated_time() -> None:
             t = step * 1e-3
             if streamer.maybe_send(t, np.array([1.2, 0.2 + 0.2 * t, 1.5]), q):
                 sent += 1
-            f = rx.poll()
-            if f is not None:
-                received.append(f)
-        deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline and len(received) < sent:
-            f = rx.poll()
-            if f is not None:
-                received.append(f)
-            time.sleep(0.002)
+                # the simulation waits for each frame, as a lockstep consumer would: then
+                # poll() (the newest frame only) sees every one of them
+                frame = _wait_for_frame(rx, sent - 1)
+                received.append(frame)
     assert sent == 30 and streamer.stats.frames_sent == 30
     ids = [f.frame_id for f in received]
-    assert ids == sorted(ids) and len(ids) >= 25  # loopback may coalesce polls
+    assert ids == list(range(30))
+    assert rx.stats.frames == 30 and rx.stats.rejected == 0
     times = [f.sim_time_s for f in received]
     assert all(abs(t * 30 - round(t * 30)) < 0.031 for t in times)  # on the 1/30 s grid
     # A long step (the SITL was paused) sends one frame, not a burst.
