@@ -33,6 +33,7 @@ from tests.sitl_process import REPO, stop_process, wait_until
 CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = REPO / "test-artifacts"
 VIEWPORT = {"width": 1280, "height": 800}  # software WebGL: fewer pixels, faster page
+TRAIL_GROWS_WITHIN_SIM_S = 5.0
 BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 
@@ -200,8 +201,11 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
         wait_until("the inspection leg", lambda: "inspect" in status_value(page, "Companion")
                    and trail_points(page) > 20, timeout_s=60, poll_s=0.2)
         first = trail_points(page)
-        time.sleep(2.0)
-        assert trail_points(page) > first  # the trail grows while flying
+        with MavPeer.tcp(ports.tcp) as peer:  # the trail grows while flying: on the
+            t0 = peer.sim_time_s()  # vehicle's clock, which a loaded machine slows down
+            while trail_points(page) <= first:
+                assert peer.sim_time_s() < t0 + TRAIL_GROWS_WITHIN_SIM_S, \
+                    f"the trail stayed at {first} points for {TRAIL_GROWS_WITHIN_SIM_S} s"
         close_notices(page)
         page.screenshot(path=str(ARTIFACTS / "gcs_scenario2_inspect.png"))
 
