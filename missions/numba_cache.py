@@ -8,6 +8,12 @@ mentions numba (the ones compiled, or compiled from elsewhere like ``frames``) m
 any edit to them recompile. ``NUMBA_CACHE_DIR`` is per process, so the SITL and the
 companion packages both call ``configure`` before their kernels load: whichever comes
 first, the key is the same.
+
+Inside that directory numba names each source's folder by its absolute path, so a fresh
+clone elsewhere (as CI makes one per run) would compile everything again from the same
+sources: about 40 s for the vision kernels on a 2-core machine. ``RepoCacheLocator``
+names it by the folder's place in the repository instead; numba's own per-file stamp
+(the file's content, from numba 0.68 on) and the directory's key keep stale code out.
 """
 
 from __future__ import annotations
@@ -19,6 +25,11 @@ from pathlib import Path
 
 _REPO = Path(__file__).resolve().parents[1]
 _PACKAGES = ("missions", "sitl", "companion", "lockstep")
+# numba's locators in its own order, ours first (NUMBA_CACHE_LOCATOR_CLASSES replaces the
+# list; numba before 0.68 ignores it and keeps its own)
+LOCATORS = ",".join(["missions.numba_cache.RepoCacheLocator", "UserProvidedCacheLocator",
+                     "InTreeCacheLocator", "UserWideCacheLocator", "IPythonCacheLocator",
+                     "ZipCacheLocator"])
 
 
 def _compiled_sources() -> list[Path]:
@@ -47,5 +58,38 @@ def configure() -> None:
     if "NUMBA_CACHE_DIR" in os.environ:
         return
     os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+    os.environ.setdefault("NUMBA_CACHE_LOCATOR_CLASSES", LOCATORS)
     if "numba" in sys.modules:  # imported before us: make it see the directory
         sys.modules["numba"].core.config.reload_config()
+
+
+def _repo_cache_locator() -> type:
+    from numba.core import config
+    from numba.core.caching import UserProvidedCacheLocator
+
+    class RepoCacheLocator(UserProvidedCacheLocator):
+        """numba's NUMBA_CACHE_DIR locator for the repository's own files, with the
+        folder named by its path inside the repository rather than on disk."""
+
+        def __init__(self, py_func: object, py_file: str) -> None:
+            super().__init__(py_func, py_file)
+            folder = Path(py_file).resolve().parent.relative_to(_REPO).as_posix()
+            digest = hashlib.sha1(folder.encode()).hexdigest()
+            self._cache_path = os.path.join(config.CACHE_DIR,
+                                            f"repo_{Path(folder).name}_{digest}")
+
+        @classmethod
+        def from_function(cls, py_func: object, py_file: str) -> RepoCacheLocator | None:
+            if not Path(py_file).resolve().is_relative_to(_REPO):
+                return None  # someone else's function: numba's next locator
+            return super().from_function(py_func, py_file)
+
+    return RepoCacheLocator
+
+
+def __getattr__(name: str) -> type:
+    # built on first use, so that importing this module does not import numba
+    if name == "RepoCacheLocator":
+        globals()[name] = _repo_cache_locator()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

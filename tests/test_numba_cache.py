@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import types
 from pathlib import Path
 
@@ -43,3 +45,34 @@ def test_configure_keeps_a_directory_already_chosen(tree: Path,
     monkeypatch.delenv("NUMBA_CACHE_DIR")
     numba_cache.configure()
     assert os.environ["NUMBA_CACHE_DIR"] == str(numba_cache.cache_dir())
+
+
+_COMPILE = """
+import os, sys
+from pathlib import Path
+from missions import numba_cache
+numba_cache._REPO = Path(sys.argv[1]).resolve()
+os.environ["NUMBA_CACHE_DIR"] = sys.argv[2]
+os.environ["NUMBA_CACHE_LOCATOR_CLASSES"] = numba_cache.LOCATORS
+sys.path.insert(0, sys.argv[1])
+import kernel
+assert kernel.add_one(1) == 2
+stats = kernel.add_one.stats
+print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+"""
+
+
+def test_a_clone_elsewhere_loads_the_kernels_compiled_in_another(tmp_path: Path) -> None:
+    """Same sources at another path (a fresh clone): numba loads, does not compile."""
+    source = "import numba\n\n\n@numba.njit(cache=True)\ndef add_one(x):\n    return x + 1\n"
+    cache = tmp_path / "cache"
+    runs = []
+    for clone in ("first", "second", "edited"):
+        (tmp_path / clone).mkdir()
+        text = source.replace("x + 1", "1 + x") if clone == "edited" else source
+        (tmp_path / clone / "kernel.py").write_text(text)
+        out = subprocess.run([sys.executable, "-c", _COMPILE, str(tmp_path / clone), str(cache)],
+                             capture_output=True, text=True, check=True,
+                             cwd=Path(numba_cache.__file__).parents[1]).stdout
+        runs.append(tuple(int(n) for n in out.split()))
+    assert runs == [(0, 1), (1, 0), (0, 1)]  # compiled, loaded, compiled (stale source)
