@@ -9,6 +9,7 @@ check means the same at any --speedup and on a slow machine.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import struct
@@ -26,7 +27,7 @@ from mavsdk.plugins.mission_raw import MissionItem, MissionRaw  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
-from tests.sitl_process import wait_until  # noqa: E402
+from tests.sitl_process import SitlProcess, free_instance, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
@@ -45,10 +46,11 @@ class Vehicle:
     action: Action
 
 
-@pytest.fixture
-def vehicle(start_sitl) -> Iterator[Vehicle]:
-    home = ",".join(str(v) for v in HOME)
-    sitl = start_sitl("--speedup", "4", "--home", home)
+SITL_ARGS = ("--speedup", "4", "--home", ",".join(str(v) for v in HOME))
+
+
+@contextlib.contextmanager
+def connected(sitl: SitlProcess) -> Iterator[Vehicle]:
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     with Mavsdk(config) as sdk:
         url = f"udpin://127.0.0.1:{sitl.ports.offboard_remote}"
@@ -56,6 +58,25 @@ def vehicle(start_sitl) -> Iterator[Vehicle]:
         drone = sdk.first_autopilot(30.0)
         assert drone is not None, "MAVSDK discovered no autopilot"
         yield Vehicle(drone, Telemetry(drone), Action(drone))
+
+
+@pytest.fixture(scope="module")
+def ground_vehicle() -> Iterator[Vehicle]:
+    """One vehicle for the tests that leave it on the ground, disarmed (they only read
+    it, or replace its stored mission, which no other test of theirs looks at)."""
+    sitl = SitlProcess(free_instance(), list(SITL_ARGS)).start()
+    try:
+        with connected(sitl) as vehicle:
+            yield vehicle
+    finally:
+        sitl.stop()
+
+
+@pytest.fixture
+def vehicle(start_sitl) -> Iterator[Vehicle]:
+    """A vehicle of the test's own, for a test that flies."""
+    with connected(start_sitl(*SITL_ARGS)) as vehicle:
+        yield vehicle
 
 
 def wait_healthy(telemetry: Telemetry) -> None:
@@ -68,8 +89,8 @@ def wait_healthy(telemetry: Telemetry) -> None:
     wait_until("health ok and armable", healthy, timeout_s=30)
 
 
-def test_discovery_telemetry_and_health(vehicle):
-    drone, telemetry = vehicle.drone, vehicle.telemetry
+def test_discovery_telemetry_and_health(ground_vehicle):
+    drone, telemetry = ground_vehicle.drone, ground_vehicle.telemetry
     assert drone.is_connected()
     assert drone.has_autopilot()
     assert drone.autopilot_type() == mavsdk.Autopilot.PX4
@@ -117,7 +138,8 @@ def _fields(item: MissionItem) -> tuple:
                  for v in (getattr(item, f) for f in FIELDS))
 
 
-def test_mission_raw_upload_then_download_is_identical(vehicle):
+def test_mission_raw_upload_then_download_is_identical(ground_vehicle):
+    vehicle = ground_vehicle
     wait_healthy(vehicle.telemetry)
     items = [
         _item(0, MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 1.5, (0.0, 0.0, 0.0, math.nan)),
