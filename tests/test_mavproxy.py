@@ -32,6 +32,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.params import ParamStore
 from tests.mavlink_peer import MavPeer, gcs_peer
+from tests.sitl_process import SitlProcess, free_instance
 
 M = mavlink2
 pytestmark = pytest.mark.integration
@@ -107,9 +108,13 @@ class MavProxy:
                 self.proc.wait()
 
 
-@pytest.fixture
-def sitl(start_sitl):
-    return start_sitl("--speedup", "4")
+@pytest.fixture(scope="module")
+def sitl() -> Iterator[SitlProcess]:
+    """One SITL for the module: each test starts its own MAVProxy on a new TCP connection
+    and leaves the vehicle's parameters and mode as it found them."""
+    proc = SitlProcess(free_instance(), ["--speedup", "4"]).start()
+    yield proc
+    proc.stop()
 
 
 @pytest.fixture
@@ -149,16 +154,27 @@ def test_fetches_every_parameter_with_its_value(mavproxy, gcs, tmp_path):
         assert values[name] == pytest.approx(value, rel=1e-6, abs=1e-6), name
 
     # a float and a (bytewise) int parameter set from MAVProxy, read back by pymavlink
-    since = gcs.mark()
-    mavproxy.send("param set MIS_TAKEOFF_ALT 2.5")
-    assert gcs.wait_param("MIS_TAKEOFF_ALT", since=since).param_value == 2.5
-    since = gcs.mark()
-    mavproxy.send("param set COM_OBL_ACT 2")
-    answer = gcs.wait_param("COM_OBL_ACT", since=since)
-    assert answer.param_type == M.MAV_PARAM_TYPE_INT32
-    assert struct.unpack("<i", struct.pack("<f", answer.param_value))[0] == 2
-    show_until(mavproxy, "COM_OBL_ACT", r"2\s*$")
-    show_until(mavproxy, "MIS_TAKEOFF_ALT", r"2\.5")
+    try:
+        since = gcs.mark()
+        mavproxy.send("param set MIS_TAKEOFF_ALT 2.5")
+        assert gcs.wait_param("MIS_TAKEOFF_ALT", since=since).param_value == 2.5
+        since = gcs.mark()
+        mavproxy.send("param set COM_OBL_ACT 2")
+        answer = gcs.wait_param("COM_OBL_ACT", since=since)
+        assert answer.param_type == M.MAV_PARAM_TYPE_INT32
+        assert struct.unpack("<i", struct.pack("<f", answer.param_value))[0] == 2
+        show_until(mavproxy, "COM_OBL_ACT", r"2\s*$")
+        show_until(mavproxy, "MIS_TAKEOFF_ALT", r"2\.5")
+    finally:  # the SITL is shared: both back to their defaults
+        for name in ("MIS_TAKEOFF_ALT", "COM_OBL_ACT"):
+            since = gcs.mark()
+            mavproxy.send(f"param set {name} {expected[name]:g}")
+            restored = gcs.wait_param(name, since=since)
+            if restored.param_type == M.MAV_PARAM_TYPE_INT32:
+                assert struct.unpack("<i", struct.pack("<f", restored.param_value))[0] == \
+                    expected[name], name
+            else:
+                assert restored.param_value == pytest.approx(expected[name]), name
 
 
 def show_until(mavproxy: MavProxy, name: str, value_pattern: str) -> None:
@@ -206,31 +222,37 @@ def _check_items(items: list, what: str) -> None:
 
 
 def test_wp_load_sends_a_wpl_file_the_vehicle_then_holds(mavproxy, gcs, tmp_path):
-    path = tmp_path / "mission.txt"
-    _write_wpl(path)
-    since = mavproxy.send(f"wp load {path}")
-    mavproxy.expect(rf"Loaded {len(WPL)} waypoints from", since=since)
-    mavproxy.expect(rf"Sent all {len(WPL)} waypoints", since=since)
-    mavproxy.expect(r"MISSION_ACK.*ACCEPTED", since=since)
+    try:
+        path = tmp_path / "mission.txt"
+        _write_wpl(path)
+        since = mavproxy.send(f"wp load {path}")
+        mavproxy.expect(rf"Loaded {len(WPL)} waypoints from", since=since)
+        mavproxy.expect(rf"Sent all {len(WPL)} waypoints", since=since)
+        mavproxy.expect(r"MISSION_ACK.*ACCEPTED", since=since)
 
-    held = gcs.download_mission()
-    _check_items(held, "downloaded by pymavlink")
+        held = gcs.download_mission()
+        _check_items(held, "downloaded by pymavlink")
 
-    since = mavproxy.send("wp list")
-    mavproxy.expect(rf"Requesting {len(WPL)} waypoints", since=since)
-    back = tmp_path / "back.txt"
-    mavproxy.expect(r"Saved \d+ waypoints", since=since)
-    since = mavproxy.send(f"wp save {back}")
-    mavproxy.expect(rf"Saved {len(WPL)} waypoints to {re.escape(str(back))}", since=since)
-    rows = back.read_text().splitlines()
-    assert rows[0] == "QGC WPL 110"
-    assert len(rows) == len(WPL) + 1
-    for row, line in zip(WPL, rows[1:], strict=True):
-        values = [float(v) for v in line.split()]
-        assert values[:4] == list(row[:4])
-        assert values[4:8] == pytest.approx([f32(v) for v in row[4:8]], abs=1e-6)
-        assert values[8:10] == pytest.approx(row[8:10], abs=2e-7)
-        assert values[10:] == pytest.approx(row[10:], abs=1e-6)
+        since = mavproxy.send("wp list")
+        mavproxy.expect(rf"Requesting {len(WPL)} waypoints", since=since)
+        back = tmp_path / "back.txt"
+        mavproxy.expect(r"Saved \d+ waypoints", since=since)
+        since = mavproxy.send(f"wp save {back}")
+        mavproxy.expect(rf"Saved {len(WPL)} waypoints to {re.escape(str(back))}", since=since)
+        rows = back.read_text().splitlines()
+        assert rows[0] == "QGC WPL 110"
+        assert len(rows) == len(WPL) + 1
+        for row, line in zip(WPL, rows[1:], strict=True):
+            values = [float(v) for v in line.split()]
+            assert values[:4] == list(row[:4])
+            assert values[4:8] == pytest.approx([f32(v) for v in row[4:8]], abs=1e-6)
+            assert values[8:10] == pytest.approx(row[8:10], abs=2e-7)
+            assert values[10:] == pytest.approx(row[10:], abs=1e-6)
+    finally:  # the SITL is shared: its mission cleared again
+        since = gcs.mark()
+        gcs.send(M.MAVLink_mission_clear_all_message(1, 1, M.MAV_MISSION_TYPE_MISSION))
+        assert gcs.wait("MISSION_ACK", since=since, where=gcs.from_autopilot).type == \
+            M.MAV_MISSION_ACCEPTED
 
 
 def test_mode_switches_show_in_the_heartbeat(mavproxy, gcs):
