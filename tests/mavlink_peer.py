@@ -222,7 +222,8 @@ class MavPeer:
         index, entry = self.wait_entry({kind, *_TELEMETRY}, since=since, timeout_s=timeout_s,
                                        where=lambda m: wanted(m) or late(m), what=what)
         if not wanted(entry.msg):
-            raise AssertionError(f"no {kind} {what} within {within_s} s of simulated time "
+            raise AssertionError(f"no {' '.join(filter(None, (kind, what)))} within {within_s} s "
+                                 f"of simulated time "
                                  f"(from {t0:.3f} s; texts: {self.texts(since=since)})")
         return index, entry
 
