@@ -1,18 +1,21 @@
 """The SITL's MAVLink protocol error paths, each with its exact answer (pymavlink peers).
 
-Each test starts its own SITL at --speedup 4 and talks to it from a GCS peer on the GCS
-UDP port (system 255) and, where a companion is needed, from a peer on the offboard UDP
-port. Durations inside the vehicle (offboard loss, hold, streaming rates) are measured
-in simulated time, from the telemetry's own timestamps. The mission protocol's
-timeouts are the exception: they are about how fast the peer answers and run on the
-wall clock, in the SITL and here.
+The tests talk to a SITL at --speedup 4 from a GCS peer on the GCS UDP port (system 255)
+and, where a companion is needed, from a peer on the offboard UDP port. Tests that leave
+the vehicle as they found it (on the ground, disarmed, the same parameters, streams and
+mission, no transfer under way) share one SITL per module and restore what they change;
+those that arm, fly or switch modes are marked ``fresh_sitl`` and get their own. Durations
+inside the vehicle (offboard loss, hold, streaming rates, how promptly a command is
+acknowledged) are measured in simulated time, from the telemetry's own timestamps. The
+mission protocol's timeouts are the exception: they are about how fast the peer answers
+and run on the wall clock, in the SITL and here. Wall-clock latencies are figures, not
+tests: ``python -m bench.bench_mavlink``.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import statistics
 import struct
 import threading
 import time
@@ -24,6 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from missions.frames import DEFAULT_ORIGIN
 from sitl.params import PARAMS
 from tests.mavlink_peer import MavPeer, gcs_peer, item_fields, mission_item
+from tests.sitl_process import SitlProcess, free_instance
 
 M = mavlink2
 pytestmark = pytest.mark.integration
@@ -55,9 +59,22 @@ def as_float_bytes(value: int) -> float:
 # --- fixtures --------------------------------------------------------------------------
 
 
+@pytest.fixture(scope="module")
+def shared_sitl() -> Iterator[SitlProcess]:
+    """One SITL for the tests that leave it as they found it."""
+    proc = SitlProcess(free_instance(), ["--speedup", SPEEDUP]).start()
+    yield proc
+    proc.stop()
+
+
 @pytest.fixture
-def sitl(start_sitl):
-    return start_sitl("--speedup", SPEEDUP)
+def sitl(request, start_sitl) -> SitlProcess:
+    """The module's shared SITL, or a fresh one for a test marked ``fresh_sitl``."""
+    if request.node.get_closest_marker("fresh_sitl"):
+        return start_sitl("--speedup", SPEEDUP)
+    proc = request.getfixturevalue("shared_sitl")
+    assert proc.alive, "the shared SITL died:\n" + "\n".join(proc.output[-30:])
+    return proc
 
 
 @pytest.fixture
@@ -324,19 +341,26 @@ def test_rejected_parameter_is_answered_with_unchanged_value_and_reason(
     assert len(gcs.received("PARAM_VALUE", since=since)) == 1
 
 
+def set_int_param(gcs: MavPeer, name: str, value: int) -> mavlink2.MAVLink_message:
+    since = gcs.mark()
+    gcs.param_set(name, as_float_bytes(value), M.MAV_PARAM_TYPE_INT32)
+    return gcs.wait_param(name, since=since)
+
+
 def test_int_parameters_travel_bytewise(gcs):
     since = gcs.mark()
     gcs.param_read("COM_OBL_ACT")
     first = gcs.wait_param("COM_OBL_ACT", since=since)
     assert first.param_type == M.MAV_PARAM_TYPE_INT32
     assert as_int32(first.param_value) == 1
-    since = gcs.mark()
-    gcs.param_set("COM_OBL_ACT", as_float_bytes(2), M.MAV_PARAM_TYPE_INT32)
-    echo = gcs.wait_param("COM_OBL_ACT", since=since)
-    assert (echo.param_type, as_int32(echo.param_value)) == (M.MAV_PARAM_TYPE_INT32, 2)
-    since = gcs.mark()
-    gcs.param_read("COM_OBL_ACT")
-    assert as_int32(gcs.wait_param("COM_OBL_ACT", since=since).param_value) == 2
+    try:
+        echo = set_int_param(gcs, "COM_OBL_ACT", 2)
+        assert (echo.param_type, as_int32(echo.param_value)) == (M.MAV_PARAM_TYPE_INT32, 2)
+        since = gcs.mark()
+        gcs.param_read("COM_OBL_ACT")
+        assert as_int32(gcs.wait_param("COM_OBL_ACT", since=since).param_value) == 2
+    finally:  # the SITL is shared: leave the parameter as it was
+        assert as_int32(set_int_param(gcs, "COM_OBL_ACT", 1).param_value) == 1
     since = gcs.mark()
     gcs.send(M.MAVLink_param_request_read_message(1, 1, b"", len(PARAMS) - 1))  # by index
     last = gcs.wait("PARAM_VALUE", since=since)
@@ -389,17 +413,20 @@ COMMANDS = [
 ]
 
 
+# PX4 answers a command within 0.5 s (MAVSDK retries after that): here a deadline on the
+# vehicle's clock, so that a loaded machine, which slows simulated time, cannot fail it.
+ACK_DEADLINE_SIM_S = 0.5
+
+
+@pytest.mark.fresh_sitl
 def test_every_command_is_acked_exactly_once_and_promptly(sitl, gcs):
-    latencies = []
     since_all = gcs.mark()
     for command, params, expected in COMMANDS:
         since = gcs.mark()
-        sent = time.monotonic()
         gcs.command_long(command, *params)
-        _, entry = gcs.wait_entry("COMMAND_ACK", since=since,
-                                  where=lambda m, c=command: m.command == c,
-                                  what=f"for command {command} {params}")
-        latencies.append(entry.wall_s - sent)
+        _, entry = gcs.wait_within_sim("COMMAND_ACK", since=since, within_s=ACK_DEADLINE_SIM_S,
+                                       where=lambda m, c=command: m.command == c,
+                                       what=f"for command {command} {params}")
         assert entry.msg.result == expected, (command, params, gcs.texts(since=since))
         assert gcs.from_autopilot(entry.msg)
     for command, params, expected in (
@@ -410,11 +437,10 @@ def test_every_command_is_acked_exactly_once_and_promptly(sitl, gcs):
                                          frame=M.MAV_FRAME_GLOBAL_INT), M.MAV_RESULT_ACCEPTED),
             (M.MAV_CMD_USER_2, {}, M.MAV_RESULT_UNSUPPORTED)):
         since = gcs.mark()
-        sent = time.monotonic()
         gcs.command_int(command, **params)
-        _, entry = gcs.wait_entry("COMMAND_ACK", since=since,
-                                  where=lambda m, c=command: m.command == c)
-        latencies.append(entry.wall_s - sent)
+        _, entry = gcs.wait_within_sim("COMMAND_ACK", since=since, within_s=ACK_DEADLINE_SIM_S,
+                                       where=lambda m, c=command: m.command == c,
+                                       what=f"for COMMAND_INT {command}")
         assert entry.msg.result == expected, (command, gcs.texts(since=since))
     gcs.wait_sim(1.0)
     acks = gcs.received("COMMAND_ACK", since=since_all)
@@ -422,10 +448,6 @@ def test_every_command_is_acked_exactly_once_and_promptly(sitl, gcs):
     assert sitl.alive
     home = gcs.wait("HOME_POSITION", timeout_s=30)  # still streamed, and sane
     assert (home.latitude, home.longitude) == (round(LAT * 1e7), round(LON * 1e7))
-    # PX4's deadline is 0.5 s (MAVSDK retries after it); the median keeps a loaded
-    # test machine from failing a single slow round trip
-    assert statistics.median(latencies) < 0.5, latencies
-    assert max(latencies) < 2.0, latencies
 
 
 @pytest.mark.parametrize("request_kind", ["REQUEST_MESSAGE", "REQUEST_AUTOPILOT_CAPABILITIES"])
@@ -464,6 +486,7 @@ def test_timesync_is_answered_with_simulated_time(gcs):
 # --- arming and offboard --------------------------------------------------------------
 
 
+@pytest.mark.fresh_sitl
 def test_arming_in_offboard_without_setpoints_is_denied_with_reason(gcs, api):
     with Streamer(api, lambda: [position_target()]):
         gcs.wait_sim(0.5)
@@ -478,6 +501,7 @@ def test_arming_in_offboard_without_setpoints_is_denied_with_reason(gcs, api):
     assert not gcs.heartbeat_of_autopilot().base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
 
 
+@pytest.mark.fresh_sitl
 def test_arming_in_land_mode_is_denied_with_reason(gcs):
     assert gcs.set_mode(4, 6).result == M.MAV_RESULT_ACCEPTED
     since = gcs.mark()
@@ -485,6 +509,7 @@ def test_arming_in_land_mode_is_denied_with_reason(gcs):
     assert "LAND" in gcs.wait_text("Arming denied", since=since)
 
 
+@pytest.mark.fresh_sitl
 def test_offboard_needs_a_setpoint_stream_faster_than_2_hz(gcs, api):
     since = gcs.mark()
     assert gcs.set_mode(6).result == M.MAV_RESULT_DENIED
@@ -500,6 +525,7 @@ def test_offboard_needs_a_setpoint_stream_faster_than_2_hz(gcs, api):
         gcs.heartbeat_of_autopilot(where=lambda m: m.custom_mode == OFFBOARD)
 
 
+@pytest.mark.fresh_sitl
 def test_offboard_loss_holds_then_lands_and_says_so(gcs, api):
     since = gcs.mark()
     gcs.param_set("COM_OBL_LAND_T", 1.0)
@@ -537,6 +563,7 @@ BAD_POSITION = [
 ]
 
 
+@pytest.mark.fresh_sitl
 def test_nan_and_inf_setpoints_never_reach_the_motors(gcs, api):
     bad: list[mavlink2.MAVLink_message] = []
     valid = [position_target(down=-1.0)]
@@ -582,31 +609,34 @@ def rate_hz(peer: MavPeer, kind: str, *, window_s: float = 2.0) -> float:
 
 def test_set_message_interval_changes_the_rate_on_that_link_only(gcs, api):
     att = M.MAVLINK_MSG_ID_ATTITUDE
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
-    assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
+    try:
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
+        assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 200_000).result == \
-        M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(5, abs=1)
-    assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
-    since = gcs.mark()
-    assert gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att).result == M.MAV_RESULT_ACCEPTED
-    answer = gcs.wait("MESSAGE_INTERVAL", since=since)
-    assert (answer.message_id, answer.interval_us) == (att, 200_000)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 200_000).result == \
+            M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(5, abs=1)
+        assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
+        since = gcs.mark()
+        assert gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att).result == M.MAV_RESULT_ACCEPTED
+        answer = gcs.wait("MESSAGE_INTERVAL", since=since)
+        assert (answer.message_id, answer.interval_us) == (att, 200_000)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20_000).result == \
-        M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(50, abs=5)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20_000).result == \
+            M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(50, abs=5)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1).result == M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == 0
-    since = gcs.mark()
-    gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att)
-    assert gcs.wait("MESSAGE_INTERVAL", since=since).interval_us == -1
-    assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1).result == M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == 0
+        since = gcs.mark()
+        gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, att)
+        assert gcs.wait("MESSAGE_INTERVAL", since=since).interval_us == -1
+        assert rate_hz(api, "ATTITUDE") == pytest.approx(10, abs=1.5)
 
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 0).result == M.MAV_RESULT_ACCEPTED
-    assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
+        assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 0).result == M.MAV_RESULT_ACCEPTED
+        assert rate_hz(gcs, "ATTITUDE") == pytest.approx(20, abs=2)
+    finally:  # the SITL is shared: the GCS link back to its default rate
+        gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 0)
 
 
 # --- routing --------------------------------------------------------------------------
@@ -653,7 +683,7 @@ def test_signing_accepts_only_signed_peers(start_sitl) -> None:
         assert beat.get_msgbuf()[2] & M.MAVLINK_IFLAG_SIGNED  # incompat_flags: signed
         unsigned = peer.mark()
         peer.command_long(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        time.sleep(1.0)
+        peer.wait_sim(1.0)  # a signed SITL answers within a pass: 1 s of its time is ample
         assert not peer.received("COMMAND_ACK", since=unsigned)
         peer.mav.signing.secret_key = key
         peer.mav.signing.sign_outgoing = True
