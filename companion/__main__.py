@@ -10,6 +10,7 @@ from pathlib import Path
 from companion.app import Companion, Options
 from companion.connection import configure_signing, parse_url
 from companion.control_law import FiniteTimeGains
+from companion.mission_flight import FlightEnvelope
 from missions.signing import SigningState, load_key, state_path_for
 
 
@@ -38,6 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="gamma2 = 2 gamma1/(gamma1+1) = 0.876 (default, what the "
                              "finite-time proof needs) or the paper's printed 0.86")
     parser.add_argument("--max-tilt", type=float, default=30.0, metavar="DEG")
+    parser.add_argument("--max-altitude", type=float, default=30.0, metavar="M",
+                        help="refuse a mission that climbs higher above home (default 30)")
+    parser.add_argument("--max-distance", type=float, default=100.0, metavar="M",
+                        help="refuse a mission that goes farther from home horizontally "
+                             "(default 100)")
     parser.add_argument("--camera", type=int, default=None, metavar="PORT",
                         help="UDP port of the camera stream (the SITL sends to 5600+100N): "
                              "enables vision and the interruption protocol")
@@ -86,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     options = Options(url=args.connect, baud=args.baud, start=args.start, arm=args.arm,
                       rate_hz=args.rate, runs_dir=args.runs, run_id=args.run_id, gains=gains,
                       max_tilt_deg=args.max_tilt, timeout_s=args.timeout,
+                      envelope=FlightEnvelope(max_altitude_m=args.max_altitude,
+                                              max_distance_m=args.max_distance),
                       camera_port=args.camera, annotated_port=args.annotated,
                       line_height_m=args.line_height,
                       service=args.service or args.missions is not None,

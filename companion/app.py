@@ -52,7 +52,7 @@ from companion.dialect import ModeCommand
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO, StreamSource
 from companion.metrics import inspection_summary, tracking_metrics
-from companion.mission_flight import FlightPlan, MissionFlight, plan_flight
+from companion.mission_flight import FlightEnvelope, FlightPlan, MissionFlight, plan_flight
 from companion.perception import PerceptionConfig, PerceptionPipeline
 from companion.pilot import (
     EventKind,
@@ -99,6 +99,7 @@ class Options:
     run_id: str | None = None
     gains: FiniteTimeGains = field(default_factory=FiniteTimeGains.paper_formula)
     max_tilt_deg: float = 30.0
+    envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
     timeout_s: float = 60.0  # wall seconds for each waiting step before giving up
     camera_port: int | None = None  # SITL camera stream: enables the inspection protocol
     annotated_port: int | None = None  # annotated frames to the GCS
@@ -273,7 +274,7 @@ class Companion(VehicleLink):
         try:
             plan = plan_flight(mission, origin=origin, home_alt_amsl_m=home_alt,
                                home_enu_m=home_enu, start_enu_m=self.view.state.pos_enu_m,
-                               config=config)
+                               config=config, envelope=self.opt.envelope)
         except MissionError as exc:
             self.plan_error = str(exc)
             raise CompanionError(f"mission refused: {exc}") from None

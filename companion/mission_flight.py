@@ -22,7 +22,13 @@ from companion.controller import (
     level_output,
 )
 from companion.state_predictor import StatePredictor
-from companion.trajectory import Leg, RefSample, Trajectory, waypoints_from_mission
+from companion.trajectory import (
+    LAND_BELOW_GROUND_M,
+    Leg,
+    RefSample,
+    Trajectory,
+    waypoints_from_mission,
+)
 from missions.frames import STANDARD_GRAVITY_M_S2, GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
 from missions.mission_io import validate_mission
@@ -44,11 +50,40 @@ TOUCHDOWN_CONFIRM_S = 0.5
 TOUCHDOWN_RAMP_S = 1.0
 TOUCHDOWN_SLIDE_M_S = 0.25
 TOUCHDOWN_ABORT_SINK_M_S = 0.3
-# The touchdown tests read the measured velocity, low-passed: the predictor's model
-# expects the commanded acceleration, which the ground's reaction cancels.
+# The touchdown tests read the velocity of the estimate's position, low-passed (see
+# MissionFlight._filter_measured_velocity).
 TOUCHDOWN_FILTER_S = 0.15
 EXTRA_DESCENT_M = 0.5
 MAX_EXTRA_DESCENT_M = 2.0
+
+
+@dataclass(frozen=True)
+class FlightEnvelope:
+    """Where the companion agrees to fly, checked on every leg before anything arms:
+    at most ``max_altitude_m`` above home and ``max_distance_m`` from it horizontally (a
+    cylinder around home, as PX4's GF_MAX_VER_DIST / GF_MAX_HOR_DIST), never below home
+    by more than the landing descent. The autopilot's own geofence is the second line."""
+
+    max_altitude_m: float = 30.0
+    max_distance_m: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_altitude_m", "max_distance_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+
+    def check(self, target_enu_m: tuple[float, float, float], home_enu_m: np.ndarray,
+              label: str) -> None:
+        dx, dy, dz = (float(a - b) for a, b in zip(target_enu_m, home_enu_m, strict=True))
+        if dz > self.max_altitude_m:
+            raise MissionError(f"{label}: {dz:.1f} m above home, beyond the envelope's "
+                               f"{self.max_altitude_m:g} m (--max-altitude)")
+        if dz < -(LAND_BELOW_GROUND_M + MAX_EXTRA_DESCENT_M):
+            raise MissionError(f"{label}: {-dz:.1f} m below home")
+        if math.hypot(dx, dy) > self.max_distance_m:
+            raise MissionError(f"{label}: {math.hypot(dx, dy):.1f} m from home, beyond the "
+                               f"envelope's {self.max_distance_m:g} m (--max-distance)")
 
 
 @dataclass(frozen=True)
@@ -60,11 +95,13 @@ class FlightPlan:
 
 def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: float,
                 home_enu_m: np.ndarray, start_enu_m: np.ndarray,
-                config: ControllerConfig) -> FlightPlan:
+                config: ControllerConfig,
+                envelope: FlightEnvelope | None = None) -> FlightPlan:
     """Legs of the mission, or MissionError saying why it cannot be flown.
 
-    Checks: the mission validates (items, frames, finite coordinates), and no leg asks
-    for a speed at or above the axis limit M (the trajectory raises, we name the leg).
+    Checks: the mission validates (items, frames, finite coordinates), every leg stays in
+    the envelope (default ``FlightEnvelope()``), and no leg asks for a speed at or above
+    the axis limit M, or above what the governor holds (we name the leg).
     """
     limit = float(np.min(config.gains.speed_limit))
     validate_mission(mission, max_speed_m_s=limit)
@@ -75,6 +112,10 @@ def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: fl
                                   ground_z_m=ground_z)
     if not legs:
         raise MissionError("mission has no leg to fly")
+    envelope = envelope or FlightEnvelope()
+    home = np.asarray(home_enu_m, float)
+    for leg in legs:
+        envelope.check(leg.target_m, home, leg.label or "leg")
     try:
         Trajectory.from_waypoints(start_enu_m, legs, speed_limit_m_s=tuple(
             config.gains.speed_limit))
@@ -133,6 +174,7 @@ class MissionFlight:
     _last_thrust: float = 0.0
     _measured_vel_m_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _measured_time_s: float | None = None  # of _measured_vel_m_s (TOUCHDOWN_FILTER_S)
+    _measured_pos_m: list[float] | None = None
 
     def start(self, state: VehicleState) -> None:
         self.trajectory = Trajectory.from_waypoints(
@@ -200,11 +242,12 @@ class MissionFlight:
         return out
 
     def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
-        """The land detector, or the vehicle held up above a sinking reference."""
-        if state.on_ground:
-            return True
+        """The land detector, or the vehicle held up above a sinking reference, either
+        for TOUCHDOWN_CONFIRM_S and with the vehicle not sinking: never one message (a
+        spoofed or stale EXTENDED_SYS_STATE "on ground" in the air cut the thrust)."""
         vz = self._measured_vel_m_s[2]
-        held_up = float(state.pos_enu_m[2]) - float(ref.pos_m[2]) >= TOUCHDOWN_LAG_M and \
+        held_up = (state.on_ground or
+                   float(state.pos_enu_m[2]) - float(ref.pos_m[2]) >= TOUCHDOWN_LAG_M) and \
             abs(vz) < TOUCHDOWN_SPEED_M_S
         if not held_up:
             self._stalled_since_s = None
@@ -214,13 +257,18 @@ class MissionFlight:
         return state.time_s - self._stalled_since_s >= TOUCHDOWN_CONFIRM_S
 
     def _filter_measured_velocity(self, state: VehicleState) -> None:
-        vel = np.asarray(state.vel_enu_m_s, float).tolist()
-        last = self._measured_time_s
-        k = 1.0 if last is None else 1.0 - math.exp(-max(state.time_s - last, 0.0) /
-                                                     TOUCHDOWN_FILTER_S)
-        self._measured_vel_m_s = [a + k * (b - a) for a, b in
-                                  zip(self._measured_vel_m_s, vel, strict=True)]
-        self._measured_time_s = state.time_s
+        """The velocity of the estimate's position, low-passed: the estimate's velocity
+        field can read -0.15 m/s for seconds on the ground (an EKF's wander), and the
+        predictor's model expects the commanded acceleration, which the ground cancels."""
+        pos = np.asarray(state.pos_enu_m, float).tolist()
+        last, last_pos = self._measured_time_s, self._measured_pos_m
+        self._measured_time_s, self._measured_pos_m = state.time_s, pos
+        if last is None or last_pos is None or not state.time_s > last:
+            return
+        dt = state.time_s - last
+        k = 1.0 - math.exp(-dt / TOUCHDOWN_FILTER_S)
+        self._measured_vel_m_s = [v + k * ((b - a) / dt - v) for v, a, b in
+                                  zip(self._measured_vel_m_s, last_pos, pos, strict=True)]
 
     def _descend_further(self, state: VehicleState) -> None:
         """The reference rests under the expected ground and the vehicle still flies."""

@@ -13,13 +13,14 @@ from companion.mission_flight import (
     EXTRA_DESCENT_M,
     TOUCHDOWN_CONFIRM_S,
     TOUCHDOWN_RAMP_S,
+    FlightEnvelope,
     FlightPlan,
     MissionFlight,
     plan_flight,
 )
 from companion.trajectory import LAND_BELOW_GROUND_M, Leg
 from missions.frames import DEFAULT_ORIGIN
-from missions.mission import Command, Frame, Mission, MissionItem
+from missions.mission import Command, Frame, Mission, MissionError, MissionItem
 
 DT_S = 0.02
 
@@ -50,7 +51,8 @@ def _fly_onto(flight: MissionFlight, ground_z_m: float, *, until_s: float,
         z, vz = float(ref.pos_m[2]), float(ref.vel_m_s[2])
         if z <= ground_z_m:
             z, vz = ground_z_m, 0.0
-        state = VehicleState(t, np.array([0.0, 0.0, z]), np.array([*vel_xy_m_s, vz]),
+        xy = (vel_xy_m_s[0] * t, vel_xy_m_s[1] * t)  # the position moves as it says
+        state = VehicleState(t, np.array([*xy, z]), np.array([*vel_xy_m_s, vz]),
                              on_ground=t >= on_ground_after_s)
         out = flight.step(state)
         seen.append((t, flight.phase, out.thrust))
@@ -91,11 +93,23 @@ def test_own_touchdown_detection_then_a_level_ramp_to_zero_thrust() -> None:
     assert all(thrust == 0.0 for _, phase, thrust in seen if phase == "landed")
 
 
-def test_touchdown_from_the_land_detector() -> None:
+def test_touchdown_from_the_land_detector_once_the_vehicle_has_stopped() -> None:
+    # The land detector says "on ground" as the vehicle meets the ground 0.2 m early
+    # (before the own test could: the reference is not yet 8 cm under it).
     flight = _descending_flight()
-    seen = _fly_onto(flight, -10.0, until_s=4.0, on_ground_after_s=1.0)
+    seen = _fly_onto(flight, 0.2, until_s=4.0, on_ground_after_s=1.6)
     t_touch = next(t for t, phase, _ in seen if phase == "touchdown")
-    assert t_touch == pytest.approx(1.0)
+    t_ground = next(t for t, _, _ in seen if flight.trajectory.sample(t).pos_m[2] <= 0.2)
+    assert t_ground + TOUCHDOWN_CONFIRM_S <= t_touch < t_ground + TOUCHDOWN_CONFIRM_S + 0.3
+
+
+def test_one_on_ground_message_in_the_air_is_not_a_touchdown() -> None:
+    # A spoofed (or stale) EXTENDED_SYS_STATE "on ground" while the vehicle still sinks
+    # at 0.2 m/s: the flight goes on (it cut the thrust at 1.25 m, impact 4.8 m/s).
+    flight = _descending_flight()
+    seen = _fly_onto(flight, -10.0, until_s=2.5, on_ground_after_s=0.5)
+    assert all(phase == "descend" for _, phase, _ in seen[1:])
+    assert min(thrust for _, _, thrust in seen[1:]) > 0.2
 
 
 def test_the_ramp_waits_while_the_vehicle_slides() -> None:
@@ -140,3 +154,25 @@ def test_nav_land_altitude_is_not_the_ground() -> None:
                        home_enu_m=home, start_enu_m=home, config=ControllerConfig())
     assert plan.ground_z_m == 0.0 and plan.lands
     assert plan.legs[-1].target_m[2] == pytest.approx(-LAND_BELOW_GROUND_M)
+
+
+@pytest.mark.parametrize(("z_m", "north_m", "match"), [
+    (1e30, 1.0, "above home"), (35.0, 1.0, "above home"), (1.5, 150.0, "from home")])
+def test_a_mission_outside_the_envelope_is_refused_before_arming(z_m: float, north_m: float,
+                                                                 match: str) -> None:
+    # A waypoint at z = 1e30 was accepted, and the vehicle climbed until stopped.
+    lat, lon, _ = DEFAULT_ORIGIN.enu_to_geodetic(np.array([0.0, north_m, 0.0]))
+    mission = Mission((
+        MissionItem(Command.NAV_TAKEOFF, Frame.GLOBAL_RELATIVE_ALT, x=DEFAULT_ORIGIN.lat_deg,
+                    y=DEFAULT_ORIGIN.lon_deg, z=1.5),
+        MissionItem(Command.NAV_WAYPOINT, Frame.GLOBAL_RELATIVE_ALT, x=lat, y=lon, z=z_m),
+    ))
+    home = np.zeros(3)
+    with pytest.raises(MissionError, match=match):
+        plan_flight(mission, origin=DEFAULT_ORIGIN, home_alt_amsl_m=DEFAULT_ORIGIN.alt_m,
+                    home_enu_m=home, start_enu_m=home, config=ControllerConfig())
+    relaxed = FlightEnvelope(max_altitude_m=40.0, max_distance_m=200.0)
+    if z_m < 1e3:  # within a wider envelope the same mission plans
+        plan_flight(mission, origin=DEFAULT_ORIGIN, home_alt_amsl_m=DEFAULT_ORIGIN.alt_m,
+                    home_enu_m=home, start_enu_m=home, config=ControllerConfig(),
+                    envelope=relaxed)
