@@ -84,7 +84,7 @@ log = logging.getLogger("companion")
 TAKEOFF_HANDOVER_ALT_M = 0.4
 TAKEOFF_HANDOVER_FRACTION = 0.8  # handed over once this much of it is climbed
 REQUEST_PERIOD_S = 1.0  # wall seconds between tries of a mode or arming request
-REQUEST_TRIES = 5
+REQUEST_TRIES = 10  # a lossy link (30 % each way) loses a few in a row
 FOREVER_S = 1e9
 
 
