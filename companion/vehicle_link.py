@@ -56,6 +56,9 @@ class LinkLostError(CompanionError):
 
 
 LINK_LOST_S = 3.0  # wall seconds without a message from the autopilot
+# Tries of each request/answer exchange (a parameter, an item, a command) before giving
+# up: at 30 % loss each way one exchange in two fails, and 3 tries failed one step in 8.
+LINK_TRIES = 10
 REBOOT_BACK_S = 1.0  # vehicle time going back this much: the autopilot rebooted
 STATUSTEXT_CHARS = 50
 
@@ -400,7 +403,7 @@ class VehicleLink:
                 raise CompanionError(f"timed out waiting for {what}{extra}")
             self.pump()
 
-    def command(self, command: int, *params: float, retries: int = 3) -> int:
+    def command(self, command: int, *params: float, retries: int = LINK_TRIES) -> int:
         """COMMAND_LONG to the autopilot; its MAV_RESULT (or -1 after the retries)."""
         values = list(params) + [0.0] * (7 - len(params))
         for attempt in range(retries):
@@ -414,7 +417,7 @@ class VehicleLink:
                 return self.acks[command]
         return -1
 
-    def read_param(self, name: str, *, attempts: int = 3) -> float | None:
+    def read_param(self, name: str, *, attempts: int = LINK_TRIES) -> float | None:
         for _ in range(attempts):
             self.conn.send(M.MAVLink_param_request_read_message(
                 self.conn.target_system, self.conn.target_component, name.encode(), -1))
@@ -428,7 +431,7 @@ class VehicleLink:
     def download_mission(self) -> Mission:
         self.mission_count = None
         self.mission_wire.clear()
-        for _ in range(3):
+        for _ in range(LINK_TRIES):
             self.conn.send(M.MAVLink_mission_request_list_message(
                 self.conn.target_system, self.conn.target_component, 0))
             deadline = time.monotonic() + 1.5
@@ -439,7 +442,7 @@ class VehicleLink:
         if self.mission_count is None:
             raise CompanionError("no answer to the mission download")
         for seq in range(self.mission_count):
-            for _ in range(5):
+            for _ in range(LINK_TRIES):
                 self.conn.send(M.MAVLink_mission_request_int_message(
                     self.conn.target_system, self.conn.target_component, seq, 0))
                 deadline = time.monotonic() + 0.5
