@@ -84,6 +84,7 @@ log = logging.getLogger("companion")
 TAKEOFF_HANDOVER_ALT_M = 0.4
 TAKEOFF_HANDOVER_FRACTION = 0.8  # handed over once this much of it is climbed
 REQUEST_PERIOD_S = 1.0  # wall seconds between tries of a mode or arming request
+OPTIONAL_PARAM_TRIES = 3
 REQUEST_TRIES = 10  # a lossy link (30 % each way) loses a few in a row
 FOREVER_S = 1e9
 
@@ -248,8 +249,9 @@ class Companion(VehicleLink):
     def controller_config(self) -> ControllerConfig:
         assert self.dialect is not None
         hover = self.read_param(self.dialect.hover_thrust_param)
-        self.dialect.configure({name: self.read_param(name) for name in
-                                self.dialect.config_params})
+        # Optional (a default stands in for one an older firmware lacks): fewer tries.
+        self.dialect.configure({name: self.read_param(name, attempts=OPTIONAL_PARAM_TRIES)
+                                for name in self.dialect.config_params})
         if hover is None or not 0.05 < hover < 0.95:
             raise CompanionError(f"hover thrust {self.dialect.hover_thrust_param} unreadable "
                                  f"or implausible: {hover}")
