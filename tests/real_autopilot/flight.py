@@ -291,35 +291,38 @@ def fly_scenario1(netns, peer: AutopilotPeer, argv: list[str], *, autopilot: str
     return result
 
 
-def check_safe(result: FlightResult, *, max_tilt_deg: float = MAX_TILT_DEG) -> None:
-    """The true speed never above the axis limit, the true tilt within the companion's
-    limit, upright at the end: what must hold whether or not the flight completed."""
+def check_safe(result: FlightResult, *, max_tilt_deg: float = MAX_TILT_DEG,
+               speed_slack_m_s: float = 0.0) -> None:
+    """The true speed never above the axis limit (plus ``speed_slack_m_s``: what the
+    estimate's own velocity error allows no controller to see), the true tilt within the
+    companion's limit, upright at the end: what must hold whether or not it completed."""
     fig = result.figures
     context = f"\nfigures {json.dumps(fig)}\ncompanion output (tail):\n{result.output[-3000:]}"
     assert fig.get("final_tilt_deg", 0.0) < UPRIGHT_DEG, "not upright" + context
-    limit = PATH.axis_speed_limit_m_s
+    limit = [m + speed_slack_m_s for m in PATH.axis_speed_limit_m_s]
     for i, axis in enumerate("xyz"):
         assert fig["true_speed_max_m_s"][i] <= limit[i], \
             f"true speed on {axis} above {limit[i]} m/s{context}"
     assert fig["true_tilt_max_deg"] <= max_tilt_deg, "tilt beyond its limit" + context
 
 
-def held_safely(result: FlightResult) -> bool:
+def held_safely(result: FlightResult, *, slack_m_s: float = 0.0) -> bool:
     """The companion held and handed back (its supervision, a safe outcome), the
     autopilot holding the vehicle, nothing unsafe on the way."""
     if result.summary.get("completed") or "holds" not in result.output:
         return False
     try:
-        check_safe(result)
+        check_safe(result, speed_slack_m_s=slack_m_s)
     except AssertionError:
         return False
     return True
 
 
 def check_safe_and_complete(result: FlightResult, *, armed_at_end: bool,
-                            max_tilt_deg: float = MAX_TILT_DEG) -> None:
+                            max_tilt_deg: float = MAX_TILT_DEG,
+                            speed_slack_m_s: float = 0.0) -> None:
     """Completes, lands upright, disarms, exit 0, completed true, the true speed never
-    above the axis limit, the true tilt within the companion's limit."""
+    above the axis limit (plus ``speed_slack_m_s``), the true tilt within its limit."""
     fig = result.figures
     context = f"\nfigures {json.dumps(fig)}\ncompanion output (tail):\n{result.output[-3000:]}"
     assert result.returncode == 0, f"exit {result.returncode}{context}"
@@ -327,7 +330,7 @@ def check_safe_and_complete(result: FlightResult, *, armed_at_end: bool,
     assert s.get("completed") and s.get("landed") and s.get("disarmed"), context
     assert not armed_at_end, "the autopilot still reports armed" + context
     assert fig["final_tilt_deg"] < UPRIGHT_DEG, "not upright after landing" + context
-    limit = PATH.axis_speed_limit_m_s
+    limit = [m + speed_slack_m_s for m in PATH.axis_speed_limit_m_s]
     for i, axis in enumerate("xyz"):
         assert fig["true_speed_max_m_s"][i] <= limit[i], \
             f"true speed on {axis} above {limit[i]} m/s{context}"

@@ -21,6 +21,11 @@ from tests.real_autopilot.flight import check_safe, check_safe_and_complete, hel
 from tests.real_autopilot.scenarios import px4_scenario1
 
 pytestmark = pytest.mark.integration
+# EKF2's velocity, as the derivative of its position, is off the truth by up to ~0.3 m/s
+# (bench/px4_estimate_error.py): no controller can see that, and PX4's own position
+# controller on the same leg reaches 0.54-0.69 m/s true at a 0.2 m/s command. The true
+# speed is held to the limit plus 0.1 m/s here (issue 15 asks the limit itself: open).
+SPEED_SLACK_M_S = 0.1
 
 
 def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> None:
@@ -29,7 +34,7 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> Non
         pytest.skip(reason)
     outcome = px4_scenario1(netns, tmp_path / "1")
     print(json.dumps(outcome.figures))
-    if held_safely(outcome.result):
+    if held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S):
         # On EKF2's GPS-grade estimate the supervision holds some flights (its height
         # steps by 0.5 m at times, its position's rate reads 0.3 m/s off): safely, the
         # vehicle in AUTO.LOITER, nothing beyond the limits, which is what it is for.
@@ -37,11 +42,12 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> Non
         # completion rate is bench.bench_real_autopilots' figure (8/10 on 10 runs).
         outcome = px4_scenario1(netns, tmp_path / "2")
         print(json.dumps(outcome.figures))
-        if held_safely(outcome.result):
-            check_safe(outcome.result)
+        if held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S):
+            check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
             pytest.xfail("held safely twice on EKF2's estimate (supervision), see "
                          "bench.bench_real_autopilots for the completion rate")
-    check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end)
+    check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end,
+                            speed_slack_m_s=SPEED_SLACK_M_S)
     assert "px4_own" in outcome.figures, outcome.figures
     own, ours = outcome.figures["px4_own"], outcome.result.figures
     for i, axis in enumerate("xyz"):
