@@ -106,7 +106,7 @@ class ControlOutput:
     u_m_s2: np.ndarray  # after saturation
     setpoint: AttitudeSetpoint
     thrust: float  # normalised 0..1
-    saturated: bool = False
+    saturated: bool = False  # the thrust or tilt limit cut u (the governor is not counted)
     gain: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
@@ -144,8 +144,7 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     sp = thrust_and_attitude(u, yaw_rad, mass_kg=config.mass_kg)
     thrust = normalized_thrust(sp.thrust_n, mass_kg=config.mass_kg,
                                hover_thrust=config.hover_thrust)
-    saturated = bool((u != terms.u_m_s2).any()) if disturbance_m_s2 is None else \
-        bool((u != wanted).any())
+    saturated = bool((u != wanted).any())  # thrust or tilt limit (not the governor)
     error = terms.e_m if law_state is state else ref.pos_m - state.pos_enu_m
     return ControlOutput(state.time_s, ref, error, u, sp, thrust, saturated=saturated,
                          gain=terms.gain)
