@@ -55,6 +55,18 @@ def ardupilot_unavailable_reason() -> str | None:
     return None
 
 
+def _stop_group(process: subprocess.Popen) -> None:
+    """End a process started with start_new_session and its children: SIGTERM, then
+    SIGKILL after 10 s."""
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGTERM)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=10)
+
+
 class _InstanceLock:
     """A PX4 instance number no other process on this machine uses.
 
@@ -247,13 +259,7 @@ class ArduCopterSitl:
         return self.log_path.read_text(errors="replace")
 
     def stop(self) -> None:
-        if self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
-            try:
-                self.process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait(timeout=10)
+        _stop_group(self.process)
         self._log.close()
 
 
@@ -281,11 +287,5 @@ class MavProxyRouter:
                                    start_new_session=True)
 
     def stop(self) -> None:
-        if self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
-            try:
-                self.process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait(timeout=10)
+        _stop_group(self.process)
         self._log.close()
