@@ -565,6 +565,12 @@ BAD_POSITION = [
 
 @pytest.mark.fresh_sitl
 def test_nan_and_inf_setpoints_never_reach_the_motors(gcs, api):
+    # The stream is paced by the wall clock: on a loaded machine a stall of the
+    # streaming thread longer than COM_OF_LOSS_T / speedup (0.25 s) would end OFFBOARD
+    # early. This test is about what the valid stream keeps up, so the timeout is long.
+    since = gcs.mark()
+    gcs.param_set("COM_OF_LOSS_T", 5.0)
+    assert gcs.wait_param("COM_OF_LOSS_T", since=since).param_value == 5.0
     bad: list[mavlink2.MAVLink_message] = []
     valid = [position_target(down=-1.0)]
     with Streamer(api, lambda: valid + bad):
