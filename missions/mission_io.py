@@ -23,6 +23,13 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from missions.camera_commands import (
+    CAMERA_COMMANDS,
+    GIMBAL_COMMANDS,
+    NOT_CARRIED_OUT,
+    CameraCapability,
+    item_findings,
+)
 from missions.complex_items import ComplexItem
 from missions.mission import (
     NAV_COMMANDS,
@@ -68,6 +75,9 @@ SKIPPED_COMMANDS: dict[int, str] = {
     4501: "CONDITION_GATE: camera gate, not waited for (the waypoints around it are flown)",
     3000: "DO_VTOL_TRANSITION: not a VTOL, nothing to do",
 }
+
+#: Camera and gimbal items, judged by a CameraCapability when the check is given one.
+CAMERA_ITEMS = CAMERA_COMMANDS | GIMBAL_COMMANDS | frozenset(NOT_CARRIED_OUT)
 
 SKIP = "skip"
 ERROR = "error"
@@ -194,11 +204,17 @@ def _describe(c: ComplexItem) -> str:
 # --- the flight check --------------------------------------------------------------------
 
 
-def check_mission(mission: Mission, *, max_speed_m_s: float | None = None) -> list[Finding]:
+def check_mission(mission: Mission, *, max_speed_m_s: float | None = None,
+                  camera: CameraCapability | None = None) -> list[Finding]:
     """Every finding of the flight check, in item order (empty: the vehicle flies it all).
 
-    ``max_speed_m_s``: speeds at or above it are errors (DO_CHANGE_SPEED and the
-    mission's cruise and hover speeds). Raises ValueError only for a bad limit.
+    ``max_speed_m_s``: speeds at or above it are errors (DO_CHANGE_SPEED). The mission's
+    cruise and hover speeds (QGC writes its defaults, 15 and 5 m/s, in every plan) are
+    not flown here (speeds come from DO_CHANGE_SPEED only), so one at or above the limit
+    is a skip finding that says so, not an error. ``camera``: what the vehicle's camera
+    does (``missions.camera_commands``); camera and gimbal items it carries out give no
+    finding, the rest a skip finding saying what is not done. Without it every camera
+    and gimbal item is a skip ("not carried out"). Raises ValueError only for a bad limit.
     """
     if max_speed_m_s is not None and not (math.isfinite(max_speed_m_s) and max_speed_m_s > 0):
         raise ValueError(f"max_speed_m_s must be a positive number, got {max_speed_m_s}")
@@ -210,7 +226,7 @@ def check_mission(mission: Mission, *, max_speed_m_s: float | None = None) -> li
     for name, speed in (("cruise_speed_m_s", mission.cruise_speed_m_s),
                         ("hover_speed_m_s", mission.hover_speed_m_s)):
         if speed is not None:
-            findings.extend(_speed(None, f"mission {name}", speed, max_speed_m_s))
+            findings.extend(_file_speed(name, speed, max_speed_m_s))
     for c in mission.complex_items:
         if not c.items and c.intact(mission.items):
             findings.append(Finding(c.start, ERROR, (
@@ -218,12 +234,12 @@ def check_mission(mission: Mission, *, max_speed_m_s: float | None = None) -> li
                 "waypoints for it (QGroundControl does not save them, it regenerates them) "
                 "and they are not generated here; it cannot be flown")))
     for index, item in enumerate(mission.items):
-        findings.extend(check_item(index, item, max_speed_m_s=max_speed_m_s))
+        findings.extend(check_item(index, item, max_speed_m_s=max_speed_m_s, camera=camera))
     return sorted(findings, key=lambda f: -1 if f.index is None else f.index)
 
 
-def check_item(index: int, item: MissionItem, *,
-               max_speed_m_s: float | None = None) -> list[Finding]:
+def check_item(index: int, item: MissionItem, *, max_speed_m_s: float | None = None,
+               camera: CameraCapability | None = None) -> list[Finding]:
     """The flight check's findings for one item (empty: the vehicle carries it out)."""
     name = command_name(item.command)
     where = f"item {index} ({name})"
@@ -232,6 +248,8 @@ def check_item(index: int, item: MissionItem, *,
         if not wire_int_fits(value, scale):
             return [Finding(index, ERROR, f"{where}: {field}: {value} does not fit the int32 "
                                           "of MISSION_ITEM_INT", field)]
+    if camera is not None and item.command in CAMERA_ITEMS:
+        return [Finding(index, SKIP, f.reason) for f in item_findings(index, item, camera)]
     if item.command in SKIPPED_COMMANDS:
         return [Finding(index, SKIP, f"{where}: {SKIPPED_COMMANDS[item.command]}")]
     try:
@@ -270,9 +288,10 @@ def check_item(index: int, item: MissionItem, *,
     return findings
 
 
-def validate_mission(mission: Mission, *, max_speed_m_s: float | None = None) -> list[Finding]:
+def validate_mission(mission: Mission, *, max_speed_m_s: float | None = None,
+                     camera: CameraCapability | None = None) -> list[Finding]:
     """The skip findings, or MissionCheckError (naming item and field) if any error."""
-    findings = check_mission(mission, max_speed_m_s=max_speed_m_s)
+    findings = check_mission(mission, max_speed_m_s=max_speed_m_s, camera=camera)
     if any(f.severity == ERROR for f in findings):
         raise MissionCheckError(findings)
     return findings
@@ -317,6 +336,19 @@ def _lat_lon_alt(index: int | None, where: str, lat: float, lon: float,
     if not -180.0 <= lon <= 180.0:
         return [Finding(index, ERROR, f"{where}: y (longitude): {lon} is out of range "
                                       "[-180, 180]", "y")]
+    return []
+
+
+def _file_speed(name: str, speed: float, max_speed_m_s: float | None) -> list[Finding]:
+    """A file's cruise or hover speed: never flown (DO_CHANGE_SPEED sets the speeds), so a
+    fast one is reported, not refused; one that is not a positive number is refused."""
+    where = f"mission {name}"
+    if not (math.isfinite(speed) and speed > 0):
+        return [Finding(None, ERROR, f"{where}: expected a positive speed, got {speed}")]
+    if max_speed_m_s is not None and speed >= max_speed_m_s:
+        return [Finding(None, SKIP, f"{where}: {speed:g} m/s is at or above the limit of "
+                                    f"{max_speed_m_s:g} m/s; not flown (speeds come from "
+                                    "DO_CHANGE_SPEED items, else the vehicle's defaults)")]
     return []
 
 

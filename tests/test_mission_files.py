@@ -526,7 +526,6 @@ def test_good_mission_validates() -> None:
      "item 1 (DO_CHANGE_SPEED): param2 (speed, m/s): 2.5 m/s is at or above the limit of "
      "2.5 m/s"),
     (replace(GOOD, cruise_speed_m_s=0.0), None, "mission cruise_speed_m_s: expected a positive"),
-    (replace(GOOD, items=GOOD.items[:1]), 10.0, "mission cruise_speed_m_s: 15.0 m/s is at or"),
     (replace(GOOD, planned_home=(47.0, 200.0, 0.0)), None,
      "planned_home: y (longitude): 200.0 is out of range"),
 ])
@@ -535,6 +534,17 @@ def test_validate_names_item_and_field(mission: Mission, limit: float | None,
     with pytest.raises(MissionError) as info:
         validate_mission(mission, max_speed_m_s=limit)
     assert message in str(info.value)
+
+
+def test_a_files_fast_cruise_speed_is_reported_not_refused() -> None:
+    """QGC writes its defaults (15 m/s cruise, 5 m/s hover) in every plan; neither pilot
+    flies them (speeds come from DO_CHANGE_SPEED), so they are skip findings, not errors."""
+    mission = replace(GOOD, items=GOOD.items[:1])
+    findings = validate_mission(mission, max_speed_m_s=0.5)
+    speed = [f for f in findings if f.index is None]
+    assert [f.severity for f in speed] == ["skip", "skip"]
+    assert "mission cruise_speed_m_s: 15 m/s is at or above the limit of 0.5 m/s; not flown" \
+        in speed[0].reason
 
 
 def test_validate_rejects_a_bad_limit() -> None:

@@ -168,7 +168,8 @@ def test_a_plan_is_held_to_fixed_limits_not_its_own():
     client = MissionClient(lambda m: sent.append(m) or True)
     waypoint = mission.items[2]
     for bad, field in (
-            (replace(mission, cruise_speed_m_s=3.0, extra=claims), None),
+            (replace(mission, items=[mission.items[0], replace(mission.items[1], param2=3.0),
+                                     *mission.items[2:]], extra=claims), "param2"),
             (replace(mission, items=[*mission.items[:2], replace(waypoint, x=waypoint.x + 0.01),
                                      *mission.items[3:]]), "x"),  # 1.1 km north
             (replace(mission, items=[*mission.items[:2], replace(waypoint, z=1e30),
