@@ -47,11 +47,12 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.ardupilot import ArduPilot
 from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
-from companion.controller import ControllerConfig, ControlOutput
+from companion.controller import ControllerConfig, ControlOutput, VehicleState
 from companion.dialect import ModeCommand
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO, StreamSource
 from companion.metrics import inspection_summary, tracking_metrics
+from companion.mission_camera import FlightCamera, camera_step
 from companion.mission_flight import FlightEnvelope, FlightPlan, MissionFlight, plan_flight
 from companion.perception import PerceptionConfig, PerceptionPipeline
 from companion.pilot import (
@@ -73,9 +74,10 @@ from companion.vehicle_link import (
     mode_matches,
 )
 from companion.vision import DEFAULT_LINE_HEIGHT_M
+from missions.camera_commands import GIMBAL_COMMANDS, CameraCapability
 from missions.camera_stream import FrameSender
 from missions.frames import quat_to_euler
-from missions.mission import MissionError
+from missions.mission import Mission, MissionError
 
 M = mavlink2
 log = logging.getLogger("companion")
@@ -138,6 +140,7 @@ class Companion(VehicleLink):
         self.start_requested = options.start
         self.plan: FlightPlan | None = None
         self.plan_error: str | None = None
+        self.flight_camera: FlightCamera | None = None  # the mission's camera items
         self.flying = False
         self._takeoff_sent = False  # the dialect's own take-off, this flight
         self.awaiting_disarm = False  # found armed at (re)start: no start until disarmed
@@ -281,7 +284,49 @@ class Companion(VehicleLink):
             self.plan_error = str(exc)
             raise CompanionError(f"mission refused: {exc}") from None
         self.plan = plan
+        self.flight_camera = self._flight_camera(mission, plan)
         return plan
+
+    def _flight_camera(self, mission: Mission, plan: FlightPlan) -> FlightCamera | None:
+        """The mission's camera and gimbal items, and what of them cannot be carried out,
+        said before the flight (the autopilot's camera moves with the pitch range it
+        declares: SIM_CAM_PTCH_MIN/MAX on the SITL; none read, a fixed camera)."""
+        camera = FlightCamera.for_mission(mission, plan.legs, CameraCapability())
+        if not camera.active:
+            return None
+        lo = hi = None
+        if any(it.command in GIMBAL_COMMANDS for it in mission.items):
+            lo, hi = (self.read_param(n, attempts=2) for n in ("SIM_CAM_PTCH_MIN",
+                                                              "SIM_CAM_PTCH_MAX"))
+        pitch = (min(lo, hi), max(lo, hi)) if lo is not None and hi is not None and \
+            math.isfinite(lo) and math.isfinite(hi) else None
+        capability = CameraCapability(
+            captures=self.opt.camera_port is not None, pitch_range_deg=pitch,
+            capture_reason="" if self.opt.camera_port is not None else
+            "the companion has no camera stream (--camera)")
+        camera = FlightCamera.for_mission(mission, plan.legs, capability)
+        for finding in camera.findings:
+            log.warning("camera: %s", finding.reason)
+            self.say(f"Camera: item {finding.index} not all done", M.MAV_SEVERITY_WARNING)
+        return camera
+
+    def _camera_step(self, pilot: Pilot, state: VehicleState,
+                     io: InspectionIO | None) -> None:
+        camera = self.flight_camera
+        assert camera is not None
+        captures = camera_step(camera, pilot.mission, state)
+        while camera.pitch_changes:  # the autopilot points its camera; no wait for the ack
+            pitch = camera.pitch_changes.pop(0)
+            self.conn.send(M.MAVLink_command_long_message(
+                self.conn.target_system, self.conn.target_component,
+                M.MAV_CMD_DO_MOUNT_CONTROL, 0, pitch, 0.0, 0.0, 0.0, 0.0, 0.0,
+                M.MAV_MOUNT_MODE_MAVLINK_TARGETING))
+            if io is not None:
+                io.point_camera(pitch)
+        for capture in captures:
+            if io is not None:
+                io.mission_capture(capture, time_boot_ms=self.view.time_boot_ms,
+                                   pitch_deg=camera.scheduler.pitch_deg)
 
     # --- requests to the autopilot, confirmed by the heartbeat ----------------------------
 
@@ -399,6 +444,9 @@ class Companion(VehicleLink):
                                                mode=status.mode, armed=status.armed,
                                                state_age_s=pilot.last_state_age_s))
                     self._send_errors(state.time_s, out)
+            if self.flight_camera is not None and result.phase is not None and \
+                    state is not None:
+                self._camera_step(pilot, state, io)
             for event in result.events:
                 self._on_event(event)
             if io is not None and inspection is not None and out is not None:
@@ -504,6 +552,11 @@ class Companion(VehicleLink):
         if inspection is not None:
             summary["inspection"] = inspection_summary(inspection, columns, limit)
             summary["inspection"]["frames"] = io.frames if io else 0
+        if self.flight_camera is not None:
+            summary["mission_camera"] = {
+                "captures": self.flight_camera.scheduler.captures,
+                "saved": io.mission_captures if io else 0,
+                "not_done": [f.reason for f in self.flight_camera.findings]}
         self.run.summary(summary)
         return summary
 

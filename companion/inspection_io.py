@@ -24,7 +24,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -35,10 +35,21 @@ from companion.connection import Connection
 from companion.inspection import CaptureRequest, InspectionFlight, Perception
 from companion.perception import FrameResult, PerceptionPipeline
 from companion.vision.overlay import draw_overlay
+from missions.camera_commands import NADIR_PITCH_DEG, Capture
 from missions.camera_stream import FrameReceiver, FrameSender, encode_frame
-from missions.frames import GeodeticOrigin, enu_to_ned, quat_enu_flu_to_ned_frd
+from missions.frames import (
+    GeodeticOrigin,
+    enu_to_ned,
+    quat_enu_flu_to_ned_frd,
+    quat_from_euler,
+    quat_to_euler,
+    quat_to_rotmat,
+    rotmat_to_quat,
+)
 
 M = mavlink2
+#: CAMERA_IMAGE_CAPTURED image_index of a mission's first capture (see mission_capture).
+MISSION_IMAGE_INDEX0 = 100000
 log = logging.getLogger("companion.vision")
 
 
@@ -89,6 +100,8 @@ class InspectionIO:
     _thread: threading.Thread | None = None
     _announced: dict[int, float] = field(default_factory=dict)  # object id -> last sent
     _captures_done: int = 0
+    _rest_mount: tuple[float, float, float, float] | None = None
+    mission_captures: int = 0
 
     def start(self) -> None:
         if self.source is not None:
@@ -153,6 +166,7 @@ class InspectionIO:
         """The next mission (service mode): its run folder, its captures from the first."""
         self.run_dir = run_dir
         self._captures_done = 0
+        self.mission_captures = 0
         self._announced.clear()
 
     def captures(self, inspection: InspectionFlight, *, time_boot_ms: int) -> list[Path]:
@@ -185,6 +199,49 @@ class InspectionIO:
             round((request.pos_enu_m[2] - self.home_z_m) * 1e3), [float(v) for v in q], index, 1,
             f"captures/{path.name}".encode()))
         return path
+
+    def mission_capture(self, capture: Capture, *, time_boot_ms: int,
+                        pitch_deg: float = NADIR_PITCH_DEG) -> Path:
+        """Save and announce an image a mission's camera item asked for (the newest
+        frame), as ``captures/img<n>_item<k>.png`` with its JSON sidecar; its
+        CAMERA_IMAGE_CAPTURED index is MISSION_IMAGE_INDEX0 + n (object captures use
+        object id * 100 + k). Without a frame yet: announced as failed (result 0)."""
+        folder = self.run_dir / "captures"
+        folder.mkdir(exist_ok=True)
+        stem = f"img{capture.sequence:04d}_item{capture.item_index}"
+        path = folder / f"{stem}.png"
+        with self._lock:
+            image = self._last_image
+        ok = image is not None and cv2.imwrite(str(path), image)
+        (folder / f"{stem}.json").write_text(json.dumps({
+            "sequence": capture.sequence, "item": capture.item_index, "time_s": capture.time_s,
+            "pos_enu_m": capture.pos_enu_m.tolist(), "pitch_deg": pitch_deg,
+            "image": path.name if ok else None}, indent=2))
+        lat, lon, alt = self.origin.enu_to_geodetic(capture.pos_enu_m)
+        pose = self.pose()
+        q_ned = quat_enu_flu_to_ned_frd(pose[2]) if pose is not None else np.array(
+            [1.0, 0.0, 0.0, 0.0])
+        heading = quat_to_euler(q_ned)[2]
+        q = quat_from_euler(0.0, math.radians(pitch_deg), heading)
+        self.conn.send(M.MAVLink_camera_image_captured_message(
+            time_boot_ms, 0, 1, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
+            round((capture.pos_enu_m[2] - self.home_z_m) * 1e3), [float(v) for v in q],
+            MISSION_IMAGE_INDEX0 + capture.sequence, 1 if ok else 0,
+            f"captures/{path.name}".encode() if ok else b""))
+        self.mission_captures += 1
+        return path
+
+    def point_camera(self, pitch_deg: float) -> None:
+        """The gimbal moved: the vision's geometry uses the camera's new mount."""
+        camera = self.pipeline.config.camera
+        tilt = math.radians(pitch_deg - NADIR_PITCH_DEG)
+        rest = self._rest_mount or camera.mount_q_wxyz
+        self._rest_mount = rest
+        c, s = math.cos(tilt), math.sin(tilt)
+        r_y = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+        q = rotmat_to_quat(r_y @ quat_to_rotmat(np.asarray(rest, dtype=float)))
+        mounted = replace(camera, mount_q_wxyz=tuple(float(v) for v in q))
+        self.pipeline.config = replace(self.pipeline.config, camera=mounted)
 
     def close(self) -> None:
         self._stop.set()

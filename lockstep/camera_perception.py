@@ -8,11 +8,15 @@ exactly as in the multi-process stack; only the JPEG and the sockets are left ou
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 from companion.inspection import Perception
 from companion.perception import FrameResult, PerceptionConfig, PerceptionPipeline
+from missions.camera import CameraModel
+from missions.camera_commands import Capture
 from missions.world import World
 from sitl.autopilot import Autopilot
+from sitl.mission_camera import SavedImage, take_pending
 from sitl.render import Renderer
 
 
@@ -36,3 +40,28 @@ def camera_perception(world: World, *, config: PerceptionConfig | None = None,
         return result.perception
 
     return perceive
+
+
+class LockstepCamera:
+    """The SITL's camera for a companion flown in lockstep: the companion's mission
+    captures (``companion.mission_camera``) rendered from the TRUE pose, with the gimbal's
+    pitch, and saved in ``folder``: the frame the stream would have carried. ``saved``
+    keeps every one (what CAMERA_IMAGE_CAPTURED would announce)."""
+
+    def __init__(self, world: World, folder: Path, *,
+                 camera: CameraModel | None = None) -> None:
+        self.renderer = Renderer(world, camera)
+        self.folder = folder
+        self.saved: list[SavedImage] = []
+
+    def take(self, ap: Autopilot, captures: list[Capture], pitches: list[float]) -> None:
+        for pitch in pitches:  # what the companion's DO_MOUNT_CONTROL asks of the SITL
+            ap.camera.point(pitch)
+        if not captures:
+            return
+        ap.camera.pending.extend(captures)
+        truth = ap.vehicle.truth()
+        take_pending(ap.camera, self.renderer, self.folder, pos_enu_m=truth.pos_enu_m,
+                     q_wxyz=truth.q_wxyz)
+        while ap.camera.saved_images:
+            self.saved.append(ap.camera.saved_images.popleft())

@@ -20,13 +20,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from companion.controller import ControllerConfig, VehicleState
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.metrics import tracking_metrics
+from companion.mission_camera import FlightCamera, camera_step
 from companion.mission_flight import MissionFlight, plan_flight
 from companion.pilot import (
     EventKind,
@@ -43,7 +44,11 @@ from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
 from missions.mission import Command, Mission
 from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
 from sitl.dynamics import I_POS, I_QUAT, I_VEL
+from sitl.mission_camera import SavedImage
 from sitl.params import ParamStore
+
+if TYPE_CHECKING:
+    from lockstep.camera_perception import LockstepCamera
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,8 @@ class RunResult:
     outcome: Outcome | None = None  # the pilot's, with its reason
     pilot_events: list[PilotEvent] = field(default_factory=list)  # every event, typed
     final_mode: str = ""
+    captures: list[SavedImage] = field(default_factory=list)  # the mission's camera items
+    camera_findings: list[str] = field(default_factory=list)  # what they left undone
 
     def column(self, name: str) -> np.ndarray:
         return np.array([r.get(name, np.nan) for r in self.rows], dtype=float)
@@ -121,6 +128,7 @@ def fly_finite_time(
     landing: Landing | None = None, disturb: Callable[[Autopilot], None] | None = None,
     state_of: Callable[[Autopilot], VehicleState | None] | None = None,
     link: Link | None = None, companion_dies_at_s: float | None = None,
+    camera: LockstepCamera | None = None,
 ) -> RunResult:
     """Fly a mission with the companion's pilot core (``companion.pilot``) in OFFBOARD,
     until the pilot is done (disarmed, holding or taken over) or ``max_time_s``.
@@ -134,6 +142,9 @@ def fly_finite_time(
     ``link.uplink_known`` is False. ``companion_dies_at_s``: from then on the companion
     sends nothing (killed: SIGKILL, a crash, a cut cable) and the autopilot's failsafe
     has the vehicle; rows go on (phase "companion lost", no setpoint) until it disarms.
+    ``camera``: the mission's camera and gimbal items carried out by the companion
+    (``companion.mission_camera``), the images rendered and saved by it
+    (``result.captures``); without it they are passed over, as before.
     """
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
                    spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
@@ -147,6 +158,9 @@ def fly_finite_time(
     landing = landing or Landing.after_autopilot_disarm(ap.params["COM_DISARM_LAND"])
     pilot = Pilot(flight, supervision=supervision, landing=landing,
                   start_enu_m=ap.est.pos_enu_m, start_time_s=ap.time_s)
+    ap.camera.available = camera is not None
+    flight_camera = FlightCamera.for_mission(mission, plan.legs, ap.camera.capability()) \
+        if camera is not None else None
     log = RunLog.create(run_dir.parent, run_dir.name) if run_dir else None
     rows: list[dict[str, Any]] = []
     events: list[tuple[float, str]] = []
@@ -197,6 +211,11 @@ def fly_finite_time(
                 rows.append(row)
                 if log:
                     log.row(row)
+        if flight_camera is not None and camera is not None and result.phase is not None \
+                and last_state is not None:
+            captures = camera_step(flight_camera, pilot.mission, last_state)
+            camera.take(ap, captures, flight_camera.pitch_changes)
+            flight_camera.pitch_changes.clear()
         for event in result.events:
             record.append(event)
             if event.kind in (EventKind.PHASE, EventKind.PROTOCOL):
@@ -242,6 +261,9 @@ def fly_finite_time(
     result.pilot_events = record
     result.outcome = pilot.outcome
     result.final_mode = ap.mode.value
+    if camera is not None and flight_camera is not None:
+        result.captures = list(camera.saved)
+        result.camera_findings = [f.reason for f in flight_camera.findings]
     if isinstance(flight, InspectionFlight):
         result.inspection = flight
     return result

@@ -7,9 +7,11 @@ import logging
 import math
 import signal
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from missions.camera_commands import NADIR_PITCH_DEG
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin
 from missions.signing import (
     SigningError,
@@ -21,6 +23,7 @@ from missions.signing import (
 from missions.world import World, WorldError, load_world, world_path
 from sitl.autopilot import Autopilot
 from sitl.frame_streamer import FrameStreamer
+from sitl.mission_camera import take_pending
 from sitl.params import SPECS, ParamStore, load_param_file
 from sitl.render import Renderer
 from sitl.sensors import ESTIMATOR_PROFILES
@@ -64,10 +67,16 @@ def _load_world(text: str) -> World:
     return load_world(path if path.suffix or path.exists() else world_path(text))
 
 
-def _camera_tick(streamer: FrameStreamer) -> Callable[[Autopilot], None]:
-    """The camera sees the true pose (the estimate is what telemetry reports)."""
+def _camera_tick(streamer: FrameStreamer, captures: Path) -> Callable[[Autopilot], None]:
+    """The camera sees the true pose (the estimate is what telemetry reports); the
+    mission's captures are rendered and saved in ``captures``."""
     def tick(ap: Autopilot) -> None:
         truth = ap.vehicle.truth()
+        if ap.camera.pending:
+            take_pending(ap.camera, streamer.renderer, captures, pos_enu_m=truth.pos_enu_m,
+                         q_wxyz=truth.q_wxyz)
+        elif ap.camera.pitch_deg != NADIR_PITCH_DEG or streamer.renderer.tilt_rad:
+            streamer.renderer.point_camera(math.radians(ap.camera.pitch_deg - NADIR_PITCH_DEG))
         streamer.maybe_send(ap.time_s, truth.pos_enu_m, truth.q_wxyz)
     return tick
 
@@ -114,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "scenario2, ...); enables the camera stream")
     parser.add_argument("--no-camera", action="store_true",
                         help="do not render or stream camera frames")
+    parser.add_argument("--captures", type=Path, default=None, metavar="DIR",
+                        help="folder for the images the mission's camera commands take "
+                             "(default: a new sitl-captures-* folder in the temporary "
+                             "directory); each is announced with CAMERA_IMAGE_CAPTURED")
     parser.add_argument("--estimator", choices=sorted(ESTIMATOR_PROFILES), default=None,
                         help="estimator error profile (SIM_EKF_* set; gps = what PX4's EKF2 "
                              "shows on a GPS vehicle); --params / --param override it")
@@ -175,8 +188,12 @@ def main(argv: list[str] | None = None) -> int:
                           physics_rate_hz=args.rate,
                           ground_height_m=world.ground_height_m if world else None)
     streamer = None
+    captures = args.captures
     if world and not args.no_camera:
         streamer = FrameStreamer(Renderer(world), host=args.host, port=ports.camera)
+        if captures is None:
+            captures = Path(tempfile.mkdtemp(prefix="sitl-captures-"))
+        autopilot.camera.available = True
     try:
         signing = _signing(args)
     except SigningError as exc:
@@ -185,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server = SitlServer(autopilot, host=args.host, ports=ports, speedup=args.speedup,
                             system_id=int(params["MAV_SYS_ID"]),
-                            on_tick=_camera_tick(streamer) if streamer else None,
+                            on_tick=_camera_tick(streamer, captures) if streamer else None,
                             signing=signing)
     except OSError as exc:
         print(f"sitl: cannot open ports for instance {args.instance}: {exc}", file=sys.stderr)
@@ -200,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     if streamer:
         print(f"sitl: camera  UDP  -> {args.host}:{ports.camera} "
               f"({streamer.renderer.camera.width_px}x{streamer.renderer.camera.height_px} "
-              f"JPEG at {streamer.fps:g} fps simulated)")
+              f"JPEG at {streamer.fps:g} fps simulated); mission captures in {captures}")
     for line in server.describe():
         print(f"sitl: {line}")
     sys.stdout.flush()

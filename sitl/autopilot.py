@@ -24,6 +24,7 @@ from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
 from missions.mission import MissionItem
 from sitl import navigator as nav
 from sitl.geofence import Geofence, Zone
+from sitl.mission_camera import MissionCamera
 from sitl.params import SPECS, ParamStore
 from sitl.position_control import PositionController, PositionGains, PositionSetpoint
 from sitl.sensors import StateEstimator
@@ -152,6 +153,7 @@ class Autopilot:
         self.battery_remaining = 1.0
         self.texts: deque[StatusText] = deque(maxlen=64)
         self.mission_events: deque[tuple[str, int]] = deque(maxlen=256)
+        self.camera = MissionCamera(params)  # the mission's camera and gimbal items
         self.attitude_sp_q = self.est.q_wxyz.copy()
         self.thrust_sp = 0.0  # normalised, 0..1
         self.position_sp: PositionSetpoint | None = None
@@ -310,6 +312,8 @@ class Autopilot:
         """Replace the mission (already validated by the mission protocol)."""
         self.mission = list(items)
         self.mission_current = 0
+        for text in self.camera.short_texts(self.mission):  # listed before flight
+            self.say(text, Severity.WARNING)
         if self.mode == FlightMode.MISSION and self.armed:
             self.say("Mission changed in flight: holding", Severity.WARNING)
             self.set_mode(FlightMode.HOLD)
@@ -438,6 +442,8 @@ class Autopilot:
         self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
         self._update_land_detector()
         self._update_battery(dt)
+        if self.mode == FlightMode.MISSION and self.armed:
+            self.camera.update(self.time_s, self.est.pos_enu_m)
 
     def _idle(self) -> tuple[np.ndarray, np.ndarray | None, bool]:
         self.thrust_sp = 0.0
@@ -498,9 +504,13 @@ class Autopilot:
         elif mode == FlightMode.RTL:
             self._behaviour = nav.return_to_launch(est, ctx, yaw)
         elif mode == FlightMode.MISSION:
+            if self.armed:
+                self.camera.start()
             self._behaviour = nav.MissionRunner(
                 self.mission, self.mission_current, est, ctx, yaw,
                 on_current=self._on_mission_current, on_reached=self._on_mission_reached,
+                on_camera=lambda seq, item: self.camera.on_item(seq, item, self.time_s,
+                                                                self.est.pos_enu_m),
             ) if self.armed else None
         else:
             self._behaviour = None

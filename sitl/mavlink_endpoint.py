@@ -19,11 +19,13 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from missions.frames import quat_enu_flu_to_ned_frd, quat_from_euler, quat_to_euler
 from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
 from sitl import ftp_server, offboard_input, px4_modes, telemetry
 from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome, Result
 from sitl.geofence import FenceError, zones_from_plan
 from sitl.links import Link
+from sitl.mission_camera import SavedImage
 from sitl.mission_server import MissionServer
 from sitl.param_server import ParamServer
 
@@ -103,6 +105,8 @@ class Endpoint:
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
             M.MAV_CMD_GET_HOME_POSITION: lambda m, link: self._send_now(
                 link, M.MAVLINK_MSG_ID_HOME_POSITION),
+            M.MAV_CMD_DO_MOUNT_CONTROL: self._cmd_gimbal,
+            M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW: self._cmd_gimbal,
         }
 
     # --- links ----------------------------------------------------------------------
@@ -393,6 +397,26 @@ class Endpoint:
         self.ap.params.set("MPC_XY_CRUISE", min(speed, self.ap.params["MPC_XY_VEL_MAX"]))
         return ACCEPTED
 
+    def _cmd_gimbal(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
+        """DO_MOUNT_CONTROL (MAVLINK_TARGETING) or DO_GIMBAL_MANAGER_PITCHYAW: the pitch,
+        clipped to SIM_CAM_PTCH_MIN..MAX; the camera has no roll or yaw axis."""
+        pitch = msg.param1
+        if msg.command == M.MAV_CMD_DO_MOUNT_CONTROL:
+            mode = msg.param7 if msg.get_type() == "COMMAND_LONG" else msg.z
+            if mode != M.MAV_MOUNT_MODE_MAVLINK_TARGETING:
+                return Outcome(Result.UNSUPPORTED, f"mount mode {mode:g}: only 2 (targeting)")
+            others = (msg.param2, msg.param3)
+        else:
+            others = (msg.param2,)
+        if any(math.isfinite(v) and v != 0.0 for v in others):
+            return Outcome(Result.UNSUPPORTED, "the camera has no roll or yaw axis")
+        if math.isnan(pitch):
+            return ACCEPTED
+        if not math.isfinite(pitch):
+            return Outcome(Result.DENIED, f"pitch {pitch} invalid")
+        self.ap.camera.point(float(pitch))
+        return ACCEPTED
+
     def _cmd_terminate(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         if msg.param1 > 0.5:
             return self.ap.terminate()
@@ -407,6 +431,19 @@ class Endpoint:
         msg_id = int(msg.param1)
         return ACCEPTED, M.MAVLink_message_interval_message(
             msg_id, self.schedules[link].interval_us(msg_id))
+
+    def _image_captured(self, saved: SavedImage) -> mavlink2.MAVLink_message:
+        """CAMERA_IMAGE_CAPTURED of a mission capture: where the vehicle was (estimate),
+        the camera's attitude (NED: the vehicle's heading, the gimbal's pitch)."""
+        c = saved.capture
+        lat, lon, alt = self.ap.origin.enu_to_geodetic(c.pos_enu_m)
+        heading = quat_to_euler(quat_enu_flu_to_ned_frd(self.ap.est.q_wxyz))[2]
+        q = quat_from_euler(0.0, math.radians(self.ap.camera.pitch_deg), heading)
+        return M.MAVLink_camera_image_captured_message(
+            int(c.time_s * 1e3) & 0xFFFFFFFF, self.clock.unix_epoch_us + int(c.time_s * 1e6),
+            0, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
+            round((c.pos_enu_m[2] - self.ap.home_enu_m[2]) * 1e3), [float(v) for v in q],
+            c.sequence, 1 if saved.ok else 0, saved.file_url.encode()[:205])
 
     def _send_now(self, link: Link, msg_id: int) -> CommandReply:
         builder = telemetry.BUILDERS.get(msg_id)
@@ -434,6 +471,9 @@ class Endpoint:
                 self.broadcast(M.MAVLink_mission_item_reached_message(seq))
             else:
                 self.broadcast(telemetry.mission_current(ap, self.clock))
+        camera = ap.camera
+        while camera.saved_images:
+            self.broadcast(self._image_captured(camera.saved_images.popleft()))
         for out_link, reply in self.missions.poll_timeouts():
             out_link.send(reply)
         clock = self.clock

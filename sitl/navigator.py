@@ -15,7 +15,7 @@ import numpy as np
 
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, MissionItem, item_position_enu
-from missions.mission_io import SKIPPED_COMMANDS
+from missions.mission_io import CAMERA_ITEMS, SKIPPED_COMMANDS
 from sitl.auto_trajectory import LineProfile, segment_speed_m_s
 from sitl.params import ParamStore
 from sitl.position_control import PositionSetpoint
@@ -156,12 +156,14 @@ class MissionRunner(Behaviour):
         self, items: list[MissionItem], first_seq: int, est: EstimatedState, ctx: NavContext,
         yaw_rad: float, *, on_current: Callable[[int], None],
         on_reached: Callable[[int], None],
+        on_camera: Callable[[int, MissionItem], None] | None = None,
     ) -> None:
         self.items = items
         self.seq = first_seq
         self.yaw = yaw_rad
         self.on_current = on_current
         self.on_reached = on_reached
+        self.on_camera = on_camera
         self.horizontal_m_s: float | None = None
         self.target_sp: PositionSetpoint | None = None
         self._behaviour: Behaviour | None = None
@@ -190,6 +192,8 @@ class MissionRunner(Behaviour):
                 self._advance_silently()
                 continue
             if item.command in SKIPPED_COMMANDS:  # camera, gimbal, ROI, DO_JUMP...: passed
+                if self.on_camera is not None and item.command in CAMERA_ITEMS:
+                    self.on_camera(self.seq, item)  # the camera acts; the path goes on
                 self._advance_silently()
                 continue
             start = self._behaviour_start(est)

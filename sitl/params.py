@@ -146,6 +146,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("SIM_MOT_EFF", 1.0, "", 0.0, 1.0, "Thrust efficiency of the failing motor"),
     _i("SIM_SEED", 1, 0, 2**31 - 1, "Seed of every random disturbance"),
     _f("SIM_BAT_TIME", 1200.0, "s", 10.0, 36000.0, "Battery endurance at hover thrust"),
+    # The camera's gimbal: pitch only (deg, -90 straight down, its rest; 0 the horizon).
+    _f("SIM_CAM_PTCH_MIN", -90.0, "deg", -90.0, 30.0, "Camera gimbal: lowest pitch"),
+    _f("SIM_CAM_PTCH_MAX", 0.0, "deg", -90.0, 30.0, "Camera gimbal: highest pitch"),
     # --- attitude loop (paper, section 4.2) ---
     _f("MC_ATT_BETA1", 7.58, "1/s", 0.1, 50.0, "Attitude angle gain beta1 (rate sp per rad)"),
     _f("MC_ATT_BETA2", 3.24, "", 0.1, 50.0, "Rate-loop to angle-loop bandwidth ratio beta2"),

@@ -23,7 +23,7 @@ can sit on the surface in the SITL); the truth reports the pose actually rendere
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -123,6 +123,21 @@ class Renderer:
         self.r_bc = cam.mount_rotmat()
         self.offset_b = np.asarray(cam.mount_offset_m, dtype=float)
         self.has_offset = bool(np.any(self.offset_b != 0.0))
+        self._rest_r_bc = self.r_bc.copy()
+        self._rest_camera = cam
+        self.tilt_rad = 0.0
+
+    def point_camera(self, tilt_rad: float) -> None:
+        """The gimbal: pitch the camera forward from its mount's rest by ``tilt_rad``
+        (about body y; pi/2 turns a downward camera to the horizon)."""
+        if tilt_rad == self.tilt_rad:
+            return
+        c, s = math.cos(tilt_rad), math.sin(tilt_rad)
+        r_y = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+        self.r_bc = r_y @ self._rest_r_bc
+        q = rotmat_to_quat(self.r_bc)
+        self.camera = replace(self._rest_camera, mount_q_wxyz=tuple(float(v) for v in q))
+        self.tilt_rad = tilt_rad
 
     def _level_bgra(self, level: int) -> np.ndarray:
         out = self._levels_bgra.get(level)
