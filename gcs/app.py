@@ -99,7 +99,8 @@ class GroundStation:
             command=self.command, needs_confirmation=self.needs_confirmation,
             load_scenario=self.editor.load_scenario, load_file=self.editor.load_upload,
             select_item=self.select_item, apply_item=self.apply_item, upload=self.upload,
-            download=self.download, save_plan=self.save_plan))
+            download=self.download, save_plan=self.save_plan,
+            corridor_width=self.corridor_width, plan_corridor=self.plan_corridor))
 
     @property
     def url(self) -> str:
@@ -205,7 +206,11 @@ class GroundStation:
         mission = self.editor.view.mission
         if mission is None:
             self.scene.set_plan([], np.zeros((0, 3)), on_drag=None)
+            self.scene.set_corridors([], on_vertex_drag=None)
             return
+        corridors = self.editor.corridors(mission)
+        self.scene.set_corridors(corridors, on_vertex_drag=self.on_corridor_drag)
+        self.panels.show_corridors(corridors, mission)
         waypoints: list[Waypoint] = []
         for index, item in enumerate(mission.items):
             p = self.editor.item_enu(mission, index)
@@ -287,6 +292,39 @@ class GroundStation:
         self._selected = index
         self.editor.move(index, enu)
         self._drawn_revision = -1  # redraw: a refused drag snaps the gizmo back
+
+    def on_corridor_drag(self, k: int, vertex: int, enu: np.ndarray) -> None:
+        """A corridor vertex let go: the line moves there, the waypoints are generated
+        again (a refused edit redraws the corridor where it was)."""
+        mission = self.editor.view.mission
+        if mission is None:
+            return
+        drawing = next((d for d in self.editor.corridors(mission) if d.k == k), None)
+        if drawing is None or not 0 <= vertex < len(drawing.line_enu):
+            return
+        line = drawing.line_enu.copy()
+        line[vertex, :2] = np.asarray(enu, dtype=float)[:2]
+        self.editor.edit_corridor(k, polyline_enu=line)
+        self._drawn_revision = -1
+
+    def corridor_width(self, width_m: float) -> None:
+        mission = self.editor.view.mission
+        corridors = self.editor.corridors(mission) if mission is not None else []
+        if not corridors:
+            self.editor.fail("No corridor scan to edit: load or plan one first.")
+            return
+        self.editor.edit_corridor(corridors[0].k, width_m=width_m)
+
+    def plan_corridor(self, clearance_m: float, trigger_distance_m: float, from_m: float,
+                      to_m: float) -> None:
+        """"Plan along this line": a corridor scan along the world's first conductor."""
+        world = self.options.world
+        if world is None or not world.conductors:
+            self.editor.fail("No conductor to plan along: start the GCS with --world.")
+            return
+        self.editor.plan_along_conductor(
+            world, clearance_m=clearance_m, trigger_distance_m=trigger_distance_m,
+            start_distance_m=from_m, end_distance_m=to_m if to_m > 0.0 else None)
 
     def _path_items(self, mission: Mission) -> list[tuple[int, np.ndarray]]:
         return path_enu(mission, self.editor.origin, self.editor.home_alt(mission),

@@ -17,6 +17,7 @@ from gcs import mission_edit
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
 from missions.scenarios import scenario_path
+from missions.world import World
 
 
 @dataclass(frozen=True)
@@ -121,3 +122,35 @@ class MissionEditor:
         if mission is None:
             return []
         return [i for i, it in enumerate(mission.items) if it.command == Command.DO_CHANGE_SPEED]
+
+    # --- corridor scans -----------------------------------------------------------------
+
+    def corridors(self, mission: Mission) -> list[mission_edit.CorridorDrawing]:
+        return mission_edit.corridor_drawings(mission, self.origin, self.home_alt(mission))
+
+    def edit_corridor(self, k: int, *, polyline_enu: np.ndarray | None = None,
+                      width_m: float | None = None) -> EditorView:
+        """Corridor ``k`` with a new centre line or width, its waypoints regenerated."""
+        view = self.view
+        if view.mission is None:
+            return self.fail("No mission to edit.")
+        try:
+            mission = mission_edit.edit_corridor(view.mission, k, self.origin,
+                                                 polyline_enu=polyline_enu, width_m=width_m)
+        except (MissionError, IndexError, ValueError) as exc:
+            return self.fail(f"Corridor edit refused: {exc}")
+        corridor = mission.complex_items[k]
+        return self._set(mission=mission, modified=True, error=False, message=(
+            f"Corridor {k}: width {corridor.corridor_width_m:g} m, "
+            f"{len(corridor.polyline)} vertices, {len(corridor.items)} items regenerated."))
+
+    def plan_along_conductor(self, world: World, **options: float) -> EditorView:
+        """A new mission: a corridor scan along the world's conductor (see
+        ``mission_edit.plan_along_conductor`` for the options)."""
+        try:
+            mission = mission_edit.plan_along_conductor(world, self.origin, **options)
+        except (MissionError, ValueError, TypeError) as exc:
+            return self.fail(f"Corridor not planned: {exc}")
+        return self._set(mission=mission, source="corridor.plan", error=False, modified=True,
+                         message=f"Planned a corridor scan along the conductor: "
+                                 f"{len(mission)} items.")

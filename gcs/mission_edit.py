@@ -14,11 +14,19 @@ the vehicle's home, else the origin's altitude.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import PurePath
 
 import numpy as np
 
+from missions.complex_items import CORRIDOR_SCAN, replace_complex
+from missions.corridor import (
+    corridor_outline_xy,
+    corridor_polyline_xy,
+    corridor_scan_from_conductor,
+    inspection_mission,
+    regenerate_corridor,
+)
 from missions.frames import GeodeticOrigin
 from missions.mission import (
     RELATIVE_ALT_FRAMES,
@@ -31,6 +39,7 @@ from missions.mission import (
 )
 from missions.mission_io import PLAN_SUFFIXES, WPL_SUFFIXES, validate_mission
 from missions.plan_file import DEFAULT_MAX_BYTES, parse_plan
+from missions.world import World
 from missions.wpl_file import parse_wpl
 
 #: Uploaded files above this size are refused before parsing.
@@ -177,3 +186,83 @@ def describe(index: int, item: MissionItem) -> str:
     except ValueError:
         name = f"command {item.command}"
     return f"{index} {name}"
+
+
+# --- corridor scans (QGC complex items) ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CorridorDrawing:
+    """A corridor scan as the 3D view draws it (world ENU, at the corridor's altitude)."""
+
+    k: int  # index in mission.complex_items
+    line_enu: np.ndarray  # (n, 3) the centre line's vertices
+    outline_enu: np.ndarray  # (m + 1, 3) the covered band, closed
+    width_m: float
+    altitude_m: float  # above home
+
+
+def corridor_indices(mission: Mission) -> list[int]:
+    """Indices (in ``mission.complex_items``) of the corridor scans that can be edited as
+    a whole: their waypoints are still those they generated."""
+    return [k for k, c in enumerate(mission.complex_items)
+            if c.kind == CORRIDOR_SCAN and c.intact(mission.items) and len(c.polyline) >= 2]
+
+
+def corridor_drawings(mission: Mission, origin: GeodeticOrigin,
+                      home_alt: float) -> list[CorridorDrawing]:
+    out = []
+    home_z = home_alt - origin.alt_m
+    for k in corridor_indices(mission):
+        c = mission.complex_items[k]
+        altitude = c.distance_to_surface_m or 0.0
+        z = home_z + altitude
+        line = corridor_polyline_xy(c, origin)
+        band = corridor_outline_xy(c, origin)
+        band = np.vstack([band, band[:1]])
+        out.append(CorridorDrawing(
+            k, np.column_stack([line, np.full(len(line), z)]),
+            np.column_stack([band, np.full(len(band), z)]), c.corridor_width_m or 0.0,
+            altitude))
+    return out
+
+
+def edit_corridor(mission: Mission, k: int, origin: GeodeticOrigin, *,
+                  polyline_enu: np.ndarray | None = None,
+                  width_m: float | None = None) -> Mission:
+    """The mission with corridor ``k``'s centre line (ENU vertices; only x, y count) or
+    width changed and its waypoints generated again, as QGC does; validated."""
+    if k not in corridor_indices(mission):
+        raise MissionError(f"complex item {k} is not a corridor scan that can be edited as a "
+                           "whole (its waypoints were edited one by one)")
+    corridor = mission.complex_items[k]
+    line = None
+    if polyline_enu is not None:
+        p = np.asarray(polyline_enu, dtype=float)
+        if p.ndim != 2 or p.shape[1] < 2 or len(p) < 2 or not np.all(np.isfinite(p[:, :2])):
+            raise MissionError("corridor line: need at least 2 finite vertices")
+        line = [tuple(origin.enu_to_geodetic(np.array([x, y, 0.0]))[:2]) for x, y in p[:, :2]]
+    if width_m is not None and not (math.isfinite(width_m) and 0.0 <= width_m <= 100.0):
+        raise MissionError(f"corridor width: expected 0..100 m, got {width_m}")
+    new = regenerate_corridor(corridor, origin=origin, polyline=line, width_m=width_m)
+    edited = replace_complex(mission, k, new)
+    check(edited, source="edited corridor")
+    return edited
+
+
+def plan_along_conductor(world: World, origin: GeodeticOrigin, *, conductor: int = 0,
+                         clearance_m: float, trigger_distance_m: float,
+                         start_distance_m: float = 0.0, end_distance_m: float | None = None,
+                         width_m: float = 0.0, spacing_m: float = 1.0,
+                         speed_m_s: float = 0.2) -> Mission:
+    """"Plan an inspection along this line": take off from the world's spawn point, a
+    corridor scan ``clearance_m`` above the conductor (between the two distances along
+    it), land; validated."""
+    home = world.spawn.position_m
+    corridor = corridor_scan_from_conductor(
+        world, origin=origin, home_enu_m=home, conductor=conductor, clearance_m=clearance_m,
+        width_m=width_m, spacing_m=spacing_m, trigger_distance_m=trigger_distance_m,
+        start_distance_m=start_distance_m, end_distance_m=end_distance_m)
+    mission = inspection_mission(corridor, origin=origin, home_enu_m=home, speed_m_s=speed_m_s)
+    check(mission, source="planned corridor")
+    return mission

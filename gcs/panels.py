@@ -11,7 +11,7 @@ from __future__ import annotations
 import html
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +20,7 @@ import viser
 from gcs.commands import CommandResult
 from gcs.editor import EditorView
 from gcs.mission_client import TransferStatus
-from gcs.mission_edit import describe
+from gcs.mission_edit import CorridorDrawing, describe
 from gcs.vehicle_state import StateView
 from missions.mission import Command, Mission
 from missions.scenarios import SCENARIOS
@@ -45,6 +45,9 @@ class Actions:
     upload: Callable[[], None]
     download: Callable[[], None]
     save_plan: Callable[[viser.ClientHandle], None]
+    corridor_width: Callable[[float], None] = lambda width_m: None  # the first corridor's
+    # "plan along this line": clearance, camera distance, from, to (m along the conductor)
+    plan_corridor: Callable[[float, float, float, float], None] = lambda *a: None
 
 
 def placeholder(text: str, *, size: tuple[int, int] = (320, 240)) -> np.ndarray:
@@ -222,6 +225,22 @@ class Panels:
             self.speed = gui.add_number("Speed (m/s)", 0.2, min=0.01, step=0.01)
             apply = gui.add_button("Apply", icon=viser.Icon.CHECK)
             apply.on_click(lambda _: self._apply_item())
+        with gui.add_folder("Corridor scan", expand_by_default=True):
+            self.corridor_md = gui.add_markdown("No corridor scan in the mission.")
+            self.corridor_width = gui.add_number("Corridor width (m)", 0.0, min=0.0, max=100.0,
+                                                 step=0.1)
+            apply_width = gui.add_button("Apply width", icon=viser.Icon.CHECK)
+            apply_width.on_click(lambda _: self.actions.corridor_width(
+                float(self.corridor_width.value)))
+            self.clearance = gui.add_number("Clearance above the line (m)", 0.9, min=0.3,
+                                            step=0.05)
+            self.trigger = gui.add_number("Camera every (m)", 0.5, min=0.0, step=0.05)
+            self.line_from = gui.add_number("From (m along the line)", 0.0, min=0.0, step=0.05)
+            self.line_to = gui.add_number("To (m, 0 = its end)", 0.0, min=0.0, step=0.05)
+            plan = gui.add_button("Plan along this line", icon=viser.Icon.ROUTE)
+            plan.on_click(lambda _: self.actions.plan_corridor(
+                float(self.clearance.value), float(self.trigger.value),
+                float(self.line_from.value), float(self.line_to.value)))
         save = gui.add_button("Save .plan", icon=viser.Icon.DOWNLOAD)
         save.on_click(lambda e: e.client is not None and self.actions.save_plan(e.client))
         to_vehicle = gui.add_button("Upload to vehicle", color="blue", icon=viser.Icon.SEND)
@@ -283,6 +302,20 @@ class Panels:
             current = self.item.value
             self.item.options = options
             self.item.value = current if current in options else options[0]
+
+    def show_corridors(self, drawings: Sequence[CorridorDrawing], mission: Mission) -> None:
+        """The corridor scans of the mission: width, vertices, generated items."""
+        lines = []
+        for d in drawings:
+            c = mission.complex_items[d.k]
+            lines.append(f"Corridor scan {d.k}: width {d.width_m:g} m, "
+                         f"{len(d.line_enu)} vertices, {len(c.items)} items from item "
+                         f"{c.start}, {d.altitude_m:.2f} m above home")
+        text = "<br/>".join(lines) if lines else "No corridor scan in the mission."
+        if self._changed("corridors", text):
+            self.corridor_md.content = text
+            if drawings:
+                self.corridor_width.value = drawings[0].width_m
 
     def show_item(self, mission: Mission, index: int, enu: np.ndarray | None) -> None:
         """Fill the number fields from item ``index``."""

@@ -16,11 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
+from gcs.mission_edit import CorridorDrawing
 from gcs.vehicle_state import Capture, Detection
 from missions.camera import DOWNWARD_MOUNT_Q, CameraModel
 from missions.world import World, conductor_points_enu
 
 PLAN_RGB = (255, 140, 0)
+CORRIDOR_RGB = (190, 60, 220)
 VEHICLE_MISSION_RGB = (40, 110, 230)
 TRAIL_RGB = (0, 90, 255)
 REFERENCE_RGB = (30, 170, 60)
@@ -52,6 +54,7 @@ class Scene:
         self.camera = camera or CameraModel()
         self.scene.set_up_direction("+z")
         self._plan_nodes: list = []
+        self._corridor_nodes: list = []
         self._controls: list = []
         self._path_node = None
         self._mission_node = None
@@ -166,6 +169,46 @@ class Scene:
             self._path_node = self.scene.add_line_segments(
                 "/plan/path", _segments(line), PLAN_RGB, thickness=2.0,
                 thickness_units="screen")
+
+    def set_corridors(self, drawings: Sequence[CorridorDrawing], *,
+                      on_vertex_drag: Callable[[int, int, np.ndarray], None] | None) -> None:
+        """The mission's corridor scans: centre line, covered band, a label, and a handle
+        on each vertex; ``on_vertex_drag(k, vertex, enu)`` when a handle is let go."""
+        for node in self._corridor_nodes:
+            node.remove()
+        self._corridor_nodes = []
+        s = self.scene
+        for d in drawings:
+            base = f"/plan/corridor_{d.k}"
+            if len(d.line_enu) >= 2:
+                self._corridor_nodes.append(s.add_line_segments(
+                    f"{base}/line", _segments(d.line_enu), CORRIDOR_RGB, thickness=3.0,
+                    thickness_units="screen"))
+            if len(d.outline_enu) >= 2 and d.width_m > 0.0:
+                self._corridor_nodes.append(s.add_line_segments(
+                    f"{base}/band", _segments(d.outline_enu), CORRIDOR_RGB, thickness=1.5,
+                    thickness_units="screen"))
+            self._corridor_nodes.append(s.add_label(
+                f"{base}/label", f"corridor scan {d.k}: {d.width_m:g} m wide",
+                position=np.add(d.line_enu[0], (0.0, 0.0, 0.08)), font_screen_scale=0.7))
+            for i, v in enumerate(d.line_enu):
+                self._corridor_nodes.append(s.add_icosphere(
+                    f"{base}/vertex_{i}", radius=0.03, color=CORRIDOR_RGB, position=v))
+                if on_vertex_drag is not None:
+                    self._corridor_nodes.append(self._vertex_control(
+                        f"{base}/drag_{i}", d.k, i, v, on_vertex_drag))
+
+    def _vertex_control(self, name: str, k: int, i: int, at: np.ndarray,
+                        on_drag: Callable[[int, int, np.ndarray], None]):
+        control = self.scene.add_transform_controls(
+            name, scale=0.18, disable_rotations=True, active_axes=(True, True, False),
+            position=at, depth_test=False, opacity=0.8)
+
+        @control.on_update
+        def _(event: viser.TransformControlsEvent) -> None:
+            if event.phase == "end":  # only horizontally: the corridor has one altitude
+                on_drag(k, i, np.asarray(event.target.position, dtype=float))
+        return control
 
     def set_vehicle_mission(self, line: np.ndarray | None) -> None:
         if self._mission_node is not None:
