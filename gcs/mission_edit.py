@@ -257,12 +257,14 @@ def plan_along_conductor(world: World, origin: GeodeticOrigin, *, conductor: int
                          speed_m_s: float = 0.2) -> Mission:
     """"Plan an inspection along this line": take off from the world's spawn point, a
     corridor scan ``clearance_m`` above the conductor (between the two distances along
-    it), land; validated."""
+    it), then back to the spawn point and land there; validated. Back, not down where
+    the scan ends: by default the scan ends over a pylon."""
     home = world.spawn.position_m
     corridor = corridor_scan_from_conductor(
         world, origin=origin, home_enu_m=home, conductor=conductor, clearance_m=clearance_m,
         width_m=width_m, spacing_m=spacing_m, trigger_distance_m=trigger_distance_m,
         start_distance_m=start_distance_m, end_distance_m=end_distance_m)
-    mission = inspection_mission(corridor, origin=origin, home_enu_m=home, speed_m_s=speed_m_s)
+    mission = inspection_mission(corridor, origin=origin, home_enu_m=home, speed_m_s=speed_m_s,
+                                 land_enu_m=home)
     check(mission, source="planned corridor")
     return mission

@@ -239,3 +239,53 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
         page.get_by_text(re.compile(r"Download done: MAV_MISSION_ACCEPTED, 5 items")).wait_for(
             timeout=20000)
         browser.close()
+
+
+CORRIDOR_PLAN = REPO / "tests" / "data" / "peer_missions" / "constructed" / "corridor_scan.plan"
+
+
+@pytest.mark.timeout(300)
+def test_page_shows_and_edits_a_corridor_scan(processes) -> None:
+    """A QGC corridor-scan plan opened in the page: its corridor is drawn and described,
+    its width edited (waypoints regenerated), then "Plan along this line" over the
+    Scenario 2 conductor. No vehicle is needed for planning."""
+    from playwright.sync_api import sync_playwright
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    gcs = Process("-m", "gcs", "--instance", "0", "--world", "scenario2", "--camera", "off",
+                  "--connect", f"udpin://127.0.0.1:{free_udp_port()}",
+                  "--port", str(free_tcp_port()))
+    processes.append(gcs)
+    url = gcs.wait_line(r"gcs: open (http://127\.0\.0\.1:\d+)").group(1)
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
+                                     args=BROWSER_ARGS)
+        page = browser.new_page(viewport=VIEWPORT)
+        page.goto(url)
+        press(page, page.get_by_role("tab", name="Mission"))
+        open_file(page, CORRIDOR_PLAN)
+        page.get_by_text("Loaded corridor_scan.plan: 8 items.").wait_for(timeout=30000)
+        page.get_by_text(re.compile(r"Corridor scan 0: width 10 m, 3 vertices, 5 items")
+                         ).wait_for(timeout=30000)
+        close_notices(page)
+        page.screenshot(path=str(ARTIFACTS / "gcs_corridor_loaded.png"))
+        width = page.get_by_label("Corridor width (m)")
+        width.fill("45")
+        width.press("Enter")
+        press(page, button(page, "Apply width"))
+        page.get_by_text(re.compile(r"Corridor 0: width 45 m, 3 vertices, 15 items "
+                                    "regenerated")).wait_for(timeout=30000)
+        press(page, button(page, "Plan along this line"))
+        page.get_by_text("Planned a corridor scan along the conductor: 7 items."
+                         ).wait_for(timeout=30000)
+        page.get_by_text(re.compile(r"Corridor scan 0: width 0 m, 2 vertices, 4 items")
+                         ).wait_for(timeout=30000)
+        close_notices(page)
+        page.screenshot(path=str(ARTIFACTS / "gcs_corridor_planned.png"))
+        browser.close()
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

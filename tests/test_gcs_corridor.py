@@ -122,6 +122,8 @@ def test_plan_along_the_scenario2_conductor(station: GroundStation) -> None:
     wps = [item_position_enu(it, ORIGIN, home_alt) for it in mission.items
            if it.command == Command.NAV_WAYPOINT]
     np.testing.assert_allclose(wps, [(1.2, 0.0, 1.5), (1.2, 1.5, 1.5)], atol=1e-6)
+    land = item_position_enu(mission.items[-1], ORIGIN, home_alt)
+    np.testing.assert_allclose(land[:2], WORLD.spawn.position_m[:2], atol=1e-6)  # the pad
     UploadEnvelope().check(mission)  # what "Upload to vehicle" lets through
     gs.draw(0)
     line = np.asarray(nodes(gs, "/plan/corridor_0/line")["/plan/corridor_0/line"].points)
