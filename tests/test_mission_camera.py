@@ -7,6 +7,8 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 from urllib.parse import urlparse
@@ -14,6 +16,7 @@ from urllib.parse import urlparse
 import cv2
 import numpy as np
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.camera_commands import CameraCapability, CameraScheduler, camera_findings
@@ -23,6 +26,7 @@ from missions.mission import Frame, MissionItem
 from missions.mission_io import check_mission, load_mission
 from missions.world import load_world, world_path
 from tests.mavlink_peer import gcs_peer
+from tests.sitl_process import REPO
 
 M = mavlink2
 PEERS = Path(__file__).parent / "data" / "peer_missions"
@@ -246,3 +250,58 @@ def test_companion_flies_a_corridor_scan_with_vision_and_captures(tmp_path: Path
     check_spacing([s.capture.pos_enu_m for s in shots])
     for s in shots:
         assert s.ok and Path(urlparse(s.file_url).path).stat().st_size > 1000
+
+
+@pytest.mark.integration
+def test_companion_over_mavlink_carries_out_camera_and_gimbal_items(
+        start_sitl, tmp_path, vision_compiled) -> None:
+    """The companion process flying OFFBOARD: the autopilot does not run the mission's
+    items, so the companion does. A take-off, DO_MOUNT_CONTROL -60 deg (sent on to the
+    SITL, which points its camera), IMAGE_START_CAPTURE (saved from the SITL's stream,
+    announced), DO_SET_CAM_TRIGG_INTERVAL (listed before flight as not carried out)."""
+    # 1.5x as the Scenario 2 end-to-end test: at 2x a 0.25 s stall of either process on a
+    # loaded 2-core machine is a state 0.5 s "in the future", and the companion holds.
+    sitl = start_sitl("--world", "scenario2", "--speedup", "1.5")
+    lat, lon, _ = ORIGIN.enu_to_geodetic(np.array(HOME))
+    items = [
+        MissionItem(command=22, frame=Frame.GLOBAL_RELATIVE_ALT, x=lat, y=lon, z=0.6),
+        mount(-60.0),
+        MissionItem(command=2000, frame=Frame.MISSION, param2=0.0, param3=1.0),
+        MissionItem(command=214, frame=Frame.MISSION, param1=1000.0),
+        MissionItem(command=21, frame=Frame.GLOBAL_RELATIVE_ALT, x=lat, y=lon, z=0.0)]
+    mission = corridor_mission().with_items(items)
+    with gcs_peer(sitl.ports) as gcs:
+        wire = [M.MAVLink_mission_item_int_message(1, 1, *w) for w in mission.to_wire()]
+        assert gcs.upload_mission(wire) == M.MAV_MISSION_ACCEPTED
+    proc = subprocess.run(
+        [sys.executable, "-W", "ignore", "-m", "companion", "--connect",
+         f"udpin://127.0.0.1:{sitl.ports.offboard_remote}", "--start", "--arm",
+         "--camera", str(sitl.ports.camera), "--runs", str(tmp_path), "--run-id", "cam",
+         "--timeout", "30"], cwd=REPO, capture_output=True, text=True, timeout=200)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run = tmp_path / "cam"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["completed"], summary["outcome"]
+    camera = summary["mission_camera"]
+    assert (camera["captures"], camera["saved"]) == (1, 1)
+    assert camera["not_done"] == ["item 3 (DO_SET_CAM_TRIGG_INTERVAL): DO_SET_CAM_TRIGG_"
+                                  "INTERVAL: not carried out (use IMAGE_START_CAPTURE's "
+                                  "interval)"]
+    side = json.loads((run / "captures" / "img0000_item2.json").read_text())
+    assert side["pitch_deg"] == -60.0 and side["pos_enu_m"][2] == pytest.approx(0.9, abs=0.03)
+    image = cv2.imread(str(run / "captures" / side["image"]))
+    assert image is not None and image.shape == (240, 320, 3)
+    sent, acked, announced = [], [], []
+    tlog = mavutil.mavlink_connection(str(run / "flight.tlog"))
+    while (msg := tlog.recv_match()) is not None:
+        kind = msg.get_type()
+        if kind == "COMMAND_LONG" and msg.command == M.MAV_CMD_DO_MOUNT_CONTROL:
+            sent.append(msg.param1)
+        elif kind == "COMMAND_ACK" and msg.command == M.MAV_CMD_DO_MOUNT_CONTROL:
+            acked.append(msg.result)
+        elif kind == "CAMERA_IMAGE_CAPTURED":
+            announced.append(msg)
+    assert sent == [-60.0] and acked == [M.MAV_RESULT_ACCEPTED]
+    (shot,) = announced
+    assert shot.file_url == "captures/img0000_item2.png" and shot.capture_result == 1
+    assert shot.relative_alt == pytest.approx(600, abs=30)
