@@ -6,7 +6,11 @@ QGroundControl, Mission Planner and MAVSDK write (``load_mission``), and the fli
 
 - a finding of severity ``"skip"``: the vehicle passes over the item and flies on, and
   that is safe (camera and gimbal commands, regions of interest, DO_JUMP, DO_LAND_START,
-  camera gates: nothing of the flight path depends on them). The mission flies.
+  camera gates: nothing of the flight path depends on them; also a file's cruise or
+  hover speed at or above the limit, which no pilot here flies). The mission flies.
+  Given a ``CameraCapability`` (``missions.camera_commands``) the camera and gimbal
+  items the vehicle's camera carries out give no finding, and the rest say what is not
+  done.
 - a finding of severity ``"error"``: flying without this item would not be the planned
   flight, or its position is unknown (unsupported navigation commands, terrain frames, an
   altitude QGC never calculated, a structure scan without waypoints, a bad speed). The
@@ -61,8 +65,10 @@ NAV_FRAMES = POSITION_FRAMES | {Frame.MISSION}
 DO_FRAMES = frozenset({Frame.MISSION, Frame.GLOBAL})
 SPEED_TYPES = {0: "airspeed", 1: "ground speed", 2: "climb speed", 3: "descent speed"}
 
-_CAMERA = "camera command: not carried out here (no image is taken for it)"
-_GIMBAL = "gimbal command: not carried out here (the camera stays where it is)"
+# Without a camera capability (check_mission(camera=None): a file check, not a vehicle's)
+# nothing is known of a camera; the SITL and the companion check with theirs.
+_CAMERA = "camera command: no camera in this check (no image is taken for it)"
+_GIMBAL = "gimbal command: no gimbal in this check (the camera stays where it is)"
 _ROI = "region of interest: not carried out here (the heading is not turned toward it)"
 #: Commands the vehicle passes over safely, with what passing over them means.
 SKIPPED_COMMANDS: dict[int, str] = {
