@@ -141,6 +141,7 @@ class Companion(VehicleLink):
         self.plan: FlightPlan | None = None
         self.plan_error: str | None = None
         self.flight_camera: FlightCamera | None = None  # the mission's camera items
+        self.capture_errors = 0
         self.flying = False
         self._takeoff_sent = False  # the dialect's own take-off, this flight
         self.awaiting_disarm = False  # found armed at (re)start: no start until disarmed
@@ -312,21 +313,31 @@ class Companion(VehicleLink):
 
     def _camera_step(self, pilot: Pilot, state: VehicleState,
                      io: InspectionIO | None) -> None:
+        """The mission's camera items now. A gimbal pitch is asked of the autopilot until
+        it accepts (then the vision's geometry takes the new mount, and the items after it
+        act); an image that cannot be saved is logged and counted, never raised."""
         camera = self.flight_camera
         assert camera is not None
-        captures = camera_step(camera, pilot.mission, state)
-        while camera.pitch_changes:  # the autopilot points its camera; no wait for the ack
-            pitch = camera.pitch_changes.pop(0)
-            self.conn.send(M.MAVLink_command_long_message(
-                self.conn.target_system, self.conn.target_component,
-                M.MAV_CMD_DO_MOUNT_CONTROL, 0, pitch, 0.0, 0.0, 0.0, 0.0, 0.0,
-                M.MAV_MOUNT_MODE_MAVLINK_TARGETING))
-            if io is not None:
-                io.point_camera(pitch)
+        pending = any(r.command == M.MAV_CMD_DO_MOUNT_CONTROL for r in self.requests)
+        captures = camera_step(camera, pilot.mission, state, gimbal_ready=not pending)
+        while camera.pitch_changes:
+            self._point_gimbal(camera.pitch_changes.pop(0), io)
         for capture in captures:
-            if io is not None:
-                io.mission_capture(capture, time_boot_ms=self.view.time_boot_ms,
-                                   pitch_deg=camera.scheduler.pitch_deg)
+            if io is None:
+                continue
+            try:
+                io.mission_capture(capture, time_boot_ms=self.view.time_boot_ms)
+            except Exception:  # a full disk must not stop the flight
+                self.capture_errors += 1
+                log.exception("mission capture %d failed", capture.sequence)
+
+    def _point_gimbal(self, pitch_deg: float, io: InspectionIO | None) -> None:
+        request = _Request(f"Gimbal pitch {pitch_deg:g} deg", M.MAV_CMD_DO_MOUNT_CONTROL,
+                           (pitch_deg, 0.0, 0.0, 0.0, 0.0, 0.0,
+                            M.MAV_MOUNT_MODE_MAVLINK_TARGETING),
+                           lambda: M.MAV_RESULT_ACCEPTED in request.results,
+                           (lambda: io.point_camera(pitch_deg)) if io is not None else None)
+        self._request(request)
 
     # --- requests to the autopilot, confirmed by the heartbeat ----------------------------
 
@@ -555,7 +566,7 @@ class Companion(VehicleLink):
         if self.flight_camera is not None:
             summary["mission_camera"] = {
                 "captures": self.flight_camera.scheduler.captures,
-                "saved": io.mission_captures if io else 0,
+                "saved": io.mission_captures if io else 0, "errors": self.capture_errors,
                 "not_done": [f.reason for f in self.flight_camera.findings]}
         self.run.summary(summary)
         return summary

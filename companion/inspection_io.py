@@ -102,6 +102,7 @@ class InspectionIO:
     _captures_done: int = 0
     _rest_mount: tuple[float, float, float, float] | None = None
     mission_captures: int = 0
+    pitch_deg: float = NADIR_PITCH_DEG  # the gimbal, as the autopilot confirmed it
 
     def start(self) -> None:
         if self.source is not None:
@@ -200,12 +201,13 @@ class InspectionIO:
             f"captures/{path.name}".encode()))
         return path
 
-    def mission_capture(self, capture: Capture, *, time_boot_ms: int,
-                        pitch_deg: float = NADIR_PITCH_DEG) -> Path:
+    def mission_capture(self, capture: Capture, *, time_boot_ms: int) -> Path:
         """Save and announce an image a mission's camera item asked for (the newest
         frame), as ``captures/img<n>_item<k>.png`` with its JSON sidecar; its
         CAMERA_IMAGE_CAPTURED index is MISSION_IMAGE_INDEX0 + n (object captures use
-        object id * 100 + k). Without a frame yet: announced as failed (result 0)."""
+        object id * 100 + k). Without a frame yet: announced as failed (result 0). The
+        pitch is the gimbal's as the autopilot confirmed it (``point_camera``)."""
+        pitch_deg = self.pitch_deg
         folder = self.run_dir / "captures"
         folder.mkdir(exist_ok=True)
         stem = f"img{capture.sequence:04d}_item{capture.item_index}"
@@ -233,6 +235,7 @@ class InspectionIO:
 
     def point_camera(self, pitch_deg: float) -> None:
         """The gimbal moved: the vision's geometry uses the camera's new mount."""
+        self.pitch_deg = pitch_deg
         camera = self.pipeline.config.camera
         tilt = math.radians(pitch_deg - NADIR_PITCH_DEG)
         rest = self._rest_mount or camera.mount_q_wxyz

@@ -39,6 +39,9 @@ from missions.mission_io import CAMERA_ITEMS
 #: that merely crosses a later target does so at its cruise speed).
 AT_TARGET_M = 1e-3
 AT_REST_M_S = 0.01
+#: After the gimbal is confirmed, this long before the items after it act (the frame
+#: then shows the new pitch; a real gimbal slews too).
+GIMBAL_SETTLE_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,8 @@ class FlightCamera:
     scheduler: CameraScheduler = field(init=False)
     pitch_changes: list[float] = field(default_factory=list)  # new pitches, to send
     _next: int = 0
+    _held: list[tuple[int, MissionItem]] = field(default_factory=list)  # after a gimbal item
+    _hold_until_s: float | None = None
 
     def __post_init__(self) -> None:
         self.scheduler = CameraScheduler(self.capability)
@@ -97,31 +102,49 @@ class FlightCamera:
         return bool(self.groups)
 
     def step(self, time_s: float, ref_pos_m: np.ndarray, ref_vel_m_s: np.ndarray,
-             pos_enu_m: np.ndarray) -> list[Capture]:
+             pos_enu_m: np.ndarray, *, gimbal_ready: bool = True) -> list[Capture]:
         """The captures due now: the reference at ``ref_pos_m`` (``ref_vel_m_s``), the
-        vehicle's estimate at ``pos_enu_m``."""
+        vehicle's estimate at ``pos_enu_m``. After a gimbal item, the items after it wait
+        until the caller says the gimbal is there (``gimbal_ready``: the autopilot
+        accepted the command) and GIMBAL_SETTLE_S more: an image then shows where the
+        camera was pointed, not where it was."""
         out: list[Capture] = []
-        while self._next < len(self.groups):
-            group = self.groups[self._next]
-            if group.target_m is not None and not (
-                    float(np.linalg.norm(np.asarray(ref_pos_m) - group.target_m)) < AT_TARGET_M
-                    and float(np.linalg.norm(ref_vel_m_s)) < AT_REST_M_S):
+        while True:
+            if self._held:
+                if not gimbal_ready:
+                    break
+                if self._hold_until_s is None:
+                    self._hold_until_s = time_s + GIMBAL_SETTLE_S
+                if time_s < self._hold_until_s:
+                    break
+                items, self._held, self._hold_until_s = self._held, [], None
+            elif self._next < len(self.groups):
+                group = self.groups[self._next]
+                if group.target_m is not None and not (
+                        float(np.linalg.norm(np.asarray(ref_pos_m) - group.target_m))
+                        < AT_TARGET_M and float(np.linalg.norm(ref_vel_m_s)) < AT_REST_M_S):
+                    break
+                self._next += 1
+                items = list(group.items)
+            else:
                 break
-            self._next += 1
-            for index, item in group.items:
+            for k, (index, item) in enumerate(items):
                 before = self.scheduler.pitch_deg
                 out.extend(self.scheduler.command(index, item, time_s, pos_enu_m))
                 if self.scheduler.pitch_deg != before:
                     self.pitch_changes.append(self.scheduler.pitch_deg)
+                    self._held = items[k + 1:]
+                    break
         out.extend(self.scheduler.update(time_s, pos_enu_m))
         return out
 
 
-def camera_step(camera: FlightCamera, mission: MissionFlight,
-                state: VehicleState) -> list[Capture]:
+def camera_step(camera: FlightCamera, mission: MissionFlight, state: VehicleState, *,
+                gimbal_ready: bool = True) -> list[Capture]:
     """``camera.step`` on the flight's reference (unshifted by the vision's correction:
     it passes the leg targets) and the vehicle's estimate."""
     if mission.trajectory is None:
         return []
     ref = mission.trajectory.sample(state.time_s)
-    return camera.step(state.time_s, ref.pos_m, ref.vel_m_s, state.pos_enu_m)
+    return camera.step(state.time_s, ref.pos_m, ref.vel_m_s, state.pos_enu_m,
+                       gimbal_ready=gimbal_ready)

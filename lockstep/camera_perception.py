@@ -7,13 +7,15 @@ exactly as in the multi-process stack; only the JPEG and the sockets are left ou
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from companion.inspection import Perception
 from companion.perception import FrameResult, PerceptionConfig, PerceptionPipeline
 from missions.camera import CameraModel
-from missions.camera_commands import Capture
+from missions.camera_commands import NADIR_PITCH_DEG, Capture
 from missions.world import World
 from sitl.autopilot import Autopilot
 from sitl.mission_camera import SavedImage, take_pending
@@ -30,6 +32,10 @@ def camera_perception(world: World, *, config: PerceptionConfig | None = None,
 
     def perceive(ap: Autopilot) -> Perception:
         nonlocal frame_id
+        tilt = math.radians(ap.camera.pitch_deg - NADIR_PITCH_DEG)
+        if tilt != renderer.tilt_rad:  # the gimbal moved: the frame and the geometry too
+            renderer.point_camera(tilt)
+            pipeline.config = replace(pipeline.config, camera=renderer.camera)
         truth = ap.vehicle.truth()
         frame = renderer.render(truth.pos_enu_m, truth.q_wxyz, frame_id=frame_id,
                                 time_s=ap.time_s, with_truth=False)
