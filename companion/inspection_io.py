@@ -35,7 +35,7 @@ from companion.connection import Connection
 from companion.inspection import CaptureRequest, InspectionFlight, Perception
 from companion.perception import FrameResult, PerceptionPipeline
 from companion.vision.overlay import draw_overlay
-from missions.camera_commands import NADIR_PITCH_DEG, Capture
+from missions.camera_commands import MISSION_IMAGE_INDEX0, NADIR_PITCH_DEG, Capture
 from missions.camera_stream import FrameReceiver, FrameSender, encode_frame
 from missions.frames import (
     GeodeticOrigin,
@@ -48,8 +48,6 @@ from missions.frames import (
 )
 
 M = mavlink2
-#: CAMERA_IMAGE_CAPTURED image_index of a mission's first capture (see mission_capture).
-MISSION_IMAGE_INDEX0 = 100000
 log = logging.getLogger("companion.vision")
 
 

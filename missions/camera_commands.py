@@ -55,6 +55,9 @@ NOT_CARRIED_OUT: dict[int, str] = {
 MAV_MOUNT_MODE_MAVLINK_TARGETING = 2
 #: Pitch of a camera looking straight down (the SITL's camera at rest).
 NADIR_PITCH_DEG = -90.0
+#: CAMERA_IMAGE_CAPTURED image_index of a flight's first mission capture (both pilots):
+#: the interruption protocol's object captures are object id * 100 + k, below it.
+MISSION_IMAGE_INDEX0 = 100000
 #: Interval captures are never closer than this (s): a 0.001 s interval would flood.
 MIN_INTERVAL_S = 0.1
 

@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from missions.camera_commands import MISSION_IMAGE_INDEX0
 from missions.frames import quat_enu_flu_to_ned_frd, quat_from_euler, quat_to_euler
 from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
 from sitl import ftp_server, offboard_input, px4_modes, telemetry
@@ -443,7 +444,8 @@ class Endpoint:
             int(c.time_s * 1e3) & 0xFFFFFFFF, self.clock.unix_epoch_us + int(c.time_s * 1e6),
             0, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
             round((c.pos_enu_m[2] - self.ap.home_enu_m[2]) * 1e3), [float(v) for v in q],
-            c.sequence, 1 if saved.ok else 0, saved.file_url.encode()[:205])
+            MISSION_IMAGE_INDEX0 + c.sequence, 1 if saved.ok else 0,
+            saved.file_url.encode()[:205])
 
     def _send_now(self, link: Link, msg_id: int) -> CommandReply:
         builder = telemetry.BUILDERS.get(msg_id)

@@ -19,7 +19,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from missions.camera_commands import CameraCapability, CameraScheduler, camera_findings
+from missions.camera_commands import (
+    MISSION_IMAGE_INDEX0,
+    CameraCapability,
+    CameraScheduler,
+    camera_findings,
+)
 from missions.corridor import corridor_scan_from_conductor, inspection_mission, regenerate_corridor
 from missions.frames import DEFAULT_ORIGIN as ORIGIN
 from missions.mission import Frame, MissionItem
@@ -210,7 +215,7 @@ def test_sitl_auto_mission_announces_captures_over_mavlink(start_sitl, tmp_path)
             since = index + 1
     positions = []
     for k, msg in enumerate(shots):
-        assert (msg.image_index, msg.capture_result) == (k, 1)
+        assert (msg.image_index, msg.capture_result) == (MISSION_IMAGE_INDEX0 + k, 1)
         path = Path(urlparse(msg.file_url).path)
         assert path.parent == tmp_path.resolve() and path.stat().st_size > 1000
         positions.append(ORIGIN.geodetic_to_enu(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3))
