@@ -1,8 +1,12 @@
 """Scenario 2 end to end over MAVLink: SITL (with its camera stream) and companion processes.
 
-The object must be detected by the companion's vision on the SITL's JPEG frames, the
-hover point reached (error against the world file's truth), the captures saved and
-announced, tracking resumed beyond the object, and the vehicle landed and disarmed.
+The mission is Scenario 2's path as a corridor scan planned along the world's conductor
+(``missions.corridor``, what the GCS's "Plan along this line" builds; the same items as
+scenario2.plan plus the corridor's two camera-trigger items). The object must be
+detected by the companion's vision on the SITL's JPEG frames, the hover point reached
+(error against the world file's truth), the captures saved and announced, the images
+the camera items ask for taken, tracking resumed beyond the object, and the vehicle
+landed and disarmed.
 """
 
 from __future__ import annotations
@@ -25,11 +29,28 @@ from tests.sitl_process import REPO
 M = mavlink2
 
 
+def corridor_plan(world):
+    from missions.corridor import corridor_scan_from_conductor, inspection_mission
+    from missions.frames import DEFAULT_ORIGIN
+
+    home = world.spawn.position_m
+    corridor = corridor_scan_from_conductor(
+        world, origin=DEFAULT_ORIGIN, home_enu_m=home, clearance_m=0.9, start_distance_m=1.75,
+        end_distance_m=3.25, trigger_distance_m=0.5, spacing_m=1.0)
+    mission = inspection_mission(corridor, origin=DEFAULT_ORIGIN, home_enu_m=home,
+                                 speed_m_s=0.2)
+    bundled = load_plan(scenario_path("scenario2"))
+    same_path = mission.with_items([it for it in mission.items if it.command != 206])
+    # to the 1e-7 degree of the wire (repr: NaN, "unset", equals NaN)
+    assert [repr(w) for w in same_path.to_wire()] == [repr(w) for w in bundled.to_wire()]
+    return mission
+
+
 @pytest.mark.integration
 def test_scenario2_over_mavlink(start_sitl, tmp_path, vision_compiled) -> None:
     world = load_world(world_path("scenario2"))
     sitl = start_sitl("--world", "scenario2", "--speedup", "1.5")
-    wire = load_plan(scenario_path("scenario2")).to_wire()
+    wire = corridor_plan(world).to_wire()
     with gcs_peer(sitl.ports) as gcs:
         items = [M.MAVLink_mission_item_int_message(1, 1, *w) for w in wire]
         assert gcs.upload_mission(items) == M.MAV_MISSION_ACCEPTED
@@ -60,7 +81,14 @@ def test_scenario2_over_mavlink(start_sitl, tmp_path, vision_compiled) -> None:
     kinds: dict[str, int] = {}
     while (msg := tlog.recv_match()) is not None:
         kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
-    assert kinds.get("CAMERA_IMAGE_CAPTURED", 0) == 4
+    assert kinds.get("CAMERA_IMAGE_CAPTURED", 0) == 4 + summary["mission_camera"]["saved"]
+    # the corridor's camera items: an image every 0.5 m of the 1.5 m leg, from its start
+    camera = summary["mission_camera"]
+    assert camera["captures"] == camera["saved"] >= 3 and camera["not_done"] == []
+    shots = sorted((run / "captures").glob("img*_item3.json"))
+    assert len(shots) == camera["saved"]
+    north = [json.loads(p.read_text())["pos_enu_m"][1] for p in shots]
+    assert north[0] == pytest.approx(0.0, abs=0.02) and np.all(np.diff(north) >= 0.5 - 1e-9)
     assert kinds.get("DEBUG_VECT", 0) >= 1
     # tracking resumed beyond the object
     after = inspection["after_object"]
