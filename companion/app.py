@@ -38,7 +38,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -77,7 +77,8 @@ from companion.vision import DEFAULT_LINE_HEIGHT_M
 from missions.camera_commands import GIMBAL_COMMANDS, CameraCapability
 from missions.camera_stream import FrameSender
 from missions.frames import quat_to_euler
-from missions.mission import Mission, MissionError
+from missions.mission import Mission, MissionError, command_name
+from missions.mission_io import CAMERA_ITEMS, SKIP, check_mission
 
 M = mavlink2
 log = logging.getLogger("companion")
@@ -87,6 +88,7 @@ TAKEOFF_HANDOVER_ALT_M = 0.4
 TAKEOFF_HANDOVER_FRACTION = 0.8  # handed over once this much of it is climbed
 REQUEST_PERIOD_S = 1.0  # wall seconds between tries of a mode or arming request
 OPTIONAL_PARAM_TRIES = 3
+NOT_DONE_SHOWN = 5  # items said one by one before flight (all are in the log, summary)
 REQUEST_TRIES = 10  # a lossy link (30 % each way) loses a few in a row
 FOREVER_S = 1e9
 
@@ -142,6 +144,7 @@ class Companion(VehicleLink):
         self.plan_error: str | None = None
         self.flight_camera: FlightCamera | None = None  # the mission's camera items
         self.capture_errors = 0
+        self.not_done: list[str] = []  # items the flight will not fully carry out
         self.flying = False
         self._takeoff_sent = False  # the dialect's own take-off, this flight
         self.awaiting_disarm = False  # found armed at (re)start: no start until disarmed
@@ -272,7 +275,7 @@ class Companion(VehicleLink):
         return Landing.after_autopilot_disarm(delay if delay > 0 else default)
 
     def prepare(self, config: ControllerConfig) -> FlightPlan:
-        self.plan, self.plan_error = None, None
+        self.plan, self.plan_error, self.not_done = None, None, []
         mission = self.download_mission()
         self.say(f"Mission downloaded: {len(mission)} items")
         origin, home_enu, home_alt = self.home()
@@ -289,27 +292,33 @@ class Companion(VehicleLink):
         return plan
 
     def _flight_camera(self, mission: Mission, plan: FlightPlan) -> FlightCamera | None:
-        """The mission's camera and gimbal items, and what of them cannot be carried out,
-        said before the flight (the autopilot's camera moves with the pitch range it
-        declares: SIM_CAM_PTCH_MIN/MAX on the SITL; none read, a fixed camera)."""
-        camera = FlightCamera.for_mission(mission, plan.legs, CameraCapability())
-        if not camera.active:
-            return None
-        lo = hi = None
+        """The mission's camera and gimbal items (the autopilot's camera moves with the
+        pitch range it declares: SIM_CAM_PTCH_MIN/MAX on the SITL; none read, a fixed
+        camera), and every item not fully carried out said before the flight."""
+        capability = CameraCapability(
+            captures=self.opt.camera_port is not None, pitch_range_deg=None,
+            capture_reason="" if self.opt.camera_port is not None else
+            "the companion has no camera stream (--camera)")
         if any(it.command in GIMBAL_COMMANDS for it in mission.items):
             lo, hi = (self.read_param(n, attempts=2) for n in ("SIM_CAM_PTCH_MIN",
                                                               "SIM_CAM_PTCH_MAX"))
-        pitch = (min(lo, hi), max(lo, hi)) if lo is not None and hi is not None and \
-            math.isfinite(lo) and math.isfinite(hi) else None
-        capability = CameraCapability(
-            captures=self.opt.camera_port is not None, pitch_range_deg=pitch,
-            capture_reason="" if self.opt.camera_port is not None else
-            "the companion has no camera stream (--camera)")
+            if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
+                capability = replace(capability, pitch_range_deg=(min(lo, hi), max(lo, hi)))
+        findings = [f for f in check_mission(mission, camera=capability)
+                    if f.severity == SKIP and f.index is not None]
+        self.not_done = [f.reason for f in findings]
+        for f in findings:
+            log.warning("not carried out: %s", f.reason)
+        for f in findings[:NOT_DONE_SHOWN]:
+            command = mission.items[f.index].command
+            what = "not all done" if command in CAMERA_ITEMS else "passed over"
+            self.say(f"Item {f.index} {command_name(command)}: {what}",
+                     M.MAV_SEVERITY_WARNING)
+        if len(findings) > NOT_DONE_SHOWN:
+            self.say(f"and {len(findings) - NOT_DONE_SHOWN} more items not carried out",
+                     M.MAV_SEVERITY_WARNING)
         camera = FlightCamera.for_mission(mission, plan.legs, capability)
-        for finding in camera.findings:
-            log.warning("camera: %s", finding.reason)
-            self.say(f"Camera: item {finding.index} not all done", M.MAV_SEVERITY_WARNING)
-        return camera
+        return camera if camera.active else None
 
     def _camera_step(self, pilot: Pilot, state: VehicleState,
                      io: InspectionIO | None) -> None:
@@ -563,6 +572,7 @@ class Companion(VehicleLink):
         if inspection is not None:
             summary["inspection"] = inspection_summary(inspection, columns, limit)
             summary["inspection"]["frames"] = io.frames if io else 0
+        summary["items_not_done"] = self.not_done
         if self.flight_camera is not None:
             summary["mission_camera"] = {
                 "captures": self.flight_camera.scheduler.captures,

@@ -11,7 +11,8 @@ camera's rest, 0 the horizon): a mission item or a COMMAND_LONG (DO_MOUNT_CONTRO
 DO_GIMBAL_MANAGER_PITCHYAW, as a companion flying OFFBOARD sends them).
 
 Without a renderer (no world, or --no-camera) no image can be taken: the mission's
-camera items are then listed when it is uploaded, as everything the camera leaves undone.
+camera items are then listed when it is uploaded, as everything the camera leaves undone
+(and every item AUTO.MISSION passes over: regions of interest, DO_JUMP, ...).
 """
 
 from __future__ import annotations
@@ -30,19 +31,18 @@ import numpy as np
 from missions.camera_commands import (
     NADIR_PITCH_DEG,
     CameraCapability,
-    CameraFinding,
     CameraScheduler,
     Capture,
-    camera_findings,
 )
-from missions.mission import MissionItem, command_name
+from missions.mission import Mission, MissionItem, command_name
+from missions.mission_io import CAMERA_ITEMS, SKIP, check_mission
 from sitl.params import ParamStore
 
 if TYPE_CHECKING:
     from sitl.render import Renderer
 
 log = logging.getLogger("sitl.camera")
-SHOWN = 5  # camera findings said one by one at upload; the rest are counted
+SHOWN = 5  # findings said one by one at upload; the rest are counted
 NO_CAMERA = "the SITL runs without a world's camera (no --world, or --no-camera)"
 
 
@@ -71,19 +71,23 @@ class MissionCamera:
                                 pitch_range_deg=(min(lo, hi), max(lo, hi)),
                                 capture_reason="" if self.available else NO_CAMERA)
 
-    def findings(self, items: list[MissionItem]) -> list[CameraFinding]:
-        return camera_findings(items, self.capability())
-
     def short_texts(self, items: list[MissionItem]) -> list[str]:
-        """STATUSTEXT-sized lines (50 characters) for each item with a finding."""
-        out = []
-        findings = self.findings(items)
+        """STATUSTEXT-sized lines (50 characters), at upload, for every item AUTO.MISSION
+        will not fully carry out: camera and gimbal items the camera cannot do ("not all
+        done"), and the items it passes over (ROI, DO_JUMP, ...: "passed over"); the full
+        reasons go to the log."""
+        findings = [f for f in check_mission(Mission(items=tuple(items)),
+                                             camera=self.capability())
+                    if f.severity == SKIP and f.index is not None]
         for f in findings:
             log.warning("mission %s", f.reason)
+        out = []
         for f in findings[:SHOWN]:
-            out.append(f"Item {f.index} {command_name(items[f.index].command)}: not all done")
+            command = items[f.index].command
+            what = "not all done" if command in CAMERA_ITEMS else "passed over"
+            out.append(f"Item {f.index} {command_name(command)}: {what}")
         if len(findings) > SHOWN:
-            out.append(f"and {len(findings) - SHOWN} more camera items not done")
+            out.append(f"and {len(findings) - SHOWN} more items not carried out")
         return out
 
     def start(self) -> None:

@@ -182,10 +182,12 @@ def test_sitl_lists_camera_items_it_cannot_do_at_upload() -> None:
     from sitl.params import ParamStore
 
     ap = Autopilot(ParamStore(), origin=ORIGIN, spawn_enu_m=HOME)  # no renderer: no images
-    ap.set_mission(list(corridor_mission(extra=(mount(-30.0, yaw_deg=90.0),)).items))
+    roi = MissionItem(command=197, frame=Frame.MISSION)  # DO_SET_ROI_NONE: passed over
+    ap.set_mission(list(corridor_mission(extra=(mount(-30.0, yaw_deg=90.0), roi)).items))
     assert [t.text for t in ap.texts] == ["Item 3 DO_MOUNT_CONTROL: not all done",
-                                          "Item 4 DO_SET_CAM_TRIGG_DIST: not all done",
-                                          "Item 6 DO_SET_CAM_TRIGG_DIST: not all done"]
+                                          "Item 4 DO_SET_ROI_NONE: passed over",
+                                          "Item 5 DO_SET_CAM_TRIGG_DIST: not all done",
+                                          "Item 7 DO_SET_CAM_TRIGG_DIST: not all done"]
 
 
 @pytest.mark.integration
@@ -288,7 +290,8 @@ def test_companion_over_mavlink_carries_out_camera_and_gimbal_items(
     summary = json.loads((run / "summary.json").read_text())
     assert summary["completed"], summary["outcome"]
     camera = summary["mission_camera"]
-    assert (camera["captures"], camera["saved"]) == (1, 1)
+    assert (camera["captures"], camera["saved"], camera["errors"]) == (1, 1, 0)
+    assert summary["items_not_done"] == camera["not_done"]
     assert camera["not_done"] == ["item 3 (DO_SET_CAM_TRIGG_INTERVAL): DO_SET_CAM_TRIGG_"
                                   "INTERVAL: not carried out (use IMAGE_START_CAPTURE's "
                                   "interval)"]
