@@ -228,7 +228,7 @@ class InspectionIO:
             round((capture.pos_enu_m[2] - self.home_z_m) * 1e3), [float(v) for v in q],
             MISSION_IMAGE_INDEX0 + capture.sequence, 1 if ok else 0,
             f"captures/{path.name}".encode() if ok else b""))
-        self.mission_captures += 1
+        self.mission_captures += int(ok)
         return path
 
     def point_camera(self, pitch_deg: float) -> None:
