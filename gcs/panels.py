@@ -225,6 +225,14 @@ class Panels:
             self.speed = gui.add_number("Speed (m/s)", 0.2, min=0.01, step=0.01)
             apply = gui.add_button("Apply", icon=viser.Icon.CHECK)
             apply.on_click(lambda _: self._apply_item())
+        save = gui.add_button("Save .plan", icon=viser.Icon.DOWNLOAD)
+        save.on_click(lambda e: e.client is not None and self.actions.save_plan(e.client))
+        to_vehicle = gui.add_button("Upload to vehicle", color="blue", icon=viser.Icon.SEND)
+        to_vehicle.on_click(lambda _: self.actions.upload())
+        from_vehicle = gui.add_button("Download from vehicle", icon=viser.Icon.DOWNLOAD)
+        from_vehicle.on_click(lambda _: self.actions.download())
+        self.progress = gui.add_progress_bar(0.0)
+        self.transfer = gui.add_markdown("No transfer yet.")
         with gui.add_folder("Corridor scan", expand_by_default=True):
             self.corridor_md = gui.add_markdown("No corridor scan in the mission.")
             self.corridor_width = gui.add_number("Corridor width (m)", 0.0, min=0.0, max=100.0,
@@ -241,14 +249,6 @@ class Panels:
             plan.on_click(lambda _: self.actions.plan_corridor(
                 float(self.clearance.value), float(self.trigger.value),
                 float(self.line_from.value), float(self.line_to.value)))
-        save = gui.add_button("Save .plan", icon=viser.Icon.DOWNLOAD)
-        save.on_click(lambda e: e.client is not None and self.actions.save_plan(e.client))
-        to_vehicle = gui.add_button("Upload to vehicle", color="blue", icon=viser.Icon.SEND)
-        to_vehicle.on_click(lambda _: self.actions.upload())
-        from_vehicle = gui.add_button("Download from vehicle", icon=viser.Icon.DOWNLOAD)
-        from_vehicle.on_click(lambda _: self.actions.download())
-        self.progress = gui.add_progress_bar(0.0)
-        self.transfer = gui.add_markdown("No transfer yet.")
 
     def _selected_index(self) -> int | None:
         text = self.item.value

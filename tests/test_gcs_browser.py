@@ -117,6 +117,7 @@ def press(page, locator, timeout_s: float = 30.0) -> None:
     """Click with the mouse where the element is. Playwright's own click waits for
     animation frames, which software WebGL makes very slow."""
     locator.wait_for(timeout=timeout_s * 1000)
+    locator.scroll_into_view_if_needed(timeout=timeout_s * 1000)  # a long tab scrolls
     box = locator.bounding_box(timeout=timeout_s * 1000)
     assert box is not None
     page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
