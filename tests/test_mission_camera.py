@@ -130,6 +130,33 @@ def test_peer_files_camera_items_checked(name: str, fixed: list[str],
         assert [r.split("(")[1].split(")")[0] for r in skips] == expected
 
 
+def test_companion_items_act_at_the_leg_before_them_and_wait_for_the_gimbal() -> None:
+    from companion.mission_camera import GIMBAL_SETTLE_S, FlightCamera
+    from companion.trajectory import Leg
+
+    shoot = MissionItem(command=203, frame=Frame.MISSION, x=1.0)
+    one = MissionItem(command=2000, frame=Frame.MISSION, param2=0.0, param3=1.0)
+    wp = MissionItem(command=16, frame=Frame.GLOBAL_RELATIVE_ALT)
+    items = [MissionItem(command=22, frame=Frame.GLOBAL_RELATIVE_ALT), mount(-45.0), one,
+             wp, shoot]
+    legs = [Leg((0.0, 0.0, 1.0), 0.2, label="item 0"), Leg((0.0, 2.0, 1.0), 0.2,
+                                                           label="item 3")]
+    camera = FlightCamera.for_mission(corridor_mission().with_items(items), legs,
+                                      CameraCapability(pitch_range_deg=(-90.0, 0.0)))
+    rest, moving = np.zeros(3), np.array([0.0, 0.2, 0.0])
+    top, far = np.array([0.0, 0.0, 1.0]), np.array([0.0, 2.0, 1.0])
+    assert camera.step(0.0, np.zeros(3), rest, np.zeros(3)) == []  # still on the ground
+    assert camera.step(5.0, top, moving, top) == []  # passing the target is not reaching it
+    assert camera.step(6.0, top, rest, top, gimbal_ready=False) == []
+    assert camera.pitch_changes == [-45.0]  # asked of the autopilot; the image waits
+    assert camera.step(7.0, top, rest, top, gimbal_ready=True) == []  # settling
+    shots = camera.step(7.0 + GIMBAL_SETTLE_S, top, rest, top)
+    assert [(c.item_index, c.sequence) for c in shots] == [(2, 0)]
+    assert camera.step(9.0, far - 0.5, moving, far - 0.5) == []
+    assert [c.item_index for c in camera.step(20.0, far, rest, far)] == [4]
+    assert camera.step(21.0, far, rest, far) == []  # each item acts once
+
+
 # --- the SITL's AUTO.MISSION ---------------------------------------------------------------
 
 
