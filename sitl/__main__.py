@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import signal
 import sys
 import tempfile
@@ -125,8 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="do not render or stream camera frames")
     parser.add_argument("--captures", type=Path, default=None, metavar="DIR",
                         help="folder for the images the mission's camera commands take "
-                             "(default: a new sitl-captures-* folder in the temporary "
-                             "directory); each is announced with CAMERA_IMAGE_CAPTURED")
+                             "(default: sitl-captures-<pid> in the temporary "
+                             "directory, made at the first capture); each is announced "
+                             "with CAMERA_IMAGE_CAPTURED")
     parser.add_argument("--estimator", choices=sorted(ESTIMATOR_PROFILES), default=None,
                         help="estimator error profile (SIM_EKF_* set; gps = what PX4's EKF2 "
                              "shows on a GPS vehicle); --params / --param override it")
@@ -191,8 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     captures = args.captures
     if world and not args.no_camera:
         streamer = FrameStreamer(Renderer(world), host=args.host, port=ports.camera)
-        if captures is None:
-            captures = Path(tempfile.mkdtemp(prefix="sitl-captures-"))
+        if captures is None:  # made at the first capture: most runs take none
+            captures = Path(tempfile.gettempdir()) / f"sitl-captures-{os.getpid()}"
         autopilot.camera.available = True
     try:
         signing = _signing(args)
