@@ -30,7 +30,12 @@ from companion.controller import VehicleState
 from companion.dialect import Dialect, ModeCommand, Px4
 from companion.pilot import VehicleStatus
 from companion.run_log import RunLog
-from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu
+from missions.frames import (
+    GeodeticOrigin,
+    local_origin_from_home,
+    ned_to_enu,
+    quat_ned_frd_to_enu_flu,
+)
 from missions.mission import Mission, WireItem
 
 M = mavlink2
@@ -464,6 +469,6 @@ class VehicleLink:
         h = self.view.home
         assert h is not None
         home_enu = ned_to_enu(np.array([h.x, h.y, h.z]))
-        home_geo = GeodeticOrigin(h.latitude * 1e-7, h.longitude * 1e-7, h.altitude * 1e-3)
-        lat, lon, alt = home_geo.enu_to_geodetic(-home_enu)  # the local origin, from home
-        return GeodeticOrigin(lat, lon, alt), home_enu, home_geo.alt_m
+        origin = local_origin_from_home(h.latitude * 1e-7, h.longitude * 1e-7,
+                                        h.altitude * 1e-3, home_enu)
+        return origin, home_enu, h.altitude * 1e-3

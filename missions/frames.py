@@ -285,3 +285,12 @@ class GeodeticOrigin:
 
 #: PX4's SITL default home (Zurich); used when no --home is given.
 DEFAULT_ORIGIN = GeodeticOrigin(47.397742, 8.545594, 488.0)
+
+
+def local_origin_from_home(home_lat_deg: float, home_lon_deg: float, home_alt_m: float,
+                           home_enu_m: np.ndarray) -> GeodeticOrigin:
+    """The geodetic origin of an autopilot's local frame, from HOME_POSITION: home's
+    WGS84 position and home in the local frame (ENU, from its x, y, z)."""
+    home_geo = GeodeticOrigin(home_lat_deg, home_lon_deg, home_alt_m)
+    lat, lon, alt = home_geo.enu_to_geodetic(-np.asarray(home_enu_m, dtype=float))
+    return GeodeticOrigin(lat, lon, alt)
