@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from pathlib import Path
 
 from companion.app import Companion, Options
+from companion.camera_source import parse_camera
 from companion.connection import configure_signing, parse_url
 from companion.control_law import FiniteTimeGains
 from companion.mission_flight import FlightEnvelope
@@ -44,14 +46,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-distance", type=float, default=100.0, metavar="M",
                         help="refuse a mission that goes farther from home horizontally "
                              "(default 100)")
-    parser.add_argument("--camera", type=int, default=None, metavar="PORT",
-                        help="UDP port of the camera stream (the SITL sends to 5600+100N): "
-                             "enables vision and the interruption protocol")
+    parser.add_argument("--camera", default=None, metavar="SOURCE",
+                        help="enables vision and the interruption protocol: a UDP port of "
+                             "the camera stream (python -m sitl sends to 5600+100N, "
+                             "python -m sitl.autopilot_camera to 5600), a device "
+                             "(/dev/video0), an RTSP/HTTP URL, a GStreamer pipeline or a "
+                             "video file (any cv2.VideoCapture source)")
+    parser.add_argument("--camera-info", type=Path, default=None, metavar="FILE",
+                        help="the camera's calibration (OpenCV or ROS camera_info YAML): "
+                             "frames are undistorted and its intrinsics used")
     parser.add_argument("--annotated", type=int, default=None, metavar="PORT",
                         help="send annotated frames to this UDP port (the GCS: 5601+100N)")
     parser.add_argument("--line-height", type=float, default=0.6, metavar="M",
                         help="height of the conductor above the ground (default 0.6 m, the "
                              "bundled worlds)")
+    parser.add_argument("--line-datum", choices=("local", "home"), default="local",
+                        help="what --line-height is measured from: the local frame's z = 0 "
+                             "(default; our SITL, motion capture) or home, where the vehicle "
+                             "took off (a GPS/baro estimate, whose z = 0 is decimetres off "
+                             "the ground: real PX4 and ArduPilot)")
     parser.add_argument("--runs", type=Path, default=Path("runs"),
                         help="folder for the run evidence (default ./runs)")
     parser.add_argument("--run-id", default=None, help="name of this run's folder")
@@ -78,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s companion %(levelname)s: %(message)s")
     try:
         parse_url(args.connect)
+        camera = parse_camera(args.camera) if args.camera is not None else None
+        if args.camera_info is not None and camera is None:
+            raise ValueError("--camera-info needs --camera")
+        if not math.isfinite(args.line_height):
+            raise ValueError("--line-height must be a finite number")
         if args.signing_key is not None:
             configure_signing(SigningState(load_key(args.signing_key), state_path=(
                 state_path_for(args.signing_key, "companion"))))
@@ -94,8 +112,9 @@ def main(argv: list[str] | None = None) -> int:
                       max_tilt_deg=args.max_tilt, timeout_s=args.timeout,
                       envelope=FlightEnvelope(max_altitude_m=args.max_altitude,
                                               max_distance_m=args.max_distance),
-                      camera_port=args.camera, annotated_port=args.annotated,
-                      line_height_m=args.line_height,
+                      camera=camera, camera_info=args.camera_info,
+                      annotated_port=args.annotated, line_height_m=args.line_height,
+                      line_datum=args.line_datum,
                       service=args.service or args.missions is not None,
                       missions=args.missions)
     companion = Companion(options)

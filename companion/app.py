@@ -45,12 +45,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.ardupilot import ArduPilot
+from companion.camera_source import CameraSpec, open_camera
 from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
 from companion.controller import ControllerConfig, ControlOutput
 from companion.dialect import ModeCommand
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
-from companion.inspection_io import InspectionIO, StreamSource
+from companion.inspection_io import InspectionIO
 from companion.metrics import inspection_summary, tracking_metrics
 from companion.mission_flight import FlightEnvelope, FlightPlan, MissionFlight, plan_flight
 from companion.perception import PerceptionConfig, PerceptionPipeline
@@ -73,6 +74,7 @@ from companion.vehicle_link import (
     mode_matches,
 )
 from companion.vision import DEFAULT_LINE_HEIGHT_M
+from companion.vision.camera_info import load_camera_info
 from missions.camera_stream import FrameSender
 from missions.frames import quat_to_euler
 from missions.mission import MissionError
@@ -102,9 +104,15 @@ class Options:
     max_tilt_deg: float = 30.0
     envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
     timeout_s: float = 60.0  # wall seconds for each waiting step before giving up
-    camera_port: int | None = None  # SITL camera stream: enables the inspection protocol
+    camera: CameraSpec | None = None  # a camera: enables the inspection protocol
+    camera_info: Path | None = None  # its calibration (OpenCV / ROS camera_info YAML)
     annotated_port: int | None = None  # annotated frames to the GCS
     line_height_m: float = DEFAULT_LINE_HEIGHT_M
+    # "local": the conductor's height is its z in the autopilot's local frame (our SITL,
+    # whose z = 0 is the ground); "home": above home, where the vehicle took off (an
+    # EKF's local z = 0 is where its baro or GPS altitude started, decimetres off).
+    line_datum: str = "local"
+    camera_first_frame_s: float = 10.0  # wall seconds for a first frame before "Ready"
     protocol: InspectionConfig = field(default_factory=InspectionConfig)
     supervision: Supervision = field(default_factory=Supervision)
     service: bool = False  # mission after mission from one process start
@@ -385,6 +393,10 @@ class Companion(VehicleLink):
             if io is not None and inspection is not None:
                 io.state_text = f"{inspection.state.value} {inspection.phase}"
                 perception = io.take(self.vehicle_time_s) or perception
+                said = io.camera_check(self.vehicle_time_s)
+                if said is not None:
+                    ok = said.endswith("again")
+                    self.say(said, M.MAV_SEVERITY_INFO if ok else M.MAV_SEVERITY_WARNING)
             status = self.vehicle_status()
             state = self.view.state
             pilot.uplink_s = self.clock.one_way_s()
@@ -504,6 +516,8 @@ class Companion(VehicleLink):
         if inspection is not None:
             summary["inspection"] = inspection_summary(inspection, columns, limit)
             summary["inspection"]["frames"] = io.frames if io else 0
+            summary["inspection"]["stale_frames"] = io.stale if io else 0
+            summary["inspection"]["camera_outages"] = io.outages if io else 0
         self.run.summary(summary)
         return summary
 
@@ -583,7 +597,7 @@ class Companion(VehicleLink):
                 raise CompanionError("vehicle armed at companion start: not flown")
             config = self.controller_config()
             plan = self.prepare(config)
-            io = self._inspection_io(plan) if self.opt.camera_port is not None else None
+            io = self._inspection_io(plan) if self.opt.camera is not None else None
             self.say(f"Ready: {len(plan.legs)} legs; waiting for start")
             self.wait_for("the start command", lambda: self.start_requested,
                           timeout_s=FOREVER_S)
@@ -633,7 +647,7 @@ class Companion(VehicleLink):
                                   lambda: self.start_requested, timeout_s=FOREVER_S)
                         self.start_requested = False
                         continue
-                    if io is None and self.opt.camera_port is not None:
+                    if io is None and self.opt.camera is not None:
                         io = self._inspection_io(plan)
                     elif io is not None:
                         io.new_flight(self.run.directory)
@@ -663,17 +677,53 @@ class Companion(VehicleLink):
 
     def _inspection_io(self, plan: FlightPlan) -> InspectionIO:
         origin, home_enu, _ = self.home()
-        source = StreamSource(self.opt.camera_port)
+        spec = self.opt.camera
+        assert spec is not None
+        info = None
+        if self.opt.camera_info is not None:
+            try:
+                info = load_camera_info(self.opt.camera_info)
+            except ValueError as exc:
+                raise CompanionError(f"--camera-info {exc}") from None
+        # The conductor's plane in the local frame: from the camera and the altitude
+        # above it, which is the estimate's height less this.
+        line_z = self.opt.line_height_m + (float(home_enu[2]) if self.opt.line_datum == "home"
+                                           else 0.0)
         annotated = FrameSender(port=self.opt.annotated_port) \
             if self.opt.annotated_port is not None else None
-        pipeline = PerceptionPipeline(PerceptionConfig(line_height_m=self.opt.line_height_m,
-                                                       ground_z_m=plan.ground_z_m))
+        pipeline = PerceptionPipeline(PerceptionConfig(line_height_m=line_z,
+                                                       ground_z_m=plan.ground_z_m,
+                                                       camera_info=info))
         pipeline.warm_up()
-        self.say(f"Camera: UDP {self.opt.camera_port}, line at {self.opt.line_height_m} m")
+        source = open_camera(spec)
         io = InspectionIO(self.conn, self.run.directory, source, pipeline, origin,
-                          self._pose, annotated=annotated, home_z_m=float(home_enu[2]))
+                          self._pose, annotated=annotated, home_z_m=float(home_enu[2]),
+                          vehicle_time_at=self._vehicle_time_at if spec.live_clock else None)
         io.start()
+        try:
+            self.wait(f"a first frame from the camera ({spec.describe()})",
+                      lambda: io.last_frame_s is not None or
+                      (source.status.error is not None and not source.status.open),
+                      timeout_s=self.opt.camera_first_frame_s,
+                      detail=lambda: source.status.error or "nothing received")
+        except CompanionError:
+            io.close()
+            raise
+        if io.last_frame_s is None:
+            io.close()
+            raise CompanionError(f"camera {spec.describe()}: {source.status.error}")
+        calibrated = f", calibration {self.opt.camera_info.name}" if info else ""
+        self.say(f"Camera: {spec.describe()}{calibrated}, line at {line_z:.2f} m "
+                 f"(local z, {self.opt.line_height_m:g} m above {self.opt.line_datum})")
         return io
+
+    def _vehicle_time_at(self, wall_s: float) -> float | None:
+        """Vehicle time at a host monotonic instant (a live camera's stamp)."""
+        for clock in (self.clock, self.telemetry_clock):
+            t = clock.now(wall_s)
+            if t is not None:
+                return t
+        return None
 
     def _pose(self) -> tuple[float, np.ndarray, np.ndarray] | None:
         """The newest estimate (read by the vision thread: references, no copies)."""

@@ -1,10 +1,18 @@
 """The inspection's inputs and outputs on the MAVLink side: camera frames in; detections,
 captures and annotated frames out.
 
-- Frames come from a source with ``poll() -> (image, time_s | None) | None`` (the
-  SITL's UDP stream, or a real camera) and are processed in a worker thread with the
-  vehicle's latest estimate (LOCAL_POSITION_NED + ATTITUDE_QUATERNION), never with a
-  pose from the simulator.
+- Frames come from a ``companion.vision.sources.FrameSource`` (the SITL's UDP stream,
+  a device, a network stream, a video file: ``companion.camera_source``) and are
+  processed in a worker thread with the vehicle's latest estimate (LOCAL_POSITION_NED +
+  ATTITUDE_QUATERNION), never with a pose from the simulator. A frame's time is vehicle
+  time: the stream's own stamp, or a live frame's host clock through the companion's
+  TIMESYNC-fitted clock (``vehicle_time_at``).
+- Stale frames are never acted on: a frame older than ``MAX_FRAME_AGE_S`` of vehicle
+  time when it is processed, or when its result is taken, is dropped and counted, and
+  so is a frame from the future (another clock). ``camera_check`` says "Camera: no
+  frames" once no frame has come for ``NO_FRAMES_S`` (a source that failed to open,
+  stopped, or ended), and "Camera: frames again" when they are back; meanwhile the
+  protocol sees no perception (the line is lost: it holds, searches, then lands).
 - Detections go to the GCS as standard common-dialect messages, which any autopilot
   routes: DEBUG_VECT named ``obj<N>`` with the object's position in the autopilot's local
   NED frame, and a STATUSTEXT ``Detected obj<N>: <on line | off line>``, re-sent at 1 Hz
@@ -35,30 +43,19 @@ from companion.connection import Connection
 from companion.inspection import CaptureRequest, InspectionFlight, Perception
 from companion.perception import FrameResult, PerceptionPipeline
 from companion.vision.overlay import draw_overlay
-from missions.camera_stream import FrameReceiver, FrameSender, encode_frame
+from companion.vision.sources import FrameSource
+from missions.camera_stream import FrameSender, encode_frame
 from missions.frames import GeodeticOrigin, enu_to_ned, quat_enu_flu_to_ned_frd
 
 M = mavlink2
 log = logging.getLogger("companion.vision")
 
 
-class StreamSource:
-    """The SITL's camera stream (UDP, ``missions.camera_stream``) as a frame source."""
-
-    def __init__(self, port: int, host: str = "127.0.0.1") -> None:
-        self.receiver = FrameReceiver(port, host=host)
-
-    def poll(self) -> tuple[np.ndarray, float | None] | None:
-        frame = self.receiver.poll()
-        if frame is None or frame.image is None:
-            return None
-        return frame.image, frame.sim_time_s
-
-    def close(self) -> None:
-        self.receiver.close()
-
-
 PoseFn = Callable[[], "tuple[float, np.ndarray, np.ndarray] | None"]
+ClockFn = Callable[[float], "float | None"]  # host monotonic (s) -> vehicle time (s)
+MAX_FRAME_AGE_S = 0.5  # vehicle time between a frame's exposure and its use, at most
+MAX_FRAME_AHEAD_S = 0.5  # a frame this far ahead of the vehicle's clock is not ours
+NO_FRAMES_S = 1.0  # vehicle time without a frame: "Camera: no frames"
 
 
 @dataclass
@@ -73,15 +70,20 @@ class InspectionIO:
 
     conn: Connection
     run_dir: Path
-    source: StreamSource | None
+    source: FrameSource | None
     pipeline: PerceptionPipeline
     origin: GeodeticOrigin
     pose: PoseFn
     annotated: FrameSender | None = None
     home_z_m: float = 0.0
+    vehicle_time_at: ClockFn | None = None  # for live sources (host-clock stamps)
     state_text: str = ""
     frames: int = 0
     errors: int = 0
+    stale: int = 0  # frames dropped as too old (or from the future)
+    outages: int = 0  # times "Camera: no frames" was said
+    last_frame_s: float | None = None  # vehicle time of the newest frame processed
+    camera_ok: bool = True
     _latest: FrameResult | None = None
     _last_image: np.ndarray | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -95,16 +97,32 @@ class InspectionIO:
             self._thread = threading.Thread(target=self._work, name="vision", daemon=True)
             self._thread.start()
 
+    def _frame_time(self, stamp_s: float | None, now_s: float) -> float | None:
+        """The frame's vehicle time; None for a live stamp the clock cannot map yet."""
+        if self.vehicle_time_at is None:
+            return stamp_s if stamp_s is not None else now_s
+        return self.vehicle_time_at(stamp_s if stamp_s is not None else time.monotonic())
+
+    def fresh(self, frame_s: float, now_s: float) -> bool:
+        return now_s - MAX_FRAME_AGE_S <= frame_s <= now_s + MAX_FRAME_AHEAD_S
+
     def _work(self) -> None:
         while not self._stop.is_set():
-            got = self.source.poll() if self.source else None
+            try:
+                image, stamp = self.source.read(timeout_s=0.02) if self.source \
+                    else (None, None)
+            except Exception:  # a source must never end the vision
+                image, stamp = None, None
             pose = self.pose()
-            if got is None or pose is None:
-                time.sleep(0.002)
+            if image is None or pose is None:
+                if image is None:
+                    time.sleep(0.002)
                 continue
-            image, frame_time = got
             time_s, pos_enu_m, q_wxyz = pose
-            t = frame_time if frame_time is not None else time_s
+            t = self._frame_time(stamp, time_s)
+            if t is None or not self.fresh(t, time_s):
+                self.stale += 1
+                continue
             try:
                 result = self.pipeline.process(image, t, pos_enu_m, q_wxyz)
                 if self.annotated is not None:
@@ -117,15 +135,42 @@ class InspectionIO:
             with self._lock:
                 self._latest, self._last_image = result, image
                 self.frames += 1
+                self.last_frame_s = t
 
     def take(self, time_s: float) -> Perception | None:
-        """The newest perception not yet taken (None if none); announces detections."""
+        """The newest perception not yet taken and not stale (None if none); announces
+        detections."""
         with self._lock:
             result, self._latest = self._latest, None
         if result is None:
             return None
+        if not self.fresh(result.perception.time_s, time_s):
+            self.stale += 1
+            return None
         self._announce(result, time_s)
         return result.perception
+
+    def camera_check(self, time_s: float) -> str | None:
+        """What to say about the camera at vehicle time ``time_s`` (None: nothing new).
+
+        Called by the flight loop; "no frames" once none has come for NO_FRAMES_S (or
+        the source says it failed or ended), "frames again" when one comes.
+        """
+        last = self.last_frame_s
+        status = self.source.status if self.source is not None else None
+        flowing = last is not None and time_s - last <= NO_FRAMES_S
+        if self.camera_ok and not flowing and (last is not None or status is None or
+                                               not status.open or status.error):
+            self.camera_ok = False
+            self.outages += 1
+            why = (status.error if status is not None and status.error else
+                   f"no frame for over {NO_FRAMES_S:.1f} s")
+            name = status.name if status is not None else "no source"
+            return f"Camera: no frames ({name}: {why})"
+        if not self.camera_ok and flowing:
+            self.camera_ok = True
+            return "Camera: frames again"
+        return None
 
     def _announce(self, result: FrameResult, time_s: float) -> None:
         for track in result.objects:

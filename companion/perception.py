@@ -4,11 +4,17 @@ One frame at a time: ``detect`` (image only), the line tracker, the world geomet
 the vehicle's pose at the frame's time (its estimate, from telemetry: never the
 simulator's truth), and the object debouncer. The result carries the protocol's
 ``Perception`` and everything an overlay or a log wants.
+
+A real camera comes with its calibration (``camera_info``, ``companion.vision.
+camera_info``): each frame is undistorted onto the ideal pinhole camera of the same
+intrinsics first, and that camera is the one the geometry uses. A frame of another size
+than the camera model but the same aspect ratio (a stream scaled down) is resized to it
+(the focal length in pixels scales with the width); another aspect ratio is refused.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -29,6 +35,7 @@ from companion.vision import (
     line_geometry,
     object_geometry,
 )
+from companion.vision.camera_info import CameraInfo, Undistorter, ideal_camera
 from missions.camera import CameraModel
 
 
@@ -40,6 +47,7 @@ class PerceptionConfig:
     vision: VisionParams = field(default_factory=VisionParams)
     tracker: TrackerParams = field(default_factory=TrackerParams)
     debounce: DebounceParams = field(default_factory=DebounceParams)
+    camera_info: CameraInfo | None = None  # a real camera: undistort, its intrinsics
 
 
 @dataclass(frozen=True)
@@ -53,7 +61,15 @@ class FrameResult:
 
 class PerceptionPipeline:
     def __init__(self, config: PerceptionConfig | None = None) -> None:
-        self.config = config or PerceptionConfig()
+        config = config or PerceptionConfig()
+        self.undistort: Undistorter | None = None
+        if config.camera_info is not None:
+            cam = config.camera
+            config = replace(config, camera=ideal_camera(
+                config.camera_info, fps=cam.fps, mount_q_wxyz=cam.mount_q_wxyz,
+                mount_offset_m=cam.mount_offset_m))
+            self.undistort = Undistorter(config.camera_info)
+        self.config = config
         self.tracker = LineTracker(self.config.tracker)
         self.debouncer = ObjectDebouncer(self.config.debounce)
 
@@ -80,6 +96,7 @@ class PerceptionPipeline:
     def process(self, image_bgr: np.ndarray, time_s: float, pos_enu_m: np.ndarray,
                 q_wxyz: np.ndarray) -> FrameResult:
         c = self.config
+        image_bgr = self._to_camera(image_bgr)
         det = detect(image_bgr, c.vision, prior=self.tracker.prior)
         track = self.tracker.update(det)
         line = None
@@ -96,3 +113,16 @@ class PerceptionPipeline:
         point = np.array(line.closest_point_enu) if line is not None else None
         perception = Perception(time_s, line is not None, point, fixes)
         return FrameResult(perception, det, track, line, confirmed)
+
+    def _to_camera(self, image: np.ndarray) -> np.ndarray:
+        """The frame as the camera model's image: undistorted, at the model's size."""
+        if self.undistort is not None:
+            image = self.undistort(image)
+        cam = self.config.camera
+        h, w = image.shape[:2]
+        if (w, h) == (cam.width_px, cam.height_px):
+            return image
+        if abs(w * cam.height_px - h * cam.width_px) > 0.01 * w * cam.height_px:
+            raise ValueError(f"frame is {w}x{h}, the camera is {cam.width_px}x"
+                             f"{cam.height_px} (another aspect ratio): give --camera-info")
+        return cv2.resize(image, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)

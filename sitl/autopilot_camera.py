@@ -16,9 +16,11 @@ unchanged against PX4 SIH or ArduCopter SITL.
 - Placement. Horizontally the local frame sits where HOME_POSITION says (its WGS84
   position less its local x, y), so the world's conductors lie under a mission planned
   in WGS84 around ``--origin`` (the world's origin; default PX4's SITL home, as
-  ``python -m sitl --home``). Vertically the world's z = 0 is the local frame's z = 0 (a
-  GPS altitude is metres off; the companion's ``--line-height`` is a height in the local
-  frame too).
+  ``python -m sitl --home``). Vertically home (where the vehicle stood when the
+  autopilot set it) is at the world's ``--home-height`` (default 0: the ground): a GPS
+  or baro altitude, and so the local frame's z = 0, is decimetres off the ground (EKF2
+  starts -0.1..-0.4 m off on PX4 SIH), and the companion's ``--line-datum home`` takes
+  the conductor's height from home too.
 - The camera sees the world from the autopilot's *estimate*: the vision's view agrees
   with the state the companion flies on (the estimate's own error is not in the images).
 - Nothing received is trusted: messages from other systems or components, non-finite or
@@ -83,6 +85,7 @@ class PoseTracker:
     """
 
     world_origin: GeodeticOrigin = DEFAULT_ORIGIN
+    home_height_m: float = 0.0  # the world's z of home
     system_id: int | None = None  # the autopilot's; learned from its first heartbeat
     stats: BridgeStats = field(default_factory=BridgeStats)
     time_s: float | None = None
@@ -159,7 +162,7 @@ class PoseTracker:
         origin = local_origin_from_home(lat, lon, alt, ned_to_enu(local))  # ValueError if bad
         offset = self.world_origin.geodetic_to_enu(origin.lat_deg, origin.lon_deg,
                                                    origin.alt_m)
-        offset[2] = 0.0  # vertically the local frame's z = 0 is the world's (docstring)
+        offset[2] = self.home_height_m - float(ned_to_enu(local)[2])  # home at its height
         self.local_origin_offset_m = offset
         self.last_home_wall_s = now_wall_s
 
@@ -183,12 +186,12 @@ class AutopilotCamera:
 
     def __init__(self, *, connect: str, world: World, camera_host: str = "127.0.0.1",
                  camera_port: int = 5600, fps: float | None = None,
-                 world_origin: GeodeticOrigin = DEFAULT_ORIGIN,
+                 world_origin: GeodeticOrigin = DEFAULT_ORIGIN, home_height_m: float = 0.0,
                  camera: CameraModel | None = None) -> None:
         self.conn = mavutil.mavlink_connection(_url(connect), source_system=1,
                                                source_component=CAMERA_COMPONENT,
                                                dialect="common", autoreconnect=True)
-        self.tracker = PoseTracker(world_origin=world_origin)
+        self.tracker = PoseTracker(world_origin=world_origin, home_height_m=home_height_m)
         self.streamer = FrameStreamer(Renderer(world, camera), host=camera_host,
                                       port=camera_port, fps=fps)
         self.rate_hz = 2.0 * self.streamer.fps  # telemetry asked at twice the frame rate
@@ -283,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="WGS84 position of the world's origin (default "
                         f"{DEFAULT_ORIGIN.lat_deg},{DEFAULT_ORIGIN.lon_deg},"
                         f"{DEFAULT_ORIGIN.alt_m:g}, as python -m sitl --home)")
+    p.add_argument("--home-height", type=float, default=0.0, metavar="M",
+                   help="the world's z of home, where the vehicle takes off (default 0, the "
+                        "ground; a take-off pad's height)")
     return p
 
 
@@ -293,9 +299,12 @@ def main(argv: list[str] | None = None) -> int:
         origin = GeodeticOrigin.parse(args.origin) if args.origin else DEFAULT_ORIGIN
         if not 1 <= args.camera_port <= 65535:
             raise ValueError(f"--camera-port {args.camera_port} is not a UDP port")
+        if not (math.isfinite(args.home_height) and abs(args.home_height) < 1e4):
+            raise ValueError(f"--home-height {args.home_height} is not a height")
         bridge = AutopilotCamera(connect=args.connect, world=world,
                                  camera_host=args.camera_host, camera_port=args.camera_port,
-                                 fps=args.fps, world_origin=origin)
+                                 fps=args.fps, world_origin=origin,
+                                 home_height_m=args.home_height)
     except (WorldError, ValueError, OSError) as exc:
         print(f"autopilot_camera: {exc}", file=sys.stderr)
         return 2

@@ -67,13 +67,17 @@ def test_pose_placed_by_home_and_refusing_what_is_not_the_autopilots() -> None:
     tracker.update(_position(1000, (float("nan"), 2.0, 1.5), system=2), 0.0)
     assert tracker.stats.refused == 3 and tracker.pose() is None
     # The local frame's origin 1.2 m east of the world's, home 0.5 m north of it and
-    # 0.3 m up in the local frame: the world pose is the local one moved 1.2 m east.
+    # 0.3 m up in the local frame (an estimator's altitude offset): the world pose is the
+    # local one moved 1.2 m east and 0.3 m down (home on the ground).
     tracker.update(_home(1.2, (0.0, 0.5, 0.3), system=2), 0.1)
     tracker.update(_attitude(q, 1010, system=2), 0.1)
     assert tracker.update(_position(1020, (1.0, 2.0, 1.5), system=2), 0.1)
     t, pos, q_got = tracker.pose()
     assert t == pytest.approx(1.02)
-    np.testing.assert_allclose(pos, [2.2, 2.0, 1.5], atol=2e-3)  # 1e-7 deg of the wire
+    np.testing.assert_allclose(pos, [2.2, 2.0, 1.2], atol=2e-3)  # 1e-7 deg of the wire
+    tracker.home_height_m = 0.3  # home on a 0.3 m pad
+    tracker.update(_home(1.2, (0.0, 0.5, 0.3), system=2), 0.1)
+    np.testing.assert_allclose(tracker.pose()[1], [2.2, 2.0, 1.5], atol=2e-3)
     assert abs(abs(float(np.dot(q_got, q))) - 1.0) < 1e-6
     # A non-unit quaternion is refused and the last attitude kept.
     bad = _msg(M.MAVLink_attitude_quaternion_message(1030, 2.0, 0, 0, 0, 0, 0, 0), 2)
@@ -101,7 +105,7 @@ def test_bridge_streams_what_the_sitl_camera_streams(start_sitl) -> None:
     bridge = subprocess.Popen(
         [sys.executable, "-m", "sitl.autopilot_camera", "--connect",
          f"tcp:127.0.0.1:{sitl.ports.tcp}", "--world", "scenario2",
-         "--camera-port", str(bridged.port)],
+         "--camera-port", str(bridged.port), "--home-height", "0.3"],  # spawned on the pad
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         frames = _frames(bridged, 20, timeout_s=30.0)

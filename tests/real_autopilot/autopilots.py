@@ -21,6 +21,7 @@ from tests.real_autopilot.netns import NetNamespace
 HOME_LAT_DEG = 47.397742
 HOME_LON_DEG = 8.545594
 HOME_ALT_M = 488.0
+HOME = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
 
 
 def px4_dir() -> Path | None:
@@ -128,7 +129,8 @@ def _px4_command_links(root: Path, bin_dir: Path) -> Path:
 class Px4Sih:
     """PX4 SITL with its SIH simulator and EKF2, one instance inside `netns`."""
 
-    def __init__(self, netns: NetNamespace, workdir: Path, log_name: str = "px4.log") -> None:
+    def __init__(self, netns: NetNamespace, workdir: Path, log_name: str = "px4.log", *,
+                 home: tuple[float, float, float] = HOME) -> None:
         root = px4_dir()
         if root is None:
             raise RuntimeError(px4_unavailable_reason() or "PX4 not found")
@@ -152,9 +154,9 @@ class Px4Sih:
         env.update(
             PX4_SIMULATOR="sihsim",
             PX4_SIM_MODEL="sihsim_quadx",
-            PX4_HOME_LAT=str(HOME_LAT_DEG),
-            PX4_HOME_LON=str(HOME_LON_DEG),
-            PX4_HOME_ALT=str(HOME_ALT_M),
+            PX4_HOME_LAT=repr(home[0]),
+            PX4_HOME_LON=repr(home[1]),
+            PX4_HOME_ALT=repr(home[2]),
         )
         self.bin_dir = _px4_command_links(root, workdir / "bin")
         self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
@@ -228,7 +230,8 @@ class ArduCopterSitl:
 
     def __init__(self, netns: NetNamespace, workdir: Path, *, speedup: float = 5.0,
                  params: dict[str, float] | None = None, instance: int = 0,
-                 log_name: str = "arducopter.log") -> None:
+                 log_name: str = "arducopter.log",
+                 home: tuple[float, float, float] = HOME) -> None:
         binary = ardupilot_binary()
         if binary is None:
             raise RuntimeError(ardupilot_unavailable_reason() or "ArduCopter not found")
@@ -250,7 +253,7 @@ class ArduCopterSitl:
         self.process = netns.popen(
             [str(binary), "--model", "+", "--speedup", f"{speedup:g}", "--wipe",
              "--defaults", ",".join(defaults), "-I", str(n),
-             "--home", f"{HOME_LAT_DEG},{HOME_LON_DEG},{HOME_ALT_M:g},0"],
+             "--home", f"{home[0]!r},{home[1]!r},{home[2]:g},0"],
             cwd=workdir, stdin=subprocess.DEVNULL, stdout=self._log,
             stderr=subprocess.STDOUT, start_new_session=True,
         )

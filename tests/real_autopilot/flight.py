@@ -183,10 +183,16 @@ class AutopilotPeer(MavPeer):
 
 def scenario1_items(*, ardupilot_home: tuple[float, float, float] | None = None,
                     ) -> list[mavlink2.MAVLink_mission_item_int_message]:
-    """Scenario 1 as a GCS uploads it. For ArduPilot, as QGroundControl and MAVProxy do,
-    a home item first (seq 0, frame 0, AMSL): ArduPilot keeps seq 0 as home and would
-    otherwise overwrite the take-off with it."""
-    wire = load_plan(scenario_path("scenario1")).to_wire()
+    """Scenario 1 as a GCS uploads it (``scenario_items``)."""
+    return scenario_items("scenario1", ardupilot_home=ardupilot_home)
+
+
+def scenario_items(name: str, *, ardupilot_home: tuple[float, float, float] | None = None,
+                   ) -> list[mavlink2.MAVLink_mission_item_int_message]:
+    """A bundled scenario's plan as a GCS uploads it. For ArduPilot, as QGroundControl
+    and MAVProxy do, a home item first (seq 0, frame 0, AMSL): ArduPilot keeps seq 0 as
+    home and would otherwise overwrite the take-off with it."""
+    wire = load_plan(scenario_path(name)).to_wire()
     msgs = []
     if ardupilot_home is not None:
         lat, lon, alt = ardupilot_home
@@ -360,6 +366,15 @@ def px4_reference_leg(peer: AutopilotPeer, telemetry: dict[str, np.ndarray], *,
     t_ref = telemetry["time_s"][leg] - telemetry["time_s"][leg][0]
     ref = np.column_stack([telemetry[f"ref_{a}"][leg] for a in "xyz"])
     vref = np.column_stack([telemetry[f"ref_v{a}"][leg] for a in "xyz"])
+    return px4_own_track(peer, t_ref, ref, vref, yaw_rad=yaw_rad, hold_s=hold_s)
+
+
+def px4_own_track(peer: AutopilotPeer, t_ref: np.ndarray, ref: np.ndarray, vref: np.ndarray,
+                  *, yaw_rad: float, hold_s: float = 3.0) -> dict:
+    """PX4's own position controller (OFFBOARD position + velocity setpoints) from the
+    ground: climb to ``ref[0]``, hold ``hold_s``, track ``ref``/``vref`` (ENU, against
+    ``t_ref`` from 0 s), land; the true and estimated RMSE per axis (ENU, mm) while
+    tracking."""
     start = ref[0]
 
     def send(pos_enu: np.ndarray, vel_enu: np.ndarray) -> None:

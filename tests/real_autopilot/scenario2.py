@@ -1,0 +1,264 @@
+"""Scenario 2 (a foreign object on the line) on each real autopilot, with our renderer's
+camera placed by the autopilot's pose (``python -m sitl.autopilot_camera``).
+
+The companion runs with the command line of docs/real-autopilot.md plus ``--camera
+5600``; the camera process has a MAVLink link of its own to the autopilot (PX4: its
+onboard payload link, UDP 14280+N -> 14030+N; ArduCopter: SERIAL2, TCP 5763) and sends
+its frames to UDP 5600, all inside the test's network namespace. Then, in the same run,
+the autopilot's own position controller holds the companion's hover point for as long
+as the companion inspected: the companion must hover within that error.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from missions.plan_file import load_plan
+from missions.scenarios import scenario_path
+from tests.real_autopilot.autopilots import (
+    HOME_ALT_M,
+    ArduCopterSitl,
+    MavProxyRouter,
+    Px4Sih,
+)
+from tests.real_autopilot.flight import (
+    REPO,
+    AutopilotPeer,
+    FlightResult,
+    _ned_yaw,
+    companion_argv,
+    fly_scenario1,
+    px4_own_track,
+    scenario_items,
+    wait_until,
+)
+from tests.real_autopilot.netns import NetNamespace
+from tests.real_autopilot.scenarios import (
+    ARDUPILOT_SPEEDUP,
+    ROUTER_COMPANION_PORT,
+    Outcome,
+    _connect_tcp,
+)
+
+M = mavlink2
+CAMERA_PORT = 5600  # the companion's --camera (inside the namespace)
+INSPECT_PHASE = "inspect_object"
+
+
+def _scenario2_home() -> tuple[float, float, float]:
+    """Where the autopilot starts: the plan's home (the take-off pad's place, so that the
+    climb is over the line as in our SITL), on the ground (the world's z = 0: no pad
+    under a real vehicle)."""
+    lat, lon, _ = load_plan(scenario_path("scenario2")).planned_home
+    return lat, lon, HOME_ALT_M
+
+
+SCENARIO2_HOME = _scenario2_home()
+
+
+class CameraProcess:
+    """``python -m sitl.autopilot_camera`` inside the namespace, its output in a file."""
+
+    def __init__(self, netns: NetNamespace, workdir: Path, *, connect: str,
+                 world: str = "scenario2") -> None:
+        workdir.mkdir(parents=True, exist_ok=True)
+        self.log_path = workdir / "camera.log"
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
+        self.argv = [sys.executable, "-m", "sitl.autopilot_camera", "--connect", connect,
+                     "--world", world, "--camera-port", str(CAMERA_PORT)]
+        self.process = netns.popen(self.argv, cwd=REPO, stdin=subprocess.DEVNULL,
+                                   stdout=self._log, stderr=subprocess.STDOUT)
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout=10)
+        self._log.close()
+
+
+def hover_figures(result: FlightResult) -> dict:
+    """The companion's hold at the hover point (INSPECT): the RMSE per axis (ENU, mm) of
+    its estimate against its own reference and of the truth against the same point."""
+    cols = result.telemetry
+    if not cols or "phase" not in cols:
+        return {}
+    rows = cols["phase"] == INSPECT_PHASE
+    if not rows.any():
+        return {"inspect_rows": 0}
+    t = cols["time_s"][rows]
+    est = np.column_stack([cols[f"pos_{a}"][rows] for a in "xyz"])
+    err = np.column_stack([cols[f"err_{a}"][rows] for a in "xyz"])
+    point = est - err  # the reference the law held, as the estimate sees it
+    true = result.truth.pos_at(t)
+    return {
+        "inspect_rows": int(rows.sum()),
+        "inspect_s": float(t[-1] - t[0]),
+        "hover_point_enu_m": point.mean(0).tolist(),
+        "hover_est_rmse_mm": (1e3 * np.sqrt((err ** 2).mean(0))).tolist(),
+        "hover_true_rmse_mm": (1e3 * np.sqrt(((true - point) ** 2).mean(0))).tolist(),
+    }
+
+
+def _inspection(result: FlightResult) -> dict:
+    return result.summary.get("inspection", {}) if result.summary else {}
+
+
+def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
+                  companion_timeout_s: float = 150.0) -> Outcome:
+    """Scenario 2 by the companion on PX4 SIH with the camera, then (if PX4 landed
+    upright and disarmed) PX4's own position controller holding the hover point."""
+    px4 = Px4Sih(netns, workdir / "px4", home=SCENARIO2_HOME)
+    camera = None
+    try:
+        peer = netns.run_inside(lambda: AutopilotPeer.udp_listen(px4.ports.gcs_remote))
+        with peer:
+            peer.wait_autopilot(timeout_s=60)
+            # PX4's onboard payload link (px4-rc.mavlink): 14280+N -> 14030+N.
+            camera = CameraProcess(netns, workdir,
+                                   connect=f"udpin:127.0.0.1:{14030 + px4.instance}")
+            if not px4.wait_log("Ready for takeoff", 60):
+                raise AssertionError("PX4 never ready:\n" + px4.log_text()[-2000:])
+            assert peer.interval(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 50.0) == 0
+            assert peer.upload(scenario_items("scenario2")) == M.MAV_MISSION_ACCEPTED
+            peer.cmd(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+            argv = companion_argv(f"udpin://127.0.0.1:{px4.ports.offboard_remote}", workdir,
+                                  "s2", "--camera", str(CAMERA_PORT), "--line-datum", "home",
+                                  "--timeout", "60")
+            result = fly_scenario1(netns, peer, argv, autopilot="PX4", runs=workdir,
+                                   run_id="s2", timeout_s=companion_timeout_s)
+            figures = {"companion": result.figures, "hover": hover_figures(result),
+                       "camera": camera.output()[-400:]}
+            deadline = time.monotonic() + 20
+            while peer.armed() and time.monotonic() < deadline:
+                time.sleep(0.2)
+            upright = peer.truth("PX4").tilt_deg[-1] < 10
+            hover = figures["hover"]
+            if own_hold and not peer.armed() and upright and hover.get("inspect_rows"):
+                point = np.array(hover["hover_point_enu_m"])
+                duration_s = max(hover["inspect_s"], 2.0)
+                yaw = float(np.median(result.telemetry["sp_yaw"][
+                    result.telemetry["phase"] == INSPECT_PHASE]))
+                figures["px4_own_hold"] = px4_own_track(
+                    peer, np.array([0.0, duration_s]), np.array([point, point]),
+                    np.zeros((2, 3)), yaw_rad=yaw)
+            (workdir / "figures.json").write_text(json.dumps(figures, indent=2))
+            return Outcome(result, peer.armed(), figures)
+    finally:
+        if camera is not None:
+            camera.stop()
+        px4.stop()
+
+
+# --- ArduCopter -------------------------------------------------------------------------
+
+ARDUPILOT_GUIDED = 4
+_POS_MASK = 0b110111111000  # position only
+
+
+def ardupilot_own_hold(peer: AutopilotPeer, point_enu: np.ndarray, *, yaw_rad: float,
+                       duration_s: float) -> dict:
+    """ArduCopter's own position controller (GUIDED, NAV_TAKEOFF, then position targets)
+    holding ``point_enu`` for ``duration_s`` of vehicle time after settling; RMSE per axis
+    (ENU, mm) of the estimate and of the truth against the point."""
+    assert peer.cmd(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    ARDUPILOT_GUIDED) == M.MAV_RESULT_ACCEPTED
+    wait_until("ArduCopter to arm", lambda: peer.cmd(
+        M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED or peer.armed(), 20.0,
+        poll_s=1.0)
+    lpn = peer.latest("LOCAL_POSITION_NED")
+    ground_z = -lpn.z
+    assert peer.cmd(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0,
+                    float(point_enu[2] - ground_z)) == M.MAV_RESULT_ACCEPTED
+
+    def send() -> None:
+        peer.send(M.MAVLink_set_position_target_local_ned_message(
+            int(peer.vehicle_time_s() * 1e3) & 0xFFFFFFFF, *peer.target,
+            M.MAV_FRAME_LOCAL_NED, _POS_MASK, float(point_enu[1]), float(point_enu[0]),
+            float(-point_enu[2]), 0, 0, 0, 0, 0, 0, _ned_yaw(yaw_rad), 0))
+
+    def stream(seconds: float) -> tuple[float, float]:
+        t0 = peer.vehicle_time_s()
+        while (now := peer.vehicle_time_s()) - t0 < seconds:
+            send()
+            time.sleep(0.05)
+        return t0, now
+
+    stream(8.0)  # take-off, then to the point and settle (vehicle time)
+    a, b = stream(duration_s)
+    assert peer.cmd(M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED
+    truth = peer.truth("ArduPilot").window(a, b)
+    est = np.array([(e.msg.y, e.msg.x, -e.msg.z) for e in list(peer.log)
+                    if e.msg.get_type() == "LOCAL_POSITION_NED" and peer.from_autopilot(e.msg)
+                    and a <= e.msg.time_boot_ms * 1e-3 <= b])
+    return {
+        "hold_true_rmse_mm": (1e3 * np.sqrt(((truth.pos_enu_m - point_enu) ** 2).mean(0))
+                              ).tolist(),
+        "hold_est_rmse_mm": (1e3 * np.sqrt(((est - point_enu) ** 2).mean(0))).tolist(),
+        "samples": len(truth.time_s),
+    }
+
+
+def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
+                        companion_timeout_s: float = 120.0) -> Outcome:
+    """Scenario 2 by the companion through MAVProxy (acceleration targets, the kind that
+    flies Scenario 1), the camera on SERIAL2, the GCS peer on SERIAL1; then ArduCopter's
+    own position controller holding the hover point."""
+    sitl = ArduCopterSitl(netns, workdir / "ardupilot", speedup=ARDUPILOT_SPEEDUP,
+                          home=SCENARIO2_HOME)
+    router = camera = None
+    try:
+        time.sleep(0.5)  # SERIAL0 listening
+        router = MavProxyRouter(netns, workdir / "mavproxy",
+                                master=f"tcp:127.0.0.1:{sitl.ports.serial0}",
+                                outs=[f"udp:127.0.0.1:{ROUTER_COMPANION_PORT}"],
+                                python=sys.executable)
+        peer = _connect_tcp(netns, sitl.ports.serial1)
+        with peer:
+            peer.wait_autopilot(timeout_s=30)
+            camera = CameraProcess(netns, workdir, connect=f"tcp:127.0.0.1:{sitl.ports.serial2}")
+            peer.set_param("GUID_OPTIONS", 0.0)
+            for msg_id in (M.MAVLINK_MSG_ID_SIM_STATE, M.MAVLINK_MSG_ID_ATTITUDE,
+                           M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+                assert peer.interval(msg_id, 50.0) == M.MAV_RESULT_ACCEPTED
+            assert peer.upload(scenario_items("scenario2", ardupilot_home=SCENARIO2_HOME)) == \
+                M.MAV_MISSION_ACCEPTED
+            argv = companion_argv(f"udpin://127.0.0.1:{ROUTER_COMPANION_PORT}", workdir, "s2",
+                                  "--camera", str(CAMERA_PORT), "--line-datum", "home",
+                                  "--timeout", "60")
+            result = fly_scenario1(netns, peer, argv, autopilot="ArduPilot", runs=workdir,
+                                   run_id="s2", timeout_s=companion_timeout_s,
+                                   before_truth=lambda: peer.cmd(
+                                       M.MAV_CMD_REQUEST_MESSAGE,
+                                       M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
+            figures = {"companion": result.figures, "hover": hover_figures(result),
+                       "camera": camera.output()[-400:]}
+            hover = figures["hover"]
+            armed = peer.armed()
+            if own_hold and not armed and hover.get("inspect_rows"):
+                yaw = float(np.median(result.telemetry["sp_yaw"][
+                    result.telemetry["phase"] == INSPECT_PHASE]))
+                figures["ardupilot_own_hold"] = ardupilot_own_hold(
+                    peer, np.array(hover["hover_point_enu_m"]), yaw_rad=yaw,
+                    duration_s=max(hover["inspect_s"], 2.0))
+            (workdir / "figures.json").write_text(json.dumps(figures, indent=2))
+            return Outcome(result, armed, figures)
+    finally:
+        if camera is not None:
+            camera.stop()
+        if router is not None:
+            router.stop()
+        sitl.stop()

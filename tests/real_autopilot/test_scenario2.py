@@ -1,0 +1,65 @@
+"""Scenario 2 on the real PX4 SIH and ArduCopter SITL, with our renderer's camera placed
+by the autopilot's pose (``tests.real_autopilot.scenario2``).
+
+The companion, from the command line of docs/real-autopilot.md with ``--camera 5600``,
+must detect the object on the line, hover over it within the error of the autopilot's
+own position controller holding the same point on the same estimate (measured in the
+same run), take the four captures, resume, land and exit 0.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.real_autopilot.autopilots import (
+    ardupilot_unavailable_reason,
+    px4_unavailable_reason,
+)
+from tests.real_autopilot.flight import FlightResult, check_safe_and_complete
+from tests.real_autopilot.scenario2 import ardupilot_scenario2, px4_scenario2
+
+pytestmark = pytest.mark.integration
+SPEED_SLACK_M_S = 0.1  # PX4 SIH: EKF2's velocity error (test_px4_sih.py)
+
+
+def _check_inspection(result: FlightResult, figures: dict) -> None:
+    context = json.dumps(figures)
+    inspection = result.summary.get("inspection", {})
+    approaches = [s for s in inspection.get("states", []) if s.endswith(": APPROACH")]
+    assert len(approaches) == 1, context  # the object detected once, on the line
+    assert len(inspection["captures"]) == 4, context
+    assert "State: RESUME past the object" in inspection["states"], context
+    assert figures["hover"].get("inspect_rows", 0) > 0, context
+
+
+def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
+    reason = px4_unavailable_reason()
+    if reason:
+        pytest.skip(reason)
+    outcome = px4_scenario2(netns, tmp_path)
+    print(json.dumps(outcome.figures))
+    check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end,
+                            speed_slack_m_s=SPEED_SLACK_M_S)
+    _check_inspection(outcome.result, outcome.figures)
+    own, ours = outcome.figures["px4_own_hold"], outcome.figures["hover"]
+    for i, axis in enumerate("xy"):
+        assert ours["hover_true_rmse_mm"][i] <= own["leg_true_rmse_mm"][i], \
+            (axis, outcome.figures)
+        assert ours["hover_est_rmse_mm"][i] <= own["leg_est_rmse_mm"][i], \
+            (axis, outcome.figures)
+
+
+def test_ardupilot_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
+    reason = ardupilot_unavailable_reason()
+    if reason:
+        pytest.skip(reason)
+    outcome = ardupilot_scenario2(netns, tmp_path)
+    print(json.dumps(outcome.figures))
+    check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end)
+    _check_inspection(outcome.result, outcome.figures)
+    own, ours = outcome.figures["ardupilot_own_hold"], outcome.figures["hover"]
+    for i, axis in enumerate("xyz"):
+        assert ours["hover_est_rmse_mm"][i] <= own["hold_est_rmse_mm"][i], \
+            (axis, outcome.figures)
