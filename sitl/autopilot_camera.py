@@ -19,8 +19,9 @@ unchanged against PX4 SIH or ArduCopter SITL.
   ``python -m sitl --home``). Vertically home (where the vehicle stood when the
   autopilot set it) is at the world's ``--home-height`` (default 0: the ground): a GPS
   or baro altitude, and so the local frame's z = 0, is decimetres off the ground (EKF2
-  starts -0.1..-0.4 m off on PX4 SIH), and the companion's ``--line-datum home`` takes
-  the conductor's height from home too.
+  starts -0.1..-0.5 m off on PX4 SIH), and the companion's ``--line-datum home`` takes
+  the conductor's height from home too. Home's z is taken while disarmed only: PX4
+  SIH's HOME_POSITION moves its z (and altitude) by up to a metre in flight.
 - The camera sees the world from the autopilot's *estimate*: the vision's view agrees
   with the state the companion flies on (the estimate's own error is not in the images).
 - Nothing received is trusted: messages from other systems or components, non-finite or
@@ -87,6 +88,7 @@ class PoseTracker:
     world_origin: GeodeticOrigin = DEFAULT_ORIGIN
     home_height_m: float = 0.0  # the world's z of home
     system_id: int | None = None  # the autopilot's; learned from its first heartbeat
+    armed: bool = False  # the autopilot's heartbeat says so
     stats: BridgeStats = field(default_factory=BridgeStats)
     time_s: float | None = None
     pos_local_enu_m: np.ndarray | None = None
@@ -107,6 +109,8 @@ class PoseTracker:
                 msg.autopilot != M.MAV_AUTOPILOT_INVALID:  # type: ignore[attr-defined]
             if self.system_id is None:
                 self.system_id = src[0]
+            if src[0] == self.system_id:
+                self.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)  # type: ignore[attr-defined]
             return False
         if self.system_id is None or src != (self.system_id, M.MAV_COMP_ID_AUTOPILOT1):
             if kind in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ATTITUDE",
@@ -162,7 +166,10 @@ class PoseTracker:
         origin = local_origin_from_home(lat, lon, alt, ned_to_enu(local))  # ValueError if bad
         offset = self.world_origin.geodetic_to_enu(origin.lat_deg, origin.lon_deg,
                                                    origin.alt_m)
-        offset[2] = self.home_height_m - float(ned_to_enu(local)[2])  # home at its height
+        if self.armed and self.local_origin_offset_m is not None:
+            offset[2] = self.local_origin_offset_m[2]  # home's z moves in flight: kept
+        else:
+            offset[2] = self.home_height_m - float(ned_to_enu(local)[2])  # home at its height
         self.local_origin_offset_m = offset
         self.last_home_wall_s = now_wall_s
 

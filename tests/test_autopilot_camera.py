@@ -31,9 +31,10 @@ def _msg(msg: mavlink2.MAVLink_message, system: int = 1, component: int = 1):
     return M.MAVLink(None).parse_buffer(msg.pack(mav))[0]
 
 
-def _heartbeat(system: int = 1):
-    return _msg(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0,
-                                            M.MAV_STATE_STANDBY, 3), system)
+def _heartbeat(system: int = 1, armed: bool = False):
+    base = M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    return _msg(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
+                                            0, M.MAV_STATE_STANDBY, 3), system)
 
 
 def _home(east_of_origin_m: float, local_enu: tuple[float, float, float], system: int = 1):
@@ -77,6 +78,10 @@ def test_pose_placed_by_home_and_refusing_what_is_not_the_autopilots() -> None:
     np.testing.assert_allclose(pos, [2.2, 2.0, 1.2], atol=2e-3)  # 1e-7 deg of the wire
     tracker.home_height_m = 0.3  # home on a 0.3 m pad
     tracker.update(_home(1.2, (0.0, 0.5, 0.3), system=2), 0.1)
+    np.testing.assert_allclose(tracker.pose()[1], [2.2, 2.0, 1.5], atol=2e-3)
+    # Armed, home's z moves (PX4 SIH moves it by up to a metre in flight): kept.
+    tracker.update(_heartbeat(system=2, armed=True), 0.2)
+    tracker.update(_home(1.2, (0.0, 0.5, 1.1), system=2), 0.2)
     np.testing.assert_allclose(tracker.pose()[1], [2.2, 2.0, 1.5], atol=2e-3)
     assert abs(abs(float(np.dot(q_got, q))) - 1.0) < 1e-6
     # A non-unit quaternion is refused and the last attitude kept.

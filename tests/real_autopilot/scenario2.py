@@ -12,6 +12,7 @@ as the companion inspected: the companion must hover within that error.
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import time
@@ -145,6 +146,12 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
             deadline = time.monotonic() + 20
             while peer.armed() and time.monotonic() < deadline:
                 time.sleep(0.2)
+            armed_at_end = peer.armed()
+            if armed_at_end:  # held (AUTO.LOITER): PX4 lands it, for its own hold below
+                peer.cmd(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+                deadline = time.monotonic() + 40
+                while peer.armed() and time.monotonic() < deadline:
+                    time.sleep(0.2)
             upright = peer.truth("PX4").tilt_deg[-1] < 10
             hover = figures["hover"]
             if own_hold and not peer.armed() and upright and hover.get("inspect_rows"):
@@ -156,7 +163,7 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
                     peer, np.array([0.0, duration_s]), np.array([point, point]),
                     np.zeros((2, 3)), yaw_rad=yaw)
             (workdir / "figures.json").write_text(json.dumps(figures, indent=2))
-            return Outcome(result, peer.armed(), figures)
+            return Outcome(result, armed_at_end, figures)
     finally:
         if camera is not None:
             camera.stop()
