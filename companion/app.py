@@ -700,12 +700,12 @@ class Companion(VehicleLink):
                           self._pose, annotated=annotated, home_z_m=float(home_enu[2]),
                           vehicle_time_at=self._vehicle_time_at if spec.live_clock else None)
         io.start()
-        try:
-            self.wait(f"a first frame from the camera ({spec.describe()})",
-                      lambda: io.last_frame_s is not None or
-                      (source.status.error is not None and not source.status.open),
-                      timeout_s=self.opt.camera_first_frame_s,
-                      detail=lambda: source.status.error or "nothing received")
+        try:  # (the warm-up did not read the link: no silence check on the backlog)
+            self.wait_for(f"a first frame from the camera ({spec.describe()})",
+                          lambda: io.last_frame_s is not None or
+                          (source.status.error is not None and not source.status.open),
+                          timeout_s=self.opt.camera_first_frame_s,
+                          detail=lambda: source.status.error or "nothing received")
         except CompanionError:
             io.close()
             raise

@@ -23,10 +23,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
+from tests.mavlink_peer import _text
 from tests.real_autopilot.autopilots import (
     HOME_ALT_M,
     ArduCopterSitl,
-    MavProxyRouter,
     Px4Sih,
 )
 from tests.real_autopilot.flight import (
@@ -41,14 +41,16 @@ from tests.real_autopilot.flight import (
     wait_until,
 )
 from tests.real_autopilot.netns import NetNamespace
-from tests.real_autopilot.scenarios import (
-    ARDUPILOT_SPEEDUP,
-    ROUTER_COMPANION_PORT,
-    Outcome,
-    _connect_tcp,
-)
+from tests.real_autopilot.scenarios import Outcome, _connect_tcp
 
 M = mavlink2
+# At ArduCopter's --speedup 5 the camera's 30 fps of vehicle time are 150 rendered,
+# encoded, decoded and searched frames a wall second on top of the autopilot, MAVProxy
+# and the law: on 2 shared cores the companion's loop then starved (a 2.3 s gap in the
+# states it flew on: held). At 1.5, with 15 fps and no router, 23 frames a wall second
+# (at 2 a loaded machine still starved it: 0.82 s).
+ARDUPILOT_CAMERA_SPEEDUP = 1.5
+ARDUPILOT_CAMERA_FPS = 15.0
 CAMERA_PORT = 5600  # the companion's --camera (inside the namespace)
 INSPECT_PHASE = "inspect_object"
 
@@ -68,12 +70,14 @@ class CameraProcess:
     """``python -m sitl.autopilot_camera`` inside the namespace, its output in a file."""
 
     def __init__(self, netns: NetNamespace, workdir: Path, *, connect: str,
-                 world: str = "scenario2") -> None:
+                 world: str = "scenario2", fps: float | None = None) -> None:
         workdir.mkdir(parents=True, exist_ok=True)
         self.log_path = workdir / "camera.log"
         self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
         self.argv = [sys.executable, "-m", "sitl.autopilot_camera", "--connect", connect,
                      "--world", world, "--camera-port", str(CAMERA_PORT)]
+        if fps is not None:
+            self.argv += ["--fps", f"{fps:g}"]
         self.process = netns.popen(self.argv, cwd=REPO, stdin=subprocess.DEVNULL,
                                    stdout=self._log, stderr=subprocess.STDOUT)
 
@@ -181,14 +185,19 @@ def ardupilot_own_hold(peer: AutopilotPeer, point_enu: np.ndarray, *, yaw_rad: f
     """ArduCopter's own position controller (GUIDED, NAV_TAKEOFF, then position targets)
     holding ``point_enu`` for ``duration_s`` of vehicle time after settling; RMSE per axis
     (ENU, mm) of the estimate and of the truth against the point."""
+    since = peer.mark()
     assert peer.cmd(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                     ARDUPILOT_GUIDED) == M.MAV_RESULT_ACCEPTED
     wait_until("ArduCopter to arm", lambda: peer.cmd(
         M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED or peer.armed(), 20.0,
         poll_s=1.0)
+    armed_s = peer.vehicle_time_s()
+    # ArduCopter holds the motors ARMING_DELAY_SEC (2 s) + MOT_SPOOL_TIME (0.5 s) after
+    # arming; a take-off sent before is accepted and not flown (then it disarms).
+    wait_until("the motors live", lambda: peer.vehicle_time_s() > armed_s + 3.0, 20.0)
     lpn = peer.latest("LOCAL_POSITION_NED")
     ground_z = -lpn.z
-    assert peer.cmd(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0,
+    assert peer.cmd(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0,
                     float(point_enu[2] - ground_z)) == M.MAV_RESULT_ACCEPTED
 
     def send() -> None:
@@ -204,7 +213,22 @@ def ardupilot_own_hold(peer: AutopilotPeer, point_enu: np.ndarray, *, yaw_rad: f
             time.sleep(0.05)
         return t0, now
 
-    stream(8.0)  # take-off, then to the point and settle (vehicle time)
+    def near() -> bool:
+        m = peer.latest("LOCAL_POSITION_NED")
+        return m is not None and float(np.linalg.norm(
+            np.array([m.y, m.x, -m.z]) - point_enu)) < 0.05
+
+    def texts() -> str:
+        return "; ".join(_text(e.msg.text) for e in list(peer.log)[since:]
+                         if e.msg.get_type() == "STATUSTEXT")
+
+    t0 = peer.vehicle_time_s()
+    while not near():  # take-off, then to the point (vehicle time)
+        if peer.vehicle_time_s() - t0 > 20.0:
+            raise AssertionError(f"ArduCopter's own controller never reached {point_enu}: "
+                                 f"{peer.latest('LOCAL_POSITION_NED')}; {texts()}")
+        stream(0.2)
+    stream(3.0)  # settle
     a, b = stream(duration_s)
     assert peer.cmd(M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED
     truth = peer.truth("ArduPilot").window(a, b)
@@ -221,29 +245,26 @@ def ardupilot_own_hold(peer: AutopilotPeer, point_enu: np.ndarray, *, yaw_rad: f
 
 def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
                         companion_timeout_s: float = 120.0) -> Outcome:
-    """Scenario 2 by the companion through MAVProxy (acceleration targets, the kind that
-    flies Scenario 1), the camera on SERIAL2, the GCS peer on SERIAL1; then ArduCopter's
-    own position controller holding the hover point."""
-    sitl = ArduCopterSitl(netns, workdir / "ardupilot", speedup=ARDUPILOT_SPEEDUP,
+    """Scenario 2 by the companion on a port of its own (SERIAL2, TCP 5763) with
+    acceleration targets (GUID_OPTIONS 0, the kind that flies Scenario 1), the camera on
+    SERIAL1, the GCS peer on SERIAL0; then ArduCopter's own position controller holding
+    the hover point."""
+    sitl = ArduCopterSitl(netns, workdir / "ardupilot", speedup=ARDUPILOT_CAMERA_SPEEDUP,
                           home=SCENARIO2_HOME)
-    router = camera = None
+    camera = None
     try:
-        time.sleep(0.5)  # SERIAL0 listening
-        router = MavProxyRouter(netns, workdir / "mavproxy",
-                                master=f"tcp:127.0.0.1:{sitl.ports.serial0}",
-                                outs=[f"udp:127.0.0.1:{ROUTER_COMPANION_PORT}"],
-                                python=sys.executable)
-        peer = _connect_tcp(netns, sitl.ports.serial1)
+        peer = _connect_tcp(netns, sitl.ports.serial0)
         with peer:
             peer.wait_autopilot(timeout_s=30)
-            camera = CameraProcess(netns, workdir, connect=f"tcp:127.0.0.1:{sitl.ports.serial2}")
+            camera = CameraProcess(netns, workdir, connect=f"tcp:127.0.0.1:{sitl.ports.serial1}",
+                                   fps=ARDUPILOT_CAMERA_FPS)
             peer.set_param("GUID_OPTIONS", 0.0)
             for msg_id in (M.MAVLINK_MSG_ID_SIM_STATE, M.MAVLINK_MSG_ID_ATTITUDE,
                            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
                 assert peer.interval(msg_id, 50.0) == M.MAV_RESULT_ACCEPTED
             assert peer.upload(scenario_items("scenario2", ardupilot_home=SCENARIO2_HOME)) == \
                 M.MAV_MISSION_ACCEPTED
-            argv = companion_argv(f"udpin://127.0.0.1:{ROUTER_COMPANION_PORT}", workdir, "s2",
+            argv = companion_argv(f"tcp://127.0.0.1:{sitl.ports.serial2}", workdir, "s2",
                                   "--camera", str(CAMERA_PORT), "--line-datum", "home",
                                   "--timeout", "60")
             result = fly_scenario1(netns, peer, argv, autopilot="ArduPilot", runs=workdir,
@@ -266,6 +287,4 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
     finally:
         if camera is not None:
             camera.stop()
-        if router is not None:
-            router.stop()
         sitl.stop()
