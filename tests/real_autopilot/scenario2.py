@@ -53,6 +53,7 @@ ARDUPILOT_CAMERA_SPEEDUP = 1.5
 ARDUPILOT_CAMERA_FPS = 15.0
 CAMERA_PORT = 5600  # the companion's --camera (inside the namespace)
 INSPECT_PHASE = "inspect_object"
+OWN_HOLD_S = 8.0  # vehicle time the autopilot's own controller holds the hover point
 
 
 def _scenario2_home() -> tuple[float, float, float]:
@@ -160,7 +161,7 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
             hover = figures["hover"]
             if own_hold and not peer.armed() and upright and hover.get("inspect_rows"):
                 point = np.array(hover["hover_point_enu_m"])
-                duration_s = max(hover["inspect_s"], 2.0)
+                duration_s = min(max(hover["inspect_s"], 2.0), OWN_HOLD_S)
                 yaw = float(np.median(result.telemetry["sp_yaw"][
                     result.telemetry["phase"] == INSPECT_PHASE]))
                 figures["px4_own_hold"] = px4_own_track(
@@ -222,8 +223,12 @@ def ardupilot_own_hold(peer: AutopilotPeer, point_enu: np.ndarray, *, yaw_rad: f
         return "; ".join(_text(e.msg.text) for e in list(peer.log)[since:]
                          if e.msg.get_type() == "STATUSTEXT")
 
+    # Its take-off first (a position target while landed ends it on the ground, and it
+    # disarms), the targets once airborne, as the companion does.
+    wait_until("ArduCopter's take-off", lambda: -peer.latest("LOCAL_POSITION_NED").z -
+               ground_z > 0.8 * (point_enu[2] - ground_z), 30.0)
     t0 = peer.vehicle_time_s()
-    while not near():  # take-off, then to the point (vehicle time)
+    while not near():  # to the point (vehicle time)
         if peer.vehicle_time_s() - t0 > 20.0:
             raise AssertionError(f"ArduCopter's own controller never reached {point_enu}: "
                                  f"{peer.latest('LOCAL_POSITION_NED')}; {texts()}")
@@ -281,7 +286,7 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
                     result.telemetry["phase"] == INSPECT_PHASE]))
                 figures["ardupilot_own_hold"] = ardupilot_own_hold(
                     peer, np.array(hover["hover_point_enu_m"]), yaw_rad=yaw,
-                    duration_s=max(hover["inspect_s"], 2.0))
+                    duration_s=min(max(hover["inspect_s"], 2.0), OWN_HOLD_S))
             (workdir / "figures.json").write_text(json.dumps(figures, indent=2))
             return Outcome(result, armed, figures)
     finally:
