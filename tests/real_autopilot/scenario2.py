@@ -21,9 +21,11 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.vehicle_state import VehicleState
+from missions.frames import DEFAULT_ORIGIN
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
-from tests.mavlink_peer import _text
+from tests.mavlink_peer import Received, _text
 from tests.real_autopilot.autopilots import (
     HOME_ALT_M,
     ArduCopterSitl,
@@ -57,14 +59,52 @@ OWN_HOLD_S = 8.0  # vehicle time the autopilot's own controller holds the hover 
 
 
 def _scenario2_home() -> tuple[float, float, float]:
-    """Where the autopilot starts: the plan's home (the take-off pad's place, so that the
-    climb is over the line as in our SITL), on the ground (the world's z = 0: no pad
-    under a real vehicle)."""
+    """Where the autopilot starts: the plan's home, the take-off pad (0.3 m high in the
+    world, where our SITL spawns), so that the climb is over the line and the inspection
+    0.9 m above it, as in our SITL and the paper. The autopilot's own ground is flat: the
+    pad is the world's (``--home-height``) and the companion's (``--line-height``)."""
     lat, lon, _ = load_plan(scenario_path("scenario2")).planned_home
     return lat, lon, HOME_ALT_M
 
 
 SCENARIO2_HOME = _scenario2_home()
+PAD_HEIGHT_M = 0.3  # the take-off pad of the bundled worlds (docs/scenarios.md)
+LINE_ABOVE_HOME_M = 0.6 - PAD_HEIGHT_M  # the conductor at 0.6 m: 0.3 m above the pad
+
+
+def gcs_figures(received: list[Received], *, system_id: int, period_s: float = 0.2) -> dict:
+    """What the ground station's vehicle model (``gcs.vehicle_state.VehicleState``, what
+    ``python -m gcs`` draws) made of the traffic on PX4's GCS link, in arrival order and
+    at arrival time, looked at every ``period_s``: link, mode, armed, landed state, the
+    companion's phase (its STATUSTEXT, routed by PX4), detections, captures."""
+    state = VehicleState(DEFAULT_ORIGIN, system_id=system_id)
+    views = []
+    next_s = None
+    for entry in received:
+        state.handle(entry.msg, wall_s=entry.wall_s)
+        if next_s is None:
+            next_s = entry.wall_s
+        while entry.wall_s >= next_s:
+            views.append(state.snapshot(now_wall_s=next_s))
+            next_s += period_s
+    seen = [v for v in views if v.last_heartbeat_wall_s is not None]
+    if not seen:
+        return {"views": len(views), "connected": 0, "after_first_heartbeat": 0}
+    first = views.index(seen[0])
+    last = views[-1]
+    return {
+        "views": len(views),
+        "connected": sum(v.connected for v in views[first:]),
+        "after_first_heartbeat": len(views) - first,
+        "modes": sorted({v.mode for v in seen}),
+        "armed_seen": any(v.armed for v in seen),
+        "landed_states": sorted({v.landed_state for v in seen if v.landed_state is not None}),
+        "phases": list(dict.fromkeys(v.companion_phase for v in seen if v.companion_phase)),
+        "final": {"mode": last.mode, "armed": last.armed, "landed_state": last.landed_state,
+                  "phase": last.companion_phase},
+        "detections": len(last.detections),
+        "captures": len(last.captures),
+    }
 
 
 class CameraProcess:
@@ -76,7 +116,8 @@ class CameraProcess:
         self.log_path = workdir / "camera.log"
         self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
         self.argv = [sys.executable, "-m", "sitl.autopilot_camera", "--connect", connect,
-                     "--world", world, "--camera-port", str(CAMERA_PORT)]
+                     "--world", world, "--camera-port", str(CAMERA_PORT),
+                     "--home-height", f"{PAD_HEIGHT_M:g}"]
         if fps is not None:
             self.argv += ["--fps", f"{fps:g}"]
         self.process = netns.popen(self.argv, cwd=REPO, stdin=subprocess.DEVNULL,
@@ -125,8 +166,9 @@ def _inspection(result: FlightResult) -> dict:
 
 def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
                   companion_timeout_s: float = 150.0) -> Outcome:
-    """Scenario 2 by the companion on PX4 SIH with the camera, then (if PX4 landed
-    upright and disarmed) PX4's own position controller holding the hover point."""
+    """Scenario 2 by the companion on PX4 SIH with the camera, the GCS peer on PX4's GCS
+    link (what the ground station's model makes of it: ``gcs_figures``); then (if PX4
+    landed upright and disarmed) PX4's own position controller holding the hover point."""
     px4 = Px4Sih(netns, workdir / "px4", home=SCENARIO2_HOME)
     camera = None
     try:
@@ -143,6 +185,7 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
             peer.cmd(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
             argv = companion_argv(f"udpin://127.0.0.1:{px4.ports.offboard_remote}", workdir,
                                   "s2", "--camera", str(CAMERA_PORT), "--line-datum", "home",
+                                  "--line-height", f"{LINE_ABOVE_HOME_M:g}",
                                   "--timeout", "60")
             result = fly_scenario1(netns, peer, argv, autopilot="PX4", runs=workdir,
                                    run_id="s2", timeout_s=companion_timeout_s)
@@ -152,6 +195,8 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
             while peer.armed() and time.monotonic() < deadline:
                 time.sleep(0.2)
             armed_at_end = peer.armed()
+            time.sleep(1.0)  # the GCS's view of the end (EXTENDED_SYS_STATE at 1 Hz or so)
+            figures["gcs"] = gcs_figures(list(peer.log), system_id=peer.target[0])
             if armed_at_end:  # held (AUTO.LOITER): PX4 lands it, for its own hold below
                 peer.cmd(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
                 deadline = time.monotonic() + 40
@@ -271,6 +316,7 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
                 M.MAV_MISSION_ACCEPTED
             argv = companion_argv(f"tcp://127.0.0.1:{sitl.ports.serial2}", workdir, "s2",
                                   "--camera", str(CAMERA_PORT), "--line-datum", "home",
+                                  "--line-height", f"{LINE_ABOVE_HOME_M:g}",
                                   "--timeout", "60")
             result = fly_scenario1(netns, peer, argv, autopilot="ArduPilot", runs=workdir,
                                    run_id="s2", timeout_s=companion_timeout_s,
