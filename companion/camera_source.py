@@ -19,6 +19,8 @@ the companion maps that to vehicle time with its TIMESYNC-fitted clock.
 from __future__ import annotations
 
 import math
+import os
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,4 +146,10 @@ def open_camera(spec: CameraSpec) -> FrameSource:
         return VideoCaptureSource(str(spec.target), threaded=True,
                                   api_preference=cv2.CAP_GSTREAMER)
     assert spec.target is not None
-    return VideoCaptureSource(spec.target, threaded=True)
+    target = spec.target
+    if spec.kind == "device" and isinstance(target, str):
+        # A V4L2 node is not a regular file: opened by its index (by-id links resolved).
+        m = re.fullmatch(r"/dev/video(\d+)", os.path.realpath(target))
+        if m is not None:
+            target = int(m.group(1))
+    return VideoCaptureSource(target, threaded=True)

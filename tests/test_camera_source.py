@@ -187,3 +187,22 @@ def test_stale_frames_are_not_acted_on(tmp_path: Path, vision_compiled) -> None:
     finally:
         io.close()
         conn.close()
+
+
+def test_a_device_that_does_not_open_is_reported(tmp_path: Path) -> None:
+    source = open_camera(parse_camera("/dev/video99"))
+    autopilot = _Autopilot()
+    io, conn = _io(source, autopilot, tmp_path, [0.0])
+    io.start()
+    try:
+        said = None
+        deadline = time.monotonic() + 10.0
+        while said is None and time.monotonic() < deadline:
+            said = io.camera_check(time.monotonic())
+            time.sleep(0.02)
+        assert said is not None and said.startswith("Camera: no frames") and \
+            "cannot open 99" in said, said  # /dev/video99, by its V4L2 index
+        assert io.frames == 0 and io.take(time.monotonic()) is None
+    finally:
+        io.close()
+        conn.close()
