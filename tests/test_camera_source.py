@@ -206,3 +206,47 @@ def test_a_device_that_does_not_open_is_reported(tmp_path: Path) -> None:
     finally:
         io.close()
         conn.close()
+
+
+ROS_CAMERA_INFO = """image_width: 320
+image_height: 240
+camera_name: test
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [{f}, 0, 159.5, 0, {f}, 119.5, 0, 0, 1]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [0, 0, 0, 0, 0]
+"""
+
+
+def test_calibrated_camera_of_another_size(tmp_path: Path, vision_compiled) -> None:
+    """A calibration (ROS camera_info) for 320x240 and a stream at 640x480: frames
+    undistorted with the calibration scaled to them, then brought to its size; the
+    conductor found where the world puts it (1.2 m east), 0.9 m below the camera."""
+    from companion.vision.camera_info import load_camera_info
+    from missions.camera import CameraModel
+
+    calib = tmp_path / "camera.yaml"
+    calib.write_text(ROS_CAMERA_INFO.format(f=CameraModel().focal_px))
+    pipeline = PerceptionPipeline(PerceptionConfig(ground_z_m=0.0,
+                                                   camera_info=load_camera_info(calib)))
+    pipeline.warm_up()
+    renderer = Renderer(load_world(world_path("scenario2")))
+    pos = np.array([1.25, 0.4, 1.5])  # 5 cm east of the line, before the object
+    lines = []
+    for k in range(5):
+        image = renderer.render(pos, FACING_NORTH, frame_id=k, with_truth=False).image
+        big = cv2.resize(image, (640, 480), interpolation=cv2.INTER_LINEAR)
+        result = pipeline.process(big, 0.1 * k, pos, FACING_NORTH)
+        if result.line is not None:
+            lines.append(result.line)
+    assert len(lines) >= 3
+    for line in lines:
+        assert abs(line.closest_point_enu[0] - 1.2) < 0.01, line
+        assert abs(line.depth_m - 0.9) < 1e-6
+    with pytest.raises(ValueError, match="aspect ratio"):
+        pipeline.process(np.zeros((480, 480, 3), np.uint8), 1.0, pos, FACING_NORTH)
