@@ -312,6 +312,10 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
             for msg_id in (M.MAVLINK_MSG_ID_SIM_STATE, M.MAVLINK_MSG_ID_ATTITUDE,
                            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
                 assert peer.interval(msg_id, 50.0) == M.MAV_RESULT_ACCEPTED
+            # ArduPilot sends the landed state only when asked, per port (QGroundControl
+            # asks; python -m gcs does not yet: issue 15's "landed stays ?").
+            assert peer.interval(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0) == \
+                M.MAV_RESULT_ACCEPTED
             assert peer.upload(scenario_items("scenario2", ardupilot_home=SCENARIO2_HOME)) == \
                 M.MAV_MISSION_ACCEPTED
             argv = companion_argv(f"tcp://127.0.0.1:{sitl.ports.serial2}", workdir, "s2",
@@ -327,6 +331,8 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
                        "camera": camera.output()[-400:]}
             hover = figures["hover"]
             armed = peer.armed()
+            time.sleep(1.0)  # the GCS's view of the end
+            figures["gcs"] = gcs_figures(list(peer.log), system_id=peer.target[0])
             if own_hold and not armed and hover.get("inspect_rows"):
                 yaw = float(np.median(result.telemetry["sp_yaw"][
                     result.telemetry["phase"] == INSPECT_PHASE]))

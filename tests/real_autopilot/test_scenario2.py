@@ -47,7 +47,7 @@ def _check_inspection(result: FlightResult, figures: dict) -> None:
     assert figures["hover"].get("inspect_rows", 0) > 0, context
 
 
-def _check_gcs(figures: dict, *, completed: bool) -> None:
+def _check_gcs(figures: dict, *, completed: bool, offboard_mode: str = "OFFBOARD") -> None:
     """What the ground station's model shows beside the real autopilot, as
     tests/test_gcs*.py check against our SITL: the link up throughout, the companion's
     mode, armed, the landed state in the air and on the ground, the companion's phases,
@@ -55,7 +55,7 @@ def _check_gcs(figures: dict, *, completed: bool) -> None:
     g = figures["gcs"]
     context = json.dumps(g)
     assert g["connected"] >= g["after_first_heartbeat"] - 1 > 0, context
-    assert "OFFBOARD" in g["modes"] and g["armed_seen"], context
+    assert offboard_mode in g["modes"] and g["armed_seen"], context
     assert M.MAV_LANDED_STATE_IN_AIR in g["landed_states"], context
     assert M.MAV_LANDED_STATE_ON_GROUND in g["landed_states"], context
     assert {"takeoff", "inspect"} <= set(g["phases"]), context
@@ -110,6 +110,7 @@ def test_ardupilot_scenario2_with_camera(netns, tmp_path, vision_compiled) -> No
     print(json.dumps(outcome.figures))
     check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end)
     _check_inspection(outcome.result, outcome.figures)
+    _check_gcs(outcome.figures, completed=True, offboard_mode="GUIDED")
     own, ours = outcome.figures["ardupilot_own_hold"], outcome.figures["hover"]
     # The distance from the hover point (RMS), against the estimate (the paper's measure)
     # and the truth; and per axis horizontally. Vertically ArduCopter's own hold (no yaw
