@@ -56,6 +56,30 @@ TOUCHDOWN_FILTER_S = 0.15
 EXTRA_DESCENT_M = 0.5
 MAX_EXTRA_DESCENT_M = 2.0
 
+# Take-off from the ground. The hover thrust is a parameter (MPC_THR_HOVER, MOT_THST_HOVER)
+# that is often 5-15 % off, and d^_z cannot learn it on the ground: a reference started at
+# arming ran ahead while the vehicle sat there, and the vehicle then jumped after it
+# (0.99 m/s on ArduCopter, where the supervision holds at 0.75 m/s), or never left the
+# ground with a parameter 15 % low. So, as PX4's smooth take-off does, the thrust first
+# ramps up level from TAKEOFF_RAMP_START of the configured hover thrust, at
+# TAKEOFF_RAMP_RATE_1_S (fractions of it a second) from TAKEOFF_RAMP_SLOW_FROM on (faster
+# below), the reference resting where the vehicle is, until lift-off (LIFTOFF_HEIGHT_M
+# above the start or rising at LIFTOFF_SPEED_M_S). The thrust at lift-off, less what the
+# ramp added since the vehicle left the ground (MissionFlight._liftoff_lag_s), is the hover
+# thrust: d^_z starts from it, and the mission's reference starts there and then, rising
+# as the vehicle does. A vehicle still on the ground at TAKEOFF_RAMP_MAX x the hover thrust
+# for TAKEOFF_STUCK_S is stuck or far heavier than configured: the thrust goes to zero and
+# the pilot holds (the flight is not completed).
+TAKEOFF_RAMP_START = 0.6
+TAKEOFF_RAMP_FAST_1_S = 0.4  # up to TAKEOFF_RAMP_SLOW_FROM: no vehicle lifts off there
+TAKEOFF_RAMP_SLOW_FROM = 0.8
+TAKEOFF_RAMP_RATE_1_S = 0.1  # then: the slower, the less the vehicle jumps at lift-off
+TAKEOFF_RAMP_MAX = 1.4
+TAKEOFF_LAG_S = 0.1
+TAKEOFF_STUCK_S = 2.0
+LIFTOFF_HEIGHT_M = 0.05
+LIFTOFF_SPEED_M_S = 0.1
+
 
 @dataclass(frozen=True)
 class FlightEnvelope:
@@ -175,12 +199,28 @@ class MissionFlight:
     _measured_vel_m_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _measured_time_s: float | None = None  # of _measured_vel_m_s (TOUCHDOWN_FILTER_S)
     _measured_pos_m: list[float] | None = None
+    _ramp: list[float] | None = None  # [time, thrust] of the take-off ramp's last step
+    _ramp_start_z_m: float = 0.0
+    _stuck_since_s: float | None = None
+    failure: str | None = None  # why the flight cannot go on (the pilot hands back)
 
     def start(self, state: VehicleState) -> None:
+        self.predictor.update(state)
+        if state.on_ground:  # the take-off ramp first; the mission starts at lift-off
+            self._ramp = [state.time_s, TAKEOFF_RAMP_START * self.config.hover_thrust]
+            self._ramp_start_z_m = float(state.pos_enu_m[2])
+            self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [],
+                                                        t0_s=state.time_s)
+            self._set_phase(state.time_s, "takeoff")
+            return
+        self._start_mission(state)
+
+    def _start_mission(self, state: VehicleState, *, rising_m_s: float = 0.0) -> None:
+        limit = tuple(self.config.gains.speed_limit)
+        rising_m_s = min(max(rising_m_s, 0.0), 0.5 * limit[2])  # the lift-off's, kept
         self.trajectory = Trajectory.from_waypoints(
             state.pos_enu_m, self.plan.legs, t0_s=state.time_s,
-            speed_limit_m_s=tuple(self.config.gains.speed_limit))
-        self.predictor.update(state)
+            start_vel_m_s=(0.0, 0.0, rising_m_s), speed_limit_m_s=limit)
         self._set_phase(state.time_s, self.trajectory.sample(state.time_s).phase)
 
     @property
@@ -191,9 +231,10 @@ class MissionFlight:
 
     @property
     def hover_thrust_estimate(self) -> float:
-        """The hover thrust the flight has learned (the configured one corrected by d^_z)."""
+        """The hover thrust the flight has learned: what the law sends to hover, the
+        configured one less d^_z (see StatePredictor.seed_hover_thrust)."""
         g = STANDARD_GRAVITY_M_S2
-        return self.config.hover_thrust * g / max(g + self.predictor.disturbance_m_s2[2], 0.1)
+        return self.config.hover_thrust * (g - self.predictor.disturbance_m_s2[2]) / g
 
     def _set_phase(self, time_s: float, phase: str) -> None:
         if phase == "done":  # the reference is complete and holds its end point
@@ -207,10 +248,14 @@ class MissionFlight:
         the setpoint takes effect (its age plus the uplink), predicted across."""
         if self.trajectory is None:
             raise RuntimeError("MissionFlight.step before start")
-        if self.phase == "landed":
+        if self.phase == "landed" or self.failure is not None:
             return idle_output(state, self.trajectory, self.yaw_rad)
         self.predictor.update(state)
         self._filter_measured_velocity(state)
+        if self._ramp is not None:
+            out = self._ramp_up(state, command_delay_s)
+            if out is not None:
+                return out
         if self._touchdown is not None:
             return self._ramp_down(state, command_delay_s)
         ref = self.trajectory.sample(state.time_s)  # also the law's reference below
@@ -240,6 +285,46 @@ class MissionFlight:
         self.predictor.command(predicted.time_s, out.u_m_s2)
         self._last_thrust = out.thrust
         return out
+
+    def _ramp_up(self, state: VehicleState, command_delay_s: float) -> ControlOutput | None:
+        """The take-off ramp (see TAKEOFF_RAMP_START); None once lifted off."""
+        assert self.trajectory is not None and self._ramp is not None
+        hover = self.config.hover_thrust
+        last_s, thrust = self._ramp
+        rate = hover * (TAKEOFF_RAMP_RATE_1_S if thrust >= TAKEOFF_RAMP_SLOW_FROM * hover
+                        else TAKEOFF_RAMP_FAST_1_S)
+        lifted = float(state.pos_enu_m[2]) - self._ramp_start_z_m >= LIFTOFF_HEIGHT_M or \
+            self._measured_vel_m_s[2] >= LIFTOFF_SPEED_M_S
+        if lifted:
+            self._ramp = None
+            self.predictor.seed_hover_thrust(
+                max(thrust - rate * self._liftoff_lag_s(command_delay_s), 0.05) / hover)
+            self._start_mission(state, rising_m_s=self._measured_vel_m_s[2])
+            return None
+        thrust = min(thrust + rate * max(state.time_s - last_s, 0.0), TAKEOFF_RAMP_MAX * hover)
+        self._ramp = [state.time_s, thrust]
+        if thrust < TAKEOFF_RAMP_MAX * hover:
+            self._stuck_since_s = None
+        elif self._stuck_since_s is None:
+            self._stuck_since_s = state.time_s
+        elif state.time_s - self._stuck_since_s >= TAKEOFF_STUCK_S:
+            self.failure = (f"no lift-off at {thrust:.2f} thrust ({TAKEOFF_RAMP_MAX:g} x the "
+                            f"hover thrust {hover:g})")
+            return idle_output(state, self.trajectory, self.yaw_rad)
+        self._last_thrust = thrust
+        self.predictor.command(state.time_s + command_delay_s, np.zeros(3))
+        # The reference rests where the vehicle is, so the mission's starts from it.
+        self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [], t0_s=state.time_s)
+        return level_output(state, self.trajectory, self.yaw_rad, thrust)
+
+    def _liftoff_lag_s(self, command_delay_s: float) -> float:
+        """From the thrust that lifted the vehicle to now. On a ramp of r (fraction of the
+        hover thrust per second) the vehicle, once lifted, accelerates at g r t: it takes
+        sqrt(2 v / (g r)) to reach the rise v seen now (0.32 s to 0.1 m/s), plus the
+        motors' and the state's lag and the link's delay."""
+        rising = max(self._measured_vel_m_s[2], 0.0)
+        seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * TAKEOFF_RAMP_RATE_1_S))
+        return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
 
     def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
         """The land detector, or the vehicle held up above a sinking reference, either

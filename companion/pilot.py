@@ -52,7 +52,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
+from companion.controller import (
+    ControllerConfig,
+    ControlOutput,
+    VehicleState,
+    control_step,
+    idle_output,
+)
 from companion.inspection import InspectionFlight, Perception
 from companion.mission_flight import MissionFlight
 from companion.trajectory import Trajectory
@@ -256,7 +262,7 @@ class Pilot:
         out = self._fly(state, perception)
         self._drain(events)
         if self.state is PilotState.FLYING:
-            reason = self._divergence(state, out)
+            reason = self.mission.failure or self._divergence(state, out)
             if reason is not None:
                 self._hold_and_hand_back(now_s, reason, events)
                 return None
@@ -285,6 +291,8 @@ class Pilot:
         self._last = state
         if self._hold is None:
             self._hold = Trajectory.from_waypoints(state.pos_enu_m, [], t0_s=state.time_s)
+        if state.on_ground:  # idle: setpoints still in the uplink at arming must not lift it
+            return idle_output(state, self._hold, self.yaw_rad)
         return control_step(state, self._hold, self.yaw_rad, self.config)
 
     def _fly(self, state: VehicleState, perception: Perception | None) -> ControlOutput:

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.controller import VehicleState
+from missions.frames import STANDARD_GRAVITY_M_S2
 
 _STEP_S = 0.005  # integration step of the model (the lags are >= 0.02 s)
 _MAX_GAP_S = 0.5  # a longer gap between measurements restarts the observer
@@ -91,6 +92,16 @@ class StatePredictor:
     @property
     def velocity_m_s(self) -> np.ndarray:
         return np.array(self._vel)
+
+    def seed_hover_thrust(self, ratio: float) -> None:
+        """Start d^_z from a measured hover thrust, ``ratio`` x the configured one (the
+        take-off ramp's lift-off). The law sends T = T_hover (g + u - d^) / g; it hovers
+        at u = 0 when T = ratio T_hover, i.e. d^ = g (1 - ratio)."""
+        if not (math.isfinite(ratio) and ratio > 0.0):
+            return
+        limit = self.config.disturbance_limit_m_s2[2]
+        d = STANDARD_GRAVITY_M_S2 * (1.0 - ratio)
+        self.disturbance_m_s2[2] = min(max(d, -limit), limit)
 
     def command(self, effective_time_s: float, u_m_s2: np.ndarray) -> None:
         """Record the acceleration commanded from ``effective_time_s`` on."""

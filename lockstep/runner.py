@@ -84,6 +84,7 @@ class RunResult:
     outcome: Outcome | None = None  # the pilot's, with its reason
     pilot_events: list[PilotEvent] = field(default_factory=list)  # every event, typed
     final_mode: str = ""
+    hover_thrust_learned: float | None = None  # the finite-time flight's, at its end
 
     def column(self, name: str) -> np.ndarray:
         return np.array([r.get(name, np.nan) for r in self.rows], dtype=float)
@@ -242,6 +243,7 @@ def fly_finite_time(
     result.pilot_events = record
     result.outcome = pilot.outcome
     result.final_mode = ap.mode.value
+    result.hover_thrust_learned = pilot.mission.hover_thrust_estimate
     if isinstance(flight, InspectionFlight):
         result.inspection = flight
     return result

@@ -9,7 +9,10 @@ import pytest
 from lockstep.kill_study import kill_outcome
 
 
-@pytest.mark.parametrize("kill_s", [2.0, 6.3, 13.7, 19.1])  # climb, leg start, leg, descent
+# climb, hover before the leg, leg, descent (lift-off at about 3.8 s, the leg at 11 s). At
+# the leg's first 0.5 s, while the reference accelerates, the last setpoint held for
+# COM_OF_LOSS_T (1 s) takes the true speed to 0.55 m/s before the hold: see the kill study.
+@pytest.mark.parametrize("kill_s", [6.5, 9.4, 16.8, 22.2])
 def test_a_killed_companion_leaves_a_held_then_landed_vehicle(kill_s: float) -> None:
     outcome = kill_outcome(kill_s)
     assert outcome.airborne_at_kill

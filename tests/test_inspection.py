@@ -140,7 +140,7 @@ def line_hidden_between(t_from: float, t_to: float):
 
 
 def test_line_lost_then_found() -> None:
-    result = fly("scenario1", line_hidden_between(9.0, 11.0))
+    result = fly("scenario1", line_hidden_between(11.8, 13.8))
     assert states(result)[:3] == ["State: TRACK", "Line lost: holding and searching",
                                   "Line found again: resuming"]
     assert result.landed
@@ -149,7 +149,7 @@ def test_line_lost_then_found() -> None:
 
 
 def test_line_lost_for_good_lands_where_it_is() -> None:
-    result = fly("scenario1", line_hidden_between(9.0, math.inf))
+    result = fly("scenario1", line_hidden_between(11.8, math.inf))
     assert "Line not found: landing here" in states(result)
     assert result.landed and result.disarmed
     end = result.rows[-1]

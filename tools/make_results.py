@@ -94,7 +94,11 @@ its reason in the code's docstrings:
   wind; the state predicted to when the setpoint takes effect (state age plus the
   uplink's delay, from TIMESYNC);
 - touchdown from the land detector or from the vehicle held up above a sinking
-  reference, never from NAV_LAND's altitude; a level thrust ramp on the ground.
+  reference, never from NAV_LAND's altitude; a level thrust ramp on the ground;
+- a take-off from the ground by a level thrust ramp (`companion/mission_flight.py`,
+  TAKEOFF_*): the thrust at lift-off tells the hover thrust before the reference starts,
+  so a hover-thrust parameter 15 % off neither leaves the vehicle on the ground nor makes
+  it jump after a reference that ran ahead.
 
 Scenario 1 on the SITL's estimator profiles (`python -m lockstep.estimate_study`; gps is
 PX4 SIH's EKF2 as measured against its ground truth):
