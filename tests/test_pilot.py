@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from companion.controller import VehicleState
+from companion.controller import ControllerConfig, VehicleState
 from companion.pilot import EventKind, Landing, Supervision
 from companion.vehicle_link import VehicleClock
 from lockstep.link_model import LinkQuality
@@ -28,7 +28,7 @@ from sitl.autopilot import Autopilot, FlightMode
 
 MISSION = load_plan(scenario_path("scenario1"))
 SCENE = bundled_scene("scenario1")
-INSPECTING_S = 9.0  # Scenario 1: on the inspection leg (7.8 s to 16 s)
+INSPECTING_S = 12.0  # Scenario 1: on the inspection leg (11 s to 19 s; lift-off at 3.8 s)
 
 
 def fly(*, max_time_s: float = 60.0, **kwargs) -> RunResult:
@@ -215,3 +215,12 @@ def test_the_flight_step_gets_the_state_age_and_the_uplink_as_its_command_delay(
     pilot.step(at(0.04), None, 0.11, flying)
     assert ages == pytest.approx([0.01, 0.07 + 0.05])
     assert pilot.step(at(0.04), None, 0.12, flying).setpoint is None  # nothing new
+
+
+def test_a_vehicle_that_cannot_lift_off_is_handed_back_not_completed() -> None:
+    # A hover thrust configured at half the true one: the take-off ramp's ceiling (1.4 x)
+    # stays under what lifts the vehicle, so the thrust goes to zero and the pilot holds.
+    config = ControllerConfig(hover_thrust=0.3576 * 0.5)
+    result = fly(config=config, max_time_s=30.0)
+    assert_held(result, "no lift-off")
+    assert result.column("true_z").max() - result.column("true_z").min() < 0.01
