@@ -64,16 +64,22 @@ MAX_EXTRA_DESCENT_M = 2.0
 # ramps up level from TAKEOFF_RAMP_START of the configured hover thrust, at
 # TAKEOFF_RAMP_RATE_1_S (fractions of it a second) from TAKEOFF_RAMP_SLOW_FROM on (faster
 # below), the reference resting where the vehicle is, until lift-off (LIFTOFF_HEIGHT_M
-# above the start or rising at LIFTOFF_SPEED_M_S). The thrust at lift-off, less what the
-# ramp added since the vehicle left the ground (MissionFlight._liftoff_lag_s), is the hover
-# thrust: d^_z starts from it, and the mission's reference starts there and then, rising
-# as the vehicle does. A vehicle still on the ground at TAKEOFF_RAMP_MAX x the hover thrust
-# for TAKEOFF_STUCK_S is stuck or far heavier than configured: the thrust goes to zero and
-# the pilot holds (the flight is not completed).
+# above the start or rising at LIFTOFF_SPEED_M_S, at TAKEOFF_MIN_LIFT of the configured
+# hover thrust or more). The thrust at lift-off, less what the ramp added since the
+# vehicle left the ground (MissionFlight._liftoff_lag_s), is the hover thrust: d^_z starts
+# from it, and the mission's reference starts there and then, rising as the vehicle does.
+# A vehicle still on the ground at TAKEOFF_RAMP_MAX x the hover thrust for TAKEOFF_STUCK_S
+# is stuck or far heavier than configured: the thrust goes to zero and the pilot holds
+# (the flight is not completed).
 TAKEOFF_RAMP_START = 0.6
 TAKEOFF_RAMP_FAST_1_S = 0.4  # up to TAKEOFF_RAMP_SLOW_FROM: no vehicle lifts off there
 TAKEOFF_RAMP_SLOW_FROM = 0.8
 TAKEOFF_RAMP_RATE_1_S = 0.1  # then: the slower, the less the vehicle jumps at lift-off
+# An estimate that rises at less thrust than this is drifting, not lifting: PX4 SIH's EKF2
+# climbed 0.75 m (and in another run sank 0.17 m) with the vehicle on the ground at 0.6-0.82
+# x the hover thrust. It also bounds what a lift-off may teach: the hover-thrust parameter
+# must be within 15 % (the summary's learned hover thrust says when it is not).
+TAKEOFF_MIN_LIFT = 0.85
 TAKEOFF_RAMP_MAX = 1.4
 TAKEOFF_LAG_S = 0.1
 TAKEOFF_STUCK_S = 2.0
@@ -293,8 +299,9 @@ class MissionFlight:
         last_s, thrust = self._ramp
         rate = hover * (TAKEOFF_RAMP_RATE_1_S if thrust >= TAKEOFF_RAMP_SLOW_FROM * hover
                         else TAKEOFF_RAMP_FAST_1_S)
-        lifted = float(state.pos_enu_m[2]) - self._ramp_start_z_m >= LIFTOFF_HEIGHT_M or \
+        rising = float(state.pos_enu_m[2]) - self._ramp_start_z_m >= LIFTOFF_HEIGHT_M or \
             self._measured_vel_m_s[2] >= LIFTOFF_SPEED_M_S
+        lifted = rising and thrust >= TAKEOFF_MIN_LIFT * hover
         if lifted:
             self._ramp = None
             self.predictor.seed_hover_thrust(

@@ -288,6 +288,7 @@ def fly_scenario1(netns, peer: AutopilotPeer, argv: list[str], *, autopilot: str
     if telemetry:
         result.figures = flight_figures(result)
     (runs / f"{run_id}.figures.json").write_text(json.dumps(result.figures, indent=2))
+    result.truth.write_csv(runs / f"{run_id}.truth.csv")  # beside the companion's telemetry
     return result
 
 

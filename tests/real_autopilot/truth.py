@@ -67,6 +67,12 @@ class Truth:
         m = (self.time_s >= t0_s) & (self.time_s <= t1_s)
         return Truth(self.time_s[m], self.pos_enu_m[m], self.vel_enu_m_s[m], self.tilt_deg[m])
 
+    def write_csv(self, path) -> None:
+        """time_s, true_x/y/z, true_vx/vy/vz (ENU), true_tilt_deg: a run's evidence."""
+        table = np.column_stack([self.time_s, self.pos_enu_m, self.vel_enu_m_s, self.tilt_deg])
+        np.savetxt(path, table, delimiter=",", fmt="%.4f", comments="",
+                   header="time_s,true_x,true_y,true_z,true_vx,true_vy,true_vz,true_tilt_deg")
+
     def pos_at(self, t_s: np.ndarray) -> np.ndarray:
         return np.column_stack([np.interp(t_s, self.time_s, self.pos_enu_m[:, i])
                                 for i in range(3)])
