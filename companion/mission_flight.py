@@ -40,12 +40,17 @@ from missions.mission_io import validate_mission
 # MAX_EXTRA_DESCENT_M): the vehicle meets the ground while still sinking. Touchdown is
 # the autopilot's land detector (EXTENDED_SYS_STATE), or the companion's own: asked to
 # sink, the vehicle is at least TOUCHDOWN_LAG_M above the reference and not sinking
-# (|v_z| < TOUCHDOWN_SPEED_M_S) for TOUCHDOWN_CONFIRM_S. Then level (no horizontal
-# command: tilting on the ground tips the vehicle over) and the thrust ramps to zero over
-# TOUCHDOWN_RAMP_S, only while the vehicle is slow (below TOUCHDOWN_SLIDE_M_S
-# horizontally); if it sinks fast instead (no ground after all), the descent resumes.
+# (-TOUCHDOWN_SPEED_M_S < v_z < TOUCHDOWN_RISE_M_S) for TOUCHDOWN_CONFIRM_S. Then level
+# (no horizontal command: tilting on the ground tips the vehicle over) and the thrust
+# ramps to zero over TOUCHDOWN_RAMP_S, only while the vehicle is slow (below
+# TOUCHDOWN_SLIDE_M_S horizontally); if it sinks fast instead (no ground after all), the
+# descent resumes.
 TOUCHDOWN_LAG_M = 0.08
 TOUCHDOWN_SPEED_M_S = 0.06
+# Not sinking, but the estimate may rise: on PX4 SIH EKF2's height crept up at 0.15-0.2 m/s
+# with the vehicle on the ground under a sinking reference (the supervision then held at
+# 0.5 m of error). A false touchdown in the air ends as the vehicle sinks (below).
+TOUCHDOWN_RISE_M_S = 0.3
 TOUCHDOWN_CONFIRM_S = 0.5
 TOUCHDOWN_RAMP_S = 1.0
 TOUCHDOWN_SLIDE_M_S = 0.25
@@ -340,7 +345,7 @@ class MissionFlight:
         vz = self._measured_vel_m_s[2]
         held_up = (state.on_ground or
                    float(state.pos_enu_m[2]) - float(ref.pos_m[2]) >= TOUCHDOWN_LAG_M) and \
-            abs(vz) < TOUCHDOWN_SPEED_M_S
+            -TOUCHDOWN_SPEED_M_S < vz < TOUCHDOWN_RISE_M_S
         if not held_up:
             self._stalled_since_s = None
             return False
