@@ -78,7 +78,7 @@ MAX_EXTRA_DESCENT_M = 2.0
 # (the flight is not completed).
 TAKEOFF_RAMP_START = 0.6
 TAKEOFF_RAMP_FAST_1_S = 0.4  # up to TAKEOFF_RAMP_SLOW_FROM: no vehicle lifts off there
-TAKEOFF_RAMP_SLOW_FROM = 0.8
+TAKEOFF_RAMP_SLOW_FROM = 0.9  # (PX4 SIH's EKF2 drifts while the vehicle sits at thrust)
 TAKEOFF_RAMP_RATE_1_S = 0.1  # then: the slower, the less the vehicle jumps at lift-off
 # An estimate that rises at less thrust than this is drifting, not lifting: PX4 SIH's EKF2
 # climbed 0.75 m (and in another run sank 0.17 m) with the vehicle on the ground at 0.6-0.82
@@ -302,15 +302,17 @@ class MissionFlight:
         assert self.trajectory is not None and self._ramp is not None
         hover = self.config.hover_thrust
         last_s, thrust = self._ramp
-        rate = hover * (TAKEOFF_RAMP_RATE_1_S if thrust >= TAKEOFF_RAMP_SLOW_FROM * hover
-                        else TAKEOFF_RAMP_FAST_1_S)
+        rate_1_s = TAKEOFF_RAMP_RATE_1_S if thrust >= TAKEOFF_RAMP_SLOW_FROM * hover \
+            else TAKEOFF_RAMP_FAST_1_S
+        rate = rate_1_s * hover
         rising = float(state.pos_enu_m[2]) - self._ramp_start_z_m >= LIFTOFF_HEIGHT_M or \
             self._measured_vel_m_s[2] >= LIFTOFF_SPEED_M_S
         lifted = rising and thrust >= TAKEOFF_MIN_LIFT * hover
         if lifted:
             self._ramp = None
             self.predictor.seed_hover_thrust(
-                max(thrust - rate * self._liftoff_lag_s(command_delay_s), 0.05) / hover)
+                max(thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s), 0.05)
+                / hover)
             self._start_mission(state, rising_m_s=self._measured_vel_m_s[2])
             return None
         thrust = min(thrust + rate * max(state.time_s - last_s, 0.0), TAKEOFF_RAMP_MAX * hover)
@@ -329,13 +331,13 @@ class MissionFlight:
         self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [], t0_s=state.time_s)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
 
-    def _liftoff_lag_s(self, command_delay_s: float) -> float:
+    def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float) -> float:
         """From the thrust that lifted the vehicle to now. On a ramp of r (fraction of the
         hover thrust per second) the vehicle, once lifted, accelerates at g r t: it takes
         sqrt(2 v / (g r)) to reach the rise v seen now (0.32 s to 0.1 m/s), plus the
         motors' and the state's lag and the link's delay."""
         rising = max(self._measured_vel_m_s[2], 0.0)
-        seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * TAKEOFF_RAMP_RATE_1_S))
+        seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * rate_1_s))
         return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
 
     def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
