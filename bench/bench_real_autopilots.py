@@ -35,13 +35,17 @@ from tests.real_autopilot.scenarios import (
 )
 
 
-def one_run(target: str) -> dict:
+def one_run(target: str, keep: Path | None = None) -> dict:
+    """One flight; its run folders (telemetry, events, the simulator's truth) are kept
+    under ``keep`` when given, else thrown away."""
     with NetNamespace() as ns, tempfile.TemporaryDirectory(prefix="bench-ra-") as tmp:
+        where = Path(tmp) if keep is None else Path(tempfile.mkdtemp(prefix=f"{target}-",
+                                                                     dir=keep))
         try:
             if target == "px4":
-                outcome = px4_scenario1(ns, Path(tmp))
+                outcome = px4_scenario1(ns, where)
             else:
-                outcome = ardupilot_scenario1(ns, Path(tmp), target)
+                outcome = ardupilot_scenario1(ns, where, target)
         except Exception as exc:  # a run that breaks is a figure too
             return {"error": f"{type(exc).__name__}: {exc}",
                     "traceback": traceback.format_exc()[-2000:]}
@@ -111,7 +115,11 @@ def main() -> None:
     parser.add_argument("--targets", default="px4," + ",".join(ARDUPILOT_KINDS),
                         help="comma-separated: px4, " + ", ".join(ARDUPILOT_KINDS))
     parser.add_argument("--out", type=Path, default=None, help="all figures as JSON")
+    parser.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                        help="keep every run's folders (telemetry, events, truth) under DIR")
     args = parser.parse_args()
+    if args.keep:
+        args.keep.mkdir(parents=True, exist_ok=True)
     reason = netns_unavailable_reason()
     if reason:
         print(f"bench_real_autopilots: skipped: {reason}")
@@ -124,7 +132,7 @@ def main() -> None:
             continue
         results[target] = []
         for i in range(args.runs):
-            results[target].append(one_run(target))
+            results[target].append(one_run(target, args.keep))
             print(f"{target} run {i}: {json.dumps(results[target][-1])[:400]}", flush=True)
         print(report(target, results[target]), flush=True)
     if args.out:
