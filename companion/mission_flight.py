@@ -85,6 +85,11 @@ TAKEOFF_RAMP_RATE_1_S = 0.1  # then: the slower, the less the vehicle jumps at l
 # x the hover thrust. It also bounds what a lift-off may teach: the hover-thrust parameter
 # must be within 15 % (the summary's learned hover thrust says when it is not).
 TAKEOFF_MIN_LIFT = 0.85
+# A lift-off below TAKEOFF_TRUST_LOW x the configured hover thrust teaches only down to
+# there: it may be that drift (on PX4 SIH, a vehicle still on the ground then sat at the
+# taught 0.65-0.86 x while the law tracked the drifting estimate, and was held). d^_z
+# learns the rest in flight. A lift-off above the configured hover thrust is believed.
+TAKEOFF_TRUST_LOW = 0.95
 TAKEOFF_RAMP_MAX = 1.4
 TAKEOFF_LAG_S = 0.1
 TAKEOFF_STUCK_S = 2.0
@@ -310,9 +315,8 @@ class MissionFlight:
         lifted = rising and thrust >= TAKEOFF_MIN_LIFT * hover
         if lifted:
             self._ramp = None
-            self.predictor.seed_hover_thrust(
-                max(thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s), 0.05)
-                / hover)
+            measured = thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s)
+            self.predictor.seed_hover_thrust(max(measured / hover, TAKEOFF_TRUST_LOW))
             self._start_mission(state, rising_m_s=self._measured_vel_m_s[2])
             return None
         thrust = min(thrust + rate * max(state.time_s - last_s, 0.0), TAKEOFF_RAMP_MAX * hover)
