@@ -91,6 +91,7 @@ class RunResult:
     final_mode: str = ""
     captures: list[SavedImage] = field(default_factory=list)  # the mission's camera items
     camera_findings: list[str] = field(default_factory=list)  # what they left undone
+    hover_thrust_learned: float | None = None  # the finite-time flight's, at its end
 
     def column(self, name: str) -> np.ndarray:
         return np.array([r.get(name, np.nan) for r in self.rows], dtype=float)
@@ -264,6 +265,7 @@ def fly_finite_time(
     if camera is not None and flight_camera is not None:
         result.captures = list(camera.saved)
         result.camera_findings = [f.reason for f in flight_camera.findings]
+    result.hover_thrust_learned = pilot.mission.hover_thrust_estimate
     if isinstance(flight, InspectionFlight):
         result.inspection = flight
     return result
