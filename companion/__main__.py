@@ -8,6 +8,12 @@ import sys
 from pathlib import Path
 
 from companion.app import Companion, Options
+from companion.clearance import (
+    DEFAULT_MIN_CLEARANCE_M,
+    MIN_CLEARANCE_RANGE_M,
+    ClearanceRule,
+    KnownLine,
+)
 from companion.connection import configure_signing, parse_url
 from companion.control_law import FiniteTimeGains
 from companion.mission_flight import FlightEnvelope
@@ -44,6 +50,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-distance", type=float, default=100.0, metavar="M",
                         help="refuse a mission that goes farther from home horizontally "
                              "(default 100)")
+    parser.add_argument("--world", default=None, metavar="FILE|NAME",
+                        help="the known line: a world file or a bundled world's name "
+                             "(scenario1, ...), whose conductors the minimum clearance is "
+                             "kept from (checked on the planned path before arming and on "
+                             "the estimate in flight); without it no clearance is checked")
+    parser.add_argument("--min-clearance", type=float, default=DEFAULT_MIN_CLEARANCE_M,
+                        metavar="M",
+                        help="minimum distance from the vehicle's centre of mass to a "
+                             f"conductor's axis, {MIN_CLEARANCE_RANGE_M[0]:g}.."
+                             f"{MIN_CLEARANCE_RANGE_M[1]:g} m (default "
+                             f"{DEFAULT_MIN_CLEARANCE_M:g}: 0.2 m to the rotor tips, 0.01 m "
+                             "of conductor, 0.09 m for a lab-grade position estimate; raise "
+                             "it for GPS, see companion/clearance.py)")
     parser.add_argument("--camera", type=int, default=None, metavar="PORT",
                         help="UDP port of the camera stream (the SITL sends to 5600+100N): "
                              "enables vision and the interruption protocol")
@@ -87,6 +106,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.missions is not None and args.missions < 1:
         print("companion: --missions must be at least 1", file=sys.stderr)
         return 2
+    clearance = None
+    try:
+        if args.world is not None:
+            clearance = ClearanceRule(KnownLine.load(args.world), args.min_clearance)
+        elif args.min_clearance != DEFAULT_MIN_CLEARANCE_M:
+            raise ValueError("--min-clearance needs --world (the known line)")
+    except (ValueError, OSError) as exc:  # WorldError is a ValueError
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
     gains = FiniteTimeGains.paper_formula() if args.gamma2 == "formula" \
         else FiniteTimeGains.paper_printed()
     options = Options(url=args.connect, baud=args.baud, start=args.start, arm=args.arm,
@@ -94,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                       max_tilt_deg=args.max_tilt, timeout_s=args.timeout,
                       envelope=FlightEnvelope(max_altitude_m=args.max_altitude,
                                               max_distance_m=args.max_distance),
+                      clearance=clearance,
                       camera_port=args.camera, annotated_port=args.annotated,
                       line_height_m=args.line_height,
                       service=args.service or args.missions is not None,

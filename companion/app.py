@@ -45,6 +45,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.ardupilot import ArduPilot
+from companion.clearance import ClearanceRule, point_clearance_m
 from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
 from companion.controller import ControllerConfig, ControlOutput
@@ -101,6 +102,7 @@ class Options:
     gains: FiniteTimeGains = field(default_factory=FiniteTimeGains.paper_formula)
     max_tilt_deg: float = 30.0
     envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
+    clearance: ClearanceRule | None = None  # the known line (--world) and --min-clearance
     timeout_s: float = 60.0  # wall seconds for each waiting step before giving up
     camera_port: int | None = None  # SITL camera stream: enables the inspection protocol
     annotated_port: int | None = None  # annotated frames to the GCS
@@ -276,7 +278,8 @@ class Companion(VehicleLink):
         try:
             plan = plan_flight(mission, origin=origin, home_alt_amsl_m=home_alt,
                                home_enu_m=home_enu, start_enu_m=self.view.state.pos_enu_m,
-                               config=config, envelope=self.opt.envelope)
+                               config=config, envelope=self.opt.envelope,
+                               clearance=self.opt.clearance)
         except MissionError as exc:
             self.plan_error = str(exc)
             raise CompanionError(f"mission refused: {exc}") from None
@@ -496,6 +499,13 @@ class Companion(VehicleLink):
                    "rate_hz": self.opt.rate_hz, "gamma2": config.gains.gamma2,
                    "metrics": metrics, "bad_messages": self.conn.bad_messages,
                    "reordered_states": self.reordered_states}
+        if self.opt.clearance is not None:  # the estimate's, armed rows: what the rule saw
+            armed = columns["armed"] > 0.5 if "armed" in columns else slice(None)
+            pos = np.column_stack([columns[f"pos_{a}"][armed] for a in "xyz"]) \
+                if "pos_x" in columns else np.zeros((0, 3))
+            nearest = point_clearance_m(pos, self.opt.clearance.line) if len(pos) else math.inf
+            summary["min_clearance_est_m"] = nearest if math.isfinite(nearest) else None
+            summary["min_clearance_rule_m"] = self.opt.clearance.min_clearance_m
         if pilot is not None:
             # What the flight learned: a hover thrust far from the parameter's means the
             # parameter (MPC_THR_HOVER / MOT_THST_HOVER) should be set to it.
@@ -547,7 +557,8 @@ class Companion(VehicleLink):
         yaw = self._yaw()
         flight = InspectionFlight(plan, config, self.opt.protocol, yaw_rad=yaw) if io \
             else MissionFlight(plan, config, yaw_rad=yaw)
-        pilot = Pilot(flight, supervision=self.opt.supervision, landing=self.landing())
+        pilot = Pilot(flight, supervision=self.opt.supervision, landing=self.landing(),
+                      clearance=self.opt.clearance)
         self.flying = True
         self._takeoff_sent = False
         self._last_errors_s = -math.inf

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion.clearance import ClearanceRule
 from companion.controller import (
     ControllerConfig,
     ControlOutput,
@@ -96,12 +97,14 @@ class FlightPlan:
 def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: float,
                 home_enu_m: np.ndarray, start_enu_m: np.ndarray,
                 config: ControllerConfig,
-                envelope: FlightEnvelope | None = None) -> FlightPlan:
+                envelope: FlightEnvelope | None = None,
+                clearance: ClearanceRule | None = None) -> FlightPlan:
     """Legs of the mission, or MissionError saying why it cannot be flown.
 
     Checks: the mission validates (items, frames, finite coordinates), every leg stays in
     the envelope (default ``FlightEnvelope()``), and no leg asks for a speed at or above
-    the axis limit M, or above what the governor holds (we name the leg).
+    the axis limit M, or above what the governor holds (we name the leg); with
+    ``clearance``, no leg comes nearer the known line than its minimum.
     """
     limit = float(np.min(config.gains.speed_limit))
     validate_mission(mission, max_speed_m_s=limit)
@@ -116,6 +119,8 @@ def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: fl
     home = np.asarray(home_enu_m, float)
     for leg in legs:
         envelope.check(leg.target_m, home, leg.label or "leg")
+    if clearance is not None:
+        clearance.check_plan(start_enu_m, legs)
     try:
         Trajectory.from_waypoints(start_enu_m, legs, speed_limit_m_s=tuple(
             config.gains.speed_limit))

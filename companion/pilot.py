@@ -30,7 +30,8 @@ The loop, as states of the pilot::
        | armed and in the companion's mode: the mission's reference starts here
     FLYING     the mission (or the interruption protocol) flown by the finite-time law,
        |       supervised: stale, late, future-dated or jumping state, a telemetry rate
-       |       below ``min_rate_hz``, tracking error or speed beyond the bounds -> HOLDING
+       |       below ``min_rate_hz``, tracking error or speed beyond the bounds, the
+       |       estimate nearer the known line than ``clearance`` allows -> HOLDING
        | touchdown (the flight says "landed")
     LANDED     idle setpoints until the autopilot disarms; ``land_fallback_s`` after
        |       touchdown still armed: LAND_REQUEST, ``disarm_fallback_s`` later DISARM_REQUEST
@@ -52,6 +53,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from companion.clearance import ClearanceRule
 from companion.controller import ControllerConfig, ControlOutput, VehicleState, control_step
 from companion.inspection import InspectionFlight, Perception
 from companion.mission_flight import MissionFlight
@@ -170,8 +172,10 @@ class Pilot:
 
     def __init__(self, flight: MissionFlight | InspectionFlight, *,
                  supervision: Supervision | None = None, landing: Landing | None = None,
-                 start_enu_m: np.ndarray | None = None, start_time_s: float = 0.0) -> None:
+                 start_enu_m: np.ndarray | None = None, start_time_s: float = 0.0,
+                 clearance: ClearanceRule | None = None) -> None:
         self.flight = flight
+        self.clearance = clearance  # checked on every state in flight: too close -> HOLDING
         self.inspection = flight if isinstance(flight, InspectionFlight) else None
         self.mission = flight.mission if isinstance(flight, InspectionFlight) else flight
         self.config: ControllerConfig = self.mission.config
@@ -244,7 +248,8 @@ class Pilot:
         if self.state is PilotState.LANDED:
             self._landing_fallbacks(now_s, events)
         if self.state is PilotState.FLYING:
-            reason = self._state_fault(state, new, now_s)
+            reason = self._state_fault(state, new, now_s) or (
+                self.clearance.violation(state.pos_enu_m) if self.clearance else None)
             if reason is not None:
                 self._hold_and_hand_back(now_s, reason, events)
                 return None

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.clearance import DEFAULT_MIN_CLEARANCE_M, ClearanceRule, KnownLine
 from companion.controller import ControllerConfig, VehicleState
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.metrics import tracking_metrics
@@ -38,22 +39,26 @@ from companion.pilot import (
     VehicleStatus,
 )
 from companion.run_log import RunLog, telemetry_row
+from companion.trajectory import waypoints_from_mission
 from lockstep.link_model import LinkModel, LinkQuality
+from missions.collision import Obstacles
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
 from missions.mission import Command, Mission
 from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
 from sitl.dynamics import I_POS, I_QUAT, I_VEL
 from sitl.params import ParamStore
+from sitl.vehicle import Crash
 
 
 @dataclass(frozen=True)
 class Scene:
-    """Where the vehicle starts and what the ground looks like (until worlds are wired)."""
+    """Where the vehicle starts, what the ground looks like and what is solid."""
 
     spawn_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     spawn_yaw_rad: float = 0.5 * math.pi
     ground_height_m: Callable[[float, float], float] | None = None
     origin: GeodeticOrigin = DEFAULT_ORIGIN
+    obstacles: Obstacles | None = None  # the world's conductors, pylons, objects
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,8 @@ class RunResult:
     outcome: Outcome | None = None  # the pilot's, with its reason
     pilot_events: list[PilotEvent] = field(default_factory=list)  # every event, typed
     final_mode: str = ""
+    crash: Crash | None = None  # the vehicle touched a solid: the flight ended there
+    min_clearance_true_m: float | None = None  # to the conductors, armed, the SITL's 50 Hz
 
     def column(self, name: str) -> np.ndarray:
         return np.array([r.get(name, np.nan) for r in self.rows], dtype=float)
@@ -121,6 +128,7 @@ def fly_finite_time(
     landing: Landing | None = None, disturb: Callable[[Autopilot], None] | None = None,
     state_of: Callable[[Autopilot], VehicleState | None] | None = None,
     link: Link | None = None, companion_dies_at_s: float | None = None,
+    min_clearance_m: float | None = DEFAULT_MIN_CLEARANCE_M,
 ) -> RunResult:
     """Fly a mission with the companion's pilot core (``companion.pilot``) in OFFBOARD,
     until the pilot is done (disarmed, holding or taken over) or ``max_time_s``.
@@ -134,19 +142,27 @@ def fly_finite_time(
     ``link.uplink_known`` is False. ``companion_dies_at_s``: from then on the companion
     sends nothing (killed: SIGKILL, a crash, a cut cable) and the autopilot's failsafe
     has the vehicle; rows go on (phase "companion lost", no setpoint) until it disarms.
+    ``min_clearance_m``: the companion's clearance rule against the scene's conductors
+    (the known line, as ``--world`` gives it), before arming (MissionError) and in
+    flight (hold); None: not checked (to fly into a conductor on purpose).
     """
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
-                   spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
+                   spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m,
+                   obstacles=scene.obstacles)
     config = config or ControllerConfig(hover_thrust=ap.params["MPC_THR_HOVER"])
     ticks_per_control = max(1, round(1.0 / (config.control_rate_hz * ap.tick_s)))
+    clearance = None
+    if min_clearance_m is not None and scene.obstacles is not None:
+        clearance = ClearanceRule(KnownLine.from_world(scene.obstacles.world), min_clearance_m)
     plan = plan_flight(mission, origin=scene.origin, home_alt_amsl_m=ap.home_alt_amsl_m,
-                       home_enu_m=ap.home_enu_m, start_enu_m=ap.est.pos_enu_m, config=config)
+                       home_enu_m=ap.home_enu_m, start_enu_m=ap.est.pos_enu_m, config=config,
+                       clearance=clearance)
     yaw = quat_to_euler(ap.est.q_wxyz)[2]
     flight = InspectionFlight(plan, config, protocol, yaw_rad=yaw) if perception \
         else MissionFlight(plan, config, yaw_rad=yaw)
     landing = landing or Landing.after_autopilot_disarm(ap.params["COM_DISARM_LAND"])
     pilot = Pilot(flight, supervision=supervision, landing=landing,
-                  start_enu_m=ap.est.pos_enu_m, start_time_s=ap.time_s)
+                  start_enu_m=ap.est.pos_enu_m, start_time_s=ap.time_s, clearance=clearance)
     log = RunLog.create(run_dir.parent, run_dir.name) if run_dir else None
     rows: list[dict[str, Any]] = []
     events: list[tuple[float, str]] = []
@@ -237,8 +253,11 @@ def fly_finite_time(
         n += 1
     if not pilot.done:
         pilot.abandon("the companion died" if dead else f"not finished after {max_time_s:g} s")
+    if ap.crash is not None and pilot.outcome is not None:  # the truth the pilot cannot see
+        pilot.outcome = Outcome(False, pilot.outcome.touched_down,
+                                f"crashed: hit {ap.crash.contact.describe()}")
     result = _finish(rows, events, flight.landed, not ap.armed, config, log,
-                     completed=bool(pilot.outcome and pilot.outcome.completed))
+                     completed=bool(pilot.outcome and pilot.outcome.completed), ap=ap)
     result.pilot_events = record
     result.outcome = pilot.outcome
     result.final_mode = ap.mode.value
@@ -264,17 +283,22 @@ _METRIC_COLUMNS = frozenset(("time_s", "armed", "err_x", "err_y", "err_z", "vel_
 
 def _finish(rows: list[dict[str, Any]], events: list[tuple[float, str]], landed: bool,
             disarmed: bool, config: ControllerConfig, log: RunLog | None, *,
-            completed: bool | None = None) -> RunResult:
+            completed: bool | None = None, ap: Autopilot) -> RunResult:
     # Only the columns the metrics read (of those the first row has, as before).
     columns = {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]
                if k in _METRIC_COLUMNS} if rows else {}
     columns["phase"] = np.array([r["phase"] for r in rows], dtype=str)
     metrics = tracking_metrics(columns, speed_limit_m_s=tuple(config.gains.speed_limit))
     result = RunResult(rows, metrics, landed, disarmed, events)
-    result.completed = landed and disarmed if completed is None else completed
+    result.completed = (landed and disarmed if completed is None else completed) \
+        and ap.crash is None
+    result.crash = ap.crash
+    result.min_clearance_true_m = ap.min_clearance_m if math.isfinite(ap.min_clearance_m) \
+        else None
     if log:
         log.summary({"metrics": metrics, "landed": landed, "disarmed": disarmed,
-                     "completed": result.completed,
+                     "completed": result.completed, "crash": crash_summary(ap.crash),
+                     "min_clearance_true_m": result.min_clearance_true_m,
                      "pilot": "finite-time" if rows and "err_x" in rows[0] else "cascade"})
         log.close()
     return result
@@ -288,16 +312,16 @@ def fly_auto_mission(
 
     The reference of each sample is the cascade's own position setpoint (its
     trajectory generator's output), so the errors measure tracking, as for the
-    finite-time law; the horizontal phase is the leg between the two inspection
-    waypoints (the two NAV_WAYPOINT items).
+    finite-time law; the horizontal phase is the items whose legs the companion's plan
+    calls "inspect" (mostly horizontal: the leg between the two inspection waypoints).
     """
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
-                   spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m)
+                   spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m,
+                   obstacles=scene.obstacles)
     ap.set_mission(list(mission.items))
     if not ap.set_mode(FlightMode.MISSION).ok or not ap.arm().ok:
         raise RuntimeError(f"mission/arm refused: {[t.text for t in ap.texts]}")
-    waypoints = [i for i, it in enumerate(mission.items) if it.command == Command.NAV_WAYPOINT]
-    inspect_seq = waypoints[-1] if len(waypoints) >= 2 else None
+    inspect_seqs = _inspection_items(mission, ap)
     ticks_per_sample = max(1, round(1.0 / (control_rate_hz * ap.tick_s)))
     log = RunLog.create(run_dir.parent, run_dir.name) if run_dir else None
     rows: list[dict[str, Any]] = []
@@ -310,7 +334,7 @@ def fly_auto_mission(
         if n % ticks_per_sample:
             continue
         state = _state(ap)
-        phase = "inspect" if ap.mission_current == inspect_seq else f"item{ap.mission_current}"
+        phase = "inspect" if ap.mission_current in inspect_seqs else f"item{ap.mission_current}"
         row = telemetry_row(state, None, phase=phase, mode=ap.mode.value, armed=ap.armed)
         _add_truth(row, ap)
         sp = ap.position_sp
@@ -324,4 +348,28 @@ def fly_auto_mission(
         if log:
             log.row(row)
     config = ControllerConfig()
-    return _finish(rows, [], landed_once, not ap.armed, config, log)
+    return _finish(rows, [], landed_once and ap.crash is None, not ap.armed, config, log, ap=ap)
+
+
+def _inspection_items(mission: Mission, ap: Autopilot) -> set[int]:
+    """The NAV_WAYPOINT items whose legs are horizontal (the companion's "inspect")."""
+    legs = waypoints_from_mission(mission, ap.origin, ap.home_alt_amsl_m, ap.est.pos_enu_m,
+                                  ground_z_m=float(ap.home_enu_m[2]))
+    here, out = ap.est.pos_enu_m.copy(), set()
+    for leg in legs:
+        delta = np.asarray(leg.target_m) - here
+        index = int(leg.label.split()[-1]) if leg.label.startswith("item ") else -1
+        if index >= 0 and mission.items[index].command == Command.NAV_WAYPOINT and \
+                math.hypot(delta[0], delta[1]) > abs(delta[2]):
+            out.add(index)
+        here = np.asarray(leg.target_m)
+    return out
+
+
+def crash_summary(crash: Crash | None) -> dict[str, Any] | None:
+    """A crash for summary.json and the campaign rows: what was hit, where, when."""
+    if crash is None:
+        return None
+    c = crash.contact
+    return {"time_s": crash.time_s, "what": c.what, "kind": c.kind, "index": c.index,
+            "position_enu_m": list(c.position_enu_m), "point_enu_m": list(c.point_enu_m)}

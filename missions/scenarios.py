@@ -6,17 +6,27 @@ section) and by ``missions/scenarios_build.py``, which writes those files:
 
 - World frame: ENU metres (x East, y North, z Up) with its origin at
   ``missions.frames.DEFAULT_ORIGIN``.
-- The vehicle starts on a 0.3 m high take-off pad at (1.2, 0, 0.3): that is why the
-  paper's take-off starts at z = 0.3 m.
+- The vehicle starts on a 0.3 m high take-off pad: that is why the paper's take-off
+  starts at z = 0.3 m. The paper's pad at (1.2, 0) and its landing point (1.2, 1.5)
+  lie under the inspection leg, so its vertical climb and descent would pass through
+  the conductor (x = 1.2, z = 0.6), which is solid in the simulation
+  (``missions.collision``). The pad stands 0.6 m west of the line instead, at
+  (0.6, 0), and the landing point with it at (0.6, 1.5): the vehicle climbs
+  vertically to 0.8 m, then slanting (0.6 m across, 0.7 m up: mostly vertical, so a
+  climb) to the paper's inspection start; after the inspection leg it descends
+  slanting back to (0.6, 1.5, 0.8) and vertically to the ground. The inspection leg,
+  Table 2's window, is the paper's; the path's closest approach to the conductor's
+  axis is 0.59 m.
 - Home is the vehicle's position at arming, i.e. the pad top. Items use frame 3
   (GLOBAL_RELATIVE_ALT; on the wire 6) with altitudes relative to home, so the
   inspection altitude is 1.5 - 0.3 = 1.2 m; ``plannedHomePosition`` is the geodetic
-  position of (1.2, 0, 0.3). The landing item's altitude is -0.3 m relative (the
+  position of (0.6, 0, 0.3). The landing item's altitude is -0.3 m relative (the
   ground at z = 0); autopilots ignore a landing altitude and land on the ground.
-- Items: NAV_TAKEOFF at (1.2, 0) to 1.2 m; DO_CHANGE_SPEED ground speed 0.2 m/s;
+- Items: NAV_TAKEOFF at (0.6, 0) to 0.5 m; DO_CHANGE_SPEED ground speed 0.2 m/s;
   NAV_WAYPOINT (1.2, 0, 1.2) inspection start; NAV_WAYPOINT (1.2, 1.5, 1.2) inspection
-  end; NAV_LAND at (1.2, 1.5). Waypoints have a 0.1 m acceptance radius, as the
-  autopilots' default radii (metres) would accept the 1.5 m inspection leg at once.
+  end; NAV_WAYPOINT (0.6, 1.5, 0.5) beside the line; NAV_LAND at (0.6, 1.5). Waypoints
+  have a 0.1 m acceptance radius, as the autopilots' default radii (metres) would
+  accept the 1.5 m inspection leg at once.
 - The 0.2 m/s climb and descent speeds are vehicle settings, not mission items (PX4
   MPC_TKO_SPEED and MPC_LAND_SPEED), and the axis limit M = 0.5 m/s is the finite-time
   law's constraint; both are recorded in the plan's ``"powerline"`` section.
@@ -37,12 +47,16 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True)
 class InspectionPath:
-    """Section 4.3's flight path, in world ENU metres."""
+    """Section 4.3's flight path, in world ENU metres, the pad beside the line (see the
+    module docstring): pad, top of the vertical climb, inspection start and end, end
+    of the slanting descent, landing."""
 
-    takeoff_start_enu_m: Vec3 = (1.2, 0.0, 0.3)
+    takeoff_start_enu_m: Vec3 = (0.6, 0.0, 0.3)
+    climb_end_enu_m: Vec3 = (0.6, 0.0, 0.8)
     inspection_start_enu_m: Vec3 = (1.2, 0.0, 1.5)
     inspection_end_enu_m: Vec3 = (1.2, 1.5, 1.5)
-    landing_enu_m: Vec3 = (1.2, 1.5, 0.0)
+    descent_start_enu_m: Vec3 = (0.6, 1.5, 0.8)
+    landing_enu_m: Vec3 = (0.6, 1.5, 0.0)
     climb_speed_m_s: float = 0.2
     inspection_speed_m_s: float = 0.2
     descent_speed_m_s: float = 0.2

@@ -25,15 +25,22 @@ ACCEPTANCE_RADIUS_M = 0.1
 SPEED_TYPE_GROUND = 1.0
 
 COMMON_NOTES = (
-    "Flight path (paper section 4.3): take off vertically from (1.2, 0, 0.3) m at 0.2 m/s "
-    "to (1.2, 0, 1.5) m, track the line along +y to (1.2, 1.5, 1.5) m at 0.2 m/s, descend "
-    "at 0.2 m/s to land at (1.2, 1.5, 0) m; speed limit M = 0.5 m/s on every axis.",
+    "Flight path (paper section 4.3, the pad moved beside the line): take off vertically "
+    "from the pad at (0.6, 0, 0.3) m at 0.2 m/s to (0.6, 0, 0.8) m, climb slanting to "
+    "(1.2, 0, 1.5) m, track the line along +y to (1.2, 1.5, 1.5) m at 0.2 m/s, descend "
+    "slanting to (0.6, 1.5, 0.8) m and vertically at 0.2 m/s to land at (0.6, 1.5, 0) m; "
+    "speed limit M = 0.5 m/s on every axis.",
+    "The paper's pad (1.2, 0) and landing point (1.2, 1.5) lie under the line: its "
+    "vertical climb and descent would pass through the conductor (x = 1.2, z = 0.6 m), "
+    "solid in the simulation. Both stand 0.6 m west of the line instead; the slanting "
+    "moves are mostly vertical (climb and descent phases), so the horizontal phase is "
+    "the paper's inspection leg alone. Closest approach to the conductor's axis: 0.59 m.",
     "World frame: ENU metres (x East, y North, z Up), origin at "
     "missions.frames.DEFAULT_ORIGIN (see powerline.origin).",
-    "The vehicle starts on a 0.3 m high take-off pad at (1.2, 0, 0.3): that is why the "
+    "The vehicle starts on a 0.3 m high take-off pad at (0.6, 0, 0.3): that is why the "
     "paper starts at z = 0.3 m.",
     "Home is the vehicle position at arming, the pad top: plannedHomePosition is the "
-    "geodetic position of (1.2, 0, 0.3), and items use frame 3 (GLOBAL_RELATIVE_ALT; "
+    "geodetic position of (0.6, 0, 0.3), and items use frame 3 (GLOBAL_RELATIVE_ALT; "
     "frame 6 on the wire) with altitudes relative to home: inspection at 1.5 - 0.3 = 1.2 m.",
     "NAV_LAND altitude is -0.3 m relative (the ground, z = 0); autopilots ignore it and "
     "land on the ground.",
@@ -58,12 +65,13 @@ def build_mission(scenario: Scenario, origin: GeodeticOrigin = DEFAULT_ORIGIN) -
                            z=enu_m[2] - pad_m, **params)
 
     items = (
-        at(path.inspection_start_enu_m, Command.NAV_TAKEOFF),
+        at(path.climb_end_enu_m, Command.NAV_TAKEOFF),
         MissionItem(command=Command.DO_CHANGE_SPEED, frame=Frame.MISSION,
                     param1=SPEED_TYPE_GROUND, param2=path.inspection_speed_m_s, param3=-1.0,
                     param4=0.0),
         at(path.inspection_start_enu_m, Command.NAV_WAYPOINT, param2=ACCEPTANCE_RADIUS_M),
         at(path.inspection_end_enu_m, Command.NAV_WAYPOINT, param2=ACCEPTANCE_RADIUS_M),
+        at(path.descent_start_enu_m, Command.NAV_WAYPOINT, param2=ACCEPTANCE_RADIUS_M),
         at(path.landing_enu_m, Command.NAV_LAND),
     )
     return Mission(
@@ -84,8 +92,10 @@ def _powerline_section(scenario: Scenario, origin: GeodeticOrigin) -> dict[str, 
                    "alt_m": origin.alt_m},
         "world_enu_m": {
             "home_pad_top": list(path.takeoff_start_enu_m),
+            "climb_end": list(path.climb_end_enu_m),
             "inspection_start": list(path.inspection_start_enu_m),
             "inspection_end": list(path.inspection_end_enu_m),
+            "descent_start": list(path.descent_start_enu_m),
             "landing": list(path.landing_enu_m),
         },
         "pad_height_m": path.pad_height_m,

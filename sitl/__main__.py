@@ -10,6 +10,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from missions.collision import Obstacles
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin
 from missions.signing import (
     SigningError,
@@ -111,7 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", default=None, metavar="FILE|NAME",
                         help="world file (pylons, conductors, objects, pads, camera "
                              "conditions) or the name of a bundled one (scenario1, "
-                             "scenario2, ...); enables the camera stream")
+                             "scenario2, ...); enables the camera stream. Its conductors, "
+                             "pylons and objects are solid: touching one (SIM_COL_RADIUS "
+                             "around the centre of mass) is a crash")
     parser.add_argument("--no-camera", action="store_true",
                         help="do not render or stream camera frames")
     parser.add_argument("--estimator", choices=sorted(ESTIMATOR_PROFILES), default=None,
@@ -173,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
         spawn, yaw = (0.0, 0.0, 0.0), 0.0
     autopilot = Autopilot(params, origin=args.home, spawn_enu_m=spawn, spawn_yaw_rad=yaw,
                           physics_rate_hz=args.rate,
-                          ground_height_m=world.ground_height_m if world else None)
+                          ground_height_m=world.ground_height_m if world else None,
+                          obstacles=Obstacles(world) if world else None)
     streamer = None
     if world and not args.no_camera:
         streamer = FrameStreamer(Renderer(world), host=args.host, port=ports.camera)

@@ -20,6 +20,7 @@ from enum import Enum, IntEnum
 
 import numpy as np
 
+from missions.collision import Obstacles
 from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
 from missions.mission import MissionItem
 from sitl import navigator as nav
@@ -27,11 +28,14 @@ from sitl.geofence import Geofence, Zone
 from sitl.params import SPECS, ParamStore
 from sitl.position_control import PositionController, PositionGains, PositionSetpoint
 from sitl.sensors import StateEstimator
-from sitl.vehicle import Vehicle, attitude_setpoint_vector, fill_attitude_setpoint
+from sitl.vehicle import Crash, Vehicle, attitude_setpoint_vector, fill_attitude_setpoint
 
 OFFBOARD_MIN_RATE_HZ = 2.0  # PX4: offboard needs setpoints faster than this
 REPOSITION_CLEARANCE_M = 0.5  # a reposition's path stays this far above the ground
 _FENCE_CHECK_TICKS = 25  # geofence checked at 10 Hz (PX4's geofence runs at 10 Hz too)
+# The true clearance to the conductors sampled at 50 Hz, as the telemetry rows: within
+# 1 cm of the minimum at the 0.5 m/s limit, at a tenth of the cost of every tick.
+_CLEARANCE_TICKS = 5
 _LIFTOFF_CONFIRM_S = 0.1
 
 
@@ -134,12 +138,16 @@ class Autopilot:
         spawn_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0), spawn_yaw_rad: float = 0.0,
         ground_height_m: Callable[[float, float], float] | None = None,
         physics_rate_hz: float = 1000.0, tick_hz: float = 250.0,
+        obstacles: Obstacles | None = None,
     ) -> None:
+        """``obstacles``: the world's solids; touching one crashes the vehicle (the SITL
+        says so, stops the motors and refuses to arm again)."""
         self.params = params
         self.origin = origin
         self.tick_s = 1.0 / tick_hz
         self.vehicle = Vehicle(params, physics_rate_hz=physics_rate_hz, spawn_enu_m=spawn_enu_m,
-                               spawn_yaw_rad=spawn_yaw_rad, ground_height_m=ground_height_m)
+                               spawn_yaw_rad=spawn_yaw_rad, ground_height_m=ground_height_m,
+                               obstacles=obstacles)
         self.estimator = StateEstimator(params)
         self.time_s = 0.0
         self.est = self.estimator.estimate(self.vehicle.truth(), 0.0, self.tick_s)
@@ -177,6 +185,8 @@ class Autopilot:
         self.fence_breaches = 0
         self._fence_breached = False
         self._ticks = 0
+        self.crash: Crash | None = None  # announced: the vehicle stays down
+        self.min_clearance_m = math.inf  # true, to the conductors, since arming
 
     # --- queries ------------------------------------------------------------------
 
@@ -213,6 +223,8 @@ class Autopilot:
     def prearm_failures(self) -> list[str]:
         """Reasons arming would be refused now (empty list: ready to arm)."""
         reasons = []
+        if self.crash is not None:
+            reasons.append("vehicle crashed (restart the simulation)")
         if not self.on_ground:
             reasons.append("vehicle not landed")
         if self.battery_remaining <= self.params["BAT_CRIT_THR"]:
@@ -243,6 +255,7 @@ class Autopilot:
             self.say(reason, Severity.CRITICAL)
             return Outcome(Result.DENIED, reason)
         self.armed = True
+        self.min_clearance_m = math.inf
         self._armed_since_s = self.time_s
         self._took_off = not self.on_ground
         if self.on_ground:
@@ -263,6 +276,8 @@ class Autopilot:
         self._failsafe = None
         self._behaviour = None
         self.say(f"Disarmed by {reason}")
+        if math.isfinite(self.min_clearance_m):
+            self.say(f"Minimum clearance to the conductors: {self.min_clearance_m:.3f} m")
         return ACCEPTED
 
     def terminate(self) -> Outcome:
@@ -435,9 +450,24 @@ class Autopilot:
                                    use_attitude=sp[2]),
             dt, armed=self.armed)
         self.time_s += dt
+        if vehicle.obstacles is not None:
+            self._check_contact(vehicle)
         self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
         self._update_land_detector()
         self._update_battery(dt)
+
+    def _check_contact(self, vehicle: Vehicle) -> None:
+        obstacles = vehicle.obstacles
+        if obstacles is not None and self.armed and self._ticks % _CLEARANCE_TICKS == 0:
+            clearance = obstacles.conductor_clearance_m(vehicle.state[:3])  # I_POS = 0
+            self.min_clearance_m = min(self.min_clearance_m, clearance)
+        if vehicle.crash is not None and self.crash is None:
+            self.crash = vehicle.crash
+            contact = vehicle.crash.contact  # two texts: STATUSTEXT holds 50 characters
+            self.say(f"Crash: hit {contact.what}, motors stopped", Severity.CRITICAL)
+            x, y, z = contact.position_enu_m
+            self.say(f"Crash at ({x:.2f}, {y:.2f}, {z:.2f}) m ENU", Severity.CRITICAL)
+            self.disarm(force=True, reason="crash")
 
     def _idle(self) -> tuple[np.ndarray, np.ndarray | None, bool]:
         self.thrust_sp = 0.0

@@ -144,6 +144,11 @@ PARAMS: tuple[ParamSpec, ...] = (
        "Smoothing time of the velocity errors"),
     _i("SIM_MOT_FAIL", 0, 0, 4, "Motor with reduced efficiency (1-4, 0 = none)"),
     _f("SIM_MOT_EFF", 1.0, "", 0.0, 1.0, "Thrust efficiency of the failing motor"),
+    # A sphere around the centre of mass through the rotor tips: 0.1 m arm (SIH_ARM_L) +
+    # 0.1 m radius of an 8-inch propeller. Touching a conductor, pylon or object is a crash.
+    _f("SIM_COL_RADIUS", 0.2, "m", 0.0, 2.0,
+       "Collision radius of the vehicle around its centre of mass (0 = no collisions)",
+       change=_DISARMED),
     _i("SIM_SEED", 1, 0, 2**31 - 1, "Seed of every random disturbance"),
     _f("SIM_BAT_TIME", 1200.0, "s", 10.0, 36000.0, "Battery endurance at hover thrust"),
     # --- attitude loop (paper, section 4.2) ---

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from missions.collision import Contact, Obstacles
 from sitl.attitude_control import (
     G_RATE_I,
     AttitudeGains,
@@ -121,13 +122,24 @@ class VehicleTruth:
     on_ground: bool
 
 
+@dataclass(frozen=True)
+class Crash:
+    """The vehicle touched a solid of the world (``missions.collision``) at ``time_s``."""
+
+    time_s: float
+    contact: Contact
+
+
 class Vehicle:
-    """The physical vehicle: true state, parameters, disturbances, ground contact."""
+    """The physical vehicle: true state, parameters, disturbances, ground contact, and
+    contact with the world's solids (``obstacles``): the first contact is a crash, after
+    which the rotors make no thrust whatever is commanded (broken props; it falls)."""
 
     def __init__(
         self, params: ParamStore, *, physics_rate_hz: float = 1000.0,
         spawn_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0), spawn_yaw_rad: float = 0.0,
         ground_height_m: Callable[[float, float], float] | None = None,
+        obstacles: Obstacles | None = None,
     ) -> None:
         if not 100.0 <= physics_rate_hz <= 20000.0:
             raise ValueError(f"physics rate {physics_rate_hz} Hz outside [100, 20000]")
@@ -140,6 +152,8 @@ class Vehicle:
         self.time_s = 0.0
         self.on_ground = True
         self.disturbances = Disturbances(params)
+        self.obstacles = obstacles if obstacles is not None and not obstacles.empty else None
+        self.crash: Crash | None = None
         self._params_version = -1
         self._steps_for: tuple[float, int] = (0.0, 0)  # (duration_s, n_steps) last asked
         self._refresh_params()
@@ -153,6 +167,7 @@ class Vehicle:
         self._model_array = self.model.as_array()
         self._gains_array = self.gains.as_array()
         self.disturbances.configure(self.params)
+        self.body_radius_m = float(self.params["SIM_COL_RADIUS"])
         self._params_version = self.params.version
 
     def advance(self, setpoint: np.ndarray, duration_s: float, *, armed: bool) -> None:
@@ -169,9 +184,14 @@ class Vehicle:
         self.on_ground = run_inner_loop(
             x, self.integral, setpoint, n_steps, self.dt_s, self._model_array,
             self._gains_array, wind, self.disturbances.motor_efficiency,
-            float(self.ground_height_m(float(x[I_POS]), float(x[I_POS + 1]))), armed,
+            float(self.ground_height_m(float(x[I_POS]), float(x[I_POS + 1]))),
+            armed and self.crash is None,
         )
         self.time_s += n_steps * self.dt_s
+        if self.obstacles is not None and self.crash is None and armed:  # props spinning
+            contact = self.obstacles.contact(x[I_POS:I_POS + 3], self.body_radius_m)
+            if contact is not None:
+                self.crash = Crash(self.time_s, contact)
 
     def truth(self) -> VehicleTruth:
         # One copy of the state, then views of it: the fields are still a snapshot.

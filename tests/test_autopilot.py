@@ -165,7 +165,8 @@ def test_offboard_position_target() -> None:
 
 
 def pad_height(x: float, y: float) -> float:
-    return PATH.pad_height_m if abs(x - 1.2) < 0.3 and abs(y) < 0.3 else 0.0
+    pad_x, pad_y, _ = PATH.takeoff_start_enu_m
+    return PATH.pad_height_m if abs(x - pad_x) < 0.3 and abs(y - pad_y) < 0.3 else 0.0
 
 
 def test_scenario1_flown_by_auto_mission() -> None:
@@ -186,7 +187,7 @@ def test_scenario1_flown_by_auto_mission() -> None:
             break
     track = np.array(track)
     assert not ap.armed  # landed and disarmed by itself
-    assert reached == [0, 1, 2, 3, 4]
+    assert reached == [0, 1, 2, 3, 4, 5]
     assert np.allclose(track[-1], PATH.landing_enu_m, atol=0.02)
     # while inspecting, the vehicle stays on the line x = 1.2 at z = 1.5
     inspecting = (track[:, 1] > 0.1) & (track[:, 1] < 1.4)

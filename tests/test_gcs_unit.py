@@ -99,7 +99,8 @@ def test_bad_upload_is_refused_with_a_message_and_nothing_sent(
 
 # --- scene <-> mission ----------------------------------------------------------------
 
-EXPECTED_ENU = {0: (1.2, 0.0, 1.5), 2: (1.2, 0.0, 1.5), 3: (1.2, 1.5, 1.5), 4: (1.2, 1.5, 0.0)}
+EXPECTED_ENU = {0: (0.6, 0.0, 0.8), 2: (1.2, 0.0, 1.5), 3: (1.2, 1.5, 1.5), 4: (0.6, 1.5, 0.8),
+                5: (0.6, 1.5, 0.0)}  # the pad 0.6 m beside the line (missions/scenarios.py)
 
 
 def test_items_of_scenario2_sit_at_the_papers_points() -> None:
@@ -111,7 +112,7 @@ def test_items_of_scenario2_sit_at_the_papers_points() -> None:
         np.testing.assert_allclose(got[index], enu, atol=1e-6)
     line = mission_edit.polyline(mission, ORIGIN, home,
                                  start_enu=ORIGIN.geodetic_to_enu(*mission.planned_home))
-    np.testing.assert_allclose(line[0], (1.2, 0.0, 0.3), atol=1e-6)
+    np.testing.assert_allclose(line[0], (0.6, 0.0, 0.3), atol=1e-6)
 
 
 @pytest.mark.parametrize("frame", [Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL,
@@ -288,11 +289,11 @@ def test_mission_upload_answers_each_request_and_reports_the_ack() -> None:
     client = MissionClient(lambda m: sent.append(m) or True)
     mission = load_mission(PLAN)
     assert client.upload(mission) and not client.upload(mission)  # one at a time
-    assert sent[0].get_type() == "MISSION_COUNT" and sent[0].count == 5
-    for seq in range(5):
+    assert sent[0].get_type() == "MISSION_COUNT" and sent[0].count == 6
+    for seq in range(6):
         client.handle(from_(M.MAVLink_mission_request_int_message(255, 190, seq, 0)))
         assert sent[-1].get_type() == "MISSION_ITEM_INT" and sent[-1].seq == seq
-    assert [tuple(sent[k + 1].x for k in range(5))] == [tuple(w.x for w in mission.to_wire())]
+    assert [tuple(sent[k + 1].x for k in range(6))] == [tuple(w.x for w in mission.to_wire())]
     client.handle(from_(M.MAVLink_mission_ack_message(255, 190, M.MAV_MISSION_ACCEPTED, 0)))
     status = client.status
     assert (status.state, status.result, status.fraction) == ("done", "MAV_MISSION_ACCEPTED",

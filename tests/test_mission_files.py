@@ -545,11 +545,13 @@ def test_validate_rejects_a_bad_limit() -> None:
 # --- bundled scenarios -------------------------------------------------------------------
 
 
-PAPER_PATH_ENU = {  # section 4.3, world ENU metres
-    "home": (1.2, 0.0, 0.3),
+PAPER_PATH_ENU = {  # section 4.3, world ENU metres, the pad 0.6 m beside the line
+    "home": (0.6, 0.0, 0.3),
+    "climb_end": (0.6, 0.0, 0.8),
     "inspection_start": (1.2, 0.0, 1.5),
     "inspection_end": (1.2, 1.5, 1.5),
-    "landing": (1.2, 1.5, 0.0),
+    "descent_start": (0.6, 1.5, 0.8),
+    "landing": (0.6, 1.5, 0.0),
 }
 
 
@@ -559,7 +561,7 @@ def test_scenario_follows_the_paper_path(name: str) -> None:
     validate_mission(mission, max_speed_m_s=0.5)  # the paper's axis limit M
     assert [Command(it.command) for it in mission.items] == [
         Command.NAV_TAKEOFF, Command.DO_CHANGE_SPEED, Command.NAV_WAYPOINT,
-        Command.NAV_WAYPOINT, Command.NAV_LAND]
+        Command.NAV_WAYPOINT, Command.NAV_WAYPOINT, Command.NAV_LAND]
     assert all(it.frame in (Frame.GLOBAL_RELATIVE_ALT, Frame.MISSION) for it in mission.items)
     assert mission.planned_home is not None
     home_enu = DEFAULT_ORIGIN.geodetic_to_enu(*mission.planned_home)
@@ -568,17 +570,17 @@ def test_scenario_follows_the_paper_path(name: str) -> None:
     home_alt_m = DEFAULT_ORIGIN.alt_m + 0.3  # the pad top
     positions = [item_position_enu(it, DEFAULT_ORIGIN, home_alt_m) for it in mission.items]
     assert positions[1] is None
-    expected = [PAPER_PATH_ENU[k] for k in ("inspection_start", "inspection_start",
-                                            "inspection_end", "landing")]
+    expected = [PAPER_PATH_ENU[k] for k in ("climb_end", "inspection_start",
+                                            "inspection_end", "descent_start", "landing")]
     for got, want in zip([positions[0], *positions[2:]], expected, strict=True):
         assert got is not None
         np.testing.assert_allclose(got, want, atol=1e-3)
 
     speed = mission.items[1]
     assert (speed.param1, speed.param2, speed.param3) == (1.0, 0.2, -1.0)
-    assert mission.items[0].z == pytest.approx(1.2)
+    assert mission.items[0].z == pytest.approx(0.5)
     powerline = mission.extra["powerline"]
-    assert powerline["world_enu_m"]["home_pad_top"] == [1.2, 0.0, 0.3]
+    assert powerline["world_enu_m"]["home_pad_top"] == [0.6, 0.0, 0.3]
     assert powerline["axis_speed_limit_m_s"] == [0.5, 0.5, 0.5]
     assert "0.3 m high take-off pad" in mission.notes
 
@@ -606,7 +608,8 @@ def test_unknown_scenario() -> None:
 
 
 def test_paper_numbers() -> None:
-    assert (PATH.takeoff_start_enu_m, PATH.inspection_start_enu_m, PATH.inspection_end_enu_m,
+    assert (PATH.takeoff_start_enu_m, PATH.climb_end_enu_m, PATH.inspection_start_enu_m,
+            PATH.inspection_end_enu_m, PATH.descent_start_enu_m,
             PATH.landing_enu_m) == tuple(PAPER_PATH_ENU.values())
     assert (PATH.climb_speed_m_s, PATH.inspection_speed_m_s, PATH.descent_speed_m_s) == (
         0.2, 0.2, 0.2)
@@ -633,7 +636,7 @@ def test_cli_converts_a_scenario(tmp_path: Path) -> None:
     done = run_convert(str(scenario_path("scenario1")), str(out))
     assert done.returncode == 0, done.stderr
     first, *rest = done.stdout.strip().splitlines()
-    assert "5 items (NAV_TAKEOFF 1, DO_CHANGE_SPEED 1, NAV_WAYPOINT 2, NAV_LAND 1)" in first
+    assert "6 items (NAV_TAKEOFF 1, DO_CHANGE_SPEED 1, NAV_WAYPOINT 3, NAV_LAND 1)" in first
     assert rest == ["lost: notes: WPL has no place for them",
                     "lost: cruise speed 0.2 m/s: WPL has no place for it",
                     "lost: hover speed 0.2 m/s: WPL has no place for it",

@@ -22,13 +22,14 @@ from companion.metrics import back_on_track_s
 from lockstep.campaigns.spec import LINK_QUANTITIES, Campaign
 from lockstep.runner import RunResult, fly_auto_mission, fly_finite_time
 from lockstep.scenes import scene_from_world
+from missions.collision import distance_to_conductors_m
 from missions.plan_file import parse_plan
-from missions.world import World, conductor_point_at, conductor_points_enu, parse_world
+from missions.world import World, conductor_point_at, parse_world
 
 COLOURS = {"vegetation": (52, 96, 38), "debris": (96, 84, 70), "plastic_bag": (228, 228, 236),
            "kite": (210, 40, 40), "bird_nest": (120, 92, 60)}
 WALL_CLOCK_COLUMNS = ("duration_s",)  # the only columns allowed to differ between reruns
-STATUSES = ("completed", "incomplete", "error")
+STATUSES = ("completed", "incomplete", "crashed", "error")
 AXES = "xyz"
 
 
@@ -220,8 +221,10 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
     # The runner's own verdict where it gives one (landed and disarmed under the
     # companion's control), else landed and disarmed.
     completed = bool(getattr(result, "completed", result.landed and result.disarmed))
+    crash = getattr(result, "crash", None)
     out: dict[str, Any] = {
-        "status": "completed" if completed else "incomplete",
+        "status": "crashed" if crash is not None else "completed" if completed
+        else "incomplete",
         "landed": bool(result.landed), "disarmed": bool(result.disarmed),
         "flight_time_s": float(rows[-1]["time_s"]) if rows else 0.0,
         "inspect_samples": int(m.get("samples", 0)),
@@ -242,6 +245,12 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
             speeds = [abs(r[f"true_v{axis}"]) for r in rows
                       if r.get("armed") and f"true_v{axis}" in r]
             out[f"max_true_v_{axis}_m_s"] = _num(max(speeds) if speeds else None)
+    if crash is not None:  # what was hit, where the vehicle's centre was, when
+        out["crash"] = crash.contact.describe()
+        out["crash_kind"] = crash.contact.kind
+        out.update({f"crash_{a}_m": float(v) for a, v in zip(AXES, crash.contact.position_enu_m,
+                                                            strict=True)})
+        out["crash_time_s"] = float(crash.time_s)
     outcome = getattr(result, "outcome", None)
     if outcome is not None:
         out["outcome"] = str(outcome.reason)
@@ -268,26 +277,14 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
 
 def min_clearance_m(rows: list[dict[str, Any]], world: World, *,
                     prefix: str = "pos_") -> float | None:
-    """Smallest distance of the position (armed rows) to any conductor: the estimate's
-    (``pos_``) or the truth's (``true_``)."""
+    """Smallest distance of the position (armed rows) to any conductor's axis
+    (``missions.collision``): the estimate's (``pos_``) or the truth's (``true_``)."""
     x, y, z = (f"{prefix}{a}" for a in AXES)
     pos = np.array([(r[x], r[y], r[z]) for r in rows if r.get("armed") and x in r],
                    dtype=float).reshape(-1, 3)
     if not world.conductors or not pos.size:
         return None
-    best = math.inf
-    for conductor in world.conductors:
-        pts = conductor_points_enu(conductor, 200)
-        a, b = pts[:-1], pts[1:]
-        ab = b - a
-        # Every position against every segment of the sagged polyline, in chunks.
-        for chunk in np.array_split(pos, max(1, len(pos) // 2000)):
-            ap = chunk[:, None, :] - a[None]
-            t = np.clip(np.einsum("psk,sk->ps", ap, ab) / np.einsum("sk,sk->s", ab, ab),
-                        0.0, 1.0)
-            d = np.linalg.norm(ap - t[..., None] * ab[None], axis=2)
-            best = min(best, float(d.min()))
-    return best
+    return float(distance_to_conductors_m(pos, world).min())
 
 
 def _num(x: Any) -> float | None:

@@ -54,7 +54,8 @@ def summary_tables(campaign: Campaign, rows: list[dict[str, Any]]) -> tuple[str,
              f"{campaign.first_seed}..{campaign.first_seed + campaign.flights - 1}: "
              f"{len(rows)} of {campaign.flights} flights flown; "
              f"{statuses['completed']} completed (landed and disarmed), "
-             f"{statuses['incomplete']} incomplete, {statuses['error']} errors.", ""]
+             f"{statuses['incomplete']} incomplete, {statuses['crashed']} crashed, "
+             f"{statuses['error']} errors.", ""]
     if "triggered" in names and "objects" in names:
         lines += [*_detection(completed), ""]
     lines += ["## Metrics (completed flights)", "", *_markdown(metric_stats), ""]
@@ -71,8 +72,9 @@ def summary_tables(campaign: Campaign, rows: list[dict[str, Any]]) -> tuple[str,
     if failed:
         lines += ["", "## Flights not completed", ""]
         lines += [f"- seed {r['seed']}: {r.get('status')}"
-                  + (f" ({r.get('error') or r.get('outcome')})"
-                     if r.get("error") or r.get("outcome") else "") for r in failed[:50]]
+                  + (f" ({r.get('error') or r.get('crash') or r.get('outcome')})"
+                     if r.get("error") or r.get("crash") or r.get("outcome") else "")
+                  for r in failed[:50]]
         if len(failed) > 50:
             lines.append(f"- ... and {len(failed) - 50} more (flights.csv)")
     buf = io.StringIO()

@@ -1,0 +1,138 @@
+"""The minimum-clearance rule: how close to the known line the companion agrees to fly.
+
+The known line is the conductors of a world file (``--world``: what the operator knows
+of the span, surveyed), the same geometry the SITL makes solid (``missions.collision``).
+Clearance is the distance from the vehicle's centre of mass to the nearest conductor
+axis: of the planned path before arming, of the estimate's position in flight.
+
+Default 0.3 m (``--min-clearance``, 0.05..50 m): the vehicle's rotor tips reach 0.2 m
+from its centre of mass (0.1 m arm + the 0.1 m radius of an 8-inch propeller, the SITL's
+SIM_COL_RADIUS) and the conductor's surface 0.01 m from its axis, which leaves 0.09 m
+for the position error: enough for the lab-scale estimates the paper flies (motion
+capture, RTK: millimetres to centimetres), not for a GPS-grade one (PX4 EKF2 on GPS is
+off by 0.1-0.25 m, ``lockstep.estimate_study``), which needs a larger value. The issue
+gives no figure; the bundled path keeps 0.59 m (``missions.scenarios``).
+
+Checked twice, as the flight envelope is: ``ClearanceRule.check_plan`` on every leg
+before anything arms (``plan_flight``: a MissionError naming the leg), and
+``ClearanceRule.violation`` on each new estimate in flight (``Pilot``: hold and say why).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion.trajectory import Leg
+from missions.collision import (
+    conductor_segments_enu,
+    point_segment_distances_m,
+    segment_segment_distance_m,
+)
+from missions.mission import MissionError
+from missions.world import World, resolve_world
+
+DEFAULT_MIN_CLEARANCE_M = 0.3
+MIN_CLEARANCE_RANGE_M = (0.05, 50.0)
+
+
+@dataclass(frozen=True)
+class KnownLine:
+    """The conductors' axes as straight chords: starts (s, 3), ends (s, 3), owner (s,)."""
+
+    starts: np.ndarray
+    ends: np.ndarray
+    owners: np.ndarray
+    source: str = ""
+
+    @classmethod
+    def from_world(cls, world: World) -> KnownLine:
+        starts, ends, owners = conductor_segments_enu(world)
+        return cls(starts, ends, owners, world.name)
+
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> KnownLine:
+        """From a world file or a bundled world's name (``WorldError`` if it is not one)."""
+        return cls.from_world(resolve_world(name_or_path))
+
+    @property
+    def empty(self) -> bool:
+        return len(self.starts) == 0
+
+
+def point_clearance_m(point_enu_m: Sequence[float] | np.ndarray, line: KnownLine) -> float:
+    """Distance of a point to the nearest conductor axis (inf without conductors)."""
+    if line.empty:
+        return math.inf
+    return float(point_segment_distances_m(np.asarray(point_enu_m, float), line.starts,
+                                           line.ends).min())
+
+
+@dataclass(frozen=True)
+class PathClearance:
+    """The closest approach of a path to the line: how far, on which of its segments
+    (0: from the first point to the second), where on the path, to which conductor."""
+
+    distance_m: float
+    segment: int
+    point_enu_m: tuple[float, float, float]
+    conductor: int
+
+
+def path_clearance_m(points_enu_m: Sequence[Sequence[float]] | np.ndarray,
+                     line: KnownLine) -> PathClearance | None:
+    """The closest approach of the polyline through ``points_enu_m`` (n >= 1, ENU) to the
+    line, exactly (segment against segment); None without conductors."""
+    pts = np.asarray(points_enu_m, float).reshape(-1, 3)
+    if line.empty or not len(pts):
+        return None
+    legs = list(itertools.pairwise(pts)) or [(pts[0], pts[0])]
+    best: PathClearance | None = None
+    for i, (p0, p1) in enumerate(legs):
+        for a, b, owner in zip(line.starts, line.ends, line.owners, strict=True):
+            d, on_path, _ = segment_segment_distance_m(p0, p1, a, b)
+            if best is None or d < best.distance_m:
+                best = PathClearance(d, i, (float(on_path[0]), float(on_path[1]),
+                                            float(on_path[2])), int(owner))
+    return best
+
+
+@dataclass(frozen=True)
+class ClearanceRule:
+    """Never nearer than ``min_clearance_m`` to the known line (centre of mass to axis)."""
+
+    line: KnownLine
+    min_clearance_m: float = DEFAULT_MIN_CLEARANCE_M
+
+    def __post_init__(self) -> None:
+        lo, hi = MIN_CLEARANCE_RANGE_M
+        value = self.min_clearance_m
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise ValueError(f"min_clearance_m must be in [{lo:g}, {hi:g}] m, got {value}")
+
+    def check_plan(self, start_enu_m: Sequence[float] | np.ndarray,
+                   legs: Sequence[Leg]) -> None:
+        """MissionError naming the first leg (in flight order) that comes too close."""
+        points = [np.asarray(start_enu_m, float)] + [np.asarray(leg.target_m, float)
+                                                     for leg in legs]
+        for i, leg in enumerate(legs):
+            near = path_clearance_m(points[i:i + 2], self.line)
+            if near is not None and near.distance_m < self.min_clearance_m:
+                x, y, z = near.point_enu_m
+                raise MissionError(
+                    f"{leg.label or f'leg {i}'}: passes {near.distance_m:.3f} m from "
+                    f"conductor {near.conductor} at ({x:.2f}, {y:.2f}, {z:.2f}) m ENU, inside "
+                    f"the minimum clearance of {self.min_clearance_m:g} m (--min-clearance)")
+
+    def violation(self, pos_enu_m: Sequence[float] | np.ndarray) -> str | None:
+        """Why this position is too close to the line (None: clear)."""
+        d = point_clearance_m(pos_enu_m, self.line)
+        if d < self.min_clearance_m:  # NaN compares False: the finiteness check has it
+            return (f"{d:.3f} m from the conductor, inside the minimum clearance of "
+                    f"{self.min_clearance_m:g} m")
+        return None
