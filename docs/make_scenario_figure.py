@@ -2,7 +2,7 @@
 
     .venv/bin/python docs/make_scenario_figure.py
 
-Writes docs/img/scenario_geometry.png (side and top view of the paper's path, the
+Writes docs/img/scenario_geometry.png (side and top view of the flight path, the
 line, pylons, pad, object, hover point and camera footprint) and the rendered camera
 frames docs/img/frame_scenario1.png (inspection pose of Scenario 1) and
 docs/img/frame_scenario2.png (hover pose over the object of Scenario 2), plus
@@ -24,12 +24,14 @@ import numpy as np
 
 from missions.camera import CameraModel, back_project_to_plane
 from missions.frames import quat_from_euler
+from missions.scenarios import PATH as _PATH
 from missions.world import World, conductor_points_enu, load_world, world_path
 from sitl.render import Renderer
 
 OUT = Path(__file__).resolve().parent / "img"
-# The paper's flight (section 4.3): take-off, inspection leg, landing.
-PATH = np.array([[1.2, 0.0, 0.3], [1.2, 0.0, 1.5], [1.2, 1.5, 1.5], [1.2, 1.5, 0.0]])
+# The bundled flight (section 4.3's, the pad beside the line): missions.scenarios.PATH.
+PATH = np.array([_PATH.takeoff_start_enu_m, _PATH.climb_end_enu_m, _PATH.inspection_start_enu_m,
+                 _PATH.inspection_end_enu_m, _PATH.descent_start_enu_m, _PATH.landing_enu_m])
 NORTH = quat_from_euler(0.0, 0.0, math.pi / 2)
 HOVER_ABOVE_M = 0.9  # chosen hover offset: straight above the object (see scenario2.toml)
 
@@ -49,7 +51,7 @@ def geometry_figure(world: World, path: Path) -> None:
                                    gridspec_kw={"width_ratios": [2.0, 1.25]})
 
     # Side view: y (north) against z (up), looking from the east.
-    side.plot(PATH[:, 1], PATH[:, 2], "-o", color="tab:blue", label="paper's path")
+    side.plot(PATH[:, 1], PATH[:, 2], "-o", color="tab:blue", label="flight path")
     side.plot(line[:, 1], line[:, 2], color="0.35", lw=2, label="conductor (0.6 m)")
     for p in world.pylons:
         side.plot([p.position_xy_m[1]] * 2, [0, p.height_m], color="0.5", lw=5)
@@ -81,7 +83,7 @@ def geometry_figure(world: World, path: Path) -> None:
                           color=np.array(d.colour_rgb) / 255, alpha=0.6,
                           label=d.kind.replace("_", " "))
     top.plot(PATH[:, 0], PATH[:, 1], "-", color="tab:blue", lw=9, alpha=0.35,
-             label="inspection leg (over the line)")
+             label="flight path (inspection leg over the line)")
     top.plot(line[:, 0], line[:, 1], color="0.35", lw=2, label="conductor")
     for p in world.pylons:
         top.plot(*p.position_xy_m, "s", color="0.4", ms=8)

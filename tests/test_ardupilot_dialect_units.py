@@ -13,13 +13,12 @@ import pytest
 
 from companion.ardupilot import ArduPilot
 from companion.dialect import Px4
-from missions.frames import quat_from_euler
-from missions.mission import Frame, Mission, WireItem
-from missions.plan_file import load_plan
-from missions.scenarios import scenario_path
+from missions.frames import DEFAULT_ORIGIN, quat_from_euler
+from missions.mission import Command, Frame, Mission, MissionItem, WireItem
 
 # Scenario 1 as ArduCopter SITL answered MISSION_REQUEST_INT after a QGC-style upload
-# (home first): recorded from flight.tlog of a tests/real_autopilot run.
+# (home first): recorded from flight.tlog of a tests/real_autopilot run, before the pad
+# moved beside the line (the paper's path: PAPER_SCENARIO1 below).
 ARDUCOPTER_DOWNLOAD = [
     WireItem(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, 473977420, 85455940, 488.0999755859375, 0),
     WireItem(1, 3, 22, 0, 1, 0.0, 0.0, 0.0, 0.0, 473977420, 85456099, 1.1999999284744263, 0),
@@ -30,9 +29,23 @@ ARDUCOPTER_DOWNLOAD = [
 ]
 
 
+def paper_scenario1() -> Mission:
+    """The uploaded mission: take-off at (1.2, 0) to 1.2 m, speed 0.2 m/s, (1.2, 0, 1.2),
+    (1.2, 1.5, 1.2), land at (1.2, 1.5); altitudes relative to the 0.3 m pad."""
+    def at(x: float, y: float, z: float, command: Command) -> MissionItem:
+        lat, lon, _ = DEFAULT_ORIGIN.enu_to_geodetic(np.array([x, y, 0.0]))
+        return MissionItem(command=command, frame=Frame.GLOBAL_RELATIVE_ALT, x=lat, y=lon, z=z)
+    return Mission(items=(
+        at(1.2, 0.0, 1.2, Command.NAV_TAKEOFF),
+        MissionItem(command=Command.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0,
+                    param2=0.2, param3=-1.0),
+        at(1.2, 0.0, 1.2, Command.NAV_WAYPOINT), at(1.2, 1.5, 1.2, Command.NAV_WAYPOINT),
+        at(1.2, 1.5, -0.3, Command.NAV_LAND)))
+
+
 def test_mission_as_arducopter_returns_it_reads_as_planned() -> None:
     flown = Mission.from_wire(ArduPilot().mission_items(ARDUCOPTER_DOWNLOAD))
-    planned = load_plan(scenario_path("scenario1"))
+    planned = paper_scenario1()
     assert [i.command for i in flown.items] == [i.command for i in planned.items]
     for a, b in zip(flown.items, planned.items, strict=True):
         if b.has_position:

@@ -18,14 +18,16 @@ from lockstep.oracle import oracle_perception
 from lockstep.runner import RunResult, fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
-from missions.scenarios import scenario_path
+from missions.scenarios import PATH, scenario_path
 from missions.world import load_world, world_path
 
 MISSION = load_plan(scenario_path("scenario2"))
 FAST = InspectionConfig(dwell_s=0.3, search_timeout_s=3.0, object_lost_timeout_s=1.0)
 
 
-def fly(world_name: str, alter=None, protocol: InspectionConfig = FAST) -> RunResult:
+def fly(world_name: str, alter=None, protocol: InspectionConfig = FAST, *,
+        solid: bool = True) -> RunResult:
+    """``solid=False``: nothing to collide with and no clearance rule."""
     world = load_world(world_path(world_name))
     perceive = oracle_perception(world)
 
@@ -33,7 +35,10 @@ def fly(world_name: str, alter=None, protocol: InspectionConfig = FAST) -> RunRe
         seen = perceive(ap)
         return alter(ap, seen) if alter else seen
 
-    return fly_finite_time(MISSION, bundled_scene(world_name), perception=perception,
+    scene = bundled_scene(world_name)
+    if not solid:
+        scene = dataclasses.replace(scene, obstacles=None)
+    return fly_finite_time(MISSION, scene, perception=perception,
                            protocol=protocol, max_time_s=90.0)
 
 
@@ -139,21 +144,33 @@ def line_hidden_between(t_from: float, t_to: float):
     return alter
 
 
+LOST_AT_S = 11.0  # 1.4 s into the inspection leg (it starts at 9.6 s)
+
+
 def test_line_lost_then_found() -> None:
-    result = fly("scenario1", line_hidden_between(9.0, 11.0))
+    result = fly("scenario1", line_hidden_between(LOST_AT_S, LOST_AT_S + 2.0))
     assert states(result)[:3] == ["State: TRACK", "Line lost: holding and searching",
                                   "Line found again: resuming"]
     assert result.landed
     end = result.rows[-1]
-    assert (end["pos_x"], end["pos_y"]) == pytest.approx((1.2, 1.5), abs=0.02)
+    assert (end["pos_x"], end["pos_y"]) == pytest.approx(PATH.landing_enu_m[:2], abs=0.02)
 
 
 def test_line_lost_for_good_lands_where_it_is() -> None:
-    result = fly("scenario1", line_hidden_between(9.0, math.inf))
+    # Where it is is over the line: the descent stops at the minimum clearance above the
+    # conductor, where the companion holds and hands back (no crash), and lands without
+    # it (the rule off, on a scene with nothing solid).
+    result = fly("scenario1", line_hidden_between(LOST_AT_S, math.inf))
     assert "Line not found: landing here" in states(result)
-    assert result.landed and result.disarmed
+    assert not result.landed and result.crash is None and result.final_mode == "HOLD"
+    assert result.outcome is not None and "from the conductor" in result.outcome.reason
     end = result.rows[-1]
     assert 0.1 < end["pos_y"] < 1.0  # short of the end of the line
+    assert end["pos_z"] == pytest.approx(0.6 + 0.3, abs=0.05)  # conductor + 0.3 m
+    result = fly("scenario1", line_hidden_between(LOST_AT_S, math.inf), solid=False)
+    assert result.landed and result.disarmed
+    end = result.rows[-1]
+    assert 0.1 < end["pos_y"] < 1.0
     assert end["pos_z"] == pytest.approx(0.0, abs=0.02)
 
 

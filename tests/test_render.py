@@ -226,7 +226,8 @@ def test_camera_on_or_below_the_ground_does_not_fail() -> None:
         frame = r.render(np.array([1.2, 1.5, z]), NORTH, frame_id=0)
         assert frame.truth is not None
         assert frame.truth.camera_pos_enu[2] == pytest.approx(0.02)
-    on_pad = r.render(np.array([1.2, 0.0, 0.3]), NORTH, frame_id=0).truth
+    pad_x, pad_y = S1.pads[0].centre_xy_m
+    on_pad = r.render(np.array([pad_x, pad_y, 0.3]), NORTH, frame_id=0).truth
     assert on_pad is not None and on_pad.camera_pos_enu[2] == pytest.approx(0.32)
 
 
