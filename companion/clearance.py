@@ -11,7 +11,7 @@ SIM_COL_RADIUS) and the conductor's surface 0.01 m from its axis, which leaves 0
 for the position error: enough for the lab-scale estimates the paper flies (motion
 capture, RTK: millimetres to centimetres), not for a GPS-grade one (PX4 EKF2 on GPS is
 off by 0.1-0.25 m, ``lockstep.estimate_study``), which needs a larger value. The issue
-gives no figure; the bundled path keeps 0.59 m (``missions.scenarios``).
+gives no figure; the bundled path keeps 0.62 m (``missions.scenarios``).
 
 Checked twice, as the flight envelope is: ``ClearanceRule.check_plan`` on every leg
 before anything arms (``plan_flight``: a MissionError naming the leg), and

@@ -25,7 +25,7 @@ from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
 
-FLIGHT_S = 28.0  # Scenario 1 lasts about this long, take-off to disarm
+FLIGHT_S = 31.0  # Scenario 1 lasts about this long, take-off to disarm
 
 
 @dataclass(frozen=True)
@@ -36,9 +36,11 @@ class KillOutcome:
     touchdown_m_s: float | None  # true |v_z| at the first contact after the kill
     disarmed: bool
     airborne_at_kill: bool
+    crashed: str | None = None  # what it hit (missions.collision), e.g. landing over the line
 
 
 def kill_outcome(kill_s: float, *, params: dict[str, float] | None = None) -> KillOutcome:
+    """``params``: the SITL's, e.g. COM_OBL_ACT 2 (return home, not land in place)."""
     mission = load_plan(scenario_path("scenario1"))
     result = fly_finite_time(mission, bundled_scene("scenario1"), params=params,
                              companion_dies_at_s=kill_s, max_time_s=kill_s + 60.0)
@@ -59,7 +61,8 @@ def kill_outcome(kill_s: float, *, params: dict[str, float] | None = None) -> Ki
             touchdown = float(abs(result.column("true_vz")[on[0] - 1]))
     airborne = bool(np.interp(kill_s, t, z) > ground + 0.05) if len(t) else False
     return KillOutcome(kill_s, hold, float(np.nanmax(speeds[after])) if after.any() else 0.0,
-                       touchdown, result.disarmed, airborne)
+                       touchdown, result.disarmed, airborne,
+                       result.crash.contact.what if result.crash else None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,15 +70,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--moments", type=int, default=100)
     parser.add_argument("--seed", type=int, default=2027)
     parser.add_argument("--out", type=Path, default=None, help="also write a Markdown table")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="a SITL parameter, e.g. COM_OBL_ACT=2 (return home)")
     args = parser.parse_args(argv)
+    params = {k: float(v) for k, v in (p.split("=", 1) for p in args.param)}
     rng = random.Random(args.seed)
-    outcomes = [kill_outcome(rng.uniform(1.5, FLIGHT_S)) for _ in range(args.moments)]
+    outcomes = [kill_outcome(rng.uniform(1.5, FLIGHT_S), params=params or None)
+                for _ in range(args.moments)]
     flying = [o for o in outcomes if o.airborne_at_kill]
     holds = [o.hold_after_s for o in flying if o.hold_after_s is not None]
-    touch = [o.touchdown_m_s for o in flying if o.touchdown_m_s is not None]
+    touch = [o.touchdown_m_s for o in flying if o.touchdown_m_s is not None] or [float("nan")]
+    crashed = [o for o in outcomes if o.crashed]
+    given = "".join(f" --param {p}" for p in args.param)
     lines = [
         "# The companion killed mid-flight", "",
-        f"`python -m lockstep.kill_study --moments {args.moments} --seed {args.seed}`: Scenario "
+        f"`python -m lockstep.kill_study --moments {args.moments} --seed {args.seed}{given}`: "
+        "Scenario "
         f"1 in lockstep, the companion silenced at {len(outcomes)} moments drawn over the "
         f"flight ({len(flying)} with the vehicle in the air), the SITL's offboard-loss "
         "failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) then has the vehicle; figures from the "
@@ -87,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         f"| true speed after the kill (m/s) | "
         f"{max(o.max_true_speed_m_s for o in outcomes):.2f} | | < 0.5 |",
         f"| disarmed | {sum(o.disarmed for o in outcomes)}/{len(outcomes)} | | all |",
+        f"| crashed (landed on the conductor: killed over the line) | {len(crashed)} | | 0 |",
     ]
     text = "\n".join(lines) + "\n"
     print(text)

@@ -10,21 +10,23 @@ section) and by ``missions/scenarios_build.py``, which writes those files:
   starts at z = 0.3 m. The paper's pad at (1.2, 0) and its landing point (1.2, 1.5)
   lie under the inspection leg, so its vertical climb and descent would pass through
   the conductor (x = 1.2, z = 0.6), which is solid in the simulation
-  (``missions.collision``). The pad stands 0.6 m west of the line instead, at
-  (0.6, 0), and the landing point with it at (0.6, 1.5): the vehicle climbs
-  vertically to 0.8 m, then slanting (0.6 m across, 0.7 m up: mostly vertical, so a
+  (``missions.collision``). The pad stands 0.95 m west of the line instead, at
+  (0.25, 0), and the landing point with it at (0.25, 1.5): the vehicle climbs
+  vertically to 0.5 m, then slanting (0.95 m across, 1.0 m up: mostly vertical, so a
   climb) to the paper's inspection start; after the inspection leg it descends
-  slanting back to (0.6, 1.5, 0.8) and vertically to the ground. The inspection leg,
+  slanting back to (0.25, 1.5, 0.5) and vertically to the ground. 0.95 m keeps the
+  pad (its near edge 0.65 m from the line) outside the band in which the vision looks
+  for objects along the line, though in the camera's view. The inspection leg,
   Table 2's window, is the paper's; the path's closest approach to the conductor's
-  axis is 0.59 m.
+  axis is 0.62 m.
 - Home is the vehicle's position at arming, i.e. the pad top. Items use frame 3
   (GLOBAL_RELATIVE_ALT; on the wire 6) with altitudes relative to home, so the
   inspection altitude is 1.5 - 0.3 = 1.2 m; ``plannedHomePosition`` is the geodetic
-  position of (0.6, 0, 0.3). The landing item's altitude is -0.3 m relative (the
+  position of (0.25, 0, 0.3). The landing item's altitude is -0.3 m relative (the
   ground at z = 0); autopilots ignore a landing altitude and land on the ground.
-- Items: NAV_TAKEOFF at (0.6, 0) to 0.5 m; DO_CHANGE_SPEED ground speed 0.2 m/s;
+- Items: NAV_TAKEOFF at (0.25, 0) to 0.2 m; DO_CHANGE_SPEED ground speed 0.2 m/s;
   NAV_WAYPOINT (1.2, 0, 1.2) inspection start; NAV_WAYPOINT (1.2, 1.5, 1.2) inspection
-  end; NAV_WAYPOINT (0.6, 1.5, 0.5) beside the line; NAV_LAND at (0.6, 1.5). Waypoints
+  end; NAV_WAYPOINT (0.25, 1.5, 0.2) beside the line; NAV_LAND at (0.25, 1.5). Waypoints
   have a 0.1 m acceptance radius, as the autopilots' default radii (metres) would
   accept the 1.5 m inspection leg at once.
 - The 0.2 m/s climb and descent speeds are vehicle settings, not mission items (PX4
@@ -51,12 +53,12 @@ class InspectionPath:
     module docstring): pad, top of the vertical climb, inspection start and end, end
     of the slanting descent, landing."""
 
-    takeoff_start_enu_m: Vec3 = (0.6, 0.0, 0.3)
-    climb_end_enu_m: Vec3 = (0.6, 0.0, 0.8)
+    takeoff_start_enu_m: Vec3 = (0.25, 0.0, 0.3)
+    climb_end_enu_m: Vec3 = (0.25, 0.0, 0.5)
     inspection_start_enu_m: Vec3 = (1.2, 0.0, 1.5)
     inspection_end_enu_m: Vec3 = (1.2, 1.5, 1.5)
-    descent_start_enu_m: Vec3 = (0.6, 1.5, 0.8)
-    landing_enu_m: Vec3 = (0.6, 1.5, 0.0)
+    descent_start_enu_m: Vec3 = (0.25, 1.5, 0.5)
+    landing_enu_m: Vec3 = (0.25, 1.5, 0.0)
     climb_speed_m_s: float = 0.2
     inspection_speed_m_s: float = 0.2
     descent_speed_m_s: float = 0.2

@@ -26,21 +26,22 @@ SPEED_TYPE_GROUND = 1.0
 
 COMMON_NOTES = (
     "Flight path (paper section 4.3, the pad moved beside the line): take off vertically "
-    "from the pad at (0.6, 0, 0.3) m at 0.2 m/s to (0.6, 0, 0.8) m, climb slanting to "
+    "from the pad at (0.25, 0, 0.3) m at 0.2 m/s to (0.25, 0, 0.5) m, climb slanting to "
     "(1.2, 0, 1.5) m, track the line along +y to (1.2, 1.5, 1.5) m at 0.2 m/s, descend "
-    "slanting to (0.6, 1.5, 0.8) m and vertically at 0.2 m/s to land at (0.6, 1.5, 0) m; "
+    "slanting to (0.25, 1.5, 0.5) m and vertically at 0.2 m/s to land at (0.25, 1.5, 0) m; "
     "speed limit M = 0.5 m/s on every axis.",
     "The paper's pad (1.2, 0) and landing point (1.2, 1.5) lie under the line: its "
     "vertical climb and descent would pass through the conductor (x = 1.2, z = 0.6 m), "
-    "solid in the simulation. Both stand 0.6 m west of the line instead; the slanting "
-    "moves are mostly vertical (climb and descent phases), so the horizontal phase is "
-    "the paper's inspection leg alone. Closest approach to the conductor's axis: 0.59 m.",
+    "solid in the simulation. Both stand 0.95 m west of the line instead (the pad outside "
+    "the band in which the vision looks for objects); the slanting moves are mostly "
+    "vertical (climb and descent phases), so the horizontal phase is the paper's "
+    "inspection leg alone. Closest approach to the conductor's axis: 0.62 m.",
     "World frame: ENU metres (x East, y North, z Up), origin at "
     "missions.frames.DEFAULT_ORIGIN (see powerline.origin).",
-    "The vehicle starts on a 0.3 m high take-off pad at (0.6, 0, 0.3): that is why the "
+    "The vehicle starts on a 0.3 m high take-off pad at (0.25, 0, 0.3): that is why the "
     "paper starts at z = 0.3 m.",
     "Home is the vehicle position at arming, the pad top: plannedHomePosition is the "
-    "geodetic position of (0.6, 0, 0.3), and items use frame 3 (GLOBAL_RELATIVE_ALT; "
+    "geodetic position of (0.25, 0, 0.3), and items use frame 3 (GLOBAL_RELATIVE_ALT; "
     "frame 6 on the wire) with altitudes relative to home: inspection at 1.5 - 0.3 = 1.2 m.",
     "NAV_LAND altitude is -0.3 m relative (the ground, z = 0); autopilots ignore it and "
     "land on the ground.",

@@ -30,6 +30,8 @@ from missions.scenarios import PATH, SCENARIOS, scenario_path
 from missions.scenarios_build import build_mission
 from missions.world import bundled_world_names, resolve_world
 from tests.mavlink_peer import _text, gcs_peer
+from tests.scripted_autopilot import ScriptedAutopilot
+from tests.test_companion_dialects import companion_against, free_udp_port
 
 M = mavlink2
 UNDER_THE_LINE = (1.2, 0.0, 0.0)  # the paper's take-off point, on the ground
@@ -67,7 +69,7 @@ def test_contact_with_each_kind_of_solid() -> None:
     # 0.25 m beside the object: outside the conductor's 0.21 m, inside the object's 0.275 m
     hit = solids.contact((obj.position_m[0] + 0.25, obj.position_m[1], obj.position_m[2]), r)
     assert hit is not None and hit.kind == "object" and hit.what == "object 0 (vegetation)"
-    assert solids.contact((0.6, 0.0, 0.3), r) is None  # on the pad beside the line
+    assert solids.contact((0.25, 0.0, 0.3), r) is None  # on the pad beside the line
     assert solids.contact((1.2, 0.0, 0.4), 0.0) is None  # SIM_COL_RADIUS 0: no collisions
 
 
@@ -91,7 +93,7 @@ def test_the_bundled_path_keeps_clear_of_every_bundled_line(name: str) -> None:
     legs = waypoints_from_mission(mission, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m + 0.3, start,
                                   ground_z_m=0.3)
     near = path_clearance_m([start, *[leg.target_m for leg in legs]], line)
-    assert near is not None and near.distance_m > 0.55, near  # 0.59 m for the straight line
+    assert near is not None and near.distance_m > 0.59, near  # 0.62 m (0.60 m sagging)
     assert point_clearance_m(PATH.inspection_start_enu_m, line) > 0.85
     old = path_clearance_m([THROUGH_PATH.takeoff_start_enu_m,
                             THROUGH_PATH.inspection_start_enu_m], line)
@@ -129,7 +131,7 @@ def test_the_bundled_scenario_flies_clear_and_reports_its_clearance() -> None:
     assert result.completed and result.crash is None
     row = measure(result, world, InspectionConfig())
     assert row["status"] == "completed"
-    assert 0.55 < row["min_clearance_true_m"] < 0.62  # the slanting climb's 0.59 m
+    assert 0.59 < row["min_clearance_true_m"] < 0.65  # the slanting climb's 0.62 m
     assert result.min_clearance_true_m == pytest.approx(row["min_clearance_true_m"], abs=0.01)
 
 
@@ -175,9 +177,9 @@ def test_the_companion_refuses_a_mission_through_the_conductor_before_arming() -
                   home_enu_m=np.array(PATH.takeoff_start_enu_m),
                   start_enu_m=np.array(PATH.takeoff_start_enu_m),
                   config=fly_config())
-    plan_flight(mission, clearance=ClearanceRule(line, 0.3), **kwargs)  # 0.59 m: flown
-    with pytest.raises(MissionError, match=r"item 2: passes 0\.586 m from conductor 0"):
-        plan_flight(mission, clearance=ClearanceRule(line, 0.6), **kwargs)
+    plan_flight(mission, clearance=ClearanceRule(line, 0.3), **kwargs)  # 0.62 m: flown
+    with pytest.raises(MissionError, match=r"item 2: passes 0\.620 m from conductor 0"):
+        plan_flight(mission, clearance=ClearanceRule(line, 0.65), **kwargs)
     for bad in (0.0, -1.0, math.nan, 1e3):
         with pytest.raises(ValueError, match="min_clearance_m"):
             ClearanceRule(line, bad)
@@ -195,12 +197,12 @@ def alongside_the_line() -> Mission:
         return MissionItem(command=command, frame=Frame.GLOBAL_RELATIVE_ALT, x=lat, y=lon,
                            z=enu[2] - 0.3, **params)
     return Mission(items=(
-        at((0.6, 0.0, 1.0), Command.NAV_TAKEOFF),
+        at((0.25, 0.0, 1.0), Command.NAV_TAKEOFF),
         MissionItem(command=Command.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0,
                     param2=0.2, param3=-1.0, param4=0.0),
         at((0.8, 0.0, 0.7), Command.NAV_WAYPOINT, param2=0.1),
         at((0.8, 1.5, 0.7), Command.NAV_WAYPOINT, param2=0.1),
-        at((0.6, 1.5, 0.0), Command.NAV_LAND)),
+        at((0.25, 1.5, 0.0), Command.NAV_LAND)),
         planned_home=DEFAULT_ORIGIN.enu_to_geodetic(np.array(PATH.takeoff_start_enu_m)))
 
 
@@ -219,3 +221,20 @@ def test_a_gust_toward_the_line_makes_the_companion_hold() -> None:
     assert holds[0].time_s > 9.0
     assert "from the conductor, inside the minimum clearance of 0.3 m" in holds[0].text
     assert result.final_mode == "HOLD"  # asked of the autopilot: it holds, the pilot's hands
+
+
+@pytest.mark.integration
+def test_the_companion_process_refuses_a_path_through_the_known_line(tmp_path) -> None:
+    # A scripted PX4 at the origin serves the paper's mission: the climb beside the line,
+    # the descent at (1.2, 1.5) straight through it. --world tells the companion the line.
+    peer = ScriptedAutopilot(free_udp_port(), autopilot=M.MAV_AUTOPILOT_PX4,
+                             mission=through_the_conductor().to_wire(), home_at_seq0=False,
+                             params={"MPC_THR_HOVER": 0.36})
+    with companion_against(peer, tmp_path, "--start", "--arm", "--world", "scenario1") as proc:
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, out
+    assert "mission refused: item 5: passes 0.000 m from conductor 0 at (1.20, 1.50, 0.60)" \
+        in out
+    assert not any(m.get_type() == "COMMAND_LONG" and
+                   m.command == M.MAV_CMD_COMPONENT_ARM_DISARM for m in peer.received)
+    assert not peer.sent("SET_ATTITUDE_TARGET")

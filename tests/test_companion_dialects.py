@@ -89,9 +89,9 @@ def test_ardupilot_guided(tmp_path, guid_options: float, setpoint_kind: str) -> 
     intervals = {int(m.param1) for m in peer.received if m.get_type() == "COMMAND_LONG" and
                  m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL}
     assert M.MAVLINK_MSG_ID_LOCAL_POSITION_NED in intervals
-    # the home at seq 0 was dropped: the companion flies the 5 items, not 6
+    # the home at seq 0 was dropped: the companion flies the 6 items, not 7
     texts = [m.text for m in peer.sent("STATUSTEXT")]
-    assert "Mission downloaded: 5 items" in texts
+    assert "Mission downloaded: 6 items" in texts
     heartbeats = [m for m in peer.sent("HEARTBEAT")]
     assert heartbeats and heartbeats[0].type == M.MAV_TYPE_ONBOARD_CONTROLLER
 

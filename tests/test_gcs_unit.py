@@ -99,8 +99,8 @@ def test_bad_upload_is_refused_with_a_message_and_nothing_sent(
 
 # --- scene <-> mission ----------------------------------------------------------------
 
-EXPECTED_ENU = {0: (0.6, 0.0, 0.8), 2: (1.2, 0.0, 1.5), 3: (1.2, 1.5, 1.5), 4: (0.6, 1.5, 0.8),
-                5: (0.6, 1.5, 0.0)}  # the pad 0.6 m beside the line (missions/scenarios.py)
+EXPECTED_ENU = {0: (0.25, 0.0, 0.5), 2: (1.2, 0.0, 1.5), 3: (1.2, 1.5, 1.5),
+                4: (0.25, 1.5, 0.5), 5: (0.25, 1.5, 0.0)}  # the pad beside the line: scenarios.py
 
 
 def test_items_of_scenario2_sit_at_the_papers_points() -> None:
@@ -112,7 +112,7 @@ def test_items_of_scenario2_sit_at_the_papers_points() -> None:
         np.testing.assert_allclose(got[index], enu, atol=1e-6)
     line = mission_edit.polyline(mission, ORIGIN, home,
                                  start_enu=ORIGIN.geodetic_to_enu(*mission.planned_home))
-    np.testing.assert_allclose(line[0], (0.6, 0.0, 0.3), atol=1e-6)
+    np.testing.assert_allclose(line[0], (0.25, 0.0, 0.3), atol=1e-6)
 
 
 @pytest.mark.parametrize("frame", [Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL,

@@ -545,13 +545,13 @@ def test_validate_rejects_a_bad_limit() -> None:
 # --- bundled scenarios -------------------------------------------------------------------
 
 
-PAPER_PATH_ENU = {  # section 4.3, world ENU metres, the pad 0.6 m beside the line
-    "home": (0.6, 0.0, 0.3),
-    "climb_end": (0.6, 0.0, 0.8),
+PAPER_PATH_ENU = {  # section 4.3, world ENU metres, the pad 0.95 m beside the line
+    "home": (0.25, 0.0, 0.3),
+    "climb_end": (0.25, 0.0, 0.5),
     "inspection_start": (1.2, 0.0, 1.5),
     "inspection_end": (1.2, 1.5, 1.5),
-    "descent_start": (0.6, 1.5, 0.8),
-    "landing": (0.6, 1.5, 0.0),
+    "descent_start": (0.25, 1.5, 0.5),
+    "landing": (0.25, 1.5, 0.0),
 }
 
 
@@ -578,9 +578,9 @@ def test_scenario_follows_the_paper_path(name: str) -> None:
 
     speed = mission.items[1]
     assert (speed.param1, speed.param2, speed.param3) == (1.0, 0.2, -1.0)
-    assert mission.items[0].z == pytest.approx(0.5)
+    assert mission.items[0].z == pytest.approx(0.2)
     powerline = mission.extra["powerline"]
-    assert powerline["world_enu_m"]["home_pad_top"] == [0.6, 0.0, 0.3]
+    assert powerline["world_enu_m"]["home_pad_top"] == [0.25, 0.0, 0.3]
     assert powerline["axis_speed_limit_m_s"] == [0.5, 0.5, 0.5]
     assert "0.3 m high take-off pad" in mission.notes
 

@@ -44,10 +44,10 @@ def test_bundled_world_loads_and_documents_its_choices(name: str) -> None:
     if name.startswith("scenario2"):
         for topic in ("x ~ 0.0", "end of the inspected segment", "[0, 0, -0.5]", "0.9 m"):
             assert topic in w.notes, topic
-    # The paper's flight: spawn on the 0.3 m pad, 0.6 m beside the line at (0.6, 0),
+    # The paper's flight: spawn on the 0.3 m pad, 0.95 m beside the line at (0.25, 0),
     # facing +y.
-    assert w.spawn.position_m == (0.6, 0.0, 0.3)
-    assert w.ground_height_m(0.6, 0.0) == pytest.approx(0.3)
+    assert w.spawn.position_m == (0.25, 0.0, 0.3)
+    assert w.ground_height_m(0.25, 0.0) == pytest.approx(0.3)
     assert math.degrees(w.spawn.yaw_rad) == pytest.approx(90.0)
     # The conductor is below the 1.5 m flight altitude, under the inspected segment.
     c = w.conductors[0]
@@ -187,9 +187,9 @@ def test_conductor_points_sag_and_ends() -> None:
 
 def test_ground_height_pad_and_ground() -> None:
     w = load_world(world_path("scenario1"))
-    assert w.ground_height_m(0.6 + 0.29, 0.29) == pytest.approx(0.3)
-    assert w.ground_height_m(0.6 + 0.31, 0.0) == 0.0
-    assert w.ground_height_m(0.6, 1.5) == 0.0  # the landing point is on the ground
+    assert w.ground_height_m(0.25 + 0.29, 0.29) == pytest.approx(0.3)
+    assert w.ground_height_m(0.25 + 0.31, 0.0) == 0.0
+    assert w.ground_height_m(0.25, 1.5) == 0.0  # the landing point is on the ground
 
 
 def test_minimal_world_defaults() -> None:

@@ -108,7 +108,8 @@ def main() -> int:
                 children.append(Child("companion", [
                     "-W", "ignore::RuntimeWarning", "-m", "companion", "--connect",
                     f"udpin://127.0.0.1:{ports.offboard_remote}", "--arm",
-                    "--camera", str(ports.camera), "--annotated", str(ports.annotated_camera)]))
+                    "--camera", str(ports.camera), "--annotated", str(ports.annotated_camera),
+                    "--world", "scenario2"]))  # the known line: the clearance rule
                 companion_started = True
                 print(f"""
 demo: instance {instance} running (Ctrl-C stops everything).

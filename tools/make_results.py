@@ -73,6 +73,14 @@ Lockstep runner (`python -m lockstep.compare`), the paper's figures beside ours.
 MAVLink two-process run is in `tests/test_companion_e2e.py` (same vehicle and code,
 agreement within 2 mm RMSE per axis).
 
+The take-off pad stands 0.95 m beside the line, not under it as in the paper: the
+conductor is solid here (`missions/collision.py`) and the paper's vertical climb and
+descent pass through it. The vehicle climbs and descends slanting between the pad's
+vertical and the line (`docs/scenarios.md`); the inspection leg measured here is the
+paper's. The corner at its start now comes after a move across (0.95 m in x), so x
+carries the settling the paper's vertical climb left in z: for the cascade, whose
+waypoint is accepted 0.1 m early, about 2 cm of x error in the first 0.1 m of the leg.
+
 {compare}
 ## Departures from the paper's law, and Scenario 1 on a real estimate
 
