@@ -34,7 +34,7 @@ OFFBOARD_MIN_RATE_HZ = 2.0  # PX4: offboard needs setpoints faster than this
 REPOSITION_CLEARANCE_M = 0.5  # a reposition's path stays this far above the ground
 _FENCE_CHECK_TICKS = 25  # geofence checked at 10 Hz (PX4's geofence runs at 10 Hz too)
 # The true clearance to the conductors sampled at 50 Hz, as the telemetry rows: within
-# 1 cm of the minimum at the 0.5 m/s limit, at a tenth of the cost of every tick.
+# 1 cm of the minimum at the 0.5 m/s limit, at a fifth of the cost of every tick.
 _CLEARANCE_TICKS = 5
 _LIFTOFF_CONFIRM_S = 0.1
 
