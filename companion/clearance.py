@@ -30,6 +30,7 @@ import numpy as np
 
 from companion.trajectory import Leg
 from missions.collision import (
+    SegmentSet,
     conductor_segments_enu,
     point_segment_distances_m,
     segment_segment_distance_m,
@@ -50,6 +51,12 @@ class KnownLine:
     owners: np.ndarray
     source: str = ""
 
+    def __post_init__(self) -> None:  # for the check on every state in flight
+        object.__setattr__(self, "chords", SegmentSet(self.starts, self.ends))
+        pts = np.concatenate([self.starts, self.ends]) if len(self.starts) else np.zeros((1, 3))
+        object.__setattr__(self, "box", (tuple(pts.min(axis=0).tolist()),
+                                         tuple(pts.max(axis=0).tolist())))
+
     @classmethod
     def from_world(cls, world: World) -> KnownLine:
         starts, ends, owners = conductor_segments_enu(world)
@@ -66,11 +73,14 @@ class KnownLine:
 
 
 def point_clearance_m(point_enu_m: Sequence[float] | np.ndarray, line: KnownLine) -> float:
-    """Distance of a point to the nearest conductor axis (inf without conductors)."""
+    """Distance of a point (3,), or the nearest of points (n, 3), to the nearest conductor
+    axis (inf without conductors)."""
     if line.empty:
         return math.inf
-    return float(point_segment_distances_m(np.asarray(point_enu_m, float), line.starts,
-                                           line.ends).min())
+    p = np.asarray(point_enu_m, float)
+    if p.shape == (3,):
+        return line.chords.distance_m(p)  # type: ignore[attr-defined]
+    return float(point_segment_distances_m(p, line.starts, line.ends).min())
 
 
 @dataclass(frozen=True)
@@ -131,6 +141,13 @@ class ClearanceRule:
 
     def violation(self, pos_enu_m: Sequence[float] | np.ndarray) -> str | None:
         """Why this position is too close to the line (None: clear)."""
+        if not self.line.empty:  # beyond the line's bounding box by the minimum: clear
+            (x0, y0, z0), (x1, y1, z1) = self.line.box  # type: ignore[attr-defined]
+            x, y, z = pos_enu_m[0], pos_enu_m[1], pos_enu_m[2]
+            dx, dy, dz = max(x0 - x, 0.0, x - x1), max(y0 - y, 0.0, y - y1), \
+                max(z0 - z, 0.0, z - z1)
+            if dx * dx + dy * dy + dz * dz >= self.min_clearance_m ** 2:
+                return None
         d = point_clearance_m(pos_enu_m, self.line)
         if d < self.min_clearance_m:  # NaN compares False: the finiteness check has it
             return (f"{d:.3f} m from the conductor, inside the minimum clearance of "

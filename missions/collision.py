@@ -133,6 +133,34 @@ def _point_segment(x: float, y: float, z: float, seg: tuple[float, ...]) -> tupl
     return math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2), px, py, pz
 
 
+class SegmentSet:
+    """Chords prepared for the distance of one point at a time, as a control loop asks it:
+    plain floats for a few chords (a straight conductor is one: about 1 us), numpy
+    above ``_NUMPY_FROM`` (a sagged one's 64: about 20 us instead of 60)."""
+
+    _NUMPY_FROM = 8
+
+    def __init__(self, starts: np.ndarray, ends: np.ndarray) -> None:
+        self.starts = np.asarray(starts, float).reshape(-1, 3)
+        self.ends = np.asarray(ends, float).reshape(-1, 3)
+        self._packed = [(*a.tolist(), *(b - a).tolist(), float((b - a) @ (b - a)))
+                        for a, b in zip(self.starts, self.ends, strict=True)]
+
+    def __len__(self) -> int:
+        return len(self._packed)
+
+    def distance_m(self, point: np.ndarray | tuple[float, float, float]) -> float:
+        """Distance of ``point`` to the nearest chord (inf without any)."""
+        if len(self._packed) >= self._NUMPY_FROM:
+            return float(point_segment_distances_m(np.asarray(point, float), self.starts,
+                                                   self.ends).min())
+        x, y, z = point.tolist() if isinstance(point, np.ndarray) else point
+        best = math.inf
+        for seg in self._packed:
+            best = min(best, _point_segment(x, y, z, seg)[0])
+        return best
+
+
 class Obstacles:
     """A world's solids, prepared for a contact test every control tick.
 
@@ -155,6 +183,7 @@ class Obstacles:
             x, y = pylon.position_xy_m
             self._boxes.append((i, (x - h, y - h, 0.0), (x + h, y + h, pylon.height_m)))
         self._spheres = [(i, o.position_m, 0.5 * o.size_m) for i, o in enumerate(world.objects)]
+        self.conductor_chords = SegmentSet(a, b)
         lows, highs = [], []
         for _, radius, (ax, ay, az, dx, dy, dz, _) in self._segments:
             lows.append((min(ax, ax + dx) - radius, min(ay, ay + dy) - radius,
@@ -172,17 +201,21 @@ class Obstacles:
         self.empty = not lows
         self.lo = tuple(min(v[i] for v in lows) for i in range(3)) if lows else (0.0,) * 3
         self.hi = tuple(max(v[i] for v in highs) for i in range(3)) if highs else (0.0,) * 3
+        self._inflated: tuple[float, ...] = (math.nan,)
 
     def contact(self, pos_enu_m: np.ndarray | tuple[float, float, float],
                 body_radius_m: float) -> Contact | None:
         """The first solid the vehicle's sphere (centre ``pos_enu_m``) touches, else None."""
         if self.empty or body_radius_m <= 0.0:
             return None
-        x, y, z = (float(v) for v in pos_enu_m)
+        x, y, z = pos_enu_m.tolist() if isinstance(pos_enu_m, np.ndarray) else pos_enu_m
         r = body_radius_m
-        lo, hi = self.lo, self.hi
-        if (x < lo[0] - r or x > hi[0] + r or y < lo[1] - r or y > hi[1] + r
-                or z < lo[2] - r or z > hi[2] + r):
+        if self._inflated[0] != r:  # the all-solids box grown by the radius, kept
+            lo, hi = self.lo, self.hi
+            self._inflated = (r, lo[0] - r, hi[0] + r, lo[1] - r, hi[1] + r, lo[2] - r,
+                              hi[2] + r)
+        _, x0, x1, y0, y1, z0, z1 = self._inflated
+        if x < x0 or x > x1 or y < y0 or y > y1 or z < z0 or z > z1:
             return None
         boxes = self._seg_boxes
         for k, (owner, radius, seg) in enumerate(self._segments):
@@ -217,8 +250,4 @@ class Obstacles:
 
     def conductor_clearance_m(self, pos_enu_m: np.ndarray | tuple[float, float, float]) -> float:
         """Distance of ``pos_enu_m`` to the nearest conductor axis (inf without any)."""
-        x, y, z = (float(v) for v in pos_enu_m)
-        best = math.inf
-        for _, _, seg in self._segments:
-            best = min(best, _point_segment(x, y, z, seg)[0])
-        return best
+        return self.conductor_chords.distance_m(pos_enu_m)
