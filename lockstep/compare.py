@@ -44,8 +44,11 @@ def main(argv: list[str] | None = None) -> int:
                         reference=reference))
     print()
     for name, result in (("finite-time", finite), ("cascade", cascade)):
+        clearance = result.min_clearance_true_m
         print(f"{name}: landed {result.landed}, disarmed {result.disarmed}, speed limit "
-              f"respected {result.metrics['speed_limit_respected']}")
+              f"respected {result.metrics['speed_limit_respected']}, minimum clearance to "
+              f"the conductor {'-' if clearance is None else f'{clearance:.3f} m'}"
+              + (f", CRASHED: hit {result.crash.contact.describe()}" if result.crash else ""))
     return 0
 
 

@@ -77,9 +77,9 @@ The take-off pad stands 0.95 m beside the line, not under it as in the paper: th
 conductor is solid here (`missions/collision.py`) and the paper's vertical climb and
 descent pass through it. The vehicle climbs and descends slanting between the pad's
 vertical and the line (`docs/scenarios.md`); the inspection leg measured here is the
-paper's. The corner at its start now comes after a move across (0.95 m in x), so x
-carries the settling the paper's vertical climb left in z: for the cascade, whose
-waypoint is accepted 0.1 m early, about 2 cm of x error in the first 0.1 m of the leg.
+paper's. Its first corner now ends a move across (0.95 m in x): the cascade, whose
+waypoint is accepted 0.1 m early, turns in before the corner, and x settles over the
+first 0.1-0.2 m of the leg (2 cm at most; the vertical climb's corner left 2 mm in z).
 
 {compare}
 ## Departures from the paper's law, and Scenario 1 on a real estimate
