@@ -50,7 +50,7 @@ class Contact:
         return f"{self.what} at ({x:.2f}, {y:.2f}, {z:.2f}) m ENU"
 
 
-def conductor_polyline_enu(world: World, index: int) -> np.ndarray:
+def conductor_axis_enu(world: World, index: int) -> np.ndarray:
     """The axis of conductor ``index`` as (n, 3) points, n = 2 when it does not sag."""
     conductor = world.conductors[index]
     return conductor_points_enu(conductor, 2 if conductor.sag_m == 0.0
@@ -61,7 +61,7 @@ def conductor_segments_enu(world: World) -> tuple[np.ndarray, np.ndarray, np.nda
     """Every conductor's chords: start points (s, 3), end points (s, 3), owner index (s,)."""
     starts, ends, owners = [], [], []
     for i in range(len(world.conductors)):
-        pts = conductor_polyline_enu(world, i)
+        pts = conductor_axis_enu(world, i)
         starts.append(pts[:-1])
         ends.append(pts[1:])
         owners.append(np.full(len(pts) - 1, i))

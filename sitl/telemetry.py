@@ -57,7 +57,9 @@ Builder = Callable[[Autopilot, Clock], mavlink2.MAVLink_message]
 
 
 def heartbeat(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:
-    if ap.armed:
+    if ap.crash is not None:  # it hit a solid and is down: mayday, until restarted
+        status = M.MAV_STATE_EMERGENCY
+    elif ap.armed:
         status = M.MAV_STATE_CRITICAL if ap.failsafe_active else M.MAV_STATE_ACTIVE
     else:
         status = M.MAV_STATE_STANDBY

@@ -155,6 +155,7 @@ def test_sitl_process_crashes_on_a_mission_through_the_conductor(start_sitl) -> 
         # it stays down: disarmed, and arming is refused with the reason
         beat = gcs.heartbeat_of_autopilot(since=gcs.mark())
         assert not beat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        assert beat.system_status == M.MAV_STATE_EMERGENCY
         gcs.wait_sim(2.0)
         position = gcs.wait("LOCAL_POSITION_NED", since=gcs.mark())
         assert -position.z < 0.05  # fallen to the ground (NED down; home on the ground)

@@ -80,7 +80,10 @@ def test_three_missions_from_one_process_start(start_sitl, tmp_path) -> None:
 
 @pytest.mark.integration
 def test_restarted_mid_flight_it_holds_and_waits_for_a_new_start(start_sitl, tmp_path) -> None:
-    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")
+    # COM_OBL_ACT 2: killed over the line, the failsafe returns to the pad beside it (to
+    # land where it holds would land on the conductor: tests/test_companion_killed.py)
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera",
+                      "--param", "COM_OBL_ACT=2")
     with gcs_peer(sitl.ports) as gcs:
         assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
         first = companion(sitl, tmp_path, "first", "--start", "--arm")
@@ -95,7 +98,7 @@ def test_restarted_mid_flight_it_holds_and_waits_for_a_new_start(start_sitl, tmp
                                "--start", "--arm")
             gcs.wait_text("armed at start: not flying the mission", since=mark,
                           timeout_s=60)
-            # the autopilot's own failsafe lands it; the companion then waits, disarmed
+            # the autopilot's own failsafe brings it home; the companion then waits, disarmed
             gcs.wait_text("waiting for a new start", since=mark, timeout_s=90)
             gcs.wait_text("legs; waiting for start", since=mark, timeout_s=30)
             waited = gcs.mark()
