@@ -173,7 +173,7 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
             assert peer.download_mission() == []  # nothing reached the vehicle
 
         open_file(page, plan)
-        page.get_by_text("Loaded scenario2.plan: 5 items.").wait_for(timeout=15000)
+        page.get_by_text("Loaded scenario2.plan: 6 items.").wait_for(timeout=15000)
         press(page, button(page, "Upload to vehicle"))
         page.get_by_text(re.compile("Upload done: vehicle answered MAV_MISSION_ACCEPTED")
                          ).wait_for(timeout=20000)
@@ -236,6 +236,6 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
 
         press(page, page.get_by_role("tab", name="Mission"))
         press(page, button(page, "Download from vehicle"))
-        page.get_by_text(re.compile(r"Download done: MAV_MISSION_ACCEPTED, 5 items")).wait_for(
+        page.get_by_text(re.compile(r"Download done: MAV_MISSION_ACCEPTED, 6 items")).wait_for(
             timeout=20000)
         browser.close()
