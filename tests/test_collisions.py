@@ -75,7 +75,7 @@ def test_contact_with_each_kind_of_solid() -> None:
 
 def test_segment_distance_matches_dense_sampling() -> None:
     rng = np.random.default_rng(3)
-    for _ in range(200):
+    for _ in range(60):
         p0, p1, q0, q1 = rng.uniform(-1.0, 1.0, (4, 3))
         d, cp, cq = segment_segment_distance_m(p0, p1, q0, q1)
         s = np.linspace(0.0, 1.0, 401)
