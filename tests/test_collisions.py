@@ -212,14 +212,17 @@ def test_a_gust_toward_the_line_makes_the_companion_hold() -> None:
     calm = fly_finite_time(alongside_the_line(), scene)
     assert calm.completed and calm.min_clearance_true_m > 0.38
 
+    gust_at_s: list[float] = []
+
     def gust(ap) -> None:  # 6 m/s toward the line (East) from the middle of the leg on
-        if ap.time_s > 9.0 and ap.params["SIM_WIND_E"] == 0.0:
+        if float(ap.est.pos_enu_m[1]) > 0.75 and not gust_at_s:
             ap.params.set("SIM_WIND_E", 6.0)
+            gust_at_s.append(ap.time_s)
 
     result = fly_finite_time(alongside_the_line(), scene, disturb=gust, max_time_s=40.0)
     holds = [e for e in result.pilot_events if e.kind.value == "hold"]
     assert len(holds) == 1 and result.crash is None and not result.completed
-    assert holds[0].time_s > 9.0
+    assert gust_at_s and holds[0].time_s > gust_at_s[0]
     assert "from the conductor, inside the minimum clearance of 0.3 m" in holds[0].text
     assert result.final_mode == "HOLD"  # asked of the autopilot: it holds, the pilot's hands
 

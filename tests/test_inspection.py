@@ -144,7 +144,7 @@ def line_hidden_between(t_from: float, t_to: float):
     return alter
 
 
-LOST_AT_S = 11.8  # 1.4 s into the inspection leg (it starts at 10.4 s)
+LOST_AT_S = 14.2  # 1.4 s into the inspection leg (it starts at 12.8 s, after the ramp)
 
 
 def test_line_lost_then_found() -> None:
