@@ -20,6 +20,10 @@ import pytest
 
 from companion.vision import detect
 from companion.vision.evaluate import evaluate, is_hit, load_folder
+from companion.vision.imageline import ImageLine
+from companion.vision.lines import score_lines
+from companion.vision.params import VisionParams
+from companion.vision.profiles import measure_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "real_photos"
@@ -92,3 +96,54 @@ def test_evaluate_cli_prints_the_three_detectors_and_refuses_bad_folders(tmp_pat
     bad = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
                           str(tmp_path / "empty")], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 2 and "no labels.csv" in bad.stderr
+
+
+def _ground(rng: np.random.Generator, h: int, w: int, level: float) -> np.ndarray:
+    g = level + rng.normal(0.0, 4.0, (h, w))
+    return cv2.GaussianBlur(g, (0, 0), 1.0)
+
+
+def test_a_ridge_among_parallel_ridges_is_texture_a_lone_wire_is_not() -> None:
+    # Shingle courses (dark lines every 6 px over a brighter roof: four more within the
+    # +-14 px cross profile at this width) on the left, one dark wire over plain
+    # ground on the right, both vertical, at 320 x 240.
+    rng = np.random.default_rng(5)
+    h, w = 240, 320
+    img = _ground(rng, h, w, 150.0)
+    for x in range(20, 140, 6):
+        img[:, x:x + 2] -= 45.0 if x == 74 else 40.0  # (the one measured a bit darker)
+    img[:, 230:232] -= 40.0
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    fits = measure_lines(bgr, [ImageLine.from_points((74.5, 0.0), (74.5, 239.0), w, h),
+                               ImageLine.from_points((230.5, 0.0), (230.5, 239.0), w, h)],
+                         VisionParams())
+    shingle, wire = fits
+    assert shingle is not None and wire is not None
+    assert shingle.polarity == wire.polarity == -1
+    assert shingle.texture >= VisionParams().texture_min_ridges
+    assert wire.texture == 0
+    scored = score_lines(bgr, [(shingle.line, 1), (wire.line, 1)], VisionParams(),
+                         colour=False)
+    best = scored[0]
+    assert abs(0.5 * (best.x1 + best.x2) - 230.5) < 2.0
+    shingle_line = next(d for d in scored if abs(0.5 * (d.x1 + d.x2) - 74.5) < 4.0)
+    assert shingle_line.confidence < 0.5 * best.confidence
+
+
+def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
+    # Two dark wires 10 px apart against a bright, plain sky: the sky between them is a
+    # bright ridge with dark flanks. Only dark lines are reported, the gap is not.
+    rng = np.random.default_rng(6)
+    h, w = 240, 320
+    img = _ground(rng, h, w, 200.0)
+    img[:, 150:152] -= 80.0
+    img[:, 162:164] -= 80.0
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    det = detect(bgr, VisionParams(objects=False))
+    assert det.lines
+    assert all(ln.polarity == -1 for ln in det.lines)
+    on_wire = [ln for ln in det.lines if min(abs(ln.x1 - 150.5), abs(ln.x1 - 162.5)) < 1.5
+               and abs(ln.x2 - ln.x1) < 1.5]
+    assert len(on_wire) == 2
+    gap = [c for c in det.candidates if c.polarity > 0 and abs(0.5 * (c.x1 + c.x2) - 156.5) < 3]
+    assert gap and all(c.confidence < VisionParams().min_confidence for c in gap)

@@ -205,18 +205,22 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
     either polarity, or with ``both_polarities`` line k // 2 as a bright (k even) and
     as a dark (k odd) ridge (one line's samples serve both).
 
-    Returns (K, 22) per candidate: measured (1.0, else 0.0: too few valid stations or
+    Returns (K, 23) per candidate: measured (1.0, else 0.0: too few valid stations or
     fitted centres), polarity, width, contrast, noise, snr, coverage, rms residual, the
     fitted line's ends at the first and last station (u1, v1, u2, v2), core BGR, flank
     BGR (NaN x 3 without ``colour`` or where not measured), and the supported segment
     (u1, v1, u2, v2: the fitted line from the first to the last station in the fit,
-    half a station pitch beyond each).
+    half a station pitch beyond each), and the texture count: at each station the
+    local maxima of the station's ridge response (same width and polarity) at least
+    half the station's own, beyond the core and its gap, counted if there is one on
+    either side (else 0), and the median of that over the good stations (shingles,
+    furrows, crop rows: a ridge among its like; a wire over the ground: 0).
     """
     l_n, m_n, s_n = grey.shape
     k_n = 2 * l_n if both_polarities else l_n
     t = (s_n - 1) // 2
-    out = np.zeros((k_n, 22))
-    out[:, 12:] = np.nan
+    out = np.zeros((k_n, 23))
+    out[:, 12:22] = np.nan
     profiles = np.empty((m_n, s_n))  # the valid stations' profiles, to take medians of
     per_station = np.empty((m_n, 6))  # the valid or good stations' values, likewise
     med = np.empty(s_n)
@@ -225,6 +229,8 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
     c_st = np.zeros(m_n)
     a_st = np.zeros(m_n, np.int64)
     good = np.zeros(m_n, np.bool_)
+    tex_st = np.zeros(m_n, np.int64)
+    tex_hist = np.zeros(s_n + 1, np.int64)
     centre = np.zeros(m_n)
     dlr = np.zeros(m_n)
     wf = np.zeros(m_n)
@@ -286,6 +292,20 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
                     frac = min(0.5, max(-0.5, 0.5 * (r_lo - r_hi) / den))
             c_st[m] = rb
             a_st[m] = ja
+            # Ridges like this one beside it at this station (texture, see above).
+            n_left, n_right = 0, 0
+            if rb > 0.0:
+                for a in range(lo_a + 1, hi_a):
+                    if abs(a - ja) <= bw + gap:
+                        continue
+                    r = _ridge(cs, a, bw, bp, gap, flank)
+                    if (r >= 0.5 * rb and r >= _ridge(cs, a - 1, bw, bp, gap, flank)
+                            and r > _ridge(cs, a + 1, bw, bp, gap, flank)):
+                        if a < ja:
+                            n_left += 1
+                        else:
+                            n_right += 1
+            tex_st[m] = n_left + n_right if min(n_left, n_right) >= 1 else 0
             centre[m] = ja + frac + 0.5 * (bw - 1) - t
             dlr[m] = _box(cs, ja - gap - flank, flank) - _box(cs, ja + bw + gap, flank)
         # Medians over the valid stations: contrast, flank difference, then its spread.
@@ -311,6 +331,18 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
             wf[m] = 1.0 if good[m] else 0.0
             if good[m]:
                 n_good += 1
+        # The texture count: the median over the good stations (the lower one).
+        for v in range(s_n + 1):
+            tex_hist[v] = 0
+        for m in range(m_n):
+            if good[m]:
+                tex_hist[tex_st[m]] += 1
+        seen = 0
+        for v in range(s_n + 1):
+            seen += tex_hist[v]
+            if 2 * seen >= n_good:
+                row[22] = v
+                break
         # Robust line fit of the centres: t = alpha + beta * x, one outlier pass.
         al, be, sw = _wls(x[li], centre, wf)
         if np.isnan(al):

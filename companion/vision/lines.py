@@ -16,6 +16,8 @@ saturating terms:
 - coverage (the ridge is present along the whole visible line: wires span the frame),
 - straightness (RMS of the ridge centres about the fitted line),
 - thinness (a core as wide as the widest width searched is a band, not a wire),
+- not a texture: a ridge with at least ``texture_min_ridges`` ridges like it beside
+  it (on both sides) in its cross profile (shingles, furrows, crop rows) is penalised,
 - not a shadow: a DARK line whose colour is its background's darkened by the same
   factor in every channel (chromaticity kept) is a cast shadow; the conductor is
   grey metal whose colour differs from the ground's. The shadow stays in
@@ -300,7 +302,38 @@ def score_fit(fit: ProfileFit, width: int, params: VisionParams) -> tuple[float,
     shadow = shadow_score(fit, params)
     paint = paint_score(fit)
     conf = snr * cov * (0.3 + 0.7 * straight) * thin * (1.0 - params.paint_penalty * paint)
+    # A ridge among several like it on both sides is a texture of parallel lines
+    # (shingles, furrows, crop rows), not a wire over the ground.
+    if fit.texture >= params.texture_min_ridges:
+        conf *= params.texture_factor
     return conf, shadow
+
+
+def _is_gap(d: ProfileFit, kept: list[tuple[float, float, int, ProfileFit]],
+            params: VisionParams, sc: float) -> bool:
+    """Whether d lies between two lines of the other polarity, parallel to it, one on
+    each side within its half width plus a few pixels, each with some confidence of
+    its own (before the parallelism terms)."""
+    x1, y1, x2, y2 = d.segment
+    mx, my = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+    reach = 0.5 * d.width_px + max(3.0 * sc, d.width_px)
+    tol = math.radians(3.0)
+    sides = set()
+    for conf, _, _, o in kept:
+        if (o is d or o.polarity == d.polarity or conf < 0.5 * params.min_confidence
+                or abs(angle_difference_rad(o.line.angle_rad, d.line.angle_rad)) > tol):
+            continue
+        off = d.line.signed_distance_px(*_foot(o.line, mx, my))
+        if 0.5 * d.width_px * 0.5 <= abs(off) <= reach:
+            sides.add(off > 0)
+    return len(sides) == 2
+
+
+def _foot(line: ImageLine, x: float, y: float) -> tuple[float, float]:
+    """The point of line nearest (x, y)."""
+    s = line.signed_distance_px(x, y)
+    c, n = line.normal
+    return x - s * c, y - s * n
 
 
 def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
@@ -345,8 +378,18 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     # shadow-like itself. Without one, a dark line the ground's colour is a dark wire
     # over grey pavement, not a shadow (real wires metres up cast none that stays
     # thin: the sun's 0.5 deg blurs it out below about 100 wire diameters of height).
-    casters = [c[3] for c in kept if c[1] < 0.5 and c[0] >= params.min_confidence]
-    bright = [c[3] for c in kept if c[3].polarity > 0 and c[0] >= params.min_confidence]
+    # The sky or ground between two close dark wires is a bright band whose both
+    # edges are wires of the other polarity: a gap, not a conductor (nor a caster).
+    # A line is never explained away (as a shadow, a marking, a mismatch) by one much
+    # weaker than itself: a faint bright band does not make four strong dark wires
+    # against the sky its shadows. "Much weaker": below explain_min_ratio of it.
+    gaps = {id(c[3]) for c in kept if _is_gap(c[3], kept, params, sc)}
+    top = kept[0][0]
+    k_exp = params.explain_min_ratio
+    casters = [(c[0], c[3]) for c in kept if c[1] < 0.5 and c[0] >= params.min_confidence
+               and id(c[3]) not in gaps]
+    bright = [c[3] for c in kept if c[3].polarity > 0 and c[0] >= params.min_confidence
+              and id(c[3]) not in gaps and c[0] >= k_exp * top]
     # The reference conductor (direction, width): the best bright line if there is one
     # (a dark line next to it is taken for its shadow below), else the best line.
     best = bright[0] if bright else kept[0][3]
@@ -354,9 +397,12 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     out = []
     for conf, shadow, votes, d in kept:
         angle = d.line.angle_rad
+        if id(d) in gaps:
+            conf *= params.gap_factor
         if shadow > 0.0 and any(
-                c is not d and abs(angle_difference_rad(c.line.angle_rad, angle)) <= par
-                for c in casters):
+                c is not d and c_conf >= k_exp * conf
+                and abs(angle_difference_rad(c.line.angle_rad, angle)) <= par
+                for c_conf, c in casters):
             conf *= 1.0 - params.shadow_penalty * shadow
         if abs(angle_difference_rad(ref, angle)) > par:
             conf *= params.nonparallel_factor

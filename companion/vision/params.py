@@ -23,6 +23,9 @@ class VisionParams:
     #: the results scaled back: a 4K frame's wires are still a pixel or more at 640
     #: (and the cost stays that of a VGA frame). Narrower images are used as they are.
     max_width_px: int = 640
+    #: Narrower images are upscaled (INTER_LINEAR) to this width first, likewise (a 1 px
+    #: wire of a 128 px frame is measured as the 2-3 px one of a QVGA frame). 0: off.
+    min_width_px: int = 0
     work_width_px: int = 160
     blur_ksize: int = 3
     #: Top-hat kernel side in work pixels: ridges narrower than this respond fully.
@@ -48,6 +51,13 @@ class VisionParams:
     ridge_vote_tol_deg: float = 5.0
     ridge_votes_frac: float = 0.25
     ridge_max_peaks: int = 8
+    #: Ridge strength on each colour plane (the strongest), not only on grey.
+    ridge_colour_planes: bool = False
+    #: Along-ridge support (``ridges._linear_support``): a ridge pixel keeps the least of
+    #: its strength and the mean strength over ridge_reach_px pixels either way along
+    #: it (only pixels oriented within ridge_reach_tol_deg count). 0: off.
+    ridge_reach_px: int = 0
+    ridge_reach_tol_deg: float = 20.0
 
     # Cross profile, in pixels of a ``ref_width_px`` wide image (scaled with the width).
     ref_width_px: int = 320
@@ -78,8 +88,16 @@ class VisionParams:
     #: Factor on a dark line parallel to a confident bright one (a shadow's partner):
     #: below min_confidence, so that such a line is never reported on its own merit.
     shadow_partner_factor: float = 0.25
+    #: A shadow's caster, or the bright line that makes parallel dark lines its
+    #: shadows, has at least this fraction of their (or the best line's) confidence.
+    explain_min_ratio: float = 0.5
     #: Factor on a band whose both edges are wires of the other polarity (a gap).
     gap_factor: float = 0.1
+    #: Factor on a ridge with at least texture_min_ridges ridges of at least half its
+    #: contrast (same width and polarity) beside it in its cross profile, on both sides
+    #: (below min_confidence: a texture line is never reported, nor a shadow's caster).
+    texture_min_ridges: int = 2
+    texture_factor: float = 0.25
     #: Factor on a line wider than 1/lo times the thinnest confident line.
     width_ratio_lo: float = 0.4
     width_mismatch_factor: float = 0.4
@@ -146,6 +164,13 @@ class VisionParams:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"VisionParams.{name} must be a positive integer, got {v!r}")
+        if not (isinstance(self.min_width_px, int)
+                and 0 <= self.min_width_px <= self.max_width_px):
+            raise ValueError(f"VisionParams.min_width_px must be an integer in 0.."
+                             f"max_width_px, got {self.min_width_px!r}")
+        if not (isinstance(self.ridge_reach_px, int) and self.ridge_reach_px >= 0):
+            raise ValueError(f"VisionParams.ridge_reach_px must be a non-negative integer, "
+                             f"got {self.ridge_reach_px!r}")
         if self.blur_ksize < 1 or self.blur_ksize % 2 == 0:
             raise ValueError(f"VisionParams.blur_ksize must be odd, got {self.blur_ksize}")
         for name, value in vars(self).items():

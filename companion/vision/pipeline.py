@@ -157,11 +157,13 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     """
     img = np.asarray(image_bgr)
     if (isinstance(image_bgr, np.ndarray) and img.dtype == np.uint8 and img.ndim in (2, 3)
-            and img.shape[1] > params.max_width_px):
+            and img.shape[0] >= 16 and (img.shape[1] > params.max_width_px
+                                        or 16 <= img.shape[1] < params.min_width_px)):
         h, w = img.shape[:2]
-        k = w / params.max_width_px
-        small = cv2.resize(img, (params.max_width_px, max(16, round(h / k))),
-                           interpolation=cv2.INTER_AREA)
+        target = params.max_width_px if w > params.max_width_px else params.min_width_px
+        k = w / target
+        small = cv2.resize(img, (target, max(16, round(h / k))),
+                           interpolation=cv2.INTER_AREA if k > 1.0 else cv2.INTER_LINEAR)
         if small.ndim == 2 and img.ndim == 3:
             small = small[:, :, None]
         kx = w / small.shape[1]

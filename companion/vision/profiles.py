@@ -53,6 +53,10 @@ class ProfileFit:
     #: The part of the line where the ridge was found (u1, v1, u2, v2): first to last
     #: station in the fit. A wire ending at a pole in view ends there.
     segment: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    #: Ridges like this one beside it in its cross profile, on both sides
+    #: (``kernels.ridge_profiles``): 0 for a wire over the ground, several in a texture
+    #: of parallel lines (shingles, furrows, crop rows).
+    texture: int = 0
 
 
 def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionParams,
@@ -85,7 +89,7 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
     out: list[ProfileFit | None] = []
     for (measured, polarity, width_px, contrast, noise, snr, coverage, residual_px,
          u1, v1, u2, v2, *rest) in fits.tolist():
-        bgr, seg = rest[:6], rest[6:]
+        bgr, seg, texture = rest[:6], rest[6:10], rest[10]
         fitted = ImageLine.from_points((u1, v1), (u2, v2), width, height) if measured else None
         if fitted is None:
             out.append(None)
@@ -95,5 +99,6 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
             noise=noise, snr=snr, coverage=coverage, residual_px=residual_px,
             core_bgr=(bgr[0], bgr[1], bgr[2]), flank_bgr=(bgr[3], bgr[4], bgr[5]),
             segment=(min(max(seg[0], 0.0), width - 1.0), min(max(seg[1], 0.0), height - 1.0),
-                     min(max(seg[2], 0.0), width - 1.0), min(max(seg[3], 0.0), height - 1.0))))
+                     min(max(seg[2], 0.0), width - 1.0), min(max(seg[3], 0.0), height - 1.0)),
+            texture=int(texture)))
     return out

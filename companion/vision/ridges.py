@@ -58,16 +58,63 @@ def _hessian_ridges(b: np.ndarray, k: float, best: np.ndarray) -> None:
                 best[3, y, x], best[4, y, x], best[5, y, x] = dark, dxx - dyy, 2.0 * dxy
 
 
-def ridge_strength(grey: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
+def ridge_strength(image: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
     """(6, H, W) float32: bright strength sigma^2 (|l1| - |l2|) >= 0 (the maximum over
-    the scales) and its scale's (dxx - dyy, 2 dxy), then the same for dark ridges. The
-    normal of a dark ridge is at 0.5 atan2(2 dxy, dxx - dyy) (the eigenvector of the
-    larger eigenvalue), a bright ridge's at that plus pi/2."""
-    g = grey.astype(np.float32)
-    best = np.zeros((6, *g.shape), np.float32)
-    for s in sigmas:
-        _hessian_ridges(cv2.GaussianBlur(g, (0, 0), s), float(s * s), best)
+    the scales, and over the channels of a colour image) and its scale's
+    (dxx - dyy, 2 dxy), then the same for dark ridges. The normal of a dark ridge is at
+    0.5 atan2(2 dxy, dxx - dyy) (the eigenvector of the larger eigenvalue), a bright
+    ridge's at that plus pi/2."""
+    planes = [image] if image.ndim == 2 else [image[:, :, c] for c in range(image.shape[2])]
+    best = np.zeros((6, *image.shape[:2]), np.float32)
+    for plane in planes:
+        g = plane.astype(np.float32)
+        for s in sigmas:
+            _hessian_ridges(cv2.GaussianBlur(g, (0, 0), s), float(s * s), best)
     return best
+
+
+@numba.njit(cache=True)
+def _linear_support(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
+                    reach: int, min_strength: float, cos2_tol: float) -> np.ndarray:
+    """Ridge strength that continues straight: for each pixel, the smallest of its own
+    strength and the mean strength of the pixels 1..reach away along its tangent on
+    either side, a pixel counting only where its ridge runs the same way (orientations
+    within the tolerance: cos 2 dphi >= cos2_tol). A wire keeps its strength; grass,
+    foliage and gravel (ridges a few pixels long, in every direction) lose it."""
+    h, w = strength.shape
+    out = np.zeros((h, w), np.float32)
+    for y in range(h):
+        for x in range(w):
+            v = strength[y, x]
+            if v < min_strength:
+                continue
+            r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
+            if r <= 0.0:
+                continue
+            c2, s2 = cx[y, x] / r, cy[y, x] / r
+            # Normal from (cos 2 phi, sin 2 phi) (half-angle formulas), turned by pi / 2
+            # for a bright ridge; the tangent is the normal turned by pi / 2.
+            nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
+            ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
+            if s2 < 0.0:
+                ny = -ny
+            if turn != 0.0:
+                nx, ny = -ny, nx
+            tx, ty = -ny, nx
+            best = v
+            for sign in (-1.0, 1.0):
+                acc = 0.0
+                for j in range(1, reach + 1):
+                    u = int(np.floor(x + sign * j * tx + 0.5))
+                    q = int(np.floor(y + sign * j * ty + 0.5))
+                    if u < 0 or u >= w or q < 0 or q >= h:
+                        continue  # (the frame's edge: the line runs out of view)
+                    rq = np.sqrt(cx[q, u] * cx[q, u] + cy[q, u] * cy[q, u])
+                    if rq > 0.0 and (c2 * cx[q, u] + s2 * cy[q, u]) / rq >= cos2_tol:
+                        acc += strength[q, u]
+                best = min(best, acc / reach)
+            out[y, x] = best
+    return out
 
 
 @numba.njit(cache=True)
@@ -197,18 +244,27 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
 def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
     """Line candidates (line, votes) from the ridges of both polarities (module doc)."""
     h, w = bgr.shape[:2]
-    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr
     sigmas = params.ridge_sigmas_px
-    maps = ridge_strength(grey, sigmas)
+    if params.ridge_colour_planes and bgr.ndim == 3:
+        # Each colour plane: a white wire over a yellow field barely differs from it in
+        # grey but stands out in blue.
+        maps = ridge_strength(bgr, sigmas)
+    else:
+        maps = ridge_strength(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr,
+                              sigmas)
     # The image border is a step to the filters' reflected padding: no ridge there.
     b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
     n_theta = 180
     rho_max = math.ceil(math.hypot(w, h))
     tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
     min_votes = max(8, round(params.ridge_votes_frac * min(w, h)))
+    cos2_tol = math.cos(2.0 * math.radians(params.ridge_reach_tol_deg))
     out: list[tuple[ImageLine, int]] = []
     for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
                                    (maps[3], maps[4], maps[5], 0.0)):
+        if params.ridge_reach_px > 0:
+            strength = _linear_support(strength, cx, cy, turn, params.ridge_reach_px,
+                                       params.ridge_min_strength, cos2_tol)
         ys, xs, angles = _strongest(strength, cx, cy, turn, params.ridge_top_frac,
                                     params.ridge_min_strength, b)
         if ys.size < min_votes:
