@@ -25,7 +25,7 @@ class VisionParams:
     max_width_px: int = 640
     #: Narrower images are upscaled (INTER_LINEAR) to this width first, likewise (a 1 px
     #: wire of a 128 px frame is measured as the 2-3 px one of a QVGA frame). 0: off.
-    min_width_px: int = 0
+    min_width_px: int = 320
     work_width_px: int = 160
     blur_ksize: int = 3
     #: Top-hat kernel side in work pixels: ridges narrower than this respond fully.
@@ -46,13 +46,13 @@ class VisionParams:
     #: needs ridge_votes_frac of the shorter side. Off: ``ridge_candidates=False``.
     ridge_candidates: bool = True
     ridge_sigmas_px: tuple[float, ...] = (1.0, 2.0, 4.0)
-    ridge_top_frac: float = 0.015
+    ridge_top_frac: float = 0.03
     ridge_min_strength: float = 0.4
     ridge_vote_tol_deg: float = 5.0
     ridge_votes_frac: float = 0.25
     ridge_max_peaks: int = 8
     #: Ridge strength on each colour plane (the strongest), not only on grey.
-    ridge_colour_planes: bool = False
+    ridge_colour_planes: bool = True
     #: Along-ridge support (``ridges._linear_support``): a ridge pixel keeps the least of
     #: its strength and the mean strength over ridge_reach_px pixels either way along
     #: it (only pixels oriented within ridge_reach_tol_deg count). 0: off.
