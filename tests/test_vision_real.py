@@ -1,9 +1,11 @@
 """The vision on real photographs (tests/data/real_photos/, licences and changes in its
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
-The figures asserted are the ones this detector reaches, not the issue's targets
-(top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <= 3 %),
-which it does not reach yet: see the "Real photographs" section of docs/results.md.
+The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
+5/9, precision 0.50; Yetgin-Gerek recall 0.56 at false alarm 0.04), not the issue's
+targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <=
+3 %), which it does not reach yet: see the "Real photographs" section of
+docs/results.md.
 """
 
 from __future__ import annotations
@@ -39,12 +41,12 @@ def yetgin() -> dict:
     return {m: s.figures() for m, s in evaluate(load_folder(DATA / "yetgin_gerek")).items()}
 
 
-def test_ttpla_masks_top1_and_precision_not_behind_the_baselines(ttpla: dict) -> None:
-    ours, naive = ttpla["ours"], ttpla["naive"]
+def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> None:
+    ours, naive, lsd = ttpla["ours"], ttpla["naive"], ttpla["lsd"]
     assert ours["masked_images"] == 9
-    assert ours["top1_hit_rate"] >= 0.44
-    assert ours["top1_hit_rate"] > naive["top1_hit_rate"]
-    assert ours["precision"] >= 0.4
+    assert ours["top1_hit_rate"] >= 5 / 9 - 1e-9
+    assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
+    assert ours["precision"] >= 0.5
     assert ours["precision"] > naive["precision"]
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 4 < naive["lines_per_image"]
@@ -54,7 +56,8 @@ def test_ttpla_masks_top1_and_precision_not_behind_the_baselines(ttpla: dict) ->
 def test_yetgin_gerek_presence_at_a_low_false_alarm_rate(yetgin: dict) -> None:
     ours, naive, lsd = yetgin["ours"], yetgin["naive"], yetgin["lsd"]
     assert ours["positives"] == 50 and ours["negatives"] == 50
-    assert ours["presence_recall"] >= 0.3
+    assert ours["presence_recall"] >= 0.5
+    assert ours["presence_recall"] > lsd["presence_recall"]
     assert ours["false_alarm_rate"] <= 0.05
     assert ours["false_alarm_rate"] < lsd["false_alarm_rate"] < naive["false_alarm_rate"]
 
@@ -87,11 +90,17 @@ def test_large_images_are_processed_at_the_working_width_and_scaled_back() -> No
 
 def test_evaluate_cli_prints_the_three_detectors_and_refuses_bad_folders(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
-                          str(DATA / "yetgin_gerek"), "--json"], capture_output=True,
-                         text=True, check=True, cwd=ROOT).stdout
-    figures = json.loads(out)[str(DATA / "yetgin_gerek")]
+                          str(DATA / "yetgin_gerek"), "--json", "--halves"],
+                         capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    result = json.loads(out)
+    figures = result[str(DATA / "yetgin_gerek")]
     assert set(figures) == {"ours", "naive", "lsd"}
     assert figures["ours"]["negatives"] == 50
+    # The tuning and held-out halves split the folder.
+    halves = [result[f"{DATA / 'yetgin_gerek'}:{h}"]["ours"] for h in ("tuning", "held-out")]
+    assert all(h["positives"] > 0 and h["negatives"] > 0 for h in halves)
+    assert sum(h["negatives"] for h in halves) == 50
+    assert sum(h["positives"] for h in halves) == 50
     (tmp_path / "empty").mkdir()
     bad = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
                           str(tmp_path / "empty")], capture_output=True, text=True, cwd=ROOT)

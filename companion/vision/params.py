@@ -46,18 +46,18 @@ class VisionParams:
     #: needs ridge_votes_frac of the shorter side. Off: ``ridge_candidates=False``.
     ridge_candidates: bool = True
     ridge_sigmas_px: tuple[float, ...] = (1.0, 2.0, 4.0)
-    ridge_top_frac: float = 0.03
+    ridge_top_frac: float = 0.015
     ridge_min_strength: float = 0.4
     ridge_vote_tol_deg: float = 5.0
     ridge_votes_frac: float = 0.25
     ridge_max_peaks: int = 8
-    #: Ridge strength on each colour plane (the strongest), not only on grey.
+    #: Where the Hough finds no line of min_confidence, the ridge strength is taken on
+    #: each colour plane (the strongest) instead of on grey (three times the cost: the
+    #: renderer's frames, whose conductor the Hough finds, never pay it).
     ridge_colour_planes: bool = True
-    #: Along-ridge support (``ridges._linear_support``): a ridge pixel keeps the least of
-    #: its strength and the mean strength over ridge_reach_px pixels either way along
-    #: it (only pixels oriented within ridge_reach_tol_deg count). 0: off.
-    ridge_reach_px: int = 0
-    ridge_reach_tol_deg: float = 20.0
+    #: The strongest fraction that votes on the colour planes (the frames the grey
+    #: Hough found nothing in: a faint wire among texture needs the larger budget).
+    ridge_colour_top_frac: float = 0.03
 
     # Cross profile, in pixels of a ``ref_width_px`` wide image (scaled with the width).
     ref_width_px: int = 320
@@ -168,9 +168,6 @@ class VisionParams:
                 and 0 <= self.min_width_px <= self.max_width_px):
             raise ValueError(f"VisionParams.min_width_px must be an integer in 0.."
                              f"max_width_px, got {self.min_width_px!r}")
-        if not (isinstance(self.ridge_reach_px, int) and self.ridge_reach_px >= 0):
-            raise ValueError(f"VisionParams.ridge_reach_px must be a non-negative integer, "
-                             f"got {self.ridge_reach_px!r}")
         if self.blur_ksize < 1 or self.blur_ksize % 2 == 0:
             raise ValueError(f"VisionParams.blur_ksize must be odd, got {self.blur_ksize}")
         for name, value in vars(self).items():

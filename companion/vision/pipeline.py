@@ -11,12 +11,15 @@ reported when searching without one.
 
 Without a prior (acquisition), the Hough's candidates are joined by the multi-scale
 ridge candidates of ``ridges`` (real photographs: foliage, pavement, wires 1 to 12 px
-wide); a tracked frame whose prior failed keeps to the Hough (the ridge search costs
-several of them).
+wide), on the grey image, or on each colour plane where the Hough found no line (a
+white wire over a yellow field); a tracked frame whose prior failed keeps to the Hough
+(the ridge search costs several of them).
 
-Working resolution: an image wider than ``VisionParams.max_width_px`` (640) is first
-downscaled to that width (INTER_AREA) and everything reported is scaled back to the
-image's pixels (a prior is scaled down likewise); narrower images are used as given.
+Working resolution: 320 to 640 px wide. An image wider than ``VisionParams.max_width_px``
+(640) is first downscaled to that width (INTER_AREA), one narrower than
+``min_width_px`` (320) upscaled to it (INTER_LINEAR: a 128 px frame's 1 px wire is then
+measured like a QVGA frame's), and everything reported is scaled back to the image's
+pixels (a prior is scaled likewise); images in between are used as given.
 """
 
 from __future__ import annotations
@@ -207,7 +210,11 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *,
         # prior). A tracker whose line failed this frame (a prior was given) keeps the
         # Hough's answer; once it declares the line lost it passes no prior.
         if params.ridge_candidates and prior is None:
-            cands += ridge_candidates(work.bgr, params)
+            # The colour planes where the grey Hough found nothing: a white wire over a
+            # yellow field barely differs from it in grey but stands out in blue.
+            found = bool(scored) and scored[0].confidence >= params.min_confidence
+            cands += ridge_candidates(work.bgr, params, colour_planes=(
+                params.ridge_colour_planes and work.colour and not found))
             scored = score_lines(work.bgr, cands, params, colour=work.colour)
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
     objects: tuple[DetectedObject, ...] = ()

@@ -7,7 +7,8 @@ keeps either the clutter or nothing. Here a wire is what it is physically: a thi
 ridge (brighter or darker than both sides) of roughly constant orientation along a long
 straight support.
 
-- Ridge strength at scales sigma in ``ridge_sigmas_px`` (pixels of the image as
+- Ridge strength (on the grey image, or the strongest of the colour planes') at
+  scales sigma in ``ridge_sigmas_px`` (pixels of the image as
   processed, NOT scaled with its width: a wire is a few pixels wide in a 128 px frame
   and in a 640 px one alike): the Hessian's eigenvalues
   l1 (largest magnitude) and l2; a bright ridge has l1 << 0 and l2 ~ 0, a dark one
@@ -60,61 +61,17 @@ def _hessian_ridges(b: np.ndarray, k: float, best: np.ndarray) -> None:
 
 def ridge_strength(image: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
     """(6, H, W) float32: bright strength sigma^2 (|l1| - |l2|) >= 0 (the maximum over
-    the scales, and over the channels of a colour image) and its scale's
+    the scales, and over the planes of a colour image) and its scale's
     (dxx - dyy, 2 dxy), then the same for dark ridges. The normal of a dark ridge is at
     0.5 atan2(2 dxy, dxx - dyy) (the eigenvector of the larger eigenvalue), a bright
     ridge's at that plus pi/2."""
     planes = [image] if image.ndim == 2 else [image[:, :, c] for c in range(image.shape[2])]
     best = np.zeros((6, *image.shape[:2]), np.float32)
-    for plane in planes:
+    for plane in planes:  # (one plane at a time: the 2-D kernel vectorises)
         g = plane.astype(np.float32)
         for s in sigmas:
             _hessian_ridges(cv2.GaussianBlur(g, (0, 0), s), float(s * s), best)
     return best
-
-
-@numba.njit(cache=True)
-def _linear_support(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
-                    reach: int, min_strength: float, cos2_tol: float) -> np.ndarray:
-    """Ridge strength that continues straight: for each pixel, the smallest of its own
-    strength and the mean strength of the pixels 1..reach away along its tangent on
-    either side, a pixel counting only where its ridge runs the same way (orientations
-    within the tolerance: cos 2 dphi >= cos2_tol). A wire keeps its strength; grass,
-    foliage and gravel (ridges a few pixels long, in every direction) lose it."""
-    h, w = strength.shape
-    out = np.zeros((h, w), np.float32)
-    for y in range(h):
-        for x in range(w):
-            v = strength[y, x]
-            if v < min_strength:
-                continue
-            r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
-            if r <= 0.0:
-                continue
-            c2, s2 = cx[y, x] / r, cy[y, x] / r
-            # Normal from (cos 2 phi, sin 2 phi) (half-angle formulas), turned by pi / 2
-            # for a bright ridge; the tangent is the normal turned by pi / 2.
-            nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
-            ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
-            if s2 < 0.0:
-                ny = -ny
-            if turn != 0.0:
-                nx, ny = -ny, nx
-            tx, ty = -ny, nx
-            best = v
-            for sign in (-1.0, 1.0):
-                acc = 0.0
-                for j in range(1, reach + 1):
-                    u = int(np.floor(x + sign * j * tx + 0.5))
-                    q = int(np.floor(y + sign * j * ty + 0.5))
-                    if u < 0 or u >= w or q < 0 or q >= h:
-                        continue  # (the frame's edge: the line runs out of view)
-                    rq = np.sqrt(cx[q, u] * cx[q, u] + cy[q, u] * cy[q, u])
-                    if rq > 0.0 and (c2 * cx[q, u] + s2 * cy[q, u]) / rq >= cos2_tol:
-                        acc += strength[q, u]
-                best = min(best, acc / reach)
-            out[y, x] = best
-    return out
 
 
 @numba.njit(cache=True)
@@ -241,11 +198,15 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
     return ys, xs, out
 
 
-def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
-    """Line candidates (line, votes) from the ridges of both polarities (module doc)."""
+def ridge_candidates(bgr: np.ndarray, params: VisionParams, *,
+                     colour_planes: bool = False) -> list[tuple[ImageLine, int]]:
+    """Line candidates (line, votes) from the ridges of both polarities (module doc);
+    with ``colour_planes`` the strength is the strongest of the B, G and R planes'
+    (three times the cost) instead of the grey image's."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
-    if params.ridge_colour_planes and bgr.ndim == 3:
+    top_frac = params.ridge_colour_top_frac if colour_planes else params.ridge_top_frac
+    if colour_planes and bgr.ndim == 3:
         # Each colour plane: a white wire over a yellow field barely differs from it in
         # grey but stands out in blue.
         maps = ridge_strength(bgr, sigmas)
@@ -258,14 +219,10 @@ def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageL
     rho_max = math.ceil(math.hypot(w, h))
     tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
     min_votes = max(8, round(params.ridge_votes_frac * min(w, h)))
-    cos2_tol = math.cos(2.0 * math.radians(params.ridge_reach_tol_deg))
     out: list[tuple[ImageLine, int]] = []
     for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
                                    (maps[3], maps[4], maps[5], 0.0)):
-        if params.ridge_reach_px > 0:
-            strength = _linear_support(strength, cx, cy, turn, params.ridge_reach_px,
-                                       params.ridge_min_strength, cos2_tol)
-        ys, xs, angles = _strongest(strength, cx, cy, turn, params.ridge_top_frac,
+        ys, xs, angles = _strongest(strength, cx, cy, turn, top_frac,
                                     params.ridge_min_strength, b)
         if ys.size < min_votes:
             continue
