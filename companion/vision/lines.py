@@ -17,7 +17,8 @@ saturating terms:
 - straightness (RMS of the ridge centres about the fitted line),
 - thinness (a core as wide as the widest width searched is a band, not a wire),
 - not a texture: a ridge with at least ``texture_min_ridges`` ridges like it beside
-  it (on both sides) in its cross profile (shingles, furrows, crop rows) is penalised,
+  it (on both sides) in its cross profile (measured again along the fitted line where
+  several lines compete) (shingles, furrows, crop rows) is penalised,
 - not a shadow: a DARK line whose colour is its background's darkened by the same
   factor in every channel (chromaticity kept) is a cast shadow; the conductor is
   grey metal whose colour differs from the ground's. The shadow stays in
@@ -336,6 +337,29 @@ def _foot(line: ImageLine, x: float, y: float) -> tuple[float, float]:
     return x - s * c, y - s * n
 
 
+def _texture_on_fitted_lines(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]],
+                             params: VisionParams,
+                             colour: bool) -> list[tuple[float, float, int, ProfileFit]]:
+    """Where several lines compete (at least two of min_confidence), the texture test
+    again on each one's fitted line: a candidate a little off the direction of a
+    texture of parallel lines (shingles) is fitted onto one of them, but its cross
+    profiles, measured along the candidate, did not show the others beside it."""
+    idx = [i for i, c in enumerate(scored) if c[0] >= params.min_confidence
+           and c[3].texture < params.texture_min_ridges]
+    if len([c for c in scored if c[0] >= params.min_confidence]) < 2 or not idx:
+        return scored
+    again = measure_lines(bgr, [scored[i][3].line for i in idx], params, colour=colour,
+                          both_polarities=True)
+    out = list(scored)
+    for j, i in enumerate(idx):
+        conf, shadow, votes, fit = scored[i]
+        refit = again[2 * j + (0 if fit.polarity > 0 else 1)]
+        if refit is not None and refit.texture >= params.texture_min_ridges:
+            out[i] = (conf * params.texture_factor, shadow, votes, fit)
+    out.sort(key=lambda c: -c[0])
+    return out
+
+
 def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
                 *, colour: bool = True) -> list[DetectedLine]:
     """Measure, score, de-duplicate and rank candidates (all of them, best first)."""
@@ -351,6 +375,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             conf, shadow = score_fit(fit, w, params)
             scored.append((conf, shadow, votes, fit))
     scored.sort(key=lambda c: -c[0])
+    scored = _texture_on_fitted_lines(bgr, scored, params, colour)
     # Candidates that converged onto the same ridge: keep the most confident.
     sc = params.scale(w)
     kept: list[tuple[float, float, int, ProfileFit]] = []

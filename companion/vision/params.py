@@ -46,7 +46,7 @@ class VisionParams:
     #: needs ridge_votes_frac of the shorter side. Off: ``ridge_candidates=False``.
     ridge_candidates: bool = True
     ridge_sigmas_px: tuple[float, ...] = (1.0, 2.0, 4.0)
-    ridge_top_frac: float = 0.015
+    ridge_top_frac: float = 0.03
     ridge_min_strength: float = 0.4
     ridge_vote_tol_deg: float = 5.0
     ridge_votes_frac: float = 0.25
@@ -55,9 +55,6 @@ class VisionParams:
     #: each colour plane (the strongest) instead of on grey (three times the cost: the
     #: renderer's frames, whose conductor the Hough finds, never pay it).
     ridge_colour_planes: bool = True
-    #: The strongest fraction that votes on the colour planes (the frames the grey
-    #: Hough found nothing in: a faint wire among texture needs the larger budget).
-    ridge_colour_top_frac: float = 0.03
 
     # Cross profile, in pixels of a ``ref_width_px`` wide image (scaled with the width).
     ref_width_px: int = 320

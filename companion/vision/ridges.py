@@ -205,7 +205,6 @@ def ridge_candidates(bgr: np.ndarray, params: VisionParams, *,
     (three times the cost) instead of the grey image's."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
-    top_frac = params.ridge_colour_top_frac if colour_planes else params.ridge_top_frac
     if colour_planes and bgr.ndim == 3:
         # Each colour plane: a white wire over a yellow field barely differs from it in
         # grey but stands out in blue.
@@ -222,7 +221,7 @@ def ridge_candidates(bgr: np.ndarray, params: VisionParams, *,
     out: list[tuple[ImageLine, int]] = []
     for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
                                    (maps[3], maps[4], maps[5], 0.0)):
-        ys, xs, angles = _strongest(strength, cx, cy, turn, top_frac,
+        ys, xs, angles = _strongest(strength, cx, cy, turn, params.ridge_top_frac,
                                     params.ridge_min_strength, b)
         if ys.size < min_votes:
             continue
