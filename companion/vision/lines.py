@@ -17,8 +17,10 @@ saturating terms:
 - straightness (RMS of the ridge centres about the fitted line),
 - thinness (a core as wide as the widest width searched is a band, not a wire),
 - not a texture: a ridge with at least ``texture_min_ridges`` ridges like it beside
-  it (on both sides) in its cross profile (measured again along the fitted line where
-  several lines compete) (shingles, furrows, crop rows) is penalised,
+  it, on both sides, in its cross profile (shingles, furrows, crop rows) is penalised;
+  where several lines compete this is measured again along each fitted line,
+- not a gap: a bright band between two parallel dark lines (the sky between two dark
+  wires) is penalised, and is neither reported nor a shadow's caster,
 - not a shadow: a DARK line whose colour is its background's darkened by the same
   factor in every channel (chromaticity kept) is a cast shadow; the conductor is
   grey metal whose colour differs from the ground's. The shadow stays in
@@ -29,7 +31,10 @@ saturating terms:
 - shadow partner: a DARK line parallel to a confident BRIGHT one is penalised
   (``shadow_partner_factor``): a cast shadow is always dark, and the conductors of one
   span are the same cable, so they share their polarity. This catches the shadows the
-  colour test misses (on a field edge, in low light, on grayscale input).
+  colour test misses (on a field edge, in low light, on grayscale input). Neither a
+  caster nor such a bright line counts when under ``explain_min_ratio`` of the
+  confidence of the line it would explain away (a faint bright band does not make
+  strong dark wires against the sky its shadows).
 
 - width: a line much narrower or wider than the best one (ratio outside
   ``width_ratio_lo``..1/``width_ratio_lo``) is penalised: the conductors of one span
