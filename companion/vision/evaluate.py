@@ -37,8 +37,9 @@ Three detectors run side by side on the same images, each given the image as rea
 
 Tuning and held-out halves: ``--halves`` adds, for each folder, the figures of its two
 halves: an image is in the **tuning** half when the first byte of the SHA-1 of its file
-name is even, else in the **held-out** half (``split_half``). The detector's parameters
-were tuned looking at the tuning halves only; the held-out figures are the honest ones.
+name is even, else in the **held-out** half (``split_half``). The detector's choices were
+made on the tuning halves' figures (some overlays of held-out images were looked at
+too): the gap between the halves shows how much of a figure is fitted to the images.
 
 Options: ``--json`` (one JSON object with every figure), ``--overlay DIR`` (our lines
 drawn on each masked image: green a hit, red a miss, the mask in blue), ``--methods``,
@@ -334,9 +335,10 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str]) -> N
             "(metric in `companion/vision/evaluate.py`: a line is a hit when 80 % of it lies "
             "within 0.0075 x the diagonal of a wire pixel). Our detector reports few lines "
             "an image; the naive pipeline and LSD report every segment. Each folder is "
-            "also scored in two halves (by the SHA-1 of the file name): the parameters "
-            "were tuned looking at the tuning halves only, so the held-out halves are the "
-            "fair figures. Frames are processed at 320 to 640 px wide (narrower ones "
+            "also scored in two halves (by the SHA-1 of the file name): the detector's "
+            "choices were made on the tuning halves' figures (some overlays of held-out "
+            "images were looked at too), so the held-out halves are the fairer figures. "
+            "Frames are processed at 320 to 640 px wide (narrower ones "
             "upscaled, wider ones downscaled, results scaled back). The issue's targets "
             "(top-1 >= 0.90, precision >= 0.70, recall >= 0.90 at false alarm <= 3 %) are "
             "not reached yet.", ""]
