@@ -1,9 +1,11 @@
 """The vision on real photographs (tests/data/real_photos/, licences and changes in its
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
-The figures asserted are the ones this detector reaches, not the issue's targets
-(top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <= 3 %),
-which it does not reach yet: see the "Real photographs" section of docs/results.md.
+The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
+6/9, precision 0.60; Yetgin-Gerek recall 0.56 at false alarm 0.04), not the issue's
+targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <=
+3 %), which it does not reach yet: see the "Real photographs" section of
+docs/results.md.
 """
 
 from __future__ import annotations
@@ -20,6 +22,10 @@ import pytest
 
 from companion.vision import detect
 from companion.vision.evaluate import evaluate, is_hit, load_folder
+from companion.vision.imageline import ImageLine
+from companion.vision.lines import score_lines
+from companion.vision.params import VisionParams
+from companion.vision.profiles import measure_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "real_photos"
@@ -35,13 +41,13 @@ def yetgin() -> dict:
     return {m: s.figures() for m, s in evaluate(load_folder(DATA / "yetgin_gerek")).items()}
 
 
-def test_ttpla_masks_top1_and_precision_not_behind_the_baselines(ttpla: dict) -> None:
-    ours, naive = ttpla["ours"], ttpla["naive"]
+def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> None:
+    ours, naive, lsd = ttpla["ours"], ttpla["naive"], ttpla["lsd"]
     assert ours["masked_images"] == 9
-    assert ours["top1_hit_rate"] >= 0.44
-    assert ours["top1_hit_rate"] > naive["top1_hit_rate"]
-    assert ours["precision"] >= 0.4
-    assert ours["precision"] > naive["precision"]
+    assert ours["top1_hit_rate"] >= 6 / 9 - 1e-9
+    assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
+    assert ours["precision"] >= 0.55
+    assert ours["precision"] > max(naive["precision"], lsd["precision"])
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 4 < naive["lines_per_image"]
     assert ours["presence_recall"] == 1.0
@@ -50,7 +56,8 @@ def test_ttpla_masks_top1_and_precision_not_behind_the_baselines(ttpla: dict) ->
 def test_yetgin_gerek_presence_at_a_low_false_alarm_rate(yetgin: dict) -> None:
     ours, naive, lsd = yetgin["ours"], yetgin["naive"], yetgin["lsd"]
     assert ours["positives"] == 50 and ours["negatives"] == 50
-    assert ours["presence_recall"] >= 0.3
+    assert ours["presence_recall"] >= 0.5
+    assert ours["presence_recall"] > lsd["presence_recall"]
     assert ours["false_alarm_rate"] <= 0.05
     assert ours["false_alarm_rate"] < lsd["false_alarm_rate"] < naive["false_alarm_rate"]
 
@@ -83,12 +90,69 @@ def test_large_images_are_processed_at_the_working_width_and_scaled_back() -> No
 
 def test_evaluate_cli_prints_the_three_detectors_and_refuses_bad_folders(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
-                          str(DATA / "yetgin_gerek"), "--json"], capture_output=True,
-                         text=True, check=True, cwd=ROOT).stdout
-    figures = json.loads(out)[str(DATA / "yetgin_gerek")]
+                          str(DATA / "yetgin_gerek"), "--json", "--halves"],
+                         capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    result = json.loads(out)
+    figures = result[str(DATA / "yetgin_gerek")]
     assert set(figures) == {"ours", "naive", "lsd"}
     assert figures["ours"]["negatives"] == 50
+    # The tuning and held-out halves split the folder.
+    halves = [result[f"{DATA / 'yetgin_gerek'}:{h}"]["ours"] for h in ("tuning", "held-out")]
+    assert all(h["positives"] > 0 and h["negatives"] > 0 for h in halves)
+    assert sum(h["negatives"] for h in halves) == 50
+    assert sum(h["positives"] for h in halves) == 50
     (tmp_path / "empty").mkdir()
     bad = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
                           str(tmp_path / "empty")], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 2 and "no labels.csv" in bad.stderr
+
+
+def _ground(rng: np.random.Generator, h: int, w: int, level: float) -> np.ndarray:
+    g = level + rng.normal(0.0, 4.0, (h, w))
+    return cv2.GaussianBlur(g, (0, 0), 1.0)
+
+
+def test_a_ridge_among_parallel_ridges_is_texture_a_lone_wire_is_not() -> None:
+    # Shingle courses (dark lines every 6 px over a brighter roof: four more within the
+    # +-14 px cross profile at this width) on the left, one dark wire over plain
+    # ground on the right, both vertical, at 320 x 240.
+    rng = np.random.default_rng(5)
+    h, w = 240, 320
+    img = _ground(rng, h, w, 150.0)
+    for x in range(20, 140, 6):
+        img[:, x:x + 2] -= 45.0 if x == 74 else 40.0  # (the one measured a bit darker)
+    img[:, 230:232] -= 40.0
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    fits = measure_lines(bgr, [ImageLine.from_points((74.5, 0.0), (74.5, 239.0), w, h),
+                               ImageLine.from_points((230.5, 0.0), (230.5, 239.0), w, h)],
+                         VisionParams())
+    shingle, wire = fits
+    assert shingle is not None and wire is not None
+    assert shingle.polarity == wire.polarity == -1
+    assert shingle.texture >= VisionParams().texture_min_ridges
+    assert wire.texture == 0
+    scored = score_lines(bgr, [(shingle.line, 1), (wire.line, 1)], VisionParams(),
+                         colour=False)
+    best = scored[0]
+    assert abs(0.5 * (best.x1 + best.x2) - 230.5) < 2.0
+    shingle_line = next(d for d in scored if abs(0.5 * (d.x1 + d.x2) - 74.5) < 4.0)
+    assert shingle_line.confidence < 0.5 * best.confidence
+
+
+def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
+    # Two dark wires 10 px apart against a bright, plain sky: the sky between them is a
+    # bright ridge with dark flanks. Only dark lines are reported, the gap is not.
+    rng = np.random.default_rng(6)
+    h, w = 240, 320
+    img = _ground(rng, h, w, 200.0)
+    img[:, 150:152] -= 80.0
+    img[:, 162:164] -= 80.0
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    det = detect(bgr, VisionParams(objects=False))
+    assert det.lines
+    assert all(ln.polarity == -1 for ln in det.lines)
+    on_wire = [ln for ln in det.lines if min(abs(ln.x1 - 150.5), abs(ln.x1 - 162.5)) < 1.5
+               and abs(ln.x2 - ln.x1) < 1.5]
+    assert len(on_wire) == 2
+    gap = [c for c in det.candidates if c.polarity > 0 and abs(0.5 * (c.x1 + c.x2) - 156.5) < 3]
+    assert gap and all(c.confidence < VisionParams().min_confidence for c in gap)

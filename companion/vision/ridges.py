@@ -7,7 +7,8 @@ keeps either the clutter or nothing. Here a wire is what it is physically: a thi
 ridge (brighter or darker than both sides) of roughly constant orientation along a long
 straight support.
 
-- Ridge strength at scales sigma in ``ridge_sigmas_px`` (pixels of the image as
+- Ridge strength (on the grey image, or the strongest of the colour planes') at
+  scales sigma in ``ridge_sigmas_px`` (pixels of the image as
   processed, NOT scaled with its width: a wire is a few pixels wide in a 128 px frame
   and in a 640 px one alike): the Hessian's eigenvalues
   l1 (largest magnitude) and l2; a bright ridge has l1 << 0 and l2 ~ 0, a dark one
@@ -58,15 +59,18 @@ def _hessian_ridges(b: np.ndarray, k: float, best: np.ndarray) -> None:
                 best[3, y, x], best[4, y, x], best[5, y, x] = dark, dxx - dyy, 2.0 * dxy
 
 
-def ridge_strength(grey: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
+def ridge_strength(image: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
     """(6, H, W) float32: bright strength sigma^2 (|l1| - |l2|) >= 0 (the maximum over
-    the scales) and its scale's (dxx - dyy, 2 dxy), then the same for dark ridges. The
-    normal of a dark ridge is at 0.5 atan2(2 dxy, dxx - dyy) (the eigenvector of the
-    larger eigenvalue), a bright ridge's at that plus pi/2."""
-    g = grey.astype(np.float32)
-    best = np.zeros((6, *g.shape), np.float32)
-    for s in sigmas:
-        _hessian_ridges(cv2.GaussianBlur(g, (0, 0), s), float(s * s), best)
+    the scales, and over the planes of a colour image) and its scale's
+    (dxx - dyy, 2 dxy), then the same for dark ridges. The normal of a dark ridge is at
+    0.5 atan2(2 dxy, dxx - dyy) (the eigenvector of the larger eigenvalue), a bright
+    ridge's at that plus pi/2."""
+    planes = [image] if image.ndim == 2 else [image[:, :, c] for c in range(image.shape[2])]
+    best = np.zeros((6, *image.shape[:2]), np.float32)
+    for plane in planes:  # (one plane at a time: the 2-D kernel vectorises)
+        g = plane.astype(np.float32)
+        for s in sigmas:
+            _hessian_ridges(cv2.GaussianBlur(g, (0, 0), s), float(s * s), best)
     return best
 
 
@@ -194,12 +198,20 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
     return ys, xs, out
 
 
-def ridge_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
-    """Line candidates (line, votes) from the ridges of both polarities (module doc)."""
+def ridge_candidates(bgr: np.ndarray, params: VisionParams, *,
+                     colour_planes: bool = False) -> list[tuple[ImageLine, int]]:
+    """Line candidates (line, votes) from the ridges of both polarities (module doc);
+    with ``colour_planes`` the strength is the strongest of the B, G and R planes'
+    (three times the cost) instead of the grey image's."""
     h, w = bgr.shape[:2]
-    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr
     sigmas = params.ridge_sigmas_px
-    maps = ridge_strength(grey, sigmas)
+    if colour_planes and bgr.ndim == 3:
+        # Each colour plane: a white wire over a yellow field barely differs from it in
+        # grey but stands out in blue.
+        maps = ridge_strength(bgr, sigmas)
+    else:
+        maps = ridge_strength(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr,
+                              sigmas)
     # The image border is a step to the filters' reflected padding: no ridge there.
     b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
     n_theta = 180
