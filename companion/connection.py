@@ -1,15 +1,8 @@
 """The companion's MAVLink connection: URL parsing, heartbeat as an onboard computer,
 sending and receiving with a .tlog of both directions.
 
-Connection URLs (MAVSDK's spelling, plus pymavlink's):
-
-==========================  ============================================================
-``udpin://127.0.0.1:14540``  listen on UDP (the SITL and PX4 SITL send here)
-``udp://127.0.0.1:14540``    the same (MAVSDK's older spelling of udpin)
-``udpout://10.0.0.2:14550``  send to a UDP peer that listens
-``tcp://127.0.0.1:5760``     TCP client (``tcp:HOST:PORT`` also accepted)
-``serial:///dev/ttyACM0:921600`` or ``/dev/ttyACM0`` with ``--baud``: a serial port
-==========================  ============================================================
+Connection URLs: ``missions.wire.urls`` (the same for every process; an empty host is
+127.0.0.1). A serial port that names no rate runs at ``--baud`` (default 921600 here).
 """
 
 from __future__ import annotations
@@ -17,7 +10,6 @@ from __future__ import annotations
 import os
 import struct
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -26,9 +18,12 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.mavlink_parse import start_datagram
 from missions.signing import SigningState
+from missions.wire import urls as wire_urls
+from missions.wire.constants import COMPANION_COMPONENT_ID
+from missions.wire.items import TextIds, statustext_messages
+from missions.wire.urls import Endpoint
 
 M = mavlink2
-COMPANION_COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 # Link id of the companion's signed frames: 1, since mavutil adopts the peer's link id
 # when its own is 0 (missions.signing numbers links; the receiver keys by system too).
 SIGNING_LINK_ID = 1
@@ -42,36 +37,12 @@ def configure_signing(state: SigningState | None) -> None:
     _signing = state
 
 
-@dataclass(frozen=True)
-class Endpoint:
-    device: str  # pymavlink device string
-    baud: int = 115200
+DEFAULT_BAUD = 921600  # the companion's serial default: a flight controller's TELEM port
 
 
-def parse_url(url: str, *, baud: int = 921600) -> Endpoint:
-    """pymavlink device string for a connection URL; ValueError names what is wrong."""
-    text = url.strip()
-    for scheme, kind in (("udpin://", "udpin"), ("udp://", "udpin"), ("udpout://", "udpout"),
-                         ("tcp://", "tcp"), ("tcpin://", "tcpin")):
-        if text.startswith(scheme):
-            return Endpoint(f"{kind}:{_host_port(text[len(scheme):], url)}")
-    if text.startswith(("tcp:", "udpin:", "udpout:", "udp:")):
-        kind, _, rest = text.partition(":")
-        return Endpoint(f"{'udpin' if kind == 'udp' else kind}:{_host_port(rest, url)}")
-    if text.startswith("serial://"):
-        path, _, rate = text[len("serial://"):].partition(":")
-        return Endpoint(path, int(rate) if rate else baud)
-    if text.startswith("/dev/") or text.upper().startswith("COM"):
-        return Endpoint(text, baud)
-    raise ValueError(f"connection {url!r}: expected udpin://HOST:PORT, udp://, udpout://, "
-                     "tcp://HOST:PORT or a serial device")
-
-
-def _host_port(rest: str, url: str) -> str:
-    host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"connection {url!r}: expected HOST:PORT")
-    return f"{host or '0.0.0.0'}:{port}"
+def parse_url(url: str, *, baud: int = DEFAULT_BAUD) -> Endpoint:
+    """``missions.wire.urls.parse_url`` with the companion's serial default."""
+    return wire_urls.parse_url(url, baud=baud)
 
 
 class Tlog:
@@ -105,6 +76,7 @@ class Connection:
         self.unsigned_messages = 0
         self.signing = _signing
         self._sender: tuple[str, int] | None = None
+        self._text_ids = TextIds()
         if self.signing is not None:
             self.signing.install(self.mav, SIGNING_LINK_ID)
             if isinstance(self.mav_conn, mavutil.mavudp) and self.mav_conn.udp_server:
@@ -181,7 +153,9 @@ class Connection:
             M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3))
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
-        self.send(M.MAVLink_statustext_message(severity, text[:50].encode()))
+        """STATUSTEXT, in MAVLink 2 chunks when longer than one message."""
+        for msg in statustext_messages(text, severity, ids=self._text_ids):
+            self.send(msg)
 
     def close(self) -> None:
         if self.signing is not None:

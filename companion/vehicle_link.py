@@ -60,7 +60,6 @@ LINK_LOST_S = 3.0  # wall seconds without a message from the autopilot
 # up: at 30 % loss each way one exchange in two fails, and 3 tries failed one step in 8.
 LINK_TRIES = 10
 REBOOT_BACK_S = 1.0  # vehicle time going back this much: the autopilot rebooted
-STATUSTEXT_CHARS = 50
 
 
 def hold_mode(dialect: Dialect) -> ModeCommand:
@@ -258,13 +257,7 @@ class VehicleLink:
         """STATUSTEXT to the GCS (in chunks when longer than one), a log line and an
         event with the whole text."""
         log.info(text)
-        if len(text) <= STATUSTEXT_CHARS:
-            self.conn.statustext(text, severity)
-        else:  # MAVLink 2 chunks: one id, chunk_seq 0.., the last one shorter or padded
-            self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
-            for seq, at in enumerate(range(0, len(text), STATUSTEXT_CHARS)):
-                self.conn.send(M.MAVLink_statustext_message(
-                    severity, text[at:at + STATUSTEXT_CHARS].encode(), self._text_id, seq))
+        self.conn.statustext(text, severity)
         self.run.event(self.vehicle_time_s, "status", text=text, **data)
 
     @property

@@ -9,13 +9,11 @@ import sys
 from pathlib import Path
 
 from gcs.app import GroundStation, Options
-from gcs.urls import DEFAULT_BAUD, default_url, parse_url
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin
 from missions.signing import SigningState, load_key, state_path_for
+from missions.wire.ports import MAX_INSTANCE, Ports
+from missions.wire.urls import DEFAULT_BAUD, parse_url
 from missions.world import WorldError, resolve_world
-
-ANNOTATED_CAMERA_PORT = 5601
-RAW_CAMERA_PORT = 5600
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,12 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s gcs %(levelname)s: %(message)s")
-    if not 0 <= args.instance <= 99:
-        print(f"gcs: --instance {args.instance} outside 0..99", file=sys.stderr)
+    if not 0 <= args.instance <= MAX_INSTANCE:
+        print(f"gcs: --instance {args.instance} outside 0..{MAX_INSTANCE}", file=sys.stderr)
         return 2
-    offset = 100 * args.instance
+    ports = Ports.for_instance(args.instance)
     try:
-        endpoint = parse_url(args.connect or default_url(args.instance), baud=args.baud)
+        endpoint = parse_url(args.connect or f"udpin://127.0.0.1:{ports.gcs_remote}",
+                             baud=args.baud)
         origin = GeodeticOrigin.parse(args.origin) if args.origin else DEFAULT_ORIGIN
         world = resolve_world(args.world) if args.world else None
         signing = SigningState(load_key(args.signing_key), state_path=state_path_for(
@@ -88,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.camera_port is not None:
         camera_port: int | None = args.camera_port
     else:
-        camera_port = {"annotated": ANNOTATED_CAMERA_PORT + offset,
-                       "raw": RAW_CAMERA_PORT + offset, "off": None}[args.camera]
+        camera_port = {"annotated": ports.annotated_camera, "raw": ports.camera,
+                       "off": None}[args.camera]
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"gcs: WARNING: the page listens on {args.host}: anyone who can reach it "
               "can command the vehicle", file=sys.stderr, flush=True)

@@ -27,13 +27,13 @@ from gcs.mission_edit import describe, path_enu
 from gcs.modes import mode_command
 from gcs.panels import ERROR_WINDOW_S, Actions, Panels
 from gcs.scene import Scene, Waypoint
-from gcs.urls import Endpoint
 from gcs.vehicle_state import VehicleState
 from gcs.web_guard import WebGuard
 from missions.frames import GeodeticOrigin
 from missions.mission import Mission, MissionError
 from missions.plan_file import dump_plan
 from missions.signing import SigningState
+from missions.wire.urls import Endpoint
 from missions.world import World
 
 M = mavlink2

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.transport import Transport, UdpListen, open_transport
-from gcs.urls import Endpoint
 from missions.mavlink_parse import start_datagram
 from missions.signing import SigningState
+from missions.wire.urls import Endpoint
 
 M = mavlink2
 log = logging.getLogger("gcs.link")

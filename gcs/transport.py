@@ -14,7 +14,7 @@ import select
 import socket
 from typing import Protocol
 
-from gcs.urls import Endpoint
+from missions.wire.urls import Endpoint
 
 
 class Transport(Protocol):

@@ -18,13 +18,14 @@ from missions.signing import (
     load_key,
     state_path_for,
 )
+from missions.wire.ports import Ports
 from missions.world import World, WorldError, load_world, world_path
 from sitl.autopilot import Autopilot
 from sitl.frame_streamer import FrameStreamer
 from sitl.params import SPECS, ParamStore, load_param_file
 from sitl.render import Renderer
 from sitl.sensors import ESTIMATOR_PROFILES
-from sitl.server import Ports, SitlServer
+from sitl.server import SitlServer
 from sitl.vehicle import warm_up
 
 

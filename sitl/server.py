@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import random
 import select
 import selectors
-import socket
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from missions.signing import SigningState
+from missions.wire.ports import Ports
 from sitl.autopilot import Autopilot
 from sitl.links import Link, TcpClientLink, TcpServer, UdpLink
 from sitl.mavlink_endpoint import Endpoint
@@ -31,59 +29,6 @@ _MAX_LAG_S = 0.25  # simulated seconds behind the wall clock before we rebase
 # peer opening connections in a loop cannot exhaust descriptors or memory.
 MAX_TCP_CLIENTS = 8
 _ACCEPTS_PER_PASS = 16
-
-
-@dataclass(frozen=True)
-class Ports:
-    """Every port of one instance: PX4's SITL layout, offset by 100 per instance."""
-
-    gcs_remote: int = 14550
-    gcs_local: int = 18570
-    offboard_remote: int = 14540
-    offboard_local: int = 14580
-    tcp: int = 5760
-    camera: int = 5600
-
-    @classmethod
-    def for_instance(cls, instance: int) -> Ports:
-        if not 0 <= instance <= 99:
-            raise ValueError(f"instance {instance} outside 0..99")
-        base = cls()
-        return cls(**{name: getattr(base, name) + 100 * instance
-                      for name in cls.__dataclass_fields__})
-
-    @property
-    def annotated_camera(self) -> int:
-        """Companion -> GCS annotated frames."""
-        return self.camera + 1
-
-    def all_free(self, host: str = "127.0.0.1") -> bool:
-        """True if every port of this instance, ours and the peers', can be bound now."""
-        udp = (self.gcs_remote, self.gcs_local, self.offboard_remote, self.offboard_local,
-               self.camera, self.annotated_camera)
-        return all(_bindable(host, port, socket.SOCK_DGRAM) for port in udp) and \
-            _bindable(host, self.tcp, socket.SOCK_STREAM)
-
-
-def _bindable(host: str, port: int, kind: int) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        if kind == socket.SOCK_STREAM:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instance(host: str = "127.0.0.1", *, candidates: list[int] | None = None) -> int:
-    """The first instance (of candidates, default 1..99 shuffled) whose ports are free."""
-    if candidates is None:
-        candidates = random.sample(range(1, 100), 99)
-    for n in candidates:
-        if Ports.for_instance(n).all_free(host):
-            return n
-    raise RuntimeError("no SITL instance has all its ports free")
 
 
 class SitlServer:

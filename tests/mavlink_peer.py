@@ -325,7 +325,8 @@ class MavPeer:
 
 @contextlib.contextmanager
 def gcs_peer(ports, *, timeout_s: float = 30.0) -> Iterator[MavPeer]:
-    """A GCS on a SITL's UDP GCS port (``ports``: sitl.server.Ports), heard by the vehicle."""
+    """A GCS on a SITL's UDP GCS port (``ports``: missions.wire.ports.Ports), heard by
+    the vehicle."""
     with MavPeer.udp(bind_port=ports.gcs_remote, sitl_port=ports.gcs_local) as peer:
         peer.heartbeat()
         peer.heartbeat_of_autopilot(timeout_s=timeout_s)

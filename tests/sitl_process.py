@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sitl.server import Ports, free_instance
+from missions.wire.ports import Ports, free_instance
 
 __all__ = ["REPO", "SitlProcess", "free_instance", "stop_process", "wait_until"]
 

@@ -10,9 +10,9 @@ import time
 import pytest
 
 from gcs.link import Link
-from gcs.urls import parse_url
 from gcs.vehicle_state import VehicleState
 from missions.frames import DEFAULT_ORIGIN
+from missions.wire.urls import parse_url
 from tests.sitl_process import SitlProcess, free_instance
 
 

@@ -205,8 +205,8 @@ def test_a_stray_or_unsigned_datagram_does_not_take_the_gcs_udp_link():
     from pymavlink.dialects.v20 import common as mavlink2
 
     from gcs.link import Link
-    from gcs.urls import parse_url
     from missions.signing import SigningState
+    from missions.wire.urls import parse_url
 
     key = os.urandom(32)
     port = _free_udp_port()

@@ -22,7 +22,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from sitl.server import Ports, free_instance  # noqa: E402
+from missions.wire.ports import Ports, free_instance  # noqa: E402
 
 STOP_TIMEOUT_S = 10.0
 

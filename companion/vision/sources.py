@@ -32,8 +32,8 @@ import cv2
 import numpy as np
 
 from missions.camera_stream import FrameHeader, FrameReceiver
+from missions.wire.ports import Ports
 
-SITL_CAMERA_PORT = 5600
 _IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm"}
 
 
@@ -68,7 +68,7 @@ class SitlStreamSource:
 
     def __init__(self, *, instance: int = 0, port: int | None = None,
                  host: str = "127.0.0.1") -> None:
-        self.port_requested = SITL_CAMERA_PORT + 100 * instance if port is None else port
+        self.port_requested = Ports.for_instance(instance).camera if port is None else port
         self.name = f"sitl udp://{host}:{self.port_requested}"
         self._frames = 0
         self._error: str | None = None
