@@ -48,7 +48,6 @@ from companion.ardupilot import ArduPilot
 from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
 from companion.controller import ControllerConfig, ControlOutput
-from companion.dialect import ModeCommand
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO, StreamSource
 from companion.metrics import inspection_summary, tracking_metrics
@@ -76,6 +75,7 @@ from companion.vision import DEFAULT_LINE_HEIGHT_M
 from missions.camera_stream import FrameSender
 from missions.frames import quat_to_euler
 from missions.mission import MissionError
+from missions.wire.modes import ModeCommand
 
 M = mavlink2
 log = logging.getLogger("companion")

@@ -20,11 +20,9 @@
 - Hover thrust: MOT_THST_HOVER. Telemetry streams only when asked (SET_MESSAGE_INTERVAL),
   per serial port; a router (MAVProxy) re-sends REQUEST_DATA_STREAM and lowers them
   unless told not to (``--streamrate -1``).
-- A mission download has home at seq 0 (dropped here: the mission starts at seq 1),
-  returns frame 6 (GLOBAL_RELATIVE_ALT_INT) items as frame 3 (GLOBAL_RELATIVE_ALT: in
-  MISSION_ITEM_INT the coordinates are still 1e7-scaled integers), and DO_* items (any
-  command without a position) with frame 0, since ArduPilot does not store their frame:
-  those are read as frame 2 (MISSION), which is what they mean.
+- Modes (GUIDED, LOITER, LAND, names): ``missions.wire.modes``. A mission download has
+  home at seq 0 and other frames than were uploaded: ``missions.wire.ardupilot_mission``
+  (the GCS's uploads and downloads follow the same rules).
 """
 
 from __future__ import annotations
@@ -36,24 +34,28 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.controller import ControlOutput
-from companion.dialect import Dialect, ModeCommand
+from companion.dialect import Dialect
 from missions.frames import enu_to_ned
-from missions.mission import NAV_COMMANDS, Frame, WireItem
+from missions.mission import WireItem
+from missions.wire import ardupilot_mission
+from missions.wire.constants import AUTOPILOT_ARDUPILOT
+from missions.wire.modes import COPTER_MODES, CopterMode, ModeCommand, copter_mode_name
 
 M = mavlink2
-GUIDED, LOITER, RTL, LAND = 4, 5, 6, 9
+GUIDED, LOITER, RTL, LAND = (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL,
+                             CopterMode.LAND)
 GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
 TYPE_MASK_ACCELERATION = 3135  # ignore position, velocity, yaw, yaw rate
 ARMING_DELAY_S = 2.0  # ARMING_DELAY_SEC default
 SPOOL_TIME_S = 0.5  # MOT_SPOOL_TIME default
 MIN_BOOST_COS = 0.1  # ArduCopter's clamp of cos(tilt) in the angle boost
-_NAMES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
-          6: "RTL", 7: "CIRCLE", 9: "LAND", 16: "POSHOLD", 17: "BRAKE", 20: "GUIDED_NOGPS"}
 
 
 class ArduPilot(Dialect):
     name = "ArduPilot"
     hover_thrust_param = "MOT_THST_HOVER"
+    autopilot = AUTOPILOT_ARDUPILOT
+    modes: ClassVar[dict[str, ModeCommand]] = COPTER_MODES
 
     config_params: ClassVar[dict[str, float | None]] = {
         "GUID_OPTIONS": None, "ATC_ANGLE_BOOST": 1.0, "ARMING_DELAY_SEC": ARMING_DELAY_S,
@@ -101,16 +103,7 @@ class ArduPilot(Dialect):
         return thrust * min(max(cos_tilt, MIN_BOOST_COS), 1.0)
 
     def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
-        return _NAMES.get(heartbeat.custom_mode, f"MODE{heartbeat.custom_mode}")
-
-    def is_offboard(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> bool:
-        return heartbeat.custom_mode == GUIDED
-
-    def offboard_mode(self) -> ModeCommand:
-        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
-
-    def land_mode(self) -> ModeCommand:
-        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LAND)
+        return copter_mode_name(heartbeat.custom_mode)
 
     def setpoint(self, out: ControlOutput, *, time_boot_ms: int, target_system: int,
                  target_component: int) -> mavlink2.MAVLink_message:
@@ -129,16 +122,7 @@ class ArduPilot(Dialect):
             *(float(a) for a in np.asarray(acc)), nan, nan)
 
     def mission_items(self, items: list[WireItem]) -> list[WireItem]:
-        flown = items[1:] if items and items[0].seq == 0 else items  # seq 0 is home
-        out = []
-        for seq, w in enumerate(flown):
-            frame = w.frame
-            if w.frame == Frame.GLOBAL_RELATIVE_ALT:
-                frame = Frame.GLOBAL_RELATIVE_ALT_INT
-            elif w.command not in NAV_COMMANDS and w.frame == Frame.GLOBAL:
-                frame = Frame.MISSION  # a DO_* item: ArduPilot keeps no frame for it
-            out.append(w._replace(seq=seq, frame=int(frame)))
-        return out
+        return ardupilot_mission.items_flown(items)
 
 
 def _non_negative(value: float | None, default: float) -> float:

@@ -21,7 +21,6 @@ What a pilot asks of its dialect, in the order of a flight:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -30,6 +29,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.controller import ControlOutput
 from missions.frames import quat_enu_flu_to_ned_frd
 from missions.mission import WireItem
+from missions.wire.constants import AUTOPILOT_PX4
+from missions.wire.modes import PX4_MODES, ModeCommand, px4_mode_name
 
 M = mavlink2
 _IGNORE_RATES = (M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE |
@@ -37,18 +38,12 @@ _IGNORE_RATES = (M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE |
                  M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
 
-@dataclass(frozen=True)
-class ModeCommand:
-    """MAV_CMD_DO_SET_MODE parameters."""
-
-    base_mode: int
-    custom_main: int
-    custom_sub: int = 0
-
-
 class Dialect:
     name = "generic"
     hover_thrust_param = ""
+    autopilot = 0  # MAV_AUTOPILOT
+    #: The modes the companion asks for ("offboard", "hold", "land"): missions.wire.modes
+    modes: ClassVar[dict[str, ModeCommand]] = {}
     # Messages the companion needs, with rates (Hz); the control-rate one is overridden.
     streams: ClassVar[dict[int, float]] = {
         M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
@@ -104,14 +99,23 @@ class Dialect:
     def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
         raise NotImplementedError
 
+    def shows(self, heartbeat: mavlink2.MAVLink_heartbeat_message | None,
+              mode: ModeCommand) -> bool:
+        """The heartbeat shows the mode that ``mode`` asks for."""
+        return heartbeat is not None and mode.shown_by(self.autopilot, heartbeat.custom_mode)
+
     def is_offboard(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> bool:
-        raise NotImplementedError
+        return self.shows(heartbeat, self.offboard_mode())
 
     def offboard_mode(self) -> ModeCommand:
-        raise NotImplementedError
+        return self.modes["offboard"]
 
     def land_mode(self) -> ModeCommand:
-        raise NotImplementedError
+        return self.modes["land"]
+
+    def hold_mode(self) -> ModeCommand:
+        """The autopilot's position hold: PX4 AUTO.LOITER, ArduPilot LOITER."""
+        return self.modes["hold"]
 
     def setpoint(self, out: ControlOutput, *, time_boot_ms: int, target_system: int,
                  target_component: int) -> mavlink2.MAVLink_message:
@@ -131,26 +135,8 @@ class Px4(Dialect):
 
     name = "PX4"
     hover_thrust_param = "MPC_THR_HOVER"
-    _MAIN: ClassVar[dict[int, str]] = {
-        1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-        7: "STABILIZED", 8: "RATTITUDE"}
-    _AUTO: ClassVar[dict[int, str]] = {
-        1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
-        8: "FOLLOW_TARGET", 9: "PRECLAND"}
-    OFFBOARD_MAIN = 6
-    AUTO_MAIN, LAND_SUB = 4, 6
+    autopilot = AUTOPILOT_PX4
+    modes: ClassVar[dict[str, ModeCommand]] = PX4_MODES
 
     def mode_name(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> str:
-        main = (heartbeat.custom_mode >> 16) & 0xFF
-        sub = (heartbeat.custom_mode >> 24) & 0xFF
-        name = self._MAIN.get(main, f"MAIN{main}")
-        return f"AUTO.{self._AUTO.get(sub, sub)}" if main == self.AUTO_MAIN else name
-
-    def is_offboard(self, heartbeat: mavlink2.MAVLink_heartbeat_message) -> bool:
-        return (heartbeat.custom_mode >> 16) & 0xFF == self.OFFBOARD_MAIN
-
-    def offboard_mode(self) -> ModeCommand:
-        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.OFFBOARD_MAIN)
-
-    def land_mode(self) -> ModeCommand:
-        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.AUTO_MAIN, self.LAND_SUB)
+        return px4_mode_name(heartbeat.custom_mode)

@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from enum import Enum, IntEnum
+from enum import Enum
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -56,16 +56,7 @@ from companion.controller import ControllerConfig, ControlOutput, VehicleState, 
 from companion.inspection import InspectionFlight, Perception
 from companion.mission_flight import MissionFlight
 from companion.trajectory import Trajectory
-
-
-class Severity(IntEnum):
-    """MAV_SEVERITY values (the core does not import MAVLink)."""
-
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
+from missions.wire.constants import Severity
 
 
 class EventKind(Enum):

@@ -27,11 +27,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.ardupilot import ArduPilot
 from companion.connection import COMPANION_COMPONENT_ID, Connection
 from companion.controller import VehicleState
-from companion.dialect import Dialect, ModeCommand, Px4
+from companion.dialect import Dialect, Px4
 from companion.pilot import VehicleStatus
 from companion.run_log import RunLog
 from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu
-from missions.mission import Mission, WireItem
+from missions.mission import Mission
+from missions.wire.mission_client import MissionClient
+from missions.wire.modes import ModeCommand
 
 M = mavlink2
 log = logging.getLogger("companion")
@@ -59,30 +61,19 @@ LINK_LOST_S = 3.0  # wall seconds without a message from the autopilot
 # Tries of each request/answer exchange (a parameter, an item, a command) before giving
 # up: at 30 % loss each way one exchange in two fails, and 3 tries failed one step in 8.
 LINK_TRIES = 10
+MISSION_TIMEOUT_S = 0.5  # wall seconds without an answer before a mission message is re-sent
 REBOOT_BACK_S = 1.0  # vehicle time going back this much: the autopilot rebooted
 
 
 def hold_mode(dialect: Dialect) -> ModeCommand:
     """The autopilot's position hold: PX4 AUTO.LOITER, ArduPilot LOITER."""
-    own = getattr(dialect, "hold_mode", None)
-    if callable(own):
-        return own()
-    if isinstance(dialect, ArduPilot):
-        from companion.ardupilot import LOITER
-        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER)
-    return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Px4.AUTO_MAIN, 3)  # AUTO.LOITER
+    return dialect.hold_mode()
 
 
 def mode_matches(dialect: Dialect, heartbeat: mavlink2.MAVLink_heartbeat_message | None,
                  mode: ModeCommand) -> bool:
     """The heartbeat shows the mode that ``mode`` asks for."""
-    if heartbeat is None:
-        return False
-    if isinstance(dialect, ArduPilot):
-        return heartbeat.custom_mode == mode.custom_main
-    main = (heartbeat.custom_mode >> 16) & 0xFF
-    sub = (heartbeat.custom_mode >> 24) & 0xFF
-    return main == mode.custom_main and (mode.custom_sub == 0 or sub == mode.custom_sub)
+    return dialect.shows(heartbeat, mode)
 
 
 class VehicleClock:
@@ -201,8 +192,10 @@ class VehicleLink:
         self.view = VehicleView()
         self.dialect: Dialect | None = None
         self.params: dict[str, float] = {}
-        self.mission_wire: dict[int, WireItem] = {}
-        self.mission_count: int | None = None
+        # Mission transfers: each message of the exchange re-sent after 0.5 s, LINK_TRIES
+        # times in all (a lossy link loses whole exchanges, not just one message).
+        self.missions = MissionClient(self._send_ok, timeout_s=MISSION_TIMEOUT_S,
+                                      retries=LINK_TRIES - 1)
         self.acks: dict[int, int] = {}
         self.clock = VehicleClock()  # from TIMESYNC
         # from the telemetry's stamps (fallback): one-way, so its jitter is allowed for
@@ -336,15 +329,15 @@ class VehicleLink:
             self.acks[msg.command] = msg.result
         elif kind == "PARAM_VALUE":
             self.params[msg.param_id] = msg.param_value
-        elif kind == "MISSION_COUNT":
-            self.mission_count = msg.count
-        elif kind == "MISSION_ITEM_INT":
-            self.mission_wire[msg.seq] = WireItem(
-                msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
-                msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z, msg.mission_type)
+        elif kind.startswith("MISSION_"):
+            self.missions.handle(msg)
         elif kind == "STATUSTEXT":
             self.run.event(self.vehicle_time_s, "autopilot_status", text=msg.text,
                            severity=msg.severity)
+
+    def _send_ok(self, msg: mavlink2.MAVLink_message) -> bool:
+        self.conn.send(msg)  # a link down is the watchdog's to report; retries go on
+        return True
 
     def _on_timesync(self, msg: mavlink2.MAVLink_timesync_message) -> None:
         if msg.tc1 == 0:  # the autopilot's own request: not a time for us
@@ -422,35 +415,23 @@ class VehicleLink:
         return None
 
     def download_mission(self) -> Mission:
-        self.mission_count = None
-        self.mission_wire.clear()
-        for _ in range(LINK_TRIES):
-            self.conn.send(M.MAVLink_mission_request_list_message(
-                self.conn.target_system, self.conn.target_component, 0))
-            deadline = time.monotonic() + 1.5
-            while time.monotonic() < deadline and self.mission_count is None:
-                self.pump()
-            if self.mission_count is not None:
-                break
-        if self.mission_count is None:
-            raise CompanionError("no answer to the mission download")
-        for seq in range(self.mission_count):
-            for _ in range(LINK_TRIES):
-                self.conn.send(M.MAVLink_mission_request_int_message(
-                    self.conn.target_system, self.conn.target_component, seq, 0))
-                deadline = time.monotonic() + 0.5
-                while time.monotonic() < deadline and seq not in self.mission_wire:
-                    self.pump()
-                if seq in self.mission_wire:
-                    break
-            else:
-                raise CompanionError(f"mission item {seq} never arrived")
-        self.conn.send(M.MAVLink_mission_ack_message(
-            self.conn.target_system, self.conn.target_component, M.MAV_MISSION_ACCEPTED, 0))
+        """The autopilot's mission (``missions.wire.mission_client``, as the GCS's; the
+        ArduPilot rules there too); CompanionError when the download fails."""
         assert self.dialect is not None
-        items = self.dialect.mission_items([self.mission_wire[s]
-                                            for s in range(self.mission_count)])
-        return Mission.from_wire(items)
+        client = self.missions
+        client.target = (self.conn.target_system, self.conn.target_component)
+        client.autopilot = self.dialect.autopilot
+        client.download()
+        while client.status.running:  # bounded: every step fails after its retries
+            self.pump()
+            client.tick()
+        status = client.status
+        if status.state != "done" or status.mission is None:
+            if status.failed_at == "the count":
+                raise CompanionError(f"no answer to the mission download ({status.result})")
+            raise CompanionError(f"mission download failed at {status.failed_at}: "
+                                 f"{status.result}")
+        return status.mission
 
     def home(self) -> tuple[GeodeticOrigin, np.ndarray, float]:
         """World origin (of the local frame), home ENU and home altitude AMSL."""

@@ -24,7 +24,6 @@ from gcs.editor import MissionEditor
 from gcs.link import Link
 from gcs.mission_client import MissionClient, TransferStatus
 from gcs.mission_edit import describe, path_enu
-from gcs.modes import mode_command
 from gcs.panels import ERROR_WINDOW_S, Actions, Panels
 from gcs.scene import Scene, Waypoint
 from gcs.vehicle_state import VehicleState
@@ -33,6 +32,8 @@ from missions.frames import GeodeticOrigin
 from missions.mission import Mission, MissionError
 from missions.plan_file import dump_plan
 from missions.signing import SigningState
+from missions.wire.constants import FORCE_ARM_MAGIC
+from missions.wire.modes import mode_command
 from missions.wire.urls import Endpoint
 from missions.world import World
 
@@ -244,14 +245,14 @@ class GroundStation:
             self.commands.send("Arm", M.MAV_CMD_COMPONENT_ARM_DISARM, 1, ARM_FORCE)
         elif action == "disarm":
             self.commands.send("Disarm", M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                               21196 if view.in_air else 0)
+                               FORCE_ARM_MAGIC if view.in_air else 0)
         elif action == "start":
             self.commands.send("Start inspection", M.MAV_CMD_MISSION_START, 0, 0,
                                target=cmd.COMPANION)
         elif action in ("hold", "land", "return"):
             mode = mode_command(autopilot, action)
             self.commands.send(f"{action.capitalize()} ({mode.name})", M.MAV_CMD_DO_SET_MODE,
-                               mode.param1, mode.param2, mode.param3)
+                               *mode.params)
 
     def select_item(self, index: int) -> None:
         self._selected = index

@@ -47,8 +47,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.modes import ARMED_FLAG, AUTOPILOT_PX4, mode_name
 from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu
+from missions.wire.constants import AUTOPILOT_PX4
+from missions.wire.constants import MODE_FLAG_SAFETY_ARMED as ARMED_FLAG
+from missions.wire.modes import mode_name
 
 M = mavlink2
 AUTOPILOT_COMPONENT = 1

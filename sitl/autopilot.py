@@ -16,12 +16,13 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import Enum, IntEnum
+from enum import Enum
 
 import numpy as np
 
 from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
 from missions.mission import MissionItem
+from missions.wire.constants import LandedState, Result, Severity
 from sitl import navigator as nav
 from sitl.geofence import Geofence, Zone
 from sitl.params import SPECS, ParamStore
@@ -43,34 +44,6 @@ class FlightMode(Enum):
     RTL = "RTL"
     MISSION = "MISSION"
     OFFBOARD = "OFFBOARD"
-
-
-class LandedState(IntEnum):
-    """MAV_LANDED_STATE values."""
-
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
-class Result(IntEnum):
-    """MAV_RESULT values."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-
-
-class Severity(IntEnum):
-    """MAV_SEVERITY values used here."""
-
-    CRITICAL = 2
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
 
 
 @dataclass(frozen=True)

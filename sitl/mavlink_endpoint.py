@@ -20,6 +20,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
+from missions.wire.constants import FORCE_ARM_MAGIC, MODE_FLAG_CUSTOM_MODE_ENABLED
+from missions.wire.items import statustext_messages
 from sitl import ftp_server, offboard_input, px4_modes, telemetry
 from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome, Result
 from sitl.geofence import FenceError, zones_from_plan
@@ -29,7 +31,6 @@ from sitl.param_server import ParamServer
 
 M = mavlink2
 log = logging.getLogger("sitl.mavlink")
-FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force arm/disarm
 _NO_TARGET = -1
 _INT32_MAX = 2**31 - 1
 # Altitudes a command may ask for (AMSL): from the shore of the Dead Sea to space.
@@ -130,8 +131,13 @@ class Endpoint:
         for link in self.links:
             link.send(msg)
 
+    def _text(self, text: str, severity: int) -> None:
+        """One STATUSTEXT (cut to 50 bytes, as PX4's own are), to every link."""
+        for msg in statustext_messages(text, severity):
+            self.broadcast(msg)
+
     def _notice(self, text: str) -> None:
-        self.broadcast(M.MAVLink_statustext_message(M.MAV_SEVERITY_NOTICE, text[:50].encode()))
+        self._text(text, M.MAV_SEVERITY_NOTICE)
 
     # --- incoming ----------------------------------------------------------------------
 
@@ -239,8 +245,7 @@ class Endpoint:
         self.setpoint_errors += 1
         if self.ap.time_s - self._last_setpoint_warning_s > 1.0:  # at most 1 Hz of warnings
             self._last_setpoint_warning_s = self.ap.time_s
-            self.broadcast(M.MAVLink_statustext_message(
-                M.MAV_SEVERITY_WARNING, f"{kind} rejected: {exc}"[:50].encode()))
+            self._text(f"{kind} rejected: {exc}", M.MAV_SEVERITY_WARNING)
 
     def _on_attitude_target(self, link: Link, msg: mavlink2.MAVLink_message) -> None:
         try:
@@ -298,7 +303,7 @@ class Endpoint:
 
     def _cmd_arm(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         # MAVSDK and others send NaN for unused parameters
-        force = math.isfinite(msg.param2) and round(msg.param2) == FORCE_MAGIC
+        force = math.isfinite(msg.param2) and round(msg.param2) == FORCE_ARM_MAGIC
         if msg.param1 == 1.0:
             return self.ap.arm(force=force)
         if msg.param1 == 0.0:
@@ -310,7 +315,7 @@ class Endpoint:
         return self.ap.takeoff(None if math.isnan(altitude) else float(altitude))
 
     def _cmd_set_mode(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
-        if not int(msg.param1) & px4_modes.FLAG_CUSTOM_MODE_ENABLED:
+        if not int(msg.param1) & MODE_FLAG_CUSTOM_MODE_ENABLED:
             return Outcome(Result.UNSUPPORTED, "only custom modes are supported")
         mode = px4_modes.mode_from_wire(int(msg.param2), int(msg.param3))
         if mode is None:
@@ -426,8 +431,7 @@ class Endpoint:
         ap = self.ap
         while ap.texts:
             text = ap.texts.popleft()
-            self.broadcast(M.MAVLink_statustext_message(int(text.severity),
-                                                        text.text[:50].encode()))
+            self._text(text.text, int(text.severity))
         while ap.mission_events:
             kind, seq = ap.mission_events.popleft()
             if kind == "reached":

@@ -15,7 +15,6 @@ retries of each request, then MAV_MISSION_OPERATION_CANCELLED.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.mission import MissionError, MissionItem, WireItem
 from missions.mission_io import validate_item
+from missions.wire.items import item_int_message, item_message, wire_item
 
 M = mavlink2
 log = logging.getLogger("sitl.missions")
@@ -71,22 +71,7 @@ def item_from_message(msg: mavlink2.MAVLink_message) -> MissionItem:
         return MissionItem(command=msg.command, frame=msg.frame, param1=msg.param1,
                            param2=msg.param2, param3=msg.param3, param4=msg.param4, x=msg.x,
                            y=msg.y, z=msg.z, autocontinue=bool(msg.autocontinue))
-    return MissionItem.from_wire(wire_item_from_message(msg))
-
-
-def wire_item_from_message(msg: mavlink2.MAVLink_message) -> WireItem:
-    """WireItem from MISSION_ITEM_INT, or from legacy MISSION_ITEM (float lat/lon).
-
-    A non-finite legacy x/y becomes 0: only positionless items get that far.
-    """
-    x, y = msg.x, msg.y
-    if msg.get_type() == "MISSION_ITEM":
-        scale = 1e7 if msg.frame in (0, 3, 5, 6) else 1e4
-        x = round(x * scale) if math.isfinite(x) else 0
-        y = round(y * scale) if math.isfinite(y) else 0
-    return WireItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
-                    msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z,
-                    getattr(msg, "mission_type", 0))
+    return MissionItem.from_wire(wire_item(msg))
 
 
 class MissionServer:
@@ -197,7 +182,7 @@ class MissionServer:
         if msg.seq != up.next_seq or mission_type != up.mission_type:
             return self._cancel(f"item {msg.seq}, expected {up.next_seq}",
                                 M.MAV_MISSION_INVALID_SEQUENCE)
-        wire = wire_item_from_message(msg)
+        wire = wire_item(msg)
         try:
             if up.mission_type == M.MAV_MISSION_TYPE_MISSION:
                 item = item_from_message(msg)
@@ -234,16 +219,8 @@ class MissionServer:
             return [(link, self._ack(msg, M.MAV_MISSION_INVALID_SEQUENCE, mission_type))]
         w = plan[msg.seq]
         dst = (msg.get_srcSystem(), msg.get_srcComponent())
-        if msg.get_type() == "MISSION_REQUEST_INT":
-            item = M.MAVLink_mission_item_int_message(
-                *dst, w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2,
-                w.param3, w.param4, w.x, w.y, w.z, mission_type)
-        else:
-            scale = 1e7 if w.frame in (0, 3, 5, 6) else 1e4
-            item = M.MAVLink_mission_item_message(
-                *dst, w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2,
-                w.param3, w.param4, w.x / scale, w.y / scale, w.z, mission_type)
-        return [(link, item)]
+        build = item_int_message if msg.get_type() == "MISSION_REQUEST_INT" else item_message
+        return [(link, build(w, *dst, mission_type=mission_type))]
 
     def poll_timeouts(self) -> list[Reply]:
         """Re-send a lost request, or give up after RETRIES (old mission kept)."""

@@ -1,50 +1,47 @@
-"""PX4's custom-mode encoding on MAVLink: custom_mode = main << 16 | sub << 24.
+"""The SITL's flight modes as PX4 custom modes (``missions.wire.modes`` has the encoding).
 
-Main modes 1 MANUAL, 2 ALTCTL, 3 POSCTL, 4 AUTO, 5 ACRO, 6 OFFBOARD, 7 STABILIZED;
-AUTO sub modes 2 TAKEOFF, 3 LOITER (hold), 4 MISSION, 5 RTL, 6 LAND.
+Main modes 3 POSCTL, 4 AUTO, 6 OFFBOARD; AUTO sub modes 2 TAKEOFF, 3 LOITER (hold),
+4 MISSION, 5 RTL, 6 LAND.
 """
 
 from __future__ import annotations
 
+from missions.wire.constants import (
+    MODE_FLAG_AUTO_ENABLED,
+    MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MODE_FLAG_GUIDED_ENABLED,
+    MODE_FLAG_MANUAL_INPUT_ENABLED,
+    MODE_FLAG_SAFETY_ARMED,
+    MODE_FLAG_STABILIZE_ENABLED,
+)
+from missions.wire.modes import Px4AutoSub, Px4Main, px4_custom_mode
 from sitl.autopilot import FlightMode
 
-MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD = 1, 2, 3, 4, 5, 6
-MAIN_STABILIZED = 7
-SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 2, 3, 4, 5, 6
-
-# MAV_MODE_FLAG bits
-FLAG_CUSTOM_MODE_ENABLED = 1
-FLAG_AUTO_ENABLED = 4
-FLAG_GUIDED_ENABLED = 8
-FLAG_STABILIZE_ENABLED = 16
-FLAG_MANUAL_INPUT_ENABLED = 64
-FLAG_SAFETY_ARMED = 128
-
 _TO_WIRE: dict[FlightMode, tuple[int, int]] = {
-    FlightMode.POSCTL: (MAIN_POSCTL, 0),
-    FlightMode.HOLD: (MAIN_AUTO, SUB_LOITER),
-    FlightMode.TAKEOFF: (MAIN_AUTO, SUB_TAKEOFF),
-    FlightMode.LAND: (MAIN_AUTO, SUB_LAND),
-    FlightMode.RTL: (MAIN_AUTO, SUB_RTL),
-    FlightMode.MISSION: (MAIN_AUTO, SUB_MISSION),
-    FlightMode.OFFBOARD: (MAIN_OFFBOARD, 0),
+    FlightMode.POSCTL: (Px4Main.POSCTL, 0),
+    FlightMode.HOLD: (Px4Main.AUTO, Px4AutoSub.LOITER),
+    FlightMode.TAKEOFF: (Px4Main.AUTO, Px4AutoSub.TAKEOFF),
+    FlightMode.LAND: (Px4Main.AUTO, Px4AutoSub.LAND),
+    FlightMode.RTL: (Px4Main.AUTO, Px4AutoSub.RTL),
+    FlightMode.MISSION: (Px4Main.AUTO, Px4AutoSub.MISSION),
+    FlightMode.OFFBOARD: (Px4Main.OFFBOARD, 0),
 }
 _FROM_WIRE = {v: k for k, v in _TO_WIRE.items()}
 
 
 def custom_mode(mode: FlightMode) -> int:
-    main, sub = _TO_WIRE[mode]
-    return (main << 16) | (sub << 24)
+    return px4_custom_mode(*_TO_WIRE[mode])
 
 
 def base_mode(mode: FlightMode, *, armed: bool) -> int:
-    flags = FLAG_CUSTOM_MODE_ENABLED | FLAG_STABILIZE_ENABLED | FLAG_GUIDED_ENABLED
+    flags = MODE_FLAG_CUSTOM_MODE_ENABLED | MODE_FLAG_STABILIZE_ENABLED | \
+        MODE_FLAG_GUIDED_ENABLED
     if mode in (FlightMode.POSCTL,):
-        flags |= FLAG_MANUAL_INPUT_ENABLED
+        flags |= MODE_FLAG_MANUAL_INPUT_ENABLED
     else:
-        flags |= FLAG_AUTO_ENABLED
+        flags |= MODE_FLAG_AUTO_ENABLED
     if armed:
-        flags |= FLAG_SAFETY_ARMED
+        flags |= MODE_FLAG_SAFETY_ARMED
     return flags
 
 
@@ -53,10 +50,10 @@ def mode_from_wire(main: int, sub: int) -> FlightMode | None:
 
     ALTCTL is flown as POSCTL (no sticks here); AUTO without a sub mode means LOITER.
     """
-    if main == MAIN_ALTCTL:
-        main = MAIN_POSCTL
-    if main in (MAIN_POSCTL, MAIN_OFFBOARD):
+    if main == Px4Main.ALTCTL:
+        main = Px4Main.POSCTL
+    if main in (Px4Main.POSCTL, Px4Main.OFFBOARD):
         sub = 0
-    if main == MAIN_AUTO and sub == 0:
-        sub = SUB_LOITER
+    if main == Px4Main.AUTO and sub == 0:
+        sub = Px4AutoSub.LOITER
     return _FROM_WIRE.get((main, sub))

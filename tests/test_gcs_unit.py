@@ -15,12 +15,12 @@ from gcs import mission_edit
 from gcs.commands import AUTOPILOT, COMPANION, CommandClient
 from gcs.editor import MissionEditor
 from gcs.mission_client import MissionClient, ack_name
-from gcs.modes import mode_name
 from gcs.vehicle_state import VehicleState
 from missions.frames import DEFAULT_ORIGIN, enu_to_ned, quat_enu_flu_to_ned_frd
 from missions.mission import Command, Frame, Mission, MissionError
 from missions.mission_io import load_mission
 from missions.scenarios import scenario_path
+from missions.wire.modes import mode_name
 from missions.wire.urls import parse_url
 
 M = mavlink2
