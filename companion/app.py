@@ -20,7 +20,8 @@ Sequence (each step announced by STATUSTEXT from component 191 and written to
    given, else wait for the operator to arm (again: the heartbeat says).
 6. The pilot core (``companion.pilot.Pilot``) flies: on every LOCAL_POSITION_NED (the
    vehicle's clock, so the same at any ``--speedup``) its step gives the setpoint and
-   typed events; tracking errors go out as NAMED_VALUE_FLOAT. It holds and hands back
+   typed events; what the GCS reads (phase, protocol state, tracking error) goes out
+   as ``missions.wire.companion_gcs`` messages. It holds and hands back
    (the autopilot's hold mode) on stale, late, jumping or too rare state and on
    divergence; if anybody else changes the mode, it stops commanding at once.
 7. After touchdown zero thrust until the autopilot disarms; long after the autopilot's
@@ -75,6 +76,7 @@ from companion.vision import DEFAULT_LINE_HEIGHT_M
 from missions.camera_stream import FrameSender
 from missions.frames import quat_to_euler
 from missions.mission import MissionError
+from missions.wire import companion_gcs as gcs
 from missions.wire.modes import ModeCommand
 
 M = mavlink2
@@ -357,8 +359,14 @@ class Companion(VehicleLink):
         if kind is EventKind.IN_CONTROL:
             self.run.event(event.time_s, kind.value, text=event.text, **event.data)
             return
-        self.say(event.text, int(event.severity), **event.data)
-        if kind is EventKind.HOLD:
+        if kind is EventKind.PHASE:
+            self.say(event.text, int(event.severity),
+                     message=gcs.CompanionPhase(event.data["phase"]), **event.data)
+        else:
+            self.say(event.text, int(event.severity), **event.data)
+        if kind is EventKind.PROTOCOL:
+            self.tell_gcs(gcs.ProtocolState(round(event.time_s * 1000), event.data["state"]))
+        elif kind is EventKind.HOLD:
             self._ask_hold(event.data.get("reason", "supervision"))
         elif kind is EventKind.LAND_REQUEST:
             land = self.dialect.land_mode()
@@ -415,9 +423,8 @@ class Companion(VehicleLink):
         if time_s - self._last_errors_s < 0.1:
             return
         self._last_errors_s = time_s
-        for axis, value in zip("xyz", out.error_m, strict=True):
-            self.conn.send(M.MAVLink_named_value_float_message(
-                self.view.time_boot_ms, f"err_{axis}".encode(), float(value)))
+        ex, ey, ez = (float(v) for v in out.error_m)
+        self.tell_gcs(gcs.TrackingError(self.view.time_boot_ms, (ex, ey, ez)))
 
     _last_errors_s = -math.inf
 

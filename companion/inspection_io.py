@@ -5,12 +5,13 @@ captures and annotated frames out.
   SITL's UDP stream, or a real camera) and are processed in a worker thread with the
   vehicle's latest estimate (LOCAL_POSITION_NED + ATTITUDE_QUATERNION), never with a
   pose from the simulator.
-- Detections go to the GCS as standard common-dialect messages, which any autopilot
-  routes: DEBUG_VECT named ``obj<N>`` with the object's position in the autopilot's local
-  NED frame, and a STATUSTEXT ``Detected obj<N>: <on line | off line>``, re-sent at 1 Hz
-  while the object is tracked.
+- Detections go to the GCS as ``missions.wire.companion_gcs`` messages (standard
+  common-dialect ones, which any autopilot routes): a ``DetectionLabel`` (on line, off
+  line) and a ``Detection`` (the object's position in the autopilot's local NED frame),
+  re-sent at 1 Hz while the object is tracked.
 - Each capture of the INSPECT state is saved as ``captures/obj<N>_<k>.png`` with a JSON
-  sidecar (pose, time, object id) and announced with CAMERA_IMAGE_CAPTURED.
+  sidecar (pose, time, object id) and announced with a ``Capture``
+  (CAMERA_IMAGE_CAPTURED).
 - Annotated frames (lines, objects, protocol state) go to the GCS on UDP 5601 in the
   camera stream's format.
 """
@@ -37,6 +38,7 @@ from companion.perception import FrameResult, PerceptionPipeline
 from companion.vision.overlay import draw_overlay
 from missions.camera_stream import FrameReceiver, FrameSender, encode_frame
 from missions.frames import GeodeticOrigin, enu_to_ned, quat_enu_flu_to_ned_frd
+from missions.wire import companion_gcs as gcs
 
 M = mavlink2
 log = logging.getLogger("companion.vision")
@@ -136,10 +138,12 @@ class InspectionIO:
                 continue
             self._announced[track.id] = time_s
             where = "on line" if track.on_line else "off line"
-            self.conn.statustext(f"Detected obj{track.id}: {where}")
             ned = enu_to_ned(np.array(track.position_enu))
-            self.conn.send(M.MAVLink_debug_vect_message(f"obj{track.id}".encode(),
-                                                        int(time_s * 1e6), *map(float, ned)))
+            for message in (gcs.DetectionLabel(track.id, where),
+                            gcs.Detection(track.id, (float(ned[0]), float(ned[1]),
+                                                     float(ned[2])), int(time_s * 1e6))):
+                for msg in message.encode():
+                    self.conn.send(msg)
 
     def _send_annotated(self, image: np.ndarray, result: FrameResult, time_s: float) -> None:
         overlay = draw_overlay(image, result.detections, track_line=result.track.line)
@@ -180,10 +184,11 @@ class InspectionIO:
         q = quat_enu_flu_to_ned_frd(np.array([math.cos(0.5 * request.yaw_rad), 0.0, 0.0,
                                               math.sin(0.5 * request.yaw_rad)]))
         index = request.object_id * 100 + request.index
-        self.conn.send(M.MAVLink_camera_image_captured_message(
-            time_boot_ms, 0, 1, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
-            round((request.pos_enu_m[2] - self.home_z_m) * 1e3), [float(v) for v in q], index, 1,
-            f"captures/{path.name}".encode()))
+        qw, qx, qy, qz = (float(v) for v in q)
+        for msg in gcs.Capture(time_boot_ms, lat, lon, alt,
+                               float(request.pos_enu_m[2] - self.home_z_m), (qw, qx, qy, qz),
+                               index, True, f"captures/{path.name}").encode():
+            self.conn.send(msg)
         return path
 
     def close(self) -> None:

@@ -32,6 +32,7 @@ from companion.pilot import VehicleStatus
 from companion.run_log import RunLog
 from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu
 from missions.mission import Mission
+from missions.wire import companion_gcs as gcs
 from missions.wire.mission_client import MissionClient
 from missions.wire.modes import ModeCommand
 
@@ -246,12 +247,22 @@ class VehicleLink:
 
     # --- messaging ----------------------------------------------------------------------
 
-    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO, **data: object) -> None:
+    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO, *,
+            message: gcs.CompanionMessage | None = None, **data: object) -> None:
         """STATUSTEXT to the GCS (in chunks when longer than one), a log line and an
-        event with the whole text."""
+        event with the whole text. With ``message`` (``missions.wire.companion_gcs``), the
+        GCS is told that typed message instead of the text."""
         log.info(text)
-        self.conn.statustext(text, severity)
+        if message is None:
+            self.conn.statustext(text, severity)
+        else:
+            self.tell_gcs(message)
         self.run.event(self.vehicle_time_s, "status", text=text, **data)
+
+    def tell_gcs(self, message: gcs.CompanionMessage) -> None:
+        """A message of the companion -> GCS contract, encoded there."""
+        for msg in message.encode():
+            self.conn.send(msg)
 
     @property
     def vehicle_time_s(self) -> float:

@@ -14,24 +14,14 @@ What is listened to, and what it means here:
   where the autopilot's local frame sits in the world (for detections, below).
 - SYS_STATUS / BATTERY_STATUS (battery), GPS_RAW_INT (fix, satellites), HOME_POSITION,
   EXTENDED_SYS_STATE (landed state), MISSION_CURRENT (active item).
-- STATUSTEXT from anyone: the log. From the companion, ``"Phase: <name>"`` sets the
-  companion phase.
-- NAMED_VALUE_FLOAT ``err_x`` / ``err_y`` / ``err_z`` (m, reference minus position, world
-  ENU axes, stamped with the vehicle's time_boot_ms): the tracking-error plot, and the
-  reference trail (position + error).
-
-Detections and captures, for the companion to send (standard common-dialect messages):
-
-- Foreign-object detection: DEBUG_VECT with ``name`` = ``"obj<N>"`` (N = the detection's
-  id, 0..999999; re-sending the same id moves that detection), ``x, y, z`` = the object's
-  estimated position in the autopilot's local NED frame (m, the frame of
-  LOCAL_POSITION_NED), ``time_usec`` = the vehicle's time. Its label comes from a
-  STATUSTEXT ``"Detected obj<N>: <label>"`` (e.g. ``"Detected obj1: vegetation on
-  line"``), before or after the DEBUG_VECT; without one the label is ``obj<N>``.
-- Inspection capture: CAMERA_IMAGE_CAPTURED with lat / lon (degE7), alt (mm AMSL),
-  image_index, capture_result (1 = success) and optionally file_url; its time_boot_ms is
-  the vehicle's time. The thumbnail is the camera frame nearest in time (see
-  ``camera_feed``).
+- STATUSTEXT from anyone: the log.
+- What the companion sends for the GCS (its phase, the interruption protocol's state,
+  the tracking error, detections and their labels, captures) is defined, encoded and
+  decoded in ``missions.wire.companion_gcs`` only: the tracking error makes the error
+  plot and the reference trail (position + error); a detection's local NED position
+  becomes world ENU through the local frame's origin learnt above; a capture's
+  thumbnail is the camera frame nearest in time (see ``camera_feed``). A detection
+  without a label is labelled ``obj<N>``.
 """
 
 from __future__ import annotations
@@ -39,7 +29,6 @@ from __future__ import annotations
 import collections
 import contextlib
 import math
-import re
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -48,13 +37,15 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.frames import GeodeticOrigin, ned_to_enu, quat_ned_frd_to_enu_flu
+from missions.wire import companion_gcs as wire
+from missions.wire.companion_gcs import text_of
+from missions.wire.constants import AUTOPILOT_COMPONENT_ID as AUTOPILOT_COMPONENT
 from missions.wire.constants import AUTOPILOT_PX4
+from missions.wire.constants import COMPANION_COMPONENT_ID as COMPANION_COMPONENT
 from missions.wire.constants import MODE_FLAG_SAFETY_ARMED as ARMED_FLAG
 from missions.wire.modes import mode_name
 
 M = mavlink2
-AUTOPILOT_COMPONENT = 1
-COMPANION_COMPONENT = 191
 LINK_TIMEOUT_S = 3.0  # no heartbeat for this long: the vehicle is lost (MAVSDK uses 3 s)
 TRAIL_STEP_M = 0.02  # a new trail point once the vehicle moved this far
 MAX_TRAIL_POINTS = 20_000
@@ -62,18 +53,8 @@ MAX_ERROR_ROWS = 6_000
 MAX_LOG_LINES = 200
 RESTART_BACKSTEP_S = 2.0  # time_boot_ms going back this far: the vehicle restarted
 
-_PHASE = re.compile(r"^\s*phase\s*:\s*(.+?)\s*$", re.IGNORECASE)
-_DETECTION_LABEL = re.compile(r"detected\s+(obj\d{1,6})\s*:\s*(.+?)\s*$", re.IGNORECASE)
-_DETECTION_NAME = re.compile(r"^obj(\d{1,6})$")
 SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
                   "DEBUG")
-
-
-def text_of(raw: str | bytes) -> str:
-    """A MAVLink char[] field as text (NUL-terminated, possibly not UTF-8)."""
-    if isinstance(raw, bytes):
-        raw = raw.decode("utf-8", errors="replace")
-    return raw.split("\x00", 1)[0]
 
 
 @dataclass(frozen=True)
@@ -132,6 +113,7 @@ class StateView:
     sim_s: float | None
     companion_heartbeat_wall_s: float | None
     companion_phase: str
+    companion_protocol: str  # the interruption protocol's state ("" before any)
     companion_text: str
     mission_seq: int | None
     mission_total: int | None
@@ -190,6 +172,7 @@ class _Mutable:
     boot_ms: int | None = None
     companion_heartbeat_wall_s: float | None = None
     companion_phase: str = ""
+    companion_protocol: str = ""
     companion_text: str = ""
     mission_seq: int | None = None
     mission_total: int | None = None
@@ -211,7 +194,7 @@ class VehicleState:
         self._reference: list[tuple[float, float, float]] = []
         self._errors: collections.deque[tuple[float, float, float, float]] = \
             collections.deque(maxlen=MAX_ERROR_ROWS)
-        self._pending_error: tuple[int, list[float]] | None = None
+        self._decoder = wire.Decoder()
         self._log: collections.deque[LogLine] = collections.deque(maxlen=MAX_LOG_LINES)
         self._labels: dict[str, str] = {}
         self.trail_generation = 0  # bumped when the trail is cleared (new flight, restart)
@@ -243,13 +226,14 @@ class VehicleState:
             self._m.detections.clear()
             self._m.captures.clear()
             self._m.companion_phase = ""
+            self._m.companion_protocol = ""
         self._m.boot_ms = boot_ms
 
     def _clear_flight(self) -> None:
         self._trail = []
         self._reference = []
         self._errors.clear()
-        self._pending_error = None
+        self._decoder.reset()
         self.trail_generation += 1
 
     def _on_heartbeat(self, msg: mavlink2.MAVLink_heartbeat_message, now: float) -> None:
@@ -363,75 +347,64 @@ class VehicleState:
         self._log.append(LogLine(now, sim, comp, msg.severity, text))
         if comp == COMPANION_COMPONENT:
             self._m.companion_text = text
-            phase = _PHASE.match(text)
-            if phase:
-                self._m.companion_phase = phase.group(1)
-        label = _DETECTION_LABEL.search(text)
-        if label:
-            ident = label.group(1).lower()
-            self._labels[ident] = label.group(2)
-            old = self._m.detections.get(ident)
-            if old is not None:
-                self._m.detections[ident] = replace(old, label=label.group(2))
-            else:
-                self._m.detections[ident] = Detection(ident, label.group(2), None, sim)
+        self._from_companion(msg, now)
 
-    def _on_named_value_float(self, msg: mavlink2.MAVLink_named_value_float_message,
-                              now: float) -> None:
-        name = text_of(msg.name)
-        if name not in ("err_x", "err_y", "err_z") or not math.isfinite(msg.value):
-            return
-        axis = "xyz".index(name[-1])
-        pending = self._pending_error
-        if pending is not None and pending[0] != msg.time_boot_ms:
-            self._flush_error()
-            pending = None
-        if pending is None:
-            pending = (msg.time_boot_ms, [math.nan, math.nan, math.nan])
-            self._pending_error = pending
-        pending[1][axis] = float(msg.value)
-        if all(math.isfinite(v) for v in pending[1]):
-            self._flush_error()
+    def _from_companion(self, msg: mavlink2.MAVLink_message, now: float) -> None:
+        """What the companion sends for us (``missions.wire.companion_gcs``)."""
+        for got in self._decoder.feed(msg):
+            if isinstance(got, wire.CompanionPhase):
+                self._m.companion_phase = got.phase
+            elif isinstance(got, wire.ProtocolState):
+                self._m.companion_protocol = got.state
+            elif isinstance(got, wire.TrackingError):
+                self._add_error(got)
+            elif isinstance(got, wire.DetectionLabel):
+                self._label(got)
+            elif isinstance(got, wire.Detection):
+                self._detection(got)
+            elif isinstance(got, wire.Capture):
+                self._capture(got)
 
-    def _flush_error(self) -> None:
-        if self._pending_error is None:
-            return
-        boot_ms, (ex, ey, ez) = self._pending_error
-        self._pending_error = None
-        self._errors.append((boot_ms / 1000, ex, ey, ez))
+    _on_named_value_float = _from_companion
+    _on_named_value_int = _from_companion
+    _on_debug_vect = _from_companion
+    _on_camera_image_captured = _from_companion
+
+    def _label(self, got: wire.DetectionLabel) -> None:
+        sim = None if self._m.boot_ms is None else self._m.boot_ms / 1000
+        self._labels[got.ident] = got.label
+        old = self._m.detections.get(got.ident)
+        if old is not None:
+            self._m.detections[got.ident] = replace(old, label=got.label)
+        else:
+            self._m.detections[got.ident] = Detection(got.ident, got.label, None, sim)
+
+    def _add_error(self, got: wire.TrackingError) -> None:
+        ex, ey, ez = got.error_enu_m
+        self._errors.append((got.time_boot_ms / 1000, ex, ey, ez))
         pos = self._m.position_enu
-        if pos is not None and all(math.isfinite(v) for v in (ex, ey, ez)):
+        if pos is not None and got.complete:
             ref = (pos[0] + ex, pos[1] + ey, pos[2] + ez)
             if not self._reference or math.dist(self._reference[-1], ref) >= TRAIL_STEP_M:
                 self._reference.append(ref)
                 if len(self._reference) > MAX_TRAIL_POINTS:
                     self._reference = self._reference[::2]
 
-    def _on_debug_vect(self, msg: mavlink2.MAVLink_debug_vect_message, now: float) -> None:
-        name = text_of(msg.name)
-        match = _DETECTION_NAME.match(name)
-        if not match:
-            return
-        local = np.array([msg.x, msg.y, msg.z], dtype=float)
-        if not np.all(np.isfinite(local)):
-            return
+    def _detection(self, got: wire.Detection) -> None:
         offset = self._m.local_offset_enu
-        enu = ned_to_enu(local) + (offset if offset is not None else 0.0)
-        self._m.detections[name] = Detection(
-            name, self._labels.get(name, name), (float(enu[0]), float(enu[1]), float(enu[2])),
+        enu = ned_to_enu(np.array(got.position_ned_m)) + (offset if offset is not None else 0.0)
+        self._m.detections[got.ident] = Detection(
+            got.ident, self._labels.get(got.ident, got.ident),
+            (float(enu[0]), float(enu[1]), float(enu[2])),
             None if self._m.boot_ms is None else self._m.boot_ms / 1000)
 
-    def _on_camera_image_captured(self, msg: mavlink2.MAVLink_camera_image_captured_message,
-                                  now: float) -> None:
-        if msg.lat == 0 and msg.lon == 0:
-            return
-        enu = self.origin.geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+    def _capture(self, got: wire.Capture) -> None:
+        enu = self.origin.geodetic_to_enu(got.lat_deg, got.lon_deg, got.alt_amsl_m)
         if not np.all(np.isfinite(enu)):
             return
-        captures = [c for c in self._m.captures if c.index != msg.image_index]
-        captures.append(Capture(msg.image_index, (float(enu[0]), float(enu[1]), float(enu[2])),
-                                msg.time_boot_ms / 1000, msg.capture_result == 1,
-                                text_of(msg.file_url)))
+        captures = [c for c in self._m.captures if c.index != got.image_index]
+        captures.append(Capture(got.image_index, (float(enu[0]), float(enu[1]), float(enu[2])),
+                                got.time_boot_ms / 1000, got.success, got.file_url))
         self._m.captures = captures[-200:]
 
     def _on_mission_item_reached(self, msg: mavlink2.MAVLink_message, now: float) -> None:
@@ -457,7 +430,7 @@ class VehicleState:
                 home_enu=m.home_enu, home_alt_amsl_m=m.home_alt_amsl_m,
                 sim_s=None if m.boot_ms is None else m.boot_ms / 1000,
                 companion_heartbeat_wall_s=m.companion_heartbeat_wall_s,
-                companion_phase=m.companion_phase,
+                companion_phase=m.companion_phase, companion_protocol=m.companion_protocol,
                 companion_text=m.companion_text, mission_seq=m.mission_seq,
                 mission_total=m.mission_total, restarts=m.restarts,
                 trail_len=len(self._trail), reference_len=len(self._reference),

@@ -16,13 +16,35 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.vehicle_state import StateView, VehicleState
+from missions.frames import DEFAULT_ORIGIN
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
+from missions.wire import companion_gcs
 from missions.world import load_world, world_path
 from tests.mavlink_peer import gcs_peer
 from tests.sitl_process import REPO
 
 M = mavlink2
+
+
+def as_the_gcs_sees(tlog_path) -> tuple[StateView, list[str], list[str]]:
+    """The GCS's model fed with every message of the companion's tlog (what the vehicle
+    sent the companion and what the companion sent), as the GCS would receive them;
+    with the phases and protocol states decoded on the way, in order."""
+    state = VehicleState(DEFAULT_ORIGIN)
+    decoder = companion_gcs.Decoder()
+    phases: list[str] = []
+    states: list[str] = []
+    tlog = mavutil.mavlink_connection(str(tlog_path))
+    while (msg := tlog.recv_match()) is not None:
+        state.handle(msg)
+        for got in decoder.feed(msg):
+            if isinstance(got, companion_gcs.CompanionPhase):
+                phases.append(got.phase)
+            elif isinstance(got, companion_gcs.ProtocolState):
+                states.append(got.state)
+    return state.snapshot(), phases, states
 
 
 @pytest.mark.integration
@@ -62,6 +84,20 @@ def test_scenario2_over_mavlink(start_sitl, tmp_path, vision_compiled) -> None:
         kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
     assert kinds.get("CAMERA_IMAGE_CAPTURED", 0) == 4
     assert kinds.get("DEBUG_VECT", 0) >= 1
+    # what the GCS makes of what this companion process sent (missions.wire.companion_gcs)
+    view, phases, states = as_the_gcs_sees(run / "flight.tlog")
+    events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
+    said = [e for e in events if e["event"] == "status"]
+    assert phases == [e["phase"] for e in said if "phase" in e] and "inspect" in phases
+    assert states == [e["state"] for e in said if "state" in e] and "INSPECT" in states
+    assert view.companion_phase == phases[-1] and view.companion_protocol == states[-1]
+    (detection,) = view.detections
+    assert detection.label == "on line"
+    assert np.linalg.norm(np.array(detection.position_enu) - world.objects[0].position_m) < 0.2
+    assert len(view.captures) == 4 and all(c.success for c in view.captures)
+    for capture in view.captures:
+        assert np.linalg.norm(np.array(capture.position_enu) - target) < 0.1
+    assert view.error_rows > 100
     # tracking resumed beyond the object
     after = inspection["after_object"]
     assert after["samples"] > 20
