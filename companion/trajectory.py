@@ -52,9 +52,9 @@ from missions.mission import (
     Mission,
     MissionError,
     MissionItem,
-    item_position_enu,
 )
 from missions.mission_io import SKIPPED_COMMANDS
+from missions.route import MissionSpeeds, target_enu
 
 Phase = Literal["takeoff", "inspect", "descend", "done"]
 
@@ -392,31 +392,15 @@ def _first_phase(start: np.ndarray, legs: Sequence[Leg]) -> Phase:
 
 def _item_enu(item: MissionItem, index: int, current: np.ndarray, origin: GeodeticOrigin,
               home_alt_m: float) -> np.ndarray:
-    """ENU position of a positional item; NaN (or 0, 0) lat/lon and NaN alt: current."""
-    if item.frame not in GLOBAL_FRAMES:
-        if not all(math.isfinite(v) for v in (item.x, item.y, item.z)):
-            raise MissionError(f"item {index}: local-frame x, y, z must be finite")
-        pos = item_position_enu(item, origin, home_alt_m)
-        if pos is None:
-            raise MissionError(f"item {index}: frame {item.frame} has no position")
-        return pos
-    keep_horizontal = not (math.isfinite(item.x) and math.isfinite(item.y)) or (
-        item.x == 0.0 and item.y == 0.0)
-    keep_alt = not math.isfinite(item.z)
-    lat, lon, _ = origin.enu_to_geodetic(current)
-    resolved = replace(
-        item,
-        x=lat if keep_horizontal else item.x,
-        y=lon if keep_horizontal else item.y,
-        z=0.0 if keep_alt else item.z,
-    )
-    pos = item_position_enu(resolved, origin, home_alt_m)
+    """ENU position of a positional item, "here" as ``missions.route`` decides it (a
+    local item must be complete: it names no current position)."""
+    if item.frame not in GLOBAL_FRAMES and \
+            not all(math.isfinite(v) for v in (item.x, item.y, item.z)):
+        raise MissionError(f"item {index}: local-frame x, y, z must be finite")
+    pos = target_enu(item, origin, home_alt_m, current)
     if pos is None:
-        raise MissionError(f"item {index}: command {item.command} has no position")
-    if keep_horizontal:
-        pos[:2] = current[:2]
-    if keep_alt:
-        pos[2] = current[2]
+        raise MissionError(f"item {index}: command {item.command} in frame {item.frame} "
+                           "has no position")
     return pos
 
 
@@ -442,19 +426,25 @@ def waypoints_from_mission(
       phase descends until its land detector fires, the vehicle meets the ground (known
       to a few cm: survey, estimate) while still sinking slowly, instead of hovering
       just above it. Nothing positional may follow.
-    - DO_CHANGE_SPEED: param1 0/1 (air/ground speed) sets the horizontal speed, 2/3
-      (climb/descent) the vertical one; param2 is the speed, -1 or NaN "no change",
-      -2 "back to default".
+    - DO_CHANGE_SPEED (``missions.route``, as the SITL's AUTO.MISSION reads it): param1
+      0/1 (air/ground speed) sets the horizontal speed, 2 the climb speed (take-off
+      legs), 3 the descent speed (the landing's descent); param2 is the speed, -1 or NaN
+      "no change", -2 "back to default".
     Mission-level cruise/hover speeds are ignored: QGroundControl's defaults (15 and
     5 m/s) are far above the inspection limits; speeds come from DO_CHANGE_SPEED only.
     Global items with NaN or (0, 0) latitude/longitude keep the current horizontal
-    position, NaN altitude the current altitude. Raises MissionError naming the item.
+    position, NaN altitude the current altitude (``missions.route.target_enu``). Raises
+    MissionError naming the item.
     """
     current = _vector("start_enu", start_enu)
     if not math.isfinite(ground_z_m):
         raise ValueError(f"ground_z_m must be finite, got {ground_z_m}")
-    speeds = {"horizontal": horizontal_speed_m_s, "vertical": vertical_speed_m_s}
-    defaults = dict(speeds)
+    asked = MissionSpeeds()
+
+    def speeds() -> tuple[float, float, float]:
+        """(horizontal, climb, descent), m/s: what the mission asked, else the defaults."""
+        return (asked.horizontal_m_s or horizontal_speed_m_s,
+                asked.climb_m_s or vertical_speed_m_s, asked.descent_m_s or vertical_speed_m_s)
     legs: list[Leg] = []
     landed = False
     for index, item in enumerate(mission.items):
@@ -462,16 +452,10 @@ def waypoints_from_mission(
         if landed and item.has_position:
             raise MissionError(f"item {index}: positional item after NAV_LAND")
         if command == Command.DO_CHANGE_SPEED:
-            kind = "vertical" if item.param1 in (2.0, 3.0) else "horizontal"
-            speed = item.param2
-            if math.isnan(speed) or speed == -1.0:
-                continue
-            if speed == -2.0:
-                speeds[kind] = defaults[kind]
-            elif speed > 0.0 and math.isfinite(speed):
-                speeds[kind] = speed
-            else:
-                raise MissionError(f"item {index}: DO_CHANGE_SPEED param2 (speed) = {speed}")
+            try:
+                asked = asked.after(item)
+            except MissionError as exc:
+                raise MissionError(f"item {index}: {exc}", field=exc.field) from None
         elif command == Command.NAV_TAKEOFF:
             if not math.isfinite(item.z):
                 raise MissionError(f"item {index}: NAV_TAKEOFF altitude (z) is not set")
@@ -479,19 +463,19 @@ def waypoints_from_mission(
             altitude = float(_item_enu(probe, index, current, origin, home_alt_m)[2])
             if altitude > current[2]:
                 current = np.array([current[0], current[1], altitude])
-                legs.append(Leg(tuple(current), speeds["vertical"], label=f"item {index}"))
+                legs.append(Leg(tuple(current), speeds()[1], label=f"item {index}"))
         elif command in (Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME):
             current = _item_enu(item, index, current, origin, home_alt_m)
             hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0.0 else 0.0
-            legs.append(Leg(tuple(current), speeds["horizontal"], hold, label=f"item {index}"))
+            legs.append(Leg(tuple(current), speeds()[0], hold, label=f"item {index}"))
         elif command == Command.NAV_LAND:
             probe = replace(item, z=math.nan) if item.is_global else item
             target = _item_enu(probe, index, current, origin, home_alt_m)
             if math.hypot(*(target[:2] - current[:2])) > _LAND_SNAP_M:
                 current = np.array([target[0], target[1], current[2]])
-                legs.append(Leg(tuple(current), speeds["horizontal"], label=f"item {index}"))
+                legs.append(Leg(tuple(current), speeds()[0], label=f"item {index}"))
             current = np.array([current[0], current[1], ground_z_m - LAND_BELOW_GROUND_M])
-            legs.append(Leg(tuple(current), speeds["vertical"], label=f"item {index}"))
+            legs.append(Leg(tuple(current), speeds()[2], label=f"item {index}"))
             landed = True
         elif command == Command.NAV_RETURN_TO_LAUNCH:
             raise MissionError(f"item {index}: NAV_RETURN_TO_LAUNCH is the autopilot's job")

@@ -16,9 +16,11 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from missions.wire.constants import COMPANION_COMPONENT_ID
+
 M = mavlink2
 AUTOPILOT = (1, 1)
-COMPANION = (1, 191)
+COMPANION = (1, COMPANION_COMPONENT_ID)
 
 
 def result_name(result: int) -> str:

@@ -20,6 +20,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
+from missions.route import SpeedAxis, speed_axis
 from missions.wire.constants import FORCE_ARM_MAGIC, MODE_FLAG_CUSTOM_MODE_ENABLED
 from missions.wire.items import statustext_messages
 from sitl import ftp_server, offboard_input, px4_modes, telemetry
@@ -32,6 +33,10 @@ from sitl.param_server import ParamServer
 M = mavlink2
 log = logging.getLogger("sitl.mavlink")
 _NO_TARGET = -1
+# DO_CHANGE_SPEED's axis -> (its cruise parameter, the limit that caps it)
+_CRUISE_PARAMS = {SpeedAxis.HORIZONTAL: ("MPC_XY_CRUISE", "MPC_XY_VEL_MAX"),
+                  SpeedAxis.CLIMB: ("MPC_Z_V_AUTO_UP", "MPC_Z_VEL_MAX_UP"),
+                  SpeedAxis.DESCENT: ("MPC_Z_V_AUTO_DN", "MPC_Z_VEL_MAX_DN")}
 _INT32_MAX = 2**31 - 1
 # Altitudes a command may ask for (AMSL): from the shore of the Dead Sea to space.
 _MIN_ALT_AMSL_M, _MAX_ALT_AMSL_M = -1000.0, 100_000.0
@@ -392,10 +397,16 @@ class Endpoint:
         return self.ap.set_home(home)
 
     def _cmd_change_speed(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
+        """The cruise speed of the axis param1 names (missions.route: PX4's SPEED_TYPE)."""
         speed = msg.param2
         if not math.isfinite(speed) or speed <= 0:
             return Outcome(Result.DENIED, f"speed {speed} invalid")
-        self.ap.params.set("MPC_XY_CRUISE", min(speed, self.ap.params["MPC_XY_VEL_MAX"]))
+        try:
+            axis = speed_axis(msg.param1)
+        except MissionError as exc:
+            return Outcome(Result.DENIED, str(exc))
+        cruise, limit = _CRUISE_PARAMS[axis]
+        self.ap.params.set(cruise, min(speed, self.ap.params[limit]))
         return ACCEPTED
 
     def _cmd_terminate(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:

@@ -7,6 +7,7 @@ Behaviours never touch the vehicle: the autopilot owns arming, modes and failsaf
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from missions.frames import GeodeticOrigin
-from missions.mission import Command, MissionItem, item_position_enu
+from missions.mission import Command, MissionError, MissionItem
 from missions.mission_io import SKIPPED_COMMANDS
+from missions.route import MissionSpeeds, target_enu
 from sitl.auto_trajectory import LineProfile, segment_speed_m_s
 from sitl.params import ParamStore
 from sitl.position_control import PositionSetpoint
@@ -90,15 +92,22 @@ class Land(Behaviour):
         return PositionSetpoint(pos, np.array([0.0, 0.0, -speed]), yaw_rad=self.yaw)
 
 
+_NO_SPEEDS = MissionSpeeds()  # the mission asked for none: the MPC_* cruise speeds
+
+
 def line_to(
     start: np.ndarray, end: np.ndarray, ctx: NavContext, now_s: float, yaw_rad: float,
     *, horizontal_m_s: float | None = None, vertical_m_s: float | None = None,
+    speeds: MissionSpeeds = _NO_SPEEDS,
 ) -> FollowLine:
-    """A FollowLine at the mission speeds (or the given ones), limited by MPC_* maxima."""
+    """A FollowLine at the given speeds, else those the mission asked for (``speeds``),
+    else the MPC_* cruise ones; limited by the MPC_* maxima."""
     p = ctx.params
-    horizontal = min(horizontal_m_s or p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"])
-    up = min(vertical_m_s or p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"])
-    down = min(vertical_m_s or p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"])
+    horizontal = min(horizontal_m_s or speeds.horizontal_m_s or p["MPC_XY_CRUISE"],
+                     p["MPC_XY_VEL_MAX"])
+    up = min(vertical_m_s or speeds.climb_m_s or p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"])
+    down = min(vertical_m_s or speeds.descent_m_s or p["MPC_Z_V_AUTO_DN"],
+               p["MPC_Z_VEL_MAX_DN"])
     speed = segment_speed_m_s(start, end, horizontal_m_s=horizontal, up_m_s=up, down_m_s=down)
     delta = end - start
     accel = p["MPC_ACC_HOR"] if math.hypot(delta[0], delta[1]) > abs(delta[2]) \
@@ -162,7 +171,7 @@ class MissionRunner(Behaviour):
         self.yaw = yaw_rad
         self.on_current = on_current
         self.on_reached = on_reached
-        self.horizontal_m_s: float | None = None
+        self.speeds = MissionSpeeds()  # what the mission's DO_CHANGE_SPEED items asked
         self.target_sp: PositionSetpoint | None = None
         self._behaviour: Behaviour | None = None
         self._loiter_until_s: float | None = None
@@ -173,11 +182,10 @@ class MissionRunner(Behaviour):
         return isinstance(self._behaviour, Land)
 
     def _position_of(self, item: MissionItem, est: EstimatedState, ctx: NavContext) -> np.ndarray:
-        pos = item_position_enu(item, ctx.origin, ctx.origin.alt_m + ctx.home_enu_m[2])
+        pos = target_enu(item, ctx.origin, ctx.origin.alt_m + ctx.home_enu_m[2],
+                         est.pos_enu_m)  # "here" (NaN, 0/0): missions.route
         if pos is None or not np.all(np.isfinite(pos)):
             return est.pos_enu_m.copy()
-        if item.is_global and item.x == 0.0 and item.y == 0.0:  # "here", as QGC writes it
-            pos[:2] = est.pos_enu_m[:2]
         return pos
 
     def _start_item(self, est: EstimatedState, ctx: NavContext) -> None:
@@ -185,8 +193,10 @@ class MissionRunner(Behaviour):
             item = self.items[self.seq]
             self.on_current(self.seq)
             if item.command == Command.DO_CHANGE_SPEED:
-                if item.param2 > 0:
-                    self.horizontal_m_s = item.param2
+                # PX4's SPEED_TYPE: horizontal, climb or descent (missions.route); the
+                # upload checked the item, so a speed that means nothing is only passed
+                with contextlib.suppress(MissionError):
+                    self.speeds = self.speeds.after(item)
                 self._advance_silently()
                 continue
             if item.command in SKIPPED_COMMANDS:  # camera, gimbal, ROI, DO_JUMP...: passed
@@ -203,18 +213,17 @@ class MissionRunner(Behaviour):
                 self._behaviour = Sequence([
                     lambda e, climb=climb: climb,
                     lambda e, target=target: line_to(e.pos_enu_m, target, ctx, e.time_s,
-                                                     self.yaw, horizontal_m_s=self.horizontal_m_s)])
+                                                     self.yaw, speeds=self.speeds)])
             elif item.command == Command.NAV_LAND:
                 end = np.array([target[0], target[1], start[2]])
-                approach = line_to(start, end, ctx, est.time_s, self.yaw,
-                                   horizontal_m_s=self.horizontal_m_s)
+                approach = line_to(start, end, ctx, est.time_s, self.yaw, speeds=self.speeds)
                 self._behaviour = Sequence([lambda e, approach=approach: approach,
                                             lambda e, end=end: Land(end, self.yaw)])
             elif item.command == Command.NAV_RETURN_TO_LAUNCH:
                 self._behaviour = return_to_launch(est, ctx, self.yaw)
             else:  # waypoint or loiter-time
                 self._behaviour = line_to(start, target, ctx, est.time_s, self.yaw,
-                                          horizontal_m_s=self.horizontal_m_s)
+                                          speeds=self.speeds)
             self._loiter_until_s = None
             return
         self.done = True
