@@ -26,14 +26,15 @@ import numpy as np
 from pymavlink import mavutil
 
 from bench.estimate_stats import analyse, format_report
+from missions.wire.modes import Px4AutoSub, Px4Main, px4_main_sub
 from tests.real_autopilot.autopilots import Px4Sih
 from tests.real_autopilot.netns import NetNamespace
 
 mav = mavutil.mavlink
 
-PX4_MAIN_AUTO = 4
-PX4_MAIN_OFFBOARD = 6
-PX4_AUTO_LOITER = 3
+PX4_MAIN_AUTO = Px4Main.AUTO
+PX4_MAIN_OFFBOARD = Px4Main.OFFBOARD
+PX4_AUTO_LOITER = Px4AutoSub.LOITER
 
 STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
@@ -130,8 +131,7 @@ class Recorder:
     def px4_mode(self) -> tuple[int, int]:
         if self.heartbeat is None:
             return (0, 0)
-        cm = self.heartbeat.custom_mode
-        return ((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
+        return px4_main_sub(self.heartbeat.custom_mode)
 
     def armed(self) -> bool:
         return bool(self.heartbeat and self.heartbeat.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)

@@ -21,10 +21,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
 from missions.route import SpeedAxis, speed_axis
-from missions.wire.constants import FORCE_ARM_MAGIC, MODE_FLAG_CUSTOM_MODE_ENABLED
+from missions.wire.constants import FORCE_ARM_MAGIC, MODE_FLAG_CUSTOM_MODE_ENABLED, Result
 from missions.wire.items import statustext_messages
 from sitl import ftp_server, offboard_input, px4_modes, telemetry
-from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome, Result
+from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome
 from sitl.geofence import FenceError, zones_from_plan
 from sitl.links import Link
 from sitl.mission_server import MissionServer

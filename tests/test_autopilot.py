@@ -8,7 +8,8 @@ import pytest
 from missions.frames import DEFAULT_ORIGIN
 from missions.plan_file import load_plan
 from missions.scenarios import PATH, scenario_path
-from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode, LandedState, Result
+from missions.wire.constants import LandedState, Result
+from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
 from sitl.params import ParamStore
 from sitl.position_control import PositionSetpoint
 
