@@ -16,7 +16,10 @@ What a pilot asks of its dialect, in the order of a flight:
    ``ready_to_fly(view_time_s, armed_at_s, landed_state)`` adds "airborne" where a
    take-off command was needed: the reference trajectory must start only once True.
 5. ``setpoint(out, ...)``: the message carrying one ControlOutput.
-6. ``mission_items(items)``: the downloaded items normalised to the mission as flown.
+6. ``mission_items(items)``: the downloaded items normalised to the mission as flown
+   (the mission client, ``missions.wire.mission_client``, applies the same rules by the
+   autopilot's type on every download: ``missions.wire.ardupilot_mission``).
+7. ``modes``: the modes the companion asks for, from ``missions.wire.modes``.
 """
 
 from __future__ import annotations
