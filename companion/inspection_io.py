@@ -5,13 +5,12 @@ captures and annotated frames out.
   SITL's UDP stream, or a real camera) and are processed in a worker thread with the
   vehicle's latest estimate (LOCAL_POSITION_NED + ATTITUDE_QUATERNION), never with a
   pose from the simulator.
-- Detections go to the GCS as ``missions.wire.companion_gcs`` messages (standard
-  common-dialect ones, which any autopilot routes): a ``DetectionLabel`` (on line, off
-  line) and a ``Detection`` (the object's position in the autopilot's local NED frame),
-  re-sent at 1 Hz while the object is tracked.
+- Detections go to the GCS as standard common-dialect messages, which any autopilot
+  routes: DEBUG_VECT named ``obj<N>`` with the object's position in the autopilot's local
+  NED frame, and a STATUSTEXT ``Detected obj<N>: <on line | off line>``, re-sent at 1 Hz
+  while the object is tracked.
 - Each capture of the INSPECT state is saved as ``captures/obj<N>_<k>.png`` with a JSON
-  sidecar (pose, time, object id) and announced with a ``Capture``
-  (CAMERA_IMAGE_CAPTURED).
+  sidecar (pose, time, object id) and announced with CAMERA_IMAGE_CAPTURED.
 - Annotated frames (lines, objects, protocol state) go to the GCS on UDP 5601 in the
   camera stream's format.
 """
