@@ -55,6 +55,7 @@ from missions.frames import (
     quat_to_rotmat,
     rotmat_to_quat,
 )
+from missions.wire import companion_gcs as gcs
 
 M = mavlink2
 log = logging.getLogger("companion.vision")
@@ -193,10 +194,12 @@ class InspectionIO:
                 continue
             self._announced[track.id] = time_s
             where = "on line" if track.on_line else "off line"
-            self.conn.statustext(f"Detected obj{track.id}: {where}")
             ned = enu_to_ned(np.array(track.position_enu))
-            self.conn.send(M.MAVLink_debug_vect_message(f"obj{track.id}".encode(),
-                                                        int(time_s * 1e6), *map(float, ned)))
+            for message in (gcs.DetectionLabel(track.id, where),
+                            gcs.Detection(track.id, (float(ned[0]), float(ned[1]),
+                                                     float(ned[2])), int(time_s * 1e6))):
+                for msg in message.encode():
+                    self.conn.send(msg)
 
     def _send_annotated(self, image: np.ndarray, result: FrameResult, time_s: float) -> None:
         overlay = draw_overlay(image, result.detections, track_line=result.track.line)
@@ -238,10 +241,11 @@ class InspectionIO:
         q = quat_enu_flu_to_ned_frd(np.array([math.cos(0.5 * request.yaw_rad), 0.0, 0.0,
                                               math.sin(0.5 * request.yaw_rad)]))
         index = request.object_id * 100 + request.index
-        self.conn.send(M.MAVLink_camera_image_captured_message(
-            time_boot_ms, 0, 1, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
-            round((request.pos_enu_m[2] - self.home_z_m) * 1e3), [float(v) for v in q], index, 1,
-            f"captures/{path.name}".encode()))
+        qw, qx, qy, qz = (float(v) for v in q)
+        for msg in gcs.Capture(time_boot_ms, lat, lon, alt,
+                               float(request.pos_enu_m[2] - self.home_z_m), (qw, qx, qy, qz),
+                               index, True, f"captures/{path.name}").encode():
+            self.conn.send(msg)
         return path
 
     def mission_capture(self, capture: Capture, *, time_boot_ms: int) -> Path:
@@ -268,11 +272,11 @@ class InspectionIO:
             [1.0, 0.0, 0.0, 0.0])
         heading = quat_to_euler(q_ned)[2]
         q = quat_from_euler(0.0, math.radians(pitch_deg), heading)
-        self.conn.send(M.MAVLink_camera_image_captured_message(
-            time_boot_ms, 0, 1, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
-            round((capture.pos_enu_m[2] - self.home_z_m) * 1e3), [float(v) for v in q],
-            MISSION_IMAGE_INDEX0 + capture.sequence, 1 if ok else 0,
-            f"captures/{path.name}".encode() if ok else b""))
+        for msg in gcs.Capture(time_boot_ms, lat, lon, alt,
+                               float(capture.pos_enu_m[2] - self.home_z_m),
+                               tuple(float(v) for v in q), MISSION_IMAGE_INDEX0 + capture.sequence,
+                               bool(ok), f"captures/{path.name}" if ok else "").encode():
+            self.conn.send(msg)
         self.mission_captures += int(ok)
         return path
 

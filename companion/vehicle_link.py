@@ -27,7 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.ardupilot import ArduPilot
 from companion.connection import COMPANION_COMPONENT_ID, Connection
 from companion.controller import VehicleState
-from companion.dialect import Dialect, ModeCommand, Px4
+from companion.dialect import Dialect, Px4
 from companion.pilot import VehicleStatus
 from companion.run_log import RunLog
 from missions.frames import (
@@ -36,7 +36,10 @@ from missions.frames import (
     ned_to_enu,
     quat_ned_frd_to_enu_flu,
 )
-from missions.mission import Mission, WireItem
+from missions.mission import Mission
+from missions.wire import companion_gcs as gcs
+from missions.wire.mission_client import MissionClient
+from missions.wire.modes import ModeCommand
 
 M = mavlink2
 log = logging.getLogger("companion")
@@ -64,31 +67,19 @@ LINK_LOST_S = 3.0  # wall seconds without a message from the autopilot
 # Tries of each request/answer exchange (a parameter, an item, a command) before giving
 # up: at 30 % loss each way one exchange in two fails, and 3 tries failed one step in 8.
 LINK_TRIES = 10
+MISSION_TIMEOUT_S = 0.5  # wall seconds without an answer before a mission message is re-sent
 REBOOT_BACK_S = 1.0  # vehicle time going back this much: the autopilot rebooted
-STATUSTEXT_CHARS = 50
 
 
 def hold_mode(dialect: Dialect) -> ModeCommand:
     """The autopilot's position hold: PX4 AUTO.LOITER, ArduPilot LOITER."""
-    own = getattr(dialect, "hold_mode", None)
-    if callable(own):
-        return own()
-    if isinstance(dialect, ArduPilot):
-        from companion.ardupilot import LOITER
-        return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER)
-    return ModeCommand(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Px4.AUTO_MAIN, 3)  # AUTO.LOITER
+    return dialect.hold_mode()
 
 
 def mode_matches(dialect: Dialect, heartbeat: mavlink2.MAVLink_heartbeat_message | None,
                  mode: ModeCommand) -> bool:
     """The heartbeat shows the mode that ``mode`` asks for."""
-    if heartbeat is None:
-        return False
-    if isinstance(dialect, ArduPilot):
-        return heartbeat.custom_mode == mode.custom_main
-    main = (heartbeat.custom_mode >> 16) & 0xFF
-    sub = (heartbeat.custom_mode >> 24) & 0xFF
-    return main == mode.custom_main and (mode.custom_sub == 0 or sub == mode.custom_sub)
+    return dialect.shows(heartbeat, mode)
 
 
 class VehicleClock:
@@ -207,8 +198,10 @@ class VehicleLink:
         self.view = VehicleView()
         self.dialect: Dialect | None = None
         self.params: dict[str, float] = {}
-        self.mission_wire: dict[int, WireItem] = {}
-        self.mission_count: int | None = None
+        # Mission transfers: each message of the exchange re-sent after 0.5 s, LINK_TRIES
+        # times in all (a lossy link loses whole exchanges, not just one message).
+        self.missions = MissionClient(self._send_ok, timeout_s=MISSION_TIMEOUT_S,
+                                      retries=LINK_TRIES - 1)
         self.acks: dict[int, int] = {}
         self.clock = VehicleClock()  # from TIMESYNC
         # from the telemetry's stamps (fallback): one-way, so its jitter is allowed for
@@ -259,18 +252,22 @@ class VehicleLink:
 
     # --- messaging ----------------------------------------------------------------------
 
-    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO, **data: object) -> None:
+    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO, *,
+            message: gcs.CompanionMessage | None = None, **data: object) -> None:
         """STATUSTEXT to the GCS (in chunks when longer than one), a log line and an
-        event with the whole text."""
+        event with the whole text. With ``message`` (``missions.wire.companion_gcs``), the
+        GCS is told that typed message instead of the text."""
         log.info(text)
-        if len(text) <= STATUSTEXT_CHARS:
+        if message is None:
             self.conn.statustext(text, severity)
-        else:  # MAVLink 2 chunks: one id, chunk_seq 0.., the last one shorter or padded
-            self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
-            for seq, at in enumerate(range(0, len(text), STATUSTEXT_CHARS)):
-                self.conn.send(M.MAVLink_statustext_message(
-                    severity, text[at:at + STATUSTEXT_CHARS].encode(), self._text_id, seq))
+        else:
+            self.tell_gcs(message)
         self.run.event(self.vehicle_time_s, "status", text=text, **data)
+
+    def tell_gcs(self, message: gcs.CompanionMessage) -> None:
+        """A message of the companion -> GCS contract, encoded there."""
+        for msg in message.encode():
+            self.conn.send(msg)
 
     @property
     def vehicle_time_s(self) -> float:
@@ -348,15 +345,15 @@ class VehicleLink:
             self.acks[msg.command] = msg.result
         elif kind == "PARAM_VALUE":
             self.params[msg.param_id] = msg.param_value
-        elif kind == "MISSION_COUNT":
-            self.mission_count = msg.count
-        elif kind == "MISSION_ITEM_INT":
-            self.mission_wire[msg.seq] = WireItem(
-                msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
-                msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z, msg.mission_type)
+        elif kind.startswith("MISSION_"):
+            self.missions.handle(msg)
         elif kind == "STATUSTEXT":
             self.run.event(self.vehicle_time_s, "autopilot_status", text=msg.text,
                            severity=msg.severity)
+
+    def _send_ok(self, msg: mavlink2.MAVLink_message) -> bool:
+        self.conn.send(msg)  # a link down is the watchdog's to report; retries go on
+        return True
 
     def _on_timesync(self, msg: mavlink2.MAVLink_timesync_message) -> None:
         if msg.tc1 == 0:  # the autopilot's own request: not a time for us
@@ -434,35 +431,23 @@ class VehicleLink:
         return None
 
     def download_mission(self) -> Mission:
-        self.mission_count = None
-        self.mission_wire.clear()
-        for _ in range(LINK_TRIES):
-            self.conn.send(M.MAVLink_mission_request_list_message(
-                self.conn.target_system, self.conn.target_component, 0))
-            deadline = time.monotonic() + 1.5
-            while time.monotonic() < deadline and self.mission_count is None:
-                self.pump()
-            if self.mission_count is not None:
-                break
-        if self.mission_count is None:
-            raise CompanionError("no answer to the mission download")
-        for seq in range(self.mission_count):
-            for _ in range(LINK_TRIES):
-                self.conn.send(M.MAVLink_mission_request_int_message(
-                    self.conn.target_system, self.conn.target_component, seq, 0))
-                deadline = time.monotonic() + 0.5
-                while time.monotonic() < deadline and seq not in self.mission_wire:
-                    self.pump()
-                if seq in self.mission_wire:
-                    break
-            else:
-                raise CompanionError(f"mission item {seq} never arrived")
-        self.conn.send(M.MAVLink_mission_ack_message(
-            self.conn.target_system, self.conn.target_component, M.MAV_MISSION_ACCEPTED, 0))
+        """The autopilot's mission (``missions.wire.mission_client``, as the GCS's; the
+        ArduPilot rules there too); CompanionError when the download fails."""
         assert self.dialect is not None
-        items = self.dialect.mission_items([self.mission_wire[s]
-                                            for s in range(self.mission_count)])
-        return Mission.from_wire(items)
+        client = self.missions
+        client.target = (self.conn.target_system, self.conn.target_component)
+        client.autopilot = self.dialect.autopilot
+        client.download()
+        while client.status.running:  # bounded: every step fails after its retries
+            self.pump()
+            client.tick()
+        status = client.status
+        if status.state != "done" or status.mission is None:
+            if status.failed_at == "the count":
+                raise CompanionError(f"no answer to the mission download ({status.result})")
+            raise CompanionError(f"mission download failed at {status.failed_at}: "
+                                 f"{status.result}")
+        return status.mission
 
     def home(self) -> tuple[GeodeticOrigin, np.ndarray, float]:
         """World origin (of the local frame), home ENU and home altitude AMSL."""

@@ -22,8 +22,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 from missions.camera_commands import MISSION_IMAGE_INDEX0
 from missions.frames import quat_enu_flu_to_ned_frd, quat_from_euler, quat_to_euler
 from missions.mission import Command, MissionError, MissionItem, WireItem, item_position_enu
+from missions.route import SpeedAxis, speed_axis
+from missions.wire.constants import FORCE_ARM_MAGIC, MODE_FLAG_CUSTOM_MODE_ENABLED, Result
+from missions.wire.items import statustext_messages
 from sitl import ftp_server, offboard_input, px4_modes, telemetry
-from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome, Result
+from sitl.autopilot import ACCEPTED, Autopilot, FlightMode, Outcome
 from sitl.geofence import FenceError, zones_from_plan
 from sitl.links import Link
 from sitl.mission_camera import SavedImage
@@ -32,8 +35,11 @@ from sitl.param_server import ParamServer
 
 M = mavlink2
 log = logging.getLogger("sitl.mavlink")
-FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force arm/disarm
 _NO_TARGET = -1
+# DO_CHANGE_SPEED's axis -> (its cruise parameter, the limit that caps it)
+_CRUISE_PARAMS = {SpeedAxis.HORIZONTAL: ("MPC_XY_CRUISE", "MPC_XY_VEL_MAX"),
+                  SpeedAxis.CLIMB: ("MPC_Z_V_AUTO_UP", "MPC_Z_VEL_MAX_UP"),
+                  SpeedAxis.DESCENT: ("MPC_Z_V_AUTO_DN", "MPC_Z_VEL_MAX_DN")}
 _INT32_MAX = 2**31 - 1
 # Altitudes a command may ask for (AMSL): from the shore of the Dead Sea to space.
 _MIN_ALT_AMSL_M, _MAX_ALT_AMSL_M = -1000.0, 100_000.0
@@ -135,8 +141,13 @@ class Endpoint:
         for link in self.links:
             link.send(msg)
 
+    def _text(self, text: str, severity: int) -> None:
+        """One STATUSTEXT (cut to 50 bytes, as PX4's own are), to every link."""
+        for msg in statustext_messages(text, severity):
+            self.broadcast(msg)
+
     def _notice(self, text: str) -> None:
-        self.broadcast(M.MAVLink_statustext_message(M.MAV_SEVERITY_NOTICE, text[:50].encode()))
+        self._text(text, M.MAV_SEVERITY_NOTICE)
 
     # --- incoming ----------------------------------------------------------------------
 
@@ -244,8 +255,7 @@ class Endpoint:
         self.setpoint_errors += 1
         if self.ap.time_s - self._last_setpoint_warning_s > 1.0:  # at most 1 Hz of warnings
             self._last_setpoint_warning_s = self.ap.time_s
-            self.broadcast(M.MAVLink_statustext_message(
-                M.MAV_SEVERITY_WARNING, f"{kind} rejected: {exc}"[:50].encode()))
+            self._text(f"{kind} rejected: {exc}", M.MAV_SEVERITY_WARNING)
 
     def _on_attitude_target(self, link: Link, msg: mavlink2.MAVLink_message) -> None:
         try:
@@ -303,7 +313,7 @@ class Endpoint:
 
     def _cmd_arm(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
         # MAVSDK and others send NaN for unused parameters
-        force = math.isfinite(msg.param2) and round(msg.param2) == FORCE_MAGIC
+        force = math.isfinite(msg.param2) and round(msg.param2) == FORCE_ARM_MAGIC
         if msg.param1 == 1.0:
             return self.ap.arm(force=force)
         if msg.param1 == 0.0:
@@ -315,7 +325,7 @@ class Endpoint:
         return self.ap.takeoff(None if math.isnan(altitude) else float(altitude))
 
     def _cmd_set_mode(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
-        if not int(msg.param1) & px4_modes.FLAG_CUSTOM_MODE_ENABLED:
+        if not int(msg.param1) & MODE_FLAG_CUSTOM_MODE_ENABLED:
             return Outcome(Result.UNSUPPORTED, "only custom modes are supported")
         mode = px4_modes.mode_from_wire(int(msg.param2), int(msg.param3))
         if mode is None:
@@ -392,10 +402,16 @@ class Endpoint:
         return self.ap.set_home(home)
 
     def _cmd_change_speed(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
+        """The cruise speed of the axis param1 names (missions.route: PX4's SPEED_TYPE)."""
         speed = msg.param2
         if not math.isfinite(speed) or speed <= 0:
             return Outcome(Result.DENIED, f"speed {speed} invalid")
-        self.ap.params.set("MPC_XY_CRUISE", min(speed, self.ap.params["MPC_XY_VEL_MAX"]))
+        try:
+            axis = speed_axis(msg.param1)
+        except MissionError as exc:
+            return Outcome(Result.DENIED, str(exc))
+        cruise, limit = _CRUISE_PARAMS[axis]
+        self.ap.params.set(cruise, min(speed, self.ap.params[limit]))
         return ACCEPTED
 
     def _cmd_gimbal(self, msg: mavlink2.MAVLink_message, link: Link) -> Outcome:
@@ -465,8 +481,7 @@ class Endpoint:
         ap = self.ap
         while ap.texts:
             text = ap.texts.popleft()
-            self.broadcast(M.MAVLink_statustext_message(int(text.severity),
-                                                        text.text[:50].encode()))
+            self._text(text.text, int(text.severity))
         while ap.mission_events:
             kind, seq = ap.mission_events.popleft()
             if kind == "reached":

@@ -15,11 +15,11 @@ import pytest
 
 from gcs.app import GroundStation, Options
 from gcs.mission_client import UploadEnvelope
-from gcs.urls import parse_url
 from missions.complex_items import CORRIDOR_SCAN
 from missions.frames import DEFAULT_ORIGIN as ORIGIN
 from missions.mission import Command, item_position_enu
 from missions.plan_file import dump_plan, parse_plan
+from missions.wire.urls import parse_url
 from missions.world import load_world, world_path
 
 PLAN = Path(__file__).parent / "data" / "peer_missions" / "constructed" / "corridor_scan.plan"
