@@ -27,6 +27,7 @@ from gcs.mission_edit import describe, path_enu
 from gcs.modes import mode_command
 from gcs.panels import ERROR_WINDOW_S, Actions, Panels
 from gcs.scene import Scene, Waypoint
+from gcs.stream_requests import StreamRequests
 from gcs.urls import Endpoint
 from gcs.vehicle_state import VehicleState
 from gcs.web_guard import WebGuard
@@ -73,11 +74,14 @@ class GroundStation:
         self.link = Link(options.endpoint, signing=options.signing)
         self.missions = MissionClient(self.link.send)
         self.commands = CommandClient(self.link.send)
-        for subscriber in (self.state.handle, self.missions.handle, self.commands.handle):
+        self.streams = StreamRequests(self.link.send)  # ArduPilot's landed state, asked
+        for subscriber in (self.state.handle, self.missions.handle, self.commands.handle,
+                           self.streams.handle):
             self.link.subscribe(subscriber)
         self.link.on_tick(self.missions.tick)
         self.missions.on_change = _announce_transfer
         self.link.on_tick(self.commands.tick)
+        self.link.on_tick(self.streams.tick)
         self.camera = CameraFeed(options.camera_port)
         self.editor = MissionEditor(options.origin)
         self.vehicle_mission: Mission | None = None
