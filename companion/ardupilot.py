@@ -11,10 +11,11 @@
   boost, ATC_ANGLE_BOOST, on by default; AC_AttitudeControl_Multi::get_throttle_boosted,
   cos clamped at 0.1); the law's thrust is already the full thrust along the body axis,
   so it is sent times cos(tilt of the setpoint) and arrives as asked.
-- Acceleration targets: while landed, GUIDED's acceleration submode stays in ground
-  handling (motors at idle, ModeGuided: is_disarmed_or_landed) and the targets never
-  lift the vehicle; a MAV_CMD_NAV_TAKEOFF after arming does (``takeoff_command``), and
-  the targets take over once it is airborne.
+- Take-off: while landed, GUIDED's acceleration submode stays in ground handling
+  (motors at idle, ModeGuided: is_disarmed_or_landed) and acceleration targets never lift
+  the vehicle; thrust targets do, but ArduCopter SITL then jumps (1.25 m/s up within
+  0.3 s after a 2 s creep). A MAV_CMD_NAV_TAKEOFF after arming lifts it smoothly with
+  either kind (``takeoff_command``), and the targets take over once it is airborne.
 - Arming: ArduCopter holds the motors ARMING_DELAY_SEC (2 s) after arming, then spools
   up over MOT_SPOOL_TIME (0.5 s): ``motors_live`` says when thrust is what is asked.
 - Hover thrust: MOT_THST_HOVER. Telemetry streams only when asked (SET_MESSAGE_INTERVAL),
@@ -81,12 +82,11 @@ class ArduPilot(Dialect):
         self.spool_time_s = _non_negative(params.get("MOT_SPOOL_TIME"), SPOOL_TIME_S)
 
     def takeoff_command(self, alt_m: float) -> tuple[int, list[float]] | None:
-        """NAV_TAKEOFF (param7: altitude above home, m) in the acceleration mode only:
-        acceleration targets never lift a landed ArduCopter; its own take-off does, and
-        the companion takes over in the air. (With GUID_OPTIONS bit 3 the take-off was
-        not flown in GUIDED on ArduCopter SITL: the thrust targets lift it themselves.)"""
-        if self.thrust_as_thrust:
-            return None
+        """NAV_TAKEOFF (param7: altitude above home, m), with either setpoint kind:
+        acceleration targets never lift a landed ArduCopter, and thrust targets meet its
+        lift-off jump on ArduCopter SITL (a creep, then 1.25 m/s in SIM_STATE within
+        0.3 s, the thrust already falling). Its own take-off lifts it at up to 0.38 m/s;
+        the companion takes over in the air."""
         return M.MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(alt_m)]
 
     def motors_live(self, view_time_s: float, armed_at_s: float) -> bool:

@@ -66,13 +66,14 @@ def test_thrust_sent_against_the_angle_boost() -> None:
     assert d.boosted_thrust(0.5, tilted) == pytest.approx(0.5)
 
 
-def test_takeoff_command_only_for_acceleration_targets() -> None:
+def test_takeoff_command_on_ardupilot_with_either_setpoint_kind() -> None:
     d = ArduPilot()
     d.configure(0.0)  # the older call: GUID_OPTIONS alone
     command, params = d.takeoff_command(0.4)
     assert command == 22 and params[6] == 0.4 and len(params) == 7
-    d.configure({"GUID_OPTIONS": 8.0})
-    assert d.takeoff_command(0.4) is None
+    d.configure({"GUID_OPTIONS": 8.0})  # thrust targets: its own take-off too
+    thrust_command, thrust_params = d.takeoff_command(0.4)
+    assert thrust_command == 22 and thrust_params[6] == 0.4
     assert Px4().takeoff_command(0.4) is None
 
 
@@ -86,12 +87,10 @@ def test_rates_asked_and_required() -> None:
 
 def test_ready_to_fly_waits_for_live_motors_and_the_take_off() -> None:
     on_ground, in_air = 1, 2  # MAV_LANDED_STATE
-    thrust = ArduPilot()
-    thrust.configure({"GUID_OPTIONS": 8.0})
-    assert not thrust.ready_to_fly(12.4, 10.0, on_ground)
-    assert thrust.ready_to_fly(12.5, 10.0, on_ground)  # its thrust lifts it from here
-    accel = ArduPilot()
-    accel.configure({"GUID_OPTIONS": 0.0})
-    assert not accel.ready_to_fly(20.0, 10.0, on_ground)  # NAV_TAKEOFF not done yet
-    assert accel.ready_to_fly(20.0, 10.0, in_air)
+    for guid in (8.0, 0.0):  # thrust or acceleration targets
+        d = ArduPilot()
+        d.configure({"GUID_OPTIONS": guid})
+        assert not d.ready_to_fly(12.4, 10.0, in_air)  # motors not live yet
+        assert not d.ready_to_fly(20.0, 10.0, on_ground)  # NAV_TAKEOFF not done yet
+        assert d.ready_to_fly(20.0, 10.0, in_air)
     assert Px4().ready_to_fly(10.0, 10.0, on_ground)

@@ -24,20 +24,12 @@ pytestmark = pytest.mark.integration
 LEG_RMSE_MAX_M = 0.015  # issue 15: the paper's figures, per axis, on the inspection leg
 
 
-# Thrust targets (GUID_OPTIONS bit 3) from the ground meet ArduCopter SITL's lift-off: a
-# 0.05-0.09 m/s creep of the estimate as the thrust passes the hover thrust, then, 2 s
-# later, 1.25 m/s up in SIM_STATE's (smoothed) truth within 0.3 s while the companion's
-# take-off ramp has already cut the thrust from 0.40 to 0.27. The true speed breaks the
-# 0.5 m/s limit; then either the supervision holds (0.77 m/s on z against 0.75) or the
-# companion flies the rest (leg RMSE 2.6 / 2.2 / 2.0 mm against the estimate), one run
-# each of two. Known and open (issue 15): strict, so that it is noticed once it flies.
-_LIFTOFF_JUMP = pytest.mark.xfail(
-    strict=True, reason="ArduCopter SITL's lift-off jump with thrust targets (issue 15)")
-
-
-@pytest.mark.parametrize("kind", [
-    pytest.param(k, marks=_LIFTOFF_JUMP) if k.startswith("thrust") else k
-    for k in ARDUPILOT_KINDS])
+# Thrust targets (GUID_OPTIONS bit 3) from the ground met ArduCopter SITL's lift-off
+# jump (a 0.05-0.09 m/s creep of the estimate as the thrust passed the hover thrust, then
+# 1.25 m/s up in SIM_STATE within 0.3 s, the companion's thrust already falling): both
+# kinds now take off by ArduCopter's own NAV_TAKEOFF (companion.ardupilot.takeoff_command)
+# and the companion takes over in the air.
+@pytest.mark.parametrize("kind", ARDUPILOT_KINDS)
 def test_ardupilot_scenario1(netns, tmp_path, kind: str) -> None:
     reason = ardupilot_unavailable_reason()
     if reason:
