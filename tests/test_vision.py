@@ -36,7 +36,7 @@ from companion.vision import (
     object_geometry,
 )
 from companion.vision.imageline import angle_difference_rad, line_difference
-from companion.vision.kernels import _column_medians, _sort_columns
+from companion.vision.line_kernels import _column_medians, _sort_columns
 from companion.vision.overlay import draw_overlay
 from companion.vision.sources import (
     FrameSource,

@@ -20,14 +20,14 @@ Pure functions and frozen results (tracker issue 5, "Vision"); no import of ``si
 Modules: ``imageline`` (normal form, clipping), ``params`` (VisionParams), ``lines``
 (Hough candidates, scoring, ranking), ``profiles`` (cross-profile ridge test and line
 fit), ``objects`` (foreign objects in a band along the line), ``pipeline``
-(``detect``), ``kernels`` (the compiled inner loops: cross-profile fit, band background;
-numba, cached in missions.numba_cache's directory), ``components`` (compiled morphology
-and labelling, OpenCV's results), ``band_scan`` (one compiled scan of the object band),
-``geometry`` (world quantities from a pose),
-``tracking`` (LineTracker,
-ObjectDebouncer), ``overlay`` (annotated frames), ``sources`` (SITL stream and
-cv2.VideoCapture frame sources), ``__main__`` (CLI). Scoring against the renderer's
-truth needs the SITL, so it lives outside: ``lockstep.vision_score``.
+(``detect``), ``line_kernels`` and ``object_kernels`` (the compiled inner loops of the
+cross-profile fit and of the object band; numba, cached in missions.numba_cache's
+directory), ``components`` (compiled morphology and labelling, OpenCV's results),
+``band_scan`` (one compiled scan of the object band), ``geometry`` (world quantities
+from a pose), ``tracking`` (LineTracker, ObjectDebouncer), ``overlay`` (annotated
+frames), ``sources`` (SITL stream and cv2.VideoCapture frame sources), ``__main__``
+(CLI). Scoring against the renderer's truth needs the SITL, so it lives outside:
+``lockstep.vision_score``.
 """
 
 # ruff: noqa: E402 (the cache directory is set before the imports that load kernels)

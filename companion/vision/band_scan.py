@@ -1,7 +1,7 @@
 """One scan of the object band in one compiled call (numba).
 
 What ``objects._scan`` does for one background model of the band: the anomaly mask
-(``kernels.object_mask``), its morphology and labelling (``components.clean_and_label``),
+(``object_kernels.object_mask``), its morphology and labelling (``components.clean_and_label``),
 the tests on each component and the confidence of the ones that pass. In Python these
 were a dozen calls per scan, each converting a handful of small arrays: at QVGA the
 band is a few thousand pixels, and the calls cost more than the work. The arithmetic is
@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from companion.vision.components import clean_and_label
-from companion.vision.kernels import (
+from companion.vision.object_kernels import (
     background_run,
     blob_filter,
     blob_stats,

@@ -45,7 +45,7 @@ from companion.vision.band_scan import (
     scan_band,
 )
 from companion.vision.imageline import ImageLine
-from companion.vision.kernels import region_inside, round_to_uint8
+from companion.vision.object_kernels import region_inside, round_to_uint8
 from companion.vision.params import VisionParams
 
 
@@ -151,7 +151,7 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
                                 flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         valid = inside > 0
-    # Background model, seeds and mask in one compiled pass (kernels.object_mask): two
+    # Background model, seeds and mask in one compiled pass (object_kernels.object_mask): two
     # passes of the per-column background (the second without what the first found
     # anomalous: a pad or an object covering much of a column would bias it), a floor
     # on the texture level (a difference under object_min_rel of the background's
@@ -179,7 +179,7 @@ def detect_objects(small_bgr: np.ndarray, factor: int, full_size: tuple[int, int
         # the band's model explains (ground in the region's gaps) stays explained. Only
         # for objects across the conductor: what the protocol needs from such frames
         # (the region's own edges and shading are the risk elsewhere).
-        # (As many sampled rows as the background model needs: kernels.column_background.)
+        # (As many sampled rows as the background model needs: object_kernels.column_background.)
         sampled = max(4, -(-rows // g.step) // 4)
         min_rows = max(_MIN_REGION_ROWS, round(_MIN_REGION_FRAC * rows))
         inner = region_inside(region, valid, g.step, sampled, min_rows)
@@ -207,7 +207,7 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
           wire_only: bool = False) -> tuple[list[DetectedObject], np.ndarray | None,
                                             np.ndarray]:
     """Objects among the ``valid`` band pixels, with the background modelled on those
-    pixels (and ``explained``, distances to another model, see kernels.object_mask;
+    pixels (and ``explained``, distances to another model, see object_kernels.object_mask;
     ``wire_only``: only blobs across the conductor's column); the regions too big to be
     an object (a mask, None if none); the distances.
 
@@ -276,7 +276,7 @@ def _scan(g: _BandGeometry, valid: np.ndarray, ridge: LineRidge, params: VisionP
 @dataclass(frozen=True)
 class _Hidden:
     """Per band row, is the conductor hidden: computed by the first scan that needs it
-    (``rows``, valid once ``done[0]``), from ``args`` (kernels.conductor_hidden's)."""
+    (``rows``, valid once ``done[0]``), from ``args`` (object_kernels.conductor_hidden's)."""
 
     args: tuple
     rows: np.ndarray

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine
-from companion.vision.kernels import ridge_profiles, station_maps
+from companion.vision.line_kernels import ridge_profiles, station_maps
 from companion.vision.params import VisionParams
 
 _BGR_TO_GREY = np.array([0.114, 0.587, 0.299], dtype=np.float32)
@@ -54,7 +54,7 @@ class ProfileFit:
     #: station in the fit. A wire ending at a pole in view ends there.
     segment: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     #: Ridges like this one beside it in its cross profile, on both sides
-    #: (``kernels.ridge_profiles``): 0 for a wire over the ground, several in a texture
+    #: (``line_kernels.ridge_profiles``): 0 for a wire over the ground, several in a texture
     #: of parallel lines (shingles, furrows, crop rows).
     texture: int = 0
 
