@@ -2,12 +2,13 @@
 
 numba's own cache notices edits to the file of a cached function, not to the functions
 it calls from other modules (the SITL's kernel calls the attitude law and the frames
-helpers; the vision's band scan calls the band kernels and the morphology), and would
-then run stale machine code. A directory keyed by the sources of every module that
-mentions numba (the ones compiled, or compiled from elsewhere like ``frames``) makes
-any edit to them recompile. ``NUMBA_CACHE_DIR`` is per process, so the SITL and the
-companion packages both call ``configure`` before their kernels load: whichever comes
-first, the key is the same.
+helpers; the vision's band scan calls the object kernels and the morphology), and would
+then run stale machine code. A directory keyed by the sources of every compiled module
+(``COMPILED_MODULES``, the ones that import numba, and ``JIT_SOURCE_MODULES``, plain
+Python that those compile, like ``frames``) makes any edit to them recompile; a test
+(tests/test_numba_cache.py) holds the two lists equal to what the tree imports.
+``NUMBA_CACHE_DIR`` is per process, so the SITL and the companion packages both call
+``configure`` before their kernels load: whichever comes first, the key is the same.
 
 Inside that directory numba names each source's folder by its absolute path, so a fresh
 clone elsewhere (as CI makes one per run) would compile everything again from the same
@@ -24,7 +25,24 @@ import sys
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parents[1]
-_PACKAGES = ("missions", "sitl", "companion", "lockstep")
+#: The modules that compile with numba (they import it at their top level), in a fixed
+#: order. A new compiled module goes here (the test fails until it does).
+COMPILED_MODULES = (
+    "companion.vision.band_scan",
+    "companion.vision.components",
+    "companion.vision.line_kernels",
+    "companion.vision.object_kernels",
+    "companion.vision.ridges",
+    "lockstep.oracle",
+    "sitl.attitude_control",
+    "sitl.dynamics",
+    "sitl.render_effects",
+    "sitl.render_scene",
+    "sitl.vehicle",
+)
+#: Plain-Python modules (no numba import) whose functions a compiled module compiles,
+#: e.g. ``numba.njit(frames.quat_multiply)`` in sitl.dynamics.
+JIT_SOURCE_MODULES = ("missions.frames",)
 # numba's locators in its own order, ours first (NUMBA_CACHE_LOCATOR_CLASSES replaces the
 # list; numba before 0.68 ignores it and keeps its own)
 LOCATORS = ",".join(["missions.numba_cache.RepoCacheLocator", "UserProvidedCacheLocator",
@@ -32,14 +50,15 @@ LOCATORS = ",".join(["missions.numba_cache.RepoCacheLocator", "UserProvidedCache
                      "ZipCacheLocator"])
 
 
+def module_path(module: str, repo: Path | None = None) -> Path:
+    """The source file of a dotted module name of the repository."""
+    base = (repo or _REPO).joinpath(*module.split("."))
+    return base / "__init__.py" if base.is_dir() else base.with_suffix(".py")
+
+
 def _compiled_sources() -> list[Path]:
-    """The packages' modules that mention numba, in a fixed order."""
-    found = []
-    for package in _PACKAGES:
-        for path in sorted((_REPO / package).rglob("*.py")):
-            if b"numba" in path.read_bytes():
-                found.append(path)
-    return found
+    """The files of the declared compiled modules, in a fixed order."""
+    return [module_path(m) for m in (*COMPILED_MODULES, *JIT_SOURCE_MODULES)]
 
 
 def cache_dir() -> Path:

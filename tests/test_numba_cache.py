@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import subprocess
 import sys
@@ -12,27 +13,110 @@ import pytest
 
 from missions import numba_cache
 
+_REPO = Path(numba_cache.__file__).resolve().parents[1]
+_PACKAGES = ("missions", "sitl", "companion", "gcs", "lockstep")
+
 
 @pytest.fixture
 def tree(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    for package in numba_cache._PACKAGES:
+    for package in ("sitl", "companion", "missions"):
         (tmp_path / package).mkdir()
     (tmp_path / "sitl" / "kernel.py").write_text("import numba\n")
+    (tmp_path / "missions" / "algebra.py").write_text("def f(x):\n    return x\n")
     (tmp_path / "companion" / "plain.py").write_text("x = 1\n")
     monkeypatch.setattr(numba_cache, "_REPO", tmp_path)
+    monkeypatch.setattr(numba_cache, "COMPILED_MODULES", ("sitl.kernel",))
+    monkeypatch.setattr(numba_cache, "JIT_SOURCE_MODULES", ("missions.algebra",))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     return tmp_path
 
 
-def test_key_changes_with_a_compiled_source_only(tree: Path) -> None:
+def test_key_changes_with_a_declared_source_only(tree: Path) -> None:
     first = numba_cache.cache_dir()
     assert first.parent == tree / "cache" / "powerline-inspect"
-    (tree / "companion" / "plain.py").write_text("x = 2\n")  # not compiled: same key
+    (tree / "companion" / "plain.py").write_text("x = 2\n")  # not declared: same key
     assert numba_cache.cache_dir() == first
     (tree / "sitl" / "kernel.py").write_text("import numba  # edited\n")
-    assert numba_cache.cache_dir() != first
-    (tree / "companion" / "plain.py").write_text("import numba\n")  # now compiled
-    assert len({first, numba_cache.cache_dir()}) == 2
+    second = numba_cache.cache_dir()
+    assert second != first
+    (tree / "missions" / "algebra.py").write_text("def f(x):\n    return -x\n")
+    assert numba_cache.cache_dir() not in (first, second)
+
+
+def _modules() -> dict[str, ast.Module]:
+    """Every module of the packages, by dotted name, parsed."""
+    found = {}
+    for package in _PACKAGES:
+        for path in sorted((_REPO / package).rglob("*.py")):
+            parts = path.relative_to(_REPO).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            found[name] = ast.parse(path.read_bytes(), filename=str(path))
+    return found
+
+
+def _imports_numba(tree: ast.Module) -> bool:
+    """True when the module imports numba at its top level (compiles with it); an import
+    inside a function (numba_cache's locator) is not a compiled module."""
+    for node in tree.body:
+        if isinstance(node, ast.Import) and any(
+                a.name.split(".")[0] == "numba" for a in node.names):
+            return True
+        if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "numba":
+            return True
+    return False
+
+
+def test_compiled_modules_are_exactly_the_ones_that_import_numba() -> None:
+    modules = _modules()
+    importing = {name for name, tree in modules.items() if _imports_numba(tree)}
+    assert importing == set(numba_cache.COMPILED_MODULES)
+    assert len(numba_cache.COMPILED_MODULES) == len(set(numba_cache.COMPILED_MODULES))
+
+
+def _compiled_from_elsewhere(tree: ast.Module, modules: dict[str, ast.Module]) -> set[str]:
+    """Repository modules whose functions this module hands to numba.njit / numba.jit
+    (directly or through a module-level alias like ``_jit = numba.njit(cache=True)``)."""
+    def is_numba_jit(func: ast.expr) -> bool:
+        return (isinstance(func, ast.Attribute) and func.attr in ("njit", "jit")
+                and isinstance(func.value, ast.Name) and func.value.id == "numba")
+
+    aliases, repo_modules = set(), {}
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call) \
+                and is_numba_jit(node.value.func):
+            aliases |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+        if isinstance(node, ast.ImportFrom) and node.module:
+            for alias in node.names:
+                full = f"{node.module}.{alias.name}"
+                if full in modules:
+                    repo_modules[alias.asname or alias.name] = full
+    found = set()
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and node.args and (
+                is_numba_jit(node.func)
+                or (isinstance(node.func, ast.Name) and node.func.id in aliases))):
+            continue
+        arg = node.args[0]
+        if isinstance(arg, ast.Attribute) and isinstance(arg.value, ast.Name) \
+                and arg.value.id in repo_modules:
+            found.add(repo_modules[arg.value.id])
+    return found
+
+
+def test_jit_sources_are_exactly_the_modules_compiled_from_elsewhere() -> None:
+    modules = _modules()
+    compiled_elsewhere = set()
+    for name in numba_cache.COMPILED_MODULES:
+        compiled_elsewhere |= _compiled_from_elsewhere(modules[name], modules)
+    assert compiled_elsewhere == set(numba_cache.JIT_SOURCE_MODULES)
+    assert not any(_imports_numba(modules[m]) for m in numba_cache.JIT_SOURCE_MODULES)
+
+
+def test_the_key_hashes_the_declared_files() -> None:
+    paths = numba_cache._compiled_sources()
+    assert [p.relative_to(_REPO).with_suffix("").as_posix().replace("/", ".") for p in paths] \
+        == [*numba_cache.COMPILED_MODULES, *numba_cache.JIT_SOURCE_MODULES]
+    assert all(p.is_file() for p in paths)
 
 
 def test_configure_keeps_a_directory_already_chosen(tree: Path,
