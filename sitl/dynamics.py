@@ -16,16 +16,12 @@ Translational dynamics: m ξ̈ = R [0, 0, T]ᵀ + m [0, 0, -g]ᵀ + F_drag(ξ̇ 
 Rotational dynamics: J ω̇ + ω × J ω = τ_B - k_ω ω.
 Rotors: first-order lag ω̇_i = (ω_cmd,i - ω_i) / τ_m, commands clamped to the limits.
 
-The "+" mixer is the paper's matrix, rows [T, τφ, τθ, τψ] over columns ω_i²::
-
-    [ kF     kF     kF     kF   ]
-    [ 0     -kF l   0      kF l ]
-    [ kF l   0     -kF l   0    ]
-    [-kM     kM    -kM     kM   ]
-
-In the FLU body frame (τ = r × F) this places rotor 1 on the -x arm (rear), 2 on -y
-(right), 3 on +x (front), 4 on +y (left); rotors 1 and 3 turn counter-clockwise seen
-from above (their drag torque is -z), 2 and 4 clockwise.
+The "+" mixer is the paper's matrix, rows [T, τφ, τθ, τψ] over columns ω_i². It is
+declared once, by where the rotors are and which way they spin (``ROTOR_ARM_FLU``,
+``ROTOR_SPIN_CCW``: rotor 1 rear, 2 right, 3 front, 4 left; 1 and 3 counter-clockwise
+seen from above), and everything is derived from it: ``ALLOCATION_UNIT`` (τ = r × F and
+the rotors' drag torques), ``mixer_matrix``, the wrench in ``thrust_torque`` and
+``derivative_into``, and its inverse in ``mix_into``.
 
 These functions are compiled with numba (``cache=True``) so that the SITL and the
 lockstep runner can integrate at 1 kHz far faster than real time.
@@ -55,6 +51,26 @@ GRAVITY_M_S2 = frames.STANDARD_GRAVITY_M_S2
 _jit = numba.njit(cache=True, fastmath=False)
 quat_multiply = _jit(frames.quat_multiply)
 quat_conjugate = _jit(frames.quat_conjugate)
+
+# --- the airframe's rotors, declared once ----------------------------------------------
+
+#: Rotor i sits at arm_length_m * ROTOR_ARM_FLU[i] (x forward, y left, in arm lengths) in
+#: the body frame FLU: the paper's "+" layout, 1 rear, 2 right, 3 front, 4 left.
+ROTOR_ARM_FLU = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
+#: +1 for a rotor turning counter-clockwise seen from above, -1 clockwise. Its drag torque
+#: on the body, -spin km ω² about body z, opposes its spin.
+ROTOR_SPIN_CCW = np.array([1.0, -1.0, 1.0, -1.0])
+#: The allocation in units of its coefficients: rows [T / kF, τφ / (kF l), τθ / (kF l),
+#: τψ / kM] over columns ω_i². Thrust kF ω² along body z at r_i = l (x_i, y_i, 0) gives
+#: τ = r × F = kF l ω² (y_i, -x_i, 0); the drag torque gives the last row.
+ALLOCATION_UNIT = np.vstack([np.ones(4), ROTOR_ARM_FLU[:, 1], -ROTOR_ARM_FLU[:, 0],
+                             -ROTOR_SPIN_CCW])
+#: Its inverse, ω² per unit of each row: the rows are orthogonal, so A⁻¹ = Aᵀ (A Aᵀ)⁻¹.
+ALLOCATION_UNIT_INV = ALLOCATION_UNIT.T / np.sum(ALLOCATION_UNIT**2, axis=1)
+if not np.array_equal(ALLOCATION_UNIT @ ALLOCATION_UNIT_INV, np.eye(4)):
+    raise RuntimeError("rotor layout: the allocation rows must be orthogonal")
+ALLOCATION_UNIT.setflags(write=False)
+ALLOCATION_UNIT_INV.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -127,26 +143,52 @@ def initial_state(
 
 
 @_jit
+def _row_coefficient(row: int, kf: float, km: float, arm_m: float) -> float:
+    """The coefficient of an ``ALLOCATION_UNIT`` row: kF (N s²), kF l (N m s²), kM (N m s²)."""
+    return kf if row == 0 else km if row == 3 else kf * arm_m
+
+
+@_jit
 def mixer_matrix(kf: float, km: float, arm_m: float) -> np.ndarray:
-    """The paper's "+" mixer: [T, τφ, τθ, τψ] = M @ ω²."""
+    """The paper's "+" mixer: [T, τφ, τθ, τψ] = M @ ω² (``ALLOCATION_UNIT`` scaled)."""
     m = np.zeros((4, 4))
-    m[0, :] = kf
-    m[1, 1], m[1, 3] = -kf * arm_m, kf * arm_m
-    m[2, 0], m[2, 2] = kf * arm_m, -kf * arm_m
-    m[3, 0], m[3, 1], m[3, 2], m[3, 3] = -km, km, -km, km
+    for j in range(4):
+        coefficient = _row_coefficient(j, kf, km, arm_m)
+        for i in range(4):
+            m[j, i] = coefficient * ALLOCATION_UNIT[j, i]
     return m
+
+
+@_jit
+def _row_sum(row: int, s: tuple[float, float, float, float]) -> float:
+    """ALLOCATION_UNIT[row] @ s with the zero entries skipped: the per-rotor formulas'
+    own sums, to the bit (s3 - s1, not 0 s0 - s1 + 0 s2 + s3)."""
+    acc = 0.0
+    for i in range(4):
+        a = ALLOCATION_UNIT[row, i]
+        if a != 0.0:
+            acc += a * s[i]
+    return acc
+
+
+@_jit
+def _wrench(s: tuple[float, float, float, float], kf: float, km: float,
+            arm_m: float) -> tuple[float, float, float, float]:
+    """[T (N), τφ, τθ, τψ (N m)] for the rotors' (efficiency-scaled) ω² ``s`` (rad²/s²)."""
+    return (_row_coefficient(0, kf, km, arm_m) * _row_sum(0, s),
+            _row_coefficient(1, kf, km, arm_m) * _row_sum(1, s),
+            _row_coefficient(2, kf, km, arm_m) * _row_sum(2, s),
+            _row_coefficient(3, kf, km, arm_m) * _row_sum(3, s))
 
 
 @_jit
 def thrust_torque(rotor_rad_s: np.ndarray, efficiency: np.ndarray, p: np.ndarray) -> np.ndarray:
     """[T (N), τφ, τθ, τψ (N m)] produced by the rotors (efficiency scales each rotor)."""
-    kf, km, arm = p[P_KF], p[P_KM], p[P_ARM]
     s = efficiency * rotor_rad_s * rotor_rad_s
+    thrust, tau_x, tau_y, tau_z = _wrench((s[0], s[1], s[2], s[3]), p[P_KF], p[P_KM],
+                                          p[P_ARM])
     out = np.empty(4)
-    out[0] = kf * (s[0] + s[1] + s[2] + s[3])
-    out[1] = kf * arm * (s[3] - s[1])
-    out[2] = kf * arm * (s[0] - s[2])
-    out[3] = km * (-s[0] + s[1] - s[2] + s[3])
+    out[0], out[1], out[2], out[3] = thrust, tau_x, tau_y, tau_z
     return out
 
 
@@ -181,17 +223,21 @@ def mix_into(thrust_n: float, torque_x_nm: float, torque_y_nm: float, torque_z_n
     """``mix`` written into out (4,), with a (4,) scratch: no array per physics step."""
     kf, km, arm = p[P_KF], p[P_KM], p[P_ARM]
     s_lo, s_hi = p[P_ROT_MIN] ** 2, p[P_ROT_MAX] ** 2
-    s_thrust = min(max(thrust_n / (4.0 * kf), s_lo), s_hi)
+    # The wrench in units of the allocation's rows; ω² = ALLOCATION_UNIT_INV @ those.
+    t = thrust_n / _row_coefficient(0, kf, km, arm)
+    b = torque_x_nm / _row_coefficient(1, kf, km, arm)
+    c = torque_y_nm / _row_coefficient(2, kf, km, arm)
+    d = torque_z_nm / _row_coefficient(3, kf, km, arm)
     base, delta = out, scratch  # out holds the squared speeds until the last line
-    base[:] = s_thrust
-    b = torque_x_nm / (kf * arm)
-    c = torque_y_nm / (kf * arm)
-    d = torque_z_nm / km
-    delta[0], delta[1], delta[2], delta[3] = 0.5 * c, -0.5 * b, -0.5 * c, 0.5 * b
+    for i in range(4):  # thrust first: the same ω² on every rotor, within the limits
+        base[i] = min(max(ALLOCATION_UNIT_INV[i, 0] * t, s_lo), s_hi)
+    for i in range(4):  # then roll and pitch together (each rotor serves one of them)
+        delta[i] = ALLOCATION_UNIT_INV[i, 1] * b + ALLOCATION_UNIT_INV[i, 2] * c
     k = _scale_into_box(base, delta, s_lo, s_hi)
     for i in range(4):
         base[i] += k * delta[i]
-    delta[0], delta[1], delta[2], delta[3] = -0.25 * d, 0.25 * d, -0.25 * d, 0.25 * d
+    for i in range(4):  # yaw gets what margin is left
+        delta[i] = ALLOCATION_UNIT_INV[i, 3] * d
     k = _scale_into_box(base, delta, s_lo, s_hi)
     for i in range(4):
         base[i] += k * delta[i]
@@ -208,17 +254,12 @@ def derivative_into(
 
     Scalar code on purpose: this runs four times per physics step.
     """
-    kf, km, arm, mass = p[P_KF], p[P_KM], p[P_ARM], p[P_MASS]
+    mass = p[P_MASS]
     w, qx, qy, qz = x[I_QUAT], x[I_QUAT + 1], x[I_QUAT + 2], x[I_QUAT + 3]
     wx, wy, wz = x[I_RATE], x[I_RATE + 1], x[I_RATE + 2]
-    s0 = efficiency[0] * x[I_ROTOR] ** 2
-    s1 = efficiency[1] * x[I_ROTOR + 1] ** 2
-    s2 = efficiency[2] * x[I_ROTOR + 2] ** 2
-    s3 = efficiency[3] * x[I_ROTOR + 3] ** 2
-    thrust = kf * (s0 + s1 + s2 + s3)
-    tau_x = kf * arm * (s3 - s1)
-    tau_y = kf * arm * (s0 - s2)
-    tau_z = km * (-s0 + s1 - s2 + s3)
+    s = (efficiency[0] * x[I_ROTOR] ** 2, efficiency[1] * x[I_ROTOR + 1] ** 2,
+         efficiency[2] * x[I_ROTOR + 2] ** 2, efficiency[3] * x[I_ROTOR + 3] ** 2)
+    thrust, tau_x, tau_y, tau_z = _wrench(s, p[P_KF], p[P_KM], p[P_ARM])
     # third column of R(q): the body z axis in the world frame
     zx = 2.0 * (qx * qz + w * qy)
     zy = 2.0 * (qy * qz - w * qx)

@@ -10,15 +10,21 @@ import pytest
 
 from missions.frames import quat_from_euler, quat_to_euler
 from sitl.dynamics import (
+    ALLOCATION_UNIT,
+    ALLOCATION_UNIT_INV,
     I_POS,
     I_QUAT,
     I_RATE,
     I_ROTOR,
     I_VEL,
+    ROTOR_ARM_FLU,
+    ROTOR_SPIN_CCW,
     VehicleParams,
+    _scale_into_box,
     apply_ground_contact,
     initial_state,
     mix,
+    mixer_matrix,
     rk4_step,
     state_derivative,
     thrust_torque,
@@ -204,3 +210,74 @@ class TestGroundContact:
             contact = apply_ground_contact(x, 0.0)
         assert not contact
         assert x[I_POS + 2] > 0.1
+
+
+# --- the allocation matrix against the per-rotor formulas it replaced ----------------------
+
+
+def _old_thrust_torque(s: np.ndarray, kf: float, km: float, arm: float) -> np.ndarray:
+    """The per-rotor formulas dynamics.py wrote out by hand before ALLOCATION_UNIT, for
+    the rotors' efficiency-scaled ω² ``s``."""
+    return np.array([kf * (s[0] + s[1] + s[2] + s[3]), kf * arm * (s[3] - s[1]),
+                     kf * arm * (s[0] - s[2]), km * (-s[0] + s[1] - s[2] + s[3])])
+
+
+def _old_mix(thrust: float, torque: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The hand-written inverse mixer before ALLOCATION_UNIT_INV, in plain Python."""
+    kf, km, arm = p[5], p[6], p[1]
+    s_lo, s_hi = p[8] ** 2, p[9] ** 2
+    base = np.full(4, min(max(thrust / (4.0 * kf), s_lo), s_hi))
+    b, c, d = torque[0] / (kf * arm), torque[1] / (kf * arm), torque[2] / km
+    for delta in (np.array([0.5 * c, -0.5 * b, -0.5 * c, 0.5 * b]),
+                  np.array([-0.25 * d, 0.25 * d, -0.25 * d, 0.25 * d])):
+        base = base + _scale_into_box(base, delta, s_lo, s_hi) * delta
+    return np.sqrt(np.maximum(base, 0.0))
+
+
+def test_allocation_rows_are_r_cross_f_and_the_drag_torques() -> None:
+    """Derived independently: rotor at l (x, y, 0) pushing kF ω² along body z gives
+    τ = r × F; a counter-clockwise rotor's drag torque on the body is -kM ω² about z."""
+    for i in range(4):
+        r = np.array([*ROTOR_ARM_FLU[i], 0.0])
+        torque = np.cross(r, [0.0, 0.0, 1.0])
+        assert ALLOCATION_UNIT[0, i] == 1.0
+        assert ALLOCATION_UNIT[1:3, i].tolist() == torque[:2].tolist() and torque[2] == 0.0
+        assert ALLOCATION_UNIT[3, i] == -ROTOR_SPIN_CCW[i]
+    np.testing.assert_array_equal(ALLOCATION_UNIT @ ALLOCATION_UNIT_INV, np.eye(4))
+    # a "+" frame: the rotors on the four half-axes, neighbours spinning opposite ways
+    assert sorted(map(tuple, np.abs(ROTOR_ARM_FLU).tolist())) == [(0, 1), (0, 1), (1, 0), (1, 0)]
+    assert all(ROTOR_SPIN_CCW[i] == -ROTOR_SPIN_CCW[(i + 1) % 4] for i in range(4))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_allocation_reproduces_the_per_rotor_formulas(seed: int) -> None:
+    """The matrix, the wrench (thrust_torque, derivative_into) and the inverse (mix) give
+    the hand-written formulas' values, bit for bit, on random rotors and airframes."""
+    rng = np.random.default_rng(seed)
+    params = dataclasses.replace(
+        PARAMS, kf_n_s2=PARAMS.kf_n_s2 * rng.uniform(0.5, 2.0),
+        km_n_m_s2=PARAMS.km_n_m_s2 * rng.uniform(0.5, 2.0),
+        arm_length_m=rng.uniform(0.05, 0.5))
+    p = params.as_array()
+    kf, km, arm = params.kf_n_s2, params.km_n_m_s2, params.arm_length_m
+    old_matrix = np.array([[kf, kf, kf, kf], [0, -kf * arm, 0, kf * arm],
+                           [kf * arm, 0, -kf * arm, 0], [-km, km, -km, km]])
+    np.testing.assert_array_equal(mixer_matrix(kf, km, arm), old_matrix)
+    for _ in range(50):
+        w = rng.uniform(0.0, params.rotor_max_rad_s, 4)
+        eff = rng.uniform(0.5, 1.0, 4)
+        old = _old_thrust_torque(eff * w * w, kf, km, arm)
+        np.testing.assert_array_equal(thrust_torque(w, eff, p), old)
+        # the rigid body's rates see the same wrench (at zero rate, no drag: τ / J;
+        # derivative_into squares first, eff (w²), as it always did)
+        old = _old_thrust_torque(eff * w**2, kf, km, arm)
+        x = initial_state()
+        x[I_ROTOR:I_ROTOR + 4] = w
+        no_drag = without_drag(params).as_array()
+        dx = state_derivative(x, w, NO_WIND, eff, no_drag)
+        np.testing.assert_array_equal(dx[I_RATE:I_RATE + 3],
+                                      old[1:] / np.array(params.inertia_kg_m2))
+        assert dx[I_VEL + 2] == (old[0] - 0.0) / params.mass_kg - params.gravity_m_s2
+        thrust = rng.uniform(0.0, 1.2 * params.max_thrust_n)
+        torque = rng.normal(0.0, 0.3, 3) * np.array([1.0, 1.0, 0.2])
+        np.testing.assert_array_equal(mix(thrust, torque, p), _old_mix(thrust, torque, p))
