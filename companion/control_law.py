@@ -206,6 +206,11 @@ class FiniteTimeGains:
         return m2, floor
 
     @cached_property
+    def _law_scalars(self) -> tuple[float, float, float, float, float]:
+        """(alpha1, alpha2, gamma1, gamma2, gain_limit), as ``_law_axis`` takes them."""
+        return self.alpha1, self.alpha2, self.gamma1, self.gamma2, self.gain_limit
+
+    @cached_property
     def _law_constants_floats(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """``_law_constants`` as Python floats, for the one-vehicle path."""
         m2, floor = self._law_constants
@@ -237,6 +242,24 @@ def _axis_name(index: tuple[int, ...]) -> str:
     return _AXES[index[-1]] if index and index[-1] < 3 else str(index)
 
 
+def _law_axis(r: float, r_dot: float, r_ddot: float, xi: float, xi_dot: float, m2: float,
+              floor: float, a1: float, a2: float, g1: float, g2: float,
+              k_max: float) -> tuple[float, float, float, float, bool]:
+    """The law of the module docstring on one axis, on Python floats: the one place it is
+    written. Returns (u, e, e_dot, gain, gain_at_max); m2 = M^2, floor = eps M^2.
+
+    NaN propagates (as numpy's maximum/minimum would) for the caller to name the input.
+    """
+    e, e_dot = r - xi, r_dot - xi_dot
+    raw = m2 - xi_dot * xi_dot
+    k = (m2 - r_dot * r_dot) / (raw if raw >= floor or raw != raw else floor)
+    k = k if k <= k_max or k != k else k_max
+    # copysign(|a|^g, a) is sig^g(a), zero at a = 0
+    u = r_ddot + a1 * math.copysign(abs(e) ** g1, e) + \
+        a2 * k * math.copysign(abs(e_dot) ** g2, e_dot)
+    return u, e, e_dot, k, raw <= floor or k >= k_max
+
+
 def virtual_control_terms(
     r: ArrayLike,
     r_dot: ArrayLike,
@@ -248,8 +271,10 @@ def virtual_control_terms(
     """The law of the module docstring, with its intermediate terms.
 
     Arrays broadcast against the speed limit (shape (3,)): pass (3,) for one vehicle or
-    (n, 3) for n states at once. Raises ValueError for non-finite inputs and for a
-    reference speed |r_dot_i| >= M_i.
+    (n, 3) for n states at once. Every element goes through ``_law_axis``: as Python for
+    one vehicle, compiled by numba from the same source for a batch (tests hold the two
+    equal to 1e-12). Raises ValueError for non-finite inputs and for a reference speed
+    |r_dot_i| >= M_i.
     """
     r_a, r_dot_a, r_ddot_a = np.asarray(r, float), np.asarray(r_dot, float), \
         np.asarray(r_ddot, float)
@@ -259,69 +284,96 @@ def virtual_control_terms(
         if terms is not None:
             return terms
     m2, floor = gains._law_constants
-    r_dot_sq = r_dot_a * r_dot_a
-    too_fast = r_dot_sq >= m2
+    too_fast = r_dot_a * r_dot_a >= m2
     if too_fast.any():
         where = tuple(int(i) for i in np.argwhere(too_fast)[0])
+        speed = abs(float(np.broadcast_to(r_dot_a, too_fast.shape)[where]))
         raise ValueError(
-            f"reference speed |r_dot| = {abs(float(r_dot_a[where]))} m/s reaches the limit "
+            f"reference speed |r_dot| = {speed} m/s reaches the limit "
             f"M on axis {_axis_name(where)}: the law needs |r_dot| < M"
         )
-    e = r_a - xi_a
-    e_dot = r_dot_a - xi_dot_a
-    raw = m2 - xi_dot_a * xi_dot_a
-    gain = np.minimum((m2 - r_dot_sq) / np.maximum(raw, floor), gains.gain_limit)
-    # copysign(|a|^k, a) is sig^k(a) (zero at a = 0), inlined: this runs in the loop.
-    u = (
-        r_ddot_a
-        + gains.alpha1 * np.copysign(np.abs(e) ** gains.gamma1, e)
-        + gains.alpha2 * gain * np.copysign(np.abs(e_dot) ** gains.gamma2, e_dot)
-    )
+    # Broadcasting against M (3,) makes the last axis the axis x, y, z: element i of the
+    # flat arrays is on axis i % 3, where the kernel finds its M^2 and floor.
+    shape = np.broadcast_shapes(r_a.shape, r_dot_a.shape, r_ddot_a.shape, xi_a.shape,
+                                xi_dot_a.shape, m2.shape)
+    flat = [np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape)).ravel()
+            for a in (r_a, r_dot_a, r_ddot_a, xi_a, xi_dot_a)]
+    u, e, e_dot, gain = (np.empty(flat[0].size) for _ in range(4))
+    at_max = np.empty(flat[0].size, dtype=np.bool_)
+    _compiled_batch()(*flat, m2, floor, *gains._law_scalars, u, e, e_dot, gain, at_max)
+    u, e, e_dot, gain, at_max = (a.reshape(shape) for a in (u, e, e_dot, gain, at_max))
     if not np.isfinite(u).all():
         # Every non-finite input reaches u; name the first one (slow path only).
         inputs = {"r": r, "r_dot": r_dot, "r_ddot": r_ddot, "xi": xi, "xi_dot": xi_dot}
         for name, value in inputs.items():
             _finite(name, value)
         raise ValueError(f"u is not finite ({u}) for finite inputs: overflow")
-    return VirtualControlTerms(
-        u_m_s2=u, e_m=e, e_dot_m_s=e_dot, gain=gain,
-        gain_at_max=(raw <= floor) | (gain >= gains.gain_limit),
-    )
+    return VirtualControlTerms(u_m_s2=u, e_m=e, e_dot_m_s=e_dot, gain=gain,
+                               gain_at_max=at_max)
+
+
+# The batch twin: ``_law_axis`` itself compiled with numba, in a loop over the elements
+# (n states step together in the analysis and the tests; per element in Python that is
+# 30 times slower). Built on the first batch, so that one vehicle never imports numba.
+_LAW_AXIS_COMPILED = None
+
+
+def _law_batch(r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray, xi: np.ndarray,
+               xi_dot: np.ndarray, m2: np.ndarray, floor: np.ndarray, a1: float, a2: float,
+               g1: float, g2: float, k_max: float, u: np.ndarray, e: np.ndarray,
+               e_dot: np.ndarray, gain: np.ndarray, at_max: np.ndarray) -> None:
+    """``_law_axis`` on every element of flat arrays, into u, e, e_dot, gain, at_max;
+    element i is on axis i % 3 (m2 and floor have shape (3,))."""
+    for i in range(r.size):
+        u[i], e[i], e_dot[i], gain[i], at_max[i] = _LAW_AXIS_COMPILED(
+            r[i], r_dot[i], r_ddot[i], xi[i], xi_dot[i], m2[i % 3], floor[i % 3], a1, a2,
+            g1, g2, k_max)
+
+
+_law_batch_compiled = None
+
+
+def _compiled_batch():  # -> numba dispatcher of _law_batch
+    """``_law_batch`` compiled (once per process; loaded from the stack's numba cache)."""
+    global _LAW_AXIS_COMPILED, _law_batch_compiled
+    if _law_batch_compiled is None:
+        from missions.numba_cache import configure
+
+        configure()  # the stack's cache directory, before numba loads
+        import numba
+
+        _LAW_AXIS_COMPILED = numba.njit(cache=True)(_law_axis)
+        _law_batch_compiled = numba.njit(cache=True)(_law_batch)
+    return _law_batch_compiled
 
 
 def _terms_one_vehicle(
     r: np.ndarray, r_dot: np.ndarray, r_ddot: np.ndarray, xi: np.ndarray,
     xi_dot: np.ndarray, gains: FiniteTimeGains,
 ) -> VirtualControlTerms | None:
-    """``virtual_control_terms`` for (3,) inputs on Python floats, the same arithmetic
-    per axis (a dozen numpy calls on 3-vectors cost more than the law itself).
+    """``virtual_control_terms`` for (3,) inputs without the broadcasting (it costs more
+    than the law on 3 axes): the same ``_law_axis`` per axis.
 
     None when the general path must decide: a reference too fast or a non-finite u
     (it raises with the full message).
     """
     m2s, floors = gains._law_constants_floats
-    a1, a2, g1, g2 = gains.alpha1, gains.alpha2, gains.gamma1, gains.gamma2
-    k_max = gains.gain_limit
+    constants = gains._law_scalars
     u, e, e_dot, gain, at_max = [], [], [], [], []
     for r_i, rd_i, rdd_i, xi_i, xid_i, m2, floor in zip(
             r.tolist(), r_dot.tolist(), r_ddot.tolist(), xi.tolist(), xi_dot.tolist(), m2s,
             floors, strict=True):
-        rd_sq = rd_i * rd_i
-        if not rd_sq < m2:  # too fast (or NaN): the general path raises
+        if not rd_i * rd_i < m2:  # too fast (or NaN): the general path raises
             return None
-        e_i, ed_i = r_i - xi_i, rd_i - xid_i
-        raw = m2 - xid_i * xid_i
-        k = (m2 - rd_sq) / (raw if raw >= floor or raw != raw else floor)  # np.maximum
-        k = k if k <= k_max or k != k else k_max  # np.minimum
-        u_i = rdd_i + a1 * math.copysign(abs(e_i) ** g1, e_i) + \
-            a2 * k * math.copysign(abs(ed_i) ** g2, ed_i)
+        u_i, e_i, ed_i, k, k_at_max = _law_axis(r_i, rd_i, rdd_i, xi_i, xid_i, m2, floor,
+                                                *constants)
         if not math.isfinite(u_i):
             return None
         u.append(u_i)
         e.append(e_i)
         e_dot.append(ed_i)
         gain.append(k)
-        at_max.append(raw <= floor or k >= k_max)
+        at_max.append(k_at_max)
     return VirtualControlTerms(u_m_s2=np.array(u), e_m=np.array(e), e_dot_m_s=np.array(e_dot),
                                gain=np.array(gain), gain_at_max=np.array(at_max))
 

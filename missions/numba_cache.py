@@ -25,9 +25,10 @@ import sys
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parents[1]
-#: The modules that compile with numba (they import it at their top level), in a fixed
-#: order. A new compiled module goes here (the test fails until it does).
+#: The modules that compile with numba (they import it), in a fixed order. A new
+#: compiled module goes here (the test fails until it does).
 COMPILED_MODULES = (
+    "companion.control_law",
     "companion.vision.band_scan",
     "companion.vision.components",
     "companion.vision.line_kernels",

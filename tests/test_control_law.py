@@ -414,22 +414,50 @@ def test_saturation_validation(bad: dict) -> None:
         saturate_acceleration(np.zeros(3), **{**_SAT, **bad})
 
 
-def test_one_vehicle_path_is_the_batch_arithmetic() -> None:
-    """(3,) inputs take a scalar path: it must give the (n, 3) path's values, including
-    the denominator floor (|xi_dot| near and past M) and exact zeros. Exactly, but for
-    u's powers: numpy's array power is SIMD code on CPUs that have it (SVML on AVX-512),
-    Python's is libm's, and the two may differ in the last bit (and u sums them)."""
-    rng = np.random.default_rng(5)
-    n = 2000
+def _random_gains(rng: np.random.Generator) -> FiniteTimeGains:
+    gamma1 = rng.uniform(0.5, 0.95)
+    return FiniteTimeGains(
+        alpha1=rng.uniform(0.5, 5.0), alpha2=rng.uniform(0.5, 5.0), gamma1=gamma1,
+        gamma2=homogeneous_gamma2(gamma1) if rng.random() < 0.5 else rng.uniform(0.5, 0.95),
+        speed_limit_m_s=tuple(rng.uniform(0.2, 2.0, 3)),
+        denominator_floor=10.0 ** rng.uniform(-4.0, -1.0),
+        gain_limit=math.inf if rng.random() < 0.3 else rng.uniform(1.0, 10.0))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_one_vehicle_and_batch_are_the_same_law(seed: int) -> None:
+    """(3,) inputs run the per-axis law as Python, (n, 3) batches its numba-compiled twin
+    (the same source): on random gains (the cap finite or not), states at, near and past
+    M (the floor) and exact zeros they agree to 1e-12, after the speed governor too, and
+    both equal the module docstring's formula written out with numpy here."""
+    rng = np.random.default_rng(seed)
+    gains = _random_gains(rng)
+    m = np.asarray(gains.speed_limit_m_s)
+    n = 300
     r = rng.normal(0.0, 1.0, (n, 3))
-    r_dot = rng.uniform(-0.45, 0.45, (n, 3))
+    r_dot = rng.uniform(-0.95, 0.95, (n, 3)) * m
     r_ddot = rng.normal(0.0, 0.5, (n, 3))
     xi = r + rng.normal(0.0, 0.05, (n, 3)) * rng.integers(0, 2, (n, 3))  # some e = 0
-    xi_dot = rng.uniform(-0.6, 0.6, (n, 3))
-    batch = virtual_control_terms(r, r_dot, r_ddot, xi, xi_dot)
+    xi_dot = rng.uniform(-1.5, 1.5, (n, 3)) * m
+    xi_dot[::7] = m * np.sqrt(1.0 - gains.denominator_floor)  # the floor's edge
+    batch = virtual_control_terms(r, r_dot, r_ddot, xi, xi_dot, gains)
+    e, e_dot = r - xi, r_dot - xi_dot
+    floor = gains.denominator_floor * m * m
+    gain = np.minimum((m * m - r_dot**2) / np.maximum(m * m - xi_dot**2, floor),
+                      gains.gain_limit)
+    formula = r_ddot + gains.alpha1 * sig(e, gains.gamma1) + \
+        gains.alpha2 * gain * sig(e_dot, gains.gamma2)
+    np.testing.assert_allclose(batch.u_m_s2, formula, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(batch.gain, gain, rtol=1e-12)
+    limit, rate = tuple(0.9 * m), rng.uniform(0.5, 5.0)
     for i in range(n):
-        one = virtual_control_terms(r[i], r_dot[i], r_ddot[i], xi[i], xi_dot[i])
-        np.testing.assert_allclose(one.u_m_s2, batch.u_m_s2[i], rtol=1e-13, atol=1e-12)
+        one = virtual_control_terms(r[i], r_dot[i], r_ddot[i], xi[i], xi_dot[i], gains)
+        np.testing.assert_allclose(one.u_m_s2, batch.u_m_s2[i], rtol=1e-12, atol=1e-12)
         for name in ("e_m", "e_dot_m_s", "gain", "gain_at_max"):
             np.testing.assert_array_equal(getattr(one, name), getattr(batch, name)[i])
-    assert batch.gain_at_max.any() and (batch.e_m == 0.0).any()
+        np.testing.assert_allclose(
+            govern_speed(one.u_m_s2, xi_dot[i], limit_m_s=limit, rate_1_s=rate),
+            govern_speed(batch.u_m_s2[i], xi_dot[i], limit_m_s=limit, rate_1_s=rate),
+            rtol=1e-12, atol=1e-12)
+    assert batch.gain_at_max.any() and not batch.gain_at_max.all()
+    assert (batch.e_m == 0.0).any()

@@ -55,9 +55,9 @@ def _modules() -> dict[str, ast.Module]:
 
 
 def _imports_numba(tree: ast.Module) -> bool:
-    """True when the module imports numba at its top level (compiles with it); an import
-    inside a function (numba_cache's locator) is not a compiled module."""
-    for node in tree.body:
+    """True when the module imports numba, at its top level or inside a function (as
+    control_law does, to build its batch kernel on first use)."""
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import) and any(
                 a.name.split(".")[0] == "numba" for a in node.names):
             return True
@@ -68,7 +68,9 @@ def _imports_numba(tree: ast.Module) -> bool:
 
 def test_compiled_modules_are_exactly_the_ones_that_import_numba() -> None:
     modules = _modules()
-    importing = {name for name, tree in modules.items() if _imports_numba(tree)}
+    # (numba_cache imports numba.core to build its locator; it compiles nothing)
+    importing = {name for name, tree in modules.items()
+                 if _imports_numba(tree) and name != "missions.numba_cache"}
     assert importing == set(numba_cache.COMPILED_MODULES)
     assert len(numba_cache.COMPILED_MODULES) == len(set(numba_cache.COMPILED_MODULES))
 
