@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 import os
 import subprocess
 import sys
@@ -43,6 +44,7 @@ def test_key_changes_with_a_declared_source_only(tree: Path) -> None:
     assert numba_cache.cache_dir() not in (first, second)
 
 
+@functools.cache
 def _modules() -> dict[str, ast.Module]:
     """Every module of the packages, by dotted name, parsed."""
     found = {}
