@@ -284,7 +284,8 @@ class MissionFlight:
         # A landing: the reference ends under the expected ground (not a hover point the
         # interruption protocol holds, whose reference is "done" too).
         landing = self.plan.lands and ref_phase in ("descend", "done") and \
-            float(self.trajectory.end_pos_m[2]) < self.plan.ground_z_m
+            float(self.trajectory.end_pos_m[2]) < self.plan.ground_z_m and \
+            self._on_final_leg(ref)
         if landing and self._touched_down(state, ref):
             self._touchdown = [state.time_s, self._last_thrust]
             self._set_phase(state.time_s, "touchdown")
@@ -294,6 +295,16 @@ class MissionFlight:
             self._descend_further(state)
         self._set_phase(state.time_s, ref_phase)
         return self._fly(state, ref, command_delay_s)
+
+    def _on_final_leg(self, ref: RefSample) -> bool:
+        """The reference is on the leg that ends the flight (a plan may descend earlier:
+        from an autopilot's own take-off height to a lower first waypoint)."""
+        assert self.trajectory is not None
+        segments = self.trajectory.segments
+        if not segments or ref.phase == "done":
+            return True
+        end = segments[ref.segment_index].end_pos_m
+        return bool(np.allclose(end, self.trajectory.end_pos_m, atol=1e-3))
 
     def _fly(self, state: VehicleState, ref: RefSample | None,
              command_delay_s: float) -> ControlOutput:

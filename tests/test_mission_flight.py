@@ -39,13 +39,13 @@ def _level(out: ControlOutput) -> bool:
 
 
 def _fly_onto(flight: MissionFlight, ground_z_m: float, *, until_s: float,
-              on_ground_after_s: float = math.inf,
+              from_s: float = 0.0, on_ground_after_s: float = math.inf,
               vel_xy_m_s: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, str, float]]:
     """A vehicle that follows the reference exactly until the ground at ground_z_m holds
     it; returns (time, phase, thrust) per step."""
     assert flight.trajectory is not None
     seen = []
-    t = 0.0
+    t = from_s
     while t < until_s:
         ref = flight.trajectory.sample(t)
         z, vz = float(ref.pos_m[2]), float(ref.vel_m_s[2])
@@ -76,6 +76,28 @@ def test_no_touchdown_while_the_vehicle_follows_the_descent() -> None:
     seen = _fly_onto(flight, -10.0, until_s=3.0)
     assert all(phase == "descend" for _, phase, _ in seen[1:])
     assert min(thrust for _, _, thrust in seen[1:]) > 0.2
+
+
+def test_an_early_descent_in_the_plan_is_no_landing() -> None:
+    # Airborne at 0.4 m (ArduCopter's own take-off) above a first waypoint at 0.2 m, then
+    # out and down to land: the first leg descends, and the vehicle lagging 0.1 m behind
+    # it, not sinking, is no touchdown (it was: Scenario 1 on ArduCopter "touched down"
+    # 0.2 s into the mission, at 0.4 m).
+    plan = FlightPlan(legs=(Leg((0.0, 0.0, 0.2), 0.2), Leg((0.0, 1.0, 0.2), 0.2),
+                            Leg((0.0, 1.0, -LAND_BELOW_GROUND_M), 0.2)),
+                      ground_z_m=0.0, lands=True)
+    flight = MissionFlight(plan, ControllerConfig())
+    flight.start(VehicleState(0.0, np.array([0.0, 0.0, 0.4]), np.zeros(3)))
+    assert flight.phase == "descend"
+    t = 0.0
+    while t < 1.5:  # held 0.1 m above the sinking reference, not sinking itself
+        ref = flight.trajectory.sample(t)
+        flight.step(VehicleState(t, np.array([0.0, 0.0, float(ref.pos_m[2]) + 0.1]),
+                                 np.zeros(3)))
+        assert flight.phase not in ("touchdown", "landed"), t
+        t = round(t + DT_S, 9)
+    seen = _fly_onto(flight, 0.0, from_s=t, until_s=30.0)
+    assert "touchdown" in {phase for _, phase, _ in seen}  # the final descent still lands
 
 
 def test_own_touchdown_detection_then_a_level_ramp_to_zero_thrust() -> None:
