@@ -80,8 +80,8 @@ def test_no_touchdown_while_the_vehicle_follows_the_descent() -> None:
 
 def test_an_early_descent_in_the_plan_is_no_landing() -> None:
     # Airborne at 0.4 m (ArduCopter's own take-off) above a first waypoint at 0.2 m, then
-    # out and down to land: the first leg descends, and the vehicle lagging 0.1 m behind
-    # it, not sinking, is no touchdown (it was: Scenario 1 on ArduCopter "touched down"
+    # out and down to land: the first leg descends, and the vehicle held up above it, not
+    # sinking, is no touchdown (it was: Scenario 1 on ArduCopter "touched down"
     # 0.2 s into the mission, at 0.4 m).
     plan = FlightPlan(legs=(Leg((0.0, 0.0, 0.2), 0.2), Leg((0.0, 1.0, 0.2), 0.2),
                             Leg((0.0, 1.0, -LAND_BELOW_GROUND_M), 0.2)),
@@ -90,10 +90,8 @@ def test_an_early_descent_in_the_plan_is_no_landing() -> None:
     flight.start(VehicleState(0.0, np.array([0.0, 0.0, 0.4]), np.zeros(3)))
     assert flight.phase == "descend"
     t = 0.0
-    while t < 1.5:  # held 0.1 m above the sinking reference, not sinking itself
-        ref = flight.trajectory.sample(t)
-        flight.step(VehicleState(t, np.array([0.0, 0.0, float(ref.pos_m[2]) + 0.1]),
-                                 np.zeros(3)))
+    while t < 2.0:  # slow to follow: still at 0.4 m while the reference sinks below
+        flight.step(VehicleState(t, np.array([0.0, 0.0, 0.4]), np.zeros(3)))
         assert flight.phase not in ("touchdown", "landed"), t
         t = round(t + DT_S, 9)
     seen = _fly_onto(flight, 0.0, from_s=t, until_s=30.0)
