@@ -24,6 +24,19 @@ HOME_ALT_M = 488.0
 HOME = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
 
 
+def planned_home(scenario: str) -> tuple[float, float, float]:
+    """Where the autopilot starts for a bundled scenario: its plan's home, the take-off
+    pad beside the line (0.3 m high in the world, where our SITL spawns), so that the
+    plan's legs (relative to that home) fly where they fly in our SITL and the paper. The
+    autopilot's own ground is flat: the pad's height is the world's (``--home-height``)
+    and the companion's (``--line-height``, ``--line-datum home``)."""
+    from missions.plan_file import load_plan
+    from missions.scenarios import scenario_path
+
+    lat, lon, _ = load_plan(scenario_path(scenario)).planned_home
+    return lat, lon, HOME_ALT_M
+
+
 def px4_dir() -> Path | None:
     value = os.environ.get("PX4_SITL_DIR")
     if not value:

@@ -23,13 +23,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.vehicle_state import VehicleState
 from missions.frames import DEFAULT_ORIGIN
-from missions.plan_file import load_plan
-from missions.scenarios import scenario_path
 from tests.mavlink_peer import Received, _text
 from tests.real_autopilot.autopilots import (
-    HOME_ALT_M,
     ArduCopterSitl,
     Px4Sih,
+    planned_home,
 )
 from tests.real_autopilot.flight import (
     REPO,
@@ -58,16 +56,7 @@ INSPECT_PHASE = "inspect_object"
 OWN_HOLD_S = 8.0  # vehicle time the autopilot's own controller holds the hover point
 
 
-def _scenario2_home() -> tuple[float, float, float]:
-    """Where the autopilot starts: the plan's home, the take-off pad (0.3 m high in the
-    world, where our SITL spawns), so that the climb is over the line and the inspection
-    0.9 m above it, as in our SITL and the paper. The autopilot's own ground is flat: the
-    pad is the world's (``--home-height``) and the companion's (``--line-height``)."""
-    lat, lon, _ = load_plan(scenario_path("scenario2")).planned_home
-    return lat, lon, HOME_ALT_M
-
-
-SCENARIO2_HOME = _scenario2_home()
+SCENARIO2_HOME = planned_home("scenario2")
 PAD_HEIGHT_M = 0.3  # the take-off pad of the bundled worlds (docs/scenarios.md)
 LINE_ABOVE_HOME_M = 0.6 - PAD_HEIGHT_M  # the conductor at 0.6 m: 0.3 m above the pad
 

@@ -18,12 +18,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from tests.real_autopilot.autopilots import (
-    HOME_ALT_M,
-    HOME_LAT_DEG,
-    HOME_LON_DEG,
     ArduCopterSitl,
     MavProxyRouter,
     Px4Sih,
+    planned_home,
 )
 from tests.real_autopilot.flight import (
     AutopilotPeer,
@@ -39,6 +37,7 @@ M = mavlink2
 ARDUPILOT_SPEEDUP = 5.0
 ROUTER_COMPANION_PORT = 14551  # MAVProxy --out for the companion
 ARDUPILOT_KINDS = ("thrust-own-port", "acceleration-router")
+SCENARIO1_HOME = planned_home("scenario1")  # the pad beside the line
 
 
 @dataclass
@@ -63,7 +62,7 @@ def px4_scenario1(netns: NetNamespace, workdir: Path, *, own_leg: bool = True,
                   companion_timeout_s: float = 150.0) -> Outcome:
     """Scenario 1 by the companion on PX4 SIH, then (if PX4 landed upright and disarmed)
     the same leg by PX4's own position controller on the same estimate."""
-    px4 = Px4Sih(netns, workdir / "px4")
+    px4 = Px4Sih(netns, workdir / "px4", home=SCENARIO1_HOME)
     try:
         peer = netns.run_inside(lambda: AutopilotPeer.udp_listen(px4.ports.gcs_remote))
         with peer:
@@ -102,7 +101,8 @@ def ardupilot_scenario1(netns: NetNamespace, workdir: Path, kind: str, *,
     if kind not in ARDUPILOT_KINDS:
         raise ValueError(kind)
     thrust = kind.startswith("thrust")
-    sitl = ArduCopterSitl(netns, workdir / "ardupilot", speedup=ARDUPILOT_SPEEDUP)
+    sitl = ArduCopterSitl(netns, workdir / "ardupilot", speedup=ARDUPILOT_SPEEDUP,
+                          home=SCENARIO1_HOME)
     router = None
     try:
         if thrust:
@@ -121,8 +121,8 @@ def ardupilot_scenario1(netns: NetNamespace, workdir: Path, kind: str, *,
             peer.set_param("GUID_OPTIONS", 8.0 if thrust else 0.0)
             for msg_id in (M.MAVLINK_MSG_ID_SIM_STATE, M.MAVLINK_MSG_ID_ATTITUDE):
                 assert peer.interval(msg_id, 50.0) == M.MAV_RESULT_ACCEPTED
-            home = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
-            assert peer.upload(scenario1_items(ardupilot_home=home)) == M.MAV_MISSION_ACCEPTED
+            assert peer.upload(scenario1_items(ardupilot_home=SCENARIO1_HOME)) == \
+                M.MAV_MISSION_ACCEPTED
             argv = companion_argv(connect, workdir, "s1", "--timeout", "60")
             result = fly_scenario1(netns, peer, argv, autopilot="ArduPilot", runs=workdir,
                                    run_id="s1", timeout_s=companion_timeout_s,
