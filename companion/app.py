@@ -87,8 +87,10 @@ from missions.wire.modes import ModeCommand
 
 M = mavlink2
 log = logging.getLogger("companion")
-# The dialect's own take-off (ArduCopter, acceleration targets) climbs this far, then the
-# mission's reference starts from where the vehicle is.
+# The dialect's own take-off (ArduCopter) climbs this far, then the mission's reference
+# starts from where the vehicle is, even if its first waypoint is lower (Scenario 1's is
+# 0.2 m up: a descent first). Handed over at 0.16 m instead (a 0.2 m take-off),
+# ArduCopter SITL's own take-off was still climbing at 0.6-0.94 m/s.
 TAKEOFF_HANDOVER_ALT_M = 0.4
 TAKEOFF_HANDOVER_FRACTION = 0.8  # handed over once this much of it is climbed
 REQUEST_PERIOD_S = 1.0  # wall seconds between tries of a mode or arming request
