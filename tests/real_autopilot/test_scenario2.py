@@ -68,9 +68,9 @@ def _check_gcs(figures: dict, *, completed: bool, offboard_mode: str = "OFFBOARD
 # Open (issue 15): since the session's merges (the pad beside the line, the take-off ramp,
 # the corridor's camera items) the vision pulls the vehicle steadily east of the line on
 # the leg, 0.13 m at its end on ArduCopter (the law tracks its corrected reference to
-# mm), and the object is judged off the line: no approach, no captures. Safety is still
-# checked by the flight's own assertions before this one fails; not strict, so a run
-# that flies it passes. Our SITL's Scenario 2 (tests/test_scenario2_e2e.py) flies it.
+# mm), and the object is judged off the line: no approach, no captures. Until fixed any
+# failure here shows as xfail (safety included: read the run's output); not strict, so a
+# run that flies it passes. Our SITL's Scenario 2 (tests/test_scenario2_e2e.py) flies it.
 _OFF_THE_LINE = pytest.mark.xfail(
     strict=False, reason="object judged off the line on the real autopilots since the pad "
     "moved beside the line (issue 15, open)")
