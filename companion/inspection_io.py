@@ -224,19 +224,24 @@ class InspectionIO:
         self._captures_done = len(inspection.captures)
         return saved
 
-    def _capture(self, request: CaptureRequest, time_boot_ms: int) -> Path:
+    def _save_newest(self, stem: str, sidecar: dict) -> tuple[Path, bool]:
+        """The newest frame as captures/<stem>.png, with its JSON sidecar (``image``
+        null when there was no frame or it could not be written)."""
         folder = self.run_dir / "captures"
         folder.mkdir(exist_ok=True)
-        stem = f"obj{request.object_id}_{request.index}"
         path = folder / f"{stem}.png"
         with self._lock:
             image = self._last_image
-        if image is not None:
-            cv2.imwrite(str(path), image)
-        (folder / f"{stem}.json").write_text(json.dumps({
+        ok = image is not None and bool(cv2.imwrite(str(path), image))
+        (folder / f"{stem}.json").write_text(json.dumps(
+            {**sidecar, "image": path.name if ok else None}, indent=2))
+        return path, ok
+
+    def _capture(self, request: CaptureRequest, time_boot_ms: int) -> Path:
+        path, ok = self._save_newest(f"obj{request.object_id}_{request.index}", {
             "object_id": request.object_id, "index": request.index,
             "time_s": request.time_s, "yaw_rad": request.yaw_rad,
-            "pos_enu_m": request.pos_enu_m.tolist(), "image": path.name}, indent=2))
+            "pos_enu_m": request.pos_enu_m.tolist()})
         lat, lon, alt = self.origin.enu_to_geodetic(request.pos_enu_m)
         q = quat_enu_flu_to_ned_frd(np.array([math.cos(0.5 * request.yaw_rad), 0.0, 0.0,
                                               math.sin(0.5 * request.yaw_rad)]))
@@ -244,7 +249,7 @@ class InspectionIO:
         qw, qx, qy, qz = (float(v) for v in q)
         for msg in gcs.Capture(time_boot_ms, lat, lon, alt,
                                float(request.pos_enu_m[2] - self.home_z_m), (qw, qx, qy, qz),
-                               index, True, f"captures/{path.name}").encode():
+                               index, ok, f"captures/{path.name}" if ok else "").encode():
             self.conn.send(msg)
         return path
 
@@ -255,17 +260,9 @@ class InspectionIO:
         object id * 100 + k). Without a frame yet: announced as failed (result 0). The
         pitch is the gimbal's as the autopilot confirmed it (``point_camera``)."""
         pitch_deg = self.pitch_deg
-        folder = self.run_dir / "captures"
-        folder.mkdir(exist_ok=True)
-        stem = f"img{capture.sequence:04d}_item{capture.item_index}"
-        path = folder / f"{stem}.png"
-        with self._lock:
-            image = self._last_image
-        ok = image is not None and cv2.imwrite(str(path), image)
-        (folder / f"{stem}.json").write_text(json.dumps({
+        path, ok = self._save_newest(f"img{capture.sequence:04d}_item{capture.item_index}", {
             "sequence": capture.sequence, "item": capture.item_index, "time_s": capture.time_s,
-            "pos_enu_m": capture.pos_enu_m.tolist(), "pitch_deg": pitch_deg,
-            "image": path.name if ok else None}, indent=2))
+            "pos_enu_m": capture.pos_enu_m.tolist(), "pitch_deg": pitch_deg})
         lat, lon, alt = self.origin.enu_to_geodetic(capture.pos_enu_m)
         pose = self.pose()
         q_ned = quat_enu_flu_to_ned_frd(pose[2]) if pose is not None else np.array(
