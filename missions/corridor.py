@@ -332,18 +332,28 @@ def _highest_z(line: Conductor, start_m: float, end_m: float | None) -> float:
 
 def inspection_mission(corridor: ComplexItem, *, origin: GeodeticOrigin,
                        home_enu_m: Sequence[float], speed_m_s: float,
-                       land_enu_m: Sequence[float] | None = None) -> Mission:
-    """Take off above home to the corridor's altitude, set the speed, fly the corridor,
-    land (at ``land_enu_m``, default below the corridor's last waypoint)."""
+                       land_enu_m: Sequence[float] | None = None,
+                       takeoff_alt_m: float | None = None,
+                       approach_alt_m: float | None = None) -> Mission:
+    """Take off above home (to ``takeoff_alt_m`` above it, default the corridor's
+    altitude), set the speed, fly the corridor, land (at ``land_enu_m``, default below the
+    corridor's last waypoint; with ``approach_alt_m``, first to a waypoint that high above
+    home over the landing point). A pad beside the line takes off low and comes back low
+    beside it: the bundled scenarios' pattern (the climb to the corridor and the return
+    are flown slanting, clear of the conductor)."""
     if not (math.isfinite(speed_m_s) and speed_m_s > 0.0):
         raise MissionError(f"speed_m_s must be > 0, got {speed_m_s}")
     home = np.asarray(home_enu_m, dtype=float)
     altitude = corridor.distance_to_surface_m
     if altitude is None or not corridor.items:
         raise MissionError("corridor has no altitude or no waypoints")
+    for name, value in (("takeoff_alt_m", takeoff_alt_m), ("approach_alt_m", approach_alt_m)):
+        if value is not None and not (math.isfinite(value) and value > 0.0):
+            raise MissionError(f"{name} must be > 0, got {value}")
     lat0, lon0, home_alt = origin.enu_to_geodetic(home)
     takeoff = MissionItem(command=Command.NAV_TAKEOFF, frame=Frame.GLOBAL_RELATIVE_ALT,
-                          x=lat0, y=lon0, z=altitude)
+                          x=lat0, y=lon0,
+                          z=altitude if takeoff_alt_m is None else takeoff_alt_m)
     speed = MissionItem(command=Command.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1.0,
                         param2=speed_m_s, param3=-1.0, param4=0.0)
     last = [it for it in corridor.items if it.command == Command.NAV_WAYPOINT][-1]
@@ -354,9 +364,30 @@ def inspection_mission(corridor: ComplexItem, *, origin: GeodeticOrigin,
         land_z = land_alt - home_alt
     land = MissionItem(command=Command.NAV_LAND, frame=Frame.GLOBAL_RELATIVE_ALT, x=land_lat,
                        y=land_lon, z=land_z)
+    approach = () if approach_alt_m is None else (MissionItem(
+        command=Command.NAV_WAYPOINT, frame=Frame.GLOBAL_RELATIVE_ALT, x=land_lat, y=land_lon,
+        z=approach_alt_m, param2=last.param2),)
     head = (takeoff, speed)
     placed = ComplexItem(kind=corridor.kind, start=len(head), items=corridor.items,
                          fields=corridor.fields)
-    return Mission(items=(*head, *corridor.items, land), planned_home=(lat0, lon0, home_alt),
+    return Mission(items=(*head, *corridor.items, *approach, land),
+                   planned_home=(lat0, lon0, home_alt),
                    cruise_speed_m_s=speed_m_s, hover_speed_m_s=speed_m_s,
                    complex_items=(placed,))
+
+
+def beside_the_line_mission(corridor: ComplexItem, *, world: World, origin: GeodeticOrigin,
+                            speed_m_s: float, low_alt_m: float = 0.2) -> Mission:
+    """The bundled scenarios' pattern around a corridor, from the world's pad beside the
+    line (its spawn): take off ``low_alt_m`` above it, climb slanting to the corridor, fly
+    it, come down slanting to ``low_alt_m`` beside its end (offset from its last waypoint
+    as the pad is from its first), land there on the ground."""
+    waypoints = [it for it in corridor.items if it.command == Command.NAV_WAYPOINT]
+    if not waypoints:
+        raise MissionError("corridor has no waypoints")
+    first, last = (origin.geodetic_to_enu(w.x, w.y, 0.0) for w in (waypoints[0], waypoints[-1]))
+    home = np.asarray(world.spawn.position_m, dtype=float)
+    x, y = float(last[0] + home[0] - first[0]), float(last[1] + home[1] - first[1])
+    return inspection_mission(corridor, origin=origin, home_enu_m=home, speed_m_s=speed_m_s,
+                              land_enu_m=(x, y, world.ground_height_m(x, y)),
+                              takeoff_alt_m=low_alt_m, approach_alt_m=low_alt_m)

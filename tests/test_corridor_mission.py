@@ -11,6 +11,7 @@ import pytest
 
 from missions.complex_items import CORRIDOR_SCAN, insert_complex, replace_complex
 from missions.corridor import (
+    beside_the_line_mission,
     build_corridor_scan,
     corridor_outline_xy,
     corridor_polyline_xy,
@@ -124,7 +125,7 @@ def test_regenerate_after_editing_width_and_polyline() -> None:
 
 def test_scenario2_conductor_corridor_flies_the_papers_segment() -> None:
     world = load_world(world_path("scenario2"))
-    home = (1.2, 0.0, 0.3)  # the pad top, as the bundled plans
+    home = (1.2, 0.0, 0.3)  # a pad top under the line, as the paper's (the default pattern)
     corridor = corridor_scan_from_conductor(
         world, origin=ORIGIN, home_enu_m=home, clearance_m=0.9, start_distance_m=1.75,
         end_distance_m=3.25, trigger_distance_m=0.5, spacing_m=1.0)
@@ -186,11 +187,11 @@ def test_scenario2_corridor_flown_by_the_sitls_auto_mission() -> None:
     from sitl.params import ParamStore
 
     world = load_world(world_path("scenario2"))
-    home = (1.2, 0.0, 0.3)
+    home = world.spawn.position_m  # the pad beside the line
     corridor = corridor_scan_from_conductor(
         world, origin=ORIGIN, home_enu_m=home, clearance_m=0.9, start_distance_m=1.75,
         end_distance_m=3.25, trigger_distance_m=0.5, spacing_m=1.0)
-    mission = inspection_mission(corridor, origin=ORIGIN, home_enu_m=home, speed_m_s=0.2)
+    mission = beside_the_line_mission(corridor, world=world, origin=ORIGIN, speed_m_s=0.2)
     ap = Autopilot(ParamStore(), origin=ORIGIN, spawn_enu_m=home,
                    ground_height_m=world.ground_height_m)
     ap.set_mission(list(mission.items))
@@ -206,7 +207,7 @@ def test_scenario2_corridor_flown_by_the_sitls_auto_mission() -> None:
     track = np.array(track)
     assert not ap.armed  # landed and disarmed by itself
     assert reached == list(range(len(mission.items)))
-    np.testing.assert_allclose(track[-1], (1.2, 1.5, 0.0), atol=0.02)
+    np.testing.assert_allclose(track[-1], (home[0], 1.5, 0.0), atol=0.02)  # beside it
     inspecting = (track[:, 1] > 0.1) & (track[:, 1] < 1.4)
     assert np.abs(track[inspecting, 0] - 1.2).max() < 0.01
     assert np.abs(track[inspecting, 2] - 1.5).max() < 0.02

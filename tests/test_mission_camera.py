@@ -25,7 +25,11 @@ from missions.camera_commands import (
     CameraScheduler,
     camera_findings,
 )
-from missions.corridor import corridor_scan_from_conductor, inspection_mission, regenerate_corridor
+from missions.corridor import (
+    beside_the_line_mission,
+    corridor_scan_from_conductor,
+    regenerate_corridor,
+)
 from missions.frames import DEFAULT_ORIGIN as ORIGIN
 from missions.mission import Frame, MissionItem
 from missions.mission_io import check_mission, load_mission
@@ -36,7 +40,7 @@ from tests.sitl_process import REPO
 M = mavlink2
 PEERS = Path(__file__).parent / "data" / "peer_missions"
 WORLD = load_world(world_path("scenario2"))
-HOME = tuple(WORLD.spawn.position_m)  # the pad top, (1.2, 0, 0.3)
+HOME = tuple(WORLD.spawn.position_m)  # the pad top beside the line, (0.25, 0, 0.3)
 TRIGGER_M = 0.5
 
 
@@ -51,7 +55,7 @@ def corridor_mission(*, shift_m: float = 0.0, extra: tuple[MissionItem, ...] = (
         line = [ORIGIN.enu_to_geodetic(np.array([1.2 + shift_m, y, 0.0]))[:2]
                 for y in (0.0, 1.5)]
         corridor = regenerate_corridor(corridor, origin=ORIGIN, polyline=line)
-    mission = inspection_mission(corridor, origin=ORIGIN, home_enu_m=HOME, speed_m_s=0.2)
+    mission = beside_the_line_mission(corridor, world=WORLD, origin=ORIGIN, speed_m_s=0.2)
     if extra:
         items = list(mission.items)
         mission = mission.with_items([*items[:3], *extra, *items[3:]])

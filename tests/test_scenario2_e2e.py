@@ -33,15 +33,15 @@ M = mavlink2
 
 
 def corridor_plan(world):
-    from missions.corridor import corridor_scan_from_conductor, inspection_mission
+    from missions.corridor import beside_the_line_mission, corridor_scan_from_conductor
     from missions.frames import DEFAULT_ORIGIN
 
     home = world.spawn.position_m
     corridor = corridor_scan_from_conductor(
         world, origin=DEFAULT_ORIGIN, home_enu_m=home, clearance_m=0.9, start_distance_m=1.75,
         end_distance_m=3.25, trigger_distance_m=0.5, spacing_m=1.0)
-    mission = inspection_mission(corridor, origin=DEFAULT_ORIGIN, home_enu_m=home,
-                                 speed_m_s=0.2)
+    mission = beside_the_line_mission(corridor, world=world, origin=DEFAULT_ORIGIN,
+                                      speed_m_s=0.2)
     bundled = load_plan(scenario_path("scenario2"))
     same_path = mission.with_items([it for it in mission.items if it.command != 206])
     # to the 1e-7 degree of the wire (repr: NaN, "unset", equals NaN)
