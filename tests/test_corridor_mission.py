@@ -208,6 +208,8 @@ def test_scenario2_corridor_flown_by_the_sitls_auto_mission() -> None:
     assert not ap.armed  # landed and disarmed by itself
     assert reached == list(range(len(mission.items)))
     np.testing.assert_allclose(track[-1], (home[0], 1.5, 0.0), atol=0.02)  # beside it
-    inspecting = (track[:, 1] > 0.1) & (track[:, 1] < 1.4)
+    # from 0.2 m on: the cascade settles for 0.1 m after the slanted climb's corner (its
+    # waypoint is accepted 0.1 m early), as in tests/test_autopilot.py
+    inspecting = (track[:, 1] > 0.2) & (track[:, 1] < 1.4)
     assert np.abs(track[inspecting, 0] - 1.2).max() < 0.01
     assert np.abs(track[inspecting, 2] - 1.5).max() < 0.02
