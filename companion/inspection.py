@@ -154,6 +154,7 @@ class InspectionFlight:
         self._dwell_until: float | None = None
         self._object_seen_s = 0.0
         self._line_seen_s = 0.0
+        self._inspecting_since_s: float | None = None
         self._search_since = 0.0
         self._last_t: float | None = None
         self._line_direction: tuple[FlightPlan, np.ndarray] | None = None  # (for plan, d)
@@ -266,6 +267,11 @@ class InspectionFlight:
         p = self.protocol
         if self.mission.phase != "inspect":
             return
+        if self._inspecting_since_s is None:
+            # the line may come into view only now (a slanted climb from a pad beside it):
+            # "lost" counts from the start of the inspection, not of the flight
+            self._inspecting_since_s = state.time_s
+            self._line_seen_s = max(self._line_seen_s, state.time_s)
         if perception is not None:
             self._correct(perception, dt)
             for obj in perception.objects:
