@@ -360,8 +360,9 @@ def inspection_mission(corridor: ComplexItem, *, origin: GeodeticOrigin,
     if land_enu_m is None:
         land_lat, land_lon, land_z = last.x, last.y, -float(home[2])
     else:
-        land_lat, land_lon, land_alt = origin.enu_to_geodetic(np.asarray(land_enu_m, float))
-        land_z = land_alt - home_alt
+        land = np.asarray(land_enu_m, float)
+        land_lat, land_lon, _ = origin.enu_to_geodetic(land)
+        land_z = float(land[2] - home[2])  # above home, exact (not through the geodetic alt)
     land = MissionItem(command=Command.NAV_LAND, frame=Frame.GLOBAL_RELATIVE_ALT, x=land_lat,
                        y=land_lon, z=land_z)
     approach = () if approach_alt_m is None else (MissionItem(
