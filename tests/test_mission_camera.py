@@ -199,7 +199,7 @@ def test_sitl_auto_mission_captures_along_the_corridor(tmp_path: Path) -> None:
     # at the entry (the cascade accepts it 0.1 m early, settling after the slanted climb)
     np.testing.assert_allclose(positions[0], (1.2, 0.0, 1.5), atol=0.025)
     check_spacing(positions)
-    assert all(abs(p[0] - 1.2) < 0.01 and 1.49 < p[2] < 1.51 for p in positions)
+    assert all(abs(p[0] - 1.2) < 0.01 and 1.49 < p[2] < 1.51 for p in positions[1:])
     for s in saved:
         path = Path(urlparse(s.file_url).path)
         assert s.ok and path.stat().st_size > 1000 and cv2.imread(str(path)) is not None

@@ -21,6 +21,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.vehicle_state import StateView, VehicleState
+from missions.camera_commands import MISSION_IMAGE_INDEX0
 from missions.frames import DEFAULT_ORIGIN
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
@@ -122,8 +123,10 @@ def test_scenario2_over_mavlink(start_sitl, tmp_path, vision_compiled) -> None:
     (detection,) = view.detections
     assert detection.label == "on line"
     assert np.linalg.norm(np.array(detection.position_enu) - world.objects[0].position_m) < 0.2
-    assert len(view.captures) == 4 and all(c.success for c in view.captures)
-    for capture in view.captures:
+    # the protocol's four (the corridor's camera items' are numbered from 100000)
+    inspected = [c for c in view.captures if c.index < MISSION_IMAGE_INDEX0]
+    assert len(inspected) == 4 and all(c.success for c in view.captures)
+    for capture in inspected:
         assert np.linalg.norm(np.array(capture.position_enu) - target) < 0.1
     assert view.error_rows > 100
     # tracking resumed beyond the object
