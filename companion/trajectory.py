@@ -69,6 +69,7 @@ _VERTICAL_TOL_M = 1e-6  # a leg with less horizontal extent is vertical
 _MIN_LENGTH_M = 1e-6  # shorter legs (geodetic round-off) are skipped; their hold is kept
 LAND_BELOW_GROUND_M = 0.5  # beyond the estimate's height error (mission_flight)
 _LAND_SNAP_M = 0.01  # a land point this close horizontally lands in place
+INSPECT_MAX_SLOPE = 0.2  # a leg steeper than this (11 deg) climbs or descends
 
 
 @dataclass(frozen=True)
@@ -217,12 +218,16 @@ def _vector(name: str, value: ArrayLike) -> np.ndarray:
 
 
 def _line_phase(delta: np.ndarray) -> Phase:
-    """Mostly vertical legs climb or descend; the others inspect.
+    """Level legs inspect; the others climb or descend.
 
-    By the dominant direction, so that a climb started a few millimetres off the
-    waypoint's vertical (position noise at the take-off) is still a take-off.
+    Level: rising or sinking by at most INSPECT_MAX_SLOPE of the horizontal distance. A
+    slanted leg is a climb or a descent even when it goes further across than up (the
+    move from a pad beside the line to the inspection height: labelled "inspect" it had
+    the vision track a line not yet in view), and a climb started a few millimetres off
+    the waypoint's vertical (position noise at the take-off) is still a take-off.
     """
-    if math.hypot(delta[0], delta[1]) > max(abs(delta[2]), _VERTICAL_TOL_M):
+    horizontal = math.hypot(delta[0], delta[1])
+    if horizontal > _VERTICAL_TOL_M and abs(delta[2]) <= INSPECT_MAX_SLOPE * horizontal:
         return "inspect"
     return "takeoff" if delta[2] > 0.0 else "descend"
 
