@@ -65,18 +65,6 @@ def _check_gcs(figures: dict, *, completed: bool, offboard_mode: str = "OFFBOARD
         assert g["detections"] >= 1 and g["captures"] == 4, context
 
 
-# Open (issue 15): since the session's merges (the pad beside the line, the take-off ramp,
-# the corridor's camera items) the vision pulls the vehicle steadily east of the line on
-# the leg, 0.13 m at its end on ArduCopter (the law tracks its corrected reference to
-# mm), and the object is judged off the line: no approach, no captures. Until fixed any
-# failure here shows as xfail (safety included: read the run's output); not strict, so a
-# run that flies it passes. Our SITL's Scenario 2 (tests/test_scenario2_e2e.py) flies it.
-_OFF_THE_LINE = pytest.mark.xfail(
-    strict=False, reason="object judged off the line on the real autopilots since the pad "
-    "moved beside the line (issue 15, open)")
-
-
-@_OFF_THE_LINE
 def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
     reason = px4_unavailable_reason()
     if reason:
@@ -114,7 +102,6 @@ def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
                             speed_slack_m_s=SPEED_SLACK_M_S)
 
 
-@_OFF_THE_LINE
 def test_ardupilot_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
     reason = ardupilot_unavailable_reason()
     if reason:
