@@ -95,16 +95,20 @@ class MavPeer:
                 return
             if not data:
                 return
-            try:
-                msgs = self.mav.parse_buffer(data) or []
-            except Exception:  # a test peer must survive whatever the SITL sends
-                self.mav.buf = bytearray()
-                self.mav.buf_index = 0
-                continue
-            now = time.monotonic()
-            with self._cond:
-                self.log.extend(Received(now, m) for m in msgs if m.get_type() != "BAD_DATA")
-                self._cond.notify_all()
+            self._take(data)
+
+    def _take(self, data: bytes) -> None:
+        """Parse what arrived and log it (a test peer must survive whatever is sent)."""
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            return
+        now = time.monotonic()
+        with self._cond:
+            self.log.extend(Received(now, m) for m in msgs if m.get_type() != "BAD_DATA")
+            self._cond.notify_all()
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
         with self._send_lock:

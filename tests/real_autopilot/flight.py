@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.run_log import read_telemetry
 from missions.plan_file import load_plan
 from missions.scenarios import PATH, scenario_path
-from tests.mavlink_peer import MavPeer, Received, _text
+from tests.mavlink_peer import MavPeer, _text
 from tests.real_autopilot.truth import Truth, truth_from_log
 
 M = mavlink2
@@ -66,16 +66,7 @@ class AutopilotPeer(MavPeer):
             except OSError:
                 return
             self.remote = addr
-            try:
-                msgs = self.mav.parse_buffer(data) or []
-            except Exception:  # a test peer must survive whatever arrives
-                self.mav.buf = bytearray()
-                self.mav.buf_index = 0
-                continue
-            now = time.monotonic()
-            with self._cond:
-                self.log.extend(Received(now, m) for m in msgs if m.get_type() != "BAD_DATA")
-                self._cond.notify_all()
+            self._take(data)
 
     def _write(self, data: bytes) -> None:
         if self._learn:
