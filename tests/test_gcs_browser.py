@@ -199,8 +199,10 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
         press(page, button(page, "Start inspection"))
         page.get_by_text("Start inspection: MAV_RESULT_ACCEPTED").wait_for(timeout=15000)
 
+        # 13 s of flight to the leg since the take-off ramp and the slanted climb from the
+        # pad beside the line (8 s before): 60 s of wall time ran out once on a loaded run
         wait_until("the inspection leg", lambda: "inspect" in status_value(page, "Companion")
-                   and trail_points(page) > 20, timeout_s=60, poll_s=0.2)
+                   and trail_points(page) > 20, timeout_s=120, poll_s=0.2)
         first = trail_points(page)
         with MavPeer.tcp(ports.tcp) as peer:  # the trail grows while flying: on the
             t0 = peer.sim_time_s()  # vehicle's clock, which a loaded machine slows down
