@@ -54,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                         help="MAVLink 2 signing with the 32-byte key in FILE (raw or 64 hex "
                              "digits); unsigned input is ignored")
+    parser.add_argument("--system-id", type=int, default=None, metavar="N",
+                        help="the vehicle's MAVLink system id (MAV_SYS_ID / SYSID_THISMAV; "
+                             "default: the first autopilot heard)")
     parser.add_argument("-v", "--verbose", action="store_true")
     return parser
 
@@ -64,6 +67,9 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s gcs %(levelname)s: %(message)s")
     if not 0 <= args.instance <= MAX_INSTANCE:
         print(f"gcs: --instance {args.instance} outside 0..{MAX_INSTANCE}", file=sys.stderr)
+        return 2
+    if args.system_id is not None and not 1 <= args.system_id <= 255:
+        print(f"gcs: --system-id {args.system_id} outside 1..255", file=sys.stderr)
         return 2
     ports = Ports.for_instance(args.instance)
     try:
@@ -95,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     gcs = GroundStation(Options(endpoint=endpoint, origin=origin, host=args.host,
                                 port=args.port, world=world, camera_port=camera_port,
                                 initial_plan=plan, upload_initial=args.upload,
-                                signing=signing))
+                                signing=signing, system_id=args.system_id))
     gcs.start()
     print(f"gcs: open {gcs.url}  (vehicle link {endpoint.device}; camera "
           f"{gcs.camera.status})", flush=True)

@@ -55,6 +55,7 @@ class Options:
     initial_plan: Path | None = None
     upload_initial: bool = False
     signing: SigningState | None = None
+    system_id: int | None = None  # the vehicle's MAV_SYS_ID; None: the first one heard
 
 
 def _announce_transfer(status: TransferStatus) -> None:
@@ -71,13 +72,13 @@ class GroundStation:
                                         label="Power-line inspection GCS")
         # before any page can connect: only our own origin, only bounded uploads
         self.web_guard = WebGuard(self.server, extra_hosts=(options.host,))
-        self.state = VehicleState(options.origin)
+        self.state = VehicleState(options.origin, system_id=options.system_id)
         self.link = Link(options.endpoint, signing=options.signing)
         self.missions = MissionClient(self.link.send)
         self.commands = CommandClient(self.link.send)
         self.streams = StreamRequests(self.link.send)  # ArduPilot's landed state, asked
-        for subscriber in (self.state.handle, self.missions.handle, self.commands.handle,
-                           self.streams.handle):
+        for subscriber in (self.state.handle, self._follow_vehicle, self.missions.handle,
+                           self.commands.handle, self.streams.handle):
             self.link.subscribe(subscriber)
         self.link.on_tick(self.missions.tick)
         self.missions.on_change = _announce_transfer
@@ -111,6 +112,15 @@ class GroundStation:
     def url(self) -> str:
         host = self.options.host if self.options.host not in ("0.0.0.0", "::") else "127.0.0.1"
         return f"http://{host}:{self.server.get_port()}"
+
+    def _target(self, component: int = cmd.AUTOPILOT_COMPONENT_ID) -> tuple[int, int]:
+        """(system, component) of the vehicle the station follows (1 until it is heard)."""
+        return (self.state.system_id or 1, component)
+
+    def _follow_vehicle(self, _msg: mavlink2.MAVLink_message) -> None:
+        """The mission client talks to the vehicle the state model follows."""
+        if self.missions.target != self._target():
+            self.missions.target = self._target()
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -251,17 +261,18 @@ class GroundStation:
         view = self.state.snapshot()
         autopilot = view.autopilot or 12
         if action == "arm":
-            self.commands.send("Arm", M.MAV_CMD_COMPONENT_ARM_DISARM, 1, ARM_FORCE)
+            self.commands.send("Arm", M.MAV_CMD_COMPONENT_ARM_DISARM, 1, ARM_FORCE,
+                               target=self._target())
         elif action == "disarm":
             self.commands.send("Disarm", M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                               FORCE_ARM_MAGIC if view.in_air else 0)
+                               FORCE_ARM_MAGIC if view.in_air else 0, target=self._target())
         elif action == "start":
             self.commands.send("Start inspection", M.MAV_CMD_MISSION_START, 0, 0,
-                               target=cmd.COMPANION)
+                               target=self._target(cmd.COMPANION_COMPONENT_ID))
         elif action in ("hold", "land", "return"):
             mode = mode_command(autopilot, action)
             self.commands.send(f"{action.capitalize()} ({mode.name})", M.MAV_CMD_DO_SET_MODE,
-                               *mode.params)
+                               *mode.params, target=self._target())
 
     def select_item(self, index: int) -> None:
         self._selected = index

@@ -1,6 +1,7 @@
 """Vehicle commands (COMMAND_LONG) and their answers (COMMAND_ACK), with retries.
 
-Each command is sent to its target (the autopilot 1/1, or the companion 1/191), and
+Each command is sent to its target (the vehicle's autopilot, component 1, or its
+companion, 191: ``GroundStation._target``), and
 re-sent with ``confirmation`` + 1 after 1 s without an answer, 3 times in all (MAVSDK's
 policy); the answer is the COMMAND_ACK result by name (MAV_RESULT_ACCEPTED, ..._DENIED)
 or "timeout". MAV_RESULT_IN_PROGRESS keeps waiting. Runs in the link thread.
@@ -16,10 +17,10 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from missions.wire.constants import COMPANION_COMPONENT_ID
+from missions.wire.constants import AUTOPILOT_COMPONENT_ID, COMPANION_COMPONENT_ID
 
 M = mavlink2
-AUTOPILOT = (1, 1)
+AUTOPILOT = (1, AUTOPILOT_COMPONENT_ID)  # our SITL's; the station targets the vehicle it heard
 COMPANION = (1, COMPANION_COMPONENT_ID)
 
 

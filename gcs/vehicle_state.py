@@ -182,10 +182,20 @@ class _Mutable:
     captures: list[Capture] = field(default_factory=list)
 
 
-class VehicleState:
-    """Thread-safe model of one vehicle (system ``system_id``) and its companion."""
+def _autopilot_heartbeat(msg: mavlink2.MAVLink_message) -> bool:
+    return msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPONENT \
+        and msg.autopilot != M.MAV_AUTOPILOT_INVALID
 
-    def __init__(self, origin: GeodeticOrigin, *, system_id: int = 1) -> None:
+
+class VehicleState:
+    """Thread-safe model of one vehicle (system ``system_id``) and its companion.
+
+    ``system_id`` None (the default) follows the first autopilot whose HEARTBEAT arrives,
+    as QGroundControl does: a real vehicle's MAV_SYS_ID is not always 1 (PX4 SITL
+    instance N is system N + 1). Other systems are ignored after that.
+    """
+
+    def __init__(self, origin: GeodeticOrigin, *, system_id: int | None = None) -> None:
         self.origin = origin
         self.system_id = system_id
         self._lock = threading.Lock()
@@ -203,6 +213,10 @@ class VehicleState:
 
     def handle(self, msg: mavlink2.MAVLink_message, *, wall_s: float | None = None) -> None:
         """Update the model from one received message (ignores other systems)."""
+        if self.system_id is None:
+            if not _autopilot_heartbeat(msg):
+                return
+            self.system_id = msg.get_srcSystem()
         if msg.get_srcSystem() != self.system_id and msg.get_type() != "HEARTBEAT":
             return
         now = time.time() if wall_s is None else wall_s
@@ -240,7 +254,7 @@ class VehicleState:
         if msg.get_srcSystem() != self.system_id:
             return
         comp = msg.get_srcComponent()
-        if comp == AUTOPILOT_COMPONENT and msg.autopilot != M.MAV_AUTOPILOT_INVALID:
+        if _autopilot_heartbeat(msg):
             was_armed = bool(self._m.base_mode & ARMED_FLAG)
             self._m.last_heartbeat_wall_s = now
             self._m.autopilot = msg.autopilot

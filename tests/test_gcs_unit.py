@@ -197,8 +197,37 @@ def test_state_from_hand_built_messages() -> None:
     assert not state.snapshot(now_wall_s=104.0).connected  # 3 s without heartbeat
 
 
+def _px4_heartbeat(system: int, component: int = 1) -> mavlink2.MAVLink_message:
+    return from_(M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 1, (4 << 16) | (3 << 24),
+        M.MAV_STATE_STANDBY, 3), system=system, component=component)
+
+
+def test_state_follows_the_first_autopilot_heard_whatever_its_system_id() -> None:
+    """PX4 SITL instance 2 is system 3: the station must show it, not wait for system 1;
+    a second vehicle heard later, a GCS or a companion first, do not take its place."""
+    state = VehicleState(ORIGIN)
+    state.handle(from_(M.MAVLink_heartbeat_message(  # another ground station, first
+        M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3), system=255, component=190),
+        wall_s=99.0)
+    assert state.system_id is None
+    state.handle(_px4_heartbeat(3), wall_s=100.0)
+    state.handle(from_(M.MAVLink_gps_raw_int_message(0, 3, 0, 0, 0, 70, 100, 0, 0, 12),
+                       system=3), wall_s=100.1)
+    state.handle(_px4_heartbeat(1), wall_s=100.2)  # a second vehicle on the same link
+    state.handle(from_(M.MAVLink_gps_raw_int_message(0, 2, 0, 0, 0, 70, 100, 0, 0, 5),
+                       system=1), wall_s=100.3)
+    view = state.snapshot(now_wall_s=100.5)
+    assert state.system_id == 3 and view.connected and view.mode == "AUTO.LOITER"
+    assert (view.gps_fix, view.gps_sats) == (3, 12)  # system 1's report ignored
+    pinned = VehicleState(ORIGIN, system_id=1)
+    pinned.handle(_px4_heartbeat(3), wall_s=100.0)
+    assert not pinned.snapshot(now_wall_s=100.1).connected and pinned.system_id == 1
+
+
 def test_detections_and_captures() -> None:
     state = VehicleState(ORIGIN)
+    state.handle(_px4_heartbeat(1))  # the vehicle first: its companion is system 1 too
     obj = np.array([1.2, 0.9, 0.6])
     state.handle(from_(M.MAVLink_debug_vect_message(b"obj1", 7_000_000, *enu_to_ned(obj)),
                        component=191))

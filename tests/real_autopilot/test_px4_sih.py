@@ -18,6 +18,7 @@ import pytest
 
 from tests.real_autopilot.autopilots import px4_unavailable_reason
 from tests.real_autopilot.flight import check_safe, check_safe_and_complete, held_safely
+from tests.real_autopilot.gcs_process import check_gcs_page
 from tests.real_autopilot.scenarios import px4_scenario1
 
 pytestmark = pytest.mark.integration
@@ -34,6 +35,8 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> Non
         pytest.skip(reason)
     outcome = px4_scenario1(netns, tmp_path / "1")
     print(json.dumps(outcome.figures))
+    check_gcs_page(outcome.figures["gcs_page"], offboard_mode="OFFBOARD",
+                   completed=bool(outcome.result.summary.get("completed")))
     if held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S):
         # On EKF2's GPS-grade estimate the supervision holds some flights (its height
         # steps by 0.5 m at times, its position's rate reads 0.3 m/s off): safely, the
