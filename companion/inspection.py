@@ -256,9 +256,8 @@ class InspectionFlight:
             handler = _HANDLERS[self.state]
             if handler is not None:
                 handler(self, state, perception, dt)
-        shifted = VehicleState(state.time_s, state.pos_enu_m - self.correction_m,
-                               state.vel_enu_m_s, state.on_ground)
-        out = self.mission.step(shifted, command_delay_s=command_delay_s)
+        out = self.mission.step(state, command_delay_s=command_delay_s,
+                                shift_m=self.correction_m)
         if self.mission.landed and self.state != State.LANDED:
             self._go(state.time_s, State.LANDED, "State: LANDED")
         return out

@@ -9,7 +9,7 @@ vehicle state, and reports phase changes (take-off, inspect, descend, landed) as
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from companion.controller import (
     idle_output,
     level_output,
 )
+from companion.estimate_corrections import EstimateCorrections
 from companion.state_predictor import StatePredictor
 from companion.trajectory import (
     LAND_BELOW_GROUND_M,
@@ -213,6 +214,7 @@ class MissionFlight:
     phase: str = "idle"
     events: list[PhaseEvent] = field(default_factory=list)
     predictor: StatePredictor = field(default_factory=StatePredictor)
+    corrections: EstimateCorrections = field(default_factory=EstimateCorrections)
     _stalled_since_s: float | None = None
     _touchdown: list[float] | None = None  # [time, thrust] of the last ramp step
     _extra_descent_m: float = 0.0
@@ -264,17 +266,26 @@ class MissionFlight:
             self.phase = phase
             self.events.append(PhaseEvent(time_s, phase, f"Phase: {phase}"))
 
-    def step(self, state: VehicleState, *, command_delay_s: float = 0.0) -> ControlOutput:
+    def step(self, state: VehicleState, *, command_delay_s: float = 0.0,
+             shift_m: np.ndarray | None = None) -> ControlOutput:
         """The setpoint for ``state``; ``command_delay_s``: from the state's time to when
-        the setpoint takes effect (its age plus the uplink), predicted across."""
+        the setpoint takes effect (its age plus the uplink), predicted across.
+        ``shift_m``: subtracted from the estimate's position (the inspection's line
+        correction). The law flies on the estimate less its absorbed sudden corrections
+        (``companion.estimate_corrections``); the ramps and the touchdown tests read it
+        as it is."""
         if self.trajectory is None:
             raise RuntimeError("MissionFlight.step before start")
+        law = self.corrections.view(state)
+        if shift_m is not None:
+            state = replace(state, pos_enu_m=np.asarray(state.pos_enu_m) - shift_m)
+            law = replace(law, pos_enu_m=np.asarray(law.pos_enu_m) - shift_m)
         if self.phase == "landed" or self.failure is not None:
             return idle_output(state, self.trajectory, self.yaw_rad)
-        self.predictor.update(state)
+        self.predictor.update(law)
         self._filter_measured_velocity(state)
         if self._ramp is not None:
-            out = self._ramp_up(state, command_delay_s)
+            out = self._ramp_up(state, law, command_delay_s)
             if out is not None:
                 return out
         if self._touchdown is not None:
@@ -286,7 +297,7 @@ class MissionFlight:
         landing = self.plan.lands and ref_phase in ("descend", "done") and \
             float(self.trajectory.end_pos_m[2]) < self.plan.ground_z_m and \
             self._on_final_leg(ref)
-        if landing and self._touched_down(state, ref):
+        if landing and self._touched_down(law, ref):
             self._touchdown = [state.time_s, self._last_thrust]
             self._set_phase(state.time_s, "touchdown")
             return self._ramp_down(state, command_delay_s)
@@ -294,7 +305,7 @@ class MissionFlight:
             ref_phase = "descend"  # until touchdown (the reference rests under the ground)
             self._descend_further(state)
         self._set_phase(state.time_s, ref_phase)
-        return self._fly(state, ref, command_delay_s)
+        return self._fly(law, ref, command_delay_s)
 
     def _on_final_leg(self, ref: RefSample) -> bool:
         """The reference is on the leg that ends the flight (a plan may descend earlier:
@@ -318,8 +329,10 @@ class MissionFlight:
         self._last_thrust = out.thrust
         return out
 
-    def _ramp_up(self, state: VehicleState, command_delay_s: float) -> ControlOutput | None:
-        """The take-off ramp (see TAKEOFF_RAMP_START); None once lifted off."""
+    def _ramp_up(self, state: VehicleState, law: VehicleState,
+                 command_delay_s: float) -> ControlOutput | None:
+        """The take-off ramp (see TAKEOFF_RAMP_START); None once lifted off. Lift-off is
+        read on ``state``; the reference rests at ``law`` (the law's view of it)."""
         assert self.trajectory is not None and self._ramp is not None
         hover = self.config.hover_thrust
         last_s, thrust = self._ramp
@@ -333,7 +346,7 @@ class MissionFlight:
             self._ramp = None
             measured = thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s)
             self.predictor.seed_hover_thrust(max(measured / hover, TAKEOFF_TRUST_LOW))
-            self._start_mission(state, rising_m_s=self._measured_vel_m_s[2])
+            self._start_mission(law, rising_m_s=self._measured_vel_m_s[2])
             return None
         thrust = min(thrust + rate * max(state.time_s - last_s, 0.0), TAKEOFF_RAMP_MAX * hover)
         self._ramp = [state.time_s, thrust]
@@ -348,7 +361,7 @@ class MissionFlight:
         self._last_thrust = thrust
         self.predictor.command(state.time_s + command_delay_s, np.zeros(3))
         # The reference rests where the vehicle is, so the mission's starts from it.
-        self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [], t0_s=state.time_s)
+        self.trajectory = Trajectory.from_waypoints(law.pos_enu_m, [], t0_s=state.time_s)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
 
     def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float) -> float:

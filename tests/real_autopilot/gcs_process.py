@@ -177,16 +177,17 @@ class GcsProcess:
 def check_gcs_page(figures: dict, *, offboard_mode: str, completed: bool) -> None:
     """The station's page beside a real autopilot shows what tests/test_gcs*.py check
     against our SITL: the link up throughout, the offboard mode, armed, in the air and on
-    the ground, the companion's phases; at the end of a completed flight: landed,
-    disarmed, on the ground."""
+    the ground, the companion's phases; of a completed flight also its inspection and at
+    the end: landed, disarmed, on the ground."""
     context = str(figures)
     assert figures["after_first_heartbeat"] > 0, context
     # one version may be drawn between two heartbeats of a loaded machine
     assert figures["connected"] >= figures["after_first_heartbeat"] - 2, context
     assert offboard_mode in figures["modes"] and figures["armed_seen"], context
     assert {"in air", "on ground"} <= set(figures["landed"]), context
-    assert {"takeoff", "inspect"} <= set(figures["phases"]), context
+    assert any(p != "(none yet)" for p in figures["phases"]), context
     if completed:
+        assert {"inspect", "landed"} <= set(figures["phases"]), context
         final = figures["final"]
         assert final["phase"] == "landed" and final["armed"] == "disarmed", context
         assert final["landed"] == "on ground", context

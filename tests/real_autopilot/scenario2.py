@@ -41,7 +41,7 @@ from tests.real_autopilot.flight import (
     wait_until,
 )
 from tests.real_autopilot.netns import NetNamespace
-from tests.real_autopilot.scenarios import Outcome, _connect_tcp
+from tests.real_autopilot.scenarios import Outcome, _connect_tcp, px4_inspection_limits
 
 M = mavlink2
 # At ArduCopter's --speedup 5 the camera's 30 fps of vehicle time are 150 rendered,
@@ -171,11 +171,12 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
                 raise AssertionError("PX4 never ready:\n" + px4.log_text()[-2000:])
             assert peer.interval(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 50.0) == 0
             assert peer.upload(scenario_items("scenario2")) == M.MAV_MISSION_ACCEPTED
+            px4_inspection_limits(peer)
             peer.cmd(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
             argv = companion_argv(f"udpin://127.0.0.1:{px4.ports.offboard_remote}", workdir,
                                   "s2", "--camera", str(CAMERA_PORT), "--line-datum", "home",
                                   "--line-height", f"{LINE_ABOVE_HOME_M:g}",
-                                  "--timeout", "60")
+                                  "--timeout", "60", "--takeoff", "autopilot")
             result = fly_scenario1(netns, peer, argv, autopilot="PX4", runs=workdir,
                                    run_id="s2", timeout_s=companion_timeout_s)
             figures = {"companion": result.figures, "hover": hover_figures(result),

@@ -51,6 +51,23 @@ class Outcome:
     figures: dict  # "companion", "gcs_page" and, on PX4, "px4_own"
 
 
+# PX4's own modes (its Hold after the companion hands back, Return, Land) fly at PX4's
+# limits, not the companion's: after a hand-back during an EKF2 height correction PX4's
+# Hold climbed at 1.98 m/s (MPC_Z_VEL_MAX_UP 3 m/s by default). docs/real-autopilot.md
+# asks for these beside a conductor; the tier sets them as the GCS would.
+PX4_INSPECTION_LIMITS = {
+    "MPC_Z_VEL_MAX_UP": 0.5,  # m/s (PX4's minimum)
+    "MPC_Z_VEL_MAX_DN": 0.5,  # m/s
+    "MPC_XY_VEL_MAX": 0.5,  # m/s
+    "MPC_TKO_SPEED": 0.5,  # m/s, its own take-off (the px4_own legs)
+}
+
+
+def px4_inspection_limits(peer: AutopilotPeer) -> None:
+    for name, value in PX4_INSPECTION_LIMITS.items():
+        peer.set_param(name, value)
+
+
 def px4_gcs_link(px4: Px4Sih) -> str:
     """A MAVLink instance of PX4's own for the ground station process (as a user adds
     one for QGroundControl beside the test's peer on the GCS link): normal mode,
@@ -85,9 +102,10 @@ def _connect_tcp(netns: NetNamespace, port: int, timeout_s: float = 20.0) -> Aut
 
 
 def px4_scenario1(netns: NetNamespace, workdir: Path, *, own_leg: bool = True,
-                  companion_timeout_s: float = 150.0) -> Outcome:
-    """Scenario 1 by the companion on PX4 SIH, then (if PX4 landed upright and disarmed)
-    the same leg by PX4's own position controller on the same estimate."""
+                  companion_timeout_s: float = 150.0, takeoff: str = "autopilot") -> Outcome:
+    """Scenario 1 by the companion on PX4 SIH (``--takeoff`` as given: the documented
+    "autopilot" by default), then (if PX4 landed upright and disarmed) the same leg by
+    PX4's own position controller on the same estimate."""
     px4 = Px4Sih(netns, workdir / "px4", home=SCENARIO1_HOME)
     gcs = None
     try:
@@ -98,10 +116,11 @@ def px4_scenario1(netns: NetNamespace, workdir: Path, *, own_leg: bool = True,
                 raise AssertionError("PX4 never ready:\n" + px4.log_text()[-2000:])
             assert peer.interval(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 50.0) == 0
             assert peer.upload(scenario1_items()) == M.MAV_MISSION_ACCEPTED
+            px4_inspection_limits(peer)
             peer.cmd(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
             gcs = GcsProcess(netns, workdir / "gcs", connect=px4_gcs_link(px4))
             argv = companion_argv(f"udpin://127.0.0.1:{px4.ports.offboard_remote}", workdir,
-                                  "s1", "--timeout", "60")
+                                  "s1", "--timeout", "60", "--takeoff", takeoff)
             result = fly_scenario1(netns, peer, argv, autopilot="PX4", runs=workdir,
                                    run_id="s1", timeout_s=companion_timeout_s)
             figures = {"companion": result.figures}
