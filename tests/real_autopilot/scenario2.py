@@ -41,7 +41,12 @@ from tests.real_autopilot.flight import (
     wait_until,
 )
 from tests.real_autopilot.netns import NetNamespace
-from tests.real_autopilot.scenarios import Outcome, _connect_tcp, px4_inspection_limits
+from tests.real_autopilot.scenarios import (
+    Outcome,
+    _connect_tcp,
+    ardupilot_inspection_limits,
+    px4_inspection_limits,
+)
 
 M = mavlink2
 # At ArduCopter's --speedup 5 the camera's 30 fps of vehicle time are 150 rendered,
@@ -299,6 +304,7 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
             camera = CameraProcess(netns, workdir, connect=f"tcp:127.0.0.1:{sitl.ports.serial1}",
                                    fps=ARDUPILOT_CAMERA_FPS)
             peer.set_param("GUID_OPTIONS", 0.0)
+            ardupilot_inspection_limits(peer)
             for msg_id in (M.MAVLINK_MSG_ID_SIM_STATE, M.MAVLINK_MSG_ID_ATTITUDE,
                            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
                 assert peer.interval(msg_id, 50.0) == M.MAV_RESULT_ACCEPTED

@@ -63,8 +63,26 @@ PX4_INSPECTION_LIMITS = {
 }
 
 
+# ArduCopter's likewise (cm/s): its own NAV_TAKEOFF climbed at 0.85 m/s and its LOITER
+# after a hand-back at 1.06 m/s on a loaded machine (WPNAV_SPEED_UP, PILOT_SPEED_UP 2.5 m/s
+# by default).
+ARDUPILOT_INSPECTION_LIMITS = {
+    "WPNAV_SPEED_UP": 50.0,  # its take-off and auto climbs
+    "WPNAV_SPEED_DN": 50.0,
+    "WPNAV_SPEED": 50.0,
+    "PILOT_SPEED_UP": 50.0,  # LOITER's (and the other pilot modes') climb
+    "PILOT_SPEED_DN": 50.0,
+    "LOIT_SPEED": 50.0,
+}
+
+
 def px4_inspection_limits(peer: AutopilotPeer) -> None:
     for name, value in PX4_INSPECTION_LIMITS.items():
+        peer.set_param(name, value)
+
+
+def ardupilot_inspection_limits(peer: AutopilotPeer) -> None:
+    for name, value in ARDUPILOT_INSPECTION_LIMITS.items():
         peer.set_param(name, value)
 
 
@@ -175,6 +193,7 @@ def ardupilot_scenario1(netns: NetNamespace, workdir: Path, kind: str, *,
         with peer:
             peer.wait_autopilot(timeout_s=30)
             peer.set_param("GUID_OPTIONS", 8.0 if thrust else 0.0)
+            ardupilot_inspection_limits(peer)
             for msg_id in (M.MAVLINK_MSG_ID_SIM_STATE, M.MAVLINK_MSG_ID_ATTITUDE):
                 assert peer.interval(msg_id, 50.0) == M.MAV_RESULT_ACCEPTED
             assert peer.upload(scenario1_items(ardupilot_home=SCENARIO1_HOME)) == \
