@@ -34,9 +34,6 @@ from tests.real_autopilot.scenarios import (
     px4_scenario1,
 )
 
-# PX4 with the documented --takeoff autopilot, and with the companion's own ramp
-PX4_TARGETS = {"px4": "autopilot", "px4-ramp": "ramp"}
-
 
 def one_run(target: str, keep: Path | None = None) -> dict:
     """One flight; its run folders (telemetry, events, the simulator's truth) are kept
@@ -45,8 +42,8 @@ def one_run(target: str, keep: Path | None = None) -> dict:
         where = Path(tmp) if keep is None else Path(tempfile.mkdtemp(prefix=f"{target}-",
                                                                      dir=keep))
         try:
-            if target in PX4_TARGETS:
-                outcome = px4_scenario1(ns, where, takeoff=PX4_TARGETS[target])
+            if target == "px4":
+                outcome = px4_scenario1(ns, where)
             else:
                 outcome = ardupilot_scenario1(ns, where, target)
         except Exception as exc:  # a run that breaks is a figure too
@@ -116,7 +113,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--targets", default="px4," + ",".join(ARDUPILOT_KINDS),
-                        help="comma-separated: " + ", ".join([*PX4_TARGETS, *ARDUPILOT_KINDS]))
+                        help="comma-separated: px4, " + ", ".join(ARDUPILOT_KINDS))
     parser.add_argument("--out", type=Path, default=None, help="all figures as JSON")
     parser.add_argument("--keep", type=Path, default=None, metavar="DIR",
                         help="keep every run's folders (telemetry, events, truth) under DIR")
@@ -129,8 +126,7 @@ def main() -> None:
         return
     results: dict[str, list[dict]] = {}
     for target in args.targets.split(","):
-        why = px4_unavailable_reason() if target in PX4_TARGETS else \
-            ardupilot_unavailable_reason()
+        why = px4_unavailable_reason() if target == "px4" else ardupilot_unavailable_reason()
         if why:
             print(f"bench_real_autopilots: {target} skipped: {why}")
             continue

@@ -40,12 +40,6 @@ def build_parser() -> argparse.ArgumentParser:
                              "to component 191")
     parser.add_argument("--arm", action="store_true",
                         help="arm the vehicle (otherwise wait for the operator to arm)")
-    parser.add_argument("--takeoff", choices=("ramp", "autopilot"), default="ramp",
-                        help="ramp: the companion's own level thrust ramp from the ground "
-                             "(default); autopilot: the autopilot's own take-off to 0.4 m, "
-                             "then the law (PX4: OFFBOARD position targets; ArduPilot "
-                             "always takes off by its NAV_TAKEOFF). Use autopilot on a real "
-                             "PX4: see docs/real-autopilot.md")
     parser.add_argument("--rate", type=float, default=50.0, metavar="HZ",
                         help="setpoint rate (default 50 Hz), also the position telemetry "
                              "rate asked of the autopilot")
@@ -151,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
                       annotated_port=args.annotated, line_height_m=args.line_height,
                       line_datum=args.line_datum,
                       service=args.service or args.missions is not None,
-                      missions=args.missions, takeoff=args.takeoff)
+                      missions=args.missions)
     companion = Companion(options)
     print(f"companion: run folder {companion.run.directory}", flush=True)
     return companion.execute()

@@ -93,11 +93,6 @@ log = logging.getLogger("companion")
 # ArduCopter SITL's own take-off was still climbing at 0.6-0.94 m/s.
 TAKEOFF_HANDOVER_ALT_M = 0.4
 TAKEOFF_HANDOVER_FRACTION = 0.8  # handed over once this much of it is climbed
-# --takeoff autopilot on PX4: OFFBOARD position targets climbing at this rate (PX4's own
-# take-off handling, land detector and EKF2 in-air switch), then the law. The companion's
-# ramp on PX4 SIH sat on the ground for seconds at 0.85-1.0 x hover while EKF2's height
-# drifted 0.7 m up, and once commanded 11 degrees of roll there (docs/real-autopilot.md).
-TAKEOFF_CLIMB_M_S = 0.25
 REQUEST_PERIOD_S = 1.0  # wall seconds between tries of a mode or arming request
 OPTIONAL_PARAM_TRIES = 3
 NOT_DONE_SHOWN = 5  # items said one by one before flight (all are in the log, summary)
@@ -132,10 +127,6 @@ class Options:
     supervision: Supervision = field(default_factory=Supervision)
     service: bool = False  # mission after mission from one process start
     missions: int | None = None  # in service: stop after this many flights (None: never)
-    # "ramp": the companion's own level thrust ramp (companion.mission_flight); "autopilot":
-    # the autopilot's own take-off controller to TAKEOFF_HANDOVER_ALT_M, then the law
-    # (ArduPilot always: its NAV_TAKEOFF; PX4: OFFBOARD position targets)
-    takeoff: str = "ramp"
 
 
 @dataclass
@@ -170,8 +161,6 @@ class Companion(VehicleLink):
         self.not_done: list[str] = []  # items the flight will not fully carry out
         self.flying = False
         self._takeoff_sent = False  # the dialect's own take-off, this flight
-        # the position take-off's start: vehicle time, position, yaw
-        self._takeoff_from: tuple[float, np.ndarray, float] = (0.0, np.zeros(3), 0.0)
         self.awaiting_disarm = False  # found armed at (re)start: no start until disarmed
         self.requests: list[_Request] = []
         self._reboots_seen = 0
@@ -625,39 +614,25 @@ class Companion(VehicleLink):
         self.run.summary(summary)
         return summary
 
-    def _position_takeoff(self) -> bool:
-        """The autopilot's position controller flies the take-off (PX4 with --takeoff
-        autopilot); ArduPilot's own take-off is a command (Dialect.takeoff_command)."""
-        assert self.dialect is not None
-        return self.opt.takeoff == "autopilot" and \
-            self.dialect.takeoff_command(TAKEOFF_HANDOVER_ALT_M) is None
-
     def takeoff_done(self) -> bool:
         assert self.dialect is not None
-        position = self._position_takeoff()
-        if self.dialect.takeoff_command(TAKEOFF_HANDOVER_ALT_M) is None and not position:
+        if self.dialect.takeoff_command(TAKEOFF_HANDOVER_ALT_M) is None:
             return True
         state, home = self.view.state, self.view.home
         if not self._takeoff_sent or state is None or home is None:
             return False
-        if position and self.view.landed_state != M.MAV_LANDED_STATE_IN_AIR:
-            return False  # its land detector first: an EKF's height drifts on the ground
         return float(state.pos_enu_m[2]) - self.home()[1][2] >= \
             TAKEOFF_HANDOVER_FRACTION * TAKEOFF_HANDOVER_ALT_M
 
     def _autopilot_takeoff(self, pilot: Pilot, status: VehicleStatus) -> bool:
-        """The autopilot's own take-off (ArduCopter: acceleration targets never lift a
-        landed vehicle, thrust targets meet its lift-off jump; PX4 with --takeoff
-        autopilot, position targets): from arming until the vehicle is airborne, when
-        the pilot starts the mission from the airborne state. True while it runs: the
-        pilot's own setpoints are not sent then."""
+        """The dialect's own take-off (ArduCopter: acceleration targets never lift a landed
+        vehicle, thrust targets meet its lift-off jump): sent once the motors are live;
+        True from arming until the vehicle is airborne, when the companion sends nothing
+        (the pilot then starts the mission from the airborne state)."""
         assert self.dialect is not None
         if pilot.state is not PilotState.PREFLIGHT or not (status.armed and
                                                             status.in_companion_mode):
             return False
-        if self._position_takeoff():
-            self._send_takeoff_target()
-            return True
         command = self.dialect.takeoff_command(TAKEOFF_HANDOVER_ALT_M)
         if command is None:
             return False
@@ -671,30 +646,6 @@ class Companion(VehicleLink):
                      "the mission")
             self.command(cmd, *params, retries=1)
         return True
-
-    def _send_takeoff_target(self) -> None:
-        """A position target rising from where the vehicle stood at arming to
-        TAKEOFF_HANDOVER_ALT_M above home at TAKEOFF_CLIMB_M_S (every control period:
-        OFFBOARD needs the stream)."""
-        assert self.dialect is not None
-        state = self.view.state
-        if state is None or self.view.home is None:
-            return
-        if not self._takeoff_sent:
-            self._takeoff_sent = True
-            self._takeoff_from = (self.vehicle_time_s, np.array(state.pos_enu_m, float),
-                                  self._yaw())
-            self.say(f"{self.dialect.name} take-off to {TAKEOFF_HANDOVER_ALT_M:g} m by its "
-                     "own position controller before the mission")
-        t0, start, yaw = self._takeoff_from
-        top_z = self.home()[1][2] + TAKEOFF_HANDOVER_ALT_M
-        climb_z = start[2] + TAKEOFF_CLIMB_M_S * max(self.vehicle_time_s - t0, 0.0)
-        target = np.array([start[0], start[1], min(climb_z, top_z)])
-        vel = np.array([0.0, 0.0, TAKEOFF_CLIMB_M_S if climb_z < top_z else 0.0])
-        self.conn.send(self.dialect.position_target(
-            target, vel, yaw, time_boot_ms=self.view.time_boot_ms,
-            target_system=self.conn.target_system,
-            target_component=self.conn.target_component))
 
     def fly_mission(self, config: ControllerConfig, plan: FlightPlan,
                     io: InspectionIO | None) -> bool:

@@ -30,7 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.controller import ControlOutput
-from missions.frames import enu_to_ned, quat_enu_flu_to_ned_frd, yaw_enu_to_ned
+from missions.frames import quat_enu_flu_to_ned_frd
 from missions.mission import WireItem
 from missions.wire.constants import AUTOPILOT_PX4
 from missions.wire.modes import PX4_MODES, ModeCommand, px4_mode_name
@@ -39,9 +39,6 @@ M = mavlink2
 _IGNORE_RATES = (M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE |
                  M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE |
                  M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
-# SET_POSITION_TARGET_LOCAL_NED type_mask: position, velocity and yaw used; acceleration
-# and yaw rate ignored (bits 6-8, 11)
-_POSITION_VELOCITY_YAW = 0b1001_1100_0000
 
 
 class Dialect:
@@ -130,18 +127,6 @@ class Dialect:
         return M.MAVLink_set_attitude_target_message(
             time_boot_ms, target_system, target_component, _IGNORE_RATES,
             [float(v) for v in q], 0.0, 0.0, 0.0, float(np.clip(out.thrust, 0.0, 1.0)))
-
-    def position_target(self, pos_enu_m: np.ndarray, vel_enu_m_s: np.ndarray, yaw_rad: float,
-                        *, time_boot_ms: int, target_system: int,
-                        target_component: int) -> mavlink2.MAVLink_message:
-        """Position + velocity (+ yaw) as SET_POSITION_TARGET_LOCAL_NED: the autopilot's
-        own position controller flies it (``--takeoff autopilot`` on PX4)."""
-        n = enu_to_ned(np.asarray(pos_enu_m, float))
-        v = enu_to_ned(np.asarray(vel_enu_m_s, float))
-        return M.MAVLink_set_position_target_local_ned_message(
-            time_boot_ms, target_system, target_component, M.MAV_FRAME_LOCAL_NED,
-            _POSITION_VELOCITY_YAW, *(float(x) for x in n), *(float(x) for x in v),
-            0.0, 0.0, 0.0, yaw_enu_to_ned(yaw_rad), 0.0)
 
     def mission_items(self, items: list[WireItem]) -> list[WireItem]:
         """The mission as flown, from the items the autopilot returns on download."""

@@ -181,7 +181,7 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
             argv = companion_argv(f"udpin://127.0.0.1:{px4.ports.offboard_remote}", workdir,
                                   "s2", "--camera", str(CAMERA_PORT), "--line-datum", "home",
                                   "--line-height", f"{LINE_ABOVE_HOME_M:g}",
-                                  "--timeout", "60", "--takeoff", "autopilot")
+                                  "--timeout", "60")
             result = fly_scenario1(netns, peer, argv, autopilot="PX4", runs=workdir,
                                    run_id="s2", timeout_s=companion_timeout_s)
             figures = {"companion": result.figures, "hover": hover_figures(result),

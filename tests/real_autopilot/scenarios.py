@@ -59,7 +59,7 @@ PX4_INSPECTION_LIMITS = {
     "MPC_Z_VEL_MAX_UP": 0.5,  # m/s (PX4's minimum)
     "MPC_Z_VEL_MAX_DN": 0.5,  # m/s
     "MPC_XY_VEL_MAX": 0.5,  # m/s
-    "MPC_TKO_SPEED": 0.5,  # m/s, its own take-off (the px4_own legs)
+    "MPC_TKO_SPEED": 0.5,  # m/s, its own take-off (the px4_own legs, AUTO.TAKEOFF)
 }
 
 
@@ -120,10 +120,9 @@ def _connect_tcp(netns: NetNamespace, port: int, timeout_s: float = 20.0) -> Aut
 
 
 def px4_scenario1(netns: NetNamespace, workdir: Path, *, own_leg: bool = True,
-                  companion_timeout_s: float = 150.0, takeoff: str = "autopilot") -> Outcome:
-    """Scenario 1 by the companion on PX4 SIH (``--takeoff`` as given: the documented
-    "autopilot" by default), then (if PX4 landed upright and disarmed) the same leg by
-    PX4's own position controller on the same estimate."""
+                  companion_timeout_s: float = 150.0) -> Outcome:
+    """Scenario 1 by the companion on PX4 SIH, then (if PX4 landed upright and disarmed)
+    the same leg by PX4's own position controller on the same estimate."""
     px4 = Px4Sih(netns, workdir / "px4", home=SCENARIO1_HOME)
     gcs = None
     try:
@@ -138,7 +137,7 @@ def px4_scenario1(netns: NetNamespace, workdir: Path, *, own_leg: bool = True,
             peer.cmd(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
             gcs = GcsProcess(netns, workdir / "gcs", connect=px4_gcs_link(px4))
             argv = companion_argv(f"udpin://127.0.0.1:{px4.ports.offboard_remote}", workdir,
-                                  "s1", "--timeout", "60", "--takeoff", takeoff)
+                                  "s1", "--timeout", "60")
             result = fly_scenario1(netns, peer, argv, autopilot="PX4", runs=workdir,
                                    run_id="s1", timeout_s=companion_timeout_s)
             figures = {"companion": result.figures}
