@@ -600,6 +600,11 @@ class Companion(VehicleLink):
             # parameter (MPC_THR_HOVER / MOT_THST_HOVER) should be set to it.
             summary["hover_thrust"] = {"configured": config.hover_thrust,
                                        "learned": pilot.mission.hover_thrust_estimate}
+            # The estimator's sudden corrections the law did not fly at once
+            # (companion.estimate_corrections): zero with a perfect state.
+            corrections = pilot.mission.corrections
+            summary["estimate_corrections"] = {"absorbed_m": corrections.absorbed_m,
+                                               "largest_m": corrections.largest_m}
         if inspection is not None:
             summary["inspection"] = inspection_summary(inspection, columns, limit)
             summary["inspection"]["frames"] = io.frames if io else 0

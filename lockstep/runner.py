@@ -97,6 +97,7 @@ class RunResult:
     captures: list[SavedImage] = field(default_factory=list)  # the mission's camera items
     camera_findings: list[str] = field(default_factory=list)  # what they left undone
     hover_thrust_learned: float | None = None  # the finite-time flight's, at its end
+    corrections_absorbed_m: float = 0.0  # its estimate corrections not flown at once
     crash: Crash | None = None  # the vehicle touched a solid: the flight ended there
     min_clearance_true_m: float | None = None  # to the conductors, armed, the SITL's 50 Hz
 
@@ -285,6 +286,7 @@ def fly_finite_time(
         result.captures = list(camera.saved)
         result.camera_findings = [f.reason for f in flight_camera.findings]
     result.hover_thrust_learned = pilot.mission.hover_thrust_estimate
+    result.corrections_absorbed_m = pilot.mission.corrections.absorbed_m
     if isinstance(flight, InspectionFlight):
         result.inspection = flight
     return result

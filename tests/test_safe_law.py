@@ -119,6 +119,7 @@ def test_take_off_finds_the_hover_thrust_without_a_jump(
     overshoot = (result.column("true_z") - result.column("ref_z"))[takeoff]
     assert overshoot.max() < max_overshoot_m
     assert result.hover_thrust_learned == pytest.approx(true_hover, rel=0.02)
+    assert result.corrections_absorbed_m == 0.0  # a perfect state: nothing to absorb
 
 
 @pytest.mark.parametrize(("delay_s", "loss"), [(0.1, 0.3), (0.15, 0.3)])
