@@ -276,9 +276,24 @@ class Companion(VehicleLink):
         if hover is None or not 0.05 < hover < 0.95:
             raise CompanionError(f"hover thrust {self.dialect.hover_thrust_param} unreadable "
                                  f"or implausible: {hover}")
-        return ControllerConfig(gains=self.opt.gains, hover_thrust=float(hover),
-                                max_tilt_rad=math.radians(self.opt.max_tilt_deg),
-                                control_rate_hz=self.opt.rate_hz)
+        config = ControllerConfig(gains=self.opt.gains, hover_thrust=float(hover),
+                                  max_tilt_rad=math.radians(self.opt.max_tilt_deg),
+                                  control_rate_hz=self.opt.rate_hz)
+        self._warn_of_own_speeds(max(config.gains.speed_limit_m_s))
+        return config
+
+    def _warn_of_own_speeds(self, limit_m_s: float) -> None:
+        """The autopilot's own modes fly at its own limits, not the law's: after a
+        hand-back PX4 SIH's Hold climbed at 1.98 m/s, ArduCopter's LOITER at 1.06 m/s."""
+        assert self.dialect is not None
+        scale = self.dialect.own_speed_params
+        values = self.read_params(list(scale))
+        faster = {n: v * scale[n] for n, v in values.items()
+                  if math.isfinite(v) and v * scale[n] > limit_m_s + 1e-6}
+        if faster:
+            listed = ", ".join(f"{n} {v:g} m/s" for n, v in faster.items())
+            self.say(f"Autopilot's own modes faster than {limit_m_s:g} m/s: {listed}",
+                     M.MAV_SEVERITY_WARNING, params=faster)
 
     def landing(self) -> Landing:
         """Fallbacks after the autopilot's own landing sequence (its disarm delay read)."""

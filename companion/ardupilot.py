@@ -61,6 +61,9 @@ class ArduPilot(Dialect):
     config_params: ClassVar[dict[str, float | None]] = {
         "GUID_OPTIONS": None, "ATC_ANGLE_BOOST": 1.0, "ARMING_DELAY_SEC": ARMING_DELAY_S,
         "MOT_SPOOL_TIME": SPOOL_TIME_S}
+    own_speed_params: ClassVar[dict[str, float]] = {  # cm/s
+        "WPNAV_SPEED_UP": 0.01, "WPNAV_SPEED_DN": 0.01, "WPNAV_SPEED": 0.01,
+        "PILOT_SPEED_UP": 0.01, "PILOT_SPEED_DN": 0.01, "LOIT_SPEED": 0.01}
 
     def __init__(self) -> None:
         self.thrust_as_thrust = False  # set from GUID_OPTIONS once read

@@ -60,6 +60,10 @@ class Dialect:
 
     #: Parameters the dialect reads before flight (name -> value if unreadable, or None).
     config_params: ClassVar[dict[str, float | None]] = {}
+    #: The speed limits of the autopilot's own modes (its hold after a hand-back, return,
+    #: land, its own take-off): parameter -> factor to m/s. Above the mission's limit they
+    #: are warned of before flight (docs/real-autopilot.md, "parameters").
+    own_speed_params: ClassVar[dict[str, float]] = {}
 
     def configure(self, params: dict[str, float | None]) -> None:
         """Take the values of ``config_params`` read from the autopilot (None: unread)."""
@@ -138,6 +142,9 @@ class Px4(Dialect):
 
     name = "PX4"
     hover_thrust_param = "MPC_THR_HOVER"
+    own_speed_params: ClassVar[dict[str, float]] = {
+        "MPC_Z_VEL_MAX_UP": 1.0, "MPC_Z_VEL_MAX_DN": 1.0, "MPC_XY_VEL_MAX": 1.0,
+        "MPC_TKO_SPEED": 1.0}
     autopilot = AUTOPILOT_PX4
     modes: ClassVar[dict[str, ModeCommand]] = PX4_MODES
 

@@ -430,6 +430,17 @@ class VehicleLink:
                 return self.params[name]
         return None
 
+    def read_params(self, names: list[str], *, timeout_s: float = 1.0) -> dict[str, float]:
+        """Several parameters at once: every request sent, then one wait (those that did
+        not come are left out)."""
+        for name in names:
+            self.conn.send(M.MAVLink_param_request_read_message(
+                self.conn.target_system, self.conn.target_component, name.encode(), -1))
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not all(n in self.params for n in names):
+            self.pump()
+        return {n: self.params[n] for n in names if n in self.params}
+
     def download_mission(self) -> Mission:
         """The autopilot's mission (``missions.wire.mission_client``, as the GCS's; the
         ArduPilot rules there too); CompanionError when the download fails."""
