@@ -47,6 +47,11 @@ L = M - margin, which brakes any excess at a bounded rate. The finite-time bound
 accounts for the cap (the gain interval is capped too); it does not cover the governor,
 which is inactive near the reference.
 
+Departure from the paper, outside this module: the position the law is given is the
+estimate less its absorbed sudden corrections (``companion.estimate_corrections``, applied
+by ``companion.mission_flight``): an EKF's undeclared position step is bled in at 0.1 m/s
+rather than answered at once with the law's full gain.
+
 Default gamma2. The paper states the condition gamma2 = 2 gamma1 / (1 + gamma1) (0.8764
 for gamma1 = 0.78) but its simulation printed gamma2 = 0.86. The default here is the
 condition (``FiniteTimeGains.paper_formula()``), because that is what makes the error
