@@ -38,7 +38,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Literal
 
@@ -46,29 +46,19 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from missions.frames import GeodeticOrigin
-from missions.mission import (
-    GLOBAL_FRAMES,
-    Command,
-    Mission,
-    MissionError,
-    MissionItem,
-)
-from missions.mission_io import SKIPPED_COMMANDS
-from missions.route import MissionSpeeds, target_enu
+from missions.mission import Command, Mission, MissionError
+from missions.route import DEFAULT_SPEEDS, FlightSpeeds, LegKind, mission_legs
 
 Phase = Literal["takeoff", "inspect", "descend", "done"]
 
 DEFAULT_SPEED_LIMIT_M_S = (0.5, 0.5, 0.5)
 DEFAULT_A_MAX_M_S2 = 0.5
-DEFAULT_HORIZONTAL_SPEED_M_S = 0.2
-DEFAULT_VERTICAL_SPEED_M_S = 0.2
 
 _RAMP_ACCEL_PEAK = 30.0 / 16.0  # max of 30 s^2 (1 - s)^2
 _RAMP_JERK_PEAK = 10.0 / math.sqrt(3.0)  # max of |60 s (1 - s)(1 - 2 s)|
 _VERTICAL_TOL_M = 1e-6  # a leg with less horizontal extent is vertical
 _MIN_LENGTH_M = 1e-6  # shorter legs (geodetic round-off) are skipped; their hold is kept
 LAND_BELOW_GROUND_M = 0.5  # beyond the estimate's height error (mission_flight)
-_LAND_SNAP_M = 0.01  # a land point this close horizontally lands in place
 INSPECT_MAX_SLOPE = 0.2  # a leg steeper than this (11 deg) climbs or descends
 
 
@@ -395,20 +385,6 @@ def _first_phase(start: np.ndarray, legs: Sequence[Leg]) -> Phase:
 # --- from a mission ----------------------------------------------------------------------
 
 
-def _item_enu(item: MissionItem, index: int, current: np.ndarray, origin: GeodeticOrigin,
-              home_alt_m: float) -> np.ndarray:
-    """ENU position of a positional item, "here" as ``missions.route`` decides it (a
-    local item must be complete: it names no current position)."""
-    if item.frame not in GLOBAL_FRAMES and \
-            not all(math.isfinite(v) for v in (item.x, item.y, item.z)):
-        raise MissionError(f"item {index}: local-frame x, y, z must be finite")
-    pos = target_enu(item, origin, home_alt_m, current)
-    if pos is None:
-        raise MissionError(f"item {index}: command {item.command} in frame {item.frame} "
-                           "has no position")
-    return pos
-
-
 def waypoints_from_mission(
     mission: Mission,
     origin: GeodeticOrigin,
@@ -416,76 +392,32 @@ def waypoints_from_mission(
     start_enu: ArrayLike,
     *,
     ground_z_m: float = 0.0,
-    horizontal_speed_m_s: float = DEFAULT_HORIZONTAL_SPEED_M_S,
-    vertical_speed_m_s: float = DEFAULT_VERTICAL_SPEED_M_S,
+    speeds: FlightSpeeds = DEFAULT_SPEEDS,
 ) -> list[Leg]:
     """Legs flown by the companion for a mission, starting at start_enu (ENU, m).
 
-    - NAV_TAKEOFF: vertical climb at the vertical speed to the item's altitude, above the
-      start point (skipped if already at or above it).
-    - NAV_WAYPOINT, NAV_LOITER_TIME: straight leg at the current horizontal speed, then a
-      hover of param1 seconds (the hold / loiter time).
-    - NAV_LAND: straight leg at the current altitude to the item's horizontal position
-      (unless lat/lon are unset or within 1 cm), then vertical descent at the vertical
-      speed to LAND_BELOW_GROUND_M under ground_z_m (ENU z of the ground): as PX4's land
-      phase descends until its land detector fires, the vehicle meets the ground (known
-      to a few cm: survey, estimate) while still sinking slowly, instead of hovering
-      just above it. Nothing positional may follow.
-    - DO_CHANGE_SPEED (``missions.route``, as the SITL's AUTO.MISSION reads it): param1
-      0/1 (air/ground speed) sets the horizontal speed, 2 the climb speed (take-off
-      legs), 3 the descent speed (the landing's descent); param2 is the speed, -1 or NaN
-      "no change", -2 "back to default".
-    Mission-level cruise/hover speeds are ignored: QGroundControl's defaults (15 and
-    5 m/s) are far above the inspection limits; speeds come from DO_CHANGE_SPEED only.
-    Global items with NaN or (0, 0) latitude/longitude keep the current horizontal
-    position, NaN altitude the current altitude (``missions.route.target_enu``). Raises
-    MissionError naming the item.
+    The legs, their speeds and the "here" rules are ``missions.route.mission_legs``'s,
+    the same the SITL's AUTO.MISSION flies and the GCS draws (``speeds``: the vehicle's
+    own, where the mission's DO_CHANGE_SPEED items ask for none). One change of the
+    companion's own: the landing descends to LAND_BELOW_GROUND_M under ``ground_z_m``
+    (ENU z of the ground): as PX4's land phase descends until its land detector fires,
+    the vehicle meets the ground (known to a few cm: survey, estimate) while still
+    sinking slowly, instead of hovering just above it. Mission-level cruise/hover speeds
+    are ignored: QGroundControl's defaults (15 and 5 m/s) are far above the inspection
+    limits. NAV_RETURN_TO_LAUNCH is refused (the autopilot's job). Raises MissionError
+    naming the item.
     """
     current = _vector("start_enu", start_enu)
     if not math.isfinite(ground_z_m):
         raise ValueError(f"ground_z_m must be finite, got {ground_z_m}")
-    asked = MissionSpeeds()
-
-    def speeds() -> tuple[float, float, float]:
-        """(horizontal, climb, descent), m/s: what the mission asked, else the defaults."""
-        return (asked.horizontal_m_s or horizontal_speed_m_s,
-                asked.climb_m_s or vertical_speed_m_s, asked.descent_m_s or vertical_speed_m_s)
-    legs: list[Leg] = []
-    landed = False
     for index, item in enumerate(mission.items):
-        command = item.command
-        if landed and item.has_position:
-            raise MissionError(f"item {index}: positional item after NAV_LAND")
-        if command == Command.DO_CHANGE_SPEED:
-            try:
-                asked = asked.after(item)
-            except MissionError as exc:
-                raise MissionError(f"item {index}: {exc}", field=exc.field) from None
-        elif command == Command.NAV_TAKEOFF:
-            if not math.isfinite(item.z):
-                raise MissionError(f"item {index}: NAV_TAKEOFF altitude (z) is not set")
-            probe = replace(item, x=math.nan, y=math.nan) if item.is_global else item
-            altitude = float(_item_enu(probe, index, current, origin, home_alt_m)[2])
-            if altitude > current[2]:
-                current = np.array([current[0], current[1], altitude])
-                legs.append(Leg(tuple(current), speeds()[1], label=f"item {index}"))
-        elif command in (Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME):
-            current = _item_enu(item, index, current, origin, home_alt_m)
-            hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0.0 else 0.0
-            legs.append(Leg(tuple(current), speeds()[0], hold, label=f"item {index}"))
-        elif command == Command.NAV_LAND:
-            probe = replace(item, z=math.nan) if item.is_global else item
-            target = _item_enu(probe, index, current, origin, home_alt_m)
-            if math.hypot(*(target[:2] - current[:2])) > _LAND_SNAP_M:
-                current = np.array([target[0], target[1], current[2]])
-                legs.append(Leg(tuple(current), speeds()[0], label=f"item {index}"))
-            current = np.array([current[0], current[1], ground_z_m - LAND_BELOW_GROUND_M])
-            legs.append(Leg(tuple(current), speeds()[2], label=f"item {index}"))
-            landed = True
-        elif command == Command.NAV_RETURN_TO_LAUNCH:
+        if item.command == Command.NAV_RETURN_TO_LAUNCH:
             raise MissionError(f"item {index}: NAV_RETURN_TO_LAUNCH is the autopilot's job")
-        elif command in SKIPPED_COMMANDS:
-            continue  # camera, gimbal, ROI, DO_JUMP...: reported by the flight check
-        else:
-            raise MissionError(f"item {index}: command {command} is not supported")
+    legs = []
+    for leg in mission_legs(mission, origin, home_alt_m, current, ground=ground_z_m,
+                            speeds=speeds):
+        x, y, z = leg.target_enu_m
+        if leg.kind is LegKind.LAND:
+            z = ground_z_m - LAND_BELOW_GROUND_M
+        legs.append(Leg((x, y, z), leg.speed_m_s, leg.hold_s, label=leg.label))
     return legs

@@ -23,7 +23,7 @@ from gcs.commands import CommandClient
 from gcs.editor import MissionEditor
 from gcs.link import Link
 from gcs.mission_client import MissionClient, TransferStatus
-from gcs.mission_edit import describe, path_enu
+from gcs.mission_edit import describe, item_at_enu, with_item
 from gcs.panels import ERROR_WINDOW_S, Actions, Panels
 from gcs.scene import Scene, Waypoint
 from gcs.stream_requests import StreamRequests
@@ -97,6 +97,7 @@ class GroundStation:
         self.scene = Scene(self.server)
         if options.world is not None:
             self.scene.draw_world(options.world)
+            self.editor.ground = options.world.ground_height_m  # where a landing ends
         else:
             self.scene.draw_grid()
         self.scene.draw_origin()
@@ -284,15 +285,15 @@ class GroundStation:
         if mission is None:
             return
         if not finished:
-            points = self.editor.polyline(mission)
-            # Preview: the dragged item's point follows the gizmo (it is points[k+1]
-            # when the path starts at home, points[k] otherwise).
-            positional = [i for i, _ in self._path_items(mission)]
-            if index in positional:
-                k = positional.index(index) + (1 if self.editor.start_enu(mission) is not None
-                                               else 0)
-                points[k] = enu
-                self.scene.preview_plan_line(points)
+            # Preview: the path flown with the item where the gizmo is (not yet checked:
+            # letting go validates the move)
+            try:
+                moved = with_item(mission, index, item_at_enu(
+                    mission.items[index], enu, self.editor.origin,
+                    self.editor.home_alt(mission)))
+            except (MissionError, IndexError):
+                return
+            self.scene.preview_plan_line(self.editor.polyline(moved))
             return
         self._selected = index
         self.editor.move(index, enu)
@@ -330,10 +331,6 @@ class GroundStation:
         self.editor.plan_along_conductor(
             world, clearance_m=clearance_m, trigger_distance_m=trigger_distance_m,
             start_distance_m=from_m, end_distance_m=to_m if to_m > 0.0 else None)
-
-    def _path_items(self, mission: Mission) -> list[tuple[int, np.ndarray]]:
-        return path_enu(mission, self.editor.origin, self.editor.home_alt(mission),
-                        start_enu=self.editor.start_enu(mission))
 
     def upload(self) -> None:
         mission = self.editor.view.mission

@@ -16,6 +16,7 @@ import numpy as np
 from gcs import mission_edit
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
+from missions.route import GroundHeight
 from missions.scenarios import scenario_path
 from missions.world import World
 
@@ -34,6 +35,8 @@ class MissionEditor:
     def __init__(self, origin: GeodeticOrigin) -> None:
         self.origin = origin
         self.vehicle_home_alt_m: float | None = None
+        #: ENU z a landing comes down to: the world's surface when the GCS has a world
+        self.ground: float | GroundHeight = 0.0
         self._lock = threading.Lock()
         self._view = EditorView(None, "", 0, "No mission loaded.", False, False)
 
@@ -87,8 +90,9 @@ class MissionEditor:
         return mission_edit.item_enu(mission.items[index], self.origin, self.home_alt(mission))
 
     def polyline(self, mission: Mission) -> np.ndarray:
+        """The path the vehicle will fly (``missions.route``'s legs)."""
         return mission_edit.polyline(mission, self.origin, self.home_alt(mission),
-                                     start_enu=self.start_enu(mission))
+                                     start_enu=self.start_enu(mission), ground=self.ground)
 
     # --- edits --------------------------------------------------------------------------
 

@@ -39,6 +39,7 @@ from missions.mission import (
 )
 from missions.mission_io import PLAN_SUFFIXES, WPL_SUFFIXES, validate_mission
 from missions.plan_file import DEFAULT_MAX_BYTES, parse_plan
+from missions.route import GroundHeight, mission_legs, route_points
 from missions.world import World
 from missions.wpl_file import parse_wpl
 
@@ -125,10 +126,9 @@ def item_at_enu(item: MissionItem, enu: np.ndarray | tuple[float, float, float],
 
 def path_enu(mission: Mission, origin: GeodeticOrigin, home_alt: float,
              *, start_enu: np.ndarray | None = None) -> list[tuple[int, np.ndarray]]:
-    """(item index, ENU) of every positional item, in order: the path drawn in 3D.
-
-    Take-off climbs vertically from ``start_enu`` (home) when given; RTL returns there.
-    """
+    """(item index, ENU) of every positional item, in order, as the items say (the
+    handles drawn in 3D; the path flown between them is ``polyline``). RTL is at
+    ``start_enu`` (home) when given."""
     out: list[tuple[int, np.ndarray]] = []
     for index, item in enumerate(mission.items):
         p = item_enu(item, origin, home_alt)
@@ -140,8 +140,26 @@ def path_enu(mission: Mission, origin: GeodeticOrigin, home_alt: float,
 
 
 def polyline(mission: Mission, origin: GeodeticOrigin, home_alt: float,
-             *, start_enu: np.ndarray | None = None) -> np.ndarray:
-    """N x 3 points of the planned path, from the start through every positional item."""
+             *, start_enu: np.ndarray | None = None,
+             ground: float | GroundHeight = 0.0) -> np.ndarray:
+    """N x 3 points of the path the vehicle will fly: the legs of ``missions.route``
+    (take-off above the start, "here" items where the vehicle then is, DO_CHANGE_SPEED
+    read as the flyers read it, landing down to ``ground``), from ``start_enu`` (the
+    planned home) or, without one, from the first positioned item on the home's level.
+    A mission the route cannot fly (a positional item after the landing, a terrain
+    frame) is drawn through its raw item positions instead, so the page still shows it
+    while the flight check says what is wrong."""
+    start = None if start_enu is None else np.asarray(start_enu, dtype=float).reshape(3)
+    if start is None or not np.all(np.isfinite(start)):
+        first = next((p for _, p in path_enu(mission, origin, home_alt)), None)
+        start = None if first is None else np.array([first[0], first[1],
+                                                     home_alt - origin.alt_m])
+    if start is not None:
+        try:
+            return route_points(start, mission_legs(mission, origin, home_alt, start,
+                                                    ground=ground))
+        except (MissionError, ValueError):
+            pass
     points = [p for _, p in path_enu(mission, origin, home_alt, start_enu=start_enu)]
     if start_enu is not None:
         points.insert(0, np.asarray(start_enu, dtype=float))

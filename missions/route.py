@@ -9,11 +9,23 @@
   and MAVSDK write "current position") keeps the current horizontal position, a NaN
   altitude the current altitude; a local item's non-finite axis keeps that axis.
   ``target_enu`` applies it.
+- Legs: ``mission_legs`` turns a mission into the straight legs a vehicle flies, for
+  the companion's trajectory, the SITL's AUTO.MISSION and the GCS's drawing alike:
+  NAV_TAKEOFF climbs vertically at the take-off speed; a waypoint (or loiter-time) leg
+  flies straight at the mission's horizontal, climb and descent speeds, each axis held
+  to its own (PX4's auto trajectory: a slanted leg runs as fast as the slower axis
+  allows), then holds param1 seconds; NAV_LAND flies level to above its point, then
+  descends vertically at the landing speed to the ground; NAV_RETURN_TO_LAUNCH flies
+  level back above the start and lands there. Take-off and landing speeds are the
+  vehicle's (PX4 MPC_TKO_SPEED, MPC_LAND_SPEED): a DO_CHANGE_SPEED does not change them.
+- Default speeds: ``DEFAULT_SPEEDS`` (the paper's lab scale, 0.2 m/s) is the one source
+  of the SITL's MPC_* defaults and the companion's.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import Enum
 
@@ -23,10 +35,12 @@ from missions.frames import GeodeticOrigin
 from missions.mission import (
     GLOBAL_FRAMES,
     Command,
+    Mission,
     MissionError,
     MissionItem,
     item_position_enu,
 )
+from missions.mission_io import SKIPPED_COMMANDS
 
 
 class SpeedAxis(Enum):
@@ -105,3 +119,197 @@ def target_enu(item: MissionItem, origin: GeodeticOrigin, home_alt_m: float,
     if keep_alt:
         pos[2] = current[2]
     return pos
+
+
+# --- the flyer's own speeds ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FlightSpeeds:
+    """A vehicle's own speeds (m/s): what flies where the mission asks for none. Their
+    PX4 names: MPC_XY_CRUISE, MPC_Z_V_AUTO_UP, MPC_Z_V_AUTO_DN, MPC_TKO_SPEED,
+    MPC_LAND_SPEED."""
+
+    horizontal_m_s: float = 0.2
+    climb_m_s: float = 0.2
+    descent_m_s: float = 0.2
+    takeoff_m_s: float = 0.2
+    land_m_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be > 0, got {value}")
+
+
+_MIN_LENGTH_M = 1e-6
+
+#: The paper's lab scale: 0.2 m/s everywhere (Section 4.3). The SITL's parameter
+#: defaults and the companion's come from here.
+DEFAULT_SPEEDS = FlightSpeeds()
+
+
+def segment_speed_m_s(start_enu_m: np.ndarray, end_enu_m: np.ndarray, *,
+                      horizontal_m_s: float, up_m_s: float, down_m_s: float) -> float:
+    """Speed along a straight segment that keeps its horizontal speed within
+    ``horizontal_m_s`` and its vertical speed within ``up_m_s`` (climbing) or
+    ``down_m_s`` (descending), as PX4's auto trajectory limits each axis."""
+    delta = np.asarray(end_enu_m, float) - np.asarray(start_enu_m, float)
+    length = float(np.linalg.norm(delta))
+    if length < _MIN_LENGTH_M:  # no direction (geodetic round-off): nothing to limit
+        return horizontal_m_s
+    horizontal_frac = math.hypot(delta[0], delta[1]) / length
+    vertical_frac = abs(float(delta[2])) / length
+    vertical_limit = up_m_s if delta[2] > 0 else down_m_s
+    speed = math.inf
+    if horizontal_frac > 1e-9:
+        speed = min(speed, horizontal_m_s / horizontal_frac)
+    if vertical_frac > 1e-9:
+        speed = min(speed, vertical_limit / vertical_frac)
+    return speed
+
+
+# --- Mission -> legs ------------------------------------------------------------------------
+
+
+class LegKind(Enum):
+    TAKEOFF = "takeoff"  # vertical climb at the take-off speed
+    WAYPOINT = "waypoint"  # straight at the mission's speeds, then a hold
+    APPROACH = "approach"  # level, to above the landing (or return) point
+    LAND = "land"  # vertical descent at the landing speed to the ground
+
+
+@dataclass(frozen=True)
+class RouteLeg:
+    """Fly straight from ``start_enu_m`` to ``target_enu_m`` (world ENU, m) at
+    ``speed_m_s`` along the leg, then hold ``hold_s``. ``item`` is the mission item (its
+    index) the leg flies."""
+
+    kind: LegKind
+    item: int
+    start_enu_m: tuple[float, float, float]
+    target_enu_m: tuple[float, float, float]
+    speed_m_s: float
+    hold_s: float = 0.0
+
+    @property
+    def label(self) -> str:
+        return f"item {self.item}"
+
+    @property
+    def horizontal_speed_m_s(self) -> float:
+        """The horizontal part of ``speed_m_s`` (0 on a vertical leg)."""
+        d = np.subtract(self.target_enu_m, self.start_enu_m)
+        length = float(np.linalg.norm(d))
+        return 0.0 if length < 1e-9 else self.speed_m_s * math.hypot(d[0], d[1]) / length
+
+    @property
+    def vertical_speed_m_s(self) -> float:
+        """The vertical part of ``speed_m_s`` (> 0 up, < 0 down)."""
+        d = np.subtract(self.target_enu_m, self.start_enu_m)
+        length = float(np.linalg.norm(d))
+        return 0.0 if length < 1e-9 else self.speed_m_s * float(d[2]) / length
+
+
+GroundHeight = Callable[[float, float], float]
+_LAND_SNAP_M = 0.01  # a land point this close horizontally lands in place
+
+
+def _position(item: MissionItem, index: int, current: np.ndarray, origin: GeodeticOrigin,
+              home_alt_m: float) -> np.ndarray:
+    """ENU position of a positional item with "here" applied (a local item must be
+    complete: it names no current position); MissionError naming the item."""
+    if item.frame not in GLOBAL_FRAMES and \
+            not all(math.isfinite(v) for v in (item.x, item.y, item.z)):
+        raise MissionError(f"item {index}: local-frame x, y, z must be finite")
+    pos = target_enu(item, origin, home_alt_m, current)
+    if pos is None:
+        raise MissionError(f"item {index}: command {item.command} in frame {item.frame} "
+                           "has no position")
+    return pos
+
+
+def mission_legs(mission: Mission, origin: GeodeticOrigin, home_alt_m: float,
+                 start_enu_m: np.ndarray, *, ground: float | GroundHeight = 0.0,
+                 speeds: FlightSpeeds = DEFAULT_SPEEDS) -> list[RouteLeg]:
+    """The legs a vehicle flies for ``mission`` from ``start_enu_m`` (module docstring).
+
+    ``ground``: the ENU z a landing descends to, or a function of (x, y) giving it;
+    ``speeds``: the vehicle's own. A take-off below the current altitude and a
+    zero-length leg fly nothing (a waypoint's hold is kept); items without a path
+    (camera, gimbal, ROI, DO_JUMP...) are passed. MissionError naming the item for an
+    unknown command, a positional item after NAV_LAND or a DO_CHANGE_SPEED that means
+    nothing.
+    """
+    current = np.asarray(start_enu_m, dtype=float).reshape(3).copy()
+    if not np.all(np.isfinite(current)):
+        raise ValueError(f"start_enu_m must be finite, got {current.tolist()}")
+    start = current.copy()
+    asked = MissionSpeeds()
+    legs: list[RouteLeg] = []
+    landed = False
+
+    def fly(kind: LegKind, index: int, target: np.ndarray, speed_m_s: float,
+            hold_s: float = 0.0) -> None:
+        nonlocal current
+        legs.append(RouteLeg(kind, index, tuple(map(float, current)),
+                             tuple(map(float, target)), float(speed_m_s), float(hold_s)))
+        current = np.asarray(target, dtype=float).copy()
+
+    def land(index: int, target_xy: np.ndarray) -> None:
+        nonlocal landed
+        if math.hypot(*(target_xy[:2] - current[:2])) > _LAND_SNAP_M:
+            above = np.array([target_xy[0], target_xy[1], current[2]])
+            fly(LegKind.APPROACH, index, above, asked.horizontal_m_s or speeds.horizontal_m_s)
+        ground_z = ground(float(current[0]), float(current[1])) if callable(ground) \
+            else float(ground)
+        if not math.isfinite(ground_z):
+            raise ValueError(f"ground height must be finite, got {ground_z}")
+        fly(LegKind.LAND, index, np.array([current[0], current[1], ground_z]), speeds.land_m_s)
+        landed = True
+
+    for index, item in enumerate(mission.items):
+        command = item.command
+        if landed and item.has_position:
+            raise MissionError(f"item {index}: positional item after NAV_LAND")
+        if command == Command.DO_CHANGE_SPEED:
+            try:
+                asked = asked.after(item)
+            except MissionError as exc:
+                raise MissionError(f"item {index}: {exc}", field=exc.field) from None
+        elif command == Command.NAV_TAKEOFF:
+            if not math.isfinite(item.z):
+                raise MissionError(f"item {index}: NAV_TAKEOFF altitude (z) is not set")
+            probe = replace(item, x=math.nan, y=math.nan) if item.is_global else item
+            altitude = float(_position(probe, index, current, origin, home_alt_m)[2])
+            if altitude > current[2]:
+                fly(LegKind.TAKEOFF, index, np.array([current[0], current[1], altitude]),
+                    speeds.takeoff_m_s)
+        elif command in (Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME):
+            target = _position(item, index, current, origin, home_alt_m)
+            hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0.0 else 0.0
+            speed = segment_speed_m_s(
+                current, target, horizontal_m_s=asked.horizontal_m_s or speeds.horizontal_m_s,
+                up_m_s=asked.climb_m_s or speeds.climb_m_s,
+                down_m_s=asked.descent_m_s or speeds.descent_m_s)
+            fly(LegKind.WAYPOINT, index, target, speed, hold)
+        elif command == Command.NAV_LAND:
+            probe = replace(item, z=math.nan) if item.is_global else item
+            land(index, _position(probe, index, current, origin, home_alt_m))
+        elif command == Command.NAV_RETURN_TO_LAUNCH:
+            land(index, start)
+        elif command in SKIPPED_COMMANDS:
+            continue  # camera, gimbal, ROI, DO_JUMP...: reported by the flight check
+        else:
+            raise MissionError(f"item {index}: command {command} is not supported")
+    return legs
+
+
+def route_points(start_enu_m: np.ndarray, legs: list[RouteLeg]) -> np.ndarray:
+    """N x 3: the start, then every leg's end (a zero-length leg adds no point)."""
+    points = [np.asarray(start_enu_m, dtype=float).reshape(3)]
+    for leg in legs:
+        end = np.array(leg.target_enu_m)
+        if np.linalg.norm(end - points[-1]) > 1e-9:
+            points.append(end)
+    return np.array(points, dtype=float).reshape(-1, 3)

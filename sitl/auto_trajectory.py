@@ -2,6 +2,7 @@
 
 A segment from rest to rest: trapezoidal speed (constant acceleration, cruise,
 constant deceleration), or triangular when the segment is too short to reach cruise.
+The speed along a segment is ``missions.route.segment_speed_m_s``'s (the companion's too).
 The position controller gets position, velocity and acceleration feedforward from it.
 """
 
@@ -58,23 +59,3 @@ class LineProfile:
             rem = t_total - t
             s, ds, dds = length - 0.5 * a * rem * rem, a * rem, -a
         return self.start_enu_m + s * u, ds * u, dds * u
-
-
-def segment_speed_m_s(
-    start_enu_m: np.ndarray, end_enu_m: np.ndarray, *, horizontal_m_s: float,
-    up_m_s: float, down_m_s: float,
-) -> float:
-    """Path speed along a segment that respects horizontal and vertical speed limits."""
-    delta = end_enu_m - start_enu_m
-    length = float(np.linalg.norm(delta))
-    if length < 1e-9:
-        return horizontal_m_s
-    horizontal_frac = math.hypot(delta[0], delta[1]) / length
-    vertical_frac = abs(delta[2]) / length
-    vertical_limit = up_m_s if delta[2] > 0 else down_m_s
-    speed = math.inf
-    if horizontal_frac > 1e-9:
-        speed = min(speed, horizontal_m_s / horizontal_frac)
-    if vertical_frac > 1e-9:
-        speed = min(speed, vertical_limit / vertical_frac)
-    return speed

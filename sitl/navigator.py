@@ -17,8 +17,8 @@ import numpy as np
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, MissionError, MissionItem
 from missions.mission_io import CAMERA_ITEMS, SKIPPED_COMMANDS
-from missions.route import MissionSpeeds, target_enu
-from sitl.auto_trajectory import LineProfile, segment_speed_m_s
+from missions.route import MissionSpeeds, segment_speed_m_s, target_enu
+from sitl.auto_trajectory import LineProfile
 from sitl.params import ParamStore
 from sitl.position_control import PositionSetpoint
 from sitl.sensors import EstimatedState
@@ -250,9 +250,11 @@ class MissionRunner(Behaviour):
             self.target_sp = sp
         if self._behaviour.done:
             item = self.items[self.seq]
-            if item.command == Command.NAV_LOITER_TIME:
+            # a waypoint's param1 is its hold time, as a loiter's (PX4; missions.route)
+            if item.command in (Command.NAV_LOITER_TIME, Command.NAV_WAYPOINT) and \
+                    math.isfinite(item.param1) and item.param1 > 0.0:
                 if self._loiter_until_s is None:
-                    self._loiter_until_s = est.time_s + max(item.param1, 0.0)
+                    self._loiter_until_s = est.time_s + item.param1
                 if est.time_s < self._loiter_until_s:
                     return sp
             self.on_reached(self.seq)

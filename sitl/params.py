@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
+from missions.route import DEFAULT_SPEEDS
+
 
 class ParamType(Enum):
     FLOAT = "float"
@@ -174,11 +176,14 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("MPC_XY_VEL_MAX", 0.45, "m/s", 0.05, 20.0, "Horizontal speed limit", change=_LOWER),
     _f("MPC_Z_VEL_MAX_UP", 0.45, "m/s", 0.05, 10.0, "Climb speed limit", change=_LOWER),
     _f("MPC_Z_VEL_MAX_DN", 0.45, "m/s", 0.05, 10.0, "Descent speed limit", change=_LOWER),
-    _f("MPC_XY_CRUISE", 0.2, "m/s", 0.05, 20.0, "Mission horizontal speed"),
-    _f("MPC_Z_V_AUTO_UP", 0.2, "m/s", 0.05, 10.0, "Mission climb speed"),
-    _f("MPC_Z_V_AUTO_DN", 0.2, "m/s", 0.05, 10.0, "Mission descent speed"),
-    _f("MPC_TKO_SPEED", 0.2, "m/s", 0.05, 10.0, "Take-off climb speed"),
-    _f("MPC_LAND_SPEED", 0.2, "m/s", 0.05, 10.0, "Landing descent speed"),
+    # the flyer's own speeds: one source with the companion's (missions.route)
+    _f("MPC_XY_CRUISE", DEFAULT_SPEEDS.horizontal_m_s, "m/s", 0.05, 20.0,
+       "Mission horizontal speed"),
+    _f("MPC_Z_V_AUTO_UP", DEFAULT_SPEEDS.climb_m_s, "m/s", 0.05, 10.0, "Mission climb speed"),
+    _f("MPC_Z_V_AUTO_DN", DEFAULT_SPEEDS.descent_m_s, "m/s", 0.05, 10.0,
+       "Mission descent speed"),
+    _f("MPC_TKO_SPEED", DEFAULT_SPEEDS.takeoff_m_s, "m/s", 0.05, 10.0, "Take-off climb speed"),
+    _f("MPC_LAND_SPEED", DEFAULT_SPEEDS.land_m_s, "m/s", 0.05, 10.0, "Landing descent speed"),
     _f("MPC_ACC_HOR", 0.5, "m/s^2", 0.05, 15.0, "Horizontal acceleration of auto trajectories",
        change=_LOWER),
     _f("MPC_ACC_VERT", 0.5, "m/s^2", 0.05, 15.0, "Vertical acceleration of auto trajectories",

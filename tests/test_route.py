@@ -115,3 +115,103 @@ def test_the_flight_check_knows_the_same_speed_types() -> None:
     from missions.route import SPEED_TYPE_AXIS
 
     assert set(SPEED_TYPES) == set(SPEED_TYPE_AXIS)
+
+
+# --- one mission, three readers: AUTO.MISSION, the companion, the GCS's drawing ------------
+
+
+def _global(x: float, y: float, z: float, command: int = Command.NAV_WAYPOINT) -> MissionItem:
+    """An item at world ENU (x, y) and z above home (home on the origin), as QGC writes it;
+    NaN x, y: "here"."""
+    lat, lon = (math.nan, math.nan) if math.isnan(x) else \
+        DEFAULT_ORIGIN.enu_to_geodetic(np.array([x, y, 0.0]))[:2]
+    return MissionItem(command=command, frame=Frame.GLOBAL_RELATIVE_ALT_INT, x=lat, y=lon, z=z)
+
+
+#: take off, fast level leg, slow climb "here", slanted descent at the descent speed,
+#: back to the default speed, land beside
+SPEED_MISSION = Mission(items=(
+    _global(math.nan, math.nan, 1.0, Command.NAV_TAKEOFF),
+    speed(1, 0.3), _global(0.0, 1.0, 1.0),
+    speed(2, 0.1), _global(math.nan, math.nan, 1.5),
+    speed(3, 0.15), _global(1.0, 1.0, 0.8),
+    speed(1, -2), _global(1.0, 2.0, 0.0, Command.NAV_LAND),
+))
+
+
+def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: float = 120.0
+                      ) -> tuple[dict[int, np.ndarray], dict[int, tuple[float, float]]]:
+    """The SITL's AUTO.MISSION with a vehicle that is where its setpoint says: the position
+    at which each item was reached, and each item's peak (horizontal, vertical) setpoint
+    speed."""
+    ctx = NavContext(ParamStore(), DEFAULT_ORIGIN, np.zeros(3), landed=True)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    pos = np.zeros(3)
+    reached: dict[int, np.ndarray] = {}
+    peaks: dict[int, tuple[float, float]] = {}
+    runner = MissionRunner(items, 0, EstimatedState(0.0, pos.copy(), np.zeros(3), q, np.zeros(3)),
+                           ctx, 0.0, on_current=lambda s: None,
+                           on_reached=lambda s: reached.setdefault(s, pos.copy()))
+    for t in np.arange(0.0, until_s, dt_s):
+        sp = runner.setpoint(EstimatedState(float(t), pos.copy(), np.zeros(3), q, np.zeros(3)),
+                             ctx)
+        if runner.done:
+            break
+        if sp is None:
+            continue
+        vel = np.zeros(3) if sp.vel_enu_m_s is None else sp.vel_enu_m_s
+        h, v = peaks.get(runner.seq, (0.0, 0.0))
+        peaks[runner.seq] = (max(h, float(np.hypot(*vel[:2]))), max(v, abs(float(vel[2]))))
+        target = np.where(np.isfinite(sp.pos_enu_m), sp.pos_enu_m, pos + vel * dt_s)
+        pos = np.array([target[0], target[1], max(target[2], 0.0)])  # the ground stops it
+        ctx.landed = pos[2] <= 0.0 and vel[2] <= 0.0
+    assert runner.done, f"AUTO.MISSION still at item {runner.seq} after {until_s} s"
+    return reached, peaks
+
+
+def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
+    from gcs.mission_edit import polyline
+    from missions.route import LegKind, mission_legs, route_points
+
+    start = np.zeros(3)
+    legs = mission_legs(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start)
+    # what it means, decided once: the route's legs and their per-axis speeds
+    want = [  # kind, item, end, horizontal speed, vertical speed
+        (LegKind.TAKEOFF, 0, (0.0, 0.0, 1.0), 0.0, 0.2),  # the take-off speed
+        (LegKind.WAYPOINT, 2, (0.0, 1.0, 1.0), 0.3, 0.0),  # ground speed 0.3
+        (LegKind.WAYPOINT, 4, (0.0, 1.0, 1.5), 0.0, 0.1),  # "here", climb speed 0.1
+        (LegKind.WAYPOINT, 6, (1.0, 1.0, 0.8), 0.15 / 0.7, -0.15),  # descent speed binds
+        (LegKind.APPROACH, 8, (1.0, 2.0, 0.8), 0.2, 0.0),  # back to the default
+        (LegKind.LAND, 8, (1.0, 2.0, 0.0), 0.0, -0.2),  # the landing speed
+    ]
+    got = [(leg.kind, leg.item, leg.target_enu_m, leg.horizontal_speed_m_s,
+            leg.vertical_speed_m_s) for leg in legs]
+    assert [g[:2] for g in got] == [w[:2] for w in want]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose([*g[2], *g[3:]], [*w[2], *w[3:]], atol=1e-6,
+                                   err_msg=str(w[:2]))
+
+    # the companion flies those legs (its landing aims below the ground, to meet it sinking)
+    companion = waypoints_from_mission(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m,
+                                       start, ground_z_m=0.0)
+    assert [(c.label, c.speed_m_s, c.hold_s) for c in companion] == \
+        [(r.label, r.speed_m_s, r.hold_s) for r in legs]
+    np.testing.assert_allclose([c.target_m for c in companion[:-1]],
+                               [r.target_enu_m for r in legs[:-1]], atol=1e-9)
+    assert companion[-1].target_m[:2] == legs[-1].target_enu_m[:2]
+
+    # the SITL's AUTO.MISSION reaches every leg's end at the leg's speeds
+    reached, peaks = _fly_auto_mission(list(SPEED_MISSION.items))
+    for item in {leg.item for leg in legs}:
+        mine = [leg for leg in legs if leg.item == item]
+        np.testing.assert_allclose(reached[item], mine[-1].target_enu_m, atol=0.06,
+                                   err_msg=f"item {item}")  # NAV_ACC_RAD 0.05 m
+        h = max(leg.horizontal_speed_m_s for leg in mine)
+        v = max(abs(leg.vertical_speed_m_s) for leg in mine)
+        np.testing.assert_allclose(peaks[item], (h, v), atol=1e-4,  # geodetic round-off
+                                   err_msg=f"item {item}")
+
+    # the GCS draws that path: from home, the "here" climb and the approach included
+    drawn = polyline(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start_enu=start)
+    np.testing.assert_allclose(drawn, route_points(start, legs), atol=1e-9)
+    np.testing.assert_allclose(drawn, [start, *(leg.target_enu_m for leg in legs)], atol=1e-6)

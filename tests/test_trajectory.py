@@ -309,22 +309,28 @@ def test_mission_speeds_holds_and_horizontal_land() -> None:
         MissionItem(command=Command.NAV_LOITER_TIME, frame=Frame.LOCAL_ENU, param1=2.0,
                     x=1.0, y=2.0, z=2.0),
         MissionItem(command=Command.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=1, param2=-2),
+        MissionItem(command=Command.NAV_WAYPOINT, frame=Frame.LOCAL_ENU, x=1.0, y=2.0, z=2.5),
         MissionItem(command=Command.DO_CHANGE_SPEED, frame=Frame.MISSION, param1=3, param2=0.15),
+        MissionItem(command=Command.NAV_WAYPOINT, frame=Frame.LOCAL_ENU, x=1.0, y=2.0, z=1.5),
         MissionItem(command=Command.NAV_LAND, frame=Frame.LOCAL_ENU, x=1.0, y=3.0),
     )
     legs = waypoints_from_mission(Mission(items=items), DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m,
                                   (0.0, 0.0, 0.0), ground_z_m=0.1)
-    assert [(leg.target_m, leg.speed_m_s, leg.hold_s) for leg in legs] == [
-        ((0.0, 0.0, 2.0), 0.1, 0.0),   # climb at the changed climb speed (param1 2)
+    got = [(leg.target_m, leg.speed_m_s, leg.hold_s) for leg in legs]
+    assert got == [
+        # take-off at the vehicle's take-off speed (PX4 MPC_TKO_SPEED), not the climb's
+        ((0.0, 0.0, 2.0), 0.2, 0.0),
         ((0.0, 2.0, 2.0), 0.3, 3.0),   # waypoint hold time
         ((1.0, 2.0, 2.0), 0.3, 2.0),   # -1: no change; loiter time
-        ((1.0, 3.0, 2.0), 0.2, 0.0),   # -2: back to the default; fly over the land point
-        # then descend into the ground at the descent speed (param1 3; the climb's 0.1
-        # is not the descent's: PX4's SPEED_TYPE 2 is climb, 3 descent)
-        ((1.0, 3.0, 0.1 - LAND_BELOW_GROUND_M), 0.15, 0.0),
+        ((1.0, 2.0, 2.5), 0.1, 0.0),  # a climbing waypoint: the climb speed (param1 2)
+        ((1.0, 2.0, 1.5), 0.15, 0.0),  # a descending one: the descent speed (param1 3)
+        ((1.0, 3.0, 1.5), 0.2, 0.0),   # -2: back to the default; fly over the land point
+        # then descend into the ground at the vehicle's landing speed (MPC_LAND_SPEED)
+        ((1.0, 3.0, 0.1 - LAND_BELOW_GROUND_M), 0.2, 0.0),
     ]
     tr = Trajectory.from_waypoints((0.0, 0.0, 0.0), legs)
-    assert [iv.phase for iv in tr.phase_intervals()] == ["takeoff", "inspect", "descend"]
+    assert [iv.phase for iv in tr.phase_intervals()][:2] == ["takeoff", "inspect"]
+    assert tr.phase_intervals()[-1].phase == "descend"
 
 
 @pytest.mark.parametrize(
