@@ -139,12 +139,13 @@ SPEED_MISSION = Mission(items=(
 ))
 
 
-def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: float = 120.0
+def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: float = 120.0,
+                      params: dict[str, float] | None = None,
                       ) -> tuple[dict[int, np.ndarray], dict[int, tuple[float, float]]]:
     """The SITL's AUTO.MISSION with a vehicle that is where its setpoint says: the position
     at which each item was reached, and each item's peak (horizontal, vertical) setpoint
     speed."""
-    ctx = NavContext(ParamStore(), DEFAULT_ORIGIN, np.zeros(3), landed=True)
+    ctx = NavContext(ParamStore(params), DEFAULT_ORIGIN, np.zeros(3), landed=True)
     q = np.array([1.0, 0.0, 0.0, 0.0])
     pos = np.zeros(3)
     reached: dict[int, np.ndarray] = {}
@@ -215,3 +216,35 @@ def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
     drawn = polyline(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start_enu=start)
     np.testing.assert_allclose(drawn, route_points(start, legs), atol=1e-9)
     np.testing.assert_allclose(drawn, [start, *(leg.target_enu_m for leg in legs)], atol=1e-6)
+
+
+#: the vehicle's own speeds: PX4's parameter for each (the SITL's defaults come from
+#: missions.route.DEFAULT_SPEEDS, so do the companion's)
+SPEED_PARAMS = {"horizontal_m_s": "MPC_XY_CRUISE", "climb_m_s": "MPC_Z_V_AUTO_UP",
+                "descent_m_s": "MPC_Z_V_AUTO_DN", "takeoff_m_s": "MPC_TKO_SPEED",
+                "land_m_s": "MPC_LAND_SPEED"}
+
+
+def test_the_vehicle_speeds_have_one_source() -> None:
+    from missions.route import DEFAULT_SPEEDS
+
+    defaults = ParamStore()
+    assert {field: defaults[name] for field, name in SPEED_PARAMS.items()} == vars(DEFAULT_SPEEDS)
+
+
+@pytest.mark.parametrize("takeoff_m_s", [0.2, 0.15])
+def test_the_take_off_climbs_at_the_take_off_speed_on_both_sides(takeoff_m_s: float) -> None:
+    """MPC_TKO_SPEED on the SITL, FlightSpeeds.takeoff_m_s for the companion: the same
+    climb (a climb-speed item before the take-off changes neither)."""
+    from dataclasses import replace as with_field
+
+    from missions.route import DEFAULT_SPEEDS
+
+    items = [speed(2, 0.1), _global(math.nan, math.nan, 1.0, Command.NAV_TAKEOFF),
+             _global(0.0, 0.5, 1.0)]
+    _, peaks = _fly_auto_mission(items, params={"MPC_TKO_SPEED": takeoff_m_s})
+    legs = waypoints_from_mission(Mission(items=tuple(items)), DEFAULT_ORIGIN,
+                                  DEFAULT_ORIGIN.alt_m, np.zeros(3),
+                                  speeds=with_field(DEFAULT_SPEEDS, takeoff_m_s=takeoff_m_s))
+    assert legs[0].label == "item 1" and legs[0].speed_m_s == pytest.approx(takeoff_m_s)
+    assert peaks[1][1] == pytest.approx(takeoff_m_s, abs=1e-6)
