@@ -160,6 +160,7 @@ class GroundStation:
         self.scene.set_vehicle(view.position_enu, view.q_wxyz, label)
         if view.home_alt_amsl_m is not None:
             self.editor.vehicle_home_alt_m = view.home_alt_amsl_m
+            self.editor.vehicle_home_enu = view.home_enu
         if tick % 2:
             return
         status = self.link.status

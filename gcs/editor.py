@@ -35,6 +35,7 @@ class MissionEditor:
     def __init__(self, origin: GeodeticOrigin) -> None:
         self.origin = origin
         self.vehicle_home_alt_m: float | None = None
+        self.vehicle_home_enu: tuple[float, float, float] | None = None
         #: ENU z a landing comes down to: the world's surface when the GCS has a world
         self.ground: float | GroundHeight = 0.0
         self._lock = threading.Lock()
@@ -82,8 +83,10 @@ class MissionEditor:
                                        origin=self.origin)
 
     def start_enu(self, mission: Mission) -> np.ndarray | None:
+        """Where the flight starts: the plan's home, else the vehicle's (HOME_POSITION)."""
         if mission.planned_home is None:
-            return None
+            home = self.vehicle_home_enu
+            return None if home is None else np.array(home, dtype=float)
         return self.origin.geodetic_to_enu(*mission.planned_home)
 
     def item_enu(self, mission: Mission, index: int) -> np.ndarray | None:

@@ -115,6 +115,23 @@ def test_items_of_scenario2_sit_at_the_papers_points() -> None:
     np.testing.assert_allclose(line[0], (0.25, 0.0, 0.3), atol=1e-6)
 
 
+def test_the_path_drawn_is_the_route_flown_from_the_vehicles_home() -> None:
+    """A downloaded mission has no planned home: the path starts at the vehicle's, the
+    take-off climbs straight up from it (a "here" take-off has no position of its own),
+    and the landing comes down to the ground the GCS's world has there."""
+    mission = load_mission(PLAN)
+    items = (replace(mission.items[0], x=math.nan, y=math.nan), *mission.items[1:])
+    downloaded = replace(mission.with_items(items), planned_home=None)
+    editor = MissionEditor(ORIGIN)
+    editor.vehicle_home_alt_m = mission.planned_home[2]
+    editor.vehicle_home_enu = (0.25, 0.0, 0.3)
+    editor.ground = lambda x, y: 0.1 if x > 0.0 else 0.0
+    line = editor.polyline(downloaded)
+    np.testing.assert_allclose(line, [(0.25, 0.0, 0.3), (0.25, 0.0, 0.5), (1.2, 0.0, 1.5),
+                                      (1.2, 1.5, 1.5), (0.25, 1.5, 0.5), (0.25, 1.5, 0.1)],
+                               atol=1e-6)
+
+
 @pytest.mark.parametrize("frame", [Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL,
                                    Frame.GLOBAL_RELATIVE_ALT_INT, Frame.LOCAL_ENU,
                                    Frame.LOCAL_NED])
