@@ -16,7 +16,10 @@
   to its own (PX4's auto trajectory: a slanted leg runs as fast as the slower axis
   allows), then holds param1 seconds; NAV_LAND flies level to above its point, then
   descends vertically at the landing speed to the ground; NAV_RETURN_TO_LAUNCH flies
-  level back above the start and lands there. Take-off and landing speeds are the
+  level back above the start and lands there (as the GCS draws it; the SITL climbs to
+  its RTL_RETURN_ALT first, the companion leaves RTL to the autopilot). ``item_legs``
+  is one item's legs (the SITL's AUTO.MISSION asks it item by item, from where the
+  previous item ended), ``mission_legs`` a whole mission's. Take-off and landing speeds are the
   vehicle's (PX4 MPC_TKO_SPEED, MPC_LAND_SPEED): a DO_CHANGE_SPEED does not change them.
 - Default speeds: ``DEFAULT_SPEEDS`` (the paper's lab scale, 0.2 m/s) is the one source
   of the SITL's MPC_* defaults and the companion's.
@@ -229,17 +232,76 @@ def _position(item: MissionItem, index: int, current: np.ndarray, origin: Geodet
     return pos
 
 
+def item_legs(item: MissionItem, index: int, current_enu_m: np.ndarray, *,
+              origin: GeodeticOrigin, home_alt_m: float, home_enu_m: np.ndarray,
+              asked: MissionSpeeds = MissionSpeeds(), speeds: FlightSpeeds = DEFAULT_SPEEDS,
+              ground: float | GroundHeight = 0.0) -> list[RouteLeg]:
+    """The legs one item flies from ``current_enu_m`` with the speeds ``asked`` so far
+    (module docstring); [] for an item without a path (DO_CHANGE_SPEED, which the caller
+    applies; camera, gimbal, ROI, DO_JUMP...; a take-off already at its altitude). RTL
+    lands at ``home_enu_m``. MissionError naming the item for an unknown command or a
+    position that cannot be resolved. The SITL's AUTO.MISSION asks this item by item,
+    ``mission_legs`` for a whole mission."""
+    current = np.asarray(current_enu_m, dtype=float).reshape(3)
+    if not np.all(np.isfinite(current)):
+        raise ValueError(f"current_enu_m must be finite, got {current.tolist()}")
+    horizontal = asked.horizontal_m_s or speeds.horizontal_m_s
+    command = item.command
+
+    def leg(kind: LegKind, start: np.ndarray, target: np.ndarray, speed_m_s: float,
+            hold_s: float = 0.0) -> RouteLeg:
+        return RouteLeg(kind, index, tuple(map(float, start)), tuple(map(float, target)),
+                        float(speed_m_s), float(hold_s))
+
+    def land(target_xy: np.ndarray) -> list[RouteLeg]:
+        out = []
+        here = current
+        if math.hypot(*(target_xy[:2] - current[:2])) > _LAND_SNAP_M:
+            here = np.array([target_xy[0], target_xy[1], current[2]])
+            out.append(leg(LegKind.APPROACH, current, here, horizontal))
+        ground_z = ground(float(here[0]), float(here[1])) if callable(ground) else float(ground)
+        if not math.isfinite(ground_z):
+            raise ValueError(f"ground height must be finite, got {ground_z}")
+        out.append(leg(LegKind.LAND, here, np.array([here[0], here[1], ground_z]),
+                       speeds.land_m_s))
+        return out
+
+    if command == Command.DO_CHANGE_SPEED or command in SKIPPED_COMMANDS:
+        return []
+    if command == Command.NAV_TAKEOFF:
+        if not math.isfinite(item.z):
+            raise MissionError(f"item {index}: NAV_TAKEOFF altitude (z) is not set")
+        probe = replace(item, x=math.nan, y=math.nan) if item.is_global else item
+        altitude = float(_position(probe, index, current, origin, home_alt_m)[2])
+        if altitude <= current[2]:
+            return []
+        return [leg(LegKind.TAKEOFF, current, np.array([current[0], current[1], altitude]),
+                    speeds.takeoff_m_s)]
+    if command in (Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME):
+        target = _position(item, index, current, origin, home_alt_m)
+        hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0.0 else 0.0
+        speed = segment_speed_m_s(current, target, horizontal_m_s=horizontal,
+                                  up_m_s=asked.climb_m_s or speeds.climb_m_s,
+                                  down_m_s=asked.descent_m_s or speeds.descent_m_s)
+        return [leg(LegKind.WAYPOINT, current, target, speed, hold)]
+    if command == Command.NAV_LAND:
+        probe = replace(item, z=math.nan) if item.is_global else item
+        return land(_position(probe, index, current, origin, home_alt_m))
+    if command == Command.NAV_RETURN_TO_LAUNCH:
+        return land(np.asarray(home_enu_m, dtype=float).reshape(3))
+    raise MissionError(f"item {index}: command {command} is not supported")
+
+
 def mission_legs(mission: Mission, origin: GeodeticOrigin, home_alt_m: float,
                  start_enu_m: np.ndarray, *, ground: float | GroundHeight = 0.0,
                  speeds: FlightSpeeds = DEFAULT_SPEEDS) -> list[RouteLeg]:
-    """The legs a vehicle flies for ``mission`` from ``start_enu_m`` (module docstring).
+    """The legs a vehicle flies for ``mission`` from ``start_enu_m`` (module docstring),
+    item after item (``item_legs``); RTL returns to ``start_enu_m``.
 
     ``ground``: the ENU z a landing descends to, or a function of (x, y) giving it;
-    ``speeds``: the vehicle's own. A take-off below the current altitude and a
-    zero-length leg fly nothing (a waypoint's hold is kept); items without a path
-    (camera, gimbal, ROI, DO_JUMP...) are passed. MissionError naming the item for an
-    unknown command, a positional item after NAV_LAND or a DO_CHANGE_SPEED that means
-    nothing.
+    ``speeds``: the vehicle's own. A zero-length leg is kept (with its hold).
+    MissionError naming the item for an unknown command, a positional item after the
+    landing or a DO_CHANGE_SPEED that means nothing.
     """
     current = np.asarray(start_enu_m, dtype=float).reshape(3).copy()
     if not np.all(np.isfinite(current)):
@@ -248,60 +310,21 @@ def mission_legs(mission: Mission, origin: GeodeticOrigin, home_alt_m: float,
     asked = MissionSpeeds()
     legs: list[RouteLeg] = []
     landed = False
-
-    def fly(kind: LegKind, index: int, target: np.ndarray, speed_m_s: float,
-            hold_s: float = 0.0) -> None:
-        nonlocal current
-        legs.append(RouteLeg(kind, index, tuple(map(float, current)),
-                             tuple(map(float, target)), float(speed_m_s), float(hold_s)))
-        current = np.asarray(target, dtype=float).copy()
-
-    def land(index: int, target_xy: np.ndarray) -> None:
-        nonlocal landed
-        if math.hypot(*(target_xy[:2] - current[:2])) > _LAND_SNAP_M:
-            above = np.array([target_xy[0], target_xy[1], current[2]])
-            fly(LegKind.APPROACH, index, above, asked.horizontal_m_s or speeds.horizontal_m_s)
-        ground_z = ground(float(current[0]), float(current[1])) if callable(ground) \
-            else float(ground)
-        if not math.isfinite(ground_z):
-            raise ValueError(f"ground height must be finite, got {ground_z}")
-        fly(LegKind.LAND, index, np.array([current[0], current[1], ground_z]), speeds.land_m_s)
-        landed = True
-
     for index, item in enumerate(mission.items):
-        command = item.command
         if landed and item.has_position:
             raise MissionError(f"item {index}: positional item after NAV_LAND")
-        if command == Command.DO_CHANGE_SPEED:
+        if item.command == Command.DO_CHANGE_SPEED:
             try:
                 asked = asked.after(item)
             except MissionError as exc:
                 raise MissionError(f"item {index}: {exc}", field=exc.field) from None
-        elif command == Command.NAV_TAKEOFF:
-            if not math.isfinite(item.z):
-                raise MissionError(f"item {index}: NAV_TAKEOFF altitude (z) is not set")
-            probe = replace(item, x=math.nan, y=math.nan) if item.is_global else item
-            altitude = float(_position(probe, index, current, origin, home_alt_m)[2])
-            if altitude > current[2]:
-                fly(LegKind.TAKEOFF, index, np.array([current[0], current[1], altitude]),
-                    speeds.takeoff_m_s)
-        elif command in (Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME):
-            target = _position(item, index, current, origin, home_alt_m)
-            hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0.0 else 0.0
-            speed = segment_speed_m_s(
-                current, target, horizontal_m_s=asked.horizontal_m_s or speeds.horizontal_m_s,
-                up_m_s=asked.climb_m_s or speeds.climb_m_s,
-                down_m_s=asked.descent_m_s or speeds.descent_m_s)
-            fly(LegKind.WAYPOINT, index, target, speed, hold)
-        elif command == Command.NAV_LAND:
-            probe = replace(item, z=math.nan) if item.is_global else item
-            land(index, _position(probe, index, current, origin, home_alt_m))
-        elif command == Command.NAV_RETURN_TO_LAUNCH:
-            land(index, start)
-        elif command in SKIPPED_COMMANDS:
-            continue  # camera, gimbal, ROI, DO_JUMP...: reported by the flight check
-        else:
-            raise MissionError(f"item {index}: command {command} is not supported")
+            continue
+        flown = item_legs(item, index, current, origin=origin, home_alt_m=home_alt_m,
+                          home_enu_m=start, asked=asked, speeds=speeds, ground=ground)
+        if flown:
+            legs += flown
+            current = np.array(flown[-1].target_enu_m)
+        landed = landed or item.command in (Command.NAV_LAND, Command.NAV_RETURN_TO_LAUNCH)
     return legs
 
 

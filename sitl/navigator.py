@@ -17,7 +17,14 @@ import numpy as np
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, MissionError, MissionItem
 from missions.mission_io import CAMERA_ITEMS, SKIPPED_COMMANDS
-from missions.route import MissionSpeeds, segment_speed_m_s, target_enu
+from missions.route import (
+    FlightSpeeds,
+    LegKind,
+    MissionSpeeds,
+    RouteLeg,
+    item_legs,
+    segment_speed_m_s,
+)
 from sitl.auto_trajectory import LineProfile
 from sitl.params import ParamStore
 from sitl.position_control import PositionSetpoint
@@ -116,6 +123,37 @@ def line_to(
     return FollowLine(profile, now_s, yaw_rad, p["NAV_ACC_RAD"])
 
 
+def vehicle_speeds(params: ParamStore) -> FlightSpeeds:
+    """The MPC_* speeds as ``missions.route`` names them, within the MPC_* maxima."""
+    p = params
+    return FlightSpeeds(
+        horizontal_m_s=min(p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"]),
+        climb_m_s=min(p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"]),
+        descent_m_s=min(p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"]),
+        takeoff_m_s=min(p["MPC_TKO_SPEED"], p["MPC_Z_VEL_MAX_UP"]),
+        land_m_s=p["MPC_LAND_SPEED"])
+
+
+def _capped(asked: MissionSpeeds, params: ParamStore) -> MissionSpeeds:
+    """The mission's speeds within the MPC_* maxima (PX4 limits DO_CHANGE_SPEED so)."""
+    def cap(value: float | None, limit: str) -> float | None:
+        return None if value is None else min(value, params[limit])
+    return MissionSpeeds(cap(asked.horizontal_m_s, "MPC_XY_VEL_MAX"),
+                         cap(asked.climb_m_s, "MPC_Z_VEL_MAX_UP"),
+                         cap(asked.descent_m_s, "MPC_Z_VEL_MAX_DN"))
+
+
+def follow(leg: RouteLeg, ctx: NavContext, now_s: float, yaw_rad: float) -> FollowLine:
+    """A FollowLine along one of ``missions.route``'s legs at its speed."""
+    p = ctx.params
+    start, end = np.array(leg.start_enu_m), np.array(leg.target_enu_m)
+    delta = end - start
+    accel = p["MPC_ACC_HOR"] if math.hypot(delta[0], delta[1]) > abs(delta[2]) \
+        else p["MPC_ACC_VERT"]
+    return FollowLine(LineProfile(start, end, leg.speed_m_s, accel), now_s, yaw_rad,
+                      p["NAV_ACC_RAD"])
+
+
 def takeoff(est: EstimatedState, ctx: NavContext, altitude_enu_m: float,
             yaw_rad: float) -> FollowLine:
     start = est.pos_enu_m.copy()
@@ -131,6 +169,11 @@ class Sequence(Behaviour):
         self._steps = list(steps)
         self._current: Behaviour | None = None
         self._last_sp: PositionSetpoint | None = None
+
+    @property
+    def current(self) -> Behaviour | None:
+        """The step being flown (None before the first setpoint)."""
+        return self._current
 
     def setpoint(self, est: EstimatedState, ctx: NavContext) -> PositionSetpoint | None:
         while self._current is None or self._current.done:
@@ -177,18 +220,38 @@ class MissionRunner(Behaviour):
         self.target_sp: PositionSetpoint | None = None
         self._behaviour: Behaviour | None = None
         self._loiter_until_s: float | None = None
+        self._hold_s = 0.0  # the current item's hold once its legs are flown
         self._start_item(est, ctx)
 
     @property
     def landing(self) -> bool:
-        return isinstance(self._behaviour, Land)
+        """In the landing's descent (EXTENDED_SYS_STATE says LANDING)."""
+        behaviour = self._behaviour
+        if isinstance(behaviour, Sequence):
+            behaviour = behaviour.current
+        return isinstance(behaviour, Land)
 
-    def _position_of(self, item: MissionItem, est: EstimatedState, ctx: NavContext) -> np.ndarray:
-        pos = target_enu(item, ctx.origin, ctx.origin.alt_m + ctx.home_enu_m[2],
-                         est.pos_enu_m)  # "here" (NaN, 0/0): missions.route
-        if pos is None or not np.all(np.isfinite(pos)):
-            return est.pos_enu_m.copy()
-        return pos
+    def _legs(self, item: MissionItem, start: np.ndarray, ctx: NavContext) -> list[RouteLeg]:
+        """What the item flies from ``start`` (``missions.route``: positions, "here",
+        speeds); [] for one that cannot be resolved (the upload checked it: passed)."""
+        try:
+            return item_legs(item, self.seq, start, origin=ctx.origin,
+                             home_alt_m=ctx.origin.alt_m + ctx.home_enu_m[2],
+                             home_enu_m=ctx.home_enu_m, asked=_capped(self.speeds, ctx.params),
+                             speeds=vehicle_speeds(ctx.params), ground=float(ctx.home_enu_m[2]))
+        except (MissionError, ValueError):
+            return []
+
+    def _fly(self, legs: list[RouteLeg], ctx: NavContext, est: EstimatedState) -> Behaviour:
+        """The legs one after another: lines, and the landing's descent until the land
+        detector fires (the first built now, the others as the previous one ends)."""
+        def step(leg: RouteLeg) -> Callable[[EstimatedState], Behaviour]:
+            if leg.kind is LegKind.LAND:
+                return lambda e: Land(np.array(leg.target_enu_m), self.yaw)
+            return lambda e: follow(leg, ctx, e.time_s, self.yaw)
+        steps = [step(leg) for leg in legs]
+        first = steps[0](est)
+        return Sequence([lambda e: first, *steps[1:]])
 
     def _start_item(self, est: EstimatedState, ctx: NavContext) -> None:
         while self.seq < len(self.items):
@@ -206,31 +269,39 @@ class MissionRunner(Behaviour):
                     self.on_camera(self.seq, item)  # the camera acts; the path goes on
                 self._advance_silently()
                 continue
-            start = self._behaviour_start(est)
-            target = self._position_of(item, est, ctx)
+            self._hold_s = 0.0
+            self._loiter_until_s = None
+            if item.command == Command.NAV_RETURN_TO_LAUNCH:
+                self._behaviour = return_to_launch(est, ctx, self.yaw)  # RTL_RETURN_ALT first
+                return
             if item.command == Command.NAV_TAKEOFF:
-                self._behaviour = takeoff(est, ctx, target[2], self.yaw)
-            elif ctx.landed and item.command != Command.NAV_LAND:
+                legs = self._legs(item, est.pos_enu_m.copy(), ctx)  # from where it stands
+            else:
+                legs = self._legs(item, self._behaviour_start(est), ctx)
+            if ctx.landed and item.command not in (Command.NAV_TAKEOFF, Command.NAV_LAND):
                 # PX4 without a take-off item: climb first, then fly to the item.
-                altitude = max(target[2], ctx.home_enu_m[2] + ctx.params["MIS_TAKEOFF_ALT"])
+                target_z = legs[-1].target_enu_m[2] if legs else est.pos_enu_m[2]
+                altitude = max(target_z, ctx.home_enu_m[2] + ctx.params["MIS_TAKEOFF_ALT"])
                 climb = takeoff(est, ctx, altitude, self.yaw)
                 self._behaviour = Sequence([
                     lambda e, climb=climb: climb,
-                    lambda e, target=target: line_to(e.pos_enu_m, target, ctx, e.time_s,
-                                                     self.yaw, speeds=self.speeds)])
-            elif item.command == Command.NAV_LAND:
-                end = np.array([target[0], target[1], start[2]])
-                approach = line_to(start, end, ctx, est.time_s, self.yaw, speeds=self.speeds)
-                self._behaviour = Sequence([lambda e, approach=approach: approach,
-                                            lambda e, end=end: Land(end, self.yaw)])
-            elif item.command == Command.NAV_RETURN_TO_LAUNCH:
-                self._behaviour = return_to_launch(est, ctx, self.yaw)
-            else:  # waypoint or loiter-time
-                self._behaviour = line_to(start, target, ctx, est.time_s, self.yaw,
-                                          speeds=self.speeds)
-            self._loiter_until_s = None
+                    lambda e, item=item: self._fly_or_hold(
+                        self._legs(item, e.pos_enu_m.copy(), ctx), ctx, e)])
+                return
+            if not legs:  # nothing to fly (a take-off already at its altitude): reached
+                self._advance_silently()
+                continue
+            self._hold_s = legs[-1].hold_s
+            self._behaviour = self._fly(legs, ctx, est)
             return
         self.done = True
+
+    def _fly_or_hold(self, legs: list[RouteLeg], ctx: NavContext,
+                     est: EstimatedState) -> Behaviour:
+        if not legs:
+            return Hold(est.pos_enu_m, self.yaw, on_ground=False)
+        self._hold_s = legs[-1].hold_s
+        return self._fly(legs, ctx, est)
 
     def _behaviour_start(self, est: EstimatedState) -> np.ndarray:
         sp = self.target_sp
@@ -249,12 +320,9 @@ class MissionRunner(Behaviour):
         if sp is not None:
             self.target_sp = sp
         if self._behaviour.done:
-            item = self.items[self.seq]
-            # a waypoint's param1 is its hold time, as a loiter's (PX4; missions.route)
-            if item.command in (Command.NAV_LOITER_TIME, Command.NAV_WAYPOINT) and \
-                    math.isfinite(item.param1) and item.param1 > 0.0:
+            if self._hold_s > 0.0:  # a waypoint's or a loiter's param1 (missions.route)
                 if self._loiter_until_s is None:
-                    self._loiter_until_s = est.time_s + item.param1
+                    self._loiter_until_s = est.time_s + self._hold_s
                 if est.time_s < self._loiter_until_s:
                     return sp
             self.on_reached(self.seq)

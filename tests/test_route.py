@@ -141,15 +141,16 @@ SPEED_MISSION = Mission(items=(
 
 def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: float = 120.0,
                       params: dict[str, float] | None = None,
-                      ) -> tuple[dict[int, np.ndarray], dict[int, tuple[float, float]]]:
+                      ) -> tuple[dict[int, np.ndarray], dict[int, tuple[float, float]], set[int]]:
     """The SITL's AUTO.MISSION with a vehicle that is where its setpoint says: the position
-    at which each item was reached, and each item's peak (horizontal, vertical) setpoint
-    speed."""
+    at which each item was reached, each item's peak (horizontal, vertical) setpoint
+    speed, and the items during which it says it is landing."""
     ctx = NavContext(ParamStore(params), DEFAULT_ORIGIN, np.zeros(3), landed=True)
     q = np.array([1.0, 0.0, 0.0, 0.0])
     pos = np.zeros(3)
     reached: dict[int, np.ndarray] = {}
     peaks: dict[int, tuple[float, float]] = {}
+    landing: set[int] = set()  # the items during which it says LANDING
     runner = MissionRunner(items, 0, EstimatedState(0.0, pos.copy(), np.zeros(3), q, np.zeros(3)),
                            ctx, 0.0, on_current=lambda s: None,
                            on_reached=lambda s: reached.setdefault(s, pos.copy()))
@@ -161,13 +162,15 @@ def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: 
         if sp is None:
             continue
         vel = np.zeros(3) if sp.vel_enu_m_s is None else sp.vel_enu_m_s
+        if runner.landing:
+            landing.add(runner.seq)
         h, v = peaks.get(runner.seq, (0.0, 0.0))
         peaks[runner.seq] = (max(h, float(np.hypot(*vel[:2]))), max(v, abs(float(vel[2]))))
         target = np.where(np.isfinite(sp.pos_enu_m), sp.pos_enu_m, pos + vel * dt_s)
         pos = np.array([target[0], target[1], max(target[2], 0.0)])  # the ground stops it
         ctx.landed = pos[2] <= 0.0 and vel[2] <= 0.0
     assert runner.done, f"AUTO.MISSION still at item {runner.seq} after {until_s} s"
-    return reached, peaks
+    return reached, peaks, landing
 
 
 def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
@@ -202,7 +205,8 @@ def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
     assert companion[-1].target_m[:2] == legs[-1].target_enu_m[:2]
 
     # the SITL's AUTO.MISSION reaches every leg's end at the leg's speeds
-    reached, peaks = _fly_auto_mission(list(SPEED_MISSION.items))
+    reached, peaks, landing = _fly_auto_mission(list(SPEED_MISSION.items))
+    assert landing == {8}  # EXTENDED_SYS_STATE's LANDING: in the land item's descent only
     for item in {leg.item for leg in legs}:
         mine = [leg for leg in legs if leg.item == item]
         np.testing.assert_allclose(reached[item], mine[-1].target_enu_m, atol=0.06,
@@ -218,18 +222,13 @@ def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
     np.testing.assert_allclose(drawn, [start, *(leg.target_enu_m for leg in legs)], atol=1e-6)
 
 
-#: the vehicle's own speeds: PX4's parameter for each (the SITL's defaults come from
-#: missions.route.DEFAULT_SPEEDS, so do the companion's)
-SPEED_PARAMS = {"horizontal_m_s": "MPC_XY_CRUISE", "climb_m_s": "MPC_Z_V_AUTO_UP",
-                "descent_m_s": "MPC_Z_V_AUTO_DN", "takeoff_m_s": "MPC_TKO_SPEED",
-                "land_m_s": "MPC_LAND_SPEED"}
-
-
 def test_the_vehicle_speeds_have_one_source() -> None:
+    """The SITL's MPC_* defaults are missions.route.DEFAULT_SPEEDS, the companion's too."""
     from missions.route import DEFAULT_SPEEDS
+    from sitl.navigator import vehicle_speeds
 
-    defaults = ParamStore()
-    assert {field: defaults[name] for field, name in SPEED_PARAMS.items()} == vars(DEFAULT_SPEEDS)
+    assert vehicle_speeds(ParamStore()) == DEFAULT_SPEEDS
+    assert vehicle_speeds(ParamStore({"MPC_TKO_SPEED": 0.3})).takeoff_m_s == 0.3
 
 
 @pytest.mark.parametrize("takeoff_m_s", [0.2, 0.15])
@@ -242,7 +241,7 @@ def test_the_take_off_climbs_at_the_take_off_speed_on_both_sides(takeoff_m_s: fl
 
     items = [speed(2, 0.1), _global(math.nan, math.nan, 1.0, Command.NAV_TAKEOFF),
              _global(0.0, 0.5, 1.0)]
-    _, peaks = _fly_auto_mission(items, params={"MPC_TKO_SPEED": takeoff_m_s})
+    _, peaks, _ = _fly_auto_mission(items, params={"MPC_TKO_SPEED": takeoff_m_s})
     legs = waypoints_from_mission(Mission(items=tuple(items)), DEFAULT_ORIGIN,
                                   DEFAULT_ORIGIN.alt_m, np.zeros(3),
                                   speeds=with_field(DEFAULT_SPEEDS, takeoff_m_s=takeoff_m_s))
