@@ -3,6 +3,7 @@ the SITL reached through it by a GCS peer."""
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import socket
 import struct
@@ -26,29 +27,40 @@ def _port() -> int:
 
 
 def _run_udp(faults: Faults) -> list[tuple[int, float]]:
-    """N numbered datagrams through the proxy: (number, delay in s) in arrival order."""
+    """N numbered datagrams through the proxy: (number, delay in s) in arrival order,
+    read until the proxy has taken all N and sent nothing more than arrived (a stall of
+    the machine delays the end, never cuts it short)."""
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
-    sink.settimeout(0.3)  # far beyond the largest delay of these runs
+    sink.settimeout(0.05)
     got: list[tuple[int, float]] = []
-
-    def read() -> None:  # at once, so the kernel never drops for a full buffer
-        try:
-            while True:
-                number, sent = struct.unpack("<Id", sink.recv(64))
-                got.append((number, time.monotonic() - sent))
-        except TimeoutError:
-            pass
-    reader = threading.Thread(target=read)
-    reader.start()
     with FaultProxy("udp", listen=("127.0.0.1", _port()), forward=sink.getsockname(),
-                    faults=faults) as proxy, \
-            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as source:
-        for i in range(N):
-            source.sendto(struct.pack("<Id", i, time.monotonic()), proxy.address)
-            if i % 20 == 19:
-                time.sleep(0.002)
-        reader.join()
+                    faults=faults) as proxy:
+
+        def all_through() -> bool:
+            stats = proxy.stats
+            return stats["listen->forward received"] == N and not proxy._queue and \
+                len(got) == stats["listen->forward sent"]
+
+        def read() -> None:  # at once, so the kernel never drops for a full buffer
+            deadline, quiet = time.monotonic() + 30.0, 0
+            while time.monotonic() < deadline and quiet < 2:  # twice: one may be in send
+                try:
+                    number, sent = struct.unpack("<Id", sink.recv(64))
+                    got.append((number, time.monotonic() - sent))
+                    quiet = 0
+                except TimeoutError:
+                    quiet = quiet + 1 if all_through() else 0
+
+        reader = threading.Thread(target=read)
+        reader.start()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as source:
+            for i in range(N):
+                source.sendto(struct.pack("<Id", i, time.monotonic()), proxy.address)
+                if i % 20 == 19:
+                    time.sleep(0.002)
+            reader.join()
+        assert all_through(), dict(proxy.stats)
     sink.close()
     return got
 
@@ -84,13 +96,13 @@ def test_tcp_faults_apply_per_chunk_and_the_stream_carries_on():
         for i in range(200):
             client.sendall(struct.pack("<I", i))
             time.sleep(0.001)
-        data = b""
-        try:
-            while chunk := upstream.recv(65536):
-                data += chunk
-        except TimeoutError:
-            pass
-        values = [struct.unpack_from("<I", data, k)[0] for k in range(0, len(data) // 4 * 4, 4)]
+        data, values = b"", []
+        deadline = time.monotonic() + 30.0  # read until every number is through
+        while set(values) != set(range(200)) and time.monotonic() < deadline:
+            with contextlib.suppress(TimeoutError):
+                data += upstream.recv(65536)
+            values = [struct.unpack_from("<I", data, k)[0]
+                      for k in range(0, len(data) // 4 * 4, 4)]
         assert set(values) == set(range(200)) and len(values) > 200
         client.close()
         upstream.close()
