@@ -298,8 +298,8 @@ class MissionRunner(Behaviour):
 
     def _fly_or_hold(self, legs: list[RouteLeg], ctx: NavContext,
                      est: EstimatedState) -> Behaviour:
-        if not legs:
-            return Hold(est.pos_enu_m, self.yaw, on_ground=False)
+        if not legs:  # an item that cannot be resolved: reached where the climb ended
+            return line_to(est.pos_enu_m, est.pos_enu_m, ctx, est.time_s, self.yaw)
         self._hold_s = legs[-1].hold_s
         return self._fly(legs, ctx, est)
 
