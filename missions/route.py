@@ -1,4 +1,5 @@
-"""What a mission's items mean when flown, decided once for the companion and the SITL.
+"""What a mission's items mean when flown, decided once for the companion, the SITL and
+the GCS's drawing.
 
 - Speeds: DO_CHANGE_SPEED's param1 is MAVLink's SPEED_TYPE, read as PX4 names it
   (vehicle_command SPEED_TYPE_*): 0 airspeed and 1 ground speed set the horizontal
@@ -19,8 +20,11 @@
   level back above the start and lands there (as the GCS draws it; the SITL climbs to
   its RTL_RETURN_ALT first, the companion leaves RTL to the autopilot). ``item_legs``
   is one item's legs (the SITL's AUTO.MISSION asks it item by item, from where the
-  previous item ended), ``mission_legs`` a whole mission's. Take-off and landing speeds are the
-  vehicle's (PX4 MPC_TKO_SPEED, MPC_LAND_SPEED): a DO_CHANGE_SPEED does not change them.
+  previous item ended), ``mission_legs`` a whole mission's. Take-off and landing speeds
+  are the vehicle's (PX4 MPC_TKO_SPEED, MPC_LAND_SPEED): no DO_CHANGE_SPEED changes them.
+- Not here, each flyer's own: the SITL's climb to MIS_TAKEOFF_ALT when a mission from
+  the ground has no take-off item (the companion flies straight to the first item),
+  its land detector, and the companion's aim below the ground when it lands.
 - Default speeds: ``DEFAULT_SPEEDS`` (the paper's lab scale, 0.2 m/s) is the one source
   of the SITL's MPC_* defaults and the companion's.
 """
