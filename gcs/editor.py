@@ -16,6 +16,7 @@ import numpy as np
 from gcs import mission_edit
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
+from missions.route import GroundHeight
 from missions.scenarios import scenario_path
 from missions.world import World
 
@@ -34,6 +35,9 @@ class MissionEditor:
     def __init__(self, origin: GeodeticOrigin) -> None:
         self.origin = origin
         self.vehicle_home_alt_m: float | None = None
+        self.vehicle_home_enu: tuple[float, float, float] | None = None
+        #: ENU z a landing comes down to: the world's surface when the GCS has a world
+        self.ground: float | GroundHeight = 0.0
         self._lock = threading.Lock()
         self._view = EditorView(None, "", 0, "No mission loaded.", False, False)
 
@@ -79,16 +83,19 @@ class MissionEditor:
                                        origin=self.origin)
 
     def start_enu(self, mission: Mission) -> np.ndarray | None:
+        """Where the flight starts: the plan's home, else the vehicle's (HOME_POSITION)."""
         if mission.planned_home is None:
-            return None
+            home = self.vehicle_home_enu
+            return None if home is None else np.array(home, dtype=float)
         return self.origin.geodetic_to_enu(*mission.planned_home)
 
     def item_enu(self, mission: Mission, index: int) -> np.ndarray | None:
         return mission_edit.item_enu(mission.items[index], self.origin, self.home_alt(mission))
 
     def polyline(self, mission: Mission) -> np.ndarray:
+        """The path the vehicle will fly (``missions.route``'s legs)."""
         return mission_edit.polyline(mission, self.origin, self.home_alt(mission),
-                                     start_enu=self.start_enu(mission))
+                                     start_enu=self.start_enu(mission), ground=self.ground)
 
     # --- edits --------------------------------------------------------------------------
 
