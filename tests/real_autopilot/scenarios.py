@@ -37,7 +37,7 @@ from tests.real_autopilot.gcs_process import GcsProcess
 from tests.real_autopilot.netns import NetNamespace
 
 M = mavlink2
-ARDUPILOT_SPEEDUP = 3.0
+ARDUPILOT_SPEEDUP = 3.0  # at 5 a loaded 2-core machine starved the companion (held)
 ROUTER_COMPANION_PORT = 14551  # MAVProxy --out for the companion
 PX4_GCS_PORT_BASE = (18600, 14600)  # PX4 local, remote (+ instance): python -m gcs's link
 ARDUPILOT_KINDS = ("thrust-own-port", "acceleration-router")

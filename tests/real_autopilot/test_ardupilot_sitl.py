@@ -9,7 +9,8 @@
 
 The GCS peer uploads the mission as QGroundControl does (home at seq 0), sets the
 parameters docs/real-autopilot.md asks for, and records SIM_STATE (the simulator's truth).
-About 20 s each at --speedup 5 when the flight finishes.
+About 35 s each at --speedup 3 when the flight finishes (at 5, on a machine at load 11,
+12 of 20 flights were held on starved telemetry; at 3, 8 of 10: bench_real_autopilots).
 """
 
 from __future__ import annotations
