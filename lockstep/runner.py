@@ -360,6 +360,7 @@ def fly_auto_mission(
         state = _state(ap)
         phase = "inspect" if ap.mission_current in inspect_seqs else f"item{ap.mission_current}"
         row = telemetry_row(state, None, phase=phase, mode=ap.mode.value, armed=ap.armed)
+        row["thrust"] = ap.thrust_sp  # the cascade's collective command, as the companion's
         _add_truth(row, ap)
         sp = ap.position_sp
         if sp is not None and sp.pos_enu_m is not None:

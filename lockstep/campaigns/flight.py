@@ -17,20 +17,34 @@ from typing import Any
 
 import numpy as np
 
+from companion.control_law import DEFAULT_GAINS
+from companion.controller import ControllerConfig
 from companion.inspection import InspectionConfig
 from companion.metrics import back_on_track_s
+from companion.trajectory import waypoints_from_mission
 from lockstep.campaigns.spec import LINK_QUANTITIES, Campaign
-from lockstep.runner import RunResult, fly_auto_mission, fly_finite_time
+from lockstep.runner import RunResult, Scene, fly_auto_mission, fly_finite_time
 from lockstep.scenes import scene_from_world
 from missions.collision import distance_to_conductors_m
+from missions.mission import Mission
 from missions.plan_file import parse_plan
 from missions.world import World, conductor_point_at, parse_world
+from sitl.params import ParamStore
 
 COLOURS = {"vegetation": (52, 96, 38), "debris": (96, 84, 70), "plastic_bag": (228, 228, 236),
            "kite": (210, 40, 40), "bird_nest": (120, 92, 60)}
 WALL_CLOCK_COLUMNS = ("duration_s",)  # the only columns allowed to differ between reruns
 STATUSES = ("completed", "incomplete", "crashed", "error")
 AXES = "xyz"
+SPEED_LIMIT_M_S = tuple(DEFAULT_GAINS.speed_limit_m_s)  # the paper's M per axis
+# Corner settling: the estimate's distance to the planned straight segment after a corner
+# must stay within a band: 2 cm (the paper's Table 2 RMSE is 8-15 mm, its max 18-32 mm)
+# and 10 cm (what a GPS-grade estimate's own wander allows outdoors) ...
+SETTLE_BANDS_M = {"2cm": 0.02, "10cm": 0.10}
+# ... judged up to this far short of the segment's end (where the next turn begins), and
+# over at most this long after the corner (Scenario 2's object is beyond it).
+SETTLE_END_M = 0.15
+SETTLE_WINDOW_S = 5.0
 
 
 def comparable(row: dict[str, Any]) -> dict[str, Any]:
@@ -133,12 +147,26 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
                                            jitter_s=float(inputs.get("link_jitter_s", 0.0)),
                                            loss=float(inputs.get("link_loss", 0.0)),
                                            seed=seed)
+        if "gamma2" in inputs:
+            hover = ParamStore(params)["MPC_THR_HOVER"]  # what the runner's default reads
+            gains = dataclasses.replace(DEFAULT_GAINS, gamma2=float(inputs["gamma2"]))
+            extra["config"] = ControllerConfig(gains=gains, hover_thrust=hover)
         result = fly_finite_time(mission, scene, params=params, perception=perception,
                                  protocol=protocol if perception else None,
                                  max_time_s=campaign.max_time_s, **extra)
     if replay_dir is not None:
         write_telemetry(result, replay_dir / "telemetry")
-    return measure(result, world, protocol)
+    out = measure(result, world, protocol)
+    if campaign.controller == "cascade" and out["status"] == "completed":
+        # The cascade's runner calls a flight landed when it is on the ground and disarmed,
+        # also when it never took off (COM_DISARM_PRFLT) or was disarmed short of the end:
+        # completed only when AUTO.MISSION reached the mission's last item.
+        last = f"item{len(mission.items) - 1}"
+        if not any(r.get("phase") == last for r in result.rows):
+            out["status"] = "incomplete"
+            out["outcome"] = ("disarmed on the ground before the mission's last item "
+                              f"(reached {result.rows[-1]['phase'] if result.rows else '-'})")
+    return {**out, **corner_settling(result.rows, mission, scene)}
 
 
 def write_telemetry(result: RunResult, folder: Path) -> None:
@@ -237,6 +265,14 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
     out["speed_limit_respected"] = bool(m.get("speed_limit_respected", False))
     thrust = [r["thrust"] for r in rows if "thrust" in r]
     out["mean_thrust"] = _num(float(np.mean(thrust)) if thrust else None)
+    # Effort over the inspection leg, the same for both pilots: the commanded collective
+    # thrust's spread (0..1 of full thrust) and the true tilt's RMS (what holds x, y).
+    leg = [r for r in rows if r.get("phase") == "inspect"]
+    leg_thrust = [r["thrust"] for r in leg if "thrust" in r]
+    out["thrust_std_inspect"] = _num(float(np.std(leg_thrust)) if leg_thrust else None)
+    tilt = [r["true_tilt_deg"] for r in leg if "true_tilt_deg" in r]
+    out["tilt_rms_inspect_deg"] = _num(float(np.sqrt(np.mean(np.square(tilt))))
+                                       if tilt else None)
     out["min_clearance_est_m"] = _num(min_clearance_m(rows, world))
     if rows and "true_x" in rows[-1]:  # the runner records the truth: what a wire meets
         out["min_clearance_true_m"] = _num(min_clearance_m(rows, world, prefix="true_"))
@@ -245,6 +281,11 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
             speeds = [abs(r[f"true_v{axis}"]) for r in rows
                       if r.get("armed") and f"true_v{axis}" in r]
             out[f"max_true_v_{axis}_m_s"] = _num(max(speeds) if speeds else None)
+    # How far below the limit M the fastest axis stayed (negative: the limit broken).
+    fastest = [(out.get(f"max_true_v_{a}_m_s", out[f"max_abs_v_{a}_m_s"]), m)
+               for a, m in zip(AXES, SPEED_LIMIT_M_S, strict=True)]
+    margins = [m - v for v, m in fastest if v is not None]
+    out["v_margin_m_s"] = _num(min(margins) if margins else None)
     if crash is not None:  # what was hit, where the vehicle's centre was, when
         out["crash"] = crash.contact.describe()
         out["crash_kind"] = crash.contact.kind
@@ -272,6 +313,69 @@ def measure(result: RunResult, world: World, protocol: InspectionConfig) -> dict
             err = np.array([r[f"err_{axis}"] for r in after])
             out[f"rmse_after_object_{axis}_m"] = _num(float(np.sqrt(np.mean(err**2)))
                                                       if err.size else None)
+    return out
+
+
+def corner_settling(rows: list[dict[str, Any]], mission: Mission, scene: Scene
+                    ) -> dict[str, Any]:
+    """Settling after each corner of the planned path, the same yardstick for both pilots.
+
+    The corners are the interior points of the mission's straight legs
+    (``companion.trajectory.waypoints_from_mission`` from the scene's pad), not a pilot's
+    own reference: the cascade's early waypoint acceptance cuts a corner, and that is part
+    of what is measured. Corner k is passed at the estimate's closest approach to it (after
+    corner k-1's); for each band B of SETTLE_BANDS_M, ``settle_c{k}_{B}_s`` is then the
+    time until the estimate's distance to the next segment stays within B, judged until
+    the estimate is SETTLE_END_M from the segment's end or SETTLE_WINDOW_S have passed: 0
+    if it never left the band, None if it was still outside at the end.
+    ``settle_max_{B}_s`` is the largest over the corners that settled,
+    ``corners_unsettled_{B}`` how many did not."""
+    start = np.asarray(scene.spawn_enu_m, dtype=float)
+    legs = waypoints_from_mission(mission, scene.origin, scene.origin.alt_m + float(start[2]),
+                                  start, ground_z_m=float(start[2]))
+    points = [start] + [np.asarray(leg.target_m, dtype=float) for leg in legs]
+    flown = [r for r in rows if r.get("armed")]
+    if len(points) < 3 or not flown:
+        return {}
+    t = np.array([r["time_s"] for r in flown])
+    pos = np.array([(r["pos_x"], r["pos_y"], r["pos_z"]) for r in flown])
+    out: dict[str, Any] = {}
+    settled: dict[str, list[float]] = {b: [] for b in SETTLE_BANDS_M}
+    unsettled = dict.fromkeys(SETTLE_BANDS_M, 0)
+    i0 = 0
+    for k in range(1, len(points) - 1):
+        corner, end = points[k], points[k + 1]
+        if i0 >= len(t):
+            for b in SETTLE_BANDS_M:
+                out[f"settle_c{k}_{b}_s"] = None
+                unsettled[b] += 1
+            continue
+        i_c = i0 + int(np.argmin(np.linalg.norm(pos[i0:] - corner, axis=1)))
+        seg = end - corner
+        length = float(np.linalg.norm(seg))
+        u = seg / length if length > 0 else seg
+        rel = pos[i_c:] - corner
+        along = rel @ u
+        cross = np.linalg.norm(rel - np.outer(along, u), axis=1)
+        window = (t[i_c:] - t[i_c] <= SETTLE_WINDOW_S) & (along <= length - SETTLE_END_M)
+        n = max(int(np.argmin(window)) if not window.all() else len(window), 1)
+        for b, band_m in SETTLE_BANDS_M.items():
+            outside = np.flatnonzero(cross[:n] > band_m)
+            if outside.size == 0:
+                value: float | None = 0.0
+            elif outside[-1] == n - 1:  # still outside the band when judging ended
+                value = None
+            else:
+                value = float(t[i_c + outside[-1] + 1] - t[i_c])
+            out[f"settle_c{k}_{b}_s"] = value
+            if value is None:
+                unsettled[b] += 1
+            else:
+                settled[b].append(value)
+        i0 = i_c + 1
+    for b in SETTLE_BANDS_M:
+        out[f"settle_max_{b}_s"] = max(settled[b]) if settled[b] else None
+        out[f"corners_unsettled_{b}"] = unsettled[b]
     return out
 
 

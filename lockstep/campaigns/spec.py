@@ -73,10 +73,14 @@ QUANTITIES: dict[str, tuple[str, Any, str]] = {
     "link_delay_s": ("float", (0.0, 2.0), "companion link delay, each way"),
     "link_jitter_s": ("float", (0.0, 1.0), "companion link jitter (uniform extra delay)"),
     "link_loss": ("float", (0.0, 0.9), "companion link loss fraction, each way"),
+    # The finite-time law's damping exponent (companion.control_law.FiniteTimeGains):
+    # the paper's printed 0.86 against its condition 2 gamma1/(gamma1 + 1) = 0.8764.
+    "gamma2": ("float", (0.5, 1.0), "finite-time law's exponent gamma2"),
 }
 LINK_QUANTITIES = ("link_delay_s", "link_jitter_s", "link_loss")
+COMPANION_QUANTITIES = (*LINK_QUANTITIES, "gamma2")  # finite-time only
 _TOP_KEYS = {"name", "scenario", "plan", "world", "controller", "perception", "flights",
-             "first_seed", "max_time_s", "params", "random", "group_by"}
+             "first_seed", "max_time_s", "params", "random", "group_by", "base"}
 MAX_FLIGHTS = 10_000_000
 
 
@@ -182,13 +186,7 @@ def load_campaign(path: str | Path) -> Campaign:
 
 def parse_campaign(text: str, *, base_dir: Path = Path("."), default_name: str = "campaign",
                    source: str = "<string>") -> Campaign:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise CampaignError(f"{source}: not TOML: {e}") from e
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise CampaignError(f"{source}: unknown keys {unknown} (known: {sorted(_TOP_KEYS)})")
+    data, text = _with_base(text, base_dir, source)
     name = _str(data.get("name", default_name), "name")
     if not name or any(c in name for c in "/\\\0") or name.startswith("."):
         raise CampaignError(f"{source}: name {name!r} cannot be a folder name")
@@ -215,6 +213,9 @@ def parse_campaign(text: str, *, base_dir: Path = Path("."), default_name: str =
         raise CampaignError(f"{source}: {clash} both fixed in [params] and in [random]")
     if perception == "none" and any(d.name in _IMAGE_QUANTITIES for d in random):
         raise CampaignError(f"{source}: image quantities need perception 'oracle' or 'vision'")
+    if any(d.name == "gamma2" for d in random) and controller != "finite-time":
+        raise CampaignError(f"{source}: gamma2 is the finite-time law's: controller must be "
+                            "finite-time")
     if any(d.name in LINK_QUANTITIES for d in random):
         if controller != "finite-time":
             raise CampaignError(f"{source}: link quantities are the companion's link: "
@@ -234,6 +235,47 @@ def parse_campaign(text: str, *, base_dir: Path = Path("."), default_name: str =
                     first_seed=_seed(data.get("first_seed", 1)), max_time_s=float(max_time_s),
                     plan_text=plan_text, world_text=world_text, params=params, random=random,
                     group_by=tuple(group_by), source=text)
+
+
+def _read_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise CampaignError(f"{source}: not TOML: {e}") from e
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise CampaignError(f"{source}: unknown keys {unknown} (known: {sorted(_TOP_KEYS)})")
+    return data
+
+
+def _with_base(text: str, base_dir: Path, source: str) -> tuple[dict[str, Any], str]:
+    """The file's table over its ``base`` file's (one level): a variant of a campaign (the
+    other controller, a sweep of one quantity) says only what differs, and the profile it
+    shares lives in one file. [params] and [random] merge key by key, this file's on top;
+    ``name`` is never inherited. Returns the merged table and the text kept as the
+    campaign's source (this file, then the base file as comments)."""
+    data = _read_toml(text, source)
+    if "base" not in data:
+        return data, text
+    path = base_dir / _str(data.pop("base"), "base")
+    try:
+        base_text = path.read_text()
+    except OSError as e:
+        raise CampaignError(f"{source}: base: cannot read {path}: {e.strerror}") from e
+    base = _read_toml(base_text, str(path))
+    if "base" in base:
+        raise CampaignError(f"{source}: base {path.name} has a base itself (one level only)")
+    base.pop("name", None)
+    if "scenario" in data or "plan" in data:  # the mission is this file's, whole
+        for key in ("scenario", "plan", "world"):
+            base.pop(key, None)
+    merged = {**base, **data}
+    for table in ("params", "random"):
+        if isinstance(base.get(table), dict) and isinstance(data.get(table), dict):
+            merged[table] = {**base[table], **data[table]}
+    kept = text.rstrip() + f"\n\n# ---- base: {path.name} (merged under the above) ----\n" + \
+        "".join(f"# {line}\n" for line in base_text.splitlines())
+    return merged, kept
 
 
 _IMAGE_QUANTITIES = {"object_kind", "object_size_m", "object_along_m", "brightness",
