@@ -10,8 +10,14 @@ Runs, in order, and keeps every run folder under ``runs/results/``:
 4. the vision scored against the renderer's ground truth per world and condition
    (``lockstep.vision_score``);
 5. the vision on the real photographs in tests/data/real_photos/ against the naive
-   pipeline and LSD (``companion.vision.evaluate --results-md``: its own section).
+   pipeline and LSD (``companion.vision.evaluate --results-md``: its own section);
+6. the finite-time law against the cascade, same seeds, clean and outdoor, the wind and
+   link-delay sweeps, gamma2 (``lockstep.campaigns.comparisons``: its own section, from
+   the campaign folders in ``runs/results/comparisons/``, figures in docs/img/).
 The Markdown is assembled from the files those steps wrote.
+
+``--only comparisons`` regenerates that one section alone (the rest of docs/results.md
+is kept; its campaign folders are resumed, not flown again).
 """
 
 from __future__ import annotations
@@ -39,7 +45,22 @@ def main() -> int:
     parser.add_argument("--clean", type=int, default=200)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "results.md")
+    parser.add_argument("--only", choices=("comparisons",), default=None,
+                        help="regenerate one section alone, keeping the rest of --out")
+    parser.add_argument("--comparison-sizes", default="",
+                        help="seeds per comparison cell, e.g. clean=3,outdoor=40,vision=20,"
+                        "sweep=100 (lockstep.campaigns.comparisons' defaults otherwise)")
     args = parser.parse_args()
+    comparisons = ["-m", "lockstep.campaigns.comparisons", "--md", str(args.out),
+                   "--runs", str(REPO / "runs" / "results" / "comparisons"),
+                   "--workers", str(args.workers)]
+    for item in filter(None, args.comparison_sizes.split(",")):
+        key, _, value = item.partition("=")
+        comparisons += [f"--{key.strip()}", value.strip()]
+    if args.only == "comparisons":
+        run(*comparisons)
+        print(f"wrote the comparisons section of {args.out}")
+        return 0
     runs = REPO / "runs" / "results"
     if runs.exists():  # this script's own output: the runs below replace it whole
         shutil.rmtree(runs)
@@ -137,6 +158,7 @@ Per world and pose set (`python -m lockstep.vision_score --frames 60`; rows also
 {scores}
 """
     args.out.write_text(text)
+    run(*comparisons)
     run("-m", "companion.vision.evaluate", "tests/data/real_photos/ttpla",
         "tests/data/real_photos/yetgin_gerek", "--results-md", str(args.out))
     print(f"wrote {args.out}")
