@@ -341,6 +341,8 @@ def section(runs: Path, sizes: dict[str, int], img_dir: Path, img_rel: str, *,
             "thrust (0..1 of full) and the true tilt. A metric's mean is over the flights "
             "that completed (landed and disarmed at the mission's end); the paired "
             "difference over the seeds both completed.", ""]
+    text += ["### In short (computed from the rows below)", "",
+             *summary_lines(runs, sizes, suite), ""]
     for pair in suite.pairs:
         n = sizes[pair.size]
         rows_a = read_rows(runs / pair.a, n)
@@ -387,6 +389,88 @@ def section(runs: Path, sizes: dict[str, int], img_dir: Path, img_rel: str, *,
              "figure in the repository) and the estimator's delay (the SITL's estimate "
              "has correlated errors, not lag).", ""]
     return "\n".join(text) + "\n"
+
+
+def _paired(rows_a: list[dict[str, Any]], rows_b: list[dict[str, Any]], metric: str
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """``metric`` of A and of B on the seeds both completed."""
+    a = {r["seed"]: r for r in rows_a if r.get("status") == "completed"}
+    b = {r["seed"]: r for r in rows_b if r.get("status") == "completed"}
+    pairs = [(_value(a[s], metric), _value(b[s], metric)) for s in sorted(set(a) & set(b))]
+    pairs = [(x, y) for x, y in pairs if x is not None and y is not None]
+    return (np.array([x for x, _ in pairs]), np.array([y for _, y in pairs]))
+
+
+def _flew(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The flights that left the ground (a margin and a clearance mean something)."""
+    return [r for r in rows if r.get("status") != "error" and
+            (r.get("flight_time_s") or 0) > 0 and "(reached item0)" not in
+            str(r.get("outcome", ""))]
+
+
+def _done(rows: list[dict[str, Any]]) -> str:
+    return f"{sum(r.get('status') == 'completed' for r in rows)}/{len(rows)}"
+
+
+def summary_lines(runs: Path, sizes: dict[str, int], suite: Suite) -> list[str]:
+    """The headline numbers, each sentence computed from the folders' rows."""
+    out = []
+    for pair in suite.pairs:
+        if pair.b is None:
+            continue
+        n = sizes[pair.size]
+        a, b = read_rows(runs / pair.a, n), read_rows(runs / pair.b, n)
+        line = f"- {pair.title}: completed {_done(a)} ({FT}) and {_done(b)} ({CASCADE})"
+        xa, xb = _paired(a, b, "rmse_y_m")
+        if xa.size:
+            ma, mb = _paired(a, b, "max_abs_err_y_m")
+            line += (f"; on the {xa.size} seeds both completed, RMSE y {1e3 * xa.mean():.1f} "
+                     f"against {1e3 * xb.mean():.1f} mm (the law lower in "
+                     f"{int((xa < xb).sum())}), max error y {1e3 * ma.mean():.1f} against "
+                     f"{1e3 * mb.mean():.1f} mm")
+            sa, sb = _paired(a, b, "settle_max_2cm_s")
+            if sa.size:
+                line += (f", slowest corner settling (2 cm) {sa.mean():.2f} against "
+                         f"{sb.mean():.2f} s")
+        for name, rows in ((FT, a), (CASCADE, b)):
+            flew = _flew(rows)
+            broke = [r for r in flew if (_value(r, "v_margin_m_s") or 0.0) < 0.0]
+            clear = [v for r in flew if (v := _value(r, "min_clearance_true_m")) is not None]
+            if flew:
+                line += (f"; {name}: speed limit broken (true speed) in {len(broke)}/"
+                         f"{len(flew)} flights that took off, closest true approach to the "
+                         f"conductor {min(clear):.2f} m" if clear else "")
+        crashed = sum(r.get("status") == "crashed" for r in a + b)
+        line += f"; {crashed} crashes." if crashed else "; no crash."
+        if "triggered" in (a[0] if a else {}):
+            hits = [r for r in a if r.get("status") == "completed" and r.get("objects")]
+            found = sum(bool(r.get("triggered")) for r in hits)
+            hover = [v for r in hits if (v := _value(r, "hover_error_m")) is not None]
+            line += (f" The law's vision found the object in {found}/{len(hits)} completed "
+                     "flights" + (f", hover error median {1e3 * np.median(hover):.1f} mm"
+                                  if hover else "") + " (the cascade has no vision).")
+        out.append(line)
+    for quantity, label, pair in suite.sweeps:
+        n = sizes[pair.size]
+        for stem, name in ((pair.a, FT), (pair.b, CASCADE)):
+            if stem is None:
+                continue
+            stats = sweep_stats(read_rows(runs / stem, n), quantity)
+            cells = ", ".join(f"{v:g}: {100 * s['completed'][0]:.0f} %" for v, s in
+                              stats.items())
+            out.append(f"- {pair.title} sweep, {name}: completed per {label}: {cells}.")
+    for pair in suite.gamma:
+        n = sizes[pair.size]
+        a, b = read_rows(runs / pair.a, n), read_rows(runs / pair.b, n)
+        xa, xb = _paired(a, b, "rmse_y_m")
+        if xa.size:
+            d = xb - xa
+            sem = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else 0.0
+            out.append(f"- gamma2 = 0.86 against 0.8764, {pair.title}: completed {_done(b)} "
+                       f"against {_done(a)}; RMSE y {1e3 * xb.mean():.2f} against "
+                       f"{1e3 * xa.mean():.2f} mm, paired difference {1e3 * d.mean():+.3f} "
+                       f"+- {1e3 * sem:.3f} mm (standard error, {d.size} seeds).")
+    return out
 
 
 def never_took_off(rows: list[dict[str, Any]]) -> list[str]:
