@@ -73,8 +73,8 @@ METRICS = (
     ("settle_c4_10cm_s", "settling within 10 cm, corner 4: start of the landing (s)", "low"),
     ("corners_unsettled_2cm", "corners not settled within 2 cm (of 4)", "low"),
     ("corners_unsettled_10cm", "corners not settled within 10 cm (of 4)", "low"),
-    ("v_margin_m_s", "velocity-limit margin, M - max true |v| (m/s)", "high"),
-    ("min_clearance_true_m", "minimum clearance to the conductor, true (m)", "high"),
+    ("v_margin_m_s", "velocity-limit margin, M - max true |v| (m/s) *", "high"),
+    ("min_clearance_true_m", "minimum clearance to the conductor, true (m) *", "high"),
     ("mean_thrust", "mean thrust command (0..1)", "low"),
     ("thrust_std_inspect", "thrust command std, inspection leg", "low"),
     ("tilt_rms_inspect_deg", "tilt RMS, inspection leg (deg)", "low"),
@@ -83,6 +83,9 @@ METRICS = (
     ("hover_error_m", "hover error (m)", "low"),
     ("rmse_after_object_y_m", "RMSE y after the object (m)", "low"),
 )
+# Safety metrics: over every flight that took off (a flight that broke the limit or came
+# close and then held is not completed, and must not drop out of these).
+SAFETY = frozenset(("v_margin_m_s", "min_clearance_true_m"))
 SWEEP_METRICS = (("completed", "completed (fraction of flights)"),
                  ("rmse_y_m", "RMSE y, inspection leg (m)"),
                  ("max_abs_err_y_m", "max error y (m)"),
@@ -181,12 +184,16 @@ def pair_table(rows_a: list[dict[str, Any]], rows_b: list[dict[str, Any]],
                name_a: str, name_b: str) -> list[str]:
     """Per metric: A's and B's mean over their completed flights, and over the seeds both
     completed the paired mean B - A and in how many B did better."""
-    done_a = {r["seed"]: r for r in rows_a if r.get("status") == "completed"}
-    done_b = {r["seed"]: r for r in rows_b if r.get("status") == "completed"}
-    both = sorted(set(done_a) & set(done_b))
     lines = [f"| metric | {name_a} mean (n) | {name_b} mean (n) | paired {name_b} - {name_a} "
              f"(seeds both completed) | {name_b} better |", "|---|---|---|---|---|"]
     for metric, label, better in METRICS:
+        if metric in SAFETY:
+            done_a = {r["seed"]: r for r in _flew(rows_a)}
+            done_b = {r["seed"]: r for r in _flew(rows_b)}
+        else:
+            done_a = {r["seed"]: r for r in rows_a if r.get("status") == "completed"}
+            done_b = {r["seed"]: r for r in rows_b if r.get("status") == "completed"}
+        both = sorted(set(done_a) & set(done_b))
         xa = [v for r in done_a.values() if (v := _value(r, metric)) is not None]
         xb = [v for r in done_b.values() if (v := _value(r, metric)) is not None]
         if not xa and not xb:
@@ -242,7 +249,8 @@ def sweep_stats(rows: list[dict[str, Any]], quantity: str
         frac = len(done) / len(members)
         stats: dict[str, tuple[float, float, float] | None] = {"completed": (frac, frac, frac)}
         for metric, _ in SWEEP_METRICS[1:]:
-            x = np.array([v for r in done if (v := _value(r, metric)) is not None])
+            over = _flew(members) if metric in SAFETY else done
+            x = np.array([v for r in over if (v := _value(r, metric)) is not None])
             stats[metric] = tuple(float(q) for q in np.quantile(x, [0.05, 0.5, 0.95])) \
                 if x.size else None
         out[value] = stats
@@ -272,7 +280,8 @@ def sweep_figure(series: dict[str, dict[float, dict[str, Any]]], quantity_label:
         if metric == "v_margin_m_s":
             ax.axhline(0.0, color="k", lw=0.8)
     fig.axes[0].legend(fontsize=8)
-    fig.suptitle(f"{title}: median and 5-95 % over the completed flights of each value")
+    fig.suptitle(f"{title}: median and 5-95 % per value over the completed flights "
+                 "(margin, clearance: every flight that took off)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
     return path
@@ -339,8 +348,10 @@ def section(runs: Path, sizes: dict[str, int], img_dir: Path, img_rel: str, *,
             "the largest true |v| on any axis (negative: the limit broken); clearance: the "
             "true centre of mass to the conductor's axis; effort: the commanded collective "
             "thrust (0..1 of full) and the true tilt. A metric's mean is over the flights "
-            "that completed (landed and disarmed at the mission's end); the paired "
-            "difference over the seeds both completed.", ""]
+            "that completed (landed and disarmed at the mission's end), but the two marked * "
+            "(safety) are over every flight that took off, since a flight that broke the "
+            "limit and then held is not completed; the paired difference over the seeds "
+            "both completed (took off, for *). The sweeps' figures and tables alike.", ""]
     text += ["### In short (computed from the rows below)", "",
              *summary_lines(runs, sizes, suite), ""]
     for pair in suite.pairs:
