@@ -455,13 +455,17 @@ def summary_lines(runs: Path, sizes: dict[str, int], suite: Suite) -> list[str]:
                          f"conductor {min(clear):.2f} m" if clear else "")
         crashed = sum(r.get("status") == "crashed" for r in a + b)
         line += f"; {crashed} crashes." if crashed else "; no crash."
-        if "triggered" in (a[0] if a else {}):
-            hits = [r for r in a if r.get("status") == "completed" and r.get("objects")]
-            found = sum(bool(r.get("triggered")) for r in hits)
-            hover = [v for r in hits if (v := _value(r, "hover_error_m")) is not None]
-            line += (f" The law's vision found the object in {found}/{len(hits)} completed "
-                     "flights" + (f", hover error median {1e3 * np.median(hover):.1f} mm"
-                                  if hover else "") + " (the cascade has no vision).")
+        if any("triggered" in r for r in a):
+            tried = [r for r in a if r.get("objects") and "triggered" in r]
+            found = sum(bool(r.get("triggered")) for r in tried)
+            inspected = sum((r.get("captures") or 0) >= 4 for r in tried)
+            finished = sum((r.get("captures") or 0) >= 4 and r.get("status") == "completed"
+                           for r in tried)
+            hover = [v for r in tried if (v := _value(r, "hover_error_m")) is not None]
+            line += (f" The law's vision found the object in {found}/{len(tried)} flights, "
+                     f"{inspected} took the protocol's four images, {finished} of them also "
+                     "completed" + (f"; hover error median {1e3 * np.median(hover):.1f} mm"
+                                    if hover else "") + " (the cascade has no vision).")
         out.append(line)
     for quantity, label, pair in suite.sweeps:
         n = sizes[pair.size]
