@@ -83,7 +83,7 @@ def test_section_numbers_are_the_rows(flown) -> None:
     assert [r["rmse_y_m"] for r in g086] != [r["rmse_y_m"] for r in law]
     # the sweep: one line per wind, its figure written
     assert "| 0 | " in body and "| 1 | " in body
-    assert (img / "compare_sweep_wind_speed_m_s.png").read_bytes()[:4] == \
+    assert (img / "compare_law.png").read_bytes()[:4] == \
         b"\x89PNG"
     # every figure of the profile with its source, or said to have none
     assert "| wind_speed_m_s | cycle [0.0, 1.0] | judgement, not a measurement" in body

@@ -43,6 +43,7 @@ class Pair:
     a: str  # the finite-time law's campaign file (stem, in EXAMPLES)
     b: str | None  # the cascade's on the same seeds, or the variant compared with a
     size: str  # which --size applies: clean, outdoor, vision, sweep
+    note: str = ""  # what the campaigns are, for the section
 
 
 PAIRS = (Pair("Scenario 1, clean", "scenario1-clean", "scenario1-clean-cascade", "clean"),
@@ -51,13 +52,23 @@ PAIRS = (Pair("Scenario 1, clean", "scenario1-clean", "scenario1-clean-cascade",
          Pair("Scenario 2, clean", "scenario2-clean", "scenario2-clean-cascade", "clean"),
          Pair("Scenario 2, outdoor", "scenario2-outdoor", "scenario2-outdoor-cascade",
               "vision"))
-SWEEPS = (("wind_speed_m_s", "mean wind (m/s)", Pair("Wind", "sweep-wind", "sweep-wind-cascade",
-                                                     "sweep")),
-          ("link_delay_s", "link delay, one way (s)", Pair("Link delay", "sweep-latency", None,
-                                                           "sweep")))
+SWEEPS = (
+    ("wind_speed_m_s", "mean wind (m/s)",
+     Pair("Wind, clean vehicle", "sweep-wind-clean", "sweep-wind-clean-cascade", "sweep",
+          "The mean wind swept seed by seed, from any direction, Dryden gusts 0-0.6 m/s, and "
+          "nothing else: a perfect estimate, the nominal mass, no motor loss, an instant "
+          "link: how each controller rejects wind.")),
+    ("wind_speed_m_s", "mean wind (m/s)",
+     Pair("Wind, outdoor", "sweep-wind", "sweep-wind-cascade", "sweep",
+          "The outdoor profile with the mean wind swept seed by seed (everything else "
+          "drawn as in the profile).")),
+    ("link_delay_s", "link delay, one way (s)",
+     Pair("Link delay", "sweep-latency", None, "sweep",
+          "The outdoor profile with the companion link's one-way delay swept seed by seed "
+          "(10 ms jitter, 2 % loss, as in the profile).")))
 GAMMA = (Pair("clean", "scenario1-clean", "scenario1-clean-gamma086", "clean"),
          Pair("outdoor", "scenario1-outdoor", "scenario1-outdoor-gamma086", "outdoor"))
-SIZES = {"clean": 3, "outdoor": 40, "vision": 20, "sweep": 100}
+SIZES = {"clean": 3, "outdoor": 40, "vision": 20, "sweep": 50}  # sweep: 10 per value
 
 # (metric, label, better: "low" or "high"); rows without it are left out.
 METRICS = (
@@ -106,7 +117,8 @@ PROFILE_SOURCES = {
                       "conductor; small multirotors are rated to about 8-10 m/s (the sweep)",
     "wind_dir_rad": "any direction",
     "SIM_GUST_STD": "MIL-HDBK-1797 low-altitude light turbulence (sigma_w = 0.1 W20, "
-                    "sigma_u about 1.5 sigma_w): about 15 % of the mean wind",
+                    "sigma_u about 1.5 sigma_w): about 15 % of the mean wind, i.e. up to "
+                    "0.6 m/s at the 4 m/s maximum; drawn independently of the mean here",
     "SIM_GUST_L": "Dryden scale length near the ground (MIL-HDBK-1797 scales with "
                   "height; 5 m at 1-2 m above ground is a choice)",
     "SIH_MASS": "the issue's +-20 %: payload, battery (the companion keeps MPC_THR_HOVER "
@@ -131,6 +143,46 @@ class Suite:
     gamma: tuple[Pair, ...] = GAMMA
     examples: Path = EXAMPLES
     profile: str = "scenario1-outdoor"  # the outdoor profile's file
+
+
+# What the numbers come from, read from the code and from replays (not computed; no
+# figure here depends on a campaign's size).
+MECHANISMS = [
+    "Why, read from the code and from replayed flights (`python -m lockstep.campaign FILE "
+    "--replay SEED`):", "",
+    "- The SITL's cascade freezes its velocity integrator while on the ground "
+    "(`sitl/autopilot.py`, `integrate=not self.on_ground`): a vehicle heavier than "
+    "MPC_THR_HOVER assumes does not lift off on the proportional term alone, and "
+    "COM_DISARM_PRFLT disarms it on the pad. PX4 itself learns the hover thrust; this is "
+    "the SITL's cascade, not PX4's.",
+    "- The cascade accepts a waypoint within NAV_ACC_RAD = 0.05 m (lab scale; PX4's default "
+    "is metres): with a GPS-grade estimate and gusts it seldom gets that close, hovers on, "
+    "and the true position wanders with the estimate's error until the time limit or the "
+    "conductor (seed 4 of `scenario1-outdoor-cascade`: over 50 s at the take-off "
+    "waypoint, the true position up to 0.75 m from it).",
+    "- The cascade has no clearance rule; the companion holds when its estimate comes "
+    "within 0.3 m of the conductor (`companion/clearance.py`). Part of the difference in "
+    "crashes is that rule, not the control law.",
+    "- The law's speed governor acts on the *estimated* velocity (each axis below "
+    "M - 0.1 m/s, `companion/control_law.py` `govern_speed`); the gps profile's velocity "
+    "error is 0.22 m/s std, so the true speed passes M = 0.5 m/s in many outdoor flights. "
+    "A margin for the estimate's error is missing there.",
+    "- Scenario 2 outdoors: APPROACH ends within `hover_tolerance_m` = 0.03 m of the hover "
+    "point (`companion/inspection.py`); with outdoor tracking errors of several cm it often "
+    "never does (seed 6 of `scenario2-outdoor`: APPROACH at 18.3 s, nothing more until "
+    "the 120 s limit).",
+    "- Where one controller completed no flight, a table has no pairs: the clean-vehicle "
+    "wind sweep is then the comparison of the two laws in wind.",
+]
+
+
+def _shown(path: Path) -> str:
+    """A folder as the section names it: relative to the repository when inside it."""
+    repo = Path(__file__).resolve().parents[2]
+    try:
+        return str(path.resolve().relative_to(repo)) + "/"
+    except ValueError:
+        return path.name + "/"
 
 
 def campaign_of(suite: Suite, stem: str, flights: int) -> Campaign:
@@ -293,7 +345,7 @@ def sweep_table(series: dict[str, dict[float, dict[str, Any]]], counts: dict[str
     names = list(series)
     head = f"| {quantity_label} | " + " | ".join(
         f"{n}: completed | {n}: RMSE y median (m) | {n}: max err y median (m) | "
-        f"{n}: v margin 5 % (m/s) | {n}: clearance 5 % (m)" for n in names) + " |"
+        f"{n}: v margin, 5th pct (m/s) | {n}: clearance, 5th pct (m)" for n in names) + " |"
     lines = [head, "|" + "---|" * (1 + 5 * len(names))]
     for value in sorted({v for s in series.values() for v in s}):
         cells = [f"{value:g}"]
@@ -310,6 +362,22 @@ def sweep_table(series: dict[str, dict[float, dict[str, Any]]], counts: dict[str
                 cells.append(_f(q[k], 3) if q else "-")
         lines.append("| " + " | ".join(cells) + " |")
     return lines
+
+
+def sweep_failures(series: dict[str, list[dict[str, Any]]], quantity: str,
+                   label: str) -> list[str]:
+    """Per controller and swept value: why flights did not complete, and when they ended."""
+    out = []
+    for name, rows in series.items():
+        by: dict[float, list[dict[str, Any]]] = {}
+        for r in rows:
+            if r.get("status") != "completed":
+                by.setdefault(float(r[quantity]), []).append(r)
+        for value, failed in sorted(by.items()):
+            times = [float(r.get("flight_time_s") or 0.0) for r in failed]
+            out.append(f"- {name}, {label} {value:g}: {'; '.join(not_completed(failed))} "
+                       f"(flights ended {min(times):.1f}-{max(times):.1f} s after the start)")
+    return out or ["- every flight completed"]
 
 
 def profile_table(campaign: Campaign) -> list[str]:
@@ -331,8 +399,7 @@ def section(runs: Path, sizes: dict[str, int], img_dir: Path, img_rel: str, *,
     text = [SECTION, "",
             f"Generated on {time.strftime('%Y-%m-%d')} by `python tools/make_results.py "
             "--only comparisons` (`lockstep/campaigns/comparisons.py`) from the campaign "
-            "folders in "
-            f"`{runs.name}/` (`runs/results/comparisons/` by default): one row per flight, "
+            f"folders in `{_shown(runs)}`: one row per flight, "
             "every figure below computed from them. Campaign files: "
             "`lockstep/campaigns/examples/` (the names below). Sizes this time: "
             + ", ".join(f"{k} {v} seeds" for k, v in sizes.items())
@@ -355,7 +422,7 @@ def section(runs: Path, sizes: dict[str, int], img_dir: Path, img_rel: str, *,
             "limit and then held is not completed; the paired difference over the seeds "
             "both completed (took off, for *). The sweeps' figures and tables alike.", ""]
     text += ["### In short (computed from the rows below)", "",
-             *summary_lines(runs, sizes, suite), ""]
+             *summary_lines(runs, sizes, suite), "", *MECHANISMS, ""]
     for pair in suite.pairs:
         n = sizes[pair.size]
         rows_a = read_rows(runs / pair.a, n)
@@ -376,15 +443,15 @@ def section(runs: Path, sizes: dict[str, int], img_dir: Path, img_rel: str, *,
             series[CASCADE] = read_rows(runs / pair.b, n)
         stats = {k: sweep_stats(v, quantity) for k, v in series.items()}
         counts = {k: Counter(float(r[quantity]) for r in v) for k, v in series.items()}
-        name = f"compare_sweep_{quantity}.png"
+        name = f"compare_{pair.a}.png"
         sweep_figure(stats, label, f"{pair.title} sweep", img_dir / name)
         text += [f"### {pair.title} sweep (`{pair.a}`"
                  + (f" and `{pair.b}`" if pair.b else "") + f", {n} seeds)", "",
-                 "The outdoor profile with this one quantity swept seed by seed. "
-                 + ("" if pair.b else "The cascade flies on board (no link): its outdoor "
-                    "Scenario 1 campaign above is its reference."), "",
-                 *sweep_table(stats, counts, label), "", f"![{pair.title} sweep]({img_rel}/{name})",
-                 ""]
+                 pair.note + ("" if pair.b else " The cascade flies on board (no link): "
+                              "its outdoor Scenario 1 campaign above is its reference."), "",
+                 *sweep_table(stats, counts, label), "",
+                 *sweep_failures(series, quantity, label), "",
+                 f"![{pair.title} sweep]({img_rel}/{name})", ""]
     text += ["### gamma2: the paper's printed 0.86 against 2 gamma1/(gamma1 + 1) = 0.8764", "",
              "The default is the paper's condition (`companion/control_law.py`); the paper's "
              "simulation printed 0.86. Same seeds, Scenario 1.", ""]
