@@ -542,7 +542,11 @@ def summary_lines(runs: Path, sizes: dict[str, int], suite: Suite) -> list[str]:
             stats = sweep_stats(read_rows(runs / stem, n), quantity)
             cells = ", ".join(f"{v:g}: {100 * s['completed'][0]:.0f} %" for v, s in
                               stats.items())
-            out.append(f"- {pair.title} sweep, {name}: completed per {label}: {cells}.")
+            medians = ", ".join(f"{v:g}: {1e3 * st['rmse_y_m'][1]:.1f}" for v, st in
+                                stats.items() if st["rmse_y_m"] is not None)
+            out.append(f"- {pair.title} sweep, {name}: completed per {label}: {cells}"
+                       + (f"; RMSE y median (mm) of the completed: {medians}" if medians
+                          else "") + ".")
     for pair in suite.gamma:
         n = sizes[pair.size]
         a, b = read_rows(runs / pair.a, n), read_rows(runs / pair.b, n)
