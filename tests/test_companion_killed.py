@@ -25,7 +25,8 @@ def check_soft_landing(outcome) -> None:
 
 
 # climb (lift-off at about 3.8 s), slanting climb (beside the line until about 9 s: each
-# axis at its own speed since missions.route), slanting descent (0.5 m beside the line). Just after lift-off, while the reference accelerates, the last setpoint held for
+# axis at its own speed since missions.route), slanting descent (0.5 m beside the line).
+# Just after lift-off, while the reference accelerates, the last setpoint held for
 # COM_OF_LOSS_T (1 s) takes the true speed to 0.41 m/s (at 5.5 s) before the hold.
 @pytest.mark.parametrize("kill_s", [6.0, 7.5, 26.4])
 def test_a_killed_companion_leaves_a_held_then_landed_vehicle(kill_s: float) -> None:
