@@ -26,6 +26,7 @@ from viser import _messages
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
+from tests.real_autopilot.autopilots import _stop_group
 from tests.real_autopilot.netns import NetNamespace
 
 REPO = Path(__file__).resolve().parents[2]
@@ -164,13 +165,7 @@ class GcsProcess:
         page = getattr(self, "page", None)
         if page is not None:
             page.close()
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(timeout=10)
+        _stop_group(self.process)
         self._log.close()
 
 
