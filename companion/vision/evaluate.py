@@ -339,7 +339,13 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str]) -> N
             "choices were made on the tuning halves' figures (some overlays of held-out "
             "images were looked at too), so the held-out halves are the fairer figures. "
             "Frames are processed at 320 to 640 px wide (narrower ones "
-            "upscaled, wider ones downscaled, results scaled back). The issue's targets "
+            "upscaled, wider ones downscaled, results scaled back). Where neither the "
+            "Hough nor the ridge search finds a line, line-integral candidates "
+            "(`companion/vision/radon.py`) are judged by a logistic regression "
+            "(`companion/vision/scorer.py`) that `python -m companion.vision.train_scorer` "
+            "trained on the tuning half of the 300 Yetgin-Gerek frames this folder's 100 "
+            "were taken from (its held-out half never seen; the TTPLA images not used). "
+            "The issue's targets "
             "(top-1 >= 0.90, precision >= 0.70, recall >= 0.90 at false alarm <= 3 %) are "
             "not reached yet.", ""]
     for t in tables:

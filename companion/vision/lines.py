@@ -366,8 +366,11 @@ def _texture_on_fitted_lines(bgr: np.ndarray, scored: list[tuple[float, float, i
 
 
 def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
-                *, colour: bool = True) -> list[DetectedLine]:
-    """Measure, score, de-duplicate and rank candidates (all of them, best first)."""
+                *, colour: bool = True,
+                extra: list[tuple[float, int, ProfileFit]] | None = None) -> list[DetectedLine]:
+    """Measure, score, de-duplicate and rank candidates (all of them, best first).
+    ``extra``: candidates measured and scored elsewhere (confidence before the
+    parallelism terms, votes, fit: the learned scorer's), ranked with them."""
     h, w = bgr.shape[:2]
     fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,
                          both_polarities=True)
@@ -379,6 +382,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
         if fit is not None:
             conf, shadow = score_fit(fit, w, params)
             scored.append((conf, shadow, votes, fit))
+    for conf, votes, fit in extra or ():
+        scored.append((conf, shadow_score(fit, params), votes, fit))
     scored.sort(key=lambda c: -c[0])
     scored = _texture_on_fitted_lines(bgr, scored, params, colour)
     # Candidates that converged onto the same ridge: keep the most confident.

@@ -55,6 +55,20 @@ class VisionParams:
     #: each colour plane (the strongest) instead of on grey (three times the cost: the
     #: renderer's frames, whose conductor the Hough finds, never pay it).
     ridge_colour_planes: bool = True
+    #: Line-integral candidates (``radon``): every ridge centre pixel of at least
+    #: radon_min_strength votes; a line needs a vote excess of radon_min_z (a z-score
+    #: against its direction's median vote rate) over a chord of radon_min_chord_frac
+    #: of the shorter side. Searched where nothing else found a line, judged by the
+    #: learned scorer (``scorer``). Off: False.
+    radon_candidates: bool = True
+    radon_min_strength: float = 0.5
+    radon_min_z: float = 6.0
+    radon_min_chord_frac: float = 0.4
+    radon_max_peaks: int = 6
+    #: Line-integral evidence (``profiles.integral_evidence``) of those candidates: a
+    #: station every integral_pitch_px, at most integral_max_stations.
+    integral_pitch_px: float = 3.0
+    integral_max_stations: int = 120
 
     # Cross profile, in pixels of a ``ref_width_px`` wide image (scaled with the width).
     ref_width_px: int = 320
@@ -157,7 +171,8 @@ class VisionParams:
     def __post_init__(self) -> None:
         for name in ("max_width_px", "work_width_px", "ridge_kernel_px", "ridge_max_peaks",
                      "profile_stations", "max_lines",
-                     "max_candidates", "max_hough_peaks", "ref_width_px"):
+                     "max_candidates", "max_hough_peaks", "ref_width_px", "radon_max_peaks",
+                     "integral_max_stations"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"VisionParams.{name} must be a positive integer, got {v!r}")

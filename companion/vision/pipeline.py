@@ -13,7 +13,11 @@ Without a prior (acquisition), the Hough's candidates are joined by the multi-sc
 ridge candidates of ``ridges`` (real photographs: foliage, pavement, wires 1 to 12 px
 wide), on the grey image, or on each colour plane where the Hough found no line (a
 white wire over a yellow field); a tracked frame whose prior failed keeps to the Hough
-(the ridge search costs several of them).
+(the ridge search costs several of them). Where that still finds no line, the
+line-integral candidates of ``radon`` (a wire faint per pixel but long: a 128 px
+aircraft-video frame) join them, each judged by the learned ``scorer`` alone (its
+probability is the candidate's confidence); frames whose line the Hough or the ridge
+search finds (the renderer's) never pay for it.
 
 Working resolution: 320 to 640 px wide. An image wider than ``VisionParams.max_width_px``
 (640) is first downscaled to that width (INTER_AREA), one narrower than
@@ -41,7 +45,10 @@ from companion.vision.lines import (
 )
 from companion.vision.objects import DetectedObject, LineRidge, detect_objects
 from companion.vision.params import VisionParams
-from companion.vision.ridges import ridge_candidates
+from companion.vision.profiles import ProfileFit
+from companion.vision.radon import radon_lines
+from companion.vision.ridges import grey_ridge_strength, ridge_candidates
+from companion.vision.scorer import RadonMeasure, default_scorer, measure_radon
 
 DEFAULT_PARAMS = VisionParams()
 
@@ -151,12 +158,15 @@ def _scale_object(o: DetectedObject, k: float, width: int, height: int) -> Detec
 
 
 def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
-           prior: ImageLine | None = None) -> FrameDetections:
+           prior: ImageLine | None = None,
+           collect: list[RadonMeasure] | None = None) -> FrameDetections:
     """Conductor lines and foreign objects in one BGR (or grey) uint8 frame.
 
     Raises ValueError on an image that is not uint8 H x W (x 3). Thresholds scale with
     the image size; no intrinsics are needed. Images wider than ``max_width_px`` are
-    processed at that width (module docstring).
+    processed at that width (module docstring). ``collect``: a list that receives the
+    line-integral candidates' measurements, unscored (in the processed image's pixels;
+    for ``train_scorer``).
     """
     img = np.asarray(image_bgr)
     if (isinstance(image_bgr, np.ndarray) and img.dtype == np.uint8 and img.ndim in (2, 3)
@@ -173,18 +183,39 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         small_prior = None
         if prior is not None:
             small_prior = _scale_line(prior, 1.0 / kx, small.shape[1], small.shape[0])
-        det = _detect(small, params, prior=small_prior)
+        det = _detect(small, params, prior=small_prior, collect=collect)
         return FrameDetections(
             width=w, height=h,
             lines=tuple(_scale_detected(d, kx, w, h) for d in det.lines),
             objects=tuple(_scale_object(o, kx, w, h) for o in det.objects),
             candidates=tuple(_scale_detected(d, kx, w, h) for d in det.candidates),
             used_prior=det.used_prior, objects_checked=det.objects_checked)
-    return _detect(image_bgr, params, prior=prior)
+    return _detect(image_bgr, params, prior=prior, collect=collect)
 
 
-def _detect(image_bgr: np.ndarray, params: VisionParams, *,
-            prior: ImageLine | None) -> FrameDetections:
+def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeasure] | None,
+                  grey_maps: np.ndarray | None) -> list[tuple[float, int, ProfileFit]]:
+    """The line-integral candidates (confidence, votes, fit): the learned scorer's
+    probability, the fit moved onto its line-integral line. With ``collect`` the measurements
+    are appended to it instead, unscored (the scorer's training makes the scorer)."""
+    measured = measure_radon(work.bgr, radon_lines(work.bgr, params, grey_maps=grey_maps),
+                             params, colour=work.colour)
+    if collect is not None:
+        collect.extend(measured)
+        return []
+    if not measured:
+        return []
+    p = default_scorer().probability(np.stack([m.features for m in measured]))
+    # The scorer's probability alone (it weighs the per-station measurements too): the
+    # per-station confidence of lines that neither the Hough nor the ridge search
+    # proposed is what the scorer was trained to overrule.
+    return [(p_wire, round(m.z), replace(m.fit, line=m.integral.line,
+                                          segment=m.integral.segment))
+            for m, p_wire in zip(measured, p.tolist(), strict=True)]
+
+
+def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | None,
+            collect: list[RadonMeasure] | None = None) -> FrameDetections:
     work = prepare(image_bgr, params)
     h, w = work.bgr.shape[:2]
     scored: list[DetectedLine] = []
@@ -213,9 +244,20 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *,
             # The colour planes where the grey Hough found nothing: a white wire over a
             # yellow field barely differs from it in grey but stands out in blue.
             found = bool(scored) and scored[0].confidence >= params.min_confidence
-            cands += ridge_candidates(work.bgr, params, colour_planes=(
-                params.ridge_colour_planes and work.colour and not found))
+            colour_planes = params.ridge_colour_planes and work.colour and not found
+            grey_maps = (None if colour_planes
+                         else grey_ridge_strength(work.bgr, params.ridge_sigmas_px))
+            cands += ridge_candidates(work.bgr, params, colour_planes=colour_planes,
+                                      grey_maps=grey_maps)
             scored = score_lines(work.bgr, cands, params, colour=work.colour)
+            found = bool(scored) and scored[0].confidence >= params.min_confidence
+            # Still nothing: a faint wire is found by its line integral (``radon``),
+            # judged by the learned scorer (``scorer``).
+            if params.radon_candidates and not found:
+                if grey_maps is None:
+                    grey_maps = grey_ridge_strength(work.bgr, params.ridge_sigmas_px)
+                scored = score_lines(work.bgr, cands, params, colour=work.colour,
+                                     extra=_radon_scored(work, params, collect, grey_maps))
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
     objects: tuple[DetectedObject, ...] = ()
     checked = False

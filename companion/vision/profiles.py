@@ -17,6 +17,7 @@ the image width (``VisionParams.scale``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -101,4 +102,102 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
             segment=(min(max(seg[0], 0.0), width - 1.0), min(max(seg[1], 0.0), height - 1.0),
                      min(max(seg[2], 0.0), width - 1.0), min(max(seg[3], 0.0), height - 1.0)),
             texture=int(texture)))
+    return out
+
+
+@dataclass(frozen=True)
+class IntegralFit:
+    """The line-integral evidence of a measured ridge (``integral_evidence``).
+
+    ``t_stat``: the mean over the stations of the ridge contrast at the line's own
+    position (no search per station) over its standard error; ``positive_frac``: the
+    fraction of stations where it is positive (a wire runs through the frame, clutter
+    lines up for a part of it); ``line`` and ``segment``: the best line of a small
+    search around the fitted one, from its first to its last positive station.
+    """
+
+    t_stat: float
+    positive_frac: float
+    line: ImageLine
+    segment: tuple[float, float, float, float]
+
+
+def integral_evidence(image_bgr: np.ndarray, fits: list[ProfileFit], params: VisionParams,
+                      ) -> list[IntegralFit | None]:
+    """For each fit, the ridge of its width and polarity measured at FIXED offsets along
+    the whole line (a station every ``integral_pitch_px``, at most
+    ``integral_max_stations``), for the lines within +-1 px and +-0.3 deg of the fitted
+    one; the best t-statistic's (None where fewer than 8 stations fit in the image). A
+    faint wire (per-station contrast near the noise) is found by its sum over hundreds
+    of pixels, not by each station."""
+    if not fits:
+        return []
+    height, width = image_bgr.shape[:2]
+    grey = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY) if image_bgr.ndim == 3 else image_bgr
+    grey = grey.astype(np.float32)
+    sc = params.scale(width)
+    gap = max(1, round(params.profile_gap_px * sc))
+    flank = max(2, round(params.profile_flank_px * sc))
+    d_rho = np.arange(-1.0, 1.01, 0.5)
+    d_th = np.radians(np.array([-0.3, 0.0, 0.3]))
+    dth = np.repeat(d_th, d_rho.size)[:, None, None]  # (V, 1, 1)
+    drh = np.tile(d_rho, d_th.size)[:, None, None]
+    v_n = dth.shape[0]
+    out: list[IntegralFit | None] = []
+    for fit in fits:
+        ln = fit.line
+        w = max(1, round(fit.width_px))
+        n = w + 2 * (gap + flank)
+        offs = np.arange(n) - 0.5 * (n - 1)
+        length = ln.length_px
+        m = int(min(params.integral_max_stations, max(8, length // params.integral_pitch_px)))
+        cx, cy = 0.5 * (ln.x1 + ln.x2), 0.5 * (ln.y1 + ln.y2)
+        s = (np.arange(m) + 0.5) / m * length - 0.5 * length  # along, about the middle
+        ux, uy = (ln.x2 - ln.x1) / max(length, 1e-9), (ln.y2 - ln.y1) / max(length, 1e-9)
+        nx, ny = -uy, ux
+        # (V, M, N): variant v turns the line by d_th about its middle and shifts it.
+        across = drh + dth * s[None, :, None] + offs[None, None, :]
+        along = s[None, :, None]
+        mx = (cx + along * ux + across * nx).astype(np.float32)
+        my = (cy + along * uy + across * ny).astype(np.float32)
+        inside = ((mx >= 0) & (mx <= width - 1) & (my >= 0) & (my <= height - 1)).all(axis=2)
+        smp = cv2.remap(grey, mx.reshape(v_n * m, n), my.reshape(v_n * m, n),
+                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(v_n, m, n)
+        core = smp[:, :, gap + flank:gap + flank + w].mean(axis=2)
+        left = smp[:, :, :flank].mean(axis=2)
+        right = smp[:, :, n - flank:].mean(axis=2)
+        c = fit.polarity * np.minimum(core - left, core - right)  # (V, M)
+        k = inside.sum(axis=1)
+        cz = np.where(inside, c, 0.0)
+        mean = cz.sum(axis=1) / np.maximum(k, 1)
+        var = (np.where(inside, (c - mean[:, None]) ** 2, 0.0).sum(axis=1)
+               / np.maximum(k - 1, 1))
+        t_all = np.where(k >= 8, mean / np.maximum(np.sqrt(var), 0.5) * np.sqrt(k), -np.inf)
+        v = int(np.argmax(t_all))
+        if not np.isfinite(t_all[v]):
+            out.append(None)
+            continue
+        t = float(t_all[v])
+        ok = inside[v]
+        pos = (c[v] > 0.0) & ok
+        frac = float(pos[ok].mean())
+        mid_off = float(drh[v, 0, 0])
+        rot = float(dth[v, 0, 0])
+        # The variant's line: through the shifted middle, turned by rot.
+        px, py = cx + mid_off * nx, cy + mid_off * ny
+        dx = ux * math.cos(rot) + nx * math.sin(rot)
+        dy = uy * math.cos(rot) + ny * math.sin(rot)
+        line = ImageLine.from_points((px - dx, py - dy), (px + dx, py + dy), width, height)
+        if line is None:
+            out.append(None)
+            continue
+        idx = np.flatnonzero(pos)
+        seg = fit.segment
+        if idx.size:
+            a, b = s[idx[0]], s[idx[-1]]
+            seg = (min(max(px + a * dx, 0.0), width - 1.0),
+                   min(max(py + a * dy, 0.0), height - 1.0),
+                   min(max(px + b * dx, 0.0), width - 1.0),
+                   min(max(py + b * dy, 0.0), height - 1.0))
+        out.append(IntegralFit(t_stat=t, positive_frac=frac, line=line, segment=seg))
     return out

@@ -34,7 +34,7 @@ from companion.vision.imageline import ImageLine
 from companion.vision.params import VisionParams
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _hessian_ridges(b: np.ndarray, k: float, best: np.ndarray) -> None:
     """Fold one scale's ridges into best (6, H, W): bright strength and the winning
     scale's (dxx - dyy, 2 dxy), then the same for dark ridges (b: the image blurred at
@@ -74,7 +74,7 @@ def ridge_strength(image: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
     return best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _oriented_hough(ys: np.ndarray, xs: np.ndarray, angles: np.ndarray, n_theta: int,
                     rho_max: int, tol_bins: int) -> np.ndarray:
     """Votes (n_theta, 2 rho_max + 1): each pixel for the lines through it whose normal
@@ -97,7 +97,7 @@ def _oriented_hough(ys: np.ndarray, xs: np.ndarray, angles: np.ndarray, n_theta:
     return acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _peaks(acc: np.ndarray, min_votes: int, win_t: int, win_r: int,
            max_peaks: int) -> np.ndarray:
     """Local maxima (theta index, rho index, votes) of acc, most votes first."""
@@ -131,7 +131,7 @@ def _peaks(acc: np.ndarray, min_votes: int, win_t: int, win_r: int,
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
                frac: float, min_strength: float, border: int):
     """The ridge centre pixels (ys, xs, normal angles) among the strongest ``frac`` of
@@ -198,20 +198,84 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
     return ys, xs, out
 
 
-def ridge_candidates(bgr: np.ndarray, params: VisionParams, *,
-                     colour_planes: bool = False) -> list[tuple[ImageLine, int]]:
+@numba.njit(cache=True, nogil=True)
+def _chords(n_theta: int, rho_max: int, lo: float, hi_u: float, hi_v: float) -> np.ndarray:
+    """(``radon``) Chord length (n_theta, 2 rho_max + 1) of each line u cos + v sin = rho (theta =
+    i pi / n_theta, rho = j - rho_max) inside [lo, hi_u] x [lo, hi_v]."""
+    out = np.zeros((n_theta, 2 * rho_max + 1))
+    for i in range(n_theta):
+        th = i * np.pi / n_theta
+        c, s = np.cos(th), np.sin(th)
+        for j in range(2 * rho_max + 1):
+            rho = j - rho_max
+            u0, v0 = rho * c, rho * s
+            t_lo, t_hi = -1e18, 1e18
+            if abs(s) < 1e-12:
+                if not lo <= u0 <= hi_u:
+                    continue
+            else:
+                a, b = (lo - u0) / -s, (hi_u - u0) / -s
+                t_lo, t_hi = min(a, b), max(a, b)
+            if abs(c) < 1e-12:
+                if not lo <= v0 <= hi_v:
+                    continue
+            else:
+                a, b = (lo - v0) / c, (hi_v - v0) / c
+                t_lo, t_hi = max(t_lo, min(a, b)), min(t_hi, max(a, b))
+            if t_hi > t_lo:
+                out[i, j] = t_hi - t_lo
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _excess(acc: np.ndarray, chord: np.ndarray, min_chord: float,
+            rate_t: np.ndarray) -> np.ndarray:
+    """(``radon``) z-score x 10 (int32) of each accumulator cell against its theta's median vote
+    rate (cells with a chord under min_chord: 0); rate_t (n_theta) receives the rates."""
+    n_t, n_r = acc.shape
+    z = np.zeros((n_t, n_r), np.int32)
+    rates = np.empty(n_r)
+    rate_t[:] = 0.0
+    for t in range(n_t):
+        n = 0
+        for r in range(n_r):
+            if chord[t, r] >= min_chord:
+                rates[n] = acc[t, r] / chord[t, r]
+                n += 1
+        if n == 0:
+            continue
+        rate = np.median(rates[:n])
+        rate_t[t] = rate
+        for r in range(n_r):
+            ln = chord[t, r]
+            if ln >= min_chord:
+                mu = rate * ln
+                z[t, r] = int(10.0 * (acc[t, r] - mu) / np.sqrt(mu + 1.0))
+    return z
+
+
+def grey_ridge_strength(bgr: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
+    """``ridge_strength`` of the grey image of bgr."""
+    return ridge_strength(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr,
+                          sigmas)
+
+
+def ridge_candidates(bgr: np.ndarray, params: VisionParams, *, colour_planes: bool = False,
+                     grey_maps: np.ndarray | None = None) -> list[tuple[ImageLine, int]]:
     """Line candidates (line, votes) from the ridges of both polarities (module doc);
     with ``colour_planes`` the strength is the strongest of the B, G and R planes'
-    (three times the cost) instead of the grey image's."""
+    (three times the cost) instead of the grey image's (``grey_maps`` if given: the
+    ``grey_ridge_strength`` at ``ridge_sigmas_px``, computed once for this and ``radon``)."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
     if colour_planes and bgr.ndim == 3:
         # Each colour plane: a white wire over a yellow field barely differs from it in
         # grey but stands out in blue.
         maps = ridge_strength(bgr, sigmas)
+    elif grey_maps is not None:
+        maps = grey_maps
     else:
-        maps = ridge_strength(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr,
-                              sigmas)
+        maps = grey_ridge_strength(bgr, sigmas)
     # The image border is a step to the filters' reflected padding: no ridge there.
     b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
     n_theta = 180

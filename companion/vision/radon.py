@@ -1,0 +1,89 @@
+"""Line candidates from a line integral of the ridge map (faint, long wires).
+
+``ridges.ridge_candidates`` lets only the strongest few per cent of ridge pixels vote:
+in foliage, gravel or a furrowed field those are all clutter, and a wire one pixel wide
+of a few grey levels (a 128 px aircraft-video frame) never becomes a candidate. Here
+EVERY ridge centre pixel (non-maximum suppression across the ridge, above a low
+strength floor) votes, each for the lines within ``ridge_vote_tol_deg`` of its own
+orientation, and a line's votes are compared with what the clutter around it gives:
+
+- ``L(theta, rho)``: the chord length of the line inside the image (less the filters'
+  border);
+- the clutter's vote rate per pixel of chord at each theta: the median over rho of
+  votes / L (robust to the few wires, parallel or not, that a frame holds);
+- the line's excess over it, ``z = (votes - rate L) / sqrt(rate L + 1)`` (a Poisson
+  count's z-score): a wire faint per pixel but running through the frame stacks
+  hundreds of aligned ridge pixels on one (rho, theta) where clutter of the same
+  density gives a handful; a short, strong edge gives few votes whatever its contrast.
+
+Peaks of z (local maxima) at least ``radon_min_z`` are the candidates, with a chord of
+at least ``radon_min_chord_frac`` of the shorter side; the cross-profile fit decides.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from companion.vision.imageline import ImageLine
+from companion.vision.params import VisionParams
+from companion.vision.ridges import (
+    _chords,
+    _excess,
+    _oriented_hough,
+    _peaks,
+    _strongest,
+    grey_ridge_strength,
+)
+
+
+def radon_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
+    """Line candidates (line, z rounded) of both polarities (module docstring), on the grey
+    image."""
+    return [(ln, round(z)) for ln, z, _ in radon_lines(bgr, params)]
+
+
+def radon_lines(bgr: np.ndarray, params: VisionParams, *,
+                grey_maps: np.ndarray | None = None) -> list[tuple[ImageLine, float, float]]:
+    """``radon_candidates`` with each line's anisotropy: its direction's clutter vote
+    rate over the median of all directions' (a frame streaked by motion blur or
+    furrows has many ridges along one direction: a line along it is less telling).
+    ``grey_maps``: the grey image's ``ridge_strength`` at ``ridge_sigmas_px`` if known."""
+    h, w = bgr.shape[:2]
+    sigmas = params.ridge_sigmas_px
+    maps = grey_maps if grey_maps is not None else grey_ridge_strength(bgr, sigmas)
+    b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
+    n_theta = 180
+    rho_max = math.ceil(math.hypot(w, h))
+    tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
+    chord = _chords_cached(n_theta, rho_max, b, w, h)
+    min_chord = params.radon_min_chord_frac * min(w, h)
+    out: list[tuple[ImageLine, float, float]] = []
+    rate_t = np.zeros(n_theta)
+    for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
+                                   (maps[3], maps[4], maps[5], 0.0)):
+        ys, xs, angles = _strongest(strength, cx, cy, turn, 1.0,
+                                    params.radon_min_strength, b)
+        if ys.size < 8:
+            continue
+        acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
+        z = _excess(acc, chord, min_chord, rate_t)
+        typical = max(float(np.median(rate_t)), 1e-6)
+        for t, r, v in _peaks(z, round(10 * params.radon_min_z), 2, 3,
+                              params.radon_max_peaks).tolist():
+            ln = ImageLine.from_normal(float(r - rho_max), t * math.pi / n_theta, w, h)
+            if ln is not None:
+                out.append((ln, 0.1 * v, float(rate_t[t]) / typical))
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _chords_cached(n_theta: int, rho_max: int, border: int, width: int,
+                   height: int) -> np.ndarray:
+    """``_chords`` of an image (read-only: shared between frames of one size)."""
+    out = _chords(n_theta, rho_max, float(border), float(width - 1 - border),
+                  float(height - 1 - border))
+    out.setflags(write=False)
+    return out

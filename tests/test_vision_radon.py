@@ -1,0 +1,114 @@
+"""The line-integral candidates (``companion.vision.radon``) and their learned scorer
+(``companion.vision.scorer``, trained by ``companion.vision.train_scorer``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from companion.vision import detect
+from companion.vision.evaluate import evaluate, load_folder, split_half
+from companion.vision.params import VisionParams
+from companion.vision.radon import radon_lines
+from companion.vision.ridges import ridge_candidates
+from companion.vision.scorer import FEATURES, WEIGHTS_PATH, load_scorer
+from companion.vision.train_scorer import main as train_main
+
+ROOT = Path(__file__).resolve().parents[1]
+YETGIN = ROOT / "tests" / "data" / "real_photos" / "yetgin_gerek"
+
+
+def _distance_to(ln, p: tuple[float, float], q: tuple[float, float]) -> float:
+    """Largest distance of the ends and middle of ln from the segment p-q's line."""
+    (x1, y1), (x2, y2) = p, q
+    n = math.hypot(x2 - x1, y2 - y1)
+    pts = [(ln.x1, ln.y1), (0.5 * (ln.x1 + ln.x2), 0.5 * (ln.y1 + ln.y2)), (ln.x2, ln.y2)]
+    return max(abs((x2 - x1) * (y1 - y) - (x1 - x) * (y2 - y1)) / n for x, y in pts)
+
+
+def test_a_faint_wire_in_clutter_is_a_line_integral_candidate_not_a_ridge_one() -> None:
+    # Blurred noise (std about 4 grey levels: foliage-like ridges everywhere) and a dark
+    # wire of 6 grey levels, 2 px wide, through the whole frame.
+    rng = np.random.default_rng(3)
+    h = w = 320
+    img = 120.0 + cv2.GaussianBlur(rng.normal(0.0, 20.0, (h, w)), (0, 0), 1.5)
+    wire = np.zeros((h, w), np.uint8)
+    cv2.line(wire, (40, 0), (250, 319), 255, 2)
+    img[wire > 0] -= 6.0
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    params = VisionParams()
+    lines = radon_lines(bgr, params)
+    assert lines
+    best, z, _ = max(lines, key=lambda c: c[1])
+    assert z >= params.radon_min_z
+    assert _distance_to(best, (40.0, 0.0), (250.0, 319.0)) < 6.0
+    # The strongest few per cent of the ridge pixels are the clutter's.
+    assert all(_distance_to(ln, (40.0, 0.0), (250.0, 319.0)) > 6.0
+               for ln, _ in ridge_candidates(bgr, params))
+
+
+def test_a_frame_whose_line_the_hough_finds_never_pays_the_line_integral_search() -> None:
+    # A clear wire (the renderer's frames): identical results with the search off.
+    rng = np.random.default_rng(4)
+    img = cv2.GaussianBlur(130.0 + rng.normal(0.0, 4.0, (240, 320)), (0, 0), 1.0)
+    img[:, 158:161] -= 50.0
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    collected: list = []
+    on = detect(bgr, VisionParams(objects=False), collect=collected)
+    off = detect(bgr, VisionParams(objects=False, radon_candidates=False))
+    assert on.lines and collected == []
+    assert [ln.to_dict() for ln in on.lines] == [ln.to_dict() for ln in off.lines]
+
+
+def test_the_line_integral_search_adds_recall_on_the_held_out_half() -> None:
+    held_out = [s for s in load_folder(YETGIN) if split_half(s) == "held-out"]
+    on = evaluate(held_out, ("ours",))["ours"].figures()
+    off = evaluate(held_out, ("ours",), params=VisionParams(radon_candidates=False))[
+        "ours"].figures()
+    assert on["presence_recall"] >= off["presence_recall"] + 0.15
+    assert on["false_alarm_rate"] <= off["false_alarm_rate"] + 0.02
+
+
+def test_the_shipped_weights_load_and_a_bad_file_is_refused(tmp_path: Path) -> None:
+    scorer = load_scorer()
+    d = json.loads(WEIGHTS_PATH.read_text())
+    assert d["trained_on"] == "tuning half" and d["features"] == list(FEATURES)
+    p = scorer.probability(np.array(d["mean"]))
+    assert 0.0 < float(p) < 1.0
+    bad = dict(d, weights=d["weights"][:-1])
+    (tmp_path / "w.json").write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="weights"):
+        load_scorer(tmp_path / "w.json")
+    (tmp_path / "f.json").write_text(json.dumps(dict(d, features=["x"])))
+    with pytest.raises(ValueError, match="features"):
+        load_scorer(tmp_path / "f.json")
+
+
+def test_train_scorer_uses_the_tuning_half_only(tmp_path: Path) -> None:
+    rows = list(csv.DictReader((YETGIN / "labels.csv").open(newline="")))
+    pick = [r for r in rows if r["has_power_line"] == "1"][:12] + [
+        r for r in rows if r["has_power_line"] == "0"][:12]
+    (tmp_path / "set" / "images").mkdir(parents=True)
+    with (tmp_path / "set" / "labels.csv").open("w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(["file", "has_power_line"])
+        for r in pick:
+            shutil.copy(YETGIN / "images" / r["file"], tmp_path / "set" / "images" / r["file"])
+            wr.writerow([r["file"], r["has_power_line"]])
+    out = tmp_path / "scorer.json"
+    assert train_main([str(tmp_path / "set"), "--out", str(out)]) == 0
+    info = json.loads(out.read_text())
+    tuning = [s for s in load_folder(tmp_path / "set") if split_half(s) == "tuning"]
+    assert info["images"] == len(tuning) < len(pick)
+    assert info["folders"] == ["set"]
+    scorer = load_scorer(out)
+    assert scorer.weights.shape == (len(FEATURES),)
+    (tmp_path / "empty").mkdir()
+    assert train_main([str(tmp_path / "empty"), "--out", str(out)]) == 2
