@@ -46,7 +46,7 @@ def test_a_faint_wire_in_clutter_is_a_line_integral_candidate_not_a_ridge_one() 
     params = VisionParams()
     lines = radon_lines(bgr, params)
     assert lines
-    best, z, _ = max(lines, key=lambda c: c[1])
+    best, z, _, _ = max(lines, key=lambda c: c[1])
     assert z >= params.radon_min_z
     assert _distance_to(best, (40.0, 0.0), (250.0, 319.0)) < 6.0
     # The strongest few per cent of the ridge pixels are the clutter's.
@@ -76,12 +76,25 @@ def test_the_line_integral_search_adds_recall_on_the_held_out_half() -> None:
     assert on["false_alarm_rate"] <= off["false_alarm_rate"] + 0.02
 
 
+def test_pure_noise_frames_rarely_show_a_line() -> None:
+    # Grey i.i.d. noise at 128 px (upscaled: blobs and ridges everywhere, of a contrast
+    # beyond any real frame's): no line stands out of the frame's own clutter.
+    rng = np.random.default_rng(0)
+    params = VisionParams(objects=False)
+    shown = sum(bool(detect(rng.integers(0, 255, (128, 128), dtype=np.uint8), params).lines)
+                for _ in range(20))
+    assert shown <= 3
+
+
 def test_the_shipped_weights_load_and_a_bad_file_is_refused(tmp_path: Path) -> None:
     scorer = load_scorer()
     d = json.loads(WEIGHTS_PATH.read_text())
     assert d["trained_on"] == "tuning half" and d["features"] == list(FEATURES)
     p = scorer.probability(np.array(d["mean"]))
     assert 0.0 < float(p) < 1.0
+    # Beyond the trained range a measurement counts as the range's end.
+    far = np.array(d["hi"]) + 10.0 * np.array(d["scale"])
+    assert float(scorer.probability(far)) == float(scorer.probability(np.array(d["hi"])))
     bad = dict(d, weights=d["weights"][:-1])
     (tmp_path / "w.json").write_text(json.dumps(bad))
     with pytest.raises(ValueError, match="weights"):

@@ -2,7 +2,7 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-6/9, precision 0.60; Yetgin-Gerek recall 0.74 at false alarm 0.04, 0.69 at 0.00 on the
+6/9, precision 0.60; Yetgin-Gerek recall 0.80 at false alarm 0.04, 0.77 at 0.00 on the
 half its line-integral scorer was not trained on), not the issue's targets (top-1 >=
 0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <= 3 %), which it does
 not reach yet: see the "Real photographs" section of docs/results.md.
@@ -56,7 +56,7 @@ def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> N
 def test_yetgin_gerek_presence_at_a_low_false_alarm_rate(yetgin: dict) -> None:
     ours, naive, lsd = yetgin["ours"], yetgin["naive"], yetgin["lsd"]
     assert ours["positives"] == 50 and ours["negatives"] == 50
-    assert ours["presence_recall"] >= 0.7
+    assert ours["presence_recall"] >= 0.75
     assert ours["presence_recall"] > lsd["presence_recall"]
     assert ours["false_alarm_rate"] <= 0.05
     assert ours["false_alarm_rate"] < lsd["false_alarm_rate"] < naive["false_alarm_rate"]

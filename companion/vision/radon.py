@@ -38,18 +38,25 @@ from companion.vision.ridges import (
     grey_ridge_strength,
 )
 
+#: How many of a frame's best lines (local maxima of z) tell its clutter's level.
+FRAME_PEAKS = 50
+
 
 def radon_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageLine, int]]:
     """Line candidates (line, z rounded) of both polarities (module docstring), on the grey
     image."""
-    return [(ln, round(z)) for ln, z, _ in radon_lines(bgr, params)]
+    return [(ln, round(z)) for ln, z, _, _ in radon_lines(bgr, params)]
 
 
 def radon_lines(bgr: np.ndarray, params: VisionParams, *,
-                grey_maps: np.ndarray | None = None) -> list[tuple[ImageLine, float, float]]:
-    """``radon_candidates`` with each line's anisotropy: its direction's clutter vote
-    rate over the median of all directions' (a frame streaked by motion blur or
-    furrows has many ridges along one direction: a line along it is less telling).
+                grey_maps: np.ndarray | None = None,
+                ) -> list[tuple[ImageLine, float, float, float]]:
+    """``radon_candidates`` (line, z) with each line's anisotropy, its direction's
+    clutter vote rate over the median of all directions' (a frame streaked by motion
+    blur or furrows has many ridges along one direction: a line along it is less
+    telling), and its standing: z over the median z of the frame's best
+    ``FRAME_PEAKS`` lines of its polarity (pure noise's best line stands about 2 times
+    above them, a wire typically 4).
     ``grey_maps``: the grey image's ``ridge_strength`` at ``ridge_sigmas_px`` if known."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
@@ -60,7 +67,7 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
     chord = _chords_cached(n_theta, rho_max, b, w, h)
     min_chord = params.radon_min_chord_frac * min(w, h)
-    out: list[tuple[ImageLine, float, float]] = []
+    out: list[tuple[ImageLine, float, float, float]] = []
     rate_t = np.zeros(n_theta)
     for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
                                    (maps[3], maps[4], maps[5], 0.0)):
@@ -71,11 +78,18 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
         acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
         z = _excess(acc, chord, min_chord, rate_t)
         typical = max(float(np.median(rate_t)), 1e-6)
-        for t, r, v in _peaks(z, round(10 * params.radon_min_z), 2, 3,
-                              params.radon_max_peaks).tolist():
+        # The frame's own best lines (z of 2 or more): what its clutter's luckiest
+        # alignments reach, to tell a line that stands out from them.
+        peaks = _peaks(z, 20, 2, 3, FRAME_PEAKS)
+        if peaks.shape[0] == 0:
+            continue
+        frame_z = 0.1 * float(np.median(peaks[:, 2]))
+        for t, r, v in peaks[: params.radon_max_peaks].tolist():
+            if v < 10 * params.radon_min_z:
+                break
             ln = ImageLine.from_normal(float(r - rho_max), t * math.pi / n_theta, w, h)
             if ln is not None:
-                out.append((ln, 0.1 * v, float(rate_t[t]) / typical))
+                out.append((ln, 0.1 * v, float(rate_t[t]) / typical, 0.1 * v / frame_z))
     return out
 
 

@@ -21,7 +21,9 @@ Trains ``scorer``'s logistic regression on the **tuning half** only
    The bias is shifted so that this threshold is a probability of
    ``VisionParams.min_confidence`` (the scorer's probability is a line's confidence).
 
-The held-out halves stay for ``evaluate --halves`` to report.
+The range of each feature over the training candidates is kept too: the scorer clips
+to it (no extrapolation beyond what it was trained on). The held-out halves stay for
+``evaluate --halves`` to report.
 """
 
 from __future__ import annotations
@@ -121,7 +123,8 @@ def train(data: list[tuple[bool, bool, list[RadonMeasure]]], *, l2: float, keep:
             "tuning_recall": found / max(len(pos), 1),
             "tuning_false_alarm": fa / max(len(neg), 1), "l2": l2, "keep": keep,
             "false_alarm_target": false_alarm}
-    return Scorer(mean=mean, scale=scale, weights=w, bias=float(b)), info
+    return Scorer(mean=mean, scale=scale, weights=w, bias=float(b), lo=x_raw.min(axis=0),
+                  hi=x_raw.max(axis=0)), info
 
 
 def main(argv: list[str] | None = None) -> int:
