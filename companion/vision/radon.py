@@ -34,7 +34,7 @@ from companion.vision.ridges import (
     _excess,
     _oriented_hough,
     _peaks,
-    _strongest,
+    _ridge_centres,
     grey_ridge_strength,
 )
 
@@ -71,8 +71,7 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     rate_t = np.zeros(n_theta)
     for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
                                    (maps[3], maps[4], maps[5], 0.0)):
-        ys, xs, angles = _strongest(strength, cx, cy, turn, 1.0,
-                                    params.radon_min_strength, b)
+        ys, xs, angles = _ridge_centres(strength, cx, cy, turn, params.radon_min_strength, b)
         if ys.size < 8:
             continue
         acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)

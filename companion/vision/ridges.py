@@ -132,6 +132,40 @@ def _peaks(acc: np.ndarray, min_votes: int, win_t: int, win_r: int,
 
 
 @numba.njit(cache=True, nogil=True)
+def _ridge_centres(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
+                   min_strength: float, border: int):
+    """(``radon``) Every ridge centre pixel (ys, xs, normal angles) of at least
+    min_strength inside ``border``: ``_strongest`` with frac 1, in one pass."""
+    h, w = strength.shape
+    n_max = h * w
+    ys = np.empty(n_max)
+    xs = np.empty(n_max)
+    out = np.empty(n_max)
+    bright = turn != 0.0
+    i = 0
+    for y in range(max(border, 1), h - max(border, 1)):
+        for x in range(max(border, 1), w - max(border, 1)):
+            v = strength[y, x]
+            if v < min_strength or v <= 0.0:
+                continue
+            r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
+            c2 = cx[y, x] / r if r > 0.0 else 1.0
+            nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
+            ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
+            if cy[y, x] < 0.0:
+                ny = -ny
+            if bright:
+                nx, ny = -ny, nx
+            dx = 0 if abs(nx) < 0.3827 else (1 if nx > 0.0 else -1)
+            dy = 0 if abs(ny) < 0.3827 else (1 if ny > 0.0 else -1)
+            if v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]:
+                ys[i], xs[i] = y, x
+                out[i] = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
+                i += 1
+    return ys[:i].copy(), xs[:i].copy(), out[:i].copy()
+
+
+@numba.njit(cache=True, nogil=True)
 def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float,
                frac: float, min_strength: float, border: int):
     """The ridge centre pixels (ys, xs, normal angles) among the strongest ``frac`` of
