@@ -59,7 +59,8 @@ class VisionParams:
     #: radon_min_strength votes; a line needs a vote excess of radon_min_z (a z-score
     #: against its direction's median vote rate) over a chord of radon_min_chord_frac
     #: of the shorter side. Searched where nothing else found a line, judged by the
-    #: learned scorer (``scorer``). Off: False.
+    #: learned scorer (``scorer``), whose weights were trained with the values here
+    #: (after a change: ``python -m companion.vision.train_scorer``). Off: False.
     radon_candidates: bool = True
     radon_min_strength: float = 0.5
     radon_min_z: float = 6.0
@@ -180,6 +181,9 @@ class VisionParams:
                 and 0 <= self.min_width_px <= self.max_width_px):
             raise ValueError(f"VisionParams.min_width_px must be an integer in 0.."
                              f"max_width_px, got {self.min_width_px!r}")
+        if not self.integral_pitch_px > 0.0:
+            raise ValueError(f"VisionParams.integral_pitch_px must be positive, got "
+                             f"{self.integral_pitch_px}")
         if self.blur_ksize < 1 or self.blur_ksize % 2 == 0:
             raise ValueError(f"VisionParams.blur_ksize must be odd, got {self.blur_ksize}")
         for name, value in vars(self).items():
