@@ -5,6 +5,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 MAVPROXY_VERSION := 1.8.75
+# pytest-xdist workers for `make test` (docs/test-times.md: how it was chosen);
+# TEST_WORKERS=0 runs the suite in one process; PYTEST_ARGS adds options (--durations=80).
+TEST_WORKERS ?= 3
 
 .PHONY: test demo bench results lint clean-venv
 
@@ -17,7 +20,7 @@ $(STAMP): pyproject.toml Makefile
 
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder $(PYTEST_ARGS)
 
 results: $(STAMP)
 	$(PY) tools/make_results.py

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -12,11 +13,28 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from missions.wire.ports import Ports, free_instance
+from missions.wire.ports import MAX_INSTANCE, Ports
+from missions.wire.ports import free_instance as _free_instance
 
 __all__ = ["REPO", "SitlProcess", "free_instance", "stop_process", "wait_until"]
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def free_instance() -> int:
+    """A free SITL instance (1..99) that no other pytest-xdist worker of this run picks.
+
+    Worker k of n (PYTEST_XDIST_WORKER gw<k>, PYTEST_XDIST_WORKER_COUNT n) draws only
+    from the instances equal to k + 1 modulo n: two workers checking "free?" at the same
+    moment then never both pick one and race to bind it. Without xdist, every instance.
+    The draw is shuffled, as missions.wire.ports.free_instance's, so that other runs of
+    the suite on the same machine seldom try the same one first.
+    """
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    index = int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 0
+    mine = [n for n in range(1, MAX_INSTANCE + 1) if (n - 1) % count == index % count]
+    return _free_instance(candidates=random.sample(mine, len(mine)))
 
 
 def wait_until(what: str, condition: Callable[[], bool], *, timeout_s: float = 60.0,

@@ -29,7 +29,7 @@ from gcs.web_guard import VISER_CHUNK_BYTES, WebGuard
 from missions.mission import MissionError
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
-from tests.sitl_process import REPO, stop_process, wait_until
+from tests.sitl_process import REPO, free_instance, stop_process, wait_until
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 
@@ -182,8 +182,9 @@ def test_a_plan_is_held_to_fixed_limits_not_its_own():
 
 def test_the_gcs_process_refuses_foreign_origins(tmp_path):
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "gcs", "--instance", "97", "--port",
-                             str(port), "--camera", "off"], cwd=REPO,
+    # its MAVLink listener on a free instance's GCS port (free_instance: worker-safe)
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "--instance", str(free_instance()),
+                             "--port", str(port), "--camera", "off"], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
