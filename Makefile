@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-stamp
 MAVPROXY_VERSION := 1.8.75
 # pytest-xdist workers for `make test` (docs/test-times.md: how it was chosen);
 # TEST_WORKERS=0 runs the suite in one process; PYTEST_ARGS adds options (--durations=80).
-TEST_WORKERS ?= 3
+TEST_WORKERS ?= 2
 
 .PHONY: test demo bench results lint clean-venv
 

@@ -1,6 +1,5 @@
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -41,23 +40,19 @@ def pytest_configure(config: pytest.Config) -> None:
         "and gets a SITL of its own instead of its module's shared one")
 
 
-# pytest-xdist (`make test`: -n 3 --dist loadgroup --no-loadscope-reorder; docs/test-times.md).
-# The real autopilots are one unit, run on one worker one test at a time (two real flights
-# at once would starve each other on 2 cores), and the browser tests another; both start
-# first, beside the rest. PX4 SIH flies in real time and is mostly waiting (about 30 % of
-# a core for the whole tier): it keeps the worker's priority, the others yield to it.
-REAL_AUTOPILOT_GROUP = "real_autopilot"
-BROWSER_GROUP = "browser"
-FIRST_GROUPS = (REAL_AUTOPILOT_GROUP, BROWSER_GROUP)
-YIELD_NICENESS = 4  # added once to a worker's niceness before its first other test
+# pytest-xdist (`make test`: -n 2 --dist loadgroup --no-loadscope-reorder; docs/test-times.md).
+# The real autopilots and the browser tests are one unit, started first and run on one
+# worker one test at a time, beside the rest on the other: mostly waiting (PX4 SIH flies
+# in real time; the tier used 30 % of a core), but two real flights at once, or one beside
+# chromium's software WebGL, starve each other on 2 shared cores (run with 3 workers:
+# companions held on "telemetry at 7 Hz", "state time jumped 2 s").
+SERIAL_GROUP = "real-autopilots-and-browser"
 
 
 def _group(item: pytest.Item) -> str:
     path = Path(item.fspath)
-    if path.parent.name == "real_autopilot":
-        return REAL_AUTOPILOT_GROUP
-    if path.name == "test_gcs_browser.py":
-        return BROWSER_GROUP
+    if path.parent.name == "real_autopilot" or path.name == "test_gcs_browser.py":
+        return SERIAL_GROUP
     # Otherwise a module is one unit: its module-scoped fixtures (a shared SITL) start once.
     return path.name
 
@@ -68,27 +63,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         item.add_marker(pytest.mark.xdist_group(_group(item)))
     if getattr(config.option, "dist", "no") != "loadgroup":
         return  # without xdist the order stays the files' order
-    # Longest first, so that no long unit starts last and runs alone: the two groups,
+    # Longest first, so that no long unit starts last and runs alone: the serial group,
     # then the modules that start processes, then the rest, each in collection order.
     slow_modules = {_group(i) for i in items if i.get_closest_marker("integration")}
 
     def rank(item: pytest.Item) -> int:
         group = _group(item)
-        return 0 if group in FIRST_GROUPS else 1 if group in slow_modules else 2
+        return 0 if group == SERIAL_GROUP else 1 if group in slow_modules else 2
 
     items.sort(key=rank)
-
-
-_yielded = False
-
-
-def pytest_runtest_setup(item: pytest.Item) -> None:
-    """On an xdist worker, lower this process's priority (and its children's, started
-    after) before its first test outside the real-autopilot tier: under load the
-    real-time flights get the CPU first, the rest waits on simulated time anyway."""
-    global _yielded
-    if _yielded or "PYTEST_XDIST_WORKER" not in os.environ:
-        return
-    if _group(item) != REAL_AUTOPILOT_GROUP:
-        os.nice(YIELD_NICENESS)
-        _yielded = True

@@ -143,7 +143,10 @@ class Px4Sih:
     """PX4 SITL with its SIH simulator and EKF2, one instance inside `netns`."""
 
     def __init__(self, netns: NetNamespace, workdir: Path, log_name: str = "px4.log", *,
-                 home: tuple[float, float, float] = HOME) -> None:
+                 home: tuple[float, float, float] = HOME, speed_factor: float = 1.0) -> None:
+        """speed_factor: PX4_SIM_SPEED_FACTOR, SIH's simulated time against the wall (PX4
+        runs in lockstep with SIH, and its rcS lengthens the link-loss timeouts to match);
+        1 is real time. Never taken from this process's environment."""
         root = px4_dir()
         if root is None:
             raise RuntimeError(px4_unavailable_reason() or "PX4 not found")
@@ -171,6 +174,10 @@ class Px4Sih:
             PX4_HOME_LON=repr(home[1]),
             PX4_HOME_ALT=repr(home[2]),
         )
+        env.pop("PX4_SIM_SPEED_FACTOR", None)
+        if speed_factor != 1.0:
+            env["PX4_SIM_SPEED_FACTOR"] = f"{speed_factor:g}"
+        self.speed_factor = speed_factor
         self.bin_dir = _px4_command_links(root, workdir / "bin")
         self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
         env["PATH"] = f"{self.bin_dir}:{env.get('PATH', '')}"

@@ -59,10 +59,11 @@ def _connect_tcp(netns: NetNamespace, port: int, timeout_s: float = 20.0) -> Aut
 
 
 def px4_scenario1(netns: NetNamespace, workdir: Path, *, own_leg: bool = True,
-                  companion_timeout_s: float = 150.0) -> Outcome:
+                  companion_timeout_s: float = 150.0, speed_factor: float = 1.0) -> Outcome:
     """Scenario 1 by the companion on PX4 SIH, then (if PX4 landed upright and disarmed)
-    the same leg by PX4's own position controller on the same estimate."""
-    px4 = Px4Sih(netns, workdir / "px4", home=SCENARIO1_HOME)
+    the same leg by PX4's own position controller on the same estimate. speed_factor:
+    SIH's time against the wall (Px4Sih); the companion flies on the vehicle's clock."""
+    px4 = Px4Sih(netns, workdir / "px4", home=SCENARIO1_HOME, speed_factor=speed_factor)
     try:
         peer = netns.run_inside(lambda: AutopilotPeer.udp_listen(px4.ports.gcs_remote))
         with peer:

@@ -6,8 +6,9 @@ controller flies the same leg on the same estimate: the companion's tracking err
 leg must be no larger than PX4's own (issue 15), against the estimate (what both track)
 on every axis and against the truth horizontally. Vertically the truth error of both is
 mostly EKF2's own altitude error (baro against GPS), which wanders between the two
-flights by more than either controller's error: it is reported, not compared. About 70 s
-(SIH runs in real time).
+flights by more than either controller's error: it is reported, not compared. SIH runs
+at twice real time (PX4_SIM_SPEED_FACTOR 2, PX4 in lockstep with it): about 50 s a flight
+(110-120 s in real time). bench.bench_real_autopilots keeps real time.
 """
 
 from __future__ import annotations
@@ -26,13 +27,19 @@ pytestmark = pytest.mark.integration
 # controller on the same leg reaches 0.54-0.69 m/s true at a 0.2 m/s command. The true
 # speed is held to the limit plus 0.1 m/s here (issue 15 asks the limit itself: open).
 SPEED_SLACK_M_S = 0.1
+# The flight's wall time halved; the companion flies on the vehicle's clock. PX4's log says
+# "Simulation with 2.0x speedup", and its rcS doubles the link-loss timeouts (COM_OF_LOSS_T
+# 2 s). Checked at 2 on EKF2 under load (load average 12-15): 3 of 3 passed, one after a
+# safe hold and the re-fly, the figures as at 1 (docs/test-times.md). Scenario 2 stays at 1:
+# its camera renders 30 fps of vehicle time.
+PX4_SPEED_FACTOR = 2.0
 
 
 def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> None:
     reason = px4_unavailable_reason()
     if reason:
         pytest.skip(reason)
-    outcome = px4_scenario1(netns, tmp_path / "1")
+    outcome = px4_scenario1(netns, tmp_path / "1", speed_factor=PX4_SPEED_FACTOR)
     print(json.dumps(outcome.figures))
     if held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S):
         # On EKF2's GPS-grade estimate the supervision holds some flights (its height
@@ -40,7 +47,7 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> Non
         # vehicle in AUTO.LOITER, nothing beyond the limits, which is what it is for.
         # Flown once more; a second safe hold is a pass of the safety checks, and the
         # completion rate is bench.bench_real_autopilots' figure (8/10 on 10 runs).
-        outcome = px4_scenario1(netns, tmp_path / "2")
+        outcome = px4_scenario1(netns, tmp_path / "2", speed_factor=PX4_SPEED_FACTOR)
         print(json.dumps(outcome.figures))
         if held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S):
             check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
