@@ -5,8 +5,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 MAVPROXY_VERSION := 1.8.75
-# pytest-xdist workers for `make test` (docs/test-times.md: how it was chosen);
-# TEST_WORKERS=0 runs the suite in one process; PYTEST_ARGS adds options (--durations=80).
+# `make test` runs pytest twice (tests/conftest.py says why, docs/test-times.md what it
+# measured): the tests marked `alone` in one process, then the rest on TEST_WORKERS
+# pytest-xdist workers in two lanes. Both always run; the target fails if either did.
+# PYTEST_ARGS adds options to both (--durations=80).
 TEST_WORKERS ?= 2
 
 .PHONY: test demo bench results lint clean-venv
@@ -20,7 +22,11 @@ $(STAMP): pyproject.toml Makefile
 
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder $(PYTEST_ARGS)
+	$(PY) -m pytest -m alone $(PYTEST_ARGS); alone=$$?; \
+	$(PY) -m pytest -m 'not alone' -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder \
+	    $(PYTEST_ARGS); rest=$$?; \
+	echo "make test: alone exit $$alone, the rest exit $$rest"; \
+	test $$alone -eq 0 && test $$rest -eq 0
 
 results: $(STAMP)
 	$(PY) tools/make_results.py

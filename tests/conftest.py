@@ -38,37 +38,43 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "fresh_sitl: the test changes the vehicle (arms, flies, switches modes) "
         "and gets a SITL of its own instead of its module's shared one")
+    config.addinivalue_line(
+        "markers", "alone: `make test` runs it with no other test beside it (set below, "
+        "by module: the real autopilots and the browser tests)")
 
 
-# pytest-xdist (`make test`: -n 2 --dist loadgroup --no-loadscope-reorder; docs/test-times.md).
-# The real autopilots and the browser tests are one unit, started first and run on one
-# worker one test at a time, beside the rest on the other: mostly waiting (PX4 SIH flies
-# in real time; the tier used 30 % of a core), but two real flights at once, or one beside
-# chromium's software WebGL, starve each other on 2 shared cores (run with 3 workers:
-# companions held on "telemetry at 7 Hz", "state time jumped 2 s").
-SERIAL_GROUP = "real-autopilots-and-browser"
+# `make test` runs the suite in two steps (docs/test-times.md has the measurements):
+# 1. the tests marked `alone` (the real autopilots and the browser tests), in one process
+#    with nothing of ours beside them: ArduCopter at --speedup 5 beside any other work of
+#    the suite, and any two flights at once, starve on 2 shared cores (companions held on
+#    "telemetry at 9 Hz", "state 0.83 s old"; the same tests pass alone);
+# 2. the rest on 2 pytest-xdist workers in two lanes: every module with a test marked
+#    `integration` (it flies our SITL, which slows its clock when starved) in one lane,
+#    one test at a time; beside it the modules that start no flight (unit tests,
+#    lockstep, vision, campaigns), each module one unit (its module fixtures start once).
+# `pytest` on its own runs everything in one process, in the files' order.
+FLIGHT_LANE = "flights"
 
 
-def _group(item: pytest.Item) -> str:
-    path = Path(item.fspath)
-    if path.parent.name == "real_autopilot" or path.name == "test_gcs_browser.py":
-        return SERIAL_GROUP
-    # Otherwise a module is one unit: its module-scoped fixtures (a shared SITL) start once.
-    return path.name
+def _module(item: pytest.Item) -> str:
+    return Path(item.fspath).relative_to(Path(__file__).parent).as_posix()
+
+
+def _alone(module: str) -> bool:
+    return module.startswith("real_autopilot/") or module == "test_gcs_browser.py"
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    flying = {_module(i) for i in items if i.get_closest_marker("integration")}
+
+    def group(item: pytest.Item) -> str:
+        return FLIGHT_LANE if _module(item) in flying else _module(item)
+
     for item in items:
-        item.add_marker(pytest.mark.xdist_group(_group(item)))
-    if getattr(config.option, "dist", "no") != "loadgroup":
-        return  # without xdist the order stays the files' order
-    # Longest first, so that no long unit starts last and runs alone: the serial group,
-    # then the modules that start processes, then the rest, each in collection order.
-    slow_modules = {_group(i) for i in items if i.get_closest_marker("integration")}
-
-    def rank(item: pytest.Item) -> int:
-        group = _group(item)
-        return 0 if group == SERIAL_GROUP else 1 if group in slow_modules else 2
-
-    items.sort(key=rank)
+        if _alone(_module(item)):
+            item.add_marker(pytest.mark.alone)
+        item.add_marker(pytest.mark.xdist_group(group(item)))
+    if getattr(config.option, "dist", "no") == "loadgroup":
+        # The flight lane first (the longest unit), so it never starts last and runs alone.
+        items.sort(key=lambda item: group(item) != FLIGHT_LANE)
