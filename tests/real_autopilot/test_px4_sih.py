@@ -7,7 +7,7 @@ leg must be no larger than PX4's own (issue 15), against the estimate (what both
 on every axis and against the truth horizontally. Vertically the truth error of both is
 mostly EKF2's own altitude error (baro against GPS), which wanders between the two
 flights by more than either controller's error: it is reported, not compared. SIH runs
-at twice real time (PX4_SIM_SPEED_FACTOR 2, PX4 in lockstep with it): about 50 s a flight
+at twice real time (PX4_SIM_SPEED_FACTOR 2, PX4 in lockstep with it): 50-70 s a flight
 (110-120 s in real time). bench.bench_real_autopilots keeps real time.
 """
 
@@ -29,9 +29,9 @@ pytestmark = pytest.mark.integration
 SPEED_SLACK_M_S = 0.1
 # The flight's wall time halved; the companion flies on the vehicle's clock. PX4's log says
 # "Simulation with 2.0x speedup", and its rcS doubles the link-loss timeouts (COM_OF_LOSS_T
-# 2 s). Checked at 2 on EKF2 under load (load average 12-15): 3 of 3 passed, one after a
-# safe hold and the re-fly, the figures as at 1 (docs/test-times.md). Scenario 2 stays at 1:
-# its camera renders 30 fps of vehicle time.
+# 2 s). Checked at 2 on EKF2 (docs/test-times.md): 5 of 5 passed at load 2-21, one after
+# a safe hold and the re-fly, the figures as at 1. Scenario 2 stays at 1: its camera
+# renders 30 fps of vehicle time.
 PX4_SPEED_FACTOR = 2.0
 
 
