@@ -224,6 +224,8 @@ class MissionFlight:
     _ramp_start_z_m: float = 0.0
     _stuck_since_s: float | None = None
     failure: str | None = None  # why the flight cannot go on (the pilot hands back)
+    # (trajectory, per segment: ends where it ends), see _ends_at_flight_end
+    _final_ends: tuple[Trajectory, tuple[bool, ...]] | None = field(default=None, repr=False)
 
     def start(self, state: VehicleState) -> None:
         self.predictor.update(state)
@@ -303,8 +305,20 @@ class MissionFlight:
         segments = self.trajectory.segments
         if not segments or ref.phase == "done":
             return True
-        end = segments[ref.segment_index].end_pos_m
-        return bool(np.allclose(end, self.trajectory.end_pos_m, atol=1e-3))
+        return self._ends_at_flight_end()[ref.segment_index]
+
+    def _ends_at_flight_end(self) -> tuple[bool, ...]:
+        """Per segment of the trajectory: does it end where the trajectory ends? Computed
+        once per trajectory (np.allclose every step was a twentieth of the lockstep's)."""
+        trajectory = self.trajectory
+        assert trajectory is not None
+        cached = self._final_ends
+        if cached is None or cached[0] is not trajectory:
+            end = trajectory.end_pos_m
+            cached = (trajectory, tuple(bool(np.allclose(s.end_pos_m, end, atol=1e-3))
+                                        for s in trajectory.segments))
+            self._final_ends = cached
+        return cached[1]
 
     def _fly(self, state: VehicleState, ref: RefSample | None,
              command_delay_s: float) -> ControlOutput:

@@ -330,8 +330,11 @@ class Pilot:
                 return f"state time went back {-gap:.2f} s"
             if gap > s.max_gap_s:
                 return f"state time jumped {gap:.2f} s (limit {s.max_gap_s:g} s)"
-            mean_vel = 0.5 * (state.vel_enu_m_s + last.vel_enu_m_s)
-            jump = float(np.linalg.norm(state.pos_enu_m - last.pos_enu_m - mean_vel * gap))
+            # On floats: numpy's small-array overhead was a tenth of the lockstep's step.
+            jump = math.sqrt(sum(
+                (p - q - 0.5 * (v + w) * gap) ** 2 for p, q, v, w in zip(
+                    state.pos_enu_m.tolist(), last.pos_enu_m.tolist(),
+                    state.vel_enu_m_s.tolist(), last.vel_enu_m_s.tolist(), strict=True)))
             if jump > s.max_position_jump_m:
                 return f"position jumped {jump:.2f} m (limit {s.max_position_jump_m:g} m)"
         window_start = now_s - s.rate_window_s
@@ -346,20 +349,21 @@ class Pilot:
 
     def _divergence(self, state: VehicleState, out: ControlOutput) -> str | None:
         s = self.supervision
-        limit = self.config.gains.speed_limit + s.speed_margin_m_s
-        err = np.abs(out.error_m)
+        # On floats (as in _state_fault); max(range, key) is argmax's first maximum.
+        limit = [m + s.speed_margin_m_s for m in self.config.gains.speed_limit_m_s]
+        err = [abs(e) for e in out.error_m.tolist()]
         # The velocity the law flies on (state_predictor's, from the estimate's position):
         # a GPS-grade EKF's velocity field alone wanders by up to 0.9 m/s for seconds.
-        speed = np.abs(self.mission.predictor.velocity_m_s)
+        speed = [abs(v) for v in self.mission.predictor.velocity_m_s.tolist()]
         reason = None
-        if not (np.all(np.isfinite(err)) and np.all(np.isfinite(speed))):
+        if not all(math.isfinite(x) for x in err + speed):
             reason = "state or reference not finite"
-        elif (err > s.max_error_m).any():
-            axis = int(np.argmax(err))
+        elif any(e > s.max_error_m for e in err):
+            axis = max(range(3), key=err.__getitem__)
             reason = (f"tracking error {err[axis]:.2f} m on {'xyz'[axis]} "
                       f"(limit {s.max_error_m:g} m)")
-        elif (speed > limit).any():
-            axis = int(np.argmax(speed - limit))
+        elif any(v > m for v, m in zip(speed, limit, strict=True)):
+            axis = max(range(3), key=lambda i: speed[i] - limit[i])
             reason = (f"speed {speed[axis]:.2f} m/s on {'xyz'[axis]} "
                       f"(limit {limit[axis]:g} m/s)")
         if reason is None:
