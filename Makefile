@@ -28,9 +28,15 @@ lint: $(STAMP)
 demo: $(STAMP)
 	$(PY) tools/demo.py
 
-bench: $(STAMP)
-	for script in bench/bench_*.py; do name=$$(basename $$script .py); echo "== $$name"; \
-	    $(PY) -m bench.$$name || exit 1; done
+# Every bench/bench_*.py, their output written to docs/benchmarks.md (bench/report.py);
+# RotorPy and Dask are bench-only dependencies (pyproject's "bench" extra).
+BENCH_STAMP := $(VENV)/.bench-stamp
+$(BENCH_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,bench]'
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
+	$(PY) -m bench.report
 
 clean-venv:
 	rm -rf $(VENV)

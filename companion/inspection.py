@@ -246,6 +246,27 @@ class InspectionFlight:
 
     # --- the step ------------------------------------------------------------------------
 
+    def uses_perception(self, time_s: float, *, lead_s: float = 0.0) -> bool:
+        """Whether a frame at ``time_s`` can change what the protocol does: in TRACK on an
+        inspection leg (or within ``lead_s`` before one starts: the line tracker and the
+        object debouncer need a few frames to lock on), in APPROACH and in SEARCH.
+        Elsewhere (the take-off and climb, INSPECT's hover turns, RESUME, the descent,
+        LAND) ``step`` reads nothing of it. The lockstep runner renders and runs the
+        vision only then (docs/benchmarks.md, "Scenario 2: when the vision runs")."""
+        if self.state in (State.APPROACH, State.SEARCH):
+            return True
+        if self.state is not State.TRACK:
+            return False
+        if self.mission.phase == "inspect":
+            return True
+        trajectory = self.mission.trajectory
+        if trajectory is None:
+            return False
+        for interval in trajectory.phase_intervals():
+            if interval.phase == "inspect" and interval.end_s > time_s:
+                return interval.start_s - lead_s <= time_s
+        return False
+
     def step(self, state: VehicleState, perception: Perception | None, *,
              command_delay_s: float = 0.0) -> ControlOutput:
         dt = 0.0 if self._last_t is None else max(state.time_s - self._last_t, 0.0)

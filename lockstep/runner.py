@@ -110,6 +110,10 @@ def _state(ap: Autopilot) -> VehicleState:
 
 
 PerceptionFn = Callable[[Autopilot], Perception | None]
+# Frames start this long before the inspection leg: the line comes into view at the end of
+# the climb, and the tracker and the object debouncer (3 of 5 frames) lock on in well
+# under it; the protocol's "line lost" (1 s) counts from the leg's start.
+PERCEPTION_LEAD_S = 1.0
 
 
 def _status(ap: Autopilot) -> VehicleStatus:
@@ -138,12 +142,16 @@ def fly_finite_time(
     link: Link | None = None, companion_dies_at_s: float | None = None,
     camera: LockstepCamera | None = None,
     min_clearance_m: float | None = DEFAULT_MIN_CLEARANCE_M,
+    every_frame: bool = False,
 ) -> RunResult:
     """Fly a mission with the companion's pilot core (``companion.pilot``) in OFFBOARD,
     until the pilot is done (disarmed, holding or taken over) or ``max_time_s``.
 
     With ``perception`` (called at ``perception_rate_hz`` of simulated time, e.g. camera
-    + vision), the interruption protocol flies it (``companion.inspection``).
+    + vision), the interruption protocol flies it (``companion.inspection``). It is
+    called only on the frames the protocol reads (``InspectionFlight.uses_perception``,
+    from ``PERCEPTION_LEAD_S`` before the inspection leg; the rest would be thrown away
+    unseen), or on every frame with ``every_frame`` (to score or save them all).
     ``disturb(ap)`` runs before every control step (a test's operator or fault);
     ``state_of(ap)`` replaces what the link would carry (None: nothing new arrived).
     ``link``: a late and lossy link both ways (``Link``); the companion is told the
@@ -257,7 +265,9 @@ def fly_finite_time(
     dead = False
     while ap.time_s < max_time_s and not pilot.done and not (dead and not ap.armed):
         dead = companion_dies_at_s is not None and ap.time_s >= companion_dies_at_s
-        if perception is not None and n % ticks_per_frame == 0:
+        if perception is not None and n % ticks_per_frame == 0 and (
+                every_frame or (isinstance(flight, InspectionFlight) and
+                                flight.uses_perception(ap.time_s, lead_s=PERCEPTION_LEAD_S))):
             seen = perception(ap)
         if n % ticks_per_control == 0:
             if not dead:
