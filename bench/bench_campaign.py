@@ -1,20 +1,30 @@
-"""Campaign throughput: one worker, two process workers, a two-worker Dask LocalCluster.
+"""Campaign throughput: one worker, two process workers, a two-worker Dask LocalCluster;
+and the Scenario 2 campaign with camera and vision, extrapolated to 1000 flights.
 
 A small Scenario 1 campaign (finite-time law, light wind, gusts and GPS noise; about
-26 s simulated per flight) is flown into a fresh folder by each engine in turn, the
+34 s simulated per flight) is flown into a fresh folder by each engine in turn, the
 three alternating within each run so that they share the machine's load; reported are
 the median over runs of flights per second, end to end (pool or cluster start
 included, as a user waits for it) and in steady state (first flight to last), the
 ratios to one worker within the same run, and the peak resident memory of a worker
 process (ru_maxrss; for one worker, the campaign process itself).
 
-    python -m bench.bench_campaign [--flights 8] [--runs 3]
+Then ``lockstep/campaigns/examples/scenario2-objects.toml`` (an object on the line in
+two flights of three, image, light, wind and GPS noise drawn) for ``--s2-flights``
+seeds on two process workers: the wall time, the CPU time its workers spent (their
+rusage: what the flights cost whatever else shares the machine), hence flights per
+second per core, and what 1000 flights take on two cores with nothing else running:
+the pool's start plus 1000 x (CPU s per flight) / 2. Target (issue 13): 1000 flights
+in at most 10 minutes on this 2-core machine.
+
+    python -m bench.bench_campaign [--flights 8] [--runs 3] [--s2-flights 40]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -40,17 +50,26 @@ SIM_GUST_STD = {{ uniform = [0.0, 0.3] }}
 SIM_GPS_NOISE = {{ uniform = [0.0, 0.003] }}
 """
 CONFIGS = ("1 worker", "2 process workers", "Dask LocalCluster, 2 workers")
+SCENARIO2 = "Scenario 2 campaign, 2 process workers"
+SCENARIO2_FILE = Path(__file__).resolve().parent.parent / "lockstep" / "campaigns" / \
+    "examples" / "scenario2-objects.toml"
+TARGET_1000_S = 600.0
 
 
 def _one(config: str, flights: int) -> dict[str, Any]:
     """Fly the campaign once with one configuration (in a fresh interpreter)."""
     from lockstep.campaigns.engines import run_flights
 
-    campaign = parse_campaign(CAMPAIGN.format(flights=flights))
+    if config == SCENARIO2:
+        from lockstep.campaigns.spec import load_campaign
+        campaign = load_campaign(SCENARIO2_FILE).with_flights(flights)
+    else:
+        campaign = parse_campaign(CAMPAIGN.format(flights=flights))
     cluster = client = None
     kwargs: dict[str, Any] = {"workers": 1}
     started = time.perf_counter()
-    if config == "2 process workers":
+    load_before = os.getloadavg()[0]
+    if config in ("2 process workers", SCENARIO2):
         kwargs = {"workers": 2}
     elif config.startswith("Dask"):
         from distributed import Client, LocalCluster
@@ -67,6 +86,7 @@ def _one(config: str, flights: int) -> dict[str, Any]:
             store.write_row(row)
             ends.append(time.perf_counter())
     total_s = ends[-1] - started
+    first_s = ends[0] - started
     if client is not None:
         peaks = client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
         peak_kib = max(peaks.values())
@@ -76,16 +96,22 @@ def _one(config: str, flights: int) -> dict[str, Any]:
         peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     else:  # the pool has shut down: its workers are waited-for children
         peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN if kwargs["workers"] > 1 and
+                               client is None else resource.RUSAGE_SELF)
     return {"flights_per_s": flights / total_s,
             "steady_flights_per_s": (flights - 1) / (ends[-1] - ends[0]),
-            "peak_mib": peak_kib / 1024.0}
+            "peak_mib": peak_kib / 1024.0, "wall_s": total_s, "first_flight_s": first_s,
+            "cpu_s": usage.ru_utime + usage.ru_stime,
+            "load": (load_before + os.getloadavg()[0]) / 2.0}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--flights", type=int, default=8)
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--one", choices=CONFIGS, help=argparse.SUPPRESS)
+    parser.add_argument("--s2-flights", type=int, default=40,
+                        help="flights of the Scenario 2 campaign (0: skip it)")
+    parser.add_argument("--one", choices=(*CONFIGS, SCENARIO2), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
         print(json.dumps(_one(args.one, args.flights)))
@@ -112,7 +138,32 @@ def main() -> int:
         print(f"| {config} | {med(x['flights_per_s'] for x in r):.2f} | {ratio:.2f} | "
               f"{med(x['steady_flights_per_s'] for x in r):.2f} | {steady:.2f} | "
               f"{med(x['peak_mib'] for x in r):.0f} |")
+    if args.s2_flights > 0:
+        scenario2(args.s2_flights)
     return 0
+
+
+def scenario2(flights: int) -> None:
+    out = subprocess.run([sys.executable, "-W", "ignore", "-m", "bench.bench_campaign",
+                          "--one", SCENARIO2, "--flights", str(flights)],
+                         check=True, capture_output=True, text=True).stdout
+    r = json.loads(out.strip().splitlines()[-1])
+    per_flight_s = r["cpu_s"] / flights
+    # The pool's start and the workers' first flight (kernels loaded) are paid once.
+    projected_s = r["first_flight_s"] + (1000 - 1) * per_flight_s / 2.0
+    print(f"\nScenario 2 campaign with camera and vision ({SCENARIO2_FILE.name}), {flights} "
+          f"flights on 2 process workers, load average {r['load']:.1f} during the run\n")
+    print("| measure | value |")
+    print("|---|---|")
+    print(f"| wall time, {flights} flights | {r['wall_s']:.1f} s "
+          f"({flights / r['wall_s']:.2f} flights/s) |")
+    print(f"| pool start to the first row | {r['first_flight_s']:.1f} s |")
+    print(f"| CPU time of the workers | {r['cpu_s']:.1f} s, {per_flight_s:.2f} s per flight |")
+    print(f"| flights per second per core | {1.0 / per_flight_s:.2f} |")
+    print(f"| peak RSS per worker | {r['peak_mib']:.0f} MiB |")
+    verdict = "meets" if projected_s <= TARGET_1000_S else "misses"
+    print(f"| 1000 flights on 2 free cores (projected from the CPU time) | "
+          f"{projected_s / 60:.1f} min: {verdict} the {TARGET_1000_S / 60:.0f} min target |")
 
 
 if __name__ == "__main__":

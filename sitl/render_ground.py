@@ -49,15 +49,24 @@ def _noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> 
 def _textured(rng: np.random.Generator, shape: tuple[int, int], kind: str, texel_m: float,
               rgb: tuple[int, int, int]) -> np.ndarray:
     """BGR float32 image of a ground kind: base colour modulated by its noise octaves."""
+    # In place where the arithmetic is the same (float32, same order): a campaign builds
+    # one texture per flight (its own seed), a few million texels each.
     lum = np.zeros(shape, np.float32)
     for cell_m, amp in _OCTAVES[kind]:
-        lum += amp * _noise(rng, shape, cell_m / texel_m)
+        octave = _noise(rng, shape, cell_m / texel_m)
+        octave *= amp
+        lum += octave
     out = np.empty((*shape, 3), np.float32)
     chroma = _CHROMA_AMPLITUDE[kind]
     tint = _noise(rng, shape, 0.5 / texel_m) * chroma
     bgr = (rgb[2], rgb[1], rgb[0])
+    lum += 1.0
+    scratch = np.empty(shape, np.float32)
     for ch, gain in enumerate((1.0 - tint, 1.0, 1.0 + tint)):
-        out[..., ch] = bgr[ch] * (1.0 + lum) * gain
+        np.multiply(lum, bgr[ch], out=scratch)
+        if ch != 1:
+            scratch *= gain
+        out[..., ch] = scratch
     return out
 
 
@@ -179,7 +188,9 @@ def build_ground_texture(world: World, seed: int) -> np.ndarray:
         _paint_strip(tex, g, d, rng)
     _shade_bands(tex, g, world.lighting)
     _cast_shadows(tex, world)
-    out = np.clip(tex + 0.5, 0.0, 255.0).astype(np.uint8)
+    tex += 0.5  # round half up, then clip: in place (tex is ours)
+    np.clip(tex, 0.0, 255.0, out=tex)
+    out = tex.astype(np.uint8)
     out.setflags(write=False)
     _CACHE[key] = out
     while len(_CACHE) > _CACHE_SIZE:
