@@ -9,14 +9,15 @@
   runner is one thread, and the machine may be shared) and per wall second. Target
   (issue 13): >= 200x.
 - lockstep Scenario 2 with camera and vision (target, issue 13: >= 40x): the camera
-  rendered at 30 Hz from the vehicle's pose and the companion's whole perception
-  (vision, line tracker, object debouncer) feeding the interruption protocol, on the
-  frames the protocol reads (``InspectionFlight.uses_perception``: the inspection leg
-  from 1 s before it, APPROACH, SEARCH; docs/campaigns.md, "Speed"). Baselines in the
-  same run: the old path, every frame rendered and processed (``every_frame=True``),
-  and the same flight with ground-truth perception (``lockstep.oracle``), i.e.
-  everything but the camera and the vision. Also the frames per flight and the time
-  per frame of the renderer and of the perception alone, from the same runs.
+  rendered at 15 Hz (``lockstep.runner.PERCEPTION_RATE_HZ``) from the vehicle's pose
+  and the companion's whole perception (vision, line tracker, object debouncer)
+  feeding the interruption protocol, on the frames the protocol reads
+  (``InspectionFlight.uses_perception``: the inspection leg from 1 s before it,
+  APPROACH, SEARCH; docs/campaigns.md, "Speed"). Baselines in the same run: the old
+  path, every frame rendered and processed (``every_frame=True``) at 30 Hz, the SITL's
+  camera rate; and the same flight with ground-truth perception (``lockstep.oracle``),
+  i.e. everything but the camera and the vision. Also the frames per flight and the
+  time per frame of the renderer and of the perception alone, from the same runs.
 
 OpenCV runs on one thread here (``cv2.setNumThreads(1)``), as in bench_render/vision.
 
@@ -40,7 +41,7 @@ from companion.perception import PerceptionPipeline
 from companion.trajectory import Leg, Trajectory
 from lockstep.camera_perception import camera_perception
 from lockstep.oracle import oracle_perception
-from lockstep.runner import fly_finite_time
+from lockstep.runner import PERCEPTION_RATE_HZ, fly_finite_time
 from lockstep.scenes import bundled_scene, scene_from_world
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
@@ -49,7 +50,8 @@ from sitl.render import Renderer
 
 TARGET_SCENARIO1_X = 200.0
 TARGET_SCENARIO2_X = 40.0
-CAMERA_HZ = 30.0  # the lockstep runner's default perception rate, passed explicitly
+CAMERA_HZ = PERCEPTION_RATE_HZ  # the lockstep runner's, passed explicitly
+OLD_CAMERA_HZ = 30.0  # the old path: every frame of the SITL's 30 fps stream
 
 BATCH = 2000
 
@@ -126,7 +128,8 @@ def scenario2(runs: int) -> None:
 
     def camera(every_frame: bool) -> Any:
         return fly_finite_time(mission, scene, perception=camera_perception(world),
-                               perception_rate_hz=CAMERA_HZ, every_frame=every_frame)
+                               perception_rate_hz=OLD_CAMERA_HZ if every_frame else CAMERA_HZ,
+                               every_frame=every_frame)
 
     camera(False)  # warm up
     x: dict[str, list[float]] = {"vision": [], "every frame": [], "oracle": []}
@@ -158,8 +161,8 @@ def scenario2(runs: int) -> None:
           f"(CPU time; median of {runs}, min {min(v):.1f}x, max {max(v):.1f}x), "
           f"{frames['vision']} frames per flight")
     print(f"  old path, every frame rendered and processed (same run): "
-          f"{med['every frame']:.1f}x, {frames['every frame']} frames; ratio "
-          f"{med['vision'] / med['every frame']:.2f}")
+          f"{med['every frame']:.1f}x, {frames['every frame']} frames at "
+          f"{OLD_CAMERA_HZ:.0f} Hz; ratio {med['vision'] / med['every frame']:.2f}")
     print(f"  baseline, ground-truth perception (same run): {med['oracle']:.1f}x; ratio "
           f"{med['vision'] / med['oracle']:.2f}")
     print(f"  object detected and approached: {sum(detected['vision'])}/{runs} flights "
@@ -168,10 +171,10 @@ def scenario2(runs: int) -> None:
     print(f"  per camera frame: render {statistics.median(render_ms):.2f} ms, perception "
           f"{statistics.median(perceive_ms):.2f} ms (medians)")
     # What the frames alone allow: at N x real time a simulated second has 1000/N ms.
-    print(f"  every frame at {CAMERA_HZ:.0f} Hz would cost {CAMERA_HZ * frame_ms:.1f} ms per "
-          f"simulated second, a ceiling of {1e3 / (CAMERA_HZ * frame_ms):.1f}x with the rest "
-          f"of the loop free ({TARGET_SCENARIO2_X:.0f}x allows "
-          f"{1e3 / TARGET_SCENARIO2_X / CAMERA_HZ:.2f} ms per frame)")
+    hz = OLD_CAMERA_HZ
+    print(f"  every frame at {hz:.0f} Hz would cost {hz * frame_ms:.1f} ms per simulated "
+          f"second, a ceiling of {1e3 / (hz * frame_ms):.1f}x with the rest of the loop free "
+          f"({TARGET_SCENARIO2_X:.0f}x allows {1e3 / TARGET_SCENARIO2_X / hz:.2f} ms per frame)")
     verdict = "meets" if med["vision"] >= TARGET_SCENARIO2_X else "misses"
     print(f"  {verdict} the {TARGET_SCENARIO2_X:.0f}x target")
 

@@ -252,7 +252,7 @@ class InspectionFlight:
         object debouncer need a few frames to lock on), in APPROACH and in SEARCH.
         Elsewhere (the take-off and climb, INSPECT's hover turns, RESUME, the descent,
         LAND) ``step`` reads nothing of it. The lockstep runner renders and runs the
-        vision only then (docs/benchmarks.md, "Scenario 2: when the vision runs")."""
+        vision only then (docs/campaigns.md, "Speed")."""
         if self.state in (State.APPROACH, State.SEARCH):
             return True
         if self.state is not State.TRACK:

@@ -114,6 +114,12 @@ PerceptionFn = Callable[[Autopilot], Perception | None]
 # the climb, and the tracker and the object debouncer (3 of 5 frames) lock on in well
 # under it; the protocol's "line lost" (1 s) counts from the leg's start.
 PERCEPTION_LEAD_S = 1.0
+# The frame rate of the camera + vision in lockstep (the SITL streams 30 fps). At 0.2 m/s
+# an object enters the view about 0.47 m ahead and is approached until 0.3 m behind:
+# nearly 4 s of frames, of which the debouncer's 3 of 5 take 0.13-0.27 s at 15 Hz; the
+# line tracker's 10 missed frames (0.67 s) still come before the protocol's 1 s "line
+# lost". Below 10 Hz they would not (docs/campaigns.md, "Speed").
+PERCEPTION_RATE_HZ = 15.0
 
 
 def _status(ap: Autopilot) -> VehicleStatus:
@@ -135,7 +141,7 @@ def fly_finite_time(
     mission: Mission, scene: Scene, *, params: dict[str, float] | None = None,
     config: ControllerConfig | None = None, max_time_s: float = 120.0,
     run_dir: Path | None = None, settle_s: float = 1.0,
-    perception: PerceptionFn | None = None, perception_rate_hz: float = 30.0,
+    perception: PerceptionFn | None = None, perception_rate_hz: float = PERCEPTION_RATE_HZ,
     protocol: InspectionConfig | None = None, supervision: Supervision | None = None,
     landing: Landing | None = None, disturb: Callable[[Autopilot], None] | None = None,
     state_of: Callable[[Autopilot], VehicleState | None] | None = None,
