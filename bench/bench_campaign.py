@@ -11,11 +11,13 @@ process (ru_maxrss; for one worker, the campaign process itself).
 
 Then ``lockstep/campaigns/examples/scenario2-objects.toml`` (an object on the line in
 two flights of three, image, light, wind and GPS noise drawn) for ``--s2-flights``
-seeds on two process workers: the wall time, the CPU time its workers spent (their
-rusage: what the flights cost whatever else shares the machine), hence flights per
-second per core, and what 1000 flights take on two cores with nothing else running:
-the pool's start plus 1000 x (CPU s per flight) / 2. Target (issue 13): 1000 flights
-in at most 10 minutes on this 2-core machine.
+seeds on two process workers, and again for a fifth of them: the wall time, the CPU
+time its workers spent (their rusage: what the flights cost whatever else shares the
+machine), the difference of the two CPU times per extra flight (what a flight costs
+once the workers have started), hence flights per second per core, and what 1000
+flights take on two cores with nothing else running: the pool's start plus 1000 x (CPU
+s per flight) / 2. Target (issue 13): 1000 flights in at most 10 minutes on this 2-core
+machine.
 
     python -m bench.bench_campaign [--flights 8] [--runs 3] [--s2-flights 40]
 """
@@ -144,25 +146,34 @@ def main() -> int:
 
 
 def scenario2(flights: int) -> None:
-    out = subprocess.run([sys.executable, "-W", "ignore", "-m", "bench.bench_campaign",
-                          "--one", SCENARIO2, "--flights", str(flights)],
-                         check=True, capture_output=True, text=True).stdout
-    r = json.loads(out.strip().splitlines()[-1])
-    per_flight_s = r["cpu_s"] / flights
-    # The pool's start and the workers' first flight (kernels loaded) are paid once.
-    projected_s = r["first_flight_s"] + (1000 - 1) * per_flight_s / 2.0
-    print(f"\nScenario 2 campaign with camera and vision ({SCENARIO2_FILE.name}), {flights} "
-          f"flights on 2 process workers, load average {r['load']:.1f} during the run\n")
+    def fly(n: int) -> dict[str, Any]:
+        out = subprocess.run([sys.executable, "-W", "ignore", "-m", "bench.bench_campaign",
+                              "--one", SCENARIO2, "--flights", str(n)],
+                             check=True, capture_output=True, text=True).stdout
+        return json.loads(out.strip().splitlines()[-1])
+
+    # Two sizes: the difference of their CPU times is what a flight costs once the
+    # workers have started (interpreter, imports, compiled kernels loaded: paid once).
+    small_n = max(2, flights // 5)
+    small, r = fly(small_n), fly(flights)
+    per_flight_s = (r["cpu_s"] - small["cpu_s"]) / (flights - small_n)
+    projected_s = r["first_flight_s"] + 1000 * per_flight_s / 2.0
+    print(f"\nScenario 2 campaign with camera and vision ({SCENARIO2_FILE.name}) on 2 process "
+          f"workers: {small_n} and {flights} flights, load average {r['load']:.1f} during "
+          "the larger run\n")
     print("| measure | value |")
     print("|---|---|")
     print(f"| wall time, {flights} flights | {r['wall_s']:.1f} s "
-          f"({flights / r['wall_s']:.2f} flights/s) |")
+          f"({flights / r['wall_s']:.2f} flights/s on this machine as loaded) |")
     print(f"| pool start to the first row | {r['first_flight_s']:.1f} s |")
-    print(f"| CPU time of the workers | {r['cpu_s']:.1f} s, {per_flight_s:.2f} s per flight |")
+    print(f"| CPU time of the workers, {small_n} / {flights} flights | {small['cpu_s']:.1f} s / "
+          f"{r['cpu_s']:.1f} s |")
+    print(f"| CPU time per flight (the difference over {flights - small_n} flights) | "
+          f"{per_flight_s:.2f} s |")
     print(f"| flights per second per core | {1.0 / per_flight_s:.2f} |")
     print(f"| peak RSS per worker | {r['peak_mib']:.0f} MiB |")
     verdict = "meets" if projected_s <= TARGET_1000_S else "misses"
-    print(f"| 1000 flights on 2 free cores (projected from the CPU time) | "
+    print(f"| 1000 flights on 2 free cores: start + 1000 x CPU per flight / 2 | "
           f"{projected_s / 60:.1f} min: {verdict} the {TARGET_1000_S / 60:.0f} min target |")
 
 
