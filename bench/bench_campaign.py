@@ -83,8 +83,12 @@ def _one(config: str, flights: int) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         store = ResultStore(Path(tmp) / "bench", campaign)
         store.open()
+        statuses: dict[str, int] = {}
         for row in run_flights(campaign, campaign.seeds, **kwargs):
-            assert row["status"] == "completed", row
+            # A Scenario 2 flight may end incomplete (its row says why); none may fail.
+            assert row["status"] != "error" and (config == SCENARIO2 or
+                                                 row["status"] == "completed"), row
+            statuses[row["status"]] = statuses.get(row["status"], 0) + 1
             store.write_row(row)
             ends.append(time.perf_counter())
     total_s = ends[-1] - started
@@ -104,7 +108,7 @@ def _one(config: str, flights: int) -> dict[str, Any]:
             "steady_flights_per_s": (flights - 1) / (ends[-1] - ends[0]),
             "peak_mib": peak_kib / 1024.0, "wall_s": total_s, "first_flight_s": first_s,
             "cpu_s": usage.ru_utime + usage.ru_stime,
-            "load": (load_before + os.getloadavg()[0]) / 2.0}
+            "load": (load_before + os.getloadavg()[0]) / 2.0, "statuses": statuses}
 
 
 def main() -> int:
@@ -172,6 +176,8 @@ def scenario2(flights: int) -> None:
           f"{per_flight_s:.2f} s |")
     print(f"| flights per second per core | {1.0 / per_flight_s:.2f} |")
     print(f"| peak RSS per worker | {r['peak_mib']:.0f} MiB |")
+    print("| flights by status | " + ", ".join(f"{k} {v}" for k, v in sorted(
+        r["statuses"].items())) + " |")
     verdict = "meets" if projected_s <= TARGET_1000_S else "misses"
     print(f"| 1000 flights on 2 free cores: start + 1000 x CPU per flight / 2 | "
           f"{projected_s / 60:.1f} min: {verdict} the {TARGET_1000_S / 60:.0f} min target |")

@@ -5,7 +5,9 @@ into the document verbatim (a script's Markdown tables stay tables, the rest goe
 code block), under a description of the machine taken at the time: CPU, cores, load
 average before each script, Python and the numeric libraries' versions, the commit.
 Nothing in the document is typed in. Exit status 1 if a script failed (the document is
-written all the same, saying which).
+written all the same, saying which). With ``--only``, those scripts' sections of an
+existing document are replaced and the others kept (each section says its commit and
+load); the machine section is rewritten.
 
     .venv/bin/python -m bench.report [--only bench_companion ...] [--out docs/benchmarks.md]
 """
@@ -87,6 +89,20 @@ def run(name: str) -> tuple[int, str, float, float]:
     return proc.wait(), "".join(chunks), time.perf_counter() - start, load
 
 
+def _sections(path: Path) -> dict[str, list[str]]:
+    """The script sections ("## bench_x") of an existing document, by script name."""
+    out: dict[str, list[str]] = {}
+    current: list[str] | None = None
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.startswith("## "):
+                name = line[3:].strip()
+                current = out.setdefault(name, []) if name.startswith("bench_") else None
+            elif current is not None:
+                current.append(line)
+    return out
+
+
 def as_markdown(output: str) -> list[str]:
     """Table lines stay Markdown; runs of other lines go into code blocks."""
     out: list[str] = []
@@ -129,14 +145,19 @@ def main() -> int:
            "it measures and against which baseline of the same run.", "",
            "## The machine", "", *machine(), ""]
     failed = []
+    sections = _sections(args.out) if args.only else {}
+    commit = _commit()
     for name in names:
         status, output, wall_s, load = run(name)
-        doc += [f"## {name}", "",
-                f"`python -m bench.{name}`: {wall_s:.0f} s, load average {load:.2f} before it"
-                + ("" if status == 0 else f"; FAILED with exit status {status}"), ""]
-        doc += as_markdown(output)
+        sections[name] = [
+            f"`python -m bench.{name}` at commit {commit}: {wall_s:.0f} s, load average "
+            f"{load:.2f} before it" + ("" if status == 0 else
+                                       f"; FAILED with exit status {status}"), "",
+            *as_markdown(output)]
         if status != 0:
             failed.append(name)
+    for name in sorted(sections):
+        doc += [f"## {name}", "", *sections[name]]
     args.out.write_text("\n".join(doc).rstrip("\n") + "\n")
     print(f"wrote {args.out}" + (f"; failed: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0
