@@ -9,7 +9,7 @@
   runner is one thread, and the machine may be shared) and per wall second. Target
   (issue 13): >= 200x.
 - lockstep Scenario 2 with camera and vision (target, issue 13: >= 40x): the camera
-  rendered at 15 Hz (``lockstep.runner.PERCEPTION_RATE_HZ``) from the vehicle's pose
+  rendered at 30 Hz (``lockstep.runner.PERCEPTION_RATE_HZ``) from the vehicle's pose
   and the companion's whole perception (vision, line tracker, object debouncer)
   feeding the interruption protocol, on the frames the protocol reads
   (``InspectionFlight.uses_perception``: the inspection leg from 1 s before it,

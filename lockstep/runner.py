@@ -114,12 +114,12 @@ PerceptionFn = Callable[[Autopilot], Perception | None]
 # the climb, and the tracker and the object debouncer (3 of 5 frames) lock on in well
 # under it; the protocol's "line lost" (1 s) counts from the leg's start.
 PERCEPTION_LEAD_S = 1.0
-# The frame rate of the camera + vision in lockstep (the SITL streams 30 fps). At 0.2 m/s
-# an object enters the view about 0.47 m ahead and is approached until 0.3 m behind:
-# nearly 4 s of frames, of which the debouncer's 3 of 5 take 0.13-0.27 s at 15 Hz; the
-# line tracker's 10 missed frames (0.67 s) still come before the protocol's 1 s "line
-# lost". Below 10 Hz they would not (docs/campaigns.md, "Speed").
-PERCEPTION_RATE_HZ = 15.0
+# The frame rate of the camera + vision in lockstep: the SITL's stream, 30 fps. Detection
+# alone would allow 15 Hz, but the protocol slews its correction toward the line by
+# correction_rate x the control period on each step that brings a frame, so fewer frames
+# would fly a slower correction than the companion does on the stream (docs/campaigns.md,
+# "Speed").
+PERCEPTION_RATE_HZ = 30.0
 
 
 def _status(ap: Autopilot) -> VehicleStatus:
