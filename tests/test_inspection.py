@@ -15,7 +15,7 @@ import pytest
 
 from companion.inspection import InspectionConfig, Perception
 from lockstep.oracle import oracle_perception
-from lockstep.runner import RunResult, fly_finite_time
+from lockstep.runner import PERCEPTION_LEAD_S, PERCEPTION_RATE_HZ, RunResult, fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
 from missions.scenarios import PATH, scenario_path
@@ -190,3 +190,46 @@ def test_vision_corrects_the_reference_within_limits(shift_m: float, expected_m:
     late = [r for r in result.rows if r["phase"] == "inspect" and r["pos_y"] > 1.2]
     assert late
     assert np.mean([r["pos_x"] for r in late]) == pytest.approx(1.2 + expected_m, abs=0.01)
+
+
+def test_the_runner_perceives_only_where_the_protocol_reads() -> None:
+    """The lockstep renders and runs the vision only from PERCEPTION_LEAD_S before the
+    inspection leg and in TRACK / APPROACH (never in INSPECT's hover turns nor on the
+    descent), at the camera's rate there; with every_frame on every frame of the flight.
+    The protocol decides the same either way."""
+    world = load_world(world_path("scenario2"))
+    scene = bundled_scene("scenario2")
+    flown: dict[bool, tuple[RunResult, list[float]]] = {}
+    for every_frame in (False, True):
+        perceive, times = oracle_perception(world), []
+
+        def perception(ap, perceive=perceive, times=times):
+            times.append(ap.time_s)
+            return perceive(ap)
+
+        flown[every_frame] = (fly_finite_time(MISSION, scene, perception=perception,
+                                              protocol=FAST, max_time_s=90.0,
+                                              every_frame=every_frame), times)
+    (scheduled, times), (everything, all_times) = flown[False], flown[True]
+    assert states(scheduled) == states(everything)
+    at: dict[str, float] = {}
+    for t, text in scheduled.events:
+        at.setdefault(text, t)  # the first time each was said
+    inspect_from = at["Phase: inspect"]
+    times = np.array(times)
+    assert times.min() >= inspect_from - PERCEPTION_LEAD_S - 1e-9
+    assert times.min() < inspect_from  # the lead-in: the trackers lock on before the leg
+    hovering = (times > at["State: INSPECT at the hover point"] + 0.05) & \
+        (times < at["State: RESUME past the object"] - 0.05)
+    assert not hovering.any()
+    approach = (times >= at["Object 1 on the line: APPROACH"]) & \
+        (times < at["State: INSPECT at the hover point"])
+    assert approach.sum() > 20
+    assert times.max() < at["Phase: descend"] + 0.05
+    all_times = np.array(all_times)
+    frame_s = np.diff(all_times)  # the camera's period, in whole autopilot ticks
+    assert frame_s.min() == pytest.approx(frame_s.max(), abs=1e-9)
+    assert frame_s[0] == pytest.approx(1.0 / PERCEPTION_RATE_HZ, abs=0.004)
+    assert np.diff(times).min() == pytest.approx(frame_s[0], abs=1e-9)
+    assert all_times.min() < inspect_from - 5.0 and all_times.max() > at["Phase: descend"]
+    assert len(all_times) > 3 * len(times)
