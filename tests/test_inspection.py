@@ -217,7 +217,8 @@ def test_the_runner_perceives_only_where_the_protocol_reads() -> None:
         at.setdefault(text, t)  # the first time each was said
     inspect_from = at["Phase: inspect"]
     times = np.array(times)
-    assert times.min() >= inspect_from - PERCEPTION_LEAD_S - 1e-9
+    # the leg's planned start, which the phase event reports at the next control step
+    assert times.min() >= inspect_from - PERCEPTION_LEAD_S - 0.02
     assert times.min() < inspect_from  # the lead-in: the trackers lock on before the leg
     hovering = (times > at["State: INSPECT at the hover point"] + 0.05) & \
         (times < at["State: RESUME past the object"] - 0.05)
