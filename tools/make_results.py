@@ -30,6 +30,19 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # run as a script: the repository's packages
+from lockstep.campaigns.comparisons import SECTION as COMPARISONS  # noqa: E402
+from lockstep.campaigns.comparisons import write_section  # noqa: E402
+
+
+def _section(md: Path, heading: str) -> str | None:
+    """The section of md from ``heading`` to the next "## " heading (None: not there)."""
+    text = md.read_text() if md.is_file() else ""
+    start = text.find(heading)
+    if start < 0:
+        return None
+    end = text.find("\n## ", start + len(heading))
+    return text[start:end + 1] if end >= 0 else text[start:]
 
 
 def run(*args: str) -> str:
@@ -47,6 +60,10 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "results.md")
     parser.add_argument("--only", choices=("comparisons",), default=None,
                         help="regenerate one section alone, keeping the rest of --out")
+    parser.add_argument("--keep-comparisons", action="store_true",
+                        help="regenerate everything but the comparisons section, which is "
+                             "kept as --out has it (it says when it was made; a full one "
+                             "flies about an hour of campaigns)")
     parser.add_argument("--comparison-sizes", default="",
                         help="seeds per comparison cell, e.g. clean=3,outdoor=40,vision=20,"
                         "sweep=100 (lockstep.campaigns.comparisons' defaults otherwise)")
@@ -61,6 +78,9 @@ def main() -> int:
         run(*comparisons)
         print(f"wrote the comparisons section of {args.out}")
         return 0
+    kept = _section(args.out, COMPARISONS) if args.keep_comparisons else None
+    if args.keep_comparisons and kept is None:
+        parser.error(f"--keep-comparisons: no comparisons section in {args.out}")
     runs = REPO / "runs" / "results"
     if runs.exists():  # this script's own output: the runs below replace it whole
         shutil.rmtree(runs)
@@ -162,7 +182,10 @@ Per world and pose set (`python -m lockstep.vision_score --frames 60`; rows also
 {scores}
 """
     args.out.write_text(text)
-    run(*comparisons)
+    if kept is not None:
+        write_section(args.out, kept)
+    else:
+        run(*comparisons)
     run("-m", "companion.vision.evaluate", "tests/data/real_photos/ttpla",
         "tests/data/real_photos/yetgin_gerek", "--results-md", str(args.out))
     print(f"wrote {args.out}")
