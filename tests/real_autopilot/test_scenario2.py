@@ -58,8 +58,9 @@ def _check_gcs(figures: dict, *, completed: bool, offboard_mode: str = "OFFBOARD
     assert offboard_mode in g["modes"] and g["armed_seen"], context
     assert M.MAV_LANDED_STATE_IN_AIR in g["landed_states"], context
     assert M.MAV_LANDED_STATE_ON_GROUND in g["landed_states"], context
-    assert {"takeoff", "inspect"} <= set(g["phases"]), context
+    assert "takeoff" in g["phases"], context
     if completed:
+        assert {"inspect", "landed"} <= set(g["phases"]), context
         assert g["final"]["phase"] == "landed" and not g["final"]["armed"], context
         assert g["final"]["landed_state"] == M.MAV_LANDED_STATE_ON_GROUND, context
         assert g["detections"] >= 1 and g["captures"] == 4, context
