@@ -148,21 +148,32 @@ def _ridge_centres(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: f
             v = strength[y, x]
             if v < min_strength or v <= 0.0:
                 continue
-            r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
-            c2 = cx[y, x] / r if r > 0.0 else 1.0
-            nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
-            ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
-            if cy[y, x] < 0.0:
-                ny = -ny
-            if bright:
-                nx, ny = -ny, nx
-            dx = 0 if abs(nx) < 0.3827 else (1 if nx > 0.0 else -1)
-            dy = 0 if abs(ny) < 0.3827 else (1 if ny > 0.0 else -1)
-            if v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]:
+            if _ridge_centre(strength, cx, cy, y, x, bright):
                 ys[i], xs[i] = y, x
                 out[i] = (0.5 * np.arctan2(cy[y, x], cx[y, x]) + turn) % np.pi
                 i += 1
     return ys[:i].copy(), xs[:i].copy(), out[:i].copy()
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _ridge_centre(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, y: int, x: int,
+                  bright: bool) -> bool:
+    """Is (y, x) at least as strong as its two neighbours along the ridge's normal? The
+    normal (cos phi, sin phi) from (cos 2 phi, sin 2 phi) without trig (half-angle
+    formulas), turned by pi / 2 for a bright ridge, then quantised to the 8 neighbours
+    (22.5 deg sectors)."""
+    r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
+    c2 = cx[y, x] / r if r > 0.0 else 1.0
+    nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
+    ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
+    if cy[y, x] < 0.0:
+        ny = -ny
+    if bright:
+        nx, ny = -ny, nx
+    dx = 0 if abs(nx) < 0.3827 else (1 if nx > 0.0 else -1)
+    dy = 0 if abs(ny) < 0.3827 else (1 if ny > 0.0 else -1)
+    v = strength[y, x]
+    return v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -182,20 +193,7 @@ def _strongest(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: float
             v = strength[y, x]
             if v < min_strength or v <= 0.0:
                 continue  # (below the threshold whatever it is)
-            # The normal (cos phi, sin phi) from (cos 2 phi, sin 2 phi) without trig
-            # (half-angle formulas), turned by pi / 2 for a bright ridge, then
-            # quantised to the 8 neighbours (22.5 deg sectors).
-            r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
-            c2 = cx[y, x] / r if r > 0.0 else 1.0
-            nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
-            ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
-            if cy[y, x] < 0.0:
-                ny = -ny
-            if bright:
-                nx, ny = -ny, nx
-            dx = 0 if abs(nx) < 0.3827 else (1 if nx > 0.0 else -1)
-            dy = 0 if abs(ny) < 0.3827 else (1 if ny > 0.0 else -1)
-            if v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]:
+            if _ridge_centre(strength, cx, cy, y, x, bright):
                 keep[y, x] = True
                 top = max(top, v)
     n_bins = 1024
