@@ -245,6 +245,11 @@ def flight_figures(result: FlightResult) -> dict:
     flown = result.truth.window(t0, t1 + 1.0)
     fig["true_speed_max_m_s"] = np.abs(flown.vel_enu_m_s).max(0).tolist() \
         if len(flown.time_s) else None
+    # the companion's own part: until its last setpoint (then, after a hold, the
+    # autopilot's own hold mode flies: its speed is in the figure above)
+    own = result.truth.window(t0, t1)
+    fig["true_speed_max_companion_m_s"] = np.abs(own.vel_enu_m_s).max(0).tolist() \
+        if len(own.time_s) else None
     fig["true_tilt_max_deg"] = float(flown.tilt_deg.max()) if len(flown.time_s) else None
     after = result.truth.window(t1, math.inf)
     fig["final_tilt_deg"] = float(result.truth.tilt_deg[-1])
@@ -290,17 +295,19 @@ def fly_scenario1(netns, peer: AutopilotPeer, argv: list[str], *, autopilot: str
 
 
 def check_safe(result: FlightResult, *, max_tilt_deg: float = MAX_TILT_DEG,
-               speed_slack_m_s: float = 0.0) -> None:
+               speed_slack_m_s: float = 0.0, companion_only: bool = False) -> None:
     """The true speed never above the axis limit (plus ``speed_slack_m_s``: what the
     estimate's own velocity error allows no controller to see), the true tilt within the
-    companion's limit, upright at the end: what must hold whether or not it completed."""
+    companion's limit, upright at the end: what must hold whether or not it completed.
+    ``companion_only``: the speed while the companion flew (a held flight: in the second
+    after the hand-back the autopilot's own hold flies, at its own limits)."""
     fig = result.figures
     context = f"\nfigures {json.dumps(fig)}\ncompanion output (tail):\n{result.output[-3000:]}"
     assert fig.get("final_tilt_deg", 0.0) < UPRIGHT_DEG, "not upright" + context
     limit = [m + speed_slack_m_s for m in PATH.axis_speed_limit_m_s]
+    speed = fig["true_speed_max_companion_m_s" if companion_only else "true_speed_max_m_s"]
     for i, axis in enumerate("xyz"):
-        assert fig["true_speed_max_m_s"][i] <= limit[i], \
-            f"true speed on {axis} above {limit[i]} m/s{context}"
+        assert speed[i] <= limit[i], f"true speed on {axis} above {limit[i]} m/s{context}"
     assert fig["true_tilt_max_deg"] <= max_tilt_deg, "tilt beyond its limit" + context
 
 
@@ -310,7 +317,7 @@ def held_safely(result: FlightResult, *, slack_m_s: float = 0.0) -> bool:
     if result.summary.get("completed") or "holds" not in result.output:
         return False
     try:
-        check_safe(result, speed_slack_m_s=slack_m_s)
+        check_safe(result, speed_slack_m_s=slack_m_s, companion_only=True)
     except AssertionError:
         return False
     return True

@@ -53,7 +53,7 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> Non
         outcome = px4_scenario1(netns, tmp_path / "2", speed_factor=PX4_SPEED_FACTOR)
         print(json.dumps(outcome.figures))
         if held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S):
-            check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
+            check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S, companion_only=True)
             pytest.xfail("held safely twice on EKF2's estimate (supervision), see "
                          "bench.bench_real_autopilots for the completion rate")
     check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end,

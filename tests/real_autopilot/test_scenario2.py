@@ -85,7 +85,7 @@ def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
     if held and "State: RESUME past the object" not in states:
         # Before the inspection was done: on EKF2's GPS-grade estimate the supervision
         # holds some flights (its height steps by 0.5 m at times; test_px4_sih.py).
-        check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
+        check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S, companion_only=True)
         pytest.xfail("held safely before the inspection on EKF2's estimate (supervision)")
     _check_inspection(outcome.result, outcome.figures)
     assert "px4_own_hold" in outcome.figures, outcome.figures
@@ -104,7 +104,7 @@ def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
         # once on the ground, so the companion's own touchdown test (not sinking) waits,
         # and the supervision holds on the reference going on down before PX4's land
         # detector (~3 s) says landed. Safe (checked), not completed: the pilot's to fix.
-        check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
+        check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S, companion_only=True)
         pytest.xfail("held safely after the inspection on EKF2's estimate (supervision)")
     check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end,
                             speed_slack_m_s=SPEED_SLACK_M_S)
