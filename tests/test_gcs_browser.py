@@ -141,8 +141,11 @@ def test_operator_flies_scenario2_from_the_page(start_sitl, processes, tmp_path,
     from playwright.sync_api import sync_playwright
 
     ARTIFACTS.mkdir(exist_ok=True)
-    sitl = start_sitl("--world", "scenario2")  # real time: the page, the vision and the
-    # SITL share two cores in CI, and at 2x a starved companion trips the offboard failsafe
+    # Real time: the page, the vision and the SITL share two cores in CI, and at 2x a
+    # starved companion trips the offboard failsafe. COM_DISARM_PRFLT 60 s: on a loaded
+    # machine the operator's clicks from Arm to Start took 8 s, and PX4's 10 s preflight
+    # auto-disarm then disarmed the vehicle as the companion took off (not completed).
+    sitl = start_sitl("--world", "scenario2", "--param", "COM_DISARM_PRFLT=60")
     ports = sitl.ports
     gcs = Process("-m", "gcs", "--instance", str(sitl.instance), "--world", "scenario2",
                   "--port", str(free_tcp_port()))
