@@ -11,7 +11,8 @@ the estimated speed. PX4's own controllers shift their setpoints by the estimato
   mean_vel * dt``), beyond what ``CORRECTION_MIN_M_S`` of mismatch explains in ``dt`` (an
   estimate's own noise and the velocity's lag), is added to ``offset_m``. On ten PX4 SIH
   flights the mismatch's 99th percentile was 0.2-0.7 m/s horizontally (at most 0.84)
-  and 0.2-0.3 m/s vertically in a good flight; the corrections ran at 1.3-2.7 m/s;
+  and 0.2-0.3 m/s vertically in a good flight; the height's corrections ran at 1.1-2.7
+  m/s (one at 1.15 m/s, 0.8 m/s floor, still drove a 0.7 m/s true climb);
 - the law's view of the state is the estimate less ``offset_m``;
 - ``offset_m`` is bled back to zero at ``CORRECTION_BLEED_M_S`` on each axis, so the
   vehicle follows the corrected estimate, within the speed limit, not at once.
@@ -29,7 +30,7 @@ import numpy as np
 
 from companion.controller import VehicleState
 
-CORRECTION_MIN_M_S = 0.8
+CORRECTION_MIN_M_S = (0.8, 0.8, 0.4)  # E, N, U
 CORRECTION_BLEED_M_S = 0.1
 MAX_CORRECTION_DT_S = 0.2
 
@@ -52,7 +53,7 @@ class EstimateCorrections:
                 unexplained = np.asarray(state.pos_enu_m) - np.asarray(last.pos_enu_m) - \
                     explained
                 excess = np.sign(unexplained) * np.maximum(
-                    np.abs(unexplained) - CORRECTION_MIN_M_S * dt, 0.0)
+                    np.abs(unexplained) - np.asarray(CORRECTION_MIN_M_S) * dt, 0.0)
                 if np.all(np.isfinite(excess)):
                     self.offset_m = self.offset_m + excess
                     self.absorbed_m += float(np.linalg.norm(excess))

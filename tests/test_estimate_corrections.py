@@ -42,7 +42,7 @@ def test_a_step_the_velocity_does_not_explain_is_absorbed_then_bled_out() -> Non
                                                    np.zeros(3))).pos_enu_m[2])
     views = np.array(views)
     # each sample's 0.0375 m less the floor's 0.016 m, less the bleed meanwhile
-    per_sample_m = 0.3 / 8 - CORRECTION_MIN_M_S * DT_S
+    per_sample_m = 0.3 / 8 - CORRECTION_MIN_M_S[2] * DT_S
     assert corrections.largest_m == pytest.approx(
         8 * (per_sample_m - CORRECTION_BLEED_M_S * DT_S), abs=1e-6)
     assert views[99] - views[107] == pytest.approx(0.3 - corrections.largest_m, abs=0.002)

@@ -144,8 +144,9 @@ its reason in the code's docstrings:
   uplink's delay, from TIMESYNC);
 - an estimator's sudden corrections absorbed, not flown at once
   (`companion/estimate_corrections.py`): the part of a position step its velocity does not
-  explain beyond 0.8 m/s is taken off the law's view and bled back at 0.1 m/s (EKF2 on
-  PX4 SIH fell 0.3 m in 0.15 s and the law answered with 1.3 x hover thrust);
+  explain beyond 0.8 m/s (0.4 m/s vertically) is taken off the law's view and bled back
+  at 0.1 m/s (EKF2 on PX4 SIH fell 0.3 m in 0.15 s and the law answered with 1.3 x hover
+  thrust);
 - touchdown from the land detector or from the vehicle held up above a sinking
   reference, never from NAV_LAND's altitude; a level thrust ramp on the ground;
 - a take-off from the ground by a level thrust ramp (`companion/mission_flight.py`,
