@@ -3,7 +3,8 @@
 A state machine around the mission flight; the finite-time law flies every state:
 
     TRACK ──(object confirmed ON the line, not yet dealt with)──> APPROACH
-    APPROACH ──(at the hover point)──> INSPECT        (object lost for long: -> TRACK)
+    APPROACH ──(at the hover point)──> INSPECT        (object lost for long: -> RESUME)
+    APPROACH ──(hover point not held in time)──> RESUME   (given up, logged)
     INSPECT ──(every yaw angle captured)──> RESUME
     RESUME ──(past the object by a margin)──> TRACK
     TRACK ──(line lost while inspecting)──> SEARCH
@@ -21,6 +22,12 @@ A state machine around the mission flight; the finite-time law flies every state
   object again under a new id).
 - APPROACH replans from the current state (position, velocity, acceleration: the
   reference stays continuous) to the hover point, object position + ``hover_offset_m``.
+- The approach is over once the vehicle is within ``hover_tolerance_m`` of the latest
+  hover point after the approach leg's planned end (the hover point follows the object's
+  fix near the end: the camera sees it better closer). On a GPS-grade estimate that fix
+  wanders with the estimate and the tracking error stays at several cm: after
+  ``settle_timeout_s`` ``hover_tolerance_max_m`` is enough, and after
+  ``approach_timeout_s`` the object is given up ("not inspected"), never waited on for ever.
 - INSPECT holds there and turns through ``inspect_yaws_rad`` (relative to the
   inspection heading), each reached and held for ``dwell_s``; at each it requests a
   capture (the caller saves the image with pose, time and object id, and announces it
@@ -94,6 +101,14 @@ class InspectionConfig:
     # while turning, 0.25 rad/s 0.6 mm.
     yaw_rate_rad_s: float = 0.25
     hover_tolerance_m: float = 0.03
+    # Settling (on a GPS-grade estimate the hover point follows the object, whose estimated
+    # position wanders with the estimate's error, and the tracking error stays at several
+    # cm: 0.03 m may never come). From the approach leg's planned end: after
+    # settle_timeout_s, within hover_tolerance_max_m is enough (the camera at 0.9 m still
+    # frames the object); after approach_timeout_s the object is given up, logged.
+    settle_timeout_s: float = 5.0
+    hover_tolerance_max_m: float = 0.10
+    approach_timeout_s: float = 20.0
     refine_m: float = 0.01  # move the hover point when the estimate moves more than this
     approach_speed_m_s: float = 0.2
     resume_margin_m: float = 0.3  # past the object before TRACK again
@@ -153,6 +168,7 @@ class InspectionFlight:
         self._inspect_index = 0
         self._dwell_until: float | None = None
         self._object_seen_s = 0.0
+        self._approach_end_s = 0.0  # the approach leg's planned end (refinements keep it)
         self._line_seen_s = 0.0
         self._inspecting_since_s: float | None = None
         self._search_since = 0.0
@@ -345,6 +361,8 @@ class InspectionFlight:
         self._object_seen_s = state.time_s
         self._replan(state, [Leg(tuple(self.hover_target), p.approach_speed_m_s,
                                  label="hover point")])
+        assert self.mission.trajectory is not None
+        self._approach_end_s = self.mission.trajectory.end_time_s
         self._go(state.time_s, State.APPROACH, f"Object {obj.object_id} on the line: APPROACH",
                  object_id=obj.object_id, pos_enu_m=obj.pos_enu_m.tolist(), size_m=obj.size_m,
                  on_line=True, hover_enu_m=self.hover_target.tolist())
@@ -365,14 +383,28 @@ class InspectionFlight:
                      f"Object {target.object_id} lost during approach: resuming",
                      object_id=target.object_id)
             return
-        assert self.mission.trajectory is not None
-        arrived = state.time_s >= self.mission.trajectory.end_time_s and \
-            np.linalg.norm(state.pos_enu_m - self.hover_target) < p.hover_tolerance_m
-        if arrived:
+        settling_s = state.time_s - self._approach_end_s
+        if settling_s < 0.0:
+            return
+        # Judged against the latest hover point, not the end of the latest replan: a
+        # refinement every frame would push that end out for ever.
+        error_m = float(np.linalg.norm(state.pos_enu_m - self.hover_target))
+        tolerance_m = p.hover_tolerance_m if settling_s < p.settle_timeout_s \
+            else p.hover_tolerance_max_m
+        if error_m < tolerance_m:
             self._inspect_index = 0
             self._dwell_until = None
             self._go(state.time_s, State.INSPECT, "State: INSPECT at the hover point",
-                     object_id=target.object_id, hover_enu_m=self.hover_target.tolist())
+                     object_id=target.object_id, hover_enu_m=self.hover_target.tolist(),
+                     hover_error_m=error_m, settled_after_s=settling_s)
+        elif settling_s > p.approach_timeout_s:
+            self._done_with(target)  # given up: not chased again
+            self._replan(state, self._remaining_legs(state.pos_enu_m))
+            self._go(state.time_s, State.RESUME,
+                     f"Object {target.object_id} not inspected: hover point not held within "
+                     f"{p.hover_tolerance_max_m:.2f} m in {p.approach_timeout_s:.0f} s "
+                     f"({error_m:.2f} m off): resuming",
+                     object_id=target.object_id, hover_error_m=error_m)
 
     def _refine_hover_point(self, state: VehicleState, obj: ObjectFix) -> None:
         """Closer, the camera sees the object better: move the hover point with it.

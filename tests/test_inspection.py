@@ -92,6 +92,43 @@ def test_object_lost_during_approach_resumes_the_mission() -> None:
     assert result.landed
 
 
+def _wandering(amplitude_m: float, rate_rad_s: float):
+    """The object's fix wandering as on a GPS-grade estimate (the estimate's error moves
+    every fix it back-projects): each frame refines the hover point by more than 1 cm."""
+    def alter(ap, seen: Perception) -> Perception:
+        t = ap.time_s
+        shift = amplitude_m * np.array([math.sin(rate_rad_s * t), math.cos(1.3 * rate_rad_s * t),
+                                        0.0])
+        return dataclasses.replace(seen, objects=tuple(
+            dataclasses.replace(o, pos_enu_m=o.pos_enu_m + shift) for o in seen.objects))
+    return alter
+
+
+SETTLE = dataclasses.replace(FAST, settle_timeout_s=2.0, approach_timeout_s=6.0)
+
+
+def test_a_wandering_fix_settles_within_the_looser_tolerance_and_is_inspected() -> None:
+    # Before the settle timeout the approach waited for the end of the latest replan,
+    # which a refinement every frame pushed out for ever (lockstep scenario2-outdoor
+    # seed 6: APPROACH at 15.8 s, nothing more until the 120 s limit).
+    result = fly("scenario2", _wandering(0.03, 2.0), SETTLE)
+    assert "State: INSPECT at the hover point" in states(result), states(result)
+    event = next(e for e in result.inspection.history if e.text.startswith("State: INSPECT"))
+    assert event.data["hover_error_m"] < SETTLE.hover_tolerance_max_m
+    assert event.data["settled_after_s"] <= SETTLE.settle_timeout_s + 0.1
+    assert len(result.inspection.captures) == len(SETTLE.inspect_yaws_rad)
+    assert result.landed
+
+
+def test_a_hover_point_never_held_is_given_up_and_the_mission_resumes() -> None:
+    result = fly("scenario2", _wandering(0.3, 3.0), SETTLE, solid=False)
+    given_up = [s for s in states(result) if "not inspected: hover point not held" in s]
+    assert given_up, states(result)
+    assert not any("INSPECT" in s for s in states(result))
+    assert not result.inspection.captures
+    assert result.landed
+
+
 def test_object_confirmed_behind_the_vehicle_is_approached_by_flying_back() -> None:
     # The vision may confirm an object only once the vehicle is over it or just past.
     world = load_world(world_path("scenario2"))

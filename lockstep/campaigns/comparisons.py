@@ -167,10 +167,12 @@ MECHANISMS = [
     "M - 0.1 m/s, `companion/control_law.py` `govern_speed`); the gps profile's velocity "
     "error is 0.22 m/s std, so the true speed passes M = 0.5 m/s in many outdoor flights. "
     "A margin for the estimate's error is missing there.",
-    "- Scenario 2 outdoors: APPROACH ends within `hover_tolerance_m` = 0.03 m of the hover "
-    "point (`companion/inspection.py`); with outdoor tracking errors of several cm it often "
-    "never does (seed 6 of `scenario2-outdoor`: APPROACH at 18.3 s, nothing more until "
-    "the 120 s limit).",
+    "- Scenario 2 outdoors: APPROACH waits for the vehicle within `hover_tolerance_m` = "
+    "0.03 m of the hover point, which follows the object's fix as the estimate wanders; "
+    "after `settle_timeout_s` (5 s) 0.10 m is enough and after `approach_timeout_s` "
+    "(20 s) the object is given up (`companion/inspection.py`). Campaigns flown before "
+    "that rule waited for ever (seed 6 of `scenario2-outdoor`: APPROACH at 15.8 s, "
+    "nothing more until the 120 s limit).",
     "- Where one controller completed no flight, a table has no pairs: the clean-vehicle "
     "wind sweep is then the comparison of the two laws in wind.",
 ]
