@@ -70,11 +70,14 @@ MAX_EXTRA_DESCENT_M = 2.0
 # ground with a parameter 15 % low. So, as PX4's smooth take-off does, the thrust first
 # ramps up level from TAKEOFF_RAMP_START of the configured hover thrust, at
 # TAKEOFF_RAMP_RATE_1_S (fractions of it a second) from TAKEOFF_RAMP_SLOW_FROM on (faster
-# below), the reference resting where the vehicle is, until lift-off (LIFTOFF_HEIGHT_M
-# above the start or rising at LIFTOFF_SPEED_M_S, at TAKEOFF_MIN_LIFT of the configured
-# hover thrust or more). The thrust at lift-off, less what the ramp added since the
-# vehicle left the ground (MissionFlight._liftoff_lag_s), is the hover thrust: d^_z starts
-# from it, and the mission's reference starts there and then, rising as the vehicle does.
+# below), the reference resting where the vehicle is, until lift-off (rising at
+# LIFTOFF_SPEED_M_S, at TAKEOFF_MIN_LIFT of the configured hover thrust or more). Not the
+# height alone: an estimate drifting up while the vehicle sits (PX4 SIH's EKF2, 0.07 m/s
+# for seconds) reaches any height, and was read as a lift-off at 5 cm; a vehicle really
+# lifted by the ramp accelerates, and rises at 0.1 m/s 1.5 cm up. The thrust at
+# lift-off, less what the ramp added since the vehicle left the ground
+# (MissionFlight._liftoff_lag_s), is the hover thrust: d^_z starts from it, and the
+# mission's reference starts there and then, rising as the vehicle does.
 # A vehicle still on the ground at TAKEOFF_RAMP_MAX x the hover thrust for TAKEOFF_STUCK_S
 # is stuck or far heavier than configured: the thrust goes to zero and the pilot holds
 # (the flight is not completed).
@@ -95,7 +98,6 @@ TAKEOFF_TRUST_LOW = 0.95
 TAKEOFF_RAMP_MAX = 1.4
 TAKEOFF_LAG_S = 0.1
 TAKEOFF_STUCK_S = 2.0
-LIFTOFF_HEIGHT_M = 0.05
 LIFTOFF_SPEED_M_S = 0.1
 
 
@@ -353,8 +355,7 @@ class MissionFlight:
         rate_1_s = TAKEOFF_RAMP_RATE_1_S if thrust >= TAKEOFF_RAMP_SLOW_FROM * hover \
             else TAKEOFF_RAMP_FAST_1_S
         rate = rate_1_s * hover
-        rising = float(state.pos_enu_m[2]) - self._ramp_start_z_m >= LIFTOFF_HEIGHT_M or \
-            self._measured_vel_m_s[2] >= LIFTOFF_SPEED_M_S
+        rising = self._measured_vel_m_s[2] >= LIFTOFF_SPEED_M_S
         lifted = rising and thrust >= TAKEOFF_MIN_LIFT * hover
         if lifted:
             self._ramp = None

@@ -144,6 +144,9 @@ PARAMS: tuple[ParamSpec, ...] = (
        "Smoothing time of the position errors (how fast they may change)"),
     _f("SIM_EKF_VEL_SMTH", 0.5, "s", 0.01, 60.0,
        "Smoothing time of the velocity errors"),
+    _f("SIM_EKF_GND_VZ", 0.0, "m/s", 0.0, 1.0,
+       "Estimated height drifting up at this rate while the vehicle sits on the ground "
+       "with its rotors at half its weight or more (PX4 SIH's EKF2 before a lift-off)"),
     _i("SIM_MOT_FAIL", 0, 0, 4, "Motor with reduced efficiency (1-4, 0 = none)"),
     _f("SIM_MOT_EFF", 1.0, "", 0.0, 1.0, "Thrust efficiency of the failing motor"),
     # A sphere around the centre of mass through the rotor tips: 0.1 m arm (SIH_ARM_L) +

@@ -28,14 +28,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from missions.frames import quat_from_axis_angle, quat_multiply
-from sitl.dynamics import I_POS, I_QUAT, I_RATE, I_VEL
+from sitl.dynamics import I_POS, I_QUAT, I_RATE, I_VEL, VehicleParams
 from sitl.params import ParamStore
 from sitl.vehicle import Vehicle, VehicleTruth
 
 _DRIFT_CORRELATION_S = 10.0
 _ON_GROUND_ERROR_SCALE = 0.15  # PX4 SIH on the ground: 0.03 m/s against 0.22 in flight
 _NOISE_PARAMS = ("SIM_GPS_DRIFT", "SIM_GPS_NOISE", "SIM_VEL_NOISE", "SIM_ATT_NOISE",
-                 "SIM_EKF_POS_STD", "SIM_EKF_HGT_STD", "SIM_EKF_VEL_STD", "SIM_EKF_VZ_STD")
+                 "SIM_EKF_POS_STD", "SIM_EKF_HGT_STD", "SIM_EKF_VEL_STD", "SIM_EKF_VZ_STD",
+                 "SIM_EKF_GND_VZ")
+# SIM_EKF_GND_VZ: PX4 SIH, a clean-clone bench run: with the vehicle on the ground at
+# 0.9 x the hover thrust (its land detector saying "in air"), EKF2's height rose 0.5 m at
+# up to 0.25 m/s while SIH's truth stayed on the ground; a lift-off read on that rise
+# handed over to the law with the vehicle still sitting, which then tilted it on its legs.
+_GND_CLIMB_FROM_WEIGHT = 0.5
 
 # Named estimator error sets (``python -m sitl --estimator NAME``; --param overrides).
 # "gps" is PX4's EKF2 under SIH as measured against SIH's ground truth
@@ -76,6 +82,7 @@ class StateEstimator:
         # (Gauss-Markov process, its smoothed output) for the position and velocity errors
         self._ekf_pos = (np.zeros(3), np.zeros(3))
         self._ekf_vel = (np.zeros(3), np.zeros(3))
+        self._ground_climb_m = 0.0
         self._noise_version = -1
         self._noiseless = True
 
@@ -117,10 +124,23 @@ class StateEstimator:
                 self._ekf_vel, (scale * p["SIM_EKF_VEL_STD"], scale * p["SIM_EKF_VZ_STD"]),
                 (p["SIM_EKF_VEL_TAU"], p["SIM_EKF_Z_TAU"]), p["SIM_EKF_VEL_SMTH"], dt_s)
             vel = vel + self._ekf_vel[1]
+        climb_m_s = p["SIM_EKF_GND_VZ"]
+        if climb_m_s > 0.0 and truth.on_ground and self._rotors_lift(truth):
+            self._ground_climb_m += climb_m_s * dt_s
+        if self._ground_climb_m:
+            pos = pos + np.array([0.0, 0.0, self._ground_climb_m])
+            if truth.on_ground and self._rotors_lift(truth):
+                vel = vel + np.array([0.0, 0.0, climb_m_s])
         if p["SIM_ATT_NOISE"] > 0.0:
             rot = p["SIM_ATT_NOISE"] * self._rng.standard_normal(3)
             q = quat_multiply(q, quat_from_axis_angle(rot, float(np.linalg.norm(rot))))
         return EstimatedState(time_s, pos, vel, q, truth.rate_flu_rad_s)
+
+    def _rotors_lift(self, truth: VehicleTruth) -> bool:
+        """The rotors carry at least _GND_CLIMB_FROM_WEIGHT of the weight."""
+        vp = VehicleParams.from_params(self._params)
+        thrust_n = vp.kf_n_s2 * float(np.sum(np.square(truth.rotor_rad_s)))
+        return thrust_n >= _GND_CLIMB_FROM_WEIGHT * vp.weight_n
 
     def _smooth_gauss_markov(self, state: tuple[np.ndarray, np.ndarray],
                              std: tuple[float, float], tau_s: tuple[float, float],

@@ -122,6 +122,25 @@ def test_take_off_finds_the_hover_thrust_without_a_jump(
     assert result.corrections_absorbed_m == 0.0  # a perfect state: nothing to absorb
 
 
+@pytest.mark.parametrize("drift_m_s", [0.05, 0.08])
+def test_a_height_estimate_drifting_up_on_the_ground_is_not_a_lift_off(drift_m_s: float) -> None:
+    # PX4 SIH (a bench run at low load): EKF2's height rose 5 cm at 0.07 m/s while the
+    # vehicle sat on the ground at 0.92 x the hover thrust; read as a lift-off, the law
+    # took over with the vehicle still sitting, tilted it 9 degrees on its legs against
+    # EKF2's drifting horizontal estimate, and it left the ground at 0.70 m/s true. A
+    # lift-off is now the estimate rising at 0.1 m/s, not 5 cm up: a slow drift keeps the
+    # ramp going until the vehicle really lifts. (Before: 0.05 m/s climbed at 0.29 m/s
+    # true; 0.08 m/s never left the ground.)
+    true_hover = 0.3576
+    result = _fly({"SIM_EKF_GND_VZ": drift_m_s})
+    assert result.completed and result.landed and result.disarmed
+    takeoff = np.array([r["phase"] == "takeoff" for r in result.rows])
+    assert result.column("true_vz")[takeoff].max() < 0.25  # the take-off leg's 0.2 m/s
+    for axis in "xy":
+        assert np.abs(result.column(f"true_v{axis}")[takeoff]).max() < 0.25
+    assert result.hover_thrust_learned == pytest.approx(true_hover, rel=0.02)
+
+
 @pytest.mark.parametrize(("delay_s", "loss"), [(0.1, 0.3), (0.15, 0.3)])
 def test_a_late_lossy_link_is_flown_by_prediction(delay_s: float, loss: float) -> None:
     # 100-150 ms each way and 30 % of the messages lost both ways (issue: 100 ms alone
