@@ -47,7 +47,13 @@ from numpy.typing import ArrayLike
 
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
-from missions.route import DEFAULT_SPEEDS, FlightSpeeds, LegKind, mission_legs
+from missions.route import (
+    DEFAULT_SPEEDS,
+    DEFAULT_TAKEOFF_ALT_M,
+    FlightSpeeds,
+    LegKind,
+    mission_legs,
+)
 
 Phase = Literal["takeoff", "inspect", "descend", "done"]
 
@@ -393,12 +399,18 @@ def waypoints_from_mission(
     *,
     ground_z_m: float = 0.0,
     speeds: FlightSpeeds = DEFAULT_SPEEDS,
+    takeoff_alt_m: float = DEFAULT_TAKEOFF_ALT_M,
+    in_air: bool = False,
 ) -> list[Leg]:
     """Legs flown by the companion for a mission, starting at start_enu (ENU, m).
 
     The legs, their speeds and the "here" rules are ``missions.route.mission_legs``'s,
     the same the SITL's AUTO.MISSION flies and the GCS draws (``speeds``: the vehicle's
-    own, where the mission's DO_CHANGE_SPEED items ask for none). One change of the
+    own, where the mission's DO_CHANGE_SPEED items ask for none). From the ground
+    (``in_air`` False: the companion takes off from the pad) a mission without a
+    take-off item climbs vertically first to ``takeoff_alt_m`` above start_enu (the
+    companion's ``--takeoff-alt``), or to its first item's altitude if higher, on PX4
+    and ArduPilot alike. One change of the
     companion's own: the landing descends to LAND_BELOW_GROUND_M under ``ground_z_m``
     (ENU z of the ground): as PX4's land phase descends until its land detector fires,
     the vehicle meets the ground (known to a few cm: survey, estimate) while still
@@ -415,7 +427,7 @@ def waypoints_from_mission(
             raise MissionError(f"item {index}: NAV_RETURN_TO_LAUNCH is the autopilot's job")
     legs = []
     for leg in mission_legs(mission, origin, home_alt_m, current, ground=ground_z_m,
-                            speeds=speeds):
+                            speeds=speeds, takeoff_alt_m=takeoff_alt_m, in_air=in_air):
         x, y, z = leg.target_enu_m
         if leg.kind is LegKind.LAND:
             z = ground_z_m - LAND_BELOW_GROUND_M

@@ -39,7 +39,7 @@ from missions.mission import (
 )
 from missions.mission_io import PLAN_SUFFIXES, WPL_SUFFIXES, validate_mission
 from missions.plan_file import DEFAULT_MAX_BYTES, parse_plan
-from missions.route import GroundHeight, mission_legs, route_points
+from missions.route import DEFAULT_TAKEOFF_ALT_M, GroundHeight, mission_legs, route_points
 from missions.world import World
 from missions.wpl_file import parse_wpl
 
@@ -141,11 +141,14 @@ def path_enu(mission: Mission, origin: GeodeticOrigin, home_alt: float,
 
 def polyline(mission: Mission, origin: GeodeticOrigin, home_alt: float,
              *, start_enu: np.ndarray | None = None,
-             ground: float | GroundHeight = 0.0) -> np.ndarray:
+             ground: float | GroundHeight = 0.0,
+             takeoff_alt_m: float = DEFAULT_TAKEOFF_ALT_M) -> np.ndarray:
     """N x 3 points of the path the vehicle will fly: the legs of ``missions.route``
     (take-off above the start, "here" items where the vehicle then is, DO_CHANGE_SPEED
     read as the flyers read it, landing down to ``ground``), from ``start_enu`` (the
     planned home) or, without one, from the first positioned item on the home's level.
+    The vehicle starts on the ground: without a take-off item it climbs straight up to
+    ``takeoff_alt_m`` above the start (or to the first item, if higher) before it goes.
     A mission the route cannot fly (a positional item after the landing, a terrain
     frame) is drawn through its raw item positions instead, so the page still shows it
     while the flight check says what is wrong."""
@@ -157,7 +160,7 @@ def polyline(mission: Mission, origin: GeodeticOrigin, home_alt: float,
     if start is not None:
         try:
             return route_points(start, mission_legs(mission, origin, home_alt, start,
-                                                    ground=ground))
+                                                    ground=ground, takeoff_alt_m=takeoff_alt_m))
         except (MissionError, ValueError):
             pass
     points = [p for _, p in path_enu(mission, origin, home_alt, start_enu=start_enu)]

@@ -22,9 +22,26 @@ the GCS's drawing.
   is one item's legs (the SITL's AUTO.MISSION asks it item by item, from where the
   previous item ended), ``mission_legs`` a whole mission's. Take-off and landing speeds
   are the vehicle's (PX4 MPC_TKO_SPEED, MPC_LAND_SPEED): no DO_CHANGE_SPEED changes them.
-- Not here, each flyer's own: the SITL's climb to MIS_TAKEOFF_ALT when a mission from
-  the ground has no take-off item (the companion flies straight to the first item),
-  its land detector, and the companion's aim below the ground when it lands.
+- From the ground without a take-off item (PX4's rule, decided here for all three): a
+  vehicle standing on the ground (``in_air`` False, ``on_ground`` for one item) whose
+  first item with a path is a NAV_WAYPOINT or NAV_LOITER_TIME first climbs vertically, at
+  the take-off speed, to max(the item's altitude, where it stands + ``takeoff_alt_m``),
+  then flies to the item from the top of the climb ("here" resolved there). PX4 inserts
+  that take-off (navigator mission.cpp ``do_need_vertical_takeoff`` /
+  ``calculate_takeoff_altitude``: landed, an item of the take-off, waypoint or loiter
+  kinds, MIS_TAKEOFF_ALT above the current altitude); the climb is a leg of the item
+  (its ``item``), which is reached only at its own position. No climb in the air (PX4
+  inserts none there either) and none before NAV_LAND or NAV_RETURN_TO_LAUNCH (not in
+  PX4's list: a landing from the ground climbs nowhere). ArduCopter instead refuses AUTO
+  on the ground without a take-off item ("Auto: Missing Takeoff Cmd"); the companion,
+  which flies ArduPilot in GUIDED with its own trajectory, still reads the mission
+  as PX4 does, so that a mission means one path on either autopilot. ``takeoff_alt_m``:
+  the SITL's MIS_TAKEOFF_ALT, the companion's ``--takeoff-alt``, the GCS's
+  ``DEFAULT_TAKEOFF_ALT_M`` (all default to it). A NAV_TAKEOFF item climbs to its own
+  altitude only (PX4 raises even that to MIS_TAKEOFF_ALT; the paper's take-off to 0.2 m
+  above the pad is kept as written).
+- Not here, each flyer's own: the SITL's land detector and the companion's aim below
+  the ground when it lands.
 - Default speeds: ``DEFAULT_SPEEDS`` (the paper's lab scale, 0.2 m/s) is the one source
   of the SITL's MPC_* defaults and the companion's.
 """
@@ -155,6 +172,21 @@ _MIN_LENGTH_M = 1e-6
 #: defaults and the companion's come from here.
 DEFAULT_SPEEDS = FlightSpeeds()
 
+#: How far (m) above where it stands a vehicle on the ground climbs before a first item
+#: that is not a take-off (module docstring): the SITL's MIS_TAKEOFF_ALT default (the
+#: README's lab-scale take-off to 1.5 m), the companion's and the GCS's; and the range
+#: both flyers accept for it (MIS_TAKEOFF_ALT's bounds).
+DEFAULT_TAKEOFF_ALT_M = 1.5
+TAKEOFF_ALT_RANGE_M = (0.2, 100.0)
+
+
+def check_takeoff_alt(takeoff_alt_m: float) -> float:
+    """``takeoff_alt_m`` if within ``TAKEOFF_ALT_RANGE_M``, else ValueError naming it."""
+    lo, hi = TAKEOFF_ALT_RANGE_M
+    if not (math.isfinite(takeoff_alt_m) and lo <= takeoff_alt_m <= hi):
+        raise ValueError(f"takeoff_alt_m must be in [{lo:g}, {hi:g}] m, got {takeoff_alt_m}")
+    return float(takeoff_alt_m)
+
 
 def segment_speed_m_s(start_enu_m: np.ndarray, end_enu_m: np.ndarray, *,
                       horizontal_m_s: float, up_m_s: float, down_m_s: float) -> float:
@@ -180,7 +212,7 @@ def segment_speed_m_s(start_enu_m: np.ndarray, end_enu_m: np.ndarray, *,
 
 
 class LegKind(Enum):
-    TAKEOFF = "takeoff"  # vertical climb at the take-off speed
+    TAKEOFF = "takeoff"  # vertical climb at the take-off speed (also before a first item)
     WAYPOINT = "waypoint"  # straight at the mission's speeds, then a hold
     APPROACH = "approach"  # level, to above the landing (or return) point
     LAND = "land"  # vertical descent at the landing speed to the ground
@@ -238,17 +270,22 @@ def _position(item: MissionItem, index: int, current: np.ndarray, origin: Geodet
 
 def item_legs(item: MissionItem, index: int, current_enu_m: np.ndarray, *,
               origin: GeodeticOrigin, home_alt_m: float, home_enu_m: np.ndarray,
+              on_ground: bool, takeoff_alt_m: float,
               asked: MissionSpeeds = MissionSpeeds(), speeds: FlightSpeeds = DEFAULT_SPEEDS,
               ground: float | GroundHeight = 0.0) -> list[RouteLeg]:
     """The legs one item flies from ``current_enu_m`` with the speeds ``asked`` so far
     (module docstring); [] for an item without a path (DO_CHANGE_SPEED, which the caller
     applies; camera, gimbal, ROI, DO_JUMP...; a take-off already at its altitude). RTL
-    lands at ``home_enu_m``. MissionError naming the item for an unknown command or a
-    position that cannot be resolved. The SITL's AUTO.MISSION asks this item by item,
+    lands at ``home_enu_m``. ``on_ground``: the vehicle stands on the ground at
+    ``current_enu_m``, so a waypoint or loiter item climbs vertically first to at least
+    ``takeoff_alt_m`` (m) above it. MissionError naming the item for an unknown command
+    or a position that cannot be resolved; ValueError for a ``takeoff_alt_m`` outside
+    ``TAKEOFF_ALT_RANGE_M``. The SITL's AUTO.MISSION asks this item by item,
     ``mission_legs`` for a whole mission."""
     current = np.asarray(current_enu_m, dtype=float).reshape(3)
     if not np.all(np.isfinite(current)):
         raise ValueError(f"current_enu_m must be finite, got {current.tolist()}")
+    check_takeoff_alt(takeoff_alt_m)
     horizontal = asked.horizontal_m_s or speeds.horizontal_m_s
     command = item.command
 
@@ -283,11 +320,18 @@ def item_legs(item: MissionItem, index: int, current_enu_m: np.ndarray, *,
                     speeds.takeoff_m_s)]
     if command in (Command.NAV_WAYPOINT, Command.NAV_LOITER_TIME):
         target = _position(item, index, current, origin, home_alt_m)
+        out = []
+        start = current
+        if on_ground:  # PX4's inserted take-off: straight up, never across the ground
+            top = max(float(target[2]), float(current[2]) + takeoff_alt_m)
+            start = np.array([current[0], current[1], top])
+            out.append(leg(LegKind.TAKEOFF, current, start, speeds.takeoff_m_s))
+            target = _position(item, index, start, origin, home_alt_m)  # "here": up there
         hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0.0 else 0.0
-        speed = segment_speed_m_s(current, target, horizontal_m_s=horizontal,
+        speed = segment_speed_m_s(start, target, horizontal_m_s=horizontal,
                                   up_m_s=asked.climb_m_s or speeds.climb_m_s,
                                   down_m_s=asked.descent_m_s or speeds.descent_m_s)
-        return [leg(LegKind.WAYPOINT, current, target, speed, hold)]
+        return [*out, leg(LegKind.WAYPOINT, start, target, speed, hold)]
     if command == Command.NAV_LAND:
         probe = replace(item, z=math.nan) if item.is_global else item
         return land(_position(probe, index, current, origin, home_alt_m))
@@ -297,23 +341,30 @@ def item_legs(item: MissionItem, index: int, current_enu_m: np.ndarray, *,
 
 
 def mission_legs(mission: Mission, origin: GeodeticOrigin, home_alt_m: float,
-                 start_enu_m: np.ndarray, *, ground: float | GroundHeight = 0.0,
+                 start_enu_m: np.ndarray, *, takeoff_alt_m: float, in_air: bool = False,
+                 ground: float | GroundHeight = 0.0,
                  speeds: FlightSpeeds = DEFAULT_SPEEDS) -> list[RouteLeg]:
     """The legs a vehicle flies for ``mission`` from ``start_enu_m`` (module docstring),
     item after item (``item_legs``); RTL returns to ``start_enu_m``.
 
+    ``takeoff_alt_m``: how far (m) above ``start_enu_m`` a vehicle on the ground climbs
+    before a first item that is not a take-off; ``in_air``: it starts in the air (no
+    such climb). It stands on the ground until a leg has climbed above the start.
     ``ground``: the ENU z a landing descends to, or a function of (x, y) giving it;
     ``speeds``: the vehicle's own. A zero-length leg is kept (with its hold).
     MissionError naming the item for an unknown command, a positional item after the
-    landing or a DO_CHANGE_SPEED that means nothing.
+    landing or a DO_CHANGE_SPEED that means nothing; ValueError for a non-finite start
+    or a ``takeoff_alt_m`` outside ``TAKEOFF_ALT_RANGE_M``.
     """
     current = np.asarray(start_enu_m, dtype=float).reshape(3).copy()
     if not np.all(np.isfinite(current)):
         raise ValueError(f"start_enu_m must be finite, got {current.tolist()}")
+    check_takeoff_alt(takeoff_alt_m)
     start = current.copy()
     asked = MissionSpeeds()
     legs: list[RouteLeg] = []
     landed = False
+    on_ground = not in_air
     for index, item in enumerate(mission.items):
         if landed and item.has_position:
             raise MissionError(f"item {index}: positional item after NAV_LAND")
@@ -324,10 +375,13 @@ def mission_legs(mission: Mission, origin: GeodeticOrigin, home_alt_m: float,
                 raise MissionError(f"item {index}: {exc}", field=exc.field) from None
             continue
         flown = item_legs(item, index, current, origin=origin, home_alt_m=home_alt_m,
-                          home_enu_m=start, asked=asked, speeds=speeds, ground=ground)
+                          home_enu_m=start, on_ground=on_ground, takeoff_alt_m=takeoff_alt_m,
+                          asked=asked, speeds=speeds, ground=ground)
         if flown:
             legs += flown
             current = np.array(flown[-1].target_enu_m)
+            on_ground = on_ground and \
+                max(leg.target_enu_m[2] for leg in flown) <= start[2] + _MIN_LENGTH_M
         landed = landed or item.command in (Command.NAV_LAND, Command.NAV_RETURN_TO_LAUNCH)
     return legs
 

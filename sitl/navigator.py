@@ -233,11 +233,15 @@ class MissionRunner(Behaviour):
 
     def _legs(self, item: MissionItem, start: np.ndarray, ctx: NavContext) -> list[RouteLeg]:
         """What the item flies from ``start`` (``missions.route``: positions, "here",
-        speeds); [] for one that cannot be resolved (the upload checked it: passed)."""
+        speeds, and from the ground the climb to MIS_TAKEOFF_ALT before a first item that
+        is not a take-off); [] for one that cannot be resolved (the upload checked it:
+        passed)."""
         try:
             return item_legs(item, self.seq, start, origin=ctx.origin,
                              home_alt_m=ctx.origin.alt_m + ctx.home_enu_m[2],
-                             home_enu_m=ctx.home_enu_m, asked=_capped(self.speeds, ctx.params),
+                             home_enu_m=ctx.home_enu_m, on_ground=ctx.landed,
+                             takeoff_alt_m=ctx.params["MIS_TAKEOFF_ALT"],
+                             asked=_capped(self.speeds, ctx.params),
                              speeds=vehicle_speeds(ctx.params), ground=float(ctx.home_enu_m[2]))
         except (MissionError, ValueError):
             return []
@@ -274,20 +278,10 @@ class MissionRunner(Behaviour):
             if item.command == Command.NAV_RETURN_TO_LAUNCH:
                 self._behaviour = return_to_launch(est, ctx, self.yaw)  # RTL_RETURN_ALT first
                 return
-            if item.command == Command.NAV_TAKEOFF:
+            if item.command == Command.NAV_TAKEOFF or ctx.landed:
                 legs = self._legs(item, est.pos_enu_m.copy(), ctx)  # from where it stands
             else:
                 legs = self._legs(item, self._behaviour_start(est), ctx)
-            if ctx.landed and item.command not in (Command.NAV_TAKEOFF, Command.NAV_LAND):
-                # PX4 without a take-off item: climb first, then fly to the item.
-                target_z = legs[-1].target_enu_m[2] if legs else est.pos_enu_m[2]
-                altitude = max(target_z, ctx.home_enu_m[2] + ctx.params["MIS_TAKEOFF_ALT"])
-                climb = takeoff(est, ctx, altitude, self.yaw)
-                self._behaviour = Sequence([
-                    lambda e, climb=climb: climb,
-                    lambda e, item=item: self._fly_or_hold(
-                        self._legs(item, e.pos_enu_m.copy(), ctx), ctx, e)])
-                return
             if not legs:  # nothing to fly (a take-off already at its altitude): reached
                 self._advance_silently()
                 continue
@@ -295,13 +289,6 @@ class MissionRunner(Behaviour):
             self._behaviour = self._fly(legs, ctx, est)
             return
         self.done = True
-
-    def _fly_or_hold(self, legs: list[RouteLeg], ctx: NavContext,
-                     est: EstimatedState) -> Behaviour:
-        if not legs:  # an item that cannot be resolved: reached where the climb ended
-            return line_to(est.pos_enu_m, est.pos_enu_m, ctx, est.time_s, self.yaw)
-        self._hold_s = legs[-1].hold_s
-        return self._fly(legs, ctx, est)
 
     def _behaviour_start(self, est: EstimatedState) -> np.ndarray:
         sp = self.target_sp

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
-from missions.route import DEFAULT_SPEEDS
+from missions.route import DEFAULT_SPEEDS, DEFAULT_TAKEOFF_ALT_M, TAKEOFF_ALT_RANGE_M
 
 
 class ParamType(Enum):
@@ -195,7 +195,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("MPC_THR_MIN", 0.05, "", 0.0, 0.5, "Minimum normalised thrust in flight"),
     _f("MPC_THR_MAX", 1.0, "", 0.5, 1.0, "Maximum normalised thrust"),
     _f("NAV_ACC_RAD", 0.05, "m", 0.01, 50.0, "Waypoint acceptance radius"),
-    _f("MIS_TAKEOFF_ALT", 1.5, "m", 0.2, 100.0, "Take-off altitude above home"),
+    # the take-off command's, and from the ground the climb before a first item that is
+    # not a take-off (missions.route, which the companion and the GCS read alike)
+    _f("MIS_TAKEOFF_ALT", DEFAULT_TAKEOFF_ALT_M, "m", *TAKEOFF_ALT_RANGE_M,
+       "Take-off altitude above home"),
     _f("RTL_RETURN_ALT", 2.0, "m", 0.5, 150.0, "Return altitude above home"),
     # --- commander: arming, landing, failsafes ---
     _f("COM_DISARM_LAND", 2.0, "s", 0.0, 20.0, "Auto-disarm delay after landing (0 = off)"),

@@ -80,7 +80,7 @@ def test_a_climb_speed_leaves_the_horizontal_speed_alone_on_both_sides() -> None
     horizontal, _ = _sitl_peak_speeds(items)
     assert horizontal == pytest.approx(0.3, abs=1e-6)  # was 0.1: param1 2 taken as horizontal
     (leg,) = waypoints_from_mission(Mission(items=tuple(items)), DEFAULT_ORIGIN,
-                                    DEFAULT_ORIGIN.alt_m, START)
+                                    DEFAULT_ORIGIN.alt_m, START, in_air=True)
     assert leg.speed_m_s == pytest.approx(0.3)
 
 
@@ -106,7 +106,7 @@ def test_here_in_one_place(x: float | None, y: float | None, z: float,
     np.testing.assert_allclose(pos, want, atol=1e-6)
     # the companion's legs and the SITL's targets use the same rule
     (leg,) = waypoints_from_mission(Mission(items=(item,)), DEFAULT_ORIGIN,
-                                    DEFAULT_ORIGIN.alt_m, current)
+                                    DEFAULT_ORIGIN.alt_m, current, in_air=True)
     np.testing.assert_allclose(leg.target_m, want, atol=1e-6)
 
 
@@ -175,10 +175,11 @@ def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: 
 
 def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
     from gcs.mission_edit import polyline
-    from missions.route import LegKind, mission_legs, route_points
+    from missions.route import DEFAULT_TAKEOFF_ALT_M, LegKind, mission_legs, route_points
 
     start = np.zeros(3)
-    legs = mission_legs(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start)
+    legs = mission_legs(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start,
+                        takeoff_alt_m=DEFAULT_TAKEOFF_ALT_M)
     # what it means, decided once: the route's legs and their per-axis speeds
     want = [  # kind, item, end, horizontal speed, vertical speed
         (LegKind.TAKEOFF, 0, (0.0, 0.0, 1.0), 0.0, 0.2),  # the take-off speed

@@ -358,6 +358,6 @@ def test_mission_speed_above_the_limit_fails_when_planned() -> None:
                          param2=5.0),
              MissionItem(command=Command.NAV_WAYPOINT, frame=Frame.LOCAL_ENU, x=0, y=5, z=1))
     legs = waypoints_from_mission(Mission(items=items), DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m,
-                                  (0.0, 0.0, 1.0))
+                                  (0.0, 0.0, 1.0), in_air=True)
     with pytest.raises(ValueError, match=r"leg 0 \(item 1\)"):
         Trajectory.from_waypoints((0.0, 0.0, 1.0), legs)
