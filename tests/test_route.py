@@ -141,13 +141,16 @@ SPEED_MISSION = Mission(items=(
 
 def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: float = 120.0,
                       params: dict[str, float] | None = None,
+                      start_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                      path: list[np.ndarray] | None = None,
                       ) -> tuple[dict[int, np.ndarray], dict[int, tuple[float, float]], set[int]]:
     """The SITL's AUTO.MISSION with a vehicle that is where its setpoint says: the position
     at which each item was reached, each item's peak (horizontal, vertical) setpoint
-    speed, and the items during which it says it is landing."""
-    ctx = NavContext(ParamStore(params), DEFAULT_ORIGIN, np.zeros(3), landed=True)
+    speed, and the items during which it says it is landing. Started on the ground (home
+    at the origin) unless ``start_enu_m`` is above it; ``path`` collects the positions."""
+    pos = np.array(start_enu_m, dtype=float)
+    ctx = NavContext(ParamStore(params), DEFAULT_ORIGIN, np.zeros(3), landed=pos[2] <= 0.0)
     q = np.array([1.0, 0.0, 0.0, 0.0])
-    pos = np.zeros(3)
     reached: dict[int, np.ndarray] = {}
     peaks: dict[int, tuple[float, float]] = {}
     landing: set[int] = set()  # the items during which it says LANDING
@@ -168,6 +171,8 @@ def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: 
         peaks[runner.seq] = (max(h, float(np.hypot(*vel[:2]))), max(v, abs(float(vel[2]))))
         target = np.where(np.isfinite(sp.pos_enu_m), sp.pos_enu_m, pos + vel * dt_s)
         pos = np.array([target[0], target[1], max(target[2], 0.0)])  # the ground stops it
+        if path is not None:
+            path.append(pos.copy())
         ctx.landed = pos[2] <= 0.0 and vel[2] <= 0.0
     assert runner.done, f"AUTO.MISSION still at item {runner.seq} after {until_s} s"
     return reached, peaks, landing
@@ -248,3 +253,132 @@ def test_the_take_off_climbs_at_the_take_off_speed_on_both_sides(takeoff_m_s: fl
                                   speeds=with_field(DEFAULT_SPEEDS, takeoff_m_s=takeoff_m_s))
     assert legs[0].label == "item 1" and legs[0].speed_m_s == pytest.approx(takeoff_m_s)
     assert peaks[1][1] == pytest.approx(takeoff_m_s, abs=1e-6)
+
+
+# --- from the ground without a take-off item: PX4's inserted take-off, for all three ------
+
+#: no take-off item: a ground-speed and a climb-speed item (the climb ignores both: it
+#: is a take-off), a first waypoint off the pad and below the take-off altitude, a level
+#: leg, a landing beneath the last waypoint
+NO_TAKEOFF_MISSION = Mission(items=(
+    speed(1, 0.3), speed(2, 0.1),
+    _global(0.6, 0.0, 1.0), _global(0.6, 0.8, 1.0),
+    _global(0.6, 0.8, 0.0, Command.NAV_LAND),
+))
+
+
+@pytest.mark.parametrize("takeoff_alt_m", [1.5, 2.0])
+def test_a_mission_without_a_take_off_flies_the_same_everywhere(takeoff_alt_m: float) -> None:
+    """From the ground, the first waypoint comes after a vertical climb to the take-off
+    altitude (the SITL's MIS_TAKEOFF_ALT, the companion's and the GCS's takeoff_alt_m),
+    not along a slant across the ground: in the route, the companion's legs, the SITL's
+    AUTO.MISSION and the GCS's drawing alike."""
+    from gcs.mission_edit import polyline
+    from missions.route import LegKind, mission_legs, route_points
+
+    start = np.zeros(3)
+    legs = mission_legs(NO_TAKEOFF_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start,
+                        takeoff_alt_m=takeoff_alt_m)
+    drop_m = takeoff_alt_m - 1.0  # from the top of the climb down to the first waypoint
+    want = [  # kind, item, end, horizontal speed, vertical speed
+        (LegKind.TAKEOFF, 2, (0.0, 0.0, takeoff_alt_m), 0.0, 0.2),  # the take-off speed
+        (LegKind.WAYPOINT, 2, (0.6, 0.0, 1.0), min(0.3, 0.2 * 0.6 / drop_m),
+         -min(0.2, 0.3 * drop_m / 0.6)),  # slanted down: the slower axis binds
+        (LegKind.WAYPOINT, 3, (0.6, 0.8, 1.0), 0.3, 0.0),
+        (LegKind.LAND, 4, (0.6, 0.8, 0.0), 0.0, -0.2),
+    ]
+    got = [(leg.kind, leg.item, leg.target_enu_m, leg.horizontal_speed_m_s,
+            leg.vertical_speed_m_s) for leg in legs]
+    assert [g[:2] for g in got] == [w[:2] for w in want]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose([*g[2], *g[3:]], [*w[2], *w[3:]], atol=1e-6,
+                                   err_msg=str(w[:2]))
+
+    companion = waypoints_from_mission(NO_TAKEOFF_MISSION, DEFAULT_ORIGIN,
+                                       DEFAULT_ORIGIN.alt_m, start, ground_z_m=0.0,
+                                       takeoff_alt_m=takeoff_alt_m)
+    assert [(c.label, c.speed_m_s, c.hold_s) for c in companion] == \
+        [(r.label, r.speed_m_s, r.hold_s) for r in legs]
+    np.testing.assert_allclose([c.target_m for c in companion[:-1]],
+                               [r.target_enu_m for r in legs[:-1]], atol=1e-9)
+
+    path: list[np.ndarray] = []
+    reached, peaks, _ = _fly_auto_mission(list(NO_TAKEOFF_MISSION.items), path=path,
+                                          params={"MIS_TAKEOFF_ALT": takeoff_alt_m})
+    for item in {leg.item for leg in legs}:
+        mine = [leg for leg in legs if leg.item == item]
+        np.testing.assert_allclose(reached[item], mine[-1].target_enu_m, atol=0.06,
+                                   err_msg=f"item {item}")  # NAV_ACC_RAD 0.05 m
+        h = max(leg.horizontal_speed_m_s for leg in mine)
+        v = max(abs(leg.vertical_speed_m_s) for leg in mine)
+        np.testing.assert_allclose(peaks[item], (h, v), atol=1e-4, err_msg=f"item {item}")
+    heights = np.array([p[2] for p in path])
+    top = int(np.argmax(heights >= takeoff_alt_m - 1e-6))
+    assert heights[top] >= takeoff_alt_m - 1e-6 and heights.max() <= takeoff_alt_m + 1e-6
+    assert max(math.hypot(p[0], p[1]) for p in path[:top + 1]) < 1e-6  # straight up first
+
+    drawn = polyline(NO_TAKEOFF_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start_enu=start,
+                     takeoff_alt_m=takeoff_alt_m)
+    np.testing.assert_allclose(drawn, route_points(start, legs), atol=1e-9)
+    np.testing.assert_allclose(drawn, [start, *(leg.target_enu_m for leg in legs)], atol=1e-6)
+
+
+@pytest.mark.parametrize(("start", "items", "kinds"), [
+    # in the air, below the take-off altitude: straight to the item (PX4 inserts no climb)
+    ((0.0, 0.0, 0.5), (_global(0.6, 0.0, 0.8),), ["waypoint"]),
+    # on the ground, a landing first: it lands where it stands, nothing climbs
+    ((0.0, 0.0, 0.0), (_global(math.nan, math.nan, 0.0, Command.NAV_LAND),), ["land"]),
+])
+def test_no_climb_in_the_air_nor_before_a_landing(start: tuple[float, float, float],
+                                                  items: tuple[MissionItem, ...],
+                                                  kinds: list[str]) -> None:
+    from missions.route import DEFAULT_TAKEOFF_ALT_M, mission_legs
+
+    here = np.array(start)
+    in_air = bool(here[2] > 0.0)
+    mission = Mission(items=items)
+    legs = mission_legs(mission, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, here,
+                        takeoff_alt_m=DEFAULT_TAKEOFF_ALT_M, in_air=in_air)
+    assert [leg.kind.value for leg in legs] == kinds
+    highest = max([here[2], *(leg.target_enu_m[2] for leg in legs)])
+    assert highest < DEFAULT_TAKEOFF_ALT_M
+    companion = waypoints_from_mission(mission, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, here,
+                                       in_air=in_air)
+    assert [(c.label, c.speed_m_s) for c in companion] == [(r.label, r.speed_m_s) for r in legs]
+    assert max(c.target_m[2] for c in companion) <= highest
+    path: list[np.ndarray] = []
+    reached, _, _ = _fly_auto_mission(list(items), start_enu_m=start, path=path)
+    assert max((p[2] for p in path), default=here[2]) <= highest + 1e-9
+    np.testing.assert_allclose(reached[len(items) - 1], legs[-1].target_enu_m, atol=0.06)
+
+
+@pytest.mark.parametrize("takeoff_alt_m", [0.0, 0.1, 150.0, math.nan, math.inf])
+def test_a_take_off_altitude_outside_its_range_is_refused(takeoff_alt_m: float) -> None:
+    from missions.route import mission_legs
+
+    with pytest.raises(ValueError, match="takeoff_alt_m"):
+        mission_legs(NO_TAKEOFF_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, np.zeros(3),
+                     takeoff_alt_m=takeoff_alt_m)
+
+
+def test_from_the_ground_both_pilots_climb_straight_up_before_the_first_waypoint() -> None:
+    """Flown for real in lockstep (the SITL's rigid body and inner loop; AUTO.MISSION's
+    cascade, then the companion's pilot core in OFFBOARD): the true path rises off the
+    pad to the take-off altitude before it moves across, then reaches the first item.
+    Read as a slant from the pad, at 0.75 m up it would already be 0.3 m across."""
+    from lockstep.runner import Scene, fly_auto_mission, fly_finite_time
+    from missions.route import DEFAULT_TAKEOFF_ALT_M
+
+    first = (0.6, 0.0, 1.0)
+    mission = Mission(items=(_global(*first), _global(0.6, 0.0, 0.0, Command.NAV_LAND)))
+    for name, fly in (("AUTO.MISSION", fly_auto_mission), ("companion", fly_finite_time)):
+        result = fly(mission, Scene(), max_time_s=60.0)
+        assert result.landed and result.crash is None, name
+        x, y, z = (result.column(f"true_{axis}") for axis in "xyz")
+        top = int(np.argmax(z >= DEFAULT_TAKEOFF_ALT_M - 0.05))
+        assert z[top] >= DEFAULT_TAKEOFF_ALT_M - 0.05 and z.max() < DEFAULT_TAKEOFF_ALT_M + 0.1, \
+            (name, z.max())
+        across = float(np.max(np.hypot(x[:top + 1], y[:top + 1])))
+        assert across < 0.05, (name, across)  # straight up first
+        miss = float(np.min(np.linalg.norm(np.c_[x, y, z] - first, axis=1)))
+        assert miss < 0.1, (name, miss)
