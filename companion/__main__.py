@@ -19,6 +19,7 @@ from companion.clearance import (
 from companion.connection import configure_signing, parse_url
 from companion.control_law import FiniteTimeGains
 from companion.mission_flight import FlightEnvelope
+from missions.route import DEFAULT_TAKEOFF_ALT_M, TAKEOFF_ALT_RANGE_M, check_takeoff_alt
 from missions.signing import SigningState, load_key, state_path_for
 
 
@@ -52,6 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-distance", type=float, default=100.0, metavar="M",
                         help="refuse a mission that goes farther from home horizontally "
                              "(default 100)")
+    lo, hi = TAKEOFF_ALT_RANGE_M
+    parser.add_argument("--takeoff-alt", type=float, default=DEFAULT_TAKEOFF_ALT_M,
+                        metavar="M",
+                        help="a mission from the ground whose first item is not a "
+                             "NAV_TAKEOFF climbs straight up from the pad to this height "
+                             f"above it ({lo:g}..{hi:g} m, default "
+                             f"{DEFAULT_TAKEOFF_ALT_M:g}, as PX4's MIS_TAKEOFF_ALT has "
+                             "AUTO.MISSION do; the first item's altitude if higher) before "
+                             "it flies to the item, on PX4 and ArduPilot alike")
     parser.add_argument("--world", default=None, metavar="FILE|NAME",
                         help="the known line: a world file or a bundled world's name "
                              "(scenario1, ...), whose conductors the minimum clearance is "
@@ -115,6 +125,10 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--camera-info needs --camera")
         if not math.isfinite(args.line_height):
             raise ValueError("--line-height must be a finite number")
+        try:
+            check_takeoff_alt(args.takeoff_alt)
+        except ValueError as exc:
+            raise ValueError(f"--takeoff-alt: {exc}") from None
         if args.signing_key is not None:
             configure_signing(SigningState(load_key(args.signing_key), state_path=(
                 state_path_for(args.signing_key, "companion"))))
@@ -140,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                       max_tilt_deg=args.max_tilt, timeout_s=args.timeout,
                       envelope=FlightEnvelope(max_altitude_m=args.max_altitude,
                                               max_distance_m=args.max_distance),
-                      clearance=clearance,
+                      clearance=clearance, takeoff_alt_m=args.takeoff_alt,
                       camera=camera, camera_info=args.camera_info,
                       annotated_port=args.annotated, line_height_m=args.line_height,
                       line_datum=args.line_datum,

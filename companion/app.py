@@ -82,6 +82,7 @@ from missions.camera_stream import FrameSender
 from missions.frames import quat_to_euler
 from missions.mission import Mission, MissionError, command_name
 from missions.mission_io import CAMERA_ITEMS, SKIP, check_mission
+from missions.route import DEFAULT_TAKEOFF_ALT_M
 from missions.wire import companion_gcs as gcs
 from missions.wire.modes import ModeCommand
 
@@ -112,6 +113,7 @@ class Options:
     gains: FiniteTimeGains = field(default_factory=FiniteTimeGains.paper_formula)
     max_tilt_deg: float = 30.0
     envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
+    takeoff_alt_m: float = DEFAULT_TAKEOFF_ALT_M  # --takeoff-alt
     clearance: ClearanceRule | None = None  # the known line (--world) and --min-clearance
     timeout_s: float = 60.0  # wall seconds for each waiting step before giving up
     camera: CameraSpec | None = None  # a camera: enables the inspection protocol
@@ -313,7 +315,8 @@ class Companion(VehicleLink):
             plan = plan_flight(mission, origin=origin, home_alt_amsl_m=home_alt,
                                home_enu_m=home_enu, start_enu_m=self.view.state.pos_enu_m,
                                config=config, envelope=self.opt.envelope,
-                               clearance=self.opt.clearance)
+                               clearance=self.opt.clearance,
+                               takeoff_alt_m=self.opt.takeoff_alt_m)
         except MissionError as exc:
             self.plan_error = str(exc)
             raise CompanionError(f"mission refused: {exc}") from None

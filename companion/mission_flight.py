@@ -34,6 +34,7 @@ from companion.trajectory import (
 from missions.frames import STANDARD_GRAVITY_M_S2, GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
 from missions.mission_io import validate_mission
+from missions.route import DEFAULT_TAKEOFF_ALT_M
 
 # Touchdown. The ground is where the vehicle stood at arming (home, its estimate then), not
 # an item's altitude: PX4 and ArduPilot ignore NAV_LAND's, and the estimate's height
@@ -139,8 +140,11 @@ def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: fl
                 home_enu_m: np.ndarray, start_enu_m: np.ndarray,
                 config: ControllerConfig,
                 envelope: FlightEnvelope | None = None,
-                clearance: ClearanceRule | None = None) -> FlightPlan:
+                clearance: ClearanceRule | None = None,
+                takeoff_alt_m: float = DEFAULT_TAKEOFF_ALT_M) -> FlightPlan:
     """Legs of the mission, or MissionError saying why it cannot be flown.
+    ``takeoff_alt_m`` (``--takeoff-alt``): the climb from the pad before a first item
+    that is not a take-off (``companion.trajectory.waypoints_from_mission``).
 
     Checks: the mission validates (items, frames, finite coordinates), every leg stays in
     the envelope (default ``FlightEnvelope()``), and no leg asks for a speed at or above
@@ -153,7 +157,7 @@ def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: fl
     ground_z = float(np.asarray(home_enu_m, float)[2])
     lands = any(item.command == Command.NAV_LAND for item in mission.items)
     legs = waypoints_from_mission(mission, origin, home_alt_amsl_m, start_enu_m,
-                                  ground_z_m=ground_z)
+                                  ground_z_m=ground_z, takeoff_alt_m=takeoff_alt_m)
     if not legs:
         raise MissionError("mission has no leg to fly")
     envelope = envelope or FlightEnvelope()

@@ -382,3 +382,21 @@ def test_from_the_ground_both_pilots_climb_straight_up_before_the_first_waypoint
         assert across < 0.05, (name, across)  # straight up first
         miss = float(np.min(np.linalg.norm(np.c_[x, y, z] - first, axis=1)))
         assert miss < 0.1, (name, miss)
+
+
+def test_the_companions_takeoff_alt_reaches_its_plan_and_its_command_line_checks_it(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """--takeoff-alt is the companion's takeoff_alt_m: its plan climbs that high first;
+    outside TAKEOFF_ALT_RANGE_M the command line refuses it before connecting."""
+    from companion.__main__ import main
+    from companion.controller import ControllerConfig
+    from companion.mission_flight import plan_flight
+
+    plans = {alt: plan_flight(NO_TAKEOFF_MISSION, origin=DEFAULT_ORIGIN,
+                              home_alt_amsl_m=DEFAULT_ORIGIN.alt_m, home_enu_m=np.zeros(3),
+                              start_enu_m=np.zeros(3), config=ControllerConfig(),
+                              takeoff_alt_m=alt) for alt in (1.5, 2.5)}
+    for alt, plan in plans.items():
+        assert plan.legs[0].target_m == pytest.approx((0.0, 0.0, alt)), alt
+    assert main(["--takeoff-alt", "0.05"]) == 2
+    assert "--takeoff-alt" in capsys.readouterr().err
