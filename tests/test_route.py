@@ -1,4 +1,5 @@
-"""missions.route: DO_CHANGE_SPEED and "here" mean one thing to the companion and the SITL.
+"""missions.route: DO_CHANGE_SPEED, "here" and the climb before a first item that is not
+a take-off mean one thing to the companion, the SITL and the GCS's drawing.
 
 PX4's SPEED_TYPE (param1): 0/1 horizontal, 2 climb, 3 descent. The companion's legs
 (``companion.trajectory``) and the SITL's AUTO.MISSION (``sitl.navigator``) are both
