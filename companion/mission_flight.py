@@ -84,18 +84,24 @@ MAX_EXTRA_DESCENT_M = 2.0
 # (the flight is not completed).
 TAKEOFF_RAMP_START = 0.6
 TAKEOFF_RAMP_FAST_1_S = 0.4  # up to TAKEOFF_RAMP_SLOW_FROM: no vehicle lifts off there
-TAKEOFF_RAMP_SLOW_FROM = 0.9  # (PX4 SIH's EKF2 drifts while the vehicle sits at thrust)
+# A vehicle 20 % lighter than configured (no payload; the outdoor campaigns' mass range)
+# lifts at 0.8 x: the ramp is slow from below there (at 0.9 such a vehicle, lifted during
+# the fast part, climbed at 0.71 m/s true and was held on its tracking error).
+TAKEOFF_RAMP_SLOW_FROM = 0.75
 TAKEOFF_RAMP_RATE_1_S = 0.1  # then: the slower, the less the vehicle jumps at lift-off
-# An estimate that rises at less thrust than this is drifting, not lifting: PX4 SIH's EKF2
-# climbed 0.75 m (and in another run sank 0.17 m) with the vehicle on the ground at 0.6-0.82
-# x the hover thrust. It also bounds what a lift-off may teach: the hover-thrust parameter
-# must be within 15 % (the summary's learned hover thrust says when it is not).
+# An estimate that rises at less thrust than this may be drifting, not lifting: PX4 SIH's
+# EKF2 climbed 0.75 m (and in another run sank 0.17 m) with the vehicle on the ground at
+# 0.6-0.82 x the hover thrust. Below it the ramp pauses while the estimate rises, and only
+# a rise that goes on accelerating at the held thrust (TAKEOFF_LIGHT_RISE_M_S: a vehicle
+# lighter than configured) is a lift-off, taught as it is.
 TAKEOFF_MIN_LIFT = 0.85
+TAKEOFF_LIGHT_RISE_M_S = 0.2
 # A lift-off below TAKEOFF_TRUST_LOW x the configured hover thrust teaches only down to
-# there: it may be that drift (on PX4 SIH, a vehicle still on the ground then sat at the
-# taught 0.65-0.86 x while the law tracked the drifting estimate, and was held). d^_z
-# learns the rest in flight. A lift-off above the configured hover thrust is believed.
-TAKEOFF_TRUST_LOW = 0.95
+# there; d^_z learns the rest in flight. It was 0.95 while a lift-off could be a height
+# drift (PX4 SIH: a vehicle still on the ground then sat at the taught 0.65-0.86 x); read
+# on the rise's speed, a lift-off at 0.85 x is a vehicle 15 % lighter, which the 0.95
+# floor sent up at 0.5 m/s (25 % lighter: 0.51 m past the reference, held).
+TAKEOFF_TRUST_LOW = 0.75
 TAKEOFF_RAMP_MAX = 1.4
 TAKEOFF_LAG_S = 0.1
 TAKEOFF_STUCK_S = 2.0
@@ -359,15 +365,16 @@ class MissionFlight:
         rate_1_s = TAKEOFF_RAMP_RATE_1_S if thrust >= TAKEOFF_RAMP_SLOW_FROM * hover \
             else TAKEOFF_RAMP_FAST_1_S
         rate = rate_1_s * hover
-        rising = self._measured_vel_m_s[2] >= LIFTOFF_SPEED_M_S
-        lifted = rising and thrust >= TAKEOFF_MIN_LIFT * hover
-        if lifted:
-            self._ramp = None
+        rise_m_s = self._measured_vel_m_s[2]
+        rising = rise_m_s >= LIFTOFF_SPEED_M_S
+        if rising and thrust >= TAKEOFF_MIN_LIFT * hover:
             measured = thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s)
-            self.predictor.seed_hover_thrust(max(measured / hover, TAKEOFF_TRUST_LOW))
-            self._start_mission(law, rising_m_s=self._measured_vel_m_s[2])
-            return None
-        thrust = min(thrust + rate * max(state.time_s - last_s, 0.0), TAKEOFF_RAMP_MAX * hover)
+            return self._lifted_off(law, max(measured / hover, TAKEOFF_TRUST_LOW))
+        if rising and rise_m_s >= TAKEOFF_LIGHT_RISE_M_S:  # at a thrust held since it rose
+            return self._lifted_off(law, thrust / hover)
+        if not rising:  # (rising below TAKEOFF_MIN_LIFT: the thrust held, see above)
+            thrust = min(thrust + rate * max(state.time_s - last_s, 0.0),
+                         TAKEOFF_RAMP_MAX * hover)
         self._ramp = [state.time_s, thrust]
         if thrust < TAKEOFF_RAMP_MAX * hover:
             self._stuck_since_s = None
@@ -382,6 +389,12 @@ class MissionFlight:
         # The reference rests where the vehicle is, so the mission's starts from it.
         self.trajectory = Trajectory.from_waypoints(law.pos_enu_m, [], t0_s=state.time_s)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
+
+    def _lifted_off(self, law: VehicleState, hover_fraction: float) -> None:
+        """The ramp ends: d^_z seeded with the hover thrust it found, the mission starts."""
+        self._ramp = None
+        self.predictor.seed_hover_thrust(hover_fraction)
+        self._start_mission(law, rising_m_s=self._measured_vel_m_s[2])
 
     def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float) -> float:
         """From the thrust that lifted the vehicle to now. On a ramp of r (fraction of the

@@ -13,7 +13,7 @@ from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
 
-OVER_THE_LINE_S = 16.1  # on the inspection leg (11.2 s to 19.5 s), 0.9 m above the line
+OVER_THE_LINE_S = 17.2  # on the inspection leg (12.4 s to 20.6 s), 0.9 m above the line
 
 
 def check_soft_landing(outcome) -> None:
@@ -24,10 +24,10 @@ def check_soft_landing(outcome) -> None:
     assert outcome.disarmed, outcome
 
 
-# climb (lift-off at about 3.8 s), slanting climb (beside the line until about 9 s: each
+# climb (lift-off at about 4.2 s), slanting climb (beside the line until about 10 s: each
 # axis at its own speed since missions.route), slanting descent (0.5 m beside the line).
 # Just after lift-off, while the reference accelerates, the last setpoint held for
-# COM_OF_LOSS_T (1 s) takes the true speed to 0.41 m/s (at 5.5 s) before the hold.
+# COM_OF_LOSS_T (1 s) takes the true speed to 0.35 m/s before the hold (kill at 6.0 s).
 @pytest.mark.parametrize("kill_s", [6.0, 7.5, 26.4])
 def test_a_killed_companion_leaves_a_held_then_landed_vehicle(kill_s: float) -> None:
     check_soft_landing(kill_outcome(kill_s))

@@ -181,7 +181,7 @@ def line_hidden_between(t_from: float, t_to: float):
     return alter
 
 
-LOST_AT_S = 12.6  # 1.4 s into the inspection leg (it starts at 11.2 s, after the ramp)
+LOST_AT_S = 13.8  # 1.4 s into the inspection leg (it starts at 12.4 s, after the ramp)
 
 
 def test_line_lost_then_found() -> None:

@@ -28,7 +28,7 @@ from sitl.autopilot import Autopilot, FlightMode
 
 MISSION = load_plan(scenario_path("scenario1"))
 SCENE = bundled_scene("scenario1")
-INSPECTING_S = 12.4  # Scenario 1: on the inspection leg (11.2 s to 19.5 s; lift-off 3.8 s)
+INSPECTING_S = 13.6  # Scenario 1: on the inspection leg (12.4 s to 20.6 s; lift-off 4.2 s)
 
 
 def fly(*, max_time_s: float = 60.0, **kwargs) -> RunResult:

@@ -100,9 +100,13 @@ def test_a_wrong_hover_thrust_is_learned_in_flight() -> None:
 
 @pytest.mark.parametrize(("hover_error", "max_rise_m_s", "max_overshoot_m"), [
     (-0.15, 0.25, 0.05), (-0.05, 0.25, 0.05), (0.0, 0.25, 0.05), (0.05, 0.25, 0.05),
-    # 15 % high: the lift-off at 0.87 x teaches only 0.95 x (TAKEOFF_TRUST_LOW, against a
-    # drifting estimate), so it climbs past the reference, within the speed limit
-    (0.15, 0.45, 0.3)])
+    # a vehicle 15 % and 20 % lighter than configured (no payload; the outdoor campaigns'
+    # mass range): before TAKEOFF_TRUST_LOW 0.75 the lift-off taught 0.95 x and it climbed
+    # at 0.35 / 0.51 m/s true, 0.23 / 0.51 m past the reference (held)
+    (0.15, 0.25, 0.05), (0.25, 0.25, 0.05),
+    # 23 % lighter: it lifts below TAKEOFF_MIN_LIFT, the ramp pauses and the rise, still
+    # accelerating at the held thrust, is the lift-off
+    (0.3, 0.4, 0.15)])
 def test_take_off_finds_the_hover_thrust_without_a_jump(
         hover_error: float, max_rise_m_s: float, max_overshoot_m: float) -> None:
     # The configured hover thrust off (MOT_THST_HOVER 0.39 against ~0.37 flown is 5 %):
