@@ -371,8 +371,7 @@ class InspectionFlight:
         p = self.protocol
         target = self.target_object
         assert target is not None and self.hover_target is not None
-        seen = [o for o in perception.objects if o.object_id == target.object_id] \
-            if perception is not None else []
+        seen = self._target_fixes(perception, target)
         if seen:
             self._object_seen_s = state.time_s
             self._refine_hover_point(state, seen[0])
@@ -405,6 +404,20 @@ class InspectionFlight:
                      f"{p.hover_tolerance_max_m:.2f} m in {p.approach_timeout_s:.0f} s "
                      f"({error_m:.2f} m off): resuming",
                      object_id=target.object_id, hover_error_m=error_m)
+
+    def _target_fixes(self, perception: Perception | None, target: ObjectFix) -> list[ObjectFix]:
+        """The target's fixes in this frame: its track, or else a fix on the line within
+        ``same_object_m`` of it (on a GPS-grade estimate the object's fix wanders and the
+        debouncer may lose the track and confirm the same object under a new id: lockstep
+        scenario2-outdoor seeds 3 and 5 were "lost during approach" so)."""
+        if perception is None:
+            return []
+        same = [o for o in perception.objects if o.object_id == target.object_id]
+        if same:
+            return same
+        near = [o for o in perception.objects if o.on_line and
+                np.linalg.norm(o.pos_enu_m - target.pos_enu_m) < self.protocol.same_object_m]
+        return sorted(near, key=lambda o: float(np.linalg.norm(o.pos_enu_m - target.pos_enu_m)))
 
     def _refine_hover_point(self, state: VehicleState, obj: ObjectFix) -> None:
         """Closer, the camera sees the object better: move the hover point with it.

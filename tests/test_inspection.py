@@ -120,6 +120,26 @@ def test_a_wandering_fix_settles_within_the_looser_tolerance_and_is_inspected() 
     assert result.landed
 
 
+def test_the_same_object_confirmed_again_under_a_new_id_is_still_the_target() -> None:
+    # On a GPS-grade estimate the debouncer may lose the object's track during the
+    # approach and confirm it again under another id (lockstep scenario2-outdoor seed 3:
+    # "Object 1 lost during approach", nothing inspected).
+    def new_id_after_first_sighting(ap, seen: Perception) -> Perception:
+        if seen.objects and new_id_after_first_sighting.first == math.inf:
+            new_id_after_first_sighting.first = ap.time_s
+        if ap.time_s > new_id_after_first_sighting.first + 0.5:
+            return dataclasses.replace(seen, objects=tuple(
+                dataclasses.replace(o, object_id=o.object_id + 100) for o in seen.objects))
+        return seen
+    new_id_after_first_sighting.first = math.inf
+
+    result = fly("scenario2", new_id_after_first_sighting)
+    assert "State: INSPECT at the hover point" in states(result), states(result)
+    assert not any("lost during approach" in s for s in states(result))
+    assert len(result.inspection.captures) == len(FAST.inspect_yaws_rad)
+    assert result.landed
+
+
 def test_a_hover_point_never_held_is_given_up_and_the_mission_resumes() -> None:
     result = fly("scenario2", _wandering(0.3, 3.0), SETTLE, solid=False)
     given_up = [s for s in states(result) if "not inspected: hover point not held" in s]
