@@ -58,6 +58,12 @@ TOUCHDOWN_CONFIRM_S = 0.5
 TOUCHDOWN_RAMP_S = 1.0
 TOUCHDOWN_SLIDE_M_S = 0.25
 TOUCHDOWN_ABORT_SINK_M_S = 0.3
+# Held up however the estimate sinks: on PX4 SIH EKF2's height went on sinking at 0.1-0.2
+# m/s after a touchdown (0.37 m below the ground, then reset by 0.3 m), slower than the
+# reference, and the supervision held on 0.51 m of error. In the air the law, that far
+# above its reference, dives after it; an estimate TOUCHDOWN_DEEP_LAG_M above a sinking
+# reference and sinking no faster than it for TOUCHDOWN_CONFIRM_S is held up.
+TOUCHDOWN_DEEP_LAG_M = 0.2
 # The touchdown tests read the velocity of the estimate's position, low-passed (see
 # MissionFlight._filter_measured_velocity).
 TOUCHDOWN_FILTER_S = 0.15
@@ -407,12 +413,15 @@ class MissionFlight:
 
     def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
         """The land detector, or the vehicle held up above a sinking reference, either
-        for TOUCHDOWN_CONFIRM_S and with the vehicle not sinking: never one message (a
+        for TOUCHDOWN_CONFIRM_S and with the vehicle not sinking (or, far above it, not
+        sinking as fast: TOUCHDOWN_DEEP_LAG_M): never one message (a
         spoofed or stale EXTENDED_SYS_STATE "on ground" in the air cut the thrust)."""
         vz = self._measured_vel_m_s[2]
-        held_up = (state.on_ground or
-                   float(state.pos_enu_m[2]) - float(ref.pos_m[2]) >= TOUCHDOWN_LAG_M) and \
+        above_m = float(state.pos_enu_m[2]) - float(ref.pos_m[2])
+        held_up = (state.on_ground or above_m >= TOUCHDOWN_LAG_M) and \
             -TOUCHDOWN_SPEED_M_S < vz < TOUCHDOWN_RISE_M_S
+        held_up = held_up or (above_m >= TOUCHDOWN_DEEP_LAG_M and
+                              float(ref.vel_m_s[2]) <= vz < TOUCHDOWN_RISE_M_S)
         if not held_up:
             self._stalled_since_s = None
             return False

@@ -40,17 +40,21 @@ def _level(out: ControlOutput) -> bool:
 
 def _fly_onto(flight: MissionFlight, ground_z_m: float, *, until_s: float,
               from_s: float = 0.0, on_ground_after_s: float = math.inf,
-              vel_xy_m_s: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, str, float]]:
+              vel_xy_m_s: tuple[float, float] = (0.0, 0.0),
+              estimate_sinks_m_s: float = 0.0) -> list[tuple[float, str, float]]:
     """A vehicle that follows the reference exactly until the ground at ground_z_m holds
-    it; returns (time, phase, thrust) per step."""
+    it, its estimate then sinking on at ``estimate_sinks_m_s``; returns (time, phase,
+    thrust) per step."""
     assert flight.trajectory is not None
     seen = []
     t = from_s
+    held_s = None
     while t < until_s:
         ref = flight.trajectory.sample(t)
         z, vz = float(ref.pos_m[2]), float(ref.vel_m_s[2])
-        if z <= ground_z_m:
-            z, vz = ground_z_m, 0.0
+        if held_s is not None or z <= ground_z_m:
+            held_s = t if held_s is None else held_s
+            z, vz = ground_z_m - estimate_sinks_m_s * (t - held_s), -estimate_sinks_m_s
         xy = (vel_xy_m_s[0] * t, vel_xy_m_s[1] * t)  # the position moves as it says
         state = VehicleState(t, np.array([*xy, z]), np.array([*vel_xy_m_s, vz]),
                              on_ground=t >= on_ground_after_s)
@@ -111,6 +115,19 @@ def test_own_touchdown_detection_then_a_level_ramp_to_zero_thrust() -> None:
     assert all(b <= a + 1e-12 for a, b in itertools.pairwise(ramp))  # only decreasing
     assert len(ramp) * DT_S == pytest.approx(TOUCHDOWN_RAMP_S, abs=3 * DT_S)
     assert all(thrust == 0.0 for _, phase, thrust in seen if phase == "landed")
+
+
+def test_touchdown_while_the_estimate_sinks_on_more_slowly_than_the_reference() -> None:
+    # PX4 SIH: after a touchdown EKF2's height went on sinking at 0.1-0.2 m/s (0.37 m under
+    # the ground) and the autopilot's land detector said nothing; "not sinking" never
+    # came and the supervision held at 0.51 m of error. Far above a sinking reference and
+    # sinking no faster than it, the vehicle is held up.
+    flight = _descending_flight()
+    seen = _fly_onto(flight, 0.0, until_s=12.0, estimate_sinks_m_s=0.1)
+    hit_s = next(t for t, _, _ in seen if t >= 2.5 - 1e-9)  # 0.5 m at 0.2 m/s
+    touchdown_s = next(t for t, phase, _ in seen if phase == "touchdown")
+    assert touchdown_s < hit_s + 5.0  # (the reference rests under the ground, then steps on)
+    assert seen[-1][1] == "landed"
 
 
 def test_touchdown_from_the_land_detector_once_the_vehicle_has_stopped() -> None:
