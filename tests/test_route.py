@@ -179,6 +179,16 @@ def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: 
     return reached, peaks, landing
 
 
+def _check_legs(legs, want) -> None:
+    """legs against (kind, item, end, horizontal speed, vertical speed) rows."""
+    got = [(leg.kind, leg.item, leg.target_enu_m, leg.horizontal_speed_m_s,
+            leg.vertical_speed_m_s) for leg in legs]
+    assert [g[:2] for g in got] == [w[:2] for w in want]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose([*g[2], *g[3:]], [*w[2], *w[3:]], atol=1e-6,
+                                   err_msg=str(w[:2]))
+
+
 def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
     from gcs.mission_edit import polyline
     from missions.route import DEFAULT_TAKEOFF_ALT_M, LegKind, mission_legs, route_points
@@ -195,12 +205,7 @@ def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
         (LegKind.APPROACH, 8, (1.0, 2.0, 0.8), 0.2, 0.0),  # back to the default
         (LegKind.LAND, 8, (1.0, 2.0, 0.0), 0.0, -0.2),  # the landing speed
     ]
-    got = [(leg.kind, leg.item, leg.target_enu_m, leg.horizontal_speed_m_s,
-            leg.vertical_speed_m_s) for leg in legs]
-    assert [g[:2] for g in got] == [w[:2] for w in want]
-    for g, w in zip(got, want, strict=True):
-        np.testing.assert_allclose([*g[2], *g[3:]], [*w[2], *w[3:]], atol=1e-6,
-                                   err_msg=str(w[:2]))
+    _check_legs(legs, want)
 
     # the companion flies those legs (its landing aims below the ground, to meet it sinking)
     companion = waypoints_from_mission(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m,
@@ -288,12 +293,7 @@ def test_a_mission_without_a_take_off_flies_the_same_everywhere(takeoff_alt_m: f
         (LegKind.WAYPOINT, 3, (0.6, 0.8, 1.0), 0.3, 0.0),
         (LegKind.LAND, 4, (0.6, 0.8, 0.0), 0.0, -0.2),
     ]
-    got = [(leg.kind, leg.item, leg.target_enu_m, leg.horizontal_speed_m_s,
-            leg.vertical_speed_m_s) for leg in legs]
-    assert [g[:2] for g in got] == [w[:2] for w in want]
-    for g, w in zip(got, want, strict=True):
-        np.testing.assert_allclose([*g[2], *g[3:]], [*w[2], *w[3:]], atol=1e-6,
-                                   err_msg=str(w[:2]))
+    _check_legs(legs, want)
 
     companion = waypoints_from_mission(NO_TAKEOFF_MISSION, DEFAULT_ORIGIN,
                                        DEFAULT_ORIGIN.alt_m, start, ground_z_m=0.0,
