@@ -65,6 +65,12 @@ from companion.vision.imageline import (
     from_centred,
     line_difference,
 )
+from companion.vision.paint import (
+    marking_score,
+    measuring_image,
+    plateau_ratios,
+    yellow_score,
+)
 from companion.vision.params import VisionParams
 from companion.vision.profiles import ProfileFit, measure_lines
 
@@ -306,7 +312,7 @@ def score_fit(fit: ProfileFit, width: int, params: VisionParams) -> tuple[float,
     max_w = max(3, round(params.profile_max_width_px * sc))
     thin = 1.0 if fit.width_px < max_w else 0.3
     shadow = shadow_score(fit, params)
-    paint = paint_score(fit)
+    paint = max(paint_score(fit), yellow_score(fit.core_bgr, fit.flank_bgr, params))
     conf = snr * cov * (0.3 + 0.7 * straight) * thin * (1.0 - params.paint_penalty * paint)
     # A ridge among several like it on both sides is a texture of parallel lines
     # (shingles, furrows, crop rows), not a wire over the ground.
@@ -365,12 +371,36 @@ def _texture_on_fitted_lines(bgr: np.ndarray, scored: list[tuple[float, float, i
     return out
 
 
+def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]],
+                params: VisionParams, fine: tuple[np.ndarray, float] | None,
+                ) -> list[tuple[float, float, int, ProfileFit]]:
+    """The bright candidates that could matter (half min_confidence) judged for paint
+    (``paint``): a plateau-topped band is a road marking, not a wire."""
+    idx = [i for i, c in enumerate(scored) if c[3].polarity > 0 and c[0] > 0.0
+           and c[0] >= 0.5 * params.min_confidence]
+    if not idx or params.marking_penalty <= 0.0:
+        return scored
+    grey, k = fine if fine is not None else measuring_image(bgr, params)
+    segs = np.array([scored[i][3].segment for i in idx], np.float64) * k
+    half = max(8.0, params.marking_half_range_px * grey.shape[1] / params.marking_width_px)
+    ratios = plateau_ratios(grey, segs, half_range_px=half)
+    out = list(scored)
+    for i, (r, fwhm) in zip(idx, ratios.tolist(), strict=True):
+        conf, shadow, votes, fit = out[i]
+        paint = marking_score(r, fwhm / grey.shape[1], params)
+        out[i] = (conf * (1.0 - params.marking_penalty * paint), shadow, votes, fit)
+    return out
+
+
 def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
                 *, colour: bool = True,
-                extra: list[tuple[float, int, ProfileFit]] | None = None) -> list[DetectedLine]:
+                extra: list[tuple[float, int, ProfileFit]] | None = None,
+                fine: tuple[np.ndarray, float] | None = None) -> list[DetectedLine]:
     """Measure, score, de-duplicate and rank candidates (all of them, best first).
     ``extra``: candidates measured and scored elsewhere (confidence before the
-    parallelism terms, votes, fit: the learned scorer's), ranked with them."""
+    parallelism terms, votes, fit: the learned scorer's), ranked with them.
+    ``fine``: the grey image the painted-band test measures on and its size over bgr's
+    (``paint.measuring_image`` of the image as given; of bgr itself if None)."""
     h, w = bgr.shape[:2]
     fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,
                          both_polarities=True)
@@ -384,6 +414,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             scored.append((conf, shadow, votes, fit))
     for conf, votes, fit in extra or ():
         scored.append((conf, shadow_score(fit, params), votes, fit))
+    scored = _paint_test(bgr, scored, params, fine)
     scored.sort(key=lambda c: -c[0])
     scored = _texture_on_fitted_lines(bgr, scored, params, colour)
     # Candidates that converged onto the same ridge: keep the most confident.

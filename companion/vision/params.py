@@ -97,6 +97,22 @@ class VisionParams:
     #: Factor 1 - paint_penalty * paint_score on a line more saturated than the ground
     #: beside it (a yellow road marking; a conductor is grey metal or black).
     paint_penalty: float = 0.7
+    #: Factor 1 - marking_penalty * marking_score on a bright band whose cross profile
+    #: is a plateau (``paint``: FWHM over edge rise from marking_plateau_lo, fully at
+    #: marking_plateau_hi), measured on the image at most marking_width_px wide over
+    #: +-marking_half_range_px (at that width) of the line; only bands of FWHM up to
+    #: marking_max_fwhm_frac of the width (``paint.marking_score``).
+    marking_penalty: float = 0.6
+    marking_plateau_lo: float = 2.3
+    marking_plateau_hi: float = 2.7
+    marking_width_px: int = 960
+    marking_half_range_px: float = 16.0
+    #: Bands wider (FWHM) than this fraction of the image width are not tested.
+    marking_max_fwhm_frac: float = 0.012
+    #: Yellow paint: the core's CIELAB b* above the flanks' by lo (no penalty) .. hi
+    #: (factor 1 - paint_penalty).
+    marking_yellow_lo: float = 9.0
+    marking_yellow_hi: float = 15.0
     #: Factor on a dark line parallel to a confident bright one (a shadow's partner):
     #: below min_confidence, so that such a line is never reported on its own merit.
     shadow_partner_factor: float = 0.25
@@ -173,7 +189,7 @@ class VisionParams:
         for name in ("max_width_px", "work_width_px", "ridge_kernel_px", "ridge_max_peaks",
                      "profile_stations", "max_lines",
                      "max_candidates", "max_hough_peaks", "ref_width_px", "radon_max_peaks",
-                     "integral_max_stations"):
+                     "integral_max_stations", "marking_width_px"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"VisionParams.{name} must be a positive integer, got {v!r}")

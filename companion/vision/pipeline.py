@@ -44,6 +44,7 @@ from companion.vision.lines import (
     score_lines,
 )
 from companion.vision.objects import DetectedObject, LineRidge, detect_objects
+from companion.vision.paint import measuring_image
 from companion.vision.params import VisionParams
 from companion.vision.profiles import ProfileFit
 from companion.vision.radon import radon_lines
@@ -183,7 +184,8 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         small_prior = None
         if prior is not None:
             small_prior = _scale_line(prior, 1.0 / kx, small.shape[1], small.shape[0])
-        det = _detect(small, params, prior=small_prior, collect=collect)
+        grey, kf = measuring_image(img, params)
+        det = _detect(small, params, prior=small_prior, collect=collect, fine=(grey, kf * kx))
         return FrameDetections(
             width=w, height=h,
             lines=tuple(_scale_detected(d, kx, w, h) for d in det.lines),
@@ -215,28 +217,33 @@ def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeas
 
 
 def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | None,
-            collect: list[RadonMeasure] | None = None) -> FrameDetections:
+            collect: list[RadonMeasure] | None = None,
+            fine: tuple[np.ndarray, float] | None = None) -> FrameDetections:
+    """``fine``: the painted-band test's grey image and its size over image_bgr's (the
+    image as given when image_bgr is its downscaled copy; image_bgr's own if None)."""
     work = prepare(image_bgr, params)
+    if fine is None:
+        fine = measuring_image(work.bgr, params)
     h, w = work.bgr.shape[:2]
     scored: list[DetectedLine] = []
     used_prior = False
     if prior is not None:
         # First the prior alone: its cross-profile fit searches +-profile_half_range_px
         # around it and refits the line. A confident fit is the tracked conductor.
-        scored = score_lines(work.bgr, [(prior, 0)], params, colour=work.colour)
+        scored = score_lines(work.bgr, [(prior, 0)], params, colour=work.colour, fine=fine)
         used_prior = True
         if not scored or scored[0].confidence < params.prior_accept_confidence:
             cands = _strip_candidates(work, prior, w, h, params)
             # The prior itself too, unless a strip candidate already lies on it.
             if not any(_close(c, prior, w, h) for c, _ in cands):
                 cands.append((prior, 0))
-            scored = score_lines(work.bgr, cands, params, colour=work.colour)
+            scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine)
         if not scored or scored[0].confidence < params.min_confidence:
             scored, used_prior = [], False
     if not scored:
         edges = gated_edges(work.grey_blur, params)
         cands = hough_candidates(edges, work.factor, w, h, params)
-        scored = score_lines(work.bgr, cands, params, colour=work.colour)
+        scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine)
         # The ridge search costs several Hough searches: it is for acquisition (no
         # prior). A tracker whose line failed this frame (a prior was given) keeps the
         # Hough's answer; once it declares the line lost it passes no prior.
@@ -249,7 +256,7 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
                          else grey_ridge_strength(work.bgr, params.ridge_sigmas_px))
             cands += ridge_candidates(work.bgr, params, colour_planes=colour_planes,
                                       grey_maps=grey_maps)
-            scored = score_lines(work.bgr, cands, params, colour=work.colour)
+            scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine)
             found = bool(scored) and scored[0].confidence >= params.min_confidence
             # Still nothing: a faint wire is found by its line integral (``radon``),
             # judged by the learned scorer (``scorer``).
@@ -257,7 +264,8 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
                 if grey_maps is None:
                     grey_maps = grey_ridge_strength(work.bgr, params.ridge_sigmas_px)
                 scored = score_lines(work.bgr, cands, params, colour=work.colour,
-                                     extra=_radon_scored(work, params, collect, grey_maps))
+                                     extra=_radon_scored(work, params, collect, grey_maps),
+                                     fine=fine)
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
     objects: tuple[DetectedObject, ...] = ()
     checked = False

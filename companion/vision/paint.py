@@ -1,0 +1,129 @@
+"""Painted bands (road markings, kerb paint) against bright wires: the plateau test.
+
+A road marking is 10 to 15 cm of paint, a distribution conductor 1 to 3 cm of metal:
+seen from the same height the marking is about five times wider. Where the marking is
+resolved its cross profile is a plateau: two sharp edges of opposite sign a constant
+width apart with a flat top between them, so its width at half height (FWHM) is
+several times the width of one edge's rise (10 % to 90 %). A wire a pixel or two wide
+is unresolved: its profile is the camera's blur, a peak whose FWHM is about 1.4 times
+its edge rise (a Gaussian's 2.35 sigma against 1.7 sigma), whatever the wire's
+contrast. The ratio FWHM / rise is therefore measured along bright candidates
+(``plateau_ratios``) and a bright band with a high ratio is taken for paint
+(``marking_score``). Paint is bright (white or yellow over dark asphalt): dark lines
+are not tested (a dark wire close to the camera is resolved into a plateau too).
+
+The ratio depends on the resolution the marking is seen at: it is measured on the
+image as given, downscaled to at most ``VisionParams.marking_width_px`` wide (the
+resolution its thresholds were set at; a coarser image resolves markings less and so
+penalises them less, never wires more).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from companion.vision.params import VisionParams
+
+# Stations along a candidate, cross-profile step (px of the measuring image).
+_STATIONS = 32
+_STEP_PX = 0.25
+
+
+def measuring_image(image_bgr: np.ndarray, params: VisionParams) -> tuple[np.ndarray, float]:
+    """The grey image the plateau is measured on (float32) and its size over the image's."""
+    img = np.asarray(image_bgr)
+    grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    w = grey.shape[1]
+    if w <= params.marking_width_px:
+        return grey.astype(np.float32), 1.0
+    k = params.marking_width_px / w
+    small = cv2.resize(grey, (params.marking_width_px, max(16, round(grey.shape[0] * k))),
+                       interpolation=cv2.INTER_AREA)
+    return small.astype(np.float32), small.shape[1] / w
+
+
+def _crossing(above: np.ndarray, j: np.ndarray, direction: int) -> np.ndarray:
+    """Distance (samples) from j to the first sample, going in direction, that is not
+    above (the profile's end if none), per row."""
+    s = above.shape[1]
+    idx = np.arange(s)[None, :]
+    beyond = (idx > j[:, None]) if direction > 0 else (idx < j[:, None])
+    below = beyond & ~above
+    if direction > 0:
+        first = np.where(below.any(axis=1), np.argmax(below, axis=1), s - 1)
+    else:
+        first = np.where(below.any(axis=1), s - 1 - np.argmax(below[:, ::-1], axis=1), 0)
+    return np.abs(first - j)
+
+
+def _width(pr: np.ndarray, j: np.ndarray, peak: np.ndarray, level: float) -> np.ndarray:
+    """Width (px) of each row's peak at j at level times its height."""
+    above = pr > level * peak
+    return (_crossing(above, j, 1) + _crossing(above, j, -1)) * _STEP_PX
+
+
+def plateau_ratios(grey: np.ndarray, segments: np.ndarray, *,
+                   half_range_px: float) -> np.ndarray:
+    """(FWHM over edge rise (10-90 %), FWHM px) of the BRIGHT ridge along each segment
+    (N, 4: x1, y1, x2, y2 in grey's pixels), medians over the stations where the ridge
+    stands out; NaN where fewer than 5 stations show it. Shape (N, 2)."""
+    out = np.full((len(segments), 2), np.nan)
+    offs = np.arange(-half_range_px, half_range_px + 1e-9, _STEP_PX)
+    n_off = offs.size
+    centre = n_off // 2
+    win = round(3.0 / _STEP_PX)  # the peak within +-3 px of the fitted line
+    n_q = max(2, n_off // 5)
+    t = (np.arange(_STATIONS) + 0.5) / _STATIONS
+    for i, (x1, y1, x2, y2) in enumerate(np.asarray(segments, np.float64)):
+        length = math.hypot(x2 - x1, y2 - y1)
+        if length < 8.0:
+            continue
+        ux, uy = (x2 - x1) / length, (y2 - y1) / length
+        mx = (x1 + t[:, None] * (x2 - x1) - uy * offs[None, :]).astype(np.float32)
+        my = (y1 + t[:, None] * (y2 - y1) + ux * offs[None, :]).astype(np.float32)
+        prof = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        base = np.minimum(np.median(prof[:, :n_q], axis=1), np.median(prof[:, -n_q:], axis=1))
+        pr = prof - base[:, None]
+        j = centre - win + np.argmax(pr[:, centre - win:centre + win + 1], axis=1)
+        peak = pr[np.arange(_STATIONS), j]
+        ok = peak > 4.0  # grey levels: a ridge that stands out of the sensor noise
+        if np.count_nonzero(ok) < 5:
+            continue
+        pr, j, peak = pr[ok], j[ok], peak[ok][:, None]
+        fwhm = float(np.median(_width(pr, j, peak, 0.5)))
+        rise = float(np.median(0.5 * (_width(pr, j, peak, 0.1) - _width(pr, j, peak, 0.9))))
+        out[i] = (fwhm / max(rise, _STEP_PX), fwhm)
+    return out
+
+
+def marking_score(ratio: float, fwhm_frac: float, params: VisionParams) -> float:
+    """0 for a wire-like peak, rising to 1 for a resolved plateau (paint); 0 if unmeasured
+    or wider than ``marking_max_fwhm_frac`` of the image width (``fwhm_frac``): a marking
+    10-15 cm wide seen that wide means a camera a few metres over it, from where a wire
+    is a pixel or two; a flat band that wide is a conductor seen from close up (the
+    lab-scale scenarios: 1.5 m over the wire) or a kerb or path (not paint)."""
+    if not (math.isfinite(ratio) and math.isfinite(fwhm_frac)):
+        return 0.0
+    if fwhm_frac > params.marking_max_fwhm_frac:
+        return 0.0
+    lo, hi = params.marking_plateau_lo, params.marking_plateau_hi
+    return min(1.0, max(0.0, (ratio - lo) / (hi - lo)))
+
+
+def yellow_score(core_bgr: tuple[float, float, float],
+                 flank_bgr: tuple[float, float, float], params: VisionParams) -> float:
+    """0 to 1 as the line's core is yellower than the ground beside it (CIELAB b* above
+    the flanks' by marking_yellow_lo .. marking_yellow_hi): yellow paint. A conductor is
+    grey metal or black insulation, its core a blend of grey and the ground behind it,
+    never yellower than that ground (over brown asphalt the saturation test,
+    ``lines.paint_score``, does not see the difference: brown is saturated too)."""
+    pair = np.array([[core_bgr, flank_bgr]], np.float32) / 255.0
+    if not np.all(np.isfinite(pair)):
+        return 0.0
+    lab = cv2.cvtColor(np.clip(pair, 0.0, 1.0), cv2.COLOR_BGR2LAB)[0]
+    d_b = float(lab[0, 2] - lab[1, 2])
+    lo, hi = params.marking_yellow_lo, params.marking_yellow_hi
+    return min(1.0, max(0.0, (d_b - lo) / (hi - lo)))
