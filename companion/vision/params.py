@@ -102,7 +102,7 @@ class VisionParams:
     #: marking_plateau_hi), measured on the image at most marking_width_px wide over
     #: +-marking_half_range_px (at that width) of the line; only bands of FWHM up to
     #: marking_max_fwhm_frac of the width (``paint.marking_score``).
-    marking_penalty: float = 0.6
+    marking_penalty: float = 0.75
     marking_plateau_lo: float = 2.3
     marking_plateau_hi: float = 2.7
     marking_width_px: int = 960
