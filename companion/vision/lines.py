@@ -395,12 +395,14 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
 def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
                 *, colour: bool = True,
                 extra: list[tuple[float, int, ProfileFit]] | None = None,
-                fine: tuple[np.ndarray, float] | None = None) -> list[DetectedLine]:
+                fine: tuple[np.ndarray, float] | None = None,
+                paint_test: bool = True) -> list[DetectedLine]:
     """Measure, score, de-duplicate and rank candidates (all of them, best first).
     ``extra``: candidates measured and scored elsewhere (confidence before the
     parallelism terms, votes, fit: the learned scorer's), ranked with them.
     ``fine``: the grey image the painted-band test measures on and its size over bgr's
-    (``paint.measuring_image`` of the image as given; of bgr itself if None)."""
+    (``paint.measuring_image`` of the image as given; of bgr itself if None);
+    ``paint_test``: whether to run that test at all."""
     h, w = bgr.shape[:2]
     fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,
                          both_polarities=True)
@@ -414,7 +416,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             scored.append((conf, shadow, votes, fit))
     for conf, votes, fit in extra or ():
         scored.append((conf, shadow_score(fit, params), votes, fit))
-    scored = _paint_test(bgr, scored, params, fine)
+    if paint_test:
+        scored = _paint_test(bgr, scored, params, fine)
     scored.sort(key=lambda c: -c[0])
     scored = _texture_on_fitted_lines(bgr, scored, params, colour)
     # Candidates that converged onto the same ridge: keep the most confident.

@@ -184,8 +184,11 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         small_prior = None
         if prior is not None:
             small_prior = _scale_line(prior, 1.0 / kx, small.shape[1], small.shape[0])
-        grey, kf = measuring_image(img, params)
-        det = _detect(small, params, prior=small_prior, collect=collect, fine=(grey, kf * kx))
+        fine = None
+        if prior is None:  # (the painted-band test is for acquisition)
+            grey, kf = measuring_image(img, params)
+            fine = (grey, kf * kx)
+        det = _detect(small, params, prior=small_prior, collect=collect, fine=fine)
         return FrameDetections(
             width=w, height=h,
             lines=tuple(_scale_detected(d, kx, w, h) for d in det.lines),
@@ -220,30 +223,32 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
             collect: list[RadonMeasure] | None = None,
             fine: tuple[np.ndarray, float] | None = None) -> FrameDetections:
     """``fine``: the painted-band test's grey image and its size over image_bgr's (the
-    image as given when image_bgr is its downscaled copy; image_bgr's own if None)."""
+    image as given when image_bgr is its downscaled copy; image_bgr's own if None). The
+    test is for acquisition: a tracked line (a prior given) was judged when acquired."""
     work = prepare(image_bgr, params)
-    if fine is None:
-        fine = measuring_image(work.bgr, params)
     h, w = work.bgr.shape[:2]
     scored: list[DetectedLine] = []
     used_prior = False
     if prior is not None:
         # First the prior alone: its cross-profile fit searches +-profile_half_range_px
         # around it and refits the line. A confident fit is the tracked conductor.
-        scored = score_lines(work.bgr, [(prior, 0)], params, colour=work.colour, fine=fine)
+        scored = score_lines(work.bgr, [(prior, 0)], params, colour=work.colour,
+                             paint_test=False)
         used_prior = True
         if not scored or scored[0].confidence < params.prior_accept_confidence:
             cands = _strip_candidates(work, prior, w, h, params)
             # The prior itself too, unless a strip candidate already lies on it.
             if not any(_close(c, prior, w, h) for c, _ in cands):
                 cands.append((prior, 0))
-            scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine)
+            scored = score_lines(work.bgr, cands, params, colour=work.colour,
+                                 paint_test=False)
         if not scored or scored[0].confidence < params.min_confidence:
             scored, used_prior = [], False
     if not scored:
         edges = gated_edges(work.grey_blur, params)
         cands = hough_candidates(edges, work.factor, w, h, params)
-        scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine)
+        scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine,
+                             paint_test=prior is None)
         # The ridge search costs several Hough searches: it is for acquisition (no
         # prior). A tracker whose line failed this frame (a prior was given) keeps the
         # Hough's answer; once it declares the line lost it passes no prior.
