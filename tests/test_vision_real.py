@@ -2,10 +2,10 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-6/9, precision 0.60; Yetgin-Gerek recall 0.80 at false alarm 0.04, 0.77 at 0.00 on the
-half its line-integral scorer was not trained on), not the issue's targets (top-1 >=
-0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <= 3 %), which it does
-not reach yet: see the "Real photographs" section of docs/results.md.
+6/9, precision 15/21 = 0.71 since the painted-band test (``paint``) no longer reports
+road markings; Yetgin-Gerek recall 0.80 at false alarm 0.04), not all of the issue's
+targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <=
+3 %): see the "Real photographs" section of docs/results.md.
 """
 
 from __future__ import annotations
@@ -46,10 +46,10 @@ def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> N
     assert ours["masked_images"] == 9
     assert ours["top1_hit_rate"] >= 6 / 9 - 1e-9
     assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
-    assert ours["precision"] >= 0.55
+    assert ours["precision"] >= 0.70
     assert ours["precision"] > max(naive["precision"], lsd["precision"])
     # Few lines an image, every one of them a claim (naive reports dozens).
-    assert ours["lines_per_image"] <= 4 < naive["lines_per_image"]
+    assert ours["lines_per_image"] <= 3 < naive["lines_per_image"]
     assert ours["presence_recall"] == 1.0
 
 

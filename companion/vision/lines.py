@@ -26,6 +26,11 @@ saturating terms:
   grey metal whose colour differs from the ground's. The shadow stays in
   ``candidates`` with ``shadow_score`` near 1 and a low confidence; it is not reported
   as a line. On grayscale input this test is off (score 0).
+- not paint (``paint``): a line whose core is yellower than the ground beside it
+  (yellow paint over tinted asphalt) is penalised, and, at acquisition (no prior), a
+  bright band whose cross profile is a plateau (two sharp edges a constant width apart,
+  a flat top: a resolved road marking 10-15 cm wide, where a wire of 1-3 cm is an
+  unresolved peak).
 - parallel: lines not parallel to the best one are penalised (the conductors of one
   span are nearly parallel).
 - shadow partner: a DARK line parallel to a confident BRIGHT one is penalised

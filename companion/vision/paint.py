@@ -115,15 +115,20 @@ def marking_score(ratio: float, fwhm_frac: float, params: VisionParams) -> float
 
 def yellow_score(core_bgr: tuple[float, float, float],
                  flank_bgr: tuple[float, float, float], params: VisionParams) -> float:
-    """0 to 1 as the line's core is yellower than the ground beside it (CIELAB b* above
-    the flanks' by marking_yellow_lo .. marking_yellow_hi): yellow paint. A conductor is
+    """0 to 1 as the line's core is yellow (CIELAB b* of marking_yellow_core_lo ..
+    _hi) and yellower than the ground beside it (b* above the flanks' by
+    marking_yellow_lo .. _hi), the smaller of the two: yellow paint. A conductor is
     grey metal or black insulation, its core a blend of grey and the ground behind it,
-    never yellower than that ground (over brown asphalt the saturation test,
-    ``lines.paint_score``, does not see the difference: brown is saturated too)."""
+    never yellower than that ground (over dark asphalt the saturation test,
+    ``lines.paint_score``, does not see the difference: the asphalt's own tint, bluish
+    in shade or brown, makes it as saturated as the blended paint)."""
     pair = np.array([[core_bgr, flank_bgr]], np.float32) / 255.0
     if not np.all(np.isfinite(pair)):
         return 0.0
     lab = cv2.cvtColor(np.clip(pair, 0.0, 1.0), cv2.COLOR_BGR2LAB)[0]
-    d_b = float(lab[0, 2] - lab[1, 2])
+    core_b = float(lab[0, 2])
+    d_b = core_b - float(lab[1, 2])
     lo, hi = params.marking_yellow_lo, params.marking_yellow_hi
-    return min(1.0, max(0.0, (d_b - lo) / (hi - lo)))
+    c_lo, c_hi = params.marking_yellow_core_lo, params.marking_yellow_core_hi
+    # (Grey metal over bluish ground is yellower than the ground, but not yellow.)
+    return min(1.0, max(0.0, (d_b - lo) / (hi - lo)), max(0.0, (core_b - c_lo) / (c_hi - c_lo)))

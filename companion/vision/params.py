@@ -109,10 +109,13 @@ class VisionParams:
     marking_half_range_px: float = 16.0
     #: Bands wider (FWHM) than this fraction of the image width are not tested.
     marking_max_fwhm_frac: float = 0.012
-    #: Yellow paint: the core's CIELAB b* above the flanks' by lo (no penalty) .. hi
-    #: (factor 1 - paint_penalty).
+    #: Yellow paint (``paint.yellow_score``): the core's CIELAB b* above the flanks' by
+    #: marking_yellow_lo (no penalty) .. _hi (factor 1 - paint_penalty), and itself
+    #: marking_yellow_core_lo .. _hi (grey metal is near 0, yellow paint 20 or more).
     marking_yellow_lo: float = 9.0
     marking_yellow_hi: float = 15.0
+    marking_yellow_core_lo: float = 12.0
+    marking_yellow_core_hi: float = 18.0
     #: Factor on a dark line parallel to a confident bright one (a shadow's partner):
     #: below min_confidence, so that such a line is never reported on its own merit.
     shadow_partner_factor: float = 0.25

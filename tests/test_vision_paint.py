@@ -1,0 +1,74 @@
+"""The painted-band test (``companion.vision.paint``): a road marking is a resolved
+plateau, a wire an unresolved peak; yellow paint is yellower than the asphalt beside it."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from companion.vision import detect
+from companion.vision.paint import marking_score, plateau_ratios, yellow_score
+from companion.vision.params import VisionParams
+
+W, H = 960, 540
+
+
+def _asphalt(rng: np.random.Generator) -> np.ndarray:
+    g = 70.0 + rng.normal(0.0, 3.0, (H, W))
+    return cv2.GaussianBlur(g, (0, 0), 1.0)
+
+
+def _band(img: np.ndarray, x0: float, width_px: float, level: float) -> None:
+    """A vertical band [x0, x0 + width) of the given level, area-weighted at its edges,
+    then the camera's blur (sigma 0.7 px)."""
+    xs = np.arange(W, dtype=np.float64)
+    cover = np.clip(np.minimum(xs + 1.0, x0 + width_px) - np.maximum(xs, x0), 0.0, 1.0)
+    img[:] = img * (1.0 - cover[None, :]) + level * cover[None, :]
+
+
+def _blur(img: np.ndarray) -> np.ndarray:
+    return np.clip(cv2.GaussianBlur(img, (0, 0), 0.7), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize(("width_px", "paint"), [(1.2, False), (2.0, False), (8.0, True),
+                                                 (10.0, True)])
+def test_a_marking_is_a_plateau_a_wire_a_peak(width_px: float, paint: bool) -> None:
+    # Whatever the contrast: a thin wire of the marking's brightness is still a peak.
+    rng = np.random.default_rng(11)
+    img = _asphalt(rng)
+    _band(img, 400.3, width_px, 240.0)
+    grey = _blur(img).astype(np.float32)
+    ratio, fwhm = plateau_ratios(grey, np.array([[400.3 + 0.5 * width_px, 10.0,
+                                                  400.3 + 0.5 * width_px, 530.0]]),
+                                 half_range_px=16.0)[0]
+    score = marking_score(ratio, fwhm / W, VisionParams())
+    assert (score == 1.0) if paint else (score == 0.0), (ratio, fwhm)
+    # A band as wide as a conductor seen from 1.5 m (2 % of the width) is not tested.
+    assert marking_score(ratio, 0.02, VisionParams()) == 0.0
+
+
+def test_yellow_paint_over_brown_asphalt_but_not_a_grey_wire() -> None:
+    p = VisionParams()
+    asphalt = (86.0, 64.0, 51.0)  # BGR: bluish asphalt in shade, saturated in HSV terms
+    assert yellow_score((104.0, 144.0, 154.0), asphalt, p) == 1.0  # yellow paint blended
+    assert yellow_score((160.0, 160.0, 165.0), asphalt, p) == 0.0  # grey metal
+    assert yellow_score((40.0, 40.0, 42.0), asphalt, p) == 0.0  # black insulation
+    assert yellow_score((np.nan, 0.0, 0.0), asphalt, p) == 0.0
+
+
+def test_a_wire_beside_a_parallel_marking_is_reported_first() -> None:
+    # A solid white edge line (8 px, far brighter) under the camera and a grey wire
+    # (1.5 px) 170 px beside it, both vertical, over asphalt: the wire ranks first and
+    # the marking is not reported; without the test the marking ranks first.
+    rng = np.random.default_rng(12)
+    img = _asphalt(rng)
+    _band(img, 476.0, 8.0, 245.0)
+    _band(img, 310.0, 1.5, 150.0)
+    bgr = cv2.cvtColor(_blur(img), cv2.COLOR_GRAY2BGR)
+    det = detect(bgr, VisionParams(objects=False))
+    assert det.lines
+    assert abs(0.5 * (det.lines[0].x1 + det.lines[0].x2) - 310.75) < 3.0
+    assert all(abs(0.5 * (ln.x1 + ln.x2) - 480.0) > 8.0 for ln in det.lines)
+    off = detect(bgr, VisionParams(objects=False, marking_penalty=0.0))
+    assert abs(0.5 * (off.lines[0].x1 + off.lines[0].x2) - 480.0) < 4.0
