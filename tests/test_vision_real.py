@@ -156,3 +156,13 @@ def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
     assert len(on_wire) == 2
     gap = [c for c in det.candidates if c.polarity > 0 and abs(0.5 * (c.x1 + c.x2) - 156.5) < 3]
     assert gap and all(c.confidence < VisionParams().min_confidence for c in gap)
+
+
+def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
+    # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
+    # as the default does: 6/9 top-1 and 15/21 precision (``check_paint``).
+    from companion.vision.check_paint import main
+    assert main([str(DATA / "ttpla")]) == 0
+    out = capsys.readouterr().out
+    assert "leave-one-image-out: top-1 6/9" in out
+    assert "precision 15/21" in out

@@ -240,7 +240,7 @@ class Score:
         }
 
 
-def _mask_distance(sample: Sample, shape: tuple[int, int]) -> np.ndarray:
+def mask_distance(sample: Sample, shape: tuple[int, int]) -> np.ndarray:
     mask = cv2.imread(str(sample.mask_path), cv2.IMREAD_GRAYSCALE)
     if mask.shape != shape:
         mask = cv2.resize(mask, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
@@ -259,7 +259,7 @@ def evaluate(samples: Sequence[Sample], methods: Sequence[str] = tuple(METHODS),
         h, w = image.shape[:2]
         dist = None
         if sample.mask_path is not None and sample.has_wire:
-            dist = _mask_distance(sample, (h, w))
+            dist = mask_distance(sample, (h, w))
         tol = HIT_TOL_DIAG_FRAC * math.hypot(w, h)
         for m in methods:
             sc = scores[m]
