@@ -26,11 +26,11 @@ saturating terms:
   grey metal whose colour differs from the ground's. The shadow stays in
   ``candidates`` with ``shadow_score`` near 1 and a low confidence; it is not reported
   as a line. On grayscale input this test is off (score 0).
-- not paint (``paint``): a line whose core is yellower than the ground beside it
-  (yellow paint over tinted asphalt) is penalised, and, at acquisition (no prior), a
-  bright band whose cross profile is a plateau (two sharp edges a constant width apart,
-  a flat top: a resolved road marking 10-15 cm wide, where a wire of 1-3 cm is an
-  unresolved peak).
+- not paint (``paint``; at acquisition, no prior: a tracked line was judged when
+  acquired): a line whose core is yellow and yellower than the ground beside it
+  (yellow paint over tinted asphalt) is penalised, and a bright band whose cross
+  profile is a plateau (two sharp edges a constant width apart, a flat top: a resolved
+  road marking 10-15 cm wide, where a wire of 1-3 cm is an unresolved peak).
 - parallel: lines not parallel to the best one are penalised (the conductors of one
   span are nearly parallel).
 - shadow partner: a DARK line parallel to a confident BRIGHT one is penalised
@@ -306,7 +306,8 @@ def paint_score(fit: ProfileFit) -> float:
     return _ramp(sat(core) - sat(flank), 0.08, 0.2)
 
 
-def score_fit(fit: ProfileFit, width: int, params: VisionParams) -> tuple[float, float]:
+def score_fit(fit: ProfileFit, width: int, params: VisionParams, *,
+              yellow: bool = True) -> tuple[float, float]:
     """(confidence before the shadow, parallelism and width terms, shadow score) of a
     measured candidate."""
     sc = params.scale(width)
@@ -317,7 +318,9 @@ def score_fit(fit: ProfileFit, width: int, params: VisionParams) -> tuple[float,
     max_w = max(3, round(params.profile_max_width_px * sc))
     thin = 1.0 if fit.width_px < max_w else 0.3
     shadow = shadow_score(fit, params)
-    paint = max(paint_score(fit), yellow_score(fit.core_bgr, fit.flank_bgr, params))
+    paint = paint_score(fit)
+    if yellow:  # (acquisition: a tracked line was judged when acquired)
+        paint = max(paint, yellow_score(fit.core_bgr, fit.flank_bgr, params))
     conf = snr * cov * (0.3 + 0.7 * straight) * thin * (1.0 - params.paint_penalty * paint)
     # A ridge among several like it on both sides is a texture of parallel lines
     # (shingles, furrows, crop rows), not a wire over the ground.
@@ -407,7 +410,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     parallelism terms, votes, fit: the learned scorer's), ranked with them.
     ``fine``: the grey image the painted-band test measures on and its size over bgr's
     (``paint.measuring_image`` of the image as given; of bgr itself if None);
-    ``paint_test``: whether to run that test at all."""
+    ``paint_test``: whether to run the painted-band tests (plateau and yellow) at all."""
     h, w = bgr.shape[:2]
     fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,
                          both_polarities=True)
@@ -417,7 +420,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     scored: list[tuple[float, float, int, ProfileFit]] = []
     for votes, fit in zip(votes_each, fits, strict=True):
         if fit is not None:
-            conf, shadow = score_fit(fit, w, params)
+            conf, shadow = score_fit(fit, w, params, yellow=paint_test)
             scored.append((conf, shadow, votes, fit))
     for conf, votes, fit in extra or ():
         scored.append((conf, shadow_score(fit, params), votes, fit))

@@ -59,6 +59,15 @@ def _crossing(above: np.ndarray, j: np.ndarray, direction: int) -> np.ndarray:
     return np.abs(first - j)
 
 
+def _row_medians(a: np.ndarray) -> np.ndarray:
+    """Median of each row's finite values (each row has some; np.nanmedian along an
+    axis goes through masked arrays, ten times slower)."""
+    srt = np.sort(a, axis=1)  # NaN last
+    n = np.isfinite(a).sum(axis=1)
+    i = np.arange(len(a))
+    return 0.5 * (srt[i, (n - 1) // 2] + srt[i, n // 2])
+
+
 def _width(pr: np.ndarray, j: np.ndarray, peak: np.ndarray, level: float) -> np.ndarray:
     """Width (px) of each row's peak at j at level times its height."""
     above = pr > level * peak
@@ -69,33 +78,48 @@ def plateau_ratios(grey: np.ndarray, segments: np.ndarray, *,
                    half_range_px: float) -> np.ndarray:
     """(FWHM over edge rise (10-90 %), FWHM px) of the BRIGHT ridge along each segment
     (N, 4: x1, y1, x2, y2 in grey's pixels), medians over the stations where the ridge
-    stands out; NaN where fewer than 5 stations show it. Shape (N, 2)."""
-    out = np.full((len(segments), 2), np.nan)
+    stands out; NaN where fewer than 5 stations show it. Shape (N, 2). All segments'
+    stations are sampled with one remap."""
+    seg = np.asarray(segments, np.float64).reshape(-1, 4)
+    n = len(seg)
+    out = np.full((n, 2), np.nan)
+    if n == 0:
+        return out
     offs = np.arange(-half_range_px, half_range_px + 1e-9, _STEP_PX)
     n_off = offs.size
     centre = n_off // 2
     win = round(3.0 / _STEP_PX)  # the peak within +-3 px of the fitted line
     n_q = max(2, n_off // 5)
     t = (np.arange(_STATIONS) + 0.5) / _STATIONS
-    for i, (x1, y1, x2, y2) in enumerate(np.asarray(segments, np.float64)):
-        length = math.hypot(x2 - x1, y2 - y1)
-        if length < 8.0:
-            continue
-        ux, uy = (x2 - x1) / length, (y2 - y1) / length
-        mx = (x1 + t[:, None] * (x2 - x1) - uy * offs[None, :]).astype(np.float32)
-        my = (y1 + t[:, None] * (y2 - y1) + ux * offs[None, :]).astype(np.float32)
-        prof = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        base = np.minimum(np.median(prof[:, :n_q], axis=1), np.median(prof[:, -n_q:], axis=1))
-        pr = prof - base[:, None]
-        j = centre - win + np.argmax(pr[:, centre - win:centre + win + 1], axis=1)
-        peak = pr[np.arange(_STATIONS), j]
-        ok = peak > 4.0  # grey levels: a ridge that stands out of the sensor noise
-        if np.count_nonzero(ok) < 5:
-            continue
-        pr, j, peak = pr[ok], j[ok], peak[ok][:, None]
-        fwhm = float(np.median(_width(pr, j, peak, 0.5)))
-        rise = float(np.median(0.5 * (_width(pr, j, peak, 0.1) - _width(pr, j, peak, 0.9))))
-        out[i] = (fwhm / max(rise, _STEP_PX), fwhm)
+    dx, dy = seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]
+    length = np.hypot(dx, dy)
+    ok_seg = length >= 8.0
+    ln = np.maximum(length, 1e-9)
+    ux, uy = dx / ln, dy / ln
+    # (N, M, S): station m of segment i, offset s across it.
+    px = seg[:, 0, None] + t[None, :] * dx[:, None]
+    py = seg[:, 1, None] + t[None, :] * dy[:, None]
+    mx = (px[:, :, None] - uy[:, None, None] * offs[None, None, :]).astype(np.float32)
+    my = (py[:, :, None] + ux[:, None, None] * offs[None, None, :]).astype(np.float32)
+    rows = n * _STATIONS
+    prof = cv2.remap(grey, mx.reshape(rows, n_off), my.reshape(rows, n_off), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    sides = np.median(np.stack([prof[:, :n_q], prof[:, -n_q:]]), axis=2)
+    base = np.minimum(sides[0], sides[1])
+    pr = prof - base[:, None]
+    j = centre - win + np.argmax(pr[:, centre - win:centre + win + 1], axis=1)
+    peak = pr[np.arange(rows), j][:, None]
+    fwhm = _width(pr, j, peak, 0.5)
+    rise = 0.5 * (_width(pr, j, peak, 0.1) - _width(pr, j, peak, 0.9))
+    # Stations where the ridge stands out of the sensor noise (grey levels).
+    good = (peak[:, 0] > 4.0).reshape(n, _STATIONS)
+    fwhm = np.where(good, fwhm.reshape(n, _STATIONS), np.nan)
+    rise = np.where(good, rise.reshape(n, _STATIONS), np.nan)
+    use = ok_seg & (good.sum(axis=1) >= 5)
+    if use.any():
+        f = _row_medians(fwhm[use])
+        r = _row_medians(rise[use])
+        out[use] = np.stack([f / np.maximum(r, _STEP_PX), f], axis=1)
     return out
 
 
@@ -113,6 +137,22 @@ def marking_score(ratio: float, fwhm_frac: float, params: VisionParams) -> float
     return min(1.0, max(0.0, (ratio - lo) / (hi - lo)))
 
 
+def _lab_b(bgr: tuple[float, float, float]) -> float:
+    """CIELAB b* (D65) of a BGR colour of 0..255 (as OpenCV's float conversion; plain
+    floats: a line is judged by two colours, an array conversion costs more)."""
+    def linear(c: float) -> float:
+        c = min(max(c / 255.0, 0.0), 1.0)
+        return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+
+    def f(t: float) -> float:
+        return t ** (1.0 / 3.0) if t > 0.008856 else 7.787 * t + 16.0 / 116.0
+
+    b, g, r = (linear(c) for c in bgr)
+    y = 0.212671 * r + 0.715160 * g + 0.072169 * b
+    z = (0.019334 * r + 0.119193 * g + 0.950227 * b) / 1.088754
+    return 200.0 * (f(y) - f(z))
+
+
 def yellow_score(core_bgr: tuple[float, float, float],
                  flank_bgr: tuple[float, float, float], params: VisionParams) -> float:
     """0 to 1 as the line's core is yellow (CIELAB b* of marking_yellow_core_lo ..
@@ -122,12 +162,10 @@ def yellow_score(core_bgr: tuple[float, float, float],
     never yellower than that ground (over dark asphalt the saturation test,
     ``lines.paint_score``, does not see the difference: the asphalt's own tint, bluish
     in shade or brown, makes it as saturated as the blended paint)."""
-    pair = np.array([[core_bgr, flank_bgr]], np.float32) / 255.0
-    if not np.all(np.isfinite(pair)):
+    if not all(math.isfinite(v) for v in (*core_bgr, *flank_bgr)):
         return 0.0
-    lab = cv2.cvtColor(np.clip(pair, 0.0, 1.0), cv2.COLOR_BGR2LAB)[0]
-    core_b = float(lab[0, 2])
-    d_b = core_b - float(lab[1, 2])
+    core_b = _lab_b(core_bgr)
+    d_b = core_b - _lab_b(flank_bgr)
     lo, hi = params.marking_yellow_lo, params.marking_yellow_hi
     c_lo, c_hi = params.marking_yellow_core_lo, params.marking_yellow_core_hi
     # (Grey metal over bluish ground is yellower than the ground, but not yellow.)

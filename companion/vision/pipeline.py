@@ -247,8 +247,10 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     if not scored:
         edges = gated_edges(work.grey_blur, params)
         cands = hough_candidates(edges, work.factor, w, h, params)
+        # (Where the ridge search follows, this scoring only decides whether it takes
+        # the colour planes: the painted-band test waits for the final one.)
         scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine,
-                             paint_test=prior is None)
+                             paint_test=prior is None and not params.ridge_candidates)
         # The ridge search costs several Hough searches: it is for acquisition (no
         # prior). A tracker whose line failed this frame (a prior was given) keeps the
         # Hough's answer; once it declares the line lost it passes no prior.
