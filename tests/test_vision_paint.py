@@ -22,7 +22,7 @@ def _asphalt(rng: np.random.Generator) -> np.ndarray:
 def _band(img: np.ndarray, x0: float, width_px: float, level: float) -> None:
     """A vertical band [x0, x0 + width) of the given level, area-weighted at its edges,
     then the camera's blur (sigma 0.7 px)."""
-    xs = np.arange(W, dtype=np.float64)
+    xs = np.arange(img.shape[1], dtype=np.float64)
     cover = np.clip(np.minimum(xs + 1.0, x0 + width_px) - np.maximum(xs, x0), 0.0, 1.0)
     img[:] = img * (1.0 - cover[None, :]) + level * cover[None, :]
 
@@ -72,3 +72,14 @@ def test_a_wire_beside_a_parallel_marking_is_reported_first() -> None:
     assert all(abs(0.5 * (ln.x1 + ln.x2) - 480.0) > 8.0 for ln in det.lines)
     off = detect(bgr, VisionParams(objects=False, marking_penalty=0.0))
     assert abs(0.5 * (off.lines[0].x1 + off.lines[0].x2) - 480.0) < 4.0
+
+
+@pytest.mark.parametrize("width", [200, 960])
+def test_one_channel_images_are_measured_like_grey_ones(width: int) -> None:
+    # (H, W, 1) as a camera driver may hand it, upscaled (200) or downscaled (960).
+    rng = np.random.default_rng(13)
+    img = _asphalt(rng)[:, :width].copy()
+    _band(img, 0.4 * width, 1.5, 150.0)
+    grey = _blur(img)
+    a, b = detect(grey), detect(grey[:, :, None])
+    assert a.lines and [ln.line for ln in a.lines] == [ln.line for ln in b.lines]

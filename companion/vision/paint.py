@@ -33,9 +33,16 @@ _STEP_PX = 0.25
 
 
 def measuring_image(image_bgr: np.ndarray, params: VisionParams) -> tuple[np.ndarray, float]:
-    """The grey image the plateau is measured on (float32) and its size over the image's."""
+    """The grey image the plateau is measured on (float32) and its size over the image's
+    (of a grey, one-channel, BGR or BGRA uint8 image)."""
     img = np.asarray(image_bgr)
-    grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.ndim == 2:
+        grey = img
+    elif img.shape[2] == 1:
+        grey = img[:, :, 0]
+    else:
+        grey = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4
+                            else cv2.COLOR_BGR2GRAY)
     w = grey.shape[1]
     if w <= params.marking_width_px:
         return grey.astype(np.float32), 1.0
