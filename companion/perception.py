@@ -97,8 +97,9 @@ class PerceptionPipeline:
                 q_wxyz: np.ndarray) -> FrameResult:
         c = self.config
         image_bgr = self._to_camera(image_bgr)
-        det = detect(image_bgr, c.vision, prior=self.tracker.prior)
-        track = self.tracker.update(det)
+        prior, polarity = self.tracker.prior_at(time_s)
+        det = detect(image_bgr, c.vision, prior=prior, prior_polarity=polarity)
+        track = self.tracker.update(det, time_s=time_s)
         line = None
         if track.valid and track.line is not None:
             line = line_geometry(track.line, c.camera, pos_enu_m, q_wxyz,

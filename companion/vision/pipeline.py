@@ -3,7 +3,11 @@
 With a ``prior`` line (the tracker's), the prior is first measured directly by its
 cross-profile fit (which searches a few pixels either side and refits the line); if
 that is a confident conductor (``prior_accept_confidence``) it is the frame's line and
-no Hough is run. Otherwise the Hough search runs in a strip around the prior
+no Hough is run; with ``prior_polarity`` (the tracker's) it must also be of that
+polarity and not shadow-like (``lines.shadow_score``): measured alone, a cast shadow
+has no caster beside it to be judged against (the tracked conductor's shadow passes
+through its image seen from the sun's side, and a prior lagging the conductor lands on
+it). Otherwise the Hough search runs in a strip around the prior
 (``VisionParams.prior_half_width_frac`` either side, normal angles within
 ``prior_theta_deg``), and if that finds no conductor either, in the whole frame as
 without a prior. Lines far from the prior (another conductor) are therefore only
@@ -158,7 +162,7 @@ def _scale_object(o: DetectedObject, k: float, width: int, height: int) -> Detec
 
 
 def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
-           prior: ImageLine | None = None,
+           prior: ImageLine | None = None, prior_polarity: int = 0,
            collect: list[RadonMeasure] | None = None) -> FrameDetections:
     """Conductor lines and foreign objects in one BGR (or grey) uint8 frame.
 
@@ -166,7 +170,9 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     the image size; no intrinsics are needed. Images wider than ``max_width_px`` are
     processed at that width (module docstring). ``collect``: a list that receives the
     line-integral candidates' measurements, unscored (in the processed image's pixels;
-    for ``train_scorer``).
+    for ``train_scorer``). ``prior_polarity`` (+1, -1; 0: any): the tracked line's, for
+    the prior's acceptance and for the line the objects are searched along (the best
+    of that polarity, when there is one).
     """
     img = np.asarray(image_bgr)
     if (isinstance(image_bgr, np.ndarray) and img.dtype == np.uint8 and img.ndim in (2, 3)
@@ -183,14 +189,16 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         small_prior = None
         if prior is not None:
             small_prior = _scale_line(prior, 1.0 / kx, small.shape[1], small.shape[0])
-        det = _detect(small, params, prior=small_prior, collect=collect)
+        det = _detect(small, params, prior=small_prior, prior_polarity=prior_polarity,
+                      collect=collect)
         return FrameDetections(
             width=w, height=h,
             lines=tuple(_scale_detected(d, kx, w, h) for d in det.lines),
             objects=tuple(_scale_object(o, kx, w, h) for o in det.objects),
             candidates=tuple(_scale_detected(d, kx, w, h) for d in det.candidates),
             used_prior=det.used_prior, objects_checked=det.objects_checked)
-    return _detect(image_bgr, params, prior=prior, collect=collect)
+    return _detect(image_bgr, params, prior=prior, prior_polarity=prior_polarity,
+                   collect=collect)
 
 
 def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeasure] | None,
@@ -215,6 +223,7 @@ def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeas
 
 
 def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | None,
+            prior_polarity: int = 0,
             collect: list[RadonMeasure] | None = None) -> FrameDetections:
     work = prepare(image_bgr, params)
     h, w = work.bgr.shape[:2]
@@ -225,13 +234,16 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         # around it and refits the line. A confident fit is the tracked conductor.
         scored = score_lines(work.bgr, [(prior, 0)], params, colour=work.colour)
         used_prior = True
-        if not scored or scored[0].confidence < params.prior_accept_confidence:
+        if not scored or scored[0].confidence < params.prior_accept_confidence or (
+                prior_polarity and (scored[0].polarity != prior_polarity
+                                    or scored[0].shadow_score > 0.5)):
             cands = _strip_candidates(work, prior, w, h, params)
             # The prior itself too, unless a strip candidate already lies on it.
             if not any(_close(c, prior, w, h) for c, _ in cands):
                 cands.append((prior, 0))
             scored = score_lines(work.bgr, cands, params, colour=work.colour)
-        if not scored or scored[0].confidence < params.min_confidence:
+        if not any(d.confidence >= params.min_confidence and
+                   d.polarity == (prior_polarity or d.polarity) for d in scored):
             scored, used_prior = [], False
     if not scored:
         edges = gated_edges(work.grey_blur, params)
@@ -262,7 +274,7 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     objects: tuple[DetectedObject, ...] = ()
     checked = False
     if params.objects and lines:
-        best = lines[0]
+        best = next((d for d in lines if d.polarity == prior_polarity), lines[0])
         ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px,
                           core_bgr=best.fit.core_bgr)
         scan = detect_objects(work.small_bgr, work.factor, (w, h), ridge, params)

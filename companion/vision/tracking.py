@@ -7,9 +7,15 @@ Both are pure step functions on frozen states (``update_line_track``,
 Line track: the first good detection (confidence >= ``min_confidence``, best ranked)
 starts a track; afterwards the detection nearest the track (inside a gate on the
 centred rho and the angle) updates it by exponential smoothing, whatever its rank,
-so a second conductor or a shadow never steals the track. Without a good associated
-detection the track coasts (its confidence decays) and after ``lost_after`` frames it
-is declared lost; the next good detection starts a new one.
+so a second conductor or a shadow never steals the track. The track keeps the
+polarity of the detection that started it (bright or dark against the ground) and
+takes no detection of the other polarity: a cast shadow is always dark, and seen from
+the side of the sun it passes through the image of a bright conductor (camera 0.45 m
+west of Scenario 2's line at 1.5 m): inside the gate, nearest the smoothed track, it
+stole it and was tracked for seconds after (lockstep scenario2-outdoor, 14 of 20
+flights). Without a good associated detection the track coasts (its confidence decays)
+and after ``lost_after`` frames it is declared lost; the next good detection starts a
+new one (also after a conductor's contrast changed sign over other ground).
 
 Objects: an estimate joins the nearest track within a 3D gate; a track is confirmed
 (and given an id) once seen in ``k`` of the last ``n`` frames at consistent positions
@@ -44,6 +50,10 @@ class TrackerParams:
     min_confidence: float = 0.4
     lost_after: int = 10  # consecutive frames without a good detection
     confidence_decay: float = 0.8  # per missed frame
+    # A track older than this (no frame in between: a stream that stalled, or frames not
+    # looked at while hovering) is no prior: the vehicle moved and turned meanwhile, and
+    # coasting on the old image line put the objects beside it "off the line".
+    max_gap_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0.0 < self.gain <= 1.0:
@@ -51,6 +61,8 @@ class TrackerParams:
         if not (isinstance(self.lost_after, int) and self.lost_after >= 1):
             raise ValueError(f"TrackerParams.lost_after must be an integer >= 1, got "
                              f"{self.lost_after}")
+        if not self.max_gap_s > 0.0:
+            raise ValueError(f"TrackerParams.max_gap_s must be > 0, got {self.max_gap_s}")
 
 
 @dataclass(frozen=True)
@@ -70,6 +82,8 @@ class LineTrack:
     width: int = 0
     height: int = 0
     measurement: DetectedLine | None = None
+    #: The tracked line's polarity (+1 brighter than the ground, -1 darker; 0 no track).
+    polarity: int = 0
 
     @property
     def lost(self) -> bool:
@@ -88,7 +102,8 @@ def _associate(track: LineTrack, det: FrameDetections,
     """The detection that updates the track, with the track's and the detection's
     centred forms aligned on the track (which the update reuses; (nan, nan) for a track
     without a line yet)."""
-    good = [d for d in det.lines if d.confidence >= params.min_confidence]
+    good = [d for d in det.lines if d.confidence >= params.min_confidence
+            and (track.line is None or d.polarity == track.polarity)]
     if not good:
         return None
     if track.line is None:
@@ -121,14 +136,14 @@ def update_line_track(track: LineTrack, det: FrameDetections,
         if track.line is None:
             return LineTrack(status=TRACKING, line=meas.line, confidence=meas.confidence,
                              hits=1, frames=frames, width=det.width, height=det.height,
-                             measurement=meas)
+                             measurement=meas, polarity=meas.polarity)
         g = params.gain
         rho, theta = from_centred(rc + g * (rm - rc), tc + g * (tm - tc), det.width, det.height)
         line = ImageLine.from_normal(rho, theta, det.width, det.height) or meas.line
         conf = (1.0 - g) * track.confidence + g * meas.confidence
         return LineTrack(status=TRACKING, line=line, confidence=conf, misses=0,
                          hits=track.hits + 1, frames=frames, width=det.width,
-                         height=det.height, measurement=meas)
+                         height=det.height, measurement=meas, polarity=track.polarity)
     if track.line is None:
         status = LOST if track.status == LOST else SEARCHING
         return LineTrack(status=status, frames=frames, width=det.width, height=det.height)
@@ -146,18 +161,37 @@ class LineTracker:
     def __init__(self, params: TrackerParams | None = None) -> None:
         self.params = params if params is not None else TrackerParams()
         self.track = LineTrack()
+        self.time_s: float | None = None  # of the last frame, when given
 
-    def update(self, det: FrameDetections) -> LineTrack:
+    def update(self, det: FrameDetections, *, time_s: float | None = None) -> LineTrack:
+        """One frame; with ``time_s``, a track older than ``max_gap_s`` starts over."""
+        if time_s is not None:
+            if self.time_s is not None and time_s - self.time_s > self.params.max_gap_s:
+                self.track = LineTrack(frames=self.track.frames)
+            self.time_s = time_s
         self.track = update_line_track(self.track, det, self.params)
         return self.track
+
+    def prior_at(self, time_s: float) -> tuple[ImageLine | None, int]:
+        """(prior, prior_polarity) for a frame at ``time_s``: none after a gap longer
+        than ``max_gap_s`` (``update`` then starts over)."""
+        if self.time_s is not None and time_s - self.time_s > self.params.max_gap_s:
+            return None, 0
+        return self.prior, self.prior_polarity
 
     @property
     def prior(self) -> ImageLine | None:
         """The line to search around in the next frame (None: search the whole frame)."""
         return self.track.line if self.track.valid else None
 
+    @property
+    def prior_polarity(self) -> int:
+        """The polarity ``detect`` should find along ``prior`` (0: any, no prior)."""
+        return self.track.polarity if self.track.valid else 0
+
     def reset(self) -> None:
         self.track = LineTrack()
+        self.time_s = None
 
 
 # --- objects ---------------------------------------------------------------------------
