@@ -12,7 +12,7 @@ polarity of the detection that started it (bright or dark against the ground) an
 takes no detection of the other polarity: a cast shadow is always dark, and seen from
 the side of the sun it passes through the image of a bright conductor (camera 0.45 m
 west of Scenario 2's line at 1.5 m): inside the gate, nearest the smoothed track, it
-stole it and was tracked for seconds after (lockstep scenario2-outdoor, 14 of 20
+stole it and was tracked for seconds after (lockstep scenario2-outdoor, 7 of 20
 flights). Without a good associated detection the track coasts (its confidence decays)
 and after ``lost_after`` frames it is declared lost; the next good detection starts a
 new one (also after a conductor's contrast changed sign over other ground).
