@@ -96,6 +96,20 @@ def test_the_tracker_takes_no_line_of_the_other_polarity() -> None:
     assert dark.update(shadow).polarity < 0
 
 
+def test_objects_are_searched_only_along_a_line_of_the_tracked_polarity() -> None:
+    pos = np.array([1.2, 0.9, 1.5])  # above the object
+    image = Renderer(WORLD, CAMERA).render(pos, NORTH, frame_id=0).image
+    det = detect(image)
+    assert det.objects and det.objects[0].on_line and det.objects_checked
+    same = detect(image, prior=det.lines[0].line, prior_polarity=+1)
+    assert len(same.objects) == len(det.objects) and same.objects[0].on_line
+    assert np.allclose(same.objects[0].centre_px, det.objects[0].centre_px, atol=1.0)
+    # A dark track: the bright conductor in view is not its line; nothing checked along it.
+    other = detect(image, prior=det.lines[0].line, prior_polarity=-1)
+    assert other.lines and all(d.polarity > 0 for d in other.lines)
+    assert other.objects == () and not other.objects_checked
+
+
 def test_a_track_older_than_max_gap_is_no_prior() -> None:
     pos = np.array([1.2, 0.3, 1.5])
     det = detect(Renderer(WORLD, CAMERA).render(pos, NORTH, frame_id=0).image)

@@ -172,7 +172,7 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     line-integral candidates' measurements, unscored (in the processed image's pixels;
     for ``train_scorer``). ``prior_polarity`` (+1, -1; 0: any): the tracked line's, for
     the prior's acceptance and for the line the objects are searched along (the best
-    of that polarity, when there is one).
+    of that polarity; none without one).
     """
     img = np.asarray(image_bgr)
     if (isinstance(image_bgr, np.ndarray) and img.dtype == np.uint8 and img.ndim in (2, 3)
@@ -273,8 +273,10 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
     objects: tuple[DetectedObject, ...] = ()
     checked = False
-    if params.objects and lines:
-        best = next((d for d in lines if d.polarity == prior_polarity), lines[0])
+    # Objects along the conductor: with a prior polarity, the best line of it (a line the
+    # tracker will not take is not its conductor: none, and the frame is not checked).
+    best = next((d for d in lines if d.polarity == (prior_polarity or d.polarity)), None)
+    if params.objects and best is not None:
         ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px,
                           core_bgr=best.fit.core_bgr)
         scan = detect_objects(work.small_bgr, work.factor, (w, h), ridge, params)
