@@ -207,7 +207,7 @@ def run_condition(world_name: str, pose_set: str, n: int) -> Iterator[dict]:
         det = detect(fr.image)
         best = det.best.line if det.best is not None else None
         score_frame(frame_tally, best, det.objects, fr.truth, world, pos, q, renderer.camera)
-        det_t = detect(fr.image, prior=tracker.prior)
+        det_t = detect(fr.image, prior=tracker.prior, prior_polarity=tracker.prior_polarity)
         track = tracker.update(det_t)
         # The tracker's measurement (the detection it associated, searched around its
         # prior); while coasting, its smoothed line.

@@ -13,7 +13,8 @@ Pure functions and frozen results (tracker issue 5, "Vision"); no import of ``si
     obj = object_geometry(det.objects[0], camera, pos_enu, q_wxyz, line=est)
 
     tracker = LineTracker()                       # temporal filter, "lost" after N
-    track = tracker.update(detect(image, prior=tracker.prior))
+    track = tracker.update(detect(image, prior=tracker.prior,   # its polarity too
+                                  prior_polarity=tracker.prior_polarity))
     debouncer = ObjectDebouncer()                 # confirmed after K of N frames
     confirmed = debouncer.update([obj, ...])
 
