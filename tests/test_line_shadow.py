@@ -136,11 +136,12 @@ def test_outdoor_scenario2_seed_5_tracks_the_conductor_and_inspects_its_object()
     pipeline = PerceptionPipeline(PerceptionConfig(ground_z_m=0.0))
     renderer = Renderer(world, pipeline.config.camera)
     off_conductor: list[tuple[float, float]] = []  # (time, x of the tracked line)
+    frame_ids = iter(range(10**6))  # the image noise's, as the campaign's camera numbers them
 
     def perceive(ap):
         truth = ap.vehicle.truth()
-        frame = renderer.render(truth.pos_enu_m, truth.q_wxyz, frame_id=0, time_s=ap.time_s,
-                                with_truth=False)
+        frame = renderer.render(truth.pos_enu_m, truth.q_wxyz, frame_id=next(frame_ids),
+                                time_s=ap.time_s, with_truth=False)
         result = pipeline.process(frame.image, ap.time_s, ap.est.pos_enu_m, ap.est.q_wxyz)
         if result.track.valid and result.track.line is not None:
             # Where the tracked image line is, seen from the TRUE pose.
