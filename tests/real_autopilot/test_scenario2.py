@@ -74,13 +74,9 @@ def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
     print(json.dumps(outcome.figures))
     held = held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S)
     states = outcome.result.summary.get("inspection", {}).get("states", [])
-    judged_off = any(s.endswith("off the line: logged") for s in states)
-    if judged_off and "State: RESUME past the object" not in states:
-        # Seen, but placed off the line: its position comes from the camera and EKF2's
-        # height above the line, which is 0.2-0.5 m off on PX4 SIH (docs/real-autopilot.md,
-        # "State accuracy"). The protocol then logs it and flies on: safe, not inspected.
-        check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
-        pytest.xfail("object judged off the line on EKF2's height: logged, not inspected")
+    # (An object judged "off the line" was an xfail until session 8: the line tracker
+    # took the conductor's own shadow where the two cross in the image, 7 of 20 outdoor
+    # lockstep flights; tests/test_line_shadow.py. It is a failure again.)
     _check_gcs(outcome.figures, completed=bool(outcome.result.summary.get("completed")))
     if held and "State: RESUME past the object" not in states:
         # Before the inspection was done: on EKF2's GPS-grade estimate the supervision
@@ -117,14 +113,8 @@ def test_ardupilot_scenario2_with_camera(netns, tmp_path, vision_compiled) -> No
     outcome = ardupilot_scenario2(netns, tmp_path)
     print(json.dumps(outcome.figures))
     check_safe_and_complete(outcome.result, armed_at_end=outcome.armed_at_end)
-    states = outcome.result.summary.get("inspection", {}).get("states", [])
-    if any(s.endswith("off the line: logged") for s in states) and \
-            "State: RESUME past the object" not in states:
-        # A known defect, open (issue 15): in 1 of 4 clean-clone runs on EKF3's good
-        # estimate the object was placed off the line, the leg 72 mm east of it against
-        # the estimate (the line tracker's correction). Safe (checked above), completed,
-        # not inspected.
-        pytest.xfail("object judged off the line on ArduCopter: known defect, issue 15")
+    # (An object judged "off the line", 1 of 4 runs in session 7, was the line tracker on
+    # the conductor's shadow: fixed in session 8, tests/test_line_shadow.py.)
     _check_inspection(outcome.result, outcome.figures)
     _check_gcs(outcome.figures, completed=True, offboard_mode="GUIDED")
     own, ours = outcome.figures["ardupilot_own_hold"], outcome.figures["hover"]
