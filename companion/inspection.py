@@ -118,7 +118,12 @@ class InspectionConfig:
     max_correction_m: float = 0.15
     correction_rate_m_s: float = 0.05
     behind_max_m: float = 0.3  # an object confirmed this far behind is still approached
-    same_object_m: float = 0.3  # a confirmation this close to one dealt with is that one
+    # A confirmation this close to one dealt with is that one. On a GPS-grade estimate an
+    # object's fix wanders by 0.4 m over the 20 s of an inspection (lockstep outdoor
+    # Scenario 2: the same object inspected twice in 2 of 20 flights at 0.3 m, fixes 0.36
+    # and 0.45 m apart); two objects nearer than this are in one inspection's images (the
+    # camera's footprint from 0.9 m is about 1 m).
+    same_object_m: float = 0.5
 
 
 @dataclass(frozen=True)
