@@ -9,6 +9,7 @@ vehicle state, and reports phase changes (take-off, inspect, descend, landed) as
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -41,8 +42,16 @@ from missions.mission_io import validate_mission
 # still flies when the reference rests, goes on in steps of EXTRA_DESCENT_M (at most
 # MAX_EXTRA_DESCENT_M): the vehicle meets the ground while still sinking. Touchdown is
 # the autopilot's land detector (EXTENDED_SYS_STATE), or the companion's own: asked to
-# sink, the vehicle is at least TOUCHDOWN_LAG_M above the reference and not sinking
-# (-TOUCHDOWN_SPEED_M_S < v_z < TOUCHDOWN_RISE_M_S) for TOUCHDOWN_CONFIRM_S. Then level
+# sink, the vehicle is at least TOUCHDOWN_LAG_M above the reference; either held for
+# TOUCHDOWN_CONFIRM_S, over which the vehicle did not sink: its height's least-squares
+# slope over each half of that time within -TOUCHDOWN_SPEED_M_S .. TOUCHDOWN_RISE_M_S
+# (halves: a window half sinking, half still would pass on its mean). Slopes over the
+# window, not the low-passed speed at every step: on an estimate with 5 mm of white
+# noise (SIM_GPS_NOISE 0.005, the campaigns' top) that speed read below -0.06 m/s every
+# 0.1-0.4 s on the ground (its std 0.037 m/s), each time restarting the confirmation,
+# which then never ended, and the SITL disarmed the landed vehicle first ("disarmed
+# before touchdown", seed 2026237 of the 2026 campaign); a half window's slope has a std
+# of 0.02 m/s there, and one out of the band only delays the verdict a step. Then level
 # (no horizontal command: tilting on the ground tips the vehicle over) and the thrust
 # ramps to zero over TOUCHDOWN_RAMP_S, only while the vehicle is slow (below
 # TOUCHDOWN_SLIDE_M_S horizontally); if it sinks fast instead (no ground after all), the
@@ -57,7 +66,7 @@ TOUCHDOWN_CONFIRM_S = 0.5
 TOUCHDOWN_RAMP_S = 1.0
 TOUCHDOWN_SLIDE_M_S = 0.25
 TOUCHDOWN_ABORT_SINK_M_S = 0.3
-# The touchdown tests read the velocity of the estimate's position, low-passed (see
+# The ramps' tests read the velocity of the estimate's position, low-passed (see
 # MissionFlight._filter_measured_velocity).
 TOUCHDOWN_FILTER_S = 0.15
 EXTRA_DESCENT_M = 0.5
@@ -215,7 +224,8 @@ class MissionFlight:
     events: list[PhaseEvent] = field(default_factory=list)
     predictor: StatePredictor = field(default_factory=StatePredictor)
     corrections: EstimateCorrections = field(default_factory=EstimateCorrections)
-    _stalled_since_s: float | None = None
+    # (time, height) of the raw estimate while held up, the last TOUCHDOWN_CONFIRM_S
+    _held_up: deque[tuple[float, float]] = field(default_factory=deque)
     _touchdown: list[float] | None = None  # [time, thrust] of the last ramp step
     _extra_descent_m: float = 0.0
     _last_thrust: float = 0.0
@@ -299,7 +309,7 @@ class MissionFlight:
         landing = self.plan.lands and ref_phase in ("descend", "done") and \
             float(self.trajectory.end_pos_m[2]) < self.plan.ground_z_m and \
             self._on_final_leg(ref)
-        if landing and self._touched_down(law, ref):
+        if landing and self._touched_down(law, ref, float(state.pos_enu_m[2])):
             self._touchdown = [state.time_s, self._last_thrust]
             self._set_phase(state.time_s, "touchdown")
             return self._ramp_down(state, command_delay_s)
@@ -387,20 +397,27 @@ class MissionFlight:
         seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * rate_1_s))
         return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
 
-    def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
+    def _touched_down(self, state: VehicleState, ref: RefSample, raw_z_m: float) -> bool:
         """The land detector, or the vehicle held up above a sinking reference, either
-        for TOUCHDOWN_CONFIRM_S and with the vehicle not sinking: never one message (a
-        spoofed or stale EXTENDED_SYS_STATE "on ground" in the air cut the thrust)."""
-        vz = self._measured_vel_m_s[2]
-        held_up = (state.on_ground or
-                   float(state.pos_enu_m[2]) - float(ref.pos_m[2]) >= TOUCHDOWN_LAG_M) and \
-            -TOUCHDOWN_SPEED_M_S < vz < TOUCHDOWN_RISE_M_S
-        if not held_up:
-            self._stalled_since_s = None
+        for TOUCHDOWN_CONFIRM_S and with the vehicle not sinking over that time: never
+        one message (a spoofed or stale EXTENDED_SYS_STATE "on ground" in the air cut the
+        thrust). ``raw_z_m``: the estimate's height as it is (the speed is read on it)."""
+        window = self._held_up
+        if not (state.on_ground or
+                float(state.pos_enu_m[2]) - float(ref.pos_m[2]) >= TOUCHDOWN_LAG_M):
+            window.clear()
             return False
-        if self._stalled_since_s is None:
-            self._stalled_since_s = state.time_s
-        return state.time_s - self._stalled_since_s >= TOUCHDOWN_CONFIRM_S
+        now_s = state.time_s
+        window.append((now_s, raw_z_m))
+        while len(window) > 2 and now_s - window[1][0] >= TOUCHDOWN_CONFIRM_S:
+            window.popleft()  # the oldest kept is the last at or before the window's start
+        start_s = window[0][0]
+        if now_s - start_s < TOUCHDOWN_CONFIRM_S:
+            return False
+        mid_s = 0.5 * (start_s + now_s)
+        halves = ([w for w in window if w[0] <= mid_s], [w for w in window if w[0] >= mid_s])
+        return all(len(h) >= 2 and -TOUCHDOWN_SPEED_M_S < _slope(h) < TOUCHDOWN_RISE_M_S
+                   for h in halves)
 
     def _filter_measured_velocity(self, state: VehicleState) -> None:
         """The velocity of the estimate's position, low-passed: the estimate's velocity
@@ -435,7 +452,7 @@ class MissionFlight:
         vel = self._measured_vel_m_s
         if vel[2] < -TOUCHDOWN_ABORT_SINK_M_S and not state.on_ground:
             self._touchdown = None  # no ground after all: fly the descent again
-            self._stalled_since_s = None
+            self._held_up.clear()
             self._set_phase(state.time_s, "descend")
             return self._fly(state, self.trajectory.sample(state.time_s), command_delay_s)
         last_s, thrust = self._touchdown
@@ -447,3 +464,13 @@ class MissionFlight:
             self._set_phase(state.time_s, "landed")
             return idle_output(state, self.trajectory, self.yaw_rad)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
+
+
+def _slope(samples: list[tuple[float, float]]) -> float:
+    """The least-squares slope of (time, value) samples (0 without two distinct times)."""
+    n = len(samples)
+    t_mean = sum(t for t, _ in samples) / n
+    v_mean = sum(v for _, v in samples) / n
+    num = sum((t - t_mean) * (v - v_mean) for t, v in samples)
+    den = sum((t - t_mean) ** 2 for t, _ in samples)
+    return num / den if den > 0.0 else 0.0

@@ -120,7 +120,10 @@ def test_touchdown_from_the_land_detector_once_the_vehicle_has_stopped() -> None
     seen = _fly_onto(flight, 0.2, until_s=4.0, on_ground_after_s=1.6)
     t_touch = next(t for t, phase, _ in seen if phase == "touchdown")
     t_ground = next(t for t, _, _ in seen if flight.trajectory.sample(t).pos_m[2] <= 0.2)
-    assert t_ground + TOUCHDOWN_CONFIRM_S <= t_touch < t_ground + TOUCHDOWN_CONFIRM_S + 0.3
+    # Not before the vehicle has stood still for most of the confirmation: the slopes over
+    # its halves pass with the first few steps of the window still sinking at 0.2 m/s.
+    assert t_ground + 0.8 * TOUCHDOWN_CONFIRM_S <= t_touch < \
+        t_ground + TOUCHDOWN_CONFIRM_S + 0.3
 
 
 def test_one_on_ground_message_in_the_air_is_not_a_touchdown() -> None:
