@@ -89,6 +89,7 @@ class _TickParams:
     dll_act: int  # NAV_DLL_ACT
     dl_loss_t_s: float  # COM_DL_LOSS_T
     hover_thrust: float  # MPC_THR_HOVER
+    min_thrust: float  # MPC_THR_MIN
     bat_time_s: float  # SIM_BAT_TIME
     bat_low_frac: float  # BAT_LOW_THR
     bat_crit_frac: float  # BAT_CRIT_THR
@@ -101,7 +102,7 @@ class _TickParams:
     def from_params(cls, p: ParamStore) -> _TickParams:
         return cls(p["COM_OF_LOSS_T"], int(p["COM_OBL_ACT"]), p["COM_OBL_LAND_T"],
                    int(p["NAV_DLL_ACT"]), p["COM_DL_LOSS_T"], p["MPC_THR_HOVER"],
-                   p["SIM_BAT_TIME"], p["BAT_LOW_THR"], p["BAT_CRIT_THR"],
+                   p["MPC_THR_MIN"], p["SIM_BAT_TIME"], p["BAT_LOW_THR"], p["BAT_CRIT_THR"],
                    p["COM_DISARM_PRFLT"], p["COM_DISARM_LAND"], p["LNDMC_TRIG_T"],
                    p["LNDMC_Z_VEL_MAX"])
 
@@ -152,6 +153,7 @@ class Autopilot:
         self._armed_since_s = 0.0
         self._took_off = False
         self._contact_since_s: float | None = 0.0
+        self._idle_landed_since_s: float | None = None  # landed, in contact, thrust low
         self._airborne_since_s: float | None = None
         self._last_gcs_s: float | None = None
         self._battery_warned = False
@@ -473,6 +475,10 @@ class Autopilot:
             sp = self._behaviour.setpoint(self.est, self._nav_context()) \
                 if self._behaviour else None
             self._after_behaviour()
+            if self.on_ground and self.mode == FlightMode.MISSION and \
+                    self._behaviour is not None and self._behaviour.done:
+                sp = None  # landed at the mission's end: idle, as PX4 once landed (it held
+                # the NAV_LAND's descent setpoint, 0.33 thrust on the ground, until disarmed)
         if sp is None:
             return self._idle()
         self.position_sp = sp
@@ -542,8 +548,22 @@ class Autopilot:
     # --- land detector, failsafes, battery -------------------------------------------
 
     def _update_land_detector(self) -> None:
+        # The landed state comes from ground contact (and the estimate's vertical speed);
+        # the navigator then idles the motors, as PX4's mc_pos_control does at
+        # maybe_landed. COM_DISARM_LAND counts, as PX4's Commander does, from the landed
+        # state, which in PX4's MulticopterLandDetector needs the thrust at its minimum
+        # (maybe_landed: at most MPC_THR_MIN + 0.1 (MPC_THR_HOVER - MPC_THR_MIN)): so never
+        # under a thrust that still carries the vehicle. It counted from contact, whatever
+        # the thrust, and disarmed a companion's vehicle 2.0 s after contact at 0.94 x the
+        # hover thrust, before the companion had confirmed its touchdown.
         contact = self.vehicle.on_ground
         t = self.time_s
+        p = self._tp
+        idle = self.thrust_sp <= p.min_thrust + 0.1 * (p.hover_thrust - p.min_thrust)
+        if not (self.on_ground and contact and idle):
+            self._idle_landed_since_s = None
+        elif self._idle_landed_since_s is None:
+            self._idle_landed_since_s = t
         if contact:
             self._airborne_since_s = None
             if self._contact_since_s is None:
@@ -562,8 +582,8 @@ class Autopilot:
                     t - self._armed_since_s > self._tp.disarm_prflt_s:
                 self.disarm(reason="auto preflight disarming")
             elif self.armed and self._took_off and self._tp.disarm_land_s > 0 and \
-                    self._contact_since_s is not None and \
-                    t - self._contact_since_s > self._tp.disarm_land_s:
+                    self._idle_landed_since_s is not None and \
+                    t - self._idle_landed_since_s > self._tp.disarm_land_s:
                 self.disarm(reason="auto disarm on land")
             return
         if self._contact_since_s is not None and \

@@ -50,6 +50,56 @@ def test_takeoff_hold_land_disarm() -> None:
     assert "Disarmed by auto disarm on land" in texts(ap)
 
 
+def test_auto_disarm_on_land_waits_for_the_thrust_to_be_cut() -> None:
+    # PX4: COM_DISARM_LAND counts from the land detector's "landed", which needs the thrust
+    # at its minimum. An offboard vehicle on the ground at 0.94 x the hover thrust (a
+    # companion still confirming its touchdown) was disarmed 2.0 s after contact.
+    ap = make()
+    assert ap.arm().ok and ap.takeoff().ok
+    fly(ap, 12.0)
+    hover = ap.params["MPC_THR_HOVER"]
+    level = ap.est.q_wxyz.copy()
+
+    def offboard(thrust: float, seconds: float, until=None) -> None:
+        for _ in range(round(seconds / ap.tick_s)):
+            ap.offboard_attitude(AttitudeTarget(level, thrust))
+            ap.tick()
+            if until is not None and until(ap):
+                return
+
+    offboard(0.9 * hover, 0.5)
+    assert ap.set_mode(FlightMode.OFFBOARD).ok
+    offboard(0.9 * hover, 20.0, until=lambda a: a.vehicle.on_ground)  # sinks onto it
+    assert ap.vehicle.on_ground and ap.armed
+    contact_s = ap.time_s
+    offboard(0.94 * hover, 5.0)
+    assert ap.armed and ap.on_ground  # landed, but the motors still carry most of it
+    cut_s = ap.time_s
+    offboard(0.0, 5.0, until=lambda a: not a.armed)
+    assert not ap.armed and "Disarmed by auto disarm on land" in texts(ap)
+    assert ap.time_s - cut_s == pytest.approx(ap.params["COM_DISARM_LAND"], abs=0.05)
+    assert ap.time_s - contact_s > 5.0
+
+
+def test_a_mission_landed_at_its_end_idles_the_motors() -> None:
+    # The NAV_LAND's descent setpoint was held on the ground (0.33 thrust) until disarmed.
+    ap = Autopilot(ParamStore(), origin=DEFAULT_ORIGIN, spawn_enu_m=PATH.takeoff_start_enu_m,
+                   ground_height_m=pad_height)
+    ap.set_mission(list(load_plan(scenario_path("scenario1")).items))
+    assert ap.set_mode(FlightMode.MISSION).ok and ap.arm().ok
+    fly(ap, 40.0, until=lambda a: a._took_off and a.on_ground)
+    assert ap.on_ground and ap.armed
+    landed_s = ap.time_s
+    thrusts = []
+    for _ in range(round(1.0 / ap.tick_s)):
+        ap.tick()
+        thrusts.append(ap.thrust_sp)
+    assert max(thrusts[1:]) == 0.0
+    fly(ap, 5.0, until=lambda a: not a.armed)
+    assert not ap.armed
+    assert ap.time_s - landed_s == pytest.approx(ap.params["COM_DISARM_LAND"], abs=0.05)
+
+
 def test_climb_speed_respects_the_takeoff_speed() -> None:
     ap = make()
     ap.arm()

@@ -1,11 +1,15 @@
-"""Touchdown on a noisy estimate: the companion must see a landed vehicle as landed before
-the autopilot's auto-disarm (COM_DISARM_LAND), or a good flight is reported failed.
+"""Touchdown on a noisy estimate: the companion must see a landed vehicle as landed soon,
+or a good flight is reported failed.
 
 Campaign flights with SIM_GPS_NOISE near 5 mm ended "disarmed before touchdown": the
 vehicle stood on the ground (true height 0, true vertical speed 0) and the SITL disarmed it
 2.0 s after contact while the companion still waited, its "not sinking" test (the
 low-passed speed of the estimate's position above -0.06 m/s at every step for 0.5 s)
-restarted by noise every 0.1-0.4 s.
+restarted by noise every 0.1-0.4 s. The SITL no longer disarms under a thrust that carries
+the vehicle (PX4's land detector does not either), but a late touchdown still fails: the
+reference sinks on under the ground, and the supervision holds at 0.5 m of tracking error,
+about 3.2 s after contact (seed 2026237 below, with the old test: touchdown 3.1 s after
+contact, at 0.49 m).
 """
 
 from __future__ import annotations
@@ -51,10 +55,9 @@ def _noisy_landing(noise_m: float, seed: int, *, ground_z_m: float = 0.0,
 
 
 def test_touchdown_on_a_5_mm_noisy_estimate_soon_after_the_ground() -> None:
-    # The SITL disarms 2 s after contact (COM_DISARM_LAND), so the companion must be
-    # quick: the reference 8 cm under the vehicle (0.4 s at 0.2 m/s) and the confirmation
-    # (0.5 s). On these 20 noise draws 0.88-0.92 s after the vehicle met the ground
-    # (before: 0.88-2.58 s, 7 of them later than 1.2 s).
+    # As quick as the test allows: the reference 8 cm under the vehicle (0.4 s at 0.2 m/s)
+    # and the confirmation (0.5 s). On these 20 noise draws 0.88-0.92 s after the vehicle
+    # met the ground (before: 0.88-2.58 s, 7 of them later than 1.2 s).
     late = []
     for seed in range(20):
         t_ground, t_touch = _noisy_landing(0.005, seed, ground_z_m=0.2)
@@ -75,7 +78,8 @@ def test_no_touchdown_on_a_noisy_estimate_while_the_vehicle_still_sinks() -> Non
 def test_campaign_flight_2026237_lands_and_completes() -> None:
     # Seed 2026237 of the 200 + 200 Scenario 2 campaign (docs/results.md), a clean run with
     # 4.9 mm of GPS noise: it ended "disarmed before touchdown" with the vehicle 2.0 s on
-    # the ground at 0.94 x the hover thrust (the companion's touchdown never came).
+    # the ground at 0.94 x the hover thrust (the companion's touchdown never came; with
+    # the SITL's disarm waiting for a low thrust, it came 3.1 s after contact).
     spec = RunSpec(seed=2026237, object_kind=None, object_size_m=0.238, object_y_m=0.586,
                    brightness=0.511, noise_std=0.470, blur_px=0.056, wind_speed_m_s=0.148,
                    wind_dir_rad=5.782, gust_std_m_s=0.379, gps_noise_m=0.004897)
@@ -86,4 +90,4 @@ def test_campaign_flight_2026237_lands_and_completes() -> None:
     touchdown = next(r["time_s"] for r in result.rows if r["phase"] == "touchdown")
     ground = next(r["time_s"] for r in result.rows
                   if r["phase"] == "descend" and r["true_z"] <= 1e-9)
-    assert ground < touchdown < ground + 2.0  # before the SITL's auto-disarm
+    assert ground < touchdown < ground + 2.0  # well before 0.5 m of tracking error
