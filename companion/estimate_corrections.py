@@ -24,6 +24,7 @@ With a perfect state (our SITL's default, the lockstep) nothing is ever absorbed
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -37,29 +38,45 @@ MAX_CORRECTION_DT_S = 0.2
 
 @dataclass
 class EstimateCorrections:
-    offset_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # On Python floats: the law's view is taken on every control step, and numpy's
+    # small-array overhead made it a sixth of the lockstep's step.
+    _offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     absorbed_m: float = 0.0  # the sum of what was absorbed (the run summary's figure)
     largest_m: float = 0.0  # the largest offset held at once
     _last: VehicleState | None = None
+    _last_pos: list[float] = field(default_factory=list)  # _last's, as floats
+    _last_vel: list[float] = field(default_factory=list)
+
+    @property
+    def offset_m(self) -> np.ndarray:
+        """What the law's view subtracts from the estimate's position (m, ENU)."""
+        return np.array(self._offset)
 
     def view(self, state: VehicleState) -> VehicleState:
         """The state the law flies on: ``state`` less the absorbed corrections."""
-        last, self._last = self._last, state
+        last, last_pos, last_vel = self._last, self._last_pos, self._last_vel
+        pos = np.asarray(state.pos_enu_m, float).tolist()
+        vel = np.asarray(state.vel_enu_m_s, float).tolist()
+        self._last, self._last_pos, self._last_vel = state, pos, vel
+        offset = self._offset
         if last is not None:
             dt = state.time_s - last.time_s
             if 0.0 < dt <= MAX_CORRECTION_DT_S:
-                explained = 0.5 * (np.asarray(last.vel_enu_m_s) +
-                                   np.asarray(state.vel_enu_m_s)) * dt
-                unexplained = np.asarray(state.pos_enu_m) - np.asarray(last.pos_enu_m) - \
-                    explained
-                excess = np.sign(unexplained) * np.maximum(
-                    np.abs(unexplained) - np.asarray(CORRECTION_MIN_M_S) * dt, 0.0)
-                if np.all(np.isfinite(excess)):
-                    self.offset_m = self.offset_m + excess
-                    self.absorbed_m += float(np.linalg.norm(excess))
-                bleed = CORRECTION_BLEED_M_S * dt
-                self.offset_m = self.offset_m - np.clip(self.offset_m, -bleed, bleed)
-                self.largest_m = max(self.largest_m, float(np.linalg.norm(self.offset_m)))
-        if not np.any(self.offset_m):
+                # the part of the step the mean velocity does not explain, beyond the floor
+                unexplained = [p - q - 0.5 * (v + w) * dt for p, q, v, w in
+                               zip(pos, last_pos, vel, last_vel, strict=True)]
+                if all(math.isfinite(x) for x in unexplained):
+                    excess = [math.copysign(max(abs(x) - floor * dt, 0.0), x) for x, floor
+                              in zip(unexplained, CORRECTION_MIN_M_S, strict=True)]
+                    if any(excess):
+                        offset = [o + e for o, e in zip(offset, excess, strict=True)]
+                        self.absorbed_m += math.hypot(*excess)
+                if any(offset):
+                    bleed = CORRECTION_BLEED_M_S * dt
+                    offset = [o - min(max(o, -bleed), bleed) for o in offset]
+                    self.largest_m = max(self.largest_m, math.hypot(*offset))
+                self._offset = offset
+        if not any(offset):
             return state
-        return replace(state, pos_enu_m=np.asarray(state.pos_enu_m) - self.offset_m)
+        return replace(state, pos_enu_m=np.array([p - o for p, o in
+                                                  zip(pos, offset, strict=True)]))
