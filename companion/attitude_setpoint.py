@@ -71,15 +71,22 @@ def thrust_and_attitude(
     """
     _check_mass_g(mass_kg, g)
     u = np.asarray(u_m_s2, dtype=float)
-    if u.shape != (3,) or not np.isfinite(u).all() or not math.isfinite(yaw_rad):
+    if u.shape != (3,):
         raise ValueError(f"u_m_s2 must be 3 finite values and yaw finite, got {u}, {yaw_rad}")
-    f = u + g * _E3
-    f_norm = math.sqrt(f.dot(f))  # what np.linalg.norm computes for a vector
+    # On Python floats (one setpoint per control step: numpy's small arrays cost more than
+    # the arithmetic), the same operations as u + g e3 and f / |f| element-wise.
+    ux, uy, uz = u.tolist()
+    if not (math.isfinite(ux) and math.isfinite(uy) and math.isfinite(uz) and
+            math.isfinite(yaw_rad)):
+        raise ValueError(f"u_m_s2 must be 3 finite values and yaw finite, got {u}, {yaw_rad}")
+    f0, f1, f2 = ux + 0.0, uy + 0.0, uz + g  # (+ 0.0: as numpy's, -0.0 becomes 0.0)
+    f = np.array((f0, f1, f2))
+    f_norm = math.sqrt(f.dot(f))  # what np.linalg.norm computes (its rounding, kept)
     if f_norm < _MIN_SPECIFIC_THRUST:
         z0, z1, z2 = 0.0, 0.0, 1.0
         f_norm = 0.0
     else:
-        z0, z1, z2 = (f / f_norm).tolist()
+        z0, z1, z2 = f0 / f_norm, f1 / f_norm, f2 / f_norm
     # The rotation and quaternion on Python floats (one setpoint per control step):
     # rotmat_to_quat(rotation_from_thrust_axis_and_yaw(z_b, yaw_rad)), same arithmetic.
     x_b, y_b = thrust_axis_yaw_xy_scalars(z0, z1, z2, yaw_rad)
