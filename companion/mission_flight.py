@@ -225,6 +225,7 @@ class MissionFlight:
     _ramp: list[float] | None = None  # [time, thrust] of the take-off ramp's last step
     _ramp_start_z_m: float = 0.0
     _stuck_since_s: float | None = None
+    _ramp_hold: Trajectory | None = field(default=None, repr=False)  # see _resting_at
     failure: str | None = None  # why the flight cannot go on (the pilot hands back)
     # (trajectory, per segment: ends where it ends), see _ends_at_flight_end
     _final_ends: tuple[Trajectory, tuple[bool, ...]] | None = field(default=None, repr=False)
@@ -375,8 +376,19 @@ class MissionFlight:
         self._last_thrust = thrust
         self.predictor.command(state.time_s + command_delay_s, np.zeros(3))
         # The reference rests where the vehicle is, so the mission's starts from it.
-        self.trajectory = Trajectory.from_waypoints(law.pos_enu_m, [], t0_s=state.time_s)
+        self.trajectory = self._ramp_hold = self._resting_at(law.pos_enu_m, state.time_s)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
+
+    def _resting_at(self, pos_enu_m: np.ndarray, time_s: float) -> Trajectory:
+        """``Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)``. Its last one, moved:
+        planning a trajectory from scratch on every step of the ramp was a twentieth of
+        the lockstep's Scenario 1 (a legless trajectory is its start and its time)."""
+        last = self._ramp_hold
+        pos = np.array(pos_enu_m, dtype=float)
+        if last is None or last is not self.trajectory or pos.shape != (3,) or \
+                not (math.isfinite(time_s) and all(math.isfinite(p) for p in pos.tolist())):
+            return Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)  # (its checks)
+        return replace(last, start_m=pos, t0_s=float(time_s))
 
     def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float) -> float:
         """From the thrust that lifted the vehicle to now. On a ramp of r (fraction of the
