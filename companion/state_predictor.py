@@ -120,22 +120,35 @@ class StatePredictor:
 
     def _run(self, t0: float, t1: float, vel: list[float], acc: list[float],
              pos: list[float] | None) -> None:
-        """Advance (vel, acc[, pos]) in place from t0 to t1 with the recorded commands."""
+        """Advance (vel, acc[, pos]) in place from t0 to t1 with the recorded commands.
+
+        Per axis i: a' = u + (a - u) decay, a_mid = (a + a') / 2, p += (v + (a_mid + d)
+        step / 2) step, v += (a_mid + d) step; written out for the three axes on locals
+        (it runs on every measurement and prediction: the loop over axes cost more than
+        the arithmetic)."""
         t = t0
-        d = self.disturbance_m_s2
+        d0, d1, d2 = self.disturbance_m_s2
+        v0, v1, v2 = vel
+        a0, a1, a2 = acc
+        p0, p1, p2 = pos if pos is not None else (0.0, 0.0, 0.0)
+        full = self._full_step_decay
         while t < t1 - 1e-12:
             step = min(_STEP_S, t1 - t)
-            u = self._command_at(t)
-            decay = self._full_step_decay if step == _STEP_S else \
+            u0, u1, u2 = self._command_at(t)
+            k0, k1, k2 = full if step == _STEP_S else \
                 [math.exp(-step / tau) for tau in self._taus]
-            for i in range(3):
-                a_new = u[i] + (acc[i] - u[i]) * decay[i]
-                a_mid = 0.5 * (acc[i] + a_new)
-                if pos is not None:
-                    pos[i] += (vel[i] + 0.5 * (a_mid + d[i]) * step) * step
-                vel[i] += (a_mid + d[i]) * step
-                acc[i] = a_new
+            n0, n1, n2 = u0 + (a0 - u0) * k0, u1 + (a1 - u1) * k1, u2 + (a2 - u2) * k2
+            m0, m1, m2 = 0.5 * (a0 + n0) + d0, 0.5 * (a1 + n1) + d1, 0.5 * (a2 + n2) + d2
+            p0 += (v0 + 0.5 * m0 * step) * step
+            p1 += (v1 + 0.5 * m1 * step) * step
+            p2 += (v2 + 0.5 * m2 * step) * step
+            v0, v1, v2 = v0 + m0 * step, v1 + m1 * step, v2 + m2 * step
+            a0, a1, a2 = n0, n1, n2
             t += step
+        vel[:] = v0, v1, v2
+        acc[:] = a0, a1, a2
+        if pos is not None:
+            pos[:] = p0, p1, p2
 
     def update(self, state: VehicleState) -> None:
         """Take a measurement: advance the model to it and correct."""
