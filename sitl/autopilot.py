@@ -29,7 +29,7 @@ from sitl.geofence import Geofence, Zone
 from sitl.mission_camera import MissionCamera
 from sitl.params import SPECS, ParamStore
 from sitl.position_control import PositionController, PositionGains, PositionSetpoint
-from sitl.sensors import StateEstimator
+from sitl.sensors import EstimatedState, StateEstimator
 from sitl.vehicle import Crash, Vehicle, attitude_setpoint_vector, fill_attitude_setpoint
 
 OFFBOARD_MIN_RATE_HZ = 2.0  # PX4: offboard needs setpoints faster than this
@@ -124,6 +124,8 @@ class Autopilot:
                                obstacles=obstacles)
         self.estimator = StateEstimator(params)
         self.time_s = 0.0
+        self._est: EstimatedState | None = None  # None: the noiseless one, taken when read
+        self._est_time_s = 0.0
         self.est = self.estimator.estimate(self.vehicle.truth(), 0.0, self.tick_s)
         self.armed = False
         self.mode = FlightMode.HOLD
@@ -406,6 +408,21 @@ class Autopilot:
     def note_gcs_heartbeat(self) -> None:
         self._last_gcs_s = self.time_s
 
+    @property
+    def est(self) -> EstimatedState:
+        """The state estimate of the last tick. A noiseless one is the vehicle's state
+        copied on the first read after the tick (the state changes only in ``tick``):
+        four ticks in five at 250 Hz nobody reads it in lockstep, and the copy was a
+        tenth of the tick."""
+        est = self._est
+        if est is None:
+            est = self._est = self.estimator.noiseless_estimate(self.vehicle, self._est_time_s)
+        return est
+
+    @est.setter
+    def est(self, value: EstimatedState) -> None:
+        self._est = value
+
     # --- the loop ---------------------------------------------------------------------
 
     def tick(self) -> None:
@@ -429,7 +446,10 @@ class Autopilot:
         self.time_s += dt
         if vehicle.obstacles is not None:
             self._check_contact(vehicle)
-        self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
+        if self.estimator.noiseless:  # taken when read (est): most ticks nobody does
+            self._est, self._est_time_s = None, self.time_s
+        else:
+            self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
         self._update_land_detector()
         self._update_battery(dt)
         if self.mode == FlightMode.MISSION and self.armed:

@@ -81,11 +81,22 @@ class StateEstimator:
 
     def estimate_vehicle(self, vehicle: Vehicle, time_s: float, dt_s: float) -> EstimatedState:
         """``estimate(vehicle.truth(), ...)``; noiseless, straight from one state copy."""
-        if self._noise_version == self._params.version and self._noiseless:
-            x = vehicle.state[:I_RATE + 3].copy()
-            return EstimatedState(time_s, x[I_POS:I_POS + 3], x[I_VEL:I_VEL + 3],
-                                  x[I_QUAT:I_QUAT + 4], x[I_RATE:I_RATE + 3])
+        if self.noiseless:
+            return self.noiseless_estimate(vehicle, time_s)
         return self.estimate(vehicle.truth(), time_s, dt_s)
+
+    @property
+    def noiseless(self) -> bool:
+        """The estimate is the truth (every noise parameter 0, as last checked, and no
+        parameter changed since): it draws nothing, so it may be taken when read."""
+        return self._noise_version == self._params.version and self._noiseless
+
+    @staticmethod
+    def noiseless_estimate(vehicle: Vehicle, time_s: float) -> EstimatedState:
+        """The estimate when ``noiseless``: a copy of the vehicle's state now."""
+        x = vehicle.state[:I_RATE + 3].copy()
+        return EstimatedState(time_s, x[I_POS:I_POS + 3], x[I_VEL:I_VEL + 3],
+                              x[I_QUAT:I_QUAT + 4], x[I_RATE:I_RATE + 3])
 
     def estimate(self, truth: VehicleTruth, time_s: float, dt_s: float) -> EstimatedState:
         p = self._params
