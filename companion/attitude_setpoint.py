@@ -73,12 +73,23 @@ def thrust_and_attitude(
     u = np.asarray(u_m_s2, dtype=float)
     if u.shape != (3,):
         raise ValueError(f"u_m_s2 must be 3 finite values and yaw finite, got {u}, {yaw_rad}")
-    # On Python floats (one setpoint per control step: numpy's small arrays cost more than
-    # the arithmetic), the same operations as u + g e3 and f / |f| element-wise.
     ux, uy, uz = u.tolist()
     if not (math.isfinite(ux) and math.isfinite(uy) and math.isfinite(uz) and
             math.isfinite(yaw_rad)):
         raise ValueError(f"u_m_s2 must be 3 finite values and yaw finite, got {u}, {yaw_rad}")
+    f_norm, q_floats, roll, pitch, yaw = thrust_attitude_floats(ux, uy, uz, yaw_rad, g)
+    return AttitudeSetpoint(
+        thrust_n=mass_kg * f_norm, q_wxyz=np.array(q_floats), roll_rad=roll, pitch_rad=pitch,
+        yaw_rad=yaw,
+    )
+
+
+def thrust_attitude_floats(
+    ux: float, uy: float, uz: float, yaw_rad: float, g: float,
+) -> tuple[float, tuple[float, float, float, float], float, float, float]:
+    """``thrust_and_attitude`` on finite floats: (|f|, q_wxyz, roll, pitch, yaw), |f| the
+    specific thrust (m/s^2). On Python floats (one setpoint per control step: numpy's
+    small arrays cost more than the arithmetic), the operations of u + g e3 and f / |f|."""
     f0, f1, f2 = ux + 0.0, uy + 0.0, uz + g  # (+ 0.0: as numpy's, -0.0 becomes 0.0)
     f = np.array((f0, f1, f2))
     f_norm = math.sqrt(f.dot(f))  # what np.linalg.norm computes (its rounding, kept)
@@ -87,16 +98,12 @@ def thrust_and_attitude(
         f_norm = 0.0
     else:
         z0, z1, z2 = f0 / f_norm, f1 / f_norm, f2 / f_norm
-    # The rotation and quaternion on Python floats (one setpoint per control step):
     # rotmat_to_quat(rotation_from_thrust_axis_and_yaw(z_b, yaw_rad)), same arithmetic.
     x_b, y_b = thrust_axis_yaw_xy_scalars(z0, z1, z2, yaw_rad)
     q_floats = rotmat_to_quat_scalars(x_b[0], y_b[0], z0, x_b[1], y_b[1], z1,
                                       x_b[2], y_b[2], z2)
     roll, pitch, yaw = quat_to_euler_scalars(*q_floats)
-    return AttitudeSetpoint(
-        thrust_n=mass_kg * f_norm, q_wxyz=np.array(q_floats), roll_rad=roll, pitch_rad=pitch,
-        yaw_rad=yaw,
-    )
+    return f_norm, q_floats, roll, pitch, yaw
 
 
 def acceleration_from_attitude(

@@ -362,12 +362,29 @@ def _terms_one_vehicle(
     None when the general path must decide: a reference too fast or a non-finite u
     (it raises with the full message).
     """
+    terms = law_floats(r.tolist(), r_dot.tolist(), r_ddot.tolist(), xi.tolist(),
+                       xi_dot.tolist(), gains)
+    if terms is None:
+        return None
+    u, e, e_dot, gain, at_max = terms
+    return VirtualControlTerms(u_m_s2=np.array(u), e_m=np.array(e), e_dot_m_s=np.array(e_dot),
+                               gain=np.array(gain), gain_at_max=np.array(at_max))
+
+
+def law_floats(
+    r: list[float], r_dot: list[float], r_ddot: list[float], xi: list[float],
+    xi_dot: list[float], gains: FiniteTimeGains,
+) -> tuple[list[float], list[float], list[float], list[float], list[bool]] | None:
+    """The law for one vehicle on Python floats (3 per argument): (u, e, e_dot, gain,
+    gain_at_max), each a list of 3, through ``_law_axis``; for the controller's step,
+    which stays on floats. None where ``virtual_control_terms`` must decide (it raises):
+    a reference too fast, or a non-finite u.
+    """
     m2s, floors = gains._law_constants_floats
     constants = gains._law_scalars
     u, e, e_dot, gain, at_max = [], [], [], [], []
     for r_i, rd_i, rdd_i, xi_i, xid_i, m2, floor in zip(
-            r.tolist(), r_dot.tolist(), r_ddot.tolist(), xi.tolist(), xi_dot.tolist(), m2s,
-            floors, strict=True):
+            r, r_dot, r_ddot, xi, xi_dot, m2s, floors, strict=True):
         if not rd_i * rd_i < m2:  # too fast (or NaN): the general path raises
             return None
         u_i, e_i, ed_i, k, k_at_max = _law_axis(r_i, rd_i, rdd_i, xi_i, xid_i, m2, floor,
@@ -379,8 +396,7 @@ def _terms_one_vehicle(
         e_dot.append(ed_i)
         gain.append(k)
         at_max.append(k_at_max)
-    return VirtualControlTerms(u_m_s2=np.array(u), e_m=np.array(e), e_dot_m_s=np.array(e_dot),
-                               gain=np.array(gain), gain_at_max=np.array(at_max))
+    return u, e, e_dot, gain, at_max
 
 
 def virtual_control(
@@ -412,6 +428,20 @@ def saturate_acceleration(
     keeping its direction, until the tilt of f from vertical is <= max_tilt_rad and
     |f| <= max_thrust_n / mass_kg. Returns f - g e3.
     """
+    check_saturation(max_tilt_rad=max_tilt_rad, min_thrust_n=min_thrust_n,
+                     max_thrust_n=max_thrust_n, mass_kg=mass_kg, g=g)
+    u = _finite("u_m_s2", u_m_s2)
+    if u.shape != (3,):
+        raise ValueError(f"u_m_s2 must have shape (3,), got {u.shape}")
+    ux, uy, uz = u.tolist()  # Python floats: the scalar arithmetic below is the hot part
+    return np.array(saturate_floats(ux, uy, uz, max_tilt_rad=max_tilt_rad,
+                                    f_min=min_thrust_n / mass_kg,
+                                    f_max=max_thrust_n / mass_kg, g=g))
+
+
+def check_saturation(*, max_tilt_rad: float, min_thrust_n: float, max_thrust_n: float,
+                     mass_kg: float, g: float = STANDARD_GRAVITY_M_S2) -> None:
+    """ValueError for limits ``saturate_acceleration`` cannot work with."""
     if not (0.0 < max_tilt_rad < 0.5 * math.pi):
         raise ValueError(f"max_tilt_rad must be in (0, pi/2), got {max_tilt_rad}")
     if not (mass_kg > 0.0 and g > 0.0):
@@ -420,11 +450,12 @@ def saturate_acceleration(
         raise ValueError(
             f"need 0 <= min_thrust_n < max_thrust_n, got {min_thrust_n}, {max_thrust_n}"
         )
-    u = _finite("u_m_s2", u_m_s2)
-    if u.shape != (3,):
-        raise ValueError(f"u_m_s2 must have shape (3,), got {u.shape}")
-    ux, uy, uz = u.tolist()  # Python floats: the scalar arithmetic below is the hot part
-    f_min, f_max = min_thrust_n / mass_kg, max_thrust_n / mass_kg
+
+
+def saturate_floats(ux: float, uy: float, uz: float, *, max_tilt_rad: float, f_min: float,
+                    f_max: float, g: float) -> tuple[float, float, float]:
+    """``saturate_acceleration`` on finite floats and checked limits; f_min, f_max are the
+    thrust limits per unit mass (m/s^2)."""
     fz = uz + g
     if not (f_min <= fz <= f_max):
         fz = min(max(fz, f_min), f_max)
@@ -434,7 +465,7 @@ def saturate_acceleration(
     if norm_h > limit_h:
         scale = limit_h / norm_h
         ux, uy = ux * scale, uy * scale
-    return np.array([ux, uy, uz])
+    return ux, uy, uz
 
 
 # --- finite-time bound -------------------------------------------------------------------
@@ -563,11 +594,23 @@ def govern_speed(u_m_s2: ArrayLike, vel_m_s: ArrayLike, *,
     excess, a velocity loop of bandwidth rate_1_s that the attitude loop can follow.
     Inside the band it changes nothing; at v_i = 0 it allows +-rate L_i.
     """
+    check_governor_rate(rate_1_s)
+    return np.array(govern_floats(np.asarray(u_m_s2, float).tolist(),
+                                  np.asarray(vel_m_s, float).tolist(),
+                                  limit_m_s=limit_m_s, rate_1_s=rate_1_s))
+
+
+def check_governor_rate(rate_1_s: float) -> None:
+    """ValueError for a rate ``govern_speed`` cannot brake at."""
     if not (math.isfinite(rate_1_s) and rate_1_s > 0.0):
         raise ValueError(f"rate_1_s must be finite and > 0, got {rate_1_s}")
+
+
+def govern_floats(u_m_s2: list[float], vel_m_s: list[float], *,
+                  limit_m_s: tuple[float, float, float], rate_1_s: float) -> list[float]:
+    """``govern_speed`` on floats (3 each) and a checked rate."""
     out = []
-    for u_i, v_i, lim in zip(np.asarray(u_m_s2, float).tolist(),
-                             np.asarray(vel_m_s, float).tolist(), limit_m_s, strict=True):
+    for u_i, v_i, lim in zip(u_m_s2, vel_m_s, limit_m_s, strict=True):
         upper, lower = rate_1_s * (lim - v_i), rate_1_s * (-lim - v_i)
         out.append(upper if u_i > upper else lower if u_i < lower else u_i)
-    return np.array(out)
+    return out

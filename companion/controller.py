@@ -29,12 +29,22 @@ from functools import cached_property
 
 import numpy as np
 
-from companion.attitude_setpoint import AttitudeSetpoint, normalized_thrust, thrust_and_attitude
+from companion.attitude_setpoint import (
+    AttitudeSetpoint,
+    _check_mass_g,
+    normalized_thrust,
+    thrust_and_attitude,
+    thrust_attitude_floats,
+)
 from companion.control_law import (
     DEFAULT_GAINS,
     FiniteTimeGains,
-    govern_speed,
+    check_governor_rate,
+    check_saturation,
+    govern_floats,
+    law_floats,
     saturate_acceleration,
+    saturate_floats,
     virtual_control_terms,
 )
 from companion.trajectory import RefSample, Trajectory
@@ -88,6 +98,18 @@ class ControllerConfig:
         """(min_thrust_n, max_thrust_n), computed once per config."""
         return self.min_thrust_n, self.max_thrust_n
 
+    @cached_property
+    def _checked_governor_rate_1_s(self) -> float:
+        """``speed_governor_rate_1_s``, with it the saturation's limits and the mass checked
+        once per config (ValueError, as govern_speed, saturate_acceleration and
+        thrust_and_attitude raise on every call)."""
+        check_governor_rate(self.speed_governor_rate_1_s)
+        min_thrust_n, max_thrust_n = self._thrust_limits_n
+        check_saturation(max_tilt_rad=self.max_tilt_rad, min_thrust_n=min_thrust_n,
+                         max_thrust_n=max_thrust_n, mass_kg=self.mass_kg)
+        _check_mass_g(self.mass_kg, STANDARD_GRAVITY_M_S2)
+        return self.speed_governor_rate_1_s
+
     @property
     def max_thrust_n(self) -> float:
         """Full thrust implied by the hover thrust (thrust is linear in the command)."""
@@ -130,24 +152,51 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     acc_ff = trajectory.sample(t_ff + lead_xy_s).acc_m_s2  # x and y share a lead
     if lead_z_s != lead_xy_s:
         acc_ff[2] = trajectory.sample(t_ff + lead_z_s).acc_m_s2[2]
-    terms = virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, acc_ff, law_state.pos_enu_m,
-                                  law_state.vel_enu_m_s, config.gains)
-    wanted = govern_speed(terms.u_m_s2, law_state.vel_enu_m_s,
-                          limit_m_s=config.governed_speed_m_s,
-                          rate_1_s=config.speed_governor_rate_1_s)
+    # On Python floats from here on (the law, the governor, the saturation and the
+    # attitude are each a few float operations per axis; numpy's small arrays between them
+    # cost more than all of it): the functions of the module docstring, on floats.
+    xi, xi_dot = _floats3(law_state.pos_enu_m), _floats3(law_state.vel_enu_m_s)
+    law = law_floats(law_ref.pos_m.tolist(), law_ref.vel_m_s.tolist(), acc_ff.tolist(), xi,
+                     xi_dot, config.gains) if xi is not None and xi_dot is not None else None
+    if law is None:  # a reference too fast or an input not finite: the checked path raises
+        terms = virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, acc_ff,
+                                      law_state.pos_enu_m, law_state.vel_enu_m_s, config.gains)
+        law = (terms.u_m_s2.tolist(), terms.e_m.tolist(), terms.e_dot_m_s.tolist(),
+               terms.gain.tolist(), terms.gain_at_max.tolist())
+        xi_dot = np.asarray(law_state.vel_enu_m_s, float).tolist()
+    u_law, e_law, _, gain, _ = law
+    wanted = govern_floats(u_law, xi_dot, limit_m_s=config.governed_speed_m_s,
+                           rate_1_s=config._checked_governor_rate_1_s)
     if disturbance_m_s2 is not None:
-        wanted = wanted - disturbance_m_s2
+        wanted = [w - d for w, d in zip(wanted, np.asarray(disturbance_m_s2, float).tolist(),
+                                        strict=True)]
     min_thrust_n, max_thrust_n = config._thrust_limits_n
-    u = saturate_acceleration(wanted, max_tilt_rad=config.max_tilt_rad,
+    mass_kg = config.mass_kg
+    if not all(math.isfinite(w) for w in wanted):  # (the checked path raises)
+        saturate_acceleration(np.array(wanted), max_tilt_rad=config.max_tilt_rad,
                               min_thrust_n=min_thrust_n, max_thrust_n=max_thrust_n,
-                              mass_kg=config.mass_kg)
-    sp = thrust_and_attitude(u, yaw_rad, mass_kg=config.mass_kg)
-    thrust = normalized_thrust(sp.thrust_n, mass_kg=config.mass_kg,
-                               hover_thrust=config.hover_thrust)
-    saturated = bool((u != wanted).any())  # thrust or tilt limit (not the governor)
-    error = terms.e_m if law_state is state else ref.pos_m - state.pos_enu_m
-    return ControlOutput(state.time_s, ref, error, u, sp, thrust, saturated=saturated,
-                         gain=terms.gain)
+                              mass_kg=mass_kg)
+    g = STANDARD_GRAVITY_M_S2
+    u = list(saturate_floats(*wanted, max_tilt_rad=config.max_tilt_rad,
+                             f_min=min_thrust_n / mass_kg, f_max=max_thrust_n / mass_kg, g=g))
+    if not math.isfinite(yaw_rad):
+        thrust_and_attitude(np.array(u), yaw_rad, mass_kg=mass_kg)  # (it raises)
+    f_norm, q, roll, pitch, yaw = thrust_attitude_floats(*u, yaw_rad, g)
+    sp = AttitudeSetpoint(thrust_n=mass_kg * f_norm, q_wxyz=np.array(q), roll_rad=roll,
+                          pitch_rad=pitch, yaw_rad=yaw)
+    thrust = normalized_thrust(sp.thrust_n, mass_kg=mass_kg, hover_thrust=config.hover_thrust)
+    saturated = u != wanted  # thrust or tilt limit (not the governor)
+    error = e_law if law_state is state else [
+        r - p for r, p in zip(ref.pos_m.tolist(), np.asarray(state.pos_enu_m, float).tolist(),
+                              strict=True)]
+    return ControlOutput(state.time_s, ref, np.array(error), np.array(u), sp, thrust,
+                         saturated=saturated, gain=np.array(gain))
+
+
+def _floats3(a: np.ndarray) -> list[float] | None:
+    """A (3,) vector as Python floats; None for any other shape (the checked path's)."""
+    x = np.asarray(a, dtype=float)
+    return x.tolist() if x.shape == (3,) else None
 
 
 def level_output(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
