@@ -106,7 +106,8 @@ class StatePredictor:
     def command(self, effective_time_s: float, u_m_s2: np.ndarray) -> None:
         """Record the acceleration commanded from ``effective_time_s`` on."""
         ux, uy, uz = np.asarray(u_m_s2, float).tolist()
-        if not all(math.isfinite(x) for x in (effective_time_s, ux, uy, uz)):
+        if not (math.isfinite(effective_time_s) and math.isfinite(ux) and math.isfinite(uy)
+                and math.isfinite(uz)):
             return
         self._commands.append((effective_time_s, (ux, uy, uz)))
         while len(self._commands) > 1 and self._commands[1][0] < effective_time_s - _HISTORY_S:
@@ -169,13 +170,15 @@ class StatePredictor:
         self._run(self._time_s, t, self._vel, self._acc, None)
         k1 = 1.0 - math.exp(-self._l1 * dt)
         learn = not state.on_ground and pos[2] - self._start_z_m > self.config.learn_above_start_m
-        limits = self.config.disturbance_limit_m_s2
-        for i in range(3):
-            innovation = vel[i] - self._vel[i]
-            self._vel[i] += k1 * innovation
-            if learn:
-                d = self.disturbance_m_s2[i] + self._l2 * dt * innovation
-                self.disturbance_m_s2[i] = min(max(d, -limits[i]), limits[i])
+        own = self._vel
+        innovations = [v - w for v, w in zip(vel, own, strict=True)]
+        own[:] = [w + k1 * n for w, n in zip(own, innovations, strict=True)]
+        if learn:
+            l2_dt = self._l2 * dt
+            self.disturbance_m_s2[:] = [
+                min(max(d + l2_dt * n, -limit), limit) for d, n, limit in
+                zip(self.disturbance_m_s2, innovations, self.config.disturbance_limit_m_s2,
+                    strict=True)]
         self._time_s, self._pos = t, pos
 
     def _position_velocity(self, t: float, pos: list[float], vel: list[float]) -> list[float]:
