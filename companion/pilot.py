@@ -330,11 +330,13 @@ class Pilot:
                 return f"state time went back {-gap:.2f} s"
             if gap > s.max_gap_s:
                 return f"state time jumped {gap:.2f} s (limit {s.max_gap_s:g} s)"
-            # On floats: numpy's small-array overhead was a tenth of the lockstep's step.
-            jump = math.sqrt(sum(
-                (p - q - 0.5 * (v + w) * gap) ** 2 for p, q, v, w in zip(
-                    state.pos_enu_m.tolist(), last.pos_enu_m.tolist(),
-                    state.vel_enu_m_s.tolist(), last.vel_enu_m_s.tolist(), strict=True)))
+            # On floats, per axis written out: numpy's small-array overhead was a tenth of
+            # the lockstep's step, and a generator a third of what was left here.
+            (p0, p1, p2), (q0, q1, q2) = state.pos_enu_m.tolist(), last.pos_enu_m.tolist()
+            (v0, v1, v2), (w0, w1, w2) = state.vel_enu_m_s.tolist(), last.vel_enu_m_s.tolist()
+            jump = math.sqrt((p0 - q0 - 0.5 * (v0 + w0) * gap) ** 2 +
+                             (p1 - q1 - 0.5 * (v1 + w1) * gap) ** 2 +
+                             (p2 - q2 - 0.5 * (v2 + w2) * gap) ** 2)
             if jump > s.max_position_jump_m:
                 return f"position jumped {jump:.2f} m (limit {s.max_position_jump_m:g} m)"
         window_start = now_s - s.rate_window_s
@@ -349,20 +351,27 @@ class Pilot:
 
     def _divergence(self, state: VehicleState, out: ControlOutput) -> str | None:
         s = self.supervision
-        # On floats (as in _state_fault); max(range, key) is argmax's first maximum.
-        limit = [m + s.speed_margin_m_s for m in self.config.gains.speed_limit_m_s]
-        err = [abs(e) for e in out.error_m.tolist()]
+        # On floats, per axis written out (as in _state_fault); max(range, key) is argmax's
+        # first maximum.
+        margin = s.speed_margin_m_s
+        m0, m1, m2 = self.config.gains.speed_limit_m_s
+        limit = [m0 + margin, m1 + margin, m2 + margin]
+        e0, e1, e2 = out.error_m.tolist()
+        err = [abs(e0), abs(e1), abs(e2)]
         # The velocity the law flies on (state_predictor's, from the estimate's position):
         # a GPS-grade EKF's velocity field alone wanders by up to 0.9 m/s for seconds.
-        speed = [abs(v) for v in self.mission.predictor.velocity_m_s.tolist()]
+        v0, v1, v2 = self.mission.predictor.velocity_m_s.tolist()
+        speed = [abs(v0), abs(v1), abs(v2)]
         reason = None
-        if not all(math.isfinite(x) for x in err + speed):
+        isfinite, max_error_m = math.isfinite, s.max_error_m
+        if not (isfinite(e0) and isfinite(e1) and isfinite(e2) and isfinite(v0) and
+                isfinite(v1) and isfinite(v2)):
             reason = "state or reference not finite"
-        elif any(e > s.max_error_m for e in err):
+        elif err[0] > max_error_m or err[1] > max_error_m or err[2] > max_error_m:
             axis = max(range(3), key=err.__getitem__)
             reason = (f"tracking error {err[axis]:.2f} m on {'xyz'[axis]} "
                       f"(limit {s.max_error_m:g} m)")
-        elif any(v > m for v, m in zip(speed, limit, strict=True)):
+        elif speed[0] > limit[0] or speed[1] > limit[1] or speed[2] > limit[2]:
             axis = max(range(3), key=lambda i: speed[i] - limit[i])
             reason = (f"speed {speed[axis]:.2f} m/s on {'xyz'[axis]} "
                       f"(limit {limit[axis]:g} m/s)")

@@ -123,9 +123,17 @@ PERCEPTION_LEAD_S = 1.0
 PERCEPTION_RATE_HZ = 30.0
 
 
+_STATUSES: dict[tuple[bool, FlightMode], VehicleStatus] = {}  # (frozen: shared)
+
+
 def _status(ap: Autopilot) -> VehicleStatus:
-    return VehicleStatus(armed=ap.armed, in_companion_mode=ap.mode == FlightMode.OFFBOARD,
-                         mode=ap.mode.value)
+    """What the heartbeat would say (one object per armed state and mode, made once)."""
+    key = (ap.armed, ap.mode)
+    status = _STATUSES.get(key)
+    if status is None:
+        status = _STATUSES[key] = VehicleStatus(
+            armed=ap.armed, in_companion_mode=ap.mode == FlightMode.OFFBOARD, mode=ap.mode.value)
+    return status
 
 
 def _act(ap: Autopilot, event: PilotEvent) -> None:
@@ -311,10 +319,10 @@ def fly_finite_time(
 def _add_truth(row: dict[str, Any], ap: Autopilot) -> None:
     """The true position and velocity beside the estimate (what a conductor nearby and a
     speed limit are really about)."""
-    x = ap.vehicle.state
-    row["true_x"], row["true_y"], row["true_z"] = x[I_POS:I_POS + 3].tolist()
-    row["true_vx"], row["true_vy"], row["true_vz"] = x[I_VEL:I_VEL + 3].tolist()
-    _, qx, qy, _ = x[I_QUAT:I_QUAT + 4].tolist()
+    x = ap.vehicle.state.tolist()  # one conversion, then list slices
+    row["true_x"], row["true_y"], row["true_z"] = x[I_POS:I_POS + 3]
+    row["true_vx"], row["true_vy"], row["true_vz"] = x[I_VEL:I_VEL + 3]
+    _, qx, qy, _ = x[I_QUAT:I_QUAT + 4]
     row["true_tilt_deg"] = math.degrees(math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (qx * qx +
                                                                             qy * qy)))))
 
