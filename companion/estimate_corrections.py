@@ -63,11 +63,17 @@ class EstimateCorrections:
             dt = state.time_s - last.time_s
             if 0.0 < dt <= MAX_CORRECTION_DT_S:
                 # the part of the step the mean velocity does not explain, beyond the floor
-                unexplained = [p - q - 0.5 * (v + w) * dt for p, q, v, w in
-                               zip(pos, last_pos, vel, last_vel, strict=True)]
-                if all(math.isfinite(x) for x in unexplained):
-                    excess = [math.copysign(max(abs(x) - floor * dt, 0.0), x) for x, floor
-                              in zip(unexplained, CORRECTION_MIN_M_S, strict=True)]
+                # (per axis written out: this runs on every control step)
+                (p0, p1, p2), (q0, q1, q2) = pos, last_pos
+                (v0, v1, v2), (w0, w1, w2) = vel, last_vel
+                x0 = p0 - q0 - 0.5 * (v0 + w0) * dt
+                x1 = p1 - q1 - 0.5 * (v1 + w1) * dt
+                x2 = p2 - q2 - 0.5 * (v2 + w2) * dt
+                if math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2):
+                    f0, f1, f2 = CORRECTION_MIN_M_S
+                    excess = [math.copysign(max(abs(x0) - f0 * dt, 0.0), x0),
+                              math.copysign(max(abs(x1) - f1 * dt, 0.0), x1),
+                              math.copysign(max(abs(x2) - f2 * dt, 0.0), x2)]
                     if any(excess):
                         offset = [o + e for o, e in zip(offset, excess, strict=True)]
                         self.absorbed_m += math.hypot(*excess)

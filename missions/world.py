@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -223,11 +224,26 @@ class World:
 
     def ground_height_m(self, x_m: float, y_m: float) -> float:
         """Height of the supporting surface at (x, y): the top of a pad there, else 0."""
+        x0, x1, y0, y1 = self._pads_box
+        if not (x0 <= x_m <= x1 and y0 <= y_m <= y1):  # the SITL asks on every tick
+            return 0.0
         height = 0.0
         for pad in self.pads:
             if pad.contains(x_m, y_m):
                 height = max(height, pad.height_m)
         return height
+
+    @cached_property
+    def _pads_box(self) -> tuple[float, float, float, float]:
+        """(x min, x max, y min, y max) around every pad, 1 mm wider than ``Pad.contains``
+        reaches (its rounding): outside it no pad contains the point."""
+        if not self.pads:
+            return math.inf, -math.inf, math.inf, -math.inf
+        margin = 1e-3
+        return (min(p.centre_xy_m[0] - 0.5 * p.size_xy_m[0] for p in self.pads) - margin,
+                max(p.centre_xy_m[0] + 0.5 * p.size_xy_m[0] for p in self.pads) + margin,
+                min(p.centre_xy_m[1] - 0.5 * p.size_xy_m[1] for p in self.pads) - margin,
+                max(p.centre_xy_m[1] + 0.5 * p.size_xy_m[1] for p in self.pads) + margin)
 
 
 def conductor_points_enu(conductor: Conductor, n: int) -> np.ndarray:

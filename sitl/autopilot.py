@@ -444,7 +444,8 @@ class Autopilot:
                                    use_attitude=sp[2]),
             dt, armed=self.armed)
         self.time_s += dt
-        if vehicle.obstacles is not None:
+        if vehicle.obstacles is not None and (self._ticks % _CLEARANCE_TICKS == 0 or
+                                              vehicle.crash is not None):  # (what it reads)
             self._check_contact(vehicle)
         if self.estimator.noiseless:  # taken when read (est): most ticks nobody does
             self._est, self._est_time_s = None, self.time_s
