@@ -149,17 +149,18 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     law_ref = ref if law_state.time_s == state.time_s else trajectory.sample(law_state.time_s)
     lead_xy_s, _, lead_z_s = config._leads_s
     t_ff = law_state.time_s
-    acc_ff = trajectory.sample(t_ff + lead_xy_s).acc_m_s2  # x and y share a lead
+    ff_x, ff_y, ff_z = trajectory.acceleration_m_s2(t_ff + lead_xy_s)  # x and y share a lead
     if lead_z_s != lead_xy_s:
-        acc_ff[2] = trajectory.sample(t_ff + lead_z_s).acc_m_s2[2]
+        ff_z = trajectory.acceleration_m_s2(t_ff + lead_z_s)[2]
+    acc_ff = [ff_x, ff_y, ff_z]
     # On Python floats from here on (the law, the governor, the saturation and the
     # attitude are each a few float operations per axis; numpy's small arrays between them
     # cost more than all of it): the functions of the module docstring, on floats.
     xi, xi_dot = _floats3(law_state.pos_enu_m), _floats3(law_state.vel_enu_m_s)
-    law = law_floats(law_ref.pos_m.tolist(), law_ref.vel_m_s.tolist(), acc_ff.tolist(), xi,
-                     xi_dot, config.gains) if xi is not None and xi_dot is not None else None
+    law = law_floats(law_ref.pos_m.tolist(), law_ref.vel_m_s.tolist(), acc_ff, xi, xi_dot,
+                     config.gains) if xi is not None and xi_dot is not None else None
     if law is None:  # a reference too fast or an input not finite: the checked path raises
-        terms = virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, acc_ff,
+        terms = virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, np.array(acc_ff),
                                       law_state.pos_enu_m, law_state.vel_enu_m_s, config.gains)
         law = (terms.u_m_s2.tolist(), terms.e_m.tolist(), terms.e_dot_m_s.tolist(),
                terms.gain.tolist(), terms.gain_at_max.tolist())

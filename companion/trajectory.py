@@ -112,6 +112,10 @@ class Segment:
         """(pos, vel, acc) at tau_s seconds into the segment (clamped to it)."""
         raise NotImplementedError
 
+    def acceleration(self, tau_s: float) -> tuple[float, float, float]:
+        """``state(tau_s)``'s acceleration as floats."""
+        return tuple(self.state(tau_s)[2].tolist())  # type: ignore[return-value]
+
     @property
     def end_pos_m(self) -> np.ndarray:
         return self.state(self.duration_s)[0]
@@ -144,20 +148,28 @@ class LineSegment(Segment):
     ramp_s: float
 
     def state(self, tau_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        tau = min(max(tau_s, 0.0), self.duration_s)
-        v, t_r = self.speed_m_s, self.ramp_s
-        if tau < t_r:
-            s, s_dot, s_ddot = _ramp(tau, v, t_r)
-        elif tau <= self.duration_s - t_r:
-            s, s_dot, s_ddot = 0.5 * v * t_r + v * (tau - t_r), v, 0.0
-        else:
-            s, s_dot, s_ddot = _ramp(self.duration_s - tau, v, t_r)
-            s, s_ddot = self.length_m - s, -s_ddot
+        s, s_dot, s_ddot = self._along(tau_s)
         # start + s d, s_dot d, s_ddot d per component, on floats (3 small arrays out).
         (p0, p1, p2), (d0, d1, d2) = self._start_and_direction
         return (np.array([p0 + s * d0, p1 + s * d1, p2 + s * d2]),
                 np.array([s_dot * d0, s_dot * d1, s_dot * d2]),
                 np.array([s_ddot * d0, s_ddot * d1, s_ddot * d2]))
+
+    def acceleration(self, tau_s: float) -> tuple[float, float, float]:
+        s_ddot = self._along(tau_s)[2]
+        _, (d0, d1, d2) = self._start_and_direction
+        return s_ddot * d0, s_ddot * d1, s_ddot * d2
+
+    def _along(self, tau_s: float) -> tuple[float, float, float]:
+        """(s, s_dot, s_ddot) along the line at tau_s (clamped to the segment)."""
+        tau = min(max(tau_s, 0.0), self.duration_s)
+        v, t_r = self.speed_m_s, self.ramp_s
+        if tau < t_r:
+            return _ramp(tau, v, t_r)
+        if tau <= self.duration_s - t_r:
+            return 0.5 * v * t_r + v * (tau - t_r), v, 0.0
+        s, s_dot, s_ddot = _ramp(self.duration_s - tau, v, t_r)
+        return self.length_m - s, s_dot, -s_ddot
 
     @cached_property
     def _start_and_direction(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -359,6 +371,16 @@ class Trajectory:
         segment = self.segments[index]
         pos, vel, acc = segment.state(t_s - segment.t_start_s)
         return RefSample(pos, vel, acc, index, segment.phase)
+
+    def acceleration_m_s2(self, t_s: float) -> tuple[float, float, float]:
+        """``sample(t_s).acc_m_s2`` as floats, without the rest of the sample (the
+        controller's feed-forward reads it twice a step)."""
+        if not math.isfinite(t_s):
+            raise ValueError(f"t_s must be finite, got {t_s}")
+        if not self.segments or t_s >= self.end_time_s:
+            return 0.0, 0.0, 0.0
+        segment = self.segments[max(bisect.bisect_right(self._starts_s, t_s) - 1, 0)]
+        return segment.acceleration(t_s - segment.t_start_s)
 
     def phase_intervals(self) -> tuple[PhaseInterval, ...]:
         """Consecutive segments of the same phase merged, in time order (absolute times)."""
