@@ -91,8 +91,8 @@ def thrust_attitude_floats(
     specific thrust (m/s^2). On Python floats (one setpoint per control step: numpy's
     small arrays cost more than the arithmetic), the operations of u + g e3 and f / |f|."""
     f0, f1, f2 = ux + 0.0, uy + 0.0, uz + g  # (+ 0.0: as numpy's, -0.0 becomes 0.0)
-    f = np.array((f0, f1, f2))
-    f_norm = math.sqrt(f.dot(f))  # what np.linalg.norm computes (its rounding, kept)
+    f_norm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)  # (np.linalg.norm's BLAS may differ by
+    # an ulp; numba compiles this function too, without BLAS)
     if f_norm < _MIN_SPECIFIC_THRUST:
         z0, z1, z2 = 0.0, 0.0, 1.0
         f_norm = 0.0

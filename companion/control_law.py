@@ -452,10 +452,11 @@ def check_saturation(*, max_tilt_rad: float, min_thrust_n: float, max_thrust_n: 
         )
 
 
-def saturate_floats(ux: float, uy: float, uz: float, *, max_tilt_rad: float, f_min: float,
+def saturate_floats(ux: float, uy: float, uz: float, max_tilt_rad: float, f_min: float,
                     f_max: float, g: float) -> tuple[float, float, float]:
     """``saturate_acceleration`` on finite floats and checked limits; f_min, f_max are the
-    thrust limits per unit mass (m/s^2)."""
+    thrust limits per unit mass (m/s^2). (No keyword-only options: numba compiles it into
+    controller.step_floats, and its argument folding does not take them.)"""
     fz = uz + g
     if not (f_min <= fz <= f_max):
         fz = min(max(fz, f_min), f_max)
@@ -609,8 +610,11 @@ def check_governor_rate(rate_1_s: float) -> None:
 def govern_floats(u_m_s2: list[float], vel_m_s: list[float], *,
                   limit_m_s: tuple[float, float, float], rate_1_s: float) -> list[float]:
     """``govern_speed`` on floats (3 each) and a checked rate."""
-    out = []
-    for u_i, v_i, lim in zip(u_m_s2, vel_m_s, limit_m_s, strict=True):
-        upper, lower = rate_1_s * (lim - v_i), rate_1_s * (-lim - v_i)
-        out.append(upper if u_i > upper else lower if u_i < lower else u_i)
-    return out
+    return [govern_axis(u_i, v_i, lim, rate_1_s)
+            for u_i, v_i, lim in zip(u_m_s2, vel_m_s, limit_m_s, strict=True)]
+
+
+def govern_axis(u_m_s2: float, vel_m_s: float, limit_m_s: float, rate_1_s: float) -> float:
+    """``govern_speed`` on one axis: u clipped to [rate (-L - v), rate (L - v)]."""
+    upper, lower = rate_1_s * (limit_m_s - vel_m_s), rate_1_s * (-limit_m_s - vel_m_s)
+    return upper if u_m_s2 > upper else lower if u_m_s2 < lower else u_m_s2

@@ -39,10 +39,10 @@ from companion.attitude_setpoint import (
 from companion.control_law import (
     DEFAULT_GAINS,
     FiniteTimeGains,
+    _law_axis,
     check_governor_rate,
     check_saturation,
-    govern_floats,
-    law_floats,
+    govern_axis,
     saturate_acceleration,
     saturate_floats,
     virtual_control_terms,
@@ -99,16 +99,16 @@ class ControllerConfig:
         return self.min_thrust_n, self.max_thrust_n
 
     @cached_property
-    def _checked_governor_rate_1_s(self) -> float:
-        """``speed_governor_rate_1_s``, with it the saturation's limits and the mass checked
-        once per config (ValueError, as govern_speed, saturate_acceleration and
-        thrust_and_attitude raise on every call)."""
+    def _limits_checked(self) -> bool:
+        """The governor's rate, the saturation's limits and the mass, checked once per
+        config: ValueError, as govern_speed, saturate_acceleration and thrust_and_attitude
+        raise on every call (control_step runs their float cores)."""
         check_governor_rate(self.speed_governor_rate_1_s)
         min_thrust_n, max_thrust_n = self._thrust_limits_n
         check_saturation(max_tilt_rad=self.max_tilt_rad, min_thrust_n=min_thrust_n,
                          max_thrust_n=max_thrust_n, mass_kg=self.mass_kg)
         _check_mass_g(self.mass_kg, STANDARD_GRAVITY_M_S2)
-        return self.speed_governor_rate_1_s
+        return True
 
     @property
     def max_thrust_n(self) -> float:
@@ -152,46 +152,118 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     ff_x, ff_y, ff_z = trajectory.acceleration_m_s2(t_ff + lead_xy_s)  # x and y share a lead
     if lead_z_s != lead_xy_s:
         ff_z = trajectory.acceleration_m_s2(t_ff + lead_z_s)[2]
-    acc_ff = [ff_x, ff_y, ff_z]
     # On Python floats from here on (the law, the governor, the saturation and the
     # attitude are each a few float operations per axis; numpy's small arrays between them
-    # cost more than all of it): the functions of the module docstring, on floats.
+    # cost more than all of it): step_floats, or its compiled twin (use_compiled_core).
     xi, xi_dot = _floats3(law_state.pos_enu_m), _floats3(law_state.vel_enu_m_s)
-    law = law_floats(law_ref.pos_m.tolist(), law_ref.vel_m_s.tolist(), acc_ff, xi, xi_dot,
-                     config.gains) if xi is not None and xi_dot is not None else None
-    if law is None:  # a reference too fast or an input not finite: the checked path raises
-        terms = virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, np.array(acc_ff),
-                                      law_state.pos_enu_m, law_state.vel_enu_m_s, config.gains)
-        law = (terms.u_m_s2.tolist(), terms.e_m.tolist(), terms.e_dot_m_s.tolist(),
-               terms.gain.tolist(), terms.gain_at_max.tolist())
-        xi_dot = np.asarray(law_state.vel_enu_m_s, float).tolist()
-    u_law, e_law, _, gain, _ = law
-    wanted = govern_floats(u_law, xi_dot, limit_m_s=config.governed_speed_m_s,
-                           rate_1_s=config._checked_governor_rate_1_s)
-    if disturbance_m_s2 is not None:
-        wanted = [w - d for w, d in zip(wanted, np.asarray(disturbance_m_s2, float).tolist(),
-                                        strict=True)]
+    if xi is None or xi_dot is None:
+        raise ValueError(f"the state's position and velocity must have shape (3,), got "
+                         f"{np.shape(law_state.pos_enu_m)}, {np.shape(law_state.vel_enu_m_s)}")
+    d = (0.0, 0.0, 0.0) if disturbance_m_s2 is None else _floats3(disturbance_m_s2)
+    if d is None:
+        raise ValueError(f"disturbance_m_s2 must have shape (3,), got "
+                         f"{np.shape(disturbance_m_s2)}")
     min_thrust_n, max_thrust_n = config._thrust_limits_n
     mass_kg = config.mass_kg
-    if not all(math.isfinite(w) for w in wanted):  # (the checked path raises)
-        saturate_acceleration(np.array(wanted), max_tilt_rad=config.max_tilt_rad,
-                              min_thrust_n=min_thrust_n, max_thrust_n=max_thrust_n,
-                              mass_kg=mass_kg)
-    g = STANDARD_GRAVITY_M_S2
-    u = list(saturate_floats(*wanted, max_tilt_rad=config.max_tilt_rad,
-                             f_min=min_thrust_n / mass_kg, f_max=max_thrust_n / mass_kg, g=g))
-    if not math.isfinite(yaw_rad):
-        thrust_and_attitude(np.array(u), yaw_rad, mass_kg=mass_kg)  # (it raises)
-    f_norm, q, roll, pitch, yaw = thrust_attitude_floats(*u, yaw_rad, g)
+    (r0, r1, r2), (v0, v1, v2) = law_ref.pos_m.tolist(), law_ref.vel_m_s.tolist()
+    (x0, x1, x2), (w0, w1, w2), (d0, d1, d2) = xi, xi_dot, d
+    m2, floor = config.gains._law_constants_floats
+    code, _, e_law, gain, wanted, u, f_norm, q, roll, pitch, yaw, saturated = _core(
+        r0, r1, r2, v0, v1, v2, ff_x, ff_y, ff_z, x0, x1, x2, w0, w1, w2, d0, d1, d2, yaw_rad,
+        m2, floor, config.gains._law_scalars, config.governed_speed_m_s,
+        config.speed_governor_rate_1_s, config.max_tilt_rad, min_thrust_n / mass_kg,
+        max_thrust_n / mass_kg, STANDARD_GRAVITY_M_S2)
+    # The checked functions raise, naming what is wrong, in the order they ran: the law,
+    # then the config's limits (checked once per config), then the inputs after the law.
+    if code == _LAW_FAILED:
+        virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, np.array([ff_x, ff_y, ff_z]),
+                              law_state.pos_enu_m, law_state.vel_enu_m_s, config.gains)
+    config._limits_checked  # noqa: B018 (ValueError for a config out of range)
+    if code != _OK:
+        if code == _WANTED_NOT_FINITE:
+            saturate_acceleration(np.array(wanted), max_tilt_rad=config.max_tilt_rad,
+                                  min_thrust_n=min_thrust_n, max_thrust_n=max_thrust_n,
+                                  mass_kg=mass_kg)
+        thrust_and_attitude(np.array(u), yaw_rad, mass_kg=mass_kg)
+        raise AssertionError(f"control_step: step_floats failed ({code}), the checks passed")
     sp = AttitudeSetpoint(thrust_n=mass_kg * f_norm, q_wxyz=np.array(q), roll_rad=roll,
                           pitch_rad=pitch, yaw_rad=yaw)
     thrust = normalized_thrust(sp.thrust_n, mass_kg=mass_kg, hover_thrust=config.hover_thrust)
-    saturated = u != wanted  # thrust or tilt limit (not the governor)
     error = e_law if law_state is state else [
         r - p for r, p in zip(ref.pos_m.tolist(), np.asarray(state.pos_enu_m, float).tolist(),
                               strict=True)]
     return ControlOutput(state.time_s, ref, np.array(error), np.array(u), sp, thrust,
                          saturated=saturated, gain=np.array(gain))
+
+
+# step_floats' outcome: done, or which check the checked functions must make (they raise)
+_OK, _LAW_FAILED, _WANTED_NOT_FINITE, _YAW_NOT_FINITE = 0, 1, 2, 3
+Vec3 = tuple[float, float, float]
+
+
+def step_floats(r0: float, r1: float, r2: float, v0: float, v1: float, v2: float,
+                a0: float, a1: float, a2: float, x0: float, x1: float, x2: float,
+                w0: float, w1: float, w2: float, d0: float, d1: float, d2: float,
+                yaw_rad: float, m2: Vec3, floor: Vec3,
+                law: tuple[float, float, float, float, float], limit_m_s: Vec3,
+                rate_1_s: float, max_tilt_rad: float, f_min: float, f_max: float,
+                g: float) -> tuple[int, Vec3, Vec3, Vec3, Vec3, Vec3, float,
+                                   tuple[float, float, float, float], float, float, float,
+                                   bool]:
+    """control_step's arithmetic on floats: the law (``_law_axis``) on the reference (r,
+    v = r_dot, a = the feed-forward r_ddot) and the law's state (x, w), the governor
+    (``govern_axis``, limit and checked rate), d subtracted, the saturation
+    (``saturate_floats``; f_min, f_max per unit mass) and the attitude
+    (``thrust_attitude_floats``). Returns (code, u_law, e, gain, wanted, u, |f|, q_wxyz,
+    roll, pitch, yaw, saturated); code ``_OK``, or the first check that failed.
+
+    Plain floats and the functions above only: numba compiles this same source
+    (``companion.control_kernel``) for the lockstep runner (``use_compiled_core``).
+    """
+    zero3 = (0.0, 0.0, 0.0)
+    a_1, a_2, g_1, g_2, k_max = law
+    if not (v0 * v0 < m2[0] and v1 * v1 < m2[1] and v2 * v2 < m2[2]):
+        return _LAW_FAILED, zero3, zero3, zero3, zero3, zero3, 0.0, (1.0, 0.0, 0.0, 0.0), \
+            0.0, 0.0, 0.0, False
+    u0, e0, _, k0, _ = _law_axis(r0, v0, a0, x0, w0, m2[0], floor[0], a_1, a_2, g_1, g_2, k_max)
+    u1, e1, _, k1, _ = _law_axis(r1, v1, a1, x1, w1, m2[1], floor[1], a_1, a_2, g_1, g_2, k_max)
+    u2, e2, _, k2, _ = _law_axis(r2, v2, a2, x2, w2, m2[2], floor[2], a_1, a_2, g_1, g_2, k_max)
+    u_law, e, gain = (u0, u1, u2), (e0, e1, e2), (k0, k1, k2)
+    if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)):
+        return _LAW_FAILED, u_law, e, gain, zero3, zero3, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, \
+            0.0, 0.0, False
+    n0 = govern_axis(u0, w0, limit_m_s[0], rate_1_s) - d0
+    n1 = govern_axis(u1, w1, limit_m_s[1], rate_1_s) - d1
+    n2 = govern_axis(u2, w2, limit_m_s[2], rate_1_s) - d2
+    wanted = (n0, n1, n2)
+    if not (math.isfinite(n0) and math.isfinite(n1) and math.isfinite(n2)):
+        return _WANTED_NOT_FINITE, u_law, e, gain, wanted, zero3, 0.0, (1.0, 0.0, 0.0, 0.0), \
+            0.0, 0.0, 0.0, False
+    s0, s1, s2 = saturate_floats(n0, n1, n2, max_tilt_rad=max_tilt_rad, f_min=f_min,
+                                 f_max=f_max, g=g)
+    u = (s0, s1, s2)
+    if not math.isfinite(yaw_rad):
+        return _YAW_NOT_FINITE, u_law, e, gain, wanted, u, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, \
+            0.0, 0.0, False
+    f_norm, q, roll, pitch, yaw = thrust_attitude_floats(s0, s1, s2, yaw_rad, g)
+    # the thrust or tilt limit cut u (the governor is not counted)
+    saturated = s0 != n0 or s1 != n1 or s2 != n2
+    return _OK, u_law, e, gain, wanted, u, f_norm, q, roll, pitch, yaw, saturated
+
+
+_core = step_floats  # or its compiled twin: use_compiled_core
+
+
+def use_compiled_core() -> None:
+    """control_step's arithmetic compiled (``companion.control_kernel``: numba, from
+    step_floats' own source) from now on in this process: for the lockstep runner and
+    campaigns, where it was a tenth of a flight's CPU. Loads (or compiles, once per
+    source change) the kernel now. The MAVLink companion keeps the Python one."""
+    global _core
+    if _core is step_floats:
+        from companion.control_kernel import compiled_step_floats
+
+        _core = compiled_step_floats()
 
 
 def _floats3(a: np.ndarray) -> list[float] | None:

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from companion.clearance import DEFAULT_MIN_CLEARANCE_M, ClearanceRule, KnownLine
-from companion.controller import ControllerConfig, VehicleState
+from companion.controller import ControllerConfig, VehicleState, use_compiled_core
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.metrics import tracking_metrics
 from companion.mission_camera import FlightCamera, camera_step
@@ -181,6 +181,7 @@ def fly_finite_time(
     (the known line, as ``--world`` gives it), before arming (MissionError) and in
     flight (hold); None: not checked (to fly into a conductor on purpose).
     """
+    use_compiled_core()  # the control step's arithmetic compiled (loaded once per process)
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
                    spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m,
                    obstacles=scene.obstacles)

@@ -28,6 +28,7 @@ _REPO = Path(__file__).resolve().parents[1]
 #: The modules that compile with numba (they import it), in a fixed order. A new
 #: compiled module goes here (the test fails until it does).
 COMPILED_MODULES = (
+    "companion.control_kernel",
     "companion.control_law",
     "companion.vision.band_scan",
     "companion.vision.components",
@@ -42,8 +43,9 @@ COMPILED_MODULES = (
     "sitl.vehicle",
 )
 #: Plain-Python modules (no numba import) whose functions a compiled module compiles,
-#: e.g. ``numba.njit(frames.quat_multiply)`` in sitl.dynamics.
-JIT_SOURCE_MODULES = ("missions.frames",)
+#: e.g. ``numba.njit(frames.quat_multiply)`` in sitl.dynamics, or makes callable from
+#: compiled code (``numba.extending.register_jitable(frames.quat_to_euler_scalars)``).
+JIT_SOURCE_MODULES = ("companion.attitude_setpoint", "companion.controller", "missions.frames")
 # numba's locators in its own order, ours first (NUMBA_CACHE_LOCATOR_CLASSES replaces the
 # list; numba before 0.68 ignores it and keeps its own)
 LOCATORS = ",".join(["missions.numba_cache.RepoCacheLocator", "UserProvidedCacheLocator",

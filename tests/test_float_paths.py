@@ -16,7 +16,7 @@ import pytest
 
 from companion.attitude_setpoint import normalized_thrust, thrust_and_attitude
 from companion.control_law import govern_speed, saturate_acceleration, virtual_control_terms
-from companion.controller import ControllerConfig, VehicleState, control_step
+from companion.controller import ControllerConfig, VehicleState, control_step, step_floats
 from companion.estimate_corrections import (
     CORRECTION_BLEED_M_S,
     CORRECTION_MIN_M_S,
@@ -71,12 +71,47 @@ def test_control_step_on_floats_equals_the_array_functions() -> None:
         out = control_step(state, trajectory, yaw, config, predicted=predicted,
                            disturbance_m_s2=d)
         u, q, thrust, sat, error = _array_step(state, trajectory, yaw, config, predicted, d)
-        np.testing.assert_array_equal(out.u_m_s2, u)
-        np.testing.assert_array_equal(out.setpoint.q_wxyz, q)
-        assert out.thrust == thrust and out.saturated == sat
+        # (to the ulp: after a lockstep flight control_step runs the compiled twin, whose
+        # math.hypot is the C library's)
+        np.testing.assert_allclose(out.u_m_s2, u, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(out.setpoint.q_wxyz, q, rtol=1e-13, atol=1e-15)
+        assert out.thrust == pytest.approx(thrust, rel=1e-13) and out.saturated == sat
         np.testing.assert_array_equal(out.error_m, error)
         saturated += sat
     assert 0 < saturated < 400  # both branches of the saturation were taken
+
+
+def _random_step_arguments(rng: np.random.Generator) -> tuple:
+    config = ControllerConfig(hover_thrust=float(rng.uniform(0.3, 0.6)))
+    gains = config.gains
+    m2, floor = gains._law_constants_floats
+    min_n, max_n = config._thrust_limits_n
+    scale = float(rng.choice([0.01, 0.3, 3.0]))
+    ref = rng.uniform(-0.45, 0.45, 3) if rng.random() > 0.05 else np.array([0.6, 0.0, 0.0])
+    floats = [*rng.normal(0.0, scale, 3), *ref, *rng.normal(0.0, 0.5, 3),
+              *rng.normal(0.0, scale, 3), *rng.normal(0.0, 0.4, 3), *rng.normal(0.0, 1.0, 3),
+              float(rng.uniform(-4.0, 4.0))]
+    if rng.random() < 0.05:
+        floats[int(rng.integers(len(floats)))] = math.nan
+    return (*(float(x) for x in floats), m2, floor, gains._law_scalars,
+            config.governed_speed_m_s, config.speed_governor_rate_1_s, config.max_tilt_rad,
+            min_n / config.mass_kg, max_n / config.mass_kg, 9.80665)
+
+
+def test_the_compiled_step_is_its_python_source() -> None:
+    from companion.control_kernel import compiled_step_floats
+
+    kernel = compiled_step_floats()
+    rng = np.random.default_rng(RNG_SEED)
+    codes = set()
+    for _ in range(2000):
+        args = _random_step_arguments(rng)
+        python, compiled = step_floats(*args), kernel(*args)
+        assert python[0] == compiled[0] and python[-1] == compiled[-1]
+        codes.add(python[0])
+        flat = [np.concatenate([np.ravel(x) for x in out[1:-1]]) for out in (python, compiled)]
+        np.testing.assert_allclose(flat[1], flat[0], rtol=1e-13, atol=1e-15)
+    assert codes == {0, 1, 2, 3}  # done, and each check the checked functions repeat
 
 
 def test_feedforward_acceleration_is_the_samples() -> None:

@@ -79,8 +79,13 @@ def test_compiled_modules_are_exactly_the_ones_that_import_numba() -> None:
 
 def _compiled_from_elsewhere(tree: ast.Module, modules: dict[str, ast.Module]) -> set[str]:
     """Repository modules whose functions this module hands to numba.njit / numba.jit
-    (directly or through a module-level alias like ``_jit = numba.njit(cache=True)``)."""
+    (directly or through a module-level alias like ``_jit = numba.njit(cache=True)``) or
+    to numba.extending.register_jitable (compiled into the functions that call them)."""
     def is_numba_jit(func: ast.expr) -> bool:
+        if isinstance(func, ast.Attribute) and func.attr == "register_jitable":
+            return (isinstance(func.value, ast.Attribute) and func.value.attr == "extending"
+                    and isinstance(func.value.value, ast.Name)
+                    and func.value.value.id == "numba")
         return (isinstance(func, ast.Attribute) and func.attr in ("njit", "jit")
                 and isinstance(func.value, ast.Name) and func.value.id == "numba")
 
