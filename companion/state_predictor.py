@@ -133,9 +133,13 @@ class StatePredictor:
         a0, a1, a2 = acc
         p0, p1, p2 = pos if pos is not None else (0.0, 0.0, 0.0)
         full = self._full_step_decay
+        # The newest command, when it is in effect from t0 on, is _command_at's answer for
+        # every t of the run (it looks at the newest first): looked up once.
+        commands = self._commands
+        steady = commands[-1][1] if commands and commands[-1][0] <= t0 + 1e-9 else None
         while t < t1 - 1e-12:
             step = min(_STEP_S, t1 - t)
-            u0, u1, u2 = self._command_at(t)
+            u0, u1, u2 = steady if steady is not None else self._command_at(t)
             k0, k1, k2 = full if step == _STEP_S else \
                 [math.exp(-step / tau) for tau in self._taus]
             n0, n1, n2 = u0 + (a0 - u0) * k0, u1 + (a1 - u1) * k1, u2 + (a2 - u2) * k2
