@@ -106,8 +106,8 @@ class RunResult:
 
 
 def _state(ap: Autopilot) -> VehicleState:
-    return VehicleState(ap.time_s, ap.est.pos_enu_m.copy(), ap.est.vel_enu_m_s.copy(),
-                        ap.on_ground)
+    est = ap.est
+    return VehicleState(ap.time_s, est.pos_enu_m.copy(), est.vel_enu_m_s.copy(), ap.on_ground)
 
 
 PerceptionFn = Callable[[Autopilot], Perception | None]
@@ -213,11 +213,12 @@ def fly_finite_time(
     uplink: LinkModel[AttitudeTarget] = LinkModel(link.up, seed=link.seed + 1)
     if link.uplink_known:
         pilot.uplink_s = link.up.delay_s + 0.5 * link.up.jitter_s
+    perfect_down, perfect_up = link.down.perfect, link.up.perfect  # (frozen: read once)
 
     def carried(ap: Autopilot) -> VehicleState | None:
         """What arrives over the downlink now (the newest), None if nothing."""
         got = read(ap)
-        if link.down.perfect:
+        if perfect_down:
             return got
         if got is not None:
             downlink.send(ap.time_s, got)
@@ -240,7 +241,7 @@ def fly_finite_time(
         out = result.setpoint
         if out is not None:
             target = AttitudeTarget(out.setpoint.q_wxyz, out.thrust)
-            if link.up.perfect:
+            if perfect_up:
                 ap.offboard_attitude(target)
             else:
                 uplink.send(ap.time_s, target)
@@ -267,7 +268,7 @@ def fly_finite_time(
 
     # PX4's order: stream setpoints, then switch to OFFBOARD, then arm.
     seen: Perception | None = None
-    lossy_uplink = not link.up.perfect
+    lossy_uplink = not perfect_up
     for i in range(round(settle_s / ap.tick_s)):
         if i % ticks_per_control == 0:
             control()

@@ -51,6 +51,10 @@ class FlightMode(Enum):
     OFFBOARD = "OFFBOARD"
 
 
+# Read on every tick: looking an Enum member up on its class costs ~0.1 us in Python 3.11.
+_MISSION, _OFFBOARD = FlightMode.MISSION, FlightMode.OFFBOARD
+
+
 @dataclass(frozen=True)
 class StatusText:
     severity: Severity
@@ -453,7 +457,7 @@ class Autopilot:
             self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
         self._update_land_detector()
         self._update_battery(dt)
-        if self.mode == FlightMode.MISSION and self.armed:
+        if self.mode == _MISSION and self.armed:
             self.camera.update(self.time_s, self.est.pos_enu_m)
 
     def _check_contact(self, vehicle: Vehicle) -> None:
@@ -478,7 +482,7 @@ class Autopilot:
     def _control(self, dt: float) -> tuple[np.ndarray, np.ndarray | None, bool]:
         if not self.armed:
             return self._idle()
-        if self.mode == FlightMode.OFFBOARD and self._offboard_att is not None:
+        if self.mode == _OFFBOARD and self._offboard_att is not None:
             target = self._offboard_att
             self.thrust_sp = min(max(target.thrust, 0.0), 1.0)
             self.position_sp = None
@@ -598,7 +602,7 @@ class Autopilot:
         if not self.armed:
             return
         p, t = self._tp, self.time_s
-        if self.mode == FlightMode.OFFBOARD and (
+        if self.mode == _OFFBOARD and (
                 not self._offboard_times or t - self._offboard_times[-1] > p.of_loss_t_s):
             action = p.obl_act
             self.say("Failsafe: offboard setpoints lost", Severity.CRITICAL)
