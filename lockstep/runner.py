@@ -280,7 +280,8 @@ def fly_finite_time(
     ticks_per_frame = max(1, round(1.0 / (perception_rate_hz * ap.tick_s)))
     n = 0
     dead = False
-    while ap.time_s < max_time_s and not pilot.done and not (dead and not ap.armed):
+    done = pilot.done  # (it changes in control() only: read there, not on every tick)
+    while ap.time_s < max_time_s and not done and not (dead and not ap.armed):
         dead = companion_dies_at_s is not None and ap.time_s >= companion_dies_at_s
         if perception is not None and n % ticks_per_frame == 0 and (
                 every_frame or (isinstance(flight, InspectionFlight) and
@@ -289,6 +290,7 @@ def fly_finite_time(
         if n % ticks_per_control == 0:
             if not dead:
                 control()
+                done = pilot.done
             else:
                 row = telemetry_row(_state(ap), None, phase="companion lost",
                                     mode=ap.mode.value, armed=ap.armed)
