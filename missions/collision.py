@@ -145,9 +145,24 @@ class SegmentSet:
         self.ends = np.asarray(ends, float).reshape(-1, 3)
         self._packed = [(*a.tolist(), *(b - a).tolist(), float((b - a) @ (b - a)))
                         for a, b in zip(self.starts, self.ends, strict=True)]
+        ends = np.concatenate([self.starts, self.ends])
+        self._box = tuple(v for lo, hi in zip(ends.min(axis=0).tolist(), ends.max(axis=0).tolist(),
+                                              strict=True) for v in (lo, hi)) if len(ends) else ()
 
     def __len__(self) -> int:
         return len(self._packed)
+
+    def box_distance_m(self, point: np.ndarray | tuple[float, float, float]) -> float:
+        """Distance of ``point`` to the chords' bounding box: at most ``distance_m`` (to
+        the rounding where the two are equal), and a few operations (inf without any
+        chord; NaN for a point that is not finite)."""
+        if not self._box:
+            return math.inf
+        x, y, z = point.tolist() if isinstance(point, np.ndarray) else point
+        x0, x1, y0, y1, z0, z1 = self._box
+        dx, dy, dz = max(x0 - x, 0.0, x - x1), max(y0 - y, 0.0, y - y1), \
+            max(z0 - z, 0.0, z - z1)
+        return math.sqrt(dx * dx + dy * dy + dz * dz)
 
     def distance_m(self, point: np.ndarray | tuple[float, float, float]) -> float:
         """Distance of ``point`` to the nearest chord (inf without any)."""

@@ -463,8 +463,12 @@ class Autopilot:
     def _check_contact(self, vehicle: Vehicle) -> None:
         obstacles = vehicle.obstacles
         if obstacles is not None and self.armed and self._ticks % _CLEARANCE_TICKS == 0:
-            clearance = obstacles.conductor_clearance_m(vehicle.state[:3])  # I_POS = 0
-            self.min_clearance_m = min(self.min_clearance_m, clearance)
+            pos = vehicle.state[:3]  # I_POS = 0
+            # Only a distance below the minimum so far changes it: the conductors' box
+            # (a lower bound of it, a few operations) says when it cannot be.
+            if obstacles.conductor_chords.box_distance_m(pos) < self.min_clearance_m + 1e-9:
+                clearance = obstacles.conductor_clearance_m(pos)
+                self.min_clearance_m = min(self.min_clearance_m, clearance)
         if vehicle.crash is not None and self.crash is None:
             self.crash = vehicle.crash
             contact = vehicle.crash.contact  # two texts: STATUSTEXT holds 50 characters

@@ -24,6 +24,7 @@ from companion.estimate_corrections import (
     EstimateCorrections,
 )
 from companion.trajectory import Leg, Trajectory
+from missions.collision import Obstacles
 from missions.world import load_world, world_path
 
 RNG_SEED = 20261217
@@ -183,3 +184,20 @@ def test_ground_height_is_the_highest_pad_containing_the_point(name: str) -> Non
         expected = max([p.height_m for p in world.pads if p.contains(x, y)], default=0.0)
         assert world.ground_height_m(x, y) == expected
     assert any(world.ground_height_m(x, y) > 0.0 for x, y in points)
+
+
+@pytest.mark.parametrize("name", ["scenario1", "sagging"])
+def test_the_conductor_box_bounds_the_clearance_from_below(name: str) -> None:
+    """The SITL skips the exact clearance where the box says it cannot be a new minimum."""
+    chords = Obstacles(load_world(world_path(name))).conductor_chords
+    rng = np.random.default_rng(RNG_SEED)
+    lo, hi = chords.starts.min(axis=0) - 1.0, chords.starts.max(axis=0) + 1.0
+    points = rng.uniform(lo, hi, size=(3000, 3))
+    points[:50] = chords.starts[rng.integers(len(chords), size=50)]  # on the conductor
+    bounds = [chords.box_distance_m(p) for p in points]
+    exact = [chords.distance_m(p) for p in points]
+    # (equal where the nearest point is the box's: then to the rounding, which the
+    # SITL's 1e-9 slack covers)
+    assert all(b <= d + 1e-12 for b, d in zip(bounds, exact, strict=True))
+    assert sum(b > 0.5 * d for b, d in zip(bounds, exact, strict=True)) > 1500  # not vacuous
+    assert math.isnan(chords.box_distance_m((math.nan, 0.0, 0.0)))
