@@ -39,21 +39,26 @@ def telemetry_row(state: VehicleState, out: ControlOutput | None, *, phase: str,
     # step. The key order is the historical one (pos/vel interleaved per axis).
     px, py, pz = np.asarray(state.pos_enu_m, dtype=float).tolist()
     vx, vy, vz = np.asarray(state.vel_enu_m_s, dtype=float).tolist()
-    row: dict[str, Any] = {"time_s": round(state.time_s, 6), "phase": phase, "mode": mode,
-                           "armed": int(armed), "pos_x": px, "vel_x": vx, "pos_y": py,
-                           "vel_y": vy, "pos_z": pz, "vel_z": vz}
-    if out is not None:
+    row: dict[str, Any]
+    if out is None:
+        row = {"time_s": round(state.time_s, 6), "phase": phase, "mode": mode,
+               "armed": int(armed), "pos_x": px, "vel_x": vx, "pos_y": py, "vel_y": vy,
+               "pos_z": pz, "vel_z": vz}
+    else:  # (the same keys in the same order, one literal)
         rx, ry, rz = out.ref.pos_m.tolist()
         rvx, rvy, rvz = out.ref.vel_m_s.tolist()
         ex, ey, ez = out.error_m.tolist()
         ux, uy, uz = out.u_m_s2.tolist()
         qw, qx, qy, qz = out.setpoint.q_wxyz.tolist()
         sp = out.setpoint
-        row.update({"ref_x": rx, "ref_vx": rvx, "err_x": ex, "u_x": ux,
-                    "ref_y": ry, "ref_vy": rvy, "err_y": ey, "u_y": uy,
-                    "ref_z": rz, "ref_vz": rvz, "err_z": ez, "u_z": uz,
-                    "thrust": out.thrust, "sp_qw": qw, "sp_qx": qx, "sp_qy": qy, "sp_qz": qz,
-                    "sp_roll": sp.roll_rad, "sp_pitch": sp.pitch_rad, "sp_yaw": sp.yaw_rad})
+        row = {"time_s": round(state.time_s, 6), "phase": phase, "mode": mode,
+               "armed": int(armed), "pos_x": px, "vel_x": vx, "pos_y": py, "vel_y": vy,
+               "pos_z": pz, "vel_z": vz,
+               "ref_x": rx, "ref_vx": rvx, "err_x": ex, "u_x": ux,
+               "ref_y": ry, "ref_vy": rvy, "err_y": ey, "u_y": uy,
+               "ref_z": rz, "ref_vz": rvz, "err_z": ez, "u_z": uz,
+               "thrust": out.thrust, "sp_qw": qw, "sp_qx": qx, "sp_qy": qy, "sp_qz": qz,
+               "sp_roll": sp.roll_rad, "sp_pitch": sp.pitch_rad, "sp_yaw": sp.yaw_rad}
     if state_age_s is not None:
         row["state_age_s"] = round(state_age_s, 6)
     return row
