@@ -379,6 +379,15 @@ class MissionFlight:
         self.trajectory = self._ramp_hold = self._resting_at(law.pos_enu_m, state.time_s)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
 
+    def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float) -> float:
+        """From the thrust that lifted the vehicle to now. On a ramp of r (fraction of the
+        hover thrust per second) the vehicle, once lifted, accelerates at g r t: it takes
+        sqrt(2 v / (g r)) to reach the rise v seen now (0.32 s to 0.1 m/s), plus the
+        motors' and the state's lag and the link's delay."""
+        rising = max(self._measured_vel_m_s[2], 0.0)
+        seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * rate_1_s))
+        return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
+
     def _resting_at(self, pos_enu_m: np.ndarray, time_s: float) -> Trajectory:
         """``Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)``. Its last one, moved:
         planning a trajectory from scratch on every step of the ramp was a twentieth of
@@ -389,15 +398,6 @@ class MissionFlight:
                 not (math.isfinite(time_s) and all(math.isfinite(p) for p in pos.tolist())):
             return Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)  # (its checks)
         return replace(last, start_m=pos, t0_s=float(time_s))
-
-    def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float) -> float:
-        """From the thrust that lifted the vehicle to now. On a ramp of r (fraction of the
-        hover thrust per second) the vehicle, once lifted, accelerates at g r t: it takes
-        sqrt(2 v / (g r)) to reach the rise v seen now (0.32 s to 0.1 m/s), plus the
-        motors' and the state's lag and the link's delay."""
-        rising = max(self._measured_vel_m_s[2], 0.0)
-        seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * rate_1_s))
-        return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
 
     def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
         """The land detector, or the vehicle held up above a sinking reference, either
