@@ -332,6 +332,17 @@ class MissionFlight:
             self._final_ends = cached
         return cached[1]
 
+    def _resting_at(self, pos_enu_m: np.ndarray, time_s: float) -> Trajectory:
+        """``Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)``. Its last one, moved:
+        planning a trajectory from scratch on every step of the ramp was a twentieth of
+        the lockstep's Scenario 1 (a legless trajectory is its start and its time)."""
+        last = self._ramp_hold
+        pos = np.array(pos_enu_m, dtype=float)
+        if last is None or last is not self.trajectory or pos.shape != (3,) or \
+                not (math.isfinite(time_s) and all(math.isfinite(p) for p in pos.tolist())):
+            return Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)  # (its checks)
+        return replace(last, start_m=pos, t0_s=float(time_s))
+
     def _fly(self, state: VehicleState, ref: RefSample | None,
              command_delay_s: float) -> ControlOutput:
         assert self.trajectory is not None
@@ -387,17 +398,6 @@ class MissionFlight:
         rising = max(self._measured_vel_m_s[2], 0.0)
         seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * rate_1_s))
         return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
-
-    def _resting_at(self, pos_enu_m: np.ndarray, time_s: float) -> Trajectory:
-        """``Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)``. Its last one, moved:
-        planning a trajectory from scratch on every step of the ramp was a twentieth of
-        the lockstep's Scenario 1 (a legless trajectory is its start and its time)."""
-        last = self._ramp_hold
-        pos = np.array(pos_enu_m, dtype=float)
-        if last is None or last is not self.trajectory or pos.shape != (3,) or \
-                not (math.isfinite(time_s) and all(math.isfinite(p) for p in pos.tolist())):
-            return Trajectory.from_waypoints(pos_enu_m, [], t0_s=time_s)  # (its checks)
-        return replace(last, start_m=pos, t0_s=float(time_s))
 
     def _touched_down(self, state: VehicleState, ref: RefSample) -> bool:
         """The land detector, or the vehicle held up above a sinking reference, either
