@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from companion.clearance import DEFAULT_MIN_CLEARANCE_M, ClearanceRule, KnownLine
-from companion.controller import ControllerConfig, VehicleState
+from companion.controller import ControllerConfig, VehicleState, use_compiled_core
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.metrics import tracking_metrics
 from companion.mission_camera import FlightCamera, camera_step
@@ -106,8 +106,8 @@ class RunResult:
 
 
 def _state(ap: Autopilot) -> VehicleState:
-    return VehicleState(ap.time_s, ap.est.pos_enu_m.copy(), ap.est.vel_enu_m_s.copy(),
-                        ap.on_ground)
+    est = ap.est
+    return VehicleState(ap.time_s, est.pos_enu_m.copy(), est.vel_enu_m_s.copy(), ap.on_ground)
 
 
 PerceptionFn = Callable[[Autopilot], Perception | None]
@@ -123,9 +123,17 @@ PERCEPTION_LEAD_S = 1.0
 PERCEPTION_RATE_HZ = 30.0
 
 
+_STATUSES: dict[tuple[bool, FlightMode], VehicleStatus] = {}  # (frozen: shared)
+
+
 def _status(ap: Autopilot) -> VehicleStatus:
-    return VehicleStatus(armed=ap.armed, in_companion_mode=ap.mode == FlightMode.OFFBOARD,
-                         mode=ap.mode.value)
+    """What the heartbeat would say (one object per armed state and mode, made once)."""
+    key = (ap.armed, ap.mode)
+    status = _STATUSES.get(key)
+    if status is None:
+        status = _STATUSES[key] = VehicleStatus(
+            armed=ap.armed, in_companion_mode=ap.mode == FlightMode.OFFBOARD, mode=ap.mode.value)
+    return status
 
 
 def _act(ap: Autopilot, event: PilotEvent) -> None:
@@ -173,6 +181,7 @@ def fly_finite_time(
     (the known line, as ``--world`` gives it), before arming (MissionError) and in
     flight (hold); None: not checked (to fly into a conductor on purpose).
     """
+    use_compiled_core()  # the control step's arithmetic compiled (loaded once per process)
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
                    spawn_yaw_rad=scene.spawn_yaw_rad, ground_height_m=scene.ground_height_m,
                    obstacles=scene.obstacles)
@@ -204,11 +213,12 @@ def fly_finite_time(
     uplink: LinkModel[AttitudeTarget] = LinkModel(link.up, seed=link.seed + 1)
     if link.uplink_known:
         pilot.uplink_s = link.up.delay_s + 0.5 * link.up.jitter_s
+    perfect_down, perfect_up = link.down.perfect, link.up.perfect  # (frozen: read once)
 
     def carried(ap: Autopilot) -> VehicleState | None:
         """What arrives over the downlink now (the newest), None if nothing."""
         got = read(ap)
-        if link.down.perfect:
+        if perfect_down:
             return got
         if got is not None:
             downlink.send(ap.time_s, got)
@@ -231,7 +241,7 @@ def fly_finite_time(
         out = result.setpoint
         if out is not None:
             target = AttitudeTarget(out.setpoint.q_wxyz, out.thrust)
-            if link.up.perfect:
+            if perfect_up:
                 ap.offboard_attitude(target)
             else:
                 uplink.send(ap.time_s, target)
@@ -258,7 +268,7 @@ def fly_finite_time(
 
     # PX4's order: stream setpoints, then switch to OFFBOARD, then arm.
     seen: Perception | None = None
-    lossy_uplink = not link.up.perfect
+    lossy_uplink = not perfect_up
     for i in range(round(settle_s / ap.tick_s)):
         if i % ticks_per_control == 0:
             control()
@@ -270,7 +280,8 @@ def fly_finite_time(
     ticks_per_frame = max(1, round(1.0 / (perception_rate_hz * ap.tick_s)))
     n = 0
     dead = False
-    while ap.time_s < max_time_s and not pilot.done and not (dead and not ap.armed):
+    done = pilot.done  # (it changes in control() only: read there, not on every tick)
+    while ap.time_s < max_time_s and not done and not (dead and not ap.armed):
         dead = companion_dies_at_s is not None and ap.time_s >= companion_dies_at_s
         if perception is not None and n % ticks_per_frame == 0 and (
                 every_frame or (isinstance(flight, InspectionFlight) and
@@ -279,6 +290,7 @@ def fly_finite_time(
         if n % ticks_per_control == 0:
             if not dead:
                 control()
+                done = pilot.done
             else:
                 row = telemetry_row(_state(ap), None, phase="companion lost",
                                     mode=ap.mode.value, armed=ap.armed)
@@ -311,10 +323,10 @@ def fly_finite_time(
 def _add_truth(row: dict[str, Any], ap: Autopilot) -> None:
     """The true position and velocity beside the estimate (what a conductor nearby and a
     speed limit are really about)."""
-    x = ap.vehicle.state
-    row["true_x"], row["true_y"], row["true_z"] = x[I_POS:I_POS + 3].tolist()
-    row["true_vx"], row["true_vy"], row["true_vz"] = x[I_VEL:I_VEL + 3].tolist()
-    _, qx, qy, _ = x[I_QUAT:I_QUAT + 4].tolist()
+    x = ap.vehicle.state.tolist()  # one conversion, then list slices
+    row["true_x"], row["true_y"], row["true_z"] = x[I_POS:I_POS + 3]
+    row["true_vx"], row["true_vy"], row["true_vz"] = x[I_VEL:I_VEL + 3]
+    _, qx, qy, _ = x[I_QUAT:I_QUAT + 4]
     row["true_tilt_deg"] = math.degrees(math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (qx * qx +
                                                                             qy * qy)))))
 

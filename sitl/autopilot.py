@@ -29,7 +29,7 @@ from sitl.geofence import Geofence, Zone
 from sitl.mission_camera import MissionCamera
 from sitl.params import SPECS, ParamStore
 from sitl.position_control import PositionController, PositionGains, PositionSetpoint
-from sitl.sensors import StateEstimator
+from sitl.sensors import EstimatedState, StateEstimator
 from sitl.vehicle import Crash, Vehicle, attitude_setpoint_vector, fill_attitude_setpoint
 
 OFFBOARD_MIN_RATE_HZ = 2.0  # PX4: offboard needs setpoints faster than this
@@ -49,6 +49,10 @@ class FlightMode(Enum):
     RTL = "RTL"
     MISSION = "MISSION"
     OFFBOARD = "OFFBOARD"
+
+
+# Read on every tick: looking an Enum member up on its class costs ~0.1 us in Python 3.11.
+_MISSION, _OFFBOARD = FlightMode.MISSION, FlightMode.OFFBOARD
 
 
 @dataclass(frozen=True)
@@ -125,6 +129,8 @@ class Autopilot:
                                obstacles=obstacles)
         self.estimator = StateEstimator(params)
         self.time_s = 0.0
+        self._est: EstimatedState | None = None  # None: the noiseless one, taken when read
+        self._est_time_s = 0.0
         self.est = self.estimator.estimate(self.vehicle.truth(), 0.0, self.tick_s)
         self.armed = False
         self.mode = FlightMode.HOLD
@@ -408,6 +414,21 @@ class Autopilot:
     def note_gcs_heartbeat(self) -> None:
         self._last_gcs_s = self.time_s
 
+    @property
+    def est(self) -> EstimatedState:
+        """The state estimate of the last tick. A noiseless one is the vehicle's state
+        copied on the first read after the tick (the state changes only in ``tick``):
+        four ticks in five at 250 Hz nobody reads it in lockstep, and the copy was a
+        tenth of the tick."""
+        est = self._est
+        if est is None:
+            est = self._est = self.estimator.noiseless_estimate(self.vehicle, self._est_time_s)
+        return est
+
+    @est.setter
+    def est(self, value: EstimatedState) -> None:
+        self._est = value
+
     # --- the loop ---------------------------------------------------------------------
 
     def tick(self) -> None:
@@ -429,19 +450,27 @@ class Autopilot:
                                    use_attitude=sp[2]),
             dt, armed=self.armed)
         self.time_s += dt
-        if vehicle.obstacles is not None:
+        if vehicle.obstacles is not None and (self._ticks % _CLEARANCE_TICKS == 0 or
+                                              vehicle.crash is not None):  # (what it reads)
             self._check_contact(vehicle)
-        self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
+        if self.estimator.noiseless:  # taken when read (est): most ticks nobody does
+            self._est, self._est_time_s = None, self.time_s
+        else:
+            self.est = self.estimator.estimate_vehicle(vehicle, self.time_s, dt)
         self._update_land_detector()
         self._update_battery(dt)
-        if self.mode == FlightMode.MISSION and self.armed:
+        if self.mode == _MISSION and self.armed:
             self.camera.update(self.time_s, self.est.pos_enu_m)
 
     def _check_contact(self, vehicle: Vehicle) -> None:
         obstacles = vehicle.obstacles
         if obstacles is not None and self.armed and self._ticks % _CLEARANCE_TICKS == 0:
-            clearance = obstacles.conductor_clearance_m(vehicle.state[:3])  # I_POS = 0
-            self.min_clearance_m = min(self.min_clearance_m, clearance)
+            pos = vehicle.state[:3]  # I_POS = 0
+            # Only a distance below the minimum so far changes it: the conductors' box
+            # (a lower bound of it, a few operations) says when it cannot be.
+            if obstacles.conductor_chords.box_distance_m(pos) < self.min_clearance_m + 1e-9:
+                clearance = obstacles.conductor_clearance_m(pos)
+                self.min_clearance_m = min(self.min_clearance_m, clearance)
         if vehicle.crash is not None and self.crash is None:
             self.crash = vehicle.crash
             contact = vehicle.crash.contact  # two texts: STATUSTEXT holds 50 characters
@@ -459,7 +488,7 @@ class Autopilot:
     def _control(self, dt: float) -> tuple[np.ndarray, np.ndarray | None, bool]:
         if not self.armed:
             return self._idle()
-        if self.mode == FlightMode.OFFBOARD and self._offboard_att is not None:
+        if self.mode == _OFFBOARD and self._offboard_att is not None:
             target = self._offboard_att
             self.thrust_sp = min(max(target.thrust, 0.0), 1.0)
             self.position_sp = None
@@ -597,7 +626,7 @@ class Autopilot:
         if not self.armed:
             return
         p, t = self._tp, self.time_s
-        if self.mode == FlightMode.OFFBOARD and (
+        if self.mode == _OFFBOARD and (
                 not self._offboard_times or t - self._offboard_times[-1] > p.of_loss_t_s):
             action = p.obl_act
             self.say("Failsafe: offboard setpoints lost", Severity.CRITICAL)
