@@ -121,6 +121,11 @@ TAKEOFF_RAMP_MAX = 1.4
 TAKEOFF_LAG_S = 0.1
 TAKEOFF_STUCK_S = 2.0
 LIFTOFF_SPEED_M_S = 0.1
+# The rise is the least-squares slope of the estimate's height over LIFTOFF_WINDOW_S, not
+# its low-passed speed: on 5 mm of white noise (SIM_GPS_NOISE 0.005, the campaigns' top)
+# that speed crossed 0.1 m/s with the vehicle on the pad (1 of 15 seeds; campaign seed 47:
+# a hover thrust 7 % low taught, then held); the window's slope has a std of 0.015 m/s.
+LIFTOFF_WINDOW_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -244,6 +249,7 @@ class MissionFlight:
     corrections: EstimateCorrections = field(default_factory=EstimateCorrections)
     # (time, height) of the raw estimate while held up, the last TOUCHDOWN_CONFIRM_S
     _held_up: deque[tuple[float, float]] = field(default_factory=deque)
+    _rise: deque[tuple[float, float]] = field(default_factory=deque)  # (time, height)
     _touchdown: list[float] | None = None  # [time, thrust] of the last ramp step
     _extra_descent_m: float = 0.0
     _last_thrust: float = 0.0
@@ -393,7 +399,7 @@ class MissionFlight:
         rate_1_s = TAKEOFF_RAMP_RATE_1_S if thrust >= TAKEOFF_RAMP_SLOW_FROM * hover \
             else TAKEOFF_RAMP_FAST_1_S
         rate = rate_1_s * hover
-        rise_m_s = self._measured_vel_m_s[2]
+        rise_m_s = self._rise_m_s(state)
         rising = rise_m_s >= LIFTOFF_SPEED_M_S
         if rising and thrust >= TAKEOFF_MIN_LIFT * hover:
             measured = thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s)
@@ -417,6 +423,17 @@ class MissionFlight:
         # The reference rests where the vehicle is, so the mission's starts from it.
         self.trajectory = self._ramp_hold = self._resting_at(law.pos_enu_m, state.time_s)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
+
+    def _rise_m_s(self, state: VehicleState) -> float:
+        """See LIFTOFF_WINDOW_S (0 until the window is full)."""
+        window = self._rise
+        now_s = state.time_s
+        window.append((now_s, float(state.pos_enu_m[2])))
+        while len(window) > 2 and now_s - window[1][0] >= LIFTOFF_WINDOW_S:
+            window.popleft()
+        if now_s - window[0][0] < LIFTOFF_WINDOW_S:
+            return 0.0
+        return _slope(list(window))
 
     def _lifted_off(self, law: VehicleState, hover_fraction: float) -> None:
         """The ramp ends: d^_z seeded with the hover thrust it found, the mission starts."""

@@ -145,6 +145,16 @@ def test_a_height_estimate_drifting_up_on_the_ground_is_not_a_lift_off(drift_m_s
     assert result.hover_thrust_learned == pytest.approx(true_hover, rel=0.02)
 
 
+def test_white_noise_on_the_pad_is_not_a_lift_off() -> None:
+    # 5 mm of white noise on the estimate (SIM_GPS_NOISE 0.005, the campaigns' top): its
+    # low-passed speed crossed the 0.1 m/s lift-off with the vehicle on the pad (this
+    # seed, and campaign seed 47), teaching a hover thrust 7 % low; the flight was held.
+    # The rise is now a slope over 0.3 s (LIFTOFF_WINDOW_S).
+    result = _fly({"SIM_GPS_NOISE": 0.005, "SIM_SEED": 8})
+    assert result.completed and result.landed and result.disarmed
+    assert result.hover_thrust_learned == pytest.approx(0.3576, rel=0.02)
+
+
 @pytest.mark.parametrize(("delay_s", "loss"), [(0.1, 0.3), (0.15, 0.3)])
 def test_a_late_lossy_link_is_flown_by_prediction(delay_s: float, loss: float) -> None:
     # 100-150 ms each way and 30 % of the messages lost both ways (issue: 100 ms alone
