@@ -179,6 +179,18 @@ def _fly_auto_mission(items: list[MissionItem], *, dt_s: float = 0.02, until_s: 
     return reached, peaks, landing
 
 
+def _check_reached(legs, reached, peaks) -> None:
+    """The SITL's AUTO.MISSION reached every item's last leg end at the legs' speeds."""
+    for item in {leg.item for leg in legs}:
+        mine = [leg for leg in legs if leg.item == item]
+        np.testing.assert_allclose(reached[item], mine[-1].target_enu_m, atol=0.06,
+                                   err_msg=f"item {item}")  # NAV_ACC_RAD 0.05 m
+        h = max(leg.horizontal_speed_m_s for leg in mine)
+        v = max(abs(leg.vertical_speed_m_s) for leg in mine)
+        np.testing.assert_allclose(peaks[item], (h, v), atol=1e-4,  # geodetic round-off
+                                   err_msg=f"item {item}")
+
+
 def _check_legs(legs, want) -> None:
     """legs against (kind, item, end, horizontal speed, vertical speed) rows."""
     got = [(leg.kind, leg.item, leg.target_enu_m, leg.horizontal_speed_m_s,
@@ -219,14 +231,7 @@ def test_a_do_change_speed_mission_flies_the_same_everywhere() -> None:
     # the SITL's AUTO.MISSION reaches every leg's end at the leg's speeds
     reached, peaks, landing = _fly_auto_mission(list(SPEED_MISSION.items))
     assert landing == {8}  # EXTENDED_SYS_STATE's LANDING: in the land item's descent only
-    for item in {leg.item for leg in legs}:
-        mine = [leg for leg in legs if leg.item == item]
-        np.testing.assert_allclose(reached[item], mine[-1].target_enu_m, atol=0.06,
-                                   err_msg=f"item {item}")  # NAV_ACC_RAD 0.05 m
-        h = max(leg.horizontal_speed_m_s for leg in mine)
-        v = max(abs(leg.vertical_speed_m_s) for leg in mine)
-        np.testing.assert_allclose(peaks[item], (h, v), atol=1e-4,  # geodetic round-off
-                                   err_msg=f"item {item}")
+    _check_reached(legs, reached, peaks)
 
     # the GCS draws that path: from home, the "here" climb and the approach included
     drawn = polyline(SPEED_MISSION, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, start_enu=start)
@@ -306,13 +311,7 @@ def test_a_mission_without_a_take_off_flies_the_same_everywhere(takeoff_alt_m: f
     path: list[np.ndarray] = []
     reached, peaks, _ = _fly_auto_mission(list(NO_TAKEOFF_MISSION.items), path=path,
                                           params={"MIS_TAKEOFF_ALT": takeoff_alt_m})
-    for item in {leg.item for leg in legs}:
-        mine = [leg for leg in legs if leg.item == item]
-        np.testing.assert_allclose(reached[item], mine[-1].target_enu_m, atol=0.06,
-                                   err_msg=f"item {item}")  # NAV_ACC_RAD 0.05 m
-        h = max(leg.horizontal_speed_m_s for leg in mine)
-        v = max(abs(leg.vertical_speed_m_s) for leg in mine)
-        np.testing.assert_allclose(peaks[item], (h, v), atol=1e-4, err_msg=f"item {item}")
+    _check_reached(legs, reached, peaks)
     heights = np.array([p[2] for p in path])
     top = int(np.argmax(heights >= takeoff_alt_m - 1e-6))
     assert heights[top] >= takeoff_alt_m - 1e-6 and heights.max() <= takeoff_alt_m + 1e-6
