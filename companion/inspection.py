@@ -179,6 +179,9 @@ class InspectionFlight:
         self._search_since = 0.0
         self._last_t: float | None = None
         self._line_direction: tuple[FlightPlan, np.ndarray] | None = None  # (for plan, d)
+        # Why the mission was abandoned for a landing where the vehicle is (None: it was
+        # not): such a landing is no completed mission.
+        self.aborted: str | None = None
 
     @property
     def yaw(self) -> float:
@@ -485,6 +488,7 @@ class InspectionFlight:
             ground = (float(state.pos_enu_m[0]), float(state.pos_enu_m[1]),
                       self.plan.ground_z_m - LAND_BELOW_GROUND_M)
             self._replan(state, [Leg(ground, 0.2, label="abort landing")])
+            self.aborted = "line not found"
             self._go(state.time_s, State.LAND, "Line not found: landing here")
 
 

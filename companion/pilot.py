@@ -407,8 +407,13 @@ class Pilot:
 
     def _finish(self, now_s: float, events: list[PilotEvent]) -> None:
         touched = self.mission.landed
+        aborted = self.inspection.aborted if self.inspection is not None else None
         self.state = PilotState.FINISHED
-        if touched:
+        if touched and aborted:  # landed where it was, the mission not flown
+            self.outcome = Outcome(False, True, f"landed after an abort ({aborted})")
+            text, severity = f"Disarmed: mission not completed ({aborted})", Severity.WARNING
+            touched = False  # (the event's "completed")
+        elif touched:
             self.outcome = Outcome(True, True, "landed and disarmed")
             text, severity = "Disarmed: mission complete", Severity.INFO
         else:

@@ -226,6 +226,9 @@ def test_line_lost_for_good_lands_where_it_is() -> None:
     assert end["pos_z"] == pytest.approx(0.6 + 0.3, abs=0.05)  # conductor + 0.3 m
     result = fly("scenario1", line_hidden_between(LOST_AT_S, math.inf), solid=False)
     assert result.landed and result.disarmed
+    # Landed and disarmed, but the mission was abandoned: never "completed" (it was, for
+    # a PX4 SIH Scenario 2 that searched for the line from the wrong height).
+    assert not result.completed and "line not found" in result.outcome.reason
     end = result.rows[-1]
     assert 0.1 < end["pos_y"] < 1.0
     assert end["pos_z"] == pytest.approx(0.0, abs=0.02)
