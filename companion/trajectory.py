@@ -76,6 +76,11 @@ class Leg:
     speed_m_s: float
     hold_s: float = 0.0
     label: str = ""  # where the leg came from, for error messages
+    # The mission item's meaning where it fixes the phase (a take-off is a take-off even
+    # when it starts beside or above its target: PX4 SIH's EKF2 drifted 0.2 m up and 8 cm
+    # aside on the pad, the short take-off leg left was level, and labelled "inspect" by
+    # its geometry it started the protocol's line tracking at the pad); None: geometry.
+    phase: Phase | None = None
 
     def __post_init__(self) -> None:
         target = tuple(float(v) for v in self.target_m)
@@ -326,7 +331,7 @@ class Trajectory:
                 if speed * ramp > length:
                     speed = math.sqrt(length * a_max_m_s2 / _RAMP_ACCEL_PEAK)
                     ramp = _RAMP_ACCEL_PEAK * speed / a_max_m_s2
-                phase = _line_phase(delta)
+                phase = leg.phase or _line_phase(delta)
                 line = LineSegment(t, length / speed + ramp, phase, p, direction, length,
                                    speed, ramp)
                 segments.append(line)
@@ -405,7 +410,7 @@ def _first_phase(start: np.ndarray, legs: Sequence[Leg]) -> Phase:
     for leg in legs:
         delta = np.array(leg.target_m) - p
         if np.linalg.norm(delta) > _MIN_LENGTH_M:
-            return _line_phase(delta)
+            return leg.phase or _line_phase(delta)
         p = np.array(leg.target_m)
     return "inspect"
 
@@ -453,5 +458,6 @@ def waypoints_from_mission(
         x, y, z = leg.target_enu_m
         if leg.kind is LegKind.LAND:
             z = ground_z_m - LAND_BELOW_GROUND_M
-        legs.append(Leg((x, y, z), leg.speed_m_s, leg.hold_s, label=leg.label))
+        phase: Phase | None = "takeoff" if leg.kind is LegKind.TAKEOFF else None
+        legs.append(Leg((x, y, z), leg.speed_m_s, leg.hold_s, label=leg.label, phase=phase))
     return legs

@@ -361,3 +361,21 @@ def test_mission_speed_above_the_limit_fails_when_planned() -> None:
                                   (0.0, 0.0, 1.0), in_air=True)
     with pytest.raises(ValueError, match=r"leg 0 \(item 1\)"):
         Trajectory.from_waypoints((0.0, 0.0, 1.0), legs)
+
+
+def test_a_take_off_leg_is_a_take_off_whatever_its_geometry() -> None:
+    # PX4 SIH (the tier's Scenario 2, twice): EKF2 drifted 0.2 m up and 8 cm aside with
+    # the vehicle on the pad, the mission's reference started there at lift-off, and the
+    # short take-off leg left to its target was level: labelled "inspect" by its geometry,
+    # it started the protocol's line tracking at the pad, which searched and landed.
+    from missions.plan_file import load_plan
+    from missions.scenarios import scenario_path
+    mission = load_plan(scenario_path("scenario2"))
+    home = np.zeros(3)
+    legs = waypoints_from_mission(mission, DEFAULT_ORIGIN, DEFAULT_ORIGIN.alt_m, home,
+                                  ground_z_m=0.0)
+    assert legs[0].phase == "takeoff" and all(leg.phase is None for leg in legs[1:])
+    drifted = np.array(legs[0].target_m) + np.array([-0.08, -0.03, -0.03])
+    trajectory = Trajectory.from_waypoints(drifted, legs, start_vel_m_s=(0.0, 0.0, 0.13))
+    assert trajectory.sample(trajectory.t0_s).phase == "takeoff"
+    assert [s.phase for s in trajectory.segments][:3] == ["takeoff"] * 3

@@ -75,11 +75,11 @@ def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
     held = held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S)
     states = outcome.result.summary.get("inspection", {}).get("states", [])
     if "Line not found: landing here" in states:
-        # Known defect, open (issue 15): once in session 8's clean-clone runs the
-        # reference flew the inspection leg's direction at the take-off height (0.4 m,
-        # EKF2 having climbed 0.2 m with the vehicle on the pad), the camera never saw
-        # the line, and the protocol landed where it was: safe, and (since that run) not
-        # "completed".
+        # Seen twice in session 8's clean-clone runs: the take-off leg left after EKF2's
+        # drift on the pad was level, labelled "inspect" by its geometry, the protocol
+        # tracked a line not in view and landed where it was (a take-off leg is now a
+        # take-off whatever its geometry: tests/test_trajectory.py). Safe, and not
+        # "completed"; kept as an xfail while PX4 SIH's take-off is open (issue 15).
         assert not outcome.result.summary.get("completed"), outcome.figures
         check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
         pytest.xfail("line never seen on PX4 SIH: landed where it was, not completed")
