@@ -257,7 +257,6 @@ class MissionFlight:
     _measured_time_s: float | None = None  # of _measured_vel_m_s (TOUCHDOWN_FILTER_S)
     _measured_pos_m: list[float] | None = None
     _ramp: list[float] | None = None  # [time, thrust] of the take-off ramp's last step
-    _ramp_start_z_m: float = 0.0
     _stuck_since_s: float | None = None
     _ramp_hold: Trajectory | None = field(default=None, repr=False)  # see _resting_at
     failure: str | None = None  # why the flight cannot go on (the pilot hands back)
@@ -268,7 +267,6 @@ class MissionFlight:
         self.predictor.update(state)
         if state.on_ground:  # the take-off ramp first; the mission starts at lift-off
             self._ramp = [state.time_s, TAKEOFF_RAMP_START * self.config.hover_thrust]
-            self._ramp_start_z_m = float(state.pos_enu_m[2])
             self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [],
                                                         t0_s=state.time_s)
             self._set_phase(state.time_s, "takeoff")
