@@ -136,12 +136,12 @@ class StateEstimator:
                 (p["SIM_EKF_VEL_TAU"], p["SIM_EKF_Z_TAU"]), p["SIM_EKF_VEL_SMTH"], dt_s)
             vel = vel + self._ekf_vel[1]
         climb_m_s = p["SIM_EKF_GND_VZ"]
-        if climb_m_s > 0.0 and truth.on_ground and self._rotors_lift(truth):
+        climbing = climb_m_s > 0.0 and truth.on_ground and self._rotors_lift(truth)
+        if climbing:
             self._ground_climb_m += climb_m_s * dt_s
+            vel = vel + np.array([0.0, 0.0, climb_m_s])
         if self._ground_climb_m:
             pos = pos + np.array([0.0, 0.0, self._ground_climb_m])
-            if truth.on_ground and self._rotors_lift(truth):
-                vel = vel + np.array([0.0, 0.0, climb_m_s])
         if p["SIM_ATT_NOISE"] > 0.0:
             rot = p["SIM_ATT_NOISE"] * self._rng.standard_normal(3)
             q = quat_multiply(q, quat_from_axis_angle(rot, float(np.linalg.norm(rot))))
