@@ -28,6 +28,7 @@ from missions.mavlink_parse import start_datagram
 from missions.signing import SigningState
 
 _RECV_BYTES = 65535
+_TCP_RECVS_PER_READ = 4
 log = logging.getLogger("sitl.links")
 
 
@@ -204,19 +205,25 @@ class TcpClientLink(Link):
                 self.close()
 
     def read(self) -> list[mavlink2.MAVLink_message]:
+        """What has arrived, up to the peer's close: a client that sends and closes at
+        once leaves its bytes and its FIN together, and one recv took only the bytes, so
+        the server counted a gone client as connected and refused the next one."""
         if self.closed:
             return []
-        try:
-            data = self.sock.recv(_RECV_BYTES)
-        except (BlockingIOError, InterruptedError):
-            return []
-        except OSError:
-            self.close()
-            return []
-        if not data:
-            self.close()
-            return []
-        return self._parse(data)
+        data = bytearray()
+        for _ in range(_TCP_RECVS_PER_READ):  # bounded: a flooding client cannot stall the loop
+            try:
+                chunk = self.sock.recv(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self.close()
+                break
+            if not chunk:
+                self.close()
+                break
+            data += chunk
+        return self._parse(bytes(data)) if data else []
 
     def close(self) -> None:
         if not self.closed:
