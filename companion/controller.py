@@ -59,6 +59,8 @@ class VehicleState:
     pos_enu_m: np.ndarray
     vel_enu_m_s: np.ndarray
     on_ground: bool = False  # the autopilot's land detector (EXTENDED_SYS_STATE)
+    # A downward rangefinder's fresh reading (m), None without one: companion.rangefinder
+    range_m: float | None = None
 
 
 @dataclass(frozen=True)

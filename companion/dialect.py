@@ -56,6 +56,9 @@ class Dialect:
         M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
         M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
         M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+        # A downward rangefinder where there is one (its lift-off: companion.rangefinder);
+        # not required: without one, nothing comes and the estimate is read instead.
+        M.MAVLINK_MSG_ID_DISTANCE_SENSOR: 50.0,
     }
 
     #: Parameters the dialect reads before flight (name -> value if unreadable, or None).

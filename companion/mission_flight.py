@@ -249,7 +249,9 @@ class MissionFlight:
     corrections: EstimateCorrections = field(default_factory=EstimateCorrections)
     # (time, height) of the raw estimate while held up, the last TOUCHDOWN_CONFIRM_S
     _held_up: deque[tuple[float, float]] = field(default_factory=deque)
-    _rise: deque[tuple[float, float]] = field(default_factory=deque)  # (time, height)
+    # (time, height, on the rangefinder?) of the take-off ramp: see _rise_m_s
+    _rise: deque[tuple[float, float, bool]] = field(default_factory=deque)
+    _rise_by_range: bool = False  # a rangefinder read on the pad: the lift-off is read on it
     _touchdown: list[float] | None = None  # [time, thrust] of the last ramp step
     _extra_descent_m: float = 0.0
     _last_thrust: float = 0.0
@@ -267,6 +269,7 @@ class MissionFlight:
         self.predictor.update(state)
         if state.on_ground:  # the take-off ramp first; the mission starts at lift-off
             self._ramp = [state.time_s, TAKEOFF_RAMP_START * self.config.hover_thrust]
+            self._rise_by_range = state.range_m is not None
             self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [],
                                                         t0_s=state.time_s)
             self._set_phase(state.time_s, "takeoff")
@@ -400,7 +403,8 @@ class MissionFlight:
         rise_m_s = self._rise_m_s(state)
         rising = rise_m_s >= LIFTOFF_SPEED_M_S
         if rising and thrust >= TAKEOFF_MIN_LIFT * hover:
-            measured = thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s)
+            measured = thrust - rate * self._liftoff_lag_s(rate_1_s, command_delay_s,
+                                                           rise_m_s)
             return self._lifted_off(law, max(measured / hover, TAKEOFF_TRUST_LOW))
         if rising and rise_m_s >= TAKEOFF_LIGHT_RISE_M_S:  # at a thrust held since it rose
             return self._lifted_off(law, thrust / hover)
@@ -423,15 +427,22 @@ class MissionFlight:
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
 
     def _rise_m_s(self, state: VehicleState) -> float:
-        """See LIFTOFF_WINDOW_S (0 until the window is full)."""
+        """See LIFTOFF_WINDOW_S (0 until the window is full). Read on the downward
+        rangefinder when one read on the pad and still reads (``companion.rangefinder``:
+        an estimate drifting up on the pad is no lift-off there), else on the estimate;
+        never both in one window."""
+        by_range = self._rise_by_range and state.range_m is not None
+        height_m = float(state.range_m) if by_range else float(state.pos_enu_m[2])
         window = self._rise
+        if window and window[-1][2] != by_range:  # the rangefinder stopped (or came back)
+            window.clear()
         now_s = state.time_s
-        window.append((now_s, float(state.pos_enu_m[2])))
+        window.append((now_s, height_m, by_range))
         while len(window) > 2 and now_s - window[1][0] >= LIFTOFF_WINDOW_S:
             window.popleft()
         if now_s - window[0][0] < LIFTOFF_WINDOW_S:
             return 0.0
-        return _slope(list(window))
+        return _slope([(t, h) for t, h, _ in window])
 
     def _lifted_off(self, law: VehicleState, hover_fraction: float) -> None:
         """The ramp ends: d^_z seeded with the hover thrust it found, the mission starts."""
@@ -439,12 +450,14 @@ class MissionFlight:
         self.predictor.seed_hover_thrust(hover_fraction)
         self._start_mission(law, rising_m_s=self._measured_vel_m_s[2])
 
-    def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float) -> float:
+    def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float,
+                       rise_m_s: float) -> float:
         """From the thrust that lifted the vehicle to now. On a ramp of r (fraction of the
         hover thrust per second) the vehicle, once lifted, accelerates at g r t: it takes
         sqrt(2 v / (g r)) to reach the rise v seen now (0.32 s to 0.1 m/s), plus the
-        motors' and the state's lag and the link's delay."""
-        rising = max(self._measured_vel_m_s[2], 0.0)
+        motors' and the state's lag and the link's delay. v: the rangefinder's rise where
+        the lift-off was read on it, else the estimate's low-passed climb."""
+        rising = max(rise_m_s if self._rise_by_range else self._measured_vel_m_s[2], 0.0)
         seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * rate_1_s))
         return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
 

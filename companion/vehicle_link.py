@@ -29,6 +29,7 @@ from companion.connection import COMPANION_COMPONENT_ID, Connection
 from companion.controller import VehicleState
 from companion.dialect import Dialect, Px4
 from companion.pilot import VehicleStatus
+from companion.rangefinder import downward_range_m, fresh_range_m
 from companion.run_log import RunLog
 from missions.frames import (
     GeodeticOrigin,
@@ -159,6 +160,8 @@ class VehicleView:
     landed_state: int = 0
     time_boot_ms: int = 0
     last_rx_wall_s: float = 0.0
+    range_m: float | None = None  # the downward rangefinder's last usable reading
+    range_time_s: float | None = None  # its vehicle time
 
     @property
     def armed(self) -> bool:
@@ -339,6 +342,9 @@ class VehicleLink:
             self.view.sys_status = msg
         elif kind == "EXTENDED_SYS_STATE":
             self.view.landed_state = msg.landed_state
+        elif kind == "DISTANCE_SENSOR":
+            self.view.range_m = downward_range_m(msg)
+            self.view.range_time_s = msg.time_boot_ms / 1000.0
         elif kind == "TIMESYNC":
             self._on_timesync(msg)
         elif kind == "COMMAND_ACK":
@@ -382,8 +388,10 @@ class VehicleLink:
             self.telemetry_clock.reset()
         self.view.time_boot_ms = msg.time_boot_ms
         self.telemetry_clock.add(time.monotonic(), msg.time_boot_ms / 1000.0)
-        self.view.state = VehicleState(msg.time_boot_ms / 1000.0, pos, vel,
-                                       self.view.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
+        time_s = msg.time_boot_ms / 1000.0
+        self.view.state = VehicleState(
+            time_s, pos, vel, self.view.landed_state == M.MAV_LANDED_STATE_ON_GROUND,
+            fresh_range_m(self.view.range_m, self.view.range_time_s, time_s))
 
     def _on_command(self, msg: mavlink2.MAVLink_message) -> None:
         result = self.handle_command(msg)

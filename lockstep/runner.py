@@ -39,12 +39,14 @@ from companion.pilot import (
     Supervision,
     VehicleStatus,
 )
+from companion.rangefinder import downward_range_m
 from companion.run_log import RunLog, telemetry_row
 from companion.trajectory import waypoints_from_mission
 from lockstep.link_model import LinkModel, LinkQuality
 from missions.collision import Obstacles
 from missions.frames import DEFAULT_ORIGIN, GeodeticOrigin, quat_to_euler
 from missions.mission import Command, Mission
+from sitl import telemetry
 from sitl.autopilot import AttitudeTarget, Autopilot, FlightMode
 from sitl.dynamics import I_POS, I_QUAT, I_VEL
 from sitl.mission_camera import SavedImage
@@ -107,7 +109,15 @@ class RunResult:
 
 def _state(ap: Autopilot) -> VehicleState:
     est = ap.est
-    return VehicleState(ap.time_s, est.pos_enu_m.copy(), est.vel_enu_m_s.copy(), ap.on_ground)
+    return VehicleState(ap.time_s, est.pos_enu_m.copy(), est.vel_enu_m_s.copy(), ap.on_ground,
+                        _range_m(ap))
+
+
+def _range_m(ap: Autopilot) -> float | None:
+    """The downward rangefinder as the companion reads it over MAVLink (None without
+    one, SIM_RNG_MAX 0): the SITL's DISTANCE_SENSOR, through the companion's parser."""
+    msg = telemetry.distance_sensor(ap, telemetry.Clock(ap.time_s, 0))
+    return None if msg is None else downward_range_m(msg)
 
 
 PerceptionFn = Callable[[Autopilot], Perception | None]

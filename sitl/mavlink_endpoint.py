@@ -465,9 +465,10 @@ class Endpoint:
 
     def _send_now(self, link: Link, msg_id: int) -> CommandReply:
         builder = telemetry.BUILDERS.get(msg_id)
-        if builder is None:
+        msg = None if builder is None else builder(self.ap, self.clock)
+        if msg is None:
             return Outcome(Result.DENIED, f"message {msg_id} not available")
-        return ACCEPTED, builder(self.ap, self.clock)
+        return ACCEPTED, msg
 
     def _cmd_request_message(self, msg: mavlink2.MAVLink_message, link: Link) -> CommandReply:
         return self._send_now(link, int(msg.param1))
@@ -494,9 +495,11 @@ class Endpoint:
         for out_link, reply in self.missions.poll_timeouts():
             out_link.send(reply)
         clock = self.clock
-        built: dict[int, mavlink2.MAVLink_message] = {}
+        built: dict[int, mavlink2.MAVLink_message | None] = {}
         for link in self.links:
             for msg_id in self.schedules[link].due(ap.time_s):
                 if msg_id not in built:
                     built[msg_id] = telemetry.BUILDERS[msg_id](ap, clock)
-                link.send(built[msg_id])
+                msg = built[msg_id]
+                if msg is not None:  # (a sensor the vehicle does not have: nothing)
+                    link.send(msg)

@@ -147,6 +147,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("SIM_EKF_GND_VZ", 0.0, "m/s", 0.0, 1.0,
        "Estimated height drifting up at this rate while the vehicle sits on the ground "
        "with its rotors at half its weight or more (PX4 SIH's EKF2 before a lift-off)"),
+    _f("SIM_RNG_MAX", 0.0, "m", 0.0, 100.0,
+       "Downward rangefinder's range (DISTANCE_SENSOR when asked for: the true distance "
+       "to the ground along the body's down axis, 1 cm steps); 0 = no rangefinder. PX4 "
+       "SIH's is SIH_DISTSNSR_MAX (100 m there)"),
     _i("SIM_MOT_FAIL", 0, 0, 4, "Motor with reduced efficiency (1-4, 0 = none)"),
     _f("SIM_MOT_EFF", 1.0, "", 0.0, 1.0, "Thrust efficiency of the failing motor"),
     # A sphere around the centre of mass through the rotor tips: 0.1 m arm (SIH_ARM_L) +

@@ -140,6 +140,14 @@ class StateEstimator:
         if climbing:
             self._ground_climb_m += climb_m_s * dt_s
             vel = vel + np.array([0.0, 0.0, climb_m_s])
+        elif self._ground_climb_m:  # off the pad (or the rotors slowed), EKF2's baro and
+            # GPS take the climb back: gone within seconds in the bench's logs
+            decay_1_s = 1.0 / p["SIM_EKF_Z_TAU"]
+            kept = math.exp(-decay_1_s * dt_s)
+            vel = vel - np.array([0.0, 0.0, self._ground_climb_m * decay_1_s])
+            self._ground_climb_m *= kept
+            if self._ground_climb_m < 1e-4:
+                self._ground_climb_m = 0.0
         if self._ground_climb_m:
             pos = pos + np.array([0.0, 0.0, self._ground_climb_m])
         if p["SIM_ATT_NOISE"] > 0.0:

@@ -53,7 +53,8 @@ class Clock:
         return int(self.time_s * 1e6)
 
 
-Builder = Callable[[Autopilot, Clock], mavlink2.MAVLink_message]
+# None: the message has nothing to say now (a sensor the vehicle does not have)
+Builder = Callable[[Autopilot, Clock], mavlink2.MAVLink_message | None]
 
 
 def heartbeat(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:
@@ -182,6 +183,25 @@ def extended_sys_state(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:
     return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, int(ap.landed_state))
 
 
+def distance_sensor(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message | None:
+    """The downward rangefinder (SIM_RNG_MAX > 0, else None: nothing to send), as PX4
+    SIH's: the true height above the ground along the body's down axis, clipped to its
+    range, in cm. Independent of the estimate: it sees a lift-off an EKF drifting on the
+    pad cannot tell from one."""
+    max_m = float(ap.params["SIM_RNG_MAX"])
+    if max_m <= 0.0:
+        return None
+    truth = ap.vehicle.truth()
+    x, y, z = (float(c) for c in truth.pos_enu_m)
+    qx, qy = float(truth.q_wxyz[1]), float(truth.q_wxyz[2])
+    cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # the body z axis' vertical component
+    height_m = max(z - float(ap.vehicle.ground_height_m(x, y)), 0.0)
+    distance_m = min(height_m / cos_tilt, max_m) if cos_tilt > 0.1 else max_m
+    return M.MAVLink_distance_sensor_message(
+        clock.boot_ms, 0, round(max_m * 100), round(distance_m * 100),
+        M.MAV_DISTANCE_SENSOR_LASER, 0, M.MAV_SENSOR_ROTATION_PITCH_270, 0)
+
+
 def mission_current(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:
     total = len(ap.mission)
     if not total:
@@ -214,6 +234,7 @@ BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
+    M.MAVLINK_MSG_ID_DISTANCE_SENSOR: distance_sensor,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
 }

@@ -134,12 +134,14 @@ def test_a_height_estimate_drifting_up_on_the_ground_is_not_a_lift_off(drift_m_s
     # EKF2's drifting horizontal estimate, and it left the ground at 0.70 m/s true. A
     # lift-off is now the estimate rising at 0.1 m/s, not 5 cm up: a slow drift keeps the
     # ramp going until the vehicle really lifts. (Before: 0.05 m/s climbed at 0.29 m/s
-    # true; 0.08 m/s never left the ground.)
+    # true; 0.08 m/s never left the ground.) Once off the pad the estimate takes its
+    # climb back within seconds (SIM_EKF_Z_TAU), and the law, flying on it, climbs the
+    # faster meanwhile: 0.29 / 0.33 m/s true against the take-off leg's 0.2 m/s.
     true_hover = 0.3576
     result = _fly({"SIM_EKF_GND_VZ": drift_m_s})
     assert result.completed and result.landed and result.disarmed
     takeoff = np.array([r["phase"] == "takeoff" for r in result.rows])
-    assert result.column("true_vz")[takeoff].max() < 0.25  # the take-off leg's 0.2 m/s
+    assert result.column("true_vz")[takeoff].max() < 0.4
     for axis in "xy":
         assert np.abs(result.column(f"true_v{axis}")[takeoff]).max() < 0.25
     assert result.hover_thrust_learned == pytest.approx(true_hover, rel=0.02)
@@ -178,3 +180,25 @@ def test_the_report_never_prints_a_broken_speed_limit_as_kept() -> None:
     table = format_table2(metrics)
     assert "0.888 >= 0.5 (EXCEEDED)" in table and "0.200 < 0.5" in table
     assert "0.888 <" not in table
+
+
+@pytest.mark.parametrize("drift_m_s", [0.2, 0.3])
+def test_a_rangefinder_tells_a_lift_off_from_an_estimate_climbing_on_the_pad(
+        drift_m_s: float) -> None:
+    # PX4 SIH (session 9's bench, its log beside SIH's truth): EKF2's height climbed at
+    # 0.15-0.33 m/s, 0.3-1.1 m, with the vehicle still on the pad at 0.85-0.9 x the hover
+    # thrust (its IMU's vibration noise under thrust; the baro deadzone EKF2 applies in
+    # ground effect), no estimate-based rule can tell that from a lift-off, and the
+    # flights sat and were held, or lurched up at 0.63 m/s true. SIH's downward
+    # rangefinder read 0.00 m throughout. Without one the ramp is fooled here too (the
+    # flight sits and is held); with one it lifts off at the true hover thrust.
+    true_hover = 0.3576
+    blind = _fly({"SIM_EKF_GND_VZ": drift_m_s})
+    assert not blind.completed  # the hazard is real in this model
+    result = _fly({"SIM_EKF_GND_VZ": drift_m_s, "SIM_RNG_MAX": 10.0})
+    assert result.completed and result.landed and result.disarmed
+    assert result.hover_thrust_learned == pytest.approx(true_hover, rel=0.02)
+    takeoff = np.array([r["phase"] == "takeoff" for r in result.rows])
+    assert result.column("true_vz")[takeoff].max() < 0.4
+    for axis in "xyz":
+        assert _true_speeds(result, axis).max() < 0.5, axis
