@@ -73,6 +73,12 @@ TOUCHDOWN_ABORT_SINK_M_S = 0.3
 # above its reference, dives after it; an estimate TOUCHDOWN_DEEP_LAG_M above a sinking
 # reference and sinking no faster than it over TOUCHDOWN_CONFIRM_S is held up.
 TOUCHDOWN_DEEP_LAG_M = 0.2
+# With a downward rangefinder that read on the pad (companion.rangefinder), touchdown is
+# read on it instead: within TOUCHDOWN_RANGE_M of the pad's reading and not sinking on it
+# for TOUCHDOWN_CONFIRM_S, whatever the estimate does (an estimate climbing on the ground
+# at 0.3 m/s beat TOUCHDOWN_RISE_M_S and was held); the descent resumes if it reads
+# more than twice that again.
+TOUCHDOWN_RANGE_M = 0.05
 # The ramps' tests read the velocity of the estimate's position, low-passed (see
 # MissionFlight._filter_measured_velocity).
 TOUCHDOWN_FILTER_S = 0.15
@@ -251,7 +257,7 @@ class MissionFlight:
     _held_up: deque[tuple[float, float]] = field(default_factory=deque)
     # (time, height, on the rangefinder?) of the take-off ramp: see _rise_m_s
     _rise: deque[tuple[float, float, bool]] = field(default_factory=deque)
-    _rise_by_range: bool = False  # a rangefinder read on the pad: the lift-off is read on it
+    _pad_range_m: float | None = None  # the rangefinder on the pad: lift-off, touchdown
     _touchdown: list[float] | None = None  # [time, thrust] of the last ramp step
     _extra_descent_m: float = 0.0
     _last_thrust: float = 0.0
@@ -269,7 +275,7 @@ class MissionFlight:
         self.predictor.update(state)
         if state.on_ground:  # the take-off ramp first; the mission starts at lift-off
             self._ramp = [state.time_s, TAKEOFF_RAMP_START * self.config.hover_thrust]
-            self._rise_by_range = state.range_m is not None
+            self._pad_range_m = state.range_m
             self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [],
                                                         t0_s=state.time_s)
             self._set_phase(state.time_s, "takeoff")
@@ -335,7 +341,7 @@ class MissionFlight:
         landing = self.plan.lands and ref_phase in ("descend", "done") and \
             float(self.trajectory.end_pos_m[2]) < self.plan.ground_z_m and \
             self._on_final_leg(ref)
-        if landing and self._touched_down(law, ref, float(state.pos_enu_m[2])):
+        if landing and self._touched_down(law, ref, float(state.pos_enu_m[2]), state.range_m):
             self._touchdown = [state.time_s, self._last_thrust]
             self._set_phase(state.time_s, "touchdown")
             return self._ramp_down(state, command_delay_s)
@@ -431,7 +437,7 @@ class MissionFlight:
         rangefinder when one read on the pad and still reads (``companion.rangefinder``:
         an estimate drifting up on the pad is no lift-off there), else on the estimate;
         never both in one window."""
-        by_range = self._rise_by_range and state.range_m is not None
+        by_range = self._pad_range_m is not None and state.range_m is not None
         height_m = float(state.range_m) if by_range else float(state.pos_enu_m[2])
         window = self._rise
         if window and window[-1][2] != by_range:  # the rangefinder stopped (or came back)
@@ -457,23 +463,31 @@ class MissionFlight:
         sqrt(2 v / (g r)) to reach the rise v seen now (0.32 s to 0.1 m/s), plus the
         motors' and the state's lag and the link's delay. v: the rangefinder's rise where
         the lift-off was read on it, else the estimate's low-passed climb."""
-        rising = max(rise_m_s if self._rise_by_range else self._measured_vel_m_s[2], 0.0)
+        by_range = self._pad_range_m is not None
+        rising = max(rise_m_s if by_range else self._measured_vel_m_s[2], 0.0)
         seen_s = math.sqrt(2.0 * rising / (STANDARD_GRAVITY_M_S2 * rate_1_s))
         return seen_s + TAKEOFF_LAG_S + max(command_delay_s, 0.0)
 
-    def _touched_down(self, state: VehicleState, ref: RefSample, raw_z_m: float) -> bool:
+    def _touched_down(self, state: VehicleState, ref: RefSample, raw_z_m: float,
+                      range_m: float | None) -> bool:
         """The land detector, or the vehicle held up above a sinking reference, either
         for TOUCHDOWN_CONFIRM_S and with the vehicle not sinking over that time (or, far
         above it, not sinking as fast: TOUCHDOWN_DEEP_LAG_M): never one message (a spoofed
         or stale EXTENDED_SYS_STATE "on ground" in the air cut the thrust). ``raw_z_m``:
-        the estimate's height as it is (the speed is read on it)."""
+        the estimate's height as it is (the speed is read on it). With the rangefinder
+        (``range_m``, see TOUCHDOWN_RANGE_M), its reading alone."""
         window = self._held_up
         above_m = float(state.pos_enu_m[2]) - float(ref.pos_m[2])
-        if not (state.on_ground or above_m >= TOUCHDOWN_LAG_M):
+        by_range = self._pad_range_m is not None and range_m is not None
+        if by_range:
+            down = range_m <= self._pad_range_m + TOUCHDOWN_RANGE_M
+        else:
+            down = state.on_ground or above_m >= TOUCHDOWN_LAG_M
+        if not down:
             window.clear()
             return False
         now_s = state.time_s
-        window.append((now_s, raw_z_m))
+        window.append((now_s, float(range_m) if by_range else raw_z_m))
         while len(window) > 2 and now_s - window[1][0] >= TOUCHDOWN_CONFIRM_S:
             window.popleft()  # the oldest kept is the last at or before the window's start
         start_s = window[0][0]
@@ -482,7 +496,7 @@ class MissionFlight:
         mid_s = 0.5 * (start_s + now_s)
         halves = ([w for w in window if w[0] <= mid_s], [w for w in window if w[0] >= mid_s])
         low = -TOUCHDOWN_SPEED_M_S
-        if above_m >= TOUCHDOWN_DEEP_LAG_M:
+        if above_m >= TOUCHDOWN_DEEP_LAG_M and not by_range:
             low = min(low, float(ref.vel_m_s[2]))
         return all(len(h) >= 2 and low < _slope(h) < TOUCHDOWN_RISE_M_S for h in halves)
 
@@ -517,7 +531,12 @@ class MissionFlight:
         """Level, thrust to zero over TOUCHDOWN_RAMP_S while slow; resume if sinking."""
         assert self.trajectory is not None and self._touchdown is not None
         vel = self._measured_vel_m_s
-        if vel[2] < -TOUCHDOWN_ABORT_SINK_M_S and not state.on_ground:
+        pad, range_m = self._pad_range_m, state.range_m
+        if pad is not None and range_m is not None:
+            airborne = range_m > pad + 2.0 * TOUCHDOWN_RANGE_M
+        else:
+            airborne = vel[2] < -TOUCHDOWN_ABORT_SINK_M_S and not state.on_ground
+        if airborne:
             self._touchdown = None  # no ground after all: fly the descent again
             self._held_up.clear()
             self._set_phase(state.time_s, "descend")

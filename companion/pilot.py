@@ -279,7 +279,8 @@ class Pilot:
             self._flying_since_s = state.time_s
             self._stamps.clear()
             events.append(PilotEvent(EventKind.IN_CONTROL, state.time_s, "Flying the mission",
-                                     data={"mode": vehicle.mode}))
+                                     data={"mode": vehicle.mode, "takeoff": state.on_ground,
+                                           "range_m": state.range_m}))
             self._accept(state, now_s)
             out = self._fly(state, None)
             self._drain(events)

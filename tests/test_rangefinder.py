@@ -3,11 +3,17 @@ SITL's (SIM_RNG_MAX) over real MAVLink."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.rangefinder import RANGE_MAX_AGE_S, downward_range_m, fresh_range_m
 from tests.mavlink_peer import gcs_peer
+from tests.sitl_process import REPO
+from tests.test_companion_e2e import mission_messages
 
 M = mavlink2
 DOWN = M.MAV_SENSOR_ROTATION_PITCH_270
@@ -58,3 +64,28 @@ def test_the_sitl_streams_its_rangefinder_only_when_it_has_one(start_sitl) -> No
                 assert readings == []
                 assert answer.result == M.MAV_RESULT_DENIED
         sitl.stop()
+
+
+@pytest.mark.integration
+def test_the_companion_lifts_off_on_the_rangefinder_while_the_estimate_climbs_on_the_pad(
+        start_sitl, tmp_path) -> None:
+    # PX4 SIH's EKF2 on the pad (tests/test_safe_law.py): the estimate climbing at 0.3 m/s
+    # with the vehicle sitting. Over MAVLink: the companion asks for DISTANCE_SENSOR, says
+    # what it reads the lift-off on, and the flight completes (without the rangefinder it
+    # sits and is held: the same flight in lockstep, tests/test_safe_law.py).
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera",
+                      "--param", "SIM_RNG_MAX=10", "--param", "SIM_EKF_GND_VZ=0.3")
+    with gcs_peer(sitl.ports) as gcs:
+        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion", "--connect",
+         f"udpin://127.0.0.1:{sitl.ports.offboard_remote}", "--start", "--arm",
+         "--runs", str(tmp_path), "--run-id", "rng", "--timeout", "30"],
+        cwd=REPO, capture_output=True, text=True, timeout=240)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert "Take-off: lift-off read on the rangefinder (0.00 m down)" in out, out
+    summary = json.loads((tmp_path / "rng" / "summary.json").read_text())
+    assert summary["completed"] and summary["landed"] and summary["disarmed"], summary
+    # (Its tracking metrics are on the estimate, whose velocity shows the climb it takes
+    # back once off the pad; the true speeds: the lockstep twin of this flight.)
