@@ -47,6 +47,14 @@ class EstimateCorrections:
     _last_pos: list[float] = field(default_factory=list)  # _last's, as floats
     _last_vel: list[float] = field(default_factory=list)
 
+    def absorb(self, offset_m: tuple[float, float, float]) -> None:
+        """Take ``offset_m`` (ENU) off the law's view from now on, bled out as the rest:
+        a known difference handed over at once (the take-off's rangefinder height against
+        the estimate's, ``companion.mission_flight``)."""
+        self._offset = [o + a for o, a in zip(self._offset, offset_m, strict=True)]
+        self.absorbed_m += math.hypot(*offset_m)
+        self.largest_m = max(self.largest_m, math.hypot(*self._offset))
+
     @property
     def offset_m(self) -> np.ndarray:
         """What the law's view subtracts from the estimate's position (m, ENU)."""

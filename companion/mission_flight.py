@@ -79,6 +79,20 @@ TOUCHDOWN_DEEP_LAG_M = 0.2
 # at 0.3 m/s beat TOUCHDOWN_RISE_M_S and was held); the descent resumes if it reads
 # more than twice that again.
 TOUCHDOWN_RANGE_M = 0.05
+# And the take-off is flown on it: EKF2's height, 0.7 m up by lift-off, raced 0.2 m further
+# ahead of the truth in the next 0.5 s; the law, flying on it, cut the thrust, the
+# vehicle fell back onto the pad and sat there tilting after EKF2's horizontal drift,
+# then left at 0.7 m/s (PX4 SIH, 2 of 6). So while the phase is "takeoff" the law's
+# height is the pad's estimate plus the rangefinder's rise (tilt not corrected: 1.5 % at
+# 10 degrees), and its climb the rise's, low-passed over TOUCHDOWN_FILTER_S (EKF2's
+# vertical velocity read +0.3 m/s on the pad); then the estimate takes over with the
+# height difference absorbed (companion.estimate_corrections: bled in at 0.1 m/s, not a
+# step) once the rangefinder reads TAKEOFF_RANGE_HANDOVER_M above the pad, or steps by
+# more than RANGE_STEP_M in one reading (the ground under it changed: the pad's edge, a
+# kerb, a bush), or the take-off leg ends: a rangefinder measures the ground under it, not
+# the height the mission is planned in.
+TAKEOFF_RANGE_HANDOVER_M = 0.5
+RANGE_STEP_M = 0.1
 # The ramps' tests read the velocity of the estimate's position, low-passed (see
 # MissionFlight._filter_measured_velocity).
 TOUCHDOWN_FILTER_S = 0.15
@@ -258,6 +272,9 @@ class MissionFlight:
     # (time, height, on the rangefinder?) of the take-off ramp: see _rise_m_s
     _rise: deque[tuple[float, float, bool]] = field(default_factory=deque)
     _pad_range_m: float | None = None  # the rangefinder on the pad: lift-off, touchdown
+    _pad_z_m: float | None = None  # the estimate's height on the pad, while on the range
+    _range_lead_m: float = 0.0  # the estimate's height less the rangefinder's, last step
+    _range_climb: list[float] | None = None  # [time, height, low-passed climb] on it
     _touchdown: list[float] | None = None  # [time, thrust] of the last ramp step
     _extra_descent_m: float = 0.0
     _last_thrust: float = 0.0
@@ -276,6 +293,8 @@ class MissionFlight:
         if state.on_ground:  # the take-off ramp first; the mission starts at lift-off
             self._ramp = [state.time_s, TAKEOFF_RAMP_START * self.config.hover_thrust]
             self._pad_range_m = state.range_m
+            if state.range_m is not None:
+                self._pad_z_m = float(state.pos_enu_m[2])
             self.trajectory = Trajectory.from_waypoints(state.pos_enu_m, [],
                                                         t0_s=state.time_s)
             self._set_phase(state.time_s, "takeoff")
@@ -320,7 +339,7 @@ class MissionFlight:
         as it is."""
         if self.trajectory is None:
             raise RuntimeError("MissionFlight.step before start")
-        law = self.corrections.view(state)
+        law = self._take_off_height(self.corrections.view(state), state.range_m)
         if shift_m is not None:
             state = replace(state, pos_enu_m=np.asarray(state.pos_enu_m) - shift_m)
             law = replace(law, pos_enu_m=np.asarray(law.pos_enu_m) - shift_m)
@@ -350,6 +369,40 @@ class MissionFlight:
             self._descend_further(state)
         self._set_phase(state.time_s, ref_phase)
         return self._fly(law, ref, command_delay_s)
+
+    def _take_off_height(self, law: VehicleState, range_m: float | None) -> VehicleState:
+        """``law`` with its height on the rangefinder while taking off (see
+        TOUCHDOWN_RANGE_M's note); the first step after, the difference is absorbed."""
+        pad_z, pad_range = self._pad_z_m, self._pad_range_m
+        if pad_z is None or pad_range is None:
+            return law
+        pos = np.array(law.pos_enu_m, dtype=float)
+        height_z = None if range_m is None else pad_z + (range_m - pad_range)
+        last = self._range_climb
+        if self.phase == "takeoff" and height_z is not None and \
+                range_m - pad_range < TAKEOFF_RANGE_HANDOVER_M and \
+                (last is None or abs(height_z - last[1]) <= RANGE_STEP_M):
+            self._range_lead_m = float(pos[2]) - height_z
+            pos[2] = height_z
+            vel = np.array(law.vel_enu_m_s, dtype=float)
+            vel[2] = self._range_climb_m_s(law.time_s, height_z)
+            return replace(law, pos_enu_m=pos, vel_enu_m_s=vel)
+        self._pad_z_m = None  # the estimate from now on, less what it led by
+        self.corrections.absorb((0.0, 0.0, self._range_lead_m))
+        pos[2] -= self._range_lead_m
+        return replace(law, pos_enu_m=pos)
+
+    def _range_climb_m_s(self, time_s: float, height_z_m: float) -> float:
+        """The rangefinder height's rate, low-passed (TOUCHDOWN_FILTER_S)."""
+        last = self._range_climb
+        if last is None or not time_s > last[0]:
+            climb = 0.0 if last is None else last[2]
+        else:
+            dt = time_s - last[0]
+            k = 1.0 - math.exp(-dt / TOUCHDOWN_FILTER_S)
+            climb = last[2] + k * ((height_z_m - last[1]) / dt - last[2])
+        self._range_climb = [time_s, height_z_m, climb]
+        return climb
 
     def _on_final_leg(self, ref: RefSample) -> bool:
         """The reference is on the leg that ends the flight (a plan may descend earlier:
@@ -430,7 +483,7 @@ class MissionFlight:
         self.predictor.command(state.time_s + command_delay_s, np.zeros(3))
         # The reference rests where the vehicle is, so the mission's starts from it.
         self.trajectory = self._ramp_hold = self._resting_at(law.pos_enu_m, state.time_s)
-        return level_output(state, self.trajectory, self.yaw_rad, thrust)
+        return level_output(law, self.trajectory, self.yaw_rad, thrust)  # (its reference)
 
     def _rise_m_s(self, state: VehicleState) -> float:
         """See LIFTOFF_WINDOW_S (0 until the window is full). Read on the downward

@@ -202,3 +202,10 @@ def test_a_rangefinder_tells_a_lift_off_from_an_estimate_climbing_on_the_pad(
     assert result.column("true_vz")[takeoff].max() < 0.4
     for axis in "xyz":
         assert _true_speeds(result, axis).max() < 0.5, axis
+    # and flown on it: the true height follows the take-off's reference, not the
+    # estimate's climb (on the estimate it started 0.6-0.9 m up: PX4 SIH fell back onto
+    # the pad that way, tests' note at mission_flight.TAKEOFF_RANGE_HANDOVER_M)
+    pad_z = result.column("true_z")[0]
+    airborne = takeoff & (result.column("true_z") > pad_z + 0.05)
+    assert airborne.any()
+    assert np.abs((result.column("true_z") - result.column("ref_z"))[airborne]).max() < 0.1
