@@ -36,6 +36,16 @@ def mission_messages(name: str) -> list[mavlink2.MAVLink_mission_item_int_messag
     return [M.MAVLink_mission_item_int_message(1, 1, *w) for w in wire]
 
 
+def fly_companion(sitl, runs, run_id: str, *args: str) -> subprocess.CompletedProcess:
+    """The companion's documented command line on the SITL's offboard link, flying the
+    uploaded mission from start to disarm (``--start --arm``)."""
+    return subprocess.run(
+        [sys.executable, "-m", "companion", "--connect",
+         f"udpin://127.0.0.1:{sitl.ports.offboard_remote}", "--start", "--arm",
+         "--runs", str(runs), "--run-id", run_id, "--timeout", "30", *args],
+        cwd=REPO, capture_output=True, text=True, timeout=240)
+
+
 def check_tracking(metrics: dict) -> None:
     for axis in "xyz":
         paper = getattr(TABLE2, axis)
@@ -54,11 +64,7 @@ def test_scenario1_over_mavlink_matches_lockstep(start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "2", "--no-camera")
     with gcs_peer(sitl.ports) as gcs:
         assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
-    proc = subprocess.run(
-        [sys.executable, "-m", "companion", "--connect",
-         f"udpin://127.0.0.1:{sitl.ports.offboard_remote}", "--start", "--arm",
-         "--runs", str(tmp_path), "--run-id", "s1", "--timeout", "30"],
-        cwd=REPO, capture_output=True, text=True, timeout=240)
+    proc = fly_companion(sitl, tmp_path, "s1")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     run = tmp_path / "s1"
     summary = json.loads((run / "summary.json").read_text())

@@ -4,16 +4,13 @@ SITL's (SIM_RNG_MAX) over real MAVLink."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.rangefinder import RANGE_MAX_AGE_S, downward_range_m, fresh_range_m
 from tests.mavlink_peer import gcs_peer
-from tests.sitl_process import REPO
-from tests.test_companion_e2e import mission_messages
+from tests.test_companion_e2e import fly_companion, mission_messages
 
 M = mavlink2
 DOWN = M.MAV_SENSOR_ROTATION_PITCH_270
@@ -77,11 +74,7 @@ def test_the_companion_lifts_off_on_the_rangefinder_while_the_estimate_climbs_on
                       "--param", "SIM_RNG_MAX=10", "--param", "SIM_EKF_GND_VZ=0.3")
     with gcs_peer(sitl.ports) as gcs:
         assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
-    proc = subprocess.run(
-        [sys.executable, "-m", "companion", "--connect",
-         f"udpin://127.0.0.1:{sitl.ports.offboard_remote}", "--start", "--arm",
-         "--runs", str(tmp_path), "--run-id", "rng", "--timeout", "30"],
-        cwd=REPO, capture_output=True, text=True, timeout=240)
+    proc = fly_companion(sitl, tmp_path, "rng")
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
     assert "Take-off: lift-off read on the rangefinder (0.00 m down)" in out, out
