@@ -456,9 +456,9 @@ class Companion(VehicleLink):
             self.run.event(event.time_s, kind.value, text=event.text, **event.data)
             range_m = event.data.get("range_m")
             if event.data.get("takeoff"):  # what the lift-off is read on, for the operator
-                self.say("Take-off: lift-off read on the estimate (no downward rangefinder)"
+                self.say("Lift-off read on the estimate: no rangefinder"
                          if range_m is None else
-                         f"Take-off: lift-off read on the rangefinder ({range_m:.2f} m down)")
+                         f"Lift-off read on the rangefinder ({range_m:.2f} m down)")
             return
         if kind is EventKind.PHASE:
             self.say(event.text, int(event.severity),

@@ -109,6 +109,8 @@ class VehicleStatus:
     # The motors make the thrust asked and, where the autopilot needed its own take-off,
     # the vehicle is airborne (``Dialect.ready_to_fly``): the mission's reference may start.
     ready_to_fly: bool = True
+    # The estimate's sensors the autopilot reports failing (``VehicleView.sensor_faults``)
+    sensor_faults: tuple[str, ...] = ()
 
 
 class PilotStep(NamedTuple):
@@ -140,6 +142,9 @@ class Supervision:
     max_error_m: float = 0.5  # |reference - position| on any axis
     speed_margin_m_s: float = 0.25  # over the law's axis limit M
     persist_s: float = 0.1  # a divergence must last this long (not one noisy sample)
+    # the autopilot reporting a sensor of its estimate failing, this long: the position
+    # the law flies on is no longer one (the autopilot's own failsafe knows what is left)
+    sensor_fault_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -189,6 +194,7 @@ class Pilot:
         self._stamps: deque[float] = deque()  # state times within the rate window
         self._flying_since_s = 0.0
         self._diverged_since_s: float | None = None
+        self._sensor_fault_since_s: float | None = None
         self._touchdown_s: float | None = None
         self._land_asked_s: float | None = None
         self._disarm_asked = False
@@ -245,7 +251,8 @@ class Pilot:
         if self.state is PilotState.LANDED:
             self._landing_fallbacks(now_s, events)
         if self.state is PilotState.FLYING:
-            reason = self._state_fault(state, new, now_s) or (
+            reason = self._state_fault(state, new, now_s) or \
+                self._sensor_fault(vehicle, now_s) or (
                 self.clearance.violation(state.pos_enu_m) if self.clearance else None)
             if reason is not None:
                 self._hold_and_hand_back(now_s, reason, events)
@@ -349,6 +356,17 @@ class Pilot:
             if rate < s.min_rate_hz:
                 return f"telemetry at {rate:.0f} Hz (needs {s.min_rate_hz:g} Hz)"
         return None
+
+    def _sensor_fault(self, vehicle: VehicleStatus, now_s: float) -> str | None:
+        """Why the autopilot's own health stops the flight (None: it does not)."""
+        if not vehicle.sensor_faults:
+            self._sensor_fault_since_s = None
+            return None
+        if self._sensor_fault_since_s is None:
+            self._sensor_fault_since_s = now_s
+        if now_s - self._sensor_fault_since_s < self.supervision.sensor_fault_s:
+            return None
+        return f"the autopilot reports {', '.join(vehicle.sensor_faults)} failing"
 
     def _divergence(self, state: VehicleState, out: ControlOutput) -> str | None:
         s = self.supervision

@@ -43,6 +43,11 @@ from missions.wire.mission_client import MissionClient
 from missions.wire.modes import ModeCommand
 
 M = mavlink2
+# What the position the law flies on is estimated from (SYS_STATUS bits), by name.
+ESTIMATE_SENSORS = (
+    ("GPS", M.MAV_SYS_STATUS_SENSOR_GPS), ("accelerometer", M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+    ("gyro", M.MAV_SYS_STATUS_SENSOR_3D_GYRO), ("magnetometer", M.MAV_SYS_STATUS_SENSOR_3D_MAG),
+    ("barometer", M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE))
 log = logging.getLogger("companion")
 
 
@@ -162,6 +167,25 @@ class VehicleView:
     last_rx_wall_s: float = 0.0
     range_m: float | None = None  # the downward rangefinder's last usable reading
     range_time_s: float | None = None  # its vehicle time
+    gps_present: bool = False  # SYS_STATUS has said the GPS is there
+
+    @property
+    def sensor_faults(self) -> tuple[str, ...]:
+        """The estimate's sensors the autopilot reports failing (SYS_STATUS: present and
+        enabled but not healthy, or a GPS that was there and is gone). PX4 SIH, on a
+        loaded machine: baro and magnetometer unhealthy from 1.5 s after arming, the
+        vehicle still on the pad, the GPS gone 6 s later, and EKF2's horizontal estimate
+        drove the vehicle to 1.2 m/s true before the speed bound held it."""
+        s = self.sys_status
+        if s is None:
+            return ()
+        present, enabled = s.onboard_control_sensors_present, s.onboard_control_sensors_enabled
+        health = s.onboard_control_sensors_health
+        faults = [name for name, bit in ESTIMATE_SENSORS
+                  if present & bit and enabled & bit and not health & bit]
+        if self.gps_present and not present & M.MAV_SYS_STATUS_SENSOR_GPS:
+            faults.append("GPS (gone)")
+        return tuple(faults)
 
     @property
     def armed(self) -> bool:
@@ -241,7 +265,8 @@ class VehicleLink:
             self.vehicle_time_s, armed_at, self.view.landed_state) and self.takeoff_done()
         return VehicleStatus(armed=self.view.armed,
                              in_companion_mode=self.dialect.is_offboard(beat),
-                             mode=self.dialect.mode_name(beat), ready_to_fly=ready)
+                             mode=self.dialect.mode_name(beat), ready_to_fly=ready,
+                             sensor_faults=self.view.sensor_faults)
 
     def takeoff_done(self) -> bool:
         """Where the dialect flies its own take-off first: the app sent it and the
@@ -340,6 +365,8 @@ class VehicleLink:
             self.view.home = msg
         elif kind == "SYS_STATUS":
             self.view.sys_status = msg
+            if msg.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_GPS:
+                self.view.gps_present = True
         elif kind == "EXTENDED_SYS_STATE":
             self.view.landed_state = msg.landed_state
         elif kind == "DISTANCE_SENSOR":

@@ -212,6 +212,8 @@ class Autopilot:
             reasons.append("vehicle not landed")
         if self.battery_remaining <= self.params["BAT_CRIT_THR"]:
             reasons.append("battery critically low")
+        if int(self.params["SIM_HEALTH_FAIL"]):
+            reasons.append("a sensor unhealthy (SIM_HEALTH_FAIL)")
         if self.mode in (FlightMode.LAND, FlightMode.RTL):
             reasons.append(f"mode {self.mode.value} cannot take off")
         if self.mode == FlightMode.MISSION and not self.mission:

@@ -152,6 +152,9 @@ PARAMS: tuple[ParamSpec, ...] = (
        "to the ground along the body's down axis, 1 cm steps); 0 = no rangefinder. PX4 "
        "SIH's is SIH_DISTSNSR_MAX (100 m there)"),
     _i("SIM_MOT_FAIL", 0, 0, 4, "Motor with reduced efficiency (1-4, 0 = none)"),
+    _i("SIM_HEALTH_FAIL", 0, 0, 0xFFFFFF,
+       "SYS_STATUS sensor bits reported unhealthy (MAV_SYS_STATUS_SENSOR_*: 4 magnetometer, "
+       "8 barometer, 32 GPS), as PX4 SIH did under load; the estimate itself is unchanged"),
     _f("SIM_MOT_EFF", 1.0, "", 0.0, 1.0, "Thrust efficiency of the failing motor"),
     # A sphere around the centre of mass through the rotor tips: 0.1 m arm (SIH_ARM_L) +
     # 0.1 m radius of an 8-inch propeller. Touching a conductor, pylon or object is a crash.

@@ -70,7 +70,7 @@ def heartbeat(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:
 
 
 def sys_status(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:
-    health = _SENSORS
+    health = _SENSORS & ~int(ap.params["SIM_HEALTH_FAIL"])
     if not ap.prearm_failures() or ap.armed:
         health |= M.MAV_SYS_STATUS_PREARM_CHECK
     return M.MAVLink_sys_status_message(

@@ -227,3 +227,40 @@ def test_a_vehicle_that_cannot_lift_off_is_handed_back_not_completed() -> None:
     result = fly(config=config, max_time_s=30.0)
     assert_held(result, "no lift-off")
     assert result.column("true_z").max() - result.column("true_z").min() < 0.01
+
+
+def test_the_autopilot_reporting_its_estimate_sensors_failing_holds_the_flight() -> None:
+    # PX4 SIH on a loaded machine: baro and magnetometer unhealthy in SYS_STATUS from
+    # 1.5 s after arming, the vehicle on the pad; the flight went on, lifted off and EKF2
+    # drove it to 1.2 m/s true. Reported for sensor_fault_s, the pilot holds; a fault that
+    # clears sooner does not.
+    from companion.controller import ControllerConfig
+    from companion.mission_flight import FlightPlan, MissionFlight
+    from companion.pilot import Pilot, PilotState, VehicleStatus
+    from companion.trajectory import LAND_BELOW_GROUND_M, Leg
+
+    plan = FlightPlan(legs=(Leg((0.0, 0.0, -LAND_BELOW_GROUND_M), 0.2),), ground_z_m=0.0,
+                      lands=True)
+    pilot = Pilot(MissionFlight(plan, ControllerConfig()))
+    ok = VehicleStatus(armed=True, in_companion_mode=True, mode="OFFBOARD")
+    failing = VehicleStatus(armed=True, in_companion_mode=True, mode="OFFBOARD",
+                            sensor_faults=("barometer", "magnetometer"))
+
+    def at(t_s: float) -> VehicleState:
+        return VehicleState(t_s, np.array([0.0, 0.0, 0.5]), np.zeros(3))
+    pilot.step(at(0.0), None, 0.0, VehicleStatus(False, True, "OFFBOARD"))
+    t = 0.02
+    for status, duration_s in ((ok, 0.2), (failing, 0.4), (ok, 0.1), (failing, 0.4)):
+        end = t + duration_s
+        while t < end:
+            step = pilot.step(at(t), None, t, status)
+            assert step.setpoint is not None, (t, step.events)
+            t += 0.02
+    assert pilot.state is PilotState.FLYING  # never 0.5 s in a row
+    held = []
+    while t < 3.0 and not held:
+        held = [e for e in pilot.step(at(t), None, t, failing).events
+                if e.kind is EventKind.HOLD]
+        t += 0.02
+    assert held and "the autopilot reports barometer, magnetometer failing" in held[0].text
+    assert not pilot.outcome.completed

@@ -77,7 +77,7 @@ def test_the_companion_lifts_off_on_the_rangefinder_while_the_estimate_climbs_on
     proc = fly_companion(sitl, tmp_path, "rng")
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
-    assert "Take-off: lift-off read on the rangefinder (0.00 m down)" in out, out
+    assert "Lift-off read on the rangefinder (0.00 m down)" in out, out
     summary = json.loads((tmp_path / "rng" / "summary.json").read_text())
     assert summary["completed"] and summary["landed"] and summary["disarmed"], summary
     # (Its tracking metrics are on the estimate, whose velocity shows the climb it takes
