@@ -2,10 +2,10 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-6/9, precision 15/21 = 0.71 since the painted-band test (``paint``) no longer reports
-road markings; Yetgin-Gerek recall 0.80 at false alarm 0.04), not all of the issue's
-targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false alarm <=
-3 %): see the "Real photographs" section of docs/results.md.
+7/9, precision 16/22 = 0.73 since a wide best line at 640 px sends the search to 960 px
+(``VisionParams.fine_width_px``; 6/9 and 15/21 before); Yetgin-Gerek recall 0.80 at
+false alarm 0.04), not all of the issue's targets (top-1 >= 0.90, precision >= 0.70,
+presence recall >= 0.90 at false alarm <= 3 %): see the "Real photographs" section of docs/results.md.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -21,7 +22,13 @@ import numpy as np
 import pytest
 
 from companion.vision import detect
-from companion.vision.evaluate import evaluate, is_hit, load_folder
+from companion.vision.evaluate import (
+    HIT_TOL_DIAG_FRAC,
+    evaluate,
+    is_hit,
+    load_folder,
+    mask_distance,
+)
 from companion.vision.imageline import ImageLine
 from companion.vision.lines import score_lines
 from companion.vision.params import VisionParams
@@ -44,7 +51,7 @@ def yetgin() -> dict:
 def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> None:
     ours, naive, lsd = ttpla["ours"], ttpla["naive"], ttpla["lsd"]
     assert ours["masked_images"] == 9
-    assert ours["top1_hit_rate"] >= 6 / 9 - 1e-9
+    assert ours["top1_hit_rate"] >= 7 / 9 - 1e-9
     assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
     assert ours["precision"] >= 0.70
     assert ours["precision"] > max(naive["precision"], lsd["precision"])
@@ -86,6 +93,27 @@ def test_large_images_are_processed_at_the_working_width_and_scaled_back() -> No
         assert abs(la.theta_rad - lb.theta_rad) < 1e-6
         assert math.hypot(k * la.x1 + 0.5 * (k - 1) - lb.x1,
                           k * la.y1 + 0.5 * (k - 1) - lb.y1) < 1e-3
+
+
+def test_a_wide_best_line_at_640_px_sends_the_search_to_the_finer_width() -> None:
+    # 08_1890: the conductors run over dry brush into a wooden pole. At 640 px the best
+    # line is the pole (a bright band 13 px wide, 2 % of the width: no conductor at a safe
+    # distance); at 960 px the thin conductor over the brush keeps its contrast.
+    sample = next(s for s in load_folder(DATA / "ttpla") if s.path.stem == "08_1890")
+    img = cv2.imread(str(sample.path))
+    dist = mask_distance(sample, img.shape[:2])
+    tol = HIT_TOL_DIAG_FRAC * math.hypot(img.shape[1], img.shape[0])
+    p = VisionParams(objects=False)
+    coarse = detect(img, replace(p, fine_width_px=0))
+    assert coarse.lines and coarse.lines[0].width_px > p.fine_trigger_width_frac * 960
+    assert not is_hit(coarse.lines[0].fit.segment, dist, tol)
+    fine = detect(img, p)
+    assert fine.lines and fine.lines[0].width_px <= p.fine_trigger_width_frac * 960
+    assert is_hit(fine.lines[0].fit.segment, dist, tol)
+    # A thin best line at 640 px is kept as it is (no second search).
+    thin_img = cv2.imread(str(DATA / "ttpla" / "images" / "04_2220.jpg"))
+    a, b = detect(thin_img, p), detect(thin_img, replace(p, fine_width_px=0))
+    assert [ln.line for ln in a.lines] == [ln.line for ln in b.lines]
 
 
 def test_evaluate_cli_prints_the_three_detectors_and_refuses_bad_folders(tmp_path: Path) -> None:
@@ -160,9 +188,9 @@ def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
 
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
-    # as the default does: 6/9 top-1 and 15/21 precision (``check_paint``).
+    # as the default does: 7/9 top-1 and 16/22 precision (``check_paint``).
     from companion.vision.check_paint import main
     assert main([str(DATA / "ttpla")]) == 0
     out = capsys.readouterr().out
-    assert "leave-one-image-out: top-1 6/9" in out
-    assert "precision 15/21" in out
+    assert "leave-one-image-out: top-1 7/9" in out
+    assert "precision 16/22" in out

@@ -26,6 +26,14 @@ class VisionParams:
     #: Narrower images are upscaled (INTER_LINEAR) to this width first, likewise (a 1 px
     #: wire of a 128 px frame is measured as the 2-3 px one of a QVGA frame). 0: off.
     min_width_px: int = 320
+    #: Acquisition on an image wider than max_width_px whose best line at that width is
+    #: wider than fine_trigger_width_frac of it (a pole, a painted band, a kerb: a
+    #: conductor at a safe inspection distance is a pixel or two at 640), or that has
+    #: none: the search runs again at up to fine_width_px (the image's own width if
+    #: less), where a thin wire the downscaling blended into grass or foliage keeps its
+    #: contrast, and its lines are taken if its best one is thin. 0: off.
+    fine_width_px: int = 960
+    fine_trigger_width_frac: float = 0.0125
     work_width_px: int = 160
     blur_ksize: int = 3
     #: Top-hat kernel side in work pixels: ridges narrower than this respond fully.
@@ -196,6 +204,9 @@ class VisionParams:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"VisionParams.{name} must be a positive integer, got {v!r}")
+        if not (isinstance(self.fine_width_px, int) and self.fine_width_px >= 0):
+            raise ValueError(f"VisionParams.fine_width_px must be a non-negative integer, "
+                             f"got {self.fine_width_px!r}")
         if not (isinstance(self.min_width_px, int)
                 and 0 <= self.min_width_px <= self.max_width_px):
             raise ValueError(f"VisionParams.min_width_px must be an integer in 0.."

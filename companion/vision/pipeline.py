@@ -196,6 +196,14 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
             fine = (grey, kf * kx)
         det = _detect(small, params, prior=small_prior, prior_polarity=prior_polarity,
                       collect=collect, fine=fine)
+        fine_w = min(w, params.fine_width_px)
+        if (prior is None and collect is None and fine_w > small.shape[1]
+                and (not det.lines or det.lines[0].width_px
+                     > params.fine_trigger_width_frac * small.shape[1])):
+            finer = detect(img, replace(params, max_width_px=fine_w, fine_width_px=0))
+            if finer.lines and (finer.lines[0].width_px
+                                <= params.fine_trigger_width_frac * finer.width):
+                return finer
         return FrameDetections(
             width=w, height=h,
             lines=tuple(_scale_detected(d, kx, w, h) for d in det.lines),
