@@ -5,7 +5,8 @@ The figures asserted are the ones this detector reaches on these copies (TTPLA t
 7/9, precision 16/22 = 0.73 since a wide best line at 640 px sends the search to 960 px
 (``VisionParams.fine_width_px``; 6/9 and 15/21 before); Yetgin-Gerek recall 0.80 at
 false alarm 0.04), not all of the issue's targets (top-1 >= 0.90, precision >= 0.70,
-presence recall >= 0.90 at false alarm <= 3 %): see the "Real photographs" section of docs/results.md.
+presence recall >= 0.90 at false alarm <= 3 %): see the "Real photographs" section of
+docs/results.md.
 """
 
 from __future__ import annotations
