@@ -17,7 +17,7 @@ from companion.vision import detect
 from companion.vision.evaluate import evaluate, load_folder, split_half
 from companion.vision.params import VisionParams
 from companion.vision.radon import radon_lines
-from companion.vision.ridges import ridge_candidates
+from companion.vision.ridges import _greedy_peaks, _oriented_hough, _peaks, ridge_candidates
 from companion.vision.scorer import FEATURES, WEIGHTS_PATH, load_scorer
 from companion.vision.train_scorer import main as train_main
 
@@ -52,6 +52,32 @@ def test_a_faint_wire_in_clutter_is_a_line_integral_candidate_not_a_ridge_one() 
     # The strongest few per cent of the ridge pixels are the clutter's.
     assert all(_distance_to(ln, (40.0, 0.0), (250.0, 319.0)) > 6.0
                for ln, _ in ridge_candidates(bgr, params))
+
+
+def test_ridge_peaks_each_pixel_explains_one_line_parallel_and_crossing_wires_stay() -> None:
+    # Ridge centre pixels of three wires (150 each): two parallel ones 15 px apart and
+    # one crossing both at 30 deg. Each pixel votes within +-5 bins of its own
+    # orientation, so every line also raises a fan of weaker local maxima around its
+    # own (lines through it a few degrees off): in a real frame a strong short
+    # structure's fan takes the candidate budget from the wires elsewhere.
+    a = [(200.0, float(x)) for x in range(10, 310, 2)]
+    b = [(215.0, float(x)) for x in range(10, 310, 2)]
+    th = math.radians(30.0)
+    c = [(150.0 + s * math.sin(th), 160.0 + s * math.cos(th)) for s in range(-140, 160, 2)]
+    ys = np.array([p[0] for p in a + b + c])
+    xs = np.array([p[1] for p in a + b + c])
+    angles = np.array([0.5 * math.pi] * (len(a) + len(b))
+                      + [(th + 0.5 * math.pi) % math.pi] * len(c))
+    n_theta, rho_max, tol = 180, 400, 5
+    acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
+    # Local maxima alone: the fans' peaks follow the three wires.
+    assert _peaks(acc, 20, 2, 3, 8).shape[0] == 5
+    # Greedy: once a wire's line is taken its pixels withdraw their votes, fan and all;
+    # the parallel wire and the crossing one keep theirs (less a pixel at a crossing).
+    got = _greedy_peaks(acc.copy(), ys, xs, angles, n_theta, rho_max, tol, 20, 8)
+    found = sorted((t, r - rho_max) for t, r, _ in got.tolist())
+    assert found == [(90, 200), (90, 215), (120, 50)]
+    assert all(v >= 148 for v in got[:, 2].tolist())
 
 
 def test_a_frame_whose_line_the_hough_finds_never_pays_the_line_integral_search() -> None:

@@ -20,6 +20,15 @@ straight support.
   them on one (rho, theta).
 - Accumulator peaks (local maxima) with at least ``ridge_votes_frac`` of the image's
   shorter side are the candidates; the cross-profile fit of ``profiles`` then decides.
+- Each ridge pixel explains one line: the peaks are taken greedily, the strongest
+  first, and the pixels on a taken line (within ``_SUPPORT_PX``, of its orientation)
+  withdraw their votes before the next (``_greedy_peaks``). A strong short structure
+  (a forest edge, a kerb, a pole) votes for a fan of lines through it a few degrees
+  apart, each a local maximum of the accumulator a few bins from the next: left alone
+  the fan takes the whole ``ridge_max_peaks`` budget and the wires elsewhere in the
+  frame never become candidates. A wire crossing a taken line loses only the few
+  pixels at the crossing; converging conductors (a vanishing point in view) stay
+  separate lines.
 """
 
 from __future__ import annotations
@@ -95,6 +104,56 @@ def _oriented_hough(ys: np.ndarray, xs: np.ndarray, angles: np.ndarray, n_theta:
             if 0 <= ri < acc.shape[1]:
                 acc[t, ri] += 1
     return acc
+
+
+#: A ridge pixel within this distance (px) of a taken line, of its orientation, supports
+#: it (``_greedy_peaks``).
+_SUPPORT_PX = 1.5
+
+
+@numba.njit(cache=True, nogil=True)
+def _greedy_peaks(acc: np.ndarray, ys: np.ndarray, xs: np.ndarray, angles: np.ndarray,
+                  n_theta: int, rho_max: int, tol_bins: int, min_votes: int,
+                  max_peaks: int) -> np.ndarray:
+    """Up to max_peaks (theta index, rho index, votes) of acc (``_oriented_hough`` of the
+    pixels ys, xs, angles), greedily: the maximum, then the pixels supporting its line
+    (within _SUPPORT_PX of it and within tol_bins of its normal) withdraw all their votes,
+    and so on while a maximum has min_votes. acc is modified."""
+    cos_t = np.cos(np.arange(n_theta) * np.pi / n_theta)
+    sin_t = np.sin(np.arange(n_theta) * np.pi / n_theta)
+    used = np.zeros(ys.size, np.bool_)
+    out = np.empty((max_peaks, 3), np.int64)
+    n = 0
+    while n < max_peaks:
+        k = int(np.argmax(acc))
+        t0, r0 = k // acc.shape[1], k % acc.shape[1]
+        v0 = acc[t0, r0]
+        if v0 < min_votes:
+            break
+        out[n, 0], out[n, 1], out[n, 2] = t0, r0, v0
+        n += 1
+        rho0 = float(r0 - rho_max)
+        for i in range(ys.size):
+            if used[i]:
+                continue
+            c = int(round(angles[i] / np.pi * n_theta))  # noqa: RUF046 (numba)
+            d = abs(c - t0) % n_theta
+            if min(d, n_theta - d) > tol_bins:
+                continue
+            if abs(xs[i] * cos_t[t0] + ys[i] * sin_t[t0] - rho0) > _SUPPORT_PX:
+                continue
+            used[i] = True
+            for dd in range(-tol_bins, tol_bins + 1):
+                t = c + dd
+                if t < 0:
+                    t += n_theta
+                elif t >= n_theta:
+                    t -= n_theta
+                ri = int(round(xs[i] * cos_t[t] + ys[i] * sin_t[t])) + rho_max  # noqa: RUF046
+                if 0 <= ri < acc.shape[1]:
+                    acc[t, ri] -= 1
+        acc[t0, r0] = min(acc[t0, r0], 0)  # (never taken twice)
+    return out[:n].copy()
 
 
 @numba.njit(cache=True, nogil=True)
@@ -322,7 +381,8 @@ def ridge_candidates(bgr: np.ndarray, params: VisionParams, *, colour_planes: bo
         if ys.size < min_votes:
             continue
         acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
-        for t, r, v in _peaks(acc, min_votes, 2, 3, params.ridge_max_peaks).tolist():
+        for t, r, v in _greedy_peaks(acc, ys, xs, angles, n_theta, rho_max, tol, min_votes,
+                                     params.ridge_max_peaks).tolist():
             ln = ImageLine.from_normal(float(r - rho_max), t * math.pi / n_theta, w, h)
             if ln is not None:
                 out.append((ln, int(v)))
