@@ -115,6 +115,11 @@ def test_a_wide_best_line_at_640_px_sends_the_search_to_the_finer_width() -> Non
     thin_img = cv2.imread(str(DATA / "ttpla" / "images" / "04_2220.jpg"))
     a, b = detect(thin_img, p), detect(thin_img, replace(p, fine_width_px=0))
     assert [ln.line for ln in a.lines] == [ln.line for ln in b.lines]
+    for bad in (0.0, -0.01, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="fine_trigger_width_frac"):
+            VisionParams(fine_trigger_width_frac=bad)
+    with pytest.raises(ValueError, match="fine_width_px"):
+        VisionParams(fine_width_px=-1)
 
 
 def test_evaluate_cli_prints_the_three_detectors_and_refuses_bad_folders(tmp_path: Path) -> None:

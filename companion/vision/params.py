@@ -28,10 +28,13 @@ class VisionParams:
     min_width_px: int = 320
     #: Acquisition on an image wider than max_width_px whose best line at that width is
     #: wider than fine_trigger_width_frac of it (a pole, a painted band, a kerb: a
-    #: conductor at a safe inspection distance is a pixel or two at 640), or that has
-    #: none: the search runs again at up to fine_width_px (the image's own width if
-    #: less), where a thin wire the downscaling blended into grass or foliage keeps its
-    #: contrast, and its lines are taken if its best one is thin. 0: off.
+    #: conductor at a safe inspection distance is a pixel or two at 640): the search
+    #: runs again at up to fine_width_px (the image's own width if less), where a thin
+    #: wire the downscaling blended into grass or foliage keeps its contrast, and its
+    #: lines are taken if its best one is thin. Not where no line was found at all:
+    #: a frame already reported on keeps its false-alarm rate (on wire-free crops of
+    #: the TTPLA frames at 3840 px, searching again where nothing was found raised it
+    #: from 0.70 to 0.82). 0: off.
     fine_width_px: int = 960
     fine_trigger_width_frac: float = 0.0125
     work_width_px: int = 160
@@ -207,6 +210,9 @@ class VisionParams:
         if not (isinstance(self.fine_width_px, int) and self.fine_width_px >= 0):
             raise ValueError(f"VisionParams.fine_width_px must be a non-negative integer, "
                              f"got {self.fine_width_px!r}")
+        if not 0.0 < self.fine_trigger_width_frac <= 1.0:
+            raise ValueError(f"VisionParams.fine_trigger_width_frac must be in (0, 1], got "
+                             f"{self.fine_trigger_width_frac}")
         if not (isinstance(self.min_width_px, int)
                 and 0 <= self.min_width_px <= self.max_width_px):
             raise ValueError(f"VisionParams.min_width_px must be an integer in 0.."

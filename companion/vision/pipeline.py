@@ -27,7 +27,10 @@ Working resolution: 320 to 640 px wide. An image wider than ``VisionParams.max_w
 (640) is first downscaled to that width (INTER_AREA), one narrower than
 ``min_width_px`` (320) upscaled to it (INTER_LINEAR: a 128 px frame's 1 px wire is then
 measured like a QVGA frame's), and everything reported is scaled back to the image's
-pixels (a prior is scaled likewise); images in between are used as given.
+pixels (a prior is scaled likewise); images in between are used as given. In
+acquisition, an image wider than that whose best line at 640 px is wide (over
+``fine_trigger_width_frac`` of the width: a pole, a painted band) is searched again at
+up to ``fine_width_px`` (960), whose lines are taken if its best one is thin.
 """
 
 from __future__ import annotations
@@ -197,12 +200,13 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         det = _detect(small, params, prior=small_prior, prior_polarity=prior_polarity,
                       collect=collect, fine=fine)
         fine_w = min(w, params.fine_width_px)
-        if (prior is None and collect is None and fine_w > small.shape[1]
-                and (not det.lines or det.lines[0].width_px
-                     > params.fine_trigger_width_frac * small.shape[1])):
+        # A wide best line (a pole, a painted band) and a finer width available: search
+        # again there, for a thin wire the downscaling blended into grass or brush.
+        trigger = params.fine_trigger_width_frac
+        if (prior is None and collect is None and fine_w > small.shape[1] and det.lines
+                and det.lines[0].width_px > trigger * small.shape[1]):
             finer = detect(img, replace(params, max_width_px=fine_w, fine_width_px=0))
-            if finer.lines and (finer.lines[0].width_px
-                                <= params.fine_trigger_width_frac * finer.width):
+            if finer.lines and finer.lines[0].width_px <= trigger * finer.width:
                 return finer
         return FrameDetections(
             width=w, height=h,
