@@ -143,7 +143,9 @@ class ClearanceRule:
         """Why this position is too close to the line (None: clear)."""
         if not self.line.empty:  # beyond the line's bounding box by the minimum: clear
             (x0, y0, z0), (x1, y1, z1) = self.line.box  # type: ignore[attr-defined]
-            x, y, z = pos_enu_m[0], pos_enu_m[1], pos_enu_m[2]
+            # as Python floats (numpy's scalars made this test a fiftieth of the lockstep)
+            x, y, z = pos_enu_m.tolist() if isinstance(pos_enu_m, np.ndarray) and \
+                pos_enu_m.shape == (3,) else (pos_enu_m[0], pos_enu_m[1], pos_enu_m[2])
             dx, dy, dz = max(x0 - x, 0.0, x - x1), max(y0 - y, 0.0, y - y1), \
                 max(z0 - z, 0.0, z - z1)
             if dx * dx + dy * dy + dz * dz >= self.min_clearance_m ** 2:

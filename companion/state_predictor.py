@@ -175,14 +175,17 @@ class StatePredictor:
         k1 = 1.0 - math.exp(-self._l1 * dt)
         learn = not state.on_ground and pos[2] - self._start_z_m > self.config.learn_above_start_m
         own = self._vel
-        innovations = [v - w for v, w in zip(vel, own, strict=True)]
-        own[:] = [w + k1 * n for w, n in zip(own, innovations, strict=True)]
+        # per axis written out (as in _run): the comprehensions cost more than the sums
+        (v0, v1, v2), (w0, w1, w2) = vel, own
+        n0, n1, n2 = v0 - w0, v1 - w1, v2 - w2  # the innovations
+        own[:] = w0 + k1 * n0, w1 + k1 * n1, w2 + k1 * n2
         if learn:
             l2_dt = self._l2 * dt
-            self.disturbance_m_s2[:] = [
-                min(max(d + l2_dt * n, -limit), limit) for d, n, limit in
-                zip(self.disturbance_m_s2, innovations, self.config.disturbance_limit_m_s2,
-                    strict=True)]
+            (d0, d1, d2), (c0, c1, c2) = self.disturbance_m_s2, \
+                self.config.disturbance_limit_m_s2
+            self.disturbance_m_s2[:] = (min(max(d0 + l2_dt * n0, -c0), c0),
+                                        min(max(d1 + l2_dt * n1, -c1), c1),
+                                        min(max(d2 + l2_dt * n2, -c2), c2))
         self._time_s, self._pos = t, pos
 
     def _position_velocity(self, t: float, pos: list[float], vel: list[float]) -> list[float]:
@@ -195,8 +198,11 @@ class StatePredictor:
         if not self.config.velocity_from_position or t - t0 < 0.75 * window:
             return vel
         half = 0.5 * (t - t0)  # the difference is the velocity at t - half
-        return [(b - a) / (t - t0) + (acc + d) * half for a, b, acc, d in
-                zip(p0, pos, self._acc, self.disturbance_m_s2, strict=True)]
+        span = t - t0
+        (a0, a1, a2), (b0, b1, b2) = p0, pos
+        (c0, c1, c2), (d0, d1, d2) = self._acc, self.disturbance_m_s2
+        return [(b0 - a0) / span + (c0 + d0) * half, (b1 - a1) / span + (c1 + d1) * half,
+                (b2 - a2) / span + (c2 + d2) * half]
 
     def predict(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) horizon_s after the last measurement."""

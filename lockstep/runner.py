@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import repeat
+from operator import itemgetter
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -339,9 +341,10 @@ def _finish(rows: list[dict[str, Any]], events: list[tuple[float, str]], landed:
             disarmed: bool, config: ControllerConfig, log: RunLog | None, *,
             completed: bool | None = None, ap: Autopilot) -> RunResult:
     # Only the columns the metrics read (of those the first row has, as before).
-    columns = {k: np.array([r.get(k, np.nan) for r in rows]) for k in rows[0]
-               if k in _METRIC_COLUMNS} if rows else {}
-    columns["phase"] = np.array([r["phase"] for r in rows], dtype=str)
+    # (map over dict.get: a list comprehension per column was a hundredth of a flight)
+    columns = {k: np.array(list(map(dict.get, rows, repeat(k), repeat(np.nan))))
+               for k in rows[0] if k in _METRIC_COLUMNS} if rows else {}
+    columns["phase"] = np.array(list(map(itemgetter("phase"), rows)), dtype=str)
     metrics = tracking_metrics(columns, speed_limit_m_s=tuple(config.gains.speed_limit))
     result = RunResult(rows, metrics, landed, disarmed, events)
     result.completed = (landed and disarmed if completed is None else completed) \

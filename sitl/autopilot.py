@@ -150,6 +150,7 @@ class Autopilot:
         # Refreshed at the start of a tick when params.version moved (PARAM_SET).
         self._tp = _TickParams.from_params(params)
         self._setpoint_buf = attitude_setpoint_vector(self.attitude_sp_q, 0.0)
+        self._setpoint_key: tuple | None = None  # what the buffer holds (tick)
         self._behaviour: nav.Behaviour | None = None
         self._offboard_att: AttitudeTarget | None = None
         self._offboard_pos: PositionSetpoint | None = None
@@ -442,13 +443,22 @@ class Autopilot:
         self._ticks += 1
         if self._ticks % _FENCE_CHECK_TICKS == 0:
             self._check_geofence()
-        sp = self._control(dt)
+        q, rate_ff, use_attitude = self._control(dt)
         vehicle = self.vehicle
-        vehicle.advance(
-            fill_attitude_setpoint(self._setpoint_buf, sp[0],
-                                   self.thrust_sp * vehicle.max_thrust_n, sp[1],
-                                   use_attitude=sp[2]),
-            dt, armed=self.armed)
+        thrust_n = self.thrust_sp * vehicle.max_thrust_n
+        # The setpoint is refilled only when it changed (an offboard target is flown for
+        # several ticks): compared on its bits, so that what the vehicle flies is exactly
+        # what a refill would write (-0.0 is not 0.0; a NaN refills). The fill was a
+        # fortieth of the lockstep's Scenario 1.
+        key = (q.tobytes(), None if rate_ff is None else rate_ff.tobytes(), use_attitude,
+               thrust_n, math.copysign(1.0, thrust_n)) \
+            if type(q) is np.ndarray and (rate_ff is None or type(rate_ff) is np.ndarray) \
+            else None
+        if key is None or key != self._setpoint_key:
+            fill_attitude_setpoint(self._setpoint_buf, q, thrust_n, rate_ff,
+                                   use_attitude=use_attitude)
+            self._setpoint_key = key
+        vehicle.advance(self._setpoint_buf, dt, armed=self.armed)
         self.time_s += dt
         if vehicle.obstacles is not None and (self._ticks % _CLEARANCE_TICKS == 0 or
                                               vehicle.crash is not None):  # (what it reads)
