@@ -33,6 +33,9 @@ class Disturbances:
             [params["SIM_WIND_E"], params["SIM_WIND_N"], params["SIM_WIND_U"]])
         self._gust_std = params["SIM_GUST_STD"]
         self._gust_corr_time_s = params["SIM_GUST_L"] / params["SIM_GUST_V"]
+        # the wind when it does not vary (no gusts): what wind_enu_m_s returns, read
+        # without the call (the vehicle asks on every tick)
+        self.steady_wind_enu_m_s = self._wind_const if self._gust_std <= 0.0 else None
         self.motor_efficiency = np.ones(4)
         failing = int(params["SIM_MOT_FAIL"])
         if failing:

@@ -109,15 +109,20 @@ class Geofence:
 
     def violation(self, pos_enu_m: np.ndarray) -> str | None:
         """Why pos_enu_m is outside the fence (None: inside, or no fence)."""
-        x, y, z = (float(v) for v in pos_enu_m)
-        if not all(math.isfinite(v) for v in (x, y, z)):
+        # On Python floats (the autopilot asks at 10 Hz; numpy's scalars and generators
+        # were most of it)
+        x, y, z = map(float, pos_enu_m)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             return "position not finite"
-        dx, dy = x - self.home_enu_m[0], y - self.home_enu_m[1]
+        home = self.home_enu_m
+        dx, dy = x - float(home[0]), y - float(home[1])
         if self.max_hor_dist_m > 0 and math.hypot(dx, dy) > self.max_hor_dist_m:
             return f"{math.hypot(dx, dy):.0f} m from home > {self.max_hor_dist_m:g} m"
-        height = z - self.home_enu_m[2]
+        height = z - float(home[2])
         if self.max_ver_dist_m > 0 and height > self.max_ver_dist_m:
             return f"{height:.0f} m above home > {self.max_ver_dist_m:g} m"
+        if not self.zones:
+            return None
         inclusions = [zone for zone in self.zones if zone.inclusion]
         if inclusions and not any(zone.contains(x, y) for zone in inclusions):
             return "outside the inclusion fence"

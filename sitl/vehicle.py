@@ -180,10 +180,13 @@ class Vehicle:
             n_steps = max(1, round(duration_s / self.dt_s))
             self._steps_for = (duration_s, n_steps)
         x = self.state
-        wind = self.disturbances.wind_enu_m_s(self.time_s, n_steps * self.dt_s)
+        disturbances = self.disturbances
+        wind = disturbances.steady_wind_enu_m_s
+        if wind is None:
+            wind = disturbances.wind_enu_m_s(self.time_s, n_steps * self.dt_s)
         self.on_ground = run_inner_loop(
             x, self.integral, setpoint, n_steps, self.dt_s, self._model_array,
-            self._gains_array, wind, self.disturbances.motor_efficiency,
+            self._gains_array, wind, disturbances.motor_efficiency,
             float(self.ground_height_m(float(x[I_POS]), float(x[I_POS + 1]))),
             armed and self.crash is None,
         )
