@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from missions.fast_init import fast_frozen_init
 from missions.frames import (
     STANDARD_GRAVITY_M_S2,
     quat_to_euler_scalars,
@@ -42,6 +43,7 @@ _E3 = np.array([0.0, 0.0, 1.0])
 _MIN_SPECIFIC_THRUST = 1e-9
 
 
+@fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True, eq=False)
 class AttitudeSetpoint:
     """Total thrust and attitude (FLU body -> ENU world) for the inner loop."""

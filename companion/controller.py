@@ -48,9 +48,11 @@ from companion.control_law import (
     virtual_control_terms,
 )
 from companion.trajectory import RefSample, Trajectory
+from missions.fast_init import fast_frozen_init
 from missions.frames import STANDARD_GRAVITY_M_S2
 
 
+@fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True)
 class VehicleState:
     """What the companion knows of the vehicle, from telemetry (world ENU, vehicle time)."""
@@ -120,6 +122,7 @@ class ControllerConfig:
         return self.min_thrust_fraction * self.max_thrust_n
 
 
+@fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True)
 class ControlOutput:
     time_s: float

@@ -45,6 +45,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from missions.fast_init import fast_frozen_init
 from missions.frames import GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
 from missions.route import (
@@ -93,6 +94,7 @@ class Leg:
             raise ValueError(f"leg {self.label}: hold_s must be >= 0, got {self.hold_s}")
 
 
+@fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True, eq=False)
 class RefSample:
     """The reference at one time."""

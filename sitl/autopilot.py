@@ -21,6 +21,7 @@ from enum import Enum
 import numpy as np
 
 from missions.collision import Obstacles
+from missions.fast_init import fast_frozen_init
 from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
 from missions.mission import MissionItem
 from missions.wire.constants import LandedState, Result, Severity
@@ -61,6 +62,7 @@ class StatusText:
     text: str
 
 
+@fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True)
 class AttitudeTarget:
     """An offboard attitude/rate + thrust target (FLU body, ENU world, thrust 0..1)."""

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from missions.fast_init import fast_frozen_init
 from missions.frames import quat_from_axis_angle, quat_multiply
 from sitl.dynamics import I_POS, I_QUAT, I_RATE, I_VEL, VehicleParams
 from sitl.params import ParamStore
@@ -65,6 +66,7 @@ ESTIMATOR_PROFILES: dict[str, dict[str, float]] = {
 }
 
 
+@fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True)
 class EstimatedState:
     time_s: float
