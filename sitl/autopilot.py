@@ -54,6 +54,12 @@ class FlightMode(Enum):
 
 # Read on every tick: looking an Enum member up on its class costs ~0.1 us in Python 3.11.
 _MISSION, _OFFBOARD = FlightMode.MISSION, FlightMode.OFFBOARD
+_F64 = np.dtype(np.float64)
+
+
+def _is_f64(a: object, shape: tuple[int, ...]) -> bool:
+    """A native float64 ndarray of this shape (its bytes are then its values)."""
+    return type(a) is np.ndarray and a.dtype is _F64 and a.shape == shape
 
 
 @dataclass(frozen=True)
@@ -449,13 +455,13 @@ class Autopilot:
         vehicle = self.vehicle
         thrust_n = self.thrust_sp * vehicle.max_thrust_n
         # The setpoint is refilled only when it changed (an offboard target is flown for
-        # several ticks): compared on its bits, so that what the vehicle flies is exactly
-        # what a refill would write (-0.0 is not 0.0; a NaN refills). The fill was a
-        # fortieth of the lockstep's Scenario 1.
+        # several ticks): compared on its bits (float64 vectors of the kernel's shapes;
+        # anything else refills), so that what the vehicle flies is exactly what a refill
+        # would write (-0.0 is not 0.0; a NaN thrust refills). The fill was a fortieth of
+        # the lockstep's Scenario 1.
         key = (q.tobytes(), None if rate_ff is None else rate_ff.tobytes(), use_attitude,
                thrust_n, math.copysign(1.0, thrust_n)) \
-            if type(q) is np.ndarray and (rate_ff is None or type(rate_ff) is np.ndarray) \
-            else None
+            if _is_f64(q, (4,)) and (rate_ff is None or _is_f64(rate_ff, (3,))) else None
         if key is None or key != self._setpoint_key:
             fill_attitude_setpoint(self._setpoint_buf, q, thrust_n, rate_ff,
                                    use_attitude=use_attitude)
