@@ -132,16 +132,24 @@ class StatePredictor:
         v0, v1, v2 = vel
         a0, a1, a2 = acc
         p0, p1, p2 = pos if pos is not None else (0.0, 0.0, 0.0)
-        full = self._full_step_decay
+        f0, f1, f2 = self._full_step_decay
+        step_s = _STEP_S
         # The newest command, when it is in effect from t0 on, is _command_at's answer for
         # every t of the run (it looks at the newest first): looked up once.
         commands = self._commands
-        steady = commands[-1][1] if commands and commands[-1][0] <= t0 + 1e-9 else None
+        steady = commands[-1][0] <= t0 + 1e-9 if commands else False
+        u0 = u1 = u2 = 0.0
+        if steady:
+            u0, u1, u2 = commands[-1][1]
         while t < t1 - 1e-12:
-            step = min(_STEP_S, t1 - t)
-            u0, u1, u2 = steady if steady is not None else self._command_at(t)
-            k0, k1, k2 = full if step == _STEP_S else \
-                [math.exp(-step / tau) for tau in self._taus]
+            rest = t1 - t
+            if rest < step_s:  # min(step_s, rest): a last, shorter step
+                step = rest
+                k0, k1, k2 = [math.exp(-step / tau) for tau in self._taus]
+            else:
+                step, k0, k1, k2 = step_s, f0, f1, f2
+            if not steady:
+                u0, u1, u2 = self._command_at(t)
             n0, n1, n2 = u0 + (a0 - u0) * k0, u1 + (a1 - u1) * k1, u2 + (a2 - u2) * k2
             m0, m1, m2 = 0.5 * (a0 + n0) + d0, 0.5 * (a1 + n1) + d1, 0.5 * (a2 + n2) + d2
             p0 += (v0 + 0.5 * m0 * step) * step
