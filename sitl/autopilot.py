@@ -54,12 +54,7 @@ class FlightMode(Enum):
 
 # Read on every tick: looking an Enum member up on its class costs ~0.1 us in Python 3.11.
 _MISSION, _OFFBOARD = FlightMode.MISSION, FlightMode.OFFBOARD
-_F64 = np.dtype(np.float64)
-
-
-def _is_f64(a: object, shape: tuple[int, ...]) -> bool:
-    """A native float64 ndarray of this shape (its bytes are then its values)."""
-    return type(a) is np.ndarray and a.dtype is _F64 and a.shape == shape
+_F64 = np.dtype(np.float64)  # native float64: an array's bytes are then its values
 
 
 @dataclass(frozen=True)
@@ -461,7 +456,9 @@ class Autopilot:
         # the lockstep's Scenario 1.
         key = (q.tobytes(), None if rate_ff is None else rate_ff.tobytes(), use_attitude,
                thrust_n, math.copysign(1.0, thrust_n)) \
-            if _is_f64(q, (4,)) and (rate_ff is None or _is_f64(rate_ff, (3,))) else None
+            if type(q) is np.ndarray and q.dtype is _F64 and q.shape == (4,) and (
+                rate_ff is None or (type(rate_ff) is np.ndarray and rate_ff.dtype is _F64
+                and rate_ff.shape == (3,))) else None
         if key is None or key != self._setpoint_key:
             fill_attitude_setpoint(self._setpoint_buf, q, thrust_n, rate_ff,
                                    use_attitude=use_attitude)
@@ -508,7 +505,11 @@ class Autopilot:
             return self._idle()
         if self.mode == _OFFBOARD and self._offboard_att is not None:
             target = self._offboard_att
-            self.thrust_sp = min(max(target.thrust, 0.0), 1.0)
+            # min(max(thrust, 0.0), 1.0) written as the comparisons the builtins make (the
+            # same value, NaN and -0.0 included; a call less each, on every tick)
+            thrust = target.thrust
+            thrust = 0.0 if thrust < 0.0 else thrust
+            self.thrust_sp = 1.0 if thrust > 1.0 else thrust
             self.position_sp = None
             if target.q_wxyz is None:
                 return self.attitude_sp_q, target.body_rate_rad_s, False
@@ -675,9 +676,11 @@ class Autopilot:
         if not self.armed:
             return
         p = self._tp
-        load = max(self.thrust_sp, 0.05) / p.hover_thrust
-        self.battery_remaining = max(0.0, self.battery_remaining -
-                                     load * dt / p.bat_time_s)
+        # max(thrust, 0.05) and max(0.0, left) as the builtins' comparisons (every tick)
+        thrust = self.thrust_sp
+        load = (0.05 if thrust < 0.05 else thrust) / p.hover_thrust
+        left = self.battery_remaining - load * dt / p.bat_time_s
+        self.battery_remaining = left if left > 0.0 else 0.0
         if not self._battery_warned and self.battery_remaining < p.bat_low_frac:
             self._battery_warned = True
             self.say("Low battery, return advised", Severity.WARNING)
