@@ -71,9 +71,12 @@ class EstimateCorrections:
                 x2 = p2 - q2 - 0.5 * (v2 + w2) * dt
                 if math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2):
                     f0, f1, f2 = CORRECTION_MIN_M_S
-                    excess = [math.copysign(max(abs(x0) - f0 * dt, 0.0), x0),
-                              math.copysign(max(abs(x1) - f1 * dt, 0.0), x1),
-                              math.copysign(max(abs(x2) - f2 * dt, 0.0), x2)]
+                    # max(|x| - f dt, 0.0) as max's own comparison (the same value), a call
+                    # less per axis
+                    g0, g1, g2 = abs(x0) - f0 * dt, abs(x1) - f1 * dt, abs(x2) - f2 * dt
+                    excess = [math.copysign(0.0 if g0 < 0.0 else g0, x0),
+                              math.copysign(0.0 if g1 < 0.0 else g1, x1),
+                              math.copysign(0.0 if g2 < 0.0 else g2, x2)]
                     if any(excess):
                         offset = [o + e for o, e in zip(offset, excess, strict=True)]
                         self.absorbed_m += math.hypot(*excess)
