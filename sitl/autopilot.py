@@ -21,6 +21,7 @@ from enum import Enum
 import numpy as np
 
 from missions.collision import Obstacles
+from missions.fast_init import fast_frozen_init
 from missions.frames import GeodeticOrigin, quat_from_euler, quat_to_euler
 from missions.mission import MissionItem
 from missions.wire.constants import LandedState, Result, Severity
@@ -53,6 +54,7 @@ class FlightMode(Enum):
 
 # Read on every tick: looking an Enum member up on its class costs ~0.1 us in Python 3.11.
 _MISSION, _OFFBOARD = FlightMode.MISSION, FlightMode.OFFBOARD
+_F64 = np.dtype(np.float64)  # native float64: an array's bytes are then its values
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,7 @@ class StatusText:
     text: str
 
 
+@fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True)
 class AttitudeTarget:
     """An offboard attitude/rate + thrust target (FLU body, ENU world, thrust 0..1)."""
@@ -150,6 +153,7 @@ class Autopilot:
         # Refreshed at the start of a tick when params.version moved (PARAM_SET).
         self._tp = _TickParams.from_params(params)
         self._setpoint_buf = attitude_setpoint_vector(self.attitude_sp_q, 0.0)
+        self._setpoint_key: tuple | None = None  # what the buffer holds (tick)
         self._behaviour: nav.Behaviour | None = None
         self._offboard_att: AttitudeTarget | None = None
         self._offboard_pos: PositionSetpoint | None = None
@@ -444,13 +448,24 @@ class Autopilot:
         self._ticks += 1
         if self._ticks % _FENCE_CHECK_TICKS == 0:
             self._check_geofence()
-        sp = self._control(dt)
+        q, rate_ff, use_attitude = self._control(dt)
         vehicle = self.vehicle
-        vehicle.advance(
-            fill_attitude_setpoint(self._setpoint_buf, sp[0],
-                                   self.thrust_sp * vehicle.max_thrust_n, sp[1],
-                                   use_attitude=sp[2]),
-            dt, armed=self.armed)
+        thrust_n = self.thrust_sp * vehicle.max_thrust_n
+        # The setpoint is refilled only when it changed (an offboard target is flown for
+        # several ticks): compared on its bits (float64 vectors of the kernel's shapes;
+        # anything else refills), so that what the vehicle flies is exactly what a refill
+        # would write (-0.0 is not 0.0; a NaN thrust refills). The fill was a fortieth of
+        # the lockstep's Scenario 1.
+        key = (q.tobytes(), None if rate_ff is None else rate_ff.tobytes(), use_attitude,
+               thrust_n, math.copysign(1.0, thrust_n)) \
+            if type(q) is np.ndarray and q.dtype is _F64 and q.shape == (4,) and (
+                rate_ff is None or (type(rate_ff) is np.ndarray and rate_ff.dtype is _F64
+                and rate_ff.shape == (3,))) else None
+        if key is None or key != self._setpoint_key:
+            fill_attitude_setpoint(self._setpoint_buf, q, thrust_n, rate_ff,
+                                   use_attitude=use_attitude)
+            self._setpoint_key = key
+        vehicle.advance(self._setpoint_buf, dt, armed=self.armed)
         self.time_s += dt
         if vehicle.obstacles is not None and (self._ticks % _CLEARANCE_TICKS == 0 or
                                               vehicle.crash is not None):  # (what it reads)
@@ -492,7 +507,11 @@ class Autopilot:
             return self._idle()
         if self.mode == _OFFBOARD and self._offboard_att is not None:
             target = self._offboard_att
-            self.thrust_sp = min(max(target.thrust, 0.0), 1.0)
+            # min(max(thrust, 0.0), 1.0) written as the comparisons the builtins make (the
+            # same value, NaN and -0.0 included; a call less each, on every tick)
+            thrust = target.thrust
+            thrust = 0.0 if thrust < 0.0 else thrust
+            self.thrust_sp = 1.0 if thrust > 1.0 else thrust
             self.position_sp = None
             if target.q_wxyz is None:
                 return self.attitude_sp_q, target.body_rate_rad_s, False
@@ -659,9 +678,11 @@ class Autopilot:
         if not self.armed:
             return
         p = self._tp
-        load = max(self.thrust_sp, 0.05) / p.hover_thrust
-        self.battery_remaining = max(0.0, self.battery_remaining -
-                                     load * dt / p.bat_time_s)
+        # max(thrust, 0.05) and max(0.0, left) as the builtins' comparisons (every tick)
+        thrust = self.thrust_sp
+        load = (0.05 if thrust < 0.05 else thrust) / p.hover_thrust
+        left = self.battery_remaining - load * dt / p.bat_time_s
+        self.battery_remaining = left if left > 0.0 else 0.0
         if not self._battery_warned and self.battery_remaining < p.bat_low_frac:
             self._battery_warned = True
             self.say("Low battery, return advised", Severity.WARNING)
