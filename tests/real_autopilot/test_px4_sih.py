@@ -26,7 +26,8 @@ pytestmark = pytest.mark.integration
 # EKF2's velocity, as the derivative of its position, is off the truth by up to ~0.3 m/s
 # (bench/px4_estimate_error.py): no controller can see that, and PX4's own position
 # controller on the same leg reaches 0.54-0.69 m/s true at a 0.2 m/s command. The true
-# speed is held to the limit plus 0.1 m/s here (issue 15 asks the limit itself: open).
+# speed is held to the limit plus 0.1 m/s here (the bench's nine completed flights of
+# session 9 kept the limit itself: 0.46 m/s at most).
 SPEED_SLACK_M_S = 0.1
 # The flight's wall time halved; the companion flies on the vehicle's clock. PX4's log says
 # "Simulation with 2.0x speedup", and its rcS doubles the link-loss timeouts (COM_OF_LOSS_T
@@ -36,15 +37,13 @@ SPEED_SLACK_M_S = 0.1
 PX4_SPEED_FACTOR = 2.0
 
 
-# Open (issue 15): in the session-7 clean-clone runs this test passed 1 of 6 times,
-# xfailed (held safely twice) 3 times and failed twice on its safety checks: the true
-# speed at 0.67 and 0.70 m/s against the 0.6 allowed, on EKF2's GPS-grade estimate
-# (its velocity up to 0.45 m/s off the truth; PX4's own controller reached 0.57 m/s in
-# the same run). Every check runs and prints; non-strict, so that CI reports it without
-# stopping, until the law keeps the limit on this estimate (bench.bench_real_autopilots
-# measures the rate).
-@pytest.mark.xfail(strict=False, reason="issue 15: the true speed limit on PX4 SIH's EKF2 "
-                   "estimate is not kept in every flight")
+# Since session 9 (the take-off read and flown on SIH's downward rangefinder) no xfail
+# marker: 9 of 10 bench flights completed (bench.bench_real_autopilots --runs 10 --targets
+# px4; the tenth PX4's own sensors failing under load, which the companion now holds on),
+# the true speed at most 0.46 m/s in the nine. Before, in the session-7 clean-clone runs,
+# this test passed 1 of 6 times and failed twice on its safety checks (0.67 and 0.70 m/s
+# true), which the non-strict marker hid. A flight held safely is flown once more; two
+# safe holds are still an xfail (the supervision doing its job on EKF2's estimate).
 def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> None:
     reason = px4_unavailable_reason()
     if reason:
@@ -58,7 +57,7 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> Non
         # steps by 0.5 m at times, its position's rate reads 0.3 m/s off): safely, the
         # vehicle in AUTO.LOITER, nothing beyond the limits, which is what it is for.
         # Flown once more; a second safe hold is a pass of the safety checks, and the
-        # completion rate is bench.bench_real_autopilots' figure (8/10 on 10 runs).
+        # completion rate is bench.bench_real_autopilots' figure (9/10, session 9).
         outcome = px4_scenario1(netns, tmp_path / "2", speed_factor=PX4_SPEED_FACTOR)
         print(json.dumps(outcome.figures))
         if held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S):

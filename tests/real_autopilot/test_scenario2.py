@@ -74,15 +74,10 @@ def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
     print(json.dumps(outcome.figures))
     held = held_safely(outcome.result, slack_m_s=SPEED_SLACK_M_S)
     states = outcome.result.summary.get("inspection", {}).get("states", [])
-    if "Line not found: landing here" in states:
-        # Seen twice in session 8's clean-clone runs: the take-off leg left after EKF2's
-        # drift on the pad was level, labelled "inspect" by its geometry, the protocol
-        # tracked a line not in view and landed where it was (a take-off leg is now a
-        # take-off whatever its geometry: tests/test_trajectory.py). Safe, and not
-        # "completed"; kept as an xfail while PX4 SIH's take-off is open (issue 15).
-        assert not outcome.result.summary.get("completed"), outcome.figures
-        check_safe(outcome.result, speed_slack_m_s=SPEED_SLACK_M_S)
-        pytest.xfail("line never seen on PX4 SIH: landed where it was, not completed")
+    # (A flight that never saw the line, "Line not found: landing here", was an xfail
+    # in session 8: the take-off leg left after EKF2's drift on the pad was level and
+    # labelled "inspect" by its geometry. A take-off leg is a take-off whatever its
+    # geometry since, and the take-off is flown on the rangefinder: a failure again.)
     # (An object judged "off the line" was an xfail until session 8: the line tracker
     # took the conductor's own shadow where the two cross in the image, 7 of 20 outdoor
     # lockstep flights; tests/test_line_shadow.py. It is a failure again.)
