@@ -18,6 +18,7 @@ from companion.clearance import (
 )
 from companion.connection import configure_signing, parse_url
 from companion.control_law import FiniteTimeGains
+from companion.controller import ESTIMATE_VELOCITY_ERROR_STD_M_S
 from companion.mission_flight import FlightEnvelope
 from missions.route import DEFAULT_TAKEOFF_ALT_M, TAKEOFF_ALT_RANGE_M, check_takeoff_alt
 from missions.signing import SigningState, load_key, state_path_for
@@ -48,6 +49,15 @@ def build_parser() -> argparse.ArgumentParser:
                         help="gamma2 = 2 gamma1/(gamma1+1) = 0.876 (default, what the "
                              "finite-time proof needs) or the paper's printed 0.86")
     parser.add_argument("--max-tilt", type=float, default=30.0, metavar="DEG")
+    parser.add_argument(
+        "--estimate", choices=tuple(ESTIMATE_VELOCITY_ERROR_STD_M_S), default="gps",
+        help="the autopilot's state estimate: gps (default; GPS-grade EKF, as PX4 SIH), rtk "
+             "or mocap (motion capture or vision through EKF2_EV_*). The speed governor "
+             "holds each axis below the 0.5 m/s limit less 3 x that estimate's velocity "
+             "error (1 sigma, x/y/z m/s: " + "; ".join(
+                 f"{k} {'/'.join(f'{v:g}' for v in std)}"
+                 for k, std in ESTIMATE_VELOCITY_ERROR_STD_M_S.items()) +
+             "), and refuses a mission whose legs are faster")
     parser.add_argument("--max-altitude", type=float, default=30.0, metavar="M",
                         help="refuse a mission that climbs higher above home (default 30)")
     parser.add_argument("--max-distance", type=float, default=100.0, metavar="M",
@@ -151,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         else FiniteTimeGains.paper_printed()
     options = Options(url=args.connect, baud=args.baud, start=args.start, arm=args.arm,
                       rate_hz=args.rate, runs_dir=args.runs, run_id=args.run_id, gains=gains,
-                      max_tilt_deg=args.max_tilt, timeout_s=args.timeout,
+                      max_tilt_deg=args.max_tilt, estimate=args.estimate,
+                      timeout_s=args.timeout,
                       envelope=FlightEnvelope(max_altitude_m=args.max_altitude,
                                               max_distance_m=args.max_distance),
                       clearance=clearance, takeoff_alt_m=args.takeoff_alt,

@@ -50,7 +50,12 @@ from companion.camera_source import CameraSpec, open_camera
 from companion.clearance import ClearanceRule, point_clearance_m
 from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
-from companion.controller import ControllerConfig, ControlOutput, VehicleState
+from companion.controller import (
+    ESTIMATE_VELOCITY_ERROR_STD_M_S,
+    ControllerConfig,
+    ControlOutput,
+    VehicleState,
+)
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO
 from companion.metrics import inspection_summary, tracking_metrics
@@ -112,6 +117,9 @@ class Options:
     run_id: str | None = None
     gains: FiniteTimeGains = field(default_factory=FiniteTimeGains.paper_formula)
     max_tilt_deg: float = 30.0
+    # --estimate: the kind of state estimate (controller.ESTIMATE_VELOCITY_ERROR_STD_M_S),
+    # whose velocity error the speed governor keeps below M
+    estimate: str = "gps"
     envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
     takeoff_alt_m: float = DEFAULT_TAKEOFF_ALT_M  # --takeoff-alt
     clearance: ClearanceRule | None = None  # the known line (--world) and --min-clearance
@@ -278,9 +286,10 @@ class Companion(VehicleLink):
         if hover is None or not 0.05 < hover < 0.95:
             raise CompanionError(f"hover thrust {self.dialect.hover_thrust_param} unreadable "
                                  f"or implausible: {hover}")
-        config = ControllerConfig(gains=self.opt.gains, hover_thrust=float(hover),
-                                  max_tilt_rad=math.radians(self.opt.max_tilt_deg),
-                                  control_rate_hz=self.opt.rate_hz)
+        config = ControllerConfig(
+            gains=self.opt.gains, hover_thrust=float(hover),
+            max_tilt_rad=math.radians(self.opt.max_tilt_deg), control_rate_hz=self.opt.rate_hz,
+            velocity_error_std_m_s=ESTIMATE_VELOCITY_ERROR_STD_M_S[self.opt.estimate])
         self._warn_of_own_speeds(max(config.gains.speed_limit_m_s))
         return config
 
@@ -609,6 +618,8 @@ class Companion(VehicleLink):
                    "completed": completed, "landed": landed, "disarmed": not self.view.armed,
                    "outcome": outcome.reason if outcome else None,
                    "rate_hz": self.opt.rate_hz, "gamma2": config.gains.gamma2,
+                   "estimate": self.opt.estimate,
+                   "governed_speed_m_s": list(config.governed_speed_m_s),
                    "metrics": metrics, "bad_messages": self.conn.bad_messages,
                    "reordered_states": self.reordered_states}
         if self.opt.clearance is not None:  # the estimate's, armed rows: what the rule saw

@@ -44,7 +44,7 @@ def compiled_step_floats() -> Callable[..., Any]:
         numba.extending.register_jitable(frames.quat_to_euler_scalars)
         kernel = numba.njit(controller.step_floats, cache=True)
         kernel(0.0, 0.0, 1.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0,
-               0.0, 0.0, 0.0, (0.25, 0.25, 0.25), (2.5e-4, 2.5e-4, 2.5e-4),
+               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.25, 0.25, 0.25), (2.5e-4, 2.5e-4, 2.5e-4),
                (2.89, 2.11, 0.78, 0.8764, 2.0), (0.4, 0.4, 0.4), 2.0, 0.5, 0.5, 27.0, 9.80665)
         _compiled = kernel
     return _compiled

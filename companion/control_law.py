@@ -586,19 +586,24 @@ def settling_time_bound_s(
 
 
 def govern_speed(u_m_s2: ArrayLike, vel_m_s: ArrayLike, *,
-                 limit_m_s: tuple[float, float, float], rate_1_s: float) -> np.ndarray:
-    """u with each axis kept inside [rate (-L_i - v_i), rate (L_i - v_i)].
+                 limit_m_s: tuple[float, float, float], rate_1_s: float,
+                 ref_acc_m_s2: ArrayLike = (0.0, 0.0, 0.0),
+                 ref_vel_m_s: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """u with each axis kept inside the governor's band (``govern_axis``).
 
     The velocity constraint with a bounded gain (a departure from the paper, see the
     module docstring): whatever the law asks, the commanded acceleration never drives
     the speed on an axis past L_i, and beyond L_i it brakes at rate_1_s (1/s) times the
     excess, a velocity loop of bandwidth rate_1_s that the attitude loop can follow.
-    Inside the band it changes nothing; at v_i = 0 it allows +-rate L_i.
+    Inside the band it changes nothing; at v_i = 0 it allows +-rate L_i plus the
+    reference's own acceleration (``ref_acc_m_s2``, at its velocity ``ref_vel_m_s``).
     """
     check_governor_rate(rate_1_s)
     return np.array(govern_floats(np.asarray(u_m_s2, float).tolist(),
                                   np.asarray(vel_m_s, float).tolist(),
-                                  limit_m_s=limit_m_s, rate_1_s=rate_1_s))
+                                  limit_m_s=limit_m_s, rate_1_s=rate_1_s,
+                                  ref_acc_m_s2=np.asarray(ref_acc_m_s2, float).tolist(),
+                                  ref_vel_m_s=np.asarray(ref_vel_m_s, float).tolist()))
 
 
 def check_governor_rate(rate_1_s: float) -> None:
@@ -608,13 +613,36 @@ def check_governor_rate(rate_1_s: float) -> None:
 
 
 def govern_floats(u_m_s2: list[float], vel_m_s: list[float], *,
-                  limit_m_s: tuple[float, float, float], rate_1_s: float) -> list[float]:
+                  limit_m_s: tuple[float, float, float], rate_1_s: float,
+                  ref_acc_m_s2: list[float], ref_vel_m_s: list[float]) -> list[float]:
     """``govern_speed`` on floats (3 each) and a checked rate."""
-    return [govern_axis(u_i, v_i, lim, rate_1_s)
-            for u_i, v_i, lim in zip(u_m_s2, vel_m_s, limit_m_s, strict=True)]
+    return [govern_axis(u_i, v_i, lim, rate_1_s, a_i, r_i)
+            for u_i, v_i, lim, a_i, r_i in zip(u_m_s2, vel_m_s, limit_m_s, ref_acc_m_s2,
+                                                ref_vel_m_s, strict=True)]
 
 
-def govern_axis(u_m_s2: float, vel_m_s: float, limit_m_s: float, rate_1_s: float) -> float:
-    """``govern_speed`` on one axis: u clipped to [rate (-L - v), rate (L - v)]."""
+def govern_axis(u_m_s2: float, vel_m_s: float, limit_m_s: float, rate_1_s: float,
+                ref_acc_m_s2: float, ref_vel_m_s: float) -> float:
+    """``govern_speed`` on one axis: u clipped to [lower, upper], with
+
+        upper = rate (L - v) + max(a_r, 0) clip((L - v) / (L - |r_dot|), 0, 1)
+        lower = rate (-L - v) + min(a_r, 0) clip((L + v) / (L - |r_dot|), 0, 1)
+
+    a_r the reference's (feed-forward) acceleration, r_dot its velocity. The first terms
+    are the control-barrier clip of h = L - |v| >= 0 at rate ``rate_1_s``; the second
+    lets the reference's own planned acceleration through while the vehicle is no faster
+    than the reference, fading to nothing at |v| = L (so the barrier is still there: the
+    clip is a linear class-K bound of slope rate + |a_r| / (L - |r_dot|)). Without it a
+    limit L close to the planned speed (L = 0.245 against a 0.2 m/s leg on a GPS-grade
+    estimate) would cut the leg's minimum-jerk start, which needs 4.6/s at L = 0.245, and
+    the vehicle would fall behind a reference it can fly. No such term when the reference
+    is not below L (|r_dot| >= L: the plan check refuses such legs).
+    """
     upper, lower = rate_1_s * (limit_m_s - vel_m_s), rate_1_s * (-limit_m_s - vel_m_s)
+    room = limit_m_s - abs(ref_vel_m_s)
+    if room > 0.0:
+        if ref_acc_m_s2 > 0.0:
+            upper += ref_acc_m_s2 * min(max((limit_m_s - vel_m_s) / room, 0.0), 1.0)
+        elif ref_acc_m_s2 < 0.0:
+            lower += ref_acc_m_s2 * min(max((limit_m_s + vel_m_s) / room, 0.0), 1.0)
     return upper if u_m_s2 > upper else lower if u_m_s2 < lower else u_m_s2

@@ -1,7 +1,7 @@
 """One control step of the companion, transport-free: state + reference -> attitude setpoint.
 
     e = r − ξ, u = law(r, ṙ, r̈, ξ, ξ̇)        (control_law.virtual_control, gain bounded)
-    u ← govern_speed(u, ξ̇)                   (no axis driven past M − margin)
+    u ← govern_speed(u, ξ̇)                   (no axis driven past L = M − 3σ_v)
     u ← u − d̂                               (the disturbance estimate: hover thrust, wind)
     u ← saturate(u)                          (feasible thrust and tilt, vertical first)
     T, q = invert ξ̈ = (T/m) R e3 − g e3      (attitude_setpoint.thrust_and_attitude)
@@ -51,6 +51,22 @@ from companion.trajectory import RefSample, Trajectory
 from missions.fast_init import fast_frozen_init
 from missions.frames import STANDARD_GRAVITY_M_S2
 
+# The 1-sigma error, against the truth, of the velocity the law flies on (the estimate's
+# position differentiated and filtered, ``state_predictor``), per axis x y z ENU (m/s), by
+# the kind of estimate (``--estimate``). gps: PX4 SIH's EKF2 measured 0.065 N / 0.10 E /
+# 0.08 U (bench/px4_estimate_error.py, sitl/sensors.py); the SITL's matched "gps" profile
+# gives 0.080-0.086 horizontally and 0.055-0.061 vertically (40 outdoor lockstep flights
+# and 3 Scenario 1 flights). rtk, mocap: the SITL's profiles of those names (RTK GNSS,
+# motion capture through EKF2_EV_*), 0.011 and 0.0016 horizontally over 3 Scenario 1
+# flights each; vertically 0.02 for both, which a perfect estimate shows too (the
+# predictor's model knows no ground: lift-off and touchdown).
+ESTIMATE_VELOCITY_ERROR_STD_M_S: dict[str, tuple[float, float, float]] = {
+    "gps": (0.085, 0.085, 0.07),
+    "rtk": (0.012, 0.012, 0.02),
+    "mocap": (0.002, 0.002, 0.02),
+}
+GPS_VELOCITY_ERROR_STD_M_S = ESTIMATE_VELOCITY_ERROR_STD_M_S["gps"]
+
 
 @fast_frozen_init  # (made on every control step: missions.fast_init)
 @dataclass(frozen=True)
@@ -75,16 +91,43 @@ class ControllerConfig:
     control_rate_hz: float = 50.0
     tilt_delay_s: float = 0.12  # attitude loop: 2ζ/ωn = 0.13 s analytic, 0.12 s best measured
     thrust_delay_s: float = 0.02  # motor time constant
-    # govern_speed: each axis kept below M − speed_margin_m_s (the estimate's velocity
-    # error and the attitude loop's overshoot take the rest), excess braked at this rate.
-    speed_margin_m_s: float = 0.1
+    # govern_speed holds each axis of the velocity the law flies on below
+    # L = M − coverage × velocity_error_std_m_s (see speed_margin_m_s), the excess braked
+    # at speed_governor_rate_1_s.
+    velocity_error_std_m_s: tuple[float, float, float] = GPS_VELOCITY_ERROR_STD_M_S
+    velocity_error_coverage: float = 3.0
     speed_governor_rate_1_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        std = tuple(float(s) for s in self.velocity_error_std_m_s)
+        if len(std) != 3 or not all(math.isfinite(s) and s >= 0.0 for s in std):
+            raise ValueError(f"velocity_error_std_m_s must be 3 finite values >= 0 (m/s, "
+                             f"x y z ENU), got {self.velocity_error_std_m_s}")
+        object.__setattr__(self, "velocity_error_std_m_s", std)
+        k = self.velocity_error_coverage
+        if not (math.isfinite(k) and k >= 0.0):
+            raise ValueError(f"velocity_error_coverage must be finite and >= 0, got {k}")
+        for axis, m, s in zip("xyz", self.gains.speed_limit_m_s, std, strict=True):
+            if not k * s < m:
+                raise ValueError(
+                    f"the speed governor would hold nothing on {axis}: M = {m:g} m/s minus "
+                    f"{k:g} x the estimate's velocity error {s:g} m/s = {m - k * s:.3f} m/s "
+                    f"(a better estimate, or a larger M)")
+
+    @cached_property
+    def speed_margin_m_s(self) -> tuple[float, float, float]:
+        """Per axis, how far below M the governor holds the velocity the law flies on (m/s):
+        coverage x the 1-sigma error of that velocity against the truth. The law sees the
+        estimate's speed; the limit M is on the true one, which differs by the estimate's
+        own error, invisible to any controller (control_law's module docstring)."""
+        k = self.velocity_error_coverage
+        return tuple(k * s for s in self.velocity_error_std_m_s)  # type: ignore[return-value]
 
     @cached_property
     def governed_speed_m_s(self) -> tuple[float, float, float]:
-        """The per-axis speed govern_speed holds: M − margin (at least half of M)."""
-        return tuple(max(m - self.speed_margin_m_s, 0.5 * m)
-                     for m in self.gains.speed_limit_m_s)  # type: ignore[return-value]
+        """The per-axis speed govern_speed holds: L = M − speed_margin_m_s."""
+        return tuple(m - margin for m, margin in zip(  # type: ignore[return-value]
+            self.gains.speed_limit_m_s, self.speed_margin_m_s, strict=True))
 
     @property
     def feedforward_lead_s(self) -> np.ndarray:
@@ -140,13 +183,17 @@ class ControlOutput:
 def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
                  config: ControllerConfig, *, ref: RefSample | None = None,
                  predicted: VehicleState | None = None,
-                 disturbance_m_s2: np.ndarray | None = None) -> ControlOutput:
+                 disturbance_m_s2: np.ndarray | None = None,
+                 governed_vel_m_s: np.ndarray | None = None) -> ControlOutput:
     """The law for one control period (pure); see the module docstring.
 
     ``state``: the measured state (the output's time and tracking error are its).
     ``ref``: ``trajectory.sample(state.time_s)`` when the caller already has it (it is
     not modified). ``predicted``: the state the law acts on (``state_predictor``), with
     its own time (the reference is sampled there). ``disturbance_m_s2``: d̂, subtracted.
+    ``governed_vel_m_s``: the velocity the speed governor holds below L (default: the law
+    state's); ``state_predictor.StatePredictor.governed_velocity``: the speed the vehicle
+    reaches once the acceleration already commanded has come through the attitude loop.
     """
     if ref is None:
         ref = trajectory.sample(state.time_s)
@@ -168,14 +215,18 @@ def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     if d is None:
         raise ValueError(f"disturbance_m_s2 must have shape (3,), got "
                          f"{np.shape(disturbance_m_s2)}")
+    b = xi_dot if governed_vel_m_s is None else _floats3(governed_vel_m_s)
+    if b is None:
+        raise ValueError(f"governed_vel_m_s must have shape (3,), got "
+                         f"{np.shape(governed_vel_m_s)}")
     min_thrust_n, max_thrust_n = config._thrust_limits_n
     mass_kg = config.mass_kg
     (r0, r1, r2), (v0, v1, v2) = law_ref.pos_m.tolist(), law_ref.vel_m_s.tolist()
-    (x0, x1, x2), (w0, w1, w2), (d0, d1, d2) = xi, xi_dot, d
+    (x0, x1, x2), (w0, w1, w2), (d0, d1, d2), (b0, b1, b2) = xi, xi_dot, d, b
     m2, floor = config.gains._law_constants_floats
     code, _, e_law, gain, wanted, u, f_norm, q, roll, pitch, yaw, saturated = _core(
-        r0, r1, r2, v0, v1, v2, ff_x, ff_y, ff_z, x0, x1, x2, w0, w1, w2, d0, d1, d2, yaw_rad,
-        m2, floor, config.gains._law_scalars, config.governed_speed_m_s,
+        r0, r1, r2, v0, v1, v2, ff_x, ff_y, ff_z, x0, x1, x2, w0, w1, w2, d0, d1, d2, b0, b1,
+        b2, yaw_rad, m2, floor, config.gains._law_scalars, config.governed_speed_m_s,
         config.speed_governor_rate_1_s, config.max_tilt_rad, min_thrust_n / mass_kg,
         max_thrust_n / mass_kg, STANDARD_GRAVITY_M_S2)
     # The checked functions raise, naming what is wrong, in the order they ran: the law,
@@ -209,7 +260,7 @@ Vec3 = tuple[float, float, float]
 def step_floats(r0: float, r1: float, r2: float, v0: float, v1: float, v2: float,
                 a0: float, a1: float, a2: float, x0: float, x1: float, x2: float,
                 w0: float, w1: float, w2: float, d0: float, d1: float, d2: float,
-                yaw_rad: float, m2: Vec3, floor: Vec3,
+                b0: float, b1: float, b2: float, yaw_rad: float, m2: Vec3, floor: Vec3,
                 law: tuple[float, float, float, float, float], limit_m_s: Vec3,
                 rate_1_s: float, max_tilt_rad: float, f_min: float, f_max: float,
                 g: float) -> tuple[int, Vec3, Vec3, Vec3, Vec3, Vec3, float,
@@ -217,7 +268,7 @@ def step_floats(r0: float, r1: float, r2: float, v0: float, v1: float, v2: float
                                    bool]:
     """control_step's arithmetic on floats: the law (``_law_axis``) on the reference (r,
     v = r_dot, a = the feed-forward r_ddot) and the law's state (x, w), the governor
-    (``govern_axis``, limit and checked rate), d subtracted, the saturation
+    (``govern_axis`` on the velocity b, limit and checked rate), d subtracted, the saturation
     (``saturate_floats``; f_min, f_max per unit mass) and the attitude
     (``thrust_attitude_floats``). Returns (code, u_law, e, gain, wanted, u, |f|, q_wxyz,
     roll, pitch, yaw, saturated); code ``_OK``, or the first check that failed.
@@ -237,9 +288,9 @@ def step_floats(r0: float, r1: float, r2: float, v0: float, v1: float, v2: float
     if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)):
         return _LAW_FAILED, u_law, e, gain, zero3, zero3, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, \
             0.0, 0.0, False
-    n0 = govern_axis(u0, w0, limit_m_s[0], rate_1_s) - d0
-    n1 = govern_axis(u1, w1, limit_m_s[1], rate_1_s) - d1
-    n2 = govern_axis(u2, w2, limit_m_s[2], rate_1_s) - d2
+    n0 = govern_axis(u0, b0, limit_m_s[0], rate_1_s, a0, v0) - d0
+    n1 = govern_axis(u1, b1, limit_m_s[1], rate_1_s, a1, v1) - d1
+    n2 = govern_axis(u2, b2, limit_m_s[2], rate_1_s, a2, v2) - d2
     wanted = (n0, n1, n2)
     if not (math.isfinite(n0) and math.isfinite(n1) and math.isfinite(n2)):
         return _WANTED_NOT_FINITE, u_law, e, gain, wanted, zero3, 0.0, (1.0, 0.0, 0.0, 0.0), \

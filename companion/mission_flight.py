@@ -225,7 +225,7 @@ def plan_flight(mission: Mission, *, origin: GeodeticOrigin, home_alt_amsl_m: fl
 
 def _check_governed_speeds(legs: list[Leg], start_enu_m: np.ndarray,
                            config: ControllerConfig) -> None:
-    """Every leg's per-axis speed within what the governor holds (M - margin): faster
+    """Every leg's per-axis speed within what the governor holds (L = M - margin): faster
     legs leave no room for the estimate's velocity error, and the vehicle would lag."""
     here = np.asarray(start_enu_m, float)
     for leg in legs:
@@ -233,14 +233,14 @@ def _check_governed_speeds(legs: list[Leg], start_enu_m: np.ndarray,
         length = float(np.linalg.norm(target - here))
         if length > 0.0:
             axis_speed = leg.speed_m_s * np.abs(target - here) / length
-            for name, v, limit in zip("xyz", axis_speed, config.governed_speed_m_s,
-                                      strict=True):
+            for name, v, limit, margin in zip("xyz", axis_speed, config.governed_speed_m_s,
+                                              config.speed_margin_m_s, strict=True):
                 if v > limit + 1e-9:
                     raise MissionError(
                         f"{leg.label or 'leg'}: {v:.3f} m/s along {name} is above the "
-                        f"{limit:.2f} m/s the companion holds (speed limit "
-                        f"{limit + config.speed_margin_m_s:.2f} minus a "
-                        f"{config.speed_margin_m_s:.2f} m/s margin for the estimate)")
+                        f"{limit:.3f} m/s the companion holds (speed limit "
+                        f"{limit + margin:.2f} minus a {margin:.3f} m/s margin for the "
+                        f"estimate's velocity error)")
         here = target
 
 
@@ -440,11 +440,12 @@ class MissionFlight:
     def _fly(self, state: VehicleState, ref: RefSample | None,
              command_delay_s: float) -> ControlOutput:
         assert self.trajectory is not None
-        pos, vel = self.predictor.predict(command_delay_s)
+        pos, vel, governed = self.predictor.predict_governed(command_delay_s)
         predicted = VehicleState(state.time_s + command_delay_s, pos, vel, state.on_ground)
         out = control_step(state, self.trajectory, self.yaw_rad, self.config, ref=ref,
                            predicted=predicted,
-                           disturbance_m_s2=np.array(self.predictor.disturbance_m_s2))
+                           disturbance_m_s2=np.array(self.predictor.disturbance_m_s2),
+                           governed_vel_m_s=governed)
         self.predictor.command(predicted.time_s, out.u_m_s2)
         self._last_thrust = out.thrust
         return out

@@ -214,9 +214,21 @@ class StatePredictor:
 
     def predict(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) horizon_s after the last measurement."""
+        pos, vel, _ = self.predict_governed(horizon_s)
+        return pos, vel
+
+    def predict_governed(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, governed velocity) horizon_s after the last measurement.
+
+        The governed velocity is v + tau a per axis: with a' = (u - a)/tau and v' = a + d
+        its rate is u + d, the commanded acceleration itself, so a barrier on it
+        (``control_law.govern_speed``) keeps v below the limit also while the
+        acceleration already commanded is still coming through the attitude loop
+        (v's maxima, where a = 0, are the governed velocity's)."""
         if self._time_s is None:
             raise RuntimeError("StatePredictor.predict before the first update")
         pos, vel, acc = list(self._pos), list(self._vel), list(self._acc)
         if horizon_s > 0.0:
             self._run(self._time_s, self._time_s + horizon_s, vel, acc, pos)
-        return np.array(pos), np.array(vel)
+        governed = [v + tau * a for v, tau, a in zip(vel, self._taus, acc, strict=True)]
+        return np.array(pos), np.array(vel), np.array(governed)

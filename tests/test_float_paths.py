@@ -31,8 +31,8 @@ RNG_SEED = 20261217
 
 
 def _array_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
-                config: ControllerConfig, predicted: VehicleState,
-                d: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, bool, np.ndarray]:
+                config: ControllerConfig, predicted: VehicleState, d: np.ndarray,
+                governed: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, bool, np.ndarray]:
     """control_step as the composition of the public array functions (module docstring
     of companion.controller): (u, q, thrust, saturated, error)."""
     ref = trajectory.sample(state.time_s)
@@ -42,9 +42,10 @@ def _array_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     acc_ff[2] = trajectory.sample(predicted.time_s + lead_z_s).acc_m_s2[2]
     terms = virtual_control_terms(law_ref.pos_m, law_ref.vel_m_s, acc_ff, predicted.pos_enu_m,
                                   predicted.vel_enu_m_s, config.gains)
-    wanted = govern_speed(terms.u_m_s2, predicted.vel_enu_m_s,
+    wanted = govern_speed(terms.u_m_s2, governed,
                           limit_m_s=config.governed_speed_m_s,
-                          rate_1_s=config.speed_governor_rate_1_s) - d
+                          rate_1_s=config.speed_governor_rate_1_s, ref_acc_m_s2=acc_ff,
+                          ref_vel_m_s=law_ref.vel_m_s) - d
     u = saturate_acceleration(wanted, max_tilt_rad=config.max_tilt_rad,
                               min_thrust_n=config.min_thrust_n,
                               max_thrust_n=config.max_thrust_n, mass_kg=config.mass_kg)
@@ -67,11 +68,13 @@ def test_control_step_on_floats_equals_the_array_functions() -> None:
         state = VehicleState(t, pos, vel)
         predicted = VehicleState(t + float(rng.uniform(0.0, 0.1)), pos + 0.01 * vel, vel)
         d = rng.normal(0.0, 1.0, 3)
+        governed = vel + rng.normal(0.0, 0.1, 3)  # (the predictor's v + tau a)
         yaw = float(rng.uniform(-math.pi, math.pi))
         config = ControllerConfig(hover_thrust=float(rng.uniform(0.3, 0.6)))
         out = control_step(state, trajectory, yaw, config, predicted=predicted,
-                           disturbance_m_s2=d)
-        u, q, thrust, sat, error = _array_step(state, trajectory, yaw, config, predicted, d)
+                           disturbance_m_s2=d, governed_vel_m_s=governed)
+        u, q, thrust, sat, error = _array_step(state, trajectory, yaw, config, predicted, d,
+                                               governed)
         # (to the ulp: after a lockstep flight control_step runs the compiled twin, whose
         # math.hypot is the C library's)
         np.testing.assert_allclose(out.u_m_s2, u, rtol=1e-13, atol=1e-15)
@@ -91,7 +94,7 @@ def _random_step_arguments(rng: np.random.Generator) -> tuple:
     ref = rng.uniform(-0.45, 0.45, 3) if rng.random() > 0.05 else np.array([0.6, 0.0, 0.0])
     floats = [*rng.normal(0.0, scale, 3), *ref, *rng.normal(0.0, 0.5, 3),
               *rng.normal(0.0, scale, 3), *rng.normal(0.0, 0.4, 3), *rng.normal(0.0, 1.0, 3),
-              float(rng.uniform(-4.0, 4.0))]
+              *rng.normal(0.0, 0.4, 3), float(rng.uniform(-4.0, 4.0))]
     if rng.random() < 0.05:
         floats[int(rng.integers(len(floats)))] = math.nan
     return (*(float(x) for x in floats), m2, floor, gains._law_scalars,

@@ -76,12 +76,14 @@ def test_a_clean_flight_completes_with_its_events() -> None:
 
 
 def test_a_delay_the_law_cannot_fly_holds_before_it_diverges() -> None:
-    # 0.4 s of uplink delay the companion does not know of (its prediction covers only
-    # the state's age): without supervision the loop swings past 2 m/s (the same run,
-    # bounds lifted, in open air: nothing solid, no clearance rule, as its swings reach
-    # the line); supervised it holds on the way. A delay it is told of is flown:
-    # tests/test_safe_law.py.
-    unknown = Link(up=LinkQuality(delay_s=0.4), uplink_known=False)
+    # 0.6 s of uplink delay the companion does not know of (its prediction covers only
+    # the state's age): without supervision the loop swings past 2 m/s (6 m/s: the same
+    # run, bounds lifted, in open air: nothing solid, no clearance rule, as its swings
+    # reach the line); supervised it holds on the way. A delay it is told of is flown:
+    # tests/test_safe_law.py. (0.4 s swung past 2 m/s too while the speed governor held
+    # M - 0.1 m/s; held at M - 3 sigma of the estimate's velocity error it now flies 0.4 s
+    # to the end at 0.92 m/s at most, and 0.5 s swings to 2.1 m/s.)
+    unknown = Link(up=LinkQuality(delay_s=0.6), uplink_known=False)
     unbounded = Supervision(max_error_m=1e9, speed_margin_m_s=1e9)
     open_air = dataclasses.replace(SCENE, obstacles=None)
     wild = fly_finite_time(MISSION, open_air, link=unknown, supervision=unbounded,
@@ -90,7 +92,7 @@ def test_a_delay_the_law_cannot_fly_holds_before_it_diverges() -> None:
     result = fly(link=unknown, max_time_s=40.0)
     hold = next(e for e in result.pilot_events if e.kind is EventKind.HOLD)
     assert_held(result, "m/s on" if "speed" in hold.text else "m on")  # whichever first
-    assert max_speed_m_s(result) < 1.2  # 1.1 m/s: the swing grows on the slanting climb
+    assert max_speed_m_s(result) < 1.2  # 0.76 m/s: the swing grows on the slanting climb
     assert not result.outcome.touched_down
 
 

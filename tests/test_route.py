@@ -389,12 +389,15 @@ def test_the_companions_takeoff_alt_reaches_its_plan_and_its_command_line_checks
     """--takeoff-alt is the companion's takeoff_alt_m: its plan climbs that high first;
     outside TAKEOFF_ALT_RANGE_M the command line refuses it before connecting."""
     from companion.__main__ import main
-    from companion.controller import ControllerConfig
+    from companion.controller import ESTIMATE_VELOCITY_ERROR_STD_M_S, ControllerConfig
     from companion.mission_flight import plan_flight
 
+    # The mission's 0.3 m/s leg: above what the governor holds on a GPS-grade estimate
+    # (0.245 m/s), within it on an RTK-grade one (0.464 m/s).
+    rtk_grade = ControllerConfig(velocity_error_std_m_s=ESTIMATE_VELOCITY_ERROR_STD_M_S["rtk"])
     plans = {alt: plan_flight(NO_TAKEOFF_MISSION, origin=DEFAULT_ORIGIN,
                               home_alt_amsl_m=DEFAULT_ORIGIN.alt_m, home_enu_m=np.zeros(3),
-                              start_enu_m=np.zeros(3), config=ControllerConfig(),
+                              start_enu_m=np.zeros(3), config=rtk_grade,
                               takeoff_alt_m=alt) for alt in (1.5, 2.5)}
     for alt, plan in plans.items():
         assert plan.legs[0].target_m == pytest.approx((0.0, 0.0, alt)), alt

@@ -7,11 +7,14 @@ thrust, a tip-over at touchdown."""
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from companion.controller import ControllerConfig
+from lockstep.campaigns.flight import fly_seed
+from lockstep.campaigns.spec import load_campaign
 from lockstep.runner import Link, RunResult, fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
@@ -209,3 +212,22 @@ def test_a_rangefinder_tells_a_lift_off_from_an_estimate_climbing_on_the_pad(
     airborne = takeoff & (result.column("true_z") > pad_z + 0.05)
     assert airborne.any()
     assert np.abs((result.column("true_z") - result.column("ref_z"))[airborne]).max() < 0.1
+
+
+OUTDOOR_S1 = (Path(__file__).resolve().parents[1] / "lockstep" / "campaigns" / "examples" /
+              "scenario1-outdoor.toml")
+
+
+@pytest.mark.parametrize("seed", [3, 14, 19])
+def test_outdoor_flights_keep_the_true_speed_under_the_limit(seed: int) -> None:
+    # Seeds of the outdoor campaign (GPS-grade estimate, wind, mass +-20 %, link delay)
+    # whose TRUE speed passed M = 0.5 m/s with the governor at M - 0.1 m/s on the
+    # estimate's velocity: 0.599 m/s (seed 3, along the leg), 0.571 (14, the slanted
+    # descent) and 0.542 (19, take-off and descent). The estimate's velocity is off the
+    # truth by 0.08 m/s std (0.3 at the peaks): the governor now holds the velocity the law
+    # flies on below M - 3 x that (ControllerConfig.speed_margin_m_s), the velocity taken
+    # where the acceleration already commanded will carry it (predict_governed).
+    row = fly_seed(load_campaign(OUTDOOR_S1), seed)
+    assert row["status"] == "completed", row.get("outcome")
+    for axis in "xyz":
+        assert row[f"max_true_v_{axis}_m_s"] < 0.5, (axis, row[f"max_true_v_{axis}_m_s"])
