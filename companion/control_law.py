@@ -42,10 +42,35 @@ tau ~ 0.15 s (attitude loop, half a control period, the link) k <= 2
 |v_i| < M_i sqrt(1 - (M_i^2 - r_dot_i^2)/(k_max M_i^2)) (0.38 m/s at |r_dot| = 0.2 m/s)
 the law is the paper's. The velocity constraint is then not kept by the gain's barrier but by
 ``govern_speed`` (applied by the controller after the law, on the filtered and predicted
-velocity): a control-barrier clip of u to [rate (-L - v), rate (L - v)] per axis with
-L = M - margin, which brakes any excess at a bounded rate. The finite-time bound below
-accounts for the cap (the gain interval is capped too); it does not cover the governor,
-which is inactive near the reference.
+velocity): a control-barrier clip of u to [rate (-L - v), rate (L - v)] per axis, which
+brakes any excess at a bounded rate. The finite-time bound below accounts for the cap (the
+gain interval is capped too); it does not cover the governor, which is inactive near the
+reference.
+
+Departure from the paper: the constraint is kept on the TRUE speed, with a margin for the
+estimate's velocity error. The paper's |v_i| < M_i is about the vehicle; the law only sees
+the estimate, whose velocity (its position differentiated, ``state_predictor``) is off the
+truth by sigma_v = 0.08 m/s std per horizontal axis on a GPS-grade EKF (0.28 at p99.9), an
+error no controller can see. With L = M - 0.1 m/s the true speed passed M in 8 of 20
+outdoor Scenario 1 flights and 8 of 20 Scenario 2 (up to 0.599 m/s): in every excursion
+the law was catching up (the governed velocity 0.34-0.45 m/s against a 0.2 m/s reference)
+while the estimate's error ran the same way (+0.10 to +0.25 m/s). Hence
+L_i = M_i - k sigma_v,i (``ControllerConfig.speed_margin_m_s``: k =
+``velocity_error_coverage`` = 3, sigma_v declared per kind of estimate,
+``ESTIMATE_VELOCITY_ERROR_STD_M_S``; 0.245 / 0.245 / 0.29 m/s for GPS-grade), and
+missions whose legs are faster than L are refused. Two changes make that tight a limit
+flyable. The barrier is put on v + tau a, the velocity the vehicle reaches once the
+acceleration already commanded has come through the attitude loop (lag tau): its rate is
+u itself, so v's maxima stay below L (the plain clip let v overshoot L by up to 0.075 m/s
+while the attitude loop still carried the acceleration it had begun braking from). And
+the reference's own planned acceleration passes while the vehicle is no faster than the
+reference (``govern_axis``; it fades to nothing at L, so the barrier stays): without it
+a limit 0.045 m/s above the leg's 0.2 m/s cut the leg's minimum-jerk start. The price is
+along-track catch-up: behind the reference the vehicle gains on it at L - |r_dot| at most
+(0.045 m/s on the inspection leg), so on a GPS-grade estimate the along-track RMSE against
+the estimate grows (47.6 to 86.3 mm over 20 outdoor Scenario 1 flights; k = 2 gives 54 mm
+and 5 of 20 flights above M, k = 2.5 62 mm and 1-2 of 20, docs/results.md). With a
+perfect estimate the clean flights are unchanged (Table 2 to 0.1 mm).
 
 Departure from the paper, outside this module: the position the law is given is the
 estimate less its absorbed sudden corrections (``companion.estimate_corrections``, applied

@@ -1,7 +1,8 @@
 """One control step of the companion, transport-free: state + reference -> attitude setpoint.
 
     e = r − ξ, u = law(r, ṙ, r̈, ξ, ξ̇)        (control_law.virtual_control, gain bounded)
-    u ← govern_speed(u, ξ̇)                   (no axis driven past L = M − 3σ_v)
+    u ← govern_speed(u, ξ̇ + τ a)              (no axis past L = M − 3σ_v; a: the command
+                                              still in the attitude loop, lag τ)
     u ← u − d̂                               (the disturbance estimate: hover thrust, wind)
     u ← saturate(u)                          (feasible thrust and tilt, vertical first)
     T, q = invert ξ̈ = (T/m) R e3 − g e3      (attitude_setpoint.thrust_and_attitude)

@@ -133,9 +133,12 @@ its reason in the code's docstrings:
 
 - the velocity gain capped at 2 (`companion/control_law.py`, `FiniteTimeGains.gain_limit`),
   what the attitude loop's lag can hold; the paper's law is unchanged below that;
-- the velocity constraint kept by a speed governor, a control-barrier clip of u to
-  [2/s (-L - v), 2/s (L - v)] with L = M - 0.1 m/s (`govern_speed`), and missions refused
-  above L;
+- the velocity constraint kept on the true speed by a speed governor, a control-barrier
+  clip of u to [2/s (-L - b), 2/s (L - b)] (`govern_speed`) on b = v + tau a (the speed the
+  acceleration still in the attitude loop will bring) with L = M - 3 sigma_v, sigma_v the
+  declared velocity error of the estimate (`--estimate`; gps 0.085 / 0.085 / 0.07 m/s gives
+  L = 0.245 / 0.245 / 0.29 m/s), the reference's own planned acceleration let through
+  while the vehicle is no faster than the reference, and missions refused above L;
 - the velocity from the estimate's position over 0.1 s, filtered by a model of the
   commanded acceleration (`companion/state_predictor.py`): on PX4 SIH it is 2-3x closer to
   the truth than EKF2's velocity field;

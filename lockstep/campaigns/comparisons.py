@@ -163,10 +163,17 @@ MECHANISMS = [
     "- The cascade has no clearance rule; the companion holds when its estimate comes "
     "within 0.3 m of the conductor (`companion/clearance.py`). Part of the difference in "
     "crashes is that rule, not the control law.",
-    "- The law's speed governor acts on the *estimated* velocity (each axis below "
-    "M - 0.1 m/s, `companion/control_law.py` `govern_speed`); the gps profile's velocity "
-    "error is 0.22 m/s std, so the true speed passes M = 0.5 m/s in many outdoor flights. "
-    "A margin for the estimate's error is missing there.",
+    "- The law's speed governor acts on the *estimated* velocity; the velocity the law "
+    "flies on (the estimate's position, differentiated and filtered) is off the truth by "
+    "0.08 m/s std on the gps profile (0.28 m/s at p99.9). Held at M - 0.1 m/s the true speed "
+    "passed M = 0.5 m/s in 8 of 20 outdoor flights of each scenario (up to 0.599 m/s): each "
+    "time the law was catching up (0.34-0.45 m/s against a 0.2 m/s reference) while the "
+    "estimate's error ran the same way. The governor now holds M - 3 sigma_v (0.245 m/s "
+    "horizontally, `ControllerConfig.speed_margin_m_s`, `companion/control_law.py`) on the "
+    "speed the commanded acceleration will reach: 0 of 20 and 0 of 20 flights above M on the "
+    "same seeds (largest true speed 0.484 m/s), all completed; the price is along-track "
+    "catch-up (Scenario 1 RMSE y against the estimate 47.6 to 86.3 mm, against the truth "
+    "166 to 185 mm, means over the 20 flights).",
     "- Scenario 2 outdoors: APPROACH waits for the vehicle within `hover_tolerance_m` = "
     "0.03 m of the hover point, which follows the object's fix as the estimate wanders; "
     "after `settle_timeout_s` (5 s) 0.10 m is enough and after `approach_timeout_s` "
