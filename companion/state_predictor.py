@@ -220,15 +220,18 @@ class StatePredictor:
     def predict_governed(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, governed velocity) horizon_s after the last measurement.
 
-        The governed velocity is v + tau a per axis: with a' = (u - a)/tau and v' = a + d
-        its rate is u + d, the commanded acceleration itself, so a barrier on it
+        The governed velocity is v + tau (a + d) per axis, tau the lag: the law's command
+        is u = u_cmd + d (the controller subtracts d from what it governs), a' = (u_cmd -
+        a)/tau and v' = a + d, so its rate is u itself, and a barrier on it
         (``control_law.govern_speed``) keeps v below the limit also while the
-        acceleration already commanded is still coming through the attitude loop
-        (v's maxima, where a = 0, are the governed velocity's)."""
+        acceleration already commanded is still coming through the attitude loop (v's
+        maxima, where v' = a + d = 0, are the governed velocity's). Without d it would
+        sit tau d off v in a steady wind (0.18 m/s at d = 1.5 m/s^2)."""
         if self._time_s is None:
             raise RuntimeError("StatePredictor.predict before the first update")
         pos, vel, acc = list(self._pos), list(self._vel), list(self._acc)
         if horizon_s > 0.0:
             self._run(self._time_s, self._time_s + horizon_s, vel, acc, pos)
-        governed = [v + tau * a for v, tau, a in zip(vel, self._taus, acc, strict=True)]
+        governed = [v + tau * (a + d) for v, tau, a, d in
+                    zip(vel, self._taus, acc, self.disturbance_m_s2, strict=True)]
         return np.array(pos), np.array(vel), np.array(governed)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from companion.control_law import DEFAULT_GAINS
-from companion.controller import ControllerConfig
+from companion.controller import ESTIMATE_VELOCITY_ERROR_STD_M_S, ControllerConfig
 from companion.inspection import InspectionConfig
 from companion.metrics import back_on_track_s
 from companion.trajectory import waypoints_from_mission
@@ -147,10 +147,12 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
                                            jitter_s=float(inputs.get("link_jitter_s", 0.0)),
                                            loss=float(inputs.get("link_loss", 0.0)),
                                            seed=seed)
-        if "gamma2" in inputs:
-            hover = ParamStore(params)["MPC_THR_HOVER"]  # what the runner's default reads
-            gains = dataclasses.replace(DEFAULT_GAINS, gamma2=float(inputs["gamma2"]))
-            extra["config"] = ControllerConfig(gains=gains, hover_thrust=hover)
+        store = ParamStore(params)
+        gains = dataclasses.replace(DEFAULT_GAINS, gamma2=float(inputs["gamma2"])) \
+            if "gamma2" in inputs else DEFAULT_GAINS
+        extra["config"] = ControllerConfig(  # the hover thrust the runner's default reads
+            gains=gains, hover_thrust=store["MPC_THR_HOVER"],
+            velocity_error_std_m_s=ESTIMATE_VELOCITY_ERROR_STD_M_S[declared_estimate(store)])
         result = fly_finite_time(mission, scene, params=params, perception=perception,
                                  protocol=protocol if perception else None,
                                  max_time_s=campaign.max_time_s, **extra)
@@ -167,6 +169,22 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
             out["outcome"] = ("disarmed on the ground before the mission's last item "
                               f"(reached {result.rows[-1]['phase'] if result.rows else '-'})")
     return {**out, **corner_settling(result.rows, mission, scene)}
+
+
+def declared_estimate(params: ParamStore) -> str:
+    """The kind of estimate a flight's companion is told it flies on (``--estimate``), from
+    the SITL's estimator errors: what the operator of such a set-up knows of it (GNSS,
+    RTK or motion capture). gps from 5 cm of smooth error (the gps profile: 0.16 m) or
+    8 mm of white noise (0.03 m/s of velocity error once differentiated, beyond rtk's
+    0.012); rtk from 5 mm smooth (its profile: 0.02 m) or 1 mm white (5 mm: 0.015 m/s);
+    mocap below (a perfect estimate too)."""
+    smooth_m = max(params["SIM_EKF_POS_STD"], params["SIM_GPS_DRIFT"])
+    white_m = params["SIM_GPS_NOISE"]
+    if smooth_m >= 0.05 or white_m >= 0.008:
+        return "gps"
+    if smooth_m >= 0.005 or white_m >= 0.001:
+        return "rtk"
+    return "mocap"
 
 
 def write_telemetry(result: RunResult, folder: Path) -> None:
