@@ -59,18 +59,22 @@ L_i = M_i - k sigma_v,i (``ControllerConfig.speed_margin_m_s``: k =
 ``velocity_error_coverage`` = 3, sigma_v declared per kind of estimate,
 ``ESTIMATE_VELOCITY_ERROR_STD_M_S``; 0.245 / 0.245 / 0.29 m/s for GPS-grade), and
 missions whose legs are faster than L are refused. Two changes make that tight a limit
-flyable. The barrier is put on v + tau a, the velocity the vehicle reaches once the
-acceleration already commanded has come through the attitude loop (lag tau): its rate is
-u itself, so v's maxima stay below L (the plain clip let v overshoot L by up to 0.075 m/s
-while the attitude loop still carried the acceleration it had begun braking from). And
+flyable. The barrier is put on v + tau (a + d), the velocity the vehicle reaches once the
+acceleration already commanded has come through the attitude loop (lag tau; from
+``state_predictor``): its rate is u itself, so v's maxima stay below L (the plain clip let
+v overshoot L by up to 0.075 m/s while the attitude loop still carried the acceleration it
+had begun braking from). And
 the reference's own planned acceleration passes while the vehicle is no faster than the
 reference (``govern_axis``; it fades to nothing at L, so the barrier stays): without it
 a limit 0.045 m/s above the leg's 0.2 m/s cut the leg's minimum-jerk start. The price is
 along-track catch-up: behind the reference the vehicle gains on it at L - |r_dot| at most
 (0.045 m/s on the inspection leg), so on a GPS-grade estimate the along-track RMSE against
-the estimate grows (47.6 to 86.3 mm over 20 outdoor Scenario 1 flights; k = 2 gives 54 mm
-and 5 of 20 flights above M, k = 2.5 62 mm and 1-2 of 20, docs/results.md). With a
-perfect estimate the clean flights are unchanged (Table 2 to 0.1 mm).
+the estimate grows (47.6 to 75.6 mm over 20 outdoor Scenario 1 flights, none above M
+now, the largest true speed 0.472 m/s; k = 2.5: 59 mm and 1 of 20 above M; k = 2: 53 mm
+and 8 of 20; docs/results.md), and in a 6 m/s wind the vehicle blown off in the take-off
+and the climb comes back too slowly for the pilot's 0.5 m tracking bound (it holds). A better
+estimate declares a smaller sigma_v (``--estimate rtk``: L = 0.464 m/s); with a perfect
+estimate the clean flights are unchanged (Table 2 to 0.1 mm).
 
 Departure from the paper, outside this module: the position the law is given is the
 estimate less its absorbed sudden corrections (``companion.estimate_corrections``, applied
