@@ -61,12 +61,13 @@ def test_gps_grade_estimate_flies_lands_and_keeps_its_speed_limit(seed: int) -> 
     phases = _phases(result)
     assert phases[:4] == ["takeoff", "inspect", "descend", "touchdown"]
     assert phases[4:] in ([], ["landed"])
-    # The true speed: the limit, up to the estimate's own velocity error, which no
-    # controller can see (PX4's own controller on PX4 SIH's estimate reached 0.54-0.69
-    # m/s at a 0.2 m/s command; this estimate's velocity is off by up to ~0.3 m/s).
+    # The true speed within the limit although the estimate's own velocity is off by up
+    # to ~0.3 m/s, which no controller can see (PX4's own controller on PX4 SIH's
+    # estimate reached 0.54-0.69 m/s at a 0.2 m/s command): the governor holds M less 3
+    # sigma of that error (0.37-0.47 m/s true on these seeds; up to 0.55 with M - 0.1).
     for axis in "xyz":
         true_speed = _true_speeds(result, axis)
-        assert true_speed.max() < 0.6, (axis, true_speed.max())
+        assert true_speed.max() < 0.5, (axis, true_speed.max())
     # No limit cycle: the commanded tilt stays far from the 30 degree limit (the paper's
     # unbounded gain drove it to the limit at 1.3 Hz on this estimate).
     assert _max_tilt_deg(result) < 15.0
