@@ -42,10 +42,39 @@ tau ~ 0.15 s (attitude loop, half a control period, the link) k <= 2
 |v_i| < M_i sqrt(1 - (M_i^2 - r_dot_i^2)/(k_max M_i^2)) (0.38 m/s at |r_dot| = 0.2 m/s)
 the law is the paper's. The velocity constraint is then not kept by the gain's barrier but by
 ``govern_speed`` (applied by the controller after the law, on the filtered and predicted
-velocity): a control-barrier clip of u to [rate (-L - v), rate (L - v)] per axis with
-L = M - margin, which brakes any excess at a bounded rate. The finite-time bound below
-accounts for the cap (the gain interval is capped too); it does not cover the governor,
-which is inactive near the reference.
+velocity): a control-barrier clip of u to [rate (-L - v), rate (L - v)] per axis, which
+brakes any excess at a bounded rate. The finite-time bound below accounts for the cap (the
+gain interval is capped too); it does not cover the governor, which is inactive near the
+reference.
+
+Departure from the paper: the constraint is kept on the TRUE speed, with a margin for the
+estimate's velocity error. The paper's |v_i| < M_i is about the vehicle; the law only sees
+the estimate, whose velocity (its position differentiated, ``state_predictor``) is off the
+truth by sigma_v = 0.08 m/s std per horizontal axis on a GPS-grade EKF (0.28 at p99.9), an
+error no controller can see. With L = M - 0.1 m/s the true speed passed M in 8 of 20
+outdoor Scenario 1 flights and 8 of 20 Scenario 2 (up to 0.599 m/s): in every excursion
+the law was catching up (the governed velocity 0.34-0.45 m/s against a 0.2 m/s reference)
+while the estimate's error ran the same way (+0.10 to +0.25 m/s). Hence
+L_i = M_i - k sigma_v,i (``ControllerConfig.speed_margin_m_s``: k =
+``velocity_error_coverage`` = 3, sigma_v declared per kind of estimate,
+``ESTIMATE_VELOCITY_ERROR_STD_M_S``; 0.245 / 0.245 / 0.29 m/s for GPS-grade), and
+missions whose legs are faster than L are refused. Two changes make that tight a limit
+flyable. The barrier is put on v + tau (a + d), the velocity the vehicle reaches once the
+acceleration already commanded has come through the attitude loop (lag tau; from
+``state_predictor``): its rate is u itself, so v's maxima stay below L (the plain clip let
+v overshoot L by up to 0.075 m/s while the attitude loop still carried the acceleration it
+had begun braking from). And
+the reference's own planned acceleration passes while the vehicle is no faster than the
+reference (``govern_axis``; it fades to nothing at L, so the barrier stays): without it
+a limit 0.045 m/s above the leg's 0.2 m/s cut the leg's minimum-jerk start. The price is
+along-track catch-up: behind the reference the vehicle gains on it at L - |r_dot| at most
+(0.045 m/s on the inspection leg), so on a GPS-grade estimate the along-track RMSE against
+the estimate grows (47.6 to 75.6 mm over 20 outdoor Scenario 1 flights, none above M
+now, the largest true speed 0.472 m/s; k = 2.5: 59 mm and 1 of 20 above M; k = 2: 53 mm
+and 8 of 20; docs/results.md), and in a 6 m/s wind the vehicle blown off in the take-off
+and the climb comes back too slowly for the pilot's 0.5 m tracking bound (it holds). A better
+estimate declares a smaller sigma_v (``--estimate rtk``: L = 0.464 m/s); with a perfect
+estimate the clean flights are unchanged (Table 2 to 0.1 mm).
 
 Departure from the paper, outside this module: the position the law is given is the
 estimate less its absorbed sudden corrections (``companion.estimate_corrections``, applied
@@ -586,19 +615,24 @@ def settling_time_bound_s(
 
 
 def govern_speed(u_m_s2: ArrayLike, vel_m_s: ArrayLike, *,
-                 limit_m_s: tuple[float, float, float], rate_1_s: float) -> np.ndarray:
-    """u with each axis kept inside [rate (-L_i - v_i), rate (L_i - v_i)].
+                 limit_m_s: tuple[float, float, float], rate_1_s: float,
+                 ref_acc_m_s2: ArrayLike = (0.0, 0.0, 0.0),
+                 ref_vel_m_s: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """u with each axis kept inside the governor's band (``govern_axis``).
 
     The velocity constraint with a bounded gain (a departure from the paper, see the
     module docstring): whatever the law asks, the commanded acceleration never drives
     the speed on an axis past L_i, and beyond L_i it brakes at rate_1_s (1/s) times the
     excess, a velocity loop of bandwidth rate_1_s that the attitude loop can follow.
-    Inside the band it changes nothing; at v_i = 0 it allows +-rate L_i.
+    Inside the band it changes nothing; at v_i = 0 it allows +-rate L_i plus the
+    reference's own acceleration (``ref_acc_m_s2``, at its velocity ``ref_vel_m_s``).
     """
     check_governor_rate(rate_1_s)
     return np.array(govern_floats(np.asarray(u_m_s2, float).tolist(),
                                   np.asarray(vel_m_s, float).tolist(),
-                                  limit_m_s=limit_m_s, rate_1_s=rate_1_s))
+                                  limit_m_s=limit_m_s, rate_1_s=rate_1_s,
+                                  ref_acc_m_s2=np.asarray(ref_acc_m_s2, float).tolist(),
+                                  ref_vel_m_s=np.asarray(ref_vel_m_s, float).tolist()))
 
 
 def check_governor_rate(rate_1_s: float) -> None:
@@ -608,13 +642,36 @@ def check_governor_rate(rate_1_s: float) -> None:
 
 
 def govern_floats(u_m_s2: list[float], vel_m_s: list[float], *,
-                  limit_m_s: tuple[float, float, float], rate_1_s: float) -> list[float]:
+                  limit_m_s: tuple[float, float, float], rate_1_s: float,
+                  ref_acc_m_s2: list[float], ref_vel_m_s: list[float]) -> list[float]:
     """``govern_speed`` on floats (3 each) and a checked rate."""
-    return [govern_axis(u_i, v_i, lim, rate_1_s)
-            for u_i, v_i, lim in zip(u_m_s2, vel_m_s, limit_m_s, strict=True)]
+    return [govern_axis(u_i, v_i, lim, rate_1_s, a_i, r_i)
+            for u_i, v_i, lim, a_i, r_i in zip(u_m_s2, vel_m_s, limit_m_s, ref_acc_m_s2,
+                                                ref_vel_m_s, strict=True)]
 
 
-def govern_axis(u_m_s2: float, vel_m_s: float, limit_m_s: float, rate_1_s: float) -> float:
-    """``govern_speed`` on one axis: u clipped to [rate (-L - v), rate (L - v)]."""
+def govern_axis(u_m_s2: float, vel_m_s: float, limit_m_s: float, rate_1_s: float,
+                ref_acc_m_s2: float, ref_vel_m_s: float) -> float:
+    """``govern_speed`` on one axis: u clipped to [lower, upper], with
+
+        upper = rate (L - v) + max(a_r, 0) clip((L - v) / (L - |r_dot|), 0, 1)
+        lower = rate (-L - v) + min(a_r, 0) clip((L + v) / (L - |r_dot|), 0, 1)
+
+    a_r the reference's (feed-forward) acceleration, r_dot its velocity. The first terms
+    are the control-barrier clip of h = L - |v| >= 0 at rate ``rate_1_s``; the second
+    lets the reference's own planned acceleration through while the vehicle is no faster
+    than the reference, fading to nothing at |v| = L (so the barrier is still there: the
+    clip is a linear class-K bound of slope rate + |a_r| / (L - |r_dot|)). Without it a
+    limit L close to the planned speed (L = 0.245 against a 0.2 m/s leg on a GPS-grade
+    estimate) would cut the leg's minimum-jerk start, which needs 4.6/s at L = 0.245, and
+    the vehicle would fall behind a reference it can fly. No such term when the reference
+    is not below L (|r_dot| >= L: the plan check refuses such legs).
+    """
     upper, lower = rate_1_s * (limit_m_s - vel_m_s), rate_1_s * (-limit_m_s - vel_m_s)
+    room = limit_m_s - abs(ref_vel_m_s)
+    if room > 0.0:
+        if ref_acc_m_s2 > 0.0:
+            upper += ref_acc_m_s2 * min(max((limit_m_s - vel_m_s) / room, 0.0), 1.0)
+        elif ref_acc_m_s2 < 0.0:
+            lower += ref_acc_m_s2 * min(max((limit_m_s + vel_m_s) / room, 0.0), 1.0)
     return upper if u_m_s2 > upper else lower if u_m_s2 < lower else u_m_s2

@@ -7,11 +7,14 @@ thrust, a tip-over at touchdown."""
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from companion.controller import ControllerConfig
+from lockstep.campaigns.flight import fly_seed
+from lockstep.campaigns.spec import load_campaign
 from lockstep.runner import Link, RunResult, fly_finite_time
 from lockstep.scenes import bundled_scene
 from missions.plan_file import load_plan
@@ -58,12 +61,13 @@ def test_gps_grade_estimate_flies_lands_and_keeps_its_speed_limit(seed: int) -> 
     phases = _phases(result)
     assert phases[:4] == ["takeoff", "inspect", "descend", "touchdown"]
     assert phases[4:] in ([], ["landed"])
-    # The true speed: the limit, up to the estimate's own velocity error, which no
-    # controller can see (PX4's own controller on PX4 SIH's estimate reached 0.54-0.69
-    # m/s at a 0.2 m/s command; this estimate's velocity is off by up to ~0.3 m/s).
+    # The true speed within the limit although the estimate's own velocity is off by up
+    # to ~0.3 m/s, which no controller can see (PX4's own controller on PX4 SIH's
+    # estimate reached 0.54-0.69 m/s at a 0.2 m/s command): the governor holds M less 3
+    # sigma of that error (0.37-0.47 m/s true on these seeds; up to 0.55 with M - 0.1).
     for axis in "xyz":
         true_speed = _true_speeds(result, axis)
-        assert true_speed.max() < 0.6, (axis, true_speed.max())
+        assert true_speed.max() < 0.5, (axis, true_speed.max())
     # No limit cycle: the commanded tilt stays far from the 30 degree limit (the paper's
     # unbounded gain drove it to the limit at 1.3 Hz on this estimate).
     assert _max_tilt_deg(result) < 15.0
@@ -209,3 +213,22 @@ def test_a_rangefinder_tells_a_lift_off_from_an_estimate_climbing_on_the_pad(
     airborne = takeoff & (result.column("true_z") > pad_z + 0.05)
     assert airborne.any()
     assert np.abs((result.column("true_z") - result.column("ref_z"))[airborne]).max() < 0.1
+
+
+OUTDOOR_S1 = (Path(__file__).resolve().parents[1] / "lockstep" / "campaigns" / "examples" /
+              "scenario1-outdoor.toml")
+
+
+@pytest.mark.parametrize("seed", [3, 14, 19])
+def test_outdoor_flights_keep_the_true_speed_under_the_limit(seed: int) -> None:
+    # Seeds of the outdoor campaign (GPS-grade estimate, wind, mass +-20 %, link delay)
+    # whose TRUE speed passed M = 0.5 m/s with the governor at M - 0.1 m/s on the
+    # estimate's velocity: 0.599 m/s (seed 3, along the leg), 0.571 (14, the slanted
+    # descent) and 0.542 (19, take-off and descent). The estimate's velocity is off the
+    # truth by 0.08 m/s std (0.3 at the peaks): the governor now holds the velocity the law
+    # flies on below M - 3 x that (ControllerConfig.speed_margin_m_s), the velocity taken
+    # where the acceleration already commanded will carry it (predict_governed).
+    row = fly_seed(load_campaign(OUTDOOR_S1), seed)
+    assert row["status"] == "completed", row.get("outcome")
+    for axis in "xyz":
+        assert row[f"max_true_v_{axis}_m_s"] < 0.5, (axis, row[f"max_true_v_{axis}_m_s"])
