@@ -2,8 +2,9 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-7/9, precision 15/21 = 0.71 since a wide best line at 640 px sends the search to 960 px
-(``VisionParams.fine_width_px``; 6/9 and 15/21 before); Yetgin-Gerek recall 0.80 at
+7/9, precision 15/20 = 0.75 since the edge-rim test (``lines.edge_rim``; 15/21 before),
+after a wide best line at 640 px sent the search to 960 px
+(``VisionParams.fine_width_px``; 6/9 and 15/21 before that); Yetgin-Gerek recall 0.80 at
 false alarm 0.04), not all of the issue's targets (top-1 >= 0.90, precision >= 0.70,
 presence recall >= 0.90 at false alarm <= 3 %): see the "Real photographs" section of
 docs/results.md.
@@ -194,9 +195,10 @@ def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
 
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
-    # as the default does: 7/9 top-1 and 15/21 precision (``check_paint``).
+    # as the default does: 7/9 top-1 and 15/20 precision (``check_paint``; 15/21 before
+    # the edge-rim test took a roof's parapet off 06_5355).
     from companion.vision.check_paint import main
     assert main([str(DATA / "ttpla")]) == 0
     out = capsys.readouterr().out
     assert "leave-one-image-out: top-1 7/9" in out
-    assert "precision 15/21" in out
+    assert "precision 15/20" in out

@@ -400,6 +400,51 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
     return out
 
 
+def edge_rim(grey: np.ndarray, fit: ProfileFit, stations: int = 24) -> float:
+    """|left - right| flank difference over the ridge contrast (medians over stations
+    along the fitted segment), the flanks 0.5 w + max(2, w) .. + max(3, w) px out from
+    the centre (w the ridge width): ~0 for a wire over one surface, several for a line
+    along the border of two (a roof's parapet, a kerb, a painted band's edge)."""
+    x1, y1, x2, y2 = fit.segment
+    length = math.hypot(x2 - x1, y2 - y1)
+    if length < 2.0:
+        return 0.0
+    ux, uy = (x2 - x1) / length, (y2 - y1) / length
+    nx, ny = -uy, ux
+    w = max(1.0, fit.width_px)
+    flank = 0.5 * w + max(2.0, w) + np.arange(1, 1 + max(3, round(w)), dtype=np.float64)
+    core = np.linspace(-0.25 * w, 0.25 * w, 3)
+    offs = np.concatenate([core, -flank, flank])
+    t = np.linspace(0.05, 0.95, stations)[:, None]
+    xs = (x1 + t * (x2 - x1) + offs[None, :] * nx).astype(np.float32)
+    ys = (y1 + t * (y2 - y1) + offs[None, :] * ny).astype(np.float32)
+    v = cv2.remap(grey, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    nf = len(flank)
+    c, left, right = v[:, :3].mean(1), v[:, 3:3 + nf].mean(1), v[:, 3 + nf:].mean(1)
+    ridge = (np.minimum(c - left, c - right) if fit.polarity > 0
+             else np.minimum(left - c, right - c))
+    return float(np.median(np.abs(left - right)) / max(float(np.median(ridge)), 1.0))
+
+
+def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]],
+              params: VisionParams) -> list[tuple[float, float, int, ProfileFit]]:
+    """The candidates that could matter (half min_confidence) judged for an edge rim
+    (``edge_rim``): a line along the border of two surfaces is not a wire over one."""
+    if params.rim_penalty <= 0.0:
+        return scored
+    idx = [i for i, c in enumerate(scored) if c[0] >= 0.5 * params.min_confidence]
+    if not idx:
+        return scored
+    grey = (cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 and bgr.shape[2] == 3
+            else bgr.reshape(bgr.shape[:2])).astype(np.float32)
+    out = list(scored)
+    for i in idx:
+        conf, shadow, votes, fit = out[i]
+        rim = _ramp(edge_rim(grey, fit), params.rim_lo, params.rim_hi)
+        out[i] = (conf * (1.0 - params.rim_penalty * rim), shadow, votes, fit)
+    return out
+
+
 def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
                 *, colour: bool = True,
                 extra: list[tuple[float, int, ProfileFit]] | None = None,
@@ -426,6 +471,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
         scored.append((conf, shadow_score(fit, params), votes, fit))
     if paint_test:
         scored = _paint_test(bgr, scored, params, fine)
+        scored = _rim_test(bgr, scored, params)
     scored.sort(key=lambda c: -c[0])
     scored = _texture_on_fitted_lines(bgr, scored, params, colour)
     # Candidates that converged onto the same ridge: keep the most confident.

@@ -127,6 +127,14 @@ class VisionParams:
     marking_yellow_hi: float = 15.0
     marking_yellow_core_lo: float = 12.0
     marking_yellow_core_hi: float = 18.0
+    #: Edge rim (``lines.edge_rim``, acquisition only): how much the ground on one side
+    #: of a line differs from the other side's, a few widths out, over the line's own
+    #: contrast. A wire lies over one surface (same ground both sides); the edge of a
+    #: structure (a parapet, a kerb, a pole's shaded side, a painted band's border)
+    #: separates two. Factor 1 - rim_penalty * ramp(rim, rim_lo, rim_hi); 0 turns it off.
+    rim_penalty: float = 1.0
+    rim_lo: float = 3.0
+    rim_hi: float = 10.0
     #: Factor on a dark line parallel to a confident bright one (a shadow's partner):
     #: below min_confidence, so that such a line is never reported on its own merit.
     shadow_partner_factor: float = 0.25
