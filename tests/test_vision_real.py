@@ -32,7 +32,7 @@ from companion.vision.evaluate import (
     mask_distance,
 )
 from companion.vision.imageline import ImageLine
-from companion.vision.lines import score_lines
+from companion.vision.lines import edge_rim, score_lines
 from companion.vision.params import VisionParams
 from companion.vision.profiles import measure_lines
 
@@ -202,3 +202,76 @@ def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture
     out = capsys.readouterr().out
     assert "leave-one-image-out: top-1 7/9" in out
     assert "precision 15/20" in out
+
+
+@pytest.fixture(scope="module")
+def wirefree() -> dict:
+    return {m: s.figures() for m, s in evaluate(load_folder(DATA / "ttpla_wirefree")).items()}
+
+
+def test_wire_free_crops_of_urban_frames_false_alarm(wirefree: dict) -> None:
+    # 20 wire-free windows of the TTPLA 3840 px frames (tools/make_wirefree_crops.py):
+    # markings, kerbs, parapets, poles, cables' shadows. Ours reports a line in 17 of 20
+    # (18 without the edge-rim test), more often than the naive pipeline (14) and LSD (7):
+    # the figure a recall-first detector pays on urban ground, asserted so it can only fall.
+    ours = wirefree["ours"]
+    assert ours["negatives"] == 20 and ours["positives"] == 0
+    assert ours["false_alarm_rate"] <= 17 / 20 + 1e-9
+    off = evaluate(load_folder(DATA / "ttpla_wirefree"), ("ours",),
+                   params=VisionParams(rim_penalty=0.0))["ours"].figures()
+    assert off["false_alarm_rate"] > ours["false_alarm_rate"]
+
+
+def test_edge_rim_tells_a_wire_over_one_surface_from_a_border_of_two() -> None:
+    h, w = 240, 320
+    line = ImageLine.from_normal(159.5, 0.0, w, h)
+    assert line is not None
+    p = VisionParams()
+
+    def scene(step: float, depth: float) -> np.ndarray:
+        img = np.random.default_rng(3).normal(110.0, 1.0, (h, w))
+        img[:, 160:] += step  # two surfaces (a road, a roof) bordering at x = 160, or one
+        img[:, 159:161] -= depth  # a dark 2 px line on x = 159.5
+        return cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+    # A wire over one surface; a faint dark rim along a border (the ridge filters see a
+    # ridge); a strong wire right over a border (its contrast dwarfs the step).
+    bgr = [scene(0.0, 8.0), scene(80.0, 8.0), scene(60.0, 40.0)]
+    fits = [measure_lines(b, [line], p)[0] for b in bgr]
+    assert all(f is not None and f.polarity < 0 for f in fits)
+    rims = [edge_rim(cv2.cvtColor(b, cv2.COLOR_BGR2GRAY).astype(np.float32), f)
+            for b, f in zip(bgr, fits, strict=True)]
+    assert rims[0] < 0.3 and rims[1] > p.rim_hi and rims[2] < p.rim_lo
+    # At acquisition the border's line loses its confidence, the wires keep theirs.
+    conf = [score_lines(b, [(line, 0)], p)[0].confidence for b in bgr]
+    off = [score_lines(b, [(line, 0)], replace(p, rim_penalty=0.0))[0].confidence
+           for b in bgr]
+    assert conf[0] == off[0] >= p.min_confidence and conf[2] == off[2] >= p.min_confidence
+    assert conf[1] < p.min_confidence <= off[1]
+    for bad in ({"rim_penalty": 1.5}, {"rim_penalty": -0.1}, {"rim_lo": 5.0, "rim_hi": 4.0}):
+        with pytest.raises(ValueError, match="rim_"):
+            VisionParams(**bad)
+
+
+def test_wire_free_crops_keep_clear_of_every_masked_wire(tmp_path: Path) -> None:
+    from tools.make_wirefree_crops import CLEARANCE_PX
+    src = tmp_path / "src"
+    (src / "images").mkdir(parents=True)
+    (src / "cable_masks").mkdir()
+    img = np.full((1440, 1920, 3), 120, np.uint8)
+    mask = np.zeros((1440, 1920), np.uint8)
+    cv2.line(mask, (0, 300), (1919, 420), 255, 3)
+    cv2.imwrite(str(src / "images" / "a.jpg"), img)
+    cv2.imwrite(str(src / "cable_masks" / "a.png"), mask)
+    out = tmp_path / "out"
+    subprocess.run([sys.executable, "tools/make_wirefree_crops.py", str(src), str(out)],
+                   check=True, cwd=ROOT, capture_output=True)
+    samples = load_folder(out)
+    assert samples and all(not s.has_wire for s in samples)
+    dist = cv2.distanceTransform(np.where(mask > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, 5)
+    for s in samples:
+        cw, x, y = (int(v) for v in s.path.stem.split("_")[1:])
+        assert cw in (1280, 960)
+        assert dist[y:y + cw * 9 // 16, x:x + cw].min() >= CLEARANCE_PX
+    # Windows below the wire are clear of it; none crosses it.
+    assert any(int(s.path.stem.split("_")[3]) >= 720 for s in samples)

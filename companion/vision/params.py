@@ -233,6 +233,12 @@ class VisionParams:
         for name, value in vars(self).items():
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"VisionParams.{name} must be finite, got {value}")
+        if not 0.0 <= self.rim_penalty <= 1.0:
+            raise ValueError(f"VisionParams.rim_penalty must be in [0, 1], got "
+                             f"{self.rim_penalty}")
+        if not 0.0 <= self.rim_lo <= self.rim_hi:
+            raise ValueError(f"VisionParams.rim_lo must be in 0..rim_hi, got "
+                             f"{self.rim_lo}, {self.rim_hi}")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise ValueError(f"VisionParams.min_confidence must be in [0, 1], got "
                              f"{self.min_confidence}")
