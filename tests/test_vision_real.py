@@ -202,6 +202,9 @@ def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture
     out = capsys.readouterr().out
     assert "leave-one-image-out: top-1 7/9" in out
     assert "precision 15/20" in out
+    # And the edge-rim threshold chosen likewise (3 x the other images' wires' highest
+    # rim, about 0.9 against the default 3): the same figures.
+    assert "edge rim leave-one-image-out: top-1 7/9 = 0.78, precision 15/20" in out
 
 
 @pytest.fixture(scope="module")

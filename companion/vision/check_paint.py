@@ -1,5 +1,5 @@
 """``python -m companion.vision.check_paint DIR``: leave-one-image-out check of the
-painted-band thresholds on a folder with wire masks (``evaluate``'s format).
+painted-band and edge-rim thresholds on a folder with wire masks (``evaluate``'s format).
 
 The plateau test's lower threshold (``VisionParams.marking_plateau_lo``) must sit above
 every real bright wire's plateau ratio. For each image in turn, the threshold is
@@ -8,6 +8,11 @@ candidates that are hits on the mask, measured with the test off, plus 0.1; the 
 one 0.4 above it) and the left-out image is scored with it. The sums over the images
 are figures of a threshold never fitted to the image it scores: compare them with
 ``evaluate``'s at the default thresholds.
+
+The edge-rim test's lower threshold (``VisionParams.rim_lo``) likewise: from the other
+images alone, the highest edge rim (``lines.edge_rim``, on the image at the working
+width) of their lines reported with the test off that are hits, times ``RIM_MARGIN``; the upper
+one ``rim_hi - rim_lo`` above it.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from companion.vision.evaluate import (
     load_folder,
     mask_distance,
 )
+from companion.vision.lines import edge_rim
 from companion.vision.paint import measuring_image, plateau_ratios
 from companion.vision.params import VisionParams
 from companion.vision.pipeline import detect
@@ -54,6 +60,33 @@ def wire_ratios(sample: Sample, params: VisionParams) -> list[float]:
                                      half_range_px=params.marking_half_range_px)[0]
             if math.isfinite(r) and fwhm / grey.shape[1] <= params.marking_max_fwhm_frac:
                 out.append(float(r))
+    return out
+
+
+#: The rim threshold chosen from the other images: this times their wires' highest rim.
+RIM_MARGIN = 3.0
+
+
+def wire_rims(sample: Sample, params: VisionParams) -> list[float]:
+    """Edge rims of the lines reported with the rim test off that are hits on the
+    sample's mask, measured as the test would: on the image at the working width
+    (``max_width_px``)."""
+    img = cv2.imread(str(sample.path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"{sample.path}: cannot read image")
+    h, w = img.shape[:2]
+    det = detect(img, replace(params, objects=False, rim_penalty=0.0))
+    dist = mask_distance(sample, (h, w))
+    tol = HIT_TOL_DIAG_FRAC * math.hypot(w, h)
+    k = min(1.0, params.max_width_px / w)
+    small = cv2.resize(img, (round(w * k), round(h * k)), interpolation=cv2.INTER_AREA)
+    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    out = []
+    for c in det.lines:
+        if is_hit(c.fit.segment, dist, tol):
+            fit = replace(c.fit, segment=tuple(k * v for v in c.fit.segment),
+                          width_px=k * c.fit.width_px)
+            out.append(edge_rim(grey, fit))
     return out
 
 
@@ -83,6 +116,21 @@ def main(argv: list[str] | None = None) -> int:
               f"{sc.top1_hits}, hits {sc.hits} of {sc.lines_on_masked} lines")
     print(f"leave-one-image-out: top-1 {top1}/{len(samples)} = {top1 / len(samples):.2f}, "
           f"precision {hits}/{lines} = {hits / max(lines, 1):.2f}")
+    rims = {s.path.name: wire_rims(s, params) for s in samples}
+    span = params.rim_hi - params.rim_lo
+    top1 = hits = lines = 0
+    for s in samples:
+        others = [r for n, rs in rims.items() if n != s.path.name for r in rs]
+        lo = RIM_MARGIN * max(others) if others else params.rim_lo
+        p = replace(params, rim_lo=lo, rim_hi=lo + span)
+        sc = evaluate([s], ("ours",), params=p)["ours"]
+        top1, hits, lines = top1 + sc.top1_hits, hits + sc.hits, lines + sc.lines_on_masked
+        own = max(rims[s.path.name], default=0.0)
+        print(f"{s.path.name}: rim_lo {lo:.2f} (default {params.rim_lo}; its wires' highest "
+              f"rim {own:.2f}), top-1 hit {sc.top1_hits}, hits {sc.hits} of "
+              f"{sc.lines_on_masked} lines")
+    print(f"edge rim leave-one-image-out: top-1 {top1}/{len(samples)} = "
+          f"{top1 / len(samples):.2f}, precision {hits}/{lines} = {hits / max(lines, 1):.2f}")
     return 0
 
 
