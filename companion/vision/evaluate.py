@@ -354,7 +354,7 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str], *,
             "greedily, each ridge pixel explaining one line, so that a strong short "
             "structure's fan of peaks leaves the candidate budget to the wires. On the "
             "nine TTPLA frames at their original 3840x2160 (not in the repository) the "
-            "detector's top-1 is 0.78 and its precision 0.71, about as on these copies. "
+            "detector's top-1 is 0.78 and its precision 0.75, as on these copies. "
             "Wire-free frames of urban ground: `python tools/make_wirefree_crops.py` cuts "
             "the 16:9 windows 1280 or 960 px wide (on a 480 x 360 px grid) of those "
             "3840x2160 frames that keep 20 px or more from every cable of the mask: "
