@@ -31,6 +31,10 @@ saturating terms:
   (yellow paint over tinted asphalt) is penalised, and a bright band whose cross
   profile is a plateau (two sharp edges a constant width apart, a flat top: a resolved
   road marking 10-15 cm wide, where a wire of 1-3 cm is an unresolved peak).
+- not an edge (``edge_rim``; at acquisition): a wire lies over one surface, so the
+  ground a few widths out on its two sides is alike; a line whose two sides differ by
+  several times its own contrast (``rim_lo``..``rim_hi``) is the border of two
+  surfaces (a roof's parapet, a kerb) that the ridge filters took for a ridge.
 - parallel: lines not parallel to the best one are penalised (the conductors of one
   span are nearly parallel).
 - shadow partner: a DARK line parallel to a confident BRIGHT one is penalised
