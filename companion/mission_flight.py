@@ -481,7 +481,12 @@ class MissionFlight:
                             f"hover thrust {hover:g})")
             return idle_output(state, self.trajectory, self.yaw_rad)
         self._last_thrust = thrust
-        self.predictor.command(state.time_s + command_delay_s, np.zeros(3))
+        # The acceleration the ramp's thrust gives once the vehicle is off the ground (none
+        # while the ground holds it): at hand-over the predictor then carries the climb the
+        # link's delay hides (with zero, a 0.1-0.15 s delay let the take-off reach
+        # 0.50-0.66 m/s true in the latency sweep, the predicted climb 0.4 m/s behind).
+        lift_m_s2 = max(0.0, STANDARD_GRAVITY_M_S2 * (thrust / hover - 1.0))
+        self.predictor.command(state.time_s + command_delay_s, np.array([0.0, 0.0, lift_m_s2]))
         # The reference rests where the vehicle is, so the mission's starts from it.
         self.trajectory = self._ramp_hold = self._resting_at(law.pos_enu_m, state.time_s)
         return level_output(law, self.trajectory, self.yaw_rad, thrust)  # (its reference)

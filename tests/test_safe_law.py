@@ -232,3 +232,19 @@ def test_outdoor_flights_keep_the_true_speed_under_the_limit(seed: int) -> None:
     assert row["status"] == "completed", row.get("outcome")
     for axis in "xyz":
         assert row[f"max_true_v_{axis}_m_s"] < 0.5, (axis, row[f"max_true_v_{axis}_m_s"])
+
+
+SWEEP_LATENCY = OUTDOOR_S1.with_name("sweep-latency.toml")
+
+
+@pytest.mark.parametrize(("seed", "delay_s"), [(23, 0.1), (34, 0.15)])
+def test_a_late_link_does_not_hide_the_take_offs_climb(seed: int, delay_s: float) -> None:
+    # The latency sweep's seeds at 0.1 and 0.15 s one way: with the ramp telling the
+    # predictor it commanded no acceleration, the climb the delay hides was missing at
+    # hand-over and the take-off reached 0.589 / 0.606 m/s true (7 of 50 flights above
+    # 0.5 m/s vertically; 2 now, seeds 29 and 38 at 0.546 and 0.515: the ramp's thrust is
+    # predicted as the acceleration it gives off the ground).
+    row = fly_seed(load_campaign(SWEEP_LATENCY), seed)
+    assert row["link_delay_s"] == pytest.approx(delay_s)
+    assert row["status"] == "completed", row.get("outcome")
+    assert row["max_true_v_z_m_s"] < 0.5, row["max_true_v_z_m_s"]
