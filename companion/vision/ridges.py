@@ -92,18 +92,27 @@ def _oriented_hough(ys: np.ndarray, xs: np.ndarray, angles: np.ndarray, n_theta:
     cos_t = np.cos(np.arange(n_theta) * np.pi / n_theta)
     sin_t = np.sin(np.arange(n_theta) * np.pi / n_theta)
     for i in range(ys.size):
-        c = int(round(angles[i] / np.pi * n_theta))  # noqa: RUF046 (numba)
-        for d in range(-tol_bins, tol_bins + 1):
-            t = c + d
-            if t < 0:
-                t += n_theta
-            elif t >= n_theta:
-                t -= n_theta
-            r = xs[i] * cos_t[t] + ys[i] * sin_t[t]
-            ri = int(round(r)) + rho_max  # noqa: RUF046 (numba)
-            if 0 <= ri < acc.shape[1]:
-                acc[t, ri] += 1
+        _vote(acc, xs[i], ys[i], angles[i], rho_max, tol_bins, cos_t, sin_t, 1)
     return acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _vote(acc: np.ndarray, x: float, y: float, angle: float, rho_max: int, tol_bins: int,
+          cos_t: np.ndarray, sin_t: np.ndarray, delta: int) -> None:
+    """Add delta to one pixel's votes in acc: the lines through (x, y) whose normal is
+    within tol_bins of its own (``_oriented_hough`` casts them, ``_greedy_peaks`` takes
+    them back)."""
+    n_theta = cos_t.size
+    c = int(round(angle / np.pi * n_theta))  # noqa: RUF046 (numba)
+    for d in range(-tol_bins, tol_bins + 1):
+        t = c + d
+        if t < 0:
+            t += n_theta
+        elif t >= n_theta:
+            t -= n_theta
+        ri = int(round(x * cos_t[t] + y * sin_t[t])) + rho_max  # noqa: RUF046 (numba)
+        if 0 <= ri < acc.shape[1]:
+            acc[t, ri] += delta
 
 
 #: A ridge pixel within this distance (px) of a taken line, of its orientation, supports
@@ -143,15 +152,7 @@ def _greedy_peaks(acc: np.ndarray, ys: np.ndarray, xs: np.ndarray, angles: np.nd
             if abs(xs[i] * cos_t[t0] + ys[i] * sin_t[t0] - rho0) > _SUPPORT_PX:
                 continue
             used[i] = True
-            for dd in range(-tol_bins, tol_bins + 1):
-                t = c + dd
-                if t < 0:
-                    t += n_theta
-                elif t >= n_theta:
-                    t -= n_theta
-                ri = int(round(xs[i] * cos_t[t] + ys[i] * sin_t[t])) + rho_max  # noqa: RUF046
-                if 0 <= ri < acc.shape[1]:
-                    acc[t, ri] -= 1
+            _vote(acc, xs[i], ys[i], angles[i], rho_max, tol_bins, cos_t, sin_t, -1)
         acc[t0, r0] = min(acc[t0, r0], 0)  # (never taken twice)
     return out[:n].copy()
 
