@@ -621,7 +621,8 @@ class Companion(VehicleLink):
                    "estimate": self.opt.estimate,
                    "governed_speed_m_s": list(config.governed_speed_m_s),
                    "metrics": metrics, "bad_messages": self.conn.bad_messages,
-                   "reordered_states": self.reordered_states}
+                   "reordered_states": self.reordered_states,
+                   "refused_ranges": self.refused_ranges}
         if self.opt.clearance is not None:  # the estimate's, armed rows: what the rule saw
             armed = columns["armed"] > 0.5 if "armed" in columns else slice(None)
             pos = np.column_stack([columns[f"pos_{a}"][armed] for a in "xyz"]) \

@@ -4,8 +4,8 @@ A direct measure of the height above the ground, independent of the estimate: PX
 EKF2 climbed 0.3-1.1 m in 4-6 s with the vehicle still on the pad at 0.85-0.9 x the hover
 thrust (its IMU's vibration noise, and the baro deadzone EKF2 applies in ground effect),
 and no estimate-based rule can tell that from a lift-off; the rangefinder reads 0.00 m
-throughout. The take-off ramp reads its lift-off on the rangefinder when there is one
-(``companion.mission_flight``).
+throughout. Where there is one, ``companion.mission_flight`` reads the take-off's lift-off
+and flies its first 0.5 m on it, and reads the touchdown on it.
 
 Only a reading that says what it measures is taken: facing down
 (MAV_SENSOR_ROTATION_PITCH_270), inside its own declared range, and fresh

@@ -235,6 +235,7 @@ class VehicleLink:
         self.telemetry_clock = VehicleClock(jump_s=0.5, min_interval_s=0.1)
         self.reboots = 0
         self.reordered_states = 0  # LOCAL_POSITION_NED older than the last one, dropped
+        self.refused_ranges = 0  # downward DISTANCE_SENSOR readings out of their own range
         self.armed_at_s: float | None = None  # vehicle time the heartbeat first said armed
         self._last_heartbeat_wall = 0.0
         self._last_timesync_wall = 0.0
@@ -370,7 +371,10 @@ class VehicleLink:
         elif kind == "EXTENDED_SYS_STATE":
             self.view.landed_state = msg.landed_state
         elif kind == "DISTANCE_SENSOR":
-            self.view.range_m = downward_range_m(msg)
+            reading = downward_range_m(msg)
+            if reading is None and msg.orientation == M.MAV_SENSOR_ROTATION_PITCH_270:
+                self.refused_ranges += 1  # facing down, out of its own range: no height
+            self.view.range_m = reading
             self.view.range_time_s = msg.time_boot_ms / 1000.0
         elif kind == "TIMESYNC":
             self._on_timesync(msg)
