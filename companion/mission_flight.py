@@ -399,8 +399,7 @@ class MissionFlight:
             climb = 0.0 if last is None else last[2]
         else:
             dt = time_s - last[0]
-            k = 1.0 - math.exp(-dt / TOUCHDOWN_FILTER_S)
-            climb = last[2] + k * ((height_z_m - last[1]) / dt - last[2])
+            climb = last[2] + _filter_gain(dt) * ((height_z_m - last[1]) / dt - last[2])
         self._range_climb = [time_s, height_z_m, climb]
         return climb
 
@@ -569,7 +568,7 @@ class MissionFlight:
         if last is None or last_pos is None or not state.time_s > last:
             return
         dt = state.time_s - last
-        k = 1.0 - math.exp(-dt / TOUCHDOWN_FILTER_S)
+        k = _filter_gain(dt)
         self._measured_vel_m_s = [v + k * ((b - a) / dt - v) for v, a, b in
                                   zip(self._measured_vel_m_s, last_pos, pos, strict=True)]
 
@@ -609,6 +608,11 @@ class MissionFlight:
             self._set_phase(state.time_s, "landed")
             return idle_output(state, self.trajectory, self.yaw_rad)
         return level_output(state, self.trajectory, self.yaw_rad, thrust)
+
+
+def _filter_gain(dt_s: float) -> float:
+    """The gain over dt_s of the ramps' first-order low-pass (TOUCHDOWN_FILTER_S)."""
+    return 1.0 - math.exp(-dt_s / TOUCHDOWN_FILTER_S)
 
 
 def _slope(samples: list[tuple[float, float]]) -> float:
