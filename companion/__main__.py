@@ -11,6 +11,8 @@ from pathlib import Path
 from companion.app import Companion, Options
 from companion.camera_source import parse_camera
 from companion.clearance import (
+    CLEARANCE_COVERAGE_RANGE,
+    DEFAULT_CLEARANCE_COVERAGE,
     DEFAULT_MIN_CLEARANCE_M,
     MIN_CLEARANCE_RANGE_M,
     ClearanceRule,
@@ -18,7 +20,11 @@ from companion.clearance import (
 )
 from companion.connection import configure_signing, parse_url
 from companion.control_law import FiniteTimeGains
-from companion.controller import ESTIMATE_VELOCITY_ERROR_STD_M_S
+from companion.estimates import (
+    DEFAULT_ESTIMATE,
+    ESTIMATE_POSITION_ERROR_STD_M,
+    ESTIMATE_VELOCITY_ERROR_STD_M_S,
+)
 from companion.mission_flight import FlightEnvelope
 from missions.route import DEFAULT_TAKEOFF_ALT_M, TAKEOFF_ALT_RANGE_M, check_takeoff_alt
 from missions.signing import SigningState, load_key, state_path_for
@@ -50,14 +56,17 @@ def build_parser() -> argparse.ArgumentParser:
                              "finite-time proof needs) or the paper's printed 0.86")
     parser.add_argument("--max-tilt", type=float, default=30.0, metavar="DEG")
     parser.add_argument(
-        "--estimate", choices=tuple(ESTIMATE_VELOCITY_ERROR_STD_M_S), default="gps",
+        "--estimate", choices=tuple(ESTIMATE_VELOCITY_ERROR_STD_M_S), default=DEFAULT_ESTIMATE,
         help="the autopilot's state estimate: gps (default; GPS-grade EKF, as PX4 SIH), rtk "
              "or mocap (motion capture or vision through EKF2_EV_*). The speed governor "
              "holds each axis below the 0.5 m/s limit less 3 x that estimate's velocity "
              "error (1 sigma, x/y/z m/s: " + "; ".join(
                  f"{k} {'/'.join(f'{v:g}' for v in std)}"
                  for k, std in ESTIMATE_VELOCITY_ERROR_STD_M_S.items()) +
-             "), and refuses a mission whose legs are faster")
+             "), and refuses a mission whose legs are faster; with --world the clearance "
+             "rule keeps --clearance-coverage x its position error (1 sigma, largest axis: "
+             + "; ".join(f"{k} {max(std):g} m" for k, std in ESTIMATE_POSITION_ERROR_STD_M.items())
+             + ") beyond --min-clearance")
     parser.add_argument("--max-altitude", type=float, default=30.0, metavar="M",
                         help="refuse a mission that climbs higher above home (default 30)")
     parser.add_argument("--max-distance", type=float, default=100.0, metavar="M",
@@ -83,8 +92,16 @@ def build_parser() -> argparse.ArgumentParser:
                              f"conductor's axis, {MIN_CLEARANCE_RANGE_M[0]:g}.."
                              f"{MIN_CLEARANCE_RANGE_M[1]:g} m (default "
                              f"{DEFAULT_MIN_CLEARANCE_M:g}: 0.2 m to the rotor tips, 0.01 m "
-                             "of conductor, 0.09 m for a lab-grade position estimate; raise "
-                             "it for GPS, see companion/clearance.py)")
+                             "of conductor, 0.09 m to spare), the declared estimate's "
+                             "position error kept beyond it (--clearance-coverage)")
+    lo, hi = CLEARANCE_COVERAGE_RANGE
+    parser.add_argument("--clearance-coverage", type=float,
+                        default=DEFAULT_CLEARANCE_COVERAGE, metavar="K",
+                        help="how many sigmas of the --estimate's position error the "
+                             f"clearance rule keeps beyond --min-clearance ({lo:g}..{hi:g}, "
+                             f"default {DEFAULT_CLEARANCE_COVERAGE:g}: 0.78 m in all on gps, "
+                             "0.36 m on rtk); 0 keeps the bare minimum, for an estimate "
+                             "known to be better than its kind")
     parser.add_argument("--camera", default=None, metavar="SOURCE",
                         help="enables vision and the interruption protocol: a UDP port of "
                              "the camera stream (python -m sitl sends to 5600+100N, "
@@ -151,9 +168,13 @@ def main(argv: list[str] | None = None) -> int:
     clearance = None
     try:
         if args.world is not None:
-            clearance = ClearanceRule(KnownLine.load(args.world), args.min_clearance)
+            clearance = ClearanceRule.for_estimate(
+                KnownLine.load(args.world), args.estimate, min_clearance_m=args.min_clearance,
+                coverage=args.clearance_coverage)
         elif args.min_clearance != DEFAULT_MIN_CLEARANCE_M:
             raise ValueError("--min-clearance needs --world (the known line)")
+        elif args.clearance_coverage != DEFAULT_CLEARANCE_COVERAGE:
+            raise ValueError("--clearance-coverage needs --world (the known line)")
     except (ValueError, OSError) as exc:  # WorldError is a ValueError
         print(f"companion: {exc}", file=sys.stderr)
         return 2

@@ -50,12 +50,8 @@ from companion.camera_source import CameraSpec, open_camera
 from companion.clearance import ClearanceRule, point_clearance_m
 from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
-from companion.controller import (
-    ESTIMATE_VELOCITY_ERROR_STD_M_S,
-    ControllerConfig,
-    ControlOutput,
-    VehicleState,
-)
+from companion.controller import ControllerConfig, ControlOutput, VehicleState
+from companion.estimates import DEFAULT_ESTIMATE, ESTIMATE_VELOCITY_ERROR_STD_M_S
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO
 from companion.metrics import inspection_summary, tracking_metrics
@@ -117,9 +113,9 @@ class Options:
     run_id: str | None = None
     gains: FiniteTimeGains = field(default_factory=FiniteTimeGains.paper_formula)
     max_tilt_deg: float = 30.0
-    # --estimate: the kind of state estimate (controller.ESTIMATE_VELOCITY_ERROR_STD_M_S),
-    # whose velocity error the speed governor keeps below M
-    estimate: str = "gps"
+    # --estimate: the kind of state estimate (companion.estimates), whose velocity error the
+    # speed governor keeps below M (the clearance rule is built with it: --world)
+    estimate: str = DEFAULT_ESTIMATE
     envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
     takeoff_alt_m: float = DEFAULT_TAKEOFF_ALT_M  # --takeoff-alt
     clearance: ClearanceRule | None = None  # the known line (--world) and --min-clearance
@@ -629,7 +625,7 @@ class Companion(VehicleLink):
                 if "pos_x" in columns else np.zeros((0, 3))
             nearest = point_clearance_m(pos, self.opt.clearance.line) if len(pos) else math.inf
             summary["min_clearance_est_m"] = nearest if math.isfinite(nearest) else None
-            summary["min_clearance_rule_m"] = self.opt.clearance.min_clearance_m
+            summary["min_clearance_rule_m"] = self.opt.clearance.required_m
         if pilot is not None:
             # What the flight learned: a hover thrust far from the parameter's means the
             # parameter (MPC_THR_HOVER / MOT_THST_HOVER) should be set to it.

@@ -7,11 +7,17 @@ axis: of the planned path before arming, of the estimate's position in flight.
 
 Default 0.3 m (``--min-clearance``, 0.05..50 m): the vehicle's rotor tips reach 0.2 m
 from its centre of mass (0.1 m arm + the 0.1 m radius of an 8-inch propeller, the SITL's
-SIM_COL_RADIUS) and the conductor's surface 0.01 m from its axis, which leaves 0.09 m
-for the position error: enough for the lab-scale estimates the paper flies (motion
-capture, RTK: millimetres to centimetres), not for a GPS-grade one (PX4 EKF2 on GPS is
-off by 0.1-0.25 m, ``lockstep.estimate_study``), which needs a larger value. The issue
-gives no figure; the bundled path keeps 0.62 m (``missions.scenarios``).
+SIM_COL_RADIUS) and the conductor's surface 0.01 m from its axis, which leaves 0.09 m.
+Beyond it the rule keeps the declared estimate's position error (``--estimate``,
+``estimates.ESTIMATE_POSITION_ERROR_STD_M``: its largest axis, ``--clearance-coverage``
+sigmas, default 3): the distance is the estimate's, the conductor is hit by the truth.
+So the clearance required is 0.3 + 3 x 0.16 = 0.78 m on a GPS-grade estimate, 0.36 m on
+RTK, 0.306 m on motion capture. Why, measured: on the outdoor profile's GPS-grade
+estimate, two of the 50 flights of ``sweep-latency.toml`` (seeds 44 and 47) hit the
+conductor from a path the bare 0.3 m accepted (0.62 m at its closest: the estimate off
+by 0.36 m toward the line it does not see). The bundled paths (0.62 m) are refused on
+gps with that reason; an operator lowers the coverage only for an estimate known to be
+better than its kind (``--clearance-coverage 0`` is the bare minimum).
 
 Checked twice, as the flight envelope is: ``ClearanceRule.check_plan`` on every leg
 before anything arms (``plan_flight``: a MissionError naming the leg), and
@@ -28,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.estimates import ESTIMATE_POSITION_ERROR_STD_M
 from companion.trajectory import Leg
 from missions.collision import (
     SegmentSet,
@@ -40,6 +47,10 @@ from missions.world import World, resolve_world
 
 DEFAULT_MIN_CLEARANCE_M = 0.3
 MIN_CLEARANCE_RANGE_M = (0.05, 50.0)
+# How many sigmas of the declared estimate's position error the rule keeps beyond the
+# minimum (one-sided 3 sigma: 0.13 % of the time the truth is nearer than the minimum).
+DEFAULT_CLEARANCE_COVERAGE = 3.0
+CLEARANCE_COVERAGE_RANGE = (0.0, 6.0)
 
 
 @dataclass(frozen=True)
@@ -114,16 +125,53 @@ def path_clearance_m(points_enu_m: Sequence[Sequence[float]] | np.ndarray,
 
 @dataclass(frozen=True)
 class ClearanceRule:
-    """Never nearer than ``min_clearance_m`` to the known line (centre of mass to axis)."""
+    """Never nearer than ``required_m`` to the known line (centre of mass to axis): the
+    minimum (``min_clearance_m``) plus ``coverage`` x the declared estimate's position
+    error (``position_error_std_m``, its largest axis; ``estimate`` names it)."""
 
     line: KnownLine
     min_clearance_m: float = DEFAULT_MIN_CLEARANCE_M
+    position_error_std_m: float = 0.0
+    coverage: float = DEFAULT_CLEARANCE_COVERAGE
+    estimate: str = ""
 
     def __post_init__(self) -> None:
         lo, hi = MIN_CLEARANCE_RANGE_M
         value = self.min_clearance_m
         if not (math.isfinite(value) and lo <= value <= hi):
             raise ValueError(f"min_clearance_m must be in [{lo:g}, {hi:g}] m, got {value}")
+        std = self.position_error_std_m
+        if not (math.isfinite(std) and 0.0 <= std <= 10.0):
+            raise ValueError(f"position_error_std_m must be in [0, 10] m, got {std}")
+        lo, hi = CLEARANCE_COVERAGE_RANGE
+        if not (math.isfinite(self.coverage) and lo <= self.coverage <= hi):
+            raise ValueError(f"coverage must be in [{lo:g}, {hi:g}], got {self.coverage}")
+
+    @property
+    def required_m(self) -> float:
+        """The clearance kept (m): the minimum and the estimate's covered position error."""
+        return self.min_clearance_m + self.coverage * self.position_error_std_m
+
+    @classmethod
+    def for_estimate(cls, line: KnownLine, estimate: str, *,
+                     min_clearance_m: float = DEFAULT_MIN_CLEARANCE_M,
+                     coverage: float = DEFAULT_CLEARANCE_COVERAGE) -> ClearanceRule:
+        """The rule for a declared kind of estimate (``--estimate``: gps, rtk, mocap)."""
+        if estimate not in ESTIMATE_POSITION_ERROR_STD_M:
+            raise ValueError(f"estimate must be one of {', '.join(ESTIMATE_POSITION_ERROR_STD_M)}"
+                             f", got {estimate!r}")
+        return cls(line, min_clearance_m, max(ESTIMATE_POSITION_ERROR_STD_M[estimate]),
+                   coverage, estimate)
+
+    def describe(self) -> str:
+        """The clearance kept, what it is made of and the options that set it."""
+        if self.coverage == 0.0 or self.position_error_std_m == 0.0:
+            return f"the minimum clearance of {self.min_clearance_m:g} m (--min-clearance)"
+        kind = f"a {self.estimate}-grade estimate" if self.estimate else "the estimate"
+        return (f"the clearance of {self.required_m:.3g} m: the minimum {self.min_clearance_m:g}"
+                f" m (--min-clearance) and {self.coverage:g} x the "
+                f"{self.position_error_std_m:g} m position error of {kind} (--estimate, "
+                "--clearance-coverage)")
 
     def check_plan(self, start_enu_m: Sequence[float] | np.ndarray,
                    legs: Sequence[Leg]) -> None:
@@ -132,26 +180,26 @@ class ClearanceRule:
                                                      for leg in legs]
         for i, leg in enumerate(legs):
             near = path_clearance_m(points[i:i + 2], self.line)
-            if near is not None and near.distance_m < self.min_clearance_m:
+            if near is not None and near.distance_m < self.required_m:
                 x, y, z = near.point_enu_m
                 raise MissionError(
                     f"{leg.label or f'leg {i}'}: passes {near.distance_m:.3f} m from "
                     f"conductor {near.conductor} at ({x:.2f}, {y:.2f}, {z:.2f}) m ENU, inside "
-                    f"the minimum clearance of {self.min_clearance_m:g} m (--min-clearance)")
+                    f"{self.describe()}")
 
     def violation(self, pos_enu_m: Sequence[float] | np.ndarray) -> str | None:
         """Why this position is too close to the line (None: clear)."""
-        if not self.line.empty:  # beyond the line's bounding box by the minimum: clear
+        required_m = self.required_m
+        if not self.line.empty:  # beyond the line's bounding box by the required: clear
             (x0, y0, z0), (x1, y1, z1) = self.line.box  # type: ignore[attr-defined]
             # as Python floats (numpy's scalars made this test a fiftieth of the lockstep)
             x, y, z = pos_enu_m.tolist() if isinstance(pos_enu_m, np.ndarray) and \
                 pos_enu_m.shape == (3,) else (pos_enu_m[0], pos_enu_m[1], pos_enu_m[2])
             dx, dy, dz = max(x0 - x, 0.0, x - x1), max(y0 - y, 0.0, y - y1), \
                 max(z0 - z, 0.0, z - z1)
-            if dx * dx + dy * dy + dz * dz >= self.min_clearance_m ** 2:
+            if dx * dx + dy * dy + dz * dz >= required_m ** 2:
                 return None
         d = point_clearance_m(pos_enu_m, self.line)
-        if d < self.min_clearance_m:  # NaN compares False: the finiteness check has it
-            return (f"{d:.3f} m from the conductor, inside the minimum clearance of "
-                    f"{self.min_clearance_m:g} m")
+        if d < required_m:  # NaN compares False: the finiteness check has it
+            return f"{d:.3f} m from the conductor, inside {self.describe()}"
         return None

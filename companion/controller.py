@@ -48,24 +48,11 @@ from companion.control_law import (
     saturate_floats,
     virtual_control_terms,
 )
+from companion.estimates import ESTIMATE_VELOCITY_ERROR_STD_M_S
 from companion.trajectory import RefSample, Trajectory
 from missions.fast_init import fast_frozen_init
 from missions.frames import STANDARD_GRAVITY_M_S2
 
-# The 1-sigma error, against the truth, of the velocity the law flies on (the estimate's
-# position differentiated and filtered, ``state_predictor``), per axis x y z ENU (m/s), by
-# the kind of estimate (``--estimate``). gps: PX4 SIH's EKF2 measured 0.065 N / 0.10 E /
-# 0.08 U (bench/px4_estimate_error.py, sitl/sensors.py); the SITL's matched "gps" profile
-# gives 0.080-0.086 horizontally and 0.055-0.061 vertically (40 outdoor lockstep flights
-# and 3 Scenario 1 flights). rtk, mocap: the SITL's profiles of those names (RTK GNSS,
-# motion capture through EKF2_EV_*), 0.011 and 0.0016 horizontally over 3 Scenario 1
-# flights each; vertically 0.02 for both, which a perfect estimate shows too (the
-# predictor's model knows no ground: lift-off and touchdown).
-ESTIMATE_VELOCITY_ERROR_STD_M_S: dict[str, tuple[float, float, float]] = {
-    "gps": (0.085, 0.085, 0.07),
-    "rtk": (0.012, 0.012, 0.02),
-    "mocap": (0.002, 0.002, 0.02),
-}
 GPS_VELOCITY_ERROR_STD_M_S = ESTIMATE_VELOCITY_ERROR_STD_M_S["gps"]
 
 

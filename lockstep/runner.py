@@ -26,7 +26,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from companion.clearance import DEFAULT_MIN_CLEARANCE_M, ClearanceRule, KnownLine
+from companion.clearance import (
+    DEFAULT_CLEARANCE_COVERAGE,
+    DEFAULT_MIN_CLEARANCE_M,
+    ClearanceRule,
+    KnownLine,
+)
 from companion.controller import ControllerConfig, VehicleState, use_compiled_core
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.metrics import tracking_metrics
@@ -169,6 +174,8 @@ def fly_finite_time(
     link: Link | None = None, companion_dies_at_s: float | None = None,
     camera: LockstepCamera | None = None,
     min_clearance_m: float | None = DEFAULT_MIN_CLEARANCE_M,
+    clearance_estimate: str | None = None,
+    clearance_coverage: float = DEFAULT_CLEARANCE_COVERAGE,
     every_frame: bool = False,
 ) -> RunResult:
     """Fly a mission with the companion's pilot core (``companion.pilot``) in OFFBOARD,
@@ -192,6 +199,9 @@ def fly_finite_time(
     ``min_clearance_m``: the companion's clearance rule against the scene's conductors
     (the known line, as ``--world`` gives it), before arming (MissionError) and in
     flight (hold); None: not checked (to fly into a conductor on purpose).
+    ``clearance_estimate``: the kind of estimate the rule's margin covers (``--estimate``:
+    gps, rtk, mocap; ``clearance_coverage`` sigmas of its position error beyond the
+    minimum, ``companion.clearance``); None: the bare minimum.
     """
     use_compiled_core()  # the control step's arithmetic compiled (loaded once per process)
     ap = Autopilot(ParamStore(params or {}), origin=scene.origin, spawn_enu_m=scene.spawn_enu_m,
@@ -201,7 +211,10 @@ def fly_finite_time(
     ticks_per_control = max(1, round(1.0 / (config.control_rate_hz * ap.tick_s)))
     clearance = None
     if min_clearance_m is not None and scene.obstacles is not None:
-        clearance = ClearanceRule(KnownLine.from_world(scene.obstacles.world), min_clearance_m)
+        line = KnownLine.from_world(scene.obstacles.world)
+        clearance = ClearanceRule(line, min_clearance_m) if clearance_estimate is None else \
+            ClearanceRule.for_estimate(line, clearance_estimate, min_clearance_m=min_clearance_m,
+                                       coverage=clearance_coverage)
     plan = plan_flight(mission, origin=scene.origin, home_alt_amsl_m=ap.home_alt_amsl_m,
                        home_enu_m=ap.home_enu_m, start_enu_m=ap.est.pos_enu_m, config=config,
                        clearance=clearance)

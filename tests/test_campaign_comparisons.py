@@ -156,7 +156,7 @@ def test_base_files_and_gamma2(tmp_path: Path) -> None:
     (tmp_path / "d.toml").write_text('base = "b.toml"\n'.replace("b.toml", "a.toml") +
                                      'controller = "cascade"\n[random]\n'
                                      'gamma2 = { value = 0.86 }\n')
-    with pytest.raises(CampaignError, match="gamma2 is the finite-time law's"):
+    with pytest.raises(CampaignError, match="gamma2: the finite-time law's"):
         load_campaign(tmp_path / "d.toml")
     (tmp_path / "e.toml").write_text('base = "a.toml"\n[random]\ngamma2 = { value = 1.5 }\n')
     with pytest.raises(CampaignError, match="gamma2"):

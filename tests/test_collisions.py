@@ -186,6 +186,53 @@ def test_the_companion_refuses_a_mission_through_the_conductor_before_arming() -
             ClearanceRule(line, bad)
 
 
+@pytest.mark.parametrize(("estimate", "coverage", "required_m", "flown"), [
+    ("gps", 3.0, 0.78, False),   # 0.3 + 3 x 0.16: the bundled 0.62 m path refused
+    ("rtk", 3.0, 0.36, True),
+    ("mocap", 3.0, 0.306, True),
+    ("gps", 0.0, 0.3, True),     # the bare minimum, by the operator's choice
+])
+def test_the_clearance_rule_keeps_the_declared_estimates_position_error(
+        estimate: str, coverage: float, required_m: float, flown: bool) -> None:
+    line = KnownLine.from_world(resolve_world("scenario1"))
+    rule = ClearanceRule.for_estimate(line, estimate, coverage=coverage)
+    assert rule.required_m == pytest.approx(required_m)
+    mission = load_plan(scenario_path("scenario1"))
+    kwargs = dict(origin=DEFAULT_ORIGIN, home_alt_amsl_m=DEFAULT_ORIGIN.alt_m + 0.3,
+                  home_enu_m=np.array(PATH.takeoff_start_enu_m),
+                  start_enu_m=np.array(PATH.takeoff_start_enu_m), config=fly_config())
+    near = (1.2 - 0.7, 0.75, 0.6)  # 0.7 m west of the conductor, at its height
+    if flown:
+        plan_flight(mission, clearance=rule, **kwargs)
+        assert rule.violation(near) is None
+    else:
+        with pytest.raises(MissionError, match=r"item 2: passes 0\.620 m from conductor 0 .*"
+                           r"inside the clearance of 0\.78 m: the minimum 0\.3 m "
+                           r"\(--min-clearance\) and 3 x the 0\.16 m position error of a "
+                           r"gps-grade estimate \(--estimate, --clearance-coverage\)"):
+            plan_flight(mission, clearance=rule, **kwargs)
+        assert "0.700 m from the conductor, inside the clearance of 0.78 m" in \
+            rule.violation(near)
+        with pytest.raises(MissionError, match="gps-grade"):  # the lockstep's rule alike
+            fly_finite_time(mission, scene_from_world(resolve_world("scenario1")),
+                            clearance_estimate=estimate)
+    for bad in (-0.1, math.nan, 7.0):
+        with pytest.raises(ValueError, match="coverage"):
+            ClearanceRule.for_estimate(line, estimate, coverage=bad)
+    with pytest.raises(ValueError, match="estimate must be one of gps, rtk, mocap"):
+        ClearanceRule.for_estimate(line, "baro")
+
+
+def test_the_declared_position_errors_are_the_sitls_profiles_of_the_same_names() -> None:
+    from companion.estimates import ESTIMATE_KINDS, ESTIMATE_POSITION_ERROR_STD_M
+    from sitl.sensors import ESTIMATOR_PROFILES
+    assert set(ESTIMATE_POSITION_ERROR_STD_M) == set(ESTIMATE_KINDS)
+    for kind, std in ESTIMATE_POSITION_ERROR_STD_M.items():
+        profile = ESTIMATOR_PROFILES[kind]
+        assert std == (profile["SIM_EKF_POS_STD"], profile["SIM_EKF_POS_STD"],
+                       profile["SIM_EKF_HGT_STD"]), kind
+
+
 def fly_config():  # the lockstep's default controller configuration
     from companion.controller import ControllerConfig
     return ControllerConfig()
@@ -242,3 +289,21 @@ def test_the_companion_process_refuses_a_path_through_the_known_line(tmp_path) -
     assert not any(m.get_type() == "COMMAND_LONG" and
                    m.command == M.MAV_CMD_COMPONENT_ARM_DISARM for m in peer.received)
     assert not peer.sent("SET_ATTITUDE_TARGET")
+
+
+@pytest.mark.integration
+def test_the_companion_process_refuses_the_bundled_path_on_a_gps_grade_estimate(
+        tmp_path) -> None:
+    # Scenario 1's own plan passes 0.62 m from the conductor from its pad (0.46 m from
+    # the scripted vehicle's origin): inside 0.78 m on the default --estimate gps,
+    # refused before arming with the options that set it.
+    peer = ScriptedAutopilot(free_udp_port(), autopilot=M.MAV_AUTOPILOT_PX4,
+                             mission=load_plan(scenario_path("scenario1")).to_wire(),
+                             home_at_seq0=False, params={"MPC_THR_HOVER": 0.36})
+    with companion_against(peer, tmp_path, "--start", "--arm", "--world", "scenario1") as proc:
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, out
+    assert "mission refused: item 2: passes 0.461 m from conductor 0" in out
+    assert "inside the clearance of 0.78 m" in out and "(--estimate, --clearance-coverage)" in out
+    assert not any(m.get_type() == "COMMAND_LONG" and
+                   m.command == M.MAV_CMD_COMPONENT_ARM_DISARM for m in peer.received)

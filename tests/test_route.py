@@ -389,7 +389,8 @@ def test_the_companions_takeoff_alt_reaches_its_plan_and_its_command_line_checks
     """--takeoff-alt is the companion's takeoff_alt_m: its plan climbs that high first;
     outside TAKEOFF_ALT_RANGE_M the command line refuses it before connecting."""
     from companion.__main__ import main
-    from companion.controller import ESTIMATE_VELOCITY_ERROR_STD_M_S, ControllerConfig
+    from companion.controller import ControllerConfig
+    from companion.estimates import ESTIMATE_VELOCITY_ERROR_STD_M_S
     from companion.mission_flight import plan_flight
 
     # The mission's 0.3 m/s leg: above what the governor holds on a GPS-grade estimate

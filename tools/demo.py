@@ -109,7 +109,8 @@ def main() -> int:
                     "-W", "ignore::RuntimeWarning", "-m", "companion", "--connect",
                     f"udpin://127.0.0.1:{ports.offboard_remote}", "--arm",
                     "--camera", str(ports.camera), "--annotated", str(ports.annotated_camera),
-                    "--world", "scenario2"]))  # the known line: the clearance rule
+                    "--world", "scenario2",  # the known line: the clearance rule
+                    "--estimate", "mocap"]))  # the SITL's estimate is its truth here
                 companion_started = True
                 print(f"""
 demo: instance {instance} running (Ctrl-C stops everything).

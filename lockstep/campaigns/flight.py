@@ -17,8 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from companion.clearance import DEFAULT_CLEARANCE_COVERAGE
 from companion.control_law import DEFAULT_GAINS
-from companion.controller import ESTIMATE_VELOCITY_ERROR_STD_M_S, ControllerConfig
+from companion.controller import ControllerConfig
+from companion.estimates import ESTIMATE_VELOCITY_ERROR_STD_M_S
 from companion.inspection import InspectionConfig
 from companion.metrics import back_on_track_s
 from companion.trajectory import waypoints_from_mission
@@ -150,12 +152,15 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
         store = ParamStore(params)
         gains = dataclasses.replace(DEFAULT_GAINS, gamma2=float(inputs["gamma2"])) \
             if "gamma2" in inputs else DEFAULT_GAINS
+        estimate = declared_estimate(store)
         extra["config"] = ControllerConfig(  # the hover thrust the runner's default reads
             gains=gains, hover_thrust=store["MPC_THR_HOVER"],
-            velocity_error_std_m_s=ESTIMATE_VELOCITY_ERROR_STD_M_S[declared_estimate(store)])
-        result = fly_finite_time(mission, scene, params=params, perception=perception,
-                                 protocol=protocol if perception else None,
-                                 max_time_s=campaign.max_time_s, **extra)
+            velocity_error_std_m_s=ESTIMATE_VELOCITY_ERROR_STD_M_S[estimate])
+        result = fly_finite_time(
+            mission, scene, params=params, perception=perception,
+            protocol=protocol if perception else None, max_time_s=campaign.max_time_s,
+            clearance_estimate=estimate, clearance_coverage=float(
+                inputs.get("clearance_coverage", DEFAULT_CLEARANCE_COVERAGE)), **extra)
     if replay_dir is not None:
         write_telemetry(result, replay_dir / "telemetry")
     out = measure(result, world, protocol)

@@ -76,9 +76,12 @@ QUANTITIES: dict[str, tuple[str, Any, str]] = {
     # The finite-time law's damping exponent (companion.control_law.FiniteTimeGains):
     # the paper's printed 0.86 against its condition 2 gamma1/(gamma1 + 1) = 0.8764.
     "gamma2": ("float", (0.5, 1.0), "finite-time law's exponent gamma2"),
+    # The companion's clearance rule (companion.clearance, --clearance-coverage): sigmas of
+    # the declared estimate's position error kept beyond the 0.3 m minimum (default 3).
+    "clearance_coverage": ("float", (0.0, 6.0), "clearance rule's sigmas of position error"),
 }
 LINK_QUANTITIES = ("link_delay_s", "link_jitter_s", "link_loss")
-COMPANION_QUANTITIES = (*LINK_QUANTITIES, "gamma2")  # finite-time only
+COMPANION_QUANTITIES = (*LINK_QUANTITIES, "gamma2", "clearance_coverage")  # finite-time
 _TOP_KEYS = {"name", "scenario", "plan", "world", "controller", "perception", "flights",
              "first_seed", "max_time_s", "params", "random", "group_by", "base"}
 MAX_FLIGHTS = 10_000_000
@@ -213,9 +216,10 @@ def parse_campaign(text: str, *, base_dir: Path = Path("."), default_name: str =
         raise CampaignError(f"{source}: {clash} both fixed in [params] and in [random]")
     if perception == "none" and any(d.name in _IMAGE_QUANTITIES for d in random):
         raise CampaignError(f"{source}: image quantities need perception 'oracle' or 'vision'")
-    if any(d.name == "gamma2" for d in random) and controller != "finite-time":
-        raise CampaignError(f"{source}: gamma2 is the finite-time law's: controller must be "
-                            "finite-time")
+    law_only = sorted({d.name for d in random} & {"gamma2", "clearance_coverage"})
+    if law_only and controller != "finite-time":
+        raise CampaignError(f"{source}: {', '.join(law_only)}: the finite-time law's "
+                            "companion's: controller must be finite-time")
     if any(d.name in LINK_QUANTITIES for d in random):
         if controller != "finite-time":
             raise CampaignError(f"{source}: link quantities are the companion's link: "
