@@ -17,7 +17,11 @@ estimate, two of the 50 flights of ``sweep-latency.toml`` (seeds 44 and 47) hit 
 conductor from a path the bare 0.3 m accepted (0.62 m at its closest: the estimate off
 by 0.36 m toward the line it does not see). The bundled paths (0.62 m) are refused on
 gps with that reason; an operator lowers the coverage only for an estimate known to be
-better than its kind (``--clearance-coverage 0`` is the bare minimum).
+better than its kind (``--clearance-coverage 0`` is the bare minimum). The check in flight
+holds at the same clearance, on the estimate: plan with room for the tracking error
+(``lockstep/campaigns/examples/sweep-latency-gps-clear.toml``: a path 0.9 m from the line
+on the gps profile, 0-150 ms of link delay, 50 flights: 43 completed, 7 held at 0.78 m,
+none nearer than 0.46 m in truth).
 
 Checked twice, as the flight envelope is: ``ClearanceRule.check_plan`` on every leg
 before anything arms (``plan_flight``: a MissionError naming the leg), and
