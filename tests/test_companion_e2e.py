@@ -93,12 +93,11 @@ def test_scenario1_over_mavlink_matches_lockstep(start_sitl, tmp_path) -> None:
     check_tracking(lockstep.metrics)
     for axis in "xyz":
         a, b = summary["metrics"][axis], lockstep.metrics[axis]
-        # Within what the processes' scheduling moves: on a shared 2-core machine a
-        # setpoint a tick late at the end of a leg moved the run's y error by up to 3 mm
-        # (640c1f0 too, one run in three at 0.5 / 1.5 mm); the run's own tracking is held
-        # to the paper's figures above.
-        assert abs(a["rmse_m"] - b["rmse_m"]) <= 0.002, axis
-        assert abs(a["max_abs_m"] - b["max_abs_m"]) <= 0.006, axis
+        # One pilot core on both paths (companion.pilot): five runs at load 3-4 differed
+        # by at most 0.15 mm of RMSE and 0.5 mm of maximum on any axis (the MAVLink
+        # path's float32 positions and its 50 Hz telemetry's timing).
+        assert abs(a["rmse_m"] - b["rmse_m"]) <= 0.0005, axis
+        assert abs(a["max_abs_m"] - b["max_abs_m"]) <= 0.0015, axis
 
 
 def test_lockstep_is_deterministic_and_flies_scenario1() -> None:
