@@ -18,8 +18,14 @@ def tracking_metrics(columns: dict[str, np.ndarray], *, phase: str = "inspect",
     """Metrics over the rows of one phase (and |v| over the whole armed flight).
 
     ``after_s``: only rows from that time on (e.g. the inspection leg after an object).
+    A column no row filled (a run ended before the law's first step) counts as empty.
     """
-    rows = columns["phase"] == phase
+    n = len(columns.get("time_s", ()))
+
+    def col(name: str) -> np.ndarray:
+        return columns[name] if name in columns else np.full(n, np.nan)
+
+    rows = columns["phase"] == phase if "phase" in columns else np.zeros(n, bool)
     if after_s is not None:
         rows &= columns["time_s"] >= after_s
     out: dict[str, Any] = {"phase": phase, "samples": int(rows.sum())}
@@ -27,16 +33,16 @@ def tracking_metrics(columns: dict[str, np.ndarray], *, phase: str = "inspect",
         t = columns["time_s"][rows]
         out["duration_s"] = float(t[-1] - t[0])
     for axis in AXES:
-        err = columns[f"err_{axis}"][rows]
+        err = col(f"err_{axis}")[rows]
         err = err[np.isfinite(err)]
         out[axis] = {
             "rmse_m": float(np.sqrt(np.mean(err**2))) if err.size else None,
             "max_abs_m": float(np.max(np.abs(err))) if err.size else None,
             "mean_abs_m": float(np.mean(np.abs(err))) if err.size else None,
         }
-    flying = columns["armed"] > 0.5
+    flying = col("armed") > 0.5
     for i, axis in enumerate(AXES):
-        v = np.abs(columns[f"vel_{axis}"][flying])
+        v = np.abs(col(f"vel_{axis}")[flying])
         out[axis]["max_abs_speed_m_s"] = float(v.max()) if v.size else 0.0
         out[axis]["speed_limit_m_s"] = speed_limit_m_s[i]
     out["speed_limit_respected"] = all(

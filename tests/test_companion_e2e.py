@@ -110,3 +110,12 @@ def test_lockstep_is_deterministic_and_flies_scenario1() -> None:
     check_tracking(clean.metrics)
     assert [text for _, text in clean.events] == [
         "Phase: takeoff", "Phase: inspect", "Phase: descend", "Phase: touchdown", "Phase: landed"]
+
+
+@pytest.mark.parametrize("max_time_s", [0.5, 3.0])  # before the law's first step; mid-take-off
+def test_a_lockstep_run_cut_short_reports_no_tracking_and_no_completion(max_time_s) -> None:
+    result = fly_finite_time(load_plan(scenario_path("scenario1")), bundled_scene("scenario1"),
+                             max_time_s=max_time_s)
+    assert not result.completed and not result.landed
+    assert result.metrics["samples"] == 0
+    assert all(result.metrics[a]["rmse_m"] is None for a in "xyz")
