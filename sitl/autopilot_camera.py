@@ -203,6 +203,7 @@ class AutopilotCamera:
                                       port=camera_port, fps=fps)
         self.rate_hz = 2.0 * self.streamer.fps  # telemetry asked at twice the frame rate
         self._stop = False
+        self._first_frame_said = False
         self._last_request_wall_s = -math.inf
         self._last_heartbeat_wall_s = -math.inf
 
@@ -255,6 +256,10 @@ class AutopilotCamera:
                 pose = self.tracker.pose()
                 if pose is not None:
                     self.streamer.maybe_send(*pose)
+                    if not self._first_frame_said and self.stats.frames_sent:
+                        # what a script starting the companion after it can wait on
+                        print("autopilot_camera: first frame sent", flush=True)
+                        self._first_frame_said = True
             try:
                 msg = self.conn.recv_match(blocking=False)
             except (OSError, ValueError):

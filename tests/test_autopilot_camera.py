@@ -123,6 +123,7 @@ def test_bridge_streams_what_the_sitl_camera_streams(start_sitl) -> None:
         bridged.close()
     out = bridge.stdout.read() if bridge.stdout else ""
     assert "frames sent" in out and "0 messages refused" in out, out
+    assert out.count("autopilot_camera: first frame sent") == 1, out  # what the tier waits on
     times = np.array([f.sim_time_s for f in frames])
     assert np.all(np.diff(times) > 0)  # in vehicle time, each a new pose
     # Stamped in vehicle time (time_boot_ms), within a few frames of the SITL's own.

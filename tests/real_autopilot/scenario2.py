@@ -120,6 +120,16 @@ class CameraProcess:
     def output(self) -> str:
         return self.log_path.read_text(errors="replace")
 
+    def wait_first_frame(self, timeout_s: float = 90.0) -> None:
+        """Until the camera has sent a frame (the autopilot's pose reached it): the
+        companion waits only 10 s for one, and a loaded machine's PX4 starts its payload
+        link later than that."""
+        deadline = time.monotonic() + timeout_s
+        while "first frame sent" not in self.output():
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError("the camera sent no frame:\n" + self.output()[-1000:])
+            time.sleep(0.2)
+
     def stop(self) -> None:
         if self.process.poll() is None:
             self.process.terminate()
@@ -178,6 +188,7 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
             assert peer.upload(scenario_items("scenario2")) == M.MAV_MISSION_ACCEPTED
             px4_inspection_limits(peer)
             peer.cmd(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+            camera.wait_first_frame()
             argv = companion_argv(f"udpin://127.0.0.1:{px4.ports.offboard_remote}", workdir,
                                   "s2", "--camera", str(CAMERA_PORT), "--line-datum", "home",
                                   "--line-height", f"{LINE_ABOVE_HOME_M:g}",
@@ -314,6 +325,7 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
                 M.MAV_RESULT_ACCEPTED
             assert peer.upload(scenario_items("scenario2", ardupilot_home=SCENARIO2_HOME)) == \
                 M.MAV_MISSION_ACCEPTED
+            camera.wait_first_frame()
             argv = companion_argv(f"tcp://127.0.0.1:{sitl.ports.serial2}", workdir, "s2",
                                   "--camera", str(CAMERA_PORT), "--line-datum", "home",
                                   "--line-height", f"{LINE_ABOVE_HOME_M:g}",
