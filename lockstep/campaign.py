@@ -48,7 +48,7 @@ from lockstep.runner import RunResult, fly_finite_time
 from lockstep.scenes import scene_from_world
 from missions.plan_file import load_plan
 from missions.scenarios import scenario_path
-from missions.world import ForeignObject, World, load_world, world_path
+from missions.world import ForeignObject, World, WorldError, load_world, world_path
 
 KINDS = ("vegetation", "debris", "plastic_bag", "kite", "bird_nest")
 COLOURS = {"vegetation": (52, 96, 38), "debris": (96, 84, 70), "plastic_bag": (228, 228, 236),
@@ -72,8 +72,10 @@ class RunSpec:
     world: str = "scenario2"
 
 
-def draw_specs(n_objects: int, n_clean: int, seed: int = 2026) -> list[RunSpec]:
-    """Run specifications with the stated ranges; run i has seed base + i."""
+def draw_specs(n_objects: int, n_clean: int, seed: int = 2026,
+               world: str = "scenario2") -> list[RunSpec]:
+    """Run specifications with the stated ranges; run i has seed base + i; ``world``: the
+    bundled Scenario 2 world they fly over (its object replaced by the run's)."""
     rng = np.random.default_rng(seed)
     specs = []
     for i in range(n_objects + n_clean):
@@ -84,7 +86,8 @@ def draw_specs(n_objects: int, n_clean: int, seed: int = 2026) -> list[RunSpec]:
             brightness=float(rng.uniform(0.35, 1.2)), noise_std=float(rng.uniform(0.0, 6.0)),
             blur_px=float(rng.uniform(0.0, 1.5)), wind_speed_m_s=float(rng.uniform(0.0, 1.5)),
             wind_dir_rad=float(rng.uniform(0.0, 2 * math.pi)),
-            gust_std_m_s=float(rng.uniform(0.0, 0.4)), gps_noise_m=float(rng.uniform(0, 0.005))))
+            gust_std_m_s=float(rng.uniform(0.0, 0.4)), gps_noise_m=float(rng.uniform(0, 0.005)),
+            world=world))
     return specs
 
 
@@ -281,14 +284,20 @@ def main(argv: list[str] | None = None) -> int:
     builtin.add_argument("--clean", type=int, default=None, help="runs without (200)")
     builtin.add_argument("--seed", type=int, default=2026)
     builtin.add_argument("--table3", action="store_true", help="the paper's ten runs instead")
+    builtin.add_argument("--world", default="scenario2", metavar="NAME",
+                         help="the bundled Scenario 2 world to fly over (default scenario2; "
+                              "scenario2_urban: a street photograph, road markings and a kerb "
+                              "beside the line)")
     builtin.add_argument("--perception", choices=("vision", "oracle"), default="vision",
                          help="camera + vision (default), or the world's ground truth")
     args = parser.parse_args(argv)
     if args.workers is not None and args.workers < 1:
         parser.error("--workers must be at least 1")
     if args.file is not None:
-        if args.objects is not None or args.clean is not None or args.table3:
-            parser.error("--objects, --clean and --table3 are for the built-in campaign")
+        if args.objects is not None or args.clean is not None or args.table3 or \
+                args.world != "scenario2":
+            parser.error("--objects, --clean, --table3 and --world are for the built-in "
+                         "campaign")
         try:
             return _file_main(args)
         except CampaignError as e:
@@ -301,10 +310,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--engine, --scheduler, --replay and --flights need a campaign file")
     objects = 200 if args.objects is None else args.objects
     clean = 200 if args.clean is None else args.clean
-    name = "table3" if args.table3 else f"campaign-{args.seed}-{objects}-{clean}"
+    if args.table3 and args.world != "scenario2":
+        parser.error("--table3 flies the paper's worlds: no --world")
+    try:
+        world_path(args.world)
+    except WorldError as e:
+        parser.error(str(e))
+    name = "table3" if args.table3 else f"campaign-{args.seed}-{objects}-{clean}" + (
+        "" if args.world == "scenario2" else f"-{args.world}")
     out = args.out / f"{name}-{args.perception}"
     out.mkdir(parents=True, exist_ok=True)
-    specs = table3_specs() if args.table3 else draw_specs(objects, clean, args.seed)
+    specs = table3_specs() if args.table3 else draw_specs(objects, clean, args.seed, args.world)
     rows = fly_all(specs, args.perception, args.workers or default_workers())
     write_csv(rows, out / "runs.csv")
     text = table3(rows) if args.table3 else campaign_summary(rows)

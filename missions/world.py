@@ -29,7 +29,7 @@ import numpy as np
 FORMAT_VERSION = 1
 
 GROUND_TEXTURES = ("grass", "gravel", "asphalt", "soil")
-DISTRACTOR_KINDS = ("road", "kerb", "field_edge", "roof_line")
+DISTRACTOR_KINDS = ("road", "kerb", "field_edge", "roof_line", "marking")
 OBJECT_KINDS = ("vegetation", "debris", "plastic_bag", "kite", "bird_nest")
 
 Rgb = tuple[int, int, int]
@@ -42,7 +42,7 @@ _DEFAULT_GROUND_RGB: dict[str, Rgb] = {
 }
 _DEFAULT_DISTRACTOR_RGB: dict[str, Rgb] = {
     "road": (78, 78, 80), "kerb": (176, 172, 164), "field_edge": (150, 138, 78),
-    "roof_line": (122, 62, 48),
+    "roof_line": (122, 62, 48), "marking": (226, 226, 218),
 }
 _DEFAULT_OBJECT_RGB: dict[str, Rgb] = {
     "vegetation": (46, 84, 30), "debris": (96, 78, 58), "plastic_bag": (226, 228, 222),
@@ -63,8 +63,10 @@ class WorldError(ValueError):
 class Distractor:
     """A straight strip on the ground that a real camera sees under a line.
 
-    Roads, kerbs, field edges and roof lines give long straight edges that a Hough
-    line detector can confuse with the conductor. ``width_m`` is the strip width.
+    Roads, kerbs, field edges, roof lines and painted road markings give long straight
+    edges or bands that a Hough line detector can confuse with the conductor.
+    ``width_m`` is the strip width; ``dash_m`` and ``gap_m`` (both > 0) make it dashed,
+    as a lane marking is (0: solid).
     """
 
     kind: str
@@ -72,17 +74,26 @@ class Distractor:
     end_xy_m: Xy
     width_m: float
     colour_rgb: Rgb
+    dash_m: float = 0.0
+    gap_m: float = 0.0
 
 
 @dataclass(frozen=True)
 class Ground:
-    """The ground plane z = 0: texture kind, base colour, textured extent, distractors."""
+    """The ground plane z = 0: texture kind, base colour, textured extent, distractors.
+
+    ``photo``: a bundled ground photograph's name (``ground_photo_names()``) laid instead
+    of the kind's procedural noise, ``photo_m_per_px`` metres a pixel, its mean brought to
+    ``colour_rgb``.
+    """
 
     texture: str
     colour_rgb: Rgb
     extent_m: tuple[float, float, float, float]  # x_min, y_min, x_max, y_max
     texel_m: float
     distractors: tuple[Distractor, ...] = ()
+    photo: str | None = None
+    photo_m_per_px: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -544,6 +555,10 @@ def _read_ground(t: _Table, pylons: tuple[Pylon, ...], pads: tuple[Pad, ...]) ->
         raise t.error("texel_m", f"texture would be {side_px:.0f} px on a side (max "
                                  f"{MAX_TEXTURE_SIDE_PX}); use a larger texel_m or smaller "
                                  f"extent_m")
+    photo = None
+    if t.has("photo"):
+        photo = t.string("photo", choices=tuple(ground_photo_names()))
+    photo_m_per_px = t.number("photo_m_per_px", 0.005, ge=0.0005, le=0.1)
     distractors = []
     for d in t.tables("distractors"):
         kind = d.string("kind", choices=DISTRACTOR_KINDS)
@@ -554,11 +569,15 @@ def _read_ground(t: _Table, pylons: tuple[Pylon, ...], pads: tuple[Pad, ...]) ->
         distractors.append(Distractor(
             kind=kind, start_xy_m=(start[0], start[1]), end_xy_m=(end[0], end[1]),
             width_m=d.number("width_m", gt=0.0, le=100.0),
-            colour_rgb=d.colour("colour_rgb", _DEFAULT_DISTRACTOR_RGB[kind])))
+            colour_rgb=d.colour("colour_rgb", _DEFAULT_DISTRACTOR_RGB[kind]),
+            dash_m=d.number("dash_m", 0.0, ge=0.0, le=100.0),
+            gap_m=d.number("gap_m", 0.0, ge=0.0, le=100.0)))
+        if (distractors[-1].dash_m > 0.0) != (distractors[-1].gap_m > 0.0):
+            raise d.error("gap_m", "dash_m and gap_m go together (both > 0: dashed)")
         d.finish()
     t.finish()
     return Ground(texture=texture, colour_rgb=colour, extent_m=extent, texel_m=texel,
-                  distractors=tuple(distractors))
+                  distractors=tuple(distractors), photo=photo, photo_m_per_px=photo_m_per_px)
 
 
 def _read_spawn(t: _Table | None, pads: tuple[Pad, ...]) -> Spawn:
@@ -647,11 +666,17 @@ def world_to_toml(world: World) -> str:
            f"seed = {world.seed}", f"notes = {_toml_string(world.notes)}", ""]
     g = world.ground
     out += ["[ground]", f'texture = "{g.texture}"', f"colour_rgb = {_arr(g.colour_rgb)}",
-            f"extent_m = {_arr(g.extent_m)}", f"texel_m = {_num(g.texel_m)}", ""]
+            f"extent_m = {_arr(g.extent_m)}", f"texel_m = {_num(g.texel_m)}"]
+    if g.photo is not None:
+        out += [f'photo = "{g.photo}"', f"photo_m_per_px = {_num(g.photo_m_per_px)}"]
+    out.append("")
     for d in g.distractors:
         out += ["[[ground.distractors]]", f'kind = "{d.kind}"',
                 f"start_xy_m = {_arr(d.start_xy_m)}", f"end_xy_m = {_arr(d.end_xy_m)}",
-                f"width_m = {_num(d.width_m)}", f"colour_rgb = {_arr(d.colour_rgb)}", ""]
+                f"width_m = {_num(d.width_m)}", f"colour_rgb = {_arr(d.colour_rgb)}"]
+        if d.dash_m > 0.0:
+            out += [f"dash_m = {_num(d.dash_m)}", f"gap_m = {_num(d.gap_m)}"]
+        out.append("")
     for p in world.pylons:
         out += ["[[pylons]]", f"position_xy_m = {_arr(p.position_xy_m)}",
                 f"height_m = {_num(p.height_m)}", f"width_m = {_num(p.width_m)}",
@@ -709,6 +734,20 @@ def bundled_world_names() -> list[str]:
     """Names of the worlds shipped in ``missions/worlds/`` (without .toml)."""
     folder = resources.files("missions") / "worlds"
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def ground_photo_names() -> list[str]:
+    """Names of the ground photographs shipped in ``missions/worlds/photos/`` (a world's
+    ``[ground] photo``: only these, never a path a file could point anywhere with)."""
+    folder = resources.files("missions") / "worlds" / "photos"
+    return sorted(p.name[:-4] for p in folder.iterdir() if p.name.endswith(".jpg"))
+
+
+def ground_photo_path(name: str) -> Path:
+    """Path of a bundled ground photograph by name."""
+    if name not in ground_photo_names():
+        raise WorldError(f"{name}: no bundled ground photo of that name")
+    return Path(str(resources.files("missions") / "worlds" / "photos" / f"{name}.jpg"))
 
 
 def world_path(name: str) -> Path:

@@ -1,7 +1,8 @@
 """Ground texture of a world and the per-frame ground-plane homography.
 
 The ground (z = 0) is baked once per world into a texture image: the ground kind's
-multi-scale noise, the distractor strips (roads, kerbs, field edges, roof lines), the
+multi-scale noise or a real photograph of ground (``Ground.photo``), the distractor
+strips (roads, kerbs, field edges, roof lines, painted markings solid or dashed), the
 shadow bands and the shadows that the conductors and pylons cast for the configured
 sun. A mip pyramid of it is warped into each frame with one cv2.warpPerspective.
 
@@ -18,7 +19,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from missions.world import Distractor, Ground, Lighting, World, conductor_points_enu
+from missions.world import (
+    Distractor,
+    Ground,
+    Lighting,
+    World,
+    conductor_points_enu,
+    ground_photo_path,
+)
 
 # (cell size m, relative amplitude) octaves of luminance noise per ground kind;
 # a cell of 0 means one texel (pixel-scale speckle).
@@ -70,6 +78,37 @@ def _textured(rng: np.random.Generator, shape: tuple[int, int], kind: str, texel
     return out
 
 
+_PHOTOS: dict[str, np.ndarray] = {}
+
+
+def _photo_texture(rng: np.random.Generator, shape: tuple[int, int],
+                   ground: Ground) -> np.ndarray:
+    """BGR float32 image of the ground's photograph at the texel size: tiled with its
+    mirror images (a seamless period of twice its size), shifted by the seed, its mean
+    brought to the ground's colour channel by channel."""
+    assert ground.photo is not None
+    photo = _PHOTOS.get(ground.photo)
+    if photo is None:
+        photo = cv2.imread(str(ground_photo_path(ground.photo)), cv2.IMREAD_COLOR)
+        if photo is None:
+            raise ValueError(f"ground photo {ground.photo}: unreadable")
+        _PHOTOS[ground.photo] = photo
+    scale = ground.photo_m_per_px / ground.texel_m
+    size = (max(2, round(photo.shape[1] * scale)), max(2, round(photo.shape[0] * scale)))
+    tile = cv2.resize(photo, size, interpolation=cv2.INTER_AREA if scale < 1.0
+                      else cv2.INTER_LINEAR).astype(np.float32)
+    period = np.vstack([np.hstack([tile, tile[:, ::-1]]),
+                        np.hstack([tile[::-1], tile[::-1, ::-1]])])
+    ph, pw = period.shape[:2]
+    dy, dx = int(rng.integers(ph)), int(rng.integers(pw))
+    rows = (np.arange(shape[0]) + dy) % ph
+    cols = (np.arange(shape[1]) + dx) % pw
+    out = period[rows[:, None], cols[None, :]]
+    target = np.array(ground.colour_rgb[::-1], np.float32)  # BGR
+    out *= target / np.maximum(period.reshape(-1, 3).mean(axis=0), 1.0)
+    return out
+
+
 def _grid(extent: tuple[float, float, float, float], texel_m: float,
           rows: slice, cols: slice) -> tuple[np.ndarray, np.ndarray]:
     """World x (1, w) and y (h, 1) of texel centres in a window of the texture."""
@@ -101,6 +140,10 @@ def _paint_strip(tex: np.ndarray, ground: Ground, d: Distractor,
     across = -(x - x0) * uy + (y - y0) * ux  # + to the left of start -> end
     cover = (np.clip((half - np.abs(across)) / t + 0.5, 0.0, 1.0)
              * np.clip(np.minimum(along, length - along) / t + 0.5, 0.0, 1.0))
+    if d.dash_m > 0.0:  # dashes from the start: dash_m painted, gap_m bare
+        phase = np.mod(along, d.dash_m + d.gap_m)
+        cover = cover * (np.clip((d.dash_m - phase) / t + 0.5, 0.0, 1.0)
+                         * np.clip(phase / t + 0.5, 0.0, 1.0))
     shape = cover.shape
     if d.kind == "road":
         strip = _textured(rng, shape, "asphalt", t, d.colour_rgb)
@@ -110,6 +153,9 @@ def _paint_strip(tex: np.ndarray, ground: Ground, d: Distractor,
         strip *= (1.0 - 0.6 * gap)[..., None]
     elif d.kind == "field_edge":
         strip = _textured(rng, shape, "grass", t, d.colour_rgb)
+    elif d.kind == "marking":  # paint: flat, a little worn, the surface showing through
+        strip = _textured(rng, shape, "asphalt", t, d.colour_rgb)
+        cover = cover * (0.9 + 0.1 * _noise(rng, shape, 0.05 / t))
     else:  # roof_line: tiles in rows parallel to the edge, with a dark gutter
         strip = _textured(rng, shape, "asphalt", t, d.colour_rgb)
         rows = 1.0 + 0.18 * np.cos(2.0 * math.pi * across / 0.11)
@@ -183,7 +229,8 @@ def build_ground_texture(world: World, seed: int) -> np.ndarray:
     e = g.extent_m
     shape = (math.ceil((e[3] - e[1]) / g.texel_m), math.ceil((e[2] - e[0]) / g.texel_m))
     rng = np.random.default_rng([seed, 0x67726F756E64])  # "ground"
-    tex = _textured(rng, shape, g.texture, g.texel_m, g.colour_rgb)
+    tex = _photo_texture(rng, shape, g) if g.photo is not None else \
+        _textured(rng, shape, g.texture, g.texel_m, g.colour_rgb)
     for d in g.distractors:
         _paint_strip(tex, g, d, rng)
     _shade_bands(tex, g, world.lighting)

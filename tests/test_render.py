@@ -309,3 +309,45 @@ def test_frames_do_not_share_buffers(name: str) -> None:
     second = r.render(INSPECT + 0.1, NORTH, frame_id=1).image
     assert not np.shares_memory(first, second)
     assert np.array_equal(first, kept)
+
+
+def test_a_photographed_ground_is_the_photograph_tiled_at_its_scale() -> None:
+    from missions.world import ground_photo_names, ground_photo_path
+    from sitl.render_ground import build_ground_texture
+    assert {"asphalt_ttpla", "concrete_ttpla", "dry_grass_ttpla"} <= set(ground_photo_names())
+    world = load_world(world_path("scenario2_urban"))
+    bare = replace(world, ground=replace(world.ground, distractors=()), conductors=(),
+                   pylons=(), lighting=replace(world.lighting, conductor_shadow_darkness=0.0))
+    tex = build_ground_texture(bare, seed=1).astype(float)
+    # its mean brought to the ground's colour (BGR), channel by channel, within a level
+    np.testing.assert_allclose(tex.reshape(-1, 3).mean(0), world.ground.colour_rgb[::-1],
+                               atol=1.5)
+    # the photograph's own structure at 0.005 m a pixel on 0.005 m texels: a window of
+    # the texture is a window of the photograph (or its mirror image), up to the gain
+    photo = cv2.imread(str(ground_photo_path("asphalt_ttpla")))[..., 1].astype(np.float32)
+    patch = np.ascontiguousarray(tex[100:164, 100:164, 1], np.float32)
+    best = max(float(cv2.matchTemplate(cv2.flip(photo, f) if f is not None else photo,
+                                       patch, cv2.TM_CCOEFF_NORMED).max())
+               for f in (None, 0, 1, -1))
+    assert best > 0.95
+    other = build_ground_texture(bare, seed=2)
+    assert np.abs(other.astype(float) - tex).mean() > 2.0  # another seed, another start
+
+
+def test_a_dashed_marking_is_painted_in_dashes_with_sharp_edges() -> None:
+    from sitl.render_ground import build_ground_texture
+    world = load_world(world_path("scenario2_urban"))
+    g = world.ground
+    tex = build_ground_texture(world, seed=1).astype(float).mean(axis=2)
+    dashed = next(d for d in g.distractors if d.dash_m > 0.0)
+
+    def texel(x_m: float, y_m: float) -> float:
+        col = int((x_m - g.extent_m[0]) / g.texel_m)
+        row = int((g.extent_m[3] - y_m) / g.texel_m)
+        return float(tex[row, col])
+
+    y0 = dashed.start_xy_m[1]
+    on = [texel(dashed.start_xy_m[0], y0 + k * 0.9 + 0.25) for k in range(8)]  # mid-dash
+    off = [texel(dashed.start_xy_m[0], y0 + k * 0.9 + 0.7) for k in range(8)]  # mid-gap
+    beside = [texel(dashed.start_xy_m[0] + 0.05, y0 + k * 0.9 + 0.25) for k in range(8)]
+    assert min(on) > 150.0 and max(off) < 130.0 and max(beside) < 130.0, (on, off, beside)

@@ -22,7 +22,7 @@ from missions.world import (
 )
 
 EXPECTED = {"scenario1", "scenario2", "scenario2_off_line", "scenario2_low_light", "sagging",
-            "two_conductors"}
+            "two_conductors", "scenario2_urban"}
 
 
 def _s2_text() -> str:
@@ -130,6 +130,10 @@ INVALID = [
     ("sun_elevation_deg = 55.0", "sun_elevation_deg = 0", "lighting.sun_elevation_deg"),
     ("height_m = 0.7\nwidth_m = 0.08", "width_m = 0.08", "pylons[0].height_m: missing"),
     ("[spawn]", "[spawn\n", "invalid TOML"),
+    ("texel_m = 0.005", 'texel_m = 0.005\nphoto = "../../etc/passwd"',
+     "ground.photo: must be one of"),
+    ("width_m = 0.36", "width_m = 0.36\ndash_m = 0.5",
+     "ground.distractors[0].gap_m: dash_m and gap_m"),
 ]
 
 
