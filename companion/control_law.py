@@ -675,3 +675,91 @@ def govern_axis(u_m_s2: float, vel_m_s: float, limit_m_s: float, rate_1_s: float
         elif ref_acc_m_s2 < 0.0:
             lower += ref_acc_m_s2 * min(max((limit_m_s + vel_m_s) / room, 0.0), 1.0)
     return upper if u_m_s2 > upper else lower if u_m_s2 < lower else u_m_s2
+
+
+@dataclass(frozen=True)
+class ReferenceWait:
+    """Parameters of the reference-time governor (``reference_rate``), declared once here.
+
+    - ``enabled``: off, the reference runs on the vehicle's clock (the paper's r(t)).
+    - ``dead_band_m`` (m, >= 0, below ``stop_lag_m``): along-track lag the reference
+      ignores (the estimate's noise, the law's ordinary tracking error: 3.6 mm on Table
+      2's flights, up to 0.1-0.3 m outdoors on a GPS-grade estimate).
+    - ``stop_lag_m`` (m, above ``dead_band_m``, below the supervision's 0.5 m bound): the
+      lag at which the reference stops; between the two its rate falls linearly.
+    - ``time_constant_s`` (s, > 0): the rate follows that target through a first-order
+      lag, so its derivative, which enters the feed-forward acceleration, is continuous
+      in the lag.
+    - ``max_rate_change_1_s`` (1/s, > 0): |ds/dt| at most; on a 0.2 m/s leg the
+      feed-forward term r_dot ds/dt is then at most 0.2 m/s^2 (the plan's a_max is 0.5).
+    """
+
+    enabled: bool = True
+    dead_band_m: float = 0.10
+    stop_lag_m: float = 0.25
+    time_constant_s: float = 0.5
+    max_rate_change_1_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dead_band_m) and self.dead_band_m >= 0.0):
+            raise ValueError(f"dead_band_m must be finite and >= 0, got {self.dead_band_m}")
+        if not (math.isfinite(self.stop_lag_m) and self.stop_lag_m > self.dead_band_m):
+            raise ValueError(f"stop_lag_m must be finite and > dead_band_m "
+                             f"({self.dead_band_m} m), got {self.stop_lag_m}")
+        for name in ("time_constant_s", "max_rate_change_1_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+
+
+DEFAULT_REFERENCE_WAIT = ReferenceWait()
+
+
+def reference_rate(rate: float, *, along_track_lag_m: float, dt_s: float,
+                   wait: ReferenceWait) -> tuple[float, float]:
+    """The reference-time governor: (s, ds/dt) after dt_s seconds, from the rate s before.
+
+    Departure from the paper, whose reference is r(t), a function of the vehicle's clock.
+    The mission's reference is sampled instead at a reference time tau with
+    dtau/dt = s in [0, 1] (path-following time scaling, as trajectory generators that
+    wait for the vehicle do), so the law sees
+
+        r(tau),   s r_dot(tau),   s^2 r_ddot(tau) + r_dot(tau) ds/dt
+
+    which is what the reference's shape flown at rate s is: continuous, and never faster
+    than the plan (s <= 1: every bound of the plan still holds). Why: the speed governor
+    holds the vehicle below L = M - 3 sigma_v (0.245 m/s on a GPS-grade estimate), so a
+    vehicle pushed behind a 0.2 m/s reference gains on it at 0.045 m/s at most, and a
+    reference on the vehicle's clock runs away until the supervision's tracking bound
+    holds the flight. With the rate, the reference waits for the vehicle instead.
+
+    The target rate is 1 up to ``dead_band_m`` of along-track lag (the reference ahead of
+    the vehicle along the path; a lead or a cross-track error never slows it), falls
+    linearly to 0 at ``stop_lag_m``, and s follows it through a first-order lag
+    (``time_constant_s``) with |ds/dt| <= ``max_rate_change_1_s``, so that neither the
+    feed-forward velocity nor the acceleration jumps. With no lag, s = 1 exactly and
+    ds/dt = 0 (the paper's reference, bit for bit).
+    """
+    if not (math.isfinite(rate) and 0.0 <= rate <= 1.0):
+        raise ValueError(f"rate must be in [0, 1], got {rate}")
+    if not math.isfinite(along_track_lag_m):
+        raise ValueError(f"along_track_lag_m must be finite, got {along_track_lag_m}")
+    if not (math.isfinite(dt_s) and dt_s >= 0.0):
+        raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
+    if not wait.enabled:
+        return 1.0, 0.0
+    excess = (along_track_lag_m - wait.dead_band_m) / (wait.stop_lag_m - wait.dead_band_m)
+    target = min(max(1.0 - excess, 0.0), 1.0)
+    if target == rate:
+        return rate, 0.0
+    limit = wait.max_rate_change_1_s
+    rate_dot = min(max((target - rate) / wait.time_constant_s, -limit), limit)
+    if dt_s == 0.0:
+        return rate, rate_dot
+    # The first-order step, never past the target (a coarse step would overshoot it).
+    step = rate_dot * dt_s
+    new = min(rate + step, target) if step > 0.0 else max(rate + step, target)
+    # Within a hair of 1 it is 1: the reference is then the plan's exactly again.
+    if new > 1.0 - 1e-6:
+        new = 1.0
+    return new, (new - rate) / dt_s

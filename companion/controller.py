@@ -39,7 +39,9 @@ from companion.attitude_setpoint import (
 )
 from companion.control_law import (
     DEFAULT_GAINS,
+    DEFAULT_REFERENCE_WAIT,
     FiniteTimeGains,
+    ReferenceWait,
     _law_axis,
     check_governor_rate,
     check_saturation,
@@ -49,7 +51,7 @@ from companion.control_law import (
     virtual_control_terms,
 )
 from companion.estimates import ESTIMATE_VELOCITY_ERROR_STD_M_S
-from companion.trajectory import RefSample, Trajectory
+from companion.trajectory import RefSample, TimeScaledReference, Trajectory
 from missions.fast_init import fast_frozen_init
 from missions.frames import STANDARD_GRAVITY_M_S2
 
@@ -85,6 +87,9 @@ class ControllerConfig:
     velocity_error_std_m_s: tuple[float, float, float] = GPS_VELOCITY_ERROR_STD_M_S
     velocity_error_coverage: float = 3.0
     speed_governor_rate_1_s: float = 2.0
+    # The reference-time governor (control_law.reference_rate, applied by mission_flight):
+    # the mission's reference waits for a vehicle that lags it along the path.
+    reference_wait: ReferenceWait = DEFAULT_REFERENCE_WAIT
 
     def __post_init__(self) -> None:
         std = tuple(float(s) for s in self.velocity_error_std_m_s)
@@ -168,20 +173,22 @@ class ControlOutput:
     gain: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
-def control_step(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
-                 config: ControllerConfig, *, ref: RefSample | None = None,
+def control_step(state: VehicleState, trajectory: Trajectory | TimeScaledReference,
+                 yaw_rad: float, config: ControllerConfig, *, ref: RefSample | None = None,
                  predicted: VehicleState | None = None,
                  disturbance_m_s2: np.ndarray | None = None,
                  governed_vel_m_s: np.ndarray | None = None) -> ControlOutput:
     """The law for one control period (pure); see the module docstring.
 
     ``state``: the measured state (the output's time and tracking error are its).
-    ``ref``: ``trajectory.sample(state.time_s)`` when the caller already has it (it is
-    not modified). ``predicted``: the state the law acts on (``state_predictor``), with
-    its own time (the reference is sampled there). ``disturbance_m_s2``: d̂, subtracted.
-    ``governed_vel_m_s``: the velocity the speed governor holds below L (default: the law
-    state's); ``state_predictor.StatePredictor.governed_velocity``: the speed the vehicle
-    reaches once the acceleration already commanded has come through the attitude loop.
+    ``trajectory``: the reference, or the one the reference-time governor slows
+    (``TimeScaledReference``). ``ref``: ``trajectory.sample(state.time_s)`` when the caller
+    already has it (it is not modified). ``predicted``: the state the law acts on
+    (``state_predictor``), with its own time (the reference is sampled there).
+    ``disturbance_m_s2``: d̂, subtracted. ``governed_vel_m_s``: the velocity the speed
+    governor holds below L (default: the law state's);
+    ``state_predictor.StatePredictor.governed_velocity``: the speed the vehicle reaches
+    once the acceleration already commanded has come through the attitude loop.
     """
     if ref is None:
         ref = trajectory.sample(state.time_s)

@@ -250,8 +250,7 @@ class InspectionFlight:
 
     def _replan(self, state: VehicleState, legs: list[Leg]) -> None:
         """Replace the reference by one from the current reference state through legs."""
-        assert self.mission.trajectory is not None
-        ref = self.mission.trajectory.sample(state.time_s)
+        ref = self.mission.reference_sample(state.time_s)  # as flown (the governor's rate)
         limit = self.config.gains.speed_limit
         self.mission.trajectory = Trajectory.from_waypoints(
             ref.pos_m + self.correction_m, legs,
@@ -301,6 +300,9 @@ class InspectionFlight:
             handler = _HANDLERS[self.state]
             if handler is not None:
                 handler(self, state, perception, dt)
+        # The reference waits for a lagging vehicle on the mission's legs only (TRACK, and
+        # RESUME's rest of the mission): the protocol's own phases keep their timing.
+        self.mission.reference_waits = self.state in (State.TRACK, State.RESUME)
         out = self.mission.step(state, command_delay_s=command_delay_s,
                                 shift_m=self.correction_m)
         if self.mission.landed and self.state != State.LANDED:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from companion.clearance import ClearanceRule
+from companion.control_law import reference_rate
 from companion.controller import (
     ControllerConfig,
     ControlOutput,
@@ -29,6 +30,7 @@ from companion.trajectory import (
     LAND_BELOW_GROUND_M,
     Leg,
     RefSample,
+    TimeScaledReference,
     Trajectory,
     waypoints_from_mission,
 )
@@ -285,6 +287,16 @@ class MissionFlight:
     _stuck_since_s: float | None = None
     _ramp_hold: Trajectory | None = field(default=None, repr=False)  # see _resting_at
     failure: str | None = None  # why the flight cannot go on (the pilot hands back)
+    # The reference-time governor (control_law.reference_rate) slows the mission's legs;
+    # the interruption protocol clears this while it flies its own (approach, inspection
+    # hover, search, abort landing): their timing is the protocol's, on the vehicle's clock.
+    reference_waits: bool = True
+    # Its state: the rate s, ds/dt, the time of the last step, and the trajectory they
+    # belong to (another one, set by anyone, starts at s = 1 on its own clock).
+    reference_rate: float = 1.0
+    _rate_dot_1_s: float = 0.0
+    _clock_s: float | None = None
+    _clock_trajectory: Trajectory | None = field(default=None, repr=False)
     # (trajectory, per segment: ends where it ends), see _ends_at_flight_end
     _final_ends: tuple[Trajectory, tuple[bool, ...]] | None = field(default=None, repr=False)
 
@@ -353,7 +365,7 @@ class MissionFlight:
                 return out
         if self._touchdown is not None:
             return self._ramp_down(state, command_delay_s)
-        ref = self.trajectory.sample(state.time_s)  # also the law's reference below
+        ref = self._reference_now(law, state.time_s)  # also the law's reference below
         ref_phase = ref.phase
         # A landing: the reference ends under the expected ground (not a hover point the
         # interruption protocol holds, whose reference is "done" too).
@@ -369,6 +381,64 @@ class MissionFlight:
             self._descend_further(state)
         self._set_phase(state.time_s, ref_phase)
         return self._fly(law, ref, command_delay_s)
+
+    def _reference_now(self, law: VehicleState, time_s: float) -> RefSample:
+        """The reference at time_s as the law flies it, the reference-time governor's clock
+        advanced to time_s (``control_law.reference_rate``): the trajectory is delayed by
+        the (1 - s) dt it waited over the last step (so whoever samples it at the vehicle's
+        time, the protocol and the camera's triggers too, gets r(tau)), then s updated on
+        the along-track lag of ``law`` (the law's view of the vehicle). No lag on the
+        landing leg: its reference ends under the ground, and the touchdown tests read the
+        vehicle's lag behind it."""
+        trajectory = self.trajectory
+        assert trajectory is not None
+        if trajectory is not self._clock_trajectory:  # a new reference: its own clock
+            self.reference_rate, self._rate_dot_1_s = 1.0, 0.0
+            self._clock_trajectory, self._clock_s = trajectory, None
+        dt_s = 0.0 if self._clock_s is None else max(time_s - self._clock_s, 0.0)
+        self._clock_s = time_s
+        if self.reference_rate < 1.0 and dt_s > 0.0:
+            trajectory = trajectory.delayed((1.0 - self.reference_rate) * dt_s)
+            self.trajectory = self._clock_trajectory = trajectory
+        ref = trajectory.sample(time_s)
+        lag_m = 0.0
+        direction = trajectory.along_track(ref) if self.reference_waits else None
+        if direction is not None and not self._landing_leg(ref):
+            p0, p1, p2 = np.asarray(law.pos_enu_m, float).tolist()
+            r0, r1, r2 = ref.pos_m.tolist()
+            d0, d1, d2 = direction
+            lag_m = (r0 - p0) * d0 + (r1 - p1) * d1 + (r2 - p2) * d2
+        self.reference_rate, self._rate_dot_1_s = reference_rate(
+            self.reference_rate, along_track_lag_m=lag_m, dt_s=dt_s,
+            wait=self.config.reference_wait)
+        if self.reference_rate == 1.0 and self._rate_dot_1_s == 0.0:
+            return ref
+        return self._law_reference().sample(time_s)
+
+    def _law_reference(self) -> Trajectory | TimeScaledReference:
+        """What the law samples: the trajectory, or it flown at the rate s."""
+        trajectory = self.trajectory
+        assert trajectory is not None
+        if trajectory is not self._clock_trajectory or self._clock_s is None or \
+                (self.reference_rate == 1.0 and self._rate_dot_1_s == 0.0):
+            return trajectory
+        return TimeScaledReference(trajectory, self._clock_s, self.reference_rate,
+                                   self._rate_dot_1_s)
+
+    def reference_sample(self, time_s: float) -> RefSample:
+        """The reference as the law flies it at time_s (velocity and acceleration scaled by
+        the reference-time governor's rate): where a replanned reference must start from
+        to continue it."""
+        if self.trajectory is None:
+            raise RuntimeError("MissionFlight.reference_sample before start")
+        return self._law_reference().sample(time_s)
+
+    def _landing_leg(self, ref: RefSample) -> bool:
+        """On the leg that lands: the last one, ending under the expected ground."""
+        assert self.trajectory is not None
+        return self.plan.lands and \
+            float(self.trajectory.end_pos_m[2]) < self.plan.ground_z_m and \
+            self._on_final_leg(ref)
 
     def _take_off_height(self, law: VehicleState, range_m: float | None) -> VehicleState:
         """``law`` with its height on the rangefinder while taking off (see
@@ -441,7 +511,7 @@ class MissionFlight:
         assert self.trajectory is not None
         pos, vel, governed = self.predictor.predict_governed(command_delay_s)
         predicted = VehicleState(state.time_s + command_delay_s, pos, vel, state.on_ground)
-        out = control_step(state, self.trajectory, self.yaw_rad, self.config, ref=ref,
+        out = control_step(state, self._law_reference(), self.yaw_rad, self.config, ref=ref,
                            predicted=predicted,
                            disturbance_m_s2=np.array(self.predictor.disturbance_m_s2),
                            governed_vel_m_s=governed)
@@ -598,7 +668,7 @@ class MissionFlight:
             self._touchdown = None  # no ground after all: fly the descent again
             self._held_up.clear()
             self._set_phase(state.time_s, "descend")
-            return self._fly(state, self.trajectory.sample(state.time_s), command_delay_s)
+            return self._fly(state, self.reference_sample(state.time_s), command_delay_s)
         last_s, thrust = self._touchdown
         if math.hypot(vel[0], vel[1]) <= TOUCHDOWN_SLIDE_M_S:  # sliding: hold it, level
             rate = max(self._last_thrust, 0.05) / TOUCHDOWN_RAMP_S

@@ -38,7 +38,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Literal
 
@@ -395,6 +395,31 @@ class Trajectory:
         segment = self.segments[max(bisect.bisect_right(self._starts_s, t_s) - 1, 0)]
         return segment.acceleration(t_s - segment.t_start_s)
 
+    def delayed(self, by_s: float) -> Trajectory:
+        """The same reference, every time later by by_s (>= 0): sample(t + by_s) of the
+        result is sample(t) of this one. How the reference-time governor keeps a waiting
+        reference on the vehicle's clock for everyone who samples it."""
+        if not (math.isfinite(by_s) and by_s >= 0.0):
+            raise ValueError(f"by_s must be finite and >= 0, got {by_s}")
+        segments = tuple(replace(s, t_start_s=s.t_start_s + by_s) for s in self.segments)
+        return replace(self, segments=segments, t0_s=self.t0_s + by_s)
+
+    def along_track(self, ref: RefSample) -> tuple[float, float, float] | None:
+        """The unit direction of travel along the path at ``ref`` (a sample of this
+        trajectory): its straight segment's direction (defined at rest too, at a leg's
+        start and end), else the reference's velocity; None at rest off a leg (a hold,
+        the end)."""
+        if ref.phase == "done" or not self.segments:
+            return None
+        segment = self.segments[ref.segment_index]
+        if isinstance(segment, LineSegment):
+            return segment._start_and_direction[1]  # type: ignore[return-value]
+        v0, v1, v2 = ref.vel_m_s.tolist()
+        speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        if not speed > 1e-6:
+            return None
+        return v0 / speed, v1 / speed, v2 / speed
+
     def phase_intervals(self) -> tuple[PhaseInterval, ...]:
         """Consecutive segments of the same phase merged, in time order (absolute times)."""
         out: list[PhaseInterval] = []
@@ -405,6 +430,30 @@ class Trajectory:
             else:
                 out.append(PhaseInterval(s.phase, s.t_start_s, end))
         return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class TimeScaledReference:
+    """``trajectory`` flown at ``rate`` s of the vehicle's clock about ``time_s``: sampled
+    at tau(t) = time_s + s (t - time_s), velocity s r_dot(tau), acceleration
+    s^2 r_ddot(tau) + r_dot(tau) ds/dt (``rate_dot_1_s``): what the law is given while the
+    reference-time governor (``companion.control_law.reference_rate``) slows the
+    reference. ``trajectory`` carries the wait so far (``Trajectory.delayed``): at
+    time_s, tau = time_s. The two calls ``controller.control_step`` makes."""
+
+    trajectory: Trajectory
+    time_s: float
+    rate: float
+    rate_dot_1_s: float
+
+    def sample(self, t_s: float) -> RefSample:
+        s, s_dot = self.rate, self.rate_dot_1_s
+        ref = self.trajectory.sample(self.time_s + s * (t_s - self.time_s))
+        return RefSample(ref.pos_m, s * ref.vel_m_s, s * s * ref.acc_m_s2 + s_dot * ref.vel_m_s,
+                         ref.segment_index, ref.phase)
+
+    def acceleration_m_s2(self, t_s: float) -> tuple[float, float, float]:
+        return tuple(self.sample(t_s).acc_m_s2.tolist())  # type: ignore[return-value]
 
 
 def _first_phase(start: np.ndarray, legs: Sequence[Leg]) -> Phase:

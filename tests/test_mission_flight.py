@@ -55,7 +55,9 @@ def _fly_onto(flight: MissionFlight, ground_z_m: float, *, until_s: float,
         if held_s is not None or z <= ground_z_m:
             held_s = t if held_s is None else held_s
             z, vz = ground_z_m - estimate_sinks_m_s * (t - held_s), -estimate_sinks_m_s
-        xy = (vel_xy_m_s[0] * t, vel_xy_m_s[1] * t)  # the position moves as it says
+        # on the reference's xy, and moving as it says beside it (a reference that waits
+        # for a lagging vehicle, control_law.reference_rate, would wait for one left behind)
+        xy = (float(ref.pos_m[0]) + vel_xy_m_s[0] * t, float(ref.pos_m[1]) + vel_xy_m_s[1] * t)
         state = VehicleState(t, np.array([*xy, z]), np.array([*vel_xy_m_s, vz]),
                              on_ground=t >= on_ground_after_s)
         out = flight.step(state)
