@@ -759,7 +759,8 @@ def reference_rate(rate: float, *, along_track_lag_m: float, dt_s: float,
     # The first-order step, never past the target (a coarse step would overshoot it).
     step = rate_dot * dt_s
     new = min(rate + step, target) if step > 0.0 else max(rate + step, target)
-    # Within a hair of 1 it is 1: the reference is then the plan's exactly again.
-    if new > 1.0 - 1e-6:
-        new = 1.0
+    # Within a hair of the target it is the target (a first-order lag never gets there):
+    # at 1 the reference is then the plan's exactly again.
+    if abs(new - target) < 1e-6:
+        new = target
     return new, (new - rate) / dt_s
