@@ -72,7 +72,14 @@ along-track catch-up: behind the reference the vehicle gains on it at L - |r_dot
 the estimate grows (47.6 to 75.6 mm over 20 outdoor Scenario 1 flights, none above M
 now, the largest true speed 0.472 m/s; k = 2.5: 59 mm and 1 of 20 above M; k = 2: 53 mm
 and 8 of 20; docs/results.md), and in a 6 m/s wind the vehicle blown off in the take-off
-and the climb comes back too slowly for the pilot's 0.5 m tracking bound (it holds). A better
+and the climb comes back too slowly for the pilot's 0.5 m tracking bound (it holds). Hence
+the reference-time governor (``reference_rate``, another departure): the mission's
+reference waits for a vehicle that lags it along the path instead of running away
+(outdoor Scenario 1, 20 seeds: 20 completed against 19, RMSE y against the estimate 74.8
+to 65.2 mm, largest true speed 0.472 m/s both; 6 m/s wind, 20 seeds: 2 completed
+against 0; of the rest, seeds 1, 5 and 12 replayed were blown to 0.2-0.4 m/s by the
+take-off ramp's lift-off, level on thrust alone, before the mission's reference starts,
+which no reference timing mends). A better
 estimate declares a smaller sigma_v (``--estimate rtk``: L = 0.464 m/s); with a perfect
 estimate the clean flights are unchanged (Table 2 to 0.1 mm).
 
