@@ -155,7 +155,13 @@ its reason in the code's docstrings:
 - a take-off from the ground by a level thrust ramp (`companion/mission_flight.py`,
   TAKEOFF_*): the thrust at lift-off tells the hover thrust before the reference starts,
   so a hover-thrust parameter 15 % off neither leaves the vehicle on the ground nor makes
-  it jump after a reference that ran ahead.
+  it jump after a reference that ran ahead;
+- a mission reference that waits for a vehicle lagging along its path
+  (`companion/control_law.py`, `reference_rate`, `ReferenceWait`): the reference's clock
+  slows from 0.10 m of along-track lag to a stop at 0.25 m and returns to 1 when the
+  vehicle has caught up, its velocity and acceleration scaled with it; never faster than
+  the plan, never on the cross-track error, not in the interruption protocol's own
+  phases (in clean air it stays at 1: Table 2 unchanged).
 
 Scenario 1 on the SITL's estimator profiles (`python -m lockstep.estimate_study`; gps is
 PX4 SIH's EKF2 as measured against its ground truth):
