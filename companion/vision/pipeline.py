@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine, line_difference
+from companion.vision.judge import features, judge_lines
 from companion.vision.lines import (
     DetectedLine,
     WorkImage,
@@ -82,6 +83,8 @@ class FrameDetections:
     candidates: tuple[DetectedLine, ...]
     used_prior: bool
     objects_checked: bool = False
+    #: At acquisition with the judge on: each candidate's ``judge.FEATURES`` (same order).
+    judge_features: tuple[tuple[float, ...], ...] = ()
 
     @property
     def best(self) -> DetectedLine | None:
@@ -167,7 +170,8 @@ def _scale_object(o: DetectedObject, k: float, width: int, height: int) -> Detec
 
 def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
            prior: ImageLine | None = None, prior_polarity: int = 0,
-           collect: list[RadonMeasure] | None = None) -> FrameDetections:
+           collect: list[RadonMeasure] | None = None,
+           judge_features: bool = False) -> FrameDetections:
     """Conductor lines and foreign objects in one BGR (or grey) uint8 frame.
 
     Raises ValueError on an image that is not uint8 H x W (x 3). Thresholds scale with
@@ -176,7 +180,9 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     line-integral candidates' measurements, unscored (in the processed image's pixels;
     for ``train_scorer``). ``prior_polarity`` (+1, -1; 0: any): the tracked line's, for
     the prior's acceptance and for the line the objects are searched along (the best
-    of that polarity; none without one).
+    of that polarity; none without one). ``judge_features``: at acquisition, the judge's
+    features of each candidate even with the judge off (``VisionParams.judge``; for
+    ``train_judge``: the confidences stay the hand-written ones).
     """
     img = np.asarray(image_bgr)
     if (isinstance(image_bgr, np.ndarray) and img.dtype == np.uint8 and img.ndim in (2, 3)
@@ -198,14 +204,15 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
             grey, kf = measuring_image(img, params)
             fine = (grey, kf * kx)
         det = _detect(small, params, prior=small_prior, prior_polarity=prior_polarity,
-                      collect=collect, fine=fine)
+                      collect=collect, fine=fine, judge_features=judge_features)
         fine_w = min(w, params.fine_width_px)
         # A wide best line (a pole, a painted band) and a finer width available: search
         # again there, for a thin wire the downscaling blended into grass or brush.
         trigger = params.fine_trigger_width_frac
         if (prior is None and collect is None and fine_w > small.shape[1] and det.lines
                 and det.lines[0].width_px > trigger * small.shape[1]):
-            finer = detect(img, replace(params, max_width_px=fine_w, fine_width_px=0))
+            finer = detect(img, replace(params, max_width_px=fine_w, fine_width_px=0),
+                           judge_features=judge_features)
             if finer.lines and finer.lines[0].width_px <= trigger * finer.width:
                 return finer
         return FrameDetections(
@@ -213,9 +220,10 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
             lines=tuple(_scale_detected(d, kx, w, h) for d in det.lines),
             objects=tuple(_scale_object(o, kx, w, h) for o in det.objects),
             candidates=tuple(_scale_detected(d, kx, w, h) for d in det.candidates),
-            used_prior=det.used_prior, objects_checked=det.objects_checked)
+            used_prior=det.used_prior, objects_checked=det.objects_checked,
+            judge_features=det.judge_features)
     return _detect(image_bgr, params, prior=prior, prior_polarity=prior_polarity,
-                   collect=collect)
+                   collect=collect, judge_features=judge_features)
 
 
 def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeasure] | None,
@@ -242,7 +250,8 @@ def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeas
 def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | None,
             prior_polarity: int = 0,
             collect: list[RadonMeasure] | None = None,
-            fine: tuple[np.ndarray, float] | None = None) -> FrameDetections:
+            fine: tuple[np.ndarray, float] | None = None,
+            judge_features: bool = False) -> FrameDetections:
     """``fine``: the painted-band test's grey image and its size over image_bgr's (the
     image as given when image_bgr is its downscaled copy; image_bgr's own if None). The
     test is for acquisition: a tracked line (a prior given) was judged when acquired."""
@@ -250,6 +259,7 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     h, w = work.bgr.shape[:2]
     scored: list[DetectedLine] = []
     used_prior = False
+    radon_fits: set[int] = set()  # (the line-integral candidates' fits)
     if prior is not None:
         # First the prior alone: its cross-profile fit searches +-profile_half_range_px
         # around it and refits the line. A confident fit is the tracked conductor.
@@ -294,9 +304,19 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
             if params.radon_candidates and not found:
                 if grey_maps is None:
                     grey_maps = grey_ridge_strength(work.bgr, params.ridge_sigmas_px)
+                extra = _radon_scored(work, params, collect, grey_maps)
+                radon_fits = {id(f) for _, _, f in extra}
                 scored = score_lines(work.bgr, cands, params, colour=work.colour,
-                                     extra=_radon_scored(work, params, collect, grey_maps),
-                                     fine=fine)
+                                     extra=extra, fine=fine)
+    judged: tuple[tuple[float, ...], ...] = ()
+    if prior is None and (params.judge or judge_features):
+        radon = [id(d.fit) in radon_fits for d in scored]
+        if params.judge:
+            # Acquisition: the learned judge vetoes candidates (``judge``).
+            scored, x = judge_lines(work.bgr, scored, params, radon=radon)
+        else:
+            x = features(work.bgr, scored, params, radon=radon)
+        judged = tuple(tuple(r) for r in x.tolist())
     lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
     objects: tuple[DetectedObject, ...] = ()
     checked = False
@@ -310,4 +330,4 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         objects, checked = scan.objects, scan.checked
     return FrameDetections(width=w, height=h, lines=lines, objects=objects,
                            candidates=tuple(scored), used_prior=used_prior,
-                           objects_checked=checked)
+                           objects_checked=checked, judge_features=judged)

@@ -37,7 +37,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from companion.vision import train_judge
 from companion.vision.evaluate import load_folder, split_half
+from companion.vision.judge import WEIGHTS_PATH as JUDGE_WEIGHTS_PATH
 from companion.vision.params import VisionParams
 from companion.vision.pipeline import detect
 from companion.vision.scorer import WEIGHTS_PATH, RadonMeasure, Scorer
@@ -131,23 +133,38 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m companion.vision.train_scorer",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", type=Path, metavar="DIR")
-    parser.add_argument("--out", type=Path, default=WEIGHTS_PATH)
-    parser.add_argument("--l2", type=float, default=0.1)
+    parser.add_argument("--out", type=Path, default=None,
+                        help="weights file (default: line_scorer.json, or line_judge.json "
+                             "with --judge)")
+    parser.add_argument("--l2", type=float, default=None,
+                        help=f"L2 penalty (default 0.1; {train_judge.DEFAULT_L2} with --judge)")
     parser.add_argument("--keep", type=int, default=2)
-    parser.add_argument("--false-alarm", type=float, default=0.0)
+    parser.add_argument("--false-alarm", type=float, default=0.0,
+                        help="false-alarm target of the operating point")
+    parser.add_argument("--veto", type=float, default=train_judge.DEFAULT_VETO,
+                        help="--judge: the judge's probability that is min_confidence")
+    parser.add_argument("--judge", action="store_true",
+                        help="train the candidate judge (``judge``) instead: "
+                             "see companion/vision/train_judge.py")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    params = VisionParams(objects=False)
+    if args.judge:
+        return train_judge.run(args.folders, out=args.out or JUDGE_WEIGHTS_PATH,
+                               l2=train_judge.DEFAULT_L2 if args.l2 is None else args.l2,
+                               veto=args.veto, keep=args.keep)
+    params = VisionParams(objects=False, judge=False)
     try:
         data = collect(args.folders, params)
-        scorer, info = train(data, l2=args.l2, keep=args.keep, false_alarm=args.false_alarm,
+        scorer, info = train(data, l2=0.1 if args.l2 is None else args.l2, keep=args.keep,
+                             false_alarm=args.false_alarm,
                              min_confidence=params.min_confidence)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     info["folders"] = [f.name for f in args.folders]
-    args.out.write_text(scorer.to_json(**info))
-    print(f"{args.out}: {info}")
+    out = args.out or WEIGHTS_PATH
+    out.write_text(scorer.to_json(**info))
+    print(f"{out}: {info}")
     return 0
 
 

@@ -1,0 +1,184 @@
+"""The learned judge of line candidates at acquisition: is this candidate a wire?
+
+Every candidate that reaches the final ranking of an acquisition frame (the Hough's,
+the ridge search's and the line-integral search's alike, after ``lines.score_lines``)
+is measured by a few physical quantities (``FEATURES``):
+
+- ``hand_conf``: the hand-written confidence of ``lines.score_lines`` (ridge
+  signal-to-noise, coverage, straightness, thinness, shadow, paint, edge rim,
+  parallelism and width terms; for a line-integral candidate, ``scorer``'s probability);
+- ``log_snr``, ``coverage``, ``width_rel`` (core width over the widest searched),
+  ``residual_rel`` (straightness), ``log_contrast`` (grey levels): its cross profile;
+- ``shadow``: the shadow test's score (``lines.shadow_score``), ``log_rim``: the edge
+  rim (``lines.edge_rim``: how much its two sides differ, over its own contrast),
+  ``paint``: its colour's saturation and yellowness over the ground's
+  (``lines.paint_score``, ``paint.yellow_score``), ``texture``: ridges like it on both
+  sides, ``polarity``;
+- ``chord_frac``: its supported length over the image diagonal, ``companions``: how many
+  other candidates run parallel to it at a distance (wires come in sets, a kerb or a
+  road marking alone or in pairs), up to 3; ``radon``: 1 for a candidate only the
+  line-integral search proposed (its ``hand_conf`` is ``scorer``'s probability).
+
+A logistic regression on them (standardised, each clipped to its training range) gives
+the probability that the candidate is a wire. It is a veto on the hand-written
+confidence (``combine``): a candidate's confidence is the smaller of the two (the
+training shifts the bias so that its veto threshold is a probability of
+``VisionParams.min_confidence``), except a line-integral candidate's, already judged by
+a learned model of its own (``scorer``). Not the judge's probability alone: judged by
+cross-validation over the training images, alone it does no better than the hand-written
+confidence, and costs presence recall on the aircraft-video frames (the figures are in
+``line_judge.json``, written by ``python -m companion.vision.train_scorer --judge``).
+Pure numpy at run time; tracked frames (a prior given) never use it. Off by default
+(``VisionParams.judge``).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from companion.vision.imageline import angle_difference_rad
+from companion.vision.lines import DetectedLine, edge_rim, paint_score
+from companion.vision.paint import yellow_score
+from companion.vision.params import VisionParams
+
+WEIGHTS_PATH = Path(__file__).with_name("line_judge.json")
+
+FEATURES = ("hand_conf", "log_snr", "coverage", "width_rel", "residual_rel", "log_contrast",
+            "shadow", "log_rim", "paint", "texture", "polarity", "chord_frac", "companions",
+            "radon")
+
+#: Companions: parallel within this, and apart by more than this many widths (not the
+#: same ridge's other edge) at the image centre's foot.
+_COMPANION_TOL_DEG = 3.0
+_COMPANION_MAX = 3
+
+
+def features(bgr: np.ndarray, lines: list[DetectedLine] | tuple[DetectedLine, ...],
+             params: VisionParams, *, radon: list[bool] | None = None) -> np.ndarray:
+    """(len(lines), len(FEATURES)) measurements of the candidates of one processed image
+    (``bgr``: the image the candidates were measured on; ``radon``: which of them the
+    line-integral search proposed)."""
+    n = len(lines)
+    out = np.zeros((n, len(FEATURES)))
+    if n == 0:
+        return out
+    h, w = bgr.shape[:2]
+    sc = params.scale(w)
+    grey = (cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 and bgr.shape[2] == 3
+            else bgr.reshape(bgr.shape[:2])).astype(np.float32)
+    diag = max(math.hypot(w, h), 1.0)
+    cx, cy = 0.5 * (w - 1), 0.5 * (h - 1)
+    tol = math.radians(_COMPANION_TOL_DEG)
+    # Candidates that could be a wire at all count as companions (half the cut-off).
+    strong = [d for d in lines if d.confidence >= 0.5 * params.min_confidence]
+    for i, d in enumerate(lines):
+        f = d.fit
+        x1, y1, x2, y2 = f.segment
+        companions = 0
+        for o in strong:
+            if o is d or abs(angle_difference_rad(o.line.angle_rad, d.line.angle_rad)) > tol:
+                continue
+            gap = abs(d.line.signed_distance_px(cx, cy) - o.line.signed_distance_px(cx, cy))
+            if gap > 2.0 * max(d.width_px, o.width_px, 2.0 * sc):
+                companions += 1
+        paint = max(paint_score(f), yellow_score(f.core_bgr, f.flank_bgr, params))
+        out[i] = (
+            min(max(d.confidence, 0.0), 1.0), math.log(min(max(f.snr, 0.1), 1000.0)),
+            f.coverage, f.width_px / max(sc, 1e-6) / params.profile_max_width_px,
+            f.residual_px / max(sc, 1e-6), math.log(max(f.contrast, 0.5)),
+            d.shadow_score, math.log1p(min(edge_rim(grey, f), 50.0)), paint,
+            float(f.texture >= params.texture_min_ridges), float(f.polarity),
+            math.hypot(x2 - x1, y2 - y1) / diag, float(min(companions, _COMPANION_MAX)),
+            float(bool(radon and radon[i])))
+    return out
+
+
+@dataclass(frozen=True)
+class Judge:
+    """Logistic regression on standardised features, each first clipped to the range
+    it was trained on (``lo``..``hi``: no extrapolation beyond what training saw)."""
+
+    mean: np.ndarray
+    scale: np.ndarray
+    weights: np.ndarray
+    bias: float
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def probability(self, x: np.ndarray) -> np.ndarray:
+        """P(wire) of each row of x (N, len(FEATURES)), or of one vector."""
+        a = (np.clip(np.asarray(x, np.float64), self.lo, self.hi) - self.mean) / self.scale
+        return 1.0 / (1.0 + np.exp(-(a @ self.weights + self.bias)))
+
+    def to_json(self, **provenance: object) -> str:
+        return json.dumps({"features": list(FEATURES), "mean": self.mean.tolist(),
+                           "scale": self.scale.tolist(), "weights": self.weights.tolist(),
+                           "bias": self.bias, "lo": self.lo.tolist(), "hi": self.hi.tolist(),
+                           **provenance}, indent=1) + "\n"
+
+
+def load_judge(path: Path = WEIGHTS_PATH) -> Judge:
+    """The judge in path; ValueError naming the field if it does not fit FEATURES."""
+    d = json.loads(Path(path).read_text())
+    if d.get("features") != list(FEATURES):
+        raise ValueError(f"{path}: features {d.get('features')!r} are not {list(FEATURES)!r}")
+    arrays = {}
+    for k in ("mean", "scale", "weights", "lo", "hi"):
+        a = np.asarray(d.get(k), np.float64)
+        if a.shape != (len(FEATURES),) or not np.all(np.isfinite(a)):
+            raise ValueError(f"{path}: {k} must be {len(FEATURES)} finite numbers")
+        arrays[k] = a
+    bias = d.get("bias")
+    if not (isinstance(bias, int | float) and math.isfinite(bias)):
+        raise ValueError(f"{path}: bias must be a finite number")
+    if np.any(arrays["scale"] <= 0.0):
+        raise ValueError(f"{path}: scale must be positive")
+    if np.any(arrays["lo"] > arrays["hi"]):
+        raise ValueError(f"{path}: lo must not exceed hi")
+    return Judge(mean=arrays["mean"], scale=arrays["scale"], weights=arrays["weights"],
+                 bias=float(bias), lo=arrays["lo"], hi=arrays["hi"])
+
+
+@functools.cache
+def default_judge() -> Judge:
+    return load_judge()
+
+
+def combine(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The confidence of candidates of features x and judge probabilities p: the smaller
+    of their hand-written confidence and p, except a line-integral candidate's (its
+    hand-written confidence is ``scorer``'s probability already)."""
+    hand = x[:, FEATURES.index("hand_conf")]
+    radon = x[:, FEATURES.index("radon")] > 0.5
+    return np.where(radon, hand, np.minimum(hand, p))
+
+
+def rank_key(d: DetectedLine, width: int, height: int, params: VisionParams) -> float:
+    """``lines.score_lines``' ranking: the confidence (capped) minus the centre weight
+    times the line's distance from the image centre over the half diagonal."""
+    dist = abs(d.line.signed_distance_px(0.5 * (width - 1), 0.5 * (height - 1)))
+    return (min(d.confidence, params.rank_confidence_cap)
+            - params.centre_weight * dist / (0.5 * math.hypot(width, height)))
+
+
+def judge_lines(bgr: np.ndarray, lines: list[DetectedLine], params: VisionParams,
+                judge: Judge | None = None, *,
+                radon: list[bool] | None = None) -> tuple[list[DetectedLine], np.ndarray]:
+    """The candidates with their confidence ``combine``d with the judge's probability,
+    ranked again (best first), and their features in that order."""
+    x = features(bgr, lines, params, radon=radon)
+    if not lines:
+        return [], x
+    p = combine(x, (judge or default_judge()).probability(x))
+    h, w = bgr.shape[:2]
+    judged = [replace(d, confidence=float(pi)) for d, pi in zip(lines, p.tolist(), strict=True)]
+    judged = [replace(d, rank_score=rank_key(d, w, h, params)) for d in judged]
+    order = sorted(range(len(judged)), key=lambda i: -judged[i].rank_score)
+    return [judged[i] for i in order], x[order]
