@@ -28,8 +28,8 @@ a learned model of its own (``scorer``). Not the judge's probability alone: judg
 cross-validation over the training images, alone it does no better than the hand-written
 confidence, and costs presence recall on the aircraft-video frames (the figures are in
 ``line_judge.json``, written by ``python -m companion.vision.train_scorer --judge``).
-Pure numpy at run time; tracked frames (a prior given) never use it. Off by default
-(``VisionParams.judge``).
+Pure numpy at run time; tracked frames (a prior given) never use it
+(``VisionParams.judge``: off, the hand-written confidence alone).
 """
 
 from __future__ import annotations

@@ -164,9 +164,8 @@ class VisionParams:
     max_lines: int = 4
     #: At acquisition (no prior) the learned judge (``judge``, weights in
     #: ``line_judge.json``) vetoes candidates (their confidence the smaller of the
-    #: hand-written one and its probability). Off by default: its cross-validated
-    #: figures (``train_judge``) trade presence recall for fewer false alarms.
-    judge: bool = False
+    #: hand-written one and its probability). Off: the hand-written confidence alone.
+    judge: bool = True
 
     #: A prior whose own fit reaches this confidence is taken without a Hough search.
     prior_accept_confidence: float = 0.7

@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine, line_difference
-from companion.vision.judge import features, judge_lines
+from companion.vision.judge import features, judge_lines, rank_key
 from companion.vision.lines import (
     DetectedLine,
     WorkImage,
@@ -209,8 +209,10 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         # A wide best line (a pole, a painted band) and a finer width available: search
         # again there, for a thin wire the downscaling blended into grass or brush.
         trigger = params.fine_trigger_width_frac
-        if (prior is None and collect is None and fine_w > small.shape[1] and det.lines
-                and det.lines[0].width_px > trigger * small.shape[1]):
+        best = _hand_best(det, params) if det.judge_features else (
+            det.lines[0] if det.lines else None)
+        if (prior is None and collect is None and fine_w > small.shape[1] and best is not None
+                and best.width_px > trigger * small.shape[1]):
             finer = detect(img, replace(params, max_width_px=fine_w, fine_width_px=0),
                            judge_features=judge_features)
             if finer.lines and finer.lines[0].width_px <= trigger * finer.width:
@@ -224,6 +226,19 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
             judge_features=det.judge_features)
     return _detect(image_bgr, params, prior=prior, prior_polarity=prior_polarity,
                    collect=collect, judge_features=judge_features)
+
+
+def _hand_best(det: FrameDetections, params: VisionParams) -> DetectedLine | None:
+    """The best line by the hand-written confidences (``judge_features``' first column):
+    the one the finer search's trigger looks at, judge or not (the judge was trained
+    on the frames that trigger gave)."""
+    best, key = None, -math.inf
+    for d, x in zip(det.candidates, det.judge_features, strict=True):
+        if x[0] >= params.min_confidence:
+            k = rank_key(replace(d, confidence=x[0]), det.width, det.height, params)
+            if k > key:
+                best, key = d, k
+    return best
 
 
 def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeasure] | None,
