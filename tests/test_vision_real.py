@@ -106,9 +106,12 @@ def test_a_wide_best_line_at_640_px_sends_the_search_to_the_finer_width() -> Non
     dist = mask_distance(sample, img.shape[:2])
     tol = HIT_TOL_DIAG_FRAC * math.hypot(img.shape[1], img.shape[0])
     p = VisionParams(objects=False)
-    coarse = detect(img, replace(p, fine_width_px=0))
+    # (The trigger reads the hand-written best line, judge or not: the judge vetoes the
+    # pole, but was trained on the frames that trigger gave.)
+    coarse = detect(img, replace(p, fine_width_px=0, judge=False))
     assert coarse.lines and coarse.lines[0].width_px > p.fine_trigger_width_frac * 960
     assert not is_hit(coarse.lines[0].fit.segment, dist, tol)
+    assert not detect(img, replace(p, fine_width_px=0)).lines
     fine = detect(img, p)
     assert fine.lines and fine.lines[0].width_px <= p.fine_trigger_width_frac * 960
     assert is_hit(fine.lines[0].fit.segment, dist, tol)
@@ -218,7 +221,7 @@ def test_wire_free_crops_of_urban_frames_false_alarm(wirefree: dict) -> None:
     # (17 without the learned judge, 18 without it and the edge-rim test), as often as the
     # naive pipeline (14), more than LSD (7): the figure a recall-first detector pays on
     # urban ground, asserted so it can only fall. (The judge was trained on the 177 crops
-    # these 20 are taken from: its cross-validated figure on them is 0.62, 0.66 without.)
+    # these 20 are taken from: its cross-validated figure on them is 0.63, 0.66 without.)
     ours = wirefree["ours"]
     assert ours["negatives"] == 20 and ours["positives"] == 0
     assert ours["false_alarm_rate"] <= 14 / 20 + 1e-9

@@ -9,11 +9,14 @@ is measured by a few physical quantities (``FEATURES``):
   parallelism and width terms; for a line-integral candidate, ``scorer``'s probability);
 - ``log_snr``, ``coverage``, ``width_rel`` (core width over the widest searched),
   ``residual_rel`` (straightness), ``log_contrast`` (grey levels): its cross profile;
-- ``shadow``: the shadow test's score (``lines.shadow_score``), ``log_rim``: the edge
-  rim (``lines.edge_rim``: how much its two sides differ, over its own contrast),
-  ``paint``: its colour's saturation and yellowness over the ground's
+- ``log_rim``: the edge rim (``lines.edge_rim``: how much its two sides differ, over its
+  own contrast), ``paint``: its colour's saturation and yellowness over the ground's
   (``lines.paint_score``, ``paint.yellow_score``), ``texture``: ridges like it on both
-  sides, ``polarity``;
+  sides;
+- (not its polarity nor the shadow test's score: a dark wire over grey pavement looks
+  like a shadow, and the renderer's wires are bright and its shadows dark, so a judge
+  that saw them would learn that dark lines are shadows; ``hand_conf`` holds the shadow
+  test where a caster is in view);
 - ``chord_frac``: its supported length over the image diagonal, ``companions``: how many
   other candidates run parallel to it at a distance (wires come in sets, a kerb or a
   road marking alone or in pairs), up to 3; ``radon``: 1 for a candidate only the
@@ -51,8 +54,7 @@ from companion.vision.params import VisionParams
 WEIGHTS_PATH = Path(__file__).with_name("line_judge.json")
 
 FEATURES = ("hand_conf", "log_snr", "coverage", "width_rel", "residual_rel", "log_contrast",
-            "shadow", "log_rim", "paint", "texture", "polarity", "chord_frac", "companions",
-            "radon")
+            "log_rim", "paint", "texture", "chord_frac", "companions", "radon")
 
 #: Companions: parallel within this, and apart by more than this many widths (not the
 #: same ridge's other edge) at the image centre's foot.
@@ -93,9 +95,9 @@ def features(bgr: np.ndarray, lines: list[DetectedLine] | tuple[DetectedLine, ..
             min(max(d.confidence, 0.0), 1.0), math.log(min(max(f.snr, 0.1), 1000.0)),
             f.coverage, f.width_px / max(sc, 1e-6) / params.profile_max_width_px,
             f.residual_px / max(sc, 1e-6), math.log(max(f.contrast, 0.5)),
-            d.shadow_score, math.log1p(min(edge_rim(grey, f), 50.0)), paint,
-            float(f.texture >= params.texture_min_ridges), float(f.polarity),
-            math.hypot(x2 - x1, y2 - y1) / diag, float(min(companions, _COMPANION_MAX)),
+            math.log1p(min(edge_rim(grey, f), 50.0)), paint,
+            float(f.texture >= params.texture_min_ridges), math.hypot(x2 - x1, y2 - y1) / diag,
+            float(min(companions, _COMPANION_MAX)),
             float(bool(radon and radon[i])))
     return out
 
