@@ -36,6 +36,18 @@ smaller of its hand-written one and the judge's probability): the bias of the fi
 model (fitted on all the folds) is shifted so that a probability of ``--veto`` is one of
 ``VisionParams.min_confidence``. The cross-validated figures are printed (and kept in
 the weights file) for the hand-written confidence alone and for a range of vetoes.
+
+To train it again (after a change to the candidates, the hand-written confidence or the
+line-integral scorer, which is retrained first: its probability is a feature), about two
+minutes on one core::
+
+    python tools/make_render_frames.py /tmp/judge/render
+    python tools/make_wirefree_crops.py TTPLA_SAMPLES_DIR /tmp/judge/wirefree
+    python -m companion.vision.train_scorer --judge tests/data/real_photos/ttpla \
+        /tmp/judge/render /tmp/judge/wirefree YETGIN_GEREK_300_DIR
+
+(TTPLA_SAMPLES_DIR: the 9 TTPLA samples at 3840x2160 with their cable masks;
+YETGIN_GEREK_300_DIR: the 300 Yetgin-Gerek frames this repository's 100 come from.)
 """
 
 from __future__ import annotations
