@@ -56,6 +56,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", type=int, default=200)
     parser.add_argument("--clean", type=int, default=200)
+    parser.add_argument("--urban", type=int, default=50,
+                        help="runs with an object and as many without over the street "
+                             "world (scenario2_urban)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "results.md")
     parser.add_argument("--only", choices=("comparisons",), default=None,
@@ -92,6 +95,12 @@ def main() -> int:
     campaign_out = run("-m", "lockstep.campaign", "--seed", "2026", "--objects", str(args.objects),
                        "--clean", str(args.clean), "--out", str(runs),
                        "--workers", str(args.workers))
+    urban_out = run("-m", "lockstep.campaign", "--seed", "2026", "--objects", str(args.urban),
+                    "--clean", str(args.urban), "--world", "scenario2_urban",
+                    "--out", str(runs), "--workers", str(args.workers))
+    urban_dir = runs / f"campaign-2026-{args.urban}-{args.urban}-scenario2_urban-vision"
+    urban = (urban_dir / "summary.md").read_text()
+    del urban_out
     scores = run("-m", "lockstep.vision_score", "--frames", "60",
                  "--out", str(runs / "vision_scores.csv"))
     estimates = run("-m", "lockstep.estimate_study", "--seeds", "5",
@@ -184,6 +193,17 @@ in `lockstep/campaign.py` (`python -m lockstep.campaign --objects {args.objects}
 
 {summary}
 
+## Randomised campaign over a street (the harder world)
+
+The same draws ({args.urban} runs with an object and {args.urban} without) over
+`scenario2_urban` (`python -m lockstep.campaign --objects {args.urban} --clean {args.urban}
+--world scenario2_urban`): the ground a real asphalt photograph (TTPLA, Apache-2.0:
+`missions/worlds/photos/`), white road markings 0.3 m and 0.4 m to either side of the
+bright conductor (one dashed) and a kerb, parallel to it and in view, as in real
+inspection frames over roads. Per-run rows in `{urban_dir.relative_to(REPO)}/runs.csv`.
+
+{urban}
+
 ## Vision against the renderer's ground truth
 
 Per world and pose set (`python -m lockstep.vision_score --frames 60`; rows also in
@@ -197,7 +217,8 @@ Per world and pose set (`python -m lockstep.vision_score --frames 60`; rows also
     else:
         run(*comparisons)
     run("-m", "companion.vision.evaluate", "tests/data/real_photos/ttpla",
-        "tests/data/real_photos/yetgin_gerek", "--results-md", str(args.out))
+        "tests/data/real_photos/yetgin_gerek", "tests/data/real_photos/ttpla_wirefree",
+        "--halves", "--results-md", str(args.out))
     print(f"wrote {args.out}")
     return 0
 
