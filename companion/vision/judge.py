@@ -38,9 +38,8 @@ Pure numpy at run time; tracked frames (a prior given) never use it
 from __future__ import annotations
 
 import functools
-import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -48,6 +47,7 @@ import numpy as np
 
 from companion.vision.imageline import angle_difference_rad
 from companion.vision.lines import DetectedLine, edge_rim, paint_score
+from companion.vision.logistic import LogisticModel, load_logistic
 from companion.vision.paint import yellow_score
 from companion.vision.params import VisionParams
 
@@ -102,54 +102,16 @@ def features(bgr: np.ndarray, lines: list[DetectedLine] | tuple[DetectedLine, ..
     return out
 
 
-@dataclass(frozen=True)
-class Judge:
-    """Logistic regression on standardised features, each first clipped to the range
-    it was trained on (``lo``..``hi``: no extrapolation beyond what training saw)."""
-
-    mean: np.ndarray
-    scale: np.ndarray
-    weights: np.ndarray
-    bias: float
-    lo: np.ndarray
-    hi: np.ndarray
-
-    def probability(self, x: np.ndarray) -> np.ndarray:
-        """P(wire) of each row of x (N, len(FEATURES)), or of one vector."""
-        a = (np.clip(np.asarray(x, np.float64), self.lo, self.hi) - self.mean) / self.scale
-        return 1.0 / (1.0 + np.exp(-(a @ self.weights + self.bias)))
-
-    def to_json(self, **provenance: object) -> str:
-        return json.dumps({"features": list(FEATURES), "mean": self.mean.tolist(),
-                           "scale": self.scale.tolist(), "weights": self.weights.tolist(),
-                           "bias": self.bias, "lo": self.lo.tolist(), "hi": self.hi.tolist(),
-                           **provenance}, indent=1) + "\n"
+Judge = LogisticModel  # (companion.vision.logistic)
 
 
-def load_judge(path: Path = WEIGHTS_PATH) -> Judge:
-    """The judge in path; ValueError naming the field if it does not fit FEATURES."""
-    d = json.loads(Path(path).read_text())
-    if d.get("features") != list(FEATURES):
-        raise ValueError(f"{path}: features {d.get('features')!r} are not {list(FEATURES)!r}")
-    arrays = {}
-    for k in ("mean", "scale", "weights", "lo", "hi"):
-        a = np.asarray(d.get(k), np.float64)
-        if a.shape != (len(FEATURES),) or not np.all(np.isfinite(a)):
-            raise ValueError(f"{path}: {k} must be {len(FEATURES)} finite numbers")
-        arrays[k] = a
-    bias = d.get("bias")
-    if not (isinstance(bias, int | float) and math.isfinite(bias)):
-        raise ValueError(f"{path}: bias must be a finite number")
-    if np.any(arrays["scale"] <= 0.0):
-        raise ValueError(f"{path}: scale must be positive")
-    if np.any(arrays["lo"] > arrays["hi"]):
-        raise ValueError(f"{path}: lo must not exceed hi")
-    return Judge(mean=arrays["mean"], scale=arrays["scale"], weights=arrays["weights"],
-                 bias=float(bias), lo=arrays["lo"], hi=arrays["hi"])
+def load_judge(path: Path = WEIGHTS_PATH) -> LogisticModel:
+    """The model in path; ValueError naming the field if it does not fit FEATURES."""
+    return load_logistic(path, FEATURES)
 
 
 @functools.cache
-def default_judge() -> Judge:
+def default_judge() -> LogisticModel:
     return load_judge()
 
 

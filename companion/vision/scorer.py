@@ -16,7 +16,6 @@ chosen operating point (a false-alarm rate on the training images).
 from __future__ import annotations
 
 import functools
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np
 
 from companion.vision.imageline import ImageLine
 from companion.vision.lines import paint_score
+from companion.vision.logistic import LogisticModel, load_logistic
 from companion.vision.params import VisionParams
 from companion.vision.profiles import IntegralFit, ProfileFit, integral_evidence, measure_lines
 
@@ -81,53 +81,14 @@ def measure_radon(bgr: np.ndarray, lines: list[tuple[ImageLine, float, float, fl
     return out
 
 
-@dataclass(frozen=True)
-class Scorer:
-    """Logistic regression on standardised features, each first clipped to the range
-    it was trained on (``lo``..``hi``): a measurement beyond anything seen in training
-    (the contrast of pure noise) counts as the most extreme one seen, no more."""
-
-    mean: np.ndarray
-    scale: np.ndarray
-    weights: np.ndarray
-    bias: float
-    lo: np.ndarray
-    hi: np.ndarray
-
-    def probability(self, x: np.ndarray) -> np.ndarray:
-        """P(wire) of each row of x (N, len(FEATURES)), or of one vector."""
-        a = (np.clip(np.asarray(x, np.float64), self.lo, self.hi) - self.mean) / self.scale
-        return 1.0 / (1.0 + np.exp(-(a @ self.weights + self.bias)))
-
-    def to_json(self, **provenance: object) -> str:
-        return json.dumps({"features": list(FEATURES), "mean": self.mean.tolist(),
-                           "scale": self.scale.tolist(), "weights": self.weights.tolist(),
-                           "bias": self.bias, "lo": self.lo.tolist(), "hi": self.hi.tolist(),
-                           **provenance}, indent=1) + "\n"
+Scorer = LogisticModel  # (companion.vision.logistic)
 
 
-def load_scorer(path: Path = WEIGHTS_PATH) -> Scorer:
-    """The scorer in path; ValueError naming the field if it does not fit FEATURES."""
-    d = json.loads(Path(path).read_text())
-    if d.get("features") != list(FEATURES):
-        raise ValueError(f"{path}: features {d.get('features')!r} are not {list(FEATURES)!r}")
-    arrays = {}
-    for k in ("mean", "scale", "weights", "lo", "hi"):
-        a = np.asarray(d.get(k), np.float64)
-        if a.shape != (len(FEATURES),) or not np.all(np.isfinite(a)):
-            raise ValueError(f"{path}: {k} must be {len(FEATURES)} finite numbers")
-        arrays[k] = a
-    bias = d.get("bias")
-    if not (isinstance(bias, int | float) and math.isfinite(bias)):
-        raise ValueError(f"{path}: bias must be a finite number")
-    if np.any(arrays["scale"] <= 0.0):
-        raise ValueError(f"{path}: scale must be positive")
-    if np.any(arrays["lo"] > arrays["hi"]):
-        raise ValueError(f"{path}: lo must not exceed hi")
-    return Scorer(mean=arrays["mean"], scale=arrays["scale"], weights=arrays["weights"],
-                  bias=float(bias), lo=arrays["lo"], hi=arrays["hi"])
+def load_scorer(path: Path = WEIGHTS_PATH) -> LogisticModel:
+    """The model in path; ValueError naming the field if it does not fit FEATURES."""
+    return load_logistic(path, FEATURES)
 
 
 @functools.cache
-def default_scorer() -> Scorer:
+def default_scorer() -> LogisticModel:
     return load_scorer()

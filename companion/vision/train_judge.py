@@ -52,6 +52,7 @@ YETGIN_GEREK_300_DIR: the 300 Yetgin-Gerek frames this repository's 100 come fro
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import sys
@@ -210,7 +211,7 @@ def fit_judge(examples: list[Example], *, l2: float, keep: int) -> Judge:
         rows = labelled + mil
         x, y = matrix(rows)
         w, b = _fit(x, y, _weights(examples, rows), l2)
-    return Judge(mean=mean, scale=scale, weights=w, bias=float(b), lo=lo, hi=hi)
+    return Judge(FEATURES, mean=mean, scale=scale, weights=w, bias=float(b), lo=lo, hi=hi)
 
 
 def _logit(p: np.ndarray | float) -> np.ndarray:
@@ -307,8 +308,7 @@ def run(folders: list[Path], *, out: Path, l2: float, veto: float, keep: int) ->
         print(f"error: {e}", file=sys.stderr)
         return 2
     bias = judge.bias + float(_logit(params.min_confidence) - _logit(veto))
-    judge = Judge(mean=judge.mean, scale=judge.scale, weights=judge.weights, bias=bias,
-                  lo=judge.lo, hi=judge.hi)
+    judge = dataclasses.replace(judge, bias=bias)
     info = {"trained_on": [f.name for f in folders],
             "presence_folders": "tuning half only (crops of a masked image: all)",
             "candidates": int(sum(len(e.x) for e in examples)), "images": len(examples),

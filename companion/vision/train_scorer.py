@@ -42,7 +42,7 @@ from companion.vision.evaluate import load_folder, split_half
 from companion.vision.judge import WEIGHTS_PATH as JUDGE_WEIGHTS_PATH
 from companion.vision.params import VisionParams
 from companion.vision.pipeline import detect
-from companion.vision.scorer import WEIGHTS_PATH, RadonMeasure, Scorer
+from companion.vision.scorer import FEATURES, WEIGHTS_PATH, RadonMeasure, Scorer
 
 
 def _fit(x: np.ndarray, y: np.ndarray, l2: float, iterations: int = 4000,
@@ -125,8 +125,8 @@ def train(data: list[tuple[bool, bool, list[RadonMeasure]]], *, l2: float, keep:
             "tuning_recall": found / max(len(pos), 1),
             "tuning_false_alarm": fa / max(len(neg), 1), "l2": l2, "keep": keep,
             "false_alarm_target": false_alarm}
-    return Scorer(mean=mean, scale=scale, weights=w, bias=float(b), lo=x_raw.min(axis=0),
-                  hi=x_raw.max(axis=0)), info
+    return Scorer(FEATURES, mean=mean, scale=scale, weights=w, bias=float(b),
+                  lo=x_raw.min(axis=0), hi=x_raw.max(axis=0)), info
 
 
 def main(argv: list[str] | None = None) -> int:
