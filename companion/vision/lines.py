@@ -82,6 +82,7 @@ from companion.vision.paint import (
 )
 from companion.vision.params import VisionParams
 from companion.vision.profiles import ProfileFit, measure_lines
+from companion.vision.radon import chroma_plane
 
 
 @dataclass(frozen=True)
@@ -441,10 +442,16 @@ def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]
         return scored
     grey = (cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 and bgr.shape[2] == 3
             else bgr.reshape(bgr.shape[:2])).astype(np.float32)
+    chroma = None
     out = list(scored)
     for i in idx:
         conf, shadow, votes, fit = out[i]
-        rim = _ramp(edge_rim(grey, fit), params.rim_lo, params.rim_hi)
+        plane = grey
+        if fit.plane == "chroma":  # (measured where it was found: its grey contrast may be nil)
+            if chroma is None:
+                chroma = chroma_plane(bgr, params.radon_chroma_floor).astype(np.float32)
+            plane = chroma
+        rim = _ramp(edge_rim(plane, fit), params.rim_lo, params.rim_hi)
         out[i] = (conf * (1.0 - params.rim_penalty * rim), shadow, votes, fit)
     return out
 

@@ -77,6 +77,13 @@ class VisionParams:
     radon_min_z: float = 6.0
     radon_min_chord_frac: float = 0.4
     radon_max_peaks: int = 6
+    #: On a colour image the line-integral search runs on its chroma too
+    #: (``radon.chroma_plane``: a grey conductor over coloured ground is a DARK line in
+    #: it, whatever its brightness), its dark lines measured there. Off: False.
+    radon_chroma: bool = True
+    #: Chroma's floor on the brightest channel: (max - min) / max(max, floor) x 255,
+    #: so that a near-black pixel's few grey levels of sensor noise are not a colour.
+    radon_chroma_floor: float = 48.0
     #: Line-integral evidence (``profiles.integral_evidence``) of those candidates: a
     #: station every integral_pitch_px, at most integral_max_stations.
     integral_pitch_px: float = 3.0
@@ -243,6 +250,9 @@ class VisionParams:
         if not 0.0 <= self.rim_lo <= self.rim_hi:
             raise ValueError(f"VisionParams.rim_lo must be in 0..rim_hi, got "
                              f"{self.rim_lo}, {self.rim_hi}")
+        if not self.radon_chroma_floor >= 1.0:
+            raise ValueError(f"VisionParams.radon_chroma_floor must be at least 1, got "
+                             f"{self.radon_chroma_floor}")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise ValueError(f"VisionParams.min_confidence must be in [0, 1], got "
                              f"{self.min_confidence}")

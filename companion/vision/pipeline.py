@@ -54,8 +54,8 @@ from companion.vision.lines import (
 from companion.vision.objects import DetectedObject, LineRidge, detect_objects
 from companion.vision.paint import measuring_image
 from companion.vision.params import VisionParams
-from companion.vision.profiles import ProfileFit
-from companion.vision.radon import radon_lines
+from companion.vision.profiles import ProfileFit, measure_lines
+from companion.vision.radon import chroma_lines, radon_lines
 from companion.vision.ridges import grey_ridge_strength, ridge_candidates
 from companion.vision.scorer import RadonMeasure, default_scorer, measure_radon
 
@@ -248,6 +248,8 @@ def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeas
     are appended to it instead, unscored (the scorer's training makes the scorer)."""
     measured = measure_radon(work.bgr, radon_lines(work.bgr, params, grey_maps=grey_maps),
                              params, colour=work.colour)
+    if params.radon_chroma and work.colour:
+        measured += _chroma_measured(work.bgr, params)
     if collect is not None:
         collect.extend(measured)
         return []
@@ -260,6 +262,33 @@ def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeas
     return [(p_wire, round(m.z), replace(m.fit, line=m.integral.line,
                                           segment=m.integral.segment))
             for m, p_wire in zip(measured, p.tolist(), strict=True)]
+
+
+def _chroma_measured(bgr: np.ndarray, params: VisionParams) -> list[RadonMeasure]:
+    """The chroma plane's dark line-integral candidates (``radon.chroma_lines``),
+    measured like the grey ones but on the chroma plane (where they were found: their
+    luminance contrast may be nil), the dark ones only. Each fit then takes the core's
+    and flanks' colours from the image itself (the shadow test's: a line found in chroma
+    has not its ground's chromaticity, which that test confirms on the real colours)."""
+    plane, lines = chroma_lines(bgr, params)
+    if not lines:
+        return []
+    planes = cv2.merge([plane, plane, plane])
+    measured = [m for m in measure_radon(planes, lines, params, colour=False)
+                if m.fit.polarity < 0]
+    if not measured:
+        return []
+    real = measure_lines(bgr, [m.fit.line for m in measured], params, both_polarities=True)
+    out = []
+    for m, bright, dark in zip(measured, real[0::2], real[1::2], strict=True):
+        # The image's own colours of the line, in the polarity its luminance shows.
+        grey_fit = max((f for f in (bright, dark) if f is not None),
+                       key=lambda f: f.contrast, default=None)
+        nan = (math.nan, math.nan, math.nan)
+        fit = replace(m.fit, core_bgr=grey_fit.core_bgr if grey_fit else nan,
+                      flank_bgr=grey_fit.flank_bgr if grey_fit else nan, plane="chroma")
+        out.append(replace(m, fit=fit))
+    return out
 
 
 def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | None,

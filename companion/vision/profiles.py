@@ -58,6 +58,10 @@ class ProfileFit:
     #: (``line_kernels.ridge_profiles``): 0 for a wire over the ground, several in a texture
     #: of parallel lines (shingles, furrows, crop rows).
     texture: int = 0
+    #: The plane the fit was measured on: "grey" (luminance), or "chroma" for a
+    #: line found and measured in the chroma plane (``radon.chroma_plane``): the tests
+    #: that measure the line again on a grey image (the edge rim) measure it there.
+    plane: str = "grey"
 
 
 def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionParams,

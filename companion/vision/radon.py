@@ -18,6 +18,16 @@ orientation, and a line's votes are compared with what the clutter around it giv
 
 Peaks of z (local maxima) at least ``radon_min_z`` are the candidates, with a chord of
 at least ``radon_min_chord_frac`` of the shorter side; the cross-profile fit decides.
+
+On a colour image the same search runs on its chroma (``chroma_plane``), for its DARK
+lines only: a conductor is bare metal or black or grey insulation, so seen over any
+coloured ground (grass, a crop field, soil, dust) its image is the ground's colour
+blended towards grey, i.e. less saturated than the ground on both sides, whether it is
+brighter or darker than it. Over a textured field a wire of a few grey levels in
+luminance (lost among clods and plants of every brightness) is often a clear, even
+groove in chroma, where the clutter (shadows between plants keep their chromaticity)
+is much weaker. A painted line, more saturated than the ground, is a bright chroma line
+and is not searched for.
 """
 
 from __future__ import annotations
@@ -36,6 +46,7 @@ from companion.vision.ridges import (
     _peaks,
     _ridge_centres,
     grey_ridge_strength,
+    ridge_strength,
 )
 
 #: How many of a frame's best lines (local maxima of z) tell its clutter's level.
@@ -90,6 +101,26 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
             if ln is not None:
                 out.append((ln, 0.1 * v, float(rate_t[t]) / typical, 0.1 * v / frame_z))
     return out
+
+
+def chroma_plane(bgr: np.ndarray, floor: float) -> np.ndarray:
+    """uint8 H x W: 255 (max - min) / max(max, floor) over the B, G, R of each pixel
+    (HSV's saturation, with a floor on its brightness: a near-black pixel's noise is
+    no colour). A cast shadow darkens every channel alike and keeps it."""
+    f = bgr.astype(np.float32)
+    hi, lo = f.max(axis=2), f.min(axis=2)
+    s = 255.0 * (hi - lo) / np.maximum(hi, floor)
+    return np.clip(s + 0.5, 0.0, 255.0).astype(np.uint8)
+
+
+def chroma_lines(bgr: np.ndarray, params: VisionParams,
+                 ) -> tuple[np.ndarray, list[tuple[ImageLine, float, float, float]]]:
+    """The chroma plane of a BGR image (``chroma_plane``) and its DARK line-integral
+    lines (``radon_lines`` on it: a grey conductor over coloured ground)."""
+    plane = chroma_plane(bgr, params.radon_chroma_floor)
+    maps = ridge_strength(plane, params.ridge_sigmas_px)
+    maps[:3] = 0.0  # (a bright chroma line is more saturated than the ground: paint)
+    return plane, radon_lines(plane, params, grey_maps=maps)
 
 
 @functools.lru_cache(maxsize=8)
