@@ -35,6 +35,7 @@ from __future__ import annotations
 import functools
 import math
 
+import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine
@@ -107,10 +108,12 @@ def chroma_plane(bgr: np.ndarray, floor: float) -> np.ndarray:
     """uint8 H x W: 255 (max - min) / max(max, floor) over the B, G, R of each pixel
     (HSV's saturation, with a floor on its brightness: a near-black pixel's noise is
     no colour). A cast shadow darkens every channel alike and keeps it."""
-    f = bgr.astype(np.float32)
-    hi, lo = f.max(axis=2), f.min(axis=2)
-    s = 255.0 * (hi - lo) / np.maximum(hi, floor)
-    return np.clip(s + 0.5, 0.0, 255.0).astype(np.uint8)
+    b, g, r = cv2.split(bgr)  # (OpenCV's per-element max/min: numpy's over axis 2 is slow)
+    hi = cv2.max(cv2.max(b, g), r)
+    lo = cv2.min(cv2.min(b, g), r)
+    den = cv2.max(hi.astype(np.float32), float(floor))
+    return cv2.divide(cv2.subtract(hi, lo).astype(np.float32), den, scale=255.0,
+                      dtype=cv2.CV_8U)
 
 
 def chroma_lines(bgr: np.ndarray, params: VisionParams,
