@@ -16,7 +16,7 @@ import pytest
 from companion.vision import detect
 from companion.vision.evaluate import evaluate, load_folder, split_half
 from companion.vision.params import VisionParams
-from companion.vision.radon import radon_lines
+from companion.vision.radon import chroma_lines, chroma_plane, radon_lines
 from companion.vision.ridges import _greedy_peaks, _oriented_hough, _peaks, ridge_candidates
 from companion.vision.scorer import FEATURES, WEIGHTS_PATH, load_scorer
 from companion.vision.train_scorer import main as train_main
@@ -52,6 +52,56 @@ def test_a_faint_wire_in_clutter_is_a_line_integral_candidate_not_a_ridge_one() 
     # The strongest few per cent of the ridge pixels are the clutter's.
     assert all(_distance_to(ln, (40.0, 0.0), (250.0, 319.0)) > 6.0
                for ln, _ in ridge_candidates(bgr, params))
+
+
+def _field_with_a_grey_wire(seed: int) -> np.ndarray:
+    """A green field whose brightness varies by +-25 % (clods, plants: chromaticity kept)
+    and a grey wire 2 px wide through it of the field's mean luminance: no luminance
+    contrast on average, only less colour."""
+    rng = np.random.default_rng(seed)
+    h = w = 320
+    shade = 1.0 + cv2.GaussianBlur(rng.normal(0.0, 0.5, (h, w)), (0, 0), 1.5)
+    field = np.array([60.0, 140.0, 90.0])[None, None, :] * np.clip(shade, 0.5, 1.5)[:, :, None]
+    wire = np.zeros((h, w), np.uint8)
+    cv2.line(wire, (30, 319), (280, 0), 255, 2)
+    grey = float(np.array([60.0, 140.0, 90.0]) @ np.array([0.114, 0.587, 0.299]))
+    field[wire > 0] = grey * shade[wire > 0][:, None]
+    return np.clip(field + rng.normal(0.0, 2.0, field.shape), 0, 255).astype(np.uint8)
+
+
+def test_chroma_plane_keeps_a_cast_shadow_and_shows_a_grey_wire_darker() -> None:
+    green = np.array([[[60, 140, 90]]], np.uint8)
+    shadowed = (green * 0.5).astype(np.uint8)  # every channel darkened alike
+    grey = np.array([[[116, 116, 116]]], np.uint8)
+    s = [int(chroma_plane(c, 48.0)[0, 0]) for c in (green, shadowed, grey)]
+    assert abs(s[0] - s[1]) <= 4 and s[2] == 0 and s[0] > 100
+    # Near black, noise is no colour: the floor keeps a dark pixel's chroma small.
+    assert int(chroma_plane(np.array([[[2, 6, 3]]], np.uint8), 48.0)[0, 0]) < 25
+    with pytest.raises(ValueError, match="radon_chroma_floor"):
+        VisionParams(radon_chroma_floor=0.0)
+
+
+def test_a_grey_wire_over_a_coloured_field_is_a_chroma_candidate_only() -> None:
+    bgr = _field_with_a_grey_wire(5)
+    params = VisionParams()
+    near = 6.0
+    # In luminance the field's shading is the clutter and the wire has no contrast.
+    assert all(_distance_to(ln, (30.0, 319.0), (280.0, 0.0)) > near
+               for ln, _, _, _ in radon_lines(bgr, params))
+    _, lines = chroma_lines(bgr, params)
+    assert lines
+    best, z, _, _ = max(lines, key=lambda c: c[1])
+    assert z >= params.radon_min_z
+    assert _distance_to(best, (30.0, 319.0), (280.0, 0.0)) < near
+
+
+def test_the_chroma_search_adds_recall_on_the_held_out_half() -> None:
+    held_out = [s for s in load_folder(YETGIN) if split_half(s) == "held-out"]
+    on = evaluate(held_out, ("ours",))["ours"].figures()
+    off = evaluate(held_out, ("ours",), params=VisionParams(radon_chroma=False))[
+        "ours"].figures()
+    assert on["presence_recall"] >= off["presence_recall"] + 0.05
+    assert on["false_alarm_rate"] <= off["false_alarm_rate"]
 
 
 def test_ridge_peaks_each_pixel_explains_one_line_parallel_and_crossing_wires_stay() -> None:

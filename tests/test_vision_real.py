@@ -65,7 +65,7 @@ def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> N
 def test_yetgin_gerek_presence_at_a_low_false_alarm_rate(yetgin: dict) -> None:
     ours, naive, lsd = yetgin["ours"], yetgin["naive"], yetgin["lsd"]
     assert ours["positives"] == 50 and ours["negatives"] == 50
-    assert ours["presence_recall"] >= 0.75
+    assert ours["presence_recall"] >= 0.87
     assert ours["presence_recall"] > lsd["presence_recall"]
     assert ours["false_alarm_rate"] <= 0.05
     assert ours["false_alarm_rate"] < lsd["false_alarm_rate"] < naive["false_alarm_rate"]

@@ -19,8 +19,10 @@ wide), on the grey image, or on each colour plane where the Hough found no line 
 white wire over a yellow field); a tracked frame whose prior failed keeps to the Hough
 (the ridge search costs several of them). Where that still finds no line, the
 line-integral candidates of ``radon`` (a wire faint per pixel but long: a 128 px
-aircraft-video frame) join them, each judged by the learned ``scorer`` alone (its
-probability is the candidate's confidence); frames whose line the Hough or the ridge
+aircraft-video frame) join them, on the grey image and, for a colour image, the dark
+lines of its chroma plane (a grey conductor over a coloured field: measured on that
+plane, its luminance contrast may be nil), each judged by the learned ``scorer`` alone
+(its probability is the candidate's confidence); frames whose line the Hough or the ridge
 search finds (the renderer's) never pay for it.
 
 Working resolution: 320 to 640 px wide. An image wider than ``VisionParams.max_width_px``
