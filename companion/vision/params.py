@@ -81,6 +81,11 @@ class VisionParams:
     #: (``radon.chroma_plane``: a grey conductor over coloured ground is a DARK line in
     #: it, whatever its brightness), its dark lines measured there. Off: False.
     radon_chroma: bool = True
+    #: At most this many of the chroma plane's lines are measured (its best z): the
+    #: conductors are its most prominent lines where it shows them at all, and every
+    #: further try is one more chance of a false alarm (2..6 found the same wires on the
+    #: tuning half of the Yetgin-Gerek frames).
+    radon_chroma_max_peaks: int = 3
     #: Chroma's floor on the brightest channel: (max - min) / max(max, floor) x 255,
     #: so that a near-black pixel's few grey levels of sensor noise are not a colour.
     radon_chroma_floor: float = 48.0
@@ -222,6 +227,7 @@ class VisionParams:
         for name in ("max_width_px", "work_width_px", "ridge_kernel_px", "ridge_max_peaks",
                      "profile_stations", "max_lines",
                      "max_candidates", "max_hough_peaks", "ref_width_px", "radon_max_peaks",
+                     "radon_chroma_max_peaks",
                      "integral_max_stations", "marking_width_px"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):

@@ -61,7 +61,7 @@ def radon_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageL
 
 
 def radon_lines(bgr: np.ndarray, params: VisionParams, *,
-                grey_maps: np.ndarray | None = None,
+                grey_maps: np.ndarray | None = None, max_peaks: int | None = None,
                 ) -> list[tuple[ImageLine, float, float, float]]:
     """``radon_candidates`` (line, z) with each line's anisotropy, its direction's
     clutter vote rate over the median of all directions' (a frame streaked by motion
@@ -69,7 +69,8 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     telling), and its standing: z over the median z of the frame's best
     ``FRAME_PEAKS`` lines of its polarity (pure noise's best line stands about 2 times
     above them, a wire typically 4).
-    ``grey_maps``: the grey image's ``ridge_strength`` at ``ridge_sigmas_px`` if known."""
+    ``grey_maps``: the grey image's ``ridge_strength`` at ``ridge_sigmas_px`` if known;
+    ``max_peaks``: lines per polarity (``radon_max_peaks`` if None)."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
     maps = grey_maps if grey_maps is not None else grey_ridge_strength(bgr, sigmas)
@@ -81,6 +82,7 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     min_chord = params.radon_min_chord_frac * min(w, h)
     out: list[tuple[ImageLine, float, float, float]] = []
     rate_t = np.zeros(n_theta)
+    n_peaks = params.radon_max_peaks if max_peaks is None else max_peaks
     for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
                                    (maps[3], maps[4], maps[5], 0.0)):
         ys, xs, angles = _ridge_centres(strength, cx, cy, turn, params.radon_min_strength, b)
@@ -95,7 +97,7 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
         if peaks.shape[0] == 0:
             continue
         frame_z = 0.1 * float(np.median(peaks[:, 2]))
-        for t, r, v in peaks[: params.radon_max_peaks].tolist():
+        for t, r, v in peaks[: n_peaks].tolist():
             if v < 10 * params.radon_min_z:
                 break
             ln = ImageLine.from_normal(float(r - rho_max), t * math.pi / n_theta, w, h)
@@ -123,7 +125,8 @@ def chroma_lines(bgr: np.ndarray, params: VisionParams,
     plane = chroma_plane(bgr, params.radon_chroma_floor)
     maps = ridge_strength(plane, params.ridge_sigmas_px)
     maps[:3] = 0.0  # (a bright chroma line is more saturated than the ground: paint)
-    return plane, radon_lines(plane, params, grey_maps=maps)
+    return plane, radon_lines(plane, params, grey_maps=maps,
+                              max_peaks=params.radon_chroma_max_peaks)
 
 
 @functools.lru_cache(maxsize=8)
