@@ -59,8 +59,10 @@ class ProfileFit:
     #: of parallel lines (shingles, furrows, crop rows).
     texture: int = 0
     #: The plane the fit was measured on: "grey" (luminance), or "chroma" for a
-    #: line found and measured in the chroma plane (``radon.chroma_plane``): the tests
-    #: that measure the line again on a grey image (the edge rim) measure it there.
+    #: line found and measured in the chroma plane (``radon.chroma_plane``): its
+    #: polarity, width, contrast and noise are the chroma's (-1: less saturated than
+    #: the ground), its core and flank colours the image's; the tests that measure the
+    #: line again on a grey image (the edge rim) measure it there.
     plane: str = "grey"
 
 
