@@ -93,6 +93,13 @@ def test_a_grey_wire_over_a_coloured_field_is_a_chroma_candidate_only() -> None:
     best, z, _, _ = max(lines, key=lambda c: c[1])
     assert z >= params.radon_min_z
     assert _distance_to(best, (30.0, 319.0), (280.0, 0.0)) < near
+    # The detector reports it (judged by the scorer on its chroma measurements), and
+    # not without the chroma search; no object scan along it (no luminance polarity).
+    assert not detect(bgr, VisionParams(radon_chroma=False)).lines
+    found = detect(bgr)
+    assert found.lines and found.lines[0].fit.plane == "chroma"
+    assert _distance_to(found.lines[0].line, (30.0, 319.0), (280.0, 0.0)) < near
+    assert not found.objects_checked and found.objects == ()
 
 
 def test_the_chroma_search_adds_recall_on_the_held_out_half() -> None:

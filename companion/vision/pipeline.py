@@ -368,7 +368,11 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     checked = False
     # Objects along the conductor: with a prior polarity, the best line of it (a line the
     # tracker will not take is not its conductor: none, and the frame is not checked).
+    # A line measured in chroma has no luminance polarity to model the wire's columns
+    # with: the frame is not checked rather than scanned with a wrong one.
     best = next((d for d in lines if d.polarity == (prior_polarity or d.polarity)), None)
+    if best is not None and best.fit.plane != "grey":
+        best = None
     if params.objects and best is not None:
         ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px,
                           core_bgr=best.fit.core_bgr)
