@@ -4,10 +4,12 @@ NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
 7/9, precision 15/20 = 0.75 since the edge-rim test (``lines.edge_rim``; 15/21 before),
 after a wide best line at 640 px sent the search to 960 px
-(``VisionParams.fine_width_px``; 6/9 and 15/21 before that); Yetgin-Gerek recall 0.80 at
-false alarm 0.04; the wire-free crops 14/20 since the learned judge, ``judge``), not all
-of the issue's targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false
-alarm <= 3 %): see the "Real photographs" section of docs/results.md.
+(``VisionParams.fine_width_px``; 6/9 and 15/21 before that); Yetgin-Gerek recall 0.88 at
+false alarm 0.04 since the line-integral search runs on the chroma plane too
+(``radon.chroma_lines``; 0.80 before); the wire-free crops 14/20 since the learned judge,
+``judge``), not all of the issue's targets (top-1 >= 0.90, precision >= 0.70, presence
+recall >= 0.90 at false alarm <= 3 %): see the "Real photographs" section of
+docs/results.md.
 """
 
 from __future__ import annotations
