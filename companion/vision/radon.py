@@ -18,6 +18,16 @@ orientation, and a line's votes are compared with what the clutter around it giv
 
 Peaks of z (local maxima) at least ``radon_min_z`` are the candidates, with a chord of
 at least ``radon_min_chord_frac`` of the shorter side; the cross-profile fit decides.
+
+On a colour image the same search runs on its chroma (``chroma_plane``), for its DARK
+lines only: a conductor is bare metal or black or grey insulation, so seen over any
+coloured ground (grass, a crop field, soil, dust) its image is the ground's colour
+blended towards grey, i.e. less saturated than the ground on both sides, whether it is
+brighter or darker than it. Over a textured field a wire of a few grey levels in
+luminance (lost among clods and plants of every brightness) is often a clear, even
+groove in chroma, where the clutter (shadows between plants keep their chromaticity)
+is much weaker. A painted line, more saturated than the ground, is a bright chroma line
+and is not searched for.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ from __future__ import annotations
 import functools
 import math
 
+import cv2
 import numpy as np
 
 from companion.vision.imageline import ImageLine
@@ -36,6 +47,7 @@ from companion.vision.ridges import (
     _peaks,
     _ridge_centres,
     grey_ridge_strength,
+    ridge_strength,
 )
 
 #: How many of a frame's best lines (local maxima of z) tell its clutter's level.
@@ -49,7 +61,7 @@ def radon_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageL
 
 
 def radon_lines(bgr: np.ndarray, params: VisionParams, *,
-                grey_maps: np.ndarray | None = None,
+                grey_maps: np.ndarray | None = None, max_peaks: int | None = None,
                 ) -> list[tuple[ImageLine, float, float, float]]:
     """``radon_candidates`` (line, z) with each line's anisotropy, its direction's
     clutter vote rate over the median of all directions' (a frame streaked by motion
@@ -57,7 +69,8 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     telling), and its standing: z over the median z of the frame's best
     ``FRAME_PEAKS`` lines of its polarity (pure noise's best line stands about 2 times
     above them, a wire typically 4).
-    ``grey_maps``: the grey image's ``ridge_strength`` at ``ridge_sigmas_px`` if known."""
+    ``grey_maps``: the grey image's ``ridge_strength`` at ``ridge_sigmas_px`` if known;
+    ``max_peaks``: lines per polarity (``radon_max_peaks`` if None)."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
     maps = grey_maps if grey_maps is not None else grey_ridge_strength(bgr, sigmas)
@@ -69,6 +82,7 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     min_chord = params.radon_min_chord_frac * min(w, h)
     out: list[tuple[ImageLine, float, float, float]] = []
     rate_t = np.zeros(n_theta)
+    n_peaks = params.radon_max_peaks if max_peaks is None else max_peaks
     for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
                                    (maps[3], maps[4], maps[5], 0.0)):
         ys, xs, angles = _ridge_centres(strength, cx, cy, turn, params.radon_min_strength, b)
@@ -83,13 +97,36 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
         if peaks.shape[0] == 0:
             continue
         frame_z = 0.1 * float(np.median(peaks[:, 2]))
-        for t, r, v in peaks[: params.radon_max_peaks].tolist():
+        for t, r, v in peaks[: n_peaks].tolist():
             if v < 10 * params.radon_min_z:
                 break
             ln = ImageLine.from_normal(float(r - rho_max), t * math.pi / n_theta, w, h)
             if ln is not None:
                 out.append((ln, 0.1 * v, float(rate_t[t]) / typical, 0.1 * v / frame_z))
     return out
+
+
+def chroma_plane(bgr: np.ndarray, floor: float) -> np.ndarray:
+    """uint8 H x W: 255 (max - min) / max(max, floor) over the B, G, R of each pixel
+    (HSV's saturation, with a floor on its brightness: a near-black pixel's noise is
+    no colour). A cast shadow darkens every channel alike and keeps it."""
+    b, g, r = cv2.split(bgr)  # (OpenCV's per-element max/min: numpy's over axis 2 is slow)
+    hi = cv2.max(cv2.max(b, g), r)
+    lo = cv2.min(cv2.min(b, g), r)
+    den = cv2.max(hi.astype(np.float32), float(floor))
+    return cv2.divide(cv2.subtract(hi, lo).astype(np.float32), den, scale=255.0,
+                      dtype=cv2.CV_8U)
+
+
+def chroma_lines(bgr: np.ndarray, params: VisionParams,
+                 ) -> tuple[np.ndarray, list[tuple[ImageLine, float, float, float]]]:
+    """The chroma plane of a BGR image (``chroma_plane``) and its DARK line-integral
+    lines (``radon_lines`` on it: a grey conductor over coloured ground)."""
+    plane = chroma_plane(bgr, params.radon_chroma_floor)
+    maps = ridge_strength(plane, params.ridge_sigmas_px)
+    maps[:3] = 0.0  # (a bright chroma line is more saturated than the ground: paint)
+    return plane, radon_lines(plane, params, grey_maps=maps,
+                              max_peaks=params.radon_chroma_max_peaks)
 
 
 @functools.lru_cache(maxsize=8)
