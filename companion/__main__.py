@@ -66,7 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
              "), and refuses a mission whose legs are faster; with --world the clearance "
              "rule keeps --clearance-coverage x its position error (1 sigma, largest axis: "
              + "; ".join(f"{k} {max(std):g} m" for k, std in ESTIMATE_POSITION_ERROR_STD_M.items())
-             + ") beyond --min-clearance")
+             + ") beyond --min-clearance; rtk needs the autopilot's GPS_RAW_INT to say RTK "
+             "fixed (gps: a 3D fix) before arming and in flight")
     parser.add_argument("--max-altitude", type=float, default=30.0, metavar="M",
                         help="refuse a mission that climbs higher above home (default 30)")
     parser.add_argument("--max-distance", type=float, default=100.0, metavar="M",

@@ -51,7 +51,11 @@ from companion.clearance import ClearanceRule, point_clearance_m
 from companion.connection import Connection, Tlog
 from companion.control_law import FiniteTimeGains
 from companion.controller import ControllerConfig, ControlOutput, VehicleState
-from companion.estimates import DEFAULT_ESTIMATE, ESTIMATE_VELOCITY_ERROR_STD_M_S
+from companion.estimates import (
+    DEFAULT_ESTIMATE,
+    ESTIMATE_MIN_GPS_FIX,
+    ESTIMATE_VELOCITY_ERROR_STD_M_S,
+)
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO
 from companion.metrics import inspection_summary, tracking_metrics
@@ -159,6 +163,7 @@ class Companion(VehicleLink):
         run = self._new_run_log()
         super().__init__(Connection(options.url, baud=options.baud, tlog=run.tlog_path), run,
                          timeout_s=options.timeout_s)
+        self.min_gps_fix = ESTIMATE_MIN_GPS_FIX[options.estimate]
         self.start_requested = options.start
         self.plan: FlightPlan | None = None
         self.plan_error: str | None = None
@@ -242,10 +247,12 @@ class Companion(VehicleLink):
     def check_health(self, timeout_s: float | None = None) -> None:
         self.say("Waiting for vehicle health")
         self.wait("vehicle health", self._healthy, timeout_s=timeout_s,
-                  detail=lambda: self.view.healthy[1])
+                  detail=lambda: self.estimate_fault() or self.view.healthy[1])
         self.say("Vehicle healthy")
 
     def _healthy(self) -> bool:
+        if self.estimate_fault() is not None:
+            return False
         ok, why = self.view.healthy
         if ok:
             return True

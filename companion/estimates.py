@@ -34,5 +34,13 @@ ESTIMATE_POSITION_ERROR_STD_M: dict[str, tuple[float, float, float]] = {
     "mocap": (0.002, 0.002, 0.002),
 }
 
+# The GNSS fix (GPS_RAW_INT fix_type, GPS_FIX_TYPE) an estimate of the kind needs: below
+# it the autopilot's own report says the estimate is worse than declared (an RTK fix
+# lost: decimetres to metres instead of centimetres), and the companion does not fly on
+# it (``VehicleLink.estimate_fault``). mocap: no GNSS needed.
+ESTIMATE_MIN_GPS_FIX: dict[str, int] = {"gps": 3, "rtk": 6, "mocap": 0}
+GPS_FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D fix", 3: "3D fix", 4: "DGPS",
+                 5: "RTK float", 6: "RTK fixed", 7: "static", 8: "PPP"}
+
 ESTIMATE_KINDS = tuple(ESTIMATE_VELOCITY_ERROR_STD_M_S)
 DEFAULT_ESTIMATE = "gps"

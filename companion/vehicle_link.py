@@ -28,6 +28,7 @@ from companion.ardupilot import ArduPilot
 from companion.connection import COMPANION_COMPONENT_ID, Connection
 from companion.controller import VehicleState
 from companion.dialect import Dialect, Px4
+from companion.estimates import GPS_FIX_NAMES
 from companion.pilot import VehicleStatus
 from companion.rangefinder import downward_range_m, fresh_range_m
 from companion.run_log import RunLog
@@ -168,6 +169,7 @@ class VehicleView:
     range_m: float | None = None  # the downward rangefinder's last usable reading
     range_time_s: float | None = None  # its vehicle time
     gps_present: bool = False  # SYS_STATUS has said the GPS is there
+    gps_fix_type: int | None = None  # GPS_RAW_INT's last fix_type (GPS_FIX_TYPE)
 
     @property
     def sensor_faults(self) -> tuple[str, ...]:
@@ -237,6 +239,9 @@ class VehicleLink:
         self.reordered_states = 0  # LOCAL_POSITION_NED older than the last one, dropped
         self.refused_ranges = 0  # downward DISTANCE_SENSOR readings out of their own range
         self.armed_at_s: float | None = None  # vehicle time the heartbeat first said armed
+        # The GNSS fix the declared estimate needs (estimates.ESTIMATE_MIN_GPS_FIX): set
+        # by the app from --estimate; 0 checks nothing.
+        self.min_gps_fix = 0
         self._last_heartbeat_wall = 0.0
         self._last_timesync_wall = 0.0
         self._timesync_period_s = 0.25
@@ -264,10 +269,22 @@ class VehicleLink:
         armed_at = self.armed_at_s
         ready = armed_at is not None and self.dialect.ready_to_fly(
             self.vehicle_time_s, armed_at, self.view.landed_state) and self.takeoff_done()
+        fault = self.estimate_fault()
         return VehicleStatus(armed=self.view.armed,
                              in_companion_mode=self.dialect.is_offboard(beat),
                              mode=self.dialect.mode_name(beat), ready_to_fly=ready,
-                             sensor_faults=self.view.sensor_faults)
+                             sensor_faults=self.view.sensor_faults + ((fault,) if fault else ()))
+
+    def estimate_fault(self) -> str | None:
+        """What the autopilot's own GNSS report says is worse than the declared estimate
+        needs (None: nothing, or no GPS_RAW_INT heard: an autopilot without one is not
+        held on it): an RTK fix lost in flight leaves an estimate metres off that the
+        clearance rule counts centimetres for."""
+        need, fix = self.min_gps_fix, self.view.gps_fix_type
+        if need <= 0 or fix is None or fix >= need:
+            return None
+        return (f"the GNSS fix ({GPS_FIX_NAMES.get(fix, fix)}, the estimate declared needs "
+                f"{GPS_FIX_NAMES.get(need, need)})")
 
     def takeoff_done(self) -> bool:
         """Where the dialect flies its own take-off first: the app sent it and the
@@ -370,6 +387,8 @@ class VehicleLink:
                 self.view.gps_present = True
         elif kind == "EXTENDED_SYS_STATE":
             self.view.landed_state = msg.landed_state
+        elif kind == "GPS_RAW_INT":
+            self.view.gps_fix_type = int(msg.fix_type)
         elif kind == "DISTANCE_SENSOR":
             reading = downward_range_m(msg)
             if reading is None and msg.orientation == M.MAV_SENSOR_ROTATION_PITCH_270:

@@ -155,6 +155,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     _i("SIM_HEALTH_FAIL", 0, 0, 0xFFFFFF,
        "SYS_STATUS sensor bits reported unhealthy (MAV_SYS_STATUS_SENSOR_*: 4 magnetometer, "
        "8 barometer, 32 GPS), as PX4 SIH did under load; the estimate itself is unchanged"),
+    _i("SIM_GPS_FIX", 3, 0, 8,
+       "GNSS fix type GPS_RAW_INT reports (GPS_FIX_TYPE: 3 3D, 5 RTK float, 6 RTK fixed), "
+       "e.g. an RTK fix lost in flight; the estimate itself is unchanged"),
     _f("SIM_MOT_EFF", 1.0, "", 0.0, 1.0, "Thrust efficiency of the failing motor"),
     # A sphere around the centre of mass through the rotor tips: 0.1 m arm (SIH_ARM_L) +
     # 0.1 m radius of an 8-inch propeller. Touching a conductor, pylon or object is a crash.

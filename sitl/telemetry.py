@@ -93,7 +93,8 @@ def gps_raw_int(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:
     ground = math.hypot(v[0], v[1])
     cog = round(math.degrees(math.atan2(v[0], v[1])) % 360 * 100) if ground > 0.05 else 65535
     return M.MAVLink_gps_raw_int_message(
-        clock.usec, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 70, 100, round(ground * 100), cog, 14)
+        clock.usec, int(ap.params["SIM_GPS_FIX"]), lat, lon, alt, 70, 100, round(ground * 100),
+        cog, 14)
 
 
 def attitude(ap: Autopilot, clock: Clock) -> mavlink2.MAVLink_message:

@@ -45,3 +45,45 @@ def test_a_barometer_reported_failing_in_flight_holds_and_is_not_completed(
     assert "Companion holds: the autopilot reports barometer failing" in out, out
     summary = json.loads((tmp_path / "baro" / "summary.json").read_text())
     assert not summary["completed"], summary
+
+
+def test_an_rtk_fix_lost_in_flight_holds_a_companion_told_it_flies_on_rtk(
+        start_sitl, tmp_path) -> None:
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera",
+                      "--param", "SIM_GPS_FIX=6")
+    with gcs_peer(sitl.ports) as gcs:
+        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
+        mark = gcs.mark()
+        proc = companion(sitl, tmp_path, "rtk", "--start", "--arm", "--estimate", "rtk")
+        try:
+            gcs.wait_text("Phase: inspect", since=mark, timeout_s=60)
+            since = gcs.mark()
+            gcs.param_set("SIM_GPS_FIX", _int32_bytes(M.GPS_FIX_TYPE_3D_FIX),
+                          M.MAV_PARAM_TYPE_INT32)  # the RTK fix lost: a plain 3D fix
+            gcs.wait_text("Companion holds: the autopilot reports the GNSS", since=since,
+                          timeout_s=30)
+            out, _ = proc.communicate(timeout=60)
+        finally:
+            stop_process(proc)
+    assert proc.returncode == 3, out
+    assert "the GNSS fix (3D fix, the estimate declared needs RTK fixed)" in out, out
+    summary = json.loads((tmp_path / "rtk" / "summary.json").read_text())
+    assert not summary["completed"], summary
+
+
+def test_a_companion_told_rtk_does_not_arm_on_a_plain_3d_fix(start_sitl, tmp_path) -> None:
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")  # fix 3D
+    with gcs_peer(sitl.ports) as gcs:
+        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
+        proc = companion(sitl, tmp_path, "rtk3d", "--start", "--arm", "--estimate", "rtk",
+                         "--timeout", "3")
+        try:
+            out, _ = proc.communicate(timeout=60)
+        finally:
+            stop_process(proc)
+        position = gcs.wait("LOCAL_POSITION_NED", since=gcs.mark())
+        assert -position.z < 0.35  # still on its pad
+    assert proc.returncode == 2, out
+    assert "timed out waiting for vehicle health" in out, out
+    assert "the GNSS fix (3D fix, the estimate declared needs RTK fixed)" in out, out
+    assert "Arming" not in out and "armed" not in out.lower().replace("disarmed", ""), out
