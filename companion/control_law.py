@@ -79,7 +79,9 @@ reference waits for a vehicle that lags it along the path instead of running awa
 to 65.2 mm, largest true speed 0.472 m/s both; 6 m/s wind, 20 seeds: 2 completed
 against 0; of the rest, seeds 1, 5 and 12 replayed were blown to 0.2-0.4 m/s by the
 take-off ramp's lift-off, level on thrust alone, before the mission's reference starts,
-which no reference timing mends). A better
+which no reference timing mends; since, the ramp holds the vehicle horizontally from
+when it may be light and d^ learns horizontally from the lift-off: 14 of the 20,
+``mission_flight.TAKEOFF_RAMP_SLOW_FROM``). A better
 estimate declares a smaller sigma_v (``--estimate rtk``: L = 0.464 m/s); with a perfect
 estimate the clean flights are unchanged (Table 2 to 0.1 mm).
 

@@ -25,7 +25,7 @@ the law's feedback terms; set it to zero to fly the paper's law literally.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -77,6 +77,11 @@ class ControllerConfig:
     mass_kg: float = 1.5
     hover_thrust: float = 0.3576  # the autopilot's MPC_THR_HOVER (read at connection)
     max_tilt_rad: float = math.radians(30.0)
+    # The take-off ramp's tilt limit once the vehicle may be light on the ground
+    # (mission_flight: the law holds it horizontally from there): 8 degrees is 1.4 m/s^2,
+    # twice the push of an 8 m/s wind on the SITL's airframe; under PX4's 12 degrees
+    # (MPC_TILTMAX_LND) because on the pad the law acts on the estimate's drift too.
+    takeoff_max_tilt_rad: float = math.radians(8.0)
     min_thrust_fraction: float = 0.05  # of full thrust, keeps attitude authority
     control_rate_hz: float = 50.0
     tilt_delay_s: float = 0.12  # attitude loop: 2ζ/ωn = 0.13 s analytic, 0.12 s best measured
@@ -97,6 +102,9 @@ class ControllerConfig:
             raise ValueError(f"velocity_error_std_m_s must be 3 finite values >= 0 (m/s, "
                              f"x y z ENU), got {self.velocity_error_std_m_s}")
         object.__setattr__(self, "velocity_error_std_m_s", std)
+        if not (0.0 <= self.takeoff_max_tilt_rad <= self.max_tilt_rad):
+            raise ValueError(f"takeoff_max_tilt_rad must be in [0, max_tilt_rad = "
+                             f"{self.max_tilt_rad:g}] rad, got {self.takeoff_max_tilt_rad}")
         k = self.velocity_error_coverage
         if not (math.isfinite(k) and k >= 0.0):
             raise ValueError(f"velocity_error_coverage must be finite and >= 0, got {k}")
@@ -331,6 +339,26 @@ def level_output(state: VehicleState, trajectory: Trajectory, yaw_rad: float,
     level = AttitudeSetpoint(0.0, sp.q_wxyz, 0.0, 0.0, sp.yaw_rad)
     return ControlOutput(state.time_s, ref, ref.pos_m - state.pos_enu_m, np.zeros(3), level,
                          thrust)
+
+
+def ramp_output(held: ControlOutput, thrust: float, yaw_rad: float,
+                config: ControllerConfig) -> ControlOutput:
+    """The take-off ramp's setpoint once the vehicle may be light on the ground: the
+    vertical specific force of the ramp's normalised ``thrust`` (g thrust / hover_thrust,
+    the linear map of ``normalized_thrust``) kept, the horizontal acceleration ``held``
+    asks (the law holding where the ramp got light) tilted in, at most the config's
+    ``takeoff_max_tilt_rad``. The total thrust grows by 1 / cos(tilt), so the lift-off is
+    still the ramp's."""
+    g, hover_thrust = STANDARD_GRAVITY_M_S2, config.hover_thrust
+    fz = g * thrust / hover_thrust
+    ux, uy, _ = held.u_m_s2.tolist()
+    uz = fz - g
+    ux, uy, uz = saturate_floats(ux, uy, uz, config.takeoff_max_tilt_rad, 0.0, math.inf, g)
+    f_norm, q, roll, pitch, yaw = thrust_attitude_floats(ux, uy, uz, yaw_rad, g)
+    sp = AttitudeSetpoint(thrust_n=config.mass_kg * f_norm, q_wxyz=np.array(q), roll_rad=roll,
+                          pitch_rad=pitch, yaw_rad=yaw)
+    return replace(held, u_m_s2=np.array([ux, uy, uz]), setpoint=sp,
+                   thrust=min(max(hover_thrust * f_norm / g, 0.0), 1.0), saturated=False)
 
 
 def idle_output(state: VehicleState, trajectory: Trajectory, yaw_rad: float) -> ControlOutput:

@@ -23,6 +23,7 @@ from companion.controller import (
     control_step,
     idle_output,
     level_output,
+    ramp_output,
 )
 from companion.estimate_corrections import EstimateCorrections
 from companion.state_predictor import StatePredictor
@@ -124,6 +125,15 @@ TAKEOFF_RAMP_FAST_1_S = 0.4  # up to TAKEOFF_RAMP_SLOW_FROM: no vehicle lifts of
 # A vehicle 20 % lighter than configured (no payload; the outdoor campaigns' mass range)
 # lifts at 0.8 x: the ramp is slow from below there (at 0.9 such a vehicle, lifted during
 # the fast part, climbed at 0.71 m/s true and was held on its tracking error).
+# From there too the vehicle may be light on the ground, and a wind pushes it as soon as
+# it leaves: the ramp was level on thrust alone until the lift-off was read (0.6-0.8 s
+# after the vehicle left, at 0.1/s), and in a 6 m/s wind the vehicle left at 0.3-0.4 m/s
+# downwind before the law was in control (18 of 20 outdoor flights held on their tracking
+# error). So from TAKEOFF_RAMP_SLOW_FROM on the law holds it horizontally where the ramp
+# got there, the thrust's vertical part still the ramp's and its tilt at most
+# ControllerConfig.takeoff_max_tilt_rad, as PX4's take-off ramp flies its position
+# control with MPC_TILTMAX_LND. Not below: on the pad the law would tilt the vehicle
+# after the estimate's drift (our SITL's GPS-grade estimate: 0.27 m in 4 s), for seconds.
 TAKEOFF_RAMP_SLOW_FROM = 0.75
 TAKEOFF_RAMP_RATE_1_S = 0.1  # then: the slower, the less the vehicle jumps at lift-off
 # An estimate that rises at less thrust than this may be drifting, not lifting: PX4 SIH's
@@ -286,6 +296,7 @@ class MissionFlight:
     _ramp: list[float] | None = None  # [time, thrust] of the take-off ramp's last step
     _stuck_since_s: float | None = None
     _ramp_hold: Trajectory | None = field(default=None, repr=False)  # see _resting_at
+    _light_at_xy_m: tuple[float, float] | None = None  # where the ramp got light (x, y)
     failure: str | None = None  # why the flight cannot go on (the pilot hands back)
     # The reference-time governor (control_law.reference_rate) slows the mission's legs;
     # the interruption protocol clears this while it flies its own (approach, inspection
@@ -304,6 +315,7 @@ class MissionFlight:
         self.predictor.update(state)
         if state.on_ground:  # the take-off ramp first; the mission starts at lift-off
             self._ramp = [state.time_s, TAKEOFF_RAMP_START * self.config.hover_thrust]
+            self._light_at_xy_m = None
             self._pad_range_m = state.range_m
             if state.range_m is not None:
                 self._pad_z_m = float(state.pos_enu_m[2])
@@ -508,16 +520,21 @@ class MissionFlight:
 
     def _fly(self, state: VehicleState, ref: RefSample | None,
              command_delay_s: float) -> ControlOutput:
+        out = self._law_output(state, ref, command_delay_s)
+        self.predictor.command(state.time_s + command_delay_s, out.u_m_s2)
+        self._last_thrust = out.thrust
+        return out
+
+    def _law_output(self, state: VehicleState, ref: RefSample | None,
+                    command_delay_s: float) -> ControlOutput:
+        """The law on the state predicted across ``command_delay_s`` (nothing recorded)."""
         assert self.trajectory is not None
         pos, vel, governed = self.predictor.predict_governed(command_delay_s)
         predicted = VehicleState(state.time_s + command_delay_s, pos, vel, state.on_ground)
-        out = control_step(state, self._law_reference(), self.yaw_rad, self.config, ref=ref,
-                           predicted=predicted,
-                           disturbance_m_s2=np.array(self.predictor.disturbance_m_s2),
-                           governed_vel_m_s=governed)
-        self.predictor.command(predicted.time_s, out.u_m_s2)
-        self._last_thrust = out.thrust
-        return out
+        return control_step(state, self._law_reference(), self.yaw_rad, self.config, ref=ref,
+                            predicted=predicted,
+                            disturbance_m_s2=np.array(self.predictor.disturbance_m_s2),
+                            governed_vel_m_s=governed)
 
     def _ramp_up(self, state: VehicleState, law: VehicleState,
                  command_delay_s: float) -> ControlOutput | None:
@@ -555,10 +572,24 @@ class MissionFlight:
         # link's delay hides (with zero, a 0.1-0.15 s delay let the take-off reach
         # 0.50-0.66 m/s true in the latency sweep, the predicted climb 0.4 m/s behind).
         lift_m_s2 = max(0.0, STANDARD_GRAVITY_M_S2 * (thrust / hover - 1.0))
-        self.predictor.command(state.time_s + command_delay_s, np.array([0.0, 0.0, lift_m_s2]))
-        # The reference rests where the vehicle is, so the mission's starts from it.
-        self.trajectory = self._ramp_hold = self._resting_at(law.pos_enu_m, state.time_s)
-        return level_output(law, self.trajectory, self.yaw_rad, thrust)  # (its reference)
+        if thrust < TAKEOFF_RAMP_SLOW_FROM * hover:
+            # The reference rests where the vehicle is, so the mission's starts from it.
+            self.trajectory = self._ramp_hold = self._resting_at(law.pos_enu_m, state.time_s)
+            self.predictor.command(state.time_s + command_delay_s,
+                                   np.array([0.0, 0.0, lift_m_s2]))
+            return level_output(law, self.trajectory, self.yaw_rad, thrust)  # (its reference)
+        # Light on the ground from here: the law holds it horizontally where it got light
+        # (see TAKEOFF_RAMP_SLOW_FROM), its reference resting there at the vehicle's height.
+        if self._light_at_xy_m is None:
+            self._light_at_xy_m = tuple(np.asarray(law.pos_enu_m, float).tolist()[:2])
+        hold_x, hold_y = self._light_at_xy_m
+        self.trajectory = self._ramp_hold = self._resting_at(
+            np.array([hold_x, hold_y, float(law.pos_enu_m[2])]), state.time_s)
+        out = ramp_output(self._law_output(law, None, command_delay_s), thrust, self.yaw_rad,
+                          self.config)
+        ux, uy, _ = out.u_m_s2.tolist()
+        self.predictor.command(state.time_s + command_delay_s, np.array([ux, uy, lift_m_s2]))
+        return out
 
     def _rise_m_s(self, state: VehicleState) -> float:
         """See LIFTOFF_WINDOW_S (0 until the window is full). Read on the downward
@@ -580,8 +611,9 @@ class MissionFlight:
 
     def _lifted_off(self, law: VehicleState, hover_fraction: float) -> None:
         """The ramp ends: d^_z seeded with the hover thrust it found, the mission starts."""
-        self._ramp = None
+        self._ramp = self._light_at_xy_m = None
         self.predictor.seed_hover_thrust(hover_fraction)
+        self.predictor.lifted_off()
         self._start_mission(law, rising_m_s=self._measured_vel_m_s[2])
 
     def _liftoff_lag_s(self, rate_1_s: float, command_delay_s: float,

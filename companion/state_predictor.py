@@ -24,7 +24,8 @@ d^ an integral action of bandwidth ``disturbance_bandwidth_1_s`` (the poles of t
 continuous observer are lv and ld for l1 = lv + ld), which removes the steady z error of a
 wrong MPC_THR_HOVER / MOT_THST_HOVER (5 % off is 0.1 m with the paper's law alone). d^ is
 only learned while airborne and clear of the ground (the ground's reaction is no
-disturbance to compensate). Positions are not filtered: the law tracks the autopilot's
+disturbance to compensate; horizontally from the take-off ramp's lift-off on,
+``lifted_off``). Positions are not filtered: the law tracks the autopilot's
 estimate, as the autopilot's own controller would.
 
 Prediction. ``predict(h)`` runs the model h seconds past the last measurement with the
@@ -87,6 +88,7 @@ class StatePredictor:
         self._acc = [0.0, 0.0, 0.0]
         self.disturbance_m_s2 = [0.0, 0.0, 0.0]
         self._start_z_m: float | None = None
+        self._lifted_off = False  # see lifted_off
         self._positions: deque[tuple[float, list[float]]] = deque()
 
     @property
@@ -102,6 +104,15 @@ class StatePredictor:
         limit = self.config.disturbance_limit_m_s2[2]
         d = STANDARD_GRAVITY_M_S2 * (1.0 - ratio)
         self.disturbance_m_s2[2] = min(max(d, -limit), limit)
+
+    def lifted_off(self) -> None:
+        """The take-off ramp read a lift-off: d^ learns horizontally from now on, not only
+        ``learn_above_start_m`` up (that gate is for the ground's reaction and the ground
+        effect, which are vertical). A wind pushes the vehicle from the moment it leaves;
+        learned from 0.15 m up, at 0.1-0.2 m/s of climb, d^ started a second late in a
+        6 m/s wind, and the speed governor, expecting the tilt it commanded to brake the
+        vehicle, let it drift on."""
+        self._lifted_off = True
 
     def command(self, effective_time_s: float, u_m_s2: np.ndarray) -> None:
         """Record the acceleration commanded from ``effective_time_s`` on."""
@@ -182,18 +193,19 @@ class StatePredictor:
         self._run(self._time_s, t, self._vel, self._acc, None)
         k1 = 1.0 - math.exp(-self._l1 * dt)
         learn = not state.on_ground and pos[2] - self._start_z_m > self.config.learn_above_start_m
+        learn_xy = learn or self._lifted_off
         own = self._vel
         # per axis written out (as in _run): the comprehensions cost more than the sums
         (v0, v1, v2), (w0, w1, w2) = vel, own
         n0, n1, n2 = v0 - w0, v1 - w1, v2 - w2  # the innovations
         own[:] = w0 + k1 * n0, w1 + k1 * n1, w2 + k1 * n2
-        if learn:
+        if learn_xy:
             l2_dt = self._l2 * dt
             (d0, d1, d2), (c0, c1, c2) = self.disturbance_m_s2, \
                 self.config.disturbance_limit_m_s2
             self.disturbance_m_s2[:] = (min(max(d0 + l2_dt * n0, -c0), c0),
                                         min(max(d1 + l2_dt * n1, -c1), c1),
-                                        min(max(d2 + l2_dt * n2, -c2), c2))
+                                        min(max(d2 + l2_dt * n2, -c2), c2) if learn else d2)
         self._time_s, self._pos = t, pos
 
     def _position_velocity(self, t: float, pos: list[float], vel: list[float]) -> list[float]:

@@ -7,12 +7,15 @@ thrust, a tip-over at touchdown."""
 from __future__ import annotations
 
 import functools
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from companion.controller import ControllerConfig
+from companion.controller import ControllerConfig, VehicleState, control_step, ramp_output
+from companion.state_predictor import StatePredictor
+from companion.trajectory import Trajectory
 from lockstep.campaigns.flight import fly_seed
 from lockstep.campaigns.spec import load_campaign
 from lockstep.runner import Link, RunResult, fly_finite_time
@@ -248,3 +251,81 @@ def test_a_late_link_does_not_hide_the_take_offs_climb(seed: int, delay_s: float
     assert row["link_delay_s"] == pytest.approx(delay_s)
     assert row["status"] == "completed", row.get("outcome")
     assert row["max_true_v_z_m_s"] < 0.5, row["max_true_v_z_m_s"]
+
+
+# --- the take-off ramp in wind ---------------------------------------------------------
+
+CROSSWIND_M_S = 6.0  # steady, from the West (SIM_WIND_E), no gusts; a perfect estimate
+
+
+@functools.cache
+def _crosswind_take_off(takeoff_tilt_deg: float) -> tuple[float, float]:
+    """(largest true horizontal speed in the 2 s after the vehicle left the ground, its
+    largest drift from the pad in the 3 s after), Scenario 1's take-off in the wind."""
+    config = ControllerConfig(hover_thrust=0.3576,
+                              takeoff_max_tilt_rad=math.radians(takeoff_tilt_deg))
+    result = fly_finite_time(MISSION, SCENE, params={"SIM_WIND_E": CROSSWIND_M_S,
+                                                     "SIM_GUST_STD": 0.0},
+                             config=config, max_time_s=12.0)
+    t, z = result.column("time_s"), result.column("true_z")
+    left_s = float(t[np.argmax(z > z[0] + 0.002)])
+    assert left_s < 10.0, "never left the ground"
+    speed = np.hypot(result.column("true_vx"), result.column("true_vy"))
+    drift = np.hypot(result.column("true_x") - result.column("true_x")[0],
+                     result.column("true_y") - result.column("true_y")[0])
+    return (float(speed[(t >= left_s) & (t <= left_s + 2.0)].max()),
+            float(drift[t <= left_s + 3.0].max()))
+
+
+def test_the_take_off_ramp_holds_the_vehicle_against_a_wind_from_when_it_may_be_light() -> None:
+    # Level on thrust alone until the lift-off was read (0.6-0.8 s after the vehicle
+    # left), the ramp let a 6 m/s wind blow it to 0.44 m/s (M is 0.5) and 0.5 m off the
+    # pad; held horizontally from TAKEOFF_RAMP_SLOW_FROM on, tilted at most 8 degrees,
+    # 0.27 m/s and 0.36 m. (Tilt 0 is the level ramp.)
+    level_speed, level_drift = _crosswind_take_off(0.0)
+    held_speed, held_drift = _crosswind_take_off(8.0)
+    assert level_speed > 0.4 and level_drift > 0.45
+    assert held_speed < 0.32 and held_drift < 0.42
+
+
+def test_the_ramps_setpoint_keeps_its_thrust_upward_and_tilts_at_most_the_limit() -> None:
+    config = ControllerConfig(hover_thrust=0.4, takeoff_max_tilt_rad=math.radians(2.0))
+    held = control_step(VehicleState(0.0, np.array([0.3, 0.0, 0.0]), np.zeros(3), True),
+                        Trajectory.from_waypoints(np.zeros(3), []), 0.0, config)
+    assert held.u_m_s2[0] < -0.4  # 0.3 m off: the law asks for more than 2 degrees
+    ramp = 0.9 * config.hover_thrust
+    out = ramp_output(held, ramp, 0.0, config)
+    roll, pitch = out.setpoint.roll_rad, out.setpoint.pitch_rad
+    tilt = math.acos(math.cos(roll) * math.cos(pitch))
+    assert tilt == pytest.approx(math.radians(2.0), rel=1e-6)
+    assert out.thrust * math.cos(tilt) == pytest.approx(ramp, rel=1e-9)  # the ramp's lift
+    assert out.u_m_s2[0] < 0.0 and out.u_m_s2[1] == pytest.approx(0.0, abs=1e-12)
+    still = control_step(VehicleState(0.0, np.zeros(3), np.zeros(3), True),
+                         Trajectory.from_waypoints(np.zeros(3), []), 0.0, config)
+    level = ramp_output(still, ramp, 0.0, config)
+    assert level.thrust == pytest.approx(ramp, rel=1e-12)
+    assert level.setpoint.roll_rad == 0.0 and level.setpoint.pitch_rad == 0.0
+
+
+@pytest.mark.parametrize("tilt_rad", [-0.1, math.radians(31.0), math.nan])
+def test_a_take_off_tilt_limit_out_of_range_is_refused(tilt_rad: float) -> None:
+    with pytest.raises(ValueError, match="takeoff_max_tilt_rad"):
+        ControllerConfig(takeoff_max_tilt_rad=tilt_rad)
+
+
+def test_the_disturbance_is_learned_horizontally_from_the_lift_off() -> None:
+    # A steady 1 m/s^2 push along x from t = 0, the vehicle 5 cm up (under the 0.15 m
+    # from which d^ is learned vertically): before lifted_off nothing is learned, after it
+    # d^_x moves toward the push and d^_z stays.
+    def pushed(predictor: StatePredictor, t0_s: float, steps: int) -> None:
+        for i in range(steps):
+            t = t0_s + 0.02 * i
+            predictor.update(VehicleState(t, np.array([0.5 * t * t, 0.0, 0.05]),
+                                          np.array([t, 0.0, 0.0]), False))
+
+    predictor = StatePredictor()
+    pushed(predictor, 0.0, 25)
+    assert predictor.disturbance_m_s2 == [0.0, 0.0, 0.0]
+    predictor.lifted_off()
+    pushed(predictor, 0.5, 50)
+    assert predictor.disturbance_m_s2[0] > 0.3 and predictor.disturbance_m_s2[2] == 0.0

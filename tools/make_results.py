@@ -161,10 +161,13 @@ its reason in the code's docstrings:
   thrust);
 - touchdown from the land detector or from the vehicle held up above a sinking
   reference, never from NAV_LAND's altitude; a level thrust ramp on the ground;
-- a take-off from the ground by a level thrust ramp (`companion/mission_flight.py`,
+- a take-off from the ground by a thrust ramp (`companion/mission_flight.py`,
   TAKEOFF_*): the thrust at lift-off tells the hover thrust before the reference starts,
   so a hover-thrust parameter 15 % off neither leaves the vehicle on the ground nor makes
-  it jump after a reference that ran ahead;
+  it jump after a reference that ran ahead; from 0.75 x the hover thrust, where a light
+  vehicle may leave, the law holds it horizontally (tilt at most 8 degrees, the thrust's
+  vertical part the ramp's), and d^ learns horizontally from the lift-off, so that a wind
+  does not blow it off the pad before the law has it;
 - a mission reference that waits for a vehicle lagging along its path
   (`companion/control_law.py`, `reference_rate`, `ReferenceWait`): the reference's clock
   slows from 0.10 m of along-track lag to a stop at 0.25 m and returns to 1 when the

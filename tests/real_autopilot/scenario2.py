@@ -196,7 +196,9 @@ def px4_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = True,
             result = fly_scenario1(netns, peer, argv, autopilot="PX4", runs=workdir,
                                    run_id="s2", timeout_s=companion_timeout_s)
             figures = {"companion": result.figures, "hover": hover_figures(result),
-                       "camera": camera.output()[-400:]}
+                       "camera": camera.output()[-400:],
+                       "companion_exit": f"exit {result.returncode}, output (tail):\n"
+                                         f"{result.output[-2000:]}"}
             deadline = time.monotonic() + 20
             while peer.armed() and time.monotonic() < deadline:
                 time.sleep(0.2)
@@ -336,7 +338,9 @@ def ardupilot_scenario2(netns: NetNamespace, workdir: Path, *, own_hold: bool = 
                                        M.MAV_CMD_REQUEST_MESSAGE,
                                        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
             figures = {"companion": result.figures, "hover": hover_figures(result),
-                       "camera": camera.output()[-400:]}
+                       "camera": camera.output()[-400:],
+                       "companion_exit": f"exit {result.returncode}, output (tail):\n"
+                                         f"{result.output[-2000:]}"}
             hover = figures["hover"]
             armed = peer.armed()
             time.sleep(1.0)  # the GCS's view of the end

@@ -53,7 +53,8 @@ def _check_gcs(figures: dict, *, completed: bool, offboard_mode: str = "OFFBOARD
     mode, armed, the landed state in the air and on the ground, the companion's phases,
     its detection and captures."""
     g = figures["gcs"]
-    context = json.dumps(g)
+    # (the companion's exit and last output: a companion that never armed left nothing else)
+    context = f"{json.dumps(g)}\n{figures.get('companion_exit', '')}"
     assert g["connected"] >= g["after_first_heartbeat"] - 1 > 0, context
     assert offboard_mode in g["modes"] and g["armed_seen"], context
     assert M.MAV_LANDED_STATE_IN_AIR in g["landed_states"], context
