@@ -44,11 +44,16 @@ from missions.wire.mission_client import MissionClient
 from missions.wire.modes import ModeCommand
 
 M = mavlink2
-# What the position the law flies on is estimated from (SYS_STATUS bits), by name.
+# What the position the law flies on is estimated from (SYS_STATUS bits), by name, and
+# the estimator itself: its AHRS bit is ArduPilot's ahrs.healthy() (the EKF's own
+# innovation checks) and PX4's health report for the local position estimate (the
+# attitude estimate in later versions): the autopilot saying its estimate is bad, which
+# no clearance margin declared for a healthy one covers.
 ESTIMATE_SENSORS = (
     ("GPS", M.MAV_SYS_STATUS_SENSOR_GPS), ("accelerometer", M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
     ("gyro", M.MAV_SYS_STATUS_SENSOR_3D_GYRO), ("magnetometer", M.MAV_SYS_STATUS_SENSOR_3D_MAG),
-    ("barometer", M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE))
+    ("barometer", M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE),
+    ("estimator (AHRS)", M.MAV_SYS_STATUS_AHRS))
 log = logging.getLogger("companion")
 
 

@@ -10,19 +10,20 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion.vehicle_link import VehicleView
 from tests.mavlink_peer import gcs_peer
 from tests.sitl_process import stop_process
 from tests.test_companion_e2e import mission_messages
 from tests.test_companion_service import companion
 
 M = mavlink2
-pytestmark = pytest.mark.integration
 
 
 def _int32_bytes(value: int) -> float:
     return struct.unpack("<f", struct.pack("<i", value))[0]
 
 
+@pytest.mark.integration
 def test_a_barometer_reported_failing_in_flight_holds_and_is_not_completed(
         start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")
@@ -47,6 +48,7 @@ def test_a_barometer_reported_failing_in_flight_holds_and_is_not_completed(
     assert not summary["completed"], summary
 
 
+@pytest.mark.integration
 def test_an_rtk_fix_lost_in_flight_holds_a_companion_told_it_flies_on_rtk(
         start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera",
@@ -71,6 +73,7 @@ def test_an_rtk_fix_lost_in_flight_holds_a_companion_told_it_flies_on_rtk(
     assert not summary["completed"], summary
 
 
+@pytest.mark.integration
 def test_a_companion_told_rtk_does_not_arm_on_a_plain_3d_fix(start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")  # fix 3D
     with gcs_peer(sitl.ports) as gcs:
@@ -87,3 +90,21 @@ def test_a_companion_told_rtk_does_not_arm_on_a_plain_3d_fix(start_sitl, tmp_pat
     assert "timed out waiting for vehicle health" in out, out
     assert "the GNSS fix (3D fix, the estimate declared needs RTK fixed)" in out, out
     assert "Arming" not in out and "armed" not in out.lower().replace("disarmed", ""), out
+
+
+def _sys_status(unhealthy: int) -> mavlink2.MAVLink_sys_status_message:
+    present = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS | \
+        M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    return M.MAVLink_sys_status_message(present, present, present & ~unhealthy,
+                                        0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+@pytest.mark.parametrize(("unhealthy", "named"), [
+    (0, ()),
+    (M.MAV_SYS_STATUS_AHRS, ("estimator (AHRS)",)),  # ArduPilot: ahrs.healthy() false
+    (M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+     ("barometer", "estimator (AHRS)"))])
+def test_the_autopilots_estimator_reported_unhealthy_is_a_fault_of_the_estimate(
+        unhealthy: int, named: tuple[str, ...]) -> None:
+    view = VehicleView(sys_status=_sys_status(unhealthy))
+    assert view.sensor_faults == named
