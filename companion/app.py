@@ -71,6 +71,7 @@ from companion.pilot import (
     Supervision,
     VehicleStatus,
     finite_setpoint,
+    sensors_failing_text,
 )
 from companion.run_log import RunLog, new_run_id, read_telemetry, telemetry_row
 from companion.vehicle_link import (
@@ -247,11 +248,18 @@ class Companion(VehicleLink):
     def check_health(self, timeout_s: float | None = None) -> None:
         self.say("Waiting for vehicle health")
         self.wait("vehicle health", self._healthy, timeout_s=timeout_s,
-                  detail=lambda: self.estimate_fault() or self.view.healthy[1])
+                  detail=lambda: self.estimate_fault() or self._sensors_failing() or
+                  self.view.healthy[1])
         self.say("Vehicle healthy")
 
+    def _sensors_failing(self) -> str | None:
+        """The estimate's sensors (and estimator) the autopilot reports failing, if any:
+        what would hold the flight 0.5 s after arming holds the arming instead."""
+        faults = self.view.sensor_faults
+        return sensors_failing_text(faults) if faults else None
+
     def _healthy(self) -> bool:
-        if self.estimate_fault() is not None:
+        if self.estimate_fault() is not None or self._sensors_failing() is not None:
             return False
         ok, why = self.view.healthy
         if ok:

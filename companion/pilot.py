@@ -99,6 +99,11 @@ class PilotState(Enum):
 _DONE = (PilotState.HOLDING, PilotState.TAKEN_OVER, PilotState.FINISHED)
 
 
+def sensors_failing_text(faults: tuple[str, ...]) -> str:
+    """How the companion says the autopilot reports its estimate's sensors failing."""
+    return f"the autopilot reports {', '.join(faults)} failing"
+
+
 @dataclass(frozen=True)
 class VehicleStatus:
     """What the heartbeat says."""
@@ -366,7 +371,7 @@ class Pilot:
             self._sensor_fault_since_s = now_s
         if now_s - self._sensor_fault_since_s < self.supervision.sensor_fault_s:
             return None
-        return f"the autopilot reports {', '.join(vehicle.sensor_faults)} failing"
+        return sensors_failing_text(vehicle.sensor_faults)
 
     def _divergence(self, state: VehicleState, out: ControlOutput) -> str | None:
         s = self.supervision

@@ -108,3 +108,23 @@ def test_the_autopilots_estimator_reported_unhealthy_is_a_fault_of_the_estimate(
         unhealthy: int, named: tuple[str, ...]) -> None:
     view = VehicleView(sys_status=_sys_status(unhealthy))
     assert view.sensor_faults == named
+
+
+@pytest.mark.integration
+def test_a_companion_does_not_arm_while_the_autopilot_reports_its_estimator_failing(
+        start_sitl, tmp_path) -> None:
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera", "--param",
+                      f"SIM_HEALTH_FAIL={M.MAV_SYS_STATUS_AHRS}")
+    with gcs_peer(sitl.ports) as gcs:
+        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
+        proc = companion(sitl, tmp_path, "ahrs", "--start", "--arm", "--timeout", "3")
+        try:
+            out, _ = proc.communicate(timeout=60)
+        finally:
+            stop_process(proc)
+        position = gcs.wait("LOCAL_POSITION_NED", since=gcs.mark())
+        assert -position.z < 0.35  # still on its pad
+    assert proc.returncode == 2, out
+    assert "timed out waiting for vehicle health" in out, out
+    assert "the autopilot reports estimator (AHRS) failing" in out, out
+    assert "Arming" not in out and "armed" not in out.lower().replace("disarmed", ""), out
