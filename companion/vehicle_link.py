@@ -45,15 +45,18 @@ from missions.wire.modes import ModeCommand
 
 M = mavlink2
 # What the position the law flies on is estimated from (SYS_STATUS bits), by name, and
-# the estimator itself: its AHRS bit is ArduPilot's ahrs.healthy() (the EKF's own
-# innovation checks) and PX4's health report for the local position estimate (the
-# attitude estimate in later versions): the autopilot saying its estimate is bad, which
-# no clearance margin declared for a healthy one covers.
+# the estimator itself: the AHRS bit is ArduPilot's ahrs.healthy() (the EKF's own
+# innovation checks) and PX4's health report for its local position estimate (in older
+# versions; the attitude estimate in the main we test, whose local position estimate is
+# on the XY position control bit, which ArduPilot reports healthy while it controls
+# position): the autopilot saying its estimate is bad, which no clearance margin declared
+# for a healthy one covers.
 ESTIMATE_SENSORS = (
     ("GPS", M.MAV_SYS_STATUS_SENSOR_GPS), ("accelerometer", M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
     ("gyro", M.MAV_SYS_STATUS_SENSOR_3D_GYRO), ("magnetometer", M.MAV_SYS_STATUS_SENSOR_3D_MAG),
     ("barometer", M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE),
-    ("estimator (AHRS)", M.MAV_SYS_STATUS_AHRS))
+    ("estimator (AHRS)", M.MAV_SYS_STATUS_AHRS),
+    ("position estimate (XY position control)", M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL))
 log = logging.getLogger("companion")
 
 

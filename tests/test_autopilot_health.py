@@ -94,7 +94,7 @@ def test_a_companion_told_rtk_does_not_arm_on_a_plain_3d_fix(start_sitl, tmp_pat
 
 def _sys_status(unhealthy: int) -> mavlink2.MAVLink_sys_status_message:
     present = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS | \
-        M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     return M.MAVLink_sys_status_message(present, present, present & ~unhealthy,
                                         0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
@@ -103,7 +103,9 @@ def _sys_status(unhealthy: int) -> mavlink2.MAVLink_sys_status_message:
     (0, ()),
     (M.MAV_SYS_STATUS_AHRS, ("estimator (AHRS)",)),  # ArduPilot: ahrs.healthy() false
     (M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
-     ("barometer", "estimator (AHRS)"))])
+     ("barometer", "estimator (AHRS)")),
+    # PX4's main: its local position estimate's health
+    (M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL, ("position estimate (XY position control)",))])
 def test_the_autopilots_estimator_reported_unhealthy_is_a_fault_of_the_estimate(
         unhealthy: int, named: tuple[str, ...]) -> None:
     view = VehicleView(sys_status=_sys_status(unhealthy))
