@@ -208,3 +208,59 @@ def test_train_scorer_uses_the_tuning_half_only(tmp_path: Path) -> None:
     assert scorer.weights.shape == (len(FEATURES),)
     (tmp_path / "empty").mkdir()
     assert train_main([str(tmp_path / "empty"), "--out", str(out)]) == 2
+
+
+def test_the_frames_ridge_centres_serve_both_searches_unchanged() -> None:
+    # The ridge search's strongest centres taken from the frame's centres (found once)
+    # are _strongest's own, pixel for pixel; the line integral's are _ridge_centres'.
+    from companion.vision.ridges import (
+        _ridge_centres,
+        _strongest,
+        _top_centres,
+        centres_above,
+        grey_ridge_strength,
+        ridge_border,
+        ridge_centres,
+    )
+    rng = np.random.default_rng(11)
+    img = cv2.GaussianBlur(rng.normal(120.0, 12.0, (180, 240)), (0, 0), 1.2)
+    cv2.line(img, (0, 40), (239, 150), 160.0, 1)
+    grey = np.clip(img, 0, 255).astype(np.uint8)
+    p = VisionParams()
+    maps = grey_ridge_strength(grey, p.ridge_sigmas_px)
+    b = ridge_border(p.ridge_sigmas_px, 240, 180)
+    both = ridge_centres(maps, min(p.ridge_min_strength, p.radon_min_strength), b)
+    for i, turn in ((0, 0.5 * math.pi), (3, 0.0)):
+        ref = _strongest(maps[i], maps[i + 1], maps[i + 2], turn, p.ridge_top_frac,
+                         p.ridge_min_strength, b)
+        got = _top_centres(maps[i], both[i // 3], p.ridge_top_frac, p.ridge_min_strength)
+        assert ref[0].size > 50
+        for a, c in zip(ref, got, strict=True):
+            np.testing.assert_array_equal(a, c)
+        ref = _ridge_centres(maps[i], maps[i + 1], maps[i + 2], turn, p.radon_min_strength, b)
+        got = centres_above(maps[i], both[i // 3], p.radon_min_strength)
+        for a, c in zip(ref, got, strict=True):
+            np.testing.assert_array_equal(a, c)
+
+
+def test_diverse_lines_quota_per_direction_and_lines_already_taken() -> None:
+    from companion.vision.imageline import ImageLine
+    from companion.vision.radon import diverse_lines
+    w, h = 640, 360
+
+    def line(rho: float, deg: float) -> ImageLine:
+        ln = ImageLine.from_normal(rho, math.radians(deg), w, h)
+        assert ln is not None
+        return ln
+
+    # Five strong lines of one direction (a road's markings), two weaker of another.
+    road = [(line(100.0 + 40.0 * i, 10.0 + 0.5 * i), 90.0 - i, 1.0, 3.0) for i in range(5)]
+    wires = [(line(300.0, 60.0), 40.0, 1.0, 2.0), (line(330.0, 61.0), 38.0, 1.0, 2.0)]
+    opts = {"per_direction": 2, "direction_tol_deg": 5.0, "same_tol_px": 4.0}
+    got = diverse_lines(road + wires, [], w, h, max_lines=4, **opts)
+    assert [c[1] for c in got] == [90.0, 89.0, 40.0, 38.0]
+    # A line a candidate already covers is not taken again (the quota counts the lines
+    # chosen here, not the candidates).
+    got = diverse_lines(road + wires, [road[0][0], wires[0][0]], w, h, max_lines=4, **opts)
+    assert [c[1] for c in got] == [89.0, 88.0, 38.0]
+    assert diverse_lines(road, [], w, h, max_lines=0, **opts) == []

@@ -2,7 +2,10 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-7/9, precision 15/20 = 0.75 since the edge-rim test (``lines.edge_rim``; 15/21 before),
+8/9, precision 16/21 = 0.76 since the line integral's lines in directions the other
+searches left out join the candidates (``radon.diverse_lines``: the wires over
+06_5355's verge; 7/9 and 15/20 = 0.75 before), precision 15/20 since the edge-rim test
+(``lines.edge_rim``; 15/21 before),
 after a wide best line at 640 px sent the search to 960 px
 (``VisionParams.fine_width_px``; 6/9 and 15/21 before that); Yetgin-Gerek recall 0.88 at
 false alarm 0.04 since the line-integral search runs on the chroma plane too
@@ -55,9 +58,9 @@ def yetgin() -> dict:
 def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> None:
     ours, naive, lsd = ttpla["ours"], ttpla["naive"], ttpla["lsd"]
     assert ours["masked_images"] == 9
-    assert ours["top1_hit_rate"] >= 7 / 9 - 1e-9
+    assert ours["top1_hit_rate"] >= 8 / 9 - 1e-9
     assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
-    assert ours["precision"] >= 0.70
+    assert ours["precision"] >= 16 / 21 - 1e-9
     assert ours["precision"] > max(naive["precision"], lsd["precision"])
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 3 < naive["lines_per_image"]
@@ -200,16 +203,17 @@ def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
 
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
-    # as the default does: 7/9 top-1 and 15/20 precision (``check_paint``; 15/21 before
-    # the edge-rim test took a roof's parapet off 06_5355).
+    # as the default does: 8/9 top-1 and 16/21 precision (``check_paint``; 7/9 and 15/20
+    # before the line integral's cross-direction candidates, 15/21 before the edge-rim
+    # test took a roof's parapet off 06_5355).
     from companion.vision.check_paint import main
     assert main([str(DATA / "ttpla")]) == 0
     out = capsys.readouterr().out
-    assert "leave-one-image-out: top-1 7/9" in out
-    assert "precision 15/20" in out
+    assert "leave-one-image-out: top-1 8/9" in out
+    assert "precision 16/21" in out
     # And the edge-rim threshold chosen likewise (3 x the other images' wires' highest
     # rim, about 0.9 against the default 3): the same figures.
-    assert "edge rim leave-one-image-out: top-1 7/9 = 0.78, precision 15/20" in out
+    assert "edge rim leave-one-image-out: top-1 8/9 = 0.89, precision 16/21" in out
 
 
 @pytest.fixture(scope="module")
@@ -287,3 +291,24 @@ def test_wire_free_crops_keep_clear_of_every_masked_wire(tmp_path: Path) -> None
         assert dist[y:y + cw * 9 // 16, x:x + cw].min() >= CLEARANCE_PX
     # Windows below the wire are clear of it; none crosses it.
     assert any(int(s.path.stem.split("_")[3]) >= 720 for s in samples)
+
+
+def test_a_faint_wire_across_a_roads_markings_becomes_a_candidate() -> None:
+    # 06_5355: thin bright wires over the grass verge, beside a road whose lane edges,
+    # kerbs and centre lines are long parallel lines in another direction. They outvote
+    # the wires in the ridge search (no candidate on a wire at all) and in the line
+    # integral (its 7th, 11th, 12th lines): the direction quota of radon.diverse_lines
+    # lets the integral's wire lines through, and the wire is the frame's top line.
+    sample = next(s for s in load_folder(DATA / "ttpla") if s.path.stem == "06_5355")
+    img = cv2.imread(str(sample.path))
+    dist = mask_distance(sample, img.shape[:2])
+    tol = HIT_TOL_DIAG_FRAC * math.hypot(img.shape[1], img.shape[0])
+    p = VisionParams(objects=False)
+    on = detect(img, p)
+    off = detect(img, replace(p, radon_cross_lines=0))
+    assert not any(is_hit(c.fit.segment, dist, tol) for c in off.candidates)
+    assert on.lines and is_hit(on.lines[0].fit.segment, dist, tol)
+    for bad in ({"radon_cross_lines": -1}, {"radon_cross_per_direction": 1.5},
+                {"radon_cross_direction_tol_deg": 0.0}):
+        with pytest.raises(ValueError, match="radon_cross_"):
+            VisionParams(**bad)

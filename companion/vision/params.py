@@ -77,6 +77,17 @@ class VisionParams:
     radon_min_z: float = 6.0
     radon_min_chord_frac: float = 0.4
     radon_max_peaks: int = 6
+    #: Where the Hough or the ridge search did find a line (acquisition), the
+    #: line-integral search's strongest lines that none of their candidates covers join
+    #: them as candidates, judged like them (cross profile, hand-written confidence,
+    #: judge): at most radon_cross_lines, at most radon_cross_per_direction within
+    #: radon_cross_direction_tol_deg of one another (``radon.diverse_lines``: a road's
+    #: parallel markings and kerbs take every slot of the other searches, and a faint
+    #: wire in another direction none). 0: off.
+    radon_cross_lines: int = 4
+    radon_cross_per_direction: int = 2
+    radon_cross_direction_tol_deg: float = 5.0
+    radon_cross_max_width_px: float = 2.0
     #: On a colour image the line-integral search runs on its chroma too
     #: (``radon.chroma_plane``: a grey conductor over coloured ground is a DARK line in
     #: it, whatever its brightness), its dark lines measured there. Off: False.
@@ -232,6 +243,14 @@ class VisionParams:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"VisionParams.{name} must be a positive integer, got {v!r}")
+        for name in ("radon_cross_lines", "radon_cross_per_direction"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0):
+                raise ValueError(f"VisionParams.{name} must be a non-negative integer, "
+                                 f"got {v!r}")
+        if not 0.0 < self.radon_cross_direction_tol_deg <= 90.0:
+            raise ValueError(f"VisionParams.radon_cross_direction_tol_deg must be in "
+                             f"(0, 90], got {self.radon_cross_direction_tol_deg}")
         if not (isinstance(self.fine_width_px, int) and self.fine_width_px >= 0):
             raise ValueError(f"VisionParams.fine_width_px must be a non-negative integer, "
                              f"got {self.fine_width_px!r}")

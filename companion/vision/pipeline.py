@@ -37,6 +37,7 @@ up to ``fine_width_px`` (960), whose lines are taken if its best one is thin.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -57,8 +58,14 @@ from companion.vision.objects import DetectedObject, LineRidge, detect_objects
 from companion.vision.paint import measuring_image
 from companion.vision.params import VisionParams
 from companion.vision.profiles import ProfileFit, measure_lines
-from companion.vision.radon import chroma_lines, radon_lines
-from companion.vision.ridges import grey_ridge_strength, ridge_candidates
+from companion.vision.radon import FRAME_PEAKS, chroma_lines, diverse_lines, radon_lines
+from companion.vision.ridges import (
+    Centres,
+    grey_ridge_strength,
+    ridge_border,
+    ridge_candidates,
+    ridge_centres,
+)
 from companion.vision.scorer import RadonMeasure, default_scorer, measure_radon
 
 DEFAULT_PARAMS = VisionParams()
@@ -243,12 +250,33 @@ def _hand_best(det: FrameDetections, params: VisionParams) -> DetectedLine | Non
     return best
 
 
+class _GreyRidges:
+    """The grey image's ridge maps (``ridges.grey_ridge_strength``) and ridge centre
+    pixels (``ridges.ridge_centres``) of one frame, made on first use and shared by the
+    ridge search and the line-integral searches."""
+
+    def __init__(self, bgr: np.ndarray, params: VisionParams) -> None:
+        self._bgr, self._params = bgr, params
+
+    @functools.cached_property
+    def maps(self) -> np.ndarray:
+        return grey_ridge_strength(self._bgr, self._params.ridge_sigmas_px)
+
+    @functools.cached_property
+    def centres(self) -> tuple[Centres, Centres]:
+        p = self._params
+        h, w = self._bgr.shape[:2]
+        return ridge_centres(self.maps, min(p.ridge_min_strength, p.radon_min_strength),
+                             ridge_border(p.ridge_sigmas_px, w, h))
+
+
 def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeasure] | None,
-                  grey_maps: np.ndarray | None) -> list[tuple[float, int, ProfileFit]]:
+                  grey: _GreyRidges) -> list[tuple[float, int, ProfileFit]]:
     """The line-integral candidates (confidence, votes, fit): the learned scorer's
     probability, the fit moved onto its line-integral line. With ``collect`` the measurements
     are appended to it instead, unscored (the scorer's training makes the scorer)."""
-    measured = measure_radon(work.bgr, radon_lines(work.bgr, params, grey_maps=grey_maps),
+    measured = measure_radon(work.bgr, radon_lines(work.bgr, params, grey_maps=grey.maps,
+                                                   centres=grey.centres),
                              params, colour=work.colour)
     if params.radon_chroma and work.colour:
         measured += _chroma_measured(work.bgr, params)
@@ -264,6 +292,39 @@ def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeas
     return [(p_wire, round(m.z), replace(m.fit, line=m.integral.line,
                                           segment=m.integral.segment))
             for m, p_wire in zip(measured, p.tolist(), strict=True)]
+
+
+def _cross_candidates(work: WorkImage, params: VisionParams, grey: _GreyRidges,
+                      taken: list[ImageLine]) -> list[tuple[ImageLine, int]]:
+    """The line-integral lines (``radon.radon_lines``) that join a frame's Hough and
+    ridge candidates (``radon.diverse_lines``: the strongest in directions those left
+    out), as candidates (line, z) to be measured and judged like theirs. Only lines
+    whose cross-profile fit is thin (at most ``radon_cross_max_width_px``, at the
+    reference width) and supported over the line integral's own minimum chord
+    (``radon_min_chord_frac`` of the shorter side) are taken: the search is for the
+    faint, thin wire that crosses the frame; a wide band or a short stroke (a painted
+    stripe's end, a car's edge) is the other searches' to find or not."""
+    h, w = work.bgr.shape[:2]
+    lines = radon_lines(work.bgr, params, grey_maps=grey.maps, centres=grey.centres,
+                        max_peaks=FRAME_PEAKS)
+    opts = {"per_direction": params.radon_cross_per_direction,
+            "direction_tol_deg": params.radon_cross_direction_tol_deg,
+            "same_tol_px": 2.0 * params.scale(w)}
+    pool = diverse_lines(lines, taken, w, h, max_lines=3 * params.radon_cross_lines, **opts)
+    if not pool:
+        return []
+    fits = measure_lines(work.bgr, [c[0] for c in pool], params, colour=work.colour,
+                         both_polarities=True)
+    max_w = params.radon_cross_max_width_px * params.scale(w)
+    min_len = params.radon_min_chord_frac * min(w, h)
+    ok = []
+    for cand, pair in zip(pool, zip(fits[0::2], fits[1::2], strict=True), strict=True):
+        if any(f is not None and f.width_px <= max_w and f.snr >= params.snr_lo
+               and f.coverage >= params.coverage_hi
+               and math.dist(f.segment[:2], f.segment[2:]) >= min_len for f in pair):
+            ok.append(cand)
+    more = diverse_lines(ok, taken, w, h, max_lines=params.radon_cross_lines, **opts)
+    return [(ln, round(z)) for ln, z, _, _ in more]
 
 
 def _chroma_measured(bgr: np.ndarray, params: VisionParams) -> list[RadonMeasure]:
@@ -339,18 +400,25 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
             # yellow field barely differs from it in grey but stands out in blue.
             found = bool(scored) and scored[0].confidence >= params.min_confidence
             colour_planes = params.ridge_colour_planes and work.colour and not found
-            grey_maps = (None if colour_planes
-                         else grey_ridge_strength(work.bgr, params.ridge_sigmas_px))
+            grey = _GreyRidges(work.bgr, params)
             cands += ridge_candidates(work.bgr, params, colour_planes=colour_planes,
-                                      grey_maps=grey_maps)
+                                      grey_maps=None if colour_planes else grey.maps,
+                                      centres=None if colour_planes else grey.centres)
             scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine)
             found = bool(scored) and scored[0].confidence >= params.min_confidence
+            # A line found: the line integral's strong thin lines in directions the
+            # other searches' candidates left out join them (``_cross_candidates``).
+            if found and params.radon_candidates and params.radon_cross_lines:
+                more = _cross_candidates(work, params, grey,
+                                         [c for c, _ in cands] + [d.line for d in scored])
+                if more:
+                    cands += more
+                    scored = score_lines(work.bgr, cands, params, colour=work.colour,
+                                         fine=fine)
             # Still nothing: a faint wire is found by its line integral (``radon``),
             # judged by the learned scorer (``scorer``).
             if params.radon_candidates and not found:
-                if grey_maps is None:
-                    grey_maps = grey_ridge_strength(work.bgr, params.ridge_sigmas_px)
-                extra = _radon_scored(work, params, collect, grey_maps)
+                extra = _radon_scored(work, params, collect, grey)
                 radon_fits = {id(f) for _, _, f in extra}
                 scored = score_lines(work.bgr, cands, params, colour=work.colour,
                                      extra=extra, fine=fine)

@@ -41,12 +41,15 @@ import numpy as np
 from companion.vision.imageline import ImageLine
 from companion.vision.params import VisionParams
 from companion.vision.ridges import (
+    Centres,
     _chords,
     _excess,
     _oriented_hough,
     _peaks,
     _ridge_centres,
+    centres_above,
     grey_ridge_strength,
+    ridge_border,
     ridge_strength,
 )
 
@@ -62,6 +65,7 @@ def radon_candidates(bgr: np.ndarray, params: VisionParams) -> list[tuple[ImageL
 
 def radon_lines(bgr: np.ndarray, params: VisionParams, *,
                 grey_maps: np.ndarray | None = None, max_peaks: int | None = None,
+                centres: tuple[Centres, Centres] | None = None,
                 ) -> list[tuple[ImageLine, float, float, float]]:
     """``radon_candidates`` (line, z) with each line's anisotropy, its direction's
     clutter vote rate over the median of all directions' (a frame streaked by motion
@@ -70,11 +74,13 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     ``FRAME_PEAKS`` lines of its polarity (pure noise's best line stands about 2 times
     above them, a wire typically 4).
     ``grey_maps``: the grey image's ``ridge_strength`` at ``ridge_sigmas_px`` if known;
-    ``max_peaks``: lines per polarity (``radon_max_peaks`` if None)."""
+    ``max_peaks``: lines per polarity (``radon_max_peaks`` if None); ``centres``: the
+    grey maps' ``ridges.ridge_centres`` at ``ridges.ridge_border`` if known (of a floor at
+    most ``radon_min_strength``)."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
     maps = grey_maps if grey_maps is not None else grey_ridge_strength(bgr, sigmas)
-    b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
+    b = ridge_border(sigmas, w, h)
     n_theta = 180
     rho_max = math.ceil(math.hypot(w, h))
     tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
@@ -83,9 +89,13 @@ def radon_lines(bgr: np.ndarray, params: VisionParams, *,
     out: list[tuple[ImageLine, float, float, float]] = []
     rate_t = np.zeros(n_theta)
     n_peaks = params.radon_max_peaks if max_peaks is None else max_peaks
-    for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
-                                   (maps[3], maps[4], maps[5], 0.0)):
-        ys, xs, angles = _ridge_centres(strength, cx, cy, turn, params.radon_min_strength, b)
+    for i, (strength, cx, cy, turn) in enumerate(((maps[0], maps[1], maps[2], 0.5 * math.pi),
+                                                  (maps[3], maps[4], maps[5], 0.0))):
+        if centres is not None:
+            ys, xs, angles = centres_above(strength, centres[i], params.radon_min_strength)
+        else:
+            ys, xs, angles = _ridge_centres(strength, cx, cy, turn, params.radon_min_strength,
+                                            b)
         if ys.size < 8:
             continue
         acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
@@ -127,6 +137,45 @@ def chroma_lines(bgr: np.ndarray, params: VisionParams,
     maps[:3] = 0.0  # (a bright chroma line is more saturated than the ground: paint)
     return plane, radon_lines(plane, params, grey_maps=maps,
                               max_peaks=params.radon_chroma_max_peaks)
+
+
+def diverse_lines(lines: list[tuple[ImageLine, float, float, float]],
+                  taken: list[ImageLine], width: int, height: int, *, per_direction: int,
+                  max_lines: int, direction_tol_deg: float, same_tol_px: float,
+                  ) -> list[tuple[ImageLine, float, float, float]]:
+    """Of ``radon_lines``' lines (any order), the strongest (z) that no line of
+    ``taken`` already covers (within 1.5 deg and ``same_tol_px`` at both ends of the
+    frame), at most ``per_direction`` within ``direction_tol_deg`` of one another and
+    ``max_lines`` in all.
+
+    The direction quota is what lets a faint wire through: a road's markings, kerbs and
+    lane edges are several long parallel lines that outvote it in every search, and
+    both its ridge pixels and its line integral rank below theirs (TTPLA 06_5355: the
+    four wires over the verge are the radon's 7th, 11th and 12th lines of the frame,
+    behind road lines, and no ridge candidate at all)."""
+    tol = math.radians(direction_tol_deg)
+    same = math.radians(1.5)
+    out: list[tuple[ImageLine, float, float, float]] = []
+    for cand in sorted(lines, key=lambda c: -c[1]):
+        if len(out) >= max_lines:
+            break
+        ln = cand[0]
+        if any(_angle_apart(ln, t) < same and _ends_apart(ln, t) < same_tol_px for t in taken):
+            continue
+        if sum(_angle_apart(ln, o[0]) < tol for o in out) >= per_direction:
+            continue
+        out.append(cand)
+    return out
+
+
+def _angle_apart(a: ImageLine, b: ImageLine) -> float:
+    d = abs(a.theta_rad - b.theta_rad) % math.pi
+    return min(d, math.pi - d)
+
+
+def _ends_apart(a: ImageLine, b: ImageLine) -> float:
+    """The larger distance from b of a's two ends (a's chord in the frame)."""
+    return max(abs(b.signed_distance_px(a.x1, a.y1)), abs(b.signed_distance_px(a.x2, a.y2)))
 
 
 @functools.lru_cache(maxsize=8)

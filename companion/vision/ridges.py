@@ -346,6 +346,53 @@ def _excess(acc: np.ndarray, chord: np.ndarray, min_chord: float,
     return z
 
 
+#: Ridge centre pixels of one polarity: ys, xs (float) and normal angles, raster order.
+Centres = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def ridge_border(sigmas: tuple[float, ...], width: int, height: int) -> int:
+    """The image border where no ridge is taken: a step to the filters' reflected
+    padding."""
+    return min(math.ceil(2.0 * max(sigmas)) + 1, min(width, height) // 4)
+
+
+def ridge_centres(maps: np.ndarray, min_strength: float, border: int,
+                  ) -> tuple[Centres, Centres]:
+    """Every ridge centre pixel of ``maps`` (``ridge_strength``) of at least
+    min_strength inside border, bright then dark: found once for a frame, for both the
+    ridge search (``ridge_candidates``, its strongest) and the line integral
+    (``radon.radon_lines``, all of them above its own floor)."""
+    return (_ridge_centres(maps[0], maps[1], maps[2], 0.5 * math.pi, min_strength, border),
+            _ridge_centres(maps[3], maps[4], maps[5], 0.0, min_strength, border))
+
+
+def centres_above(strength: np.ndarray, centres: Centres, min_strength: float) -> Centres:
+    """The centres of at least min_strength."""
+    ys, xs, angles = centres
+    keep = strength[ys.astype(np.intp), xs.astype(np.intp)] >= min_strength
+    return ys[keep], xs[keep], angles[keep]
+
+
+def _top_centres(strength: np.ndarray, centres: Centres, frac: float,
+                 min_strength: float) -> Centres:
+    """``_strongest`` from the frame's centres (the same pixels, in the same order): a
+    1024-bin histogram of their strength from 0 to the top, the threshold the bin where
+    the count from the top reaches frac of the image's pixels (at least min_strength)."""
+    ys, xs, angles = centres
+    v = strength[ys.astype(np.intp), xs.astype(np.intp)].astype(np.float64)
+    sel = (v >= min_strength) & (v > 0.0)
+    if not sel.any():
+        return ys[:0], xs[:0], angles[:0]
+    n_bins = 1024
+    scale = n_bins / float(v[sel].max())
+    hist = np.bincount((v[sel] * scale).astype(np.int64), minlength=n_bins + 1)
+    want = max(1, int(frac * strength.size))
+    reached = np.cumsum(hist[::-1]) >= want
+    thr = (n_bins - int(np.argmax(reached))) / scale if reached.any() else 0.0
+    keep = sel & (v >= max(thr, min_strength))
+    return ys[keep], xs[keep], angles[keep]
+
+
 def grey_ridge_strength(bgr: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarray:
     """``ridge_strength`` of the grey image of bgr."""
     return ridge_strength(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr,
@@ -353,32 +400,41 @@ def grey_ridge_strength(bgr: np.ndarray, sigmas: tuple[float, ...]) -> np.ndarra
 
 
 def ridge_candidates(bgr: np.ndarray, params: VisionParams, *, colour_planes: bool = False,
-                     grey_maps: np.ndarray | None = None) -> list[tuple[ImageLine, int]]:
+                     grey_maps: np.ndarray | None = None,
+                     centres: tuple[Centres, Centres] | None = None,
+                     ) -> list[tuple[ImageLine, int]]:
     """Line candidates (line, votes) from the ridges of both polarities (module doc);
     with ``colour_planes`` the strength is the strongest of the B, G and R planes'
     (three times the cost) instead of the grey image's (``grey_maps`` if given: the
-    ``grey_ridge_strength`` at ``ridge_sigmas_px``, computed once for this and ``radon``)."""
+    ``grey_ridge_strength`` at ``ridge_sigmas_px``, computed once for this and ``radon``;
+    ``centres``: its ``ridge_centres`` at ``ridge_border``, of a floor at most
+    ``ridge_min_strength``)."""
     h, w = bgr.shape[:2]
     sigmas = params.ridge_sigmas_px
     if colour_planes and bgr.ndim == 3:
         # Each colour plane: a white wire over a yellow field barely differs from it in
         # grey but stands out in blue.
         maps = ridge_strength(bgr, sigmas)
+        centres = None
     elif grey_maps is not None:
         maps = grey_maps
     else:
         maps = grey_ridge_strength(bgr, sigmas)
-    # The image border is a step to the filters' reflected padding: no ridge there.
-    b = min(math.ceil(2.0 * max(sigmas)) + 1, min(w, h) // 4)
+        centres = None
+    b = ridge_border(sigmas, w, h)
     n_theta = 180
     rho_max = math.ceil(math.hypot(w, h))
     tol = max(1, round(params.ridge_vote_tol_deg * n_theta / 180.0))
     min_votes = max(8, round(params.ridge_votes_frac * min(w, h)))
     out: list[tuple[ImageLine, int]] = []
-    for strength, cx, cy, turn in ((maps[0], maps[1], maps[2], 0.5 * math.pi),
-                                   (maps[3], maps[4], maps[5], 0.0)):
-        ys, xs, angles = _strongest(strength, cx, cy, turn, params.ridge_top_frac,
-                                    params.ridge_min_strength, b)
+    for i, (strength, cx, cy, turn) in enumerate(((maps[0], maps[1], maps[2], 0.5 * math.pi),
+                                                  (maps[3], maps[4], maps[5], 0.0))):
+        if centres is not None:
+            ys, xs, angles = _top_centres(strength, centres[i], params.ridge_top_frac,
+                                          params.ridge_min_strength)
+        else:
+            ys, xs, angles = _strongest(strength, cx, cy, turn, params.ridge_top_frac,
+                                        params.ridge_min_strength, b)
         if ys.size < min_votes:
             continue
         acc = _oriented_hough(ys, xs, angles, n_theta, rho_max, tol)
