@@ -154,28 +154,35 @@ def diverse_lines(lines: list[tuple[ImageLine, float, float, float]],
     four wires over the verge are the radon's 7th, 11th and 12th lines of the frame,
     behind road lines, and no ridge candidate at all)."""
     tol = math.radians(direction_tol_deg)
-    same = math.radians(1.5)
+    # The taken lines' normals (cos, sin) and offsets, to test each line's two ends
+    # against all of them at once.
+    t_th = np.array([t.theta_rad for t in taken])
+    t_n = np.array([t.normal for t in taken]).reshape(-1, 2)
+    t_rho = np.array([t.rho_px for t in taken])
     out: list[tuple[ImageLine, float, float, float]] = []
     for cand in sorted(lines, key=lambda c: -c[1]):
         if len(out) >= max_lines:
             break
         ln = cand[0]
-        if any(_angle_apart(ln, t) < same and _ends_apart(ln, t) < same_tol_px for t in taken):
-            continue
+        if t_th.size:
+            d = np.abs(t_th - ln.theta_rad) % math.pi
+            ends = np.maximum(np.abs(t_n @ (ln.x1, ln.y1) - t_rho),
+                              np.abs(t_n @ (ln.x2, ln.y2) - t_rho))
+            if np.any((np.minimum(d, math.pi - d) < _SAME_RAD) & (ends < same_tol_px)):
+                continue
         if sum(_angle_apart(ln, o[0]) < tol for o in out) >= per_direction:
             continue
         out.append(cand)
     return out
 
 
+#: Lines within this angle (and same_tol_px at both ends) are one (``diverse_lines``).
+_SAME_RAD = math.radians(1.5)
+
+
 def _angle_apart(a: ImageLine, b: ImageLine) -> float:
     d = abs(a.theta_rad - b.theta_rad) % math.pi
     return min(d, math.pi - d)
-
-
-def _ends_apart(a: ImageLine, b: ImageLine) -> float:
-    """The larger distance from b of a's two ends (a's chord in the frame)."""
-    return max(abs(b.signed_distance_px(a.x1, a.y1)), abs(b.signed_distance_px(a.x2, a.y2)))
 
 
 @functools.lru_cache(maxsize=8)
