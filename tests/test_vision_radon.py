@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -264,3 +265,43 @@ def test_diverse_lines_quota_per_direction_and_lines_already_taken() -> None:
     got = diverse_lines(road + wires, [road[0][0], wires[0][0]], w, h, max_lines=4, **opts)
     assert [c[1] for c in got] == [89.0, 88.0, 38.0]
     assert diverse_lines(road, [], w, h, max_lines=0, **opts) == []
+
+
+def test_a_line_found_in_chroma_stays_tracked_on_the_chroma_plane() -> None:
+    # TV_VL_0088 (Yetgin-Gerek): the wire is found on the chroma plane only. A sequence
+    # made of it (shifted 0.5 px right and 0.25 px down a frame, as a slow pass over it
+    # would) is tracked there frame after frame: its dark prior, not confirmed on grey,
+    # is measured on the chroma plane. Without that, the track coasts from the second
+    # frame on and is lost, and only a new acquisition finds the wire again.
+    img = cv2.imread(str(YETGIN / "images" / "TV_VL_0088.png"))
+    frames = [cv2.warpAffine(img, np.float32([[1, 0, 0.5 * k], [0, 1, 0.25 * k]]), (128, 128),
+                             flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+              for k in range(10)]
+    from companion.vision import LineTracker
+
+    measured = []
+
+    def run(params: VisionParams) -> list[tuple[str, bool, str]]:
+        tracker, out = LineTracker(), []
+        for f in frames:
+            det = detect(f, params, prior=tracker.prior, prior_polarity=tracker.prior_polarity)
+            track = tracker.update(det)
+            out.append((track.status, det.used_prior,
+                        det.lines[0].fit.plane if det.lines else ""))
+            measured.append(track.measurement)
+        return out
+
+    p = VisionParams(objects=False)
+    on = run(p)
+    first, last = measured[0], measured[-1]
+    assert on[0] == ("tracking", False, "chroma")  # acquisition
+    assert all(r == ("tracking", True, "chroma") for r in on[1:])
+    off = run(replace(p, prior_chroma=False))
+    assert off[0] == on[0]
+    assert all(status in ("coasting", "lost") and not used for status, used, _ in off[1:])
+    # The tracked line moved with the frames (4.5 px right, 2.25 px down by the last):
+    # it passes through the first frame's line's middle moved so, the first line not.
+    assert first is not None and last is not None
+    mid = (0.5 * (first.x1 + first.x2) + 4.5, 0.5 * (first.y1 + first.y2) + 2.25)
+    assert abs(first.line.signed_distance_px(*mid)) > 2.0
+    assert abs(last.line.signed_distance_px(*mid)) < 1.0

@@ -88,6 +88,7 @@ class VisionParams:
     radon_cross_per_direction: int = 2
     radon_cross_direction_tol_deg: float = 5.0
     radon_cross_max_width_px: float = 2.0
+    radon_cross_max_rim: float = 1.0
     #: On a colour image the line-integral search runs on its chroma too
     #: (``radon.chroma_plane``: a grey conductor over coloured ground is a DARK line in
     #: it, whatever its brightness), its dark lines measured there. Off: False.
@@ -192,6 +193,9 @@ class VisionParams:
 
     #: A prior whose own fit reaches this confidence is taken without a Hough search.
     prior_accept_confidence: float = 0.7
+    #: A dark prior the grey image does not confirm is measured on the chroma plane
+    #: (where the acquisition's chroma search found it) before the strip's Hough.
+    prior_chroma: bool = True
     # Tracking prior: search this far (fraction of image width) either side of it.
     prior_half_width_frac: float = 0.1
     prior_theta_deg: float = 8.0

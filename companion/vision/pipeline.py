@@ -49,6 +49,7 @@ from companion.vision.judge import features, judge_lines, rank_key
 from companion.vision.lines import (
     DetectedLine,
     WorkImage,
+    edge_rim,
     gated_edges,
     hough_candidates,
     prepare,
@@ -58,7 +59,13 @@ from companion.vision.objects import DetectedObject, LineRidge, detect_objects
 from companion.vision.paint import measuring_image
 from companion.vision.params import VisionParams
 from companion.vision.profiles import ProfileFit, measure_lines
-from companion.vision.radon import FRAME_PEAKS, chroma_lines, diverse_lines, radon_lines
+from companion.vision.radon import (
+    FRAME_PEAKS,
+    chroma_lines,
+    chroma_plane,
+    diverse_lines,
+    radon_lines,
+)
 from companion.vision.ridges import (
     Centres,
     grey_ridge_strength,
@@ -300,10 +307,13 @@ def _cross_candidates(work: WorkImage, params: VisionParams, grey: _GreyRidges,
     ridge candidates (``radon.diverse_lines``: the strongest in directions those left
     out), as candidates (line, z) to be measured and judged like theirs. Only lines
     whose cross-profile fit is thin (at most ``radon_cross_max_width_px``, at the
-    reference width) and supported over the line integral's own minimum chord
-    (``radon_min_chord_frac`` of the shorter side) are taken: the search is for the
-    faint, thin wire that crosses the frame; a wide band or a short stroke (a painted
-    stripe's end, a car's edge) is the other searches' to find or not."""
+    reference width), seen at most stations (``coverage_hi``), over one surface (its
+    ``lines.edge_rim`` at most ``radon_cross_max_rim``: the TTPLA wires' are under 0.5,
+    a kerb's or a ground seam's several) and supported over the line integral's own
+    minimum chord (``radon_min_chord_frac`` of the shorter side) are taken: the search
+    is for the faint, thin wire that crosses the frame; a wide band, a border or a short
+    stroke (a painted stripe's end, a car's edge) is the other searches' to find or
+    not."""
     h, w = work.bgr.shape[:2]
     lines = radon_lines(work.bgr, params, grey_maps=grey.maps, centres=grey.centres,
                         max_peaks=FRAME_PEAKS)
@@ -317,11 +327,13 @@ def _cross_candidates(work: WorkImage, params: VisionParams, grey: _GreyRidges,
                          both_polarities=True)
     max_w = params.radon_cross_max_width_px * params.scale(w)
     min_len = params.radon_min_chord_frac * min(w, h)
+    grey = cv2.cvtColor(work.bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
     ok = []
     for cand, pair in zip(pool, zip(fits[0::2], fits[1::2], strict=True), strict=True):
         if any(f is not None and f.width_px <= max_w and f.snr >= params.snr_lo
                and f.coverage >= params.coverage_hi
-               and math.dist(f.segment[:2], f.segment[2:]) >= min_len for f in pair):
+               and math.dist(f.segment[:2], f.segment[2:]) >= min_len
+               and edge_rim(grey, f) <= params.radon_cross_max_rim for f in pair):
             ok.append(cand)
     more = diverse_lines(ok, taken, w, h, max_lines=params.radon_cross_lines, **opts)
     return [(ln, round(z)) for ln, z, _, _ in more]
@@ -354,6 +366,28 @@ def _chroma_measured(bgr: np.ndarray, params: VisionParams) -> list[RadonMeasure
     return out
 
 
+def _chroma_prior(work: WorkImage, prior: ImageLine, prior_polarity: int,
+                  params: VisionParams) -> list[DetectedLine] | None:
+    """A dark prior (or one of any polarity) that the grey image does not confirm,
+    measured on the chroma plane (``radon.chroma_plane``) as a dark line: the line the
+    acquisition found there (a grey conductor over coloured ground, whose luminance
+    contrast may be nil) is tracked there, not lost on grey every frame and found again
+    by the next acquisition. A cast shadow keeps the ground's chroma and is no such
+    line. Taken at ``prior_accept_confidence`` before the strip's Hough search on
+    grey, else at ``min_confidence`` where that finds nothing (as the grey prior itself
+    is). None: not a colour image, off (``prior_chroma``), a bright prior, or no dark
+    line there."""
+    if not (params.prior_chroma and work.colour and prior_polarity <= 0):
+        return None
+    plane = chroma_plane(work.bgr, params.radon_chroma_floor)
+    scored = score_lines(cv2.merge([plane, plane, plane]), [(prior, 0)], params,
+                         colour=False, paint_test=False)
+    best = next((d for d in scored if d.polarity < 0), None)
+    if best is None:
+        return None
+    return [replace(best, fit=replace(best.fit, plane="chroma"))]
+
+
 def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | None,
             prior_polarity: int = 0,
             collect: list[RadonMeasure] | None = None,
@@ -376,12 +410,26 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         if not scored or scored[0].confidence < params.prior_accept_confidence or (
                 prior_polarity and (scored[0].polarity != prior_polarity
                                     or scored[0].shadow_score > 0.5)):
-            cands = _strip_candidates(work, prior, w, h, params)
-            # The prior itself too, unless a strip candidate already lies on it.
-            if not any(_close(c, prior, w, h) for c, _ in cands):
-                cands.append((prior, 0))
-            scored = score_lines(work.bgr, cands, params, colour=work.colour,
-                                 paint_test=False)
+            # (Not where grey shows a confident line of the other polarity on the
+            # prior: a bright conductor is a dark chroma line too, and a dark track
+            # must not take it there.)
+            other = bool(scored) and scored[0].confidence >= params.prior_accept_confidence
+            chroma = None if other else _chroma_prior(work, prior, prior_polarity, params)
+            if chroma is not None and chroma[0].confidence >= params.prior_accept_confidence:
+                scored = chroma
+            else:
+                cands = _strip_candidates(work, prior, w, h, params)
+                # The prior itself too, unless a strip candidate already lies on it.
+                if not any(_close(c, prior, w, h) for c, _ in cands):
+                    cands.append((prior, 0))
+                scored = score_lines(work.bgr, cands, params, colour=work.colour,
+                                     paint_test=False)
+                # Nothing on grey: the chroma plane's fit, as the prior itself would be
+                # taken on grey after the strip's search (at min_confidence).
+                if chroma is not None and not any(
+                        d.confidence >= params.min_confidence
+                        and d.polarity == (prior_polarity or d.polarity) for d in scored):
+                    scored = chroma
         if not any(d.confidence >= params.min_confidence and
                    d.polarity == (prior_polarity or d.polarity) for d in scored):
             scored, used_prior = [], False
