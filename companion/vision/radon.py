@@ -154,23 +154,27 @@ def diverse_lines(lines: list[tuple[ImageLine, float, float, float]],
     four wires over the verge are the radon's 7th, 11th and 12th lines of the frame,
     behind road lines, and no ridge candidate at all)."""
     tol = math.radians(direction_tol_deg)
-    # The taken lines' normals (cos, sin) and offsets, to test each line's two ends
-    # against all of them at once.
-    t_th = np.array([t.theta_rad for t in taken])
-    t_n = np.array([t.normal for t in taken]).reshape(-1, 2)
-    t_rho = np.array([t.rho_px for t in taken])
+    ordered = sorted(lines, key=lambda c: -c[1])
+    if not ordered or max_lines <= 0:
+        return []
+    # Which lines a taken one covers, all pairs at once: the angle between them, and
+    # the larger distance of the line's two ends from the taken one.
+    covered = np.zeros(len(ordered), bool)
+    if taken:
+        th = np.array([c[0].theta_rad for c in ordered])
+        p1 = np.array([(c[0].x1, c[0].y1) for c in ordered])
+        p2 = np.array([(c[0].x2, c[0].y2) for c in ordered])
+        t_th = np.array([t.theta_rad for t in taken])
+        t_n = np.array([t.normal for t in taken])
+        t_rho = np.array([t.rho_px for t in taken])
+        d = np.abs(th[:, None] - t_th[None, :]) % math.pi
+        ends = np.maximum(np.abs(p1 @ t_n.T - t_rho), np.abs(p2 @ t_n.T - t_rho))
+        covered = ((np.minimum(d, math.pi - d) < _SAME_RAD) & (ends < same_tol_px)).any(axis=1)
     out: list[tuple[ImageLine, float, float, float]] = []
-    for cand in sorted(lines, key=lambda c: -c[1]):
+    for cand, cov in zip(ordered, covered.tolist(), strict=True):
         if len(out) >= max_lines:
             break
-        ln = cand[0]
-        if t_th.size:
-            d = np.abs(t_th - ln.theta_rad) % math.pi
-            ends = np.maximum(np.abs(t_n @ (ln.x1, ln.y1) - t_rho),
-                              np.abs(t_n @ (ln.x2, ln.y2) - t_rho))
-            if np.any((np.minimum(d, math.pi - d) < _SAME_RAD) & (ends < same_tol_px)):
-                continue
-        if sum(_angle_apart(ln, o[0]) < tol for o in out) >= per_direction:
+        if cov or sum(_angle_apart(cand[0], o[0]) < tol for o in out) >= per_direction:
             continue
         out.append(cand)
     return out
