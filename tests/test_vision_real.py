@@ -309,6 +309,7 @@ def test_a_faint_wire_across_a_roads_markings_becomes_a_candidate() -> None:
     assert not any(is_hit(c.fit.segment, dist, tol) for c in off.candidates)
     assert on.lines and is_hit(on.lines[0].fit.segment, dist, tol)
     for bad in ({"radon_cross_lines": -1}, {"radon_cross_per_direction": 1.5},
-                {"radon_cross_direction_tol_deg": 0.0}):
+                {"radon_cross_direction_tol_deg": 0.0}, {"radon_cross_max_width_px": 0.0},
+                {"radon_cross_max_rim": -1.0}):
         with pytest.raises(ValueError, match="radon_cross_"):
             VisionParams(**bad)

@@ -83,7 +83,9 @@ class VisionParams:
     #: judge): at most radon_cross_lines, at most radon_cross_per_direction within
     #: radon_cross_direction_tol_deg of one another (``radon.diverse_lines``: a road's
     #: parallel markings and kerbs take every slot of the other searches, and a faint
-    #: wire in another direction none). 0: off.
+    #: wire in another direction none). Only thin lines (a cross-profile width of at
+    #: most radon_cross_max_width_px at the reference width) over one surface (an edge
+    #: rim of at most radon_cross_max_rim) are taken. 0: off.
     radon_cross_lines: int = 4
     radon_cross_per_direction: int = 2
     radon_cross_direction_tol_deg: float = 5.0
@@ -252,6 +254,10 @@ class VisionParams:
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"VisionParams.{name} must be a non-negative integer, "
                                  f"got {v!r}")
+        if not (self.radon_cross_max_width_px > 0.0 and self.radon_cross_max_rim >= 0.0):
+            raise ValueError(f"VisionParams.radon_cross_max_width_px must be > 0 and "
+                             f"radon_cross_max_rim >= 0, got "
+                             f"{self.radon_cross_max_width_px}, {self.radon_cross_max_rim}")
         if not 0.0 < self.radon_cross_direction_tol_deg <= 90.0:
             raise ValueError(f"VisionParams.radon_cross_direction_tol_deg must be in "
                              f"(0, 90], got {self.radon_cross_direction_tol_deg}")

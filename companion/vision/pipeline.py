@@ -7,8 +7,11 @@ no Hough is run; with ``prior_polarity`` (the tracker's) it must also be of that
 polarity and not shadow-like (``lines.shadow_score``): measured alone, a cast shadow
 has no caster beside it to be judged against (the tracked conductor's shadow passes
 through its image seen from the sun's side, and a prior lagging the conductor lands on
-it). Otherwise the Hough search runs in a strip around the prior
-(``VisionParams.prior_half_width_frac`` either side, normal angles within
+it). A dark prior that grey does not confirm (and where grey shows no confident line
+of the other polarity) is measured on the chroma plane, where the acquisition's chroma
+search finds a grey conductor over coloured ground (``_chroma_prior``): such a line is
+tracked there rather than lost every frame. Otherwise the Hough search runs in a strip
+around the prior (``VisionParams.prior_half_width_frac`` either side, normal angles within
 ``prior_theta_deg``), and if that finds no conductor either, in the whole frame as
 without a prior. Lines far from the prior (another conductor) are therefore only
 reported when searching without one.
@@ -17,7 +20,11 @@ Without a prior (acquisition), the Hough's candidates are joined by the multi-sc
 ridge candidates of ``ridges`` (real photographs: foliage, pavement, wires 1 to 12 px
 wide), on the grey image, or on each colour plane where the Hough found no line (a
 white wire over a yellow field); a tracked frame whose prior failed keeps to the Hough
-(the ridge search costs several of them). Where that still finds no line, the
+(the ridge search costs several of them). Where they found a line, the line-integral
+search's strongest thin lines in directions their candidates left out join them, judged
+like them (``_cross_candidates``, ``radon.diverse_lines``: a road's parallel markings
+and kerbs take every slot of both searches, and a faint wire crossing them none). Where
+that still finds no line, the
 line-integral candidates of ``radon`` (a wire faint per pixel but long: a 128 px
 aircraft-video frame) join them, on the grey image and, for a colour image, the dark
 lines of its chroma plane (a grey conductor over a coloured field: measured on that

@@ -18,6 +18,8 @@ orientation, and a line's votes are compared with what the clutter around it giv
 
 Peaks of z (local maxima) at least ``radon_min_z`` are the candidates, with a chord of
 at least ``radon_min_chord_frac`` of the shorter side; the cross-profile fit decides.
+Where the other searches found a line, ``diverse_lines`` picks the few of these lines
+in directions their candidates left out (a quota per direction), to join them.
 
 On a colour image the same search runs on its chroma (``chroma_plane``), for its DARK
 lines only: a conductor is bare metal or black or grey insulation, so seen over any
