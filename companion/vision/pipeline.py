@@ -7,8 +7,11 @@ no Hough is run; with ``prior_polarity`` (the tracker's) it must also be of that
 polarity and not shadow-like (``lines.shadow_score``): measured alone, a cast shadow
 has no caster beside it to be judged against (the tracked conductor's shadow passes
 through its image seen from the sun's side, and a prior lagging the conductor lands on
-it). Otherwise the Hough search runs in a strip around the prior
-(``VisionParams.prior_half_width_frac`` either side, normal angles within
+it). A dark prior that grey does not confirm (and where grey shows no confident line
+of the other polarity) is measured on the chroma plane, where the acquisition's chroma
+search finds a grey conductor over coloured ground (``_chroma_prior``): such a line is
+tracked there rather than lost every frame. Otherwise the Hough search runs in a strip
+around the prior (``VisionParams.prior_half_width_frac`` either side, normal angles within
 ``prior_theta_deg``), and if that finds no conductor either, in the whole frame as
 without a prior. Lines far from the prior (another conductor) are therefore only
 reported when searching without one.
@@ -17,7 +20,11 @@ Without a prior (acquisition), the Hough's candidates are joined by the multi-sc
 ridge candidates of ``ridges`` (real photographs: foliage, pavement, wires 1 to 12 px
 wide), on the grey image, or on each colour plane where the Hough found no line (a
 white wire over a yellow field); a tracked frame whose prior failed keeps to the Hough
-(the ridge search costs several of them). Where that still finds no line, the
+(the ridge search costs several of them). Where they found a line, the line-integral
+search's strongest thin lines in directions their candidates left out join them, judged
+like them (``_cross_candidates``, ``radon.diverse_lines``: a road's parallel markings
+and kerbs take every slot of both searches, and a faint wire crossing them none). Where
+that still finds no line, the
 line-integral candidates of ``radon`` (a wire faint per pixel but long: a 128 px
 aircraft-video frame) join them, on the grey image and, for a colour image, the dark
 lines of its chroma plane (a grey conductor over a coloured field: measured on that
@@ -37,6 +44,7 @@ up to ``fine_width_px`` (960), whose lines are taken if its best one is thin.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -48,6 +56,7 @@ from companion.vision.judge import features, judge_lines, rank_key
 from companion.vision.lines import (
     DetectedLine,
     WorkImage,
+    edge_rim,
     gated_edges,
     hough_candidates,
     prepare,
@@ -57,8 +66,20 @@ from companion.vision.objects import DetectedObject, LineRidge, detect_objects
 from companion.vision.paint import measuring_image
 from companion.vision.params import VisionParams
 from companion.vision.profiles import ProfileFit, measure_lines
-from companion.vision.radon import chroma_lines, radon_lines
-from companion.vision.ridges import grey_ridge_strength, ridge_candidates
+from companion.vision.radon import (
+    FRAME_PEAKS,
+    chroma_lines,
+    chroma_plane,
+    diverse_lines,
+    radon_lines,
+)
+from companion.vision.ridges import (
+    Centres,
+    grey_ridge_strength,
+    ridge_border,
+    ridge_candidates,
+    ridge_centres,
+)
 from companion.vision.scorer import RadonMeasure, default_scorer, measure_radon
 
 DEFAULT_PARAMS = VisionParams()
@@ -243,12 +264,33 @@ def _hand_best(det: FrameDetections, params: VisionParams) -> DetectedLine | Non
     return best
 
 
+class _GreyRidges:
+    """The grey image's ridge maps (``ridges.grey_ridge_strength``) and ridge centre
+    pixels (``ridges.ridge_centres``) of one frame, made on first use and shared by the
+    ridge search and the line-integral searches."""
+
+    def __init__(self, bgr: np.ndarray, params: VisionParams) -> None:
+        self._bgr, self._params = bgr, params
+
+    @functools.cached_property
+    def maps(self) -> np.ndarray:
+        return grey_ridge_strength(self._bgr, self._params.ridge_sigmas_px)
+
+    @functools.cached_property
+    def centres(self) -> tuple[Centres, Centres]:
+        p = self._params
+        h, w = self._bgr.shape[:2]
+        return ridge_centres(self.maps, min(p.ridge_min_strength, p.radon_min_strength),
+                             ridge_border(p.ridge_sigmas_px, w, h))
+
+
 def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeasure] | None,
-                  grey_maps: np.ndarray | None) -> list[tuple[float, int, ProfileFit]]:
+                  grey: _GreyRidges) -> list[tuple[float, int, ProfileFit]]:
     """The line-integral candidates (confidence, votes, fit): the learned scorer's
     probability, the fit moved onto its line-integral line. With ``collect`` the measurements
     are appended to it instead, unscored (the scorer's training makes the scorer)."""
-    measured = measure_radon(work.bgr, radon_lines(work.bgr, params, grey_maps=grey_maps),
+    measured = measure_radon(work.bgr, radon_lines(work.bgr, params, grey_maps=grey.maps,
+                                                   centres=grey.centres),
                              params, colour=work.colour)
     if params.radon_chroma and work.colour:
         measured += _chroma_measured(work.bgr, params)
@@ -264,6 +306,44 @@ def _radon_scored(work: WorkImage, params: VisionParams, collect: list[RadonMeas
     return [(p_wire, round(m.z), replace(m.fit, line=m.integral.line,
                                           segment=m.integral.segment))
             for m, p_wire in zip(measured, p.tolist(), strict=True)]
+
+
+def _cross_candidates(work: WorkImage, params: VisionParams, grey: _GreyRidges,
+                      taken: list[ImageLine]) -> list[tuple[ImageLine, int]]:
+    """The line-integral lines (``radon.radon_lines``) that join a frame's Hough and
+    ridge candidates (``radon.diverse_lines``: the strongest in directions those left
+    out), as candidates (line, z) to be measured and judged like theirs. Only lines
+    whose cross-profile fit is thin (at most ``radon_cross_max_width_px``, at the
+    reference width), seen at most stations (``coverage_hi``), over one surface (its
+    ``lines.edge_rim`` at most ``radon_cross_max_rim``: the TTPLA wires' are under 0.5,
+    a kerb's or a ground seam's several) and supported over the line integral's own
+    minimum chord (``radon_min_chord_frac`` of the shorter side) are taken: the search
+    is for the faint, thin wire that crosses the frame; a wide band, a border or a short
+    stroke (a painted stripe's end, a car's edge) is the other searches' to find or
+    not."""
+    h, w = work.bgr.shape[:2]
+    lines = radon_lines(work.bgr, params, grey_maps=grey.maps, centres=grey.centres,
+                        max_peaks=FRAME_PEAKS)
+    opts = {"per_direction": params.radon_cross_per_direction,
+            "direction_tol_deg": params.radon_cross_direction_tol_deg,
+            "same_tol_px": 2.0 * params.scale(w)}
+    pool = diverse_lines(lines, taken, w, h, max_lines=3 * params.radon_cross_lines, **opts)
+    if not pool:
+        return []
+    fits = measure_lines(work.bgr, [c[0] for c in pool], params, colour=work.colour,
+                         both_polarities=True)
+    max_w = params.radon_cross_max_width_px * params.scale(w)
+    min_len = params.radon_min_chord_frac * min(w, h)
+    grey = cv2.cvtColor(work.bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    ok = []
+    for cand, pair in zip(pool, zip(fits[0::2], fits[1::2], strict=True), strict=True):
+        if any(f is not None and f.width_px <= max_w and f.snr >= params.snr_lo
+               and f.coverage >= params.coverage_hi
+               and math.dist(f.segment[:2], f.segment[2:]) >= min_len
+               and edge_rim(grey, f) <= params.radon_cross_max_rim for f in pair):
+            ok.append(cand)
+    more = diverse_lines(ok, taken, w, h, max_lines=params.radon_cross_lines, **opts)
+    return [(ln, round(z)) for ln, z, _, _ in more]
 
 
 def _chroma_measured(bgr: np.ndarray, params: VisionParams) -> list[RadonMeasure]:
@@ -293,6 +373,28 @@ def _chroma_measured(bgr: np.ndarray, params: VisionParams) -> list[RadonMeasure
     return out
 
 
+def _chroma_prior(work: WorkImage, prior: ImageLine, prior_polarity: int,
+                  params: VisionParams) -> list[DetectedLine] | None:
+    """A dark prior (or one of any polarity) that the grey image does not confirm,
+    measured on the chroma plane (``radon.chroma_plane``) as a dark line: the line the
+    acquisition found there (a grey conductor over coloured ground, whose luminance
+    contrast may be nil) is tracked there, not lost on grey every frame and found again
+    by the next acquisition. A cast shadow keeps the ground's chroma and is no such
+    line. Taken at ``prior_accept_confidence`` before the strip's Hough search on
+    grey, else at ``min_confidence`` where that finds nothing (as the grey prior itself
+    is). None: not a colour image, off (``prior_chroma``), a bright prior, or no dark
+    line there."""
+    if not (params.prior_chroma and work.colour and prior_polarity <= 0):
+        return None
+    plane = chroma_plane(work.bgr, params.radon_chroma_floor)
+    scored = score_lines(cv2.merge([plane, plane, plane]), [(prior, 0)], params,
+                         colour=False, paint_test=False)
+    best = next((d for d in scored if d.polarity < 0), None)
+    if best is None:
+        return None
+    return [replace(best, fit=replace(best.fit, plane="chroma"))]
+
+
 def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | None,
             prior_polarity: int = 0,
             collect: list[RadonMeasure] | None = None,
@@ -315,12 +417,26 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         if not scored or scored[0].confidence < params.prior_accept_confidence or (
                 prior_polarity and (scored[0].polarity != prior_polarity
                                     or scored[0].shadow_score > 0.5)):
-            cands = _strip_candidates(work, prior, w, h, params)
-            # The prior itself too, unless a strip candidate already lies on it.
-            if not any(_close(c, prior, w, h) for c, _ in cands):
-                cands.append((prior, 0))
-            scored = score_lines(work.bgr, cands, params, colour=work.colour,
-                                 paint_test=False)
+            # (Not where grey shows a confident line of the other polarity on the
+            # prior: a bright conductor is a dark chroma line too, and a dark track
+            # must not take it there.)
+            other = bool(scored) and scored[0].confidence >= params.prior_accept_confidence
+            chroma = None if other else _chroma_prior(work, prior, prior_polarity, params)
+            if chroma is not None and chroma[0].confidence >= params.prior_accept_confidence:
+                scored = chroma
+            else:
+                cands = _strip_candidates(work, prior, w, h, params)
+                # The prior itself too, unless a strip candidate already lies on it.
+                if not any(_close(c, prior, w, h) for c, _ in cands):
+                    cands.append((prior, 0))
+                scored = score_lines(work.bgr, cands, params, colour=work.colour,
+                                     paint_test=False)
+                # Nothing on grey: the chroma plane's fit, as the prior itself would be
+                # taken on grey after the strip's search (at min_confidence).
+                if chroma is not None and not any(
+                        d.confidence >= params.min_confidence
+                        and d.polarity == (prior_polarity or d.polarity) for d in scored):
+                    scored = chroma
         if not any(d.confidence >= params.min_confidence and
                    d.polarity == (prior_polarity or d.polarity) for d in scored):
             scored, used_prior = [], False
@@ -339,18 +455,25 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
             # yellow field barely differs from it in grey but stands out in blue.
             found = bool(scored) and scored[0].confidence >= params.min_confidence
             colour_planes = params.ridge_colour_planes and work.colour and not found
-            grey_maps = (None if colour_planes
-                         else grey_ridge_strength(work.bgr, params.ridge_sigmas_px))
+            grey = _GreyRidges(work.bgr, params)
             cands += ridge_candidates(work.bgr, params, colour_planes=colour_planes,
-                                      grey_maps=grey_maps)
+                                      grey_maps=None if colour_planes else grey.maps,
+                                      centres=None if colour_planes else grey.centres)
             scored = score_lines(work.bgr, cands, params, colour=work.colour, fine=fine)
             found = bool(scored) and scored[0].confidence >= params.min_confidence
+            # A line found: the line integral's strong thin lines in directions the
+            # other searches' candidates left out join them (``_cross_candidates``).
+            if found and params.radon_candidates and params.radon_cross_lines:
+                more = _cross_candidates(work, params, grey,
+                                         [c for c, _ in cands] + [d.line for d in scored])
+                if more:
+                    cands += more
+                    scored = score_lines(work.bgr, cands, params, colour=work.colour,
+                                         fine=fine)
             # Still nothing: a faint wire is found by its line integral (``radon``),
             # judged by the learned scorer (``scorer``).
             if params.radon_candidates and not found:
-                if grey_maps is None:
-                    grey_maps = grey_ridge_strength(work.bgr, params.ridge_sigmas_px)
-                extra = _radon_scored(work, params, collect, grey_maps)
+                extra = _radon_scored(work, params, collect, grey)
                 radon_fits = {id(f) for _, _, f in extra}
                 scored = score_lines(work.bgr, cands, params, colour=work.colour,
                                      extra=extra, fine=fine)
