@@ -83,3 +83,32 @@ def test_one_channel_images_are_measured_like_grey_ones(width: int) -> None:
     grey = _blur(img)
     a, b = detect(grey), detect(grey[:, :, None])
     assert a.lines and [ln.line for ln in a.lines] == [ln.line for ln in b.lines]
+
+
+def test_a_parking_stripe_whose_blurred_edges_widen_its_fwhm_is_still_paint() -> None:
+    # A real wire-free crop of a TTPLA frame (tests/data/real_photos/ttpla_wirefree):
+    # a white parking stripe over asphalt, crossing a wooden pole. Its FWHM is over
+    # marking_max_fwhm_frac of the width (JPEG, downscaled: its edges roll off over a few
+    # pixels) while the ridge core fitted as the line is under it: tested for paint by its
+    # core, it is not reported; without the painted-band test it is.
+    from pathlib import Path
+
+    from companion.vision.imageline import ImageLine
+
+    path = (Path(__file__).resolve().parent / "data" / "real_photos" / "ttpla_wirefree"
+            / "images" / "04_3420_1280_1920_720.jpg")
+    img = cv2.imread(str(path))
+    h, w = img.shape[:2]
+    stripe = ImageLine.from_points((547.0, 0.0), (201.0, 360.0), w, h)
+    assert stripe is not None
+
+    def on_stripe(det: object) -> list:
+        return [ln for ln in det.lines
+                if abs(ln.line.angle_rad - stripe.angle_rad) < 0.03
+                and max(abs(stripe.signed_distance_px(ln.x1, ln.y1)),
+                        abs(stripe.signed_distance_px(ln.x2, ln.y2))) < 6.0]
+
+    p = VisionParams(objects=False)
+    off = on_stripe(detect(img, VisionParams(objects=False, marking_penalty=0.0)))
+    assert off and off[0].width_px / w < p.marking_max_fwhm_frac
+    assert not on_stripe(detect(img, p))

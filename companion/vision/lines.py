@@ -398,9 +398,13 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
     half = max(8.0, params.marking_half_range_px * grey.shape[1] / params.marking_width_px)
     ratios = plateau_ratios(grey, segs, half_range_px=half)
     out = list(scored)
+    w = bgr.shape[1]
     for i, (r, fwhm) in zip(idx, ratios.tolist(), strict=True):
         conf, shadow, votes, fit = out[i]
-        paint = marking_score(r, fwhm / grey.shape[1], params)
+        # The band's width: its FWHM, or its ridge core's if thinner (a marking's blurred
+        # edges widen its FWHM past the limit while its core, what was fitted as the
+        # line, is that of a band a conductor seen from that far never is).
+        paint = marking_score(r, min(fwhm / grey.shape[1], fit.width_px / w), params)
         out[i] = (conf * (1.0 - params.marking_penalty * paint), shadow, votes, fit)
     return out
 
