@@ -34,7 +34,7 @@ from companion.vision.evaluate import (
     mask_distance,
 )
 from companion.vision.imageline import ImageLine
-from companion.vision.lines import edge_rim, score_lines
+from companion.vision.lines import edge_rim, score_lines, side_steadiness
 from companion.vision.params import VisionParams
 from companion.vision.profiles import measure_lines
 
@@ -262,6 +262,51 @@ def test_edge_rim_tells_a_wire_over_one_surface_from_a_border_of_two() -> None:
     assert conf[1] < p.min_confidence <= off[1]
     for bad in ({"rim_penalty": 1.5}, {"rim_penalty": -0.1}, {"rim_lo": 5.0, "rim_hi": 4.0}):
         with pytest.raises(ValueError, match="rim_"):
+            VisionParams(**bad)
+
+
+def test_a_steady_border_is_not_a_wire_a_wire_over_textured_ground_is() -> None:
+    # (VisionParams.rim_steady: off by default, see there.) A dark 2 px line on x = 159.5
+    # at 320 x 240 with an edge rim of 1 to 3 (under rim_lo: the rim ramp alone lets it
+    # through): once along the border of two surfaces (the right side 16 levels
+    # brighter, and greener, all along: a roof's edge), once over textured ground whose
+    # patches make either side brighter by turns (rocks).
+    h, w = 240, 320
+    line = ImageLine.from_normal(159.5, 0.0, w, h)
+    assert line is not None
+    p = VisionParams(rim_steady=True)
+
+    def scene(patches: bool) -> np.ndarray:
+        rng = np.random.default_rng(4)
+        img = rng.normal(110.0, 1.0, (h, w, 3))
+        if patches:
+            for y0 in range(0, h, 12):  # 12 px patches: one side 16 levels over the other
+                s = rng.choice([-8.0, 8.0])
+                img[y0:y0 + 12, :159] += s
+                img[y0:y0 + 12, 161:] -= s
+                img[y0:y0 + 12, 159:161] -= 16.0 + abs(s)  # 16 under the darker side
+        else:
+            img[:, 160:] += (16.0, 24.0, 16.0)  # BGR: brighter and greener
+            img[:, 159:161] -= 16.0
+        return np.clip(img, 0, 255).astype(np.uint8)
+
+    border, rocks = scene(False), scene(True)
+    lab = [cv2.cvtColor(b.astype(np.float32) / 255.0, cv2.COLOR_BGR2Lab) for b in (border, rocks)]
+    fits = [measure_lines(b, [line], p)[0] for b in (border, rocks)]
+    assert all(f is not None and f.polarity < 0 for f in fits)
+    grey = [cv2.cvtColor(b, cv2.COLOR_BGR2GRAY).astype(np.float32) for b in (border, rocks)]
+    rims = [edge_rim(g, f) for g, f in zip(grey, fits, strict=True)]
+    assert all(p.rim_steady_min <= r < p.rim_lo for r in rims), rims
+    steady = [side_steadiness(la, f) for la, f in zip(lab, fits, strict=True)]
+    assert steady[0] > p.rim_steady_z_hi and steady[1] < p.rim_steady_z_lo, steady
+    # At acquisition the border loses its confidence, the wire over rocks keeps it.
+    conf = [score_lines(b, [(line, 0)], p)[0].confidence for b in (border, rocks)]
+    off = [score_lines(b, [(line, 0)], VisionParams())[0].confidence  # (off by default)
+           for b in (border, rocks)]
+    assert conf[0] < p.min_confidence <= off[0]
+    assert conf[1] == off[1] >= p.min_confidence
+    for bad in ({"rim_steady_min": -1.0}, {"rim_steady_z_lo": 5.0, "rim_steady_z_hi": 4.0}):
+        with pytest.raises(ValueError, match="rim_steady"):
             VisionParams(**bad)
 
 

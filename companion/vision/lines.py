@@ -435,6 +435,36 @@ def edge_rim(grey: np.ndarray, fit: ProfileFit, stations: int = 24) -> float:
     return float(np.median(np.abs(left - right)) / max(float(np.median(ridge)), 1.0))
 
 
+def side_steadiness(lab: np.ndarray, fit: ProfileFit, stations: int = 24) -> float:
+    """How steadily the ground on one side of the line differs from the other's: for
+    each CIELAB channel (``lab``: float32, L* a* b* as OpenCV gives them for 0..1 BGR,
+    each scaled by 2.55 here: grey levels), the mean over the stations of the
+    difference between bands on the two sides (from 0.5 w + max(3 w, 1.5 % of the
+    image width) out, 1 % of the width wide) over its standard error plus one level;
+    the largest. A border of two surfaces (grass and asphalt, a roof and its wall)
+    differs the same way all along, so tens; a wire over one ground, or over
+    textured ground (rocks, crops), a few at most: its sides differ at random from
+    station to station, or by turns as it crosses a border."""
+    x1, y1, x2, y2 = fit.segment
+    length = math.hypot(x2 - x1, y2 - y1)
+    if length < 2.0:
+        return 0.0
+    ux, uy = (x2 - x1) / length, (y2 - y1) / length
+    nx, ny = -uy, ux
+    w_img = lab.shape[1]
+    w = max(1.0, fit.width_px)
+    d0 = 0.5 * w + max(3.0 * w, 0.015 * w_img)
+    band = d0 + np.linspace(0.0, max(3.0, 0.01 * w_img), 5)
+    offs = np.concatenate([-band, band])
+    t = np.linspace(0.05, 0.95, stations)[:, None]
+    xs = (x1 + t * (x2 - x1) + offs[None, :] * nx).astype(np.float32)
+    ys = (y1 + t * (y2 - y1) + offs[None, :] * ny).astype(np.float32)
+    v = cv2.remap(lab, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    d = 2.55 * (v[:, :5].mean(axis=1) - v[:, 5:].mean(axis=1))  # (stations, 3)
+    z = np.abs(d.mean(axis=0)) / (d.std(axis=0) / math.sqrt(stations) + 1.0)
+    return float(z.max())
+
+
 def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]],
               params: VisionParams) -> list[tuple[float, float, int, ProfileFit]]:
     """The candidates that could matter (half min_confidence) judged for an edge rim
@@ -446,7 +476,7 @@ def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]
         return scored
     grey = (cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 and bgr.shape[2] == 3
             else bgr.reshape(bgr.shape[:2])).astype(np.float32)
-    chroma = None
+    chroma = lab = None
     out = list(scored)
     for i in idx:
         conf, shadow, votes, fit = out[i]
@@ -455,8 +485,19 @@ def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]
             if chroma is None:
                 chroma = chroma_plane(bgr, params.radon_chroma_floor).astype(np.float32)
             plane = chroma
-        rim = _ramp(edge_rim(plane, fit), params.rim_lo, params.rim_hi)
-        out[i] = (conf * (1.0 - params.rim_penalty * rim), shadow, votes, fit)
+        rim = edge_rim(plane, fit)
+        border = _ramp(rim, params.rim_lo, params.rim_hi)
+        # (The steady test's rim in luminance whatever the plane: a line found in chroma
+        # along a border of two surfaces differs from both in chroma, and its sides
+        # differ from each other in luminance far more than its own luminance contrast.)
+        if params.rim_steady and plane is not grey and border < 1.0:
+            rim = edge_rim(grey, fit)
+        if params.rim_steady and rim >= params.rim_steady_min and border < 1.0:
+            if lab is None:
+                lab = cv2.cvtColor(bgr.astype(np.float32) * (1.0 / 255.0), cv2.COLOR_BGR2Lab)
+            border = max(border, _ramp(side_steadiness(lab, fit), params.rim_steady_z_lo,
+                                       params.rim_steady_z_hi))
+        out[i] = (conf * (1.0 - params.rim_penalty * border), shadow, votes, fit)
     return out
 
 
