@@ -35,7 +35,7 @@ from companion.vision.evaluate import (
     mask_distance,
 )
 from companion.vision.lines import edge_rim
-from companion.vision.paint import measuring_image, plateau_ratios
+from companion.vision.paint import band_width_frac, measuring_image, plateau_ratios
 from companion.vision.params import VisionParams
 from companion.vision.pipeline import detect
 
@@ -58,7 +58,8 @@ def wire_ratios(sample: Sample, params: VisionParams) -> list[float]:
                 and is_hit(c.fit.segment, dist, tol)):
             r, fwhm = plateau_ratios(grey, np.array([c.fit.segment]) * k,
                                      half_range_px=params.marking_half_range_px)[0]
-            if math.isfinite(r) and fwhm / grey.shape[1] <= params.marking_max_fwhm_frac:
+            if math.isfinite(r) and band_width_frac(fwhm, grey.shape[1], c.width_px,
+                                                    w) <= params.marking_max_fwhm_frac:
                 out.append(float(r))
     return out
 

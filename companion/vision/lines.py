@@ -75,6 +75,7 @@ from companion.vision.imageline import (
     line_difference,
 )
 from companion.vision.paint import (
+    band_width_frac,
     marking_score,
     measuring_image,
     plateau_ratios,
@@ -401,10 +402,8 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
     w = bgr.shape[1]
     for i, (r, fwhm) in zip(idx, ratios.tolist(), strict=True):
         conf, shadow, votes, fit = out[i]
-        # The band's width: its FWHM, or its ridge core's if thinner (a marking's blurred
-        # edges widen its FWHM past the limit while its core, what was fitted as the
-        # line, is that of a band a conductor seen from that far never is).
-        paint = marking_score(r, min(fwhm / grey.shape[1], fit.width_px / w), params)
+        paint = marking_score(r, band_width_frac(fwhm, grey.shape[1], fit.width_px, w),
+                              params)
         out[i] = (conf * (1.0 - params.marking_penalty * paint), shadow, votes, fit)
     return out
 

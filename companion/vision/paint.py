@@ -130,6 +130,16 @@ def plateau_ratios(grey: np.ndarray, segments: np.ndarray, *,
     return out
 
 
+def band_width_frac(fwhm_px: float, measuring_width_px: int, core_px: float,
+                    image_width_px: int) -> float:
+    """The band's width as a fraction of the image width, as ``marking_score`` gates it:
+    its FWHM (on the measuring image), or its ridge core's (the line's fit, on the image
+    it was fitted on) if thinner: a marking's edges rolled off by blur or compression
+    widen its FWHM past the gate while its core, what was fitted as the line, is that
+    of a band that a conductor seen from that far never is."""
+    return min(fwhm_px / max(measuring_width_px, 1), core_px / max(image_width_px, 1))
+
+
 def marking_score(ratio: float, fwhm_frac: float, params: VisionParams) -> float:
     """0 for a wire-like peak, rising to 1 for a resolved plateau (paint); 0 if unmeasured
     or wider than ``marking_max_fwhm_frac`` of the image width (``fwhm_frac``): a marking
