@@ -20,11 +20,14 @@ from companion.vision.object_kernels import (
     blob_stats,
     conductor_hidden,
     object_mask,
+    wire_interruptions,
 )
 
 # Columns of the candidate rows scan_band returns.
 C_BX, C_BY, C_BW, C_BH, C_AREA, C_CX, C_CY, C_CONF, C_OCCL, C_CONTRAST, C_ON_LINE = range(11)
 N_COLUMNS = 11
+# An interruption of the wire needs its core anomalous in this fraction of its rows.
+_MIN_ANOMALOUS = 0.4
 
 
 @numba.njit(cache=True)
@@ -53,13 +56,84 @@ def scan_band(band: np.ndarray, valid: np.ndarray, explained: np.ndarray,
     mask, seeds, dist, scale, bg = object_mask(band, valid, tol, step, q, q_sigma, k_seed,
                                                k_low, min_diff, min_rel, c0, reach, win,
                                                explained)
+    out, region, any_big = _components(band, mask, seeds, dist, scale, bg, c0, morph,
+                                       blob_args, conf_args, hidden_args, hidden, hidden_done)
+    if conf_args[3]:
+        return out, region, any_big, dist  # wire_only: a rescan (its interruptions are known)
+    thr_low = k_low * scale
+    return _with_interruptions(out, mask, dist, thr_low, c0, blob_args, conf_args,
+                               hidden_args, hidden, hidden_done), region, any_big, dist
+
+
+@numba.njit(cache=True)
+def _ensure_hidden(c0: int, hidden_args: tuple, hidden: np.ndarray,
+                   hidden_done: np.ndarray) -> None:
+    if not hidden_done[0]:
+        bgr_band, hw, polarity, wire_bgr, residual_frac = hidden_args
+        hidden[:] = conductor_hidden(bgr_band, c0, hw, polarity, wire_bgr, residual_frac)
+        hidden_done[0] = True
+
+
+@numba.njit(cache=True)
+def _with_interruptions(out: np.ndarray, mask: np.ndarray, dist: np.ndarray,
+                        thr: np.ndarray, c0: int, blob_args: tuple,
+                        conf_args: tuple, hidden_args: tuple, hidden: np.ndarray,
+                        hidden_done: np.ndarray) -> np.ndarray:
+    """``out`` and the objects seen as interruptions of the wire (object_kernels.
+    wire_interruptions) that no on-line candidate of ``out`` already covers over half
+    their length: on the line, their occlusion the run's (all of it)."""
+    min_side, max_side, min_confidence = blob_args[1], blob_args[2], conf_args[6]
+    _ensure_hidden(c0, hidden_args, hidden, hidden_done)
+    hw = hidden_args[1]
+    runs = wire_interruptions(mask, dist, thr, hidden, c0, hw, max(2, int(np.ceil(min_side))),
+                              int(max_side), _MIN_ANOMALOUS)
+    if runs.shape[0] == 0:
+        return out
+    extra = np.zeros((runs.shape[0], N_COLUMNS))
+    n_extra = 0
+    for j in range(runs.shape[0]):
+        r0, n, bx, bw, n_anom = runs[j, 0], runs[j, 1], runs[j, 2], runs[j, 3], runs[j, 4]
+        covered = False
+        for i in range(out.shape[0]):
+            if out[i, C_ON_LINE] > 0:
+                lo = max(r0, out[i, C_BY])
+                hi = min(r0 + n, out[i, C_BY] + out[i, C_BH])
+                covered = covered or hi - lo >= 0.5 * n
+        if covered:
+            continue
+        # Evidence: the wire gone over the run (occlusion 1) and its core's colour
+        # anomalous against the wire's own run; the along extent is what is measured
+        # (the across one may be the ground's), hence the size ramp on it alone.
+        conf = _ramp(n_anom / n, _MIN_ANOMALOUS, 1.5 * _MIN_ANOMALOUS)
+        conf *= _ramp(n, min_side, 2.0 * min_side)
+        if conf < min_confidence:
+            continue
+        row = extra[n_extra]
+        row[C_BX], row[C_BY], row[C_BW], row[C_BH] = bx, r0, bw, n
+        row[C_AREA] = bw * n
+        row[C_CX], row[C_CY] = bx + 0.5 * (bw - 1), r0 + 0.5 * (n - 1)
+        row[C_CONF], row[C_OCCL], row[C_CONTRAST] = conf, 1.0, 0.0
+        row[C_ON_LINE] = 1.0
+        n_extra += 1
+    if n_extra == 0:
+        return out
+    return np.concatenate((out, extra[:n_extra]))
+
+
+@numba.njit(cache=True)
+def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.ndarray,
+                scale: np.ndarray, bg: np.ndarray, c0: int, morph: tuple, blob_args: tuple,
+                conf_args: tuple, hidden_args: tuple, hidden: np.ndarray,
+                hidden_done: np.ndarray):
+    """The colour blobs of the mask that pass the tests (candidate rows), the region too
+    big to be an object, whether there is one."""
     r_n, c_n = mask.shape
     none = np.zeros((0, N_COLUMNS))
     no_region = np.zeros((0, 0), np.bool_)
     (mask, n, labels, stats, cents, n_seeds, coarse_lab,
      coarse_stats) = clean_and_label(mask, seeds, morph[0], morph[1], morph[2])
     if n <= 1:
-        return none, no_region, False, dist
+        return none, no_region, False
     min_seed_frac, min_side, max_side, min_fill, max_elongation, min_region_px = blob_args
     keep = blob_filter(stats, n_seeds, min_seed_frac, min_side, max_side, min_fill,
                        max_elongation, c_n)
@@ -69,7 +143,7 @@ def scan_band(band: np.ndarray, valid: np.ndarray, explained: np.ndarray,
         n_todo += keep[i]
         area_sum += stats[i, 4]
     if n_todo == 0 and area_sum < min_region_px:
-        return none, no_region, False, dist  # too little for a region worth a model
+        return none, no_region, False  # too little for a region worth a model
     big = np.zeros(coarse_stats.shape[0], np.bool_)
     any_big = False
     for j in range(1, coarse_stats.shape[0]):
@@ -82,11 +156,8 @@ def scan_band(band: np.ndarray, valid: np.ndarray, explained: np.ndarray,
             for c in range(c_n):
                 region[r, c] = big[coarse_lab[r, c]] and mask[r, c] > 0
     if n_todo == 0:
-        return none, region, any_big, dist
-    if not hidden_done[0]:
-        bgr_band, hw, polarity, wire_bgr, residual_frac = hidden_args
-        hidden[:] = conductor_hidden(bgr_band, c0, hw, polarity, wire_bgr, residual_frac)
-        hidden_done[0] = True
+        return none, region, any_big
+    _ensure_hidden(c0, hidden_args, hidden, hidden_done)
     k_bg, run_min, margin, wire_only, min_occlusion, k, min_confidence = conf_args
     out = np.zeros((n_todo, N_COLUMNS))
     n_out = 0
@@ -128,4 +199,4 @@ def scan_band(band: np.ndarray, valid: np.ndarray, explained: np.ndarray,
         row[C_CONF], row[C_OCCL], row[C_CONTRAST] = conf, occl, contrast
         row[C_ON_LINE] = on_line
         n_out += 1
-    return out[:n_out], region, any_big, dist
+    return out[:n_out], region, any_big

@@ -501,3 +501,69 @@ def round_to_uint8(values: np.ndarray) -> np.ndarray:
         v = flat[i] + np.float32(0.5)
         out[i] = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
     return out.reshape(values.shape)
+
+
+@numba.njit(cache=True)
+def wire_interruptions(mask: np.ndarray, dist: np.ndarray, thr: np.ndarray,
+                       hidden: np.ndarray, c0: int, hw: int, min_rows: int, max_rows: int,
+                       min_anomalous: float) -> np.ndarray:
+    """Runs of band rows where something lies ON the conductor, judged on the wire itself.
+
+    An object on the wire interrupts it: over its length the conductor's core is
+    ``hidden`` (``conductor_hidden``: its ridge is gone, or its colour is no longer the
+    wire's own blended with the ground seen beside it in that row) and its colour is
+    anomalous against the wire's own run (``mask``, the band's anomaly mask before the
+    morphology, in the core columns c0 +- hw). Where the object's colour is the
+    ground's (a brown stain, dark asphalt) its outline beside the wire cannot be told
+    from the ground, so the colour blobs miss it or merge it with the ground; its
+    interruption of the wire does not depend on that. Something on the ground under
+    the wire leaves the wire drawn over it (blended), so no interruption.
+
+    A run counts when it is min_rows..max_rows long, the wire is seen on both sides of
+    it (or it reaches the band's end: entering or leaving the view), and the core is
+    anomalous in at least ``min_anomalous`` of its rows. Returns (K, 5) int64 rows
+    (first row, rows, first column, columns, anomalous core rows): the across extent is
+    the anomaly mask's (before the morphology), connected to the core in the run's
+    rows, at most as wide as the run is long (an object is compact; wider is the
+    ground it lies on).
+    """
+    r_n, c_n = mask.shape
+    out = np.zeros((r_n // 2 + 1, 5), np.int64)
+    k = 0
+    lo_core, hi_core = max(0, c0 - hw), min(c_n - 1, c0 + hw)
+    r = 0
+    while r < r_n:
+        if not hidden[r]:
+            r += 1
+            continue
+        r1 = r
+        while r1 + 1 < r_n and hidden[r1 + 1]:
+            r1 += 1
+        n = r1 - r + 1
+        start = r
+        r = r1 + 1
+        if n < min_rows or n > max_rows:
+            continue
+        n_anom = 0
+        for rr in range(start, r1 + 1):
+            hit = False
+            for c in range(lo_core, hi_core + 1):
+                hit = hit or dist[rr, c] > thr[c]
+            n_anom += hit
+        if n_anom < min_anomalous * n:
+            continue
+        reach = max(hw + 1, (n + 1) // 2)
+        left, right = lo_core, hi_core
+        for rr in range(start, r1 + 1):
+            c = lo_core
+            while c - 1 >= max(0, c0 - reach) and mask[rr, c - 1] > 0:
+                c -= 1
+            left = min(left, c)
+            c = hi_core
+            while c + 1 <= min(c_n - 1, c0 + reach) and mask[rr, c + 1] > 0:
+                c += 1
+            right = max(right, c)
+        row = out[k]
+        row[0], row[1], row[2], row[3], row[4] = start, n, left, right - left + 1, n_anom
+        k += 1
+    return out[:k]
