@@ -83,10 +83,20 @@ def _with_interruptions(out: np.ndarray, mask: np.ndarray, dist: np.ndarray,
     wire_interruptions) that no on-line candidate of ``out`` already covers over half
     their length: on the line, their occlusion the run's (all of it)."""
     min_side, max_side, min_confidence = blob_args[1], blob_args[2], conf_args[6]
-    _ensure_hidden(c0, hidden_args, hidden, hidden_done)
     hw = hidden_args[1]
-    runs = wire_interruptions(mask, dist, thr, hidden, c0, hw, max(2, int(np.ceil(min_side))),
-                              int(max_side), _MIN_ANOMALOUS)
+    min_rows = max(2, int(np.ceil(min_side)))
+    # Most frames: the wire's core is its own colour all along, nothing to look at.
+    n_anom = 0
+    for r in range(dist.shape[0]):
+        for c in range(max(0, c0 - hw), min(dist.shape[1] - 1, c0 + hw) + 1):
+            if dist[r, c] > thr[c]:
+                n_anom += 1
+                break
+    if n_anom < _MIN_ANOMALOUS * min_rows:
+        return out
+    _ensure_hidden(c0, hidden_args, hidden, hidden_done)
+    runs = wire_interruptions(mask, dist, thr, hidden, c0, hw, min_rows, int(max_side),
+                              _MIN_ANOMALOUS)
     if runs.shape[0] == 0:
         return out
     extra = np.zeros((runs.shape[0], N_COLUMNS))
