@@ -2,7 +2,8 @@
 
 What ``objects._scan`` does for one background model of the band: the anomaly mask
 (``object_kernels.object_mask``), its morphology and labelling (``components.clean_and_label``),
-the tests on each component and the confidence of the ones that pass. In Python these
+the tests on each component and the confidence of the ones that pass, and the
+interruptions of the wire (``object_kernels.wire_interruptions``, objects.py). In Python these
 were a dozen calls per scan, each converting a handful of small arrays: at QVGA the
 band is a few thousand pixels, and the calls cost more than the work. The arithmetic is
 the Python code's, operation for operation (detections identical).

@@ -22,6 +22,17 @@ white bag over a light wire: its blurred outline is a ridge of its own, but of t
 bag's colour). Something lying on the ground under the conductor does not hide it
 (the wire is drawn over it, blended with it as with the ground), so it is reported
 off the line.
+
+An object whose colour is the ground's (dark-brown debris over a brown stain or dark
+asphalt) is seen ON the wire only: beside it the colour blobs miss it, or merge it
+with the stain into a long, weak blob whose occlusion is diluted, while over its
+length the wire itself is interrupted. So the conductor's own run is judged too
+(``object_kernels.wire_interruptions``): a run of band rows where the conductor is
+hidden and its core's colour is anomalous against the wire's own run (its column's
+background) is an object on the line, its along extent the run's (its across extent
+the anomaly's next to the core, at most as wide as it is long), unless an on-line
+blob already covers it. Only the conductor's columns are judged so: a road marking's
+dashes beside the line stay ground off the line.
 """
 
 from __future__ import annotations
