@@ -73,13 +73,12 @@ def test_an_rtk_fix_lost_in_flight_holds_a_companion_told_it_flies_on_rtk(
     assert not summary["completed"], summary
 
 
-@pytest.mark.integration
-def test_a_companion_told_rtk_does_not_arm_on_a_plain_3d_fix(start_sitl, tmp_path) -> None:
-    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")  # fix 3D
+def _never_arms(sitl, tmp_path, run: str, *options: str) -> str:
+    """The companion's output, asserted: it waited for health, timed out (exit 2) and
+    never armed, the vehicle still on its pad."""
     with gcs_peer(sitl.ports) as gcs:
         assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
-        proc = companion(sitl, tmp_path, "rtk3d", "--start", "--arm", "--estimate", "rtk",
-                         "--timeout", "3")
+        proc = companion(sitl, tmp_path, run, "--start", "--arm", "--timeout", "3", *options)
         try:
             out, _ = proc.communicate(timeout=60)
         finally:
@@ -88,8 +87,15 @@ def test_a_companion_told_rtk_does_not_arm_on_a_plain_3d_fix(start_sitl, tmp_pat
         assert -position.z < 0.35  # still on its pad
     assert proc.returncode == 2, out
     assert "timed out waiting for vehicle health" in out, out
-    assert "the GNSS fix (3D fix, the estimate declared needs RTK fixed)" in out, out
     assert "Arming" not in out and "armed" not in out.lower().replace("disarmed", ""), out
+    return out
+
+
+@pytest.mark.integration
+def test_a_companion_told_rtk_does_not_arm_on_a_plain_3d_fix(start_sitl, tmp_path) -> None:
+    sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera")  # fix 3D
+    out = _never_arms(sitl, tmp_path, "rtk3d", "--estimate", "rtk")
+    assert "the GNSS fix (3D fix, the estimate declared needs RTK fixed)" in out, out
 
 
 def _sys_status(unhealthy: int) -> mavlink2.MAVLink_sys_status_message:
@@ -117,16 +123,5 @@ def test_a_companion_does_not_arm_while_the_autopilot_reports_its_estimator_fail
         start_sitl, tmp_path) -> None:
     sitl = start_sitl("--world", "scenario1", "--speedup", "4", "--no-camera", "--param",
                       f"SIM_HEALTH_FAIL={M.MAV_SYS_STATUS_AHRS}")
-    with gcs_peer(sitl.ports) as gcs:
-        assert gcs.upload_mission(mission_messages("scenario1")) == M.MAV_MISSION_ACCEPTED
-        proc = companion(sitl, tmp_path, "ahrs", "--start", "--arm", "--timeout", "3")
-        try:
-            out, _ = proc.communicate(timeout=60)
-        finally:
-            stop_process(proc)
-        position = gcs.wait("LOCAL_POSITION_NED", since=gcs.mark())
-        assert -position.z < 0.35  # still on its pad
-    assert proc.returncode == 2, out
-    assert "timed out waiting for vehicle health" in out, out
+    out = _never_arms(sitl, tmp_path, "ahrs")
     assert "the autopilot reports estimator (AHRS) failing" in out, out
-    assert "Arming" not in out and "armed" not in out.lower().replace("disarmed", ""), out

@@ -408,25 +408,33 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
     return out
 
 
+def _across(plane: np.ndarray, fit: ProfileFit, offsets_px: np.ndarray,
+            stations: int) -> np.ndarray | None:
+    """``plane`` sampled at ``stations`` points along the fitted segment (5 %..95 % of
+    it) and ``offsets_px`` across it (along its normal): (stations, offsets[, channels]);
+    None for a segment under 2 px."""
+    x1, y1, x2, y2 = fit.segment
+    length = math.hypot(x2 - x1, y2 - y1)
+    if length < 2.0:
+        return None
+    nx, ny = -(y2 - y1) / length, (x2 - x1) / length
+    t = np.linspace(0.05, 0.95, stations)[:, None]
+    xs = (x1 + t * (x2 - x1) + offsets_px[None, :] * nx).astype(np.float32)
+    ys = (y1 + t * (y2 - y1) + offsets_px[None, :] * ny).astype(np.float32)
+    return cv2.remap(plane, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 def edge_rim(grey: np.ndarray, fit: ProfileFit, stations: int = 24) -> float:
     """|left - right| flank difference over the ridge contrast (medians over stations
     along the fitted segment), the flanks 0.5 w + max(2, w) .. + max(3, w) px out from
     the centre (w the ridge width): ~0 for a wire over one surface, several for a line
     along the border of two (a roof's parapet, a kerb, a painted band's edge)."""
-    x1, y1, x2, y2 = fit.segment
-    length = math.hypot(x2 - x1, y2 - y1)
-    if length < 2.0:
-        return 0.0
-    ux, uy = (x2 - x1) / length, (y2 - y1) / length
-    nx, ny = -uy, ux
     w = max(1.0, fit.width_px)
     flank = 0.5 * w + max(2.0, w) + np.arange(1, 1 + max(3, round(w)), dtype=np.float64)
     core = np.linspace(-0.25 * w, 0.25 * w, 3)
-    offs = np.concatenate([core, -flank, flank])
-    t = np.linspace(0.05, 0.95, stations)[:, None]
-    xs = (x1 + t * (x2 - x1) + offs[None, :] * nx).astype(np.float32)
-    ys = (y1 + t * (y2 - y1) + offs[None, :] * ny).astype(np.float32)
-    v = cv2.remap(grey, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    v = _across(grey, fit, np.concatenate([core, -flank, flank]), stations)
+    if v is None:
+        return 0.0
     nf = len(flank)
     c, left, right = v[:, :3].mean(1), v[:, 3:3 + nf].mean(1), v[:, 3 + nf:].mean(1)
     ridge = (np.minimum(c - left, c - right) if fit.polarity > 0
@@ -444,21 +452,13 @@ def side_steadiness(lab: np.ndarray, fit: ProfileFit, stations: int = 24) -> flo
     differs the same way all along, so tens; a wire over one ground, or over
     textured ground (rocks, crops), a few at most: its sides differ at random from
     station to station, or by turns as it crosses a border."""
-    x1, y1, x2, y2 = fit.segment
-    length = math.hypot(x2 - x1, y2 - y1)
-    if length < 2.0:
-        return 0.0
-    ux, uy = (x2 - x1) / length, (y2 - y1) / length
-    nx, ny = -uy, ux
     w_img = lab.shape[1]
     w = max(1.0, fit.width_px)
     d0 = 0.5 * w + max(3.0 * w, 0.015 * w_img)
     band = d0 + np.linspace(0.0, max(3.0, 0.01 * w_img), 5)
-    offs = np.concatenate([-band, band])
-    t = np.linspace(0.05, 0.95, stations)[:, None]
-    xs = (x1 + t * (x2 - x1) + offs[None, :] * nx).astype(np.float32)
-    ys = (y1 + t * (y2 - y1) + offs[None, :] * ny).astype(np.float32)
-    v = cv2.remap(lab, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    v = _across(lab, fit, np.concatenate([-band, band]), stations)
+    if v is None:
+        return 0.0
     d = 2.55 * (v[:, :5].mean(axis=1) - v[:, 5:].mean(axis=1))  # (stations, 3)
     z = np.abs(d.mean(axis=0)) / (d.std(axis=0) / math.sqrt(stations) + 1.0)
     return float(z.max())
