@@ -79,8 +79,9 @@ class ControllerConfig:
     max_tilt_rad: float = math.radians(30.0)
     # The take-off ramp's tilt limit once the vehicle may be light on the ground
     # (mission_flight: the law holds it horizontally from there): 8 degrees is 1.4 m/s^2,
-    # twice the push of an 8 m/s wind on the SITL's airframe; under PX4's 12 degrees
-    # (MPC_TILTMAX_LND) because on the pad the law acts on the estimate's drift too.
+    # twice the push of a 6 m/s wind on the SITL's 1.5 kg airframe (SIH_KDV, SIH_KDV2:
+    # 0.68 m/s^2; 8 m/s: 1.12); under PX4's 12 degrees (MPC_TILTMAX_LND) because on the
+    # pad the law acts on the estimate's drift too.
     takeoff_max_tilt_rad: float = math.radians(8.0)
     min_thrust_fraction: float = 0.05  # of full thrust, keeps attitude authority
     control_rate_hz: float = 50.0
