@@ -55,9 +55,12 @@ def run_full(imgs: list[np.ndarray], params: VisionParams) -> None:
 
 
 def run_tracked(imgs: list[np.ndarray], params: VisionParams) -> None:
+    """As the companion flies it (``companion.perception``): the tracker's line and its
+    polarity as the prior."""
     tracker = LineTracker()
     for img in imgs:
-        tracker.update(detect(img, params, prior=tracker.prior))
+        tracker.update(detect(img, params, prior=tracker.prior,
+                              prior_polarity=tracker.prior_polarity))
 
 
 def fps(fn: Callable[[], None], n: int, runs: int) -> float:
