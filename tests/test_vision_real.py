@@ -102,14 +102,19 @@ def test_large_images_are_processed_at_the_working_width_and_scaled_back() -> No
                           k * la.y1 + 0.5 * (k - 1) - lb.y1) < 1e-3
 
 
+def _ttpla_image(stem: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """A TTPLA copy's image, its distance to the nearest cable pixel, the hit tolerance."""
+    sample = next(s for s in load_folder(DATA / "ttpla") if s.path.stem == stem)
+    img = cv2.imread(str(sample.path))
+    return (img, mask_distance(sample, img.shape[:2]),
+            HIT_TOL_DIAG_FRAC * math.hypot(img.shape[1], img.shape[0]))
+
+
 def test_a_wide_best_line_at_640_px_sends_the_search_to_the_finer_width() -> None:
     # 08_1890: the conductors run over dry brush into a wooden pole. At 640 px the best
     # line is the pole (a bright band 13 px wide, 2 % of the width: no conductor at a safe
     # distance); at 960 px the thin conductor over the brush keeps its contrast.
-    sample = next(s for s in load_folder(DATA / "ttpla") if s.path.stem == "08_1890")
-    img = cv2.imread(str(sample.path))
-    dist = mask_distance(sample, img.shape[:2])
-    tol = HIT_TOL_DIAG_FRAC * math.hypot(img.shape[1], img.shape[0])
+    img, dist, tol = _ttpla_image("08_1890")
     p = VisionParams(objects=False)
     # (The trigger reads the hand-written best line, judge or not: the judge vetoes the
     # pole, but was trained on the frames that trigger gave.)
@@ -344,10 +349,7 @@ def test_a_faint_wire_across_a_roads_markings_becomes_a_candidate() -> None:
     # the wires in the ridge search (no candidate on a wire at all) and in the line
     # integral (its 7th, 11th, 12th lines): the direction quota of radon.diverse_lines
     # lets the integral's wire lines through, and the wire is the frame's top line.
-    sample = next(s for s in load_folder(DATA / "ttpla") if s.path.stem == "06_5355")
-    img = cv2.imread(str(sample.path))
-    dist = mask_distance(sample, img.shape[:2])
-    tol = HIT_TOL_DIAG_FRAC * math.hypot(img.shape[1], img.shape[0])
+    img, dist, tol = _ttpla_image("06_5355")
     p = VisionParams(objects=False)
     on = detect(img, p)
     off = detect(img, replace(p, radon_cross_lines=0))
