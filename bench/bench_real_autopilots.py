@@ -27,6 +27,7 @@ from tests.real_autopilot.autopilots import (
     ardupilot_unavailable_reason,
     px4_unavailable_reason,
 )
+from tests.real_autopilot.flight import behind_px4_own
 from tests.real_autopilot.netns import NetNamespace, netns_unavailable_reason
 from tests.real_autopilot.scenarios import (
     ARDUPILOT_KINDS,
@@ -71,8 +72,7 @@ def passed(run: dict) -> bool:
                                                PATH.axis_speed_limit_m_s, strict=True))
     own = run.get("px4_own")
     if own is not None:
-        ok = ok and all(a <= b for a, b in zip(c["leg_true_rmse_mm"], own["leg_true_rmse_mm"],
-                                                strict=True))
+        ok = ok and not behind_px4_own(c, own)
     elif all(r is not None for r in run["metrics_rmse_m"]):
         ok = ok and all(r <= 0.015 for r in run["metrics_rmse_m"])
     return bool(ok)

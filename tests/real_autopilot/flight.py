@@ -232,6 +232,27 @@ def run_companion(netns, argv: list[str], *, timeout_s: float,
     return code, log_path.read_text(errors="replace")
 
 
+def truth_less_offset_rmse_mm(true_err_m: np.ndarray, est_err_m: np.ndarray) -> list[float]:
+    """Per axis, the RMSE (mm) of the true tracking error with the estimate's steady offset
+    on the leg taken out: sqrt(var(true error) + mean(estimate's error)^2). EKF2's
+    position is off the truth by a slowly wandering 0.1-0.25 m (GPS-grade), which neither
+    controller sees and which differs between the two flights of a test more than their
+    own errors do (a 245 mm offset on x in one companion flight, its true RMSE 256 mm
+    against PX4's own 138 mm on the next): what is left is what the controller did."""
+    return (1e3 * np.sqrt(true_err_m.var(0) + est_err_m.mean(0) ** 2)).tolist()
+
+
+def behind_px4_own(ours: dict, own: dict) -> list[str]:
+    """Where the companion's leg was flown worse than PX4's own controller's on the same
+    leg (issue 15): against the estimate on every axis, against the truth less EKF2's
+    steady offset horizontally (``truth_less_offset_rmse_mm``); empty: nowhere."""
+    worse = [f"{a} against the estimate" for i, a in enumerate("xyz")
+             if ours["leg_est_rmse_mm"][i] > own["leg_est_rmse_mm"][i]]
+    return worse + [f"{a} against the truth" for i, a in enumerate("xy")
+                    if ours["leg_true_less_offset_rmse_mm"][i] >
+                    own["leg_true_less_offset_rmse_mm"][i]]
+
+
 def flight_figures(result: FlightResult) -> dict:
     """What issue 15 checks, measured: true speed and tilt over the companion's flight,
     touchdown tilt, tracking RMSE on the leg (estimate and truth against the reference)."""
@@ -262,6 +283,7 @@ def flight_figures(result: FlightResult) -> dict:
         fig["leg_est_rmse_mm"] = (1e3 * np.sqrt(((est - ref) ** 2).mean(0))).tolist()
         fig["leg_true_rmse_mm"] = (1e3 * np.sqrt(((true - ref) ** 2).mean(0))).tolist()
         fig["leg_est_minus_true_mm"] = (1e3 * (est - true).mean(0)).tolist()
+        fig["leg_true_less_offset_rmse_mm"] = truth_less_offset_rmse_mm(true - ref, est - ref)
         fig["leg_samples"] = int(leg.sum())
     fig["armed_rows"] = int(armed.sum())
     return fig
@@ -420,6 +442,8 @@ def px4_own_track(peer: AutopilotPeer, t_ref: np.ndarray, ref: np.ndarray, vref:
     return {
         "leg_true_rmse_mm": (1e3 * np.sqrt(((truth.pos_enu_m - ref_true) ** 2).mean(0))).tolist(),
         "leg_est_rmse_mm": (1e3 * np.sqrt(((est[:, 1:4] - ref_est) ** 2).mean(0))).tolist(),
+        "leg_true_less_offset_rmse_mm": truth_less_offset_rmse_mm(truth.pos_enu_m - ref_true,
+                                                                  est[:, 1:4] - ref_est),
         "true_speed_max_m_s": np.abs(truth.vel_enu_m_s).max(0).tolist(),
         "true_tilt_max_deg": float(truth.tilt_deg.max()),
         "samples": len(truth.time_s),

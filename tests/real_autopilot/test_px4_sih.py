@@ -4,9 +4,10 @@ The companion runs with the command line of docs/real-autopilot.md; a GCS peer u
 the mission and records SIH's ground truth. Then, in the same run, PX4's own position
 controller flies the same leg on the same estimate: the companion's tracking error on the
 leg must be no larger than PX4's own (issue 15), against the estimate (what both track)
-on every axis and against the truth horizontally. Vertically the truth error of both is
-mostly EKF2's own altitude error (baro against GPS), which wanders between the two
-flights by more than either controller's error: it is reported, not compared. SIH runs
+on every axis and against the truth horizontally, less EKF2's steady offset on the leg
+(``flight.truth_less_offset_rmse_mm``: it wanders between the two flights by more than
+either controller's error; the plain true RMSE is reported). Vertically the truth error
+of both is mostly EKF2's own altitude error (baro against GPS): reported, not compared. SIH runs
 at twice real time (PX4_SIM_SPEED_FACTOR 2, PX4 in lockstep with it): 50-70 s a flight
 (110-120 s in real time). bench.bench_real_autopilots keeps real time.
 """
@@ -18,7 +19,12 @@ import json
 import pytest
 
 from tests.real_autopilot.autopilots import px4_unavailable_reason
-from tests.real_autopilot.flight import check_safe, check_safe_and_complete, held_safely
+from tests.real_autopilot.flight import (
+    behind_px4_own,
+    check_safe,
+    check_safe_and_complete,
+    held_safely,
+)
 from tests.real_autopilot.gcs_process import check_gcs_page
 from tests.real_autopilot.scenarios import px4_scenario1
 
@@ -68,7 +74,4 @@ def test_px4_scenario1_companion_then_px4_own_controller(netns, tmp_path) -> Non
                             speed_slack_m_s=SPEED_SLACK_M_S)
     assert "px4_own" in outcome.figures, outcome.figures
     own, ours = outcome.figures["px4_own"], outcome.result.figures
-    for i, axis in enumerate("xyz"):
-        assert ours["leg_est_rmse_mm"][i] <= own["leg_est_rmse_mm"][i], (axis, outcome.figures)
-    for i, axis in enumerate("xy"):
-        assert ours["leg_true_rmse_mm"][i] <= own["leg_true_rmse_mm"][i], (axis, outcome.figures)
+    assert not behind_px4_own(ours, own), (behind_px4_own(ours, own), outcome.figures)
