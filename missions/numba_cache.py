@@ -38,6 +38,7 @@ COMPILED_MODULES = (
     "lockstep.oracle",
     "sitl.attitude_control",
     "sitl.dynamics",
+    "sitl.render_conductor",
     "sitl.render_effects",
     "sitl.render_scene",
     "sitl.vehicle",

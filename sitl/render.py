@@ -6,9 +6,10 @@ segment in pixels and each foreign object's box.
 
 Per frame: one cv2.warpPerspective of the precomputed ground texture (mip level picked
 from the ground footprint of the central pixel), the sky if the horizon is in view,
-then pads and pylons (as shaded boxes), conductors (3D polylines, pixel width
-f·diameter/depth, anti-aliased, at least 1 px: thinner wires are drawn 1 px wide with a
-proportionally fainter contrast), foreign objects, and finally glare, motion blur and
+then pads and pylons (as shaded boxes), conductors (lit cylinders along 3D polylines,
+pixel width f·diameter/depth, shaded across by the world's sun and sky with a specular
+streak, area-weighted per pixel: thinner than a pixel they are fainter, not wider;
+``sitl/render_conductor.py``), foreign objects, and finally glare, motion blur and
 sensor noise. Exposure and gamma are baked into the texture and colours.
 
 Deterministic: the same world, camera, seed, pose and frame id give a bit-identical

@@ -25,6 +25,7 @@ import numpy as np
 
 from missions.camera import CameraModel
 from missions.world import ForeignObject, World, conductor_points_enu
+from sitl import render_conductor
 from sitl.render_effects import tone_bgr
 
 NEAR_M = 0.01  # near clipping distance along the optical axis
@@ -85,13 +86,15 @@ class ObjectTruth:
 
 
 class Projection(NamedTuple):
-    """The scene's points in one frame: camera frame, pixels, cv2 fixed-point pixels, and
-    per box / object group (z_min_m, u_min, u_max, v_min, v_max) in fixed point."""
+    """The scene's points in one frame: camera frame, pixels, cv2 fixed-point pixels, per
+    box / object group (z_min_m, u_min, u_max, v_min, v_max) in fixed point, and the
+    rotation camera -> world (R_world_cam) they were taken with."""
 
     pc: np.ndarray
     uv: np.ndarray
     fixed: np.ndarray
     bounds: list[list[float]]
+    r_wc: np.ndarray
 
 
 @dataclass
@@ -126,9 +129,8 @@ class _Object:
 class _Wire:
     index: int
     sl: slice
-    bgr: tuple[int, ...]
     diameter_m: float
-    rgb: tuple[int, int, int]
+    colour_bgr: np.ndarray  # its colour_rgb as BGR floats, before the tone curve
 
 
 _BOX_FACES = {name: np.array(idx, np.intp) for name, idx in (
@@ -190,8 +192,6 @@ class Scene:
         self.width, self.height = camera.width_px, camera.height_px
         self.f = camera.focal_px
         self.cx, self.cy = camera.principal_point_px
-        g = world.ground.colour_rgb
-        self.ground_rgb = g
         chunks: list[np.ndarray] = []
         n = 0
 
@@ -214,9 +214,15 @@ class Scene:
         # A straight conductor projects to a straight line: its two ends suffice.
         self.wires = [
             _Wire(i, add(conductor_points_enu(c, 2 if c.sag_m == 0.0 else conductor_points)),
-                  tone_bgr(lut, c.colour_rgb), c.diameter_m, c.colour_rgb)
+                  c.diameter_m, np.array(c.colour_rgb[::-1], dtype=float))
             for i, c in enumerate(world.conductors)]
-        self.lut = lut
+        self.lut = np.ascontiguousarray(lut, dtype=np.uint8)
+        li = world.lighting
+        self.sun_w = render_conductor.sun_vector(li.sun_direction_rad, li.sun_elevation_rad)
+        self.up_w = np.array([0.0, 0.0, 1.0])
+        # A shadow removes the sun's light: its darkness is the sun's share of the light a
+        # horizontal surface gets, the rest the sky's (render_conductor).
+        self.sun_share = float(li.conductor_shadow_darkness)
         self.objects: list[_Object] = []
         for i, obj in enumerate(world.objects):
             rng = np.random.default_rng([seed, 0x6F626A, i])  # "obj"
@@ -256,7 +262,7 @@ class Scene:
         pixels in cv2's fixed point and the bounds of the box and object groups."""
         pc = (self.points - centre) @ r_wc
         uv, fixed, bounds = _project(pc, self.f, self.cx, self.cy, self.group_starts)
-        return Projection(pc, uv, fixed, bounds.tolist())
+        return Projection(pc, uv, fixed, bounds.tolist(), r_wc)
 
     def wire_views(self, pc: np.ndarray) -> list[list[tuple[float, ...]]]:
         """Per conductor, its projected sub-segments that reach into the image (plus a
@@ -285,8 +291,16 @@ class Scene:
         for k, o in enumerate(self.objects):
             if not o.obj.on_line:
                 self._draw_object(img, o, proj.pc, fixed, bounds[nb + k])
-        for w, segs in zip(self.wires, wires, strict=True):
-            self._draw_wire(img, w, segs)
+        if self.wires:
+            sun_c = self.sun_w @ proj.r_wc  # world -> camera frame
+            up_c = self.up_w @ proj.r_wc
+            for w, segs in zip(self.wires, wires, strict=True):
+                if segs:
+                    render_conductor.draw_cylinder(
+                        img, np.array(segs), self.f, self.cx, self.cy, w.diameter_m,
+                        w.colour_bgr, self.lut, sun_c, up_c, self.sun_share,
+                        render_conductor.SPECULAR_REFLECTANCE,
+                        render_conductor.SPECULAR_EXPONENT, render_conductor.GROUND_BOUNCE)
         for k, o in enumerate(self.objects):
             if o.obj.on_line:
                 self._draw_object(img, o, proj.pc, fixed, bounds[nb + k])
@@ -365,51 +379,6 @@ class Scene:
         if len(current) >= 2:
             pieces.append(np.array(current))
         return [p for p in pieces if len(p) >= 2]
-
-    def _draw_wire(self, img: np.ndarray, w: _Wire, segs: list[tuple[float, ...]]) -> None:
-        k = self.f * w.diameter_m
-        pts: list[tuple[float, float]] = []
-        widths: list[float] = []
-
-        def flush() -> None:
-            if len(pts) >= 2:
-                self._line(img, pts, widths, w)
-
-        for u0, v0, u1, v1, iz0, iz1 in segs:
-            if pts and (abs(pts[-1][0] - u0) > 1e-6 or abs(pts[-1][1] - v0) > 1e-6):
-                flush()
-                pts, widths = [], []
-            # The width follows the depth: split where it changes by half a pixel.
-            n = min(64, int(abs(k * (iz1 - iz0)) / 0.5) + 1)
-            for j in range(1, n + 1):
-                s0, s1 = (j - 1) / n, j / n
-                wj = k * (iz0 + 0.5 * (s0 + s1) * (iz1 - iz0))
-                if widths and self._style(wj) != self._style(widths[-1]):
-                    flush()
-                    pts, widths = [pts[-1]], []
-                if not pts:
-                    pts.append((u0 + s0 * (u1 - u0), v0 + s0 * (v1 - v0)))
-                pts.append((u0 + s1 * (u1 - u0), v0 + s1 * (v1 - v0)))
-                widths.append(wj)
-        flush()
-
-    @staticmethod
-    def _style(width_px: float) -> int:
-        # Below 1 px the contrast changes instead of the width: quantise it in tenths.
-        return max(1, round(width_px)) if width_px >= 1.0 else -round(10 * width_px)
-
-    def _line(self, img: np.ndarray, pts: list[tuple[float, float]], widths: list[float],
-              w: _Wire) -> None:
-        width_px = sum(widths) / len(widths)
-        bgr = w.bgr
-        if width_px < 1.0:
-            # Thinner than a pixel: the pixel averages wire and ground.
-            mix = [round(width_px * a + (1.0 - width_px) * b)
-                   for a, b in zip(w.rgb, self.ground_rgb, strict=True)]
-            bgr = tone_bgr(self.lut, (mix[0], mix[1], mix[2]))
-        thick = int(min(_MAX_THICKNESS_PX, max(1, round(width_px))))
-        fixed = np.rint(np.array(pts) * _SCALE).astype(np.int32)
-        cv2.polylines(img, [fixed], False, bgr, thick, cv2.LINE_AA, _SHIFT)
 
     # --- ground truth ------------------------------------------------------------------
 

@@ -123,11 +123,16 @@ def test_conductor_pixels_lie_on_the_truth_segment(name: str, pos: np.ndarray,
         pts = poly[idx] + t[:, None] * (poly[idx + 1] - poly[idx])
         normal = _perp_offsets(poly[0], poly[-1])
         wire_bgr = np.array(conductor.colour_rgb[::-1], float)
-        on = np.array([img[round(v), round(u)] for u, v in pts])
+        # Across the segment, the brightest pixel: the lit cylinder's top or highlight
+        # (render_conductor), its colour or a little brighter.
+        across = np.linspace(-0.4, 0.4, 5) * ct.width_px
+        on = np.array([max((img[round(v + a * normal[1]), round(u + a * normal[0])]
+                            for a in across), key=lambda p: p.sum()) for u, v in pts])
         off = np.array([img[round(v), round(u)] for u, v in
                         np.clip(pts + 4 * ct.width_px * normal, 0, [319, 239])])
-        # On the segment the pixels have the wire's colour; beside it, the ground's.
-        assert np.median(np.abs(on - wire_bgr).max(axis=1)) < 12
+        # On the segment the pixels are the wire's; beside it, the ground's.
+        excess = np.median((on - wire_bgr).mean(axis=1))
+        assert -12 < excess < 60
         assert np.median(np.abs(off - wire_bgr).max(axis=1)) > 30
 
 
