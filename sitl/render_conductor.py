@@ -197,13 +197,13 @@ def _prim1(x: float, r: float, p1: np.ndarray) -> float:
 @numba.njit(cache=True, fastmath=True)
 def _pixel_table(r: float, b1: float, b2: float, colour_bgr: np.ndarray, lut: np.ndarray,
                  d1: np.ndarray, d2: np.ndarray, s1: np.ndarray, s2: np.ndarray,
-                 out: np.ndarray) -> None:
-    """What a pixel gets at distance d = -reach + j/TABLE_STEPS px from the axis, for
+                 per_px: float, out: np.ndarray) -> None:
+    """What a pixel gets at distance d = -reach + j/per_px px from the axis, for
     j = 0..len(out)-1: out[j] = (coverage, toned B, G, R of the covered part)."""
     fa, fb = 0.5 * (b1 + b2), 0.5 * (b1 - b2)
     reach = r + fa
     for j in range(out.shape[0]):
-        d = -reach + j / TABLE_STEPS
+        d = -reach + j / per_px
         c = _footprint(d, b1, b2, fa, fb, r, d1, d2, True)
         out[j, 0] = min(c, 1.0)
         if c <= 1e-6:
@@ -221,12 +221,20 @@ def _pixel_table(r: float, b1: float, b2: float, colour_bgr: np.ndarray, lut: np
 
 
 #: Table entries per pixel of distance from the axis (linear interpolation between them:
-#: coverage and shade are smooth at this scale).
+#: coverage and shade are smooth at this scale), or per 1/TABLE_ACROSS of the radius if
+#: that is coarser (a conductor tens of pixels wide: its shading is smooth on that scale).
 TABLE_STEPS = 8
-#: Largest relative change of the conductor's width that one table serves along a
-#: segment that recedes (a new table per chunk of the segment beyond it).
+TABLE_ACROSS = 32
+#: A segment whose width changes by less than this fraction is drawn from one table, at
+#: its middle's width.
 WIDTH_TOLERANCE = 0.02
-_MAX_CHUNKS = 256
+#: A segment that recedes gets tables at widths evenly spaced in
+#: phi = ln(radius_px + WIDTH_SOFT_PX), PHI_STEP apart (at most _MAX_NODES of them), and
+#: each pixel the blend of the two around its own width (so the width follows 1/z
+#: continuously; the blend's error is second order in the step: ~0.1 % of the width).
+PHI_STEP = 0.1
+WIDTH_SOFT_PX = 0.5
+_MAX_NODES = 33
 #: Image normals closer than this (|du| + |dv|, ~1 deg) share a table.
 _SAME_DIRECTION = 0.02
 
@@ -244,9 +252,9 @@ def draw_cylinder(img: np.ndarray, segs: np.ndarray, focal_px: float, cx_px: flo
     the camera frame; the rest as the module's constants. Each pixel belongs to the
     segment it projects inside (0 <= t < 1), so joined segments do not draw twice.
 
-    Per segment the profile is tabulated against the distance from the axis (a table per
-    chunk over which the width changes by at most WIDTH_TOLERANCE), so a pixel costs a
-    table lookup: the exact footprint integrals run on the table's entries only.
+    Per segment the profile is tabulated against the distance from the axis (one table,
+    or tables at widths along a receding segment, PHI_STEP apart), so a pixel costs a
+    lookup or two: the exact footprint integrals run on the tables' entries only.
     """
     h_img, w_img = img.shape[0], img.shape[1]
     n_s = PROFILE_SAMPLES
@@ -262,6 +270,7 @@ def draw_cylinder(img: np.ndarray, segs: np.ndarray, focal_px: float, cx_px: flo
     table = np.empty((0, 4))
     starts = np.zeros(2, np.int64)
     reaches = np.zeros(1)
+    per_px = np.zeros(1)
     last = (-1.0, 0.0, 0.0)
     for i in range(segs.shape[0]):
         u0, v0, u1, v1, iz0, iz1 = (segs[i, 0], segs[i, 1], segs[i, 2], segs[i, 3],
@@ -283,11 +292,14 @@ def draw_cylinder(img: np.ndarray, segs: np.ndarray, focal_px: float, cx_px: flo
         r1 = 0.5 * focal_px * diameter_m * iz1
         b1, b2 = max(abs(nu), abs(nv)), min(abs(nu), abs(nv))
         fa = 0.5 * (b1 + b2)
-        # Chunks along t, each with its table at its middle's width.
-        n_ch = 1
-        if abs(r1 - r0) > WIDTH_TOLERANCE * min(r0, r1):
-            n_ch = min(_MAX_CHUNKS, math.ceil(abs(math.log(r1 / r0)) / WIDTH_TOLERANCE))
+        # One table at the middle's width, or nodes evenly spaced in phi = ln(r + soft).
         r_mid = 0.5 * (r0 + r1)
+        phi0 = math.log(r0 + WIDTH_SOFT_PX)
+        span = math.log(r1 + WIDTH_SOFT_PX) - phi0
+        n_ch = 1
+        if abs(r1 - r0) > WIDTH_TOLERANCE * r_mid:
+            n_ch = max(2, min(_MAX_NODES, math.ceil(abs(span) / PHI_STEP) + 1))
+        dphi = span / (n_ch - 1) if n_ch > 1 else 1.0
         if not (n_ch == 1 and abs(r_mid - last[0]) <= WIDTH_TOLERANCE * r_mid
                 and abs(nu - last[1]) + abs(nv - last[2]) < _SAME_DIRECTION):
             _profile_tables(axis, view, mid, nu, nv, sun_c, up_c, sun_share, specular,
@@ -296,14 +308,17 @@ def draw_cylinder(img: np.ndarray, segs: np.ndarray, focal_px: float, cx_px: flo
             _cumulate(spec, s1, s2)
             starts = np.empty(n_ch + 1, np.int64)
             reaches = np.empty(n_ch)
+            per_px = np.empty(n_ch)
             starts[0] = 0
             for k in range(n_ch):
-                reaches[k] = r0 + (k + 0.5) / n_ch * (r1 - r0) + fa
-                starts[k + 1] = starts[k] + math.ceil(2.0 * reaches[k] * TABLE_STEPS) + 2
+                r_k = r_mid if n_ch == 1 else math.exp(phi0 + k * dphi) - WIDTH_SOFT_PX
+                reaches[k] = r_k + fa
+                per_px[k] = min(float(TABLE_STEPS), TABLE_ACROSS / r_k)
+                starts[k + 1] = starts[k] + math.ceil(2.0 * reaches[k] * per_px[k]) + 2
             table = np.empty((starts[n_ch], 4))
             for k in range(n_ch):
                 _pixel_table(reaches[k] - fa, b1, b2, colour_bgr, lut, d1, d2, s1, s2,
-                             table[starts[k]:starts[k + 1]])
+                             per_px[k], table[starts[k]:starts[k + 1]])
             last = (r_mid if n_ch == 1 else -1.0, nu, nv)
         reach = max(r0, r1) + fa + 1e-9  # farther than this from the axis: no coverage
         x_major = abs(du) >= abs(dv)
@@ -332,19 +347,28 @@ def draw_cylinder(img: np.ndarray, segs: np.ndarray, focal_px: float, cx_px: flo
                 t = (ru * du + rv * dv) / len2
                 if t < 0.0 or t >= 1.0:
                     continue
-                k = min(n_ch - 1, int(t * n_ch))
-                x = (ru * nu + rv * nv + reaches[k]) * TABLE_STEPS
-                if x <= 0.0:
-                    continue
-                j = int(x)
-                j0 = starts[k] + j
-                if j0 + 1 >= starts[k + 1]:
-                    continue
-                f = x - j
-                c = table[j0, 0] + f * (table[j0 + 1, 0] - table[j0, 0])
+                d = ru * nu + rv * nv
+                k, lam = 0, 0.0
+                if n_ch > 1:
+                    pos = (math.log(r0 + t * (r1 - r0) + WIDTH_SOFT_PX) - phi0) / dphi
+                    k = min(n_ch - 2, max(0, int(pos)))
+                    lam = min(1.0, max(0.0, pos - k))
+                # Table k at d (and k + 1, blended by lam), linearly between entries.
+                c = q0 = q1 = q2 = 0.0
+                for kk in range(k, k + 1 + (n_ch > 1)):
+                    wk = (1.0 - lam) if kk == k else lam
+                    x = (d + reaches[kk]) * per_px[kk]
+                    j0 = starts[kk] + int(x)
+                    if x <= 0.0 or j0 + 1 >= starts[kk + 1]:
+                        continue
+                    f = x - int(x)
+                    c += wk * (table[j0, 0] + f * (table[j0 + 1, 0] - table[j0, 0]))
+                    q0 += wk * (table[j0, 1] + f * (table[j0 + 1, 1] - table[j0, 1]))
+                    q1 += wk * (table[j0, 2] + f * (table[j0 + 1, 2] - table[j0, 2]))
+                    q2 += wk * (table[j0, 3] + f * (table[j0 + 1, 3] - table[j0, 3]))
                 if c <= 1e-4:
                     continue
-                for ch in range(1, 4):
-                    q = table[j0, ch] + f * (table[j0 + 1, ch] - table[j0, ch])
-                    old = img[pv, pu, ch - 1]
-                    img[pv, pu, ch - 1] = np.uint8(int(c * q + (1.0 - c) * old + 0.5))
+                keep = 1.0 - c
+                img[pv, pu, 0] = np.uint8(int(c * q0 + keep * img[pv, pu, 0] + 0.5))
+                img[pv, pu, 1] = np.uint8(int(c * q1 + keep * img[pv, pu, 1] + 0.5))
+                img[pv, pu, 2] = np.uint8(int(c * q2 + keep * img[pv, pu, 2] + 0.5))

@@ -84,6 +84,18 @@ def test_a_resolved_conductor_covers_its_core_fully() -> None:
     assert np.all(rows.sum(axis=1) == pytest.approx(F_PX * 0.02 / 2.0, abs=0.03))
 
 
+def test_a_receding_conductor_narrows_with_depth() -> None:
+    # From 0.5 m to 30 m along the image's v axis: 9 px wide at the bottom, 0.15 px at
+    # the top; each row's coverage is the width at that row's depth (1/z affine in v).
+    v_top, v_bottom, iz_top, iz_bottom = 5.0, 235.0, 1.0 / 30.0, 1.0 / 0.5
+    segs = np.array([[CX + 0.3, v_top, CX + 0.3, v_bottom, iz_top, iz_bottom]])
+    c, _ = _coverage(segs)
+    for v in range(10, 231, 20):
+        iz = iz_top + (v - v_top) / (v_bottom - v_top) * (iz_bottom - iz_top)
+        width = F_PX * DIAMETER_M * iz
+        assert c[v].sum() == pytest.approx(width, rel=rc.WIDTH_TOLERANCE, abs=0.03)
+
+
 def test_a_subpixel_conductor_lowers_the_contrast_instead_of_widening() -> None:
     width = rc.width_px(DIAMETER_M, F_PX, 15.0)  # 0.3 px
     c, black = _coverage(_segment(15.0, 0.0))
