@@ -66,7 +66,10 @@ def test_small_dark_debris_on_the_wire_over_asphalt_is_found_on_the_line(
     assert len(on) == 1, det.objects
     d = on[0]
     box = (d.x - 0.5, d.y - 0.5, d.x + d.w - 0.5, d.y + d.h - 0.5)
-    assert iou(box, o.silhouette_bbox_px) >= 0.4, (box, o.silhouette_bbox_px)
+    # The box is where the wire is interrupted: the debris's part that hangs beside the
+    # 5 px conductor (drawn at its true width since the renderer's cylinders, 7-8 px of
+    # flat band before) does not hide it and is outside the box (2026047 at 0.3 m: 0.39).
+    assert iou(box, o.silhouette_bbox_px) >= 0.35, (box, o.silhouette_bbox_px)
     x0, y0, x1, y1 = o.silhouette_bbox_px
     assert x0 <= d.centre_px[0] <= x1 and y0 <= d.centre_px[1] <= y1
 

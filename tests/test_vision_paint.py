@@ -44,8 +44,9 @@ def test_a_marking_is_a_plateau_a_wire_a_peak(width_px: float, paint: bool) -> N
                                  half_range_px=16.0)[0]
     score = marking_score(ratio, fwhm / W, VisionParams())
     assert (score == 1.0) if paint else (score == 0.0), (ratio, fwhm)
-    # A band as wide as a conductor seen from 1.5 m (2 % of the width) is not tested.
-    assert marking_score(ratio, 0.02, VisionParams()) == 0.0
+    # A band wider than marking_max_fwhm_frac of the width (a kerb, a path) is not tested.
+    p = VisionParams()
+    assert marking_score(ratio, 1.5 * p.marking_max_fwhm_frac, p) == 0.0
 
 
 def test_yellow_paint_over_brown_asphalt_but_not_a_grey_wire() -> None:

@@ -144,8 +144,9 @@ def marking_score(ratio: float, fwhm_frac: float, params: VisionParams) -> float
     """0 for a wire-like peak, rising to 1 for a resolved plateau (paint); 0 if unmeasured
     or wider than ``marking_max_fwhm_frac`` of the image width (``fwhm_frac``): a marking
     10-15 cm wide seen that wide means a camera a few metres over it, from where a wire
-    is a pixel or two; a flat band that wide is a conductor seen from close up (the
-    lab-scale scenarios: 1.5 m over the wire) or a kerb or path (not paint)."""
+    is a pixel or two; a flat band that wide is a kerb or path (not paint), or a wire
+    seen from very close whose highlight is clipped flat (a conductor seen from close up
+    is otherwise a shaded cylinder, a peak: the renderer draws it so)."""
     if not (math.isfinite(ratio) and math.isfinite(fwhm_frac)):
         return 0.0
     if fwhm_frac > params.marking_max_fwhm_frac:

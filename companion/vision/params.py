@@ -144,8 +144,13 @@ class VisionParams:
     marking_plateau_hi: float = 2.7
     marking_width_px: int = 960
     marking_half_range_px: float = 16.0
-    #: Bands wider (FWHM) than this fraction of the image width are not tested.
-    marking_max_fwhm_frac: float = 0.012
+    #: Bands wider (FWHM) than this fraction of the image width are not tested. 0.012
+    #: while the renderer drew its conductors as flat bands (7 px, 2.2 % of QVGA at the
+    #: inspection height, which the test took for paint); its conductors are shaded
+    #: cylinders now, a peak at any range, and the street world's 4 cm markings (6 px,
+    #: 1.9 %) beside the wire are tested. Real photographs: the same figures at 0.012
+    #: and 0.03 (``evaluate`` on tests/data/real_photos).
+    marking_max_fwhm_frac: float = 0.03
     #: Yellow paint (``paint.yellow_score``): the core's CIELAB b* above the flanks' by
     #: marking_yellow_lo (no penalty) .. _hi (factor 1 - paint_penalty), and itself
     #: marking_yellow_core_lo .. _hi (grey metal is near 0, yellow paint 20 or more).
