@@ -542,7 +542,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             # Within the kept ridge's width of it over the whole visible part.
             gap = max(abs(k.line.signed_distance_px(d.line.x1, d.line.y1)),
                       abs(k.line.signed_distance_px(d.line.x2, d.line.y2)))
-            if gap < max(2.0 * sc, k.width_px):
+            if gap < max(2.0 * sc, k.width_px, d.width_px):
                 dup = True
                 break
         if not dup:
