@@ -86,7 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the known line: a world file or a bundled world's name "
                              "(scenario1, ...), whose conductors the minimum clearance is "
                              "kept from (checked on the planned path before arming and on "
-                             "the estimate in flight); without it no clearance is checked")
+                             "the estimate in flight) and whose line the vision prefers "
+                             "when it first looks for one; without it no clearance is "
+                             "checked")
     parser.add_argument("--min-clearance", type=float, default=DEFAULT_MIN_CLEARANCE_M,
                         metavar="M",
                         help="minimum distance from the vehicle's centre of mass to a "

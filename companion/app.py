@@ -58,6 +58,7 @@ from companion.estimates import (
 )
 from companion.inspection import InspectionConfig, InspectionFlight, Perception
 from companion.inspection_io import InspectionIO
+from companion.known_line_prior import acquisition_sigma_m
 from companion.metrics import inspection_summary, tracking_metrics
 from companion.mission_camera import FlightCamera, camera_step
 from companion.mission_flight import FlightEnvelope, FlightPlan, MissionFlight, plan_flight
@@ -836,9 +837,12 @@ class Companion(VehicleLink):
                                            else 0.0)
         annotated = FrameSender(port=self.opt.annotated_port) \
             if self.opt.annotated_port is not None else None
-        pipeline = PerceptionPipeline(PerceptionConfig(line_height_m=line_z,
-                                                       ground_z_m=plan.ground_z_m,
-                                                       camera_info=info))
+        # The known line (--world) ranks the lines at acquisition, as wide as the
+        # declared estimate's error (companion.known_line_prior).
+        known = self.opt.clearance.line if self.opt.clearance is not None else None
+        pipeline = PerceptionPipeline(PerceptionConfig(
+            line_height_m=line_z, ground_z_m=plan.ground_z_m, camera_info=info,
+            known_line=known, known_line_sigma_m=acquisition_sigma_m(self.opt.estimate)))
         pipeline.warm_up()
         source = open_camera(spec)
         io = InspectionIO(self.conn, self.run.directory, source, pipeline, origin,

@@ -10,6 +10,11 @@ camera_info``): each frame is undistorted onto the ideal pinhole camera of the s
 intrinsics first, and that camera is the one the geometry uses. A frame of another size
 than the camera model but the same aspect ratio (a stream scaled down) is resized to it
 (the focal length in pixels scales with the width); another aspect ratio is refused.
+
+Where the operator's survey of the line is known (``known_line``: ``--world``), the
+lines of a frame without a track are ranked with it too (``known_line_prior``): the
+tracker starts on the line whose implied conductor is where the survey and the estimate
+say, not on a brighter road marking beside it.
 """
 
 from __future__ import annotations
@@ -19,7 +24,9 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from companion.clearance import KnownLine
 from companion.inspection import ObjectFix, Perception
+from companion.known_line_prior import KNOWN_LINE_SURVEY_STD_M, known_line_log_prior
 from companion.vision import (
     DEFAULT_LINE_HEIGHT_M,
     DebounceParams,
@@ -48,6 +55,10 @@ class PerceptionConfig:
     tracker: TrackerParams = field(default_factory=TrackerParams)
     debounce: DebounceParams = field(default_factory=DebounceParams)
     camera_info: CameraInfo | None = None  # a real camera: undistort, its intrinsics
+    # The surveyed conductors and the prior's width (m, 1 sigma: known_line_prior.
+    # acquisition_sigma_m): rank the lines at acquisition (None: the image alone).
+    known_line: KnownLine | None = None
+    known_line_sigma_m: float = KNOWN_LINE_SURVEY_STD_M
 
 
 @dataclass(frozen=True)
@@ -98,7 +109,12 @@ class PerceptionPipeline:
         c = self.config
         image_bgr = self._to_camera(image_bgr)
         prior, polarity = self.tracker.prior_at(time_s)
-        det = detect(image_bgr, c.vision, prior=prior, prior_polarity=polarity)
+        log_prior = None
+        if prior is None and c.known_line is not None:
+            log_prior = known_line_log_prior(c.known_line, c.known_line_sigma_m, c.camera,
+                                             pos_enu_m, q_wxyz, line_height_m=c.line_height_m)
+        det = detect(image_bgr, c.vision, prior=prior, prior_polarity=polarity,
+                     log_prior=log_prior)
         track = self.tracker.update(det, time_s=time_s)
         line = None
         if track.valid and track.line is not None:

@@ -2,7 +2,9 @@
 
 The frame is rendered from the vehicle's TRUE pose (the camera sees the world as it
 is), the vision's geometry uses the autopilot's ESTIMATE (what telemetry would carry),
-exactly as in the multi-process stack; only the JPEG and the sockets are left out.
+exactly as in the multi-process stack; only the JPEG and the sockets are left out. The
+companion knows the world's line as the operator's survey (``--world``): it ranks the
+lines at acquisition (``companion.known_line_prior``), with the declared estimate's error.
 """
 
 from __future__ import annotations
@@ -12,7 +14,9 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+from companion.clearance import KnownLine
 from companion.inspection import Perception
+from companion.known_line_prior import acquisition_sigma_m
 from companion.perception import FrameResult, PerceptionConfig, PerceptionPipeline
 from missions.camera import CameraModel
 from missions.camera_commands import NADIR_PITCH_DEG, Capture
@@ -22,10 +26,19 @@ from sitl.mission_camera import SavedImage, take_pending
 from sitl.render import Renderer
 
 
+def perception_config(world: World, estimate: str | None = None) -> PerceptionConfig:
+    """The companion's perception in lockstep: the world's line known (as ``--world``
+    tells it), the prior as wide as the declared kind of ``estimate`` makes it
+    (``companion.estimates``; None: the survey's alone)."""
+    return PerceptionConfig(ground_z_m=0.0, known_line=KnownLine.from_world(world),
+                            known_line_sigma_m=acquisition_sigma_m(estimate))
+
+
 def camera_perception(world: World, *, config: PerceptionConfig | None = None,
                       on_frame: Callable[[int, FrameResult], None] | None = None,
-                      ) -> Callable[[Autopilot], Perception]:
-    config = config or PerceptionConfig(ground_z_m=0.0)
+                      estimate: str | None = None) -> Callable[[Autopilot], Perception]:
+    """``config``: the companion's perception (default ``perception_config``)."""
+    config = config or perception_config(world, estimate)
     renderer = Renderer(world, config.camera)
     pipeline = PerceptionPipeline(config)
     frame_id = 0

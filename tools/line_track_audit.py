@@ -26,14 +26,16 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from companion.inspection import InspectionConfig  # noqa: E402
-from companion.perception import PerceptionConfig, PerceptionPipeline  # noqa: E402
+from companion.perception import PerceptionPipeline  # noqa: E402
 from companion.vision import line_geometry  # noqa: E402
+from lockstep.camera_perception import perception_config  # noqa: E402
 from lockstep.campaigns import flight as campaign_flight  # noqa: E402
 from lockstep.campaigns.spec import load_campaign  # noqa: E402
 from lockstep.runner import Link, fly_finite_time  # noqa: E402
 from lockstep.scenes import scene_from_world  # noqa: E402
 from missions.plan_file import parse_plan  # noqa: E402
 from missions.world import conductor_points_enu  # noqa: E402
+from sitl.params import ParamStore  # noqa: E402
 from sitl.render import Renderer  # noqa: E402
 
 EVENTS = {"off": "off the line", "approach": "on the line: APPROACH",
@@ -46,7 +48,9 @@ def audit(campaign_path: Path, seed: int, *, tolerance_m: float) -> tuple[Counte
     campaign = load_campaign(campaign_path)
     inputs = campaign.inputs(seed)
     world = campaign_flight.build_world(campaign, seed, inputs)
-    pipeline = PerceptionPipeline(PerceptionConfig(ground_z_m=0.0))
+    params = campaign_flight.flight_params(campaign, seed, inputs)
+    pipeline = PerceptionPipeline(perception_config(
+        world, campaign_flight.declared_estimate(ParamStore(params))))
     renderer = Renderer(world, pipeline.config.camera)
     frames: Counter = Counter()
     # The conductor's horizontal axis (straight: its end points); + is to its right
@@ -78,7 +82,7 @@ def audit(campaign_path: Path, seed: int, *, tolerance_m: float) -> tuple[Counte
                           loss=float(inputs.get("link_loss", 0.0)), seed=seed)
     result = fly_finite_time(parse_plan(campaign.plan_text, source=str(campaign_path)),
                              scene_from_world(world),
-                             params=campaign_flight.flight_params(campaign, seed, inputs),
+                             params=params,
                              perception=perceive, protocol=InspectionConfig(),
                              max_time_s=campaign.max_time_s, link=link)
     texts = [e.text for e in result.pilot_events if e.kind.value == "protocol"]

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import cv2
@@ -194,7 +195,8 @@ def _scale_object(o: DetectedObject, k: float, width: int, height: int) -> Detec
 def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
            prior: ImageLine | None = None, prior_polarity: int = 0,
            collect: list[RadonMeasure] | None = None,
-           judge_features: bool = False) -> FrameDetections:
+           judge_features: bool = False,
+           log_prior: LogPrior | None = None) -> FrameDetections:
     """Conductor lines and foreign objects in one BGR (or grey) uint8 frame.
 
     Raises ValueError on an image that is not uint8 H x W (x 3). Thresholds scale with
@@ -205,7 +207,13 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
     the prior's acceptance and for the line the objects are searched along (the best
     of that polarity; none without one). ``judge_features``: at acquisition, the judge's
     features of each candidate even with the judge off (``VisionParams.judge``; for
-    ``train_judge``: the confidences stay the hand-written ones).
+    ``train_judge``: the confidences stay the hand-written ones). ``log_prior``: at
+    acquisition (no ``prior``), what is known from outside the image about where the
+    conductor is (``companion.known_line_prior``: the surveyed line seen from the
+    estimated pose), as a log-likelihood of a line in this image's pixels; the lines
+    above the cut-off are ordered by ``_acquisition_order`` (so the tracker starts on,
+    and the objects are searched along, the first); none is dropped, no confidence
+    changed. Ignored with a prior (the tracker's gate holds the line then).
     """
     img = np.asarray(image_bgr)
     if (isinstance(image_bgr, np.ndarray) and img.dtype == np.uint8 and img.ndim in (2, 3)
@@ -226,8 +234,13 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         if prior is None:  # (the painted-band test is for acquisition)
             grey, kf = measuring_image(img, params)
             fine = (grey, kf * kx)
+        small_log_prior = None
+        if log_prior is not None:
+            def small_log_prior(d: DetectedLine) -> float:
+                return log_prior(_scale_detected(d, kx, w, h))
         det = _detect(small, params, prior=small_prior, prior_polarity=prior_polarity,
-                      collect=collect, fine=fine, judge_features=judge_features)
+                      collect=collect, fine=fine, judge_features=judge_features,
+                      log_prior=small_log_prior)
         fine_w = min(w, params.fine_width_px)
         # A wide best line (a pole, a painted band) and a finer width available: search
         # again there, for a thin wire the downscaling blended into grass or brush.
@@ -237,7 +250,7 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
         if (prior is None and collect is None and fine_w > small.shape[1] and best is not None
                 and best.width_px > trigger * small.shape[1]):
             finer = detect(img, replace(params, max_width_px=fine_w, fine_width_px=0),
-                           judge_features=judge_features)
+                           judge_features=judge_features, log_prior=log_prior)
             if finer.lines and finer.lines[0].width_px <= trigger * finer.width:
                 return finer
         return FrameDetections(
@@ -248,7 +261,24 @@ def detect(image_bgr: np.ndarray, params: VisionParams = DEFAULT_PARAMS, *,
             used_prior=det.used_prior, objects_checked=det.objects_checked,
             judge_features=det.judge_features)
     return _detect(image_bgr, params, prior=prior, prior_polarity=prior_polarity,
-                   collect=collect, judge_features=judge_features)
+                   collect=collect, judge_features=judge_features, log_prior=log_prior)
+
+
+#: A line's log-likelihood from outside the image (``detect``'s ``log_prior``).
+LogPrior = Callable[[DetectedLine], float]
+
+
+def _acquisition_order(lines: list[DetectedLine], log_prior: LogPrior) -> list[DetectedLine]:
+    """The lines ordered by log(rank score) + log prior, best first (a stable sort: equal
+    keys, e.g. lines the prior cannot place (-inf), keep the image's own order). The
+    rank score is the image's own evidence (``judge.rank_key``: confidence and the
+    distance from the centre), so the prior re-weighs it as a likelihood would."""
+    def key(d: DetectedLine) -> float:
+        prior = log_prior(d)
+        if not prior > -math.inf:  # -inf or nan: nothing known of it
+            return -math.inf
+        return math.log(max(d.rank_score, 1e-6)) + prior
+    return sorted(lines, key=key, reverse=True)
 
 
 def _hand_best(det: FrameDetections, params: VisionParams) -> DetectedLine | None:
@@ -399,7 +429,8 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
             prior_polarity: int = 0,
             collect: list[RadonMeasure] | None = None,
             fine: tuple[np.ndarray, float] | None = None,
-            judge_features: bool = False) -> FrameDetections:
+            judge_features: bool = False,
+            log_prior: LogPrior | None = None) -> FrameDetections:
     """``fine``: the painted-band test's grey image and its size over image_bgr's (the
     image as given when image_bgr is its downscaled copy; image_bgr's own if None). The
     test is for acquisition: a tracked line (a prior given) was judged when acquired."""
@@ -486,7 +517,10 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         else:
             x = features(work.bgr, scored, params, radon=radon)
         judged = tuple(tuple(r) for r in x.tolist())
-    lines = tuple(d for d in scored if d.confidence >= params.min_confidence)[: params.max_lines]
+    above = [d for d in scored if d.confidence >= params.min_confidence]
+    if prior is None and log_prior is not None:
+        above = _acquisition_order(above, log_prior)
+    lines = tuple(above[: params.max_lines])
     objects: tuple[DetectedObject, ...] = ()
     checked = False
     # Objects along the conductor: with a prior polarity, the best line of it (a line the

@@ -139,7 +139,9 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
     if campaign.controller == "cascade":
         result = fly_auto_mission(mission, scene, params=params, max_time_s=campaign.max_time_s)
     else:
-        perception = _perception(campaign.perception, world)
+        store = ParamStore(params)
+        estimate = declared_estimate(store)
+        perception = _perception(campaign.perception, world, estimate)
         if frames and replay_dir is not None:
             perception = _saving_frames(perception, world, replay_dir / "frames", frames)
         extra: dict[str, Any] = {}
@@ -149,10 +151,8 @@ def _fly(campaign: Campaign, seed: int, inputs: dict[str, Any], replay_dir: Path
                                            jitter_s=float(inputs.get("link_jitter_s", 0.0)),
                                            loss=float(inputs.get("link_loss", 0.0)),
                                            seed=seed)
-        store = ParamStore(params)
         gains = dataclasses.replace(DEFAULT_GAINS, gamma2=float(inputs["gamma2"])) \
             if "gamma2" in inputs else DEFAULT_GAINS
-        estimate = declared_estimate(store)
         extra["config"] = ControllerConfig(  # the hover thrust the runner's default reads
             gains=gains, hover_thrust=store["MPC_THR_HOVER"],
             velocity_error_std_m_s=ESTIMATE_VELOCITY_ERROR_STD_M_S[estimate])
@@ -226,13 +226,13 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
-def _perception(kind: str, world: World) -> Any:
+def _perception(kind: str, world: World, estimate: str) -> Any:
     if kind == "oracle":
         from lockstep.oracle import oracle_perception
         return oracle_perception(world)
     if kind == "vision":
         from lockstep.camera_perception import camera_perception
-        return camera_perception(world)
+        return camera_perception(world, estimate=estimate)
     return None
 
 
