@@ -483,10 +483,11 @@ class Companion(VehicleLink):
         if kind is EventKind.PHASE:
             self.say(event.text, int(event.severity),
                      message=gcs.CompanionPhase(event.data["phase"]), **event.data)
+            self.tell_phase(event.data["phase"], round(event.time_s * 1000))
         else:
             self.say(event.text, int(event.severity), **event.data)
         if kind is EventKind.PROTOCOL:
-            self.tell_gcs(gcs.ProtocolState(round(event.time_s * 1000), event.data["state"]))
+            self.tell_protocol(event.data["state"], round(event.time_s * 1000))
         elif kind is EventKind.HOLD:
             self._ask_hold(event.data.get("reason", "supervision"))
         elif kind is EventKind.LAND_REQUEST:
@@ -710,6 +711,7 @@ class Companion(VehicleLink):
         self.flying = True
         self._takeoff_sent = False
         self._last_errors_s = -math.inf
+        self.forget_states()  # the last flight's "landed" is not this one's
         try:
             self.enter_offboard(pilot)
             self.arm(pilot)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
@@ -30,6 +31,7 @@ from companion.state_predictor import StatePredictor
 from companion.trajectory import (
     LAND_BELOW_GROUND_M,
     Leg,
+    Phase,
     RefSample,
     TimeScaledReference,
     Trajectory,
@@ -39,6 +41,12 @@ from missions.frames import STANDARD_GRAVITY_M_S2, GeodeticOrigin
 from missions.mission import Command, Mission, MissionError
 from missions.mission_io import validate_mission
 from missions.route import DEFAULT_TAKEOFF_ALT_M
+
+#: Every phase a flight can be in (``MissionFlight.phase``; the trajectory's ``Phase``
+#: less "done", which is "hold" here). The GCS reads them by their index in
+#: ``missions.wire.companion_gcs.PHASES``: tests/test_wire.py holds the two equal, and
+#: every phase this module sets to this list.
+FlightPhase = Literal["idle", "takeoff", "inspect", "descend", "hold", "touchdown", "landed"]
 
 # Touchdown. The ground is where the vehicle stood at arming (home, its estimate then), not
 # an item's altitude: PX4 and ArduPilot ignore NAV_LAND's, and the estimate's height
@@ -259,7 +267,7 @@ def _check_governed_speeds(legs: list[Leg], start_enu_m: np.ndarray,
 @dataclass(frozen=True)
 class PhaseEvent:
     time_s: float
-    phase: str
+    phase: FlightPhase
     text: str
 
 
@@ -275,7 +283,7 @@ class MissionFlight:
     config: ControllerConfig
     yaw_rad: float = 0.5 * math.pi  # ENU: facing North, along the paper's line
     trajectory: Trajectory | None = None
-    phase: str = "idle"
+    phase: FlightPhase = "idle"
     events: list[PhaseEvent] = field(default_factory=list)
     predictor: StatePredictor = field(default_factory=StatePredictor)
     corrections: EstimateCorrections = field(default_factory=EstimateCorrections)
@@ -346,7 +354,7 @@ class MissionFlight:
         g = STANDARD_GRAVITY_M_S2
         return self.config.hover_thrust * (g - self.predictor.disturbance_m_s2[2]) / g
 
-    def _set_phase(self, time_s: float, phase: str) -> None:
+    def _set_phase(self, time_s: float, phase: FlightPhase | Phase) -> None:
         if phase == "done":  # the reference is complete and holds its end point
             phase = "hold"
         if phase != self.phase:

@@ -252,12 +252,19 @@ class VehicleLink:
         self.min_gps_fix = 0
         self._last_heartbeat_wall = 0.0
         self._last_timesync_wall = 0.0
+        # The states the GCS shows: the flight's phase and the interruption protocol's
+        # state (None: none yet). Each goes out at once when it changes and again every
+        # gcs.STATE_PERIOD_S (``pump``): a change lost on the link is corrected by the next.
+        self.gcs_phase: str | None = None
+        self.gcs_protocol: str | None = None
+        self._last_states_wall = 0.0
         self._timesync_period_s = 0.25
 
     def reset_view(self) -> None:
         """Forget what the autopilot said (it rebooted or the link dropped)."""
         self.view = VehicleView()
         self.params.clear()
+        self.forget_states()  # the flight they were of is over
         self.clock.reset()
         self.telemetry_clock.reset()
 
@@ -323,6 +330,28 @@ class VehicleLink:
         for msg in message.encode():
             self.conn.send(msg)
 
+    def tell_phase(self, phase: str, time_boot_ms: int) -> None:
+        """The flight's phase changed: the GCS told now, and again until it changes."""
+        self.gcs_phase = phase
+        self.tell_gcs(gcs.PhaseState(time_boot_ms, phase))
+
+    def tell_protocol(self, state: str, time_boot_ms: int) -> None:
+        """The interruption protocol's state changed: told now, and again until it changes."""
+        self.gcs_protocol = state
+        self.tell_gcs(gcs.ProtocolState(time_boot_ms, state))
+
+    def forget_states(self) -> None:
+        """A new flight (or a new autopilot): the last one's states are not re-sent."""
+        self.gcs_phase = None
+        self.gcs_protocol = None
+
+    def _send_states(self) -> None:
+        boot_ms = self.view.time_boot_ms
+        if self.gcs_phase is not None:
+            self.tell_gcs(gcs.PhaseState(boot_ms, self.gcs_phase))
+        if self.gcs_protocol is not None:
+            self.tell_gcs(gcs.ProtocolState(boot_ms, self.gcs_protocol))
+
     @property
     def vehicle_time_s(self) -> float:
         return self.view.time_boot_ms / 1000.0
@@ -337,6 +366,9 @@ class VehicleLink:
         if now - self._last_heartbeat_wall >= 1.0:
             self._last_heartbeat_wall = now
             self.conn.heartbeat()
+        if now - self._last_states_wall >= gcs.STATE_PERIOD_S:
+            self._last_states_wall = now
+            self._send_states()
         if self.dialect is not None and \
                 now - self._last_timesync_wall >= self._timesync_period_s:
             self._last_timesync_wall = now

@@ -114,6 +114,7 @@ class StateView:
     companion_heartbeat_wall_s: float | None
     companion_phase: str
     companion_protocol: str  # the interruption protocol's state ("" before any)
+    companion_refused: int  # the companion's states refused (a value out of the tables)
     companion_text: str
     mission_seq: int | None
     mission_total: int | None
@@ -365,8 +366,11 @@ class VehicleState:
 
     def _from_companion(self, msg: mavlink2.MAVLink_message, now: float) -> None:
         """What the companion sends for us (``missions.wire.companion_gcs``)."""
+        refused = len(self._decoder.refused)
         for got in self._decoder.feed(msg):
-            if isinstance(got, wire.CompanionPhase):
+            # The phase's STATUSTEXT (once per change) or its periodic state: whichever
+            # came last; the state's next sending corrects a change whose text was lost.
+            if isinstance(got, wire.CompanionPhase | wire.PhaseState):
                 self._m.companion_phase = got.phase
             elif isinstance(got, wire.ProtocolState):
                 self._m.companion_protocol = got.state
@@ -378,6 +382,12 @@ class VehicleState:
                 self._detection(got)
             elif isinstance(got, wire.Capture):
                 self._capture(got)
+        if len(self._decoder.refused) > refused:  # a new kind of refusal: logged once
+            what = next(reversed(self._decoder.refused))
+            sim = None if self._m.boot_ms is None else self._m.boot_ms / 1000
+            self._log.append(LogLine(now, sim, msg.get_srcComponent(), 4,
+                                     f"GCS: refused {msg.get_type()} {what} (a value this "
+                                     "GCS does not know)"))
 
     _on_named_value_float = _from_companion
     _on_named_value_int = _from_companion
@@ -445,6 +455,7 @@ class VehicleState:
                 sim_s=None if m.boot_ms is None else m.boot_ms / 1000,
                 companion_heartbeat_wall_s=m.companion_heartbeat_wall_s,
                 companion_phase=m.companion_phase, companion_protocol=m.companion_protocol,
+                companion_refused=sum(self._decoder.refused.values()),
                 companion_text=m.companion_text, mission_seq=m.mission_seq,
                 mission_total=m.mission_total, restarts=m.restarts,
                 trail_len=len(self._trail), reference_len=len(self._reference),

@@ -20,6 +20,7 @@ from missions.frames import DEFAULT_ORIGIN, enu_to_ned, quat_enu_flu_to_ned_frd
 from missions.mission import Command, Frame, Mission, MissionError
 from missions.mission_io import load_mission
 from missions.scenarios import scenario_path
+from missions.wire import companion_gcs as wire
 from missions.wire.modes import mode_name
 from missions.wire.urls import parse_url
 
@@ -287,6 +288,38 @@ def test_trail_restarts_on_arming_and_on_vehicle_restart() -> None:
     position(200, 0.5)  # the clock went back: a restarted vehicle
     view = state.snapshot()
     assert view.restarts == 1 and view.trail_len == 1
+
+
+def test_the_phase_recovers_from_a_lost_change() -> None:
+    """A link that loses the change to "landed" (its STATUSTEXT and the state sent with
+    it): the state's next periodic sending shows it; nothing sent before it does."""
+    state = VehicleState(ORIGIN)
+    state.handle(_px4_heartbeat(1))
+
+    def companion(message: wire.CompanionMessage) -> None:
+        for msg in message.encode():
+            state.handle(from_(msg, component=191))
+
+    def changed_to(phase: str, boot_ms: int) -> list[wire.CompanionMessage]:
+        return [wire.CompanionPhase(phase), wire.PhaseState(boot_ms, phase)]  # as sent
+
+    for message in [*changed_to("touchdown", 9_000), wire.PhaseState(9_500, "touchdown")]:
+        companion(message)
+    assert state.snapshot().companion_phase == "touchdown"
+    lost = changed_to("landed", 9_700)  # never received
+    assert lost[0].text == "Phase: landed"
+    companion(wire.TrackingError(9_800, (0.0, 0.0, 0.0)))
+    assert state.snapshot().companion_phase == "touchdown"
+    companion(wire.PhaseState(10_000, "landed"))  # the next periodic one
+    assert state.snapshot().companion_phase == "landed"
+    # a value out of the table changes nothing; counted, logged once
+    for _ in range(3):
+        state.handle(from_(M.MAVLink_named_value_int_message(10_500, b"phase", 42),
+                           component=191))
+    view = state.snapshot()
+    assert view.companion_phase == "landed" and view.companion_refused == 3
+    assert [line.text for line in view.log if "refused" in line.text] == [
+        "GCS: refused NAMED_VALUE_INT phase 42 (a value this GCS does not know)"]
 
 
 def test_malformed_values_do_not_break_the_model() -> None:

@@ -8,8 +8,11 @@ and back, malformed ones refused.
 
 from __future__ import annotations
 
+import ast
 import math
 import time
+from pathlib import Path
+from typing import get_args
 
 import numpy as np
 import pytest
@@ -19,6 +22,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.ardupilot import ArduPilot
 from companion.dialect import Px4
 from companion.inspection import State
+from companion.mission_flight import FlightPhase
+from companion.trajectory import Phase as TrajectoryPhase
 from missions.mission import Command, Frame, Mission, MissionItem, WireItem
 from missions.scenarios import scenario_path
 from missions.wire import ardupilot_mission
@@ -37,6 +42,7 @@ from missions.wire.ports import Ports
 from missions.wire.urls import parse_url
 from sitl import px4_modes
 from sitl.autopilot import FlightMode
+from tests.sitl_process import REPO
 
 M = mavlink2
 
@@ -222,6 +228,7 @@ def test_mission_client_uploads_downloads_and_clears_on_a_real_sitl(start_sitl) 
 
 CONTRACT = [
     gcs.CompanionPhase("inspect_object"),
+    gcs.PhaseState(12_345, "landed"),
     gcs.ProtocolState(12_345, "INSPECT"),
     gcs.TrackingError(12_340, (0.01, -0.02, 0.005)),
     gcs.Detection(7, (1.5, -0.25, -0.6), 12_000_000),
@@ -250,6 +257,31 @@ def test_protocol_states_are_the_companions() -> None:
     assert tuple(s.value for s in State) == gcs.PROTOCOL_STATES
 
 
+def _phases_set_in(path: Path) -> set[str]:
+    """Every phase name written in a module: the constants given to ``_set_phase`` and
+    as ``phase=`` / ``initial_phase=`` (a flight's, a leg's, a trajectory's)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(node, ast.Call):
+            continue
+        name = getattr(node.func, "attr", getattr(node.func, "id", ""))
+        args = node.args[1:2] if name == "_set_phase" else []
+        args += [k.value for k in node.keywords if k.arg in ("phase", "initial_phase")]
+        found |= {a.value for a in args if isinstance(a, ast.Constant)}
+    return found
+
+
+def test_phases_are_the_companions() -> None:
+    # The flight's phases, in the order of the wire's values; a new phase the table lacks
+    # fails here, at definition time, not as a refused value in flight.
+    assert get_args(FlightPhase) == gcs.PHASES
+    assert set(get_args(TrajectoryPhase)) - {"done"} <= set(gcs.PHASES)  # "done": "hold"
+    companion = REPO / "companion"
+    named = set().union(*(_phases_set_in(f) for f in companion.glob("*.py")))
+    assert {"takeoff", "touchdown", "landed", "inspect", "descend"} <= named  # (it finds them)
+    assert named <= set(gcs.PHASES) | {"done"}, named - set(gcs.PHASES)
+
+
 def test_a_partial_tracking_error_comes_out_with_nan_when_the_next_one_starts() -> None:
     decoder = gcs.Decoder()
     first, second = (gcs.TrackingError(t, (0.1, 0.2, 0.3)).encode() for t in (100, 200))
@@ -264,11 +296,33 @@ def test_a_partial_tracking_error_comes_out_with_nan_when_the_next_one_starts() 
     M.MAVLink_debug_vect_message(b"object1", 1, 0.0, 0.0, 0.0),
     M.MAVLink_named_value_int_message(1, b"protocol", 99),
     M.MAVLink_named_value_int_message(1, b"protocol", -1),
+    M.MAVLink_named_value_int_message(1, b"phase", 7),
+    M.MAVLink_named_value_int_message(1, b"phase", -1),
     M.MAVLink_named_value_float_message(1, b"err_x", math.inf),
     M.MAVLink_camera_image_captured_message(1, 0, 1, 0, 0, 0, 0, [1, 0, 0, 0], 1, 1, b""),
-], ids=["nan detection", "other name", "state 99", "state -1", "inf error", "no position"])
+], ids=["nan detection", "other name", "state 99", "state -1", "phase 7", "phase -1",
+        "inf error", "no position"])
 def test_malformed_messages_decode_to_nothing(msg: mavlink2.MAVLink_message) -> None:
-    assert list(gcs.Decoder().feed(received(msg))) == []
+    decoder = gcs.Decoder()
+    assert list(decoder.feed(received(msg))) == []
+    if msg.get_type() == "NAMED_VALUE_INT":  # a state out of its table: counted
+        assert decoder.refused == {f"{gcs.text_of(msg.name)} {msg.value}": 1}
+    else:
+        assert not decoder.refused
+
+
+def test_a_phase_state_counts_from_the_companion_only() -> None:
+    (msg,) = gcs.PhaseState(1, "landed").encode()
+    assert list(gcs.Decoder().feed(received(msg, component=1))) == []
+    assert list(gcs.Decoder().feed(received(msg))) == [gcs.PhaseState(1, "landed")]
+
+
+def test_an_unknown_phase_is_sent_as_nothing_readable_and_counted() -> None:
+    (msg,) = gcs.PhaseState(1, "dance").encode()  # never raises in the flight loop
+    decoder = gcs.Decoder()
+    for _ in range(3):
+        assert list(decoder.feed(received(msg))) == []
+    assert decoder.refused == {"phase -1": 3}
 
 
 def test_a_phase_counts_from_the_companion_only() -> None:

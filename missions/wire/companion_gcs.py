@@ -13,9 +13,16 @@ them unmodified:
 =====================  ========================================  ============================
 message                on the wire (from component 191)          what the GCS does with it
 =====================  ========================================  ============================
-``CompanionPhase``     STATUSTEXT ``"Phase: <phase>"`` (INFO)    the companion's phase
+``CompanionPhase``     STATUSTEXT ``"Phase: <phase>"`` (INFO),   the companion's phase until
+                       once per change, for people (QGC,         the next ``PhaseState``
+                       MAVProxy)
+``PhaseState``         NAMED_VALUE_INT ``phase`` = the phase's   the companion's phase
+                       index in ``PHASES``; at once on each
+                       change and every ``STATE_PERIOD_S``
 ``ProtocolState``      NAMED_VALUE_INT ``protocol`` = the        the interruption protocol's
-                       state's index in ``PROTOCOL_STATES``      state
+                       state's index in ``PROTOCOL_STATES``; at  state
+                       once on each change and every
+                       ``STATE_PERIOD_S``
 ``TrackingError``      three NAMED_VALUE_FLOAT ``err_x``,        the error plot and the
                        ``err_y``, ``err_z`` (m, reference minus  reference trail (position +
                        position, world ENU) with one             error)
@@ -31,13 +38,22 @@ message                on the wire (from component 191)          what the GCS do
 
 Times are the vehicle's (time_boot_ms of the autopilot, simulated time in the SITL).
 Decoders refuse (return nothing for) a message whose fields are out of range or not
-finite: a malformed message never becomes a marker.
+finite: a malformed message never becomes a marker (``Decoder.refused`` counts the
+refused states).
+
+The phase and the protocol's state are states, not events: a link drops messages (UDP,
+an autopilot routing them), and a change sent once and lost would leave the GCS showing
+the old one for the rest of the flight. So both are re-sent every ``STATE_PERIOD_S``
+(wall-clock, with the companion's heartbeat) from the first change of a flight on; the
+phase's STATUSTEXT stays, once per change, for people reading the log.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import re
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -46,11 +62,20 @@ from pymavlink.dialects.v20 import common as mavlink2
 from missions.wire.constants import COMPANION_COMPONENT_ID, Severity
 
 M = mavlink2
+log = logging.getLogger(__name__)
 
 #: The interruption protocol's states, in the order of their NAMED_VALUE_INT values
 #: (``companion.inspection.State``; a test holds the two equal).
 PROTOCOL_STATES = ("TRACK", "APPROACH", "INSPECT", "RESUME", "SEARCH", "LAND", "LANDED")
 PROTOCOL_NAME = "protocol"
+#: The companion's flight phases, in the order of their NAMED_VALUE_INT values
+#: (``companion.mission_flight.FlightPhase``; a test holds the two equal). New phases go at
+#: the end: a GCS older than the companion then refuses them instead of misnaming them.
+PHASES = ("idle", "takeoff", "inspect", "descend", "hold", "touchdown", "landed")
+PHASE_NAME = "phase"
+#: Wall seconds between two sendings of an unchanged state (the phase, the protocol's):
+#: the most a lost change is shown late, at 2 messages a second each.
+STATE_PERIOD_S = 0.5
 ERROR_NAMES = ("err_x", "err_y", "err_z")
 MAX_OBJECT_ID = 999_999
 _PHASE = re.compile(r"^\s*phase\s*:\s*(.+?)\s*$", re.IGNORECASE)
@@ -91,6 +116,35 @@ class CompanionPhase:
         return cls(match.group(1)) if match else None
 
 
+def _state_value(table: tuple[str, ...], name: str) -> int:
+    # A name the table lacks goes out as -1, which decoders refuse (and count): never an
+    # exception in the flight loop (a test holds each table to the companion's).
+    return table.index(name) if name in table else -1
+
+
+@dataclass(frozen=True)
+class PhaseState:
+    """The companion's phase (one of ``PHASES``) at a vehicle time, re-sent while it
+    lasts: what the GCS shows."""
+
+    time_boot_ms: int
+    phase: str
+
+    def encode(self) -> list[mavlink2.MAVLink_message]:
+        return [M.MAVLink_named_value_int_message(self.time_boot_ms, PHASE_NAME.encode(),
+                                                  _state_value(PHASES, self.phase))]
+
+    @classmethod
+    def decode(cls, msg: mavlink2.MAVLink_message) -> PhaseState | None:
+        """From a NAMED_VALUE_INT of the companion (component 191) only."""
+        if msg.get_type() != "NAMED_VALUE_INT" or text_of(msg.name) != PHASE_NAME or \
+                msg.get_srcComponent() != COMPANION_COMPONENT_ID:
+            return None
+        if not 0 <= msg.value < len(PHASES):
+            return None
+        return cls(msg.time_boot_ms, PHASES[msg.value])
+
+
 @dataclass(frozen=True)
 class ProtocolState:
     """The interruption protocol's state (one of ``PROTOCOL_STATES``) from a time on."""
@@ -99,11 +153,9 @@ class ProtocolState:
     state: str
 
     def encode(self) -> list[mavlink2.MAVLink_message]:
-        # A state this table lacks goes out as -1, which decoders refuse: never an
-        # exception in the flight loop (a test holds the table to the companion's).
-        value = PROTOCOL_STATES.index(self.state) if self.state in PROTOCOL_STATES else -1
-        return [M.MAVLink_named_value_int_message(self.time_boot_ms, PROTOCOL_NAME.encode(),
-                                                  value)]
+        return [M.MAVLink_named_value_int_message(
+            self.time_boot_ms, PROTOCOL_NAME.encode(), _state_value(PROTOCOL_STATES,
+                                                                    self.state))]
 
     @classmethod
     def decode(cls, msg: mavlink2.MAVLink_message) -> ProtocolState | None:
@@ -214,9 +266,11 @@ class Capture:
                    msg.capture_result == 1, text_of(msg.file_url))
 
 
-CompanionMessage = (CompanionPhase | ProtocolState | TrackingError | Detection |
+CompanionMessage = (CompanionPhase | PhaseState | ProtocolState | TrackingError | Detection |
                     DetectionLabel | Capture)
-_SINGLE = (CompanionPhase, ProtocolState, Detection, DetectionLabel, Capture)
+_SINGLE = (CompanionPhase, PhaseState, ProtocolState, Detection, DetectionLabel, Capture)
+#: The NAMED_VALUE_INT states, by name: their tables.
+_STATES = {PHASE_NAME: PHASES, PROTOCOL_NAME: PROTOCOL_STATES}
 
 
 class Decoder:
@@ -226,15 +280,32 @@ class Decoder:
 
     def __init__(self) -> None:
         self._pending: tuple[int, list[float]] | None = None
+        #: Refused states ("phase 9", "protocol -1": a value its table lacks), counted;
+        #: the first of each is logged.
+        self.refused: Counter[str] = Counter()
 
     def feed(self, msg: mavlink2.MAVLink_message) -> Iterator[CompanionMessage]:
-        if msg.get_type() == "NAMED_VALUE_FLOAT":
+        kind = msg.get_type()
+        if kind == "NAMED_VALUE_FLOAT":
             yield from self._error_axis(msg)
             return
-        for kind in _SINGLE:
-            decoded = kind.decode(msg)
+        if kind == "NAMED_VALUE_INT":
+            self._check_state(msg)
+        for single in _SINGLE:
+            decoded = single.decode(msg)
             if decoded is not None:
                 yield decoded
+
+    def _check_state(self, msg: mavlink2.MAVLink_named_value_int_message) -> None:
+        name = text_of(msg.name)
+        table = _STATES.get(name)
+        if table is None or 0 <= msg.value < len(table):
+            return
+        what = f"{name} {msg.value}"
+        self.refused[what] += 1
+        if self.refused[what] == 1:
+            log.warning("refused NAMED_VALUE_INT %s (component %d): not in %s", what,
+                        msg.get_srcComponent(), table)
 
     def _error_axis(self, msg: mavlink2.MAVLink_named_value_float_message
                     ) -> Iterator[TrackingError]:
