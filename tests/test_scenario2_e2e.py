@@ -50,13 +50,20 @@ def corridor_plan(world):
     return mission
 
 
-def as_the_gcs_sees(tlog_path) -> tuple[StateView, list[str], list[str]]:
+def _changes(values: list[str]) -> list[str]:
+    """Each value once per run of equal ones (a re-sent state is one change)."""
+    return [v for i, v in enumerate(values) if i == 0 or values[i - 1] != v]
+
+
+def as_the_gcs_sees(tlog_path) -> tuple[StateView, list[str], list[str], list[str]]:
     """The GCS's model fed with every message of the companion's tlog (what the vehicle
     sent the companion and what the companion sent), as the GCS would receive them;
-    with the phases and protocol states decoded on the way, in order."""
+    with what was decoded on the way, in order: the phases of the STATUSTEXTs, the
+    periodic phase states and the protocol states (both re-sent)."""
     state = VehicleState(DEFAULT_ORIGIN)
     decoder = companion_gcs.Decoder()
     phases: list[str] = []
+    phase_states: list[str] = []
     states: list[str] = []
     tlog = mavutil.mavlink_connection(str(tlog_path))
     while (msg := tlog.recv_match()) is not None:
@@ -64,9 +71,12 @@ def as_the_gcs_sees(tlog_path) -> tuple[StateView, list[str], list[str]]:
         for got in decoder.feed(msg):
             if isinstance(got, companion_gcs.CompanionPhase):
                 phases.append(got.phase)
+            elif isinstance(got, companion_gcs.PhaseState):
+                phase_states.append(got.phase)
             elif isinstance(got, companion_gcs.ProtocolState):
                 states.append(got.state)
-    return state.snapshot(), phases, states
+    assert not decoder.refused, decoder.refused
+    return state.snapshot(), phases, phase_states, states
 
 
 @pytest.mark.integration
@@ -114,11 +124,14 @@ def test_scenario2_over_mavlink(start_sitl, tmp_path, vision_compiled) -> None:
     assert north[0] == pytest.approx(0.0, abs=0.02) and np.all(np.diff(north) >= 0.5 - 1e-9)
     assert kinds.get("DEBUG_VECT", 0) >= 1
     # what the GCS makes of what this companion process sent (missions.wire.companion_gcs)
-    view, phases, states = as_the_gcs_sees(run / "flight.tlog")
+    view, phases, phase_states, states = as_the_gcs_sees(run / "flight.tlog")
     events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
     said = [e for e in events if e["event"] == "status"]
     assert phases == [e["phase"] for e in said if "phase" in e] and "inspect" in phases
-    assert states == [e["state"] for e in said if "state" in e] and "INSPECT" in states
+    # the states: each change at once, then re-sent while it lasts (a lost one corrected)
+    assert _changes(phase_states) == phases and len(phase_states) > 2 * len(phases)
+    assert _changes(states) == _changes([e["state"] for e in said if "state" in e])
+    assert "INSPECT" in states and len(states) > len(_changes(states))
     assert view.companion_phase == phases[-1] and view.companion_protocol == states[-1]
     (detection,) = view.detections
     assert detection.label == "on line"
