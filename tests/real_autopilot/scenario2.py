@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.vehicle_state import VehicleState
 from missions.frames import DEFAULT_ORIGIN
+from missions.wire import companion_gcs as wire
 from tests.mavlink_peer import Received, _text
 from tests.real_autopilot.autopilots import (
     ArduCopterSitl,
@@ -70,12 +71,16 @@ def gcs_figures(received: list[Received], *, system_id: int, period_s: float = 0
     """What the ground station's vehicle model (``gcs.vehicle_state.VehicleState``, what
     ``python -m gcs`` draws) made of the traffic on PX4's GCS link, in arrival order and
     at arrival time, looked at every ``period_s``: link, mode, armed, landed state, the
-    companion's phase (its STATUSTEXT, routed by PX4), detections, captures."""
+    companion's phase (what the model shows: the last of its periodic NAMED_VALUE_INT
+    ``phase`` and its STATUSTEXT, both routed by the autopilot; ``phase_states`` counts
+    the former), detections, captures."""
     state = VehicleState(DEFAULT_ORIGIN, system_id=system_id)
     views = []
     next_s = None
+    phase_states = 0
     for entry in received:
         state.handle(entry.msg, wall_s=entry.wall_s)
+        phase_states += wire.PhaseState.decode(entry.msg) is not None
         if next_s is None:
             next_s = entry.wall_s
         while entry.wall_s >= next_s:
@@ -94,6 +99,7 @@ def gcs_figures(received: list[Received], *, system_id: int, period_s: float = 0
         "armed_seen": any(v.armed for v in seen),
         "landed_states": sorted({v.landed_state for v in seen if v.landed_state is not None}),
         "phases": list(dict.fromkeys(v.companion_phase for v in seen if v.companion_phase)),
+        "phase_states": phase_states,
         "final": {"mode": last.mode, "armed": last.armed, "landed_state": last.landed_state,
                   "phase": last.companion_phase},
         "detections": len(last.detections),
