@@ -21,9 +21,11 @@ Sequence (each step announced by STATUSTEXT from component 191 and written to
 6. The pilot core (``companion.pilot.Pilot``) flies: on every LOCAL_POSITION_NED (the
    vehicle's clock, so the same at any ``--speedup``) its step gives the setpoint and
    typed events; what the GCS reads (phase, protocol state, tracking error) goes out
-   as ``missions.wire.companion_gcs`` messages. It holds and hands back
-   (the autopilot's hold mode) on stale, late, jumping or too rare state and on
-   divergence; if anybody else changes the mode, it stops commanding at once.
+   as ``missions.wire.companion_gcs`` messages, the phase and the protocol state at
+   each change and again every ``STATE_PERIOD_S`` (a link loses messages). It holds
+   and hands back (the autopilot's hold mode) on stale, late, jumping or too rare
+   state and on divergence; if anybody else changes the mode, it stops commanding at
+   once.
 7. After touchdown zero thrust until the autopilot disarms; long after the autopilot's
    own sequence, ask for its LAND mode, later for a disarm. Write summary.json:
    ``completed`` only when the vehicle touched down and was disarmed (by whoever)

@@ -14,7 +14,9 @@ typed events into actions and words the same way:
 - ``setpoint``: the ``ControlOutput`` to send now, or None (send nothing).
 - ``events``: ``PilotEvent`` s of a closed set of kinds (``EventKind``); the caller acts on
   the requests (HOLD, LAND_REQUEST, DISARM_REQUEST) and says the texts (STATUSTEXT and
-  events.jsonl). The texts are those the GCS parses ("Phase: <name>", ...).
+  events.jsonl). The texts are those the GCS parses ("Phase: <name>", ...); the MAVLink
+  app also keeps the phase and the protocol's state as states it re-sends
+  (``VehicleLink.tell_phase``): a lost text is not a lost phase.
 - ``phase``: the flight's phase after the step (None before the flight): a telemetry
   row is written for each step with a setpoint and a phase.
 
