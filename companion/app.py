@@ -761,7 +761,7 @@ class Companion(VehicleLink):
             if io is not None:
                 io.close()
             self.run.close()
-            self.conn.close()
+            self.close()
 
     def serve(self) -> int:
         """Mission after mission from one process start, until ``missions`` flights
@@ -822,7 +822,7 @@ class Companion(VehicleLink):
             if io is not None:
                 io.close()
             self.run.close()
-            self.conn.close()
+            self.close()
 
     def _inspection_io(self, plan: FlightPlan) -> InspectionIO:
         origin, home_enu, _ = self.home()

@@ -345,6 +345,12 @@ class VehicleLink:
         self.gcs_phase = None
         self.gcs_protocol = None
 
+    def close(self) -> None:
+        """The connection closed, the GCS's states sent a last time first (a flight's
+        end is often the process's: the last change may have been lost a moment ago)."""
+        self._send_states()
+        self.conn.close()
+
     def _send_states(self) -> None:
         boot_ms = self.view.time_boot_ms
         if self.gcs_phase is not None:

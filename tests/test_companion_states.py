@@ -2,8 +2,9 @@
 companion's link (``companion.vehicle_link.VehicleLink``) on a real UDP socket on
 loopback, its datagrams read by the GCS's own model (``gcs.vehicle_state``).
 
-A lost change is shown by the next periodic sending; a new flight's start stops the last
-flight's states. Waits are on what arrived (with a wall-clock deadline), never a sleep.
+A lost change is shown by the next periodic sending (and by the last one, at closing); a
+new flight's start stops the last flight's states. Waits are on what arrived (with a
+wall-clock deadline), never a sleep.
 """
 
 from __future__ import annotations
@@ -96,6 +97,15 @@ def test_a_lost_change_is_shown_by_the_next_sending(tmp_path: Path) -> None:
         seen = _pump_until(link, gcs, lambda seen: sum(m.get_type() == "HEARTBEAT"
                                                        for m in seen) >= 2)
         assert _states(seen) == []
+        # The next flight's end is the process's: its last change lost, closing sends it.
+        link.tell_phase("takeoff", 30_000)
+        gcs.receive()
+        link.tell_phase("touchdown", 40_000)
+        gcs.receive(lose=True)
+        assert gcs.state.snapshot().companion_phase == "takeoff"
+        link.close()
+        gcs.receive()
+        assert gcs.state.snapshot().companion_phase == "touchdown"
     finally:
         link.run.close()
         link.conn.close()
