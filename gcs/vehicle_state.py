@@ -17,7 +17,10 @@ What is listened to, and what it means here:
 - STATUSTEXT from anyone: the log.
 - What the companion sends for the GCS (its phase, the interruption protocol's state,
   the tracking error, detections and their labels, captures) is defined, encoded and
-  decoded in ``missions.wire.companion_gcs`` only: the tracking error makes the error
+  decoded in ``missions.wire.companion_gcs`` only: the phase is the last of its
+  STATUSTEXT (once per change) and its periodic state (so a lost text is corrected
+  within a period); a state out of its table is refused, counted, logged once; the
+  tracking error makes the error
   plot and the reference trail (position + error); a detection's local NED position
   becomes world ENU through the local frame's origin learnt above; a capture's
   thumbnail is the camera frame nearest in time (see ``camera_feed``). A detection

@@ -311,10 +311,15 @@ def test_malformed_messages_decode_to_nothing(msg: mavlink2.MAVLink_message) -> 
         assert not decoder.refused
 
 
-def test_a_phase_state_counts_from_the_companion_only() -> None:
-    (msg,) = gcs.PhaseState(1, "landed").encode()
-    assert list(gcs.Decoder().feed(received(msg, component=1))) == []
-    assert list(gcs.Decoder().feed(received(msg))) == [gcs.PhaseState(1, "landed")]
+@pytest.mark.parametrize("state", [gcs.PhaseState(1, "landed"), gcs.ProtocolState(1, "LAND")],
+                         ids=lambda m: type(m).__name__)
+def test_a_state_counts_from_the_companion_only(state: gcs.CompanionMessage) -> None:
+    (msg,) = state.encode()
+    decoder = gcs.Decoder()
+    assert list(decoder.feed(received(msg, component=1))) == []
+    (wrong,) = type(state)(1, "dance").encode()  # another component's own values: not ours
+    assert list(decoder.feed(received(wrong, component=1))) == [] and not decoder.refused
+    assert list(decoder.feed(received(msg))) == [state]
 
 
 def test_an_unknown_phase_is_sent_as_nothing_readable_and_counted() -> None:

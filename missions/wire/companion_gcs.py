@@ -159,7 +159,9 @@ class ProtocolState:
 
     @classmethod
     def decode(cls, msg: mavlink2.MAVLink_message) -> ProtocolState | None:
-        if msg.get_type() != "NAMED_VALUE_INT" or text_of(msg.name) != PROTOCOL_NAME:
+        """From a NAMED_VALUE_INT of the companion (component 191) only."""
+        if msg.get_type() != "NAMED_VALUE_INT" or text_of(msg.name) != PROTOCOL_NAME or \
+                msg.get_srcComponent() != COMPANION_COMPONENT_ID:
             return None
         if not 0 <= msg.value < len(PROTOCOL_STATES):
             return None
@@ -299,7 +301,8 @@ class Decoder:
     def _check_state(self, msg: mavlink2.MAVLink_named_value_int_message) -> None:
         name = text_of(msg.name)
         table = _STATES.get(name)
-        if table is None or 0 <= msg.value < len(table):
+        if table is None or msg.get_srcComponent() != COMPANION_COMPONENT_ID or \
+                0 <= msg.value < len(table):
             return
         what = f"{name} {msg.value}"
         self.refused[what] += 1
