@@ -20,11 +20,10 @@ What is listened to, and what it means here:
   decoded in ``missions.wire.companion_gcs`` only: the phase is the last of its
   STATUSTEXT (once per change) and its periodic state (so a lost text is corrected
   within a period); a state out of its table is refused, counted, logged once; the
-  tracking error makes the error
-  plot and the reference trail (position + error); a detection's local NED position
-  becomes world ENU through the local frame's origin learnt above; a capture's
-  thumbnail is the camera frame nearest in time (see ``camera_feed``). A detection
-  without a label is labelled ``obj<N>``.
+  tracking error makes the error plot and the reference trail (position + error); a
+  detection's local NED position becomes world ENU through the local frame's origin
+  learnt above; a capture's thumbnail is the camera frame nearest in time (see
+  ``camera_feed``). A detection without a label is labelled ``obj<N>``.
 """
 
 from __future__ import annotations
