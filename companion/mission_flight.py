@@ -45,7 +45,9 @@ from missions.route import DEFAULT_TAKEOFF_ALT_M
 #: Every phase a flight can be in (``MissionFlight.phase``; the trajectory's ``Phase``
 #: less "done", which is "hold" here). The GCS reads them by their index in
 #: ``missions.wire.companion_gcs.PHASES``: tests/test_wire.py holds the two equal, and
-#: every phase this module sets to this list.
+#: every phase set in companion/ to this list. (``InspectionFlight.phase`` names the
+#: protocol's legs too, "approach", "inspect_object", ...: telemetry.csv only; the GCS
+#: has the protocol's state for them.)
 FlightPhase = Literal["idle", "takeoff", "inspect", "descend", "hold", "touchdown", "landed"]
 
 # Touchdown. The ground is where the vehicle stood at arming (home, its estimate then), not
