@@ -21,9 +21,11 @@ Sequence (each step announced by STATUSTEXT from component 191 and written to
 6. The pilot core (``companion.pilot.Pilot``) flies: on every LOCAL_POSITION_NED (the
    vehicle's clock, so the same at any ``--speedup``) its step gives the setpoint and
    typed events; what the GCS reads (phase, protocol state, tracking error) goes out
-   as ``missions.wire.companion_gcs`` messages. It holds and hands back
-   (the autopilot's hold mode) on stale, late, jumping or too rare state and on
-   divergence; if anybody else changes the mode, it stops commanding at once.
+   as ``missions.wire.companion_gcs`` messages, the phase and the protocol state at
+   each change and again every ``STATE_PERIOD_S`` (a link loses messages). It holds
+   and hands back (the autopilot's hold mode) on stale, late, jumping or too rare
+   state and on divergence; if anybody else changes the mode, it stops commanding at
+   once.
 7. After touchdown zero thrust until the autopilot disarms; long after the autopilot's
    own sequence, ask for its LAND mode, later for a disarm. Write summary.json:
    ``completed`` only when the vehicle touched down and was disarmed (by whoever)
@@ -484,10 +486,11 @@ class Companion(VehicleLink):
         if kind is EventKind.PHASE:
             self.say(event.text, int(event.severity),
                      message=gcs.CompanionPhase(event.data["phase"]), **event.data)
+            self.tell_phase(event.data["phase"], round(event.time_s * 1000))
         else:
             self.say(event.text, int(event.severity), **event.data)
         if kind is EventKind.PROTOCOL:
-            self.tell_gcs(gcs.ProtocolState(round(event.time_s * 1000), event.data["state"]))
+            self.tell_protocol(event.data["state"], round(event.time_s * 1000))
         elif kind is EventKind.HOLD:
             self._ask_hold(event.data.get("reason", "supervision"))
         elif kind is EventKind.LAND_REQUEST:
@@ -711,6 +714,7 @@ class Companion(VehicleLink):
         self.flying = True
         self._takeoff_sent = False
         self._last_errors_s = -math.inf
+        self.forget_states()  # the last flight's "landed" is not this one's
         try:
             self.enter_offboard(pilot)
             self.arm(pilot)
@@ -758,7 +762,7 @@ class Companion(VehicleLink):
             if io is not None:
                 io.close()
             self.run.close()
-            self.conn.close()
+            self.close()
 
     def serve(self) -> int:
         """Mission after mission from one process start, until ``missions`` flights
@@ -819,7 +823,7 @@ class Companion(VehicleLink):
             if io is not None:
                 io.close()
             self.run.close()
-            self.conn.close()
+            self.close()
 
     def _inspection_io(self, plan: FlightPlan) -> InspectionIO:
         origin, home_enu, _ = self.home()
