@@ -2,8 +2,10 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-8/9, precision 16/21 = 0.76 since the line integral's lines in directions the other
-searches left out join the candidates (``radon.diverse_lines``: the wires over
+9/9, precision 18/21 = 0.86 since a reported conductor ends where its own evidence ends
+(``profiles.conductor_extent``: 04_585's wires no longer run on through the insulator
+strings and the pole); 8/9, precision 16/21 = 0.76 since the line integral's lines in
+directions the other searches left out join the candidates (``radon.diverse_lines``: the wires over
 06_5355's verge; 7/9 and 15/20 = 0.75 before), precision 15/20 since the edge-rim test
 (``lines.edge_rim``; 15/21 before),
 after a wide best line at 640 px sent the search to 960 px
@@ -58,9 +60,9 @@ def yetgin() -> dict:
 def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> None:
     ours, naive, lsd = ttpla["ours"], ttpla["naive"], ttpla["lsd"]
     assert ours["masked_images"] == 9
-    assert ours["top1_hit_rate"] >= 8 / 9 - 1e-9
+    assert ours["top1_hit_rate"] >= 9 / 9 - 1e-9
     assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
-    assert ours["precision"] >= 16 / 21 - 1e-9
+    assert ours["precision"] >= 18 / 21 - 1e-9
     assert ours["precision"] > max(naive["precision"], lsd["precision"])
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 3 < naive["lines_per_image"]
@@ -208,17 +210,19 @@ def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
 
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
-    # as the default does: 8/9 top-1 and 16/21 precision (``check_paint``; 7/9 and 15/20
-    # before the line integral's cross-direction candidates, 15/21 before the edge-rim
-    # test took a roof's parapet off 06_5355).
+    # as the default does: 9/9 top-1 and 18/21 precision (``check_paint``; 8/9 and 16/21
+    # before a reported conductor ended where its evidence ends (04_585's wires ran on
+    # through the insulators and the pole), 7/9 and 15/20 before the line integral's
+    # cross-direction candidates, 15/21 before the edge-rim test took a roof's parapet
+    # off 06_5355).
     from companion.vision.check_paint import main
     assert main([str(DATA / "ttpla")]) == 0
     out = capsys.readouterr().out
-    assert "leave-one-image-out: top-1 8/9" in out
-    assert "precision 16/21" in out
+    assert "leave-one-image-out: top-1 9/9" in out
+    assert "precision 18/21" in out
     # And the edge-rim threshold chosen likewise (3 x the other images' wires' highest
     # rim, about 0.9 against the default 3): the same figures.
-    assert "edge rim leave-one-image-out: top-1 8/9 = 0.89, precision 16/21" in out
+    assert "edge rim leave-one-image-out: top-1 9/9 = 1.00, precision 18/21" in out
 
 
 @pytest.fixture(scope="module")

@@ -115,6 +115,12 @@ class VisionParams:
     profile_max_width_px: float = 11.0
     profile_gap_px: float = 1.0
     profile_flank_px: float = 3.0
+    #: Where a reported conductor ends (``profiles.conductor_extent``): a fine station
+    #: every extent_pitch_px (at the reference width), an end where a window of
+    #: extent_window of them inward is at least extent_min_frac conductor-like.
+    extent_pitch_px: float = 1.0
+    extent_window: int = 16
+    extent_min_frac: float = 0.75
 
     # Confidence terms (see lines.py): saturating ramps lo..hi.
     snr_lo: float = 2.5
@@ -258,7 +264,7 @@ class VisionParams:
                      "profile_stations", "max_lines",
                      "max_candidates", "max_hough_peaks", "ref_width_px", "radon_max_peaks",
                      "radon_chroma_max_peaks",
-                     "integral_max_stations", "marking_width_px"):
+                     "integral_max_stations", "marking_width_px", "extent_window"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"VisionParams.{name} must be a positive integer, got {v!r}")
@@ -287,6 +293,10 @@ class VisionParams:
         if not self.integral_pitch_px > 0.0:
             raise ValueError(f"VisionParams.integral_pitch_px must be positive, got "
                              f"{self.integral_pitch_px}")
+        if not (self.extent_pitch_px > 0.0 and 0.0 <= self.extent_min_frac <= 1.0):
+            raise ValueError(f"VisionParams.extent_pitch_px must be positive and "
+                             f"extent_min_frac in [0, 1], got {self.extent_pitch_px}, "
+                             f"{self.extent_min_frac}")
         if self.blur_ksize < 1 or self.blur_ksize % 2 == 0:
             raise ValueError(f"VisionParams.blur_ksize must be odd, got {self.blur_ksize}")
         for name, value in vars(self).items():

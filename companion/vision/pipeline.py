@@ -66,7 +66,7 @@ from companion.vision.lines import (
 from companion.vision.objects import DetectedObject, LineRidge, detect_objects
 from companion.vision.paint import measuring_image
 from companion.vision.params import VisionParams
-from companion.vision.profiles import ProfileFit, measure_lines
+from companion.vision.profiles import ProfileFit, conductor_extent, measure_lines
 from companion.vision.radon import (
     FRAME_PEAKS,
     chroma_lines,
@@ -521,6 +521,15 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     if prior is None and log_prior is not None:
         above = _acquisition_order(above, log_prior)
     lines = tuple(above[: params.max_lines])
+    if prior is None and lines:
+        # Acquisition: a reported conductor ends where its own evidence ends, not at the
+        # last station that passed (``profiles.conductor_extent``; a tracked line's
+        # segment is not looked at, and the judge's features were the fit's own).
+        grey_f = cv2.cvtColor(work.bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        ends = {id(d): replace(d, fit=replace(d.fit, segment=conductor_extent(
+            grey_f, d.fit, params))) for d in lines}
+        lines = tuple(ends[id(d)] for d in lines)
+        scored = [ends.get(id(d), d) for d in scored]
     objects: tuple[DetectedObject, ...] = ()
     checked = False
     # Objects along the conductor: with a prior polarity, the best line of it (a line the

@@ -207,3 +207,76 @@ def integral_evidence(image_bgr: np.ndarray, fits: list[ProfileFit], params: Vis
                    min(max(py + b * dy, 0.0), height - 1.0))
         out.append(IntegralFit(t_stat=t, positive_frac=frac, line=line, segment=seg))
     return out
+
+
+def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
+                     ) -> tuple[float, float, float, float]:
+    """The fit's supported segment with its ends moved in to where the conductor's own
+    evidence ends (``fit.segment`` unchanged where it holds to its ends).
+
+    The segment of ``measure_lines`` runs from the first to the last of its stations in
+    the fit, a station pitch (a few percent of the line) apart: past a wire's end at a
+    pole, the insulator string and the pole line up with it and a station or two still
+    finds a ridge there, so the segment runs on through them. Here the segment is walked
+    at a fine pitch (``extent_pitch_px``) and each fine station is conductor-like when
+    its ridge of the conductor's polarity and width (up to twice it, plus one pixel), at
+    the fitted line (within a pixel at the reference width), has the fit's contrast
+    threshold (``line_kernels.ridge_profiles``': 3 noise, 0.4 contrast) and is stronger
+    than any wider one there (an insulator disc, a pole or a painted band is a wide
+    ridge). An end is the outermost conductor-like station whose window of
+    ``extent_window`` fine stations inward holds at least ``extent_min_frac`` of them
+    conductor-like: a wire is a ridge at nearly every pixel along it, an insulator
+    string one between its discs. ``grey``: float32 of the image the fit was measured on.
+    """
+    x1, y1, x2, y2 = fit.segment
+    length = math.hypot(x2 - x1, y2 - y1)
+    width = grey.shape[1]
+    sc = params.scale(width)
+    pitch = max(1.0, params.extent_pitch_px * sc)
+    n_win = params.extent_window
+    n = int(length // pitch)
+    if n < 2 * n_win:
+        return fit.segment
+    gap = max(1, round(params.profile_gap_px * sc))
+    flank = max(2, round(params.profile_flank_px * sc))
+    bw = max(1, round(fit.width_px))
+    w_narrow = 2 * bw + 1
+    w_max = max(w_narrow + 1, round(params.profile_max_width_px * sc))
+    rad = max(1, round(sc))
+    t = rad + w_max + gap + flank  # half range: every window below fits in it
+    ux, uy = (x2 - x1) / length, (y2 - y1) / length
+    nx, ny = -uy, ux
+    s = (np.arange(n) + 0.5) * pitch
+    offs = np.arange(-t, t + 1, dtype=np.float64)
+    mx = (x1 + s[:, None] * ux + offs[None, :] * nx).astype(np.float32)
+    my = (y1 + s[:, None] * uy + offs[None, :] * ny).astype(np.float32)
+    prof = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    cs = np.zeros((n, 2 * t + 2), np.float64)
+    np.cumsum(prof, axis=1, out=cs[:, 1:])
+    pol = float(fit.polarity)
+
+    def best_ridge(w_lo: int, w_hi: int) -> np.ndarray:
+        best = np.full(n, -np.inf)
+        for w in range(w_lo, w_hi + 1):
+            # Cores of width w whose centre lies within rad of the line (index t).
+            a_lo = t - rad - (w - 1) // 2
+            a = np.arange(a_lo, a_lo + 2 * rad + 1)
+            core = (cs[:, a + w] - cs[:, a]) / w
+            left = (cs[:, a - gap] - cs[:, a - gap - flank]) / flank
+            right = (cs[:, a + w + gap + flank] - cs[:, a + w + gap]) / flank
+            r = np.minimum(pol * (core - left), pol * (core - right)).max(axis=1)
+            np.maximum(best, r, out=best)
+        return best
+
+    narrow = best_ridge(1, w_narrow)
+    wide = best_ridge(w_narrow + 1, w_max)
+    thr = max(3.0 * fit.noise, 0.4 * fit.contrast, 1.5)
+    ok = (narrow >= thr) & (narrow >= wide)
+    need = params.extent_min_frac * n_win
+    win = np.convolve(ok.astype(np.float64), np.ones(n_win), mode="valid")  # win[i]: ok[i:i+n_win]
+    starts = np.flatnonzero(ok[: n - n_win + 1] & (win >= need))
+    ends = np.flatnonzero(ok[n_win - 1:] & (win >= need)) + n_win - 1
+    if starts.size == 0 or ends.size == 0 or ends[-1] - starts[0] < n_win:
+        return fit.segment
+    a, b = s[starts[0]] - 0.5 * pitch, s[ends[-1]] + 0.5 * pitch
+    return (x1 + a * ux, y1 + a * uy, x1 + b * ux, y1 + b * uy)
