@@ -41,7 +41,7 @@ from companion.vision.evaluate import (
 from companion.vision.imageline import ImageLine
 from companion.vision.lines import edge_rim, score_lines, side_steadiness
 from companion.vision.params import VisionParams
-from companion.vision.profiles import measure_lines
+from companion.vision.profiles import conductor_extent, measure_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "real_photos"
@@ -206,6 +206,36 @@ def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
     assert len(on_wire) == 2
     gap = [c for c in det.candidates if c.polarity > 0 and abs(0.5 * (c.x1 + c.x2) - 156.5) < 3]
     assert gap and all(c.confidence < VisionParams().min_confidence for c in gap)
+
+
+def test_a_conductor_ends_where_its_evidence_ends_not_through_the_insulators() -> None:
+    # A bright wire ends at x = 200 at an insulator string (discs 12 px across and 3 px
+    # along, a thin rod between them) leading to a pole: the profile fit's stations find
+    # a ridge on the rod and the discs' edges, so its segment runs on to the pole; the
+    # conductor's own evidence (a thin ridge at nearly every pixel) ends at the wire's end.
+    # The same wire across the whole frame keeps its whole segment.
+    rng = np.random.default_rng(3)
+    h, w = 240, 320
+    p = VisionParams()
+    line = ImageLine.from_points((0.0, 119.5), (319.0, 119.5), w, h)
+    ends = []
+    for ending in (True, False):
+        img = _ground(rng, h, w, 100.0)
+        img[119:121, : 200 if ending else w] += 60.0
+        if ending:
+            for x0 in range(200, 262, 6):
+                img[114:126, x0:x0 + 3] += 90.0
+                img[119:121, x0 + 3:x0 + 6] += 40.0
+            img[:, 262:282] += 70.0
+        bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        fit = next(f for f in measure_lines(bgr, [line], p, both_polarities=True)
+                   if f is not None and f.polarity > 0)
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        ends.append((fit.segment[2], conductor_extent(grey, fit, p)))
+    (fit_end, end), (full_fit_end, full_end) = ends
+    assert fit_end > 240.0  # (the fit's segment: through the insulator string)
+    assert 198.0 <= end[2] <= 210.0 and end[0] < 5.0
+    assert full_fit_end > 310.0 and full_end[2] == pytest.approx(full_fit_end, abs=1.0)
 
 
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:

@@ -278,5 +278,5 @@ def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
     ends = np.flatnonzero(ok[n_win - 1:] & (win >= need)) + n_win - 1
     if starts.size == 0 or ends.size == 0 or ends[-1] - starts[0] < n_win:
         return fit.segment
-    a, b = s[starts[0]] - 0.5 * pitch, s[ends[-1]] + 0.5 * pitch
+    a, b = float(s[starts[0]] - 0.5 * pitch), float(s[ends[-1]] + 0.5 * pitch)
     return (x1 + a * ux, y1 + a * uy, x1 + b * ux, y1 + b * uy)
