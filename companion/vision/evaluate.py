@@ -354,7 +354,15 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str], *,
             "greedily, each ridge pixel explaining one line, so that a strong short "
             "structure's fan of peaks leaves the candidate budget to the wires. On the "
             "nine TTPLA frames at their original 3840x2160 (not in the repository) the "
-            "detector's top-1 is 0.89 and its precision 0.76, as on these copies. "
+            "detector's top-1 is 1.00 and its precision 0.86, as on these copies. "
+            "A reported line's segment ends where the conductor's own evidence ends "
+            "(`profiles.conductor_extent`: walked at 1 px at the 320 px reference, the "
+            "ends move in to where a 16-station window is no longer 75 % a thin ridge of "
+            "the conductor's polarity and width, stronger than any wider one), not at "
+            "the last of the profile fit's 24 stations that found a ridge: 04_585's "
+            "two top wires ran on through their insulator strings and the pole (71 % "
+            "and 39 % of their length on a wire; top-1 8/9 -> 9/9, precision 16/21 -> "
+            "18/21; no renderer frame's line and no presence figure changed). "
             "Wire-free frames of urban ground: `python tools/make_wirefree_crops.py` cuts "
             "the 16:9 windows 1280 or 960 px wide (on a 480 x 360 px grid) of those "
             "3840x2160 frames that keep 20 px or more from every cable of the mask: "
@@ -374,7 +382,7 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str], *,
             "scales a candidate's confidence; the rims of the TTPLA wires reported are at "
             "most 0.3, and `check_paint` checks the threshold leave-one-image-out too "
             "(each image scored with 3 x the highest rim of the other eight's reported "
-            "wires, about 0.9: top-1 8/9 and precision 16/21, as at 3). It took one "
+            "wires, about 0.9: top-1 9/9 and precision 18/21, as at 3). It took one "
             "line off TTPLA (a parapet: precision 15/21 -> 15/20) and none off "
             "Yetgin-Gerek. "
             "Where neither the "
@@ -497,8 +505,11 @@ def main(argv: list[str] | None = None) -> int:
                                                      strict=True) if smp.mask_path is not None]
             hits = [x for x in masked if x[1]["hits"] and x[1]["hits"][0]]
             misses = [x for x in masked if not (x[1]["hits"] and x[1]["hits"][0])]
-            # The hardest misses first: no hit at all, then a hit below a wrong top line.
+            # The hardest misses first: no hit at all, then a hit below a wrong top line,
+            # then a right top line with wrong lines among the rest (most wrong first).
             misses.sort(key=lambda x: any(x[1]["hits"]))
+            misses += sorted((x for x in hits[2:] if not all(x[1]["hits"])),
+                             key=lambda x: sum(x[1]["hits"]) / len(x[1]["hits"]))
             for smp, rec in hits[:2] + misses[:3]:
                 name = f"real_{smp.path.stem}.png"
                 img = cv2.imread(str(smp.path), cv2.IMREAD_COLOR)
