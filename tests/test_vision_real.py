@@ -2,7 +2,9 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-9/9, precision 18/21 = 0.86 since a reported conductor ends where its own evidence ends
+9/9, precision 18/20 = 0.90 since a thin line down the middle of a band of the other
+polarity is that band's gap (``lines._in_band``: 04_585's double yellow stripes), 18/21
+= 0.86 since a reported conductor ends where its own evidence ends
 (``profiles.conductor_extent``: 04_585's wires no longer run on through the insulator
 strings and the pole); 8/9, precision 16/21 = 0.76 since the line integral's lines in
 directions the other searches left out join the candidates (``radon.diverse_lines``: the wires over
@@ -62,7 +64,7 @@ def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> N
     assert ours["masked_images"] == 9
     assert ours["top1_hit_rate"] >= 9 / 9 - 1e-9
     assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
-    assert ours["precision"] >= 18 / 21 - 1e-9
+    assert ours["precision"] >= 18 / 20 - 1e-9
     assert ours["precision"] > max(naive["precision"], lsd["precision"])
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 3 < naive["lines_per_image"]
@@ -238,9 +240,31 @@ def test_a_conductor_ends_where_its_evidence_ends_not_through_the_insulators() -
     assert full_fit_end > 310.0 and full_end[2] == pytest.approx(full_fit_end, abs=1.0)
 
 
+def test_the_gap_of_a_double_stripe_is_not_a_dark_wire() -> None:
+    # A double yellow centre line at 640 px (two stripes 4 px wide, 2 px apart) over grey
+    # asphalt, as on TTPLA 04_585: the asphalt between the stripes is a thin dark ridge
+    # with the paint for flanks, and the stripes, judged paint, are no gap's sides; the
+    # band they make (10 px, a paint reject) is what is there. Without ``_in_band`` that
+    # gap is the best line (0.82). A dark wire of the same width over the same asphalt
+    # beside them is the one reported.
+    rng = np.random.default_rng(8)
+    h, w = 360, 640
+    bgr = np.repeat(_ground(rng, h, w, 60.0)[:, :, None], 3, axis=2)
+    for x0 in (300, 306):
+        bgr[:, x0:x0 + 4] = bgr[:, x0:x0 + 4] * 0.3 + np.array([20.0, 170.0, 200.0])
+    bgr[:, 450:452] -= 35.0
+    det = detect(np.clip(bgr, 0, 255).astype(np.uint8), VisionParams(objects=False))
+    p = VisionParams()
+    gap = [c for c in det.candidates if c.polarity < 0 and abs(0.5 * (c.x1 + c.x2) - 304.5) < 2]
+    assert gap and all(c.confidence < p.min_confidence for c in gap)
+    assert len(det.lines) == 1 and det.lines[0].polarity < 0
+    assert abs(0.5 * (det.lines[0].x1 + det.lines[0].x2) - 450.5) < 2.0
+
+
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
-    # as the default does: 9/9 top-1 and 18/21 precision (``check_paint``; 8/9 and 16/21
+    # as the default does: 9/9 top-1 and 18/20 precision (``check_paint``; 18/21 before
+    # the asphalt between 04_585's double yellow stripes was taken for their gap; 8/9 and 16/21
     # before a reported conductor ended where its evidence ends (04_585's wires ran on
     # through the insulators and the pole), 7/9 and 15/20 before the line integral's
     # cross-direction candidates, 15/21 before the edge-rim test took a roof's parapet
@@ -249,10 +273,10 @@ def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture
     assert main([str(DATA / "ttpla")]) == 0
     out = capsys.readouterr().out
     assert "leave-one-image-out: top-1 9/9" in out
-    assert "precision 18/21" in out
+    assert "precision 18/20" in out
     # And the edge-rim threshold chosen likewise (3 x the other images' wires' highest
     # rim, about 0.9 against the default 3): the same figures.
-    assert "edge rim leave-one-image-out: top-1 9/9 = 1.00, precision 18/21" in out
+    assert "edge rim leave-one-image-out: top-1 9/9 = 1.00, precision 18/20" in out
 
 
 @pytest.fixture(scope="module")

@@ -355,6 +355,27 @@ def _is_gap(d: ProfileFit, kept: list[tuple[float, float, int, ProfileFit]],
     return len(sides) == 2
 
 
+def _in_band(d: ProfileFit, kept: list[tuple[float, float, int, ProfileFit]],
+             params: VisionParams) -> bool:
+    """Whether d runs down the middle of a band of the other polarity at least three
+    times its width, parallel to it and measured along most of the line (``coverage_lo``),
+    whatever that band's own confidence: the asphalt between the two stripes of a double
+    road marking is a thin dark ridge whose flanks are the paint, and the band (the
+    double stripe, a painted test's reject) is what was there. A wire over such a band
+    lies on it along its whole length only where it runs exactly down a marking."""
+    x1, y1, x2, y2 = d.segment
+    mx, my = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+    tol = math.radians(3.0)
+    for _, _, _, b in kept:
+        if (b is d or b.polarity == d.polarity or b.width_px < 3.0 * d.width_px
+                or b.coverage < params.coverage_lo
+                or abs(angle_difference_rad(b.line.angle_rad, d.line.angle_rad)) > tol):
+            continue
+        if abs(b.line.signed_distance_px(mx, my)) <= 0.25 * b.width_px:
+            return True
+    return False
+
+
 def _foot(line: ImageLine, x: float, y: float) -> tuple[float, float]:
     """The point of line nearest (x, y)."""
     s = line.signed_distance_px(x, y)
@@ -561,7 +582,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     # A line is never explained away (as a shadow, a marking, a mismatch) by one much
     # weaker than itself: a faint bright band does not make four strong dark wires
     # against the sky its shadows. "Much weaker": below explain_min_ratio of it.
-    gaps = {id(c[3]) for c in kept if _is_gap(c[3], kept, params, sc)}
+    gaps = {id(c[3]) for c in kept
+            if _is_gap(c[3], kept, params, sc) or _in_band(c[3], kept, params)}
     top = kept[0][0]
     k_exp = params.explain_min_ratio
     casters = [(c[0], c[3]) for c in kept if c[1] < 0.5 and c[0] >= params.min_confidence
