@@ -52,7 +52,9 @@ class ProfileFit:
     core_bgr: tuple[float, float, float]
     flank_bgr: tuple[float, float, float]
     #: The part of the line where the ridge was found (u1, v1, u2, v2): first to last
-    #: station in the fit. A wire ending at a pole in view ends there.
+    #: station in the fit; a reported line's (at acquisition) then ends where the
+    #: conductor's own evidence ends (``conductor_extent``): a wire ending at a pole in
+    #: view ends there, not past its insulators.
     segment: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     #: Ridges like this one beside it in its cross profile, on both sides
     #: (``line_kernels.ridge_profiles``): 0 for a wire over the ground, several in a texture
