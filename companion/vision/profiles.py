@@ -228,8 +228,11 @@ def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
     ridge). An end is the outermost conductor-like station whose window of
     ``extent_window`` fine stations inward holds at least ``extent_min_frac`` of them
     conductor-like: a wire is a ridge at nearly every pixel along it, an insulator
-    string one between its discs. ``grey``: float32 of the image the fit was measured on.
+    string one between its discs. ``grey``: float32 of the image the fit was measured on
+    (a fit measured on the chroma plane keeps its segment).
     """
+    if fit.plane != "grey":  # (its contrast and noise are another plane's)
+        return fit.segment
     x1, y1, x2, y2 = fit.segment
     length = math.hypot(x2 - x1, y2 - y1)
     width = grey.shape[1]
