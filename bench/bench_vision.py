@@ -5,7 +5,13 @@ wobble, the object in view for part of it; clean, the low-light world, and every
 adverse: low light, noise, motion blur, glare and a shadow band), then timed:
 
 - ``tracked``: the flight loop's path, ``detect(frame, prior=tracker.prior)`` and
-  ``tracker.update`` (the Hough searches a strip around the tracked line);
+  ``tracker.update`` (the Hough searches a strip around the tracked line), every frame
+  of the run: the first (and any after the track was lost) is an acquisition;
+- ``tracking``: the same run's frames that had a track to search around (the loop's
+  steady state: its acquisitions, one in every run at least, left out; ``acq/run``
+  counts them). Since the vision learned real photographs an acquisition costs 15-20
+  times what it did (the ridge and line-integral searches, ~22 ms at QVGA), about
+  0.07 ms a frame over a 300-frame run: ``tracked`` carries it, ``tracking`` does not;
 - ``full``: ``detect(frame)`` without a prior (acquisition: the whole frame);
 - ``lines only``: ``detect`` with the object search off, tracked.
 
@@ -54,13 +60,34 @@ def run_full(imgs: list[np.ndarray], params: VisionParams) -> None:
         detect(img, params)
 
 
-def run_tracked(imgs: list[np.ndarray], params: VisionParams) -> None:
+def run_tracked(imgs: list[np.ndarray], params: VisionParams) -> tuple[int, float]:
     """As the companion flies it (``companion.perception``): the tracker's line and its
-    polarity as the prior."""
+    polarity as the prior. (frames that had a track, the seconds they took)."""
     tracker = LineTracker()
+    tracking, tracking_s = 0, 0.0
     for img in imgs:
-        tracker.update(detect(img, params, prior=tracker.prior,
+        prior = tracker.prior
+        t0 = time.perf_counter()
+        tracker.update(detect(img, params, prior=prior,
                               prior_polarity=tracker.prior_polarity))
+        if prior is not None:
+            tracking += 1
+            tracking_s += time.perf_counter() - t0
+    return tracking, tracking_s
+
+
+def tracked_fps(imgs: list[np.ndarray], params: VisionParams,
+                runs: int) -> tuple[float, float, float]:
+    """(every frame's fps, the tracking frames' fps, acquisitions a run), medians."""
+    every, tracking, acquisitions = [], [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        n, n_s = run_tracked(imgs, params)
+        every.append(len(imgs) / (time.perf_counter() - t0))
+        tracking.append(n / n_s if n_s > 0.0 else math.nan)
+        acquisitions.append(len(imgs) - n)
+    return (statistics.median(every), statistics.median(tracking),
+            statistics.median(acquisitions))
 
 
 def fps(fn: Callable[[], None], n: int, runs: int) -> float:
@@ -83,20 +110,20 @@ def main() -> None:
     lines_only = replace(full, objects=False)
     n = args.frames
     print(f"vision at QVGA, one OpenCV thread, {n} frames x {args.runs} runs (median)\n")
-    print("| frames | baseline fps | tracked fps | ratio | full fps | ratio | lines only fps "
-          "| ratio |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| frames | baseline fps | tracked fps | ratio | tracking fps | ratio | acq/run "
+          "| full fps | ratio | lines only fps | ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     worst = math.inf
     for name, world in worlds.items():
         imgs = frames(world, n)
         run_tracked(imgs[:20], full)  # warm-up (imports, caches)
         base = fps(lambda imgs=imgs: [baseline(i) for i in imgs], n, args.runs)
-        tr = fps(lambda imgs=imgs: run_tracked(imgs, full), n, args.runs)
+        tr, ti, acq = tracked_fps(imgs, full, args.runs)
         fu = fps(lambda imgs=imgs: run_full(imgs, full), n, args.runs)
         lo = fps(lambda imgs=imgs: run_tracked(imgs, lines_only), n, args.runs)
         worst = min(worst, tr)
-        print(f"| {name} | {base:.0f} | {tr:.0f} | {tr / base:.2f} | {fu:.0f} | {fu / base:.2f} "
-              f"| {lo:.0f} | {lo / base:.2f} |")
+        print(f"| {name} | {base:.0f} | {tr:.0f} | {tr / base:.2f} | {ti:.0f} | {ti / base:.2f} "
+              f"| {acq:g} | {fu:.0f} | {fu / base:.2f} | {lo:.0f} | {lo / base:.2f} |")
     verdict = "meets" if worst >= TARGET_FPS else "misses"
     print(f"\nslowest tracked configuration: {worst:.0f} frames/s, {verdict} the "
           f"{TARGET_FPS:.0f} frames/s target")
