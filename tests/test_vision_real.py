@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -39,6 +40,7 @@ from companion.vision.evaluate import (
     is_hit,
     load_folder,
     mask_distance,
+    split_half,
 )
 from companion.vision.imageline import ImageLine
 from companion.vision.lines import edge_rim, score_lines, side_steadiness
@@ -141,18 +143,31 @@ def test_a_wide_best_line_at_640_px_sends_the_search_to_the_finer_width() -> Non
 
 
 def test_evaluate_cli_prints_the_three_detectors_and_refuses_bad_folders(tmp_path: Path) -> None:
+    # (The figures themselves are asserted in-process above: the command runs on three
+    # frames of each label in each half of the Yetgin-Gerek copy.)
+    source = DATA / "yetgin_gerek"
+    picked: dict[tuple[str, bool], list] = {}
+    for sample in load_folder(source):
+        picked.setdefault((split_half(sample), sample.has_wire), []).append(sample)
+    folder = tmp_path / "subset"
+    (folder / "images").mkdir(parents=True)
+    rows = ["file,has_power_line"]
+    for group in picked.values():
+        for sample in group[:3]:
+            shutil.copy(sample.path, folder / "images" / sample.path.name)
+            rows.append(f"{sample.path.name},{int(sample.has_wire)}")
+    (folder / "labels.csv").write_text("\n".join(rows) + "\n")
+    assert len(picked) == 4 and len(rows) == 13
     out = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
-                          str(DATA / "yetgin_gerek"), "--json", "--halves"],
+                          str(folder), "--json", "--halves"],
                          capture_output=True, text=True, check=True, cwd=ROOT).stdout
     result = json.loads(out)
-    figures = result[str(DATA / "yetgin_gerek")]
+    figures = result[str(folder)]
     assert set(figures) == {"ours", "naive", "lsd"}
-    assert figures["ours"]["negatives"] == 50
+    assert figures["ours"]["negatives"] == 6 and figures["ours"]["positives"] == 6
     # The tuning and held-out halves split the folder.
-    halves = [result[f"{DATA / 'yetgin_gerek'}:{h}"]["ours"] for h in ("tuning", "held-out")]
-    assert all(h["positives"] > 0 and h["negatives"] > 0 for h in halves)
-    assert sum(h["negatives"] for h in halves) == 50
-    assert sum(h["positives"] for h in halves) == 50
+    halves = [result[f"{folder}:{h}"]["ours"] for h in ("tuning", "held-out")]
+    assert [(h["positives"], h["negatives"]) for h in halves] == [(3, 3), (3, 3)]
     (tmp_path / "empty").mkdir()
     bad = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
                           str(tmp_path / "empty")], capture_output=True, text=True, cwd=ROOT)
