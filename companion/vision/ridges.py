@@ -215,23 +215,33 @@ def _ridge_centres(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, turn: f
     return ys[:i].copy(), xs[:i].copy(), out[:i].copy()
 
 
+#: cos^2 of the 2 phi at which a normal's component crosses the 8-neighbour quantisation's
+#: 0.3827 (sin 22.5 deg): c2 = cos 2 phi = +-(1 - 2 x 0.3827^2) there.
+_SECTOR_C2_SQ = (1.0 - 2.0 * 0.3827 * 0.3827) ** 2
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _ridge_centre(strength: np.ndarray, cx: np.ndarray, cy: np.ndarray, y: int, x: int,
                   bright: bool) -> bool:
     """Is (y, x) at least as strong as its two neighbours along the ridge's normal? The
-    normal (cos phi, sin phi) from (cos 2 phi, sin 2 phi) without trig (half-angle
-    formulas), turned by pi / 2 for a bright ridge, then quantised to the 8 neighbours
-    (22.5 deg sectors)."""
-    r = np.sqrt(cx[y, x] * cx[y, x] + cy[y, x] * cy[y, x])
-    c2 = cx[y, x] / r if r > 0.0 else 1.0
-    nx = np.sqrt(max(0.0, 0.5 * (1.0 + c2)))
-    ny = np.sqrt(max(0.0, 0.5 * (1.0 - c2)))
-    if cy[y, x] < 0.0:
-        ny = -ny
-    if bright:
-        nx, ny = -ny, nx
-    dx = 0 if abs(nx) < 0.3827 else (1 if nx > 0.0 else -1)
-    dy = 0 if abs(ny) < 0.3827 else (1 if ny > 0.0 else -1)
+    normal (cos phi, sin phi) from (cos 2 phi, sin 2 phi) = (cx, cy) / r, quantised to
+    the 8 neighbours (22.5 deg sectors: a component under 0.3827 is 0), turned by pi / 2
+    for a bright ridge. Without a square root: cos phi >= 0, sin phi has cy's sign, and
+    a component is under 0.3827 exactly where |cos 2 phi| > 1 - 2 x 0.3827^2 with cos
+    2 phi's sign (negative: cos phi small; positive: sin phi small), compared squared."""
+    a = float(cx[y, x])
+    c = float(cy[y, x])
+    rr = a * a + c * c
+    far = a * a > _SECTOR_C2_SQ * rr
+    small_cos = rr > 0.0 and far and a < 0.0
+    small_sin = rr == 0.0 or (far and a > 0.0)  # (r = 0: phi = 0)
+    negative = c < 0.0
+    if bright:  # (cos, sin) -> (-sin, cos)
+        dx = 0 if small_sin else (1 if negative else -1)
+        dy = 0 if small_cos else 1
+    else:
+        dx = 0 if small_cos else 1
+        dy = 0 if small_sin else (-1 if negative else 1)
     v = strength[y, x]
     return v >= strength[y + dy, x + dx] and v >= strength[y - dy, x - dx]
 
