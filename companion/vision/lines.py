@@ -301,13 +301,13 @@ def paint_score(fit: ProfileFit) -> float:
     yellow road marking), else down to 0. A conductor is bare metal or black
     insulation: seen over any ground, its core is the ground's colour blended towards
     grey, never more saturated than it."""
-    core = np.array(fit.core_bgr)
-    flank = np.array(fit.flank_bgr)
-    if not (np.all(np.isfinite(core)) and np.all(np.isfinite(flank))):
+    core, flank = fit.core_bgr, fit.flank_bgr  # (plain arithmetic: every tracked frame)
+    if not all(math.isfinite(v) for v in (*core, *flank)):
         return 0.0
 
-    def sat(c: np.ndarray) -> float:  # HSV saturation (max - min) / max
-        return float((c.max() - c.min()) / max(float(c.max()), 8.0))
+    def sat(c: tuple[float, float, float]) -> float:  # HSV saturation (max - min) / max
+        hi = max(c)
+        return float((hi - min(c)) / max(float(hi), 8.0))
 
     return _ramp(sat(core) - sat(flank), 0.08, 0.2)
 
