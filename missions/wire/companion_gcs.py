@@ -122,6 +122,15 @@ def _state_value(table: tuple[str, ...], name: str) -> int:
     return table.index(name) if name in table else -1
 
 
+def _state_of(msg: mavlink2.MAVLink_message, name: str, table: tuple[str, ...]) -> str | None:
+    """The table's entry a NAMED_VALUE_INT ``name`` of the companion (component 191)
+    carries; None for another message or sender, or an index outside the table."""
+    if msg.get_type() != "NAMED_VALUE_INT" or text_of(msg.name) != name or \
+            msg.get_srcComponent() != COMPANION_COMPONENT_ID:
+        return None
+    return table[msg.value] if 0 <= msg.value < len(table) else None
+
+
 @dataclass(frozen=True)
 class PhaseState:
     """The companion's phase (one of ``PHASES``) at a vehicle time, re-sent while it
@@ -137,12 +146,8 @@ class PhaseState:
     @classmethod
     def decode(cls, msg: mavlink2.MAVLink_message) -> PhaseState | None:
         """From a NAMED_VALUE_INT of the companion (component 191) only."""
-        if msg.get_type() != "NAMED_VALUE_INT" or text_of(msg.name) != PHASE_NAME or \
-                msg.get_srcComponent() != COMPANION_COMPONENT_ID:
-            return None
-        if not 0 <= msg.value < len(PHASES):
-            return None
-        return cls(msg.time_boot_ms, PHASES[msg.value])
+        phase = _state_of(msg, PHASE_NAME, PHASES)
+        return None if phase is None else cls(msg.time_boot_ms, phase)
 
 
 @dataclass(frozen=True)
@@ -160,12 +165,8 @@ class ProtocolState:
     @classmethod
     def decode(cls, msg: mavlink2.MAVLink_message) -> ProtocolState | None:
         """From a NAMED_VALUE_INT of the companion (component 191) only."""
-        if msg.get_type() != "NAMED_VALUE_INT" or text_of(msg.name) != PROTOCOL_NAME or \
-                msg.get_srcComponent() != COMPANION_COMPONENT_ID:
-            return None
-        if not 0 <= msg.value < len(PROTOCOL_STATES):
-            return None
-        return cls(msg.time_boot_ms, PROTOCOL_STATES[msg.value])
+        state = _state_of(msg, PROTOCOL_NAME, PROTOCOL_STATES)
+        return None if state is None else cls(msg.time_boot_ms, state)
 
 
 @dataclass(frozen=True)
