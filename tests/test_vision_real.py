@@ -2,8 +2,12 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-8/9, precision 16/21 = 0.76 since the line integral's lines in directions the other
-searches left out join the candidates (``radon.diverse_lines``: the wires over
+9/9, precision 18/20 = 0.90 since a thin line down the middle of a band of the other
+polarity is that band's gap (``lines._in_band``: 04_585's double yellow stripes), 18/21
+= 0.86 since a reported conductor ends where its own evidence ends
+(``profiles.conductor_extent``: 04_585's wires no longer run on through the insulator
+strings and the pole); 8/9, precision 16/21 = 0.76 since the line integral's lines in
+directions the other searches left out join the candidates (``radon.diverse_lines``: the wires over
 06_5355's verge; 7/9 and 15/20 = 0.75 before), precision 15/20 since the edge-rim test
 (``lines.edge_rim``; 15/21 before),
 after a wide best line at 640 px sent the search to 960 px
@@ -19,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -35,11 +40,12 @@ from companion.vision.evaluate import (
     is_hit,
     load_folder,
     mask_distance,
+    split_half,
 )
 from companion.vision.imageline import ImageLine
 from companion.vision.lines import edge_rim, score_lines, side_steadiness
 from companion.vision.params import VisionParams
-from companion.vision.profiles import measure_lines
+from companion.vision.profiles import conductor_extent, measure_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "real_photos"
@@ -58,9 +64,9 @@ def yetgin() -> dict:
 def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> None:
     ours, naive, lsd = ttpla["ours"], ttpla["naive"], ttpla["lsd"]
     assert ours["masked_images"] == 9
-    assert ours["top1_hit_rate"] >= 8 / 9 - 1e-9
+    assert ours["top1_hit_rate"] >= 9 / 9 - 1e-9
     assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
-    assert ours["precision"] >= 16 / 21 - 1e-9
+    assert ours["precision"] >= 18 / 20 - 1e-9
     assert ours["precision"] > max(naive["precision"], lsd["precision"])
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 3 < naive["lines_per_image"]
@@ -137,18 +143,31 @@ def test_a_wide_best_line_at_640_px_sends_the_search_to_the_finer_width() -> Non
 
 
 def test_evaluate_cli_prints_the_three_detectors_and_refuses_bad_folders(tmp_path: Path) -> None:
+    # (The figures themselves are asserted in-process above: the command runs on three
+    # frames of each label in each half of the Yetgin-Gerek copy.)
+    source = DATA / "yetgin_gerek"
+    picked: dict[tuple[str, bool], list] = {}
+    for sample in load_folder(source):
+        picked.setdefault((split_half(sample), sample.has_wire), []).append(sample)
+    folder = tmp_path / "subset"
+    (folder / "images").mkdir(parents=True)
+    rows = ["file,has_power_line"]
+    for group in picked.values():
+        for sample in group[:3]:
+            shutil.copy(sample.path, folder / "images" / sample.path.name)
+            rows.append(f"{sample.path.name},{int(sample.has_wire)}")
+    (folder / "labels.csv").write_text("\n".join(rows) + "\n")
+    assert len(picked) == 4 and len(rows) == 13
     out = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
-                          str(DATA / "yetgin_gerek"), "--json", "--halves"],
+                          str(folder), "--json", "--halves"],
                          capture_output=True, text=True, check=True, cwd=ROOT).stdout
     result = json.loads(out)
-    figures = result[str(DATA / "yetgin_gerek")]
+    figures = result[str(folder)]
     assert set(figures) == {"ours", "naive", "lsd"}
-    assert figures["ours"]["negatives"] == 50
+    assert figures["ours"]["negatives"] == 6 and figures["ours"]["positives"] == 6
     # The tuning and held-out halves split the folder.
-    halves = [result[f"{DATA / 'yetgin_gerek'}:{h}"]["ours"] for h in ("tuning", "held-out")]
-    assert all(h["positives"] > 0 and h["negatives"] > 0 for h in halves)
-    assert sum(h["negatives"] for h in halves) == 50
-    assert sum(h["positives"] for h in halves) == 50
+    halves = [result[f"{folder}:{h}"]["ours"] for h in ("tuning", "held-out")]
+    assert [(h["positives"], h["negatives"]) for h in halves] == [(3, 3), (3, 3)]
     (tmp_path / "empty").mkdir()
     bad = subprocess.run([sys.executable, "-m", "companion.vision.evaluate",
                           str(tmp_path / "empty")], capture_output=True, text=True, cwd=ROOT)
@@ -206,19 +225,73 @@ def test_the_bright_gap_between_two_dark_wires_is_not_a_line() -> None:
     assert gap and all(c.confidence < VisionParams().min_confidence for c in gap)
 
 
+def test_a_conductor_ends_where_its_evidence_ends_not_through_the_insulators() -> None:
+    # A bright wire ends at x = 200 at an insulator string (discs 12 px across and 3 px
+    # along, a thin rod between them) leading to a pole: the profile fit's stations find
+    # a ridge on the rod and the discs' edges, so its segment runs on to the pole; the
+    # conductor's own evidence (a thin ridge at nearly every pixel) ends at the wire's end.
+    # The same wire across the whole frame keeps its whole segment.
+    rng = np.random.default_rng(3)
+    h, w = 240, 320
+    p = VisionParams()
+    line = ImageLine.from_points((0.0, 119.5), (319.0, 119.5), w, h)
+    ends = []
+    for ending in (True, False):
+        img = _ground(rng, h, w, 100.0)
+        img[119:121, : 200 if ending else w] += 60.0
+        if ending:
+            for x0 in range(200, 262, 6):
+                img[114:126, x0:x0 + 3] += 90.0
+                img[119:121, x0 + 3:x0 + 6] += 40.0
+            img[:, 262:282] += 70.0
+        bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        fit = next(f for f in measure_lines(bgr, [line], p, both_polarities=True)
+                   if f is not None and f.polarity > 0)
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        ends.append((fit.segment[2], conductor_extent(grey, fit, p)))
+    (fit_end, end), (full_fit_end, full_end) = ends
+    assert fit_end > 240.0  # (the fit's segment: through the insulator string)
+    assert 198.0 <= end[2] <= 210.0 and end[0] < 5.0
+    assert full_fit_end > 310.0 and full_end[2] == pytest.approx(full_fit_end, abs=1.0)
+
+
+def test_the_gap_of_a_double_stripe_is_not_a_dark_wire() -> None:
+    # A double yellow centre line at 640 px (two stripes 4 px wide, 2 px apart) over grey
+    # asphalt, as on TTPLA 04_585: the asphalt between the stripes is a thin dark ridge
+    # with the paint for flanks, and the stripes, judged paint, are no gap's sides; the
+    # band they make (10 px, a paint reject) is what is there. Without ``_in_band`` that
+    # gap is the best line (0.82). A dark wire of the same width over the same asphalt
+    # beside them is the one reported.
+    rng = np.random.default_rng(8)
+    h, w = 360, 640
+    bgr = np.repeat(_ground(rng, h, w, 60.0)[:, :, None], 3, axis=2)
+    for x0 in (300, 306):
+        bgr[:, x0:x0 + 4] = bgr[:, x0:x0 + 4] * 0.3 + np.array([20.0, 170.0, 200.0])
+    bgr[:, 450:452] -= 35.0
+    det = detect(np.clip(bgr, 0, 255).astype(np.uint8), VisionParams(objects=False))
+    p = VisionParams()
+    gap = [c for c in det.candidates if c.polarity < 0 and abs(0.5 * (c.x1 + c.x2) - 304.5) < 2]
+    assert gap and all(c.confidence < p.min_confidence for c in gap)
+    assert len(det.lines) == 1 and det.lines[0].polarity < 0
+    assert abs(0.5 * (det.lines[0].x1 + det.lines[0].x2) - 450.5) < 2.0
+
+
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
-    # as the default does: 8/9 top-1 and 16/21 precision (``check_paint``; 7/9 and 15/20
-    # before the line integral's cross-direction candidates, 15/21 before the edge-rim
-    # test took a roof's parapet off 06_5355).
+    # as the default does: 9/9 top-1 and 18/20 precision (``check_paint``; 18/21 before
+    # the asphalt between 04_585's double yellow stripes was taken for their gap; 8/9 and 16/21
+    # before a reported conductor ended where its evidence ends (04_585's wires ran on
+    # through the insulators and the pole), 7/9 and 15/20 before the line integral's
+    # cross-direction candidates, 15/21 before the edge-rim test took a roof's parapet
+    # off 06_5355).
     from companion.vision.check_paint import main
     assert main([str(DATA / "ttpla")]) == 0
     out = capsys.readouterr().out
-    assert "leave-one-image-out: top-1 8/9" in out
-    assert "precision 16/21" in out
+    assert "leave-one-image-out: top-1 9/9" in out
+    assert "precision 18/20" in out
     # And the edge-rim threshold chosen likewise (3 x the other images' wires' highest
     # rim, about 0.9 against the default 3): the same figures.
-    assert "edge rim leave-one-image-out: top-1 8/9 = 0.89, precision 16/21" in out
+    assert "edge rim leave-one-image-out: top-1 9/9 = 1.00, precision 18/20" in out
 
 
 @pytest.fixture(scope="module")

@@ -354,7 +354,22 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str], *,
             "greedily, each ridge pixel explaining one line, so that a strong short "
             "structure's fan of peaks leaves the candidate budget to the wires. On the "
             "nine TTPLA frames at their original 3840x2160 (not in the repository) the "
-            "detector's top-1 is 0.89 and its precision 0.76, as on these copies. "
+            "detector's top-1 is 1.00 and its precision 0.90, as on these copies. "
+            "A reported line's segment ends where the conductor's own evidence ends "
+            "(`profiles.conductor_extent`: walked at 1 px at the 320 px reference, the "
+            "ends move in to where a 16-station window is no longer 75 % a thin ridge of "
+            "the conductor's polarity and width, stronger than any wider one), not at "
+            "the last of the profile fit's 24 stations that found a ridge: 04_585's "
+            "two top wires ran on through their insulator strings and the pole (71 % "
+            "and 39 % of their length on a wire; top-1 8/9 -> 9/9, precision 16/21 -> "
+            "18/21; no renderer frame's line and no presence figure changed). A thin "
+            "line down the middle of a band of the other polarity three or more times "
+            "its width (measured along most of it, whatever its own confidence) is that "
+            "band's gap, as the sky between two dark wires is (`lines._in_band`): the "
+            "asphalt between 04_585's double yellow stripes, whose stripes the paint "
+            "test rejects so that they were no gap's sides, was its fourth line "
+            "(precision 18/21 -> 18/20; no renderer frame's line and no presence figure "
+            "changed). "
             "Wire-free frames of urban ground: `python tools/make_wirefree_crops.py` cuts "
             "the 16:9 windows 1280 or 960 px wide (on a 480 x 360 px grid) of those "
             "3840x2160 frames that keep 20 px or more from every cable of the mask: "
@@ -374,7 +389,7 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str], *,
             "scales a candidate's confidence; the rims of the TTPLA wires reported are at "
             "most 0.3, and `check_paint` checks the threshold leave-one-image-out too "
             "(each image scored with 3 x the highest rim of the other eight's reported "
-            "wires, about 0.9: top-1 8/9 and precision 16/21, as at 3). It took one "
+            "wires, about 0.9: top-1 9/9 and precision 18/20, as at 3). It took one "
             "line off TTPLA (a parapet: precision 15/21 -> 15/20) and none off "
             "Yetgin-Gerek. "
             "Where neither the "
@@ -415,17 +430,18 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str], *,
             "their known line geometry (`tools/make_render_frames.py`); so the TTPLA and "
             "wire-free figures below are not held out for it. Its fair figures are the "
             "9-fold cross-validation grouped by source image (a TTPLA image with its "
-            "crops, a ninth of the other frames): TTPLA top-1 0.78 and precision 0.75 "
-            "as without it, wire-free crops' false alarm 0.66 -> 0.63, the renderer's "
-            "wire-free frames' 0.26 -> 0.23 (its top-1 0.91 kept), Yetgin-Gerek tuning "
-            "half recall 0.79 -> 0.77 at false alarm 0.06 (the trade-off of "
-            "stronger vetoes is in `line_judge.json`); its probability alone, instead of "
-            "the veto, did no better than the hand-written confidence. On the held-out "
-            "half of those 300 frames (never trained on) it costs one frame: recall 0.69 "
-            "-> 0.68 at false alarm 0.03 either way; on 240 renderer frames of another "
-            "seed, top-1 0.91 -> 0.92 at the same false alarm (0.25: the wire-free views' "
-            "lines are the conductors' shadows, their caster out of view, and the take-off "
-            "pad's edge). "
+            "crops, a ninth of the other frames), of the judge trained again on the "
+            "present candidates (after the conductor extent and the band-gap test): TTPLA "
+            "top-1 1.00 and precision 0.90 as without it, wire-free crops' false alarm "
+            "0.66 -> 0.62, the renderer's wire-free frames' 0.32 -> 0.29 (its top-1 0.91 "
+            "kept), Yetgin-Gerek tuning half recall 0.88 at false alarm 0.06 either way "
+            "(the trade-off of stronger vetoes is in `line_judge.json`); its probability "
+            "alone, instead of the veto, did no better than the hand-written confidence. "
+            "On the held-out half of those 300 frames (never trained on): recall 0.79 at "
+            "false alarm 0.04 either way (the judge it replaced cost a frame there: "
+            "0.77); on 240 renderer frames of another seed (23), top-1 0.95 either way, "
+            "false alarm 0.45 -> 0.41 (the wire-free views' lines are the conductors' "
+            "shadows, their caster out of view, and the take-off pad's edge). "
             "Road markings are told from bright wires by their cross profile "
             "(`companion/vision/paint.py`): a painted band 10-15 cm wide is a resolved "
             "plateau with sharp edges, a wire of 1-3 cm an unresolved peak (FWHM over "
@@ -497,8 +513,11 @@ def main(argv: list[str] | None = None) -> int:
                                                      strict=True) if smp.mask_path is not None]
             hits = [x for x in masked if x[1]["hits"] and x[1]["hits"][0]]
             misses = [x for x in masked if not (x[1]["hits"] and x[1]["hits"][0])]
-            # The hardest misses first: no hit at all, then a hit below a wrong top line.
+            # The hardest misses first: no hit at all, then a hit below a wrong top line,
+            # then a right top line with wrong lines among the rest (most wrong first).
             misses.sort(key=lambda x: any(x[1]["hits"]))
+            misses += sorted((x for x in hits[2:] if not all(x[1]["hits"])),
+                             key=lambda x: sum(x[1]["hits"]) / len(x[1]["hits"]))
             for smp, rec in hits[:2] + misses[:3]:
                 name = f"real_{smp.path.stem}.png"
                 img = cv2.imread(str(smp.path), cv2.IMREAD_COLOR)
