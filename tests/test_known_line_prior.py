@@ -5,7 +5,9 @@ objects in dim scenes: at acquisition (the vehicle 0.09 m west of the conductor,
 up) the solid road marking 0.3 m west of the line outranked the conductor, the tracker
 started on it and the object scan searched along it. The companion knows the line
 (``--world``) and its estimate's error: the line whose implied conductor is where the
-survey says comes first; no line is dropped.
+survey says comes first; no line is dropped. (Since the renderer draws conductors as
+cylinders the painted-band test rejects that marking by itself: the two conductors of
+``two_conductors`` are the lines to choose between here.)
 """
 
 from __future__ import annotations
@@ -28,15 +30,14 @@ from companion.known_line_prior import (
 )
 from companion.vision import detect, line_geometry
 from lockstep.camera_perception import camera_perception
-from lockstep.campaign import build_world, draw_specs, fly_spec, run_row
+from lockstep.campaign import draw_specs, fly_spec, run_row
 from missions.camera import CameraModel
 from missions.frames import quat_from_euler
+from missions.world import resolve_world
 from sitl.render import Renderer
 
 LINE_X_M = 1.2  # the street world's conductor: along +y at x = 1.2 m, 0.6 m up
-# Where the campaign's dim street flights acquired the line (seed 2026049, t = 11.4 s).
-ACQUIRED_AT = (np.array([1.11, 0.0, 1.40]), quat_from_euler(0.0, 0.0, math.pi / 2))
-DIM_STREET_SEED = 2026049
+DIM_STREET_SEED = 2026049  # a street campaign flight that flew along the marking
 
 
 def _line(x_m: float) -> KnownLine:
@@ -68,11 +69,24 @@ def test_implied_distance_is_horizontal_rms(points: list, expected_m: float) -> 
     assert implied_distance_m(np.array(points), nothing) == math.inf
 
 
+# Two conductors in view (the bundled two_conductors world: x = 1.2 and 1.6 m, 0.6 m up),
+# seen from the inspection pose over the first: two lines a survey must choose between.
+TWO_AT = (np.array([1.2, 0.45, 1.5]), quat_from_euler(0.0, 0.0, math.pi / 2))
+TWO_X_M = (1.2, 1.6)
+
+
+@functools.cache
+def _two_conductors(width_px: int) -> tuple[CameraModel, np.ndarray]:
+    camera = CameraModel(width_px=width_px, height_px=width_px * 3 // 4)
+    return camera, Renderer(resolve_world("two_conductors"), camera).render(
+        *TWO_AT, frame_id=0).image
+
+
 def _lines_by_x(camera: CameraModel, known_x_m: float, *, image: np.ndarray,
                 sigma_m: float = KNOWN_LINE_SURVEY_STD_M) -> tuple[list, list]:
-    """(x of each line's implied conductor, (confidence, x) of each) with the prior of a
-    line surveyed at ``known_x_m``; the same without a prior."""
-    pos, q = ACQUIRED_AT
+    """((confidence, x of its implied conductor) of each line with the prior of a line
+    surveyed at ``known_x_m``, the same without a prior)."""
+    pos, q = TWO_AT
     prior = known_line_log_prior(_line(known_x_m), sigma_m, camera, pos, q,
                                  line_height_m=0.6)
 
@@ -84,39 +98,31 @@ def _lines_by_x(camera: CameraModel, known_x_m: float, *, image: np.ndarray,
 
 
 @pytest.mark.parametrize("width_px", [320, 1280])  # as given, and downscaled by detect
-def test_the_surveyed_conductor_is_acquired_before_a_brighter_marking(width_px: int) -> None:
-    """The dim street at the acquisition pose: with the survey the conductor's line comes
-    first; surveyed where the marking's line implies one, the marking does (the prior
-    decides, not the image); the same lines with the same confidences either way."""
-    camera = CameraModel(width_px=width_px, height_px=width_px * 3 // 4)
-    image = Renderer(build_world(_spec(DIM_STREET_SEED)), camera).render(
-        *ACQUIRED_AT, frame_id=0).image
-    with_prior, alone = _lines_by_x(camera, LINE_X_M, image=image)
-    assert len(with_prior) >= 2
+@pytest.mark.parametrize("surveyed_x_m", TWO_X_M)
+def test_the_surveyed_conductor_is_acquired_first(width_px: int, surveyed_x_m: float) -> None:
+    """Whichever of the two conductors the survey names comes first (the prior decides,
+    whatever the image's own order); the same lines with the same confidences either
+    way."""
+    camera, image = _two_conductors(width_px)
+    with_prior, alone = _lines_by_x(camera, surveyed_x_m, image=image)
+    assert sorted(x for _, x in alone) == pytest.approx(TWO_X_M, abs=0.03)
     assert sorted(with_prior) == sorted(alone)
-    assert with_prior[0][1] == pytest.approx(LINE_X_M, abs=0.03)
-    marking_x = min(x for _, x in with_prior if abs(x - LINE_X_M) > 0.1)
-    wrong_survey, _ = _lines_by_x(camera, marking_x, image=image)
-    assert wrong_survey[0][1] == pytest.approx(marking_x, abs=0.01)
+    assert with_prior[0][1] == pytest.approx(surveyed_x_m, abs=0.03)
 
 
 def test_a_survey_far_from_every_line_leaves_the_image_its_order() -> None:
     """A survey 3 m (30 sigma) off: every line is alike to the prior (its flat part), so
     the image's own order stands, nothing dropped."""
-    camera = CameraModel()
-    image = Renderer(build_world(_spec(DIM_STREET_SEED)), camera).render(
-        *ACQUIRED_AT, frame_id=0).image
-    far, alone = _lines_by_x(camera, LINE_X_M + 3.0, image=image)
-    assert far == alone
+    camera, image = _two_conductors(320)
+    far, alone = _lines_by_x(camera, TWO_X_M[0] + 3.0, image=image)
+    assert len(alone) == 2 and far == alone
 
 
 def test_the_prior_is_a_gaussian_with_a_flat_part() -> None:
-    camera = CameraModel()
-    pos, q = ACQUIRED_AT
+    camera, image = _two_conductors(320)
+    pos, q = TWO_AT
     prior = known_line_log_prior(_line(LINE_X_M), 0.1, camera, pos, q, line_height_m=0.6)
     e = SURVEY_OUTLIER_PROB
-    image = Renderer(build_world(_spec(DIM_STREET_SEED)), camera).render(
-        *ACQUIRED_AT, frame_id=0).image
     for d in detect(image).lines:
         est = line_geometry(d.line, camera, pos, q, line_height_m=0.6)
         dist = implied_distance_m(np.array([est.start_enu, est.closest_point_enu,
