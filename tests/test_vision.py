@@ -37,7 +37,9 @@ from companion.vision import (
 )
 from companion.vision.imageline import angle_difference_rad, line_difference
 from companion.vision.line_kernels import _column_medians, _sort_columns
+from companion.vision.lines import footprint_px
 from companion.vision.overlay import draw_overlay
+from companion.vision.profiles import measure_lines
 from companion.vision.sources import (
     FrameSource,
     SitlStreamSource,
@@ -55,23 +57,6 @@ from sitl.render import RenderedFrame, Renderer
 LINE_TOL_PX = 3.0
 LINE_TOL_DEG = 2.0
 
-# Known failures since the renderer draws conductors as shaded cylinders (sitl/
-# render_conductor.py), strict: they must keep failing until the vision is fixed. The
-# vision measures a shaded conductor's width as its bright core, 1-2 px (it measured the
-# old flat band as 7 px), so its width-consistency term no longer marks down a thin line
-# beside it: in two_conductors 0.1 m east, the ground between the right conductor's
-# shaded (dark) limb and its shadow 13 px away is reported as a third line (conf
-# 0.4-0.7, contrast 25). And in one frame of the tracked path a 7 px ridge 0.9 deg off
-# the conductor wins the prior search (3.2 px off at one end).
-_SHADED_XFAIL = pytest.mark.xfail(strict=True, reason=(
-    "shaded-cylinder conductor: the vision measures its core (1-2 px) as its width; "
-    "the ground strip between its dark limb and its shadow is reported (see above)"))
-
-
-def _known_failure(request: pytest.FixtureRequest, world: str, y: float,
-                   perturb: str) -> None:
-    if world == "two_conductors" and perturb == "east" and y in (0.1, 0.45, 1.2):
-        request.applymarker(_SHADED_XFAIL)
 LATERAL_TOL_M = 0.01
 HEADING_TOL_DEG = 1.5
 WORLDS = ("scenario1", "scenario2", "scenario2_off_line", "scenario2_low_light", "sagging",
@@ -127,9 +112,7 @@ def _on_truth(line: ImageLine, conductors) -> bool:
 @pytest.mark.parametrize("perturb", list(PERTURB))
 @pytest.mark.parametrize("y", ALONG_Y)
 @pytest.mark.parametrize("world", WORLDS)
-def test_best_line_is_the_conductor_under_the_path(world: str, y: float, perturb: str,
-                                                   request: pytest.FixtureRequest) -> None:
-    _known_failure(request, world, y, perturb)
+def test_best_line_is_the_conductor_under_the_path(world: str, y: float, perturb: str) -> None:
     fr, pos, q = _render(world, y, perturb, frame_id=int(10 * y))
     det = detect(fr.image)
     assert det.lines, "no line found"
@@ -155,9 +138,7 @@ def test_best_line_is_the_conductor_under_the_path(world: str, y: float, perturb
 
 @pytest.mark.parametrize("y", ALONG_Y)
 @pytest.mark.parametrize("perturb", ["level", "east", "west", "all"])
-def test_two_conductors_give_two_lines_the_central_one_first(
-        y: float, perturb: str, request: pytest.FixtureRequest) -> None:
-    _known_failure(request, "two_conductors", y, perturb)
+def test_two_conductors_give_two_lines_the_central_one_first(y: float, perturb: str) -> None:
     fr, _, _ = _render("two_conductors", y, perturb)
     det = detect(fr.image)
     c0, c1 = fr.truth.conductors
@@ -405,7 +386,6 @@ def test_bad_images_are_refused_clearly(bad: object) -> None:
         detect(bad)  # type: ignore[arg-type]
 
 
-@_SHADED_XFAIL
 def test_prior_search_agrees_with_full_search() -> None:
     tracker = LineTracker()
     r = _renderer("scenario2")
@@ -416,6 +396,59 @@ def test_prior_search_agrees_with_full_search() -> None:
         assert track.valid
         assert det.used_prior == (k > 0)
         _assert_line_on(det.lines[0].line, fr.truth.conductors[0])
+
+
+def test_a_prior_degrees_off_the_conductor_is_refitted_onto_it() -> None:
+    # The tracker's prediction 1-3 deg off the conductor and up to 4 px aside, turned
+    # about the image's top, middle or bottom: the conductor drifts up to ~12 px across
+    # the prior's cross profiles, whose median (the width, the search window) is then
+    # the conductor smeared. Measured again along the fitted line until it stays put
+    # (VisionParams.profile_refit_px) the line is on the conductor; without, some fits
+    # are pixels off at one end.
+    fr, _, _ = _render("scenario2", 0.9)
+    c = fr.truth.conductors[0]
+    errors: dict[float, list[float]] = {1.0: [], 0.0: []}
+    for v in (0.0, 120.0, 239.0):
+        for tilt_deg in (-3, -2, -1, 1, 2, 3):
+            for shift_px in (-4.0, 0.0, 4.0):
+                u = c.p1_px[0] + (c.p0_px[0] - c.p1_px[0]) * (v + 0.5) / 240.0 + shift_px
+                turn = c.angle_rad + math.radians(tilt_deg)
+                prior = ImageLine.from_points(
+                    (u, v), (u + 100.0 * math.cos(turn), v + 100.0 * math.sin(turn)), 320, 240)
+                assert prior is not None
+                for refit in errors:
+                    det = detect(fr.image, VisionParams(profile_refit_px=refit), prior=prior)
+                    assert det.lines
+                    errors[refit].append(
+                        line_errors(det.lines[0].line, c.p0_px, c.p1_px, c.angle_rad)[0])
+    assert max(errors[1.0]) <= 1.0 < 1.5 < max(errors[0.0])
+
+
+def test_the_footprint_is_a_shaded_wire_s_whole_width_not_its_highlight() -> None:
+    # A vertical wire 6 px wide, lit from the left (a 3 px highlight, a 3 px shaded
+    # limb: Lambertian shading on a cylinder), and a flat 7 px band, in grey noise.
+    h, w = 240, 320
+    rng = np.random.default_rng(5)
+    base = rng.normal(110.0, 2.0, (h, w))
+    wire = base.copy()
+    wire[:, 157:160] += 80.0
+    wire[:, 160:163] -= 30.0
+    band = base.copy()
+    band[:, 157:164] += 60.0
+    line = {"wire": ImageLine.from_normal(158.5, 0.0, w, h),
+            "band": ImageLine.from_normal(160.0, 0.0, w, h)}
+    p = VisionParams()
+    for name, img, lo, hi in (("wire", wire, 5.0, 7.5), ("band", band, 6.0, 8.5)):
+        grey = np.clip(img, 0, 255).astype(np.float32)
+        bgr = cv2.cvtColor(grey.astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        fit = measure_lines(bgr, [line[name]], p)[0]
+        assert fit is not None and fit.polarity > 0
+        assert lo <= footprint_px(grey, fit, p) <= hi, name
+        if name == "wire":
+            assert fit.width_px <= 3.0  # the fit's core: the highlight
+    for bad in ({"footprint_frac": 0.0}, {"footprint_frac": 1.0}, {"profile_refit_px": -1.0}):
+        with pytest.raises(ValueError, match=r"footprint_frac|profile_refit_px"):
+            VisionParams(**bad)
 
 
 def test_bad_prior_falls_back_to_full_search() -> None:

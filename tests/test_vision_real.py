@@ -2,7 +2,9 @@
 NOTE.md), scored by ``companion.vision.evaluate`` against the naive pipeline and LSD.
 
 The figures asserted are the ones this detector reaches on these copies (TTPLA top-1
-9/9, precision 18/20 = 0.90 since a thin line down the middle of a band of the other
+9/9, precision 19/20 = 0.95 since the width test compares footprints, not the fit's
+cores (``lines.footprint_px``: a shaded wire's core is its highlight), 18/20 = 0.90
+since a thin line down the middle of a band of the other
 polarity is that band's gap (``lines._in_band``: 04_585's double yellow stripes), 18/21
 = 0.86 since a reported conductor ends where its own evidence ends
 (``profiles.conductor_extent``: 04_585's wires no longer run on through the insulator
@@ -66,7 +68,7 @@ def test_ttpla_masks_top1_and_precision_ahead_of_the_baselines(ttpla: dict) -> N
     assert ours["masked_images"] == 9
     assert ours["top1_hit_rate"] >= 9 / 9 - 1e-9
     assert ours["top1_hit_rate"] > max(naive["top1_hit_rate"], lsd["top1_hit_rate"])
-    assert ours["precision"] >= 18 / 20 - 1e-9
+    assert ours["precision"] >= 19 / 20 - 1e-9
     assert ours["precision"] > max(naive["precision"], lsd["precision"])
     # Few lines an image, every one of them a claim (naive reports dozens).
     assert ours["lines_per_image"] <= 3 < naive["lines_per_image"]
@@ -278,7 +280,8 @@ def test_the_gap_of_a_double_stripe_is_not_a_dark_wire() -> None:
 
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
-    # as the default does: 9/9 top-1 and 18/20 precision (``check_paint``; 18/21 before
+    # as the default does: 9/9 top-1 and 19/20 precision (``check_paint``; 18/20 before
+    # the width test compared footprints rather than cores, 18/21 before
     # the asphalt between 04_585's double yellow stripes was taken for their gap; 8/9 and 16/21
     # before a reported conductor ended where its evidence ends (04_585's wires ran on
     # through the insulators and the pole), 7/9 and 15/20 before the line integral's
@@ -288,10 +291,10 @@ def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture
     assert main([str(DATA / "ttpla")]) == 0
     out = capsys.readouterr().out
     assert "leave-one-image-out: top-1 9/9" in out
-    assert "precision 18/20" in out
+    assert "precision 19/20" in out
     # And the edge-rim threshold chosen likewise (3 x the other images' wires' highest
     # rim, about 0.9 against the default 3): the same figures.
-    assert "edge rim leave-one-image-out: top-1 9/9 = 1.00, precision 18/20" in out
+    assert "edge rim leave-one-image-out: top-1 9/9 = 1.00, precision 19/20" in out
 
 
 @pytest.fixture(scope="module")

@@ -42,11 +42,10 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from companion.vision.imageline import angle_difference_rad
-from companion.vision.lines import DetectedLine, edge_rim, paint_score
+from companion.vision.lines import DetectedLine, edge_rim, grey_f32, paint_score
 from companion.vision.logistic import LogisticModel, load_logistic
 from companion.vision.paint import yellow_score
 from companion.vision.params import VisionParams
@@ -73,8 +72,7 @@ def features(bgr: np.ndarray, lines: list[DetectedLine] | tuple[DetectedLine, ..
         return out
     h, w = bgr.shape[:2]
     sc = params.scale(w)
-    grey = (cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 and bgr.shape[2] == 3
-            else bgr.reshape(bgr.shape[:2])).astype(np.float32)
+    grey = grey_f32(bgr)
     diag = max(math.hypot(w, h), 1.0)
     cx, cy = 0.5 * (w - 1), 0.5 * (h - 1)
     tol = math.radians(_COMPANION_TOL_DEG)

@@ -47,7 +47,12 @@ saturating terms:
 
 - width: a line much narrower or wider than the best one (ratio outside
   ``width_ratio_lo``..1/``width_ratio_lo``) is penalised: the conductors of one span
-  are one cable at about one distance from a downward camera.
+  are one cable at about one distance from a downward camera. The widths compared are
+  footprints (``footprint_px``: the whole cross-section that stands out of the ground,
+  a lit cylinder's bright core and its shaded limb together), and a core much wider
+  than the best's (a band, or a line a little off a conductor whose cross profiles
+  smear it); a narrower core alone is not: a shaded conductor's core is its highlight,
+  1-2 px of a 5 px wire, as narrow as a border's rim beside it.
 
 Each Hough candidate is measured twice, as a bright and as a dark ridge, so that a
 conductor and its shadow a few pixels apart are both measured.
@@ -279,20 +284,19 @@ def shadow_score(fit: ProfileFit, params: VisionParams) -> float:
     """1 for a dark line with the background's chromaticity (a cast shadow), else ~0."""
     if fit.polarity > 0:
         return 0.0
-    core = np.array(fit.core_bgr)
-    flank = np.array(fit.flank_bgr)
-    if not (np.all(np.isfinite(core)) and np.all(np.isfinite(flank))):
+    core, flank = fit.core_bgr, fit.flank_bgr  # (plain arithmetic: every tracked frame)
+    if not all(math.isfinite(v) for v in (*core, *flank)):
         return 0.0
     # Channels near black carry little chromaticity (and sensor noise clipped at 0
     # biases them): judge on the channels at least 0.6 times as bright as the brightest.
-    use = flank >= max(8.0, 0.6 * float(flank.max()))
-    if np.count_nonzero(use) < 2:
+    floor = max(8.0, 0.6 * max(flank))
+    ratio = [(c + 0.5) / (f + 0.5) for c, f in zip(core, flank, strict=True) if f >= floor]
+    if len(ratio) < 2:
         return 0.0
-    ratio = (core[use] + 0.5) / (flank[use] + 0.5)
-    mean = float(ratio.mean())
+    mean = sum(ratio) / len(ratio)
     if mean > params.shadow_max_ratio:
         return 0.0
-    spread = float((ratio.max() - ratio.min()) / max(mean, 1e-6))
+    spread = (max(ratio) - min(ratio)) / max(mean, 1e-6)
     return 1.0 - _ramp(spread, params.shadow_spread_lo, params.shadow_spread_hi)
 
 
@@ -429,6 +433,12 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
     return out
 
 
+def grey_f32(bgr: np.ndarray) -> np.ndarray:
+    """The luminance of a BGR (or one-channel) image as float32 grey levels."""
+    return (cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 and bgr.shape[2] == 3
+            else bgr.reshape(bgr.shape[:2])).astype(np.float32)
+
+
 def _across(plane: np.ndarray, fit: ProfileFit, offsets_px: np.ndarray,
             stations: int) -> np.ndarray | None:
     """``plane`` sampled at ``stations`` points along the fitted segment (5 %..95 % of
@@ -463,6 +473,48 @@ def edge_rim(grey: np.ndarray, fit: ProfileFit, stations: int = 24) -> float:
     return float(np.median(np.abs(left - right)) / max(float(np.median(ridge)), 1.0))
 
 
+def footprint_px(plane: np.ndarray, fit: ProfileFit, params: VisionParams,
+                 stations: int = 24) -> float:
+    """Width of the line's whole cross-section (px): on the median cross profile along
+    the fitted segment (half-pixel steps out to the profile fit's half range), the run
+    of samples about the centre that differ from the ground (the median of the outer
+    quarter of the range on each side) by at least ``footprint_frac`` of the centre's
+    contrast, of either sign: a lit cylinder's highlight and its shaded limb are one
+    conductor. 0 where the centre does not stand out with the fit's polarity."""
+    half = max(6.0, params.profile_half_range_px * params.scale(plane.shape[1]))
+    off = np.arange(-2.0 * round(half), 2.0 * round(half) + 1.0) * 0.5
+    v = _across(plane, fit, off, stations)
+    if v is None:
+        return 0.0
+    p = np.median(v, axis=0)
+    c_i = len(off) // 2
+    outer = np.abs(off) >= 0.75 * off[-1]
+    ground = float(np.median(p[outer]))
+    contrast = fit.polarity * (float(p[c_i]) - ground)
+    if contrast <= 0.0:
+        return 0.0
+    dev = p - ground
+    out = np.abs(dev) >= params.footprint_frac * contrast
+    # (The highlight's edge to the shaded limb crosses the ground level within a
+    # pixel: such a crossing, a sign change, does not end the run.)
+    lo = c_i
+    while lo > 0 and (out[lo - 1] or _crossing(dev, out, lo, -1)):
+        lo -= 1
+    hi = c_i
+    while hi < len(off) - 1 and (out[hi + 1] or _crossing(dev, out, hi, 1)):
+        hi += 1
+    return 0.5 * (hi - lo + 1)
+
+
+def _crossing(dev: np.ndarray, out: np.ndarray, i: int, step: int) -> bool:
+    """Whether the run ending at sample i (half-pixel steps) goes on across a sign
+    change: within two samples beyond it a sample out of the ground of the other sign."""
+    for j in (i + 2 * step, i + 3 * step):
+        if 0 <= j < len(dev) and out[j] and dev[j] * dev[i] < 0.0:
+            return True
+    return False
+
+
 def side_steadiness(lab: np.ndarray, fit: ProfileFit, stations: int = 24) -> float:
     """How steadily the ground on one side of the line differs from the other's: for
     each CIELAB channel (``lab``: float32, L* a* b* as OpenCV gives them for 0..1 BGR,
@@ -494,8 +546,7 @@ def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]
     idx = [i for i, c in enumerate(scored) if c[0] >= 0.5 * params.min_confidence]
     if not idx:
         return scored
-    grey = (cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 and bgr.shape[2] == 3
-            else bgr.reshape(bgr.shape[:2])).astype(np.float32)
+    grey = grey_f32(bgr)
     chroma = lab = None
     out = list(scored)
     for i in idx:
@@ -521,20 +572,100 @@ def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]
     return out
 
 
+#: Measure-and-refit passes at most (``_refit_moved``): from a prior 2-3 deg off, the
+#: first fit halves the error and the next two converge (0.6 px of the truth).
+_REFIT_PASSES = 3
+
+
+def _refit_moved(bgr: np.ndarray, lines: list[ImageLine], fits: list[ProfileFit | None],
+                 params: VisionParams, colour: bool) -> list[ProfileFit | None]:
+    """The fits (``measure_lines``' both-polarity order) whose line turned from the line
+    measured by more than ``profile_refit_px`` (one end moved that much more than the
+    other, across the line), measured again along their own fitted line (up to
+    ``_REFIT_PASSES`` times, until none turns): a candidate a degree or two off the
+    ridge sees it drift across its cross profiles, so their median (which sets the
+    width and the search window) is the ridge smeared, the core too wide and the
+    centres off by pixels; measured along the fitted line the profiles line up (the fit
+    is a fixed point of measure-and-refit). A candidate merely beside the ridge sees it
+    at one offset in every profile: its fit is right at once. Only fits that could matter
+    (``score_fit`` at least half min_confidence). For the tracked path, whose prior (the
+    tracker's prediction) can be degrees off: at acquisition it cost real-photo
+    precision (TTPLA 0.95 -> 0.89) and the judge and the learned scorer were trained on
+    single-pass fits."""
+    if params.profile_refit_px <= 0.0:
+        return fits
+    tol = params.profile_refit_px * params.scale(bgr.shape[1])
+    out = list(fits)
+    measured = {k: lines[k // 2] for k in range(len(fits))}
+    for _ in range(_REFIT_PASSES):
+        moved = []
+        for k, fit in enumerate(out):
+            if fit is None:
+                continue
+            ln = measured[k]
+            drift = abs(ln.signed_distance_px(*_foot(fit.line, ln.x1, ln.y1))
+                        - ln.signed_distance_px(*_foot(fit.line, ln.x2, ln.y2)))
+            if (drift > tol
+                    and score_fit(fit, bgr.shape[1], params)[0] >= 0.5 * params.min_confidence):
+                moved.append(k)
+        if not moved:
+            break
+        again = measure_lines(bgr, [out[k].line for k in moved], params, colour=colour,
+                              both_polarities=True)
+        for j, k in enumerate(moved):
+            refit = again[2 * j + k % 2]
+            measured[k] = out[k].line
+            if refit is not None:
+                out[k] = refit
+    return out
+
+
+def _widths_agree(a_px: float | None, ref_px: float | None, params: VisionParams) -> bool:
+    """Whether a width is within ``width_ratio_lo`` of a reference width (True where
+    either is not measured, or the reference is 0: a reference that does not stand out
+    of the ground farther out, e.g. the asphalt between two stripes, is no reference)."""
+    if a_px is None or ref_px is None or ref_px <= 0.0:
+        return True
+    ratio = a_px / ref_px
+    return params.width_ratio_lo <= ratio <= 1.0 / params.width_ratio_lo
+
+
+def _footprints(bgr: np.ndarray, fits: list[ProfileFit],
+                params: VisionParams) -> dict[int, float]:
+    """``footprint_px`` of each fit (by id), on the plane it was measured on."""
+    if len(fits) < 2:
+        return {}
+    grey = grey_f32(bgr)
+    chroma = None
+    out = {}
+    for fit in fits:
+        plane = grey
+        if fit.plane == "chroma":
+            if chroma is None:
+                chroma = chroma_plane(bgr, params.radon_chroma_floor).astype(np.float32)
+            plane = chroma
+        out[id(fit)] = footprint_px(plane, fit, params)
+    return out
+
+
 def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params: VisionParams,
                 *, colour: bool = True,
                 extra: list[tuple[float, int, ProfileFit]] | None = None,
                 fine: tuple[np.ndarray, float] | None = None,
-                paint_test: bool = True) -> list[DetectedLine]:
+                paint_test: bool = True, refit: bool = False) -> list[DetectedLine]:
     """Measure, score, de-duplicate and rank candidates (all of them, best first).
     ``extra``: candidates measured and scored elsewhere (confidence before the
     parallelism terms, votes, fit: the learned scorer's), ranked with them.
     ``fine``: the grey image the painted-band test measures on and its size over bgr's
     (``paint.measuring_image`` of the image as given; of bgr itself if None);
-    ``paint_test``: whether to run the painted-band tests (plateau and yellow) at all."""
+    ``paint_test``: whether to run the painted-band tests (plateau and yellow) at all;
+    ``refit``: whether fits that moved are measured again along their own line
+    (``_refit_moved``; the tracked path's)."""
     h, w = bgr.shape[:2]
     fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,
                          both_polarities=True)
+    if refit:
+        fits = _refit_moved(bgr, [c[0] for c in candidates], fits, params, colour)
     votes_each = [v for _, v in candidates for _ in (0, 1)]
     # (confidence before the parallelism terms, shadow score, votes, fit) per measured
     # candidate: the DetectedLine is built once, with its final scores.
@@ -594,6 +725,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     # (a dark line next to it is taken for its shadow below), else the best line.
     best = bright[0] if bright else kept[0][3]
     ref = best.line.angle_rad
+    footprint = _footprints(bgr, [c[3] for c in kept if c[0] >= 0.5 * params.min_confidence
+                                  or c[3] is best], params)
     out = []
     for conf, shadow, votes, d in kept:
         angle = d.line.angle_rad
@@ -612,9 +745,13 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
                                   for b in bright):
             conf *= params.shadow_partner_factor
         # The conductors of one span are one cable at about one distance from a
-        # downward camera: their image widths agree.
-        ratio = d.width_px / max(best.width_px, 1e-6)
-        if d is not best and not (params.width_ratio_lo <= ratio <= 1.0 / params.width_ratio_lo):
+        # downward camera: their cores and their footprints agree.
+        # (A core much wider than the best's is a band, or a line a little off a
+        # conductor whose profiles smear it; a narrower core alone is no evidence: a
+        # shaded conductor's core is its highlight.)
+        if d is not best and (d.width_px > best.width_px / params.width_ratio_lo
+                              or (d.plane == best.plane and not _widths_agree(
+                                  footprint.get(id(d)), footprint.get(id(best)), params))):
             conf *= params.width_mismatch_factor
         dist = abs(d.line.signed_distance_px(cx, cy)) / half_diag
         rank = min(conf, params.rank_confidence_cap) - params.centre_weight * dist

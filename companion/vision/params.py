@@ -113,6 +113,10 @@ class VisionParams:
     profile_stations: int = 24
     profile_half_range_px: float = 14.0
     profile_max_width_px: float = 11.0
+    #: A tracked fit whose line turned from the line measured (one end moved this much
+    #: more than the other, px at the reference width) is measured again along its own
+    #: line (``lines._refit_moved``); 0 turns it off.
+    profile_refit_px: float = 1.0
     profile_gap_px: float = 1.0
     profile_flank_px: float = 3.0
     #: Where a reported conductor ends (``profiles.conductor_extent``): a fine station
@@ -198,9 +202,13 @@ class VisionParams:
     #: (below min_confidence: a texture line is never reported, nor a shadow's caster).
     texture_min_ridges: int = 2
     texture_factor: float = 0.25
-    #: Factor on a line wider than 1/lo times the thinnest confident line.
+    #: Factor on a line whose core width or footprint (``lines.footprint_px``) is under
+    #: lo or over 1/lo times the best line's (the conductors of one span: one cable at
+    #: one distance). The footprint is where the cross profile differs from the ground
+    #: by at least footprint_frac of the line's contrast.
     width_ratio_lo: float = 0.4
     width_mismatch_factor: float = 0.4
+    footprint_frac: float = 0.25
     #: Lines more than this far from the best line's direction are not a conductor of
     #: the same span (conductors are nearly parallel).
     parallel_tol_deg: float = 8.0
@@ -307,6 +315,12 @@ class VisionParams:
         for name, value in vars(self).items():
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"VisionParams.{name} must be finite, got {value}")
+        if self.profile_refit_px < 0.0:
+            raise ValueError(f"VisionParams.profile_refit_px must be >= 0, got "
+                             f"{self.profile_refit_px!r}")
+        if not 0.0 < self.footprint_frac < 1.0:
+            raise ValueError(f"VisionParams.footprint_frac must be in (0, 1), got "
+                             f"{self.footprint_frac!r}")
         if not 0.0 <= self.rim_penalty <= 1.0:
             raise ValueError(f"VisionParams.rim_penalty must be in [0, 1], got "
                              f"{self.rim_penalty}")

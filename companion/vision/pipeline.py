@@ -443,7 +443,7 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         # First the prior alone: its cross-profile fit searches +-profile_half_range_px
         # around it and refits the line. A confident fit is the tracked conductor.
         scored = score_lines(work.bgr, [(prior, 0)], params, colour=work.colour,
-                             paint_test=False)
+                             paint_test=False, refit=True)
         used_prior = True
         if not scored or scored[0].confidence < params.prior_accept_confidence or (
                 prior_polarity and (scored[0].polarity != prior_polarity
@@ -461,7 +461,7 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
                 if not any(_close(c, prior, w, h) for c, _ in cands):
                     cands.append((prior, 0))
                 scored = score_lines(work.bgr, cands, params, colour=work.colour,
-                                     paint_test=False)
+                                     paint_test=False, refit=True)
                 # Nothing on grey: the chroma plane's fit, as the prior itself would be
                 # taken on grey after the strip's search (at min_confidence).
                 if chroma is not None and not any(
