@@ -606,7 +606,8 @@ def _refit_moved(bgr: np.ndarray, lines: list[ImageLine], fits: list[ProfileFit 
             drift = abs(ln.signed_distance_px(*_foot(fit.line, ln.x1, ln.y1))
                         - ln.signed_distance_px(*_foot(fit.line, ln.x2, ln.y2)))
             if (drift > tol
-                    and score_fit(fit, bgr.shape[1], params)[0] >= 0.5 * params.min_confidence):
+                    and score_fit(fit, bgr.shape[1], params, yellow=False)[0]
+                    >= 0.5 * params.min_confidence):
                 moved.append(k)
         if not moved:
             break
