@@ -20,7 +20,9 @@ from companion.vision.object_kernels import (
     blob_filter,
     blob_stats,
     conductor_hidden,
+    hidden_run,
     object_mask,
+    rows_of_blob,
     wire_interruptions,
 )
 
@@ -29,6 +31,24 @@ C_BX, C_BY, C_BW, C_BH, C_AREA, C_CX, C_CY, C_CONF, C_OCCL, C_CONTRAST, C_ON_LIN
 N_COLUMNS = 11
 # An interruption of the wire needs its core anomalous in this fraction of its rows.
 _MIN_ANOMALOUS = 0.4
+# An on-line blob is kept to the conductor's hidden run (gaps of this many visible rows
+# bridged) and this many band rows either side (band_scan._components).
+_MAX_HIDDEN_GAP, _ROW_MARGIN = 2, 2
+
+
+@numba.njit(cache=True)
+def _on_conductor(box: np.ndarray, hidden: np.ndarray, c0: int,
+                  margin: float) -> tuple[bool, float]:
+    """Does a blob (box bx, by, bw, bh) overlap the conductor's column (within
+    ``margin``), and over which fraction of its rows is the conductor hidden (0 if not
+    overlapping)."""
+    bx, by, bw, bh = box[0], box[1], box[2], box[3]
+    if bh <= 0 or not bx - margin <= c0 <= bx + bw - 1 + margin:
+        return False, 0.0
+    n_hidden = 0
+    for r in range(by, by + bh):
+        n_hidden += hidden[r]
+    return True, n_hidden / bh
 
 
 @numba.njit(cache=True)
@@ -175,8 +195,22 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
     for i in range(1, n):
         if not keep[i]:
             continue
-        bx, by, bw, bh, area = stats[i, 0], stats[i, 1], stats[i, 2], stats[i, 3], stats[i, 4]
-        mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
+        box = stats[i].astype(np.int64)
+        cx, cy = cents[i, 0], cents[i, 1]
+        overlaps, occl = _on_conductor(box, hidden, c0, margin)
+        if overlaps and occl >= min_occlusion:
+            # An object on the conductor ends where the wire is seen again: rows of the
+            # blob past the wire's hidden run (and _ROW_MARGIN for the blur and the
+            # object's narrow ends, which leave the wire's ridge) are ground the colour
+            # mask joined to it (a lighter patch of grass beside a nest), with the wire
+            # drawn over it, whatever its colour.
+            h0, h1, _ = hidden_run(hidden, box[1], box[1] + box[3] - 1, _MAX_HIDDEN_GAP)
+            t0, t1 = max(box[1], h0 - _ROW_MARGIN), min(box[1] + box[3] - 1, h1 + _ROW_MARGIN)
+            if t0 > box[1] or t1 < box[1] + box[3] - 1:
+                box, cx, cy = rows_of_blob(labels, i, box, t0, t1)
+                overlaps, occl = _on_conductor(box, hidden, c0, margin)
+        bx, by, bw, bh, area = box[0], box[1], box[2], box[3], box[4]
+        mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, box, i, band, dist,
                                                          scale, coarse_lab)
         if big[cl]:
             continue  # part of a region too big to be a foreign object
@@ -185,15 +219,8 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
         # Ground seen where the column model picked something else (objects._scan).
         if background_run(bg, blob_bgr, scale, k_bg, 2) >= run_min:
             continue
-        overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
         if wire_only and not overlaps:
             continue
-        occl = 0.0
-        if overlaps:
-            n_hidden = 0
-            for r in range(by, by + bh):
-                n_hidden += hidden[r]
-            occl = n_hidden / bh
         on_line = overlaps and occl >= min_occlusion
         # Two independent pieces of evidence: the colour anomaly, and the conductor
         # disappearing under the blob (something on the line interrupts it).
@@ -206,7 +233,7 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
             continue
         row = out[n_out]
         row[C_BX], row[C_BY], row[C_BW], row[C_BH], row[C_AREA] = bx, by, bw, bh, area
-        row[C_CX], row[C_CY] = cents[i, 0], cents[i, 1]
+        row[C_CX], row[C_CY] = cx, cy
         row[C_CONF], row[C_OCCL], row[C_CONTRAST] = conf, occl, contrast
         row[C_ON_LINE] = on_line
         n_out += 1

@@ -567,3 +567,48 @@ def wire_interruptions(mask: np.ndarray, dist: np.ndarray, thr: np.ndarray,
         row[0], row[1], row[2], row[3], row[4] = start, n, left, right - left + 1, n_anom
         k += 1
     return out[:k]
+
+
+@numba.njit(cache=True)
+def hidden_run(hidden: np.ndarray, r0: int, r1: int, max_gap: int) -> tuple[int, int, int]:
+    """The run of rows r0..r1 over which the conductor is hidden (``conductor_hidden``),
+    gaps of up to ``max_gap`` visible rows bridged (a twig or fold of the object that
+    forms a ridge of its own where the wire runs): (first row, last row, hidden rows)
+    of the run with the most hidden rows (the first such), (-1, -1, 0) if none."""
+    best0, best1, best_n = -1, -1, 0
+    start, last, cnt = -1, -1, 0
+    for r in range(r0, r1 + 1):
+        if not hidden[r]:
+            continue
+        if start < 0 or r - last > max_gap + 1:
+            start, cnt = r, 0
+        last = r
+        cnt += 1
+        if cnt > best_n:
+            best0, best1, best_n = start, last, cnt
+    return best0, best1, best_n
+
+
+@numba.njit(cache=True)
+def rows_of_blob(labels: np.ndarray, label: int, box: np.ndarray, t0: int,
+                 t1: int) -> tuple[np.ndarray, float, float]:
+    """A connected component (label, its box bx, by, bw, bh, area) kept to rows t0..t1:
+    its box and area there (int64 (5,)), and its centroid (col, row) there."""
+    bx, by, bw, bh = box[0], box[1], box[2], box[3]
+    c_lo, c_hi, r_lo, r_hi = bx + bw, bx - 1, t1 + 1, t0 - 1
+    n = 0
+    sc = 0.0
+    sr = 0.0
+    for r in range(max(by, t0), min(by + bh - 1, t1) + 1):
+        for c in range(bx, bx + bw):
+            if labels[r, c] == label:
+                n += 1
+                sc += c
+                sr += r
+                c_lo, c_hi = min(c_lo, c), max(c_hi, c)
+                r_lo, r_hi = min(r_lo, r), max(r_hi, r)
+    out = np.zeros(5, np.int64)
+    if n == 0:
+        return out, 0.0, 0.0
+    out[0], out[1], out[2], out[3], out[4] = c_lo, r_lo, c_hi - c_lo + 1, r_hi - r_lo + 1, n
+    return out, sc / n, sr / n
