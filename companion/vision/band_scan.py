@@ -22,6 +22,7 @@ from companion.vision.object_kernels import (
     conductor_hidden,
     hidden_run,
     object_mask,
+    object_rows,
     rows_of_blob,
     wire_interruptions,
 )
@@ -32,8 +33,8 @@ N_COLUMNS = 11
 # An interruption of the wire needs its core anomalous in this fraction of its rows.
 _MIN_ANOMALOUS = 0.4
 # An on-line blob is kept to the conductor's hidden run (gaps of this many visible rows
-# bridged) and this many band rows either side (band_scan._components).
-_MAX_HIDDEN_GAP, _ROW_MARGIN = 2, 2
+# bridged) and at most this many band rows either side (_components).
+_MAX_HIDDEN_GAP, _MAX_END_ROWS = 2, 2
 
 
 @numba.njit(cache=True)
@@ -200,12 +201,11 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
         overlaps, occl = _on_conductor(box, hidden, c0, margin)
         if overlaps and occl >= min_occlusion:
             # An object on the conductor ends where the wire is seen again: rows of the
-            # blob past the wire's hidden run (and _ROW_MARGIN for the blur and the
-            # object's narrow ends, which leave the wire's ridge) are ground the colour
-            # mask joined to it (a lighter patch of grass beside a nest), with the wire
-            # drawn over it, whatever its colour.
+            # blob past the wire's hidden run (but for its ends, object_kernels.
+            # object_rows) are ground the colour mask joined to it (a lighter patch of
+            # grass beside a nest), with the wire drawn over it, whatever its colour.
             h0, h1, _ = hidden_run(hidden, box[1], box[1] + box[3] - 1, _MAX_HIDDEN_GAP)
-            t0, t1 = max(box[1], h0 - _ROW_MARGIN), min(box[1] + box[3] - 1, h1 + _ROW_MARGIN)
+            t0, t1 = object_rows(labels, i, box, h0, h1, _MAX_END_ROWS)
             if t0 > box[1] or t1 < box[1] + box[3] - 1:
                 box, cx, cy = rows_of_blob(labels, i, box, t0, t1)
                 overlaps, occl = _on_conductor(box, hidden, c0, margin)

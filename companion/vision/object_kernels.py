@@ -612,3 +612,41 @@ def rows_of_blob(labels: np.ndarray, label: int, box: np.ndarray, t0: int,
         return out, 0.0, 0.0
     out[0], out[1], out[2], out[3], out[4] = c_lo, r_lo, c_hi - c_lo + 1, r_hi - r_lo + 1, n
     return out, sc / n, sr / n
+
+
+@numba.njit(cache=True)
+def _row_width(labels: np.ndarray, label: int, box: np.ndarray, r: int) -> int:
+    n = 0
+    for c in range(box[0], box[0] + box[2]):
+        n += labels[r, c] == label
+    return n
+
+
+@numba.njit(cache=True)
+def object_rows(labels: np.ndarray, label: int, box: np.ndarray, h0: int, h1: int,
+                max_extra: int) -> tuple[int, int]:
+    """The rows of a component (label, box bx, by, bw, bh) that belong to an object on
+    the conductor hidden over rows h0..h1: those, one more row either side (the blurred
+    edge, where the wire's ridge is only partly gone), and up to ``max_extra`` - 1
+    further rows while the component's outline narrows (an object's narrow end, beside
+    which the wire's ridge survives; ground joined to the object there would widen it
+    again)."""
+    r_lo, r_hi = box[1], box[1] + box[3] - 1
+    t0, t1 = max(h0 - 1, r_lo), min(h1 + 1, r_hi)
+    w = _row_width(labels, label, box, t0)
+    for _ in range(max_extra - 1):
+        if t0 - 1 < r_lo:
+            break
+        w_next = _row_width(labels, label, box, t0 - 1)
+        if w_next >= w:
+            break
+        t0, w = t0 - 1, w_next
+    w = _row_width(labels, label, box, t1)
+    for _ in range(max_extra - 1):
+        if t1 + 1 > r_hi:
+            break
+        w_next = _row_width(labels, label, box, t1 + 1)
+        if w_next >= w:
+            break
+        t1, w = t1 + 1, w_next
+    return t0, t1
