@@ -196,21 +196,8 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
     for i in range(1, n):
         if not keep[i]:
             continue
-        box = stats[i].astype(np.int64)
-        cx, cy = cents[i, 0], cents[i, 1]
-        overlaps, occl = _on_conductor(box, hidden, c0, margin)
-        if overlaps and occl >= min_occlusion:
-            # An object on the conductor ends where the wire is seen again: rows of the
-            # blob past the wire's hidden run (but for its ends, object_kernels.
-            # object_rows) are ground the colour mask joined to it (a lighter patch of
-            # grass beside a nest), with the wire drawn over it, whatever its colour.
-            h0, h1, _ = hidden_run(hidden, box[1], box[1] + box[3] - 1, _MAX_HIDDEN_GAP)
-            t0, t1 = object_rows(labels, i, box, h0, h1, _MAX_END_ROWS)
-            if t0 > box[1] or t1 < box[1] + box[3] - 1:
-                box, cx, cy = rows_of_blob(labels, i, box, t0, t1)
-                overlaps, occl = _on_conductor(box, hidden, c0, margin)
-        bx, by, bw, bh, area = box[0], box[1], box[2], box[3], box[4]
-        mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, box, i, band, dist,
+        by, bw, bh, area = stats[i, 1], stats[i, 2], stats[i, 3], stats[i, 4]
+        mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
                                                          scale, coarse_lab)
         if big[cl]:
             continue  # part of a region too big to be a foreign object
@@ -219,6 +206,8 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
         # Ground seen where the column model picked something else (objects._scan).
         if background_run(bg, blob_bgr, scale, k_bg, 2) >= run_min:
             continue
+        box = stats[i].astype(np.int64)
+        overlaps, occl = _on_conductor(box, hidden, c0, margin)
         if wire_only and not overlaps:
             continue
         on_line = overlaps and occl >= min_occlusion
@@ -231,8 +220,22 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
         conf *= _ramp(min(bw, bh), min_side, 2.0 * min_side)
         if conf < min_confidence:
             continue
+        cx, cy = cents[i, 0], cents[i, 1]
+        if on_line:
+            # An object on the conductor ends where the wire is seen again: the blob's
+            # rows past the wire's hidden run (but for its ends, object_kernels.
+            # object_rows) are ground the colour mask joined to it (a lighter patch of
+            # grass beside a nest), the wire drawn over it, whatever its colour. The
+            # blob was judged as found (the decision is the same); its box, centre
+            # (the hover point), area and occlusion are the object's rows'.
+            h0, h1, _ = hidden_run(hidden, by, by + bh - 1, _MAX_HIDDEN_GAP)
+            t0, t1 = object_rows(labels, i, box, h0, h1, _MAX_END_ROWS)
+            if t0 > by or t1 < by + bh - 1:
+                box, cx, cy = rows_of_blob(labels, i, box, t0, t1)
+                occl = _on_conductor(box, hidden, c0, margin)[1]
         row = out[n_out]
-        row[C_BX], row[C_BY], row[C_BW], row[C_BH], row[C_AREA] = bx, by, bw, bh, area
+        row[C_BX], row[C_BY], row[C_BW], row[C_BH] = box[0], box[1], box[2], box[3]
+        row[C_AREA] = box[4]
         row[C_CX], row[C_CY] = cx, cy
         row[C_CONF], row[C_OCCL], row[C_CONTRAST] = conf, occl, contrast
         row[C_ON_LINE] = on_line
