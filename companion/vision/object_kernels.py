@@ -629,8 +629,8 @@ def object_rows(labels: np.ndarray, label: int, box: np.ndarray, h0: int, h1: in
     the conductor hidden over rows h0..h1: those, one more row either side (the blurred
     edge, where the wire's ridge is only partly gone), and up to ``max_extra`` - 1
     further rows while the component's outline narrows (an object's narrow end, beside
-    which the wire's ridge survives; ground joined to the object there would widen it
-    again)."""
+    which the wire's ridge survives; ground joined to the object there keeps its width
+    or widens it)."""
     r_lo, r_hi = box[1], box[1] + box[3] - 1
     t0, t1 = max(h0 - 1, r_lo), min(h1 + 1, r_hi)
     w = _row_width(labels, label, box, t0)

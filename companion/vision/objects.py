@@ -21,7 +21,13 @@ blend of the wire's and its flanks' colours seen elsewhere along the line (a sma
 white bag over a light wire: its blurred outline is a ridge of its own, but of the
 bag's colour). Something lying on the ground under the conductor does not hide it
 (the wire is drawn over it, blended with it as with the ground), so it is reported
-off the line.
+off the line. For the same reason an object on the line ends where the wire is seen
+again: the colour mask may join ground beside the object to it (a lighter patch of
+grass below a nest, its shadow), and the wire runs visible over that part, so an
+on-line blob's box, centre (the hover point), area and occlusion are those of its
+rows over the conductor's hidden run and the object's blurred or narrowing ends
+(``band_scan._components``, ``object_kernels.object_rows``); whether it is an object
+is judged on the blob as found.
 
 An object whose colour is the ground's (dark-brown debris over a brown stain or dark
 asphalt) is seen ON the wire only: beside it the colour blobs miss it, or merge it
