@@ -20,7 +20,10 @@ from companion.vision.object_kernels import (
     blob_filter,
     blob_stats,
     conductor_hidden,
+    hidden_run,
     object_mask,
+    object_rows,
+    rows_of_blob,
     wire_interruptions,
 )
 
@@ -29,6 +32,24 @@ C_BX, C_BY, C_BW, C_BH, C_AREA, C_CX, C_CY, C_CONF, C_OCCL, C_CONTRAST, C_ON_LIN
 N_COLUMNS = 11
 # An interruption of the wire needs its core anomalous in this fraction of its rows.
 _MIN_ANOMALOUS = 0.4
+# An on-line blob is kept to the conductor's hidden run (gaps of this many visible rows
+# bridged) and at most this many band rows either side (_components).
+_MAX_HIDDEN_GAP, _MAX_END_ROWS = 2, 2
+
+
+@numba.njit(cache=True)
+def _on_conductor(box: np.ndarray, hidden: np.ndarray, c0: int,
+                  margin: float) -> tuple[bool, float]:
+    """Does a blob (box bx, by, bw, bh) overlap the conductor's column (within
+    ``margin``), and over which fraction of its rows is the conductor hidden (0 if not
+    overlapping)."""
+    bx, by, bw, bh = box[0], box[1], box[2], box[3]
+    if bh <= 0 or not bx - margin <= c0 <= bx + bw - 1 + margin:
+        return False, 0.0
+    n_hidden = 0
+    for r in range(by, by + bh):
+        n_hidden += hidden[r]
+    return True, n_hidden / bh
 
 
 @numba.njit(cache=True)
@@ -175,7 +196,7 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
     for i in range(1, n):
         if not keep[i]:
             continue
-        bx, by, bw, bh, area = stats[i, 0], stats[i, 1], stats[i, 2], stats[i, 3], stats[i, 4]
+        by, bw, bh, area = stats[i, 1], stats[i, 2], stats[i, 3], stats[i, 4]
         mean_dist, mean_scale, blob_bgr, cl = blob_stats(labels, stats[i], i, band, dist,
                                                          scale, coarse_lab)
         if big[cl]:
@@ -185,15 +206,10 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
         # Ground seen where the column model picked something else (objects._scan).
         if background_run(bg, blob_bgr, scale, k_bg, 2) >= run_min:
             continue
-        overlaps = bx - margin <= c0 <= bx + bw - 1 + margin
+        box = stats[i].astype(np.int64)
+        overlaps, occl = _on_conductor(box, hidden, c0, margin)
         if wire_only and not overlaps:
             continue
-        occl = 0.0
-        if overlaps:
-            n_hidden = 0
-            for r in range(by, by + bh):
-                n_hidden += hidden[r]
-            occl = n_hidden / bh
         on_line = overlaps and occl >= min_occlusion
         # Two independent pieces of evidence: the colour anomaly, and the conductor
         # disappearing under the blob (something on the line interrupts it).
@@ -204,9 +220,23 @@ def _components(band: np.ndarray, mask: np.ndarray, seeds: np.ndarray, dist: np.
         conf *= _ramp(min(bw, bh), min_side, 2.0 * min_side)
         if conf < min_confidence:
             continue
+        cx, cy = cents[i, 0], cents[i, 1]
+        if on_line:
+            # An object on the conductor ends where the wire is seen again: the blob's
+            # rows past the wire's hidden run (but for its ends, object_kernels.
+            # object_rows) are ground the colour mask joined to it (a lighter patch of
+            # grass beside a nest), the wire drawn over it, whatever its colour. The
+            # blob was judged as found (the decision is the same); its box, centre
+            # (the hover point), area and occlusion are the object's rows'.
+            h0, h1, _ = hidden_run(hidden, by, by + bh - 1, _MAX_HIDDEN_GAP)
+            t0, t1 = object_rows(labels, i, box, h0, h1, _MAX_END_ROWS)
+            if t0 > by or t1 < by + bh - 1:
+                box, cx, cy = rows_of_blob(labels, i, box, t0, t1)
+                occl = _on_conductor(box, hidden, c0, margin)[1]
         row = out[n_out]
-        row[C_BX], row[C_BY], row[C_BW], row[C_BH], row[C_AREA] = bx, by, bw, bh, area
-        row[C_CX], row[C_CY] = cents[i, 0], cents[i, 1]
+        row[C_BX], row[C_BY], row[C_BW], row[C_BH] = box[0], box[1], box[2], box[3]
+        row[C_AREA] = box[4]
+        row[C_CX], row[C_CY] = cx, cy
         row[C_CONF], row[C_OCCL], row[C_CONTRAST] = conf, occl, contrast
         row[C_ON_LINE] = on_line
         n_out += 1

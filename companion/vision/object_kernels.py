@@ -567,3 +567,86 @@ def wire_interruptions(mask: np.ndarray, dist: np.ndarray, thr: np.ndarray,
         row[0], row[1], row[2], row[3], row[4] = start, n, left, right - left + 1, n_anom
         k += 1
     return out[:k]
+
+
+@numba.njit(cache=True)
+def hidden_run(hidden: np.ndarray, r0: int, r1: int, max_gap: int) -> tuple[int, int, int]:
+    """The run of rows r0..r1 over which the conductor is hidden (``conductor_hidden``),
+    gaps of up to ``max_gap`` visible rows bridged (a twig or fold of the object that
+    forms a ridge of its own where the wire runs): (first row, last row, hidden rows)
+    of the run with the most hidden rows (the first such), (-1, -1, 0) if none."""
+    best0, best1, best_n = -1, -1, 0
+    start, last, cnt = -1, -1, 0
+    for r in range(r0, r1 + 1):
+        if not hidden[r]:
+            continue
+        if start < 0 or r - last > max_gap + 1:
+            start, cnt = r, 0
+        last = r
+        cnt += 1
+        if cnt > best_n:
+            best0, best1, best_n = start, last, cnt
+    return best0, best1, best_n
+
+
+@numba.njit(cache=True)
+def rows_of_blob(labels: np.ndarray, label: int, box: np.ndarray, t0: int,
+                 t1: int) -> tuple[np.ndarray, float, float]:
+    """A connected component (label, its box bx, by, bw, bh, area) kept to rows t0..t1:
+    its box and area there (int64 (5,)), and its centroid (col, row) there."""
+    bx, by, bw, bh = box[0], box[1], box[2], box[3]
+    c_lo, c_hi, r_lo, r_hi = bx + bw, bx - 1, t1 + 1, t0 - 1
+    n = 0
+    sc = 0.0
+    sr = 0.0
+    for r in range(max(by, t0), min(by + bh - 1, t1) + 1):
+        for c in range(bx, bx + bw):
+            if labels[r, c] == label:
+                n += 1
+                sc += c
+                sr += r
+                c_lo, c_hi = min(c_lo, c), max(c_hi, c)
+                r_lo, r_hi = min(r_lo, r), max(r_hi, r)
+    out = np.zeros(5, np.int64)
+    if n == 0:
+        return out, 0.0, 0.0
+    out[0], out[1], out[2], out[3], out[4] = c_lo, r_lo, c_hi - c_lo + 1, r_hi - r_lo + 1, n
+    return out, sc / n, sr / n
+
+
+@numba.njit(cache=True)
+def _row_width(labels: np.ndarray, label: int, box: np.ndarray, r: int) -> int:
+    n = 0
+    for c in range(box[0], box[0] + box[2]):
+        n += labels[r, c] == label
+    return n
+
+
+@numba.njit(cache=True)
+def object_rows(labels: np.ndarray, label: int, box: np.ndarray, h0: int, h1: int,
+                max_extra: int) -> tuple[int, int]:
+    """The rows of a component (label, box bx, by, bw, bh) that belong to an object on
+    the conductor hidden over rows h0..h1: those, one more row either side (the blurred
+    edge, where the wire's ridge is only partly gone), and up to ``max_extra`` - 1
+    further rows while the component's outline narrows (an object's narrow end, beside
+    which the wire's ridge survives; ground joined to the object there keeps its width
+    or widens it)."""
+    r_lo, r_hi = box[1], box[1] + box[3] - 1
+    t0, t1 = max(h0 - 1, r_lo), min(h1 + 1, r_hi)
+    w = _row_width(labels, label, box, t0)
+    for _ in range(max_extra - 1):
+        if t0 - 1 < r_lo:
+            break
+        w_next = _row_width(labels, label, box, t0 - 1)
+        if w_next >= w:
+            break
+        t0, w = t0 - 1, w_next
+    w = _row_width(labels, label, box, t1)
+    for _ in range(max_extra - 1):
+        if t1 + 1 > r_hi:
+            break
+        w_next = _row_width(labels, label, box, t1 + 1)
+        if w_next >= w:
+            break
+        t1, w = t1 + 1, w_next
+    return t0, t1
