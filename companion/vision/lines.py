@@ -596,15 +596,16 @@ def _refit_moved(bgr: np.ndarray, lines: list[ImageLine], fits: list[ProfileFit 
         return fits
     tol = params.profile_refit_px * params.scale(bgr.shape[1])
     out = list(fits)
-    measured = {k: lines[k // 2] for k in range(len(fits))}
+    measured = [lines[k // 2] for k in range(len(fits))]
     for _ in range(_REFIT_PASSES):
         moved = []
         for k, fit in enumerate(out):
             if fit is None:
                 continue
-            ln = measured[k]
-            drift = abs(ln.signed_distance_px(*_foot(fit.line, ln.x1, ln.y1))
-                        - ln.signed_distance_px(*_foot(fit.line, ln.x2, ln.y2)))
+            ln, fl = measured[k], fit.line
+            # (The measured line's ends' distances from the fitted line: their difference
+            # is how far the fit turned across the measured stretch.)
+            drift = abs(fl.signed_distance_px(ln.x1, ln.y1) - fl.signed_distance_px(ln.x2, ln.y2))
             if (drift > tol
                     and score_fit(fit, bgr.shape[1], params, yellow=False)[0]
                     >= 0.5 * params.min_confidence):
