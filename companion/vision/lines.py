@@ -661,7 +661,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     ``fine``: the grey image the painted-band test measures on and its size over bgr's
     (``paint.measuring_image`` of the image as given; of bgr itself if None);
     ``paint_test``: whether to run the painted-band tests (plateau and yellow) at all;
-    ``refit``: whether fits that moved are measured again along their own line
+    ``refit``: whether fits that turned are measured again along their own line
     (``_refit_moved``; the tracked path's)."""
     h, w = bgr.shape[:2]
     fits = measure_lines(bgr, [c[0] for c in candidates], params, colour=colour,

@@ -202,10 +202,11 @@ class VisionParams:
     #: (below min_confidence: a texture line is never reported, nor a shadow's caster).
     texture_min_ridges: int = 2
     texture_factor: float = 0.25
-    #: Factor on a line whose core width or footprint (``lines.footprint_px``) is under
-    #: lo or over 1/lo times the best line's (the conductors of one span: one cable at
-    #: one distance). The footprint is where the cross profile differs from the ground
-    #: by at least footprint_frac of the line's contrast.
+    #: Factor on a line whose footprint (``lines.footprint_px``) is under lo or over 1/lo
+    #: times the best line's, or whose core is over 1/lo times the best's (the
+    #: conductors of one span: one cable at one distance). The footprint is where the
+    #: cross profile differs from the ground by at least footprint_frac of the line's
+    #: contrast.
     width_ratio_lo: float = 0.4
     width_mismatch_factor: float = 0.4
     footprint_frac: float = 0.25
