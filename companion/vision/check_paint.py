@@ -34,7 +34,7 @@ from companion.vision.evaluate import (
     load_folder,
     mask_distance,
 )
-from companion.vision.lines import edge_rim
+from companion.vision.lines import edge_rim, grey_f32
 from companion.vision.paint import band_width_frac, measuring_image, plateau_ratios
 from companion.vision.params import VisionParams
 from companion.vision.pipeline import detect
@@ -81,7 +81,7 @@ def wire_rims(sample: Sample, params: VisionParams) -> list[float]:
     tol = HIT_TOL_DIAG_FRAC * math.hypot(w, h)
     k = min(1.0, params.max_width_px / w)
     small = cv2.resize(img, (round(w * k), round(h * k)), interpolation=cv2.INTER_AREA)
-    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    grey = grey_f32(small)
     out = []
     for c in det.lines:
         if is_hit(c.fit.segment, dist, tol):

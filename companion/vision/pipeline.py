@@ -59,6 +59,7 @@ from companion.vision.lines import (
     WorkImage,
     edge_rim,
     gated_edges,
+    grey_f32,
     hough_candidates,
     prepare,
     score_lines,
@@ -364,7 +365,7 @@ def _cross_candidates(work: WorkImage, params: VisionParams, grey: _GreyRidges,
                          both_polarities=True)
     max_w = params.radon_cross_max_width_px * params.scale(w)
     min_len = params.radon_min_chord_frac * min(w, h)
-    grey = cv2.cvtColor(work.bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    grey = grey_f32(work.bgr)
     ok = []
     for cand, pair in zip(pool, zip(fits[0::2], fits[1::2], strict=True), strict=True):
         if any(f is not None and f.width_px <= max_w and f.snr >= params.snr_lo
@@ -525,7 +526,7 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         # Acquisition: a reported conductor ends where its own evidence ends, not at the
         # last station that passed (``profiles.conductor_extent``; a tracked line's
         # segment is not looked at, and the judge's features were the fit's own).
-        grey_f = cv2.cvtColor(work.bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        grey_f = grey_f32(work.bgr)
         ends = {id(d): replace(d, fit=replace(d.fit, segment=conductor_extent(
             grey_f, d.fit, params))) for d in lines}
         lines = tuple(ends[id(d)] for d in lines)
