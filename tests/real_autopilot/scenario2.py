@@ -39,6 +39,7 @@ from tests.real_autopilot.flight import (
     fly_scenario1,
     px4_own_track,
     scenario_items,
+    truth_less_offset_rmse_mm,
     wait_until,
 )
 from tests.real_autopilot.netns import NetNamespace
@@ -167,6 +168,7 @@ def hover_figures(result: FlightResult) -> dict:
         "hover_point_enu_m": point.mean(0).tolist(),
         "hover_est_rmse_mm": (1e3 * np.sqrt((err ** 2).mean(0))).tolist(),
         "hover_true_rmse_mm": (1e3 * np.sqrt(((true - point) ** 2).mean(0))).tolist(),
+        "hover_true_less_offset_rmse_mm": truth_less_offset_rmse_mm(true - point, err),
     }
 
 

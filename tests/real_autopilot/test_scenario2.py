@@ -91,12 +91,15 @@ def test_px4_scenario2_with_camera(netns, tmp_path, vision_compiled) -> None:
     _check_inspection(outcome.result, outcome.figures)
     assert "px4_own_hold" in outcome.figures, outcome.figures
     own, ours = outcome.figures["px4_own_hold"], outcome.figures["hover"]
-    # Horizontally against the truth and the estimate, and the distance from the point
-    # against the estimate; vertically the truth error is mostly EKF2's own altitude
-    # error, which wanders between the two flights.
+    # Horizontally against the truth less EKF2's steady offset (flight.
+    # truth_less_offset_rmse_mm: the raw truth error is mostly that offset, 0.1-0.25 m,
+    # which wanders between the two flights: ours 140-220 mm on x against PX4's own
+    # 176-600 mm over nine runs, failing three times on which flight drew the smaller
+    # offset) and against the estimate, and the distance from the point against the
+    # estimate; vertically the truth error is mostly EKF2's own altitude error.
     for i, axis in enumerate("xy"):
-        assert ours["hover_true_rmse_mm"][i] <= own["leg_true_rmse_mm"][i], \
-            (axis, outcome.figures)
+        assert (ours["hover_true_less_offset_rmse_mm"][i]
+                <= own["leg_true_less_offset_rmse_mm"][i]), (axis, outcome.figures)
         assert ours["hover_est_rmse_mm"][i] <= own["leg_est_rmse_mm"][i], \
             (axis, outcome.figures)
     assert _norm(ours["hover_est_rmse_mm"]) <= _norm(own["leg_est_rmse_mm"]), outcome.figures
