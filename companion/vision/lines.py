@@ -145,6 +145,11 @@ class DetectedLine:
         """The part of the line the ridge was found on (u1, v1, u2, v2)."""
         return self.fit.segment
 
+    def shows(self, polarity: int) -> bool:
+        """Whether the line is of that polarity (0: any): a ridge whose polarity changes
+        along it (``ProfileFit.mixed``) is of both."""
+        return polarity == 0 or self.polarity == polarity or self.fit.mixed > 0.0
+
     def to_dict(self) -> dict:
         """The CLI's JSON: the supported segment (a wire ending at a pole in view ends
         there) and the confidence."""
@@ -281,8 +286,9 @@ def _ramp(x: float, lo: float, hi: float) -> float:
 
 
 def shadow_score(fit: ProfileFit, params: VisionParams) -> float:
-    """1 for a dark line with the background's chromaticity (a cast shadow), else ~0."""
-    if fit.polarity > 0:
+    """1 for a dark line with the background's chromaticity (a cast shadow), else ~0
+    (0 for a ridge brighter than the ground over some of its length: ``fit.mixed``)."""
+    if fit.polarity > 0 or fit.mixed > 0.0:
         return 0.0
     core, flank = fit.core_bgr, fit.flank_bgr  # (plain arithmetic: every tracked frame)
     if not all(math.isfinite(v) for v in (*core, *flank)):
@@ -468,8 +474,10 @@ def edge_rim(grey: np.ndarray, fit: ProfileFit, stations: int = 24) -> float:
         return 0.0
     nf = len(flank)
     c, left, right = v[:, :3].mean(1), v[:, 3:3 + nf].mean(1), v[:, 3 + nf:].mean(1)
-    ridge = (np.minimum(c - left, c - right) if fit.polarity > 0
-             else np.minimum(left - c, right - c))
+    bright, dark = np.minimum(c - left, c - right), np.minimum(left - c, right - c)
+    # (A mixed ridge, ``fit.mixed``: each station's own polarity.)
+    ridge = (np.maximum(bright, dark) if fit.mixed > 0.0
+             else bright if fit.polarity > 0 else dark)
     return float(np.median(np.abs(left - right)) / max(float(np.median(ridge)), 1.0))
 
 
@@ -634,13 +642,16 @@ def _widths_agree(a_px: float | None, ref_px: float | None, params: VisionParams
 
 def _footprints(bgr: np.ndarray, fits: list[ProfileFit],
                 params: VisionParams) -> dict[int, float]:
-    """``footprint_px`` of each fit (by id), on the plane it was measured on."""
+    """``footprint_px`` of each fit (by id), on the plane it was measured on; none of a
+    mixed fit (``ProfileFit.mixed``: its median profile is of neither polarity)."""
     if len(fits) < 2:
         return {}
     grey = grey_f32(bgr)
     chroma = None
     out = {}
     for fit in fits:
+        if fit.mixed > 0.0:
+            continue
         plane = grey
         if fit.plane == "chroma":
             if chroma is None:
@@ -691,7 +702,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
         dup = False
         for other in kept:
             k = other[3]
-            if k.polarity != d.polarity:
+            if k.polarity != d.polarity and not (k.mixed > 0.0 or d.mixed > 0.0):
                 continue
             # Within the kept ridge's width of it over the whole visible part.
             gap = max(abs(k.line.signed_distance_px(d.line.x1, d.line.y1)),
@@ -743,8 +754,8 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             conf *= params.nonparallel_factor
         # Shadows are dark, conductors of one span share their material: a dark line
         # parallel to a bright conductor is taken for a shadow (or a marking).
-        if d.polarity < 0 and any(abs(angle_difference_rad(b.line.angle_rad, angle)) <= par
-                                  for b in bright):
+        if d.polarity < 0 and d.mixed == 0.0 and any(
+                abs(angle_difference_rad(b.line.angle_rad, angle)) <= par for b in bright):
             conf *= params.shadow_partner_factor
         # The conductors of one span are one cable at about one distance from a
         # downward camera: their cores and their footprints agree.

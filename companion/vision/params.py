@@ -117,6 +117,16 @@ class VisionParams:
     #: more than the other, px at the reference width) is measured again along its own
     #: line (``lines._refit_moved``); 0 turns it off.
     profile_refit_px: float = 1.0
+    #: A ridge may change polarity along its line (a mid-grey conductor crossing from
+    #: light ground to dark): where each polarity holds a run of at least
+    #: profile_flip_min_stations stations, each change costing profile_flip_cost times
+    #: the ridge's median contrast, and the two runs' cores differ in grey level by at
+    #: most profile_flip_core_frac of the smaller run's contrast (a conductor keeps its
+    #: shade; ``line_kernels.ridge_profiles``), the stations keep their own polarity
+    #: and the fit is mixed (``ProfileFit.mixed``). 0 stations: off.
+    profile_flip_min_stations: int = 4
+    profile_flip_cost: float = 3.0
+    profile_flip_core_frac: float = 0.5
     profile_gap_px: float = 1.0
     profile_flank_px: float = 3.0
     #: Where a reported conductor ends (``profiles.conductor_extent``): a fine station
@@ -316,6 +326,13 @@ class VisionParams:
         for name, value in vars(self).items():
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"VisionParams.{name} must be finite, got {value}")
+        if not (isinstance(self.profile_flip_min_stations, int)
+                and 0 <= self.profile_flip_min_stations <= self.profile_stations
+                and self.profile_flip_cost >= 0.0 and self.profile_flip_core_frac >= 0.0):
+            raise ValueError(f"VisionParams.profile_flip_min_stations must be an integer in "
+                             f"0..profile_stations, profile_flip_cost and _core_frac >= 0, "
+                             f"got {self.profile_flip_min_stations!r}, "
+                             f"{self.profile_flip_cost!r}, {self.profile_flip_core_frac!r}")
         if self.profile_refit_px < 0.0:
             raise ValueError(f"VisionParams.profile_refit_px must be >= 0, got "
                              f"{self.profile_refit_px!r}")

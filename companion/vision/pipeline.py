@@ -4,7 +4,8 @@ With a ``prior`` line (the tracker's), the prior is first measured directly by i
 cross-profile fit (which searches a few pixels either side and refits the line); if
 that is a confident conductor (``prior_accept_confidence``) it is the frame's line and
 no Hough is run; with ``prior_polarity`` (the tracker's) it must also be of that
-polarity and not shadow-like (``lines.shadow_score``): measured alone, a cast shadow
+polarity (or of both, ``ProfileFit.mixed``: a conductor crossing a ground border) and
+not shadow-like (``lines.shadow_score``): measured alone, a cast shadow
 has no caster beside it to be judged against (the tracked conductor's shadow passes
 through its image seen from the sun's side, and a prior lagging the conductor lands on
 it). A dark prior that grey does not confirm (and where grey shows no confident line
@@ -447,7 +448,7 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
                              paint_test=False, refit=True)
         used_prior = True
         if not scored or scored[0].confidence < params.prior_accept_confidence or (
-                prior_polarity and (scored[0].polarity != prior_polarity
+                prior_polarity and (not scored[0].shows(prior_polarity)
                                     or scored[0].shadow_score > 0.5)):
             # (Not where grey shows a confident line of the other polarity on the
             # prior: a bright conductor is a dark chroma line too, and a dark track
@@ -467,10 +468,10 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
                 # taken on grey after the strip's search (at min_confidence).
                 if chroma is not None and not any(
                         d.confidence >= params.min_confidence
-                        and d.polarity == (prior_polarity or d.polarity) for d in scored):
+                        and d.shows(prior_polarity) for d in scored):
                     scored = chroma
-        if not any(d.confidence >= params.min_confidence and
-                   d.polarity == (prior_polarity or d.polarity) for d in scored):
+        if not any(d.confidence >= params.min_confidence and d.shows(prior_polarity)
+                   for d in scored):
             scored, used_prior = [], False
     if not scored:
         edges = gated_edges(work.grey_blur, params)
@@ -536,9 +537,10 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     # Objects along the conductor: with a prior polarity, the best line of it (a line the
     # tracker will not take is not its conductor: none, and the frame is not checked).
     # A line measured in chroma has no luminance polarity to model the wire's columns
-    # with: the frame is not checked rather than scanned with a wrong one.
-    best = next((d for d in lines if d.polarity == (prior_polarity or d.polarity)), None)
-    if best is not None and best.fit.plane != "grey":
+    # with, nor one whose polarity changes along it (``ProfileFit.mixed``) a single
+    # one: the frame is not checked rather than scanned with a wrong one.
+    best = next((d for d in lines if d.shows(prior_polarity)), None)
+    if best is not None and (best.fit.plane != "grey" or best.fit.mixed > 0.0):
         best = None
     if params.objects and best is not None:
         ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px,

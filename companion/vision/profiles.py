@@ -66,6 +66,12 @@ class ProfileFit:
     #: the ground), its core and flank colours the image's; the tests that measure the
     #: line again on a grey image (the edge rim) measure it there.
     plane: str = "grey"
+    #: The fraction of the ridge's stations of the other polarity than ``polarity``
+    #: (its majority's): a conductor whose contrast changes sign along it, as it
+    #: crosses from light ground to dark (``line_kernels.ridge_profiles``); 0 for a
+    #: ridge of one polarity. A mixed ridge is brighter than the ground somewhere, so
+    #: it is no cast shadow, and it is of either polarity to the tracker.
+    mixed: float = 0.0
 
 
 def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionParams,
@@ -94,11 +100,12 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
     grey = samples.astype(np.float32) @ _BGR_TO_GREY  # (K, M, S); numpy's (BLAS) rounding
     fits = ridge_profiles(grey, samples, valid, x, base_pts, geometry, both_polarities, colour,
                           w_max, gap, flank, max(2, round(3.0 * sc)), 1.5 * sc,
-                          max(4, m // 3))
+                          max(4, m // 3), params.profile_flip_min_stations,
+                          params.profile_flip_cost, params.profile_flip_core_frac)
     out: list[ProfileFit | None] = []
     for (measured, polarity, width_px, contrast, noise, snr, coverage, residual_px,
          u1, v1, u2, v2, *rest) in fits.tolist():
-        bgr, seg, texture = rest[:6], rest[6:10], rest[10]
+        bgr, seg, texture, mixed = rest[:6], rest[6:10], rest[10], rest[11]
         fitted = ImageLine.from_points((u1, v1), (u2, v2), width, height) if measured else None
         if fitted is None:
             out.append(None)
@@ -109,7 +116,7 @@ def measure_lines(image_bgr: np.ndarray, lines: list[ImageLine], params: VisionP
             core_bgr=(bgr[0], bgr[1], bgr[2]), flank_bgr=(bgr[3], bgr[4], bgr[5]),
             segment=(min(max(seg[0], 0.0), width - 1.0), min(max(seg[1], 0.0), height - 1.0),
                      min(max(seg[2], 0.0), width - 1.0), min(max(seg[3], 0.0), height - 1.0)),
-            texture=int(texture)))
+            texture=int(texture), mixed=mixed))
     return out
 
 
@@ -258,7 +265,8 @@ def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
     prof = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     cs = np.zeros((n, 2 * t + 2), np.float64)
     np.cumsum(prof, axis=1, out=cs[:, 1:])
-    pol = float(fit.polarity)
+    # (A mixed fit, ``ProfileFit.mixed``: each station's own polarity, the larger ridge.)
+    pols = (1.0, -1.0) if fit.mixed > 0.0 else (float(fit.polarity),)
 
     def best_ridge(w_lo: int, w_hi: int) -> np.ndarray:
         best = np.full(n, -np.inf)
@@ -269,8 +277,9 @@ def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
             core = (cs[:, a + w] - cs[:, a]) / w
             left = (cs[:, a - gap] - cs[:, a - gap - flank]) / flank
             right = (cs[:, a + w + gap + flank] - cs[:, a + w + gap]) / flank
-            r = np.minimum(pol * (core - left), pol * (core - right)).max(axis=1)
-            np.maximum(best, r, out=best)
+            for pol in pols:
+                r = np.minimum(pol * (core - left), pol * (core - right)).max(axis=1)
+                np.maximum(best, r, out=best)
         return best
 
     narrow = best_ridge(1, w_narrow)

@@ -13,9 +13,12 @@ takes no detection of the other polarity: a cast shadow is always dark, and seen
 the side of the sun it passes through the image of a bright conductor (camera 0.45 m
 west of Scenario 2's line at 1.5 m): inside the gate, nearest the smoothed track, it
 stole it and was tracked for seconds after (lockstep scenario2-outdoor, 7 of 20
-flights). Without a good associated detection the track coasts (its confidence decays)
-and after ``lost_after`` frames it is declared lost; the next good detection starts a
-new one (also after a conductor's contrast changed sign over other ground).
+flights). A conductor crossing from dark ground onto light changes sign along it
+(``ProfileFit.mixed``): such a detection is of both polarities (``DetectedLine.shows``),
+so it updates the track, which takes its majority's polarity: the track follows the
+conductor across the border instead of coasting until lost. Without a good associated
+detection the track coasts (its confidence decays) and after ``lost_after`` frames it
+is declared lost; the next good detection starts a new one.
 
 Objects: an estimate joins the nearest track within a 3D gate; a track is confirmed
 (and given an id) once seen in ``k`` of the last ``n`` frames at consistent positions
@@ -103,7 +106,7 @@ def _associate(track: LineTrack, det: FrameDetections,
     centred forms aligned on the track (which the update reuses; (nan, nan) for a track
     without a line yet)."""
     good = [d for d in det.lines if d.confidence >= params.min_confidence
-            and (track.line is None or d.polarity == track.polarity)]
+            and (track.line is None or d.shows(track.polarity))]
     if not good:
         return None
     if track.line is None:
@@ -143,7 +146,7 @@ def update_line_track(track: LineTrack, det: FrameDetections,
         conf = (1.0 - g) * track.confidence + g * meas.confidence
         return LineTrack(status=TRACKING, line=line, confidence=conf, misses=0,
                          hits=track.hits + 1, frames=frames, width=det.width,
-                         height=det.height, measurement=meas, polarity=track.polarity)
+                         height=det.height, measurement=meas, polarity=meas.polarity)
     if track.line is None:
         status = LOST if track.status == LOST else SEARCHING
         return LineTrack(status=status, frames=frames, width=det.width, height=det.height)
