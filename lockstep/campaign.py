@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     builtin.add_argument("--world", default="scenario2", metavar="NAME",
                          help="the bundled Scenario 2 world to fly over (default scenario2; "
                               "scenario2_urban: a street photograph, road markings and a kerb "
-                              "beside the line)")
+                              "beside the line; scenario2_crossing: paths across it)")
     builtin.add_argument("--perception", choices=("vision", "oracle"), default="vision",
                          help="camera + vision (default), or the world's ground truth")
     args = parser.parse_args(argv)

@@ -22,7 +22,7 @@ from missions.world import (
 )
 
 EXPECTED = {"scenario1", "scenario2", "scenario2_off_line", "scenario2_low_light", "sagging",
-            "two_conductors", "scenario2_urban"}
+            "two_conductors", "scenario2_urban", "scenario2_crossing"}
 
 
 def _s2_text() -> str:

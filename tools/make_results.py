@@ -59,6 +59,9 @@ def main() -> int:
     parser.add_argument("--urban", type=int, default=50,
                         help="runs with an object and as many without over the street "
                              "world (scenario2_urban)")
+    parser.add_argument("--crossing", type=int, default=50,
+                        help="runs with an object and as many without over the world with "
+                             "paths across the line (scenario2_crossing)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "results.md")
     parser.add_argument("--only", choices=("comparisons",), default=None,
@@ -101,6 +104,12 @@ def main() -> int:
     urban_dir = runs / f"campaign-2026-{args.urban}-{args.urban}-scenario2_urban-vision"
     urban = (urban_dir / "summary.md").read_text()
     del urban_out
+    run("-m", "lockstep.campaign", "--seed", "2026", "--objects", str(args.crossing),
+        "--clean", str(args.crossing), "--world", "scenario2_crossing",
+        "--out", str(runs), "--workers", str(args.workers))
+    crossing_dir = runs / (f"campaign-2026-{args.crossing}-{args.crossing}"
+                           "-scenario2_crossing-vision")
+    crossing = (crossing_dir / "summary.md").read_text()
     scores = run("-m", "lockstep.vision_score", "--frames", "60",
                  "--out", str(runs / "vision_scores.csv"))
     estimates = run("-m", "lockstep.estimate_study", "--seeds", "5",
@@ -206,6 +215,18 @@ bright conductor (one dashed) and a kerb, parallel to it and in view, as in real
 inspection frames over roads. Per-run rows in `{urban_dir.relative_to(REPO)}/runs.csv`.
 
 {urban}
+
+## Randomised campaign with paths across the line
+
+The same draws ({args.crossing} + {args.crossing}) over `scenario2_crossing`
+(`python -m lockstep.campaign --objects {args.crossing} --clean {args.crossing}
+--world scenario2_crossing`): Scenario 2's ground with a light concrete path and a dark
+asphalt one, 0.3 m wide, across the line under the inspected segment, so that the ground
+under the conductor changes within every frame and the bright conductor fades over the
+concrete; some objects hang over a path or beside one. Per-run rows in
+`{crossing_dir.relative_to(REPO)}/runs.csv`.
+
+{crossing}
 
 ## Vision against the renderer's ground truth
 

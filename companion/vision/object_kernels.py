@@ -352,9 +352,63 @@ def _grey(band: np.ndarray, r: int, c: int) -> float:
 
 
 @numba.njit(cache=True)
+def _run_end(flags: np.ndarray, r: int) -> int:
+    """The last index of the run of True values of flags that starts at r."""
+    r1 = r
+    while r1 + 1 < flags.size and flags[r1 + 1]:
+        r1 += 1
+    return r1
+
+
+@numba.njit(cache=True)
+def _border_rows(g_c: np.ndarray, g_l: np.ndarray, g_r: np.ndarray, seen: np.ndarray,
+                 med: float, reach: int, border: np.ndarray) -> None:
+    """border[r]: row r is where the conductor crosses a border of two grounds (concrete
+    onto grass): a run of rows whose flanks (grey g_l, g_r) differ by more than the
+    wire's contrast med, the core (g_c) apart from both and between them, with the
+    wire seen (``seen``: its ridge of either polarity at least half med) in rows within
+    ``reach`` before and after the run and the ground under it there (the flanks' mean)
+    differing by more than med (or the run reaching the band's end, the wire seen
+    inward). Something beside the wire over one flank (an object caught on it, wider
+    on one side) has the same ground before and after, and one over it hides it after
+    the run."""
+    r_n = g_c.size
+    step = np.zeros(r_n, np.bool_)
+    for r in range(r_n):
+        lo, hi = min(g_l[r], g_r[r]), max(g_l[r], g_r[r])
+        step[r] = hi - lo > med and lo + 0.25 * med <= g_c[r] <= hi - 0.25 * med
+    r = 0
+    while r < r_n:
+        if not step[r]:
+            r += 1
+            continue
+        r1 = _run_end(step, r)
+        # (The nearest rows within reach beyond each end where the wire is seen.)
+        jb, ja = -1, -1
+        for j in range(r - 1, max(-1, r - 1 - reach), -1):
+            if seen[j] >= 0.5 * med:
+                jb = j
+                break
+        for j in range(r1 + 1, min(r_n, r1 + 1 + reach)):
+            if seen[j] >= 0.5 * med:
+                ja = j
+                break
+        crossed = False
+        if jb >= 0 and ja >= 0:
+            crossed = abs(0.5 * (g_l[ja] + g_r[ja]) - 0.5 * (g_l[jb] + g_r[jb])) > med
+        elif (jb >= 0 and r1 == r_n - 1) or (ja >= 0 and r == 0):
+            crossed = True  # (at the band's end: an object there is clipped, not confirmed)
+        if crossed:
+            for k in range(r, r1 + 1):
+                border[k] = True
+        r = r1 + 1
+
+
+@numba.njit(cache=True)
 def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int,
                      wire_bgr: np.ndarray, residual_frac: float) -> np.ndarray:
-    """Per band row: is the conductor (centre column c0, half width hw, polarity) hidden?
+    """Per band row: is the conductor (centre column c0, half width hw, polarity; 0:
+    either, the row's own: a conductor whose contrast changes sign along it) hidden?
 
     Hidden where its ridge contrast is below half its median along the band, or where
     the core's colour is not the wire's: the band's core column is a blend of the wire
@@ -364,10 +418,22 @@ def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int,
     contrast (or far above its own median along the band) means something else covers
     the wire's column, e.g. a small bright object whose own blurred outline forms a
     ridge where the wire runs.
+
+    Where the ground behind the wire changes, its ridge does too without anything over
+    it: the rows where it crosses a border of two grounds (``_border_rows``) are never
+    hidden, and rows where it is a ridge of the other polarity at half the median
+    contrast (over the other ground, a tracked line of one polarity) are judged by their
+    colour only. Before, each border crossing was an interruption of the wire's ridge:
+    an object "on the line" at every crossing.
     """
     r_n = band.shape[0]
     fl = hw + 2
     ridge = np.empty(r_n)
+    seen = np.empty(r_n)
+    g_c = np.empty(r_n)
+    g_l = np.empty(r_n)
+    g_r = np.empty(r_n)
+    border = np.zeros(r_n, np.bool_)
     core = np.zeros((r_n, 3))
     flank = np.zeros((r_n, 3))
     for r in range(r_n):
@@ -381,13 +447,21 @@ def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int,
         gc = 0.114 * core[r, 0] + 0.587 * core[r, 1] + 0.299 * core[r, 2]
         gl = 0.5 * (_grey(band, r, c0 - fl - 1) + _grey(band, r, c0 - fl))
         gr = 0.5 * (_grey(band, r, c0 + fl) + _grey(band, r, c0 + fl + 1))
-        ridge[r] = min(polarity * (gc - gl), polarity * (gc - gr))
+        bright = min(gc - gl, gc - gr)
+        dark = min(gl - gc, gr - gc)
+        ridge[r] = bright if polarity > 0 else dark if polarity < 0 else max(bright, dark)
+        seen[r] = max(bright, dark)
+        g_c[r], g_l[r], g_r[r] = gc, gl, gr
     med = np.median(ridge)
     hidden = np.zeros(r_n, np.bool_)
     if not med > 0:
         return hidden
+    _border_rows(g_c, g_l, g_r, seen, med, 3, border)
     for r in range(r_n):
-        hidden[r] = ridge[r] < 0.5 * med
+        # (Rows where the wire is a ridge of the other polarity, over other ground, are
+        # judged by their colour only.)
+        other = seen[r] > ridge[r] and seen[r] >= 0.5 * med
+        hidden[r] = ridge[r] < 0.5 * med and not border[r] and not other
     if not (np.isfinite(wire_bgr[0]) and np.isfinite(wire_bgr[1]) and np.isfinite(wire_bgr[2])):
         return hidden
     wg = 0.114 * wire_bgr[0] + 0.587 * wire_bgr[1] + 0.299 * wire_bgr[2]
@@ -415,7 +489,7 @@ def conductor_hidden(band: np.ndarray, c0: int, hw: int, polarity: int,
     mad = _median(buf, r_n)
     thr = max(residual_frac * med, mid + 6.0 * 1.4826 * mad)
     for r in range(r_n):
-        hidden[r] = hidden[r] or res[r] > thr
+        hidden[r] = hidden[r] or (res[r] > thr and not border[r])
     return hidden
 
 
@@ -504,6 +578,23 @@ def round_to_uint8(values: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def _across_run(mask: np.ndarray, r0: int, r1: int, lo_core: int, hi_core: int) -> int:
+    """The lower quartile over rows r0..r1 of the length of the anomaly mask's run
+    through the core columns (lo_core..hi_core, included whatever the mask there): an
+    object beside ground across the band (a road) has rows clear of it."""
+    c_n = mask.shape[1]
+    lengths = np.empty(r1 - r0 + 1)
+    for rr in range(r0, r1 + 1):
+        c_lo, c_hi = lo_core, hi_core
+        while c_lo - 1 >= 0 and mask[rr, c_lo - 1] > 0:
+            c_lo -= 1
+        while c_hi + 1 < c_n and mask[rr, c_hi + 1] > 0:
+            c_hi += 1
+        lengths[rr - r0] = c_hi - c_lo + 1
+    return int(np.quantile(lengths, 0.25))
+
+
+@numba.njit(cache=True)
 def wire_interruptions(mask: np.ndarray, dist: np.ndarray, thr: np.ndarray,
                        hidden: np.ndarray, c0: int, hw: int, min_rows: int, max_rows: int,
                        min_anomalous: float) -> np.ndarray:
@@ -520,9 +611,13 @@ def wire_interruptions(mask: np.ndarray, dist: np.ndarray, thr: np.ndarray,
     the wire leaves the wire drawn over it (blended), so no interruption.
 
     A run counts when it is min_rows..max_rows long, the wire is seen on both sides of
-    it (or it reaches the band's end: entering or leaving the view), and the core is
-    anomalous in at least ``min_anomalous`` of its rows. Returns (K, 5) int64 rows
-    (first row, rows, first column, columns, anomalous core rows): the across extent is
+    it (or it reaches the band's end: entering or leaving the view), the core is
+    anomalous in at least ``min_anomalous`` of its rows, and the anomaly through the
+    core is no wider than max_rows across (in a quarter of the run's rows): wider, it is
+    ground across the band (a path or a road crossing under the line, where a light
+    wire over light concrete fades), no object, which is at most that big (an object
+    on ground that spans the band is left to the colour blobs). Returns (K, 5) int64
+    rows (first row, rows, first column, columns, anomalous core rows): the across extent is
     the anomaly mask's (before the morphology), connected to the core in the run's
     rows, at most as wide as the run is long (an object is compact; wider is the
     ground it lies on).
@@ -536,9 +631,7 @@ def wire_interruptions(mask: np.ndarray, dist: np.ndarray, thr: np.ndarray,
         if not hidden[r]:
             r += 1
             continue
-        r1 = r
-        while r1 + 1 < r_n and hidden[r1 + 1]:
-            r1 += 1
+        r1 = _run_end(hidden, r)
         n = r1 - r + 1
         start = r
         r = r1 + 1
@@ -552,6 +645,8 @@ def wire_interruptions(mask: np.ndarray, dist: np.ndarray, thr: np.ndarray,
             n_anom += hit
         if n_anom < min_anomalous * n:
             continue
+        if _across_run(mask, start, r1, lo_core, hi_core) > max_rows:
+            continue  # (ground across the band: a path or a road under the line)
         reach = max(hw + 1, (n + 1) // 2)
         left, right = lo_core, hi_core
         for rr in range(start, r1 + 1):

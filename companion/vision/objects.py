@@ -103,6 +103,7 @@ class LineRidge:
     """What the object test needs to know of the conductor: where and how it looks."""
 
     line: ImageLine
+    #: +1 brighter than the ground, -1 darker, 0 either (its sign changes along it).
     polarity: int
     width_px: float
     #: The wire's colour at full resolution (NaN: unknown, e.g. a grey image).

@@ -537,14 +537,14 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
     # Objects along the conductor: with a prior polarity, the best line of it (a line the
     # tracker will not take is not its conductor: none, and the frame is not checked).
     # A line measured in chroma has no luminance polarity to model the wire's columns
-    # with, nor one whose polarity changes along it (``ProfileFit.mixed``) a single
-    # one: the frame is not checked rather than scanned with a wrong one.
+    # with: the frame is not checked rather than scanned with a wrong one. One whose
+    # polarity changes along it (``ProfileFit.mixed``) is modelled with either (0).
     best = next((d for d in lines if d.shows(prior_polarity)), None)
-    if best is not None and (best.fit.plane != "grey" or best.fit.mixed > 0.0):
+    if best is not None and best.fit.plane != "grey":
         best = None
     if params.objects and best is not None:
-        ridge = LineRidge(line=best.line, polarity=best.polarity, width_px=best.width_px,
-                          core_bgr=best.fit.core_bgr)
+        ridge = LineRidge(line=best.line, polarity=0 if best.fit.mixed > 0.0 else best.polarity,
+                          width_px=best.width_px, core_bgr=best.fit.core_bgr)
         scan = detect_objects(work.small_bgr, work.factor, (w, h), ridge, params)
         objects, checked = scan.objects, scan.checked
     return FrameDetections(width=w, height=h, lines=lines, objects=objects,
