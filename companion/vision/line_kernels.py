@@ -398,8 +398,7 @@ def ridge_profiles(grey: np.ndarray, samples: np.ndarray, valid: np.ndarray, x: 
                 abs_line = True
             use_abs = best_abs > 2.0 * max(best_any, 0.0)
             cw, ca = (w_abs, a_abs) if use_abs else (bw, ba)
-            hi_a = s_n - cw - gap - flank
-            a0, a1 = max(lo_a, ca - rad), min(hi_a, ca + rad)
+            a0, a1 = max(lo_a, ca - rad), min(s_n - cw - gap - flank, ca + rad)
             _station_ridges(csm, cw, a0, a1, 1, gap, flank, r_two[0], a_two[0], f_two[0])
             _station_ridges(csm, cw, a0, a1, -1, gap, flank, r_two[1], a_two[1], f_two[1])
             ref = max(best_any, best_abs, 1.0)
