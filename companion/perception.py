@@ -94,7 +94,11 @@ class PerceptionPipeline:
         c = self.config
         h, w = c.camera.height_px, c.camera.width_px
         rng = np.random.default_rng(0)
-        image = np.clip(rng.normal(110, 12, (h, w, 3)), 0, 255).astype(np.uint8)
+        # (Grey noise, the same in the three channels: with colour noise the chroma
+        # plane's search took the wire, and a line measured in chroma is not searched
+        # for objects, so the object scan's kernels were left to compile in flight.)
+        grey = np.clip(rng.normal(110, 12, (h, w, 1)), 0, 255).astype(np.uint8)
+        image = np.repeat(grey, 3, axis=2)
         cv2.line(image, (w // 2, 0), (w // 2, h - 1), (200, 200, 200), 5, cv2.LINE_AA)
         cv2.circle(image, (w // 2, h // 2), 12, (40, 90, 30), -1)
         level_north = np.array([0.7071068, 0.0, 0.0, 0.7071068])
