@@ -847,7 +847,10 @@ class Companion(VehicleLink):
         pipeline = PerceptionPipeline(PerceptionConfig(
             line_height_m=line_z, ground_z_m=plan.ground_z_m, camera_info=info,
             known_line=known, known_line_sigma_m=acquisition_sigma_m(self.opt.estimate)))
-        pipeline.warm_up()
+        if not pipeline.warm_up():
+            log.warning("the vision's warm-up frame did not take every path at %dx%d: "
+                        "some kernels may compile in flight", pipeline.config.camera.width_px,
+                        pipeline.config.camera.height_px)
         source = open_camera(spec)
         io = InspectionIO(self.conn, self.run.directory, source, pipeline, origin,
                           self._pose, annotated=annotated, home_z_m=float(home_enu[2]),

@@ -84,29 +84,46 @@ class PerceptionPipeline:
         self.tracker = LineTracker(self.config.tracker)
         self.debouncer = ObjectDebouncer(self.config.debounce)
 
-    def warm_up(self) -> None:
-        """Run every code path once on a synthetic frame (a wire with a blob on it).
+    def warm_up(self) -> bool:
+        """Run every code path once on a synthetic frame (a wire with a blob on it, over
+        a region too big to be an object); True when its frames took them all (the line
+        found and tracked, an object on it).
 
         The vision's numba kernels compile (or load from their cache) on first use; in
         flight that would stall the process for seconds, so the companion does it before
-        it reports ready. The trackers are reset afterwards.
+        it reports ready (tests/test_warm_up.py: nothing compiles in a flight after it).
+        The trackers are reset afterwards.
         """
         c = self.config
         h, w = c.camera.height_px, c.camera.width_px
+        k = w / 320.0  # the sizes below are a QVGA frame's
         rng = np.random.default_rng(0)
-        # (Grey noise, the same in the three channels: with colour noise the chroma
+        # Grey noise, the same in the three channels (with colour noise the chroma
         # plane's search took the wire, and a line measured in chroma is not searched
-        # for objects, so the object scan's kernels were left to compile in flight.)
-        grey = np.clip(rng.normal(110, 12, (h, w, 1)), 0, 255).astype(np.uint8)
-        image = np.repeat(grey, 3, axis=2)
-        cv2.line(image, (w // 2, 0), (w // 2, h - 1), (200, 200, 200), 5, cv2.LINE_AA)
-        cv2.circle(image, (w // 2, h // 2), 12, (40, 90, 30), -1)
+        # for objects, so the object scan's kernels were left to compile in flight).
+        ground = np.clip(rng.normal(110, 12, (h, w)), 0, 255).astype(np.float32)
+        # A region too big to be an object across the wire (the take-off pad): the scan
+        # of its inside (objects.region_inside) is a path of its own.
+        pad = h // 2
+        ground[h - pad:, (w - pad) // 2:(w + pad) // 2] = 60.0
+        # The wire a few pixels wide and blurred, as a lens images it (a sharp 5 px band
+        # is a resolved plateau: paint, not a wire, and the scan ran on another line).
+        wire = np.zeros((h, w), np.float32)
+        cv2.line(wire, (w // 2, 0), (w // 2, h - 1), 1.0, max(3, round(3 * k)), cv2.LINE_AA)
+        wire = cv2.GaussianBlur(wire, (0, 0), 0.8 * max(k, 1.0))
+        grey = ground * (1.0 - wire) + 200.0 * wire
+        image = np.repeat(np.clip(grey, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2)
+        cv2.circle(image, (w // 2, h // 2 - h // 8), max(12, round(12 * k)), (40, 90, 30), -1)
         level_north = np.array([0.7071068, 0.0, 0.0, 0.7071068])
+        took = []
         for i in range(3):
-            self.process(image, 0.1 * i, np.array([0.0, 0.0, c.line_height_m + 0.9]),
-                         level_north)
+            r = self.process(image, 0.1 * i, np.array([0.0, 0.0, c.line_height_m + 0.9]),
+                             level_north)
+            took.append(bool(r.detections.lines) and
+                        any(o.on_line for o in r.detections.objects))
         self.tracker = LineTracker(c.tracker)
         self.debouncer = ObjectDebouncer(c.debounce)
+        return all(took)
 
     def process(self, image_bgr: np.ndarray, time_s: float, pos_enu_m: np.ndarray,
                 q_wxyz: np.ndarray) -> FrameResult:
