@@ -16,7 +16,9 @@ after a wide best line at 640 px sent the search to 960 px
 (``VisionParams.fine_width_px``; 6/9 and 15/21 before that); Yetgin-Gerek recall 0.88 at
 false alarm 0.04 since the line-integral search runs on the chroma plane too
 (``radon.chroma_lines``; 0.80 before); the wire-free crops 14/20 since the learned judge,
-``judge``), not all of the issue's targets (top-1 >= 0.90, precision >= 0.70, presence
+``judge``; the crops of the same scenes seen closer, ttpla_crops/, top-1 17/24 and
+precision 30/45 since the steady-border test, ``VisionParams.rim_steady_penalty``: 16/24
+and 28/45 before), not all of the issue's targets (top-1 >= 0.90, precision >= 0.70, presence
 recall >= 0.90 at false alarm <= 3 %): see the "Real photographs" section of
 docs/results.md.
 """
@@ -298,6 +300,31 @@ def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture
 
 
 @pytest.fixture(scope="module")
+def crops() -> dict:
+    return {m: s.figures() for m, s in evaluate(load_folder(DATA / "ttpla_crops")).items()}
+
+
+def test_ttpla_crops_seen_closer_ahead_of_the_baselines(crops: dict) -> None:
+    # 24 windows of the TTPLA 3840 px frames that the cables cross, at 640 px
+    # (tools/make_wire_crops.py): the same scenes 2-4 times closer than ttpla/, kerbs,
+    # parking stripes, poles and insulator strings filling more of the frame. Ours: top-1
+    # 17/24, precision 30/45, under the issue's targets (0.90, 0.70): what the nine full
+    # frames' 9/9 does not show. Asserted so that they can only rise, and ahead of both
+    # baselines (naive 7/24 and 0.17, LSD 7/24 and 0.56).
+    ours, naive, lsd = crops["ours"], crops["naive"], crops["lsd"]
+    assert ours["masked_images"] == 24
+    assert ours["top1_hit_rate"] >= 17 / 24 - 1e-9
+    assert ours["precision"] >= 30 / 45 - 1e-9
+    for key in ("top1_hit_rate", "precision"):
+        assert ours[key] > max(naive[key], lsd[key]), key
+    # The steady-border test earns its place here (its kerbs): 16/24, 28/45 without it.
+    off = evaluate(load_folder(DATA / "ttpla_crops"), ("ours",),
+                   params=VisionParams(rim_steady_penalty=0.0))["ours"].figures()
+    assert off["top1_hit_rate"] < ours["top1_hit_rate"]
+    assert off["precision"] < ours["precision"]
+
+
+@pytest.fixture(scope="module")
 def wirefree() -> dict:
     return {m: s.figures() for m, s in evaluate(load_folder(DATA / "ttpla_wirefree")).items()}
 
@@ -339,19 +366,28 @@ def test_edge_rim_tells_a_wire_over_one_surface_from_a_border_of_two() -> None:
     rims = [edge_rim(cv2.cvtColor(b, cv2.COLOR_BGR2GRAY).astype(np.float32), f)
             for b, f in zip(bgr, fits, strict=True)]
     assert rims[0] < 0.3 and rims[1] > p.rim_hi and rims[2] < p.rim_lo
-    # At acquisition the border's line loses its confidence, the wires keep theirs.
-    conf = [score_lines(b, [(line, 0)], p)[0].confidence for b in bgr]
-    off = [score_lines(b, [(line, 0)], replace(p, rim_penalty=0.0))[0].confidence
+    # At acquisition the border's line loses its confidence, the wires keep theirs (the
+    # rim test alone: the steady-border test, below, is off here).
+    rim_only = replace(p, rim_steady_penalty=0.0)
+    conf = [score_lines(b, [(line, 0)], rim_only)[0].confidence for b in bgr]
+    off = [score_lines(b, [(line, 0)], replace(rim_only, rim_penalty=0.0))[0].confidence
            for b in bgr]
     assert conf[0] == off[0] >= p.min_confidence and conf[2] == off[2] >= p.min_confidence
     assert conf[1] < p.min_confidence <= off[1]
+    # The steady-border test (VisionParams.rim_steady_penalty): the strong wire lying
+    # right along the border for the frame's whole length looks like the border, and
+    # loses part of its confidence, not all: it stays reported (ranked after a wire over
+    # one ground); the wire over one surface keeps all of its.
+    steady = [score_lines(b, [(line, 0)], p)[0].confidence for b in bgr]
+    assert steady[0] == conf[0]
+    assert p.min_confidence <= steady[2] <= (1.0 - p.rim_steady_penalty) * conf[2] + 1e-9
     for bad in ({"rim_penalty": 1.5}, {"rim_penalty": -0.1}, {"rim_lo": 5.0, "rim_hi": 4.0}):
         with pytest.raises(ValueError, match="rim_"):
             VisionParams(**bad)
 
 
 def test_a_steady_border_is_not_a_wire_a_wire_over_textured_ground_is() -> None:
-    # (VisionParams.rim_steady: off by default, see there.) A dark 2 px line on x = 159.5
+    # (VisionParams.rim_steady_penalty, see there.) A dark 2 px line on x = 159.5
     # at 320 x 240 with an edge rim of 1 to 3 (under rim_lo: the rim ramp alone lets it
     # through): once along the border of two surfaces (the right side 16 levels
     # brighter, and greener, all along: a roof's edge), once over textured ground whose
@@ -359,7 +395,7 @@ def test_a_steady_border_is_not_a_wire_a_wire_over_textured_ground_is() -> None:
     h, w = 240, 320
     line = ImageLine.from_normal(159.5, 0.0, w, h)
     assert line is not None
-    p = VisionParams(rim_steady=True)
+    p = VisionParams()
 
     def scene(patches: bool) -> np.ndarray:
         rng = np.random.default_rng(4)
@@ -384,13 +420,14 @@ def test_a_steady_border_is_not_a_wire_a_wire_over_textured_ground_is() -> None:
     assert all(p.rim_steady_min <= r < p.rim_lo for r in rims), rims
     steady = [side_steadiness(la, f) for la, f in zip(lab, fits, strict=True)]
     assert steady[0] > p.rim_steady_z_hi and steady[1] < p.rim_steady_z_lo, steady
-    # At acquisition the border loses its confidence, the wire over rocks keeps it.
+    # At acquisition the border loses the test's full factor, the wire over rocks none.
     conf = [score_lines(b, [(line, 0)], p)[0].confidence for b in (border, rocks)]
-    off = [score_lines(b, [(line, 0)], VisionParams())[0].confidence  # (off by default)
+    off = [score_lines(b, [(line, 0)], VisionParams(rim_steady_penalty=0.0))[0].confidence
            for b in (border, rocks)]
-    assert conf[0] < p.min_confidence <= off[0]
+    assert conf[0] == pytest.approx((1.0 - p.rim_steady_penalty) * off[0])
     assert conf[1] == off[1] >= p.min_confidence
-    for bad in ({"rim_steady_min": -1.0}, {"rim_steady_z_lo": 5.0, "rim_steady_z_hi": 4.0}):
+    for bad in ({"rim_steady_min": -1.0}, {"rim_steady_z_lo": 5.0, "rim_steady_z_hi": 4.0},
+                {"rim_steady_penalty": 1.5}, {"rim_steady_penalty": -0.1}):
         with pytest.raises(ValueError, match="rim_steady"):
             VisionParams(**bad)
 
@@ -417,6 +454,49 @@ def test_wire_free_crops_keep_clear_of_every_masked_wire(tmp_path: Path) -> None
         assert dist[y:y + cw * 9 // 16, x:x + cw].min() >= CLEARANCE_PX
     # Windows below the wire are clear of it; none crosses it.
     assert any(int(s.path.stem.split("_")[3]) >= 720 for s in samples)
+
+
+@pytest.mark.parametrize("sample", [0, 3])
+def test_wire_crops_are_the_windows_a_wire_crosses_with_their_masks(tmp_path: Path,
+                                                                    sample: int) -> None:
+    from tools.make_wire_crops import CROP_WIDTHS_PX, CROSSING_FRAC
+    src = tmp_path / "src"
+    (src / "images").mkdir(parents=True)
+    (src / "cable_masks").mkdir()
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (2160, 3840, 3), dtype=np.uint8)
+    mask = np.zeros((2160, 3840), np.uint8)
+    cv2.line(mask, (0, 300), (3839, 420), 255, 5)  # across the top of the frame
+    img[mask > 0] = 255
+    cv2.imwrite(str(src / "images" / "a.png"), img)
+    cv2.imwrite(str(src / "cable_masks" / "a.png"), mask)
+    out = tmp_path / "out"
+    args = ["--sample", str(sample)] if sample else []
+    subprocess.run([sys.executable, "tools/make_wire_crops.py", str(src), str(out), *args],
+                   check=True, cwd=ROOT, capture_output=True)
+    samples = load_folder(out)
+    assert samples and all(s.has_wire and s.mask_path is not None for s in samples)
+    if sample:
+        assert len(samples) == sample
+    widths = set()
+    for s in samples:
+        cw, x, y = (int(v) for v in s.path.stem.split("_")[1:])
+        widths.add(cw)
+        ch = cw * 9 // 16
+        window = mask[y:y + ch, x:x + cw] > 0
+        assert window.any(axis=0).mean() >= CROSSING_FRAC  # the wire crosses it
+        crop = cv2.imread(str(s.path))
+        crop_mask = cv2.imread(str(s.mask_path), cv2.IMREAD_GRAYSCALE)
+        assert crop.shape[:2] == crop_mask.shape == ((360, 640) if sample else (ch, cw))
+        if not sample:  # at full resolution: the source's pixels and mask, cropped
+            assert np.array_equal(crop, img[y:y + ch, x:x + cw])
+            assert np.array_equal(crop_mask > 0, window)
+        else:  # downscaled: the wire still where the mask says
+            assert crop_mask.any(axis=1).sum() >= 1 and crop_mask.any(axis=0).mean() > 0.95
+    # Windows below the wire (y >= 720 and more) are not crossed: none of them is a crop.
+    assert all(int(s.path.stem.split("_")[3]) < 420 for s in samples)
+    # Every zoom (a sample takes them in turn, windows that overlap none taken first).
+    assert widths == set(CROP_WIDTHS_PX) if not sample else len(widths) > 1
 
 
 def test_a_faint_wire_across_a_roads_markings_becomes_a_candidate() -> None:

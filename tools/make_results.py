@@ -31,6 +31,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # run as a script: the repository's packages
+from companion.vision.evaluate import RESULTS_FOLDERS  # noqa: E402
 from lockstep.campaigns.comparisons import SECTION as COMPARISONS  # noqa: E402
 from lockstep.campaigns.comparisons import write_section  # noqa: E402
 
@@ -240,9 +241,8 @@ Per world and pose set (`python -m lockstep.vision_score --frames 60`; rows also
         write_section(args.out, kept)
     else:
         run(*comparisons)
-    run("-m", "companion.vision.evaluate", "tests/data/real_photos/ttpla",
-        "tests/data/real_photos/yetgin_gerek", "tests/data/real_photos/ttpla_wirefree",
-        "--halves", "--results-md", str(args.out))
+    run("-m", "companion.vision.evaluate", *RESULTS_FOLDERS, "--halves",
+        "--results-md", str(args.out))
     print(f"wrote {args.out}")
     return 0
 

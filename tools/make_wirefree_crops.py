@@ -64,7 +64,7 @@ def wire_free_crops(img: np.ndarray, mask: np.ndarray) -> list[tuple[int, int, i
     return out
 
 
-def _spread(per_image: dict[str, list[tuple[int, int, int]]],
+def spread(per_image: dict[str, list[tuple[int, int, int]]],
             n: int) -> list[tuple[str, int, int, int]]:
     """n crops, round robin over the images, each one overlapping none taken before it
     where possible."""
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"{path}: image or mask {mask_path} unreadable")
         loaded[stem] = img
         per_image[stem] = wire_free_crops(img, mask)
-    chosen = (_spread(per_image, a.sample) if a.sample > 0
+    chosen = (spread(per_image, a.sample) if a.sample > 0
               else [(s, *c) for s in sorted(per_image) for c in per_image[s]])
     with (a.out / "labels.csv").open("w", newline="") as f:
         wr = csv.writer(f)

@@ -566,17 +566,19 @@ def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]
             plane = chroma
         rim = edge_rim(plane, fit)
         border = _ramp(rim, params.rim_lo, params.rim_hi)
+        conf *= 1.0 - params.rim_penalty * border
         # (The steady test's rim in luminance whatever the plane: a line found in chroma
         # along a border of two surfaces differs from both in chroma, and its sides
         # differ from each other in luminance far more than its own luminance contrast.)
-        if params.rim_steady and plane is not grey and border < 1.0:
+        if params.rim_steady_penalty > 0.0 and plane is not grey and border < 1.0:
             rim = edge_rim(grey, fit)
-        if params.rim_steady and rim >= params.rim_steady_min and border < 1.0:
+        if params.rim_steady_penalty > 0.0 and rim >= params.rim_steady_min and border < 1.0:
             if lab is None:
                 lab = cv2.cvtColor(bgr.astype(np.float32) * (1.0 / 255.0), cv2.COLOR_BGR2Lab)
-            border = max(border, _ramp(side_steadiness(lab, fit), params.rim_steady_z_lo,
-                                       params.rim_steady_z_hi))
-        out[i] = (conf * (1.0 - params.rim_penalty * border), shadow, votes, fit)
+            steady = _ramp(side_steadiness(lab, fit), params.rim_steady_z_lo,
+                           params.rim_steady_z_hi)
+            conf *= 1.0 - params.rim_steady_penalty * steady
+        out[i] = (conf, shadow, votes, fit)
     return out
 
 

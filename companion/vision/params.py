@@ -186,17 +186,22 @@ class VisionParams:
     rim_penalty: float = 1.0
     rim_lo: float = 3.0
     rim_hi: float = 10.0
-    #: A steady border (``lines.side_steadiness``): a smaller rim, from rim_steady_min,
-    #: is a border too when the ground a little farther out on its two sides differs the
-    #: same way along the whole line (the difference's mean over its standard error, from
-    #: rim_steady_z_lo: no penalty, to rim_steady_z_hi: the full one): a kerb, a road's
-    #: edge, a parapet; a wire over textured ground (rocks, crops) has sides that differ
-    #: at random from station to station. Off by default: on the 177 wire-free TTPLA
-    #: crops it takes the false alarm from 0.633 to 0.610 (nothing lost on TTPLA, the
-    #: Yetgin-Gerek frames or the renderer's), but it also takes a strong wire lying
-    #: right along such a border for its whole length (rim 2.2) for the border.
-    rim_steady: bool = False
-    rim_steady_min: float = 1.0
+    #: A steady border (``lines.side_steadiness``): a line whose sides, a little farther
+    #: out, differ the same way along its whole length (the difference's mean over its
+    #: standard error, from rim_steady_z_lo: no penalty, to rim_steady_z_hi: the full
+    #: factor 1 - rim_steady_penalty; 0 turns it off), whatever its edge rim from
+    #: rim_steady_min (0: any), is likely a border: a kerb's top or its shaded gap, a
+    #: road's edge, a parapet, a pole's side; a wire over textured ground (rocks, crops)
+    #: has sides that differ at random from station to station. Measured on candidates
+    #: of at least min_confidence (tools/make_wire_crops.py's 124 crops of 1280 px of
+    #: the TTPLA samples at 640 px, the 20 wire-free crops, the Yetgin-Gerek 100): z over
+    #: 8 for 0-3 % of the wires' candidates, 20-35 % of the others'. A factor, not a
+    #: veto: a wire lying right along such a border (over a road's edge, touching a
+    #: field's: the renderer's two_conductors world) looks the same, and must stay
+    #: reported (ranked after wires over one ground); the full factor leaves a line of
+    #: confidence 0.6 (min_confidence / (1 - penalty)) or more reported.
+    rim_steady_penalty: float = 0.5
+    rim_steady_min: float = 0.0
     rim_steady_z_lo: float = 8.0
     rim_steady_z_hi: float = 12.0
     #: Factor on a dark line parallel to a confident bright one (a shadow's partner):
@@ -345,10 +350,11 @@ class VisionParams:
         if not 0.0 <= self.rim_lo <= self.rim_hi:
             raise ValueError(f"VisionParams.rim_lo must be in 0..rim_hi, got "
                              f"{self.rim_lo}, {self.rim_hi}")
-        if not (self.rim_steady_min >= 0.0
+        if not (0.0 <= self.rim_steady_penalty <= 1.0 and self.rim_steady_min >= 0.0
                 and 0.0 <= self.rim_steady_z_lo <= self.rim_steady_z_hi):
-            raise ValueError(f"VisionParams.rim_steady_*: min must be >= 0 and 0 <= z_lo <= "
-                             f"z_hi, got {self.rim_steady_min}, {self.rim_steady_z_lo}, "
+            raise ValueError(f"VisionParams.rim_steady_*: penalty must be in [0, 1], min >= 0 "
+                             f"and 0 <= z_lo <= z_hi, got {self.rim_steady_penalty}, "
+                             f"{self.rim_steady_min}, {self.rim_steady_z_lo}, "
                              f"{self.rim_steady_z_hi}")
         if not self.radon_chroma_floor >= 1.0:
             raise ValueError(f"VisionParams.radon_chroma_floor must be at least 1, got "

@@ -18,7 +18,10 @@ parameters, objects off); each final candidate (``FrameDetections.candidates``, 
   geometry drawn as the mask): they keep the simulation's behaviour in the training set.
 
 Masked images are grouped by the part of their name before ``__`` (a renderer world's
-frames: ``<world>-<seed>__<frame>``), or by their whole name (a TTPLA image).
+frames: ``<world>-<seed>__<frame>``), or by their whole name (a TTPLA image); crops of
+a masked image of a folder given before (``tools/make_wire_crops.py``:
+``<image>_<width>_<x>_<y>``) join its group, so that no fold is judged on a crop of an
+image it was fitted on.
 
 The model: a logistic regression on the standardised features (``judge.FEATURES``), L2
 penalty ``--l2``, full-batch gradient descent (no randomness), each source weighted
@@ -135,7 +138,10 @@ def collect_folders(folders: list[Path], params: VisionParams) -> list[Example]:
             if img is None:
                 raise ValueError(f"{s.path}: cannot read image")
             if masked:
-                group = s.path.stem.split("__")[0]
+                # (A crop of a masked image of a folder before, ``make_wire_crops``'s
+                # ``<image>_<width>_<x>_<y>``, joins its image's group.)
+                parent = "_".join(s.path.stem.split("_")[:-3])
+                group = parent if parent in mask_folds else s.path.stem.split("__")[0]
                 fold = mask_folds.setdefault(group, len(mask_folds) % FOLDS)
                 dist = mask_distance(s, img.shape[:2]) if s.has_wire else None
                 src = f"{folder.name} (masks)"
