@@ -570,7 +570,8 @@ def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]
         # (The steady test's rim in luminance whatever the plane: a line found in chroma
         # along a border of two surfaces differs from both in chroma, and its sides
         # differ from each other in luminance far more than its own luminance contrast.)
-        if params.rim_steady_penalty > 0.0 and plane is not grey and border < 1.0:
+        if (params.rim_steady_penalty > 0.0 and params.rim_steady_min > 0.0
+                and plane is not grey and border < 1.0):
             rim = edge_rim(grey, fit)
         if params.rim_steady_penalty > 0.0 and rim >= params.rim_steady_min and border < 1.0:
             if lab is None:
