@@ -31,7 +31,7 @@ import numpy as np
 
 from missions.camera import CameraModel
 from missions.frames import rotmat_to_quat
-from missions.world import World
+from missions.world import World, conductor_point_at
 from sitl.render_effects import ImageEffects, tone_bgr, tone_lut
 from sitl.render_ground import build_ground_texture, build_pyramid, ground_view, sky_polygon
 from sitl.render_scene import ConductorTruth, ObjectTruth, Scene
@@ -139,6 +139,25 @@ class Renderer:
         q = rotmat_to_quat(self.r_bc)
         self.camera = replace(self._rest_camera, mount_q_wxyz=tuple(float(v) for v in q))
         self.tilt_rad = tilt_rad
+
+    def warm_up(self) -> None:
+        """Render a few frames now, so that every kernel a flight's frames call has
+        compiled (or loaded from its cache) before the SITL says it is up: the camera
+        renders in the physics loop, where a first compile (the conductor's, when a wire
+        first comes into view) stops the simulation and its MAVLink for seconds. From a
+        metre above each conductor's midpoint (and above each object), level, the camera
+        at rest and pitched to the horizon; the gimbal is left exactly as it was."""
+        gimbal = self.tilt_rad, self.r_bc, self.camera
+        level_north = np.array([0.7071068, 0.0, 0.0, 0.7071068])
+        spots = [conductor_point_at(c, 0.5 * c.horizontal_length_m) for c in self.world.conductors]
+        spots += [np.asarray(o.position_m, dtype=float) for o in self.world.objects]
+        spots = spots or [np.asarray(self.world.spawn.position_m, dtype=float)]
+        for i, spot in enumerate(spots):
+            for t in (0.0, 0.5 * math.pi - 0.1):
+                self.point_camera(t)
+                self.render(spot + np.array([0.0, 0.0, 1.0]), level_north, frame_id=i,
+                            with_truth=True)
+        self.tilt_rad, self.r_bc, self.camera = gimbal  # (exactly: no quaternion round trip)
 
     def _level_bgra(self, level: int) -> np.ndarray:
         out = self._levels_bgra.get(level)

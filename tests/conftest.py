@@ -25,13 +25,17 @@ def start_sitl() -> Iterator[Callable[..., SitlProcess]]:
 
 @pytest.fixture(scope="session")
 def vision_compiled() -> None:
-    """The vision's numba kernels compiled into the shared cache (missions.numba_cache)
-    before a test starts a companion with a camera under a readiness timeout: cold, on
-    a clean clone, they take a minute or more to compile on a slow machine, as an
-    install would; the companion process then loads them from the cache."""
+    """The vision's numba kernels (and the SITL's renderer's) compiled into the shared
+    cache (missions.numba_cache) before a test starts a companion with a camera under a
+    readiness timeout: cold, on a clean clone, they take a minute or more to compile on a
+    slow machine, as an install would; the companion and SITL processes then load them
+    from the cache (each warms up before it says it is up: tests/test_warm_up.py)."""
     from companion.perception import PerceptionConfig, PerceptionPipeline
+    from missions.world import load_world, world_path
+    from sitl.render import Renderer
 
     PerceptionPipeline(PerceptionConfig(ground_z_m=0.0)).warm_up()
+    Renderer(load_world(world_path("scenario2"))).warm_up()
 
 
 def pytest_configure(config: pytest.Config) -> None:

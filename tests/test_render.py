@@ -79,6 +79,22 @@ def test_seed_reproduces_a_frame_bit_for_bit() -> None:
     assert np.array_equal(r.render(*pose, frame_id=42).image, a)
 
 
+@pytest.mark.parametrize("tilt_rad", [0.0, 0.6])
+def test_warm_up_leaves_the_renderer_as_it_was(tilt_rad: float) -> None:
+    # (tests/test_warm_up.py: after it, a flight's frames compile nothing.)
+    world = load_world(world_path("scenario2_low_light"))
+    pose = (np.array([1.25, 0.8, 1.45]), quat_from_euler(0.05, -0.03, 1.6))
+    fresh, warmed = Renderer(world), Renderer(world)
+    fresh.point_camera(tilt_rad)
+    warmed.point_camera(tilt_rad)
+    camera = warmed.camera
+    warmed.warm_up()
+    assert warmed.tilt_rad == tilt_rad and warmed.camera is camera
+    assert np.array_equal(warmed.r_bc, fresh.r_bc)
+    assert np.array_equal(warmed.render(*pose, frame_id=42).image,
+                          fresh.render(*pose, frame_id=42).image)
+
+
 def test_different_seeds_and_frames_differ() -> None:
     world = load_world(world_path("scenario2_low_light"))
     a = _render(world, frame_id=5, seed=1)

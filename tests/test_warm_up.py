@@ -1,13 +1,15 @@
-"""The companion's warm-up compiles every vision kernel a flight calls.
+"""The warm-ups compile every kernel a flight calls: the companion's vision, the SITL's.
 
 numba compiles a kernel on its first call with a new signature, a stall of seconds in
 flight (with a fresh cache the object scan once compiled mid-inspection: the line was
-lost, and once LLVM crashed in the companion). ``PerceptionPipeline.warm_up`` runs every
-path before the companion reports ready; this holds it to that: in a fresh process, the
-companion's pipeline warmed up as ``companion.app`` does, then a lockstep camera flight
-over a world that takes every branch (acquisition, tracking, the object scan on the line,
-a ground border under a conductor that changes polarity along it). No compiled kernel may
-gain a signature after the warm-up.
+lost, and once LLVM crashed in the companion; the SITL's conductor drawing compiled when
+a wire first came into view, 7.5 s without physics or MAVLink). ``PerceptionPipeline.
+warm_up`` and ``sitl.render.Renderer.warm_up`` (with ``sitl.vehicle.warm_up``) run every
+path before their process reports ready; this holds them to that: in a fresh process,
+each warmed up as ``companion.app`` and ``sitl.__main__`` do, then lockstep camera
+flights over worlds that take every branch (acquisition, tracking, the object scan on
+the line, a ground border under a conductor that changes polarity along it). No compiled
+kernel may gain a signature after the warm-ups.
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ from lockstep.camera_perception import camera_perception, perception_config
 from lockstep.campaign import RunSpec, build_world, fly_spec
 from companion.perception import PerceptionPipeline
 from missions.numba_cache import COMPILED_MODULES
+from sitl.render import Renderer
+from sitl.vehicle import warm_up as warm_up_vehicle
 
 def signatures():
     out = {}
     for name in COMPILED_MODULES:
-        if not name.startswith("companion.vision."):
+        if not name.startswith(("companion.vision.", "sitl.")):
             continue
         mod = importlib.import_module(name)
         for attr, obj in vars(mod).items():
@@ -46,6 +50,8 @@ def signatures():
 
 specs = [RunSpec(**s) for s in json.loads(sys.argv[1])]
 took_every_path = PerceptionPipeline(perception_config(build_world(specs[0]))).warm_up()
+warm_up_vehicle()  # and the SITL's, as sitl/__main__ does before it says it is up
+Renderer(build_world(specs[0])).warm_up()
 before = signatures()
 flights = []
 for spec in specs:
