@@ -23,8 +23,6 @@ JPEG quality 92), each mask downscaled likewise (INTER_AREA) and thresholded at 
 
 from __future__ import annotations
 
-import argparse
-import shutil
 import sys
 from pathlib import Path
 
@@ -33,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tools.make_wirefree_crops import spread, windows
+from tools.make_wirefree_crops import copy_licence, crop_parser, spread, windows
 
 CROP_WIDTHS_PX = (1920, 1280, 960)
 #: A window is crossed by a wire when wire pixels lie in at least this fraction of its
@@ -59,12 +57,7 @@ def wire_crops(mask: np.ndarray) -> list[tuple[int, int, int]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("source", type=Path)
-    ap.add_argument("out", type=Path)
-    ap.add_argument("--sample", type=int, default=0, help="keep only N crops (downscaled)")
-    ap.add_argument("--sample-width", type=int, default=640)
-    a = ap.parse_args(argv)
+    a = crop_parser(__doc__).parse_args(argv)
     for sub in ("images", "cable_masks"):
         (a.out / sub).mkdir(parents=True, exist_ok=True)
     loaded: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -98,9 +91,7 @@ def main(argv: list[str] | None = None) -> int:
             cv2.imwrite(str(a.out / "images" / f"{name}.png"), crop)
         cv2.imwrite(str(a.out / "cable_masks" / f"{name}.png"),
                     np.where(m > 0, 255, 0).astype(np.uint8))
-    lic = a.source / "LICENSE"
-    if lic.exists():
-        shutil.copy(lic, a.out / "LICENSE")
+    copy_licence(a.source, a.out)
     print(f"{len(chosen)} crops that a wire crosses, of {len(loaded)} images, in {a.out}")
     return 0
 

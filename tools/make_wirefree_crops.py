@@ -91,13 +91,25 @@ def spread(per_image: dict[str, list[tuple[int, int, int]]],
     return taken
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def crop_parser(doc: str) -> argparse.ArgumentParser:
+    """The crop tools' command line: SOURCE_DIR OUT_DIR [--sample N --sample-width PX]."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     ap.add_argument("source", type=Path)
     ap.add_argument("out", type=Path)
     ap.add_argument("--sample", type=int, default=0, help="keep only N crops (downscaled)")
     ap.add_argument("--sample-width", type=int, default=640)
-    a = ap.parse_args(argv)
+    return ap
+
+
+def copy_licence(source: Path, out: Path) -> None:
+    """The source folder's LICENSE beside the crops (they are its work, changed)."""
+    lic = source / "LICENSE"
+    if lic.exists():
+        shutil.copy(lic, out / "LICENSE")
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = crop_parser(__doc__).parse_args(argv)
     (a.out / "images").mkdir(parents=True, exist_ok=True)
     images = {p.stem: p for p in sorted((a.source / "images").iterdir())
               if p.suffix.lower() in (".jpg", ".jpeg", ".png")}
@@ -127,9 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                 name = f"{stem}_{cw}_{x}_{y}.png"
                 cv2.imwrite(str(a.out / "images" / name), crop)
             wr.writerow([name, 0])
-    lic = a.source / "LICENSE"
-    if lic.exists():
-        shutil.copy(lic, a.out / "LICENSE")
+    copy_licence(a.source, a.out)
     print(f"{len(chosen)} wire-free crops of {len(images)} images in {a.out}")
     return 0
 
