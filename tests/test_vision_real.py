@@ -259,6 +259,39 @@ def test_a_conductor_ends_where_its_evidence_ends_not_through_the_insulators() -
     assert full_fit_end > 310.0 and full_end[2] == pytest.approx(full_fit_end, abs=1.0)
 
 
+@pytest.mark.parametrize("beyond", ["hardware", "occluded"])
+def test_a_conductor_is_cut_at_a_structure_in_line_with_it_not_at_a_gap(beyond: str) -> None:
+    # A dead end, as on the TTPLA crops of 04_585: a bright wire from x = 0 to 170, an
+    # insulator string (discs 14 px across, 4 px along, 2 px apart) to x = 230, then the
+    # clamp and the next span's hardware, a thin bright ridge again, to x = 300. Both ends
+    # are conductor-like, so trimming the ends alone kept the string inside the line; the
+    # structure (no thin ridge, a wider one dominating) cuts it, the wire's side kept (the
+    # most conductor-like stations). The same wire merely faint over a bright patch there
+    # (no ridge, no wider one: occluded, not a structure) keeps its whole extent.
+    rng = np.random.default_rng(5)
+    h, w = 240, 320
+    p = VisionParams()
+    line = ImageLine.from_points((0.0, 119.5), (319.0, 119.5), w, h)
+    img = _ground(rng, h, w, 100.0)
+    img[119:121, :170] += 60.0
+    img[119:121, 230:300] += 60.0
+    if beyond == "hardware":
+        for x0 in range(170, 230, 6):
+            img[113:127, x0:x0 + 4] += 90.0
+    else:
+        img[100:140, 170:230] += 60.0  # a bright patch that hides the wire
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    fit = next(f for f in measure_lines(bgr, [line], p, both_polarities=True)
+               if f is not None and f.polarity > 0)
+    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    end = conductor_extent(grey, fit, p)
+    assert end[0] < 5.0
+    if beyond == "hardware":
+        assert 165.0 <= end[2] <= 180.0, end
+    else:
+        assert end[2] > 290.0, end
+
+
 def test_the_gap_of_a_double_stripe_is_not_a_dark_wire() -> None:
     # A double yellow centre line at 640 px (two stripes 4 px wide, 2 px apart) over grey
     # asphalt, as on TTPLA 04_585: the asphalt between the stripes is a thin dark ridge

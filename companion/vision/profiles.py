@@ -235,8 +235,14 @@ def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
     ridge). An end is the outermost conductor-like station whose window of
     ``extent_window`` fine stations inward holds at least ``extent_min_frac`` of them
     conductor-like: a wire is a ridge at nearly every pixel along it, an insulator
-    string one between its discs. ``grey``: float32 of the image the fit was measured on
-    (a fit measured on the chroma plane keeps its segment).
+    string one between its discs. Between the two ends, a run of ``extent_window`` or
+    more stations none of which is conductor-like, where a wider ridge of the threshold's
+    contrast dominates in at least half of them, is a structure in line with the wire (a dead-end insulator string
+    with its clamp and the next span's hardware beyond it, a pole): the segment is the
+    part on either side of such runs with the most conductor-like stations (a gap without
+    a wider ridge, a wire occluded or faint over a bright patch, is not one). ``grey``:
+    float32 of the image the fit was measured on (a fit measured on the chroma plane
+    keeps its segment).
     """
     if fit.plane != "grey":  # (its contrast and noise are another plane's)
         return fit.segment
@@ -292,5 +298,28 @@ def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
     ends = np.flatnonzero(ok[n_win - 1:] & (win >= need)) + n_win - 1
     if starts.size == 0 or ends.size == 0 or ends[-1] - starts[0] < n_win:
         return fit.segment
-    a, b = float(s[starts[0]] - 0.5 * pitch), float(s[ends[-1]] + 0.5 * pitch)
+    wider = (wide >= thr) & (wide > narrow)  # (a structure stands out as much as the wire)
+    lo, hi = _beside_structures(ok, wider, int(starts[0]), int(ends[-1]), n_win)
+    a, b = float(s[lo] - 0.5 * pitch), float(s[hi] + 0.5 * pitch)
     return (x1 + a * ux, y1 + a * uy, x1 + b * ux, y1 + b * uy)
+
+
+def _beside_structures(ok: np.ndarray, wider: np.ndarray, lo: int, hi: int,
+                       n_win: int) -> tuple[int, int]:
+    """The run of stations lo..hi cut at the structures in line with the conductor
+    (``conductor_extent``: n_win or more stations, none ``ok``, a ``wider`` ridge in at
+    least half of them): the piece with the most ``ok`` stations (first and last index)."""
+    pieces, start, i = [], lo, lo
+    while i <= hi:
+        if ok[i]:
+            i += 1
+            continue
+        j = i
+        while j <= hi and not ok[j]:
+            j += 1
+        if j - i >= n_win and wider[i:j].mean() >= 0.5:
+            pieces.append((start, i - 1))
+            start = j
+        i = j
+    pieces.append((start, hi))
+    return max(pieces, key=lambda p: int(ok[p[0]:p[1] + 1].sum()))
