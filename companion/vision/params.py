@@ -189,7 +189,7 @@ class VisionParams:
     #: A steady border (``lines.side_steadiness``): a line whose sides, a little farther
     #: out, differ the same way along its whole length (the difference's mean over its
     #: standard error, from rim_steady_z_lo: no penalty, to rim_steady_z_hi: the full
-    #: factor 1 - rim_steady_penalty; 0 turns it off), whatever its edge rim from
+    #: factor 1 - rim_steady_penalty; 0, or rim_penalty 0, turns it off), whatever its edge rim from
     #: rim_steady_min (0: any), is likely a border: a kerb's top or its shaded gap, a
     #: road's edge, a parapet, a pole's side; a wire over textured ground (rocks, crops)
     #: has sides that differ at random from station to station. Measured on candidates
