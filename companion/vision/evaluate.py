@@ -356,7 +356,7 @@ def write_results_section(md: Path, tables: list[str], overlays: list[str], *,
             "greedily, each ridge pixel explaining one line, so that a strong short "
             "structure's fan of peaks leaves the candidate budget to the wires. On the "
             "nine TTPLA frames at their original 3840x2160 (not in the repository) the "
-            "detector's top-1 is 1.00 and its precision 0.90, as on these copies. "
+            "detector's top-1 is 1.00 and its precision 0.95, as on these copies. "
             "A reported line's segment ends where the conductor's own evidence ends "
             "(`profiles.conductor_extent`: walked at 1 px at the 320 px reference, the "
             "ends move in to where a 16-station window is no longer 75 % a thin ridge of "
