@@ -237,12 +237,12 @@ def conductor_extent(grey: np.ndarray, fit: ProfileFit, params: VisionParams,
     conductor-like: a wire is a ridge at nearly every pixel along it, an insulator
     string one between its discs. Between the two ends, a run of ``extent_window`` or
     more stations none of which is conductor-like, where a wider ridge of the threshold's
-    contrast dominates in at least half of them, is a structure in line with the wire (a dead-end insulator string
-    with its clamp and the next span's hardware beyond it, a pole): the segment is the
-    part on either side of such runs with the most conductor-like stations (a gap without
-    a wider ridge, a wire occluded or faint over a bright patch, is not one). ``grey``:
-    float32 of the image the fit was measured on (a fit measured on the chroma plane
-    keeps its segment).
+    contrast dominates in at least half of them, is a structure in line with the wire (a
+    dead-end insulator string with its clamp and the next span's hardware beyond it, a
+    pole): the segment is the part on either side of such runs with the most
+    conductor-like stations (a gap without a wider ridge, a wire occluded or faint over a
+    bright patch, is not one). ``grey``: float32 of the image the fit was measured on (a
+    fit measured on the chroma plane keeps its segment).
     """
     if fit.plane != "grey":  # (its contrast and noise are another plane's)
         return fit.segment
