@@ -198,7 +198,6 @@ def main(argv: list[str] | None = None) -> int:
     captures = args.captures
     if world and not args.no_camera:
         streamer = FrameStreamer(Renderer(world), host=args.host, port=ports.camera)
-        streamer.renderer.warm_up()  # (it renders in the physics loop: compile now)
         if captures is None:  # made at the first capture: most runs take none
             captures = Path(tempfile.gettempdir()) / f"sitl-captures-{os.getpid()}"
         autopilot.camera.available = True

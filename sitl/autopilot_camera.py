@@ -201,7 +201,6 @@ class AutopilotCamera:
         self.tracker = PoseTracker(world_origin=world_origin, home_height_m=home_height_m)
         self.streamer = FrameStreamer(Renderer(world, camera), host=camera_host,
                                       port=camera_port, fps=fps)
-        self.streamer.renderer.warm_up()  # (a first compile in the loop: seconds of no frames)
         self.rate_hz = 2.0 * self.streamer.fps  # telemetry asked at twice the frame rate
         self._stop = False
         self._first_frame_said = False

@@ -38,6 +38,9 @@ class FrameStreamer:
         self.fps = float(fps if fps is not None else renderer.camera.fps)
         if not (math.isfinite(self.fps) and self.fps > 0.0):
             raise ValueError(f"fps must be > 0, got {fps}")
+        # Frames are rendered in the caller's loop (the SITL's physics loop): its kernels
+        # compile now, not at the first frame with a wire in view (Renderer.warm_up).
+        renderer.warm_up()
         self.sender = FrameSender(host=host, port=port)
         self.stats = StreamerStats()
         self.last_frame: RenderedFrame | None = None

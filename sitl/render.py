@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from missions.camera import CameraModel
-from missions.frames import rotmat_to_quat
+from missions.frames import quat_from_euler, rotmat_to_quat
 from missions.world import World, conductor_point_at
 from sitl.render_effects import ImageEffects, tone_bgr, tone_lut
 from sitl.render_ground import build_ground_texture, build_pyramid, ground_view, sky_polygon
@@ -144,11 +144,12 @@ class Renderer:
         """Render a few frames now, so that every kernel a flight's frames call has
         compiled (or loaded from its cache) before the SITL says it is up: the camera
         renders in the physics loop, where a first compile (the conductor's, when a wire
-        first comes into view) stops the simulation and its MAVLink for seconds. From a
-        metre above each conductor's midpoint (and above each object), level, the camera
-        at rest and pitched to the horizon; the gimbal is left exactly as it was."""
+        first comes into view) stops the simulation and its MAVLink for seconds
+        (``FrameStreamer`` calls it). From a metre above each conductor's midpoint (and
+        above each object), level, the camera at rest and pitched to the horizon; the
+        gimbal is left exactly as it was."""
         gimbal = self.tilt_rad, self.r_bc, self.camera
-        level_north = np.array([0.7071068, 0.0, 0.0, 0.7071068])
+        level_north = quat_from_euler(0.0, 0.0, 0.5 * math.pi)
         spots = [conductor_point_at(c, 0.5 * c.horizontal_length_m) for c in self.world.conductors]
         spots += [np.asarray(o.position_m, dtype=float) for o in self.world.objects]
         spots = spots or [np.asarray(self.world.spawn.position_m, dtype=float)]

@@ -51,7 +51,7 @@ def signatures():
 specs = [RunSpec(**s) for s in json.loads(sys.argv[1])]
 took_every_path = PerceptionPipeline(perception_config(build_world(specs[0]))).warm_up()
 warm_up_vehicle()  # and the SITL's, as sitl/__main__ does before it says it is up
-Renderer(build_world(specs[0])).warm_up()
+Renderer(build_world(specs[0])).warm_up()  # (as its FrameStreamer does)
 before = signatures()
 flights = []
 for spec in specs:
