@@ -17,8 +17,11 @@ import numpy as np
 import pytest
 
 from companion.vision import detect
+from companion.vision.imageline import ImageLine
 from companion.vision.judge import FEATURES, combine, default_judge, load_judge
+from companion.vision.lines import centre_wiggle_px
 from companion.vision.params import VisionParams
+from companion.vision.profiles import ProfileFit
 from companion.vision.train_judge import Example, _logit, confidences
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,3 +137,75 @@ def test_the_trainer_runs_on_a_tiny_set(tmp_path: Path) -> None:
     p = j.probability(x)
     assert np.all(np.isfinite(p)) and np.all((p >= 0.0) & (p <= 1.0))
     assert main(["--judge", str(tmp_path / "nothing"), "--out", str(out)]) == 2
+
+
+def _wiggle_fit(w: int, h: int, width_px: float, polarity: int = 1) -> ProfileFit:
+    line = ImageLine.from_points((20.0, 0.5 * h), (w - 20.0, 0.5 * h), w, h)
+    assert line is not None
+    return ProfileFit(line=line, polarity=polarity, width_px=width_px, contrast=40.0,
+                      noise=2.0, snr=20.0, coverage=1.0, residual_px=0.0,
+                      core_bgr=(0.0, 0.0, 0.0), flank_bgr=(0.0, 0.0, 0.0),
+                      segment=(20.0, 0.5 * h, w - 20.0, 0.5 * h))
+
+
+def _drawn(w: int, h: int, centre_y, width_px: float, contrast: float,
+           seed: int = 5) -> np.ndarray:
+    """A grey frame with noise and a ridge of that width (a Gaussian profile) whose centre
+    at column x is centre_y(x)."""
+    rng = np.random.default_rng(seed)
+    ys = np.arange(h, dtype=np.float64)[:, None]
+    cy = np.asarray([centre_y(x) for x in range(w)], np.float64)[None, :]
+    sigma = max(0.6, width_px / 2.35)
+    img = 100.0 + contrast * np.exp(-0.5 * ((ys - cy) / sigma) ** 2)
+    return (img + rng.normal(0.0, 2.0, img.shape)).astype(np.float32)
+
+
+@pytest.mark.parametrize("width_px", [1.5, 3.0, 8.0])
+def test_a_straight_or_sagging_wire_hardly_wiggles(width_px: float) -> None:
+    w, h = 640, 200
+    fit = _wiggle_fit(w, h, width_px)
+    straight = centre_wiggle_px(_drawn(w, h, lambda x: 100.0, width_px, 40.0), fit)
+    # A catenary's sag (6 px over the frame) is the parabola, not a wiggle.
+    sag = centre_wiggle_px(_drawn(w, h, lambda x: 100.0 + 6.0 * ((x - 320) / 300) ** 2 - 3.0,
+                                  width_px, 40.0), fit)
+    assert straight < 0.3 and sag < 0.3
+    # The same at the other polarity (a dark wire), measured as one.
+    dark = centre_wiggle_px(_drawn(w, h, lambda x: 100.0, width_px, -40.0),
+                            replace(fit, polarity=-1))
+    assert dark < 0.3
+
+
+def test_a_wandering_line_wiggles_and_a_bundle_does_not() -> None:
+    w, h = 640, 200
+    fit = _wiggle_fit(w, h, 2.0)
+    # A branch or a crack: its centre wanders by a pixel and more along it.
+    rng = np.random.default_rng(2)
+    offsets = np.cumsum(rng.normal(0.0, 0.35, w))
+    offsets -= np.linspace(offsets[0], offsets[-1], w)  # (no straight trend)
+    wander = centre_wiggle_px(_drawn(w, h, lambda x: 100.0 + offsets[x], 2.0, 40.0), fit)
+    assert wander > 0.6
+    # A bundle of two sub-conductors 4 px apart, measured along one of them: each station's
+    # centre stays on that one (the search is near the fitted line).
+    bundle = (_drawn(w, h, lambda x: 100.0, 2.0, 40.0, seed=6)
+              + _drawn(w, h, lambda x: 104.0, 2.0, 40.0, seed=7) - 100.0)
+    assert centre_wiggle_px(bundle, fit) < 0.3
+
+
+def test_the_wiggle_is_measured_in_the_pixels_of_the_plane_given() -> None:
+    # A fit of a 320 px image measured on the same frame at 640 px (scale 2).
+    w, h = 640, 200
+    big = _drawn(w, h, lambda x: 100.0, 3.0, 40.0)
+    small_fit = replace(_wiggle_fit(w, h, 3.0), segment=(10.0, 50.0, 310.0, 50.0),
+                        width_px=1.5)
+    assert centre_wiggle_px(big, small_fit, 2.0) < 0.3
+    # Off the wire by 6 px (at 640): no ridge near the line, a wandering noise centre.
+    off = replace(small_fit, segment=(10.0, 53.0, 310.0, 53.0))
+    assert centre_wiggle_px(big, off, 2.0) > 0.5
+    # Too short a segment to say: infinite.
+    short = replace(small_fit, segment=(10.0, 50.0, 15.0, 50.0))
+    assert centre_wiggle_px(big, short, 2.0) == math.inf
+
+
+def test_the_shipped_judge_vetoes_wandering_lines() -> None:
+    j = default_judge()
+    assert j.weights[FEATURES.index("log_wiggle")] < 0.0

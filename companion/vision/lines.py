@@ -545,6 +545,98 @@ def side_steadiness(lab: np.ndarray, fit: ProfileFit, stations: int = 24) -> flo
     return float(z.max())
 
 
+#: ``centre_wiggle_px``: stations along the line, cross-profile step (px, for a ridge up
+#: to 4 px wide), how far the centre may move from one station to the next (px, beyond
+#: half the ridge's width).
+_WIGGLE_STATIONS = 64
+_WIGGLE_STEP_PX = 0.25
+_WIGGLE_TRACK_PX = 1.0
+
+
+def centre_wiggle_px(grey: np.ndarray, fit: ProfileFit, scale: float = 1.0) -> float:
+    """How far the ridge's centre strays from a smooth curve along the fitted segment, in
+    pixels of ``grey`` (the fit's image times ``scale``): at 64 stations the centre of
+    the ridge (the cross profile smoothed at the ridge's width, its extremum of the
+    fit's polarity, sampled every quarter pixel or sixteenth of its width, and a
+    parabola's vertex), followed from the
+    station where it is strongest near the fitted line to each next one within half its
+    width and a pixel of the last (a catenary's sag is followed; a bundle's
+    sub-conductors, two to four wires a few pixels apart, are not jumped between); then
+    the robust spread (1.4826 MAD) of the centres of the stations where the ridge stands
+    out (half the median strength) about the best parabola through them. A conductor is
+    straight or a catenary to within its pixel noise across the frame (the TTPLA crops at
+    640 px: their cables' candidates median 0.12-0.15 px, their other lines' 0.4, the
+    wire-free crops' 0.8); a branch, a crack, a field's edge or a row of crops wanders
+    by a pixel or more at the resolution they were taken at. ``math.inf``
+    where fewer than 8 stations show the ridge."""
+    x1, y1, x2, y2 = (v * scale for v in fit.segment)
+    length = math.hypot(x2 - x1, y2 - y1)
+    w = max(1.0, fit.width_px * scale)
+    if length < 16.0:
+        return math.inf
+    half = max(4.0, 2.5 * w) + _WIGGLE_TRACK_PX
+    # (A quarter pixel across a thin ridge, a sixteenth of its width across a wide one.)
+    step = _WIGGLE_STEP_PX * max(1.0, w / 4.0)
+    offs = np.arange(-half, half + 1e-9, step)
+    nx, ny = -(y2 - y1) / length, (x2 - x1) / length
+    t = np.linspace(0.05, 0.95, _WIGGLE_STATIONS)[:, None]
+    xs = (x1 + t * (x2 - x1) + offs[None, :] * nx).astype(np.float32)
+    ys = (y1 + t * (y2 - y1) + offs[None, :] * ny).astype(np.float32)
+    v = cv2.remap(grey, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    v = v.astype(np.float64)
+    # (A ridge whose polarity changes along it, ``fit.mixed``: its departure either way.)
+    v = np.abs(v - np.median(v, axis=1, keepdims=True)) if fit.mixed > 0.0 else fit.polarity * v
+    k = max(1, round(0.5 * w / step))
+    cs = np.concatenate([np.zeros((v.shape[0], 1)), np.cumsum(v, axis=1)], axis=1)
+    sm = (cs[:, 2 * k + 1:] - cs[:, :-2 * k - 1]) / (2 * k + 1)
+    pos = offs[k:k + sm.shape[1]]  # the offset each smoothed sample is centred at
+    sm = sm - np.median(sm, axis=1, keepdims=True)
+    reach = round((0.5 * w + _WIGGLE_TRACK_PX) / step)  # (samples)
+    n, m_n = sm.shape
+    centre = np.full(n, np.nan)
+    strength = np.zeros(n)
+
+    def peak(m: int, at: int) -> tuple[float, float, int]:
+        """(centre, strength, index) of station m's interior maximum within reach of
+        sample ``at``; strength 0 where the largest value there is at the window's edge
+        (no ridge)."""
+        a, b = max(at - reach, 0), min(at + reach + 1, m_n)
+        row = sm[m]
+        j = a + int(np.argmax(row[a:b])) if b - a >= 3 else a
+        if j in (a, b - 1):
+            return math.nan, 0.0, at
+        lo, mid, hi = row[j - 1], row[j], row[j + 1]
+        den = lo - 2.0 * mid + hi
+        frac = min(0.5, max(-0.5, 0.5 * (lo - hi) / den)) if den < -1e-9 else 0.0
+        return float(pos[j] + frac * step), float(mid), j
+
+    # The start: the station whose ridge near the fitted line is the strongest.
+    on_line = int(np.argmin(np.abs(pos)))
+    lo_w, hi_w = max(on_line - reach, 0), min(on_line + reach + 1, m_n)
+    best = np.argmax(sm[:, lo_w:hi_w], axis=1)
+    top = np.where((best > 0) & (best < hi_w - lo_w - 1), sm[np.arange(n), lo_w + best],
+                   -np.inf)
+    m0 = int(np.argmax(top))
+    if not top[m0] > 0.0:
+        return math.inf
+    centre[m0], strength[m0], j0 = peak(m0, on_line)
+    for direction in (1, -1):
+        last = j0
+        for m in range(m0 + direction, n if direction > 0 else -1, direction):
+            c, st, j = peak(m, last)
+            if st > 0.0:
+                centre[m], strength[m], last = c, st, j
+    found = strength > 0.0
+    good = found & (strength > 0.5 * float(np.median(strength[found])))
+    if int(good.sum()) < 8:
+        return math.inf
+    s = 2.0 * t[:, 0] - 1.0
+    a = np.stack([np.ones_like(s), s, s * s], axis=1)[good]
+    coef, *_ = np.linalg.lstsq(a, centre[good], rcond=None)
+    res = centre[good] - a @ coef
+    return float(1.4826 * np.median(np.abs(res - np.median(res))))
+
+
 def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]],
               params: VisionParams) -> list[tuple[float, float, int, ProfileFit]]:
     """The candidates that could matter (half min_confidence) judged for an edge rim

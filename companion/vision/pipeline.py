@@ -515,9 +515,9 @@ def _detect(image_bgr: np.ndarray, params: VisionParams, *, prior: ImageLine | N
         radon = [id(d.fit) in radon_fits for d in scored]
         if params.judge:
             # Acquisition: the learned judge vetoes candidates (``judge``).
-            scored, x = judge_lines(work.bgr, scored, params, radon=radon)
+            scored, x = judge_lines(work.bgr, scored, params, radon=radon, fine=fine)
         else:
-            x = features(work.bgr, scored, params, radon=radon)
+            x = features(work.bgr, scored, params, radon=radon, fine=fine)
         judged = tuple(tuple(r) for r in x.tolist())
     above = [d for d in scored if d.confidence >= params.min_confidence]
     if prior is None and log_prior is not None:
