@@ -15,12 +15,14 @@ before), after a wide best line at 640 px sent the search to 960 px
 (``VisionParams.fine_width_px``; 6/9 and 15/21 before that); Yetgin-Gerek recall 0.88 at
 false alarm 0.04 since the line-integral search runs on the chroma plane too
 (``radon.chroma_lines``; 0.80 before), 0.86 since the centre wiggle; the wire-free crops
-9/20 since the judge weighs the centre wiggle (``lines.centre_wiggle_px``), 14/20 since
-the learned judge, ``judge``; the crops of the same scenes seen closer, ttpla_crops/,
-top-1 17/24 and precision 29/42 = 0.69 since the centre wiggle, 30/45 = 0.67 since the
-steady-border test, ``VisionParams.rim_steady_penalty``: 16/24 and 28/45 before), not
-all of the issue's targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at
-false alarm <= 3 %): see the "Real photographs" section of docs/results.md.
+8/20 since the ground between a double marking's stripes is read off its profile
+(``lines._between_stripes``: 06_5355's double yellow centre line), 9/20 since the judge
+weighs the centre wiggle (``lines.centre_wiggle_px``), 14/20 since the learned judge,
+``judge``; the crops of the same scenes seen closer, ttpla_crops/, top-1 17/24 and
+precision 29/42 = 0.69 since the centre wiggle, 30/45 = 0.67 since the steady-border
+test, ``VisionParams.rim_steady_penalty``: 16/24 and 28/45 before), not all of the
+issue's targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false
+alarm <= 3 %): see the "Real photographs" section of docs/results.md.
 """
 
 from __future__ import annotations
@@ -47,9 +49,9 @@ from companion.vision.evaluate import (
     split_half,
 )
 from companion.vision.imageline import ImageLine
-from companion.vision.lines import edge_rim, score_lines, side_steadiness
+from companion.vision.lines import _between_stripes, edge_rim, score_lines, side_steadiness
 from companion.vision.params import VisionParams
-from companion.vision.profiles import conductor_extent, measure_lines
+from companion.vision.profiles import ProfileFit, conductor_extent, measure_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "real_photos"
@@ -319,6 +321,56 @@ def test_the_gap_of_a_double_stripe_is_not_a_dark_wire() -> None:
     assert abs(0.5 * (det.lines[0].x1 + det.lines[0].x2) - 450.5) < 2.0
 
 
+def _dark_fit(grey: np.ndarray, x: float, width_px: float, contrast: float) -> ProfileFit:
+    """A dark ridge of that width and contrast fitted on the vertical line at column x of
+    a grey scene."""
+    h, w = grey.shape
+    line = ImageLine.from_points((x, 0.0), (x, h - 1.0), w, h)
+    assert line is not None
+    return ProfileFit(line=line, polarity=-1, width_px=width_px, contrast=contrast,
+                      noise=2.0, snr=contrast / 2.0, coverage=1.0, residual_px=0.0,
+                      core_bgr=(0.0, 0.0, 0.0), flank_bgr=(0.0, 0.0, 0.0),
+                      segment=(x, 0.0, x, h - 1.0))
+
+
+@pytest.mark.parametrize("gap_px, stripe_px", [(4, 6), (3, 5), (6, 8)])
+def test_the_ground_between_two_stripes_is_no_dark_wire(gap_px: int, stripe_px: int) -> None:
+    # TTPLA 06_5355's double yellow centre line at 640 px: stripes 6 px, gap 4 px, the
+    # gap a dark ridge at confidence 0.94 (a wire-free crop's false alarm) while the
+    # stripes, rejected as paint, were neither a band for ``_in_band`` nor a pair of
+    # sides for ``_is_gap``. ``lines._between_stripes`` reads the profile itself: the
+    # ground beyond each stripe is the gap's own.
+    rng = np.random.default_rng(11)
+    h, w = 360, 640
+    g = _ground(rng, h, w, 70.0)
+    x0 = 320 - gap_px // 2 - stripe_px
+    g[:, x0:x0 + stripe_px] += 120.0
+    g[:, x0 + stripe_px + gap_px:x0 + 2 * stripe_px + gap_px] += 120.0
+    centre = x0 + stripe_px + 0.5 * (gap_px - 1)
+    assert _between_stripes(g.astype(np.float32), _dark_fit(g, centre, gap_px, 120.0), 2.0)
+    bgr = cv2.cvtColor(np.clip(g, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    det = detect(bgr, VisionParams(objects=False))
+    assert not [d for d in det.lines if d.polarity < 0 and abs(0.5 * (d.x1 + d.x2) - centre) < 3]
+
+
+def test_a_bundle_against_the_sky_or_a_wire_beside_one_stripe_is_no_such_gap() -> None:
+    rng = np.random.default_rng(12)
+    h, w = 360, 640
+    # Three dark wires 2 px wide, 5 px apart, against a bright sky: the middle one has
+    # bright gaps on both sides, but beyond them its neighbours, then the sky again.
+    sky = _ground(rng, h, w, 200.0)
+    for x0 in (314, 319, 324):
+        sky[:, x0:x0 + 2] -= 120.0
+    assert not _between_stripes(sky.astype(np.float32), _dark_fit(sky, 319.5, 2.0, 120.0), 2.0)
+    # A lone dark wire over asphalt; one beside a single bright stripe (a kerb's top).
+    g = _ground(rng, h, w, 110.0)
+    g[:, 200:202] -= 50.0
+    g[:, 400:402] -= 50.0
+    g[:, 403:410] += 100.0
+    for x in (200.5, 400.5):
+        assert not _between_stripes(g.astype(np.float32), _dark_fit(g, x, 2.0, 50.0), 2.0)
+
+
 def test_paint_thresholds_hold_leave_one_image_out(capsys: pytest.CaptureFixture[str]) -> None:
     # The plateau threshold chosen from the other 8 TTPLA images alone scores each one
     # as the default does: 9/9 top-1 and 19/20 precision (``check_paint``; 18/20 before
@@ -371,15 +423,16 @@ def wirefree() -> dict:
 
 def test_wire_free_crops_of_urban_frames_false_alarm(wirefree: dict) -> None:
     # 20 wire-free windows of the TTPLA 3840 px frames (tools/make_wirefree_crops.py):
-    # markings, kerbs, parapets, poles, cables' shadows. Ours reports a line in 9 of 20
-    # (14 before the judge weighed the centre wiggle, 16 without the learned judge, 18
-    # without it and the edge-rim test), fewer than the naive pipeline (14), more than LSD
+    # markings, kerbs, parapets, poles, cables' shadows. Ours reports a line in 8 of 20
+    # (9 before the gap of a double marking was read off its profile, 14 before the
+    # judge weighed the centre wiggle; 15 without the learned judge, 18 without it and
+    # the edge-rim test), fewer than the naive pipeline (14), more than LSD
     # (7): the figure a recall-first detector pays on urban ground, asserted so it can
     # only fall. (The judge was trained on the 177 crops these 20 are taken from: its
     # cross-validated figure on them is 0.36, 0.62 without it, 0.59 without the wiggle.)
     ours = wirefree["ours"]
     assert ours["negatives"] == 20 and ours["positives"] == 0
-    assert ours["false_alarm_rate"] <= 9 / 20 + 1e-9
+    assert ours["false_alarm_rate"] <= 8 / 20 + 1e-9
     folder = load_folder(DATA / "ttpla_wirefree")
     hand = evaluate(folder, ("ours",), params=VisionParams(judge=False))["ours"].figures()
     assert hand["false_alarm_rate"] > ours["false_alarm_rate"]

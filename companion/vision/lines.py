@@ -386,6 +386,49 @@ def _in_band(d: ProfileFit, kept: list[tuple[float, float, int, ProfileFit]],
     return False
 
 
+def _between_stripes(grey: np.ndarray, d: ProfileFit, sc: float) -> bool:
+    """Whether the dark ridge d is the ground between two bright stripes (a double road
+    marking): its median cross profile rises, on each side, to a bright band that ends
+    within five of d's widths (of at least 2 px at the 320 px reference, ``sc`` its
+    scale: the fit's core is the gap's darkest part, narrower than the gap) and a
+    pixel, beyond which the ground comes back to within a third of that rise of d's own
+    level for twice the band's width (the asphalt between the stripes is the asphalt
+    beyond them). A dark wire over one ground has that ground on both sides as far out
+    as the profile reaches; one along a single stripe or kerb has it on one side at
+    least; the middle one of a bundle of dark wires against the sky has its neighbours
+    beyond the bright gaps, then the sky again."""
+    if d.polarity >= 0 or d.mixed > 0.0:
+        return False
+    w = max(1.0, d.width_px)
+    reach = 0.5 * w + 5.0 * max(w, 2.0 * sc) + 1.0
+    offs = np.arange(-4.0 * reach, 4.0 * reach + 1e-9, 0.5)
+    v = _across(grey, d, offs, 24)
+    if v is None:
+        return False
+    p = np.median(v, axis=0)
+    core = float(p[np.abs(offs) <= 0.5 * w + 0.25].mean())
+    for side in (-1.0, 1.0):
+        o = side * offs
+        near = np.flatnonzero((o > 0.5 * w) & (o <= reach))
+        peak = int(near[np.argmax(p[near])])
+        rise = float(p[peak]) - core
+        if rise < max(10.0, 0.5 * d.contrast):
+            return False
+        # The band's far edge (where it falls below half its rise), within the reach;
+        # beyond it, for twice the band's width, the ground: d's own level for a
+        # marking's gap, not the next conductor of a bundle of dark wires against the
+        # sky (whose bright gaps would be the "stripes": the sky comes back after it).
+        falls = np.flatnonzero((o > o[peak]) & (p < core + 0.5 * rise))
+        if not falls.size:
+            return False
+        edge = float(o[falls].min())
+        band = edge - 0.5 * w
+        out = (o > edge + 1.0) & (o <= edge + 1.0 + 2.0 * band)
+        if edge > reach or not out.any() or float(np.median(p[out])) - core > rise / 3.0:
+            return False
+    return True
+
+
 def _foot(line: ImageLine, x: float, y: float) -> tuple[float, float]:
     """The point of line nearest (x, y)."""
     s = line.signed_distance_px(x, y)
@@ -823,6 +866,14 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     # against the sky its shadows. "Much weaker": below explain_min_ratio of it.
     gaps = {id(c[3]) for c in kept
             if _is_gap(c[3], kept, params, sc) or _in_band(c[3], kept, params)}
+    # (At acquisition, the gap of a double marking, which no candidate outlines: the
+    # paint test rejected its stripes. Still a caster: a marking's shadowed edge is a
+    # line of its own.)
+    grey = grey_f32(bgr) if paint_test else None
+    stripe_gaps = {id(c[3]) for c in kept
+                   if grey is not None and id(c[3]) not in gaps
+                   and c[0] >= 0.5 * params.min_confidence
+                   and _between_stripes(grey, c[3], sc)}
     top = kept[0][0]
     k_exp = params.explain_min_ratio
     casters = [(c[0], c[3]) for c in kept if c[1] < 0.5 and c[0] >= params.min_confidence
@@ -838,7 +889,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     out = []
     for conf, shadow, votes, d in kept:
         angle = d.line.angle_rad
-        if id(d) in gaps:
+        if id(d) in gaps or id(d) in stripe_gaps:
             conf *= params.gap_factor
         if shadow > 0.0 and any(
                 c is not d and c_conf >= k_exp * conf
