@@ -601,17 +601,16 @@ def centre_wiggle_px(grey: np.ndarray, fit: ProfileFit, scale: float = 1.0) -> f
     pixels of ``grey`` (the fit's image times ``scale``): at 64 stations the centre of
     the ridge (the cross profile smoothed at the ridge's width, its extremum of the
     fit's polarity, sampled every quarter pixel or sixteenth of its width, and a
-    parabola's vertex), followed from the
-    station where it is strongest near the fitted line to each next one within half its
-    width and a pixel of the last (a catenary's sag is followed; a bundle's
-    sub-conductors, two to four wires a few pixels apart, are not jumped between); then
-    the robust spread (1.4826 MAD) of the centres of the stations where the ridge stands
-    out (half the median strength) about the best parabola through them. A conductor is
-    straight or a catenary to within its pixel noise across the frame (the TTPLA crops at
-    640 px: their cables' candidates median 0.12-0.15 px, their other lines' 0.4, the
-    wire-free crops' 0.8); a branch, a crack, a field's edge or a row of crops wanders
-    by a pixel or more at the resolution they were taken at. ``math.inf``
-    where fewer than 8 stations show the ridge."""
+    parabola's vertex), followed from the station where it is strongest near the fitted
+    line to each next one within half its width and a pixel of the last (a catenary's
+    sag is followed; a bundle's sub-conductors, two to four wires a few pixels apart,
+    are not jumped between); then the robust spread (1.4826 MAD) of the centres of the
+    stations where the ridge stands out (half the median strength) about the best
+    parabola through them. A conductor is straight or a catenary to within its pixel
+    noise across the frame (the TTPLA crops at 640 px: their cables' candidates median
+    0.12-0.15 px, their other lines' 0.4, the wire-free crops' 0.8); a branch, a crack,
+    a field's edge or a row of crops wanders by a pixel or more at the resolution they
+    were taken at. ``math.inf`` where fewer than 8 stations show the ridge."""
     x1, y1, x2, y2 = (v * scale for v in fit.segment)
     length = math.hypot(x2 - x1, y2 - y1)
     w = max(1.0, fit.width_px * scale)
@@ -866,9 +865,9 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     # against the sky its shadows. "Much weaker": below explain_min_ratio of it.
     gaps = {id(c[3]) for c in kept
             if _is_gap(c[3], kept, params, sc) or _in_band(c[3], kept, params)}
-    # (At acquisition, the gap of a double marking, which no candidate outlines: the
-    # paint test rejected its stripes. Still a caster: a marking's shadowed edge is a
-    # line of its own.)
+    # At acquisition, the gap of a double marking that no candidate outlines (the paint
+    # test rejected its stripes): only its own confidence falls (the casters and the
+    # reference line are chosen as before; the figures were the same either way).
     grey = grey_f32(bgr) if paint_test else None
     stripe_gaps = {id(c[3]) for c in kept
                    if grey is not None and id(c[3]) not in gaps
