@@ -67,7 +67,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -611,21 +611,15 @@ def centre_wiggle_px(grey: np.ndarray, fit: ProfileFit, scale: float = 1.0) -> f
     0.12-0.15 px, their other lines' 0.4, the wire-free crops' 0.8); a branch, a crack,
     a field's edge or a row of crops wanders by a pixel or more at the resolution they
     were taken at. ``math.inf`` where fewer than 8 stations show the ridge."""
-    x1, y1, x2, y2 = (v * scale for v in fit.segment)
-    length = math.hypot(x2 - x1, y2 - y1)
+    seg = tuple(v * scale for v in fit.segment)
     w = max(1.0, fit.width_px * scale)
-    if length < 16.0:
+    if math.hypot(seg[2] - seg[0], seg[3] - seg[1]) < 16.0:
         return math.inf
     half = max(4.0, 2.5 * w) + _WIGGLE_TRACK_PX
     # (A quarter pixel across a thin ridge, a sixteenth of its width across a wide one.)
     step = _WIGGLE_STEP_PX * max(1.0, w / 4.0)
     offs = np.arange(-half, half + 1e-9, step)
-    nx, ny = -(y2 - y1) / length, (x2 - x1) / length
-    t = np.linspace(0.05, 0.95, _WIGGLE_STATIONS)[:, None]
-    xs = (x1 + t * (x2 - x1) + offs[None, :] * nx).astype(np.float32)
-    ys = (y1 + t * (y2 - y1) + offs[None, :] * ny).astype(np.float32)
-    v = cv2.remap(grey, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    v = v.astype(np.float64)
+    v = _across(grey, replace(fit, segment=seg), offs, _WIGGLE_STATIONS).astype(np.float64)
     # (A ridge whose polarity changes along it, ``fit.mixed``: its departure either way.)
     v = np.abs(v - np.median(v, axis=1, keepdims=True)) if fit.mixed > 0.0 else fit.polarity * v
     k = max(1, round(0.5 * w / step))
@@ -672,7 +666,7 @@ def centre_wiggle_px(grey: np.ndarray, fit: ProfileFit, scale: float = 1.0) -> f
     good = found & (strength > 0.5 * float(np.median(strength[found])))
     if int(good.sum()) < 8:
         return math.inf
-    s = 2.0 * t[:, 0] - 1.0
+    s = np.linspace(-0.9, 0.9, _WIGGLE_STATIONS)  # (the stations of _across, about the middle)
     a = np.stack([np.ones_like(s), s, s * s], axis=1)[good]
     coef, *_ = np.linalg.lstsq(a, centre[good], rcond=None)
     res = centre[good] - a @ coef
