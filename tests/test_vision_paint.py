@@ -113,3 +113,57 @@ def test_a_parking_stripe_whose_blurred_edges_widen_its_fwhm_is_still_paint() ->
     off = on_stripe(detect(img, VisionParams(objects=False, marking_penalty=0.0)))
     assert off and off[0].width_px / w < p.marking_max_fwhm_frac
     assert not on_stripe(detect(img, p))
+
+
+#: Ground patches a car park's cable crosses (BGR): asphalt, a concrete kerb, a lawn, a
+#: paved path, asphalt in shade; 60 px each, across the frame.
+_PATCHES_BGR = ((72.0, 70.0, 68.0), (175.0, 180.0, 182.0), (60.0, 125.0, 80.0),
+                (150.0, 160.0, 170.0), (40.0, 38.0, 36.0))
+
+
+@pytest.mark.parametrize("above", [True, False])
+def test_a_white_band_over_changing_ground_is_no_marking(above: bool) -> None:
+    # A white band 9 px wide (a plateau: paint-like at any range) down the frame, over
+    # ground that changes every 60 px. One white all along (a cable above the car park)
+    # it is reported; as much darker over dark ground as the ground is (paint on it,
+    # seen through the same light) it is not. Without the surface test neither is.
+    rng = np.random.default_rng(21)
+    ground = np.zeros((H, W, 3))
+    for i in range(H // 60):
+        ground[i * 60:(i + 1) * 60] = _PATCHES_BGR[i % len(_PATCHES_BGR)]
+    ground = cv2.GaussianBlur(ground + rng.normal(0.0, 3.0, ground.shape), (0, 0), 1.0)
+    xs = np.arange(W, dtype=np.float64)
+    cover = np.clip(np.minimum(xs + 1.0, 489.3) - np.maximum(xs, 480.3), 0.0, 1.0)
+    core = 245.0 if above else 0.35 * ground + 150.0
+    img = ground * (1.0 - cover[None, :, None]) + core * cover[None, :, None]
+    bgr = np.clip(cv2.GaussianBlur(img, (0, 0), 0.7), 0, 255).astype(np.uint8)
+
+    def on_band(p: VisionParams) -> bool:
+        return any(abs(0.5 * (ln.x1 + ln.x2) - 484.8) < 6.0 for ln in detect(bgr, p).lines)
+
+    assert on_band(VisionParams(objects=False)) == above
+    # Spared by the surface test alone: with it off, the painted-band test takes it.
+    off = VisionParams(objects=False, marking_cross_side_lo=1e3, marking_cross_side_hi=1e3)
+    assert not on_band(off)
+
+
+def test_a_parking_stripe_rejected_on_grey_is_not_taken_on_the_chroma_plane() -> None:
+    # A real wire-free crop (tests/data/real_photos/ttpla_wirefree): a white parking
+    # stripe over blue-grey asphalt, a plain bright ridge on grey (judged paint there),
+    # is a dark line on the chroma plane (less saturated than the asphalt), which the
+    # line-integral search used to report at 0.54. It is grey's to judge.
+    from pathlib import Path
+
+    from companion.vision.imageline import ImageLine
+
+    path = (Path(__file__).resolve().parent / "data" / "real_photos" / "ttpla_wirefree"
+            / "images" / "04_3420_1280_1920_720.jpg")
+    img = cv2.imread(str(path))
+    h, w = img.shape[:2]
+    stripe = ImageLine.from_points((629.0, 177.0), (494.0, 351.0), w, h)
+    assert stripe is not None
+    det = detect(img, VisionParams(objects=False))
+    assert not [ln for ln in det.candidates
+                if ln.fit.plane == "chroma" and abs(ln.line.angle_rad - stripe.angle_rad) < 0.05
+                and max(abs(stripe.signed_distance_px(ln.x1, ln.y1)),
+                        abs(stripe.signed_distance_px(ln.x2, ln.y2))) < 8.0]

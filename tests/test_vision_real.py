@@ -399,14 +399,15 @@ def test_ttpla_crops_seen_closer_ahead_of_the_baselines(crops: dict) -> None:
     # 24 windows of the TTPLA 3840 px frames that the cables cross, at 640 px
     # (tools/make_wire_crops.py): the same scenes 2-4 times closer than ttpla/, kerbs,
     # parking stripes, poles and insulator strings filling more of the frame. Ours: top-1
-    # 17/24, precision 29/42 = 0.69, under the issue's targets (0.90, 0.70): what the nine
-    # full frames' 9/9 does not show (30/45 = 0.67 before the judge weighed the centre
-    # wiggle). Asserted so that they can only rise, and ahead of both baselines (naive
-    # 7/24 and 0.17, LSD 7/24 and 0.56).
+    # 18/24, precision 29/40 = 0.72, top-1 under the issue's target (0.90): what the nine
+    # full frames' 9/9 does not show (17/24 and 29/42 before the painted-band test spared
+    # bands that cross surfaces, 30/45 before the judge weighed the centre wiggle).
+    # Asserted so that they can only rise, and ahead of both baselines (naive 7/24 and
+    # 0.17, LSD 7/24 and 0.56).
     ours, naive, lsd = crops["ours"], crops["naive"], crops["lsd"]
     assert ours["masked_images"] == 24
-    assert ours["top1_hit_rate"] >= 17 / 24 - 1e-9
-    assert ours["precision"] >= 29 / 42 - 1e-9
+    assert ours["top1_hit_rate"] >= 18 / 24 - 1e-9
+    assert ours["precision"] >= 29 / 40 - 1e-9
     for key in ("top1_hit_rate", "precision"):
         assert ours[key] > max(naive[key], lsd[key]), key
     # The steady-border test earns its place here (its kerbs): 16/24, 27/41 without it.

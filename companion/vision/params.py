@@ -171,6 +171,18 @@ class VisionParams:
     #: 1.9 %) beside the wire are tested. Real photographs: the same figures at 0.012
     #: and 0.03 (``evaluate`` on tests/data/real_photos).
     marking_max_fwhm_frac: float = 0.03
+    #: A band that crosses surfaces is spared (paint lies on one road): the ground
+    #: beside it changes along it (``lines.surface_changes``: the smaller side's median
+    #: CIELAB distance between stations, L* in grey levels) by marking_cross_side_lo
+    #: (not spared) .. _hi (fully), and by marking_cross_ratio_lo .. _hi times its
+    #: core's own change (at least 2 levels). The TTPLA car park's white cables: sides
+    #: 18-47, cores 1-3; white lane lines on one road: sides 1.4-9, cores 2-3; a road's
+    #: white edge line through a pole's shade and the sun: side 11, core 2.4 (clipped
+    #: paint keeps one colour in the sun: hence lo above it).
+    marking_cross_side_lo: float = 12.0
+    marking_cross_side_hi: float = 20.0
+    marking_cross_ratio_lo: float = 3.0
+    marking_cross_ratio_hi: float = 6.0
     #: Yellow paint (``paint.yellow_score``): the core's CIELAB b* above the flanks' by
     #: marking_yellow_lo (no penalty) .. _hi (factor 1 - paint_penalty), and itself
     #: marking_yellow_core_lo .. _hi (grey metal is near 0, yellow paint 20 or more).
@@ -356,6 +368,12 @@ class VisionParams:
                              f"and 0 <= z_lo <= z_hi, got {self.rim_steady_penalty}, "
                              f"{self.rim_steady_min}, {self.rim_steady_z_lo}, "
                              f"{self.rim_steady_z_hi}")
+        if not (0.0 <= self.marking_cross_side_lo <= self.marking_cross_side_hi
+                and 0.0 <= self.marking_cross_ratio_lo <= self.marking_cross_ratio_hi):
+            raise ValueError(f"VisionParams.marking_cross_*: need 0 <= lo <= hi, got "
+                             f"side {self.marking_cross_side_lo}..{self.marking_cross_side_hi}"
+                             f", ratio {self.marking_cross_ratio_lo}.."
+                             f"{self.marking_cross_ratio_hi}")
         if not self.radon_chroma_floor >= 1.0:
             raise ValueError(f"VisionParams.radon_chroma_floor must be at least 1, got "
                              f"{self.radon_chroma_floor}")
