@@ -474,7 +474,6 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
     ratios = plateau_ratios(grey, segs, half_range_px=half)
     out = list(scored)
     w = bgr.shape[1]
-    lab = None
     for i, (r, fwhm) in zip(idx, ratios.tolist(), strict=True):
         conf, shadow, votes, fit = out[i]
         paint = marking_score(r, band_width_frac(fwhm, grey.shape[1], fit.width_px, w),
@@ -482,9 +481,7 @@ def _paint_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFi
         if paint > 0.0:
             # Paint lies on one road: a band of one colour all along while the ground
             # on both its sides changes (asphalt, a kerb, a lawn, a tree) is above it.
-            if lab is None:
-                lab = _lab(bgr)
-            side, core = surface_changes(lab, fit)
+            side, core = surface_changes(bgr, fit)
             paint *= 1.0 - (_ramp(side, params.marking_cross_side_lo,
                                   params.marking_cross_side_hi)
                             * _ramp(side / max(core, 2.0), params.marking_cross_ratio_lo,
@@ -499,11 +496,12 @@ def _lab(bgr: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(bgr.astype(np.float32) * (1.0 / 255.0), cv2.COLOR_BGR2Lab)
 
 
-def surface_changes(lab: np.ndarray, fit: ProfileFit, stations: int = 32) -> tuple[float, float]:
+def surface_changes(bgr: np.ndarray, fit: ProfileFit,
+                    stations: int = 32) -> tuple[float, float]:
     """How much the ground beside a ridge changes along it, and how much its core does:
     (the smaller of its two sides', its core's) median, over ``stations`` along the
-    fitted segment, of the colour distance from the median station (``lab`` as ``_lab``
-    gives it, L* scaled by 2.55 to grey levels). A side: a band max(2, w) px wide from
+    fitted segment, of the CIELAB distance from the median station (``_lab`` of the
+    samples, L* scaled by 2.55 to grey levels). A side: a band max(2, w) px wide from
     max(1, w/2) + 1 px beyond the ridge's edge; the core: its middle half. A marking
     on one road or a wire over one field: a few levels each; a cable over a car park's
     asphalt, kerbs and lawns: tens on both sides and a few in its core."""
@@ -511,10 +509,10 @@ def surface_changes(lab: np.ndarray, fit: ProfileFit, stations: int = 32) -> tup
     d0 = 0.5 * w + max(1.0, 0.5 * w) + 1.0
     side = d0 + np.linspace(0.0, max(2.0, w), 4)
     core = np.linspace(-0.25 * w, 0.25 * w, 3)
-    v = _across(lab, fit, np.concatenate([-side, side, core]), stations)
+    v = _across(bgr, fit, np.concatenate([-side, side, core]), stations)
     if v is None:
         return 0.0, 0.0
-    v = v * np.array([2.55, 1.0, 1.0], np.float32)
+    v = _lab(v) * np.array([2.55, 1.0, 1.0], np.float32)  # (the samples only: cheap)
 
     def spread(c: np.ndarray) -> float:
         return float(np.median(np.linalg.norm(c - np.median(c, axis=0), axis=1)))
