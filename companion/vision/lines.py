@@ -896,16 +896,13 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     # A line is never explained away (as a shadow, a marking, a mismatch) by one much
     # weaker than itself: a faint bright band does not make four strong dark wires
     # against the sky its shadows. "Much weaker": below explain_min_ratio of it.
-    gaps = {id(c[3]) for c in kept
-            if _is_gap(c[3], kept, params, sc) or _in_band(c[3], kept, params)}
-    # At acquisition, the gap of a double marking that no candidate outlines (the paint
-    # test rejected its stripes): only its own confidence falls (the casters and the
-    # reference line are chosen as before; the figures were the same either way).
+    # At acquisition, also the gap of a double marking that no candidate outlines (the
+    # paint test rejected its stripes): its profile tells (``_between_stripes``).
     grey = grey_f32(bgr) if paint_test else None
-    stripe_gaps = {id(c[3]) for c in kept
-                   if grey is not None and id(c[3]) not in gaps
-                   and c[0] >= 0.5 * params.min_confidence
-                   and _between_stripes(grey, c[3], sc)}
+    gaps = {id(c[3]) for c in kept
+            if _is_gap(c[3], kept, params, sc) or _in_band(c[3], kept, params)
+            or (grey is not None and c[0] >= 0.5 * params.min_confidence
+                and _between_stripes(grey, c[3], sc))}
     top = kept[0][0]
     k_exp = params.explain_min_ratio
     casters = [(c[0], c[3]) for c in kept if c[1] < 0.5 and c[0] >= params.min_confidence
@@ -921,7 +918,7 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     out = []
     for conf, shadow, votes, d in kept:
         angle = d.line.angle_rad
-        if id(d) in gaps or id(d) in stripe_gaps:
+        if id(d) in gaps:
             conf *= params.gap_factor
         if shadow > 0.0 and any(
                 c is not d and c_conf >= k_exp * conf
