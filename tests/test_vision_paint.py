@@ -3,15 +3,34 @@ plateau, a wire an unresolved peak; yellow paint is yellower than the asphalt be
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
 from companion.vision import detect
+from companion.vision.imageline import ImageLine
 from companion.vision.paint import marking_score, plateau_ratios, yellow_score
 from companion.vision.params import VisionParams
 
 W, H = 960, 540
+#: A real wire-free crop of a TTPLA frame: parking stripes over blue-grey asphalt and a
+#: wooden pole (tests/data/real_photos/ttpla_wirefree).
+STRIPES_CROP = (Path(__file__).resolve().parent / "data" / "real_photos" / "ttpla_wirefree"
+                / "images" / "04_3420_1280_1920_720.jpg")
+
+
+def _along(lines: Sequence, a: tuple[float, float], b: tuple[float, float],
+           shape: tuple[int, ...], angle_tol_rad: float, dist_px: float) -> list:
+    """The lines (``DetectedLine``) along the one through a and b in an image of that
+    shape: its direction within angle_tol_rad, both ends within dist_px of it."""
+    ref = ImageLine.from_points(a, b, shape[1], shape[0])
+    assert ref is not None
+    return [ln for ln in lines if abs(ln.line.angle_rad - ref.angle_rad) < angle_tol_rad
+            and max(abs(ref.signed_distance_px(ln.x1, ln.y1)),
+                    abs(ref.signed_distance_px(ln.x2, ln.y2))) < dist_px]
 
 
 def _asphalt(rng: np.random.Generator) -> np.ndarray:
@@ -87,32 +106,20 @@ def test_one_channel_images_are_measured_like_grey_ones(width: int) -> None:
 
 
 def test_a_parking_stripe_whose_blurred_edges_widen_its_fwhm_is_still_paint() -> None:
-    # A real wire-free crop of a TTPLA frame (tests/data/real_photos/ttpla_wirefree):
-    # a white parking stripe over asphalt, crossing a wooden pole. Its FWHM is over
-    # marking_max_fwhm_frac of the width (JPEG, downscaled: its edges roll off over a few
-    # pixels) while the ridge core fitted as the line is under it: tested for paint by its
-    # core, it is not reported; without the painted-band test it is.
-    from pathlib import Path
+    # STRIPES_CROP: a white parking stripe over asphalt, crossing a wooden pole. Its FWHM
+    # is over marking_max_fwhm_frac of the width (JPEG, downscaled: its edges roll off
+    # over a few pixels) while the ridge core fitted as the line is under it: tested for
+    # paint by its core, it is not reported; without the painted-band test it is.
+    img = cv2.imread(str(STRIPES_CROP))
 
-    from companion.vision.imageline import ImageLine
-
-    path = (Path(__file__).resolve().parent / "data" / "real_photos" / "ttpla_wirefree"
-            / "images" / "04_3420_1280_1920_720.jpg")
-    img = cv2.imread(str(path))
-    h, w = img.shape[:2]
-    stripe = ImageLine.from_points((547.0, 0.0), (201.0, 360.0), w, h)
-    assert stripe is not None
-
-    def on_stripe(det: object) -> list:
-        return [ln for ln in det.lines
-                if abs(ln.line.angle_rad - stripe.angle_rad) < 0.03
-                and max(abs(stripe.signed_distance_px(ln.x1, ln.y1)),
-                        abs(stripe.signed_distance_px(ln.x2, ln.y2))) < 6.0]
+    def on_stripe(p: VisionParams) -> list:
+        return _along(detect(img, p).lines, (547.0, 0.0), (201.0, 360.0), img.shape,
+                      0.03, 6.0)
 
     p = VisionParams(objects=False)
-    off = on_stripe(detect(img, VisionParams(objects=False, marking_penalty=0.0)))
-    assert off and off[0].width_px / w < p.marking_max_fwhm_frac
-    assert not on_stripe(detect(img, p))
+    off = on_stripe(VisionParams(objects=False, marking_penalty=0.0))
+    assert off and off[0].width_px / img.shape[1] < p.marking_max_fwhm_frac
+    assert not on_stripe(p)
 
 
 #: Ground patches a car park's cable crosses (BGR): asphalt, a concrete kerb, a lawn, a
@@ -148,22 +155,11 @@ def test_a_white_band_over_changing_ground_is_no_marking(above: bool) -> None:
 
 
 def test_a_parking_stripe_rejected_on_grey_is_not_taken_on_the_chroma_plane() -> None:
-    # A real wire-free crop (tests/data/real_photos/ttpla_wirefree): a white parking
-    # stripe over blue-grey asphalt, a plain bright ridge on grey (judged paint there),
-    # is a dark line on the chroma plane (less saturated than the asphalt), which the
-    # line-integral search used to report at 0.54. It is grey's to judge.
-    from pathlib import Path
-
-    from companion.vision.imageline import ImageLine
-
-    path = (Path(__file__).resolve().parent / "data" / "real_photos" / "ttpla_wirefree"
-            / "images" / "04_3420_1280_1920_720.jpg")
-    img = cv2.imread(str(path))
-    h, w = img.shape[:2]
-    stripe = ImageLine.from_points((629.0, 177.0), (494.0, 351.0), w, h)
-    assert stripe is not None
-    det = detect(img, VisionParams(objects=False))
-    assert not [ln for ln in det.candidates
-                if ln.fit.plane == "chroma" and abs(ln.line.angle_rad - stripe.angle_rad) < 0.05
-                and max(abs(stripe.signed_distance_px(ln.x1, ln.y1)),
-                        abs(stripe.signed_distance_px(ln.x2, ln.y2))) < 8.0]
+    # STRIPES_CROP: a white parking stripe over blue-grey asphalt, a plain bright ridge
+    # on grey (judged paint there), is a dark line on the chroma plane (less saturated
+    # than the asphalt), which the line-integral search used to report at 0.54. It is
+    # grey's to judge.
+    img = cv2.imread(str(STRIPES_CROP))
+    chroma = [ln for ln in detect(img, VisionParams(objects=False)).candidates
+              if ln.fit.plane == "chroma"]
+    assert not _along(chroma, (629.0, 177.0), (494.0, 351.0), img.shape, 0.05, 8.0)
