@@ -152,6 +152,10 @@ def test_a_white_band_over_changing_ground_is_no_marking(above: bool) -> None:
     # Spared by the surface test alone: with it off, the painted-band test takes it.
     off = VisionParams(objects=False, marking_cross_side_lo=1e3, marking_cross_side_hi=1e3)
     assert not on_band(off)
+    for bad in ({"marking_cross_side_lo": 21.0}, {"marking_cross_ratio_hi": 2.0},
+                {"marking_cross_side_lo": -1.0, "marking_cross_side_hi": -0.5}):
+        with pytest.raises(ValueError, match="marking_cross"):
+            VisionParams(**bad)
 
 
 def test_a_parking_stripe_rejected_on_grey_is_not_taken_on_the_chroma_plane() -> None:
