@@ -18,8 +18,10 @@ false alarm 0.04 since the line-integral search runs on the chroma plane too
 8/20 since the ground between a double marking's stripes is read off its profile
 (``lines._between_stripes``: 06_5355's double yellow centre line), 9/20 since the judge
 weighs the centre wiggle (``lines.centre_wiggle_px``), 14/20 since the learned judge,
-``judge``; the crops of the same scenes seen closer, ttpla_crops/, top-1 17/24 and
-precision 29/42 = 0.69 since the centre wiggle, 30/45 = 0.67 since the steady-border
+``judge``; the crops of the same scenes seen closer, ttpla_crops/, top-1 18/24 and
+precision 29/40 = 0.72 since the painted-band test spares bands that cross surfaces
+(``lines.surface_changes``), 17/24 and 29/42 = 0.69 since the centre wiggle, 30/45 =
+0.67 since the steady-border
 test, ``VisionParams.rim_steady_penalty``: 16/24 and 28/45 before), not all of the
 issue's targets (top-1 >= 0.90, precision >= 0.70, presence recall >= 0.90 at false
 alarm <= 3 %): see the "Real photographs" section of docs/results.md.
