@@ -712,16 +712,17 @@ def centre_wiggle_px(grey: np.ndarray, fit: ProfileFit, scale: float = 1.0) -> f
     return float(1.4826 * np.median(np.abs(res - np.median(res))))
 
 
-def _rim_test(bgr: np.ndarray, scored: list[tuple[float, float, int, ProfileFit]],
+def _rim_test(bgr: np.ndarray, grey: np.ndarray,
+              scored: list[tuple[float, float, int, ProfileFit]],
               params: VisionParams) -> list[tuple[float, float, int, ProfileFit]]:
     """The candidates that could matter (half min_confidence) judged for an edge rim
-    (``edge_rim``): a line along the border of two surfaces is not a wire over one."""
+    (``edge_rim``, on ``grey``: bgr's ``grey_f32``): a line along the border of two
+    surfaces is not a wire over one."""
     if params.rim_penalty <= 0.0:
         return scored
     idx = [i for i, c in enumerate(scored) if c[0] >= 0.5 * params.min_confidence]
     if not idx:
         return scored
-    grey = grey_f32(bgr)
     chroma = lab = None
     out = list(scored)
     for i in idx:
@@ -859,9 +860,10 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
             scored.append((conf, shadow, votes, fit))
     for conf, votes, fit in extra or ():
         scored.append((conf, shadow_score(fit, params), votes, fit))
-    if paint_test:
+    grey = grey_f32(bgr) if paint_test else None  # (the rim and stripe-gap tests')
+    if grey is not None:
         scored = _paint_test(bgr, scored, params, fine)
-        scored = _rim_test(bgr, scored, params)
+        scored = _rim_test(bgr, grey, scored, params)
     scored.sort(key=lambda c: -c[0])
     scored = _texture_on_fitted_lines(bgr, scored, params, colour)
     # Candidates that converged onto the same ridge: keep the most confident.
@@ -898,7 +900,6 @@ def score_lines(bgr: np.ndarray, candidates: list[tuple[ImageLine, int]], params
     # against the sky its shadows. "Much weaker": below explain_min_ratio of it.
     # At acquisition, also the gap of a double marking that no candidate outlines (the
     # paint test rejected its stripes): its profile tells (``_between_stripes``).
-    grey = grey_f32(bgr) if paint_test else None
     gaps = {id(c[3]) for c in kept
             if _is_gap(c[3], kept, params, sc) or _in_band(c[3], kept, params)
             or (grey is not None and c[0] >= 0.5 * params.min_confidence

@@ -395,13 +395,13 @@ def _chroma_measured(bgr: np.ndarray, params: VisionParams) -> list[RadonMeasure
     real = measure_lines(bgr, [m.fit.line for m in measured], params, both_polarities=True)
     out = []
     for m, bright, dark in zip(measured, real[0::2], real[1::2], strict=True):
-        # The image's own colours of the line, in the polarity its luminance shows.
         # A line that grey shows plainly as a bright ridge was the grey searches' to find
         # or reject (a painted band, a kerb's lip): the chroma plane is for a conductor
         # grey barely shows, not a second try at theirs.
         if (bright is not None and bright.snr >= params.snr_hi
                 and bright.coverage >= params.coverage_hi):
             continue
+        # The image's own colours of the line, in the polarity its luminance shows.
         grey_fit = max((f for f in (bright, dark) if f is not None),
                        key=lambda f: f.contrast, default=None)
         nan = (math.nan, math.nan, math.nan)
